@@ -1,0 +1,1 @@
+"""Benchmarks: ratios against OpenCV or an in-process baseline, in the same run."""

@@ -1,0 +1,22 @@
+"""calib: camera calibration with piecewise radial distortion models.
+
+The library layer of the undistortion service: cameras, lens models and their
+inverses, calibration, remap tables and simulation. It imports numpy, scipy,
+numba and OpenCV, never the service.
+"""
+
+from calib import errors
+from calib.camera import Intrinsics
+from calib.models import MODELS, LensModel, make_model, model_from_dict
+from calib.projection import project_points, undistort_points
+
+__all__ = [
+    "MODELS",
+    "Intrinsics",
+    "LensModel",
+    "errors",
+    "make_model",
+    "model_from_dict",
+    "project_points",
+    "undistort_points",
+]

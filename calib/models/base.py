@@ -1,0 +1,315 @@
+"""The lens-model interface and the shared machinery of radial models.
+
+A model maps undistorted normalized points to distorted ones (``distort``,
+the primitive) and back (``undistort``). Radial models (model.md section 2)
+are written as a piecewise polynomial ``f(r)`` whose coefficients are affine in
+the model's parameters; everything else (f, f', the parameter Jacobian, the
+valid radius, the closed-form or iterative inverse) follows from that table,
+so a radial model only has to say how its coefficients depend on its
+parameters.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.camera import FloatArray, as_points
+from calib.cubic import undistort_radial_quadratic
+from calib.errors import InvalidParameterError
+from calib.solvers import invert_distortion
+
+ParamsLike = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
+
+
+class LensModel(ABC):
+    """One lens model: an id, named parameters, forward distortion and its inverse."""
+
+    id: ClassVar[str]
+    #: True when ``undistort`` is analytic (no iteration).
+    closed_form_inverse: ClassVar[bool]
+    #: Names of the construction options (e.g. ``r2`` and ``segments``).
+    option_names: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
+        unknown = sorted(set(options) - set(self.option_names))
+        if unknown:
+            raise InvalidParameterError(
+                f"model {self.id!r} takes no option(s) {unknown}; options are {list(self.option_names)}"
+            )
+        self._options = self._check_options(options)
+        names = self.param_names_for(**self._options)
+        if params is None:
+            params = self.initial_params(**self._options)
+        self._vector = _params_vector(self.id, names, params)
+        self._names = names
+
+    # -- parameters ---------------------------------------------------------
+    @classmethod
+    @abstractmethod
+    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
+        """Parameter names, in order, for the given options."""
+
+    @classmethod
+    @abstractmethod
+    def initial_params(cls, **options: Any) -> dict[str, float]:
+        """Parameters of the undistorted lens: the optimiser's starting point."""
+
+    def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        return options
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The parameters by name."""
+        return dict(zip(self._names, self._vector.tolist(), strict=True))
+
+    @property
+    def vector(self) -> FloatArray:
+        """The parameters as a vector in ``param_names`` order (a copy)."""
+        return self._vector.copy()
+
+    @property
+    def options(self) -> dict[str, Any]:
+        return dict(self._options)
+
+    def with_params(self, params: ParamsLike, **options: Any) -> LensModel:
+        """A new model of the same kind with other parameters (and options)."""
+        return type(self)(params, **{**self._options, **options})
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"model": id, "params": {...}, "options": {...}}`` (JSON-ready)."""
+        return {"model": self.id, "params": self.params, "options": self.options}
+
+    def __repr__(self) -> str:
+        opts = "".join(f", {k}={v!r}" for k, v in self._options.items())
+        return f"{type(self).__name__}({self.params!r}{opts})"
+
+    # -- geometry -----------------------------------------------------------
+    @abstractmethod
+    def distort(self, xy: ArrayLike) -> FloatArray:
+        """Distort undistorted normalized points ``(..., 2)``; returns ``(..., 2)``."""
+
+    @abstractmethod
+    def jacobian(
+        self, xy: ArrayLike, params: bool = True
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Derivatives of ``distort`` at ``xy`` ``(..., 2)``.
+
+        Returns:
+            ``(d_point, d_params)``: ``(..., 2, 2)`` with ``d_point[..., i, j] =
+            d distorted_i / d x_j``, and ``(..., 2, P)`` with respect to the
+            parameters in ``param_names`` order (None when ``params`` is False).
+        """
+
+    @abstractmethod
+    def valid_radius(self, r_max: float = math.inf) -> float:
+        """Largest undistorted radius ``<= r_max`` up to which ``r f(r)`` increases (model.md 4)."""
+
+    def undistort(self, xy_d: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Invert ``distort``.
+
+        Args:
+            xy_d: distorted normalized points ``(..., 2)``.
+
+        Returns:
+            ``(xy, valid)``: undistorted points ``(..., 2)`` and a mask ``(...)``.
+            Points with no pre-image inside the valid radius (or, for an
+            iterative inverse, where it did not converge) are NaN and False in
+            the mask; they are never folded back.
+        """
+        pts = as_points(xy_d, "distorted points")
+        xy, ok = invert_distortion(self, pts)
+        return self._mask_beyond_valid(xy, ok)
+
+    def _mask_beyond_valid(
+        self, xy: FloatArray, ok: NDArray[np.bool_]
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        r_valid = self.valid_radius()
+        if math.isfinite(r_valid):
+            with np.errstate(invalid="ignore"):
+                ok = ok & (np.hypot(xy[..., 0], xy[..., 1]) <= r_valid)
+            xy = np.where(ok[..., None], xy, np.nan)
+        return xy, ok
+
+
+def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) -> FloatArray:
+    if isinstance(params, Mapping):
+        missing = [n for n in names if n not in params]
+        extra = sorted(set(params) - set(names))
+        if missing or extra:
+            raise InvalidParameterError(
+                f"model {model_id!r} takes parameters {list(names)}; "
+                + (f"missing {missing}" if missing else "")
+                + ("; " if missing and extra else "")
+                + (f"unexpected {extra}" if extra else "")
+            )
+        values = [params[n] for n in names]
+    else:
+        values = list(np.asarray(params, dtype=object).reshape(-1))
+        if len(values) != len(names):
+            raise InvalidParameterError(
+                f"model {model_id!r} takes {len(names)} parameters {list(names)}, got {len(values)}"
+            )
+    out = np.empty(len(names))
+    for i, (name, value) in enumerate(zip(names, values, strict=True)):
+        try:
+            v = float(value)
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(f"parameter {name} must be a number, got {value!r}") from exc
+        if not math.isfinite(v):
+            raise InvalidParameterError(f"parameter {name} must be finite, got {v}")
+        out[i] = v
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _eval_piecewise_poly(
+    r: NDArray[np.float64],
+    knots: NDArray[np.float64],
+    coeffs: NDArray[np.float64],
+    f: NDArray[np.float64],
+    df: NDArray[np.float64],
+    seg: NDArray[np.int64],
+) -> None:
+    """f(r), f'(r) and the segment index of a piecewise polynomial (Horner)."""
+    n_seg, n_c = coeffs.shape
+    for i in nb.prange(r.shape[0]):
+        ri = r[i]
+        s = 0
+        while s < n_seg - 1 and ri > knots[s]:
+            s += 1
+        v = coeffs[s, n_c - 1]
+        d = 0.0
+        for j in range(n_c - 2, -1, -1):
+            d = d * ri + v
+            v = v * ri + coeffs[s, j]
+        f[i] = v
+        df[i] = d
+        seg[i] = s
+
+
+class RadialModel(LensModel):
+    """A radial model ``x_d = x f(r)`` with f a piecewise polynomial in r.
+
+    Subclasses provide :meth:`coefficient_table`: the knots and the
+    coefficients of each segment as an affine function of the parameters.
+    Beyond the last knot the last segment is continued.
+    """
+
+    def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
+        super().__init__(params, **options)
+        knots, base, jac = self.coefficient_table()
+        self._knots = np.ascontiguousarray(knots, dtype=np.float64)
+        self._coeff_jac = jac  # (S, D+1, P)
+        self._coeffs = np.ascontiguousarray(base + jac @ self._vector)  # (S, D+1)
+        self._r_valid_inf: float | None = None
+
+    @abstractmethod
+    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(knots (S-1,), base (S, D+1), jac (S, D+1, P))``.
+
+        The coefficients of f on segment s, in ascending powers of r, are
+        ``base[s] + jac[s] @ params``; ``knots`` are the radii between segments.
+        """
+
+    @property
+    def knots(self) -> FloatArray:
+        return self._knots.copy()
+
+    @property
+    def coefficients(self) -> FloatArray:
+        """``(S, D+1)`` coefficients of f per segment, ascending powers of r."""
+        return self._coeffs.copy()
+
+    def _evaluate(self, r: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        flat = np.ascontiguousarray(r, dtype=np.float64).reshape(-1)
+        f = np.empty_like(flat)
+        df = np.empty_like(flat)
+        seg = np.empty(flat.shape, dtype=np.int64)
+        _eval_piecewise_poly(flat, self._knots, self._coeffs, f, df, seg)
+        return f.reshape(r.shape), df.reshape(r.shape), seg.reshape(r.shape)
+
+    def radial_function(self, r: ArrayLike) -> FloatArray:
+        """f(r) for undistorted radii ``r`` (any shape)."""
+        return self._evaluate(np.asarray(r, dtype=np.float64))[0]
+
+    def radial_derivative(self, r: ArrayLike) -> FloatArray:
+        """f'(r) for undistorted radii ``r`` (any shape)."""
+        return self._evaluate(np.asarray(r, dtype=np.float64))[1]
+
+    def radial_param_jacobian(self, r: ArrayLike) -> FloatArray:
+        """d f(r) / d params, shape ``r.shape + (P,)``."""
+        rr = np.asarray(r, dtype=np.float64)
+        _, _, seg = self._evaluate(rr)
+        n_c = self._coeffs.shape[1]
+        powers = rr[..., None] ** np.arange(n_c)  # (..., D+1)
+        return np.einsum("...j,...jp->...p", powers, self._coeff_jac[seg])
+
+    def distort(self, xy: ArrayLike) -> FloatArray:
+        pts = as_points(xy)
+        r = np.hypot(pts[..., 0], pts[..., 1])
+        f = self.radial_function(r)
+        return pts * f[..., None]
+
+    def jacobian(
+        self, xy: ArrayLike, params: bool = True
+    ) -> tuple[FloatArray, FloatArray | None]:
+        pts = as_points(xy)
+        x, y = pts[..., 0], pts[..., 1]
+        r = np.hypot(x, y)
+        f, df, _ = self._evaluate(r)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dfr = np.where(r > 0, df / r, 0.0)  # f'(r)/r; the r -> 0 limit multiplies 0
+        J = np.empty((*pts.shape[:-1], 2, 2))
+        J[..., 0, 0] = f + dfr * x * x
+        J[..., 0, 1] = dfr * x * y
+        J[..., 1, 0] = J[..., 0, 1]
+        J[..., 1, 1] = f + dfr * y * y
+        if not params:
+            return J, None
+        dp = self.radial_param_jacobian(r)
+        return J, pts[..., :, None] * dp[..., None, :]
+
+    def valid_radius(self, r_max: float = math.inf) -> float:
+        if math.isinf(r_max) and self._r_valid_inf is not None:
+            return self._r_valid_inf
+        result = r_max
+        n_seg, n_c = self._coeffs.shape
+        for s in range(n_seg):
+            lo = 0.0 if s == 0 else float(self._knots[s - 1])
+            hi = float(self._knots[s]) if s < n_seg - 1 else math.inf
+            if lo >= r_max:
+                break
+            # d/dr [r f(r)] = sum (j+1) c_j r^j on this segment.
+            g = self._coeffs[s] * np.arange(1, n_c + 1)
+            if np.polyval(g[::-1], lo) <= 0.0:
+                result = lo
+                break
+            roots = np.roots(np.trim_zeros(g[::-1], "f")) if np.any(g[1:] != 0) else []
+            real = [
+                float(z.real)
+                for z in roots
+                if abs(z.imag) <= 1e-12 * max(1.0, abs(z.real)) and lo < z.real <= min(hi, r_max)
+            ]
+            if real:
+                result = min(real)
+                break
+        if math.isinf(r_max):
+            self._r_valid_inf = result
+        return result
+
+    def undistort(self, xy_d: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        if not self.closed_form_inverse:
+            return super().undistort(xy_d)
+        pts = as_points(xy_d, "distorted points")
+        return undistort_radial_quadratic(pts, self._knots, self._coeffs, self.valid_radius())

@@ -1,0 +1,109 @@
+"""The analytical piecewise radial model (seed eqs. 6-8, model.md section 2).
+
+K quadratic segments of f(r) on knots ``r_i = i r2 / K``, joined with equal
+value and slope, with ``f(0) = 1``. Parameters, in order: ``f1, d1, f2, ...,
+fK`` (the values at the knots and the slope at ``r1``), so that K = 2 is the
+seed's ``(f1, d1, f2)``. Options: ``r2`` (the largest undistorted radius of the
+calibration's feature points; required) and ``segments`` (K, default 2).
+Beyond ``r2`` the last segment is continued.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from calib.camera import FloatArray
+from calib.errors import InvalidParameterError
+from calib.models.base import RadialModel
+
+MAX_SEGMENTS = 16
+
+
+def piecewise_coefficients(params: FloatArray, r2: float, segments: int) -> FloatArray:
+    """``(K, 3)`` coefficients ``(c0, c1, c2)`` of each segment in global r.
+
+    Segment 1 from f(0) = 1, f(r1) = f1, f'(r1) = d1; segment i > 1 from the
+    value and slope of segment i-1 at ``r_{i-1}`` and ``f(r_i) = f_i``. For K = 2
+    this is seed eq. (8). The map from params to coefficients is affine.
+    """
+    h = r2 / segments
+    f_knots = [params[0], *params[2:]]
+    d1 = params[1]
+    out = np.empty((segments, 3))
+    r1 = h
+    f1 = f_knots[0]
+    out[0] = (1.0, (2.0 * f1 - 2.0 - r1 * d1) / r1, (1.0 + r1 * d1 - f1) / (r1 * r1))
+    value, slope = f1, d1
+    for i in range(1, segments):
+        r_prev = i * h
+        q = (f_knots[i] - value - slope * h) / (h * h)
+        out[i] = (value - slope * r_prev + q * r_prev * r_prev, slope - 2.0 * q * r_prev, q)
+        value, slope = f_knots[i], slope + 2.0 * q * h
+    return out
+
+
+class Piecewise(RadialModel):
+    """Piecewise quadratic f(r) with a closed-form (cubic) inverse per segment."""
+
+    id = "piecewise"
+    closed_form_inverse = True
+    option_names = ("r2", "segments")
+
+    @classmethod
+    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
+        k = int(options.get("segments", 2))
+        return ("f1", "d1", *(f"f{i}" for i in range(2, k + 1)))
+
+    @classmethod
+    def initial_params(cls, **options: Any) -> dict[str, float]:
+        return {name: (0.0 if name == "d1" else 1.0) for name in cls.param_names_for(**options)}
+
+    def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
+        if "r2" not in options:
+            raise InvalidParameterError("model 'piecewise' needs the option r2 (largest undistorted radius)")
+        try:
+            r2 = float(options["r2"])
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(f"option r2 must be a number, got {options['r2']!r}") from exc
+        if not (math.isfinite(r2) and r2 > 0):
+            raise InvalidParameterError(f"option r2 must be finite and > 0, got {r2}")
+        segments = options.get("segments", 2)
+        if isinstance(segments, bool) or not isinstance(segments, int | np.integer) or not (
+            1 <= int(segments) <= MAX_SEGMENTS
+        ):
+            raise InvalidParameterError(
+                f"option segments must be an integer in [1, {MAX_SEGMENTS}], got {segments!r}"
+            )
+        return {"r2": r2, "segments": int(segments)}
+
+    @property
+    def r2(self) -> float:
+        return float(self._options["r2"])
+
+    @property
+    def segments(self) -> int:
+        return int(self._options["segments"])
+
+    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        k, r2 = self.segments, self.r2
+        n_p = k + 1
+        base = piecewise_coefficients(np.zeros(n_p), r2, k)
+        jac = np.empty((k, 3, n_p))
+        for p in range(n_p):
+            unit = np.zeros(n_p)
+            unit[p] = 1.0
+            jac[:, :, p] = piecewise_coefficients(unit, r2, k) - base
+        knots = r2 / k * np.arange(1, k)
+        return knots, base, jac
+
+    def coefficient_table_exact(self) -> FloatArray:
+        """The coefficients computed directly from the parameters (no affine split)."""
+        return piecewise_coefficients(self._vector, self.r2, self.segments)
+
+    def __init__(self, params: Any = None, **options: Any) -> None:
+        super().__init__(params, **options)
+        # Direct evaluation is a little more accurate than base + jac @ params.
+        self._coeffs = np.ascontiguousarray(self.coefficient_table_exact())

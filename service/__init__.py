@@ -1,0 +1,1 @@
+"""service: the HTTP layer, storage, calibration jobs and the ``undistort`` command."""

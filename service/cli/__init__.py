@@ -1,0 +1,53 @@
+"""The ``undistort`` command.
+
+Each subcommand lives in its own module of this package and exposes
+``register(subparsers)``; :func:`main` collects them. Library errors
+(:class:`calib.errors.CalibError`) become a message on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from calib.errors import CalibError
+
+# Subcommand modules, in the order `undistort --help` lists them.
+COMMAND_MODULES = ("service.cli.calibrate", "service.cli.maps", "service.cli.serve")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="undistort",
+        description="Precision lens calibration and undistortion (piecewise radial models).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # that command is not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except CalibError as exc:
+        print(f"undistort {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
