@@ -206,6 +206,10 @@ class RadialModel(LensModel):
     Beyond the last knot the last segment is continued.
     """
 
+    #: True when ``distort`` is exactly ``x f(r)`` (no other terms), so fused
+    #: kernels may evaluate the coefficient table directly.
+    purely_radial: ClassVar[bool] = True
+
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         super().__init__(params, **options)
         knots, base, jac = self.coefficient_table()

@@ -22,6 +22,7 @@ from calib.models.base import RadialModel
 class OpenCV5(RadialModel):
     id = "opencv5"
     closed_form_inverse = False
+    purely_radial = False
 
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:
