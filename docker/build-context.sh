@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Prepare a build context for docker/Dockerfile: OUTDIR/wheels holds the project's
+# wheel and a wheel of every dependency, so the image build needs no network
+# (`pip install --no-index`), as an air-gapped inspection line requires.
+#
+#   docker/build-context.sh OUTDIR
+#   docker build -f docker/Dockerfile OUTDIR        # or: podman build ...
+#
+# The wheels are built with the project's venv pip (PIP=... to use another). Binary
+# wheels match this host's Python (cp311 for the python:3.11 base images): run it
+# with a Python 3.11 venv, as the one `make test` creates.
+set -euo pipefail
+
+root=$(cd "$(dirname "$0")/.." && pwd)
+out=${1:?usage: docker/build-context.sh OUTDIR}
+pip=${PIP:-$root/.venv/bin/pip}
+
+if [[ ! -x $pip ]]; then
+    echo "build-context: $pip not found; run 'make test' (it creates .venv) or set PIP" >&2
+    exit 1
+fi
+pyver=$("$(dirname "$pip")/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+if [[ $pyver != 3.11 ]]; then
+    echo "build-context: $pip runs Python $pyver; the image is Python 3.11 and needs cp311 wheels" >&2
+    exit 1
+fi
+
+mkdir -p "$out"
+out=$(cd "$out" && pwd)
+src=$(mktemp -d)
+trap 'rm -rf "$src"' EXIT
+
+# Build from a clean copy of the working tree (tracked and new, not ignored files):
+# an in-tree build would reuse a stale build/ and could ship modules deleted since.
+git -C "$root" ls-files -z --cached --others --exclude-standard \
+    | (cd "$root" && tar --null --ignore-failed-read -T - -cf -) 2>/dev/null \
+    | tar -C "$src" -xf -
+
+# Pin every dependency to the version installed in the venv, i.e. the one the tests ran with.
+"$pip" list --disable-pip-version-check --format=freeze --exclude-editable >"$src/.pins.txt"
+
+rm -rf "$out/wheels"
+mkdir -p "$out/wheels"
+if ! "$pip" wheel --quiet --disable-pip-version-check --constraint "$src/.pins.txt" \
+        --wheel-dir "$out/wheels" "$src" >"$src/.pip.log" 2>&1; then
+    cat "$src/.pip.log" >&2
+    echo "build-context: pip wheel failed (log above)" >&2
+    exit 1
+fi
+echo "build-context: $(find "$out/wheels" -name '*.whl' | wc -l) wheels in $out/wheels"
