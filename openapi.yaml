@@ -1,0 +1,1331 @@
+openapi: 3.1.0
+info:
+  title: undistort
+  description: 'Camera profiles with versioned calibrations, calibration jobs, `cv2.remap`
+
+    tables, corrected images and points. Errors are `{"error": code, "detail": text}`.
+
+    '
+  version: 1.0.0
+paths:
+  /cameras:
+    get:
+      tags:
+      - cameras
+      summary: List Cameras
+      operationId: list_cameras_cameras_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/CameraPublic'
+                type: array
+                title: Response List Cameras Cameras Get
+      security:
+      - HTTPBearer: []
+    post:
+      tags:
+      - cameras
+      summary: Create Camera
+      operationId: create_camera_cameras_post
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/CameraCreate'
+        required: true
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CameraPublic'
+        '409':
+          description: Conflict
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Unprocessable Entity
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - HTTPBearer: []
+  /cameras/{camera_id}:
+    get:
+      tags:
+      - cameras
+      summary: Get Camera
+      operationId: get_camera_cameras__camera_id__get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CameraPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+    delete:
+      tags:
+      - cameras
+      summary: Delete Camera
+      operationId: delete_camera_cameras__camera_id__delete
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      responses:
+        '204':
+          description: Successful Response
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /cameras/{camera_id}/profile:
+    get:
+      tags:
+      - profiles
+      summary: Get Profile
+      description: 'The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML.'
+      operationId: get_profile_cameras__camera_id__profile_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            minimum: 1
+          - type: 'null'
+          description: 'profile version (default: the active one)'
+          title: Version
+        description: 'profile version (default: the active one)'
+      - name: format
+        in: query
+        required: false
+        schema:
+          enum:
+          - json
+          - opencv-yaml
+          - ros-yaml
+          type: string
+          default: json
+          title: Format
+      responses:
+        '200':
+          description: the profile document
+          content:
+            application/json:
+              schema: {}
+            application/yaml:
+              schema:
+                type: string
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+    put:
+      tags:
+      - profiles
+      summary: Put Profile
+      description: Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+      operationId: put_profile_cameras__camera_id__profile_put
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - json
+            - opencv-yaml
+            - ros-yaml
+            type: string
+          - type: 'null'
+          description: 'default: detected'
+          title: Format
+        description: 'default: detected'
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProfileVersionPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              type: object
+              description: an undistort profile
+          application/yaml:
+            schema:
+              type: string
+              description: OpenCV or ROS YAML
+  /cameras/{camera_id}/profile/versions:
+    get:
+      tags:
+      - profiles
+      summary: List Versions
+      operationId: list_versions_cameras__camera_id__profile_versions_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/ProfileVersionPublic'
+                title: Response List Versions Cameras  Camera Id  Profile Versions Get
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /cameras/{camera_id}/profile/activate:
+    post:
+      tags:
+      - profiles
+      summary: Activate
+      description: Make ``version`` the active one (roll back or forward).
+      operationId: activate_cameras__camera_id__profile_activate_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ActivateRequest'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProfileVersionPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /cameras/{camera_id}/calibrations:
+    post:
+      tags:
+      - calibrations
+      summary: Create Calibration
+      description: Store the inputs and queue a calibration; poll ``GET /calibrations/{cid}``.
+      operationId: create_calibration_cameras__camera_id__calibrations_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      requestBody:
+        content:
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/Body_create_calibration_cameras__camera_id__calibrations_post'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CalibrationAccepted'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+    get:
+      tags:
+      - calibrations
+      summary: List Calibrations
+      operationId: list_calibrations_cameras__camera_id__calibrations_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/CalibrationPublic'
+                title: Response List Calibrations Cameras  Camera Id  Calibrations Get
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /calibrations/{calibration_id}:
+    get:
+      tags:
+      - calibrations
+      summary: Get Calibration
+      operationId: get_calibration_calibrations__calibration_id__get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: calibration_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: calibration id
+          title: Calibration Id
+        description: calibration id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CalibrationPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /calibrations/{calibration_id}/retry:
+    post:
+      tags:
+      - calibrations
+      summary: Retry Calibration
+      description: Queue a failed calibration again, from its stored inputs.
+      operationId: retry_calibration_calibrations__calibration_id__retry_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: calibration_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: calibration id
+          title: Calibration Id
+        description: calibration id
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CalibrationAccepted'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+  /cameras/{camera_id}/maps:
+    get:
+      tags:
+      - maps
+      summary: Get Maps
+      description: 'The maps of the active (or given) profile version for ``cv2.remap``.
+
+
+        A size other than the profile''s is the camera''s image resized to it (the
+
+        intrinsics are scaled; the lens model is unchanged).'
+      operationId: get_maps_cameras__camera_id__maps_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Width
+        description: 'default: the profile''s'
+      - name: height
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Height
+        description: 'default: the profile''s'
+      - name: alpha
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
+          description: 'free scaling; default: keep A'
+          title: Alpha
+        description: 'free scaling; default: keep A'
+      - name: direction
+        in: query
+        required: false
+        schema:
+          enum:
+          - undistort
+          - distort
+          type: string
+          default: undistort
+          title: Direction
+      - name: map_type
+        in: query
+        required: false
+        schema:
+          enum:
+          - float32
+          - fixed16
+          type: string
+          default: float32
+          title: Map Type
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            minimum: 1
+          - type: 'null'
+          title: Version
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      responses:
+        '200':
+          description: numpy .npz with map1, map2, camera_matrix, roi
+          content:
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '304':
+          description: not modified (If-None-Match matched the ETag)
+  /cameras/{camera_id}/undistort:
+    post:
+      tags:
+      - images
+      summary: Undistort
+      description: Correct one image with the active (or given) profile version.
+      operationId: undistort_cameras__camera_id__undistort_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: alpha
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
+          title: Alpha
+      - name: interpolation
+        in: query
+        required: false
+        schema:
+          enum:
+          - nearest
+          - linear
+          - cubic
+          - lanczos
+          type: string
+          default: linear
+          title: Interpolation
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - png
+            - jpeg
+            type: string
+          - type: 'null'
+          description: 'default: jpeg for a JPEG, else png'
+          title: Format
+        description: 'default: jpeg for a JPEG, else png'
+      - name: quality
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 100
+          minimum: 1
+          description: JPEG quality
+          default: 95
+          title: Quality
+        description: JPEG quality
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            minimum: 1
+          - type: 'null'
+          title: Version
+      responses:
+        '200':
+          description: the corrected image, the profile's image size
+          content:
+            image/png:
+              schema:
+                type: string
+                format: binary
+            image/jpeg:
+              schema:
+                type: string
+                format: binary
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+        '415':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unsupported Media Type
+      requestBody:
+        required: true
+        content:
+          image/jpeg:
+            schema:
+              type: string
+              format: binary
+          image/png:
+            schema:
+              type: string
+              format: binary
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+          multipart/form-data:
+            schema:
+              type: object
+              properties:
+                image:
+                  type: string
+                  format: binary
+              required:
+              - image
+  /cameras/{camera_id}/undistort-points:
+    post:
+      tags:
+      - points
+      summary: Undistort Points Route
+      description: 'Distorted pixels to undistorted pixels (of the same camera matrix) or normalized.
+
+
+        A point with no pre-image inside the model''s valid radius is null, valid false.'
+      operationId: undistort_points_route_cameras__camera_id__undistort_points_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Version
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PointsRequest'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PointsResponse'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /cameras/{camera_id}/distort-points:
+    post:
+      tags:
+      - points
+      summary: Distort Points Route
+      description: 'Undistorted points (pixels of the camera matrix, or normalized) to distorted pixels.
+
+
+        Points beyond the model''s valid radius are null, valid false.'
+      operationId: distort_points_route_cameras__camera_id__distort_points_post
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Version
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/DistortPointsRequest'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PointsResponse'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /healthz:
+    get:
+      tags:
+      - health
+      summary: Healthz
+      description: The process is up.
+      operationId: healthz_healthz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /readyz:
+    get:
+      tags:
+      - health
+      summary: Readyz
+      description: The database answers.
+      operationId: readyz_readyz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+        '503':
+          description: Service Unavailable
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /metrics:
+    get:
+      tags:
+      - health
+      summary: Metrics
+      description: Prometheus text format.
+      operationId: metrics_metrics_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            text/plain:
+              schema:
+                type: string
+components:
+  schemas:
+    ActivateRequest:
+      properties:
+        version:
+          type: integer
+          minimum: 1.0
+          title: Version
+      additionalProperties: false
+      type: object
+      required:
+      - version
+      title: ActivateRequest
+    Body_create_calibration_cameras__camera_id__calibrations_post:
+      properties:
+        images:
+          anyOf:
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
+          - type: 'null'
+          title: Images
+          description: checkerboard images
+        points:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Points
+          description: a points JSON file instead of images
+        pattern:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Pattern
+          description: inner corners, e.g. 9x6
+        square_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Square Size
+        model:
+          type: string
+          maxLength: 32
+          title: Model
+          default: piecewise
+        segments:
+          type: integer
+          maximum: 16.0
+          minimum: 1.0
+          title: Segments
+          default: 2
+        inputs_from:
+          anyOf:
+          - type: string
+            pattern: ^[0-9a-f]{32}$
+          - type: 'null'
+          title: Inputs From
+          description: refit the stored inputs of this calibration
+      type: object
+      title: Body_create_calibration_cameras__camera_id__calibrations_post
+    CalibrationAccepted:
+      properties:
+        calibration_id:
+          type: string
+          title: Calibration Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - failed
+          title: Status
+      type: object
+      required:
+      - calibration_id
+      - status
+      title: CalibrationAccepted
+    CalibrationPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        camera_id:
+          type: string
+          title: Camera Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - failed
+          title: Status
+        options:
+          additionalProperties: true
+          type: object
+          title: Options
+        input_kind:
+          type: string
+          enum:
+          - images
+          - points
+          title: Input Kind
+        progress:
+          $ref: '#/components/schemas/Progress'
+        detections:
+          items:
+            $ref: '#/components/schemas/DetectionPublic'
+          type: array
+          title: Detections
+        result:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Result
+          description: the calibration result (with the model-selection table for all/auto)
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+        profile_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Profile Version
+        attempts:
+          type: integer
+          title: Attempts
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        updated_at:
+          type: string
+          format: date-time
+          title: Updated At
+      type: object
+      required:
+      - id
+      - camera_id
+      - status
+      - options
+      - input_kind
+      - progress
+      - detections
+      - error
+      - profile_version
+      - attempts
+      - created_at
+      - updated_at
+      title: CalibrationPublic
+    CameraCreate:
+      properties:
+        id:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          title: Id
+          description: 1-64 of A-Z a-z 0-9 . _ -
+        description:
+          type: string
+          maxLength: 1000
+          title: Description
+          default: ''
+      additionalProperties: false
+      type: object
+      required:
+      - id
+      title: CameraCreate
+    CameraPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        description:
+          type: string
+          title: Description
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        active_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Active Version
+        versions:
+          type: integer
+          title: Versions
+      type: object
+      required:
+      - id
+      - description
+      - created_at
+      - active_version
+      - versions
+      title: CameraPublic
+    DetectionPublic:
+      properties:
+        name:
+          type: string
+          title: Name
+        sha256:
+          type: string
+          title: Sha256
+        size:
+          type: integer
+          title: Size
+          description: bytes uploaded
+        detected:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Detected
+          description: None until the image is processed
+        image_size:
+          anyOf:
+          - items:
+              type: integer
+            type: array
+          - type: 'null'
+          title: Image Size
+        corners:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Corners
+          description: number of corners found
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+      type: object
+      required:
+      - name
+      - sha256
+      - size
+      - detected
+      title: DetectionPublic
+    DistortPointsRequest:
+      properties:
+        points:
+          items:
+            items:
+              type: number
+            type: array
+            maxItems: 2
+            minItems: 2
+          type: array
+          maxItems: 1000000
+          title: Points
+        input:
+          type: string
+          enum:
+          - pixels
+          - normalized
+          title: Input
+          description: undistorted points in pixels of the camera matrix, or normalized
+          default: pixels
+      additionalProperties: false
+      type: object
+      required:
+      - points
+      title: DistortPointsRequest
+    ErrorBody:
+      properties:
+        error:
+          type: string
+          title: Error
+        detail:
+          type: string
+          title: Detail
+      type: object
+      required:
+      - error
+      - detail
+      title: ErrorBody
+      description: 'Every error response: a stable code and a human-readable detail.'
+    Health:
+      properties:
+        status:
+          type: string
+          title: Status
+      type: object
+      required:
+      - status
+      title: Health
+    PointsRequest:
+      properties:
+        points:
+          items:
+            items:
+              type: number
+            type: array
+            maxItems: 2
+            minItems: 2
+          type: array
+          maxItems: 1000000
+          title: Points
+        output:
+          type: string
+          enum:
+          - pixels
+          - normalized
+          title: Output
+          default: pixels
+      additionalProperties: false
+      type: object
+      required:
+      - points
+      title: PointsRequest
+    PointsResponse:
+      properties:
+        points:
+          items:
+            items:
+              anyOf:
+              - type: number
+              - type: 'null'
+            type: array
+          type: array
+          title: Points
+          description: null where not valid
+        valid:
+          items:
+            type: boolean
+          type: array
+          title: Valid
+        version:
+          type: integer
+          title: Version
+      type: object
+      required:
+      - points
+      - valid
+      - version
+      title: PointsResponse
+    ProfileVersionPublic:
+      properties:
+        version:
+          type: integer
+          title: Version
+        active:
+          type: boolean
+          title: Active
+        source:
+          type: string
+          enum:
+          - calibration
+          - import
+          title: Source
+        calibration_id:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Calibration Id
+        sha256:
+          type: string
+          title: Sha256
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+      type: object
+      required:
+      - version
+      - active
+      - source
+      - calibration_id
+      - sha256
+      - created_at
+      title: ProfileVersionPublic
+    Progress:
+      properties:
+        stage:
+          type: string
+          title: Stage
+        images_done:
+          type: integer
+          title: Images Done
+          description: images processed so far
+        images_total:
+          type: integer
+          title: Images Total
+        fraction:
+          type: number
+          title: Fraction
+          description: 0..1 of the whole job
+      type: object
+      required:
+      - stage
+      - images_done
+      - images_total
+      - fraction
+      title: Progress
+  securitySchemes:
+    HTTPBearer:
+      type: http
+      description: UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS
+      scheme: bearer

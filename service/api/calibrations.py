@@ -1,0 +1,200 @@
+"""Calibration jobs: ``POST /cameras/{id}/calibrations``, ``GET /calibrations/{cid}``, retry."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, Path, UploadFile
+
+from calib.detect import decode_image, parse_pattern
+from calib.models import model_class
+from service.api.cameras import ERRORS, CameraPath
+from service.deps import JobsDep, MetricsDep, SettingsDep, StoreDep
+from service.errors import NotFoundError, TooLargeError, UnprocessableError
+from service.imageinfo import check_image_pixels
+from service.schemas import (
+    CalibrationAccepted,
+    CalibrationPublic,
+    DetectionPublic,
+    ErrorBody,
+    Progress,
+)
+from service.store import Calibration, Upload
+
+router = APIRouter(tags=["calibrations"])
+
+#: Model keys besides the registry's: a comparison of all models, or its automatic choice.
+COMPARISONS = ("all", "auto")
+CalibrationPath = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="calibration id")]
+_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}}
+
+
+def check_model(model: str) -> str:
+    """A registry id, ``piecewise-K``, ``all`` or ``auto``."""
+    if model in COMPARISONS:
+        return model
+    base = re.sub(r"-\d+$", "", model)
+    model_class(base)  # UnknownModelError (422) names the known ones
+    return model
+
+
+def _check_points(data: bytes, name: str) -> None:
+    from calib.pointsfile import parse_points
+
+    parse_points(data, name)
+
+
+def public(job: Calibration) -> CalibrationPublic:
+    detections = []
+    for item in job.inputs:
+        det = job.detections.get(item.sha256) if job.input_kind == "images" else None
+        corners = None if det is None else det.get("corners")
+        detections.append(
+            DetectionPublic(
+                name=item.name,
+                sha256=item.sha256,
+                size=item.size,
+                detected=None if det is None else corners is not None,
+                image_size=None if det is None else list(det["image_size"]),
+                corners=None if corners is None else len(corners),
+                reason=None if det is None else det.get("reason"),
+            )
+        )
+    return CalibrationPublic(
+        id=job.id,
+        camera_id=job.camera_id,
+        status=job.status,  # type: ignore[arg-type]
+        options=job.options,
+        input_kind=job.input_kind,  # type: ignore[arg-type]
+        progress=Progress(
+            stage=job.stage,
+            images_done=job.progress_done,
+            images_total=job.progress_total,
+            fraction=job.fraction,
+        ),
+        detections=detections,
+        result=job.result,
+        error=job.error,
+        profile_version=job.profile_version,
+        attempts=job.attempts,
+        created_at=job.created_at,
+        updated_at=job.updated_at,
+    )
+
+
+def _read_images(files: list[UploadFile], max_images: int, max_pixels: int) -> list[Upload]:
+    if len(files) > max_images:
+        raise TooLargeError(
+            f"{len(files)} images is over the limit of {max_images} per calibration"
+        )
+    uploads, sizes = [], {}
+    for i, f in enumerate(files):
+        name = (f.filename or f"image{i}")[:255]
+        data = f.file.read()
+        if not data:
+            raise UnprocessableError(f"image {name!r} is empty")
+        check_image_pixels(data, name, max_pixels)
+        image = decode_image(data, name)
+        sizes[name] = (image.shape[1], image.shape[0])
+        uploads.append(Upload(name, data))
+    if len(set(sizes.values())) > 1:
+        listing = ", ".join(f"{n} {w}x{h}" for n, (w, h) in sizes.items())
+        raise UnprocessableError(
+            f"images have different sizes ({listing}); one calibration needs one size"
+        )
+    return uploads
+
+
+@router.post(
+    "/cameras/{camera_id}/calibrations",
+    status_code=202,
+    responses=_UPLOAD_ERRORS,
+)
+def create_calibration(
+    camera_id: CameraPath,
+    store: StoreDep,
+    jobs: JobsDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+    images: Annotated[list[UploadFile] | None, File(description="checkerboard images")] = None,
+    points: Annotated[
+        UploadFile | None, File(description="a points JSON file instead of images")
+    ] = None,
+    pattern: Annotated[str | None, Form(description="inner corners, e.g. 9x6")] = None,
+    square_size: Annotated[float | None, Form(gt=0, allow_inf_nan=False)] = None,
+    model: Annotated[str, Form(max_length=32)] = "piecewise",
+    segments: Annotated[int, Form(ge=1, le=16)] = 2,
+    inputs_from: Annotated[
+        str | None,
+        Form(pattern=r"^[0-9a-f]{32}$", description="refit the stored inputs of this calibration"),
+    ] = None,
+) -> CalibrationAccepted:
+    """Store the inputs and queue a calibration; poll ``GET /calibrations/{cid}``."""
+    store.get_camera(camera_id)  # 404 before looking at the inputs
+    given = [
+        name
+        for name, v in (("images", images), ("points", points), ("inputs_from", inputs_from))
+        if v
+    ]
+    if len(given) != 1:
+        raise UnprocessableError(
+            "send exactly one of: 'images' files, one 'points' file, or 'inputs_from' "
+            f"(got {given or 'none'})"
+        )
+    options: dict[str, object] = {"model": check_model(model), "segments": segments}
+    uploads: list[Upload] = []
+    kind = "images"
+    if inputs_from is not None:
+        source = store.get_calibration(inputs_from)
+        if source.camera_id != camera_id:
+            raise NotFoundError(f"calibration {inputs_from!r} of camera {camera_id!r} not found")
+        kind = source.input_kind
+        pattern = pattern or source.options.get("pattern")
+        square_size = square_size or source.options.get("square_size")
+    if points is not None:
+        kind = "points"
+        data = points.file.read()
+        name = (points.filename or "points.json")[:255]
+        _check_points(data, name)  # 422 with the problem, before anything is stored
+        uploads = [Upload(name, data)]
+    elif kind == "images":
+        if pattern is None or square_size is None:
+            raise UnprocessableError(
+                "'pattern' (like 9x6) and 'square_size' are required with images"
+            )
+        cols, rows = parse_pattern(pattern)
+        options.update(pattern=f"{cols}x{rows}", square_size=float(square_size))
+        if images:
+            uploads = _read_images(images, settings.max_images, settings.max_image_pixels)
+    job = store.create_calibration(
+        camera_id, options, kind, uploads, inputs_from=inputs_from, server_id=jobs.server_id
+    )
+    jobs.submit(job.id)
+    metrics.jobs.labels("queued").inc()
+    return CalibrationAccepted(calibration_id=job.id, status="queued")
+
+
+@router.get("/cameras/{camera_id}/calibrations", responses=ERRORS)
+def list_calibrations(camera_id: CameraPath, store: StoreDep) -> list[CalibrationPublic]:
+    return [public(j) for j in store.list_calibrations(camera_id)]
+
+
+@router.get("/calibrations/{calibration_id}", responses=ERRORS)
+def get_calibration(calibration_id: CalibrationPath, store: StoreDep) -> CalibrationPublic:
+    return public(store.get_calibration(calibration_id))
+
+
+@router.post(
+    "/calibrations/{calibration_id}/retry",
+    status_code=202,
+    responses={**ERRORS, 409: {"model": ErrorBody}},
+)
+def retry_calibration(
+    calibration_id: CalibrationPath, store: StoreDep, jobs: JobsDep, metrics: MetricsDep
+) -> CalibrationAccepted:
+    """Queue a failed calibration again, from its stored inputs."""
+    job = store.requeue(calibration_id, jobs.server_id)
+    jobs.submit(job.id)
+    metrics.jobs.labels("retried").inc()
+    return CalibrationAccepted(calibration_id=job.id, status="queued")

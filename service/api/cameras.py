@@ -1,0 +1,49 @@
+"""``/cameras``: create, list, read and delete cameras."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Path, Response
+
+from service.deps import StoreDep
+from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
+from service.store import Camera
+
+router = APIRouter(prefix="/cameras", tags=["cameras"])
+
+CameraPath = Annotated[str, Path(pattern=CAMERA_ID_PATTERN, description="camera id")]
+ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+
+
+def public(camera: Camera) -> CameraPublic:
+    return CameraPublic(
+        id=camera.id,
+        description=camera.description,
+        created_at=camera.created_at,
+        active_version=camera.active_version,
+        versions=camera.versions,
+    )
+
+
+@router.post("", status_code=201, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
+def create_camera(body: CameraCreate, store: StoreDep, response: Response) -> CameraPublic:
+    camera = store.create_camera(body.id, body.description)
+    response.headers["Location"] = f"/cameras/{camera.id}"
+    return public(camera)
+
+
+@router.get("")
+def list_cameras(store: StoreDep) -> list[CameraPublic]:
+    return [public(c) for c in store.list_cameras()]
+
+
+@router.get("/{camera_id}", responses=ERRORS)
+def get_camera(camera_id: CameraPath, store: StoreDep) -> CameraPublic:
+    return public(store.get_camera(camera_id))
+
+
+@router.delete("/{camera_id}", status_code=204, responses=ERRORS)
+def delete_camera(camera_id: CameraPath, store: StoreDep) -> Response:
+    store.delete_camera(camera_id)
+    return Response(status_code=204)

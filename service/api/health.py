@@ -1,0 +1,37 @@
+"""``/healthz``, ``/readyz`` and ``/metrics`` (open, without tokens, for probes and scrapers)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+
+from service.deps import MetricsDep, StoreDep
+from service.errors import UnavailableError
+from service.schemas import ErrorBody, Health
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz")
+def healthz() -> Health:
+    """The process is up."""
+    return Health(status="ok")
+
+
+@router.get("/readyz", responses={503: {"model": ErrorBody}})
+def readyz(store: StoreDep) -> Health:
+    """The database answers."""
+    try:
+        store.ping()
+    except Exception as exc:
+        raise UnavailableError(f"database not reachable: {type(exc).__name__}") from exc
+    return Health(status="ready")
+
+
+@router.get(
+    "/metrics",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
+)
+def metrics(m: MetricsDep) -> Response:
+    """Prometheus text format."""
+    return Response(m.render(), media_type="text/plain; version=0.0.4; charset=utf-8")

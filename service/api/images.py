@@ -1,0 +1,161 @@
+"""``POST /cameras/{id}/undistort``: a corrected image from a raw one."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import cv2
+import numpy as np
+from fastapi import APIRouter, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from service.api.cameras import ERRORS, CameraPath
+from service.deps import MapsDep, SettingsDep
+from service.errors import UnprocessableError, UnsupportedMediaTypeError
+from service.imageinfo import check_image_pixels
+from service.maps_service import MapsRequest, MapsService
+from service.schemas import ErrorBody
+
+router = APIRouter(prefix="/cameras/{camera_id}", tags=["images"])
+
+INTERPOLATIONS = {
+    "nearest": cv2.INTER_NEAREST,
+    "linear": cv2.INTER_LINEAR,
+    "cubic": cv2.INTER_CUBIC,
+    "lanczos": cv2.INTER_LANCZOS4,
+}
+Interpolation = Literal["nearest", "linear", "cubic", "lanczos"]
+ImageFormat = Literal["png", "jpeg"]
+_MEDIA = {"png": "image/png", "jpeg": "image/jpeg"}
+
+_IMAGE_BODY = {
+    "required": True,
+    "content": {
+        "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
+        "image/png": {"schema": {"type": "string", "format": "binary"}},
+        "application/octet-stream": {"schema": {"type": "string", "format": "binary"}},
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {"image": {"type": "string", "format": "binary"}},
+                "required": ["image"],
+            }
+        },
+    },
+}
+
+
+async def _image_bytes(request: Request) -> tuple[bytes, str]:
+    """The uploaded image (raw body or multipart field ``image``) and its name."""
+    content_type = request.headers.get("content-type", "")
+    if content_type.startswith("multipart/form-data"):
+        form = await request.form(max_files=1, max_fields=8)
+        field = form.get("image")
+        if field is None or isinstance(field, str):
+            raise UnprocessableError("multipart body needs a file field 'image'")
+        return await field.read(), field.filename or "image"
+    if content_type and not content_type.startswith(("image/", "application/octet-stream")):
+        raise UnsupportedMediaTypeError(
+            f"send the image as the body (image/jpeg, image/png, ...) or as multipart field "
+            f"'image', not {content_type!r}"
+        )
+    return await request.body(), "image"
+
+
+@router.post(
+    "/undistort",
+    response_class=Response,
+    openapi_extra={"requestBody": _IMAGE_BODY},
+    responses={
+        **ERRORS,
+        200: {
+            "content": {
+                m: {"schema": {"type": "string", "format": "binary"}} for m in _MEDIA.values()
+            },
+            "description": "the corrected image, the profile's image size",
+        },
+        413: {"model": ErrorBody},
+        415: {"model": ErrorBody},
+    },
+)
+async def undistort(
+    camera_id: CameraPath,
+    request: Request,
+    maps: MapsDep,
+    settings: SettingsDep,
+    alpha: Annotated[float | None, Query(ge=0.0, le=1.0, allow_inf_nan=False)] = None,
+    interpolation: Interpolation = "linear",
+    format: Annotated[
+        ImageFormat | None, Query(description="default: jpeg for a JPEG, else png")
+    ] = None,
+    quality: Annotated[int, Query(ge=1, le=100, description="JPEG quality")] = 95,
+    version: Annotated[int | None, Query(ge=1)] = None,
+) -> Response:
+    """Correct one image with the active (or given) profile version."""
+    data, name = await _image_bytes(request)
+    out, media_type, version_used = await run_in_threadpool(
+        _correct,
+        maps,
+        settings.max_image_pixels,
+        camera_id,
+        data,
+        name,
+        alpha,
+        interpolation,
+        format,
+        quality,
+        version,
+    )
+    return Response(out, media_type=media_type, headers={"X-Profile-Version": str(version_used)})
+
+
+def _correct(
+    maps: MapsService,
+    max_pixels: int,
+    camera_id: str,
+    data: bytes,
+    name: str,
+    alpha: float | None,
+    interpolation: str,
+    fmt: str | None,
+    quality: int,
+    version: int | None,
+) -> tuple[bytes, str, int]:
+    record, profile = maps.profile(camera_id, version)
+    if not data:
+        raise UnprocessableError("the image is empty")
+    check_image_pixels(data, name, max_pixels)
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None or image.size == 0:
+        raise UnprocessableError(f"image {name!r} cannot be decoded (corrupt or not an image)")
+    h, w = image.shape[:2]
+    if (w, h) != profile.image_size:
+        raise UnprocessableError(
+            f"image is {w}x{h}, but profile version {record.version} is for "
+            f"{profile.width}x{profile.height} images"
+        )
+    # fixed16 tables give cv2.remap's exact result for the interpolating
+    # filters (it converts float tables to the same fixed point internally);
+    # nearest needs the float tables to round rather than truncate.
+    map_type = "float32" if interpolation == "nearest" else "fixed16"
+    cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", map_type))
+    tables = cached.tables
+    corrected = cv2.remap(
+        image,
+        tables.map1,
+        tables.map2,
+        INTERPOLATIONS[interpolation],
+        borderMode=cv2.BORDER_CONSTANT,
+    )
+    fmt = fmt or ("jpeg" if data[:2] == b"\xff\xd8" else "png")
+    if fmt == "jpeg" and corrected.dtype != np.uint8:
+        raise UnprocessableError(
+            f"a {corrected.dtype} image cannot be written as JPEG; ask for format=png"
+        )
+    params = (
+        [cv2.IMWRITE_JPEG_QUALITY, quality] if fmt == "jpeg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    )
+    ok, encoded = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), corrected, params)
+    if not ok:
+        raise UnprocessableError(f"the corrected image cannot be encoded as {fmt}")
+    return encoded.tobytes(), _MEDIA[fmt], record.version

@@ -1,0 +1,67 @@
+"""``GET /cameras/{id}/maps``: cv2.remap tables as an .npz body, cached, with ETags."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Header, Query, Response
+
+from service.api.cameras import ERRORS, CameraPath
+from service.deps import MapsDep
+from service.maps_service import MapsRequest
+
+router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
+
+NPZ = "application/octet-stream"
+
+
+@router.get(
+    "/maps",
+    response_class=Response,
+    responses={
+        **ERRORS,
+        200: {
+            "content": {NPZ: {"schema": {"type": "string", "format": "binary"}}},
+            "description": "numpy .npz with map1, map2, camera_matrix, roi",
+        },
+        304: {"description": "not modified (If-None-Match matched the ETag)"},
+    },
+)
+def get_maps(
+    camera_id: CameraPath,
+    maps: MapsDep,
+    width: Annotated[
+        int | None, Query(ge=1, le=32767, description="default: the profile's")
+    ] = None,
+    height: Annotated[
+        int | None, Query(ge=1, le=32767, description="default: the profile's")
+    ] = None,
+    alpha: Annotated[
+        float | None,
+        Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),
+    ] = None,
+    direction: Literal["undistort", "distort"] = "undistort",
+    map_type: Literal["float32", "fixed16"] = "float32",
+    version: Annotated[int | None, Query(ge=1)] = None,
+    if_none_match: Annotated[str | None, Header()] = None,
+) -> Response:
+    """The maps of the active (or given) profile version for ``cv2.remap``.
+
+    A size other than the profile's is the camera's image resized to it (the
+    intrinsics are scaled; the lens model is unchanged).
+    """
+    record, profile = maps.profile(camera_id, version)
+    request = MapsRequest(
+        width or profile.width, height or profile.height, alpha, direction, map_type
+    )
+    etag = maps.etag(record, request)
+    headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
+    if if_none_match is not None and _matches(if_none_match, etag):
+        return Response(status_code=304, headers=headers)
+    cached, _ = maps.maps(record, profile, request)
+    return Response(cached.npz, media_type=NPZ, headers=headers)
+
+
+def _matches(if_none_match: str, etag: str) -> bool:
+    tags = [t.strip().removeprefix("W/") for t in if_none_match.split(",")]
+    return "*" in tags or etag in tags

@@ -1,0 +1,55 @@
+"""``POST /cameras/{id}/undistort-points`` and ``/distort-points``."""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter
+
+from calib.projection import undistort_points
+from service.api.cameras import ERRORS, CameraPath
+from service.deps import MapsDep
+from service.schemas import DistortPointsRequest, PointsRequest, PointsResponse
+
+router = APIRouter(prefix="/cameras/{camera_id}", tags=["points"])
+
+
+def _response(points: np.ndarray, valid: np.ndarray, version: int) -> PointsResponse:
+    valid = valid & np.isfinite(points).all(axis=-1)
+    out = [
+        [float(u), float(v)] if ok else [None, None]
+        for (u, v), ok in zip(points.tolist(), valid, strict=True)
+    ]
+    return PointsResponse(points=out, valid=valid.tolist(), version=version)  # type: ignore[arg-type]
+
+
+@router.post("/undistort-points", responses=ERRORS)
+def undistort_points_route(
+    camera_id: CameraPath, body: PointsRequest, maps: MapsDep, version: int | None = None
+) -> PointsResponse:
+    """Distorted pixels to undistorted pixels (of the same camera matrix) or normalized.
+
+    A point with no pre-image inside the model's valid radius is null, valid false.
+    """
+    record, profile = maps.profile(camera_id, version)
+    pixels = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
+    K = profile.intrinsics
+    P = K.K if body.output == "pixels" else None
+    out = undistort_points(pixels, K, profile.model, P=P)
+    return _response(out, np.ones(len(pixels), bool), record.version)
+
+
+@router.post("/distort-points", responses=ERRORS)
+def distort_points_route(
+    camera_id: CameraPath, body: DistortPointsRequest, maps: MapsDep, version: int | None = None
+) -> PointsResponse:
+    """Undistorted points (pixels of the camera matrix, or normalized) to distorted pixels.
+
+    Points beyond the model's valid radius are null, valid false.
+    """
+    record, profile = maps.profile(camera_id, version)
+    pts = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
+    K = profile.intrinsics
+    xy = K.normalized_from_pixels(pts) if body.input == "pixels" else pts
+    valid = np.hypot(xy[:, 0], xy[:, 1]) <= profile.model.valid_radius()
+    out = K.pixels_from_normalized(profile.model.distort(xy))
+    return _response(out, valid, record.version)

@@ -1,0 +1,125 @@
+"""``/cameras/{id}/profile``: the versioned calibration profile, its export and import."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from calib.profile import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
+from service.api.cameras import ERRORS, CameraPath
+from service.deps import MapsDep, StoreDep
+from service.errors import UnprocessableError
+from service.schemas import ActivateRequest, ErrorBody, ProfileVersionPublic
+from service.store import ProfileVersion, Store, canonical_json
+
+router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
+
+ProfileFormat = Literal["json", "opencv-yaml", "ros-yaml"]
+VersionQuery = Annotated[
+    int | None, Query(ge=1, description="profile version (default: the active one)")
+]
+
+#: Export: format -> (media type, writer). JSON is the stored document itself.
+_WRITERS: dict[str, tuple[str, Callable[[Profile, str], str]]] = {
+    "opencv-yaml": ("application/yaml", lambda p, name: to_opencv_yaml(p)),
+    "ros-yaml": ("application/yaml", to_ros_yaml),
+}
+_READERS: dict[str, Callable[[bytes], Profile]] = {
+    "json": Profile.from_json,
+    "opencv-yaml": from_opencv_yaml,
+    "ros-yaml": from_ros_yaml,
+}
+
+_PROFILE_BODY = {
+    "content": {
+        "application/json": {"schema": {"type": "object", "description": "an undistort profile"}},
+        "application/yaml": {"schema": {"type": "string", "description": "OpenCV or ROS YAML"}},
+    }
+}
+
+
+def version_public(v: ProfileVersion) -> ProfileVersionPublic:
+    return ProfileVersionPublic(
+        version=v.version,
+        active=v.active,
+        source=v.source,  # type: ignore[arg-type]
+        calibration_id=v.calibration_id,
+        sha256=v.sha256,
+        created_at=v.created_at,
+    )
+
+
+def _version_headers(v: ProfileVersion) -> dict[str, str]:
+    return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}"'}
+
+
+@router.get(
+    "",
+    responses={
+        **ERRORS,
+        200: {
+            "content": {"application/json": {}, "application/yaml": {"schema": {"type": "string"}}},
+            "description": "the profile document",
+        },
+    },
+)
+def get_profile(
+    camera_id: CameraPath,
+    maps: MapsDep,
+    version: VersionQuery = None,
+    format: ProfileFormat = "json",
+) -> Response:
+    """The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML."""
+    record, profile = maps.profile(camera_id, version)
+    headers = _version_headers(record)
+    if format == "json":
+        return Response(record.document, media_type="application/json", headers=headers)
+    media_type, writer = _WRITERS[format]
+    return Response(writer(profile, camera_id), media_type=media_type, headers=headers)
+
+
+def _sniff(body: bytes) -> str:
+    head = body.lstrip()[:1]
+    if head in (b"{", b"["):
+        return "json"
+    return "ros-yaml" if b"distortion_model" in body else "opencv-yaml"
+
+
+@router.put(
+    "",
+    status_code=201,
+    openapi_extra={"requestBody": {"required": True, **_PROFILE_BODY}},
+    responses={**ERRORS, 413: {"model": ErrorBody}},
+)
+async def put_profile(
+    camera_id: CameraPath,
+    request: Request,
+    store: StoreDep,
+    format: Annotated[ProfileFormat | None, Query(description="default: detected")] = None,
+) -> ProfileVersionPublic:
+    """Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version."""
+    body = await request.body()
+    if not body.strip():
+        raise UnprocessableError("the request body is empty; send a profile document")
+    fmt = format or _sniff(body)
+    return await run_in_threadpool(_import, store, camera_id, fmt, body)
+
+
+def _import(store: Store, camera_id: str, fmt: str, body: bytes) -> ProfileVersionPublic:
+    profile = _READERS[fmt](body)
+    document = canonical_json(profile.to_dict())
+    return version_public(store.add_profile_version(camera_id, document, "import"))
+
+
+@router.get("/versions", responses=ERRORS)
+def list_versions(camera_id: CameraPath, store: StoreDep) -> list[ProfileVersionPublic]:
+    return [version_public(v) for v in store.list_versions(camera_id)]
+
+
+@router.post("/activate", responses=ERRORS)
+def activate(camera_id: CameraPath, body: ActivateRequest, store: StoreDep) -> ProfileVersionPublic:
+    """Make ``version`` the active one (roll back or forward)."""
+    return version_public(store.activate(camera_id, body.version))

@@ -1,0 +1,261 @@
+"""Calibration jobs: run in a pool of worker processes, never in a request.
+
+The request stores the inputs and queues the job (:meth:`Store.create_calibration`);
+:class:`JobRunner` hands its id to a worker process, which reads the inputs
+back from the database, detects corners (stored per image and pattern, so a
+refit or a retry does not detect again), calibrates, and writes progress and
+the result through its own :class:`~service.store.Store`. The new profile
+version and the job's success are one transaction.
+
+Each server process registers itself and keeps a heartbeat; a job whose server
+stopped (crashed, killed, restarted) is marked failed as interrupted by the
+next server to look, and ``retry`` queues it again from the stored inputs.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import multiprocessing
+import os
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from calib.errors import CalibError, InvalidInputError
+from service.settings import Settings
+from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput, canonical_json
+
+log = logging.getLogger(__name__)
+
+#: Share of the progress fraction spent detecting corners (the rest is fitting).
+DETECT_SHARE = 0.3
+#: Seconds between progress writes of the fitting stage.
+PROGRESS_INTERVAL = 0.25
+
+
+def json_safe(value: Any) -> Any:
+    """A JSON-ready copy: numpy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist"):
+        return json_safe(value.tolist())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return value
+
+
+def set_decoder_limit(max_pixels: int) -> None:
+    """Tell OpenCV's image decoders the largest image they may allocate."""
+    os.environ["OPENCV_IO_MAX_IMAGE_PIXELS"] = str(int(max_pixels))
+
+
+# -- the worker process side -------------------------------------------------------
+_worker_store: Store | None = None
+
+
+def _init_worker(url: str, max_pixels: int) -> None:
+    global _worker_store
+    set_decoder_limit(max_pixels)
+    _worker_store = Store(url)
+
+
+def _run_in_worker(cid: str, server_id: str) -> str:
+    assert _worker_store is not None, "worker not initialised"
+    return run_calibration(_worker_store, cid, server_id)
+
+
+def run_calibration(store: Store, cid: str, server_id: str) -> str:
+    """Run one queued calibration to the end; returns its final status.
+
+    Library errors (bad images, no board found, a fit that failed) make the
+    job fail with their message; the store keeps the inputs for a retry.
+    """
+    if not store.claim(cid, server_id):
+        return "skipped"
+    try:
+        job = store.get_calibration(cid)
+        inputs = store.load_inputs(cid)
+        views, image_size, detections = _views(store, cid, job.options, job.input_kind, inputs)
+        result = _fit(store, cid, views, image_size, job.options)
+        best = getattr(result, "best", result)
+        document = canonical_json(json_safe(best.to_profile().to_dict()))
+        summary = json_safe(result.to_dict())
+        if detections is not None:
+            summary["detections"] = detections
+        version = store.succeed(cid, summary, document)
+        return "succeeded" if version is not None else "dropped"
+    except CalibError as exc:
+        store.fail(cid, str(exc))
+        return FAILED
+    except Exception as exc:  # a bug: keep the worker alive and say what happened
+        log.exception("calibration %s crashed", cid)
+        store.fail(cid, f"internal error: {type(exc).__name__}: {exc}")
+        return FAILED
+
+
+def _views(
+    store: Store, cid: str, options: dict[str, Any], kind: str, inputs: list[StoredInput]
+) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
+    from calib.calibrate import views_from_detections
+    from calib.detect import Detection, decode_image, detect_corners, parse_pattern
+
+    if kind == "points":
+        from calib.pointsfile import parse_points
+
+        store.set_progress(cid, "reading points", 0, 0, 0.0)
+        points = parse_points(inputs[0].data or b"", inputs[0].name)
+        return list(points.views), tuple(points.image_size), None  # type: ignore[return-value]
+
+    pattern_text = str(options["pattern"])
+    pattern = parse_pattern(pattern_text)
+    total = len(inputs)
+    store.set_progress(cid, "detecting corners", 0, total, 0.0)
+    detections = []
+    for i, item in enumerate(inputs):
+        cached = store.get_detection(item.sha256, pattern_text)
+        if cached is not None:
+            det = Detection.from_dict(cached)
+        else:
+            det = detect_corners(decode_image(item.data or b"", item.name), pattern, item.name)
+            store.put_detection(item.sha256, pattern_text, json_safe(det.to_dict()))
+        detections.append(det)
+        store.set_progress(cid, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
+    sizes = sorted({tuple(d.image_size) for d in detections})
+    if len(sizes) > 1:
+        raise InvalidInputError(
+            f"images of different sizes {sizes}: one calibration needs one size"
+        )
+    views = views_from_detections(detections, pattern, float(options["square_size"]))
+    summary = [{"name": d.name, "ok": bool(d.ok), "reason": d.reason} for d in detections]
+    return views, sizes[0], summary  # type: ignore[return-value]
+
+
+def _fit(
+    store: Store, cid: str, views: list[Any], image_size: tuple[int, int], options: dict[str, Any]
+) -> Any:
+    from calib.calibrate import calibrate
+
+    start = DETECT_SHARE if options.get("pattern") else 0.0
+    last = [0.0]
+
+    def progress(stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= PROGRESS_INTERVAL:
+            last[0] = now
+            f = start + (1.0 - start) * min(max(float(fraction), 0.0), 1.0)
+            store.set_progress(cid, stage[:32], fraction=f)
+
+    store.set_progress(cid, "fitting", fraction=start)
+    return calibrate(
+        views,
+        image_size,
+        str(options.get("model", "piecewise")),
+        segments=int(options.get("segments", 2)),
+        progress=progress,
+    )
+
+
+# -- the server side -------------------------------------------------------------------
+class JobRunner:
+    """The process pool of one server, its heartbeat, and the interrupted-job sweep."""
+
+    def __init__(self, store: Store, settings: Settings) -> None:
+        self.store = store
+        self.settings = settings
+        self.server_id = ""
+        self._pool: ProcessPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._heart: threading.Thread | None = None
+        self._futures: dict[str, Future[str]] = {}
+        self.on_finish: Callable[[str, str], None] | None = None
+
+    @property
+    def stale_after(self) -> float:
+        return 3.0 * self.settings.heartbeat_seconds
+
+    def start(self) -> None:
+        self.server_id = self.store.register_server()
+        for cid in self.store.fail_interrupted(self.stale_after):
+            log.warning("calibration %s was interrupted by a restart; marked failed", cid)
+        self._heart = threading.Thread(
+            target=self._heartbeat, name="undistort-heartbeat", daemon=True
+        )
+        self._heart.start()
+
+    def _ensure_pool(self) -> ProcessPoolExecutor:
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    max_workers=self.settings.job_workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_init_worker,
+                    initargs=(self.store.url, self.settings.max_image_pixels),
+                )
+            return self._pool
+
+    def submit(self, cid: str) -> None:
+        """Hand a queued job to the pool (returns at once)."""
+        try:
+            future = self._ensure_pool().submit(_run_in_worker, cid, self.server_id)
+        except BrokenProcessPool:
+            with self._pool_lock:
+                self._pool = None
+            future = self._ensure_pool().submit(_run_in_worker, cid, self.server_id)
+        self._futures[cid] = future
+        future.add_done_callback(functools.partial(self._done, cid))
+
+    def _done(self, cid: str, future: Future[str]) -> None:
+        self._futures.pop(cid, None)
+        if future.cancelled():
+            return
+        exc = future.exception()
+        status = "failed" if exc is not None else future.result()
+        if exc is not None:
+            if isinstance(exc, BrokenProcessPool):
+                with self._pool_lock:
+                    self._pool = None
+            try:
+                self.store.fail(cid, f"the worker process died: {type(exc).__name__}: {exc}")
+            except Exception:
+                log.exception("could not mark calibration %s failed", cid)
+        if self.on_finish is not None:
+            self.on_finish(cid, status)
+
+    def _heartbeat(self) -> None:
+        while not self._stop.wait(self.settings.heartbeat_seconds):
+            try:
+                self.store.heartbeat(self.server_id)
+                self.store.fail_interrupted(self.stale_after)
+            except Exception as exc:  # database down: try again next beat
+                log.warning("heartbeat failed: %s", exc)
+
+    def pending(self) -> int:
+        return len(self._futures)
+
+    def stop(self) -> None:
+        """Stop the heartbeat and the workers; jobs still live here become interrupted."""
+        self._stop.set()
+        live = list(self._futures)
+        with self._pool_lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+        if self.server_id:
+            try:
+                for cid in live:
+                    job = self.store.get_calibration(cid)
+                    if job.status in LIVE_STATES:
+                        self.store.fail(cid, INTERRUPTED)
+                self.store.unregister_server(self.server_id)
+            except Exception as exc:
+                log.warning("could not record shutdown: %s", exc)

@@ -1,0 +1,93 @@
+"""The FastAPI application: :func:`create_app` builds it from :class:`Settings`.
+
+Start-up (the lifespan) opens the store, applies the migrations, marks jobs
+cut off by a previous stop as interrupted and starts the job runner; nothing
+happens at import time, so tests build apps on temporary databases.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from service.api import calibrations, cameras, health, images, maps, points, profiles
+from service.deps import require_token
+from service.errors import install_error_handlers
+from service.jobs import JobRunner, set_decoder_limit
+from service.maps_service import MapsService
+from service.metrics import Metrics
+from service.middleware import BodyLimit, RecordMetrics
+from service.migrations import upgrade
+from service.settings import Settings
+from service.store import Store
+
+log = logging.getLogger(__name__)
+
+API_VERSION = "1.0.0"
+DESCRIPTION = """\
+Camera profiles with versioned calibrations, calibration jobs, `cv2.remap`
+tables, corrected images and points. Errors are `{"error": code, "detail": text}`.
+"""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The application for ``settings`` (default: from the environment)."""
+    settings = settings or Settings()
+    metrics = Metrics()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        set_decoder_limit(settings.max_image_pixels)
+        store = Store(settings.url)
+        upgrade(store.engine)
+        jobs = JobRunner(store, settings)
+        jobs.on_finish = lambda cid, status: metrics.jobs.labels(status).inc()
+        maps_service = MapsService(store, settings.map_cache_bytes, settings.max_map_pixels)
+        metrics.jobs_running.set_function(jobs.pending)
+        jobs.start()
+        app.state.store, app.state.jobs, app.state.maps = store, jobs, maps_service
+        log.info(
+            "undistort service ready on %s", store.engine.url.render_as_string(hide_password=True)
+        )
+        try:
+            yield
+        finally:
+            jobs.stop()
+            store.close()
+
+    app = FastAPI(
+        title="undistort",
+        version=API_VERSION,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.metrics = metrics
+    metrics.watch_cache(
+        lambda: app.state.maps.stats() if hasattr(app.state, "maps") else (0, 0, 0, 0)
+    )
+    install_error_handlers(app)
+    guarded = [Depends(require_token)]
+    for module in (cameras, profiles, calibrations, maps, images, points):
+        app.include_router(module.router, dependencies=guarded)
+    app.include_router(health.router)
+    if settings.cors_origin_list:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origin_list,
+            allow_methods=["*"],
+            allow_headers=["*"],
+            expose_headers=["ETag", "X-Profile-Version"],
+        )
+    app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
+    app.add_middleware(RecordMetrics, metrics=metrics)
+    return app
+
+
+def app_from_env() -> FastAPI:
+    """The uvicorn factory (``uvicorn --factory service.main:app_from_env``)."""
+    return create_app(Settings())

@@ -1,0 +1,134 @@
+"""Profiles as the routes use them: parsed once per version, maps built once per parameters.
+
+Maps are cached in memory (LRU, bounded in bytes) as the arrays and their
+serialised ``.npz`` body, under a key of the profile's content hash and the
+map parameters; the ETag is made of the same things, so every server process
+on one database gives the same maps the same ETag.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.camera import Intrinsics
+from calib.maps import RemapTables, build_maps
+from calib.profile import Profile
+from service.cache import ByteLRU
+from service.errors import UnprocessableError
+from service.store import ProfileVersion, Store
+
+
+@dataclass(frozen=True)
+class MapsRequest:
+    """The parameters of a map, normalised (so equal requests have equal keys)."""
+
+    width: int
+    height: int
+    alpha: float | None
+    direction: str
+    map_type: str
+
+    def token(self) -> str:
+        alpha = "none" if self.alpha is None else repr(float(self.alpha))
+        return f"{self.width}x{self.height};a={alpha};{self.direction};{self.map_type}"
+
+
+@dataclass(frozen=True)
+class CachedMaps:
+    etag: str
+    version: int
+    tables: RemapTables
+    npz: bytes
+
+    @property
+    def nbytes(self) -> int:
+        arrays = [self.tables.map1, self.tables.map2, self.tables.valid]
+        return len(self.npz) + sum(a.nbytes for a in arrays if a is not None)
+
+
+def npz_bytes(tables: RemapTables) -> bytes:
+    """The body of ``GET maps``: ``map1``, ``map2``, ``camera_matrix``, ``roi`` (uncompressed)."""
+    buf = io.BytesIO()
+    map2 = tables.map2 if tables.map2 is not None else np.zeros((0,), np.float32)
+    np.savez(
+        buf,
+        map1=tables.map1,
+        map2=map2,
+        camera_matrix=np.asarray(tables.camera_matrix, dtype=np.float64),
+        roi=np.asarray(tables.roi, dtype=np.int64),
+    )
+    return buf.getvalue()
+
+
+def scaled_intrinsics(profile: Profile, width: int, height: int) -> Intrinsics:
+    """The intrinsics of the profile's camera when its images are resized to ``width x height``.
+
+    With the pixel-centre origin a resize by ``s`` maps ``u`` to ``(u + 0.5) s - 0.5``.
+    """
+    K = profile.intrinsics
+    if (width, height) == profile.image_size:
+        return K
+    sx, sy = width / profile.width, height / profile.height
+    return Intrinsics(
+        K.alpha * sx, K.gamma * sx, K.beta * sy, (K.u0 + 0.5) * sx - 0.5, (K.v0 + 0.5) * sy - 0.5
+    )
+
+
+class MapsService:
+    def __init__(self, store: Store, cache_bytes: int, max_map_pixels: int) -> None:
+        self.store = store
+        self.max_map_pixels = max_map_pixels
+        self.cache: ByteLRU[CachedMaps] = ByteLRU(cache_bytes, lambda m: m.nbytes)
+        self._profiles: dict[str, Profile] = {}
+        self._lock = threading.Lock()
+
+    def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
+        """The stored version record and its parsed profile."""
+        record = self.store.get_profile(camera_id, version)
+        with self._lock:
+            parsed = self._profiles.get(record.sha256)
+        if parsed is None:
+            parsed = Profile.from_json(record.document)
+            with self._lock:
+                if len(self._profiles) > 1024:
+                    self._profiles.clear()
+                self._profiles[record.sha256] = parsed
+        return record, parsed
+
+    def etag(self, record: ProfileVersion, request: MapsRequest) -> str:
+        digest = hashlib.sha256(f"{record.sha256};{request.token()}".encode()).hexdigest()[:24]
+        return f'"v{record.version}-{digest}"'
+
+    def maps(
+        self, record: ProfileVersion, profile: Profile, request: MapsRequest
+    ) -> tuple[CachedMaps, bool]:
+        """The maps for ``request`` and whether they came from the cache."""
+        pixels = request.width * request.height
+        if pixels > self.max_map_pixels:
+            raise UnprocessableError(
+                f"map {request.width}x{request.height} ({pixels} pixels) is over the limit of "
+                f"{self.max_map_pixels} pixels"
+            )
+        key = (record.sha256, request.token())
+
+        def build() -> CachedMaps:
+            tables = build_maps(
+                scaled_intrinsics(profile, request.width, request.height),
+                profile.model,
+                (request.width, request.height),
+                alpha=request.alpha,
+                direction=request.direction,  # type: ignore[arg-type]
+                map_type=request.map_type,  # type: ignore[arg-type]
+            )
+            return CachedMaps(self.etag(record, request), record.version, tables, npz_bytes(tables))
+
+        return self.cache.get_or_build(key, build)
+
+    def stats(self) -> tuple[int, int, int, int]:
+        c = self.cache
+        return c.hits, c.misses, c.bytes, len(c)

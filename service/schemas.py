@@ -1,0 +1,114 @@
+"""Request and response bodies of the HTTP API (pydantic; Create / Public variants)."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: What a camera id may look like (it is never used as a path).
+CAMERA_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+
+CameraId = Annotated[str, Field(pattern=CAMERA_ID_PATTERN, description="1-64 of A-Z a-z 0-9 . _ -")]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
+
+
+class ErrorBody(BaseModel):
+    """Every error response: a stable code and a human-readable detail."""
+
+    error: str
+    detail: str
+
+
+class CameraCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    id: CameraId
+    description: Annotated[str, Field(max_length=1000)] = ""
+
+
+class CameraPublic(BaseModel):
+    id: str
+    description: str
+    created_at: dt.datetime
+    active_version: int | None
+    versions: int
+
+
+class ProfileVersionPublic(BaseModel):
+    version: int
+    active: bool
+    source: Literal["calibration", "import"]
+    calibration_id: str | None
+    sha256: str
+    created_at: dt.datetime
+
+
+class ActivateRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    version: Annotated[int, Field(ge=1)]
+
+
+class CalibrationAccepted(BaseModel):
+    calibration_id: str
+    status: Literal["queued", "running", "succeeded", "failed"]
+
+
+class Progress(BaseModel):
+    stage: str
+    images_done: int = Field(description="images processed so far")
+    images_total: int
+    fraction: float = Field(description="0..1 of the whole job")
+
+
+class DetectionPublic(BaseModel):
+    name: str
+    sha256: str
+    size: int = Field(description="bytes uploaded")
+    detected: bool | None = Field(description="None until the image is processed")
+    image_size: list[int] | None = None
+    corners: int | None = Field(None, description="number of corners found")
+    reason: str | None = None
+
+
+class CalibrationPublic(BaseModel):
+    id: str
+    camera_id: str
+    status: Literal["queued", "running", "succeeded", "failed"]
+    options: dict[str, Any]
+    input_kind: Literal["images", "points"]
+    progress: Progress
+    detections: list[DetectionPublic]
+    result: dict[str, Any] | None = Field(
+        None, description="the calibration result (with the model-selection table for all/auto)"
+    )
+    error: str | None
+    profile_version: int | None
+    attempts: int
+    created_at: dt.datetime
+    updated_at: dt.datetime
+
+
+class PointsRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    points: Annotated[list[Point], Field(max_length=1_000_000)]
+    output: Literal["pixels", "normalized"] = "pixels"
+
+
+class DistortPointsRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    points: Annotated[list[Point], Field(max_length=1_000_000)]
+    input: Literal["pixels", "normalized"] = Field(
+        "pixels", description="undistorted points in pixels of the camera matrix, or normalized"
+    )
+
+
+class PointsResponse(BaseModel):
+    points: list[list[float | None]] = Field(description="null where not valid")
+    valid: list[bool]
+    version: int
+
+
+class Health(BaseModel):
+    status: str

@@ -1,0 +1,77 @@
+"""Service configuration, read from ``UNDISTORT_*`` environment variables.
+
+The app receives a :class:`Settings` through :func:`service.main.create_app`;
+nothing reads the environment at import time, so tests build apps on
+temporary databases with their own settings.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _split_tokens(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+class Settings(BaseSettings):
+    """Every knob of the service; ``UNDISTORT_<NAME>`` sets ``<name>``."""
+
+    model_config = SettingsConfigDict(env_prefix="UNDISTORT_", extra="ignore")
+
+    data_dir: Path = Field(
+        default=Path("data"), description="Where the embedded SQLite database lives."
+    )
+    database_url: str | None = Field(
+        default=None,
+        description="SQLAlchemy URL, e.g. postgresql+psycopg://user@host/db; default SQLite.",
+    )
+    api_tokens: str = Field(
+        default="", description="Comma-separated bearer tokens for POST/PUT/DELETE."
+    )
+    read_tokens: str = Field(
+        default="", description="Comma-separated bearer tokens for reads (GET)."
+    )
+
+    max_upload_bytes: int = Field(default=256 * 2**20, gt=0, description="Largest request body.")
+    max_image_pixels: int = Field(
+        default=50_000_000, gt=0, description="Largest decoded image (w*h)."
+    )
+    max_images: int = Field(default=200, gt=0, description="Most images per calibration.")
+    max_map_pixels: int = Field(
+        default=8192 * 8192, gt=0, description="Largest map (width*height)."
+    )
+    map_cache_bytes: int = Field(
+        default=512 * 2**20, ge=0, description="Byte limit of the maps cache."
+    )
+
+    job_workers: int = Field(default=max(1, min(2, os.cpu_count() or 1)), gt=0)
+    heartbeat_seconds: float = Field(
+        default=5.0, gt=0, description="How often a server says it is alive."
+    )
+    cors_origins: str = Field(
+        default="", description="Comma-separated allowed CORS origins (none by default)."
+    )
+
+    @property
+    def url(self) -> str:
+        """The database URL actually used (SQLite in ``data_dir`` unless one is set)."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'undistort.sqlite3').resolve()}"
+
+    @property
+    def write_token_set(self) -> tuple[str, ...]:
+        return _split_tokens(self.api_tokens)
+
+    @property
+    def read_token_set(self) -> tuple[str, ...]:
+        return _split_tokens(self.read_tokens)
+
+    @property
+    def cors_origin_list(self) -> list[str]:
+        return list(_split_tokens(self.cors_origins))

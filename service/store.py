@@ -1,0 +1,592 @@
+"""Persistence: cameras, profile versions, calibration jobs and their inputs.
+
+Every public method is one transaction: either all of its writes are visible
+or none is, so no half-written profile version can ever be read. Profile
+versions are numbered per camera without gaps or duplicates even when two
+calibrations finish at once: the camera row is locked (``SELECT ... FOR
+UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE`` on SQLite) before the next number
+is taken, and the (camera, version) primary key is the backstop, with a retry.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import os
+import socket
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+from sqlalchemy import CursorResult, Engine, delete, func, null, select, text, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from service.db import (
+    BEGIN_IMMEDIATE,
+    BlobRow,
+    CalibrationInputRow,
+    CalibrationRow,
+    CameraRow,
+    DetectionRow,
+    ProfileVersionRow,
+    ServerRow,
+    make_engine,
+    utcnow,
+)
+from service.errors import ConflictError, NotFoundError
+
+#: Job states; ``queued`` and ``running`` are the live ones.
+QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
+LIVE_STATES = (QUEUED, RUNNING)
+INTERRUPTED = "interrupted: the server running this job stopped before it finished"
+
+
+def sha256_hex(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+@dataclass(frozen=True)
+class Camera:
+    id: str
+    description: str
+    created_at: dt.datetime
+    active_version: int | None
+    versions: int = 0
+
+
+@dataclass(frozen=True)
+class ProfileVersion:
+    camera_id: str
+    version: int
+    document: str
+    sha256: str
+    source: str
+    calibration_id: str | None
+    created_at: dt.datetime
+    active: bool
+
+
+@dataclass(frozen=True)
+class Upload:
+    """One uploaded calibration input before it is stored."""
+
+    name: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class StoredInput:
+    position: int
+    name: str
+    sha256: str
+    size: int
+    data: bytes | None = None
+
+
+@dataclass(frozen=True)
+class Calibration:
+    id: str
+    camera_id: str
+    status: str
+    options: dict[str, Any]
+    input_kind: str
+    stage: str
+    progress_done: int
+    progress_total: int
+    fraction: float
+    result: dict[str, Any] | None
+    error: str | None
+    profile_version: int | None
+    attempts: int
+    created_at: dt.datetime
+    updated_at: dt.datetime
+    inputs: list[StoredInput] = field(default_factory=list)
+    detections: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def _aware(t: dt.datetime) -> dt.datetime:
+    """SQLite drops the time zone; every stored time is UTC."""
+    return t if t.tzinfo else t.replace(tzinfo=dt.UTC)
+
+
+def _camera(row: CameraRow, versions: int = 0) -> Camera:
+    return Camera(row.id, row.description, _aware(row.created_at), row.active_version, versions)
+
+
+def _version(row: ProfileVersionRow, active: int | None) -> ProfileVersion:
+    return ProfileVersion(
+        row.camera_id,
+        row.version,
+        row.document,
+        row.sha256,
+        row.source,
+        row.calibration_id,
+        _aware(row.created_at),
+        row.version == active,
+    )
+
+
+class Store:
+    """The one way the service reads and writes its database."""
+
+    def __init__(self, url: str, engine: Engine | None = None) -> None:
+        self.url = url
+        self.engine = engine or make_engine(url)
+        self._write_engine = self.engine.execution_options(**{BEGIN_IMMEDIATE: True})
+        self.is_postgres = self.engine.dialect.name == "postgresql"
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    @contextmanager
+    def _read(self) -> Iterator[Session]:
+        with Session(self.engine, expire_on_commit=False) as s, s.begin():
+            yield s
+
+    @contextmanager
+    def _write(self) -> Iterator[Session]:
+        with Session(self._write_engine, expire_on_commit=False) as s, s.begin():
+            yield s
+
+    def ping(self) -> None:
+        with self.engine.connect() as conn:
+            conn.execute(text("SELECT 1"))
+
+    # -- cameras --------------------------------------------------------------
+    def create_camera(self, camera_id: str, description: str = "") -> Camera:
+        try:
+            with self._write() as s:
+                if s.get(CameraRow, camera_id) is not None:
+                    raise ConflictError(f"camera {camera_id!r} already exists")
+                row = CameraRow(id=camera_id, description=description, created_at=utcnow())
+                s.add(row)
+        except IntegrityError:
+            raise ConflictError(f"camera {camera_id!r} already exists") from None
+        return _camera(row)
+
+    def list_cameras(self) -> list[Camera]:
+        with self._read() as s:
+            counts = dict(
+                s.execute(
+                    select(ProfileVersionRow.camera_id, func.count()).group_by(
+                        ProfileVersionRow.camera_id
+                    )
+                ).all()
+            )
+            rows = s.scalars(select(CameraRow).order_by(CameraRow.id)).all()
+            return [_camera(r, counts.get(r.id, 0)) for r in rows]
+
+    def get_camera(self, camera_id: str) -> Camera:
+        with self._read() as s:
+            row = self._camera_row(s, camera_id)
+            n = s.scalar(select(func.count()).where(ProfileVersionRow.camera_id == camera_id))
+            return _camera(row, int(n or 0))
+
+    @staticmethod
+    def _camera_row(s: Session, camera_id: str, lock: bool = False) -> CameraRow:
+        query = select(CameraRow).where(CameraRow.id == camera_id)
+        if lock:
+            query = query.with_for_update()
+        row = s.scalars(query).one_or_none()
+        if row is None:
+            raise NotFoundError(f"camera {camera_id!r} not found")
+        return row
+
+    def delete_camera(self, camera_id: str) -> None:
+        """Delete a camera with its versions, calibrations and now unused uploads."""
+        with self._write() as s:
+            row = self._camera_row(s, camera_id, lock=True)
+            cids = select(CalibrationRow.id).where(CalibrationRow.camera_id == camera_id)
+            s.execute(
+                delete(CalibrationInputRow).where(CalibrationInputRow.calibration_id.in_(cids))
+            )
+            s.execute(delete(CalibrationRow).where(CalibrationRow.camera_id == camera_id))
+            s.execute(delete(ProfileVersionRow).where(ProfileVersionRow.camera_id == camera_id))
+            s.delete(row)
+            s.flush()
+            used = select(CalibrationInputRow.sha256)
+            s.execute(delete(DetectionRow).where(DetectionRow.sha256.not_in(used)))
+            s.execute(delete(BlobRow).where(BlobRow.sha256.not_in(used)))
+
+    # -- profile versions -------------------------------------------------------
+    def add_profile_version(
+        self, camera_id: str, document: str, source: str, calibration_id: str | None = None
+    ) -> ProfileVersion:
+        """Store ``document`` as the camera's next version and make it active."""
+        for attempt in range(5):
+            try:
+                with self._write() as s:
+                    row = self._insert_version(s, camera_id, document, source, calibration_id)
+                    return _version(row, row.version)
+            except IntegrityError:
+                if attempt == 4:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _insert_version(
+        self,
+        s: Session,
+        camera_id: str,
+        document: str,
+        source: str,
+        calibration_id: str | None,
+    ) -> ProfileVersionRow:
+        camera = self._camera_row(s, camera_id, lock=True)
+        last = s.scalar(
+            select(func.max(ProfileVersionRow.version)).where(
+                ProfileVersionRow.camera_id == camera_id
+            )
+        )
+        row = ProfileVersionRow(
+            camera_id=camera_id,
+            version=int(last or 0) + 1,
+            document=document,
+            sha256=sha256_hex(document.encode()),
+            source=source,
+            calibration_id=calibration_id,
+            created_at=utcnow(),
+        )
+        s.add(row)
+        camera.active_version = row.version
+        s.flush()
+        return row
+
+    def get_profile(self, camera_id: str, version: int | None = None) -> ProfileVersion:
+        """The active version (or ``version``) of a camera's profile."""
+        with self._read() as s:
+            camera = self._camera_row(s, camera_id)
+            wanted = version if version is not None else camera.active_version
+            if wanted is None:
+                raise NotFoundError(f"camera {camera_id!r} has no profile yet")
+            row = s.get(ProfileVersionRow, (camera_id, wanted))
+            if row is None:
+                raise NotFoundError(f"camera {camera_id!r} has no profile version {wanted}")
+            return _version(row, camera.active_version)
+
+    def list_versions(self, camera_id: str) -> list[ProfileVersion]:
+        with self._read() as s:
+            camera = self._camera_row(s, camera_id)
+            rows = s.scalars(
+                select(ProfileVersionRow)
+                .where(ProfileVersionRow.camera_id == camera_id)
+                .order_by(ProfileVersionRow.version)
+            ).all()
+            return [_version(r, camera.active_version) for r in rows]
+
+    def activate(self, camera_id: str, version: int) -> ProfileVersion:
+        with self._write() as s:
+            camera = self._camera_row(s, camera_id, lock=True)
+            row = s.get(ProfileVersionRow, (camera_id, version))
+            if row is None:
+                raise NotFoundError(f"camera {camera_id!r} has no profile version {version}")
+            camera.active_version = version
+            return _version(row, version)
+
+    # -- calibrations -------------------------------------------------------------
+    def create_calibration(
+        self,
+        camera_id: str,
+        options: dict[str, Any],
+        input_kind: str,
+        uploads: Sequence[Upload] = (),
+        inputs_from: str | None = None,
+        server_id: str | None = None,
+    ) -> Calibration:
+        """Queue a calibration with its inputs stored (by sha256) in the same transaction.
+
+        ``inputs_from`` reuses the inputs of an earlier calibration of the same
+        camera instead of ``uploads`` (refitting another model needs no upload).
+        """
+        now = utcnow()
+        with self._write() as s:
+            self._camera_row(s, camera_id, lock=True)
+            cid = uuid.uuid4().hex
+            if inputs_from is not None:
+                source = s.get(CalibrationRow, inputs_from)
+                if source is None or source.camera_id != camera_id:
+                    raise NotFoundError(
+                        f"calibration {inputs_from!r} of camera {camera_id!r} not found"
+                    )
+                input_kind = source.input_kind
+                rows = s.execute(
+                    select(CalibrationInputRow.name, CalibrationInputRow.sha256)
+                    .where(CalibrationInputRow.calibration_id == inputs_from)
+                    .order_by(CalibrationInputRow.position)
+                ).all()
+                items = [(name, sha) for name, sha in rows]
+            else:
+                items = []
+                for up in uploads:
+                    sha = sha256_hex(up.data)
+                    if s.get(BlobRow, sha) is None:
+                        s.add(BlobRow(sha256=sha, size=len(up.data), data=up.data))
+                        s.flush()
+                    items.append((up.name, sha))
+            row = CalibrationRow(
+                id=cid,
+                camera_id=camera_id,
+                status=QUEUED,
+                options=options,
+                input_kind=input_kind,
+                stage="queued",
+                progress_done=0,
+                progress_total=len(items) if input_kind == "images" else 0,
+                fraction=0.0,
+                attempts=0,
+                server_id=server_id,
+                created_at=now,
+                updated_at=now,
+            )
+            s.add(row)
+            s.flush()
+            for i, (name, sha) in enumerate(items):
+                s.add(CalibrationInputRow(calibration_id=cid, position=i, name=name, sha256=sha))
+        return self.get_calibration(cid)
+
+    def get_calibration(self, cid: str, with_data: bool = False) -> Calibration:
+        with self._read() as s:
+            row = s.get(CalibrationRow, cid)
+            if row is None:
+                raise NotFoundError(f"calibration {cid!r} not found")
+            data_col = BlobRow.data if with_data else null().label("data")
+            found = s.execute(
+                select(
+                    CalibrationInputRow.position,
+                    CalibrationInputRow.name,
+                    CalibrationInputRow.sha256,
+                    BlobRow.size,
+                    data_col,
+                )
+                .join(BlobRow, BlobRow.sha256 == CalibrationInputRow.sha256)
+                .where(CalibrationInputRow.calibration_id == cid)
+                .order_by(CalibrationInputRow.position)
+            ).all()
+            inputs = [StoredInput(p, n, h, z, d) for p, n, h, z, d in found]
+            pattern = str(row.options.get("pattern", ""))
+            det_rows = s.execute(
+                select(DetectionRow.sha256, DetectionRow.result).where(
+                    DetectionRow.pattern == pattern,
+                    DetectionRow.sha256.in_([i.sha256 for i in inputs]),
+                )
+            ).all()
+            return Calibration(
+                row.id,
+                row.camera_id,
+                row.status,
+                dict(row.options),
+                row.input_kind,
+                row.stage,
+                row.progress_done,
+                row.progress_total,
+                row.fraction,
+                row.result,
+                row.error,
+                row.profile_version,
+                row.attempts,
+                _aware(row.created_at),
+                _aware(row.updated_at),
+                inputs,
+                {sha: res for sha, res in det_rows},
+            )
+
+    def list_calibrations(self, camera_id: str) -> list[Calibration]:
+        with self._read() as s:
+            self._camera_row(s, camera_id)
+            ids = s.scalars(
+                select(CalibrationRow.id)
+                .where(CalibrationRow.camera_id == camera_id)
+                .order_by(CalibrationRow.created_at)
+            ).all()
+        return [self.get_calibration(cid) for cid in ids]
+
+    def load_inputs(self, cid: str) -> list[StoredInput]:
+        """The stored inputs with their bytes, each checked against its sha256."""
+        inputs = self.get_calibration(cid, with_data=True).inputs
+        for item in inputs:
+            if item.data is None or sha256_hex(item.data) != item.sha256:
+                raise RuntimeError(f"stored input {item.name!r} of calibration {cid} is corrupt")
+        return inputs
+
+    def claim(self, cid: str, server_id: str) -> bool:
+        """Mark a queued job running on ``server_id``; False if it is not queued."""
+        with self._write() as s:
+            result = s.execute(
+                update(CalibrationRow)
+                .where(CalibrationRow.id == cid, CalibrationRow.status == QUEUED)
+                .values(
+                    status=RUNNING,
+                    server_id=server_id,
+                    stage="starting",
+                    attempts=CalibrationRow.attempts + 1,
+                    updated_at=utcnow(),
+                )
+            )
+        return bool(cast(CursorResult[Any], result).rowcount)
+
+    def set_progress(
+        self,
+        cid: str,
+        stage: str,
+        done: int | None = None,
+        total: int | None = None,
+        fraction: float | None = None,
+    ) -> None:
+        values: dict[str, Any] = {"stage": stage, "updated_at": utcnow()}
+        if done is not None:
+            values["progress_done"] = done
+        if total is not None:
+            values["progress_total"] = total
+        if fraction is not None:
+            values["fraction"] = fraction
+        with self._write() as s:
+            s.execute(
+                update(CalibrationRow)
+                .where(CalibrationRow.id == cid, CalibrationRow.status == RUNNING)
+                .values(**values)
+            )
+
+    def get_detection(self, sha: str, pattern: str) -> dict[str, Any] | None:
+        with self._read() as s:
+            row = s.get(DetectionRow, (sha, pattern))
+            return None if row is None else row.result
+
+    def put_detection(self, sha: str, pattern: str, result: dict[str, Any]) -> None:
+        try:
+            with self._write() as s:
+                if s.get(DetectionRow, (sha, pattern)) is None:
+                    s.add(DetectionRow(sha256=sha, pattern=pattern, result=result))
+        except IntegrityError:
+            pass  # stored meanwhile by another job: detections are deterministic
+
+    def succeed(self, cid: str, result: dict[str, Any], document: str) -> int | None:
+        """Store the result and the new profile version in one transaction.
+
+        Returns the new version, or None when the job is no longer running
+        here (its camera deleted, or it was marked interrupted meanwhile).
+        """
+        for attempt in range(5):
+            try:
+                with self._write() as s:
+                    row = s.get(CalibrationRow, cid)
+                    if row is None or row.status != RUNNING:
+                        return None
+                    version = self._insert_version(s, row.camera_id, document, "calibration", cid)
+                    row.status = SUCCEEDED
+                    row.stage = "done"
+                    row.fraction = 1.0
+                    row.result = result
+                    row.error = None
+                    row.profile_version = version.version
+                    row.updated_at = utcnow()
+                    return version.version
+            except IntegrityError:
+                if attempt == 4:
+                    raise
+        raise AssertionError("unreachable")
+
+    def fail(self, cid: str, reason: str, result: dict[str, Any] | None = None) -> None:
+        with self._write() as s:
+            s.execute(
+                update(CalibrationRow)
+                .where(CalibrationRow.id == cid, CalibrationRow.status.in_(LIVE_STATES))
+                .values(
+                    status=FAILED, stage="failed", error=reason, result=result, updated_at=utcnow()
+                )
+            )
+
+    def requeue(self, cid: str, server_id: str | None = None) -> Calibration:
+        """Put a failed job back in the queue (its inputs are already stored)."""
+        with self._write() as s:
+            row = s.get(CalibrationRow, cid)
+            if row is None:
+                raise NotFoundError(f"calibration {cid!r} not found")
+            if row.status != FAILED:
+                raise ConflictError(
+                    f"calibration {cid} is {row.status}; only a failed one can be retried"
+                )
+            row.status = QUEUED
+            row.stage = "queued"
+            row.error = None
+            row.result = None
+            row.progress_done = 0
+            row.fraction = 0.0
+            row.server_id = server_id
+            row.updated_at = utcnow()
+        return self.get_calibration(cid)
+
+    # -- servers and interrupted jobs ---------------------------------------------
+    def register_server(self) -> str:
+        sid = uuid.uuid4().hex
+        now = utcnow()
+        with self._write() as s:
+            s.add(
+                ServerRow(
+                    id=sid,
+                    hostname=socket.gethostname(),
+                    pid=os.getpid(),
+                    started_at=now,
+                    heartbeat_at=now,
+                )
+            )
+        return sid
+
+    def heartbeat(self, server_id: str) -> None:
+        with self._write() as s:
+            s.execute(
+                update(ServerRow).where(ServerRow.id == server_id).values(heartbeat_at=utcnow())
+            )
+
+    def unregister_server(self, server_id: str) -> None:
+        with self._write() as s:
+            s.execute(delete(ServerRow).where(ServerRow.id == server_id))
+
+    def fail_interrupted(self, stale_after: float) -> list[str]:
+        """Mark failed the live jobs whose server is gone; returns their ids.
+
+        A server is gone when its heartbeat is older than ``stale_after``
+        seconds, or when it ran on this host and its process no longer exists
+        (so a restarted server finds its own cut-off jobs at once).
+        """
+        now = utcnow()
+        host = socket.gethostname()
+        with self._write() as s:
+            alive = set()
+            for row in s.scalars(select(ServerRow)).all():
+                fresh = (now - _aware(row.heartbeat_at)).total_seconds() <= stale_after
+                if fresh and not (row.hostname == host and not _pid_alive(row.pid)):
+                    alive.add(row.id)
+                else:
+                    s.delete(row)
+            jobs = s.scalars(
+                select(CalibrationRow).where(CalibrationRow.status.in_(LIVE_STATES))
+            ).all()
+            failed = []
+            for job in jobs:
+                if job.server_id not in alive:
+                    job.status = FAILED
+                    job.stage = "failed"
+                    job.error = INTERRUPTED
+                    job.updated_at = now
+                    failed.append(job.id)
+            return failed
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def canonical_json(document: dict[str, Any]) -> str:
+    """The stored text of a profile document (stable, so its sha256 is too)."""
+    return json.dumps(document, indent=2, sort_keys=False, allow_nan=False)
