@@ -44,7 +44,9 @@ class Profile:
     def __post_init__(self) -> None:
         w, h = self.image_size
         if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
-            raise InvalidParameterError(f"image_size must be two positive integers, got {self.image_size!r}")
+            raise InvalidParameterError(
+                f"image_size must be two positive integers, got {self.image_size!r}"
+            )
 
     @property
     def width(self) -> int:
@@ -88,7 +90,9 @@ class Profile:
             or len(size) != 2
             or not all(isinstance(v, int) and not isinstance(v, bool) for v in size)
         ):
-            raise InvalidInputError(f"profile image_size must be [width, height] integers, got {size!r}")
+            raise InvalidInputError(
+                f"profile image_size must be [width, height] integers, got {size!r}"
+            )
         if not isinstance(data["intrinsics"], dict):
             raise InvalidInputError("profile intrinsics must be an object")
         options = data.get("options") or {}
@@ -139,3 +143,229 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_json_safe(v) for v in value]
     return value
+
+
+# -- OpenCV FileStorage YAML and ROS camera_info YAML ------------------------------
+#
+# Both carry a camera matrix and OpenCV's distortion vector (k1, k2, p1, p2, k3),
+# "plumb_bob" in ROS. Only models that are that vector can be written: a table
+# of converters per model id (no other model is expressible, so none is listed).
+
+_PLUMB_BOB = ("k1", "k2", "p1", "p2", "k3")
+_TO_PLUMB_BOB: dict[str, tuple[str, ...]] = {
+    "r2r4": ("k1", "k2"),  # (k1, k2, 0, 0, 0)
+    "opencv5": _PLUMB_BOB,
+}
+
+
+def _plumb_bob(profile: Profile, target: str) -> list[float]:
+    names = _TO_PLUMB_BOB.get(profile.model.id)
+    if names is None:
+        raise InvalidInputError(
+            f"a {profile.model.id!r} profile cannot be written as {target}: it holds only OpenCV's "
+            f"(k1, k2, p1, p2, k3) coefficients, which express the models {sorted(_TO_PLUMB_BOB)}; "
+            "use the JSON profile"
+        )
+    params = profile.model.params
+    return [float(params.get(n, 0.0)) if n in names else 0.0 for n in _PLUMB_BOB]
+
+
+def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:
+    """r2r4 when the tangential terms and k3 are zero, otherwise opencv5."""
+    if len(coeffs) not in (4, 5, 8, 12, 14):
+        raise InvalidInputError(
+            f"{source}: distortion coefficients must have 4, 5, 8, 12 or 14 entries, "
+            f"got {len(coeffs)}"
+        )
+    if any(c != 0.0 for c in coeffs[5:]):
+        raise InvalidInputError(
+            f"{source}: only the first five distortion coefficients (k1, k2, p1, p2, k3) "
+            "are supported; "
+            f"got non-zero higher terms {coeffs[5:]}"
+        )
+    values = dict(zip(_PLUMB_BOB, [*coeffs[:5], 0.0][:5], strict=True))
+    if values["p1"] == values["p2"] == values["k3"] == 0.0:
+        return make_model("r2r4", {"k1": values["k1"], "k2": values["k2"]})
+    return make_model("opencv5", values)
+
+
+def _yaml_number_list(values: Any, source: str, count: int) -> list[float]:
+    if not isinstance(values, list) or len(values) != count:
+        raise InvalidInputError(f"{source} must be a list of {count} numbers, got {values!r}"[:300])
+    out = []
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+            raise InvalidInputError(f"{source} must hold finite numbers, got {v!r}")
+        out.append(float(v))
+    return out
+
+
+def _yaml_matrix(node: Any, source: str) -> tuple[int, int, list[float]]:
+    if not isinstance(node, dict) or not {"rows", "cols", "data"} <= set(node):
+        raise InvalidInputError(f"{source} must be a matrix with rows, cols and data")
+    rows, cols = node["rows"], node["cols"]
+    if not all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 < v <= 16 for v in (rows, cols)
+    ):
+        raise InvalidInputError(f"{source} has bad rows/cols {rows!r}/{cols!r}")
+    return rows, cols, _yaml_number_list(node["data"], f"{source} data", rows * cols)
+
+
+def _yaml_image_size(doc: dict[str, Any], source: str) -> tuple[int, int]:
+    w, h = doc.get("image_width"), doc.get("image_height")
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (w, h)):
+        raise InvalidInputError(
+            f"{source}: image_width and image_height must be positive integers, got {w!r}, {h!r}"
+        )
+    return int(w), int(h)  # type: ignore[arg-type]
+
+
+def _intrinsics_from(rows: int, cols: int, data: list[float], source: str) -> Intrinsics:
+    if (rows, cols) != (3, 3):
+        raise InvalidInputError(f"{source}: camera_matrix must be 3x3, got {rows}x{cols}")
+    try:
+        return Intrinsics.from_matrix([data[0:3], data[3:6], data[6:9]])
+    except (InvalidParameterError, ValueError) as exc:
+        raise InvalidInputError(f"{source}: bad camera_matrix: {exc}") from exc
+
+
+def _load_yaml(text: str | bytes, source: str) -> dict[str, Any]:
+    import yaml
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def _matrix(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
+        return loader.construct_mapping(node, deep=True)  # type: ignore[arg-type]
+
+    _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InvalidInputError(f"{source} is not UTF-8 text") from exc
+    # OpenCV writes "%YAML:1.0", which is not a YAML 1.1 directive.
+    lines = text.splitlines()
+    if lines and lines[0].startswith("%YAML:"):
+        lines = lines[1:]
+    try:
+        doc = yaml.load("\n".join(lines), Loader=_Loader)
+    except yaml.YAMLError as exc:
+        raise InvalidInputError(f"{source} is not valid YAML: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise InvalidInputError(f"{source} must be a YAML mapping, got {type(doc).__name__}")
+    return doc
+
+
+def _fmt(values: list[float]) -> str:
+    return "[ " + ", ".join(repr(float(v)) for v in values) + " ]"
+
+
+def to_opencv_yaml(profile: Profile) -> str:
+    """The profile as OpenCV FileStorage YAML (``camera_matrix``, ``distortion_coefficients``).
+
+    Readable by ``cv2.FileStorage``; the camera's skew is kept in the matrix.
+
+    Raises:
+        InvalidInputError: the model is not expressible as (k1, k2, p1, p2, k3).
+    """
+    coeffs = _plumb_bob(profile, "OpenCV YAML")
+    K = profile.intrinsics.K.reshape(-1).tolist()
+    lines = [
+        "%YAML:1.0",
+        "---",
+        f"image_width: {profile.width}",
+        f"image_height: {profile.height}",
+        "camera_matrix: !!opencv-matrix",
+        "   rows: 3",
+        "   cols: 3",
+        "   dt: d",
+        f"   data: {_fmt(K)}",
+        "distortion_coefficients: !!opencv-matrix",
+        "   rows: 1",
+        "   cols: 5",
+        "   dt: d",
+        f"   data: {_fmt(coeffs)}",
+    ]
+    rms = profile.quality.get("rms")
+    if isinstance(rms, int | float) and math.isfinite(rms):
+        lines.append(f"avg_reprojection_error: {float(rms)!r}")
+    return "\n".join(lines) + "\n"
+
+
+def from_opencv_yaml(text: str | bytes) -> Profile:
+    """Parse OpenCV FileStorage YAML (as ``cv2.FileStorage`` or our writer makes it).
+
+    The coefficients become an ``r2r4`` model when p1, p2 and k3 are zero,
+    otherwise ``opencv5``; ``image_width``/``image_height`` are required.
+
+    Raises:
+        InvalidInputError: naming the missing or malformed field.
+    """
+    source = "OpenCV YAML"
+    doc = _load_yaml(text, source)
+    for key in ("camera_matrix", "distortion_coefficients"):
+        if key not in doc:
+            raise InvalidInputError(f"{source} is missing {key!r}")
+    K = _intrinsics_from(*_yaml_matrix(doc["camera_matrix"], "camera_matrix"), source)
+    rows, cols, coeffs = _yaml_matrix(doc["distortion_coefficients"], "distortion_coefficients")
+    if 1 not in (rows, cols):
+        raise InvalidInputError(
+            f"{source}: distortion_coefficients must be a vector, got {rows}x{cols}"
+        )
+    quality: dict[str, Any] = {}
+    rms = doc.get("avg_reprojection_error")
+    if isinstance(rms, int | float) and not isinstance(rms, bool) and math.isfinite(rms):
+        quality["rms"] = float(rms)
+    return Profile(K, _from_plumb_bob(coeffs, source), _yaml_image_size(doc, source), quality)
+
+
+def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
+    """The profile as a ROS ``camera_info`` YAML (``plumb_bob``; identity rectification).
+
+    Raises:
+        InvalidInputError: the model is not expressible as plumb_bob.
+    """
+    coeffs = _plumb_bob(profile, "ROS camera_info (plumb_bob)")
+    K = profile.intrinsics.K
+    P = [*K[0].tolist(), 0.0, *K[1].tolist(), 0.0, *K[2].tolist(), 0.0]
+    name = json.dumps(str(camera_name))  # a JSON string is a valid YAML scalar
+    return (
+        f"image_width: {profile.width}\n"
+        f"image_height: {profile.height}\n"
+        f"camera_name: {name}\n"
+        "camera_matrix:\n  rows: 3\n  cols: 3\n"
+        f"  data: {_fmt(K.reshape(-1).tolist())}\n"
+        "distortion_model: plumb_bob\n"
+        "distortion_coefficients:\n  rows: 1\n  cols: 5\n"
+        f"  data: {_fmt(coeffs)}\n"
+        "rectification_matrix:\n  rows: 3\n  cols: 3\n"
+        f"  data: {_fmt([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])}\n"
+        "projection_matrix:\n  rows: 3\n  cols: 4\n"
+        f"  data: {_fmt(P)}\n"
+    )
+
+
+def from_ros_yaml(text: str | bytes) -> Profile:
+    """Parse a ROS ``camera_info`` YAML with ``distortion_model: plumb_bob``.
+
+    Raises:
+        InvalidInputError: another distortion model, or a missing/malformed field.
+    """
+    source = "ROS camera_info YAML"
+    doc = _load_yaml(text, source)
+    for key in ("camera_matrix", "distortion_coefficients", "distortion_model"):
+        if key not in doc:
+            raise InvalidInputError(f"{source} is missing {key!r}")
+    if doc["distortion_model"] != "plumb_bob":
+        raise InvalidInputError(
+            f"{source}: distortion_model {doc['distortion_model']!r} is not supported; "
+            "only plumb_bob is"
+        )
+    K = _intrinsics_from(*_yaml_matrix(doc["camera_matrix"], "camera_matrix"), source)
+    rows, cols, coeffs = _yaml_matrix(doc["distortion_coefficients"], "distortion_coefficients")
+    if 1 not in (rows, cols):
+        raise InvalidInputError(
+            f"{source}: distortion_coefficients must be a vector, got {rows}x{cols}"
+        )
+    return Profile(K, _from_plumb_bob(coeffs, source), _yaml_image_size(doc, source))
