@@ -1,4 +1,4 @@
-"""Static checks of docker/: hadolint on the Dockerfile, the compose file's shape.
+"""Static checks of docker/: hadolint on the Dockerfile, the shape of compose.yaml.
 
 The image itself is built and run by docker/smoke-test.sh (podman, a few minutes),
 which CI runs beside `make test`.
@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKER = ROOT / "docker"
@@ -54,3 +55,23 @@ def test_dockerfile_keeps_the_deployment_contract() -> None:
     assert 'VOLUME ["/data"]' in text and "UNDISTORT_DATA_DIR=/data" in text
     last_user = [line for line in text.splitlines() if line.startswith("USER ")][-1]
     assert last_user.split()[1].split(":")[0] not in {"0", "root"}
+
+
+def test_compose_runs_two_replicas_on_one_postgres() -> None:
+    # The full schema check is `docker-compose config -q` in docker/smoke-test.sh.
+    compose = yaml.safe_load((DOCKER / "compose.yaml").read_text())
+    services = compose["services"]
+    replicas = [
+        s for s in services.values() if "UNDISTORT_DATABASE_URL" in s.get("environment", {})
+    ]
+    assert len(replicas) == 2
+    for service in replicas:
+        env = service["environment"]
+        assert env["UNDISTORT_DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert "@db:5432/" in env["UNDISTORT_DATABASE_URL"]
+        assert env["UNDISTORT_API_TOKENS"].startswith("${UNDISTORT_API_TOKENS")  # not a literal
+        assert any(v.split(":")[0] in compose["volumes"] for v in service["volumes"])
+        assert service["depends_on"]["db"]["condition"] == "service_healthy"
+    assert len({s["ports"][0] for s in replicas}) == 2
+    assert "pgdata" in compose["volumes"]
+    assert services["db"]["environment"]["POSTGRES_PASSWORD"].startswith("${")
