@@ -60,7 +60,9 @@ class Intrinsics:
             if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(
                 float(value)
             ):
-                raise InvalidParameterError(f"intrinsic {name} must be a finite number, got {value!r}")
+                raise InvalidParameterError(
+                    f"intrinsic {name} must be a finite number, got {value!r}"
+                )
             object.__setattr__(self, name, float(value))
         if self.alpha <= 0 or self.beta <= 0:
             raise InvalidParameterError(
@@ -81,7 +83,9 @@ class Intrinsics:
         if arr.shape != (3, 3):
             raise ShapeError(f"camera matrix must be 3x3, got {arr.shape}")
         if not np.allclose(arr[2], [0.0, 0.0, 1.0]) or arr[1, 0] != 0.0:
-            raise InvalidParameterError(f"camera matrix must be upper triangular with K[2] = [0, 0, 1], got {arr.tolist()}")
+            raise InvalidParameterError(
+                f"camera matrix must be upper triangular with K[2] = [0, 0, 1], got {arr.tolist()}"
+            )
         return cls(arr[0, 0], arr[0, 1], arr[1, 1], arr[0, 2], arr[1, 2])
 
     def pixels_from_normalized(self, xy: ArrayLike) -> FloatArray:

@@ -7,17 +7,21 @@ On a segment where ``f(r) = c0 + c1 r + c2 r^2`` a distorted radius ``r_d`` give
 whose wanted root is the unique real root in the segment's interval. It is found
 analytically:
 
-* ``c2`` negligible against the other terms: the numerically stable quadratic
-  formula (and, for ``c1`` negligible too, the line ``r = r_d / c0``);
+* ``c2`` small enough that dropping it costs less accuracy than the cubic
+  formula's rounding would: the numerically stable quadratic formula (and, for
+  ``c1`` negligible too, the line ``r = r_d / c0``);
 * otherwise the monic cubic is depressed and solved by Cardano's formula (one
   real root, written without the usual cancellation) or by the trigonometric
-  form (three real roots, including the double-root limit); the root nearest
-  the interval is taken.
+  form (three real roots, including the double-root limit), where only the
+  largest root is taken from the formula and the other two from deflation by
+  Vieta's formulas, so a small root is not lost to cancellation against large
+  ones. Of the roots in the interval the smallest is the wanted one.
 
-The analytic value is then corrected by one Newton step on the original cubic,
-which removes the rounding error of the formula (it is ``O(eps * |largest
-root|)`` for Cardano); there is no loop and no convergence test. ``r_d = 0``
-gives ``r = 0`` exactly.
+The analytic value is then corrected by two Newton steps on the original
+cubic (a fixed count: there is no loop and no convergence test), which remove
+the rounding error of the formula (``O(eps * |largest root|)`` for Cardano) or
+the dropped cubic term, also near the fold where the slope ``g = d(r f)/dr`` is
+small and the root ill-conditioned. ``r_d = 0`` gives ``r = 0`` exactly.
 
 The kernels are compiled with numba and vectorised over any number of points.
 """
@@ -30,48 +34,91 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-# A cubic term smaller than this fraction of the slope is dropped before the
-# analytic step: the quadratic root is then within ~1e-7 relative of the cubic's
-# and the Newton correction brings it to rounding level.
+# A quadratic term smaller than this fraction of the linear one at the root is
+# dropped (the line); the Newton steps then bring the root to rounding level.
 _NEGLIGIBLE = 1e-7
 _TWO_PI_3 = 2.0 * math.pi / 3.0
+_EPS = 2.220446049250313e-16
+
+
+@nb.njit(cache=True, inline="always")
+def _distance(r: float, lo: float, hi: float) -> float:
+    if r < lo:
+        return lo - r
+    if r > hi:
+        return r - hi
+    return 0.0
 
 
 @nb.njit(cache=True, inline="always")
 def _nearest(r: float, best: float, lo: float, hi: float) -> float:
-    """Of two candidate roots keep the one nearer the interval [lo, hi]."""
-    d_new = lo - r if r < lo else (r - hi if r > hi else 0.0)
-    d_old = lo - best if best < lo else (best - hi if best > hi else 0.0)
-    if math.isnan(best) or d_new < d_old:
+    """Of two candidate roots keep the wanted one.
+
+    Inside the interval the smallest wins: ``r f(r)`` increases from ``lo`` to
+    the valid radius, so the first crossing is the root on the valid branch
+    (a later one lies past the fold, or is a root of the quadratic
+    approximation only). Rounding may put the wanted root just outside, so
+    "inside" allows a relative 1e-9, and with no candidate inside the nearest
+    one is kept.
+    """
+    if math.isnan(r):
+        return best
+    if math.isnan(best):
         return r
-    return best
+    d_new = _distance(r, lo, hi)
+    d_old = _distance(best, lo, hi)
+    in_new = d_new <= 1e-9 * max(1.0, abs(r))
+    in_old = d_old <= 1e-9 * max(1.0, abs(best))
+    if in_new and in_old:
+        return min(r, best)
+    if in_new != in_old:
+        return r if in_new else best
+    return r if d_new < d_old else best
+
+
+@nb.njit(cache=True, inline="always")
+def _quadratic_root_in(c2: float, c1: float, c0: float, lo: float, hi: float) -> float:
+    """The wanted root of ``c2 r^2 + c1 r + c0`` (stable formula; a line when c2 is negligible)."""
+    if c1 != 0.0 and abs(c2 * c0) <= _NEGLIGIBLE * c1 * c1:
+        r = -c0 / c1  # |c2 r| <= 1e-7 |c1| at the root: the line, refined by Newton later
+        return r
+    disc = c1 * c1 - 4.0 * c2 * c0
+    if disc < 0.0:
+        if disc < -1e-12 * c1 * c1:
+            return math.nan
+        disc = 0.0
+    q = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
+    r = math.nan
+    if c2 != 0.0:
+        r = _nearest(q / c2, r, lo, hi)
+    if q != 0.0:
+        r = _nearest(c0 / q, r, lo, hi)
+    return r
 
 
 @nb.njit(cache=True)
 def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: float) -> float:
     """The real root of ``c3 r^3 + c2 r^2 + c1 r + c0`` in ``[lo, hi]`` (``hi`` may be inf).
 
-    Returns the root nearest the interval when rounding puts it just outside,
-    and NaN when the polynomial has no real root at all.
+    When several roots lie in the interval the smallest is returned (the one
+    on the increasing branch); when rounding puts the root just outside, the
+    nearest; NaN when there is no real root.
     """
     if c0 == 0.0 and lo <= 0.0:
         return 0.0
-    r = math.nan
-    # Scale of the linear term at a representative radius, to judge c3 and c2.
-    r_ref = hi if hi < 1e300 else max(lo, 1.0) * 2.0
-    lin = abs(c1) + abs(c2) * r_ref
-    if abs(c3) * r_ref * r_ref <= _NEGLIGIBLE * lin:
-        if abs(c2) * r_ref <= _NEGLIGIBLE * abs(c1):
-            r = -c0 / c1
-        else:
-            disc = c1 * c1 - 4.0 * c2 * c0
-            if disc < 0.0:
-                disc = 0.0
-            q = -0.5 * (c1 + math.copysign(math.sqrt(disc), c1))
-            r = _nearest(q / c2, r, lo, hi)
-            if q != 0.0:
-                r = _nearest(c0 / q, r, lo, hi)
-    else:
+    # The root of the quadratic without c3 tells whether the cubic term matters.
+    r = _quadratic_root_in(c2, c1, c0, lo, hi)
+    use_quadratic = c3 == 0.0
+    if not use_quadratic and not math.isnan(r):
+        # Take the path with the smaller expected error before the Newton
+        # steps: dropping c3 moves the root by about c3 r^3 / g (g the slope
+        # there); the cubic formula is good to about eps |c2 / c3| (the size of
+        # the largest root), amplified by r |f'| / g where two roots are close.
+        g = abs(2.0 * c2 * r + c1) + 1e-300
+        err_quadratic = abs(c3) * r * r * r / g
+        err_cubic = _EPS * (abs(c2 / c3) + 1.0) * (1.0 + (abs(c2) + abs(c3) * r) * r / g)
+        use_quadratic = err_quadratic <= err_cubic
+    if not use_quadratic:
         a = c2 / c3
         b = c1 / c3
         c = c0 / c3
@@ -86,11 +133,11 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
             # textbook form cbrt(-q/2 + sqrt(D)) + cbrt(-q/2 - sqrt(D)).
             big = abs(half_q) + math.sqrt(disc)
             A = -math.copysign(np.cbrt(big), half_q) if half_q != 0.0 else np.cbrt(big)
-            t = A - third_p / A if A != 0.0 else 0.0
-            r = t - shift
+            r_one = (A - third_p / A if A != 0.0 else 0.0) - shift
         elif third_p == 0.0:
-            r = -shift  # triple root
+            r_one = -shift  # triple root
         else:
+            # Three real roots (trigonometric form); take the largest in magnitude.
             m = 2.0 * math.sqrt(-third_p)
             # cos(3 theta) = (3q / 2p) sqrt(-3/p), written with q/2 and p/3.
             arg = half_q / (third_p * math.sqrt(-third_p))
@@ -99,15 +146,30 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
             elif arg < -1.0:
                 arg = -1.0
             theta = math.acos(arg) / 3.0
+            r_one = 0.0
             for k in range(3):
-                r = _nearest(m * math.cos(theta - k * _TWO_PI_3) - shift, r, lo, hi)
+                t = m * math.cos(theta - k * _TWO_PI_3) - shift
+                if abs(t) > abs(r_one):
+                    r_one = t
+        # The formula's root is accurate to eps times the largest root; the
+        # other two come from deflation by Vieta's formulas (sum -a, product
+        # -c), solved by the stable quadratic formula, so a small root is not
+        # lost to cancellation against large ones, and a pair of close roots
+        # that rounding hid behind a positive discriminant is still found.
+        r = _nearest(r_one, math.nan, lo, hi)
+        if r_one != 0.0:
+            r = _nearest(_quadratic_root_in(1.0, a + r_one, -c / r_one, lo, hi), r, lo, hi)
     if math.isnan(r):
         return r
-    # One Newton correction on the original cubic (no loop).
-    value = ((c3 * r + c2) * r + c1) * r + c0
-    slope = (3.0 * c3 * r + 2.0 * c2) * r + c1
-    if slope != 0.0:
-        r -= value / slope
+    # Two Newton corrections on the original cubic: a fixed count, no loop and
+    # no convergence test. The analytic value is within about eps * |largest
+    # root| (or the dropped cubic term) of the root; each step squares that
+    # error times f''/(2 g), which is large only near the fold (g -> 0).
+    for _ in range(2):
+        value = ((c3 * r + c2) * r + c1) * r + c0
+        slope = (3.0 * c3 * r + 2.0 * c2) * r + c1
+        if slope != 0.0:
+            r -= value / slope
     return r
 
 
@@ -184,5 +246,7 @@ def undistort_radial_quadratic(
     x = np.empty_like(xd)
     y = np.empty_like(yd)
     valid = np.empty(xd.shape, dtype=np.bool_)
-    _undistort_radial(xd, yd, knots_r, knots_rd, coeffs, float(r_valid), float(rd_valid), x, y, valid)
+    _undistort_radial(
+        xd, yd, knots_r, knots_rd, coeffs, float(r_valid), float(rd_valid), x, y, valid
+    )
     return np.stack([x, y], axis=-1).reshape(*shape, 2), valid.reshape(shape)

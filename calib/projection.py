@@ -22,7 +22,9 @@ def rotation_matrix(rvec: ArrayLike) -> FloatArray:
     if arr.shape == (3, 3):
         return arr
     if arr.size != 3:
-        raise ShapeError(f"rvec must be a Rodrigues 3-vector or a 3x3 matrix, got shape {arr.shape}")
+        raise ShapeError(
+            f"rvec must be a Rodrigues 3-vector or a 3x3 matrix, got shape {arr.shape}"
+        )
     R, _ = cv2.Rodrigues(arr.reshape(3, 1))
     return np.asarray(R, dtype=np.float64)
 

@@ -58,8 +58,10 @@ def invert_distortion(
         det = a * d - b * c
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.stack(
-                [(d * residual[:, 0] - b * residual[:, 1]) / det,
-                 (a * residual[:, 1] - c * residual[:, 0]) / det],
+                [
+                    (d * residual[:, 0] - b * residual[:, 1]) / det,
+                    (a * residual[:, 1] - c * residual[:, 0]) / det,
+                ],
                 axis=1,
             )
         norm0 = np.einsum("ij,ij->i", residual, residual)

@@ -14,9 +14,7 @@ from calib.models.opencv5 import OpenCV5
 from calib.models.piecewise import Piecewise
 from calib.models.polynomial import R1R2, R2R4
 
-MODELS: dict[str, type[LensModel]] = {
-    cls.id: cls for cls in (R2R4, R1R2, Piecewise, OpenCV5)
-}
+MODELS: dict[str, type[LensModel]] = {cls.id: cls for cls in (R2R4, R1R2, Piecewise, OpenCV5)}
 
 
 def model_class(model_id: str) -> type[LensModel]:

@@ -100,9 +100,7 @@ class LensModel(ABC):
         """Distort undistorted normalized points ``(..., 2)``; returns ``(..., 2)``."""
 
     @abstractmethod
-    def jacobian(
-        self, xy: ArrayLike, params: bool = True
-    ) -> tuple[FloatArray, FloatArray | None]:
+    def jacobian(self, xy: ArrayLike, params: bool = True) -> tuple[FloatArray, FloatArray | None]:
         """Derivatives of ``distort`` at ``xy`` ``(..., 2)``.
 
         Returns:
@@ -165,7 +163,9 @@ def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) ->
         try:
             v = float(value)
         except (TypeError, ValueError) as exc:
-            raise InvalidParameterError(f"parameter {name} must be a number, got {value!r}") from exc
+            raise InvalidParameterError(
+                f"parameter {name} must be a number, got {value!r}"
+            ) from exc
         if not math.isfinite(v):
             raise InvalidParameterError(f"parameter {name} must be finite, got {v}")
         out[i] = v
@@ -196,6 +196,39 @@ def _eval_piecewise_poly(
         f[i] = v
         df[i] = d
         seg[i] = s
+
+
+#: Radii beyond this (normalized; 89.99994 degrees off-axis) are not lens geometry:
+#: the valid radius of a lens that never turns over is reported as this cap.
+RADIUS_CAP = 1e6
+# g below this counts as zero: the lens is at its fold there (g(0) = f(0) = 1).
+_G_ZERO = 1e-9
+
+
+def _first_nonpositive(coeffs: FloatArray, lo: float, hi: float) -> float | None:
+    """First r in [lo, hi] where g = d(r f)/dr = sum (j+1) c_j r^j reaches zero, or None.
+
+    The polynomial is rescaled to s = r / hi and terms negligible on [0, 1] are
+    dropped before taking roots, so tiny leading coefficients cannot overflow
+    the companion matrix. A near-double root (g touching zero) counts.
+    """
+    g = coeffs * np.arange(1, len(coeffs) + 1)
+    if np.polyval(g[::-1], lo) <= _G_ZERO:
+        return lo
+    scaled = g * hi ** np.arange(len(g))
+    big = np.abs(scaled).max()
+    keep = np.flatnonzero(np.abs(scaled) > 1e-15 * big)
+    scaled = scaled[: keep[-1] + 1]
+    if len(scaled) < 2:
+        return None
+    candidates = []
+    for z in np.roots(scaled[::-1]):
+        r = float(z.real) * hi
+        if lo < r <= hi and (
+            abs(z.imag) <= 1e-12 * max(1.0, abs(z.real)) or np.polyval(g[::-1], r) <= _G_ZERO
+        ):
+            candidates.append(r)
+    return min(candidates) if candidates else None
 
 
 class RadialModel(LensModel):
@@ -265,9 +298,7 @@ class RadialModel(LensModel):
         f = self.radial_function(r)
         return pts * f[..., None]
 
-    def jacobian(
-        self, xy: ArrayLike, params: bool = True
-    ) -> tuple[FloatArray, FloatArray | None]:
+    def jacobian(self, xy: ArrayLike, params: bool = True) -> tuple[FloatArray, FloatArray | None]:
         pts = as_points(xy)
         x, y = pts[..., 0], pts[..., 1]
         r = np.hypot(x, y)
@@ -287,26 +318,16 @@ class RadialModel(LensModel):
     def valid_radius(self, r_max: float = math.inf) -> float:
         if math.isinf(r_max) and self._r_valid_inf is not None:
             return self._r_valid_inf
-        result = r_max
-        n_seg, n_c = self._coeffs.shape
+        result = min(r_max, RADIUS_CAP)
+        n_seg = self._coeffs.shape[0]
         for s in range(n_seg):
             lo = 0.0 if s == 0 else float(self._knots[s - 1])
-            hi = float(self._knots[s]) if s < n_seg - 1 else math.inf
-            if lo >= r_max:
+            hi = min(float(self._knots[s]) if s < n_seg - 1 else math.inf, result)
+            if lo >= result:
                 break
-            # d/dr [r f(r)] = sum (j+1) c_j r^j on this segment.
-            g = self._coeffs[s] * np.arange(1, n_c + 1)
-            if np.polyval(g[::-1], lo) <= 0.0:
-                result = lo
-                break
-            roots = np.roots(np.trim_zeros(g[::-1], "f")) if np.any(g[1:] != 0) else []
-            real = [
-                float(z.real)
-                for z in roots
-                if abs(z.imag) <= 1e-12 * max(1.0, abs(z.real)) and lo < z.real <= min(hi, r_max)
-            ]
-            if real:
-                result = min(real)
+            first = _first_nonpositive(self._coeffs[s], lo, hi)
+            if first is not None:
+                result = first
                 break
         if math.isinf(r_max):
             self._r_valid_inf = result

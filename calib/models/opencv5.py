@@ -55,9 +55,7 @@ class OpenCV5(RadialModel):
         out[..., 1] += p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         return out
 
-    def jacobian(
-        self, xy: ArrayLike, params: bool = True
-    ) -> tuple[FloatArray, FloatArray | None]:
+    def jacobian(self, xy: ArrayLike, params: bool = True) -> tuple[FloatArray, FloatArray | None]:
         pts = as_points(xy)
         J, dp = super().jacobian(pts, params)
         p1, p2 = self.tangential

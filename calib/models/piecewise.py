@@ -63,16 +63,22 @@ class Piecewise(RadialModel):
 
     def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
         if "r2" not in options:
-            raise InvalidParameterError("model 'piecewise' needs the option r2 (largest undistorted radius)")
+            raise InvalidParameterError(
+                "model 'piecewise' needs the option r2 (largest undistorted radius)"
+            )
         try:
             r2 = float(options["r2"])
         except (TypeError, ValueError) as exc:
-            raise InvalidParameterError(f"option r2 must be a number, got {options['r2']!r}") from exc
+            raise InvalidParameterError(
+                f"option r2 must be a number, got {options['r2']!r}"
+            ) from exc
         if not (math.isfinite(r2) and r2 > 0):
             raise InvalidParameterError(f"option r2 must be finite and > 0, got {r2}")
         segments = options.get("segments", 2)
-        if isinstance(segments, bool) or not isinstance(segments, int | np.integer) or not (
-            1 <= int(segments) <= MAX_SEGMENTS
+        if (
+            isinstance(segments, bool)
+            or not isinstance(segments, int | np.integer)
+            or not (1 <= int(segments) <= MAX_SEGMENTS)
         ):
             raise InvalidParameterError(
                 f"option segments must be an integer in [1, {MAX_SEGMENTS}], got {segments!r}"
@@ -96,7 +102,7 @@ class Piecewise(RadialModel):
             unit = np.zeros(n_p)
             unit[p] = 1.0
             jac[:, :, p] = piecewise_coefficients(unit, r2, k) - base
-        knots = r2 / k * np.arange(1, k)
+        knots = np.arange(1, k, dtype=np.float64) * (r2 / k)
         return knots, base, jac
 
     def coefficient_table_exact(self) -> FloatArray:

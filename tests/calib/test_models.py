@@ -1,0 +1,168 @@
+"""Every registered lens model, walked from the registry (style.md: one parametrised test)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from calib import MODELS, make_model, model_from_dict
+from calib.errors import InvalidParameterError, ShapeError, UnknownModelError
+from calib.models.base import RadialModel
+from tests.calib.lenses import HD, HD_SIZE, SAMPLES, sample_model
+
+MODEL_IDS = sorted(MODELS)
+
+
+def test_every_registered_model_has_a_sample() -> None:
+    assert set(SAMPLES) == set(MODELS)
+
+
+def test_registry_ids_match_classes() -> None:
+    for model_id, cls in MODELS.items():
+        assert cls.id == model_id
+
+
+def corner_grid(model_id: str, n: int = 161) -> np.ndarray:
+    """Undistorted normalized points on a dense grid out to the image corners' radius.
+
+    The grid spans the distorted image (pixels -> normalized through A); its
+    undistorted pre-image reaches beyond the corners for a barrel lens, so the
+    grid is built from the distorted corners' undistorted radius.
+    """
+    model = sample_model(model_id)
+    w, h = HD_SIZE
+    corners = HD.normalized_from_pixels(np.array([[-0.5, -0.5], [w - 0.5, h - 0.5]]))
+    und, ok = model.undistort(corners)
+    assert ok.all()
+    extent = np.abs(und).max(axis=0) * 1.02
+    xs = np.linspace(-extent[0], extent[0], n)
+    ys = np.linspace(-extent[1], extent[1], n)
+    return np.stack(np.meshgrid(xs, ys), axis=-1)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_roundtrip_dense_grid(model_id: str) -> None:
+    model = sample_model(model_id)
+    xy = corner_grid(model_id)
+    r = np.hypot(xy[..., 0], xy[..., 1])
+    assert (r < model.valid_radius()).all(), "sample lenses must be valid to the corners"
+    back, ok = model.undistort(model.distort(xy))
+    assert ok.all()
+    # 1e-12 normalized is ~1e-9 px at fx = 1000.
+    assert np.abs(back - xy).max() <= 1e-12
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_jacobian_matches_finite_differences(model_id: str) -> None:
+    model = sample_model(model_id)
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(-0.9, 0.9, (50, 2))
+    xy[0] = 0.0  # the centre, where f'(r)/r needs its limit
+    J, Jp = model.jacobian(xy)
+    assert J.shape == (50, 2, 2) and Jp is not None and Jp.shape == (50, 2, len(model.param_names))
+    h = 1e-6  # central differences: truncation ~h^2, rounding ~eps/h, both ~1e-10
+    for j in range(2):
+        d = np.zeros(2)
+        d[j] = h
+        fd = (model.distort(xy + d) - model.distort(xy - d)) / (2 * h)
+        np.testing.assert_allclose(J[..., j], fd, atol=1e-8)
+    vec = model.vector
+    for p in range(len(vec)):
+        d = np.zeros(len(vec))
+        d[p] = h
+        fd = (model.with_params(vec + d).distort(xy) - model.with_params(vec - d).distort(xy)) / (
+            2 * h
+        )
+        np.testing.assert_allclose(Jp[..., p], fd, atol=1e-8)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_params_by_name_roundtrip(model_id: str) -> None:
+    model = sample_model(model_id)
+    params, _options = SAMPLES[model_id]
+    assert model.params == pytest.approx(params, abs=0)
+    assert tuple(model.params) == model.param_names
+    again = model_from_dict(model.to_dict())
+    assert again.params == model.params and again.options == model.options
+    assert type(again) is type(model)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_initial_params_are_the_identity(model_id: str) -> None:
+    options = SAMPLES[model_id][1]
+    model = make_model(model_id, None, **options)
+    xy = np.random.default_rng(1).uniform(-1, 1, (20, 2))
+    np.testing.assert_allclose(model.distort(xy), xy, atol=1e-15)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_rejects_wrong_number_of_parameters(model_id: str) -> None:
+    params, options = SAMPLES[model_id]
+    with pytest.raises(InvalidParameterError, match="takes"):
+        make_model(model_id, [*params.values(), 0.0], **options)
+    with pytest.raises(InvalidParameterError, match="missing"):
+        make_model(model_id, dict(list(params.items())[1:]), **options)
+    with pytest.raises(InvalidParameterError, match="unexpected"):
+        make_model(model_id, {**params, "bogus": 1.0}, **options)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, "x", None])
+def test_rejects_non_finite_parameters(model_id: str, bad: object) -> None:
+    params, options = SAMPLES[model_id]
+    name = next(iter(params))
+    with pytest.raises(InvalidParameterError, match=name):
+        make_model(model_id, {**params, name: bad}, **options)
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_rejects_unknown_option(model_id: str) -> None:
+    params, options = SAMPLES[model_id]
+    with pytest.raises(InvalidParameterError, match="colour"):
+        make_model(model_id, params, **options, colour="blue")
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+@pytest.mark.parametrize("shape", [(3,), (4, 3), (2, 1)])
+def test_rejects_wrong_point_shapes(model_id: str, shape: tuple[int, ...]) -> None:
+    model = sample_model(model_id)
+    with pytest.raises(ShapeError, match=r"\(\.\.\., 2\)"):
+        model.distort(np.zeros(shape))
+    with pytest.raises(ShapeError):
+        model.undistort(np.zeros(shape))
+
+
+def test_rejects_unknown_model_id() -> None:
+    with pytest.raises(UnknownModelError, match="fisheye"):
+        make_model("fisheye", {})
+
+
+@pytest.mark.parametrize("model_id", [m for m in MODEL_IDS if issubclass(MODELS[m], RadialModel)])
+def test_valid_radius_is_where_rd_stops_increasing(model_id: str) -> None:
+    """Check valid_radius against a dense numerical scan of d(r f)/dr (independent of the root finder)."""
+    params, options = SAMPLES[model_id]
+    # Exaggerate the lens so that it turns over within r < 3.
+    model = make_model(model_id, {k: 3 * v for k, v in params.items()}, **options)
+    assert isinstance(model, RadialModel)
+    r = np.linspace(0, 3, 300001)
+    g = model.radial_function(r) + r * model.radial_derivative(r)
+    first = r[np.argmax(g <= 0)] if (g <= 0).any() else 3.0
+    assert model.valid_radius(3.0) == pytest.approx(first, abs=2e-5)
+    assert model.valid_radius(0.1) == 0.1 if first > 0.1 else True
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_points_beyond_valid_radius_are_reported_not_folded(model_id: str) -> None:
+    params, options = SAMPLES[model_id]
+    model = make_model(model_id, {k: 3 * v for k, v in params.items()}, **options)
+    r_valid = model.valid_radius()
+    assert math.isfinite(r_valid)
+    # The largest distorted radius any valid point reaches; go 10% past it.
+    edge = model.distort(np.array([[r_valid, 0.0]]))[0, 0]
+    xy_d = np.array([[edge * 1.1, 0.0], [0.0, edge * 1.1], [edge * 0.5, 0.0]])
+    back, ok = model.undistort(xy_d)
+    assert ok.tolist() == [False, False, True]
+    assert np.isnan(back[:2]).all()
+    assert np.hypot(*back[2]) < r_valid

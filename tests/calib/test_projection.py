@@ -1,0 +1,153 @@
+"""project_points / undistort_points against OpenCV, and the iterative inverse's honesty."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from calib import Intrinsics, make_model, project_points, undistort_points
+from calib.errors import InvalidParameterError, ShapeError
+from calib.solvers import invert_distortion
+from tests.calib.lenses import HD, HD_SIZE, SAMPLES
+
+OPENCV_MODELS = ["r2r4", "opencv5"]
+TIGHT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 1000, 1e-14)
+
+
+def opencv_dist(model_id: str) -> np.ndarray:
+    p = SAMPLES[model_id][0]
+    if model_id == "r2r4":
+        return np.array([p["k1"], p["k2"], 0.0, 0.0, 0.0])
+    return np.array([p["k1"], p["k2"], p["p1"], p["p2"], p["k3"]])
+
+
+def image_grid(step: int = 40) -> np.ndarray:
+    w, h = HD_SIZE
+    u, v = np.meshgrid(np.arange(0, w, step, dtype=float), np.arange(0, h, step, dtype=float))
+    grid = np.stack([u, v], axis=-1).reshape(-1, 2)
+    corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=float)
+    return np.concatenate([grid, corners])
+
+
+@pytest.mark.parametrize("model_id", OPENCV_MODELS)
+def test_matches_opencv_project_points(model_id: str) -> None:
+    rng = np.random.default_rng(3)
+    obj = np.concatenate([rng.uniform(-1, 1, (300, 2)), np.zeros((300, 1))], axis=1)
+    rvec = np.array([0.2, -0.3, 0.1])
+    tvec = np.array([0.1, -0.05, 1.2])
+    model = make_model(model_id, SAMPLES[model_id][0])
+    ours = project_points(obj, rvec, tvec, HD, model)
+    ref, _ = cv2.projectPoints(obj, rvec, tvec, HD.K, opencv_dist(model_id))
+    assert np.abs(ours - ref.reshape(-1, 2)).max() <= 1e-9
+
+
+@pytest.mark.parametrize("model_id", OPENCV_MODELS)
+@pytest.mark.parametrize("with_rp", [False, True])
+def test_matches_opencv_undistort_points_tight(model_id: str, with_rp: bool) -> None:
+    model = make_model(model_id, SAMPLES[model_id][0])
+    pix = image_grid()
+    R = cv2.Rodrigues(np.array([0.01, -0.02, 0.005]))[0] if with_rp else None
+    P = np.array([[800.0, 0, 950], [0, 810.0, 530], [0, 0, 1]]) if with_rp else HD.K
+    ours = undistort_points(pix, HD, model, R=R, P=P)
+    ref = cv2.undistortPoints(
+        pix.reshape(-1, 1, 2), HD.K, opencv_dist(model_id), None, R, P, TIGHT
+    ).reshape(-1, 2)
+    assert np.abs(ours - ref).max() <= 1e-9
+
+
+def test_normalized_output_without_p() -> None:
+    model = make_model("r2r4", SAMPLES["r2r4"][0])
+    pix = image_grid(120)
+    ours = undistort_points(pix, HD, model)
+    ref = cv2.undistortPoints(
+        pix.reshape(-1, 1, 2), HD.K, opencv_dist("r2r4"), None, None, None, TIGHT
+    ).reshape(-1, 2)
+    assert np.abs(ours - ref).max() <= 1e-12
+
+
+def test_strong_lens_exact_where_opencv_default_is_off_by_tens_of_pixels() -> None:
+    """model.md section 3: k = (-0.45, 0.25), fx = 1000, 1920x1080.
+
+    The reference is the forward model itself: pixels are produced by
+    distorting a known undistorted grid, so the exact answer is that grid.
+    """
+    model = make_model("r2r4", {"k1": -0.45, "k2": 0.25})
+    w, h = HD_SIZE
+    pix_true_und = image_grid(60)
+    # Undistorted points chosen so that their distorted images cover the frame.
+    xy = HD.normalized_from_pixels(pix_true_und) * 1.25
+    pix = HD.pixels_from_normalized(model.distort(xy))
+    inside = (pix[:, 0] >= 0) & (pix[:, 0] < w) & (pix[:, 1] >= 0) & (pix[:, 1] < h)
+    pix, xy = pix[inside], xy[inside]
+    exact = HD.pixels_from_normalized(xy)
+    ours = undistort_points(pix, HD, model, P=HD.K)
+    assert np.abs(ours - exact).max() <= 1e-9
+    default = cv2.undistortPoints(
+        pix.reshape(-1, 1, 2), HD.K, np.array([-0.45, 0.25, 0, 0, 0]), P=HD.K
+    )
+    assert np.abs(default.reshape(-1, 2) - exact).max() > 10.0
+
+
+def test_iterative_inverse_reports_non_convergence() -> None:
+    """r f(r) = r - 0.5 r^3 peaks at r_d = 0.544: beyond it there is no pre-image."""
+    model = make_model("r2r4", {"k1": -0.5, "k2": 0.0})
+    xy_d = np.array([[0.3, 0.0], [0.6, 0.0], [0.0, 0.7], [0.5, 0.1]])
+    xy, ok = model.undistort(xy_d)
+    assert ok.tolist() == [True, False, False, True]
+    assert np.isnan(xy[~ok]).all()
+    np.testing.assert_allclose(model.distort(xy[ok]), xy_d[ok], atol=1e-14)
+    # The raw solver either fails there or lands on a root past the fold
+    # (r > valid radius), which undistort then refuses.
+    raw, converged = invert_distortion(model, xy_d)
+    beyond = np.hypot(raw[:, 0], raw[:, 1]) > model.valid_radius()
+    assert all(not converged[i] or beyond[i] for i in (1, 2))
+
+
+def test_iterative_inverse_respects_iteration_cap() -> None:
+    model = make_model("r2r4", {"k1": -0.45, "k2": 0.25})
+    xy_d = np.array([[0.9, 0.5]])
+    _, ok1 = invert_distortion(model, xy_d, max_iter=1)
+    xy, ok = invert_distortion(model, xy_d)
+    assert not ok1[0] and ok[0]
+    np.testing.assert_allclose(model.distort(xy), xy_d, atol=1e-14)
+
+
+def test_skew_is_part_of_the_pixel_mapping() -> None:
+    """Independent computation: A @ [x_d, y_d, 1] with the full matrix, skew included."""
+    K = Intrinsics(832.5, 0.2045, 832.53, 303.959, 206.585)
+    xy = np.random.default_rng(0).uniform(-0.4, 0.4, (100, 2))
+    pix = K.pixels_from_normalized(xy)
+    ref = (np.concatenate([xy, np.ones((100, 1))], axis=1) @ K.K.T)[:, :2]
+    np.testing.assert_allclose(pix, ref, atol=1e-12)
+    np.testing.assert_allclose(K.normalized_from_pixels(pix), xy, atol=1e-15)
+    assert Intrinsics.from_matrix(K.K) == K
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"alpha": 0.0},
+        {"beta": -1.0},
+        {"u0": float("nan")},
+        {"gamma": float("inf")},
+    ],
+)
+def test_intrinsics_reject_bad_values(kwargs: dict[str, float]) -> None:
+    base = {"alpha": 1000.0, "gamma": 0.0, "beta": 1000.0, "u0": 1.0, "v0": 1.0, **kwargs}
+    with pytest.raises(InvalidParameterError, match=next(iter(kwargs))):
+        Intrinsics(**base)
+
+
+def test_bad_shapes_are_named() -> None:
+    model = make_model("r1r2", [0.0, 0.0])
+    with pytest.raises(ShapeError, match="object_points"):
+        project_points(np.zeros((4, 2)), np.zeros(3), np.zeros(3), HD, model)
+    with pytest.raises(ShapeError, match="rvec"):
+        project_points(np.zeros((4, 3)), np.zeros(4), np.zeros(3), HD, model)
+    with pytest.raises(ShapeError, match="tvec"):
+        project_points(np.zeros((4, 3)), np.zeros(3), np.zeros(2), HD, model)
+    with pytest.raises(ShapeError, match="pixels"):
+        undistort_points(np.zeros((4, 3)), HD, model)
+    with pytest.raises(ShapeError, match="P must"):
+        undistort_points(np.zeros((4, 2)), HD, model, P=np.eye(2))
