@@ -28,7 +28,7 @@ from typing import Any
 
 from calib.errors import CalibError, InvalidInputError
 from service.settings import Settings
-from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput, canonical_json
+from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +85,7 @@ def run_calibration(store: Store, cid: str, server_id: str) -> str:
         views, image_size, detections = _views(store, cid, job.options, job.input_kind, inputs)
         result = _fit(store, cid, views, image_size, job.options)
         best = getattr(result, "best", result)
-        document = canonical_json(json_safe(best.to_profile().to_dict()))
+        document = best.to_profile().to_json()
         summary = json_safe(result.to_dict())
         if detections is not None:
             summary["detections"] = detections

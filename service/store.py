@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import json
 import os
 import socket
 import uuid
@@ -585,8 +584,3 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def canonical_json(document: dict[str, Any]) -> str:
-    """The stored text of a profile document (stable, so its sha256 is too)."""
-    return json.dumps(document, indent=2, sort_keys=False, allow_nan=False)

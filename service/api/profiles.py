@@ -13,7 +13,7 @@ from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, StoreDep
 from service.errors import UnprocessableError
 from service.schemas import ActivateRequest, ErrorBody, ProfileVersionPublic
-from service.store import ProfileVersion, Store, canonical_json
+from service.store import ProfileVersion, Store
 
 router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
 
@@ -110,8 +110,7 @@ async def put_profile(
 
 def _import(store: Store, camera_id: str, fmt: str, body: bytes) -> ProfileVersionPublic:
     profile = _READERS[fmt](body)
-    document = canonical_json(profile.to_dict())
-    return version_public(store.add_profile_version(camera_id, document, "import"))
+    return version_public(store.add_profile_version(camera_id, profile.to_json(), "import"))
 
 
 @router.get("/versions", responses=ERRORS)

@@ -1,0 +1,215 @@
+"""The store on SQLite and PostgreSQL: transactions, version numbering, inputs, jobs."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+
+from service.db import Base
+from service.errors import ConflictError, NotFoundError
+from service.migrations import upgrade
+from service.store import FAILED, INTERRUPTED, QUEUED, RUNNING, SUCCEEDED, Store, Upload
+from tests.service.conftest import snapshot
+
+
+def test_migrations_match_the_tables(store: Store) -> None:
+    with store.engine.connect() as conn:
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+
+
+def test_migrating_twice_changes_nothing(store: Store) -> None:
+    store.create_camera("a")
+    before = snapshot(store)
+    upgrade(store.engine)
+    assert snapshot(store) == before
+
+
+def test_concurrent_migrations_run_once(db_url: str) -> None:
+    stores = [Store(db_url) for _ in range(3)]
+    errors: list[BaseException] = []
+
+    def migrate(s: Store) -> None:
+        try:
+            upgrade(s.engine)
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=migrate, args=(s,)) for s in stores]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert errors == []
+    stores[0].create_camera("ok")
+    for s in stores:
+        s.close()
+
+
+def test_camera_lifecycle(store: Store) -> None:
+    cam = store.create_camera("line3-cam1", "left")
+    assert (cam.id, cam.description, cam.active_version) == ("line3-cam1", "left", None)
+    with pytest.raises(ConflictError):
+        store.create_camera("line3-cam1")
+    assert [c.id for c in store.list_cameras()] == ["line3-cam1"]
+    store.delete_camera("line3-cam1")
+    with pytest.raises(NotFoundError):
+        store.get_camera("line3-cam1")
+    with pytest.raises(NotFoundError):
+        store.delete_camera("line3-cam1")
+
+
+def test_versions_are_numbered_and_activatable(store: Store) -> None:
+    store.create_camera("c")
+    with pytest.raises(NotFoundError, match="no profile yet"):
+        store.get_profile("c")
+    v1 = store.add_profile_version("c", '{"a": 1}', "import")
+    v2 = store.add_profile_version("c", '{"a": 2}', "import")
+    assert (v1.version, v2.version) == (1, 2)
+    assert store.get_profile("c").version == 2
+    store.activate("c", 1)
+    active = store.get_profile("c")
+    assert (active.version, active.document, active.active) == (1, '{"a": 1}', True)
+    assert store.get_profile("c", 2).active is False
+    with pytest.raises(NotFoundError, match="no profile version 7"):
+        store.activate("c", 7)
+    # a new version becomes the active one again
+    assert store.add_profile_version("c", "{}", "import").version == 3
+    assert store.get_camera("c").active_version == 3
+
+
+def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store) -> None:
+    store.create_camera("c")
+    others = [Store(db_url) for _ in range(4)]
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(len(others))
+
+    def add(s: Store) -> None:
+        try:
+            barrier.wait(10)
+            for k in range(5):
+                s.add_profile_version("c", f'{{"k": {k}}}', "import")
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=add, args=(s,)) for s in others]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    for s in others:
+        s.close()
+    assert errors == []
+    assert [v.version for v in store.list_versions("c")] == list(range(1, 21))
+    assert store.get_camera("c").active_version == 20
+
+
+def _job(store: Store, server_id: str | None = None, **options: Any) -> str:
+    uploads = [Upload("a.png", b"first"), Upload("b.png", b"second"), Upload("c.png", b"first")]
+    job = store.create_calibration(
+        "c",
+        {"pattern": "9x6", "square_size": 1.0, **options},
+        "images",
+        uploads,
+        server_id=server_id,
+    )
+    return job.id
+
+
+def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
+    store.create_camera("c")
+    cid = _job(store)
+    job = store.get_calibration(cid)
+    assert job.status == QUEUED and job.progress_total == 3
+    assert [i.name for i in job.inputs] == ["a.png", "b.png", "c.png"]
+    assert job.inputs[0].sha256 == job.inputs[2].sha256 != job.inputs[1].sha256
+    assert [i.data for i in store.load_inputs(cid)] == [b"first", b"second", b"first"]
+    assert len(snapshot(store)["blobs"]) == 2
+
+
+def test_refit_reuses_inputs_without_upload(store: Store) -> None:
+    store.create_camera("c")
+    cid = _job(store)
+    refit = store.create_calibration("c", {"model": "r2r4"}, "images", inputs_from=cid)
+    assert [i.sha256 for i in refit.inputs] == [i.sha256 for i in store.get_calibration(cid).inputs]
+    store.create_camera("d")
+    with pytest.raises(NotFoundError):
+        store.create_calibration("d", {}, "images", inputs_from=cid)
+
+
+def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
+    store.create_camera("c")
+    cid = _job(store)
+    sha = store.get_calibration(cid).inputs[0].sha256
+    assert store.get_detection(sha, "9x6") is None
+    store.put_detection(sha, "9x6", {"name": "a.png", "corners": [[1.0, 2.0]]})
+    store.put_detection(sha, "9x6", {"name": "again"})  # first one wins: deterministic anyway
+    assert store.get_detection(sha, "9x6") == {"name": "a.png", "corners": [[1.0, 2.0]]}
+    assert store.get_detection(sha, "7x5") is None
+    assert len(store.get_calibration(cid).detections) == 1
+
+
+def test_success_writes_result_and_version_together(store: Store) -> None:
+    store.create_camera("c")
+    sid = store.register_server()
+    cid = _job(store, sid)
+    assert store.succeed(cid, {"rms": 0.1}, "{}") is None  # not running: nothing written
+    assert store.claim(cid, sid)
+    assert not store.claim(cid, sid)
+    store.set_progress(cid, "detecting", 2, 3, 0.2)
+    job = store.get_calibration(cid)
+    assert (job.status, job.stage, job.progress_done, job.attempts) == (RUNNING, "detecting", 2, 1)
+    assert store.succeed(cid, {"rms": 0.1}, '{"p": 1}') == 1
+    job = store.get_calibration(cid)
+    assert (job.status, job.result, job.profile_version) == (SUCCEEDED, {"rms": 0.1}, 1)
+    assert store.get_profile("c").calibration_id == cid
+
+
+def test_failed_job_is_requeued_from_stored_inputs(store: Store) -> None:
+    store.create_camera("c")
+    sid = store.register_server()
+    cid = _job(store, sid)
+    with pytest.raises(ConflictError):
+        store.requeue(cid)
+    store.claim(cid, sid)
+    store.fail(cid, "no board")
+    job = store.get_calibration(cid)
+    assert (job.status, job.error) == (FAILED, "no board")
+    again = store.requeue(cid, sid)
+    assert (again.status, again.error, again.attempts) == (QUEUED, None, 1)
+    assert [i.data for i in store.load_inputs(cid)] == [b"first", b"second", b"first"]
+
+
+def test_jobs_of_a_stopped_server_become_interrupted(store: Store) -> None:
+    store.create_camera("c")
+    alive = store.register_server()
+    gone = store.register_server()
+    mine, theirs, orphan = _job(store, alive), _job(store, gone), _job(store, None)
+    store.claim(theirs, gone)
+    store.unregister_server(gone)
+    assert sorted(store.fail_interrupted(stale_after=60)) == sorted([theirs, orphan])
+    assert store.get_calibration(mine).status == QUEUED
+    job = store.get_calibration(theirs)
+    assert (job.status, job.error) == (FAILED, INTERRUPTED)
+    # a stale heartbeat counts as gone too
+    assert store.fail_interrupted(stale_after=-1) == [mine]
+
+
+def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
+    store.create_camera("c")
+    store.create_camera("keep")
+    cid = _job(store)
+    sha = store.get_calibration(cid).inputs[0].sha256
+    store.put_detection(sha, "9x6", {"corners": None})
+    store.add_profile_version("c", "{}", "import")
+    store.create_calibration("keep", {}, "images", [Upload("x.png", b"second")])
+    store.delete_camera("c")
+    snap = snapshot(store)
+    assert [r[0] for r in snap["cameras"]] == ["keep"]
+    assert snap["profile_versions"] == [] and snap["detections"] == []
+    assert len(snap["calibrations"]) == 1 and len(snap["blobs"]) == 1  # "second" still used
+    with pytest.raises(NotFoundError):
+        store.get_calibration(cid)
