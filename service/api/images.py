@@ -134,11 +134,9 @@ def _correct(
             f"image is {w}x{h}, but profile version {record.version} is for "
             f"{profile.width}x{profile.height} images"
         )
-    # fixed16 tables give cv2.remap's exact result for the interpolating
-    # filters (it converts float tables to the same fixed point internally);
-    # nearest needs the float tables to round rather than truncate.
-    map_type = "float32" if interpolation == "nearest" else "fixed16"
-    cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", map_type))
+    # float32 tables: cv2.remap then interpolates at full precision (with
+    # fixed16 tables it rounds source positions to 1/32 pixel).
+    cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", "float32"))
     tables = cached.tables
     corrected = cv2.remap(
         image,
