@@ -1,0 +1,505 @@
+"""Virtual cameras: the seed's simulations (model.md section 7) and synthetic images.
+
+A :class:`VirtualCamera` is a true camera -- intrinsics, any registered lens
+model as the truth, poses world-to-camera -- looking at a planar target. It
+projects the target exactly (optionally with Gaussian noise) into
+:class:`~calib.calibrate.View` s, so calibration can be checked against the
+truth; :func:`run_trials` repeats that over noise draws and tabulates every
+model's fitted parameters, RMS and f(r) error; :func:`straight_lines`
+measures how straight a grid of lines stays after distortion by the truth and
+undistortion by a fit; :func:`render_chessboard` draws the raw image a
+virtual camera sees of a chessboard, so the whole image pipeline runs without
+real data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.calibrate import ALL_FITS, ModelComparison, Progress, View, calibrate
+from calib.camera import FloatArray, Intrinsics
+from calib.detect import board_points
+from calib.errors import InvalidParameterError
+from calib.models import LensModel, make_model
+from calib.projection import project_points, rotation_matrix
+
+
+def rotation_zyz(a: float, b: float, c: float) -> FloatArray:
+    """``R = Rz(a) Ry(b) Rz(c)`` (ZYZ Euler angles in radians, model.md section 7)."""
+
+    def rz(t: float) -> FloatArray:
+        return np.array(
+            [[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0, 0, 1]]
+        )
+
+    cb, sb = math.cos(b), math.sin(b)
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    return rz(a) @ ry @ rz(c)
+
+
+def target_grid(points_per_side: int = 16, size: float = 20.0) -> FloatArray:
+    """A square planar target ``(n^2, 3)``: an n x n grid spanning ``[0, size]^2``, Z = 0.
+
+    The seed does not state its layout; 256 points on about 20 x 20 units,
+    placed so the poses of model.md section 7 look at it, is the reading here.
+    """
+    g = np.linspace(0.0, size, points_per_side)
+    X, Y = np.meshgrid(g, g)
+    return np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
+
+
+@dataclass(frozen=True)
+class VirtualCamera:
+    """A true camera and target.
+
+    Attributes:
+        intrinsics: true camera matrix.
+        model: the true lens model.
+        rvecs, tvecs: ``(V, 3)`` poses camera-from-target (``X_c = R X + t``).
+        object_points: ``(N, 3)`` target points, Z = 0.
+        image_size: ``(width, height)``.
+        noise: standard deviation of the pixel noise of the experiment (px).
+    """
+
+    intrinsics: Intrinsics
+    model: LensModel
+    rvecs: FloatArray
+    tvecs: FloatArray
+    object_points: FloatArray
+    image_size: tuple[int, int]
+    noise: float = 0.0
+    name: str = "virtual"
+
+    def project(self) -> list[FloatArray]:
+        """Exact pixels ``(N, 2)`` of the target in every view."""
+        return [
+            project_points(self.object_points, r, t, self.intrinsics, self.model)
+            for r, t in zip(self.rvecs, self.tvecs, strict=True)
+        ]
+
+    def views(self, noise: float = 0.0, rng: np.random.Generator | None = None) -> list[View]:
+        """The views, with zero-mean Gaussian noise of std ``noise`` px per coordinate.
+
+        Raises:
+            InvalidParameterError: ``noise > 0`` without a random generator.
+        """
+        if noise < 0 or (noise > 0 and rng is None):
+            raise InvalidParameterError("noise must be >= 0 and needs a random generator rng")
+        out = []
+        for i, uv in enumerate(self.project()):
+            if noise > 0 and rng is not None:
+                uv = uv + rng.normal(0.0, noise, uv.shape)
+            out.append(View(f"view{i + 1}", self.object_points, uv))
+        return out
+
+
+# Poses of model.md section 7: (theta_a, theta_b, theta_c, tx, ty, tz).
+_Pose = tuple[float, float, float, float, float, float]
+_CAMERA1_POSES: tuple[_Pose, ...] = (
+    (-0.1, 0.1, 0.2, -10, -10, 25),
+    (0.2, 0.5236, 0.1, -10, -10, 28),
+    (0.1, -0.3927, 0.01, -10, -10, 28),
+    (0.4488, 0.3142, -0.21, -10, -10, 30),
+    (-0.2094, 0.1, 0.1, -10, -10, 28),
+)
+_CAMERA2_POSES: tuple[_Pose, ...] = (
+    (-1.89, 2.83, -1.95, 12.16, -12.64, -31.90),
+    (-1.26, 2.94, -1.29, 10.39, -16.31, -33.44),
+    (-1.51, 2.78, -1.53, 13.03, -12.09, -24.50),
+    (-1.46, 2.81, -1.47, 12.88, -13.07, -27.26),
+    (-0.80, 2.59, -0.74, 11.16, -11.69, -23.99),
+)
+
+
+def virtual_camera(number: int, truth: LensModel | None = None) -> VirtualCamera:
+    """Camera 1 or 2 of model.md section 7.
+
+    Camera 1: A = [[200, 0.5, 110], [0, 200, 110], [0, 0, 1]], r2r4 (-0.22, 0.19),
+    noise 0.5 px. Camera 2: A = [[260, -0.2741, 140.0581], [0, 255.1489,
+    113.1727], [0, 0, 1]], r2r4 (-0.3554, 0.1633), noise 0.25 px; its poses put
+    the target at negative Z_c, and since projection is unchanged when all
+    camera coordinates are negated, ``X_c <- -X_c``: on the plane Z = 0 that is
+    the proper rotation ``R diag(-1, -1, 1)`` with translation ``-t``. The
+    target is :func:`target_grid` (256 points on [0, 20]^2); the image sizes
+    (224 x 256 and 288 x 240) are the smallest multiples of 16 holding every
+    projected point.
+
+    Args:
+        number: 1 or 2.
+        truth: another true lens model instead of the seed's r2r4.
+
+    Raises:
+        InvalidParameterError: not 1 or 2.
+    """
+    if number == 1:
+        K = Intrinsics(200.0, 0.5, 200.0, 110.0, 110.0)
+        default = make_model("r2r4", {"k1": -0.22, "k2": 0.19})
+        poses, flip, size, noise = _CAMERA1_POSES, False, (224, 256), 0.5
+    elif number == 2:
+        K = Intrinsics(260.0, -0.2741, 255.1489, 140.0581, 113.1727)
+        default = make_model("r2r4", {"k1": -0.3554, "k2": 0.1633})
+        poses, flip, size, noise = _CAMERA2_POSES, True, (288, 240), 0.25
+    else:
+        raise InvalidParameterError(f"virtual camera must be 1 or 2, got {number!r}")
+    rvecs, tvecs = [], []
+    for a, b, c, *t in poses:
+        R = rotation_zyz(a, b, c)
+        tv = np.array(t, dtype=np.float64)
+        if flip:
+            R, tv = R @ np.diag([-1.0, -1.0, 1.0]), -tv
+        rvecs.append(cv2.Rodrigues(R)[0].ravel())
+        tvecs.append(tv)
+    return VirtualCamera(
+        K,
+        truth or default,
+        np.array(rvecs),
+        np.array(tvecs),
+        target_grid(),
+        size,
+        noise,
+        f"camera {number}",
+    )
+
+
+def chessboard_camera(
+    truth: LensModel,
+    pattern: tuple[int, int] = (9, 6),
+    square_size: float = 25.0,
+    image_size: tuple[int, int] = (640, 480),
+    focal: float = 560.0,
+    views: int = 8,
+    fill: float = 0.55,
+) -> VirtualCamera:
+    """A virtual camera looking at a chessboard from ``views`` tilted poses.
+
+    The board's centre sits on rays spread over the image, at the distance where
+    the board spans about ``fill`` of the image width, tilted by 20-35 deg about
+    alternating axes; the poses are deterministic.
+
+    Args:
+        truth: the true lens model.
+        pattern: ``(columns, rows)`` of inner corners.
+        square_size: square side (user units).
+        image_size: ``(width, height)``.
+        focal: focal length in pixels (no skew, principal point at the centre).
+        views: number of poses (>= 3).
+        fill: fraction of the image width the board spans.
+    """
+    if views < 3:
+        raise InvalidParameterError(f"need at least 3 views, got {views}")
+    w, h = image_size
+    K = Intrinsics(focal, 0.0, focal, (w - 1) / 2.0, (h - 1) / 2.0)
+    obj = board_points(pattern, square_size)
+    centre = obj.mean(axis=0)
+    board_width = (pattern[0] + 1) * square_size
+    depth = focal * board_width / (fill * w)
+    rvecs, tvecs = [], []
+    for i in range(views):
+        angle = 2.0 * math.pi * i / views
+        tilt = math.radians(20.0 + 15.0 * ((i * 7) % 4) / 3.0)
+        axis = np.array([math.cos(angle + 0.5), math.sin(angle + 0.5), 0.0])
+        R = cv2.Rodrigues(axis * tilt)[0] @ rotation_zyz(0.0, 0.0, 0.15 * math.sin(3 * angle))
+        offset = 0.18 * np.array([w * math.cos(angle), h * math.sin(angle)]) / focal * depth
+        t = np.array([offset[0], offset[1], depth]) - R @ centre
+        rvecs.append(cv2.Rodrigues(R)[0].ravel())
+        tvecs.append(t)
+    return VirtualCamera(K, truth, np.array(rvecs), np.array(tvecs), obj, (w, h), 0.0, "chessboard")
+
+
+# -- errors against the truth -----------------------------------------------------
+
+
+def radial_error(fitted: LensModel, truth: LensModel, r_max: float, samples: int = 512) -> float:
+    """Largest ``|f_fit(r) - f_true(r)|`` over ``(0, r_max]``.
+
+    f is read off ``distort`` on rays at 8 angles (``|x_d_fit - x_d_true| / r``),
+    so models with non-radial terms are compared by their whole displacement.
+    """
+    r = np.linspace(r_max / samples, r_max, samples)
+    angles = np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)
+    pts = np.stack(
+        [np.outer(r, np.cos(angles)), np.outer(r, np.sin(angles))], axis=-1
+    )  # (samples, 8, 2)
+    diff = np.linalg.norm(fitted.distort(pts) - truth.distort(pts), axis=-1) / r[:, None]
+    return float(np.max(diff))
+
+
+def straight_lines(
+    camera: VirtualCamera,
+    intrinsics: Intrinsics,
+    model: LensModel,
+    lines: int = 11,
+    samples: int = 101,
+) -> dict[str, float]:
+    """The seed's straight-lines test.
+
+    A grid of ``lines`` horizontal and vertical straight lines in the true
+    undistorted image (pixels of the true camera, spanning the image) is
+    distorted by the truth and undistorted by a fit (its ``intrinsics`` and
+    ``model``), back to pixels with the fitted camera matrix.
+
+    Returns:
+        ``{"max_deviation_px": largest distance from the true line,
+        "max_bow_px": largest distance from the best straight line through the
+        result}``; NaN when the fit cannot undistort some point.
+    """
+    w, h = camera.image_size
+    K = camera.intrinsics
+    t = np.linspace(0.0, 1.0, samples)
+    pixel_lines = []
+    for s in np.linspace(0.05, 0.95, lines):
+        pixel_lines.append(np.stack([t * (w - 1), np.full_like(t, s * (h - 1))], axis=1))
+        pixel_lines.append(np.stack([np.full_like(t, s * (w - 1)), t * (h - 1)], axis=1))
+    ideal = np.stack(pixel_lines)  # (L, samples, 2) true undistorted pixels
+    raw = K.pixels_from_normalized(camera.model.distort(K.normalized_from_pixels(ideal)))
+    xy, ok = model.undistort(intrinsics.normalized_from_pixels(raw))
+    if not ok.all():
+        return {"max_deviation_px": math.nan, "max_bow_px": math.nan}
+    back = intrinsics.pixels_from_normalized(xy)
+    deviation = float(np.max(np.linalg.norm(back - ideal, axis=-1)))
+    bow = 0.0
+    for line in back:
+        centred = line - line.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        bow = max(bow, float(np.max(np.abs(centred @ vt[1]))))
+    return {"max_deviation_px": deviation, "max_bow_px": bow}
+
+
+# -- N trials ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrialStats:
+    """Mean and standard deviation over trials of one fit's figures."""
+
+    mean: dict[str, float]
+    std: dict[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mean": dict(self.mean), "std": dict(self.std)}
+
+
+@dataclass(frozen=True)
+class SimulationReport:
+    """The table of :func:`run_trials`: per fit key, statistics over the trials.
+
+    Figures per fit: the intrinsics and distortion parameters, ``rms``,
+    ``f_error`` (largest |f_fit - f_true| over [0, r2]), the straight-lines
+    ``max_deviation_px`` and ``max_bow_px``, and how often GAIC and GMDL chose it.
+    """
+
+    camera: str
+    trials: int
+    noise: float
+    truth: dict[str, Any]
+    stats: dict[str, TrialStats]
+    gaic_wins: dict[str, int] = field(default_factory=dict)
+    gmdl_wins: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "camera": self.camera,
+            "trials": self.trials,
+            "noise": self.noise,
+            "truth": self.truth,
+            "fits": {k: s.to_dict() for k, s in self.stats.items()},
+            "gaic_wins": dict(self.gaic_wins),
+            "gmdl_wins": dict(self.gmdl_wins),
+        }
+
+    def table(self) -> str:
+        """A Markdown table: one row per fit, mean ± std of every figure."""
+        rows = [
+            "| fit | RMS (px) | f(r) error | line dev. (px) | GAIC/GMDL wins | parameters |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key, s in self.stats.items():
+            params = ", ".join(
+                f"{n} {s.mean[n]:.5g} ± {s.std[n]:.2g}"
+                for n in s.mean
+                if n not in ("rms", "f_error", "max_deviation_px", "max_bow_px")
+            )
+            rows.append(
+                f"| {key} | {s.mean['rms']:.4f} ± {s.std['rms']:.4f} "
+                f"| {s.mean['f_error']:.2e} | {s.mean['max_deviation_px']:.3f} "
+                f"| {self.gaic_wins.get(key, 0)}/{self.gmdl_wins.get(key, 0)} | {params} |"
+            )
+        return "\n".join(rows)
+
+
+def run_trials(
+    camera: VirtualCamera,
+    trials: int = 8,
+    seed: int = 0,
+    noise: float | None = None,
+    fits: Sequence[str] | None = None,
+    progress: Progress | None = None,
+) -> SimulationReport:
+    """The seed's experiment: ``trials`` noise draws, every model fitted on each.
+
+    Args:
+        camera: the virtual camera (e.g. :func:`virtual_camera`).
+        trials: number of independent noise draws.
+        seed: seed of the random generator (the table is reproducible).
+        noise: pixel noise std; default the camera's own.
+        fits: fit keys to tabulate; default all of ``model="all"``.
+        progress: called with ``("trial i/n", fraction done)``.
+
+    Returns:
+        A :class:`SimulationReport`.
+    """
+    if trials < 1:
+        raise InvalidParameterError(f"trials must be >= 1, got {trials}")
+    sigma = camera.noise if noise is None else float(noise)
+    keys = list(fits) if fits is not None else list(ALL_FITS)
+    rng = np.random.default_rng(seed)
+    samples: dict[str, list[dict[str, float]]] = {k: [] for k in keys}
+    gaic_wins: dict[str, int] = {}
+    gmdl_wins: dict[str, int] = {}
+    r_true = _largest_radius(camera)
+    for trial in range(trials):
+        if progress:
+            progress(f"trial {trial + 1}/{trials}", trial / trials)
+        comparison = calibrate(camera.views(sigma, rng), camera.image_size, "all")
+        assert isinstance(comparison, ModelComparison)
+        sel = comparison.selection
+        gaic_wins[sel["gaic"]] = gaic_wins.get(sel["gaic"], 0) + 1
+        gmdl_wins[sel["gmdl"]] = gmdl_wins.get(sel["gmdl"], 0) + 1
+        for key in keys:
+            fit = comparison.fits.get(key)
+            if fit is None:
+                continue
+            row = {**fit.intrinsics.to_dict(), **fit.model.params, "rms": fit.rms}
+            row["f_error"] = radial_error(fit.model, camera.model, r_true)
+            row.update(straight_lines(camera, fit.intrinsics, fit.model))
+            samples[key].append(row)
+    if progress:
+        progress("trials", 1.0)
+    stats = {
+        k: TrialStats(
+            {n: float(np.mean([s[n] for s in rows])) for n in rows[0]},
+            {
+                n: float(np.std([s[n] for s in rows], ddof=1)) if len(rows) > 1 else 0.0
+                for n in rows[0]
+            },
+        )
+        for k, rows in samples.items()
+        if rows
+    }
+    truth = {"intrinsics": camera.intrinsics.to_dict(), **camera.model.to_dict()}
+    return SimulationReport(camera.name, trials, sigma, truth, stats, gaic_wins, gmdl_wins)
+
+
+def _largest_radius(camera: VirtualCamera) -> float:
+    """r2 of the truth: the largest undistorted radius of the target in any view."""
+    radii = []
+    for r, t in zip(camera.rvecs, camera.tvecs, strict=True):
+        cam = camera.object_points @ rotation_matrix(r).T + t
+        radii.append(np.max(np.hypot(cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2])))
+    return float(max(radii))
+
+
+# -- synthetic images ---------------------------------------------------------------
+
+
+def render_chessboard(
+    camera: VirtualCamera,
+    view: int,
+    pattern: tuple[int, int],
+    square_size: float,
+    **options: Any,
+) -> NDArray[np.uint8]:
+    """Render one view; see :func:`render_chessboards` for the options."""
+    return render_chessboards(camera, pattern, square_size, views=[view], **options)[0]
+
+
+def render_chessboards(
+    camera: VirtualCamera,
+    pattern: tuple[int, int],
+    square_size: float,
+    *,
+    views: Sequence[int] | None = None,
+    supersample: int = 2,
+    blur_sigma: float = 0.0,
+    noise_sigma: float = 0.0,
+    rng: np.random.Generator | None = None,
+    dark: int = 30,
+    light: int = 225,
+) -> list[NDArray[np.uint8]]:
+    """Render the raw images a virtual camera sees of a chessboard in its poses.
+
+    The exact distortion is applied by remapping an ideal board through the
+    model: :func:`calib.maps.build_maps` (direction ``"distort"``) gives, for
+    every raw pixel, where it lies in the ideal undistorted image (closed-form
+    inverse where the truth has one, otherwise the converged iterative one);
+    that ideal pixel's ray meets the board plane, whose chessboard colour is
+    evaluated analytically. Pixels are averaged over ``supersample^2``
+    sub-pixels (anti-aliasing), then optionally blurred and noised. The
+    tables are built once for all views.
+
+    Args:
+        camera: the virtual camera; its target is ignored, the board is
+            ``(columns + 1) x (rows + 1)`` squares with inner corner (i, j) at
+            ``(i s, j s, 0)`` (the points of :func:`calib.detect.board_points`),
+            on a background of the light grey level.
+        pattern: ``(columns, rows)`` of inner corners.
+        square_size: square side ``s``.
+        views: indices of the poses (default all).
+        supersample: sub-pixels per side (>= 1).
+        blur_sigma: Gaussian blur std in pixels (0: none).
+        noise_sigma: Gaussian noise std in grey levels (0: none; needs ``rng``).
+        rng: random generator for the noise.
+        dark, light: grey levels of the black and of the white squares.
+
+    Returns:
+        One ``(H, W)`` uint8 image per view.
+    """
+    from calib.maps import build_maps  # imported where used: rendering is its only user
+
+    if supersample < 1:
+        raise InvalidParameterError(f"supersample must be >= 1, got {supersample}")
+    if noise_sigma > 0 and rng is None:
+        raise InvalidParameterError("noise_sigma > 0 needs a random generator rng")
+    w, h = camera.image_size
+    s = int(supersample)
+    # Sub-pixel (U, V) of the s-times finer grid is raw pixel ((U + 0.5)/s - 0.5, ...).
+    S = np.array([[s, 0.0, (s - 1) / 2.0], [0.0, s, (s - 1) / 2.0], [0.0, 0.0, 1.0]])
+    K_fine = Intrinsics.from_matrix(S @ camera.intrinsics.K)
+    tables = build_maps(K_fine, camera.model, (w * s, h * s), direction="distort")
+    ideal = np.stack(
+        [
+            np.asarray(tables.map1, dtype=np.float64).ravel(),
+            np.asarray(tables.map2, dtype=np.float64).ravel(),
+            np.ones(w * h * s * s),
+        ]
+    )
+    rays = np.linalg.inv(tables.camera_matrix) @ ideal  # (3, n) undistorted rays
+    valid = tables.valid.ravel()
+    cols, rows = pattern
+    images = []
+    for v in range(len(camera.rvecs)) if views is None else views:
+        R = rotation_matrix(camera.rvecs[v])
+        H = np.column_stack([R[:, 0], R[:, 1], camera.tvecs[v]])  # board plane -> rays
+        q = np.linalg.inv(H) @ rays
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bx = q[0] / (q[2] * square_size)
+            by = q[1] / (q[2] * square_size)
+        inside = valid & (q[2] > 0) & (bx >= -1) & (bx < cols) & (by >= -1) & (by < rows)
+        dark_square = inside & ((np.floor(bx) + np.floor(by)) % 2 == 0)
+        fine = np.where(dark_square, float(dark), float(light)).astype(np.float32)
+        image: NDArray[Any] = fine.reshape(h * s, w * s)
+        if s > 1:
+            image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        if blur_sigma > 0:
+            image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
+        if noise_sigma > 0 and rng is not None:
+            image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
+        images.append(np.clip(np.rint(image), 0, 255).astype(np.uint8))
+    return images

@@ -1,0 +1,199 @@
+"""``undistort calibrate`` and ``undistort simulate``.
+
+``calibrate`` detects a chessboard in every image (or reads a JSON points
+file), fits one model or all of them, prints a summary table (or the full
+result as JSON with ``--json``) and writes the profile with ``--out``.
+``simulate`` runs the seed's virtual-camera experiment and prints its table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any, TextIO
+
+from calib.calibrate import ALL_FITS, CalibrationResult, ModelComparison, calibrate_images
+from calib.detect import load_image, parse_pattern
+from calib.errors import InvalidInputError
+from calib.models import MODELS
+
+MODEL_CHOICES = (*MODELS, *(k for k in ALL_FITS if k not in MODELS), "all", "auto")
+BAR_WIDTH = 30
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="calibrate a camera from chessboard images or a points file",
+        description=(
+            "Calibrate a camera (Zhang's method, full refinement of every parameter) from "
+            "chessboard images or a JSON points file, and write its profile."
+        ),
+    )
+    p.add_argument("images", nargs="*", metavar="IMAGES", help="chessboard images")
+    p.add_argument("--pattern", help="inner corners as COLUMNSxROWS, e.g. 9x6")
+    p.add_argument("--square", type=float, help="square size in your units (e.g. mm)")
+    p.add_argument(
+        "--model",
+        default="piecewise",
+        choices=MODEL_CHOICES,
+        help="lens model, 'all' to fit and compare every model, or 'auto' (default piecewise)",
+    )
+    p.add_argument(
+        "--segments", type=int, default=2, help="segments of the piecewise model (default 2)"
+    )
+    p.add_argument("--points", metavar="FILE", help="JSON points file instead of images")
+    p.add_argument("--out", metavar="PROFILE", help="write the profile JSON here")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
+    p.set_defaults(func=run_calibrate)
+
+    s = subparsers.add_parser(
+        "simulate",
+        help="the seed's virtual-camera experiment",
+        description="Fit every model on noisy views of virtual camera 1 or 2 (model.md section 7).",
+    )
+    s.add_argument(
+        "--camera", type=int, choices=(1, 2), default=1, help="virtual camera (default 1)"
+    )
+    s.add_argument("--trials", type=int, default=8, help="independent noise draws (default 8)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s.add_argument("--json", action="store_true", help="print the table as JSON")
+    s.set_defaults(func=run_simulate)
+
+
+class ProgressBar:
+    """A one-line progress bar on a stream (redrawn in place on a terminal)."""
+
+    def __init__(self, stream: TextIO = sys.stderr) -> None:
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.open = False
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        filled = round(BAR_WIDTH * min(max(fraction, 0.0), 1.0))
+        line = f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {100 * fraction:3.0f}% {stage}"
+        if self.tty:
+            self.stream.write("\r\x1b[2K" + line)
+            self.open = True
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.open = False
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    from calib.calibrate import calibrate
+    from calib.pointsfile import load_points
+
+    bar = ProgressBar()
+    try:
+        if args.points:
+            if args.images:
+                raise InvalidInputError("give either images or --points, not both")
+            points = load_points(args.points)
+            result = calibrate(
+                list(points.views),
+                points.image_size,
+                args.model,
+                segments=args.segments,
+                progress=bar,
+            )
+        else:
+            if not args.images:
+                raise InvalidInputError("no images given (or use --points FILE)")
+            if args.pattern is None or args.square is None:
+                raise InvalidInputError(
+                    "chessboard images need --pattern COLSxROWS and --square SIZE"
+                )
+            pattern = parse_pattern(args.pattern)
+            images = []
+            for i, path in enumerate(args.images):
+                bar(f"reading {path}", i / len(args.images))
+                images.append((path, load_image(path)))
+            detections, result = calibrate_images(
+                images, pattern, args.square, args.model, segments=args.segments, progress=bar
+            )
+            bar.close()
+            for d in detections:
+                if not d.ok:
+                    print(f"{d.name}: skipped ({d.reason})", file=sys.stderr)
+    finally:
+        bar.close()
+    best = result.best if isinstance(result, ModelComparison) else result
+    if args.out:
+        best.to_profile().save(args.out)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+        print(summary(result), file=sys.stderr)
+    else:
+        print(summary(result))
+    if args.out:
+        print(f"profile ({best.name}) written to {args.out}", file=sys.stderr)
+    return 0
+
+
+def summary(result: CalibrationResult | ModelComparison) -> str:
+    """A readable table: one row per fitted model, then the selection."""
+    fits = result.fits if isinstance(result, ModelComparison) else {result.name: result}
+    header = (
+        f"{'model':<12} {'N':>5} {'p':>2} {'J (px^2)':>11} {'RMS (px)':>9} {'GAIC':>11} "
+        f"{'GMDL':>11} {'alpha':>9} {'gamma':>8} {'beta':>9} {'u0':>8} {'v0':>8}  distortion"
+    )
+    lines = [header, "-" * len(header)]
+    for key, f in fits.items():
+        k = f.intrinsics
+        params = " ".join(f"{n}={v:.6g}" for n, v in f.model.params.items())
+        if f.r2 is not None:
+            params += f" r2={f.r2:.6g}"
+        if not f.monotonic:
+            params += "  (not monotonic to the image corners)"
+        lines.append(
+            f"{key:<12} {f.N:>5} {f.p:>2} {f.J:>11.4f} {f.rms:>9.5f} {_num(f.gaic):>11} "
+            f"{_num(f.gmdl):>11} {k.alpha:>9.3f} {k.gamma:>8.4f} {k.beta:>9.3f} {k.u0:>8.3f} "
+            f"{k.v0:>8.3f}  {params}"
+        )
+    if isinstance(result, ModelComparison):
+        sel = result.selection
+        lines.append("")
+        lines.append(
+            f"GAIC prefers {sel['gaic']}, GMDL prefers {sel['gmdl']} "
+            f"(noise eps^2 = {sel['eps2']:.5g} px^2 from {sel['reference']}); "
+            f"auto choice (closed-form inverse): {sel['auto']}"
+        )
+        for key, reason in result.failed.items():
+            lines.append(f"{key}: failed ({reason})")
+    else:
+        per_view = ", ".join(f"{n} {v:.3f}" for n, v in result.per_view_rms.items())
+        lines.append(f"per-view RMS: {per_view}")
+    return "\n".join(lines)
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4f}"
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from calib.simulate import run_trials, virtual_camera
+
+    if args.trials < 1:
+        raise InvalidInputError(f"--trials must be >= 1, got {args.trials}")
+    bar = ProgressBar()
+    try:
+        report = run_trials(virtual_camera(args.camera), args.trials, seed=args.seed, progress=bar)
+    finally:
+        bar.close()
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2, allow_nan=False))
+    else:
+        print(
+            f"virtual {report.camera}: {report.trials} trials, noise {report.noise} px, "
+            f"truth {report.truth['model']} {report.truth['params']}"
+        )
+        print(report.table())
+    return 0

@@ -1,0 +1,96 @@
+"""The JSON points file and the conversion of Zhang's data."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from calib.errors import InvalidInputError
+from calib.pointsfile import load_points, parse_points, points_file, zhang_views
+from calib.simulate import virtual_camera
+
+
+def sample_doc() -> dict:
+    return {
+        "image_size": [640, 480],
+        "object_points": [[0, 0], [1, 0], [0, 1], [1, 1]],
+        "views": [
+            {"name": "a", "image_points": [[10, 10], [20, 10], [10, 20], [20, 21]]},
+            {"name": "b", "image_points": [[11, 10], [21, 10], [11, 20], [21, 21]]},
+        ],
+    }
+
+
+def test_parse_gives_planar_views() -> None:
+    pf = parse_points(sample_doc())
+    assert pf.image_size == (640, 480)
+    assert [v.name for v in pf.views] == ["a", "b"]
+    assert pf.views[0].object_points.shape == (4, 3)
+    assert np.all(pf.views[0].object_points[:, 2] == 0)
+    assert pf.views[1].image_points[3].tolist() == [21.0, 21.0]
+
+
+def test_round_trip_through_a_file(tmp_path) -> None:
+    cam = virtual_camera(1)
+    pf = points_file(
+        cam.image_size, cam.object_points, [(v.name, v.image_points) for v in cam.views()]
+    )
+    path = tmp_path / "points.json"
+    pf.save(path)
+    back = load_points(path)
+    assert back.image_size == cam.image_size
+    for a, b in zip(back.views, pf.views, strict=True):
+        assert a.name == b.name
+        np.testing.assert_array_equal(a.image_points, b.image_points)
+
+
+def test_accepts_bytes() -> None:
+    pf = parse_points(json.dumps(sample_doc()).encode(), "upload.json")
+    assert len(pf.views) == 2
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d.pop("views"), "missing"),
+        (lambda d: d.update(image_size=[640]), "image_size"),
+        (lambda d: d.update(image_size=[640.5, 480]), "image_size"),
+        (lambda d: d.update(object_points=[]), "object_points"),
+        (lambda d: d["object_points"].__setitem__(1, [1, "x"]), r"object_points\[1\]"),
+        (
+            lambda d: d["views"][1]["image_points"].pop(),
+            r"views\[1\] \(b\).*3 points but object_points has 4",
+        ),
+        (lambda d: d["views"][0].pop("image_points"), r"views\[0\]"),
+        (lambda d: d["views"][1].update(name="a"), "duplicate view name"),
+        (lambda d: d.update(views=[]), "views"),
+    ],
+)
+def test_rejects_malformed(mutate, message: str) -> None:
+    doc = sample_doc()
+    mutate(doc)
+    with pytest.raises(InvalidInputError, match=message):
+        parse_points(doc, "points.json")
+
+
+def test_bad_file_is_named(tmp_path) -> None:
+    path = tmp_path / "broken.json"
+    path.write_text("{not json")
+    with pytest.raises(InvalidInputError, match=r"broken\.json.*not valid JSON"):
+        load_points(path)
+    with pytest.raises(InvalidInputError, match=r"nothere\.json"):
+        load_points(tmp_path / "nothere.json")
+
+
+@pytest.mark.realdata
+def test_converts_zhang_data(shared_data) -> None:
+    pf = zhang_views(shared_data / "zhang")
+    assert pf.image_size == (640, 480)
+    assert [v.name for v in pf.views] == ["data1", "data2", "data3", "data4", "data5"]
+    assert all(v.image_points.shape == (256, 2) for v in pf.views)
+    # Model.txt line 1 is "0 -0.5 0.5 -0.5 0.5 0 0 0" (PROVENANCE.md)
+    assert pf.object_points[:4].tolist() == [[0, -0.5], [0.5, -0.5], [0.5, 0], [0, 0]]
+    first = np.loadtxt(shared_data / "zhang" / "data1.txt")[0, :2]
+    assert pf.views[0].image_points[0].tolist() == first.tolist()
