@@ -1,0 +1,760 @@
+"""Remap look-up tables for ``cv2.remap``, and corrected (or distorted) images.
+
+Two directions, one builder (:func:`build_maps`):
+
+* ``"undistort"``: for every pixel of the corrected output image, where to
+  sample the raw image -- the meaning and layout of
+  ``cv2.initUndistortRectifyMap``. An output pixel ``q`` is the ray
+  ``X = (P R)^-1 q`` (``P`` the new camera matrix, ``R`` the rectification),
+  distorted by the lens model and projected with the intrinsics ``A``.
+* ``"distort"``: the inverse table, for every pixel of the raw image where to
+  sample an ideal undistorted image of camera ``P R``: the raw pixel is
+  undistorted (closed form where the model has one, otherwise the generic
+  iterative solver with its did-not-converge mask) and projected with ``P R``.
+
+The new camera matrix is either given or follows from ``alpha`` in [0, 1] with
+the meaning of ``cv2.getOptimalNewCameraMatrix`` (0: every output pixel valid,
+1: every source pixel kept), but it is computed from this model's own valid
+region (model.md section 4): the image boundary is undistorted with the exact
+inverse and cut at the valid radius, so a lens whose ``r f(r)`` turns over
+inside the image never folds the corners back in.
+
+A table entry whose source lies beyond the valid radius (or where the
+iterative inverse did not converge, or behind the camera) is set to
+:data:`OUTSIDE`, a location ``cv2.remap`` treats as border for every
+interpolation; entries whose source is merely outside the image keep their
+true coordinates (so ``BORDER_REPLICATE`` and friends behave as with OpenCV's
+tables). :attr:`RemapTables.valid` says which entries sample inside the image.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.camera import FloatArray, Intrinsics
+from calib.errors import InvalidParameterError, ShapeError
+from calib.models.base import LensModel
+from calib.projection import rotation_matrix
+
+Direction = Literal["undistort", "distort"]
+MapType = Literal["float32", "float32x2", "fixed16"]
+
+DIRECTIONS: tuple[str, ...] = ("undistort", "distort")
+MAP_TYPES: tuple[str, ...] = ("float32", "float32x2", "fixed16")
+
+#: Table value for entries with no trustworthy source. It is far enough left
+#: of the image that even the 8-tap Lanczos kernel sees only border pixels.
+OUTSIDE = -16.0
+#: A source this close outside the image (pixels) still counts as inside: it is
+#: the accuracy the tables are specified to, and cv2.remap blends it with the
+#: border at a weight below that.
+INSIDE_TOLERANCE_PX = 1e-3
+#: Largest map side: fixed16 tables hold integer pixel positions in int16.
+MAX_SIDE = 32767
+#: Samples per image edge when tracing the valid region's boundary (OpenCV
+#: uses 9); the extremes found on them are then refined.
+_SIDE_SAMPLES = 129
+_ARC_SAMPLES = 720
+#: The image's farthest corner radius is widened by this factor before it caps
+#: the valid radius: the cap only has to keep far-off table entries finite.
+_RADIUS_MARGIN = 1.01
+
+
+@dataclass(frozen=True)
+class RemapTables:
+    """Look-up tables for ``cv2.remap(image, map1, map2, interpolation)``.
+
+    Attributes:
+        map1: ``"float32"``: x coordinates ``(H, W)`` CV_32FC1;
+            ``"float32x2"``: ``(H, W, 2)`` CV_32FC2 (x, y);
+            ``"fixed16"``: integer positions ``(H, W, 2)`` CV_16SC2.
+        map2: y coordinates ``(H, W)`` CV_32FC1, or for ``"fixed16"`` the
+            interpolation-table indices ``(H, W)`` CV_16UC1; None for
+            ``"float32x2"``.
+        camera_matrix: the new 3x3 camera matrix ``P`` of the undistorted image.
+        roi: ``(x, y, w, h)``, a rectangle of the output in which every pixel
+            is valid (all of it, ``w`` and ``h`` in pixels; ``(0, 0, 0, 0)``
+            when there is none).
+        valid: ``(H, W)`` bool, True where the entry samples inside the source
+            image and within the model's valid region.
+    """
+
+    map1: NDArray[Any]
+    map2: NDArray[Any] | None
+    camera_matrix: FloatArray
+    roi: tuple[int, int, int, int]
+    valid: NDArray[np.bool_]
+
+
+# -- entry point ---------------------------------------------------------------
+
+
+def build_maps(
+    intrinsics: Intrinsics,
+    model: LensModel,
+    size: tuple[int, int],
+    *,
+    new_camera: ArrayLike | None = None,
+    alpha: float | None = None,
+    R: ArrayLike | None = None,
+    direction: Direction = "undistort",
+    map_type: MapType = "float32",
+) -> RemapTables:
+    """Build ``cv2.remap`` tables for a calibrated camera.
+
+    Args:
+        intrinsics: the camera matrix ``A`` of the raw image.
+        model: its lens model.
+        size: ``(width, height)`` of the raw and of the corrected image, as in OpenCV.
+        new_camera: the camera matrix ``P`` (3x3, or 3x4 of which the first
+            three columns are used) of the undistorted image.
+        alpha: instead of ``new_camera``: free scaling in [0, 1] with the
+            meaning of ``cv2.getOptimalNewCameraMatrix`` (see
+            :func:`optimal_new_camera`). With neither, ``P`` is ``A``.
+        R: rectification rotation (3x3 or Rodrigues vector) between the raw
+            camera and the undistorted one, as in ``cv2.initUndistortRectifyMap``.
+        direction: ``"undistort"`` (output is the corrected image, the source the
+            raw one) or ``"distort"`` (output is the raw image, the source an
+            ideal undistorted image of camera ``P R`` and the same size).
+        map_type: ``"float32"``, ``"float32x2"`` or ``"fixed16"``.
+
+    Returns:
+        The tables, the new camera matrix, the valid-pixel ROI and mask.
+
+    Raises:
+        InvalidParameterError: a bad ``size``, ``alpha``, ``direction`` or
+            ``map_type``, both ``alpha`` and ``new_camera``, or a singular
+            ``new_camera`` / ``R``.
+        ShapeError: ``new_camera`` or ``R`` of the wrong shape.
+
+    Example:
+        >>> from calib.models import make_model
+        >>> K = Intrinsics(500.0, 0.0, 500.0, 319.5, 239.5)
+        >>> lens = make_model("piecewise", {"f1": 0.97, "d1": -0.08, "f2": 0.90}, r2=0.8)
+        >>> tables = build_maps(K, lens, (640, 480), alpha=0.0)
+        >>> tables.map1.shape, tables.map1.dtype.name, tables.roi
+        ((480, 640), 'float32', (0, 0, 640, 480))
+        >>> bool(tables.valid.all())
+        True
+    """
+    width, height = _check_size(size, map_type)
+    if direction not in DIRECTIONS:
+        raise InvalidParameterError(
+            f"direction must be one of {list(DIRECTIONS)}, got {direction!r}"
+        )
+    if map_type not in MAP_TYPES:
+        raise InvalidParameterError(f"map_type must be one of {list(MAP_TYPES)}, got {map_type!r}")
+    _check_camera_and_model(intrinsics, model)
+    R_m = _check_rotation(R)
+    region = ValidRegion.trace(intrinsics, model, (width, height))
+    if new_camera is not None and alpha is not None:
+        raise InvalidParameterError("give either new_camera or alpha, not both")
+    if alpha is not None:
+        P = region.optimal_new_camera(_check_alpha(alpha), R_m)
+    elif new_camera is not None:
+        P = _check_new_camera(new_camera)
+    else:
+        P = intrinsics.K
+    M = P @ R_m
+    if direction == "undistort":
+        src_x, src_y, ok = _undistort_sources(intrinsics, model, M, (width, height), region.r_valid)
+        roi = region.undistort_roi(M)
+    else:
+        src_x, src_y, ok = _distort_sources(intrinsics, model, M, (width, height), region.r_valid)
+        roi = region.distort_roi(M)
+    valid = ok & _inside(src_x, src_y, width, height)
+    map_x = np.where(ok, src_x, OUTSIDE).astype(np.float32)
+    map_y = np.where(ok, src_y, OUTSIDE).astype(np.float32)
+    map1, map2 = _as_map_type(map_x, map_y, map_type)
+    return RemapTables(map1, map2, P, roi, valid)
+
+
+def optimal_new_camera(
+    intrinsics: Intrinsics,
+    model: LensModel,
+    size: tuple[int, int],
+    alpha: float,
+    R: ArrayLike | None = None,
+) -> tuple[FloatArray, tuple[int, int, int, int]]:
+    """The new camera matrix for free scaling ``alpha``, and its valid-pixel ROI.
+
+    The meaning of ``cv2.getOptimalNewCameraMatrix`` (``newImgSize = size``,
+    principal point not forced to the centre): ``alpha = 0`` maps the largest
+    rectangle inside the valid region onto the image (every output pixel
+    valid), ``alpha = 1`` its bounding box (every valid source pixel kept),
+    and the matrices in between are interpolated linearly. The region is that
+    of the exact inverse, cut at the model's valid radius (model.md section 4),
+    instead of OpenCV's five fixed-point iterations, which fold the corners of
+    a strongly distorting lens back in.
+
+    Args:
+        intrinsics: the camera matrix of the raw image.
+        model: its lens model.
+        size: ``(width, height)``.
+        alpha: free scaling in [0, 1].
+        R: optional rectification rotation (3x3 or Rodrigues vector).
+
+    Returns:
+        ``(P, roi)``: the 3x3 matrix (no skew) and the ROI ``(x, y, w, h)`` of
+        the undistorted image in which every pixel is valid.
+    """
+    width, height = _check_size(size, "float32")
+    _check_camera_and_model(intrinsics, model)
+    R_m = _check_rotation(R)
+    region = ValidRegion.trace(intrinsics, model, (width, height))
+    P = region.optimal_new_camera(_check_alpha(alpha), R_m)
+    return P, region.undistort_roi(P @ R_m)
+
+
+# -- images --------------------------------------------------------------------
+
+_IMAGE_DEPTHS = (np.uint8, np.uint16, np.float32)
+
+
+def undistort_image(
+    image: NDArray[Any],
+    intrinsics: Intrinsics,
+    model: LensModel,
+    *,
+    alpha: float | None = None,
+    new_camera: ArrayLike | None = None,
+    R: ArrayLike | None = None,
+    interpolation: int = cv2.INTER_LINEAR,
+    border_mode: int = cv2.BORDER_CONSTANT,
+    border_value: float = 0.0,
+) -> NDArray[Any]:
+    """Correct a raw image through ``cv2.remap`` (``build_maps`` direction ``"undistort"``).
+
+    Args:
+        image: ``(H, W)`` or ``(H, W, C)``, any channel count, uint8, uint16 or float32.
+        intrinsics: the camera matrix of the raw image.
+        model: its lens model.
+        alpha: free scaling in [0, 1] (see :func:`optimal_new_camera`).
+        new_camera: the new camera matrix instead of ``alpha``; with neither it
+            is the raw camera matrix.
+        R: optional rectification rotation.
+        interpolation: a ``cv2.INTER_*`` flag.
+        border_mode: a ``cv2.BORDER_*`` flag.
+        border_value: the value of border pixels for ``BORDER_CONSTANT``.
+
+    Returns:
+        The corrected image, same shape and dtype. Pixels with no valid source
+        are border pixels.
+
+    Raises:
+        ShapeError: not an image array of a supported depth.
+    """
+    return _remap_image(
+        image,
+        intrinsics,
+        model,
+        "undistort",
+        alpha,
+        new_camera,
+        R,
+        interpolation,
+        border_mode,
+        border_value,
+    )
+
+
+def distort_image(
+    image: NDArray[Any],
+    intrinsics: Intrinsics,
+    model: LensModel,
+    *,
+    alpha: float | None = None,
+    new_camera: ArrayLike | None = None,
+    R: ArrayLike | None = None,
+    interpolation: int = cv2.INTER_LINEAR,
+    border_mode: int = cv2.BORDER_CONSTANT,
+    border_value: float = 0.0,
+) -> NDArray[Any]:
+    """Render the raw (distorted) view of an ideal image (``build_maps`` direction ``"distort"``).
+
+    Args:
+        image: the ideal undistorted image of camera ``new_camera`` (or the one
+            ``alpha`` gives, or the raw camera matrix), ``(H, W)`` or ``(H, W, C)``,
+            uint8, uint16 or float32. The raw image has the same size.
+        intrinsics, model, alpha, new_camera, R, interpolation, border_mode,
+            border_value: as for :func:`undistort_image`.
+
+    Returns:
+        The distorted image, same shape and dtype.
+
+    Raises:
+        ShapeError: not an image array of a supported depth.
+    """
+    return _remap_image(
+        image,
+        intrinsics,
+        model,
+        "distort",
+        alpha,
+        new_camera,
+        R,
+        interpolation,
+        border_mode,
+        border_value,
+    )
+
+
+def _remap_image(
+    image: NDArray[Any],
+    intrinsics: Intrinsics,
+    model: LensModel,
+    direction: Direction,
+    alpha: float | None,
+    new_camera: ArrayLike | None,
+    R: ArrayLike | None,
+    interpolation: int,
+    border_mode: int,
+    border_value: float,
+) -> NDArray[Any]:
+    _check_image(image)
+    size = (image.shape[1], image.shape[0])
+    tables = build_maps(
+        intrinsics, model, size, new_camera=new_camera, alpha=alpha, R=R, direction=direction
+    )
+    return _remap(image, tables, interpolation, border_mode, border_value)
+
+
+def _check_image(image: object) -> None:
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
+        shape = getattr(image, "shape", None)
+        raise ShapeError(f"image must be a non-empty (H, W) or (H, W, C) array, got shape {shape}")
+    if image.dtype not in _IMAGE_DEPTHS:
+        raise ShapeError(f"image dtype must be uint8, uint16 or float32, got {image.dtype}")
+
+
+def _remap(
+    image: NDArray[Any],
+    tables: RemapTables,
+    interpolation: int,
+    border_mode: int,
+    border_value: float,
+) -> NDArray[Any]:
+    """cv2.remap for any channel count (OpenCV takes at most 4 at once)."""
+    src = np.ascontiguousarray(image)
+    if src.ndim == 2 or src.shape[2] <= 4:
+        out = cv2.remap(
+            src,
+            tables.map1,
+            tables.map2,
+            interpolation,
+            borderMode=border_mode,
+            borderValue=border_value,
+        )
+        return out.reshape(image.shape)
+    chunks = [
+        _remap(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)
+        for c in range(0, src.shape[2], 4)
+    ]
+    return np.concatenate(chunks, axis=2)
+
+
+# -- the valid region and the new camera matrix ---------------------------------
+
+
+@dataclass(frozen=True)
+class ValidRegion:
+    """The raw image's pre-image within the valid radius, traced on its boundary.
+
+    Attributes:
+        r_valid: the valid radius (normalized units): ``model.valid_radius`` up
+            to the undistorted radius of the image's farthest boundary point.
+        sides: undistorted rays ``(4, n, 3)`` of the left, right, top and bottom
+            image edges at the parameters :data:`EDGE_T` (NaN where beyond the
+            valid radius).
+        arc: undistorted rays ``(m, 3)`` of the valid-radius circle that lie
+            inside the image (empty when the circle is outside it).
+        intrinsics, model, size: what it was traced for.
+    """
+
+    r_valid: float
+    sides: FloatArray
+    arc: FloatArray
+    intrinsics: Intrinsics
+    model: LensModel
+    size: tuple[int, int]
+
+    @classmethod
+    def trace(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
+        n = len(EDGE_T)
+        edges = _edge_pixels(np.repeat(np.arange(4), n), np.tile(EDGE_T, 4), size)
+        xy, ok = model.undistort(intrinsics.normalized_from_pixels(edges))
+        r = np.hypot(xy[..., 0], xy[..., 1])
+        r_far = float(r.max()) * _RADIUS_MARGIN if ok.all() else math.inf
+        r_valid = float(model.valid_radius(r_far))
+        with np.errstate(invalid="ignore"):
+            ok &= r <= r_valid
+        sides = _rays(np.where(ok[..., None], xy, np.nan)).reshape(4, n, 3)
+        arc = np.empty((0, 3))
+        if math.isfinite(r_valid) and r_valid < r_far:
+            arc = _rays(_arc_inside(intrinsics, model, size, r_valid))
+        return cls(r_valid, sides, arc, intrinsics, model, size)
+
+    def _edge_rays(self, side: NDArray[np.int64], t: FloatArray) -> FloatArray:
+        """Undistorted rays ``(m, 3)`` of edge points (NaN beyond the valid radius)."""
+        xy, ok = self.model.undistort(
+            self.intrinsics.normalized_from_pixels(_edge_pixels(side, t, self.size))
+        )
+        with np.errstate(invalid="ignore"):
+            ok &= np.hypot(xy[:, 0], xy[:, 1]) <= self.r_valid
+        return _rays(np.where(ok[:, None], xy, np.nan))
+
+    def _rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Inner and outer rectangles ``(x0, y0, x1, y1)`` of the region seen through ``M``.
+
+        As OpenCV's icvGetRectangles: the outer one bounds every boundary
+        point; the inner one is bounded by the innermost point of each side,
+        then shrunk towards the principal ray until its corners are within
+        the valid radius.
+        """
+        sides = _project(self.sides, M)
+        arc = _project(self.arc, M)
+        if not (np.isfinite(sides).all(axis=-1).any() or np.isfinite(arc).all(axis=-1).any()):
+            raise InvalidParameterError("no part of the image is valid through this R / new camera")
+        inner, outer = _side_extremes(sides, lambda s, t: _project(self._edge_rays(s, t), M))
+        with np.errstate(invalid="ignore"):
+            outer = np.array(
+                [
+                    np.nanmin([outer[0], *arc[:, 0]]),
+                    np.nanmin([outer[1], *arc[:, 1]]),
+                    np.nanmax([outer[2], *arc[:, 0]]),
+                    np.nanmax([outer[3], *arc[:, 1]]),
+                ]
+            )
+        inner = np.where(np.isnan(inner), outer, inner)
+        inner = np.concatenate([np.maximum(inner[:2], outer[:2]), np.minimum(inner[2:], outer[2:])])
+        centre = _project(np.array([0.0, 0.0, 1.0]), M)
+        Minv = np.linalg.inv(M)
+
+        def within_radius(q: FloatArray) -> NDArray[np.bool_]:
+            rays = _rays(q) @ Minv.T
+            with np.errstate(invalid="ignore", divide="ignore"):
+                r = np.hypot(rays[..., 0], rays[..., 1]) / rays[..., 2]
+            return (rays[..., 2] > 0) & (r <= self.r_valid)
+
+        return _shrink_towards(inner, centre, within_radius), outer
+
+    def optimal_new_camera(self, alpha: float, R: FloatArray) -> FloatArray:
+        """cv2.getOptimalNewCameraMatrix's interpolation between the two rectangles."""
+        inner, outer = self._rectangles(R)
+        width, height = self.size
+
+        def viewport(rect: FloatArray) -> FloatArray:
+            """The camera matrix that maps ``rect`` onto the image's pixel centres."""
+            fx = (width - 1) / (rect[2] - rect[0])
+            fy = (height - 1) / (rect[3] - rect[1])
+            return np.array([[fx, 0.0, -fx * rect[0]], [0.0, fy, -fy * rect[1]], [0.0, 0.0, 1.0]])
+
+        return (1.0 - alpha) * viewport(inner) + alpha * viewport(outer)
+
+    def undistort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
+        """The valid rectangle of an undistort table whose output pixels are ``M`` times the ray."""
+        inner, _ = self._rectangles(M)
+        return _pixel_rect(inner, *self.size)
+
+    def distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
+        """The valid rectangle of a distort table whose ideal image is ``M`` times the ray."""
+        width, height = self.size
+        K, model = self.intrinsics, self.model
+        Minv = np.linalg.inv(M)
+
+        def raw_pixels(side: NDArray[np.int64], t: FloatArray) -> FloatArray:
+            """Raw pixels of points on the ideal image's edges (NaN without a valid ray)."""
+            rays = _rays(_edge_pixels(side, t, self.size)) @ Minv.T
+            with np.errstate(invalid="ignore", divide="ignore"):
+                xy = rays[..., :2] / rays[..., 2:]
+                keep = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= self.r_valid)
+            raw = K.pixels_from_normalized(model.distort(np.where(keep[..., None], xy, 0.0)))
+            raw[~keep] = np.nan
+            return raw
+
+        n = len(EDGE_T)
+        sides = raw_pixels(np.repeat(np.arange(4), n), np.tile(EDGE_T, 4)).reshape(4, n, 2)
+        inner, _ = _side_extremes(sides, raw_pixels, outer=False)
+        inner = np.where(np.isnan(inner), [0.0, 0.0, width - 1.0, height - 1.0], inner)
+        inner = np.clip(inner, 0.0, [width - 1.0, height - 1.0, width - 1.0, height - 1.0])
+
+        def has_source(q: FloatArray) -> NDArray[np.bool_]:
+            xy_u, ok = model.undistort(K.normalized_from_pixels(q))
+            with np.errstate(invalid="ignore"):
+                ok &= np.hypot(xy_u[..., 0], xy_u[..., 1]) <= self.r_valid
+            return ok
+
+        rect = _shrink_towards(inner, np.array([K.u0, K.v0]), has_source)
+        return _pixel_rect(rect, width, height)
+
+
+#: Parameters in [0, 1] along each image edge at which the boundary is sampled
+#: before its extremes are refined.
+EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)
+
+# (sides, axis, sign): the innermost point of the left, top, right and bottom
+# edges, and the outermost of all edges in -x, -y, +x, +y; in rectangle order.
+_INNER_QUERIES = (((0,), 0, 1.0), ((2,), 1, 1.0), ((1,), 0, -1.0), ((3,), 1, -1.0))
+_OUTER_QUERIES = (
+    ((0, 1, 2, 3), 0, -1.0),
+    ((0, 1, 2, 3), 1, -1.0),
+    ((0, 1, 2, 3), 0, 1.0),
+    ((0, 1, 2, 3), 1, 1.0),
+)
+
+
+def _side_extremes(
+    sides: FloatArray,
+    curve: Callable[[NDArray[np.int64], FloatArray], FloatArray],
+    outer: bool = True,
+) -> tuple[FloatArray, FloatArray]:
+    """Inner and outer rectangles ``(x0, y0, x1, y1)`` of four edge curves.
+
+    Args:
+        sides: the curves sampled at :data:`EDGE_T`, ``(4, n, 2)`` (NaN where invalid).
+        curve: evaluates them anywhere: ``(side indices (m,), t (m,)) -> (m, 2)``.
+        outer: also refine the outer rectangle (NaN otherwise).
+
+    Each extreme sample is refined twice on its two neighbouring intervals, 32
+    times finer each time, so that an extreme between samples (a side bowing
+    out of a strongly distorted image) is found to a thousandth of a pixel.
+    NaN where a side has no valid point.
+    """
+    queries = _INNER_QUERIES + (_OUTER_QUERIES if outer else ())
+    n = sides.shape[1]
+    best = np.full(len(queries), -np.inf)
+    side_of = np.zeros(len(queries), dtype=np.int64)
+    lo = np.zeros(len(queries))
+    hi = np.zeros(len(queries))
+    for q, (side_ids, axis, sign) in enumerate(queries):
+        values = sign * sides[list(side_ids), :, axis]
+        if np.isnan(values).all():
+            best[q] = np.nan
+            continue
+        s, k = divmod(int(np.nanargmax(values)), n)
+        best[q], side_of[q] = values[s, k], side_ids[s]
+        lo[q], hi[q] = EDGE_T[max(k - 1, 0)], EDGE_T[min(k + 1, n - 1)]
+    todo = np.flatnonzero(np.isfinite(best))
+    steps = 33
+    for _ in range(2):
+        if todo.size == 0:
+            break
+        t = lo[todo, None] + (hi[todo] - lo[todo])[:, None] * np.linspace(0.0, 1.0, steps)
+        points = curve(np.repeat(side_of[todo], steps), t.reshape(-1)).reshape(len(todo), steps, 2)
+        for i, q in enumerate(todo.tolist()):
+            _, axis, sign = queries[q]
+            values = sign * points[i, :, axis]
+            if np.isnan(values).all():
+                continue
+            j = int(np.nanargmax(values))
+            best[q] = max(best[q], values[j])
+            lo[q], hi[q] = t[i, max(j - 1, 0)], t[i, min(j + 1, steps - 1)]
+    signs = np.array([sign for _, _, sign in queries])
+    extremes = signs * best
+    if not outer:
+        return extremes, np.full(4, np.nan)
+    return extremes[:4], extremes[4:]
+
+
+def _arc_inside(
+    intrinsics: Intrinsics, model: LensModel, size: tuple[int, int], r_valid: float
+) -> FloatArray:
+    """Points ``(m, 2)`` of the circle ``r = r_valid`` whose image lies inside the image.
+
+    Sampled uniformly in angle, plus the points where the circle crosses the
+    image edges (bisection on the angle), which are extremes of the region.
+    """
+
+    def inside(theta: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        circle = r_valid * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        px = intrinsics.pixels_from_normalized(model.distort(circle))
+        return circle, _inside(px[..., 0], px[..., 1], *size)
+
+    theta = np.linspace(0.0, 2.0 * math.pi, _ARC_SAMPLES + 1)
+    circle, ok = inside(theta)
+    change = np.flatnonzero(ok[:-1] != ok[1:])
+    lo, hi = theta[change], theta[change + 1]
+    lo_ok = ok[change]
+    for _ in range(50):  # to rounding level of the angle
+        mid = 0.5 * (lo + hi)
+        _, mid_ok = inside(mid)
+        same = mid_ok == lo_ok
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    crossings, _ = inside(np.where(lo_ok, lo, hi))
+    return np.concatenate([circle[:-1][ok[:-1]], crossings])
+
+
+def _edge_pixels(side: NDArray[np.int64], t: FloatArray, size: tuple[int, int]) -> FloatArray:
+    """Pixels ``(m, 2)`` at parameters ``t`` in [0, 1] along the left (0), right (1),
+    top (2) and bottom (3) image edges, from pixel centre to pixel centre."""
+    w1, h1 = size[0] - 1.0, size[1] - 1.0
+    out = np.empty((len(side), 2))
+    vertical = side < 2
+    out[:, 0] = np.where(vertical, np.where(side == 0, 0.0, w1), t * w1)
+    out[:, 1] = np.where(vertical, t * h1, np.where(side == 2, 0.0, h1))
+    return out
+
+
+def _rays(xy: FloatArray) -> FloatArray:
+    return np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
+
+
+def _project(rays: FloatArray, M: FloatArray) -> FloatArray:
+    """``M`` times rays ``(..., 3)``, dehomogenised to ``(..., 2)`` (NaN behind the camera)."""
+    q = rays @ M.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = q[..., :2] / q[..., 2:]
+    out[~(q[..., 2] > 0)] = np.nan
+    return out
+
+
+def _shrink_towards(
+    rect: FloatArray, centre: FloatArray, inside: Callable[[FloatArray], NDArray[np.bool_]]
+) -> FloatArray:
+    """Shrink ``rect`` (x0, y0, x1, y1) towards ``centre`` until ``inside`` holds at its corners.
+
+    ``inside`` describes a convex set containing ``centre`` (the valid-radius
+    cone seen through a homography), so one common factor found by sampling
+    each corner's segment keeps the whole rectangle inside.
+    """
+    corners = np.array(
+        [[rect[0], rect[1]], [rect[2], rect[1]], [rect[0], rect[3]], [rect[2], rect[3]]]
+    )
+    lo, hi = 0.0, 1.0
+    if inside(corners).all():
+        return rect
+    for _ in range(2):  # a coarse and a fine pass: 1/64^2 of the corner distance
+        t = np.linspace(lo, hi, 65)
+        q = centre + t[:, None, None] * (corners - centre)  # (65, 4, 2)
+        ok = inside(q).all(axis=1)
+        first_bad = int(np.argmin(ok)) if not ok.all() else len(t)
+        lo, hi = float(t[max(first_bad - 1, 0)]), float(t[min(first_bad, len(t) - 1)])
+    shrunk = centre + lo * (corners - centre)
+    return np.array([shrunk[0, 0], shrunk[0, 1], shrunk[3, 0], shrunk[3, 1]])
+
+
+def _pixel_rect(rect: FloatArray, width: int, height: int) -> tuple[int, int, int, int]:
+    """The whole pixels of ``rect`` (x0, y0, x1, y1) inside the image, as (x, y, w, h)."""
+    tol = INSIDE_TOLERANCE_PX
+    x0 = max(math.ceil(rect[0] - tol), 0)
+    y0 = max(math.ceil(rect[1] - tol), 0)
+    x1 = min(math.floor(rect[2] + tol), width - 1)
+    y1 = min(math.floor(rect[3] + tol), height - 1)
+    if x1 < x0 or y1 < y0:
+        return (0, 0, 0, 0)
+    return (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
+
+
+# -- per-pixel sources -----------------------------------------------------------
+
+
+def _pixel_grid(width: int, height: int) -> FloatArray:
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    return np.stack([u, v], axis=-1)
+
+
+def _undistort_sources(
+    intrinsics: Intrinsics, model: LensModel, M: FloatArray, size: tuple[int, int], r_valid: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    width, height = size
+    rays = _rays(_pixel_grid(width, height)) @ np.linalg.inv(M).T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xy = rays[..., :2] / rays[..., 2:]
+        ok = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= r_valid)
+    src = intrinsics.pixels_from_normalized(model.distort(np.where(ok[..., None], xy, 0.0)))
+    return src[..., 0], src[..., 1], ok
+
+
+def _distort_sources(
+    intrinsics: Intrinsics, model: LensModel, M: FloatArray, size: tuple[int, int], r_valid: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    width, height = size
+    xy, ok = model.undistort(intrinsics.normalized_from_pixels(_pixel_grid(width, height)))
+    with np.errstate(invalid="ignore"):
+        ok &= np.hypot(xy[..., 0], xy[..., 1]) <= r_valid
+    src = _project(_rays(np.where(ok[..., None], xy, 0.0)), M)
+    ok &= np.isfinite(src).all(axis=-1)
+    return src[..., 0], src[..., 1], ok
+
+
+def _inside(x: FloatArray, y: FloatArray, width: int, height: int) -> NDArray[np.bool_]:
+    tol = INSIDE_TOLERANCE_PX
+    with np.errstate(invalid="ignore"):
+        return (x >= -tol) & (x <= width - 1 + tol) & (y >= -tol) & (y <= height - 1 + tol)
+
+
+def _as_map_type(
+    map_x: NDArray[np.float32], map_y: NDArray[np.float32], map_type: str
+) -> tuple[NDArray[Any], NDArray[Any] | None]:
+    if map_type == "float32":
+        return map_x, map_y
+    if map_type == "float32x2":
+        return np.stack([map_x, map_y], axis=-1), None
+    map1, map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+    return map1, map2
+
+
+# -- argument checks ---------------------------------------------------------------
+
+
+def _check_size(size: object, map_type: str) -> tuple[int, int]:
+    if not isinstance(size, tuple | list) or len(size) != 2:
+        raise InvalidParameterError(f"size must be (width, height), got {size!r}")
+    w, h = size
+    for name, v in (("width", w), ("height", h)):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int | np.integer)
+            or not 1 <= int(v) <= MAX_SIDE
+        ):
+            raise InvalidParameterError(
+                f"size {name} must be an integer in [1, {MAX_SIDE}], got {v!r}"
+            )
+    return int(w), int(h)
+
+
+def _check_camera_and_model(intrinsics: object, model: object) -> None:
+    if not isinstance(intrinsics, Intrinsics):
+        raise InvalidParameterError(
+            f"intrinsics must be calib.Intrinsics, got {type(intrinsics).__name__}"
+        )
+    if not isinstance(model, LensModel):
+        raise InvalidParameterError(f"model must be a calib LensModel, got {type(model).__name__}")
+
+
+def _check_alpha(alpha: object) -> float:
+    try:
+        a = float(alpha)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"alpha must be a number in [0, 1], got {alpha!r}") from exc
+    if not 0.0 <= a <= 1.0:
+        raise InvalidParameterError(f"alpha must be in [0, 1], got {alpha!r}")
+    return a
+
+
+def _check_rotation(R: ArrayLike | None) -> FloatArray:
+    if R is None:
+        return np.eye(3)
+    Rm = rotation_matrix(R)
+    if not np.isfinite(Rm).all() or abs(np.linalg.det(Rm)) < 1e-12:
+        raise InvalidParameterError(f"R must be a finite, invertible 3x3 matrix, got {Rm.tolist()}")
+    return Rm
+
+
+def _check_new_camera(new_camera: ArrayLike) -> FloatArray:
+    P = np.asarray(new_camera, dtype=np.float64)
+    if P.shape not in ((3, 3), (3, 4)):
+        raise ShapeError(f"new_camera must be 3x3 or 3x4, got shape {P.shape}")
+    P = P[:, :3].copy()
+    if not np.isfinite(P).all() or abs(np.linalg.det(P)) < 1e-12:
+        raise InvalidParameterError(
+            f"new_camera must be a finite, invertible matrix, got {P.tolist()}"
+        )
+    return P

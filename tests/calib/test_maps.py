@@ -1,0 +1,414 @@
+"""Tests of calib.maps: remap tables against OpenCV, round trips, validity.
+
+References come from OpenCV in the same run (cv2.initUndistortRectifyMap,
+cv2.getOptimalNewCameraMatrix, cv2.convertMaps). Tolerances: 1e-3 px is the
+specification; float32 storage itself rounds a coordinate near 2000 px by
+6e-5 px.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from calib import Intrinsics, make_model, project_points, undistort_points
+from calib.errors import InvalidParameterError, ShapeError
+from calib.maps import (
+    OUTSIDE,
+    RemapTables,
+    build_maps,
+    distort_image,
+    optimal_new_camera,
+    undistort_image,
+)
+from calib.models import MODELS, LensModel
+
+SIZE = (640, 480)
+K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
+#: A 1920x1080 camera with fx = 1000, as in model.md section 3.
+K_HD = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
+SIZE_HD = (1920, 1080)
+
+#: One mild example lens per registered model (about 10 % barrel at the corner).
+EXAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
+    "r2r4": ({"k1": -0.2, "k2": 0.05}, {}),
+    "r1r2": ({"k1": -0.05, "k2": -0.1}, {}),
+    "piecewise": ({"f1": 0.97, "d1": -0.09, "f2": 0.89}, {"r2": 0.8}),
+    "opencv5": ({"k1": -0.2, "k2": 0.05, "p1": 1e-3, "p2": -6e-4, "k3": 0.01}, {}),
+}
+
+
+def example(model_id: str) -> LensModel:
+    params, options = EXAMPLES[model_id]
+    return make_model(model_id, params, **options)
+
+
+def opencv_coefficients(model: LensModel) -> np.ndarray:
+    p = model.params
+    return np.array([p["k1"], p["k2"], p.get("p1", 0.0), p.get("p2", 0.0), p.get("k3", 0.0)])
+
+
+def xy(tables: RemapTables) -> tuple[np.ndarray, np.ndarray]:
+    """The x and y tables of a ``"float32"`` table pair."""
+    assert tables.map2 is not None
+    return tables.map1, tables.map2
+
+
+def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation in float64 (cv2.remap quantises its weights)."""
+    x0 = np.clip(np.floor(x).astype(int), 0, image.shape[1] - 2)
+    y0 = np.clip(np.floor(y).astype(int), 0, image.shape[0] - 2)
+    fx, fy = x - x0, y - y0
+    img = image.astype(np.float64)
+    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
+    bottom = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def test_every_registered_model_has_an_example() -> None:
+    assert set(EXAMPLES) == set(MODELS)
+
+
+# -- against OpenCV --------------------------------------------------------------
+
+OPENCV_MODELS = ("r2r4", "opencv5")
+ROTATION = cv2.Rodrigues(np.array([0.02, -0.03, 0.01]))[0]
+
+
+@pytest.mark.parametrize("model_id", OPENCV_MODELS)
+@pytest.mark.parametrize("alpha", [0.0, 0.35, 1.0])
+@pytest.mark.parametrize("rotate", [False, True])
+def test_matches_opencv_init_undistort_rectify_map(
+    model_id: str, alpha: float, rotate: bool
+) -> None:
+    model = example(model_id)
+    dist = opencv_coefficients(model)
+    P, _ = cv2.getOptimalNewCameraMatrix(K.K, dist, SIZE, alpha)
+    R = ROTATION if rotate else None
+    ref_x, ref_y = cv2.initUndistortRectifyMap(K.K, dist, R, P, SIZE, cv2.CV_32FC1)
+    tables = build_maps(K, model, SIZE, new_camera=P, R=R)
+    v = tables.valid
+    assert v.mean() > 0.8
+    np.testing.assert_allclose(tables.map1[v], ref_x[v], atol=1e-3, rtol=0)
+    np.testing.assert_allclose(xy(tables)[1][v], ref_y[v], atol=1e-3, rtol=0)
+    # Where we say invalid, OpenCV's source is outside the image too (this
+    # lens is mild: nothing is beyond its valid radius).
+    outside = (
+        (ref_x < -1e-3)
+        | (ref_x > SIZE[0] - 1 + 1e-3)
+        | (ref_y < -1e-3)
+        | (ref_y > SIZE[1] - 1 + 1e-3)
+    )
+    np.testing.assert_array_equal(~v, outside)
+
+
+@pytest.mark.parametrize("model_id", OPENCV_MODELS)
+@pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
+def test_alpha_agrees_with_opencv_on_a_mild_lens(model_id: str, alpha: float) -> None:
+    # OpenCV traces the boundary with 5 fixed-point iterations of the inverse,
+    # which on this mild lens leave its alpha = 1 rectangle about 0.12 px too
+    # large at the image edges (see the tightness test below); so the two
+    # matrices place every image point within 0.2 px of each other.
+    model = example(model_id)
+    dist = opencv_coefficients(model)
+    P_ref, roi_ref = cv2.getOptimalNewCameraMatrix(K.K, dist, SIZE, alpha)
+    P, roi = optimal_new_camera(K, model, SIZE, alpha)
+    corners = np.array(
+        [[0, 0, 1], [SIZE[0] - 1, 0, 1], [0, SIZE[1] - 1, 1], [SIZE[0] - 1, SIZE[1] - 1, 1.0]]
+    )
+    moved = corners @ (P @ np.linalg.inv(P_ref)).T
+    assert np.abs(moved[:, :2] / moved[:, 2:] - corners[:, :2]).max() < 0.2
+    tables = build_maps(K, model, SIZE, alpha=alpha)
+    np.testing.assert_array_equal(tables.camera_matrix, P)
+    assert tables.roi == roi
+    # OpenCV's ROI is the rounded rectangle, its width a distance between pixel
+    # centres; ours counts whole pixels that are all valid.
+    for ours, ref in zip(roi, roi_ref, strict=True):
+        assert abs(ours - ref) <= 1
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+def test_alpha_is_tight(model_id: str) -> None:
+    # alpha = 0: every output pixel valid, and the table reaches the image edges;
+    # alpha = 1: every raw pixel lands in the ideal image, which it fills.
+    model = example(model_id)
+    zero = build_maps(K, model, SIZE, alpha=0.0)
+    assert zero.valid.all()
+    assert zero.roi == (0, 0, *SIZE)
+    for m, hi in zip(xy(zero), (SIZE[0] - 1, SIZE[1] - 1), strict=True):
+        assert abs(m.min()) < 1e-3 or abs(m.max() - hi) < 1e-3
+    one = build_maps(K, model, SIZE, alpha=1.0, direction="distort")
+    assert one.valid.all()
+    for m, hi in zip(xy(one), (SIZE[0] - 1, SIZE[1] - 1), strict=True):
+        assert abs(m.min()) < 1e-3 and abs(m.max() - hi) < 1e-3
+
+
+# -- inverse pairs, every model ------------------------------------------------------
+
+
+def pixel_grid(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    return np.meshgrid(np.arange(size[0], dtype=float), np.arange(size[1], dtype=float))
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("alpha", [0.0, 0.6])
+def test_tables_agree_with_the_point_transforms(model_id: str, alpha: float) -> None:
+    # Each entry, pushed back through the other direction's point transform
+    # (model.undistort / model.distort, in float64), returns to its pixel.
+    model = example(model_id)
+    und = build_maps(K, model, SIZE, alpha=alpha, R=ROTATION)
+    P = und.camera_matrix
+    qx, qy = pixel_grid(SIZE)
+    raw = np.stack([und.map1, xy(und)[1]], axis=-1)[und.valid].astype(float)
+    back = undistort_points(raw, K, model, R=ROTATION, P=P)
+    np.testing.assert_allclose(back, np.stack([qx, qy], axis=-1)[und.valid], atol=1e-3, rtol=0)
+    dis = build_maps(K, model, SIZE, new_camera=P, R=ROTATION, direction="distort")
+    ideal = np.stack([dis.map1, xy(dis)[1], np.ones(dis.map1.shape)], axis=-1)[dis.valid].astype(
+        float
+    )
+    rays = ideal @ np.linalg.inv(P @ ROTATION).T
+    forward = project_points(rays, np.eye(3), np.zeros(3), K, model)
+    np.testing.assert_allclose(forward, np.stack([qx, qy], axis=-1)[dis.valid], atol=1e-3, rtol=0)
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("alpha", [0.0, 0.6])
+def test_undistort_and_distort_maps_are_inverse(model_id: str, alpha: float) -> None:
+    # Table against table: the distort table is sampled off-grid by bilinear
+    # interpolation, which on these lenses adds up to 1.3e-3 px near the corners
+    # (an eighth of the table's second difference); 2e-3 px covers it, and the
+    # exact check above holds each table to 1e-3 px.
+    model = example(model_id)
+    und = build_maps(K, model, SIZE, alpha=alpha)
+    dis = build_maps(K, model, SIZE, new_camera=und.camera_matrix, direction="distort")
+    qx, qy = pixel_grid(SIZE)
+    for there, back in ((und, dis), (dis, und)):
+        x, y = there.map1.astype(float), xy(there)[1].astype(float)
+        inside = there.valid & (x <= SIZE[0] - 1) & (y <= SIZE[1] - 1)
+        # Only where the four entries of the other table around the position are valid.
+        around = bilinear(back.valid.astype(float), x[inside], y[inside]) == 1.0
+        assert around.mean() > 0.99
+        back_x = bilinear(back.map1, x[inside], y[inside])[around]
+        back_y = bilinear(xy(back)[1], x[inside], y[inside])[around]
+        np.testing.assert_allclose(back_x, qx[inside][around], atol=2e-3, rtol=0)
+        np.testing.assert_allclose(back_y, qy[inside][around], atol=2e-3, rtol=0)
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("direction", ["undistort", "distort"])
+def test_roi_is_all_valid(model_id: str, direction: str) -> None:
+    model = example(model_id)
+    for alpha in (0.0, 0.5, 1.0):
+        t = build_maps(K, model, SIZE, alpha=alpha, direction=direction)  # type: ignore[arg-type]
+        x, y, w, h = t.roi
+        assert w > 0.8 * SIZE[0] and h > 0.8 * SIZE[1]
+        assert t.valid[y : y + h, x : x + w].all()
+
+
+# -- map types -------------------------------------------------------------------------
+
+
+def test_map_types_have_opencv_layouts() -> None:
+    model = example("piecewise")
+    f = build_maps(K, model, SIZE, alpha=0.5)
+    f2 = build_maps(K, model, SIZE, alpha=0.5, map_type="float32x2")
+    fx = build_maps(K, model, SIZE, alpha=0.5, map_type="fixed16")
+    assert f.map1.dtype == np.float32 and f.map1.shape == (SIZE[1], SIZE[0])
+    assert f.map2 is not None and f.map2.dtype == np.float32 and f.map2.shape == f.map1.shape
+    assert f2.map2 is None and f2.map1.shape == (SIZE[1], SIZE[0], 2)
+    np.testing.assert_array_equal(f2.map1[..., 0], f.map1)
+    np.testing.assert_array_equal(f2.map1[..., 1], f.map2)
+    ref1, ref2 = cv2.convertMaps(f.map1, f.map2, cv2.CV_16SC2)
+    np.testing.assert_array_equal(fx.map1, ref1)
+    np.testing.assert_array_equal(fx.map2, ref2)
+    assert fx.map1.dtype == np.int16 and fx.map2 is not None and fx.map2.dtype == np.uint16
+    for t in (f2, fx):
+        np.testing.assert_array_equal(t.valid, f.valid)
+        np.testing.assert_array_equal(t.camera_matrix, f.camera_matrix)
+        assert t.roi == f.roi
+
+
+def test_fixed16_remaps_like_float32() -> None:
+    # A smooth image, so that the 1/32 px position grid of fixed16 shows as a
+    # bounded value change: at most (|d/dx| + |d/dy|) / 64.
+    yy, xx = np.mgrid[0 : SIZE[1], 0 : SIZE[0]]
+    image = (127 + 60 * np.sin(xx / 17.0) * np.cos(yy / 23.0)).astype(np.float32)
+    model = example("r2r4")
+    f = build_maps(K, model, SIZE, alpha=0.4)
+    fx = build_maps(K, model, SIZE, alpha=0.4, map_type="fixed16")
+    a = cv2.remap(image, f.map1, f.map2, cv2.INTER_LINEAR)
+    b = cv2.remap(image, fx.map1, fx.map2, cv2.INTER_LINEAR)
+    bound = (60 / 17 + 60 / 23) / 64
+    assert np.abs(a - b)[f.valid].max() <= bound + 1e-3
+    assert np.abs(a - b)[f.valid].mean() < bound / 4
+
+
+# -- strong distortion: never fold back ------------------------------------------------
+
+#: r2r4 k = (-0.45, 0.25) on K_HD: r f(r) keeps increasing, but OpenCV's five
+#: fixed-point iterations are off by about 100 px in the corners (model.md 3).
+STRONG_R2R4: tuple[dict[str, float], dict[str, Any]] = ({"k1": -0.45, "k2": 0.25}, {})
+#: A piecewise fit whose last segment turns over inside the image: r f(r)
+#: peaks at r = 0.96 while the corner is at r_d = 1.1.
+TURNING_PIECEWISE: tuple[dict[str, float], dict[str, Any]] = (
+    {"f1": 0.93, "d1": -0.25, "f2": 0.62},
+    {"r2": 0.9},
+)
+
+
+def strong_lenses() -> list[LensModel]:
+    return [
+        make_model("r2r4", STRONG_R2R4[0]),
+        make_model("piecewise", TURNING_PIECEWISE[0], **TURNING_PIECEWISE[1]),
+    ]
+
+
+def ray_radii(P: np.ndarray) -> np.ndarray:
+    """Undistorted radius of every output pixel's ray (R = identity)."""
+    qx, qy = pixel_grid(SIZE_HD)
+    xy = np.linalg.solve(P[:2, :2], np.stack([qx - P[0, 2], qy - P[1, 2]]).reshape(2, -1)).T
+    return np.hypot(xy[:, 0], xy[:, 1]).reshape(qx.shape)
+
+
+@pytest.mark.parametrize("model", strong_lenses(), ids=lambda m: m.id)
+@pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
+def test_strong_distortion_never_folds_corners(model: LensModel, alpha: float) -> None:
+    t = build_maps(K_HD, model, SIZE_HD, alpha=alpha)
+    # Along every row and column the valid sources move monotonically: no fold.
+    for table, axis in zip(xy(t), (1, 0), strict=True):
+        steps = np.diff(table.astype(float), axis=axis)
+        both = np.logical_and(
+            t.valid[:, 1:] if axis == 1 else t.valid[1:],
+            t.valid[:, :-1] if axis == 1 else t.valid[:-1],
+        )
+        assert (steps[both] > 0).all()
+    # Every valid entry is the forward model of its ray (the one pre-image).
+    r = ray_radii(t.camera_matrix)
+    assert (r[t.valid] <= model.valid_radius() * (1 + 1e-12)).all()
+    if alpha == 0.0:
+        assert t.valid.all()
+    if alpha == 1.0:
+        # Every raw pixel with a pre-image is kept.
+        d = build_maps(K_HD, model, SIZE_HD, new_camera=t.camera_matrix, direction="distort")
+        _, ok = model.undistort(K_HD.normalized_from_pixels(np.stack(pixel_grid(SIZE_HD), axis=-1)))
+        np.testing.assert_array_equal(d.valid, ok)
+
+
+def test_turning_lens_points_beyond_the_valid_radius_to_the_border() -> None:
+    model = strong_lenses()[1]
+    r_valid = model.valid_radius()
+    corner_rd = float(np.hypot(*K_HD.normalized_from_pixels([0.0, 0.0])))
+    assert r_valid < 1.0 and r_valid * float(model.radial_function(r_valid)) < corner_rd  # type: ignore[attr-defined]
+    t = build_maps(K_HD, model, SIZE_HD, alpha=1.0)
+    r = ray_radii(t.camera_matrix)
+    beyond = r > r_valid * (1 + 1e-9)
+    assert beyond.any()
+    assert (t.map1[beyond] == OUTSIDE).all() and (xy(t)[1][beyond] == OUTSIDE).all()
+    assert not t.valid[beyond].any()
+    d = build_maps(K_HD, model, SIZE_HD, new_camera=t.camera_matrix, direction="distort")
+    assert not d.valid[0, 0] and d.map1[0, 0] == OUTSIDE  # the raw corner has no pre-image
+    image = np.full((SIZE_HD[1], SIZE_HD[0]), 200, np.uint8)
+    out = cv2.remap(image, t.map1, t.map2, cv2.INTER_LANCZOS4, borderValue=0)
+    assert (out[beyond] == 0).all()
+
+
+def test_opencv_alpha_zero_is_not_all_valid_where_ours_is() -> None:
+    # Documents why the matrix comes from our own valid region: OpenCV's
+    # rectangle, traced with an unconverged inverse, reaches pixels that have
+    # no source in the image.
+    model = strong_lenses()[0]
+    params = model.params
+    dist = np.array([params["k1"], params["k2"], 0, 0, 0])
+    P_ref, _ = cv2.getOptimalNewCameraMatrix(K_HD.K, dist, SIZE_HD, 0.0)
+    P, _ = optimal_new_camera(K_HD, model, SIZE_HD, 0.0)
+    assert not build_maps(K_HD, model, SIZE_HD, new_camera=P_ref).valid.all()
+    assert build_maps(K_HD, model, SIZE_HD, new_camera=P).valid.all()
+
+
+# -- images ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+@pytest.mark.parametrize("channels", [None, 1, 3, 4, 5])
+def test_undistort_image_any_channels_and_depth(dtype: type, channels: int | None) -> None:
+    rng = np.random.default_rng(0)
+    shape = (SIZE[1], SIZE[0]) if channels is None else (SIZE[1], SIZE[0], channels)
+    image: np.ndarray = (rng.random(shape) * 200).astype(dtype)
+    model = example("piecewise")
+    out = undistort_image(image, K, model, alpha=0.5)
+    assert out.shape == image.shape and out.dtype == image.dtype
+    t = build_maps(K, model, SIZE, alpha=0.5)
+    first = image if channels is None else image[..., 0]
+    ref = cv2.remap(np.ascontiguousarray(first), t.map1, t.map2, cv2.INTER_LINEAR)
+    np.testing.assert_array_equal(out if channels is None else out[..., 0], ref)
+    if channels == 5:
+        ref4 = cv2.remap(np.ascontiguousarray(image[..., 4]), t.map1, t.map2, cv2.INTER_LINEAR)
+        np.testing.assert_array_equal(out[..., 4], ref4)
+
+
+def test_distort_image_renders_a_straight_line_curved_and_back() -> None:
+    model = example("r2r4")
+    ideal = np.zeros((SIZE[1], SIZE[0]), np.float32)
+    ideal[60, :] = 1.0  # a straight horizontal line near the top
+    raw = distort_image(ideal, K, model, new_camera=K.K, interpolation=cv2.INTER_LINEAR)
+    rows = np.argmax(raw, axis=0)
+    assert rows.max() - rows.min() > 5  # barrel distortion bends it
+    back = undistort_image(raw, K, model, new_camera=K.K)
+    assert abs(int(np.argmax(back[:, SIZE[0] // 2])) - 60) <= 1
+
+
+def test_border_mode_and_value_are_used() -> None:
+    image = np.full((SIZE[1], SIZE[0]), 50, np.uint8)
+    model = example("r2r4")
+    t = build_maps(K, model, SIZE, alpha=1.0)
+    # Sources more than a pixel outside: no image pixel takes part.
+    far = (t.map1 < -1) | (t.map1 > SIZE[0]) | (xy(t)[1] < -1) | (xy(t)[1] > SIZE[1])
+    assert far.sum() > 1000
+    out = undistort_image(image, K, model, alpha=1.0, border_value=7)
+    assert (out[far] == 7).all()
+    out = undistort_image(image, K, model, alpha=1.0, border_mode=cv2.BORDER_REPLICATE)
+    assert (out == 50).all()
+
+
+# -- validation -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"size": (0, 480)}, InvalidParameterError, "width"),
+        ({"size": (640.5, 480)}, InvalidParameterError, "width"),
+        ({"size": (640, 480, 3)}, InvalidParameterError, "size"),
+        ({"alpha": 1.5}, InvalidParameterError, "alpha"),
+        ({"alpha": "x"}, InvalidParameterError, "alpha"),
+        ({"alpha": 0.5, "new_camera": np.eye(3)}, InvalidParameterError, "either"),
+        ({"new_camera": np.eye(2)}, ShapeError, "new_camera"),
+        ({"new_camera": np.zeros((3, 3))}, InvalidParameterError, "new_camera"),
+        ({"R": np.zeros((3, 3))}, InvalidParameterError, "R"),
+        ({"direction": "sideways"}, InvalidParameterError, "sideways"),
+        ({"map_type": "float64"}, InvalidParameterError, "float64"),
+    ],
+)
+def test_rejects_bad_arguments(kwargs: dict[str, Any], error: type[Exception], match: str) -> None:
+    args = {"size": SIZE, **kwargs}
+    size = args.pop("size")
+    with pytest.raises(error, match=match):
+        build_maps(K, example("r2r4"), size, **args)
+
+
+def test_rejects_bad_images() -> None:
+    model = example("r2r4")
+    with pytest.raises(ShapeError, match="float64"):
+        undistort_image(np.zeros((4, 4)), K, model)
+    with pytest.raises(ShapeError, match="shape"):
+        undistort_image(np.zeros(4, np.uint8), K, model)
+
+
+def test_tables_are_frozen() -> None:
+    t = build_maps(K, example("r1r2"), (32, 24))
+    assert isinstance(t, RemapTables)
+    with pytest.raises(AttributeError):
+        t.roi = (0, 0, 1, 1)  # type: ignore[misc]
