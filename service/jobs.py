@@ -26,7 +26,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from calib.errors import CalibError, InvalidInputError
+from calib.errors import CalibError, CalibrationError, InvalidInputError
 from service.settings import Settings
 from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput
 
@@ -103,7 +103,7 @@ def run_calibration(store: Store, cid: str, server_id: str) -> str:
 def _views(
     store: Store, cid: str, options: dict[str, Any], kind: str, inputs: list[StoredInput]
 ) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
-    from calib.calibrate import views_from_detections
+    from calib.calibrate import MIN_VIEWS, views_from_detections
     from calib.detect import Detection, decode_image, detect_corners, parse_pattern
 
     if kind == "points":
@@ -111,7 +111,7 @@ def _views(
 
         store.set_progress(cid, "reading points", 0, 0, 0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
-        return list(points.views), tuple(points.image_size), None  # type: ignore[return-value]
+        return list(points.views), points.image_size, None
 
     pattern_text = str(options["pattern"])
     pattern = parse_pattern(pattern_text)
@@ -133,6 +133,12 @@ def _views(
             f"images of different sizes {sizes}: one calibration needs one size"
         )
     views = views_from_detections(detections, pattern, float(options["square_size"]))
+    if len(views) < MIN_VIEWS:
+        rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
+        raise CalibrationError(
+            f"need at least {MIN_VIEWS} images with the {pattern_text} board found, got "
+            f"{len(views)} of {total}" + (f" (rejected: {rejected})" if rejected else "")
+        )
     summary = [{"name": d.name, "ok": bool(d.ok), "reason": d.reason} for d in detections]
     return views, sizes[0], summary  # type: ignore[return-value]
 

@@ -393,8 +393,7 @@ def test_maps_of_unknown_or_uncalibrated_camera(client: TestClient) -> None:
 
 
 def raw_view() -> np.ndarray:
-    rvec, tvec = boards.POSES[0]
-    gray = boards.board_image(rvec, tvec)
+    gray = boards.board_image(0)
     return cv2.merge([gray, np.roll(gray, 3, axis=1), 255 - gray])  # a colour image
 
 
@@ -429,7 +428,7 @@ def test_undistort_png_equals_in_process_remap(
 
 def test_undistort_multipart_and_jpeg(client: TestClient, camera: str) -> None:
     image = raw_view()
-    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    _, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
     r = client.post(
         f"/cameras/{camera}/undistort", files={"image": ("raw.jpg", jpg.tobytes(), "image/jpeg")}
     )
@@ -522,7 +521,8 @@ def test_undistort_truncated_png_and_bad_multipart(
 
 
 def test_points_round_trip(client: TestClient, camera: str) -> None:
-    pixels = [[10.0, 20.0], [321.0, 238.5], [600.0, 450.0]]
+    K = boards.K_TRUE
+    pixels = [[10.0, 20.0], [K.u0, K.v0], [600.0, 450.0]]
     und = client.post(f"/cameras/{camera}/undistort-points", json={"points": pixels}).json()
     assert und["valid"] == [True, True, True] and und["version"] == 1
     back = client.post(f"/cameras/{camera}/distort-points", json={"points": und["points"]}).json()
@@ -541,7 +541,8 @@ def test_points_beyond_the_valid_radius_are_null(client: TestClient, camera: str
     # f(r) = 1 - 0.3 r^2: r f(r) increases only up to r = 1/sqrt(0.9), r_d = 0.70
     folding = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.3, "k2": 0.0}), boards.SIZE)
     client.put(f"/cameras/{camera}/profile", content=folding.to_json())
-    far = [[321.0 + 520.0 * 1.1, 238.5], [321.0 + 520.0 * 1.0, 238.5]]
+    K = boards.K_TRUE
+    far = [[K.u0 + K.alpha * 1.1, K.v0], [K.u0 + K.alpha * 1.0, K.v0]]
     r = client.post(f"/cameras/{camera}/distort-points", json={"points": far}).json()
     assert r["points"][0] == [None, None] and r["valid"] == [False, True] and r["version"] == 2
     r = client.post(

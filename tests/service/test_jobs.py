@@ -1,0 +1,259 @@
+"""Calibration jobs through the API, run by real worker processes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from calib.calibrate import calibrate, views_from_detections
+from calib.detect import decode_image, detect_corners
+from service.main import create_app
+from service.store import INTERRUPTED, Store, Upload
+from tests.service import boards
+from tests.service.conftest import make_settings, snapshot, wait_job
+from tests.service.test_api import assert_error, store_of
+
+CAM = "cam1"
+FORM = {"pattern": "9x6", "square_size": "1.0"}
+
+
+def files(images: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes, str]]]:
+    return [("images", (name, data, "image/png")) for name, data in images]
+
+
+@pytest.fixture
+def cam(client: TestClient) -> str:
+    client.post("/cameras", json={"id": CAM})
+    return CAM
+
+
+def post(client: TestClient, images: list[tuple[str, bytes]], **form: Any) -> Any:
+    return client.post(f"/cameras/{CAM}/calibrations", files=files(images), data={**FORM, **form})
+
+
+def test_calibration_creates_the_profile_it_reports(
+    client: TestClient, cam: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    r = post(client, board_images, model="r2r4")
+    assert r.status_code == 202 and r.json()["status"] == "queued"
+    job = wait_job(client.get, r.json()["calibration_id"])
+    assert job["status"] == "succeeded", job["error"]
+    assert job["progress"] == {
+        "stage": "done",
+        "images_done": 6,
+        "images_total": 6,
+        "fraction": 1.0,
+    }
+    assert [d["detected"] for d in job["detections"]] == [True] * 6
+    assert {d["corners"] for d in job["detections"]} == {54}
+    assert job["profile_version"] == 1 and job["attempts"] == 1
+    # the same numbers as the library on the same images
+    dets = [detect_corners(decode_image(b, n), boards.PATTERN, n) for n, b in board_images]
+    ref = calibrate(views_from_detections(dets, boards.PATTERN, 1.0), boards.SIZE, "r2r4")
+    profile = client.get(f"/cameras/{cam}/profile").json()
+    assert profile["params"] == pytest.approx(ref.model.params, rel=1e-9)  # type: ignore[union-attr]
+    assert job["result"]["rms"] == pytest.approx(ref.rms, rel=1e-9)  # type: ignore[union-attr]
+    assert profile["params"]["k1"] == pytest.approx(-0.18, abs=0.01)
+    listed = client.get(f"/cameras/{cam}/calibrations").json()
+    assert [j["id"] for j in listed] == [job["id"]]
+
+
+def test_refit_other_models_without_upload(
+    client: TestClient, cam: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    first = wait_job(client.get, post(client, board_images, model="r2r4").json()["calibration_id"])
+    store = store_of(client)
+    detections = snapshot(store)["detections"]
+    assert len(detections) == 6
+    r = client.post(
+        f"/cameras/{cam}/calibrations", data={"inputs_from": first["id"], "model": "auto"}
+    )
+    assert r.status_code == 202, r.text
+    job = wait_job(client.get, r.json()["calibration_id"])
+    assert job["status"] == "succeeded", job["error"]
+    assert job["options"]["pattern"] == "9x6" and job["profile_version"] == 2
+    assert set(job["result"]["selection"]) >= {"auto"}
+    assert len(job["result"]["fits"]) >= 3  # the model-selection table
+    assert snapshot(store)["detections"] == detections  # nothing detected again
+    assert len(snapshot(store)["blobs"]) == 6  # nothing uploaded again
+    profile = client.get(f"/cameras/{cam}/profile").json()
+    assert profile["model"] == job["result"]["fits"][job["result"]["selection"]["auto"]]["model"]
+
+
+def test_boards_not_found_fails_the_job_with_reasons(client: TestClient, cam: str) -> None:
+    blank = [
+        (f"blank{i}.png", cv2.imencode(".png", np.full((480, 640), 200 + i, np.uint8))[1].tobytes())
+        for i in range(3)
+    ]
+    job = wait_job(client.get, post(client, blank).json()["calibration_id"])
+    assert job["status"] == "failed" and "not found" in job["error"]
+    assert [d["detected"] for d in job["detections"]] == [False] * 3
+    assert client.get(f"/cameras/{cam}").json()["versions"] == 0
+
+
+def test_interrupted_job_is_retried_from_stored_inputs(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    settings = make_settings(tmp_path)
+    # A server that queued a job and died before running it (its heartbeat stopped).
+    dead = Store(settings.url)
+    from service.migrations import upgrade
+
+    upgrade(dead.engine)
+    dead.create_camera(CAM)
+    gone = dead.register_server()
+    job = dead.create_calibration(
+        CAM,
+        {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0},
+        "images",
+        [Upload(n, b) for n, b in board_images],
+        server_id=gone,
+    )
+    dead.claim(job.id, gone)
+    dead.unregister_server(gone)
+    dead.close()
+    with TestClient(create_app(settings)) as client:  # start-up finds it
+        got = client.get(f"/calibrations/{job.id}").json()
+        assert (got["status"], got["error"]) == ("failed", INTERRUPTED)
+        r = client.post(f"/calibrations/{job.id}/retry")
+        assert r.status_code == 202
+        done = wait_job(client.get, job.id)
+        assert (
+            done["status"] == "succeeded" and done["attempts"] == 2 and done["profile_version"] == 1
+        )
+        assert_error(client.post(f"/calibrations/{job.id}/retry"), 409, "conflict", "succeeded")
+
+
+def test_points_file_calibration(
+    client: TestClient, cam: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    import json
+
+    dets = [detect_corners(decode_image(b, n), boards.PATTERN, n) for n, b in board_images]
+    from calib.detect import board_points
+
+    obj = board_points(boards.PATTERN, 1.0)[:, :2].tolist()
+    doc = {
+        "image_size": list(boards.SIZE),
+        "object_points": obj,
+        "views": [
+            {"name": d.name, "image_points": d.corners.tolist()}
+            for d in dets
+            if d.corners is not None
+        ],
+    }
+    r = client.post(
+        f"/cameras/{cam}/calibrations",
+        files={"points": ("points.json", json.dumps(doc).encode(), "application/json")},
+        data={"model": "r2r4"},
+    )
+    assert r.status_code == 202, r.text
+    job = wait_job(client.get, r.json()["calibration_id"])
+    assert job["status"] == "succeeded", job["error"]
+    assert job["input_kind"] == "points" and job["detections"][0]["name"] == "points.json"
+
+
+def png(image: np.ndarray) -> bytes:
+    return cv2.imencode(".png", image)[1].tobytes()
+
+
+@pytest.mark.parametrize(
+    ("form", "upload", "status", "code", "words"),
+    [
+        ({}, "none", 422, "invalid_input", ["exactly one"]),
+        ({"pattern": "9by6"}, "boards", 422, "invalid_input", ["9x6"]),
+        ({"pattern": "1x6"}, "boards", 422, "invalid_input", ["2x2"]),
+        ({"square_size": "0"}, "boards", 422, "invalid_input", ["square_size"]),
+        ({"square_size": "-2"}, "boards", 422, "invalid_input", ["square_size"]),
+        ({"square_size": "nan"}, "boards", 422, "invalid_input", ["square_size"]),
+        ({"model": "fisheye"}, "boards", 422, "invalid_input", ["fisheye", "piecewise"]),
+        ({"segments": "0"}, "boards", 422, "invalid_input", ["segments"]),
+        ({"pattern": None}, "boards", 422, "invalid_input", ["pattern"]),
+        ({}, "not-image", 422, "invalid_input", ["notes.txt"]),
+        ({}, "empty", 422, "invalid_input", ["empty"]),
+        ({}, "truncated", 422, "invalid_input", ["cut.png"]),
+        ({}, "mixed", 422, "invalid_input", ["different sizes"]),
+        ({}, "bomb", 413, "too_large", ["bomb.png", "100000x100000"]),
+        ({}, "too-many", 413, "too_large", ["limit of 4"]),
+        ({}, "both", 422, "invalid_input", ["exactly one"]),
+        ({"inputs_from": "0" * 32}, "none", 404, "not_found", ["0" * 32]),
+        ({}, "points-mismatch", 422, "invalid_input", []),
+        ({}, "points-nan", 422, "invalid_input", []),
+        ({}, "points-garbage", 422, "invalid_input", []),
+    ],
+)
+def test_bad_calibration_requests(
+    tmp_path: Path,
+    board_images: list[tuple[str, bytes]],
+    form: dict[str, Any],
+    upload: str,
+    status: int,
+    code: str,
+    words: list[str],
+) -> None:
+    from tests.service.test_api import png_header
+
+    good = board_images[:5]
+    cut = good[0][1][: len(good[0][1]) // 2]
+    uploads: dict[str, list[tuple[str, tuple[str, bytes, str]]]] = {
+        "none": [],
+        "boards": files(good),
+        "not-image": [("images", ("notes.txt", b"hello there", "text/plain"))],
+        "empty": [("images", ("zero.png", b"", "image/png"))],
+        "truncated": [*files(good[:2]), ("images", ("cut.png", cut, "image/png"))],
+        "mixed": [
+            *files(good[:2]),
+            ("images", ("small.png", png(np.zeros((100, 120), np.uint8)), "image/png")),
+        ],
+        "bomb": [("images", ("bomb.png", png_header(100000, 100000), "image/png"))],
+        "too-many": files(good),
+        "both": [*files(good[:1]), ("points", ("p.json", b"{}", "application/json"))],
+        "points-mismatch": [
+            (
+                "points",
+                (
+                    "p.json",
+                    b'{"image_size": [640, 480], "object_points": [[0, 0], [1, 0]], "views": [{"name": "a", "image_points": [[1, 2]]}]}',
+                    "application/json",
+                ),
+            )
+        ],
+        "points-nan": [
+            (
+                "points",
+                (
+                    "p.json",
+                    b'{"image_size": [640, 480], "object_points": [[0, 0]], "views": [{"name": "a", "image_points": [[NaN, 2]]}]}',
+                    "application/json",
+                ),
+            )
+        ],
+        "points-garbage": [("points", ("p.json", b"\x00\x01 not json", "application/json"))],
+    }
+    data = {k: v for k, v in {**FORM, **form}.items() if v is not None}
+    with TestClient(create_app(make_settings(tmp_path, max_images=4))) as client:
+        client.post("/cameras", json={"id": CAM})
+        before = snapshot(store_of(client))
+        r = client.post(f"/cameras/{CAM}/calibrations", files=uploads[upload] or None, data=data)
+        assert_error(r, status, code, *words)
+        assert snapshot(store_of(client)) == before
+
+
+def test_unknown_camera_and_calibration(
+    client: TestClient, board_images: list[tuple[str, bytes]]
+) -> None:
+    assert_error(
+        client.post("/cameras/nope/calibrations", files=files(board_images[:1]), data=FORM),
+        404,
+        "not_found",
+        "nope",
+    )
+    assert_error(client.get("/calibrations/" + "a" * 32), 404, "not_found")
+    assert_error(client.get("/calibrations/../etc"), 404, "not_found")
+    assert_error(client.get("/calibrations/xyz"), 422, "invalid_input")
+    assert_error(client.post("/calibrations/" + "a" * 32 + "/retry"), 404, "not_found")
