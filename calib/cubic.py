@@ -13,9 +13,10 @@ analytically:
 * otherwise the monic cubic is depressed and solved by Cardano's formula (one
   real root, written without the usual cancellation) or by the trigonometric
   form (three real roots, including the double-root limit), where only the
-  largest root is taken from the formula and the other two from deflation by
-  Vieta's formulas, so a small root is not lost to cancellation against large
-  ones. Of the roots in the interval the smallest is the wanted one.
+  largest root is taken from the formula and the other two from the quadratic
+  left by dividing it out (backward deflation), so a small root is not lost to
+  cancellation against large ones. Of the roots in the interval the smallest
+  is the wanted one.
 
 The analytic value is then corrected by two Newton steps on the original
 cubic (a fixed count: there is no loop and no convergence test), which remove
@@ -41,7 +42,7 @@ _TWO_PI_3 = 2.0 * math.pi / 3.0
 _EPS = 2.220446049250313e-16
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _distance(r: float, lo: float, hi: float) -> float:
     if r < lo:
         return lo - r
@@ -50,7 +51,7 @@ def _distance(r: float, lo: float, hi: float) -> float:
     return 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _nearest(r: float, best: float, lo: float, hi: float) -> float:
     """Of two candidate roots keep the wanted one.
 
@@ -76,7 +77,7 @@ def _nearest(r: float, best: float, lo: float, hi: float) -> float:
     return r if d_new < d_old else best
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _quadratic_root_in(c2: float, c1: float, c0: float, lo: float, hi: float) -> float:
     """The wanted root of ``c2 r^2 + c1 r + c0`` (stable formula; a line when c2 is negligible)."""
     if c1 != 0.0 and abs(c2 * c0) <= _NEGLIGIBLE * c1 * c1:
@@ -96,7 +97,7 @@ def _quadratic_root_in(c2: float, c1: float, c0: float, lo: float, hi: float) ->
     return r
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: float) -> float:
     """The real root of ``c3 r^3 + c2 r^2 + c1 r + c0`` in ``[lo, hi]`` (``hi`` may be inf).
 
@@ -145,20 +146,25 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
                 arg = 1.0
             elif arg < -1.0:
                 arg = -1.0
-            theta = math.acos(arg) / 3.0
-            r_one = 0.0
-            for k in range(3):
-                t = m * math.cos(theta - k * _TWO_PI_3) - shift
-                if abs(t) > abs(r_one):
-                    r_one = t
-        # The formula's root is accurate to eps times the largest root; the
-        # other two come from deflation by Vieta's formulas (sum -a, product
-        # -c), solved by the stable quadratic formula, so a small root is not
-        # lost to cancellation against large ones, and a pair of close roots
-        # that rounding hid behind a positive discriminant is still found.
+            theta = math.acos(arg) / 3.0  # in [0, pi/3]
+            # The roots are t_k = m cos(theta - 2 pi k / 3): t_0 the largest,
+            # t_1 the middle one, t_2 the smallest. After the shift the one
+            # largest in magnitude is t_0 when the shift is negative, else t_2.
+            if shift <= 0.0:
+                r_one = m * math.cos(theta) - shift
+            else:
+                r_one = m * math.cos(theta - 2.0 * _TWO_PI_3) - shift
+        # The formula's root (the largest in magnitude) is accurate to eps
+        # relative; the other two come from dividing it out of the original
+        # cubic from the constant term (backward deflation, stable for the
+        # largest root): c3 r^3 + ... + c0 = (r - R)(...) has the quadratic
+        # factor (-c3 R) r^2 + (c1 + c0 / R) r + c0, whose coefficients carry
+        # no cancellation. So a small root is not lost against large ones, and
+        # a pair of close roots that rounding hid behind a positive
+        # discriminant is still found.
         r = _nearest(r_one, math.nan, lo, hi)
         if r_one != 0.0:
-            r = _nearest(_quadratic_root_in(1.0, a + r_one, -c / r_one, lo, hi), r, lo, hi)
+            r = _nearest(_quadratic_root_in(-c3 * r_one, c1 + c0 / r_one, c0, lo, hi), r, lo, hi)
     if math.isnan(r):
         return r
     # Two Newton corrections on the original cubic: a fixed count, no loop and
@@ -173,80 +179,233 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
     return r
 
 
-@nb.njit(cache=True, parallel=True)
+# Columns of a segment plan (see plan_segments).
+_LO, _HI, _C0, _C1, _C2, _MODE, _SHIFT, _THIRD_P, _Q_BASE, _INV_C3, _M, _ARG_SCALE, _RANK = range(
+    13
+)
+_PLAN_COLUMNS = 13
+# Modes: the general solver (cubic_root_in), or the fast cubic path whose
+# constants do not depend on r_d.
+_GENERAL, _FAST = 0.0, 1.0
+# The fast path needs a well-scaled monic cubic: |c1/c2|, |c0/c2| below this,
+# so the formula's rounding (eps times the largest root) stays below ~1e-11.
+_WELL_SCALED = 1e4
+
+
+def _depressed(c: NDArray[np.float64]) -> tuple[float, float, float]:
+    """(shift, p/3, q without the r_d term) of the monic cubic of segment c = (c0, c1, c2)."""
+    a, b = c[1] / c[2], c[0] / c[2]
+    shift = a / 3.0
+    return shift, (b - a * shift) / 3.0, ((2.0 / 27.0) * a * a - b / 3.0) * a
+
+
+def _rank_of_wanted(c: NDArray[np.float64], lo: float, hi: float) -> float:
+    """Which trigonometric root k (0 largest, 1 middle, 2 smallest) is wanted on [lo, hi], or -1.
+
+    Roots only cross the wanted one at a double root, i.e. at the fold, so its
+    rank among three real roots is the same for every r_d of the segment;
+    sampled r_d values confirm it, and any disagreement means "unknown" (the
+    general solver is then used for those points).
+    """
+    shift, third_p, q_base = _depressed(c)
+    if third_p >= 0.0:
+        return -1.0  # never three real roots
+    top = hi if math.isfinite(hi) else max(2.0 * lo, lo + 1.0)
+    ranks = set()
+    for r in np.linspace(lo, top, 9)[1:-1]:
+        rd = r * (c[0] + r * (c[1] + r * c[2]))
+        half_q = 0.5 * (q_base - rd / c[2])
+        if half_q * half_q + third_p**3 > 0.0:
+            continue
+        m = 2.0 * math.sqrt(-third_p)
+        theta = math.acos(max(-1.0, min(1.0, half_q / (third_p * math.sqrt(-third_p))))) / 3.0
+        roots = [m * math.cos(theta - k * _TWO_PI_3) - shift for k in range(3)]
+        ranks.add(int(np.argmin([abs(x - r) for x in roots])))
+    if len(ranks) != 1:
+        return -1.0
+    return float(ranks.pop())
+
+
+def plan_segments(
+    knots_r: NDArray[np.float64], coeffs: NDArray[np.float64], r_valid: float
+) -> NDArray[np.float64]:
+    """Per-segment constants of the closed-form inverse, computed once per model.
+
+    Returns an ``(S, 13)`` table: interval, coefficients, the solver mode and,
+    for the fast mode, the depressed cubic's constants and the rank of the
+    wanted root among three real ones.
+    """
+    n_seg = coeffs.shape[0]
+    plan = np.zeros((n_seg, _PLAN_COLUMNS))
+    for s in range(n_seg):
+        c = coeffs[s]
+        lo = 0.0 if s == 0 else float(knots_r[s - 1])
+        hi = float(knots_r[s]) if s < n_seg - 1 else float(r_valid)
+        plan[s, [_LO, _HI, _C0, _C1, _C2]] = lo, hi, c[0], c[1], c[2]
+        plan[s, _MODE] = _GENERAL
+        plan[s, _RANK] = -1.0
+        if (
+            c[2] == 0.0
+            or abs(c[1]) > _WELL_SCALED * abs(c[2])
+            or abs(c[0]) > _WELL_SCALED * abs(c[2])
+        ):
+            continue
+        shift, third_p, q_base = _depressed(c)
+        plan[s, _MODE] = _FAST
+        plan[s, [_SHIFT, _THIRD_P, _Q_BASE, _INV_C3]] = shift, third_p, q_base, 1.0 / c[2]
+        if third_p < 0.0:
+            root = math.sqrt(-third_p)
+            plan[s, _M] = 2.0 * root
+            plan[s, _ARG_SCALE] = 1.0 / (third_p * root)
+            plan[s, _RANK] = _rank_of_wanted(c, lo, hi)
+    return plan
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
+    """The undistorted radius for r_d on segment s of a plan."""
+    lo = plan[s, _LO]
+    hi = plan[s, _HI]
+    c0 = plan[s, _C0]
+    c1 = plan[s, _C1]
+    c2 = plan[s, _C2]
+    rank = plan[s, _RANK]
+    if plan[s, _MODE] != _FAST:
+        return cubic_root_in(c2, c1, c0, -rd, lo, hi)
+    third_p = plan[s, _THIRD_P]
+    half_q = 0.5 * (plan[s, _Q_BASE] - rd * plan[s, _INV_C3])
+    disc = half_q * half_q + third_p * third_p * third_p
+    shift = plan[s, _SHIFT]
+    if disc > 0.0:
+        big = abs(half_q) + math.sqrt(disc)
+        A = -math.copysign(np.cbrt(big), half_q) if half_q != 0.0 else np.cbrt(big)
+        r = (A - third_p / A if A != 0.0 else 0.0) - shift
+    elif rank >= 0.0:
+        arg = half_q * plan[s, _ARG_SCALE]
+        if arg > 1.0:
+            arg = 1.0
+        elif arg < -1.0:
+            arg = -1.0
+        r = plan[s, _M] * math.cos(math.acos(arg) / 3.0 - rank * _TWO_PI_3) - shift
+    else:
+        return cubic_root_in(c2, c1, c0, -rd, lo, hi)
+    # The same two fixed Newton corrections as cubic_root_in.
+    for _ in range(2):
+        value = ((c2 * r + c1) * r + c0) * r - rd
+        slope = (3.0 * c2 * r + 2.0 * c1) * r + c0
+        if slope != 0.0:
+            r -= value / slope
+    return r
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _undistort_radial(
-    xd: NDArray[np.float64],
-    yd: NDArray[np.float64],
-    knots_r: NDArray[np.float64],
+    src: NDArray[np.float64],
+    pre: NDArray[np.float64],
+    use_pre: bool,
+    post: NDArray[np.float64],
+    use_post: bool,
+    plan: NDArray[np.float64],
     knots_rd: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    r_valid: float,
     rd_valid: float,
-    x: NDArray[np.float64],
-    y: NDArray[np.float64],
+    out: NDArray[np.float64],
     valid: NDArray[np.bool_],
 ) -> None:
-    n = xd.shape[0]
-    n_seg = coeffs.shape[0]
+    n = src.shape[0]
+    n_seg = plan.shape[0]
     for i in nb.prange(n):
-        rd = math.hypot(xd[i], yd[i])
+        xd = src[i, 0]
+        yd = src[i, 1]
+        if use_pre:
+            xd, yd = (
+                pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
+                pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
+            )
+        rd = math.sqrt(xd * xd + yd * yd)
+        ok = True
         if rd == 0.0:
-            x[i] = 0.0
-            y[i] = 0.0
-            valid[i] = True
-            continue
-        if not rd <= rd_valid:  # also catches NaN input
-            x[i] = math.nan
-            y[i] = math.nan
-            valid[i] = False
-            continue
-        s = 0
-        while s < n_seg - 1 and rd > knots_rd[s]:
-            s += 1
-        lo = 0.0 if s == 0 else knots_r[s - 1]
-        hi = knots_r[s] if s < n_seg - 1 else r_valid
-        r = cubic_root_in(coeffs[s, 2], coeffs[s, 1], coeffs[s, 0], -rd, lo, hi)
-        scale = r / rd
-        x[i] = xd[i] * scale
-        y[i] = yd[i] * scale
-        valid[i] = not math.isnan(r)
+            x = 0.0
+            y = 0.0
+        elif not rd <= rd_valid:  # also catches NaN input
+            x = math.nan
+            y = math.nan
+            ok = False
+        else:
+            s = 0
+            while s < n_seg - 1 and rd > knots_rd[s]:
+                s += 1
+            r = _segment_root(plan, s, rd)
+            scale = r / rd
+            x = xd * scale
+            y = yd * scale
+            ok = not math.isnan(r)
+        if use_post:
+            w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
+            x, y = (
+                (post[0, 0] * x + post[0, 1] * y + post[0, 2]) / w,
+                (post[1, 0] * x + post[1, 1] * y + post[1, 2]) / w,
+            )
+        out[i, 0] = x
+        out[i, 1] = y
+        valid[i] = ok
 
 
-def undistort_radial_quadratic(
-    xy_d: NDArray[np.float64],
-    knots_r: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    r_valid: float,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Closed-form inverse of a piecewise-quadratic radial model.
+class RadialInverse:
+    """The closed-form inverse of one piecewise-quadratic radial model, planned once.
 
     Args:
-        xy_d: distorted normalized points ``(..., 2)``.
         knots_r: the S-1 inner knots (undistorted radii) between the S segments.
         coeffs: ``(S, 3)`` coefficients ``(c0, c1, c2)`` of f on each segment.
         r_valid: the valid radius (may be inf); beyond ``r_valid * f(r_valid)``
             points have no trustworthy pre-image.
-
-    Returns:
-        ``(xy, valid)``: undistorted points ``(..., 2)`` (NaN where invalid) and
-        the validity mask ``(...)``.
     """
-    shape = xy_d.shape[:-1]
-    flat = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
-    xd = np.ascontiguousarray(flat[:, 0])
-    yd = np.ascontiguousarray(flat[:, 1])
-    knots_r = np.ascontiguousarray(knots_r, dtype=np.float64)
-    coeffs = np.ascontiguousarray(coeffs, dtype=np.float64)
-    knots_rd = knots_r * (coeffs[:-1, 0] + knots_r * (coeffs[:-1, 1] + knots_r * coeffs[:-1, 2]))
-    if math.isinf(r_valid):
-        rd_valid = math.inf
-    else:
-        c = coeffs[-1]
-        rd_valid = r_valid * (c[0] + r_valid * (c[1] + r_valid * c[2]))
-    x = np.empty_like(xd)
-    y = np.empty_like(yd)
-    valid = np.empty(xd.shape, dtype=np.bool_)
-    _undistort_radial(
-        xd, yd, knots_r, knots_rd, coeffs, float(r_valid), float(rd_valid), x, y, valid
-    )
-    return np.stack([x, y], axis=-1).reshape(*shape, 2), valid.reshape(shape)
+
+    def __init__(
+        self, knots_r: NDArray[np.float64], coeffs: NDArray[np.float64], r_valid: float
+    ) -> None:
+        knots_r = np.ascontiguousarray(knots_r, dtype=np.float64)
+        coeffs = np.ascontiguousarray(coeffs, dtype=np.float64)
+        c = coeffs[:-1]
+        self.knots_rd = np.ascontiguousarray(
+            knots_r * (c[:, 0] + knots_r * (c[:, 1] + knots_r * c[:, 2]))
+        )
+        if math.isinf(r_valid):
+            self.rd_valid = math.inf
+        else:
+            c = coeffs[-1]
+            self.rd_valid = float(r_valid * (c[0] + r_valid * (c[1] + r_valid * c[2])))
+        self.plan = plan_segments(knots_r, coeffs, r_valid)
+
+    def __call__(
+        self,
+        points: NDArray[np.float64],
+        *,
+        pre: NDArray[np.float64] | None = None,
+        post: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Undistort ``points`` ``(..., 2)``, fused with optional transforms.
+
+        Args:
+            points: distorted normalized points, or (with ``pre``) pixels.
+            pre: optional ``(2, 3)`` affine map applied first (pixels -> normalized).
+            post: optional ``(3, 3)`` homography applied to the undistorted point
+                ``(x, y, 1)`` (rectification and new camera matrix).
+
+        Returns:
+            ``(out, valid)``: ``(..., 2)`` points (NaN where invalid) and the mask ``(...)``.
+        """
+        shape = points.shape[:-1]
+        src = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        out = np.empty_like(src)
+        valid = np.empty(src.shape[0], dtype=np.bool_)
+        pre_m = np.ascontiguousarray(pre, dtype=np.float64) if pre is not None else _NO_PRE
+        post_m = np.ascontiguousarray(post, dtype=np.float64) if post is not None else _NO_POST
+        _undistort_radial(
+            src, pre_m, pre is not None, post_m, post is not None,
+            self.plan, self.knots_rd, self.rd_valid, out, valid,
+        )  # fmt: skip
+        return out.reshape(*shape, 2), valid.reshape(shape)
+
+
+_NO_PRE = np.zeros((2, 3))
+_NO_POST = np.eye(3)

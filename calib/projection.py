@@ -88,19 +88,17 @@ def undistort_points(
         model's valid radius (or where an iterative inverse did not converge)
         are NaN; they are never folded back.
     """
-    xy_d = intrinsics.normalized_from_pixels(pixels)
-    xy, _ = model.undistort(xy_d)
-    if R is None and P is None:
-        return xy
-    rays = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
+    pix = as_points(pixels, "pixels")
+    post: FloatArray | None = None
     if R is not None:
-        Rm = np.asarray(R, dtype=np.float64)
-        if Rm.shape != (3, 3):
-            raise ShapeError(f"R must be 3x3, got {Rm.shape}")
-        rays = rays @ Rm.T
+        post = np.asarray(R, dtype=np.float64)
+        if post.shape != (3, 3):
+            raise ShapeError(f"R must be 3x3, got {post.shape}")
     if P is not None:
         Pm = np.asarray(P, dtype=np.float64)
         if Pm.shape not in ((3, 3), (3, 4)):
             raise ShapeError(f"P must be 3x3 or 3x4, got {Pm.shape}")
-        rays = rays @ Pm[:, :3].T
-    return rays[..., :2] / rays[..., 2:3]
+        post = Pm[:, :3] if post is None else Pm[:, :3] @ post
+    pre: FloatArray = np.linalg.inv(intrinsics.K)[:2].astype(np.float64)  # pixels -> normalized
+    xy, _ = model.undistort_mapped(pix, pre=pre, post=post)
+    return xy

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
-from calib.cubic import undistort_radial_quadratic
+from calib.cubic import RadialInverse
 from calib.errors import InvalidParameterError
 from calib.solvers import invert_distortion
 
@@ -129,6 +129,34 @@ class LensModel(ABC):
         xy, ok = invert_distortion(self, pts)
         return self._mask_beyond_valid(xy, ok)
 
+    def undistort_mapped(
+        self,
+        points: ArrayLike,
+        pre: FloatArray | None = None,
+        post: FloatArray | None = None,
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """``undistort`` between two transforms, as used for pixels and maps.
+
+        Args:
+            points: input points ``(..., 2)``.
+            pre: optional ``(2, 3)`` affine map to distorted normalized
+                coordinates, applied first (e.g. the first two rows of A^-1).
+            post: optional ``(3, 3)`` homography applied to ``(x, y, 1)`` of the
+                undistorted point (e.g. ``P @ R``), followed by the division.
+
+        Returns:
+            ``(out, valid)`` as for :meth:`undistort`. Models with a closed-form
+            inverse do all three steps in one compiled pass.
+        """
+        pts = as_points(points)
+        if pre is not None:
+            pts = pts @ pre[:, :2].T + pre[:, 2]
+        xy, ok = self.undistort(pts)
+        if post is not None:
+            rays = xy @ post[:, :2].T + post[:, 2]
+            xy = rays[..., :2] / rays[..., 2:3]
+        return xy, ok
+
     def _mask_beyond_valid(
         self, xy: FloatArray, ok: NDArray[np.bool_]
     ) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -172,7 +200,7 @@ def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) ->
     return out
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def _eval_piecewise_poly(
     r: NDArray[np.float64],
     knots: NDArray[np.float64],
@@ -250,6 +278,7 @@ class RadialModel(LensModel):
         self._coeff_jac = jac  # (S, D+1, P)
         self._coeffs = np.ascontiguousarray(base + jac @ self._vector)  # (S, D+1)
         self._r_valid_inf: float | None = None
+        self._inverse: RadialInverse | None = None
 
     @abstractmethod
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -336,5 +365,17 @@ class RadialModel(LensModel):
     def undistort(self, xy_d: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
         if not self.closed_form_inverse:
             return super().undistort(xy_d)
-        pts = as_points(xy_d, "distorted points")
-        return undistort_radial_quadratic(pts, self._knots, self._coeffs, self.valid_radius())
+        return self.undistort_mapped(xy_d)
+
+    def undistort_mapped(
+        self,
+        points: ArrayLike,
+        pre: FloatArray | None = None,
+        post: FloatArray | None = None,
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        if not self.closed_form_inverse:
+            return super().undistort_mapped(points, pre, post)
+        pts = as_points(points, "distorted points")
+        if self._inverse is None:
+            self._inverse = RadialInverse(self._knots, self._coeffs, self.valid_radius())
+        return self._inverse(pts, pre=pre, post=post)
