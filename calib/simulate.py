@@ -27,6 +27,7 @@ from calib.calibrate import ALL_FITS, ModelComparison, Progress, View, calibrate
 from calib.camera import FloatArray, Intrinsics
 from calib.detect import board_points
 from calib.errors import InvalidParameterError
+from calib.maps import build_maps
 from calib.models import LensModel, make_model
 from calib.projection import project_points, rotation_matrix
 
@@ -363,7 +364,7 @@ def run_trials(
     samples: dict[str, list[dict[str, float]]] = {k: [] for k in keys}
     gaic_wins: dict[str, int] = {}
     gmdl_wins: dict[str, int] = {}
-    r_true = _largest_radius(camera)
+    r_true = largest_radius(camera)
     for trial in range(trials):
         if progress:
             progress(f"trial {trial + 1}/{trials}", trial / trials)
@@ -397,8 +398,8 @@ def run_trials(
     return SimulationReport(camera.name, trials, sigma, truth, stats, gaic_wins, gmdl_wins)
 
 
-def _largest_radius(camera: VirtualCamera) -> float:
-    """r2 of the truth: the largest undistorted radius of the target in any view."""
+def largest_radius(camera: VirtualCamera) -> float:
+    """The largest undistorted normalized radius of the target in any view (its r2)."""
     radii = []
     for r, t in zip(camera.rvecs, camera.tvecs, strict=True):
         cam = camera.object_points @ rotation_matrix(r).T + t
@@ -461,8 +462,6 @@ def render_chessboards(
     Returns:
         One ``(H, W)`` uint8 image per view.
     """
-    from calib.maps import build_maps  # imported where used: rendering is its only user
-
     if supersample < 1:
         raise InvalidParameterError(f"supersample must be >= 1, got {supersample}")
     if noise_sigma > 0 and rng is None:

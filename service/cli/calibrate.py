@@ -65,8 +65,8 @@ def register(subparsers: Any) -> None:
 class ProgressBar:
     """A one-line progress bar on a stream (redrawn in place on a terminal)."""
 
-    def __init__(self, stream: TextIO = sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = sys.stderr if stream is None else stream
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
         self.open = False
 

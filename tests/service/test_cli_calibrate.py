@@ -1,0 +1,159 @@
+"""``undistort calibrate`` and ``undistort simulate`` end to end (synthetic data)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.models import make_model
+from calib.pointsfile import points_file
+from calib.profile import Profile
+from calib.simulate import chessboard_camera, render_chessboards, virtual_camera
+from service.cli import main
+
+
+@pytest.fixture(scope="module")
+def board_images(tmp_path_factory) -> list[str]:
+    folder = tmp_path_factory.mktemp("boards")
+    cam = chessboard_camera(make_model("r2r4", {"k1": -0.12, "k2": 0.03}), views=4)
+    paths = []
+    for i, image in enumerate(render_chessboards(cam, (9, 6), 25.0, blur_sigma=0.5)):
+        path = folder / f"board{i}.png"
+        cv2.imwrite(str(path), image)
+        paths.append(str(path))
+    blank = folder / "blank.png"
+    cv2.imwrite(str(blank), np.full((480, 640), 200, np.uint8))
+    return [*paths, str(blank)]
+
+
+@pytest.fixture(scope="module")
+def points_path(tmp_path_factory) -> str:
+    cam = virtual_camera(1)
+    views = cam.views(0.5, np.random.default_rng(0))
+    path = tmp_path_factory.mktemp("points") / "camera1.json"
+    points_file(cam.image_size, cam.object_points, [(v.name, v.image_points) for v in views]).save(
+        path
+    )
+    return str(path)
+
+
+def test_calibrate_images_writes_profile(board_images, tmp_path, capsys) -> None:
+    out = tmp_path / "profile.json"
+    code = main(
+        [
+            "calibrate",
+            *board_images,
+            "--pattern",
+            "9x6",
+            "--square",
+            "25",
+            "--model",
+            "r2r4",
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "blank.png: skipped" in captured.err
+    assert "%" in captured.err  # the progress bar
+    assert "r2r4" in captured.out and "per-view RMS" in captured.out
+    profile = Profile.load(out)
+    assert profile.model.id == "r2r4"
+    assert profile.image_size == (640, 480)
+    assert profile.intrinsics.alpha == pytest.approx(560.0, rel=2e-3)
+    assert profile.quality["rms"] < 0.1
+
+
+def test_calibrate_all_json(points_path, tmp_path, capsys) -> None:
+    out = tmp_path / "auto.json"
+    code = main(
+        ["calibrate", "--points", points_path, "--model", "all", "--json", "--out", str(out)]
+    )
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"fits", "selection"}
+    assert set(doc["fits"]) == {
+        "r2r4",
+        "r1r2",
+        "piecewise",
+        "piecewise-3",
+        "piecewise-4",
+        "opencv5",
+    }
+    for key, fit in doc["fits"].items():
+        for field in ("model", "params", "intrinsics", "J", "rms", "N", "p", "gaic", "gmdl"):
+            assert field in fit, (key, field)
+        assert set(fit["intrinsics"]) == {"alpha", "gamma", "beta", "u0", "v0"}
+        if fit["model"] == "piecewise":
+            assert fit["r2"] > 0
+    sel = doc["selection"]
+    assert sel["reference"] == "r2r4"
+    assert sel["gaic"] in doc["fits"] and sel["gmdl"] in doc["fits"]
+    assert sel["eps2"] == pytest.approx(doc["fits"]["r2r4"]["J"] / (256 * 5 - 2))
+    # --out with "all" holds the auto choice (GAIC winner with a closed-form inverse)
+    profile = Profile.load(out)
+    assert profile.quality["fit"] == sel["auto"]
+
+
+def test_calibrate_single_model_json(points_path, capsys) -> None:
+    assert (
+        main(
+            [
+                "calibrate",
+                "--points",
+                points_path,
+                "--model",
+                "piecewise",
+                "--segments",
+                "3",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["model"] == "piecewise" and doc["options"]["segments"] == 3
+    assert len(doc["params"]) == 4 and doc["N"] == 1280
+
+
+def test_missing_image_fails_naming_it(board_images, capsys) -> None:
+    code = main(
+        ["calibrate", board_images[0], "/nonexistent/x.png", "--pattern", "9x6", "--square", "25"]
+    )
+    assert code == 2
+    assert "/nonexistent/x.png" in capsys.readouterr().err
+
+
+def test_too_few_boards_fails(board_images, capsys) -> None:
+    code = main(
+        ["calibrate", board_images[0], board_images[-1], "--pattern", "9x6", "--square", "25"]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "at least 3" in err and "blank.png" in err
+
+
+def test_images_need_pattern_and_square(board_images, capsys) -> None:
+    assert main(["calibrate", *board_images[:3]]) == 2
+    assert "--pattern" in capsys.readouterr().err
+
+
+def test_bad_points_file_fails(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"image_size": [640, 480]}')
+    assert main(["calibrate", "--points", str(bad)]) == 2
+    assert "bad.json" in capsys.readouterr().err
+
+
+def test_simulate_table_and_json(capsys) -> None:
+    assert main(["simulate", "--camera", "2", "--trials", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "camera 2" in out and "| piecewise |" in out
+    assert main(["simulate", "--camera", "1", "--trials", "2", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["trials"] == 2 and doc["noise"] == 0.5
+    assert set(doc["fits"]) >= {"r2r4", "piecewise"}
