@@ -24,6 +24,21 @@ paths:
                   $ref: '#/components/schemas/CameraPublic'
                 type: array
                 title: Response List Cameras Cameras Get
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: &id001
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '422':
+          description: invalid input
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
       security:
       - HTTPBearer: []
     post:
@@ -52,10 +67,22 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
         '422':
           description: Unprocessable Entity
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '413':
+          description: the body is over the upload limit
+          content: *id001
       security:
       - HTTPBearer: []
   /cameras/{camera_id}:
@@ -90,11 +117,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
     delete:
       tags:
       - cameras
@@ -122,11 +155,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /cameras/{camera_id}/profile:
     get:
       tags:
@@ -184,11 +223,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
     put:
       tags:
       - profiles
@@ -235,17 +280,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
         '413':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Request Entity Too Large
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
       requestBody:
         required: true
         content:
@@ -292,11 +343,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /cameras/{camera_id}/profile/activate:
     post:
       tags:
@@ -336,11 +393,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '413':
+          description: the body is over the upload limit
+          content: *id001
   /cameras/{camera_id}/calibrations:
     post:
       tags:
@@ -379,17 +448,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
         '413':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Request Entity Too Large
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
     get:
       tags:
       - calibrations
@@ -424,11 +499,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /calibrations/{calibration_id}:
     get:
       tags:
@@ -461,11 +542,17 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /calibrations/{calibration_id}/retry:
     post:
       tags:
@@ -499,10 +586,7 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
         '409':
           content:
@@ -510,6 +594,15 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Conflict
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /cameras/{camera_id}/maps:
     get:
       tags:
@@ -622,13 +715,19 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
         '304':
           description: not modified (If-None-Match matched the ETag)
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /cameras/{camera_id}/undistort:
     post:
       tags:
@@ -722,16 +821,10 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
         '413':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Request Entity Too Large
         '415':
           content:
@@ -739,6 +832,18 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unsupported Media Type
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
       requestBody:
         required: true
         content:
@@ -813,11 +918,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '413':
+          description: the body is over the upload limit
+          content: *id001
   /cameras/{camera_id}/distort-points:
     post:
       tags:
@@ -868,11 +985,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Not Found
         '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
           description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '413':
+          description: the body is over the upload limit
+          content: *id001
   /healthz:
     get:
       tags:
@@ -887,6 +1016,18 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '422':
+          description: invalid input
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /readyz:
     get:
       tags:
@@ -903,10 +1044,16 @@ paths:
                 $ref: '#/components/schemas/Health'
         '503':
           description: Service Unavailable
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
+          content: *id001
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '422':
+          description: invalid input
+          content: *id001
   /metrics:
     get:
       tags:
@@ -921,6 +1068,18 @@ paths:
             text/plain:
               schema:
                 type: string
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '422':
+          description: invalid input
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
 components:
   schemas:
     ActivateRequest:
@@ -1194,19 +1353,19 @@ components:
       - points
       title: DistortPointsRequest
     ErrorBody:
+      description: 'Every error response: a stable code and a human-readable detail.'
       properties:
         error:
-          type: string
           title: Error
-        detail:
           type: string
+        detail:
           title: Detail
-      type: object
+          type: string
       required:
       - error
       - detail
       title: ErrorBody
-      description: 'Every error response: a stable code and a human-readable detail.'
+      type: object
     Health:
       properties:
         status:

@@ -64,6 +64,15 @@ def _init_worker(url: str, max_pixels: int) -> None:
     global _worker_store
     set_decoder_limit(max_pixels)
     _worker_store = Store(url)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
+    """End this worker when its server is gone (killed): its job is interrupted anyway."""
+    while True:
+        time.sleep(interval)
+        if os.getppid() != parent:
+            os._exit(3)
 
 
 def _run_in_worker(cid: str, server_id: str) -> str:

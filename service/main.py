@@ -10,9 +10,11 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
 
 from service.api import calibrations, cameras, health, images, maps, points, profiles
 from service.deps import require_token
@@ -22,6 +24,7 @@ from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyLimit, RecordMetrics
 from service.migrations import upgrade
+from service.schemas import ErrorBody
 from service.settings import Settings
 from service.store import Store
 
@@ -85,7 +88,48 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
     app.add_middleware(RecordMetrics, metrics=metrics)
+    install_openapi(app)
     return app
+
+
+#: Errors any operation can answer: (status, when). 422 replaces FastAPI's own body.
+_COMMON_ERRORS = {
+    "401": "a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)",
+    "403": "the bearer token is not allowed",
+    "422": "invalid input",
+    "503": "the database is unavailable",
+}
+_BODY_ERRORS = {"400": "the body cannot be parsed", "413": "the body is over the upload limit"}
+
+
+def install_openapi(app: FastAPI) -> None:
+    """Document the one error body on every operation (what the handlers really send)."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        doc = get_openapi(
+            title=app.title, version=app.version, description=app.description, routes=app.routes
+        )
+        ref = {"$ref": "#/components/schemas/ErrorBody"}
+        error = {"application/json": {"schema": ref}}
+        for methods in doc.get("paths", {}).values():
+            for op in methods.values():
+                responses = op.setdefault("responses", {})
+                extra = dict(_COMMON_ERRORS)
+                if "requestBody" in op:
+                    extra.update(_BODY_ERRORS)
+                for status, text in extra.items():
+                    entry = responses.setdefault(status, {"description": text})
+                    entry["content"] = error
+        schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+        schemas.pop("HTTPValidationError", None)
+        schemas.pop("ValidationError", None)
+        schemas["ErrorBody"] = ErrorBody.model_json_schema()
+        app.openapi_schema = doc
+        return doc
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def app_from_env() -> FastAPI:

@@ -176,6 +176,7 @@ class Server:
 def start_server(tmp: Path, env: dict[str, str], workers: int = 1, timeout: float = 60.0) -> Server:
     """``undistort serve`` on a free loopback port, waited for until /readyz answers."""
     port = free_port()
+    tmp.mkdir(parents=True, exist_ok=True)
     log = tmp / f"server-{port}.log"
     full_env = {**os.environ, "UNDISTORT_DATA_DIR": str(tmp / "data"), **env}
     with log.open("wb") as fh:

@@ -1,0 +1,311 @@
+"""A Python client for the inspection line: httpx and numpy only (no FastAPI).
+
+Example::
+
+    from service.client import UndistortClient
+    import cv2
+
+    client = UndistortClient("http://127.0.0.1:8000", cache_dir="~/.cache/undistort")
+    map1, map2, camera_matrix, roi = client.maps("line3-cam1", 1920, 1080)
+    corrected = cv2.remap(raw, map1, map2, cv2.INTER_LINEAR)
+
+``maps`` revalidates with ``If-None-Match``: a 304 costs no download, and with a
+``cache_dir`` the last maps survive a restart of the line process.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Maps = tuple[NDArray[Any], NDArray[Any], NDArray[np.float64], tuple[int, int, int, int]]
+
+
+class UndistortError(RuntimeError):
+    """An error answer of the service: its status, error code and detail."""
+
+    def __init__(self, status: int, code: str, detail: str) -> None:
+        super().__init__(f"{status} {code}: {detail}")
+        self.status, self.code, self.detail = status, code, detail
+
+
+class CalibrationFailedError(UndistortError):
+    """A calibration job that ended failed; ``job`` is its final state."""
+
+    def __init__(self, job: dict[str, Any]) -> None:
+        super().__init__(200, "calibration_failed", str(job.get("error")))
+        self.job = job
+
+
+class UndistortClient:
+    """Talk to an undistort service.
+
+    Args:
+        base_url: e.g. ``http://127.0.0.1:8000``.
+        token: bearer token (``UNDISTORT_API_TOKENS`` / ``UNDISTORT_READ_TOKENS``).
+        cache_dir: where the last maps of each request are kept with their ETag.
+        timeout: seconds per request.
+    """
+
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        cache_dir: str | os.PathLike[str] | None = None,
+        timeout: float = 60.0,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(
+            base_url=base_url.rstrip("/"), headers=headers, timeout=timeout, transport=transport
+        )
+        self.cache_dir = Path(cache_dir).expanduser() if cache_dir is not None else None
+        self._maps: dict[str, tuple[str, Maps]] = {}
+        #: How many ``maps`` calls downloaded a body (the rest were 304s).
+        self.downloads = 0
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> UndistortClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- plumbing -----------------------------------------------------------------
+    def _request(self, method: str, url: str, **kw: Any) -> httpx.Response:
+        r = self._http.request(method, url, **kw)
+        if r.status_code >= 400:
+            try:
+                body = r.json()
+                code, detail = str(body["error"]), str(body["detail"])
+            except (ValueError, KeyError, TypeError):
+                code, detail = "error", r.text[:500]
+            raise UndistortError(r.status_code, code, detail)
+        return r
+
+    def _json(self, method: str, url: str, **kw: Any) -> Any:
+        return self._request(method, url, **kw).json()
+
+    # -- cameras and profiles --------------------------------------------------------
+    def create_camera(self, camera_id: str, description: str = "") -> dict[str, Any]:
+        return dict(
+            self._json("POST", "/cameras", json={"id": camera_id, "description": description})
+        )
+
+    def camera(self, camera_id: str) -> dict[str, Any]:
+        return dict(self._json("GET", f"/cameras/{camera_id}"))
+
+    def profile(self, camera_id: str, version: int | None = None) -> dict[str, Any]:
+        params = {"version": version} if version is not None else {}
+        return dict(self._json("GET", f"/cameras/{camera_id}/profile", params=params))
+
+    def put_profile(self, camera_id: str, document: str | bytes) -> dict[str, Any]:
+        return dict(self._json("PUT", f"/cameras/{camera_id}/profile", content=document))
+
+    def activate(self, camera_id: str, version: int) -> dict[str, Any]:
+        return dict(
+            self._json("POST", f"/cameras/{camera_id}/profile/activate", json={"version": version})
+        )
+
+    # -- maps ---------------------------------------------------------------------------
+    def maps(
+        self,
+        camera_id: str,
+        width: int,
+        height: int,
+        alpha: float | None = 0.0,
+        map_type: str = "fixed16",
+        version: int | None = None,
+        direction: str = "undistort",
+    ) -> Maps:
+        """``(map1, map2, camera_matrix, roi)`` for ``cv2.remap``, revalidated by ETag.
+
+        Returns the kept maps when the service answers 304 Not Modified.
+        """
+        params: dict[str, Any] = {
+            "width": width,
+            "height": height,
+            "map_type": map_type,
+            "direction": direction,
+        }
+        if alpha is not None:
+            params["alpha"] = alpha
+        if version is not None:
+            params["version"] = version
+        key = hashlib.sha256(
+            json.dumps([self._http.base_url.host, camera_id, params], sort_keys=True).encode()
+        ).hexdigest()[:32]
+        kept = self._maps.get(key) or self._load_cached(key)
+        headers = {"If-None-Match": kept[0]} if kept else {}
+        r = self._request("GET", f"/cameras/{camera_id}/maps", params=params, headers=headers)
+        if r.status_code == 304 and kept:
+            return kept[1]
+        self.downloads += 1
+        maps = _parse_npz(r.content)
+        etag = r.headers.get("etag", "")
+        self._maps[key] = (etag, maps)
+        self._store_cached(key, etag, r.content)
+        return maps
+
+    def _load_cached(self, key: str) -> tuple[str, Maps] | None:
+        if self.cache_dir is None:
+            return None
+        body, tag = self.cache_dir / f"{key}.npz", self.cache_dir / f"{key}.etag"
+        try:
+            etag = tag.read_text().strip()
+            maps = _parse_npz(body.read_bytes())
+        except (OSError, ValueError, KeyError):
+            return None
+        self._maps[key] = (etag, maps)
+        return etag, maps
+
+    def _store_cached(self, key: str, etag: str, body: bytes) -> None:
+        if self.cache_dir is None or not etag:
+            return
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        for name, data in ((f"{key}.npz", body), (f"{key}.etag", etag.encode())):
+            tmp = self.cache_dir / (name + ".tmp")
+            tmp.write_bytes(data)
+            tmp.replace(self.cache_dir / name)
+
+    # -- points and images ----------------------------------------------------------------
+    def undistort_points(
+        self, camera_id: str, points: ArrayLike, output: str = "pixels", version: int | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Undistorted points ``(N, 2)`` (NaN where not valid) and the valid mask."""
+        return self._points("undistort-points", camera_id, points, {"output": output}, version)
+
+    def distort_points(
+        self, camera_id: str, points: ArrayLike, input: str = "pixels", version: int | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Distorted pixels ``(N, 2)`` of undistorted points (NaN where not valid) and the mask."""
+        return self._points("distort-points", camera_id, points, {"input": input}, version)
+
+    def _points(
+        self,
+        route: str,
+        camera_id: str,
+        points: ArrayLike,
+        extra: dict[str, str],
+        version: int | None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        params = {"version": version} if version is not None else {}
+        body = self._json(
+            "POST",
+            f"/cameras/{camera_id}/{route}",
+            json={"points": pts.tolist(), **extra},
+            params=params,
+        )
+        out = np.array(
+            [[np.nan, np.nan] if p[0] is None else p for p in body["points"]], dtype=np.float64
+        ).reshape(-1, 2)
+        return out, np.asarray(body["valid"], dtype=bool)
+
+    def undistort_image(
+        self,
+        camera_id: str,
+        image: bytes,
+        content_type: str = "image/jpeg",
+        alpha: float | None = None,
+        interpolation: str = "linear",
+        format: str | None = None,
+        version: int | None = None,
+    ) -> bytes:
+        """The corrected image, encoded (JPEG for a JPEG unless ``format`` says otherwise)."""
+        params: dict[str, Any] = {"interpolation": interpolation}
+        for name, value in (("alpha", alpha), ("format", format), ("version", version)):
+            if value is not None:
+                params[name] = value
+        r = self._request(
+            "POST",
+            f"/cameras/{camera_id}/undistort",
+            content=image,
+            params=params,
+            headers={"Content-Type": content_type},
+        )
+        return r.content
+
+    # -- calibration ------------------------------------------------------------------------
+    def calibrate(
+        self,
+        camera_id: str,
+        images: Iterable[str | os.PathLike[str] | tuple[str, bytes]],
+        pattern: str,
+        square_size: float,
+        model: str = "piecewise",
+        segments: int = 2,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+        timeout: float = 1800.0,
+        poll: float = 0.5,
+    ) -> dict[str, Any]:
+        """Upload images, wait for the job, return its final state.
+
+        Args:
+            images: paths, or ``(name, bytes)`` pairs.
+            progress: called with the job's ``progress`` on every poll.
+
+        Raises:
+            UndistortError: the request was refused.
+            CalibrationFailedError: the job failed (its error is the detail).
+            TimeoutError: the job did not finish within ``timeout`` seconds.
+        """
+        files = []
+        for item in images:
+            if isinstance(item, tuple):
+                name, data = item
+            else:
+                path = Path(item)
+                name, data = path.name, path.read_bytes()
+            files.append(("images", (name, data, "application/octet-stream")))
+        form = {
+            "pattern": pattern,
+            "square_size": str(square_size),
+            "model": model,
+            "segments": str(segments),
+        }
+        cid = self._json("POST", f"/cameras/{camera_id}/calibrations", files=files, data=form)[
+            "calibration_id"
+        ]
+        return self.wait(cid, progress, timeout, poll)
+
+    def wait(
+        self,
+        calibration_id: str,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+        timeout: float = 1800.0,
+        poll: float = 0.5,
+    ) -> dict[str, Any]:
+        """Poll a calibration until it has succeeded (returned) or failed (raised)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            job = dict(self._json("GET", f"/calibrations/{calibration_id}"))
+            if progress is not None:
+                progress(job["progress"])
+            if job["status"] == "succeeded":
+                return job
+            if job["status"] == "failed":
+                raise CalibrationFailedError(job)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"calibration {calibration_id} not finished after {timeout}s")
+            time.sleep(poll)
+
+
+def _parse_npz(body: bytes) -> Maps:
+    with np.load(io.BytesIO(body), allow_pickle=False) as z:
+        map1, map2 = z["map1"], z["map2"]
+        camera_matrix = z["camera_matrix"].astype(np.float64)
+        roi: Sequence[int] = [int(v) for v in z["roi"]]
+    return map1, map2, camera_matrix, (roi[0], roi[1], roi[2], roi[3])
