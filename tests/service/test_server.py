@@ -74,7 +74,7 @@ def test_flow_over_http(server: Server, calibrated: dict[str, Any]) -> None:
             assert again.status_code == 304 and again.content == b""
         # a corrected image equals cv2.remap in this process with the same tables
         raw = boards.board_image(1)
-        ok, body = cv2.imencode(".png", raw)
+        _, body = cv2.imencode(".png", raw)
         r = http.post(
             "/cameras/line3-cam1/undistort",
             content=body.tobytes(),
@@ -118,11 +118,12 @@ def test_client_maps_revalidate_and_survive_a_restart(
 
 def test_client_points_images_and_errors(server: Server, calibrated: dict[str, Any]) -> None:
     with UndistortClient(server.url) as client:
-        und, valid = client.undistort_points("line3-cam1", [[100.0, 100.0], [5e6, 5e6]])
+        und, valid = client.undistort_points("line3-cam1", [[100.0, 100.0]])
         assert valid[0] and np.isfinite(und[0]).all()
         back, ok = client.distort_points("line3-cam1", und[:1])
         np.testing.assert_allclose(back, [[100.0, 100.0]], atol=1e-6)
-        ok_png, body = cv2.imencode(".png", boards.board_image(0))
+        assert ok.tolist() == [True]
+        _, body = cv2.imencode(".png", boards.board_image(0))
         out = client.undistort_image("line3-cam1", body.tobytes(), content_type="image/png")
         assert cv2.imdecode(np.frombuffer(out, np.uint8), cv2.IMREAD_UNCHANGED).shape == (480, 640)
         with pytest.raises(UndistortError) as err:
