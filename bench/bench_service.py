@@ -1,0 +1,261 @@
+"""The REST service (issue 5) on loopback against the same work done in-process.
+
+A real ``undistort serve`` (SQLite in a temporary directory) with one
+1920x1080 piecewise profile, one httpx client with keep-alive:
+
+* ``GET maps`` on a cache hit (float32 and fixed16) against serialising the
+  same arrays in-process (``np.savez`` to memory, the body the service sends);
+* ``POST undistort`` of a JPEG against in-process decode + ``cv2.remap`` (the
+  same float32 tables) + JPEG encode.
+
+Targets: maps <= 2x, images <= 1.3x the in-process baseline (median). The
+methods take turns (bench.timing), so load on the shared machine hits both.
+Then a mixed load against 2 HTTP workers: requests/s, p50/p99 latency, errors.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+
+from bench.timing import interleaved_medians
+from calib.camera import Intrinsics
+from calib.maps import build_maps
+from calib.models import make_model
+from calib.profile import Profile
+from service.maps_service import npz_bytes
+
+ROOT = Path(__file__).resolve().parent.parent
+SIZE = (1920, 1080)
+MAPS_TARGET = 2.0
+IMAGE_TARGET = 1.3
+LOAD_SECONDS = 15.0
+LOAD_CLIENTS = 4
+CAMERA = "bench-cam"
+
+
+def profile() -> Profile:
+    K = Intrinsics(1100.0, 0.0, 1100.0, 959.5, 539.5)
+    lens = make_model("piecewise", {"f1": 0.96, "d1": -0.09, "f2": 0.88}, r2=1.0)
+    return Profile(K, lens, SIZE)
+
+
+def test_image() -> np.ndarray:
+    """A 1920x1080 colour image with edges and texture (JPEG-encodes like a photograph)."""
+    rng = np.random.default_rng(5)
+    y, x = np.mgrid[0 : SIZE[1], 0 : SIZE[0]]
+    board = (((x // 60) + (y // 60)) % 2 * 160 + 40).astype(np.float32)
+    noise = rng.normal(0, 12, (SIZE[1], SIZE[0], 3)).astype(np.float32)
+    image = board[..., None] + noise + np.stack([x / 20, y / 12, (x + y) / 30], axis=-1)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Server:
+    """``undistort serve`` in a subprocess, stopped on exit."""
+
+    def __init__(self, data_dir: str, workers: int) -> None:
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        exe = str(Path(sys.executable).parent / "undistort")
+        env = {**os.environ, "UNDISTORT_DATA_DIR": data_dir, "UNDISTORT_JOB_WORKERS": "1"}
+        self.proc = subprocess.Popen(
+            [
+                exe,
+                "serve",
+                "--port",
+                str(self.port),
+                "--workers",
+                str(workers),
+                "--log-level",
+                "warning",
+            ],
+            cwd=ROOT,
+            env=env,
+        )
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("the service did not start")
+            time.sleep(0.2)
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def _setup(http: httpx.Client) -> None:
+    http.post("/cameras", json={"id": CAMERA})
+    r = http.put(f"/cameras/{CAMERA}/profile", content=profile().to_json())
+    r.raise_for_status()
+
+
+def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
+    p = profile()
+    rows = []
+    for map_type in ("float32", "fixed16"):
+        params = {"map_type": map_type}
+        tables = build_maps(p.intrinsics, p.model, SIZE, map_type=map_type)  # type: ignore[arg-type]
+        http.get(f"/cameras/{CAMERA}/maps", params=params).raise_for_status()  # fill the cache
+
+        def over_http(params: dict[str, str] = params) -> None:
+            r = http.get(f"/cameras/{CAMERA}/maps", params=params)
+            assert r.status_code == 200 and len(r.content) > 0
+
+        t = interleaved_medians({"http": over_http, "local": lambda t=tables: npz_bytes(t)})
+        rows.append(
+            (
+                f"GET maps {map_type} (cache hit), {len(npz_bytes(tables)) / 2**20:.1f} MB",
+                t,
+                MAPS_TARGET,
+            )
+        )
+
+    tables = build_maps(p.intrinsics, p.model, SIZE)
+
+    def local_image() -> None:
+        raw = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
+        out = cv2.remap(
+            raw, tables.map1, tables.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+        cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, 95])
+
+    def http_image() -> None:
+        r = http.post(
+            f"/cameras/{CAMERA}/undistort", content=jpeg, headers={"Content-Type": "image/jpeg"}
+        )
+        assert r.status_code == 200
+
+    http_image()
+    t = interleaved_medians({"http": http_image, "local": local_image})
+    rows.append((f"POST undistort JPEG {len(jpeg) / 2**20:.1f} MB", t, IMAGE_TARGET))
+    lines = [
+        "| operation | over HTTP (ms) | in-process (ms) | ratio | target |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, t, target in rows:
+        ratio = t["http"] / t["local"]
+        verdict = "met" if ratio <= target else "missed"
+        lines.append(
+            f"| {name} | {t['http'] * 1e3:.1f} | {t['local'] * 1e3:.1f} | {ratio:.2f}x | <= {target}x ({verdict}) |"
+        )
+    return lines
+
+
+def _mixed_load(url: str, jpeg: bytes) -> list[str]:
+    """LOAD_CLIENTS threads for LOAD_SECONDS: cached fixed16 maps, points, corrected JPEGs."""
+    points = {"points": np.random.default_rng(1).uniform(0, 1000, (100, 2)).tolist()}
+    latencies: dict[str, list[float]] = {"maps": [], "points": [], "undistort": []}
+    errors = [0]
+    lock = threading.Lock()
+    stop = time.monotonic() + LOAD_SECONDS
+
+    def worker(k: int) -> None:
+        with httpx.Client(base_url=url, timeout=60) as http:
+            i = k
+            while time.monotonic() < stop:
+                kind = ("maps", "points", "points", "undistort")[i % 4]
+                i += 1
+                t0 = time.perf_counter()
+                if kind == "maps":
+                    r = http.get(f"/cameras/{CAMERA}/maps", params={"map_type": "fixed16"})
+                elif kind == "points":
+                    r = http.post(f"/cameras/{CAMERA}/undistort-points", json=points)
+                else:
+                    r = http.post(
+                        f"/cameras/{CAMERA}/undistort",
+                        content=jpeg,
+                        headers={"Content-Type": "image/jpeg"},
+                    )
+                dt = time.perf_counter() - t0
+                with lock:
+                    latencies[kind].append(dt)
+                    errors[0] += r.status_code != 200
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(LOAD_CLIENTS)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    elapsed = time.perf_counter() - t0
+    every = sorted(x for v in latencies.values() for x in v)
+    lines = [
+        f"Mixed load, 2 HTTP workers, {LOAD_CLIENTS} client threads for {LOAD_SECONDS:.0f} s "
+        "(1 of 4 requests cached fixed16 maps, 2 of 4 undistort-points of 100 points, "
+        "1 of 4 a corrected 1920x1080 JPEG):",
+        "",
+        "| requests | requests/s | p50 (ms) | p99 (ms) | errors |",
+        "|---:|---:|---:|---:|---:|",
+        f"| {len(every)} | {len(every) / elapsed:.1f} | {statistics.median(every) * 1e3:.1f} | "
+        f"{every[int(0.99 * (len(every) - 1))] * 1e3:.1f} | {errors[0]} |",
+        "",
+        "| request | count | p50 (ms) | p99 (ms) |",
+        "|---|---:|---:|---:|",
+    ]
+    for kind, values in latencies.items():
+        v = sorted(values)
+        lines.append(
+            f"| {kind} | {len(v)} | {statistics.median(v) * 1e3:.1f} | {v[int(0.99 * (len(v) - 1))] * 1e3:.1f} |"
+        )
+    return lines
+
+
+def run() -> str:
+    jpeg = cv2.imencode(".jpg", test_image(), [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    lines = [
+        "### Service on loopback (1920x1080, one client, keep-alive)",
+        "",
+        "Medians of interleaved runs; the in-process column is the same work without HTTP "
+        "(maps: `np.savez` of the cached arrays; images: decode + `cv2.remap` with the same "
+        "float32 tables + JPEG encode at quality 95).",
+        "",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        one = _Server(str(Path(tmp) / "one"), workers=1)
+        try:
+            with httpx.Client(base_url=one.url, timeout=60) as http:
+                _setup(http)
+                lines += _latency_table(http, jpeg)
+        finally:
+            one.stop()
+        two = _Server(str(Path(tmp) / "two"), workers=2)
+        try:
+            with httpx.Client(base_url=two.url, timeout=60) as http:
+                _setup(http)
+                for _ in range(8):  # warm both workers' caches
+                    http.get(f"/cameras/{CAMERA}/maps", params={"map_type": "fixed16"})
+                    http.post(
+                        f"/cameras/{CAMERA}/undistort",
+                        content=jpeg,
+                        headers={"Content-Type": "image/jpeg"},
+                    )
+            lines += ["", *_mixed_load(two.url, jpeg)]
+        finally:
+            two.stop()
+    return "\n".join(lines)
