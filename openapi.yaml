@@ -191,6 +191,7 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
             minimum: 1
           - type: 'null'
           description: 'profile version (default: the active one)'
@@ -689,9 +690,12 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
             minimum: 1
           - type: 'null'
+          description: 'profile version (default: the active one)'
           title: Version
+        description: 'profile version (default: the active one)'
       - name: if-none-match
         in: header
         required: false
@@ -799,9 +803,12 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
             minimum: 1
           - type: 'null'
+          description: 'profile version (default: the active one)'
           title: Version
+        description: 'profile version (default: the active one)'
       responses:
         '200':
           description: the corrected image, the profile's image size
@@ -896,8 +903,12 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
+            minimum: 1
           - type: 'null'
+          description: 'profile version (default: the active one)'
           title: Version
+        description: 'profile version (default: the active one)'
       requestBody:
         required: true
         content:
@@ -963,8 +974,12 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
+            minimum: 1
           - type: 'null'
+          description: 'profile version (default: the active one)'
           title: Version
+        description: 'profile version (default: the active one)'
       requestBody:
         required: true
         content:
@@ -1086,6 +1101,7 @@ components:
       properties:
         version:
           type: integer
+          maximum: 2147483647.0
           minimum: 1.0
           title: Version
       additionalProperties: false

@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 #: What a camera id may look like (it is never used as a path).
 CAMERA_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+#: The largest profile version (the database column is a 32-bit INTEGER).
+MAX_VERSION = 2**31 - 1
 
 CameraId = Annotated[str, Field(pattern=CAMERA_ID_PATTERN, description="1-64 of A-Z a-z 0-9 . _ -")]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -47,7 +49,7 @@ class ProfileVersionPublic(BaseModel):
 
 class ActivateRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    version: Annotated[int, Field(ge=1)]
+    version: Annotated[int, Field(ge=1, le=MAX_VERSION)]
 
 
 class CalibrationAccepted(BaseModel):

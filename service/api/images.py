@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from service.api.cameras import ERRORS, CameraPath
+from service.api.profiles import VersionQuery
 from service.deps import MapsDep, SettingsDep
 from service.errors import UnprocessableError, UnsupportedMediaTypeError
 from service.imageinfo import check_image_pixels
@@ -89,7 +90,7 @@ async def undistort(
         ImageFormat | None, Query(description="default: jpeg for a JPEG, else png")
     ] = None,
     quality: Annotated[int, Query(ge=1, le=100, description="JPEG quality")] = 95,
-    version: Annotated[int | None, Query(ge=1)] = None,
+    version: VersionQuery = None,
 ) -> Response:
     """Correct one image with the active (or given) profile version."""
     data, name = await _image_bytes(request)

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Header, Query, Response
 
 from service.api.cameras import ERRORS, CameraPath
+from service.api.profiles import VersionQuery
 from service.deps import MapsDep
 from service.maps_service import MapsRequest
 
@@ -42,7 +43,7 @@ def get_maps(
     ] = None,
     direction: Literal["undistort", "distort"] = "undistort",
     map_type: Literal["float32", "fixed16"] = "float32",
-    version: Annotated[int | None, Query(ge=1)] = None,
+    version: VersionQuery = None,
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The maps of the active (or given) profile version for ``cv2.remap``.

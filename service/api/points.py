@@ -7,6 +7,7 @@ from fastapi import APIRouter
 
 from calib.projection import undistort_points
 from service.api.cameras import ERRORS, CameraPath
+from service.api.profiles import VersionQuery
 from service.deps import MapsDep
 from service.schemas import DistortPointsRequest, PointsRequest, PointsResponse
 
@@ -24,7 +25,7 @@ def _response(points: np.ndarray, valid: np.ndarray, version: int) -> PointsResp
 
 @router.post("/undistort-points", responses=ERRORS)
 def undistort_points_route(
-    camera_id: CameraPath, body: PointsRequest, maps: MapsDep, version: int | None = None
+    camera_id: CameraPath, body: PointsRequest, maps: MapsDep, version: VersionQuery = None
 ) -> PointsResponse:
     """Distorted pixels to undistorted pixels (of the same camera matrix) or normalized.
 
@@ -40,7 +41,7 @@ def undistort_points_route(
 
 @router.post("/distort-points", responses=ERRORS)
 def distort_points_route(
-    camera_id: CameraPath, body: DistortPointsRequest, maps: MapsDep, version: int | None = None
+    camera_id: CameraPath, body: DistortPointsRequest, maps: MapsDep, version: VersionQuery = None
 ) -> PointsResponse:
     """Undistorted points (pixels of the camera matrix, or normalized) to distorted pixels.
 

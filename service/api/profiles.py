@@ -12,14 +12,15 @@ from calib.profile import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_ya
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, StoreDep
 from service.errors import UnprocessableError
-from service.schemas import ActivateRequest, ErrorBody, ProfileVersionPublic
+from service.schemas import MAX_VERSION, ActivateRequest, ErrorBody, ProfileVersionPublic
 from service.store import ProfileVersion, Store
 
 router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
 
 ProfileFormat = Literal["json", "opencv-yaml", "ros-yaml"]
 VersionQuery = Annotated[
-    int | None, Query(ge=1, description="profile version (default: the active one)")
+    int | None,
+    Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
 ]
 
 #: Export: format -> (media type, writer). JSON is the stored document itself.
