@@ -1,0 +1,155 @@
+"""The calibration report: every figure drawn, one self-contained page, no plotting at import."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from functools import cache
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.calibrate import ModelComparison, calibrate
+from calib.camera import Intrinsics
+from calib.errors import InvalidInputError
+from calib.models import make_model
+from calib.profile import Profile
+from calib.report import Report, make_report, radial_function
+from calib.simulate import VirtualCamera, chessboard_camera, render_chessboard
+
+PATTERN = (9, 6)
+SQUARE = 1.0
+LENS = make_model("r2r4", {"k1": -0.18, "k2": 0.05})
+ALL_FIGURES = ["radial", "lines", "residual_vectors", "residual_stats", "coverage", "image"]
+
+
+@cache
+def _camera() -> VirtualCamera:
+    return chessboard_camera(LENS, PATTERN, SQUARE, views=5)
+
+
+@cache
+def _comparison() -> tuple[ModelComparison, list]:
+    cam = _camera()
+    views = cam.views(0.1, np.random.default_rng(3))
+    result = calibrate(views, cam.image_size, "all")
+    assert isinstance(result, ModelComparison)
+    return result, views
+
+
+@cache
+def _full_report() -> Report:
+    result, views = _comparison()
+    image = render_chessboard(_camera(), 0, PATTERN, SQUARE)
+    return make_report(
+        result.best.to_profile(),
+        result=result,
+        views=views,
+        image=image,
+        image_name=views[0].name,
+        truth=_camera(),
+        title="simulated camera",
+    )
+
+
+def _decode(png: bytes) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert image is not None, "not a PNG"
+    return image
+
+
+def test_full_report_draws_every_figure() -> None:
+    report = _full_report()
+    assert [f.key for f in report.figures] == ALL_FIGURES
+    assert report.missing == ()
+    for fig in report.figures:
+        image = _decode(fig.png)
+        assert image.shape[0] > 150 and image.shape[1] > 500, fig.key
+        # a drawn figure is not a blank canvas
+        assert float(np.std(image[..., :3])) > 5.0, fig.key
+
+
+def test_html_is_self_contained() -> None:
+    page = _full_report().html()
+    assert page.startswith("<!DOCTYPE html>")
+    assert page.count('src="data:image/png;base64,') == len(ALL_FIGURES)
+    # no external asset of any kind: every src is a data: URI, no stylesheet or script links
+    assert re.findall(r'src="(?!data:)', page) == []
+    assert "<link" not in page and "<script" not in page and "url(" not in page
+
+
+def test_selection_table_lists_every_fit_and_the_winner() -> None:
+    result, _ = _comparison()
+    report = _full_report()
+    tables = dict(report.tables)
+    selection = tables["Model selection"]
+    for key in result.fits:
+        assert f"</span>{key}</td>" in selection
+    winner_row = re.search(r'<tr class="winner">(.*?)</tr>', selection)
+    assert winner_row is not None and result.selection["gaic"] in winner_row.group(1)
+    assert f"{result.best.gaic:.4f}" in selection
+    std = tables["Parameters and standard deviations"]
+    assert f"{result.best.std['alpha']:.3g}" in std
+
+
+def test_profile_alone_draws_what_it_can_and_says_what_is_missing() -> None:
+    profile = Profile(Intrinsics(500.0, 0.0, 500.0, 319.5, 239.5), LENS, (640, 480))
+    report = make_report(profile)
+    assert [f.key for f in report.figures] == ["radial", "lines"]
+    missing = dict(report.missing)
+    assert set(missing) == {
+        "Residual vectors over the image",
+        "Per-view RMS",
+        "Corner coverage",
+        "Before/after image",
+    }
+    assert "Not drawn" in report.html()
+
+
+def test_profile_quality_gives_per_view_bars() -> None:
+    result, _ = _comparison()
+    report = make_report(result.best.to_profile())
+    assert "residual_stats" in [f.key for f in report.figures]
+    assert "residual_vectors" not in [f.key for f in report.figures]
+
+
+def test_summary_names_the_profile_fit_and_rms() -> None:
+    result, _ = _comparison()
+    summary = dict(_full_report().summary)
+    assert summary["model"].startswith(result.best.name)
+    assert summary["RMS"].startswith(f"{result.best.rms:.4f} px")
+
+
+def test_warns_when_the_model_is_not_valid_to_the_corners() -> None:
+    # f(r) = 1 - 0.5 r^2: r f(r) turns over at r = sqrt(2/3) = 0.816, inside the corner radius
+    lens = make_model("r2r4", {"k1": -0.5, "k2": 0.0})
+    profile = Profile(Intrinsics(300.0, 0.0, 300.0, 319.5, 239.5), lens, (640, 480))
+    report = make_report(profile)
+    assert any("stops increasing at r = 0.8165" in w for w in report.warnings)
+
+
+def test_rejects_views_of_another_calibration() -> None:
+    result, views = _comparison()
+    with pytest.raises(InvalidInputError, match="not those of the result"):
+        make_report(result.best.to_profile(), result=result, views=views[:-1])
+
+
+def test_rejects_an_image_of_another_size() -> None:
+    result, _ = _comparison()
+    with pytest.raises(InvalidInputError, match="image is"):
+        make_report(result.best.to_profile(), image=np.zeros((10, 20), np.uint8))
+
+
+def test_radial_function_matches_the_model() -> None:
+    r = np.linspace(0.0, 0.8, 9)
+    np.testing.assert_allclose(radial_function(LENS, r), 1 - 0.18 * r**2 + 0.05 * r**4)
+
+
+def test_calib_does_not_import_matplotlib() -> None:
+    code = (
+        "import sys, calib, calib.report, calib.calibrate, calib.simulate, calib.maps; "
+        "sys.exit('matplotlib' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
