@@ -33,6 +33,10 @@ ENV = {
     "UNDISTORT_JOB_WORKERS": "1",
     "UNDISTORT_API_TOKENS": TOKEN,
     "UNDISTORT_READ_TOKENS": "fuzz-read-token",
+    # Small limits: a map or image as large as the defaults allow takes seconds to
+    # build on a shared machine, and the fuzzer would mostly be waiting on them.
+    "UNDISTORT_MAX_MAP_PIXELS": str(1280 * 960),
+    "UNDISTORT_MAX_IMAGE_PIXELS": str(1280 * 960),
 }
 EXAMPLES = int(os.environ.get("UNDISTORT_FUZZ_EXAMPLES", "12"))
 
