@@ -519,25 +519,29 @@ class Store:
 
     # -- servers and interrupted jobs ---------------------------------------------
     def register_server(self) -> str:
+        """A new server id, alive from now on."""
         sid = uuid.uuid4().hex
-        now = utcnow()
-        with self._write() as s:
-            s.add(
-                ServerRow(
-                    id=sid,
-                    hostname=socket.gethostname(),
-                    pid=os.getpid(),
-                    started_at=now,
-                    heartbeat_at=now,
-                )
-            )
+        self.heartbeat(sid)
         return sid
 
     def heartbeat(self, server_id: str) -> None:
+        """Say ``server_id`` is alive; registers it again if another server gave it up for
+        gone (its heartbeat was late, e.g. while the database was down)."""
+        now = utcnow()
         with self._write() as s:
-            s.execute(
-                update(ServerRow).where(ServerRow.id == server_id).values(heartbeat_at=utcnow())
-            )
+            row = s.get(ServerRow, server_id)
+            if row is None:
+                s.add(
+                    ServerRow(
+                        id=server_id,
+                        hostname=socket.gethostname(),
+                        pid=os.getpid(),
+                        started_at=now,
+                        heartbeat_at=now,
+                    )
+                )
+            else:
+                row.heartbeat_at = now
 
     def unregister_server(self, server_id: str) -> None:
         with self._write() as s:

@@ -213,3 +213,13 @@ def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
     assert len(snap["calibrations"]) == 1 and len(snap["blobs"]) == 1  # "second" still used
     with pytest.raises(NotFoundError):
         store.get_calibration(cid)
+
+
+def test_a_server_given_up_for_gone_registers_again(store: Store) -> None:
+    sid = store.register_server()
+    store.fail_interrupted(stale_after=-1)  # everyone looks gone
+    store.heartbeat(sid)
+    store.create_camera("c")
+    cid = _job(store, sid)
+    assert store.fail_interrupted(stale_after=60) == []
+    assert store.get_calibration(cid).status == QUEUED
