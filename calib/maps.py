@@ -29,18 +29,21 @@ tables). :attr:`RemapTables.valid` says which entries sample inside the image.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeGuard
 
 import cv2
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, Intrinsics
+from calib.cubic import cubic_root_in
 from calib.errors import InvalidParameterError, ShapeError
-from calib.models.base import LensModel
+from calib.models.base import LensModel, RadialModel
 from calib.projection import rotation_matrix
 
 Direction = Literal["undistort", "distort"]
@@ -163,16 +166,10 @@ def build_maps(
     else:
         P = intrinsics.K
     M = P @ R_m
-    if direction == "undistort":
-        src_x, src_y, ok = _undistort_sources(intrinsics, model, M, (width, height), region.r_valid)
-        roi = region.undistort_roi(M)
-    else:
-        src_x, src_y, ok = _distort_sources(intrinsics, model, M, (width, height), region.r_valid)
-        roi = region.distort_roi(M)
-    valid = ok & _inside(src_x, src_y, width, height)
-    map_x = np.where(ok, src_x, OUTSIDE).astype(np.float32)
-    map_y = np.where(ok, src_y, OUTSIDE).astype(np.float32)
-    map1, map2 = _as_map_type(map_x, map_y, map_type)
+    map1, map2, valid = _fill_tables(
+        intrinsics, model, M, (width, height), region.r_valid, direction, map_type
+    )
+    roi = region.undistort_roi(M) if direction == "undistort" else region.distort_roi(M)
     return RemapTables(map1, map2, P, roi, valid)
 
 
@@ -653,52 +650,245 @@ def _pixel_rect(rect: FloatArray, width: int, height: int) -> tuple[int, int, in
 
 
 # -- per-pixel sources -----------------------------------------------------------
+#
+# One path per kind of model, all ending in the same store (_store): fused
+# numba kernels for purely radial models (the coefficient table evaluated in
+# place; the closed-form inverse via calib.cubic.cubic_root_in), and the
+# model's own numpy distort / undistort for the others.
 
 
-def _pixel_grid(width: int, height: int) -> FloatArray:
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _store(
+    i: int,
+    j: int,
+    u: float,
+    v: float,
+    ok: bool,
+    x_hi: float,
+    y_hi: float,
+    map_x: NDArray[np.float32],
+    map_y: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+) -> None:
+    """Write one table entry: the source (u, v), or OUTSIDE when not ``ok`` (branch-free)."""
+    tol = INSIDE_TOLERANCE_PX
+    u = u if ok else OUTSIDE
+    v = v if ok else OUTSIDE
+    valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
+    map_x[i, j] = u
+    map_y[i, j] = v
+
+
+@functools.cache
+def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
+    """The fused undistort-table kernel for one shape of coefficient table.
+
+    ``n_seg`` and ``n_coeffs`` are compile-time constants of the
+    returned kernel, so the segment choice (a chain of selects over the
+    knots) and Horner's rule unroll, and the pixel loop vectorises; numba
+    caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
+    with K segments).
+    """
+
+    @nb.njit(cache=True, parallel=True, error_model="numpy")
+    def kernel(
+        M_inv: NDArray[np.float64],
+        camera: NDArray[np.float64],
+        knots: NDArray[np.float64],
+        coeffs: NDArray[np.float64],
+        r_valid: float,
+        x_hi: float,
+        y_hi: float,
+        map_x: NDArray[np.float32],
+        map_y: NDArray[np.float32],
+        valid: NDArray[np.bool_],
+    ) -> None:
+        height, width = valid.shape
+        fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
+        r2_valid = r_valid * r_valid
+        for i in nb.prange(height):
+            X0 = M_inv[0, 1] * i + M_inv[0, 2]
+            Y0 = M_inv[1, 1] * i + M_inv[1, 2]
+            Z0 = M_inv[2, 1] * i + M_inv[2, 2]
+            for j in range(width):
+                Z = Z0 + M_inv[2, 0] * j
+                inv_z = 1.0 / Z
+                x = (X0 + M_inv[0, 0] * j) * inv_z
+                y = (Y0 + M_inv[1, 0] * j) * inv_z
+                r2 = x * x + y * y
+                r = math.sqrt(r2)
+                # f(r): the segment's coefficients by selects (beyond the last
+                # knot the last segment continues), then Horner.
+                f = 0.0
+                for p in range(n_coeffs - 1, -1, -1):
+                    c = coeffs[0, p]
+                    for k in range(n_seg - 1):
+                        c = coeffs[k + 1, p] if r > knots[k] else c
+                    f = f * r + c
+                u = fx * x * f + skew * y * f + u0
+                v = fy * y * f + v0
+                ok = (Z > 0.0) & (r2 <= r2_valid)
+                _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+
+    return kernel  # type: ignore[no-any-return]
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _distort_radial_tables(
+    A_inv: NDArray[np.float64],
+    M: NDArray[np.float64],
+    knots_r: NDArray[np.float64],
+    knots_rd: NDArray[np.float64],
+    coeffs: NDArray[np.float64],
+    r_valid: float,
+    rd_valid: float,
+    x_hi: float,
+    y_hi: float,
+    map_x: NDArray[np.float32],
+    map_y: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+) -> None:
+    """Distort tables of a piecewise-quadratic model: closed-form inverse, then ``M``."""
+    height, width = valid.shape
+    n_seg = coeffs.shape[0]
+    for i in nb.prange(height):
+        for j in range(width):
+            xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
+            yd = A_inv[1, 0] * j + A_inv[1, 1] * i + A_inv[1, 2]
+            rd = math.sqrt(xd * xd + yd * yd)
+            x = 0.0
+            y = 0.0
+            ok = rd <= rd_valid
+            if ok and rd > 0.0:
+                s = 0
+                while s < n_seg - 1 and rd > knots_rd[s]:
+                    s += 1
+                lo = 0.0 if s == 0 else knots_r[s - 1]
+                hi = min(knots_r[s], r_valid) if s < n_seg - 1 else r_valid
+                r = cubic_root_in(coeffs[s, 2], coeffs[s, 1], coeffs[s, 0], -rd, lo, hi)
+                ok = r <= r_valid  # False for NaN
+                scale = r / rd
+                x = xd * scale
+                y = yd * scale
+            u = 0.0
+            v = 0.0
+            if ok:
+                w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
+                ok = w > 0.0
+                u = (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w
+                v = (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
+            _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _store_tables(
+    src: NDArray[np.float64],
+    ok: NDArray[np.bool_],
+    x_hi: float,
+    y_hi: float,
+    map_x: NDArray[np.float32],
+    map_y: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+) -> None:
+    """Tables from sources ``(H, W, 2)`` computed elsewhere (NaN-safe)."""
+    height, width = valid.shape
+    for i in nb.prange(height):
+        for j in range(width):
+            u = src[i, j, 0]
+            v = src[i, j, 1]
+            good = ok[i, j] and math.isfinite(u) and math.isfinite(v)
+            _store(i, j, u, v, good, x_hi, y_hi, map_x, map_y, valid)
+
+
+def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel]:
+    """Whether a fused kernel builds this table.
+
+    Undistort tables need f(r) alone (a purely radial model); distort tables
+    also its closed-form inverse, which the kernel has for quadratic segments.
+    """
+    if not (isinstance(model, RadialModel) and model.purely_radial):
+        return False
+    if direction == "undistort":
+        return True
+    return model.closed_form_inverse and model.coefficients.shape[1] == 3
+
+
+def _fill_tables(
+    intrinsics: Intrinsics,
+    model: LensModel,
+    M: FloatArray,
+    size: tuple[int, int],
+    r_valid: float,
+    direction: str,
+    map_type: str,
+) -> tuple[NDArray[Any], NDArray[Any] | None, NDArray[np.bool_]]:
+    """The tables ``(map1, map2, valid)`` for the output camera ``M = P R``."""
+    width, height = size
+    valid = np.empty((height, width), dtype=np.bool_)
+    if map_type == "float32x2":
+        xy = np.empty((height, width, 2), dtype=np.float32)
+        map_x, map_y = xy[..., 0], xy[..., 1]
+    else:
+        map_x, map_y = (np.empty((height, width), dtype=np.float32) for _ in range(2))
+    store = (width - 1 + INSIDE_TOLERANCE_PX, height - 1 + INSIDE_TOLERANCE_PX, map_x, map_y, valid)
+    if _fused(model, direction):
+        knots = model.knots
+        coeffs = model.coefficients
+        if direction == "undistort":
+            K = intrinsics
+            camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
+            kernel = _undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1])
+            kernel(_inverse(M), camera, knots, coeffs, r_valid, *store)
+        else:
+            knots_rd = knots * model.radial_function(knots)
+            rd_valid = r_valid * float(model.radial_function(r_valid))
+            A_inv = _inverse(intrinsics.K)
+            _distort_radial_tables(A_inv, M, knots, knots_rd, coeffs, r_valid, rd_valid, *store)
+    else:
+        src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
+        _store_tables(src, ok, *store)
+    if map_type == "float32x2":
+        return xy, None, valid
+    if map_type == "fixed16":
+        fixed_xy, fixed_frac = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        return fixed_xy, fixed_frac, valid
+    return map_x, map_y, valid
+
+
+def _inverse(M: FloatArray) -> FloatArray:
+    return np.linalg.inv(M).astype(np.float64)
+
+
+def _numpy_sources(
+    intrinsics: Intrinsics,
+    model: LensModel,
+    M: FloatArray,
+    size: tuple[int, int],
+    r_valid: float,
+    direction: str,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Sources ``(H, W, 2)`` and mask through the model's own distort / undistort."""
+    width, height = size
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    return np.stack([u, v], axis=-1)
-
-
-def _undistort_sources(
-    intrinsics: Intrinsics, model: LensModel, M: FloatArray, size: tuple[int, int], r_valid: float
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    width, height = size
-    rays = _rays(_pixel_grid(width, height)) @ np.linalg.inv(M).T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        xy = rays[..., :2] / rays[..., 2:]
-        ok = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= r_valid)
-    src = intrinsics.pixels_from_normalized(model.distort(np.where(ok[..., None], xy, 0.0)))
-    return src[..., 0], src[..., 1], ok
-
-
-def _distort_sources(
-    intrinsics: Intrinsics, model: LensModel, M: FloatArray, size: tuple[int, int], r_valid: float
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    width, height = size
-    xy, ok = model.undistort(intrinsics.normalized_from_pixels(_pixel_grid(width, height)))
+    grid = np.stack([u, v], axis=-1)
+    if direction == "undistort":
+        rays = _rays(grid) @ np.linalg.inv(M).T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            xy = rays[..., :2] / rays[..., 2:]
+            ok = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= r_valid)
+        src = intrinsics.pixels_from_normalized(model.distort(np.where(ok[..., None], xy, 0.0)))
+        return src, ok
+    xy, ok = model.undistort(intrinsics.normalized_from_pixels(grid))
     with np.errstate(invalid="ignore"):
         ok &= np.hypot(xy[..., 0], xy[..., 1]) <= r_valid
     src = _project(_rays(np.where(ok[..., None], xy, 0.0)), M)
-    ok &= np.isfinite(src).all(axis=-1)
-    return src[..., 0], src[..., 1], ok
+    return src, ok
 
 
 def _inside(x: FloatArray, y: FloatArray, width: int, height: int) -> NDArray[np.bool_]:
     tol = INSIDE_TOLERANCE_PX
     with np.errstate(invalid="ignore"):
         return (x >= -tol) & (x <= width - 1 + tol) & (y >= -tol) & (y <= height - 1 + tol)
-
-
-def _as_map_type(
-    map_x: NDArray[np.float32], map_y: NDArray[np.float32], map_type: str
-) -> tuple[NDArray[Any], NDArray[Any] | None]:
-    if map_type == "float32":
-        return map_x, map_y
-    if map_type == "float32x2":
-        return np.stack([map_x, map_y], axis=-1), None
-    map1, map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
-    return map1, map2
 
 
 # -- argument checks ---------------------------------------------------------------
