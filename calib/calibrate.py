@@ -32,6 +32,7 @@ from typing import Any
 import cv2
 import numba
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 import scipy.sparse
 from numpy.typing import NDArray
@@ -62,21 +63,24 @@ MIN_POINTS_PER_VIEW = 4
 #: Views whose board normal is within this angle of the optical axis carry no
 #: focal-length information; if every view is, the problem is degenerate.
 MIN_TILT_DEG = 2.0
-#: least_squares stopping tolerances: relative change of J and of the
-#: parameters. 1e-12 is far below the 1e-4 relative accuracy asked of J.
-FTOL = 1e-12
-XTOL = 1e-12
-GTOL = 1e-12
+#: least_squares stopping tolerances (relative change of J, of the parameters,
+#: scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
+#: the J of 1e-12 to 9 decimals and the focal length to ~1e-8 relative (its std is
+#: ~1e-3 relative) with one or two fewer iterations.
+FTOL = 1e-10
+XTOL = 1e-10
+GTOL = 1e-10
 MAX_NFEV = 200
 #: LSMR (the sparse trust-region solver) tolerances and iteration cap per
 #: parameter: loose LSMR steps stall the refinement far from the optimum, and
 #: these make each step as good as a dense solve at O(non-zeros) per LSMR iteration.
-LSMR_TOL = 1e-12
+LSMR_TOL = 1e-8
 LSMR_ITER_PER_PARAM = 10
 #: Relative step of the central difference d distort / d r2.
 R2_STEP = 1e-6
-#: Reciprocal condition number of J^T J below which parameters are not determined.
-MIN_RCOND = 1e-15
+#: Reciprocal of the largest variance inflation (1 / (1 - R^2)) of a shared
+#: parameter in J^T J beyond which the parameters count as not determined.
+MIN_RCOND = 1e-12
 
 N_INTRINSICS = 5
 INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
@@ -608,18 +612,28 @@ class _Refinement:
         poses = x[self.n_global :].reshape(-1, 6)
         return poses[:, :3], poses[:, 3:]
 
-    def _camera_points(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Camera-frame points (N, 3), per-view rotations (V, 3, 3) and dR/drvec (V, 3, 3, 3)."""
+    def _camera_points(
+        self, x: FloatArray, derivatives: bool = False
+    ) -> tuple[FloatArray, FloatArray]:
+        """Camera-frame points ``(N, 3)`` and, if asked, ``d X_c / d rvec`` ``(N, 3, 3)``
+        (else an empty array).
+
+        One small matrix product per view (the views' points are contiguous).
+        """
         rvecs, tvecs = self.unpack_poses(x)
-        Rs = np.empty((len(rvecs), 3, 3))
-        dRs = np.empty((len(rvecs), 3, 3, 3))
+        starts = self.data.starts
+        X2 = self._X[:, :2]  # the target is planar: Z = 0
+        cam = np.empty((len(X2), 3))
+        d_rot = np.empty((len(X2) if derivatives else 0, 3, 3))
         for i, r in enumerate(rvecs):
             R, jac = cv2.Rodrigues(r)
-            Rs[i] = R
-            dRs[i] = jac.reshape(3, 3, 3)
-        v = self.data.view_of_point
-        cam = np.einsum("nij,nj->ni", Rs[v], self._X) + tvecs[v]
-        return cam, Rs, dRs
+            a, b = starts[i], starts[i + 1]
+            cam[a:b] = X2[a:b] @ R[:, :2].T + tvecs[i]
+            if derivatives:
+                # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
+                dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
+                d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
+        return cam, d_rot
 
     def model_at(self, x: FloatArray, xy: FloatArray) -> LensModel:
         dist = x[N_INTRINSICS : self.n_global]
@@ -629,7 +643,7 @@ class _Refinement:
         return self.cls(dist, **self.options)
 
     def predict(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, LensModel]:
-        cam, _, _ = self._camera_points(x)
+        cam, _ = self._camera_points(x)
         xy = cam[:, :2] / cam[:, 2:3]
         model = self.model_at(x, xy)
         xd = model.distort(xy)
@@ -646,33 +660,46 @@ class _Refinement:
     def jacobian(
         self, x: FloatArray, whitening: _Whitening | None = None
     ) -> scipy.sparse.csr_matrix:
-        """The sparse ``(2N, n_params)`` Jacobian of :meth:`residuals`, or of
-        ``residuals(T z)`` with respect to z when a whitening ``T`` is given."""
+        """The sparse ``(2N, n_params)`` Jacobian of :meth:`residuals`, or, given a
+        whitening ``x = T z``, that of ``residuals(T z)`` with respect to z.
+
+        Either way a row of view v has entries in the shared columns and v's six
+        pose columns only, plus (models tracking r2) the six pose columns of the
+        view holding the farthest point.
+        """
         blocks, r2_part = self._jacobian_blocks(x)
         ng = self.n_global
         if whitening is not None:
-            blocks[:, :, :ng] = blocks[:, :, :ng] @ whitening.T_global
-            T_point = whitening.T_views[self.data.view_of_point]
-            blocks[:, :, ng:] = np.einsum("nij,njk->nik", blocks[:, :, ng:], T_point)
+            rows = blocks.reshape(-1, self._width)  # a view's rows are contiguous
+            starts = 2 * self.data.starts
+            for v in range(self.data.n_views):
+                part = rows[starts[v] : starts[v + 1]]
+                pose = part[:, ng:].copy()
+                part[:, :ng] = part[:, :ng] @ whitening.T_global + pose @ whitening.T_cross[v]
+                part[:, ng:] = pose @ whitening.T_views[v]
         n = len(blocks)
-        jac = scipy.sparse.csr_matrix(
-            (blocks.ravel(), self._indices, self._indptr), shape=(2 * n, self.n_params)
-        )
         if r2_part is None:
-            return jac
-        dense, view = r2_part
+            return scipy.sparse.csr_matrix(
+                (blocks.ravel(), self._indices, self._indptr), shape=(2 * n, self.n_params)
+            )
+        dense, m = r2_part  # (n, 2, 6): d residual / d pose of view m through r2
         if whitening is not None:
-            dense = dense @ whitening.T_views[view]
-        rows = np.repeat(np.arange(2 * n), 6)
-        cols = np.tile(ng + 6 * view + np.arange(6), 2 * n)
-        extra = scipy.sparse.csr_matrix((dense.ravel(), (rows, cols)), shape=jac.shape)
-        return jac + extra
+            blocks[:, :, :ng] += dense @ whitening.T_cross[m]
+            dense = dense @ whitening.T_views[m]
+        # Every row gets six more entries, in view m's pose columns; in m's own rows
+        # they repeat columns already present, and a CSR matrix sums duplicates.
+        width = self._width + 6
+        data = np.concatenate([blocks, dense], axis=2).ravel()
+        tail = np.broadcast_to(ng + 6 * m + np.arange(6), (2 * n, 6))
+        indices = np.concatenate([self._indices.reshape(2 * n, -1), tail], axis=1).ravel()
+        indptr = np.arange(2 * n + 1, dtype=np.int64) * width
+        return scipy.sparse.csr_matrix((data, indices, indptr), shape=(2 * n, self.n_params))
 
     def _jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
         """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
-        models tracking r2 the ``(2N, 6)`` columns of d residual / d r2 * d r2 / d pose
-        of the view holding the farthest point, with that view's index."""
-        cam, _, dRs = self._camera_points(x)
+        models tracking r2 the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose of the
+        view holding the farthest point, with that view's index."""
+        cam, d_rot = self._camera_points(x, derivatives=True)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
         model = self.model_at(x, xy)
@@ -691,12 +718,9 @@ class _Refinement:
         ng = self.n_global
         blocks[:, 0, N_INTRINSICS:ng] = a * d_params[:, 0] + g * d_params[:, 1]
         blocks[:, 1, N_INTRINSICS:ng] = b * d_params[:, 1]
-        # d cam / d (rvec, t) (n, 3, 6); the target is planar (Z = 0).
-        dR = dRs[self.data.view_of_point]  # (n, k, i, j) = d R_ij / d rvec_k
+        # d cam / d (rvec, t) (n, 3, 6)
         dcam = np.zeros((n, 3, 6))
-        dcam[:, :, :3] = (
-            dR[..., 0] * self._X[:, 0, None, None] + dR[..., 1] * self._X[:, 1, None, None]
-        ).transpose(0, 2, 1)
+        dcam[:, :, :3] = d_rot
         dcam[:, 0, 3] = dcam[:, 1, 4] = dcam[:, 2, 5] = 1.0
         # d xy / d pose (n, 2, 6) through x = X_c / Z_c, y = Y_c / Z_c
         dxy_dpose = (dcam[:, :2, :] - xy[:, :, None] * dcam[:, 2:3, :]) / z[:, None, None]
@@ -718,47 +742,73 @@ class _Refinement:
         minus = self.cls(dist, r2=r2 - h, **self.options).distort(xy)
         duv_dr2 = ((plus - minus) / (2.0 * h)) @ A2.T  # (n, 2)
         dr2_dpose = (xy[m] / r2) @ dxy_dpose[m]  # (6,)
-        return blocks, (np.outer(duv_dr2.ravel(), dr2_dpose), int(self.data.view_of_point[m]))
+        return blocks, (duv_dr2[:, :, None] * dr2_dpose, int(self.data.view_of_point[m]))
+
+    def distortion_step(self, x: FloatArray) -> FloatArray:
+        """``x`` with its distortion parameters replaced by one Gauss-Newton step on them."""
+        blocks, _ = self._jacobian_blocks(x)
+        J_dist = blocks[:, :, N_INTRINSICS : self.n_global].reshape(-1, self.n_dist)
+        step, *_ = np.linalg.lstsq(J_dist, -self.residuals(x), rcond=None)
+        out = x.copy()
+        out[N_INTRINSICS : self.n_global] += step
+        return out
 
     def whitening(self, x: FloatArray) -> _Whitening:
-        """Block-Jacobi whitening at ``x``: ``T_b = (J_b^T J_b)^(-1/2)`` for the shared
-        block and each view's pose block.
+        """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.
 
-        Solving for z with ``x = T z`` is the same least-squares problem, but its
-        Jacobian ``J T`` is far better conditioned, which is what LSMR's iteration
-        count depends on; T is block diagonal, so ``J T`` keeps the sparsity of J.
+        ``J^T J`` has the arrow shape of bundle adjustment: a shared block A, a 6x6
+        block C_v per view and couplings B_v. With the Schur complement
+        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_gg = S^(-1/2)``,
+        ``T_vv = C_v^(-1/2)`` and ``T_vg = -C_v^-1 B_v^T T_gg`` (and ``T_gv = 0``), so
+        a residual of view v still depends on z_g and z_v only: ``J T`` keeps the
+        sparsity of J, while LSMR, whose iteration count follows the conditioning,
+        needs a few iterations per step instead of dozens. The problem is the same
+        least-squares problem in other coordinates.
         """
         blocks, _ = self._jacobian_blocks(x)
         ng = self.n_global
-        g = blocks[:, :, :ng].reshape(-1, ng)
-        T_g, Ti_g = _inverse_sqrt(g.T @ g)
-        pose = blocks[:, :, ng:]
-        grams = np.zeros((self.data.n_views, 6, 6))
-        np.add.at(grams, self.data.view_of_point, np.einsum("nij,nik->njk", pose, pose))
-        pairs = [_inverse_sqrt(G) for G in grams]
-        return _Whitening(
-            T_g, Ti_g, np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-        )
+        V = self.data.n_views
+        rows = blocks.reshape(-1, self._width)
+        starts = 2 * self.data.starts
+        A = rows[:, :ng].T @ rows[:, :ng]
+        B = np.empty((V, ng, 6))
+        C = np.empty((V, 6, 6))
+        for v in range(V):
+            part = rows[starts[v] : starts[v + 1]]
+            B[v] = part[:, :ng].T @ part[:, ng:]
+            C[v] = part[:, ng:].T @ part[:, ng:]
+        pairs = [_inverse_sqrt(Cv) for Cv in C]
+        T_views = np.array([p[0] for p in pairs])
+        inv_views = np.array([p[1] for p in pairs])
+        C_inv = np.einsum("vij,vkj->vik", T_views, T_views)  # C^-1 = C^-1/2 C^-1/2
+        S = A - np.einsum("vij,vjk,vlk->il", B, C_inv, B)
+        T_g, inv_g = _inverse_sqrt(0.5 * (S + S.T))
+        T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_g)
+        return _Whitening(T_g, inv_g, T_views, inv_views, T_cross)
 
 
 @dataclass(frozen=True)
 class _Whitening:
-    """The block-diagonal change of variables ``x = T z`` and its inverse."""
+    """The change of variables ``x = T z`` of :meth:`_Refinement.whitening` and its inverse."""
 
-    T_global: FloatArray
+    T_global: FloatArray  # (G, G)
     inv_global: FloatArray
     T_views: FloatArray  # (V, 6, 6)
     inv_views: FloatArray
+    T_cross: FloatArray  # (V, 6, G): x_v = T_vv z_v + T_vg z_g
 
     def x_from_z(self, z: FloatArray) -> FloatArray:
         ng = len(self.T_global)
-        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6))
-        return np.concatenate([self.T_global @ z[:ng], poses.ravel()])
+        zg = z[:ng]
+        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6)) + self.T_cross @ zg
+        return np.concatenate([self.T_global @ zg, poses.ravel()])
 
     def z_from_x(self, x: FloatArray) -> FloatArray:
         ng = len(self.T_global)
-        poses = np.einsum("vij,vj->vi", self.inv_views, x[ng:].reshape(-1, 6))
-        return np.concatenate([self.inv_global @ x[:ng], poses.ravel()])
+        zg = self.inv_global @ x[:ng]
+        rest = x[ng:].reshape(-1, 6) - self.T_cross @ zg
+        poses = np.einsum("vij,vj->vi", self.inv_views, rest)
+        return np.concatenate([zg, poses.ravel()])
 
 
 def _inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -790,8 +840,16 @@ def _refine(
 
 
 def _solve(problem: _Refinement, x0: FloatArray) -> tuple[Any, _Whitening]:
-    """least_squares in whitened variables; the result's ``x`` is mapped back to x."""
-    white = problem.whitening(x0)
+    """least_squares in whitened variables; the result's ``x`` is mapped back to x.
+
+    The whitening is taken where the distortion has been moved to its linear
+    least-squares value with everything else at x0 (the residuals are linear in
+    the distortion parameters of a radial model): from the undistorted start the
+    Hessian changes most in the first step, and a metric fitted to where the
+    refinement is heading keeps LSMR at a few iterations per step. The
+    optimisation itself starts at x0.
+    """
+    white = problem.whitening(problem.distortion_step(x0))
     sol = scipy.optimize.least_squares(
         lambda z: problem.residuals(white.x_from_z(z)),
         white.z_from_x(x0),
@@ -931,14 +989,21 @@ def _standard_deviations(
     if np.any(scale == 0):
         raise CalibrationError("degenerate problem: a parameter has no effect on the residuals")
     normed = JtJ / np.outer(scale, scale)
-    eig = np.linalg.eigvalsh(normed)
-    if eig[0] <= MIN_RCOND * eig[-1]:
-        raise CalibrationError(
-            "degenerate poses: the parameters are not determined by these views "
-            f"(J^T J condition number {eig[-1] / max(eig[0], 1e-300):.3g})"
-        )
     ng = problem.n_global
-    cov_z = np.linalg.inv(normed)[:ng, :ng] / np.outer(scale[:ng], scale[:ng])
+    try:
+        factor = scipy.linalg.cho_factor(normed)
+        cov_normed = scipy.linalg.cho_solve(factor, np.eye(len(normed))[:, :ng])[:ng]
+    except np.linalg.LinAlgError:
+        cov_normed = np.full((ng, ng), np.inf)
+    # The diagonal of the inverse of a unit-diagonal J^T J is each parameter's
+    # variance inflation 1 / (1 - R^2): how nearly a combination of the others it is.
+    inflation = float(np.max(np.diag(cov_normed)))
+    if not (np.isfinite(inflation) and inflation < 1.0 / MIN_RCOND):
+        raise CalibrationError(
+            "degenerate poses: the intrinsic and distortion parameters are not determined "
+            f"by these views (variance inflation {inflation:.3g})"
+        )
+    cov_z = cov_normed / np.outer(scale[:ng], scale[:ng])
     cov = white.T_global @ cov_z @ white.T_global.T
     dof = jac_z.shape[0] - jac_z.shape[1]
     sigma2 = J / dof if dof > 0 else math.nan

@@ -1,0 +1,176 @@
+"""Calibration (issue 3): refinement time vs cv2.calibrateCamera, and every model's fit.
+
+Timing: OpenCV's 13 left sample chessboards (9x6, corners by calib.detect).
+``cv2.calibrateCamera`` with the r2r4 model (k3 fixed, no tangential terms)
+against our step (iv) -- the full refinement of every parameter of each model
+from the same initial estimate -- and against our whole ``calibrate`` call
+(which includes that cv2.calibrateCamera run as steps i-iii). The methods take
+turns in one run (bench.timing), so load on the shared machine hits them alike.
+
+Fit tables: Zhang's data (Model.txt + data1-5.txt) and the OpenCV chessboards,
+every model on the same correspondences, with GAIC and GMDL (model.md section 6).
+Then the seed's virtual-camera experiment (model.md section 7).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bench.timing import interleaved_medians
+from calib.calibrate import (
+    ALL_FITS,
+    INIT_FLAGS,
+    ModelComparison,
+    View,
+    _initialise,
+    _Problem,
+    _refine,
+    calibrate,
+    views_from_detections,
+)
+from calib.detect import detect_corners, load_image
+from calib.pointsfile import zhang_views
+from calib.simulate import run_trials, virtual_camera
+
+DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+TARGET_RATIO = 2.0
+
+
+def zhang_published() -> dict[str, float]:
+    """Zhang's result file: line 1 ``alpha gamma beta u0 v0``, then ``k1 k2``."""
+    text = (DATA / "zhang" / "calibration-result-zhang-withdistortion.txt").read_text()
+    lines = [line.split() for line in text.splitlines() if line.strip()]
+    names = ("alpha", "gamma", "beta", "u0", "v0", "k1", "k2")
+    return dict(zip(names, map(float, [*lines[0], *lines[1]]), strict=True))
+
+
+def opencv_views() -> list[View]:
+    paths = sorted((DATA / "opencv-left").glob("left*.jpg"))
+    detections = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
+    missing = [d.name for d in detections if not d.ok]
+    if missing:
+        raise RuntimeError(f"chessboard not found in {missing}")
+    return views_from_detections(detections, (9, 6), 1.0)
+
+
+def timing_section(views: list[View]) -> str:
+    import cv2
+    import numpy as np
+
+    size = (640, 480)
+    data = _Problem.build(views, size)
+    init = _initialise(data)
+    obj = [v.object_points.astype(np.float32) for v in views]
+    img = [v.image_points.astype(np.float32) for v in views]
+
+    def opencv() -> object:
+        return cv2.calibrateCamera(obj, img, size, None, None, flags=INIT_FLAGS)
+
+    methods: dict[str, object] = {"cv2.calibrateCamera (r2r4)": opencv}
+    for key, (model_id, options) in ALL_FITS.items():
+        methods[f"refine {key}"] = lambda m=model_id, o=options, k=key: _refine(data, init, m, o, k)
+    methods["calibrate(piecewise), init included"] = lambda: calibrate(views, size, "piecewise")
+    times = interleaved_medians(methods, repeat=21)  # type: ignore[arg-type]
+    t_cv = times["cv2.calibrateCamera (r2r4)"]
+    rows = [
+        "| method | time (ms) | time / cv2.calibrateCamera | iterations (nfev) | RMS (px) |",
+        "|---|---:|---:|---:|---:|",
+        f"| cv2.calibrateCamera, r2r4 flags | {1e3 * t_cv:.1f} | 1.00 | - | {opencv()[0]:.5f} |",
+    ]
+    for key, (model_id, options) in ALL_FITS.items():
+        fit = _refine(data, init, model_id, options, key)
+        t = times[f"refine {key}"]
+        rows.append(
+            f"| ours: refine {key} (step iv) | {1e3 * t:.1f} | {t / t_cv:.2f} "
+            f"| {fit.convergence.nfev} | {fit.rms:.5f} |"
+        )
+    t_all = times["calibrate(piecewise), init included"]
+    rows.append(
+        f"| ours: calibrate(piecewise), steps i-iv | {1e3 * t_all:.1f} | {t_all / t_cv:.2f} | - | - |"
+    )
+    ratio = times["refine piecewise"] / t_cv
+    return (
+        "### Refinement time on OpenCV's 13 left chessboards (702 corners, 86 parameters)\n\n"
+        + "\n".join(rows)
+        + f"\n\nTarget: piecewise refinement / cv2.calibrateCamera <= {TARGET_RATIO:.0f} — "
+        f"measured **{ratio:.2f}**.\n"
+    )
+
+
+def fit_table(result: ModelComparison) -> str:
+    rows = [
+        "| model | N | p | J (px²) | RMS (px) | GAIC | GMDL | alpha | gamma | beta | u0 | v0 "
+        "| distortion | r2 | monotonic to corners |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---|",
+    ]
+    for key, f in result.fits.items():
+        k = f.intrinsics
+        params = ", ".join(f"{n} {v:.6g}" for n, v in f.model.params.items())
+        r2 = f"{f.r2:.6f}" if f.r2 is not None else "-"
+        rows.append(
+            f"| {key} | {f.N} | {f.p} | {f.J:.4f} | {f.rms:.5f} | {f.gaic:.4f} | {f.gmdl:.4f} "
+            f"| {k.alpha:.4f} | {k.gamma:.5f} | {k.beta:.4f} | {k.u0:.4f} | {k.v0:.4f} "
+            f"| {params} | {r2} | {'yes' if f.monotonic else 'no'} |"
+        )
+    sel = result.selection
+    rows.append("")
+    rows.append(
+        f"eps² = J(r2r4) / (N - 2) = {sel['eps2']:.6g} px², L = {sel['L']:.0f} px. "
+        f"GAIC prefers **{sel['gaic']}**, GMDL prefers **{sel['gmdl']}**; "
+        f"`auto` (closed-form inverse only) chooses **{sel['auto']}**."
+    )
+    return "\n".join(rows)
+
+
+def zhang_section() -> str:
+    pf = zhang_views(DATA / "zhang")
+    result = calibrate(list(pf.views), pf.image_size, "all")
+    assert isinstance(result, ModelComparison)
+    r2r4 = result.fits["r2r4"]
+    ours = {**r2r4.intrinsics.to_dict(), **r2r4.model.params}
+    compare = ", ".join(f"{n} {ours[n]:.6g} ({v:g})" for n, v in zhang_published().items())
+    return (
+        "### Zhang's data (5 views x 256 points, 640x480)\n\n"
+        + fit_table(result)
+        + "\n\nr2r4 against Zhang's published result (in parentheses): "
+        + compare
+        + f"; J = {r2r4.J:.4f} (144.88), RMS = {r2r4.rms:.5f} px (0.3364).\n"
+    )
+
+
+def opencv_section(views: list[View]) -> str:
+    result = calibrate(views, (640, 480), "all")
+    assert isinstance(result, ModelComparison)
+    return (
+        "### OpenCV's left chessboards (13 views x 54 corners, 640x480, square = 1)\n\n"
+        + fit_table(result)
+        + "\n"
+    )
+
+
+def simulation_section(trials: int = 8) -> str:
+    parts = ["### The seed's virtual cameras (model.md section 7)\n"]
+    for number in (1, 2):
+        report = run_trials(virtual_camera(number), trials, seed=2026)
+        parts.append(
+            f"Camera {number}: truth {report.truth['model']} {report.truth['params']}, "
+            f"{trials} trials, noise {report.noise} px. Mean ± std over trials; f(r) error = "
+            "largest |f_fit - f_true| on [0, r2]; line dev. = largest distance of the "
+            "straight-lines test from the true lines (mean over trials).\n\n"
+            + report.table()
+            + "\n"
+        )
+    return "\n".join(parts)
+
+
+def run() -> str:
+    views = opencv_views()
+    return "\n".join(
+        [
+            "## Calibration (issue 3)\n",
+            timing_section(views),
+            zhang_section(),
+            opencv_section(views),
+            simulation_section(),
+        ]
+    )
