@@ -1017,6 +1017,71 @@ paths:
         '413':
           description: the body is over the upload limit
           content: *id001
+  /cameras/{camera_id}/report:
+    get:
+      tags:
+      - reports
+      summary: Get Report
+      description: 'The calibration report of the active (or given) version: one HTML page, images inline.'
+      operationId: get_report_cameras__camera_id__report_get
+      security:
+      - HTTPBearer: []
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._-]{1,64}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            minimum: 1
+          - type: 'null'
+          description: 'profile version (default: the active one)'
+          title: Version
+        description: 'profile version (default: the active one)'
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      responses:
+        '200':
+          description: HTML
+          content:
+            text/html:
+              schema:
+                type: string
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '304':
+          description: not modified (If-None-Match matched the ETag)
+        '401':
+          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          content: *id001
+        '403':
+          description: the bearer token is not allowed
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
   /healthz:
     get:
       tags:

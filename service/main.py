@@ -16,7 +16,7 @@ from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 
-from service.api import calibrations, cameras, health, images, maps, points, profiles
+from service.api import calibrations, cameras, health, images, maps, points, profiles, report
 from service.deps import require_token
 from service.errors import install_error_handlers
 from service.jobs import JobRunner, set_decoder_limit
@@ -27,6 +27,7 @@ from service.migrations import upgrade
 from service.schemas import ErrorBody
 from service.settings import Settings
 from service.store import Store
+from service.web import pages
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_error_handlers(app)
     guarded = [Depends(require_token)]
-    for module in (cameras, profiles, calibrations, maps, images, points):
+    for module in (cameras, profiles, calibrations, maps, images, points, report, pages):
         app.include_router(module.router, dependencies=guarded)
     app.include_router(health.router)
     if settings.cors_origin_list:

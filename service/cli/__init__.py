@@ -15,7 +15,12 @@ from collections.abc import Sequence
 from calib.errors import CalibError
 
 # Subcommand modules, in the order `undistort --help` lists them.
-COMMAND_MODULES = ("service.cli.calibrate", "service.cli.maps", "service.cli.serve")
+COMMAND_MODULES = (
+    "service.cli.calibrate",
+    "service.cli.maps",
+    "service.cli.report",
+    "service.cli.serve",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,128 @@
+"""``GET /cameras/{id}/report``: the calibration report of a profile version as HTML.
+
+The report (:func:`calib.report.make_report`) is drawn from what the store
+keeps: the version's profile document, and when the version came from a
+calibration job, the job's full result, its correspondences (the stored
+detections of its images, or its points file) and its first image with the
+board found. An imported profile gets the pictures a profile alone gives.
+
+A version is immutable, so its report is too: it is cached in memory (LRU,
+bounded in bytes) and served with an ETag of the version's content.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Query, Request, Response
+
+from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
+from calib.detect import Detection, decode_image, parse_pattern
+from calib.profile import Profile
+from service.api.cameras import ERRORS, CameraPath
+from service.cache import ByteLRU
+from service.deps import StoreDep
+from service.store import Calibration, ProfileVersion, Store
+
+router = APIRouter(prefix="/cameras/{camera_id}", tags=["reports"])
+
+HTML = "text/html; charset=utf-8"
+#: Byte limit of the in-memory cache of rendered reports (a report is ~0.5-2 MB).
+REPORT_CACHE_BYTES = 64 * 2**20
+#: Bumped when the report's drawing changes, so cached copies and ETags go stale.
+REPORT_REVISION = "1"
+_cache_lock = threading.Lock()
+
+
+def report_cache(request: Request) -> ByteLRU[bytes]:
+    """The app's report cache, made on first use."""
+    state = request.app.state
+    with _cache_lock:
+        cache: ByteLRU[bytes] | None = getattr(state, "reports", None)
+        if cache is None:
+            cache = ByteLRU(REPORT_CACHE_BYTES, len)
+            state.reports = cache
+    return cache
+
+
+@router.get(
+    "/report",
+    response_class=Response,
+    responses={
+        **ERRORS,
+        200: {"content": {"text/html": {"schema": {"type": "string"}}}, "description": "HTML"},
+        304: {"description": "not modified (If-None-Match matched the ETag)"},
+    },
+)
+def get_report(
+    camera_id: CameraPath,
+    request: Request,
+    store: StoreDep,
+    version: Annotated[
+        int | None, Query(ge=1, description="profile version (default: the active one)")
+    ] = None,
+    if_none_match: Annotated[str | None, Header()] = None,
+) -> Response:
+    """The calibration report of the active (or given) version: one HTML page, images inline."""
+    record = store.get_profile(camera_id, version)
+    etag = report_etag(record)
+    headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
+    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")]:
+        return Response(status_code=304, headers=headers)
+    body, _ = report_cache(request).get_or_build(
+        etag, lambda: render_report(store, record).encode("utf-8")
+    )
+    return Response(body, media_type=HTML, headers=headers)
+
+
+def report_etag(record: ProfileVersion) -> str:
+    key = f"{record.sha256};{record.calibration_id};{REPORT_REVISION}"
+    return f'"report-v{record.version}-{hashlib.sha256(key.encode()).hexdigest()[:24]}"'
+
+
+def render_report(store: Store, record: ProfileVersion) -> str:
+    """The report page of one stored profile version."""
+    from calib.report import make_report
+
+    profile = Profile.from_json(record.document)
+    result: CalibrationResult | ModelComparison | None = None
+    views: list[View] | None = None
+    image: Any = None
+    image_name = ""
+    job = store.get_calibration(record.calibration_id) if record.calibration_id else None
+    if job is not None and job.result is not None:
+        data = job.result
+        result = (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
+        views, image_name, image = _inputs(store, job)
+    source = f"calibration {record.calibration_id}" if record.calibration_id else "imported"
+    return make_report(
+        profile,
+        result=result,
+        views=views,
+        image=image,
+        image_name=image_name,
+        title=f"{record.camera_id}, profile version {record.version} ({source})",
+    ).html()
+
+
+def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
+    """The job's correspondences, and the name and pixels of its first image with the board."""
+    if job.input_kind == "points":
+        from calib.pointsfile import parse_points
+
+        stored = store.load_inputs(job.id)
+        return list(parse_points(stored[0].data or b"", stored[0].name).views), "", None
+    detections = [
+        Detection.from_dict(job.detections[i.sha256])
+        for i in job.inputs
+        if i.sha256 in job.detections
+    ]
+    pattern = parse_pattern(str(job.options["pattern"]))
+    views = views_from_detections(detections, pattern, float(job.options["square_size"]))
+    first = next((d for d in detections if d.ok), None)
+    if first is None:
+        return views, "", None
+    item = next(i for i in store.load_inputs(job.id) if i.name == first.name)
+    return views, first.name, decode_image(item.data or b"", item.name)

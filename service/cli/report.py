@@ -1,0 +1,117 @@
+"""``undistort report``: the calibration report of a profile as one HTML file.
+
+The profile alone gives f(r), the straight-lines picture and the per-view RMS
+it records. The residual pictures need more than a profile holds, so the
+command takes what ``undistort calibrate`` was given and printed:
+
+* ``--result FILE``: the full result, ``undistort calibrate --json > FILE``
+  (every fitted model, the selection table, the residuals and the poses);
+* the calibration inputs -- the same images (``--images``) with ``--pattern``
+  and ``--square``, or ``--points FILE`` -- which place the residuals in the image
+  and give the corner coverage (detection is deterministic, so the images
+  give back the corners the result was fitted on);
+* ``--image``: the picture shown before and after undistortion (default: the
+  first calibration image).
+
+Example::
+
+    undistort calibrate --pattern 9x6 --square 25 --model all --out cam.json --json \\
+        img/*.png > result.json
+    undistort report cam.json -o report.html --result result.json \\
+        --pattern 9x6 --square 25 --images img/*.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from calib.errors import InvalidInputError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="write the calibration report of a profile as one HTML file",
+        description=(
+            "Write the calibration report (f(r), straight lines, residuals, coverage, model "
+            "selection, an image before and after) of a profile as one self-contained HTML file."
+        ),
+    )
+    p.add_argument(
+        "profile", metavar="PROFILE", help="the profile JSON (undistort calibrate --out)"
+    )
+    p.add_argument(
+        "--images", nargs="+", default=[], metavar="IMAGE", help="the calibration images"
+    )
+    p.add_argument("-o", "--out", required=True, metavar="HTML", help="the report file to write")
+    p.add_argument(
+        "--result", metavar="FILE", help="the full result JSON (undistort calibrate --json)"
+    )
+    p.add_argument("--pattern", help="inner corners of the images' board, e.g. 9x6")
+    p.add_argument("--square", type=float, help="square size of the board")
+    p.add_argument("--points", metavar="FILE", help="the JSON points file calibrated on")
+    p.add_argument("--image", metavar="FILE", help="image shown before/after (default: the first)")
+    p.add_argument("--truth", metavar="PROFILE", help="the true camera of simulated data")
+    p.add_argument("--title", help="page title (default: the profile's file name)")
+    p.set_defaults(func=run_report)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from calib.calibrate import CalibrationResult, ModelComparison, views_from_detections
+    from calib.detect import detect_corners, load_image, parse_pattern
+    from calib.pointsfile import load_points
+    from calib.profile import Profile
+    from calib.report import make_report
+
+    profile = Profile.load(args.profile)
+    result: CalibrationResult | ModelComparison | None = None
+    if args.result:
+        data = _read_json(args.result)
+        reader = ModelComparison if isinstance(data, dict) and "fits" in data else CalibrationResult
+        result = reader.from_dict(data)
+    views = None
+    image = None
+    image_name = ""
+    if args.points and args.images:
+        raise InvalidInputError("give either the calibration images or --points, not both")
+    if args.points:
+        views = list(load_points(args.points).views)
+    elif args.images:
+        if args.pattern is None or args.square is None:
+            raise InvalidInputError("calibration images need --pattern COLSxROWS and --square SIZE")
+        pattern = parse_pattern(args.pattern)
+        loaded = [(path, load_image(path)) for path in args.images]
+        detections = [detect_corners(img, pattern, name) for name, img in loaded]
+        views = views_from_detections(detections, pattern, args.square)
+        image_name, image = loaded[0]
+    if args.image:
+        image_name, image = args.image, load_image(args.image)
+    truth = Profile.load(args.truth) if args.truth else None
+    report = make_report(
+        profile,
+        result=result,
+        views=views,
+        image=image,
+        image_name=image_name,
+        truth=truth,
+        title=args.title or f"Calibration report: {Path(args.profile).name}",
+    )
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(report.html(), encoding="utf-8")
+    tmp.replace(out)
+    for what, why in report.missing:
+        print(f"not drawn: {what} ({why})", file=sys.stderr)
+    print(f"report ({len(report.figures)} figures) written to {out}", file=sys.stderr)
+    return 0
+
+
+def _read_json(path: str) -> Any:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidInputError(f"cannot read the result {path!r}: {exc}") from exc

@@ -1,0 +1,141 @@
+"""The web pages: ``GET /`` (the cameras) and ``GET /ui/cameras/{id}`` (one camera).
+
+Server-rendered HTML with a little inline script that calls the JSON API
+(create a camera, activate a version, upload images and poll the job). They
+are not part of the API schema.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from typing import Any
+from urllib.parse import quote, urlencode
+
+from fastapi import APIRouter
+from fastapi.responses import HTMLResponse
+
+from calib.calibrate import ALL_FITS
+from calib.models import MODELS
+from service.api.cameras import CameraPath
+from service.deps import SettingsDep, StoreDep
+from service.store import Camera, ProfileVersion
+from service.web import templates
+
+router = APIRouter(include_in_schema=False)
+
+#: The model choices of the upload form, the default first.
+MODEL_CHOICES = ("piecewise", "auto", "all", *MODELS, *(k for k in ALL_FITS if k not in MODELS))
+
+
+def _page(title: str, body: str) -> HTMLResponse:
+    return HTMLResponse(
+        templates.PAGE.substitute(
+            title=html.escape(title), style=templates.STYLE, body=body, script=templates.SCRIPT
+        )
+    )
+
+
+def _quality(document: str) -> tuple[str, str]:
+    """``(model, RMS)`` of a stored profile document, for the tables."""
+    try:
+        data: dict[str, Any] = json.loads(document)
+    except json.JSONDecodeError:
+        return "?", "–"
+    quality = data.get("quality") or {}
+    model = str(quality.get("fit") or data.get("model", "?"))
+    rms = quality.get("rms")
+    return model, f"{rms:.4f}" if isinstance(rms, int | float) else "–"
+
+
+def _camera_url(camera_id: str) -> str:
+    return f"/ui/cameras/{quote(camera_id)}"
+
+
+@router.get("/", response_class=HTMLResponse)
+def cameras_page(store: StoreDep, settings: SettingsDep) -> HTMLResponse:
+    """Every camera with its active version, model and RMS."""
+    rows = []
+    for camera in store.list_cameras():
+        model, rms = "–", "–"
+        if camera.active_version is not None:
+            model, rms = _quality(store.get_profile(camera.id).document)
+        e = html.escape
+        rows.append(
+            f'<tr><td><a href="{_camera_url(camera.id)}">{e(camera.id)}</a></td>'
+            f"<td>{e(camera.description)}</td><td>{camera.active_version or '–'}</td>"
+            f"<td>{e(model)}</td><td>{rms}</td><td>{camera.versions}</td></tr>"
+        )
+    empty = "" if rows else '<p class="muted">No cameras yet: create one below.</p>'
+    body = templates.CAMERAS.substitute(
+        rows="".join(rows), empty=empty, token=_token_field(settings.write_token_set)
+    )
+    return _page("undistort: cameras", body)
+
+
+@router.get("/ui/cameras/{camera_id}", response_class=HTMLResponse)
+def camera_page(camera_id: CameraPath, store: StoreDep, settings: SettingsDep) -> HTMLResponse:
+    """One camera: its versions (activate one), its report, maps to download, and an upload
+    form that starts a calibration and shows its progress."""
+    camera = store.get_camera(camera_id)
+    versions = store.list_versions(camera_id)
+    models = "".join(f'<option value="{m}">{m}</option>' for m in MODEL_CHOICES)
+    body = templates.CAMERA.substitute(
+        camera=html.escape(camera.id),
+        description=html.escape(camera.description),
+        versions=_versions_table(camera, versions),
+        models=models,
+        token=_token_field(settings.write_token_set),
+        report=_report_section(camera),
+    )
+    return _page(f"undistort: {camera.id}", body)
+
+
+def _versions_table(camera: Camera, versions: list[ProfileVersion]) -> str:
+    if not versions:
+        return '<p class="muted">No profile yet: calibrate below, or PUT a profile.</p>'
+    base = f"/cameras/{quote(camera.id)}"
+    rows = []
+    for v in reversed(versions):
+        model, rms = _quality(v.document)
+        query = urlencode({"version": v.version})
+        maps = urlencode({"version": v.version, "map_type": "fixed16", "alpha": 0})
+        if v.active:
+            state = "<strong>active</strong>"
+        else:
+            state = (
+                f'<button type="button" data-activate="{v.version}" '
+                f'data-url="{base}/profile/activate">activate</button>'
+            )
+        rows.append(
+            f'<tr{" class=active" if v.active else ""} id="version-{v.version}">'
+            f"<td>{v.version}</td><td>{v.created_at:%Y-%m-%d %H:%M:%S} UTC</td>"
+            f"<td>{html.escape(v.source)}</td><td>{html.escape(model)}</td><td>{rms}</td>"
+            f"<td>{state}</td>"
+            f'<td><a href="{base}/report?{query}">report</a> · '
+            f'<a href="{base}/maps?{maps}" download="{html.escape(camera.id)}-v{v.version}-maps.npz">'
+            f"maps (.npz)</a> · "
+            f'<a href="{base}/profile?{query}">profile</a></td></tr>'
+        )
+    return (
+        '<table id="versions"><thead><tr><th>version</th><th>created</th><th>source</th>'
+        "<th>model</th><th>RMS (px)</th><th>state</th><th></th></tr></thead>"
+        f"<tbody>{''.join(rows)}</tbody></table>"
+        '<p class="muted">Maps: fixed16 tables for <code>cv2.remap</code> at the profile\'s '
+        "image size, alpha 0 (every output pixel valid).</p>"
+    )
+
+
+def _report_section(camera: Camera) -> str:
+    if camera.active_version is None:
+        return ""
+    url = f"/cameras/{quote(camera.id)}/report?version={camera.active_version}"
+    return (
+        f'<h2>Report of version {camera.active_version}</h2><p><a href="{url}" id="report-link">'
+        f'open the report on its own page</a></p><iframe class="report" src="{url}" '
+        f'title="calibration report"></iframe>'
+    )
+
+
+def _token_field(tokens: tuple[str, ...]) -> str:
+    return templates.TOKEN_FIELD if tokens else ""

@@ -1,0 +1,152 @@
+"""The web pages, the report route and ``undistort report``, in-process."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from calib.calibrate import ModelComparison, calibrate_images
+from calib.detect import decode_image
+from calib.report import make_report
+from service.cli import main
+from tests.service import boards
+from tests.service.conftest import make_settings, wait_job
+from tests.service.test_api import assert_error
+
+CAM = "line3-cam1"
+FIGURES = ("radial", "lines", "residual_vectors", "residual_stats", "coverage", "image")
+
+
+@pytest.fixture
+def imported(client: TestClient) -> TestClient:
+    """A camera with one imported profile (the true lens of the boards)."""
+    client.post("/cameras", json={"id": CAM, "description": "line 3 <left>"})
+    r = client.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
+    assert r.status_code == 201, r.text
+    return client
+
+
+def _figure_ids(page: str) -> list[str]:
+    return re.findall(r'<h2 id="([a-z_]+)">', page)
+
+
+def test_cameras_page_lists_active_version_model_and_rms(imported: TestClient) -> None:
+    imported.post("/cameras", json={"id": "spare"})
+    r = imported.get("/")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    page = r.text
+    row = re.search(rf'<tr><td><a href="/ui/cameras/{CAM}">{CAM}</a></td>(.*?)</tr>', page)
+    assert row is not None
+    cells = re.findall(r"<td>(.*?)</td>", row.group(1))
+    assert cells == ["line 3 &lt;left&gt;", "1", "r2r4", "–", "1"]  # imported: no RMS
+    assert '<a href="/ui/cameras/spare">spare</a></td><td></td><td>–</td>' in page
+    assert 'id="new-camera"' in page
+
+
+def test_camera_page_has_versions_report_maps_and_upload_form(imported: TestClient) -> None:
+    imported.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
+    page = imported.get(f"/ui/cameras/{CAM}").text
+    assert '<tr class=active id="version-2">' in page
+    assert 'data-activate="1"' in page and 'data-activate="2"' not in page
+    assert f'href="/cameras/{CAM}/maps?version=1&amp;map_type=fixed16&amp;alpha=0"' in page or (
+        f'href="/cameras/{CAM}/maps?version=1&map_type=fixed16&alpha=0"' in page
+    )
+    assert f'<iframe class="report" src="/cameras/{CAM}/report?version=2"' in page
+    assert 'id="upload"' in page and 'name="images"' in page and 'type="file"' in page
+    # the maps link downloads what the API serves
+    maps = imported.get(f"/cameras/{CAM}/maps", params={"version": 1, "map_type": "fixed16"})
+    assert maps.status_code == 200 and maps.headers["X-Profile-Version"] == "1"
+
+
+def test_camera_page_of_unknown_camera_is_404(client: TestClient) -> None:
+    assert_error(client.get("/ui/cameras/nope"), 404, "not_found")
+
+
+def test_token_field_only_when_writes_need_a_token(tmp_path: Path) -> None:
+    from service.main import create_app
+
+    with TestClient(create_app(make_settings(tmp_path, api_tokens="s3cret"))) as c:
+        assert 'name="token"' in c.get("/").text
+    with TestClient(create_app(make_settings(tmp_path))) as c:
+        assert 'name="token"' not in c.get("/").text
+
+
+def test_report_of_an_imported_profile(imported: TestClient) -> None:
+    r = imported.get(f"/cameras/{CAM}/report")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "text/html; charset=utf-8"
+    assert r.headers["X-Profile-Version"] == "1"
+    assert _figure_ids(r.text) == ["radial", "lines", "tables"]
+    assert "Not drawn" in r.text
+    again = imported.get(f"/cameras/{CAM}/report", headers={"If-None-Match": r.headers["ETag"]})
+    assert again.status_code == 304 and again.content == b""
+
+
+def test_report_of_a_missing_version_is_404(imported: TestClient) -> None:
+    assert_error(imported.get(f"/cameras/{CAM}/report", params={"version": 7}), 404, "not_found")
+    assert_error(imported.get("/cameras/nope/report"), 404, "not_found")
+    assert_error(
+        imported.get(f"/cameras/{CAM}/report", params={"version": 0}), 422, "invalid_input"
+    )
+
+
+def test_report_of_a_calibration_draws_every_figure(client: TestClient) -> None:
+    client.post("/cameras", json={"id": CAM})
+    files = [("images", (n, d, "image/png")) for n, d in boards.board_pngs()]
+    r = client.post(
+        f"/cameras/{CAM}/calibrations",
+        files=files,
+        data={"pattern": "9x6", "square_size": "1.0", "model": "auto"},
+    )
+    job = wait_job(client.get, r.json()["calibration_id"])
+    assert job["status"] == "succeeded", job["error"]
+    page = client.get(f"/cameras/{CAM}/report").text
+    assert _figure_ids(page) == [*FIGURES, "tables"]
+    assert "Not drawn" not in page
+    for key in job["result"]["fits"]:
+        assert f"</span>{key}</td>" in page
+    assert "view0.png as taken" in page  # the first image with the board
+
+
+def test_cli_report_from_profile_result_and_images(tmp_path: Path) -> None:
+    pngs = boards.board_pngs()
+    paths = []
+    for name, data in pngs:
+        (tmp_path / name).write_bytes(data)
+        paths.append(str(tmp_path / name))
+    images = [(p, decode_image(d, n)) for p, (n, d) in zip(paths, pngs, strict=True)]
+    _, result = calibrate_images(images, boards.PATTERN, boards.SQUARE, "all")
+    assert isinstance(result, ModelComparison)
+    profile = tmp_path / "cam.json"
+    result.best.to_profile().save(profile)
+    result_file = tmp_path / "result.json"
+    result_file.write_text(json.dumps(result.to_dict(), allow_nan=False))
+    out = tmp_path / "report.html"
+    inputs = ["--result", str(result_file), "--pattern", "9x6", "--square", "1", "--images", *paths]
+    code = main(["report", str(profile), *inputs, "-o", str(out)])
+    assert code == 0
+    page = out.read_text()
+    assert _figure_ids(page) == [*FIGURES, "tables"]
+    # the same report the library draws from the same inputs
+    expected = make_report(result.best.to_profile(), result=result)
+    assert dict(expected.tables)["Model selection"] in page
+    first_png = base64.b64decode(re.findall(r'base64,([^"]+)', page)[0])
+    image = cv2.imdecode(np.frombuffer(first_png, np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None and image.shape[1] > 500
+
+
+def test_cli_report_needs_pattern_with_images(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    profile = tmp_path / "cam.json"
+    boards.true_profile().save(profile)
+    assert main(["report", str(profile), "--images", "a.png", "-o", str(tmp_path / "r.html")]) == 2
+    assert "--pattern" in capsys.readouterr().err
+    assert not (tmp_path / "r.html").exists()
