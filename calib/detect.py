@@ -31,6 +31,9 @@ SB_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 #: cornerSubPix stopping rule for the fallback: 0.001 px or 50 iterations.
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+#: Most inner corners along one side of a board: a corner needs a few pixels, so no
+#: camera sees more; larger counts overflow OpenCV's int or allocate without bound.
+MAX_PATTERN_SIDE = 1000
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,10 @@ def _check_pattern(pattern: tuple[int, int]) -> tuple[int, int]:
         raise InvalidInputError(f"pattern must be (columns, rows), got {pattern!r}") from exc
     if cols < 2 or rows < 2:
         raise InvalidInputError(f"pattern needs at least 2x2 inner corners, got {cols}x{rows}")
+    if cols > MAX_PATTERN_SIDE or rows > MAX_PATTERN_SIDE:
+        raise InvalidInputError(
+            f"pattern {cols}x{rows} has more than {MAX_PATTERN_SIDE} inner corners along a side"
+        )
     return cols, rows
 
 
