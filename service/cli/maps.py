@@ -1,0 +1,273 @@
+"""``undistort maps``, ``undistort image`` and ``undistort points``.
+
+``maps`` writes the ``cv2.remap`` tables of a profile as an ``.npz`` (the same
+file ``GET /cameras/{id}/maps`` serves: ``map1``, ``map2`` (empty for none),
+``camera_matrix`` and ``roi``); ``image`` corrects one image file;
+``points`` reads points on stdin ("u v" lines or a JSON array of pairs) and
+writes them corrected (or, with ``--distort``, distorted) in the same form.
+Like the service, ``--alpha`` is optional (without it the corrected image
+keeps the profile's camera matrix) and ``--size`` other than the profile's
+scales the intrinsics to that size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from calib.camera import FloatArray
+from calib.errors import InvalidInputError
+from calib.maps import MAP_TYPES, build_maps, distort_image, undistort_image
+from calib.profile import Profile
+from calib.projection import undistort_points
+from service.maps_service import npz_bytes, scaled_intrinsics
+
+INTERPOLATIONS = {
+    "nearest": cv2.INTER_NEAREST,
+    "linear": cv2.INTER_LINEAR,
+    "cubic": cv2.INTER_CUBIC,
+    "lanczos4": cv2.INTER_LANCZOS4,
+}
+#: The table types the command offers (float32x2 is a library-only layout).
+CLI_MAP_TYPES = tuple(t for t in MAP_TYPES if t != "float32x2")
+
+
+def register(subparsers: Any) -> None:
+    m = subparsers.add_parser(
+        "maps",
+        help="write cv2.remap look-up tables of a profile as .npz",
+        description=(
+            "Build the cv2.remap tables of a calibration profile and write them as an .npz "
+            "with map1, map2, camera_matrix (the new one) and roi (x, y, w, h)."
+        ),
+    )
+    m.add_argument("profile", help="profile JSON")
+    m.add_argument("--size", help="table size WIDTHxHEIGHT (default: the profile's image size)")
+    _alpha_argument(m)
+    m.add_argument(
+        "--direction",
+        choices=("undistort", "distort"),
+        default="undistort",
+        help="undistort: corrected pixel -> raw pixel; distort: raw pixel -> ideal pixel",
+    )
+    m.add_argument("--type", choices=CLI_MAP_TYPES, default="float32", help="table type")
+    m.add_argument("--out", required=True, metavar="MAPS.npz", help="output file")
+    m.set_defaults(func=run_maps)
+
+    i = subparsers.add_parser(
+        "image",
+        help="correct an image file",
+        description="Undistort (or, with --distort, distort) one image through cv2.remap.",
+    )
+    i.add_argument("profile", help="profile JSON")
+    i.add_argument("input", metavar="IN", help="image file (8- or 16-bit, any channels)")
+    i.add_argument(
+        "output", metavar="OUT", help="output image file; the extension picks the format"
+    )
+    _alpha_argument(i)
+    i.add_argument(
+        "--interpolation", choices=sorted(INTERPOLATIONS), default="linear", help="default linear"
+    )
+    i.add_argument(
+        "--distort", action="store_true", help="render the raw view of an ideal image instead"
+    )
+    i.set_defaults(func=run_image)
+
+    p = subparsers.add_parser(
+        "points",
+        help="undistort (or distort) points read on stdin",
+        description=(
+            "Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write "
+            "them undistorted, in pixels of the profile's camera matrix, in the same form. "
+            "Points with no valid pre-image are written as nan (JSON: null)."
+        ),
+    )
+    p.add_argument("profile", help="profile JSON")
+    p.add_argument(
+        "--normalized",
+        action="store_true",
+        help="undistorted points in normalized coordinates instead of pixels",
+    )
+    p.add_argument(
+        "--distort",
+        action="store_true",
+        help="the other direction: undistorted points in, distorted pixels out",
+    )
+    p.set_defaults(func=run_points)
+
+
+def _alpha_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        help=(
+            "free scaling in [0, 1]: 0 every output pixel valid, 1 every source pixel kept "
+            "(default: keep the profile's camera matrix)"
+        ),
+    )
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"1920x1080"`` -> ``(1920, 1080)``.
+
+    Raises:
+        InvalidInputError: naming the text when it is not WIDTHxHEIGHT with positive integers.
+    """
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise InvalidInputError(f"--size must be WIDTHxHEIGHT, e.g. 1920x1080, got {text!r}")
+    w, h = (int(p) for p in parts)
+    if w <= 0 or h <= 0:
+        raise InvalidInputError(f"--size must be positive, got {text!r}")
+    return w, h
+
+
+# -- maps ----------------------------------------------------------------------------
+
+
+def run_maps(args: argparse.Namespace) -> int:
+    profile = Profile.load(args.profile)
+    width, height = parse_size(args.size) if args.size else profile.image_size
+    tables = build_maps(
+        scaled_intrinsics(profile, width, height),
+        profile.model,
+        (width, height),
+        alpha=args.alpha,
+        direction=args.direction,
+        map_type=args.type,
+    )
+    _write(args.out, npz_bytes(tables))
+    x, y, w, h = tables.roi
+    print(
+        f"{args.out}: {width}x{height} {args.direction} tables ({args.type}), "
+        f"roi x={x} y={y} w={w} h={h}, {100 * tables.valid.mean():.2f}% valid"
+    )
+    return 0
+
+
+def _write(path: str, data: bytes) -> None:
+    try:
+        Path(path).write_bytes(data)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot write {path!r}: {exc.strerror}") from exc
+
+
+# -- image ---------------------------------------------------------------------------
+
+
+def run_image(args: argparse.Namespace) -> int:
+    profile = Profile.load(args.profile)
+    image = _read_image(args.input)
+    h, w = image.shape[:2]
+    if (w, h) != profile.image_size:
+        raise InvalidInputError(
+            f"image {args.input!r} is {w}x{h}, but the profile is for "
+            f"{profile.width}x{profile.height} images"
+        )
+    remap = distort_image if args.distort else undistort_image
+    out = remap(
+        image,
+        profile.intrinsics,
+        profile.model,
+        alpha=args.alpha,
+        interpolation=INTERPOLATIONS[args.interpolation],
+    )
+    ext = Path(args.output).suffix or ".png"
+    try:
+        ok, encoded = cv2.imencode(ext, out)
+    except cv2.error as exc:
+        raise InvalidInputError(f"cannot encode {args.output!r} as {ext}: {exc}") from exc
+    if not ok:
+        raise InvalidInputError(f"cannot encode {args.output!r} as {ext}")
+    _write(args.output, encoded.tobytes())
+    return 0
+
+
+def _read_image(path: str) -> np.ndarray:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise InvalidInputError(f"cannot read image {path!r}: {exc.strerror}") from exc
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    if image is None or image.size == 0:
+        raise InvalidInputError(f"image {path!r} cannot be decoded (corrupt or not an image)")
+    return image
+
+
+# -- points --------------------------------------------------------------------------
+
+
+def run_points(args: argparse.Namespace) -> int:
+    profile = Profile.load(args.profile)
+    text = sys.stdin.read()
+    as_json = text.lstrip().startswith("[")
+    points = _parse_points_json(text) if as_json else _parse_points_lines(text)
+    K, model = profile.intrinsics, profile.model
+    if args.distort:
+        xy = points if args.normalized else K.normalized_from_pixels(points)
+        out = K.pixels_from_normalized(model.distort(xy))
+        with np.errstate(invalid="ignore"):
+            out[~(np.hypot(xy[:, 0], xy[:, 1]) <= model.valid_radius())] = np.nan
+    else:
+        out = undistort_points(points, K, model, P=None if args.normalized else K.K)
+    bad = int((~np.isfinite(out).all(axis=1)).sum())
+    if as_json:
+        rows = [[float(u), float(v)] if math.isfinite(u + v) else None for u, v in out.tolist()]
+        print(json.dumps(rows))
+    else:
+        for u, v in out.tolist():
+            print(f"{u:.12g} {v:.12g}")
+    if bad:
+        print(
+            f"undistort points: {bad} of {len(out)} point(s) have no valid "
+            f"{'image' if args.distort else 'pre-image'} (written as "
+            f"{'null' if as_json else 'nan'})",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _parse_points_json(text: str) -> FloatArray:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(f"points on stdin are not valid JSON: {exc}") from exc
+    if not isinstance(data, list) or not all(
+        isinstance(p, list)
+        and len(p) == 2
+        and all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+        for p in data
+    ):
+        raise InvalidInputError("JSON points must be an array of [u, v] number pairs")
+    return _finite(np.asarray(data, dtype=np.float64).reshape(-1, 2), "JSON points")
+
+
+def _parse_points_lines(text: str) -> FloatArray:
+    rows = []
+    for n, line in enumerate(text.splitlines(), start=1):
+        fields = line.split("#", 1)[0].replace(",", " ").split()
+        if not fields:
+            continue
+        try:
+            u, v = (float(f) for f in fields)
+        except ValueError:
+            raise InvalidInputError(
+                f"stdin line {n}: expected two numbers 'u v', got {line.strip()!r}"
+            ) from None
+        rows.append((u, v))
+    return _finite(np.asarray(rows, dtype=np.float64).reshape(-1, 2), "points")
+
+
+def _finite(points: FloatArray, what: str) -> FloatArray:
+    if len(points) == 0:
+        raise InvalidInputError(f"no {what} on stdin")
+    if not np.isfinite(points).all():
+        raise InvalidInputError(f"{what} must be finite numbers")
+    return points

@@ -1,0 +1,213 @@
+"""Tests of ``undistort maps``, ``undistort image`` and ``undistort points``.
+
+References are the library calls the commands wrap (calib.maps.build_maps,
+calib.projection.undistort_points) on the same profile, so the tests check
+the command layer: arguments, file formats, errors and exit codes.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from calib import Intrinsics, make_model, undistort_points
+from calib.maps import build_maps
+from calib.profile import Profile
+from service.cli import main
+
+K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
+LENS = make_model("piecewise", {"f1": 0.97, "d1": -0.09, "f2": 0.89}, r2=0.8)
+SIZE = (640, 480)
+
+
+@pytest.fixture
+def profile(tmp_path: Path) -> Path:
+    path = tmp_path / "profile.json"
+    Profile(K, LENS, SIZE).save(path)
+    return path
+
+
+def run(argv: list[str], stdin: str = "", monkeypatch: pytest.MonkeyPatch | None = None) -> int:
+    if monkeypatch is not None:
+        monkeypatch.setattr("sys.stdin", io.StringIO(stdin))
+    return main(argv)
+
+
+# -- maps ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("map_type", ["float32", "fixed16"])
+@pytest.mark.parametrize("direction", ["undistort", "distort"])
+def test_maps_writes_the_library_tables(
+    profile: Path, tmp_path: Path, map_type: str, direction: str
+) -> None:
+    out = tmp_path / "maps.npz"
+    argv = ["maps", str(profile), "--size", "640x480", "--alpha", "0.3", "--direction", direction]
+    assert run([*argv, "--type", map_type, "--out", str(out)]) == 0
+    ref = build_maps(K, LENS, SIZE, alpha=0.3, direction=direction, map_type=map_type)  # type: ignore[arg-type]
+    with np.load(out) as npz:
+        assert set(npz.files) == {"map1", "map2", "camera_matrix", "roi"}
+        np.testing.assert_array_equal(npz["map1"], ref.map1)
+        np.testing.assert_array_equal(npz["map2"], ref.map2)
+        np.testing.assert_array_equal(npz["camera_matrix"], ref.camera_matrix)
+        assert tuple(npz["roi"]) == ref.roi
+        # Straight into cv2.remap.
+        image = np.full((SIZE[1], SIZE[0]), 100, np.uint8)
+        assert cv2.remap(image, npz["map1"], npz["map2"], cv2.INTER_LINEAR).shape == image.shape
+
+
+def test_maps_defaults_to_the_profile_size_and_camera(profile: Path, tmp_path: Path) -> None:
+    out = tmp_path / "maps.npz"
+    assert run(["maps", str(profile), "--out", str(out)]) == 0
+    with np.load(out) as npz:
+        assert npz["map1"].shape == (SIZE[1], SIZE[0])
+        np.testing.assert_array_equal(npz["camera_matrix"], K.K)
+
+
+def test_maps_at_another_size_scales_the_intrinsics(profile: Path, tmp_path: Path) -> None:
+    out = tmp_path / "maps.npz"
+    assert run(["maps", str(profile), "--size", "320x240", "--out", str(out)]) == 0
+    with np.load(out) as npz:
+        assert npz["map1"].shape == (240, 320)
+        # Pixel-centre origin: u -> (u + 0.5) / 2 - 0.5.
+        np.testing.assert_allclose(npz["camera_matrix"][0, 2], (K.u0 + 0.5) / 2 - 0.5)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--size", "640"], "WIDTHxHEIGHT"),
+        (["--size", "0x480"], "positive"),
+        (["--alpha", "1.5"], "alpha"),
+    ],
+)
+def test_maps_rejects_bad_arguments(
+    profile: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    out = tmp_path / "maps.npz"
+    assert run(["maps", str(profile), *args, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_maps_rejects_a_missing_or_corrupt_profile(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert run(["maps", str(tmp_path / "none.json"), "--out", str(tmp_path / "m.npz")]) == 2
+    assert "cannot read profile" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert run(["maps", str(bad), "--out", str(tmp_path / "m.npz")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_maps_needs_out(profile: Path) -> None:
+    with pytest.raises(SystemExit) as exc:
+        run(["maps", str(profile)])
+    assert exc.value.code != 0
+
+
+# -- image --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_image_corrects_like_the_library(profile: Path, tmp_path: Path, dtype: type) -> None:
+    rng = np.random.default_rng(1)
+    image = (rng.random((SIZE[1], SIZE[0], 3)) * 250).astype(dtype)
+    src, dst = tmp_path / "in.png", tmp_path / "out.png"
+    cv2.imwrite(str(src), image)
+    assert run(["image", str(profile), str(src), str(dst), "--alpha", "0"]) == 0
+    out = cv2.imread(str(dst), cv2.IMREAD_UNCHANGED)
+    t = build_maps(K, LENS, SIZE, alpha=0.0)
+    np.testing.assert_array_equal(out, cv2.remap(image, t.map1, t.map2, cv2.INTER_LINEAR))
+    assert out.dtype == dtype
+
+
+def test_image_rejects_bad_files(
+    profile: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    corrupt = tmp_path / "corrupt.jpg"
+    corrupt.write_bytes(b"\xff\xd8 not a jpeg")
+    assert run(["image", str(profile), str(corrupt), str(tmp_path / "o.png")]) == 2
+    assert "cannot be decoded" in capsys.readouterr().err
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((10, 10), np.uint8))
+    assert run(["image", str(profile), str(small), str(tmp_path / "o.png")]) == 2
+    assert "640x480" in capsys.readouterr().err
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), np.zeros((SIZE[1], SIZE[0]), np.uint8))
+    assert run(["image", str(profile), str(good), str(tmp_path / "o.nosuchformat")]) == 2
+    assert "encode" in capsys.readouterr().err
+
+
+# -- points -------------------------------------------------------------------------
+
+PIXELS = [[100.0, 80.0], [320.0, 240.0], [600.5, 450.25]]
+
+
+def test_points_lines_in_lines_out(
+    profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = "# u v\n100 80\n320, 240\n\n600.5 450.25\n"
+    assert run(["points", str(profile)], text, monkeypatch) == 0
+    got = np.loadtxt(io.StringIO(capsys.readouterr().out))
+    np.testing.assert_allclose(got, undistort_points(np.array(PIXELS), K, LENS, P=K.K), atol=1e-8)
+
+
+def test_points_json_normalized(
+    profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert run(["points", str(profile), "--normalized"], json.dumps(PIXELS), monkeypatch) == 0
+    got = np.array(json.loads(capsys.readouterr().out))
+    np.testing.assert_allclose(got, undistort_points(np.array(PIXELS), K, LENS), atol=1e-12)
+
+
+def test_points_distort_is_the_inverse(
+    profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    undistorted = undistort_points(np.array(PIXELS), K, LENS, P=K.K)
+    assert (
+        run(["points", str(profile), "--distort"], json.dumps(undistorted.tolist()), monkeypatch)
+        == 0
+    )
+    got = np.array(json.loads(capsys.readouterr().out))
+    np.testing.assert_allclose(got, PIXELS, atol=1e-8)
+
+
+def test_points_beyond_the_valid_radius_are_null(
+    profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    far = [[320.0, 240.0], [-20000.0, 240.0]]
+    assert run(["points", str(profile), "--distort"], json.dumps(far), monkeypatch) == 0
+    captured = capsys.readouterr()
+    got = json.loads(captured.out)
+    assert got[0] is not None and got[1] is None
+    assert "1 of 2" in captured.err
+
+
+@pytest.mark.parametrize(
+    ("stdin", "message"),
+    [
+        ("", "no points"),
+        ("1 2 3\n", "line 1"),
+        ("1 x\n", "line 1"),
+        ("[[1, 2], [3]]", "pairs"),
+        ("[[1, 2]", "not valid JSON"),
+        ("[[1, true]]", "pairs"),
+        ("nan 1\n", "finite"),
+    ],
+)
+def test_points_rejects_bad_input(
+    profile: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    stdin: str,
+    message: str,
+) -> None:
+    assert run(["points", str(profile)], stdin, monkeypatch) == 2
+    assert message in capsys.readouterr().err
