@@ -15,10 +15,10 @@ import hashlib
 import os
 import socket
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 from sqlalchemy import CursorResult, Engine, delete, func, null, select, text, update
 from sqlalchemy.exc import IntegrityError
@@ -37,6 +37,8 @@ from service.db import (
     utcnow,
 )
 from service.errors import ConflictError, NotFoundError
+
+T = TypeVar("T")
 
 #: Job states; ``queued`` and ``running`` are the live ones.
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
@@ -151,6 +153,18 @@ class Store:
         with Session(self._write_engine, expire_on_commit=False) as s, s.begin():
             yield s
 
+    def _transact(self, work: Callable[[Session], T], retries: int = 5) -> T:
+        """Run ``work`` in one write transaction; from the start again when it lost a race
+        on a unique key (a version number, an uploaded blob) to a concurrent writer."""
+        for attempt in range(retries):
+            try:
+                with self._write() as s:
+                    return work(s)
+            except IntegrityError:
+                if attempt == retries - 1:
+                    raise
+        raise AssertionError("unreachable")
+
     def ping(self) -> None:
         with self.engine.connect() as conn:
             conn.execute(text("SELECT 1"))
@@ -216,15 +230,10 @@ class Store:
         self, camera_id: str, document: str, source: str, calibration_id: str | None = None
     ) -> ProfileVersion:
         """Store ``document`` as the camera's next version and make it active."""
-        for attempt in range(5):
-            try:
-                with self._write() as s:
-                    row = self._insert_version(s, camera_id, document, source, calibration_id)
-                    return _version(row, row.version)
-            except IntegrityError:
-                if attempt == 4:
-                    raise
-        raise AssertionError("unreachable")
+        row = self._transact(
+            lambda s: self._insert_version(s, camera_id, document, source, calibration_id)
+        )
+        return _version(row, row.version)
 
     def _insert_version(
         self,
@@ -301,16 +310,18 @@ class Store:
         camera instead of ``uploads`` (refitting another model needs no upload).
         """
         now = utcnow()
-        with self._write() as s:
+        cid = uuid.uuid4().hex
+
+        def work(s: Session) -> None:
             self._camera_row(s, camera_id, lock=True)
-            cid = uuid.uuid4().hex
+            kind = input_kind
             if inputs_from is not None:
                 source = s.get(CalibrationRow, inputs_from)
                 if source is None or source.camera_id != camera_id:
                     raise NotFoundError(
                         f"calibration {inputs_from!r} of camera {camera_id!r} not found"
                     )
-                input_kind = source.input_kind
+                kind = source.input_kind
                 rows = s.execute(
                     select(CalibrationInputRow.name, CalibrationInputRow.sha256)
                     .where(CalibrationInputRow.calibration_id == inputs_from)
@@ -330,10 +341,10 @@ class Store:
                 camera_id=camera_id,
                 status=QUEUED,
                 options=options,
-                input_kind=input_kind,
+                input_kind=kind,
                 stage="queued",
                 progress_done=0,
-                progress_total=len(items) if input_kind == "images" else 0,
+                progress_total=len(items) if kind == "images" else 0,
                 fraction=0.0,
                 attempts=0,
                 server_id=server_id,
@@ -344,6 +355,8 @@ class Store:
             s.flush()
             for i, (name, sha) in enumerate(items):
                 s.add(CalibrationInputRow(calibration_id=cid, position=i, name=name, sha256=sha))
+
+        self._transact(work)
         return self.get_calibration(cid)
 
     def get_calibration(self, cid: str, with_data: bool = False) -> Calibration:
@@ -467,25 +480,22 @@ class Store:
         Returns the new version, or None when the job is no longer running
         here (its camera deleted, or it was marked interrupted meanwhile).
         """
-        for attempt in range(5):
-            try:
-                with self._write() as s:
-                    row = s.get(CalibrationRow, cid)
-                    if row is None or row.status != RUNNING:
-                        return None
-                    version = self._insert_version(s, row.camera_id, document, "calibration", cid)
-                    row.status = SUCCEEDED
-                    row.stage = "done"
-                    row.fraction = 1.0
-                    row.result = result
-                    row.error = None
-                    row.profile_version = version.version
-                    row.updated_at = utcnow()
-                    return version.version
-            except IntegrityError:
-                if attempt == 4:
-                    raise
-        raise AssertionError("unreachable")
+
+        def work(s: Session) -> int | None:
+            row = s.get(CalibrationRow, cid)
+            if row is None or row.status != RUNNING:
+                return None
+            version = self._insert_version(s, row.camera_id, document, "calibration", cid)
+            row.status = SUCCEEDED
+            row.stage = "done"
+            row.fraction = 1.0
+            row.result = result
+            row.error = None
+            row.profile_version = version.version
+            row.updated_at = utcnow()
+            return version.version
+
+        return self._transact(work)
 
     def fail(self, cid: str, reason: str, result: dict[str, Any] | None = None) -> None:
         with self._write() as s:

@@ -223,3 +223,30 @@ def test_a_server_given_up_for_gone_registers_again(store: Store) -> None:
     cid = _job(store, sid)
     assert store.fail_interrupted(stale_after=60) == []
     assert store.get_calibration(cid).status == QUEUED
+
+
+def test_concurrent_uploads_of_one_image_store_it_once(db_url: str, store: Store) -> None:
+    others = [Store(db_url) for _ in range(4)]
+    for k in range(len(others)):
+        store.create_camera(f"c{k}")
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(len(others))
+
+    def upload(k: int, s: Store) -> None:
+        try:
+            barrier.wait(10)
+            for _ in range(3):
+                s.create_calibration(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=upload, args=(k, s)) for k, s in enumerate(others)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    for s in others:
+        s.close()
+    assert errors == []
+    snap = snapshot(store)
+    assert len(snap["blobs"]) == 1 and len(snap["calibrations"]) == 12
