@@ -679,3 +679,25 @@ def test_cors_is_off_unless_configured(client: TestClient, tmp_path: Path) -> No
     with TestClient(create_app(make_settings(tmp_path, cors_origins="http://example.test"))) as c:
         r = c.options("/cameras", headers=pre)
         assert r.headers["access-control-allow-origin"] == "http://example.test"
+
+
+@pytest.mark.postgres
+def test_the_same_api_on_postgres(tmp_path: Path, pg_url: str) -> None:
+    with TestClient(create_app(make_settings(tmp_path, pg_url))) as client:
+        assert (
+            client.post("/cameras", json={"id": CAM, "description": "x" * 1000}).status_code == 201
+        )
+        assert_error(client.post("/cameras", json={"id": CAM}), 409, "conflict")
+        doc = boards.true_profile().to_json()
+        assert client.put(f"/cameras/{CAM}/profile", content=doc).json()["version"] == 1
+        assert client.put(f"/cameras/{CAM}/profile", content=doc).json()["version"] == 2
+        assert (
+            client.post(f"/cameras/{CAM}/profile/activate", json={"version": 1}).status_code == 200
+        )
+        r = client.get(f"/cameras/{CAM}/maps", params={"map_type": "fixed16"})
+        assert r.status_code == 200 and r.headers["x-profile-version"] == "1"
+        assert_error(client.get(f"/cameras/{CAM}/maps", params={"version": 3}), 404, "not_found")
+        pts = client.post(f"/cameras/{CAM}/undistort-points", json={"points": [[1.0, 2.0]]})
+        assert pts.json()["valid"] == [True]
+        assert client.delete(f"/cameras/{CAM}").status_code == 204
+        assert client.get("/cameras").json() == []
