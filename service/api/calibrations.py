@@ -9,6 +9,7 @@ from fastapi import APIRouter, File, Form, Path, UploadFile
 
 from calib.detect import decode_image, parse_pattern
 from calib.models import model_class
+from calib.pointsfile import parse_points
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
@@ -37,12 +38,6 @@ def check_model(model: str) -> str:
     base = re.sub(r"-\d+$", "", model)
     model_class(base)  # UnknownModelError (422) names the known ones
     return model
-
-
-def _check_points(data: bytes, name: str) -> None:
-    from calib.pointsfile import parse_points
-
-    parse_points(data, name)
 
 
 def public(job: Calibration) -> CalibrationPublic:
@@ -156,7 +151,7 @@ def create_calibration(
         kind = "points"
         data = points.file.read()
         name = (points.filename or "points.json")[:255]
-        _check_points(data, name)  # 422 with the problem, before anything is stored
+        parse_points(data, name)  # 422 with the problem, before anything is stored
         uploads = [Upload(name, data)]
     elif kind == "images":
         if pattern is None or square_size is None:
