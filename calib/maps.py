@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeGuard
@@ -62,8 +63,9 @@ INSIDE_TOLERANCE_PX = 1e-3
 #: Largest map side: fixed16 tables hold integer pixel positions in int16.
 MAX_SIDE = 32767
 #: Samples per image edge when tracing the valid region's boundary (OpenCV
-#: uses 9); the extremes found on them are then refined.
-_SIDE_SAMPLES = 129
+#: uses 9): about 2 px apart on a 1920 px edge, so a parabola through the
+#: extreme sample and its neighbours finds a side's extreme to ~1e-5 px.
+_SIDE_SAMPLES = 1025
 _ARC_SAMPLES = 720
 #: The image's farthest corner radius is widened by this factor before it caps
 #: the valid radius: the cap only has to keep far-off table entries finite.
@@ -384,28 +386,18 @@ class ValidRegion:
 
     @classmethod
     def trace(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
-        n = len(EDGE_T)
-        edges = _edge_pixels(np.repeat(np.arange(4), n), np.tile(EDGE_T, 4), size)
-        xy, ok = model.undistort(intrinsics.normalized_from_pixels(edges))
+        """Undistort the image edges (one call of the model's inverse) and cut them."""
+        xy, ok = model.undistort(intrinsics.normalized_from_pixels(_edge_pixels(size)))
         r = np.hypot(xy[..., 0], xy[..., 1])
         r_far = float(r.max()) * _RADIUS_MARGIN if ok.all() else math.inf
         r_valid = float(model.valid_radius(r_far))
         with np.errstate(invalid="ignore"):
             ok &= r <= r_valid
-        sides = _rays(np.where(ok[..., None], xy, np.nan)).reshape(4, n, 3)
+        sides = _rays(np.where(ok[..., None], xy, np.nan))
         arc = np.empty((0, 3))
         if math.isfinite(r_valid) and r_valid < r_far:
             arc = _rays(_arc_inside(intrinsics, model, size, r_valid))
         return cls(r_valid, sides, arc, intrinsics, model, size)
-
-    def _edge_rays(self, side: NDArray[np.int64], t: FloatArray) -> FloatArray:
-        """Undistorted rays ``(m, 3)`` of edge points (NaN beyond the valid radius)."""
-        xy, ok = self.model.undistort(
-            self.intrinsics.normalized_from_pixels(_edge_pixels(side, t, self.size))
-        )
-        with np.errstate(invalid="ignore"):
-            ok &= np.hypot(xy[:, 0], xy[:, 1]) <= self.r_valid
-        return _rays(np.where(ok[:, None], xy, np.nan))
 
     def _rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Inner and outer rectangles ``(x0, y0, x1, y1)`` of the region seen through ``M``.
@@ -419,7 +411,7 @@ class ValidRegion:
         arc = _project(self.arc, M)
         if not (np.isfinite(sides).all(axis=-1).any() or np.isfinite(arc).all(axis=-1).any()):
             raise InvalidParameterError("no part of the image is valid through this R / new camera")
-        inner, outer = _side_extremes(sides, lambda s, t: _project(self._edge_rays(s, t), M))
+        inner, outer = _side_extremes(sides)
         with np.errstate(invalid="ignore"):
             outer = np.array(
                 [
@@ -431,11 +423,13 @@ class ValidRegion:
             )
         inner = np.where(np.isnan(inner), outer, inner)
         inner = np.concatenate([np.maximum(inner[:2], outer[:2]), np.minimum(inner[2:], outer[2:])])
+        if len(self.arc) == 0:
+            return inner, outer  # the valid circle is outside the image
         centre = _project(np.array([0.0, 0.0, 1.0]), M)
-        Minv = np.linalg.inv(M)
+        M_inv = np.linalg.inv(M)
 
         def within_radius(q: FloatArray) -> NDArray[np.bool_]:
-            rays = _rays(q) @ Minv.T
+            rays = _rays(q) @ M_inv.T
             with np.errstate(invalid="ignore", divide="ignore"):
                 r = np.hypot(rays[..., 0], rays[..., 1]) / rays[..., 2]
             return (rays[..., 2] > 0) & (r <= self.r_valid)
@@ -461,26 +455,24 @@ class ValidRegion:
         return _pixel_rect(inner, *self.size)
 
     def distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
-        """The valid rectangle of a distort table whose ideal image is ``M`` times the ray."""
+        """The valid rectangle of a distort table whose ideal image is ``M`` times the ray.
+
+        The ideal image's edges are distorted into the raw image (one call of
+        the forward model) and the inner rectangle taken as above.
+        """
         width, height = self.size
         K, model = self.intrinsics, self.model
-        Minv = np.linalg.inv(M)
-
-        def raw_pixels(side: NDArray[np.int64], t: FloatArray) -> FloatArray:
-            """Raw pixels of points on the ideal image's edges (NaN without a valid ray)."""
-            rays = _rays(_edge_pixels(side, t, self.size)) @ Minv.T
-            with np.errstate(invalid="ignore", divide="ignore"):
-                xy = rays[..., :2] / rays[..., 2:]
-                keep = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= self.r_valid)
-            raw = K.pixels_from_normalized(model.distort(np.where(keep[..., None], xy, 0.0)))
-            raw[~keep] = np.nan
-            return raw
-
-        n = len(EDGE_T)
-        sides = raw_pixels(np.repeat(np.arange(4), n), np.tile(EDGE_T, 4)).reshape(4, n, 2)
-        inner, _ = _side_extremes(sides, raw_pixels, outer=False)
+        rays = _rays(_edge_pixels(self.size)) @ np.linalg.inv(M).T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            xy = rays[..., :2] / rays[..., 2:]
+            keep = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= self.r_valid)
+        raw = K.pixels_from_normalized(model.distort(np.where(keep[..., None], xy, 0.0)))
+        raw[~keep] = np.nan
+        inner, _ = _side_extremes(raw)
         inner = np.where(np.isnan(inner), [0.0, 0.0, width - 1.0, height - 1.0], inner)
         inner = np.clip(inner, 0.0, [width - 1.0, height - 1.0, width - 1.0, height - 1.0])
+        if len(self.arc) == 0:
+            return _pixel_rect(inner, width, height)  # every raw pixel has a source
 
         def has_source(q: FloatArray) -> NDArray[np.bool_]:
             xy_u, ok = model.undistort(K.normalized_from_pixels(q))
@@ -492,72 +484,59 @@ class ValidRegion:
         return _pixel_rect(rect, width, height)
 
 
-#: Parameters in [0, 1] along each image edge at which the boundary is sampled
-#: before its extremes are refined.
+#: Parameters in [0, 1] along each image edge at which the boundary is traced.
 EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)
 
-# (sides, axis, sign): the innermost point of the left, top, right and bottom
-# edges, and the outermost of all edges in -x, -y, +x, +y; in rectangle order.
-_INNER_QUERIES = (((0,), 0, 1.0), ((2,), 1, 1.0), ((1,), 0, -1.0), ((3,), 1, -1.0))
-_OUTER_QUERIES = (
-    ((0, 1, 2, 3), 0, -1.0),
-    ((0, 1, 2, 3), 1, -1.0),
-    ((0, 1, 2, 3), 0, 1.0),
-    ((0, 1, 2, 3), 1, 1.0),
-)
+
+def _edge_pixels(size: tuple[int, int]) -> FloatArray:
+    """Pixels ``(4, n, 2)`` along the left, right, top and bottom edges, pixel centre to centre."""
+    w1, h1 = size[0] - 1.0, size[1] - 1.0
+    out = np.empty((4, len(EDGE_T), 2))
+    out[0, :, 0], out[0, :, 1] = 0.0, EDGE_T * h1
+    out[1, :, 0], out[1, :, 1] = w1, EDGE_T * h1
+    out[2, :, 0], out[2, :, 1] = EDGE_T * w1, 0.0
+    out[3, :, 0], out[3, :, 1] = EDGE_T * w1, h1
+    return out
 
 
-def _side_extremes(
-    sides: FloatArray,
-    curve: Callable[[NDArray[np.int64], FloatArray], FloatArray],
-    outer: bool = True,
-) -> tuple[FloatArray, FloatArray]:
-    """Inner and outer rectangles ``(x0, y0, x1, y1)`` of four edge curves.
+def _side_extremes(sides: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Inner and outer rectangles ``(x0, y0, x1, y1)`` of four edge curves ``(4, n, 2)``.
 
-    Args:
-        sides: the curves sampled at :data:`EDGE_T`, ``(4, n, 2)`` (NaN where invalid).
-        curve: evaluates them anywhere: ``(side indices (m,), t (m,)) -> (m, 2)``.
-        outer: also refine the outer rectangle (NaN otherwise).
-
-    Each extreme sample is refined twice on its two neighbouring intervals, 32
-    times finer each time, so that an extreme between samples (a side bowing
-    out of a strongly distorted image) is found to a thousandth of a pixel.
-    NaN where a side has no valid point.
+    The inner one is bounded by the innermost point of the left, top, right
+    and bottom curves, the outer one by the outermost of all. An extreme
+    between samples (a side bowing out of a strongly distorted image) is found
+    by a parabola through the extreme sample and its neighbours. NaN where a
+    side has no valid point.
     """
-    queries = _INNER_QUERIES + (_OUTER_QUERIES if outer else ())
-    n = sides.shape[1]
-    best = np.full(len(queries), -np.inf)
-    side_of = np.zeros(len(queries), dtype=np.int64)
-    lo = np.zeros(len(queries))
-    hi = np.zeros(len(queries))
-    for q, (side_ids, axis, sign) in enumerate(queries):
-        values = sign * sides[list(side_ids), :, axis]
-        if np.isnan(values).all():
-            best[q] = np.nan
-            continue
-        s, k = divmod(int(np.nanargmax(values)), n)
-        best[q], side_of[q] = values[s, k], side_ids[s]
-        lo[q], hi[q] = EDGE_T[max(k - 1, 0)], EDGE_T[min(k + 1, n - 1)]
-    todo = np.flatnonzero(np.isfinite(best))
-    steps = 33
-    for _ in range(2):
-        if todo.size == 0:
-            break
-        t = lo[todo, None] + (hi[todo] - lo[todo])[:, None] * np.linspace(0.0, 1.0, steps)
-        points = curve(np.repeat(side_of[todo], steps), t.reshape(-1)).reshape(len(todo), steps, 2)
-        for i, q in enumerate(todo.tolist()):
-            _, axis, sign = queries[q]
-            values = sign * points[i, :, axis]
-            if np.isnan(values).all():
-                continue
-            j = int(np.nanargmax(values))
-            best[q] = max(best[q], values[j])
-            lo[q], hi[q] = t[i, max(j - 1, 0)], t[i, min(j + 1, steps - 1)]
-    signs = np.array([sign for _, _, sign in queries])
-    extremes = signs * best
-    if not outer:
-        return extremes, np.full(4, np.nan)
-    return extremes[:4], extremes[4:]
+    inner = np.array(
+        [
+            _extreme(sides[0, :, 0], 1.0),
+            _extreme(sides[2, :, 1], 1.0),
+            _extreme(sides[1, :, 0], -1.0),
+            _extreme(sides[3, :, 1], -1.0),
+        ]
+    )
+    lowest = [[_extreme(sides[s, :, axis], -1.0) for s in range(4)] for axis in (0, 1)]
+    highest = [[_extreme(sides[s, :, axis], 1.0) for s in range(4)] for axis in (0, 1)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: no valid point
+        outer = np.array([*np.nanmin(lowest, axis=1), *np.nanmax(highest, axis=1)])
+    return inner, outer
+
+
+def _extreme(values: FloatArray, sign: float) -> float:
+    """The largest (sign 1) or smallest (sign -1) value of a sampled smooth curve (NaN-aware)."""
+    v = sign * values
+    if np.isnan(v).all():
+        return math.nan
+    k = int(np.nanargmax(v))
+    best = float(v[k])
+    if 0 < k < len(v) - 1 and np.isfinite(v[k - 1]) and np.isfinite(v[k + 1]):
+        a, c = float(v[k - 1]), float(v[k + 1])
+        curvature = a - 2.0 * best + c
+        if curvature < 0.0:
+            best -= (c - a) ** 2 / (8.0 * curvature)
+    return sign * best
 
 
 def _arc_inside(
@@ -566,7 +545,8 @@ def _arc_inside(
     """Points ``(m, 2)`` of the circle ``r = r_valid`` whose image lies inside the image.
 
     Sampled uniformly in angle, plus the points where the circle crosses the
-    image edges (bisection on the angle), which are extremes of the region.
+    image edges (found in three passes of 64 samples per crossing), which are
+    extremes of the region.
     """
 
     def inside(theta: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -577,26 +557,16 @@ def _arc_inside(
     theta = np.linspace(0.0, 2.0 * math.pi, _ARC_SAMPLES + 1)
     circle, ok = inside(theta)
     change = np.flatnonzero(ok[:-1] != ok[1:])
-    lo, hi = theta[change], theta[change + 1]
-    lo_ok = ok[change]
-    for _ in range(50):  # to rounding level of the angle
-        mid = 0.5 * (lo + hi)
-        _, mid_ok = inside(mid)
-        same = mid_ok == lo_ok
-        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    lo, hi, lo_ok = theta[change], theta[change + 1], ok[change]
+    steps = np.linspace(0.0, 1.0, 65)
+    for _ in range(3):  # each pass 64 times finer: 2 pi / 720 / 64^3 rad
+        t = lo[:, None] + (hi - lo)[:, None] * steps
+        _, t_ok = inside(t)
+        first = np.argmax(t_ok != lo_ok[:, None], axis=1)  # first sample past the crossing
+        rows = np.arange(len(t))
+        lo, hi = t[rows, first - 1], t[rows, first]
     crossings, _ = inside(np.where(lo_ok, lo, hi))
     return np.concatenate([circle[:-1][ok[:-1]], crossings])
-
-
-def _edge_pixels(side: NDArray[np.int64], t: FloatArray, size: tuple[int, int]) -> FloatArray:
-    """Pixels ``(m, 2)`` at parameters ``t`` in [0, 1] along the left (0), right (1),
-    top (2) and bottom (3) image edges, from pixel centre to pixel centre."""
-    w1, h1 = size[0] - 1.0, size[1] - 1.0
-    out = np.empty((len(side), 2))
-    vertical = side < 2
-    out[:, 0] = np.where(vertical, np.where(side == 0, 0.0, w1), t * w1)
-    out[:, 1] = np.where(vertical, t * h1, np.where(side == 2, 0.0, h1))
-    return out
 
 
 def _rays(xy: FloatArray) -> FloatArray:
