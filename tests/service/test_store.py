@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -30,20 +31,7 @@ def test_migrating_twice_changes_nothing(store: Store) -> None:
 
 def test_concurrent_migrations_run_once(db_url: str) -> None:
     stores = [Store(db_url) for _ in range(3)]
-    errors: list[BaseException] = []
-
-    def migrate(s: Store) -> None:
-        try:
-            upgrade(s.engine)
-        except BaseException as exc:
-            errors.append(exc)
-
-    threads = [threading.Thread(target=migrate, args=(s,)) for s in stores]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(60)
-    assert errors == []
+    run_together(lambda k: upgrade(stores[k].engine), len(stores))
     stores[0].create_camera("ok")
     for s in stores:
         s.close()
@@ -84,25 +72,14 @@ def test_versions_are_numbered_and_activatable(store: Store) -> None:
 def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store) -> None:
     store.create_camera("c")
     others = [Store(db_url) for _ in range(4)]
-    errors: list[BaseException] = []
-    barrier = threading.Barrier(len(others))
 
-    def add(s: Store) -> None:
-        try:
-            barrier.wait(10)
-            for k in range(5):
-                s.add_profile_version("c", f'{{"k": {k}}}', "import")
-        except BaseException as exc:
-            errors.append(exc)
+    def add(k: int) -> None:
+        for n in range(5):
+            others[k].add_profile_version("c", f'{{"k": {n}}}', "import")
 
-    threads = [threading.Thread(target=add, args=(s,)) for s in others]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(120)
+    run_together(add, len(others))
     for s in others:
         s.close()
-    assert errors == []
     assert [v.version for v in store.list_versions("c")] == list(range(1, 21))
     assert store.get_camera("c").active_version == 20
 
@@ -229,24 +206,33 @@ def test_concurrent_uploads_of_one_image_store_it_once(db_url: str, store: Store
     others = [Store(db_url) for _ in range(4)]
     for k in range(len(others)):
         store.create_camera(f"c{k}")
-    errors: list[BaseException] = []
-    barrier = threading.Barrier(len(others))
 
-    def upload(k: int, s: Store) -> None:
+    def upload(k: int) -> None:
+        for _ in range(3):
+            others[k].create_calibration(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
+
+    run_together(upload, len(others))
+    for s in others:
+        s.close()
+    snap = snapshot(store)
+    assert len(snap["blobs"]) == 1 and len(snap["calibrations"]) == 12
+
+
+def run_together(work: Callable[[int], None], n: int) -> None:
+    """Run ``work(0) .. work(n - 1)`` in n threads released at once; re-raise the first error."""
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(n)
+
+    def run(k: int) -> None:
         try:
             barrier.wait(10)
-            for _ in range(3):
-                s.create_calibration(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
+            work(k)
         except BaseException as exc:
             errors.append(exc)
 
-    threads = [threading.Thread(target=upload, args=(k, s)) for k, s in enumerate(others)]
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(n)]
     for t in threads:
         t.start()
     for t in threads:
         t.join(120)
-    for s in others:
-        s.close()
     assert errors == []
-    snap = snapshot(store)
-    assert len(snap["blobs"]) == 1 and len(snap["calibrations"]) == 12
