@@ -200,11 +200,15 @@ def test_two_servers_share_one_postgres_database(
             assert ha.post("/cameras", json={"id": "shared"}).status_code == 201
             assert hb.get("/cameras/shared").status_code == 200
             files = [("images", (n, bb, "image/png")) for n, bb in board_images]
-            cid = ha.post("/cameras/shared/calibrations", files=files, data=FORM).json()[
-                "calibration_id"
-            ]
-            job = wait_job(hb.get, cid)  # polled on the other server
-            assert job["status"] == "succeeded", job["error"]
+            # one calibration on each server at once (b runs 2 HTTP workers)
+            ca = ha.post("/cameras/shared/calibrations", files=files, data=FORM).json()
+            cb = hb.post("/cameras/shared/calibrations", files=files, data=FORM).json()
+            ja = wait_job(hb.get, ca["calibration_id"])  # each polled on the other server
+            jb = wait_job(ha.get, cb["calibration_id"])
+            assert ja["status"] == jb["status"] == "succeeded", (ja["error"], jb["error"])
+            assert sorted([ja["profile_version"], jb["profile_version"]]) == [1, 2]
+            versions = hb.get("/cameras/shared/profile/versions").json()
+            assert [v["version"] for v in versions] == [1, 2] and versions[1]["active"]
             ra = ha.get("/cameras/shared/maps", params={"map_type": "fixed16"})
             rb = hb.get("/cameras/shared/maps", params={"map_type": "fixed16"})
             assert ra.status_code == rb.status_code == 200
