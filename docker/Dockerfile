@@ -42,12 +42,14 @@ ENV PATH=/opt/undistort/bin:${PATH} \
 # A fixed numeric uid, so orchestrators can check runAsNonRoot and volumes can be
 # chowned. The import check fails the build, not the deployment, when a native
 # dependency cannot load (opencv headless needs no libGL; numba needs llvmlite).
-RUN groupadd --system --gid 10001 undistort \
+# It runs before the chown: importing calib as root makes numba create its cache
+# folders, which the service user must own.
+RUN python3 -c "import cv2, numba, numpy, scipy, calib, service; print('cv2', cv2.__version__, 'numba', numba.__version__)" \
+    && groupadd --system --gid 10001 undistort \
     && useradd --system --uid 10001 --gid undistort --create-home \
         --home-dir /home/undistort --shell /usr/sbin/nologin undistort \
     && mkdir -p /data /var/cache/undistort/numba \
-    && chown undistort:undistort /data /var/cache/undistort/numba \
-    && python3 -c "import cv2, numba, numpy, scipy, calib, service; print('cv2', cv2.__version__, 'numba', numba.__version__)"
+    && chown -R undistort:undistort /data /var/cache/undistort
 
 USER 10001:10001
 WORKDIR /data

@@ -3,8 +3,12 @@
 # wheel and a wheel of every dependency, so the image build needs no network
 # (`pip install --no-index`), as an air-gapped inspection line requires.
 #
-#   docker/build-context.sh OUTDIR
+#   docker/build-context.sh [--worktree] OUTDIR
 #   docker build -f docker/Dockerfile OUTDIR        # or: podman build ...
+#
+# The project's wheel is built from the commit checked out (HEAD), so the image is
+# exactly what is committed; --worktree builds it from the working tree instead
+# (tracked and new files that git does not ignore), uncommitted edits included.
 #
 # The wheels are built with the project's venv pip (PIP=... to use another). Binary
 # wheels match this host's Python (cp311 for the python:3.11 base images): run it
@@ -12,7 +16,12 @@
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
-out=${1:?usage: docker/build-context.sh OUTDIR}
+worktree=false
+if [[ ${1:-} == --worktree ]]; then
+    worktree=true
+    shift
+fi
+out=${1:?usage: docker/build-context.sh [--worktree] OUTDIR}
 pip=${PIP:-$root/.venv/bin/pip}
 
 if [[ ! -x $pip ]]; then
@@ -30,11 +39,15 @@ out=$(cd "$out" && pwd)
 src=$(mktemp -d)
 trap 'rm -rf "$src"' EXIT
 
-# Build from a clean copy of the working tree (tracked and new, not ignored files):
-# an in-tree build would reuse a stale build/ and could ship modules deleted since.
-git -C "$root" ls-files -z --cached --others --exclude-standard \
-    | (cd "$root" && tar --null --ignore-failed-read -T - -cf -) 2>/dev/null \
-    | tar -C "$src" -xf -
+# Build from a clean copy, never in the tree: an in-tree build would reuse a stale
+# build/ and could ship modules deleted since.
+if $worktree; then
+    git -C "$root" ls-files -z --cached --others --exclude-standard \
+        | (cd "$root" && tar --null --ignore-failed-read -T - -cf -) 2>/dev/null \
+        | tar -C "$src" -xf -
+else
+    git -C "$root" archive --format=tar HEAD | tar -C "$src" -xf -
+fi
 
 # Pin every dependency to the version installed in the venv, i.e. the one the tests ran with.
 "$pip" list --disable-pip-version-check --format=freeze --exclude-editable >"$src/.pins.txt"
