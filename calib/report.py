@@ -760,7 +760,7 @@ def _summary(ctx: _Context) -> list[tuple[str, str]]:
     p, q = ctx.profile, ctx.profile.quality
     K = p.intrinsics
     rows = [
-        ("model", f"{ctx.primary.name} ({p.model.id})"),
+        ("model", _model_text(ctx.primary.name, p.model)),
         ("image size", f"{p.width} x {p.height}"),
         (
             "intrinsics",
@@ -797,6 +797,15 @@ def _summary(ctx: _Context) -> list[tuple[str, str]]:
             )
         )
     return rows
+
+
+def _model_text(name: str, model: LensModel) -> str:
+    """``"piecewise-3 (piecewise: segments 3, r2 0.5237)"``."""
+    options = ", ".join(
+        f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}" for k, v in model.options.items()
+    )
+    detail = f"{model.id}: {options}" if options else model.id
+    return name if detail == name else f"{name} ({detail})"
 
 
 def _warnings(ctx: _Context) -> list[str]:
@@ -893,36 +902,44 @@ def _selection_table(ctx: _Context) -> str:
 
 
 def _std_table(ctx: _Context) -> str:
-    fits = [f for f in ctx.fits if f.result is not None]
-    std_of: dict[str, dict[str, float]] = {f.name: f.result.std for f in fits if f.result}
+    """One row per fit: every intrinsic and distortion parameter as ``value ± std``."""
+    fits = [(f, f.result.std) for f in ctx.fits if f.result is not None]
     if not fits:
         profile_std = _number_dict(ctx.profile.quality.get("std"))
         if not profile_std:
             return ""
-        fits, std_of = [ctx.primary], {ctx.primary.name: profile_std}
-    head = "<tr><th>fit</th><th>parameter</th><th>value</th><th>std dev</th><th>relative</th></tr>"
-    body = []
-    for fit in fits:
-        std = std_of[fit.name]
-        values = {**fit.intrinsics.to_dict(), **fit.model.params}
-        for i, (name, value) in enumerate(values.items()):
-            s = std.get(name)
-            rel = (
-                f"{100 * s / abs(value):.2g}%"
-                if s is not None and value != 0 and math.isfinite(s)
-                else ""
-            )
-            first = (
-                f'<td rowspan="{len(values)}"><span class="swatch" style="background:{fit.colour}">'
-                f"</span>{html.escape(fit.name)}</td>"
-                if i == 0
-                else ""
-            )
-            body.append(
-                f"<tr>{first}<td>{html.escape(name)}</td><td>{value:.8g}</td>"
-                f"<td>{_cell(s, '.3g')}</td><td>{rel}</td></tr>"
-            )
-    return f"<table><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
+        fits = [(ctx.primary, profile_std)]
+    intrinsic_names = tuple(ctx.primary.intrinsics.to_dict())
+    head = "".join(f"<th>{n}</th>" for n in ("fit", *intrinsic_names, "distortion"))
+    rows = []
+    for fit, std in fits:
+        intr = fit.intrinsics.to_dict()
+        cells = [_with_std(intr[n], std.get(n)) for n in intrinsic_names]
+        dist = "<br>".join(
+            f"{html.escape(n)} {_with_std(v, std.get(n))}" for n, v in fit.model.params.items()
+        )
+        r2 = fit.model.options.get("r2")
+        if r2 is not None:
+            dist += f"<br>r2 {float(r2):.6g} (from the points)"
+        rows.append(
+            f'<tr><td><span class="swatch" style="background:{fit.colour}"></span>'
+            f"{html.escape(fit.name)}</td>"
+            + "".join(f"<td>{c}</td>" for c in cells)
+            + f'<td class="dist">{dist}</td></tr>'
+        )
+    return (
+        f'<table class="std"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
+        '<p class="note">Standard deviations from σ²(JᵀJ)⁻¹ at the optimum, σ² the residual '
+        "variance per coordinate.</p>"
+    )
+
+
+def _with_std(value: float, std: float | None) -> str:
+    """``value ± std`` with the value rounded one digit past the std's second significant one."""
+    if std is None or not (math.isfinite(std) and std > 0):
+        return f"{value:.6g}"
+    decimals = max(0, 2 - math.floor(math.log10(std)))
+    return f"{value:.{decimals}f} ± {std:.2g}"
 
 
 def _cell(value: Any, fmt: str) -> str:
@@ -1018,6 +1035,7 @@ th { background: #f3f4f6; }
 td:first-child, th:first-child { text-align: left; }
 table.summary td:first-child { font-weight: 600; background: #f8f9fa; }
 table.summary td { text-align: left; }
+td.dist, table.std th:last-child { text-align: left; white-space: nowrap; }
 tr.winner td { background: #eef7ee; }
 tr.failed td { color: #8a1c1c; text-align: left; }
 .swatch { display: inline-block; width: 10px; height: 10px; margin-right: 6px; border-radius: 2px; }
@@ -1045,15 +1063,24 @@ def _render_html(report: Report) -> str:
             '<div class="ok">No warnings: the model is valid to the image corners, the optimiser '
             "converged and no view stands out.</div>"
         )
-    nav = "".join(f'<a href="#{f.key}">{e(f.title)}</a>' for f in report.figures)
+    # the tables are item 5: after the coverage, before the image
+    before = [f for f in report.figures if f.key != "image"]
+    after = [f for f in report.figures if f.key == "image"]
+    nav = "".join(f'<a href="#{f.key}">{e(f.title)}</a>' for f in before)
     nav += '<a href="#tables">5. Tables</a>'
-    figures = "".join(
-        f'<h2 id="{f.key}">{e(f.title)}</h2><figure><img alt="{e(f.title)}" '
+    nav += "".join(f'<a href="#{f.key}">{e(f.title)}</a>' for f in after)
+    sections = [
+        f'<section id="{f.key}"><h2>{e(f.title)}</h2><figure><img alt="{e(f.title)}" '
         f'src="data:image/png;base64,{base64.b64encode(f.png).decode("ascii")}">'
-        f"<figcaption>{e(f.caption)}</figcaption></figure>"
-        for f in report.figures
-    )
+        f"<figcaption>{e(f.caption)}</figcaption></figure></section>"
+        for f in [*before, *after]
+    ]
     tables = "".join(f"<h3>{e(t)}</h3>{body}" for t, body in report.tables)
+    sections.insert(
+        len(before),
+        '<section id="tables"><h2>5. Model selection and parameter uncertainty</h2>'
+        f"{tables}</section>",
+    )
     missing = ""
     if report.missing:
         missing = (
@@ -1065,11 +1092,12 @@ def _render_html(report: Report) -> str:
         "<!DOCTYPE html>\n"
         f'<html lang="en"><head><meta charset="utf-8"><title>{e(report.title)}</title>'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        '<link rel="icon" href="data:,">'
         f"<style>{_CSS}</style></head><body>"
         f"<h1>{e(report.title)}</h1>"
         '<p class="sub">Calibration report: the pictures to look at before trusting the '
         "profile.</p>"
         f'<table class="summary">{summary}</table>{checks}<nav>{nav}</nav>'
-        f'{figures}<h2 id="tables">5. Model selection and parameter uncertainty</h2>{tables}'
+        f"{''.join(sections)}"
         f"{missing}</body></html>\n"
     )

@@ -75,9 +75,10 @@ def test_html_is_self_contained() -> None:
     page = _full_report().html()
     assert page.startswith("<!DOCTYPE html>")
     assert page.count('src="data:image/png;base64,') == len(ALL_FIGURES)
-    # no external asset of any kind: every src is a data: URI, no stylesheet or script links
+    # no external asset of any kind: every src and href is a data: URI or an anchor
     assert re.findall(r'src="(?!data:)', page) == []
-    assert "<link" not in page and "<script" not in page and "url(" not in page
+    assert re.findall(r'href="(?!data:|#)', page) == []
+    assert "<script" not in page and "url(" not in page and "@import" not in page
 
 
 def test_selection_table_lists_every_fit_and_the_winner() -> None:
@@ -91,7 +92,9 @@ def test_selection_table_lists_every_fit_and_the_winner() -> None:
     assert winner_row is not None and result.selection["gaic"] in winner_row.group(1)
     assert f"{result.best.gaic:.4f}" in selection
     std = tables["Parameters and standard deviations"]
-    assert f"{result.best.std['alpha']:.3g}" in std
+    assert f"± {result.best.std['alpha']:.2g}</td>" in std
+    for name in result.best.model.param_names:
+        assert f"{name} " in std
 
 
 def test_profile_alone_draws_what_it_can_and_says_what_is_missing() -> None:

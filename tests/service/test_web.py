@@ -21,7 +21,7 @@ from tests.service.conftest import make_settings, wait_job
 from tests.service.test_api import assert_error
 
 CAM = "line3-cam1"
-FIGURES = ("radial", "lines", "residual_vectors", "residual_stats", "coverage", "image")
+SECTIONS = ["radial", "lines", "residual_vectors", "residual_stats", "coverage", "tables", "image"]
 
 
 @pytest.fixture
@@ -34,7 +34,7 @@ def imported(client: TestClient) -> TestClient:
 
 
 def _figure_ids(page: str) -> list[str]:
-    return re.findall(r'<h2 id="([a-z_]+)">', page)
+    return re.findall(r'<section id="([a-z_]+)">', page)
 
 
 def test_cameras_page_lists_active_version_model_and_rms(imported: TestClient) -> None:
@@ -108,7 +108,7 @@ def test_report_of_a_calibration_draws_every_figure(client: TestClient) -> None:
     job = wait_job(client.get, r.json()["calibration_id"])
     assert job["status"] == "succeeded", job["error"]
     page = client.get(f"/cameras/{CAM}/report").text
-    assert _figure_ids(page) == [*FIGURES, "tables"]
+    assert _figure_ids(page) == SECTIONS
     assert "Not drawn" not in page
     for key in job["result"]["fits"]:
         assert f"</span>{key}</td>" in page
@@ -133,7 +133,7 @@ def test_cli_report_from_profile_result_and_images(tmp_path: Path) -> None:
     code = main(["report", str(profile), *inputs, "-o", str(out)])
     assert code == 0
     page = out.read_text()
-    assert _figure_ids(page) == [*FIGURES, "tables"]
+    assert _figure_ids(page) == SECTIONS
     # the same report the library draws from the same inputs
     expected = make_report(result.best.to_profile(), result=result)
     assert dict(expected.tables)["Model selection"] in page

@@ -1,0 +1,161 @@
+"""The web pages in a real browser: the system's headless Chromium driven by Playwright.
+
+The real server (``undistort serve`` on a free loopback port, SQLite in a
+temporary directory) is started; a camera is created through the page's form,
+synthetic checkerboards rendered by :mod:`calib.simulate` are uploaded through
+the upload form, and the job is watched until it finishes. Every page must
+load without a console error and every plot of the report must have rendered;
+a screenshot of the report is kept in ``test-artifacts/report.png``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, Page, sync_playwright
+
+from tests.service import boards
+from tests.service.conftest import ROOT, Server, start_server
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+ARTIFACTS = ROOT / "test-artifacts"
+CAM = "e2e-cam"
+#: A calibration of 6 images with every model fitted takes ~20 s here; the
+#: machine is shared, so the job may wait for a worker.
+JOB_TIMEOUT_MS = 300_000
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    tmp = tmp_path_factory.mktemp("e2e")
+    srv = start_server(tmp, {"UNDISTORT_JOB_WORKERS": "1"})
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+class Console:
+    """Console errors and uncaught exceptions of a page, with the URL they came from."""
+
+    def __init__(self, page: Page) -> None:
+        self.errors: list[str] = []
+        page.on("console", self._console)
+        page.on("pageerror", lambda exc: self.errors.append(f"{page.url}: uncaught {exc}"))
+        page.on(
+            "response",
+            lambda r: self.errors.append(f"{r.url}: HTTP {r.status}") if r.status >= 400 else None,
+        )
+
+    def _console(self, msg: Any) -> None:
+        if msg.type == "error":
+            self.errors.append(f"{msg.location.get('url', '?')}: {msg.text}")
+
+
+def _images_rendered(page: Page) -> list[dict[str, Any]]:
+    result: list[dict[str, Any]] = page.eval_on_selector_all(
+        "img",
+        "imgs => imgs.map(i => ({alt: i.alt, complete: i.complete, width: i.naturalWidth}))",
+    )
+    return result
+
+
+def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) -> None:
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    console = Console(page)
+
+    # the cameras page, and a camera made with its form
+    page.goto(server.url + "/")
+    assert page.locator("h1").inner_text() == "Cameras"
+    page.fill("#new-camera [name=id]", CAM)
+    page.fill("#new-camera [name=description]", "browser test camera")
+    with page.expect_navigation(url=f"**/ui/cameras/{CAM}"):
+        page.click("#new-camera button[type=submit]")
+
+    # upload rendered checkerboards and watch the job
+    files = [
+        {"name": name, "mimeType": "image/png", "buffer": data}
+        for name, data in boards.board_pngs()
+    ]
+    page.set_input_files("#upload [name=images]", files)
+    page.fill("#upload [name=pattern]", "9x6")
+    page.fill("#upload [name=square_size]", "1")
+    page.select_option("#upload [name=model]", "auto")
+    page.click("#upload button[type=submit]")
+    page.wait_for_selector("#job-status.running, #job-status.queued, #job-status.succeeded")
+    page.wait_for_selector("#job-status.succeeded, #job-status.failed", timeout=JOB_TIMEOUT_MS)
+    status = page.locator("#job-status").inner_text()
+    assert status.startswith("succeeded: profile version 1"), status
+    assert page.locator("#job-progress").get_attribute("value") == "1"
+    assert page.locator("#job-images li").count() == len(files)
+
+    # the camera page now shows version 1, active, with its report and maps
+    with page.expect_navigation():
+        page.click("#job-done")
+    assert "active" in page.locator("#version-1").inner_text()
+    frame = page.frame_locator("iframe.report")
+    frame.locator("#radial img").wait_for(timeout=120_000)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "camera.png"))
+    maps_href = page.locator("#version-1 a", has_text="maps").get_attribute("href")
+    assert maps_href is not None
+    maps = httpx.get(server.url + maps_href, timeout=60)
+    assert maps.status_code == 200 and maps.headers["X-Profile-Version"] == "1"
+
+    # the cameras page lists it with its version, model and RMS
+    page.goto(server.url + "/")
+    cells = page.locator("#cameras tbody tr", has_text=CAM).locator("td").all_inner_texts()
+    quality = httpx.get(f"{server.url}/cameras/{CAM}/profile", timeout=60).json()["quality"]
+    assert cells == [CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}", "1"]
+
+    # the report: every plot rendered; keep a screenshot
+    page.goto(f"{server.url}/cameras/{CAM}/report")
+    images = _images_rendered(page)
+    assert len(images) == 6, images
+    assert all(i["complete"] and i["width"] > 0 for i in images), images
+    page.screenshot(path=str(ARTIFACTS / "report.png"), full_page=True)
+    assert (ARTIFACTS / "report.png").stat().st_size > 50_000
+
+    assert console.errors == []
+
+
+def test_activate_an_older_version(server: Server, browser: Browser) -> None:
+    with httpx.Client(base_url=server.url, timeout=60) as client:
+        client.post("/cameras", json={"id": "roll-back"})
+        for _ in range(2):
+            r = client.put("/cameras/roll-back/profile", content=boards.true_profile().to_json())
+            assert r.status_code == 201, r.text
+    page = browser.new_page()
+    console = Console(page)
+    page.goto(f"{server.url}/ui/cameras/roll-back")
+    assert "active" in page.locator("#version-2").inner_text()
+    with page.expect_navigation():
+        page.click("#version-1 button[data-activate]")
+    assert "active" in page.locator("#version-1").inner_text()
+    assert page.locator("#version-2 button[data-activate]").count() == 1
+    frame = page.frame_locator("iframe.report")
+    frame.locator("#lines img").wait_for(timeout=120_000)
+    assert console.errors == []
+
+
+def test_artifacts_folder_is_ignored() -> None:
+    assert "test-artifacts/" in (ROOT / ".gitignore").read_text().split()
