@@ -8,6 +8,7 @@ on one database gives the same maps the same ETag.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import threading
@@ -47,7 +48,7 @@ class CachedMaps:
 
     @property
     def nbytes(self) -> int:
-        arrays = [self.tables.map1, self.tables.map2, self.tables.valid]
+        arrays = [self.tables.map1, self.tables.map2]
         return len(self.npz) + sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -125,7 +126,9 @@ class MapsService:
                 direction=request.direction,  # type: ignore[arg-type]
                 map_type=request.map_type,  # type: ignore[arg-type]
             )
-            return CachedMaps(self.etag(record, request), record.version, tables, npz_bytes(tables))
+            # the valid mask is not served: keep only what the routes use
+            kept = dataclasses.replace(tables, valid=np.zeros((0, 0), bool))
+            return CachedMaps(self.etag(record, request), record.version, kept, npz_bytes(tables))
 
         return self.cache.get_or_build(key, build)
 
