@@ -15,7 +15,7 @@ from calib.detect import decode_image, detect_corners
 from service.main import create_app
 from service.store import INTERRUPTED, Store, Upload
 from tests.service import boards
-from tests.service.conftest import make_settings, snapshot, wait_job
+from tests.service.conftest import make_settings, snapshot, wait_for, wait_job
 from tests.service.test_api import assert_error, store_of
 
 CAM = "cam1"
@@ -61,6 +61,14 @@ def test_calibration_creates_the_profile_it_reports(
     assert profile["params"]["k1"] == pytest.approx(-0.18, abs=0.01)
     listed = client.get(f"/cameras/{cam}/calibrations").json()
     assert [j["id"] for j in listed] == [job["id"]]
+    wait_for(
+        lambda: (
+            'undistort_calibration_jobs_total{event="succeeded"} 1.0' in client.get("/metrics").text
+        ),
+        10,
+        "the job metrics",
+    )
+    assert 'undistort_calibration_jobs_total{event="queued"} 1.0' in client.get("/metrics").text
 
 
 def test_refit_other_models_without_upload(
