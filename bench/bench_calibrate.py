@@ -14,7 +14,10 @@ Then the seed's virtual-camera experiment (model.md section 7).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 from bench.timing import interleaved_medians
 from calib.calibrate import (
@@ -63,19 +66,32 @@ def timing_section(views: list[View]) -> str:
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32) for v in views]
 
-    def opencv() -> object:
+    def opencv() -> Any:
         return cv2.calibrateCamera(obj, img, size, None, None, flags=INIT_FLAGS)
 
-    methods: dict[str, object] = {"cv2.calibrateCamera (r2r4)": opencv}
+    def opencv_one_thread() -> Any:
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            return opencv()
+        finally:
+            cv2.setNumThreads(threads)
+
+    methods: dict[str, Callable[[], object]] = {
+        "cv2.calibrateCamera (r2r4)": opencv,
+        "cv2 one thread": opencv_one_thread,
+    }
     for key, (model_id, options) in ALL_FITS.items():
-        methods[f"refine {key}"] = lambda m=model_id, o=options, k=key: _refine(data, init, m, o, k)
+        methods[f"refine {key}"] = partial(_refine, data, init, model_id, options, key)
     methods["calibrate(piecewise), init included"] = lambda: calibrate(views, size, "piecewise")
-    times = interleaved_medians(methods, repeat=21)  # type: ignore[arg-type]
+    times = interleaved_medians(methods, repeat=21)
     t_cv = times["cv2.calibrateCamera (r2r4)"]
     rows = [
         "| method | time (ms) | time / cv2.calibrateCamera | iterations (nfev) | RMS (px) |",
         "|---|---:|---:|---:|---:|",
         f"| cv2.calibrateCamera, r2r4 flags | {1e3 * t_cv:.1f} | 1.00 | - | {opencv()[0]:.5f} |",
+        f"| cv2.calibrateCamera, one OpenCV thread (ours run on one) "
+        f"| {1e3 * times['cv2 one thread']:.1f} | {times['cv2 one thread'] / t_cv:.2f} | - | - |",
     ]
     for key, (model_id, options) in ALL_FITS.items():
         fit = _refine(data, init, model_id, options, key)
@@ -89,11 +105,15 @@ def timing_section(views: list[View]) -> str:
         f"| ours: calibrate(piecewise), steps i-iv | {1e3 * t_all:.1f} | {t_all / t_cv:.2f} | - | - |"
     )
     ratio = times["refine piecewise"] / t_cv
+    ratio_1 = times["refine piecewise"] / times["cv2 one thread"]
     return (
         "### Refinement time on OpenCV's 13 left chessboards (702 corners, 86 parameters)\n\n"
         + "\n".join(rows)
         + f"\n\nTarget: piecewise refinement / cv2.calibrateCamera <= {TARGET_RATIO:.0f} — "
-        f"measured **{ratio:.2f}**.\n"
+        f"measured **{ratio:.2f}** ({ratio_1:.2f} against OpenCV on one thread). The "
+        "refinement is least_squares (trf, LSMR on the sparse Jacobian) in Schur-whitened "
+        "variables; most of its time is scipy's per-iteration overhead, the rest our "
+        "residuals and Jacobian (~1 ms per iteration together).\n"
     )
 
 

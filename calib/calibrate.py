@@ -71,6 +71,8 @@ FTOL = 1e-10
 XTOL = 1e-10
 GTOL = 1e-10
 MAX_NFEV = 200
+#: Evaluations of the first leg of the refinement (see _solve).
+FIRST_LEG_NFEV = 2
 #: LSMR (the sparse trust-region solver) tolerances and iteration cap per
 #: parameter: loose LSMR steps stall the refinement far from the optimum, and
 #: these make each step as good as a dense solve at O(non-zeros) per LSMR iteration.
@@ -670,13 +672,7 @@ class _Refinement:
         blocks, r2_part = self._jacobian_blocks(x)
         ng = self.n_global
         if whitening is not None:
-            rows = blocks.reshape(-1, self._width)  # a view's rows are contiguous
-            starts = 2 * self.data.starts
-            for v in range(self.data.n_views):
-                part = rows[starts[v] : starts[v + 1]]
-                pose = part[:, ng:].copy()
-                part[:, :ng] = part[:, :ng] @ whitening.T_global + pose @ whitening.T_cross[v]
-                part[:, ng:] = pose @ whitening.T_views[v]
+            blocks = self._per_view_product(blocks, whitening.row_maps)
         n = len(blocks)
         if r2_part is None:
             return scipy.sparse.csr_matrix(
@@ -694,6 +690,19 @@ class _Refinement:
         indices = np.concatenate([self._indices.reshape(2 * n, -1), tail], axis=1).ravel()
         indptr = np.arange(2 * n + 1, dtype=np.int64) * width
         return scipy.sparse.csr_matrix((data, indices, indptr), shape=(2 * n, self.n_params))
+
+    def _per_view_product(self, blocks: FloatArray, maps: FloatArray) -> FloatArray:
+        """``blocks`` ``(N, 2, W)`` with the rows of view v multiplied by ``maps[v]`` ``(W, W)``."""
+        rows = blocks.reshape(-1, self._width)  # a view's rows are contiguous
+        counts = np.diff(self.data.starts)
+        if np.all(counts == counts[0]):  # one batched product (e.g. chessboards)
+            out = np.matmul(rows.reshape(len(counts), -1, self._width), maps)
+            return out.reshape(blocks.shape)
+        out = np.empty_like(rows)
+        starts = 2 * self.data.starts
+        for v in range(self.data.n_views):
+            out[starts[v] : starts[v + 1]] = rows[starts[v] : starts[v + 1]] @ maps[v]
+        return out.reshape(blocks.shape)
 
     def _jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
         """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
@@ -797,6 +806,20 @@ class _Whitening:
     inv_views: FloatArray
     T_cross: FloatArray  # (V, 6, G): x_v = T_vv z_v + T_vg z_g
 
+    @property
+    def row_maps(self) -> FloatArray:
+        """``(V, G + 6, G + 6)``: a Jacobian row of view v, ``[d/dx_g, d/dx_v]``, times
+        ``[[T_gg, 0], [T_vg, T_vv]]`` is ``[d/dz_g, d/dz_v]``."""
+        cached = self.__dict__.get("_row_maps")
+        if cached is None:
+            ng = len(self.T_global)
+            cached = np.zeros((len(self.T_views), ng + 6, ng + 6))
+            cached[:, :ng, :ng] = self.T_global
+            cached[:, ng:, :ng] = self.T_cross
+            cached[:, ng:, ng:] = self.T_views
+            object.__setattr__(self, "_row_maps", cached)
+        return cached
+
     def x_from_z(self, z: FloatArray) -> FloatArray:
         ng = len(self.T_global)
         zg = z[:ng]
@@ -840,17 +863,28 @@ def _refine(
 
 
 def _solve(problem: _Refinement, x0: FloatArray) -> tuple[Any, _Whitening]:
-    """least_squares in whitened variables; the result's ``x`` is mapped back to x.
+    """least_squares in whitened variables, in two legs; ``x`` of the result is in x.
 
-    The whitening is taken where the distortion has been moved to its linear
-    least-squares value with everything else at x0 (the residuals are linear in
-    the distortion parameters of a radial model): from the undistorted start the
-    Hessian changes most in the first step, and a metric fitted to where the
-    refinement is heading keeps LSMR at a few iterations per step. The
-    optimisation itself starts at x0.
+    The first leg (:data:`FIRST_LEG_NFEV` evaluations) starts at x0 with the
+    whitening of x0, where LSMR's first step is nearly exact; the Hessian then
+    changes most (the distortion moves away from its start), so the second leg
+    re-whitens where the first ended and runs to convergence. Each leg is the
+    same least-squares problem in its own coordinates; the counts of both legs
+    are reported together.
     """
-    white = problem.whitening(problem.distortion_step(x0))
-    sol = scipy.optimize.least_squares(
+    white = problem.whitening(x0)
+    first = _least_squares(problem, white, x0, FIRST_LEG_NFEV)
+    x1 = white.x_from_z(first.x)
+    white = problem.whitening(x1)
+    sol = _least_squares(problem, white, x1, MAX_NFEV)
+    sol.x = white.x_from_z(sol.x)
+    sol.nfev += first.nfev
+    sol.njev = (sol.njev or 0) + (first.njev or 0)
+    return sol, white
+
+
+def _least_squares(problem: _Refinement, white: _Whitening, x0: FloatArray, max_nfev: int) -> Any:
+    return scipy.optimize.least_squares(
         lambda z: problem.residuals(white.x_from_z(z)),
         white.z_from_x(x0),
         jac=lambda z: problem.jacobian(white.x_from_z(z), white),
@@ -865,10 +899,8 @@ def _solve(problem: _Refinement, x0: FloatArray) -> tuple[Any, _Whitening]:
         ftol=FTOL,
         xtol=XTOL,
         gtol=GTOL,
-        max_nfev=MAX_NFEV,
+        max_nfev=max_nfev,
     )
-    sol.x = white.x_from_z(sol.x)
-    return sol, white
 
 
 @contextmanager

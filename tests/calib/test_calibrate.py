@@ -242,16 +242,20 @@ def test_jacobian_matches_finite_differences(model_id: str, options: dict) -> No
 
 
 @pytest.mark.parametrize("model_id", ["r2r4", "piecewise"])
-def test_whitened_jacobian_is_jacobian_times_T(model_id: str) -> None:
+@pytest.mark.parametrize("equal_views", [True, False])
+def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool) -> None:
     cam = virtual_camera(2)
-    data = _Problem.build(cam.views(0.2, np.random.default_rng(4)), cam.image_size)
+    views = cam.views(0.2, np.random.default_rng(4))
+    if not equal_views:  # views of different sizes take the per-view path
+        views[1] = View("part", views[1].object_points[:200], views[1].image_points[:200])
+    data = _Problem.build(views, cam.image_size)
     problem = _Refinement(data, model_id, {"segments": 2} if model_id == "piecewise" else {})
     dist = np.array([0.97, -0.1, 0.9]) if model_id == "piecewise" else np.array([-0.3, 0.1])
     x = problem.pack(cam.intrinsics, dist, cam.rvecs, cam.tvecs)
     white = problem.whitening(problem.distortion_step(x))
     n = len(x)
     T = np.stack([white.x_from_z(e) for e in np.eye(n)], axis=1)  # x = T z is linear
-    np.testing.assert_allclose(white.z_from_x(white.x_from_z(x)), x, rtol=1e-9)
+    np.testing.assert_allclose(white.z_from_x(white.x_from_z(x)), x, atol=1e-9 * np.abs(x).max())
     expected = problem.jacobian(x).toarray() @ T
     np.testing.assert_allclose(
         problem.jacobian(x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()

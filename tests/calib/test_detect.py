@@ -143,3 +143,14 @@ def test_finds_all_13_opencv_left_boards(shared_data) -> None:
     for path in paths:
         det = detect_corners(load_image(path), PATTERN, path.name)
         assert det.ok, f"{path.name}: {det.reason}"
+
+
+def test_falls_back_to_classic_detector_with_subpixel(rendered, monkeypatch) -> None:
+    camera, images = rendered
+    monkeypatch.setattr(cv2, "findChessboardCornersSB", lambda *a, **k: (False, None))
+    det = detect_corners(images[0], PATTERN, "fallback")
+    assert det.ok and det.corners is not None
+    err = _match_order(det.corners, camera.project()[0]) - camera.project()[0]
+    # findChessboardCorners + cornerSubPix: sub-pixel, though less accurate than the
+    # sector detector on these boards (measured 0.03-0.10 px RMS over the poses).
+    assert np.sqrt(np.mean(err**2)) < 0.15
