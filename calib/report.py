@@ -22,8 +22,9 @@ calibration image, the true camera of a simulation):
 
 A figure that needs data the caller did not give is left out, and the report
 says what it would need. :meth:`Report.html` is one self-contained HTML page
-(PNG images inline as ``data:`` URIs). Matplotlib (Agg, object-oriented API:
-no pyplot state, safe in threads) is imported only when a report is made.
+(PNG images inline as ``data:`` URIs). Matplotlib (Agg, object-oriented API,
+no pyplot state) is imported only when a report is made; reports made in
+several threads are drawn one at a time.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import base64
 import html
 import io
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -70,6 +72,9 @@ COVERAGE_CELLS = 12
 MAX_VIEW_PANELS = 16
 #: Colours of the fits, in fit order (colour-blind-safe, Okabe-Ito).
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")
+#: Matplotlib is not thread-safe (its font cache and text layout are shared), so
+#: reports made in several threads (the service's thread pool) draw one at a time.
+_DRAWING = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -202,11 +207,17 @@ def make_report(
         ['radial', 'lines']
     """
     ctx = _context(profile, result, views, image, image_name, truth)
-    figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
-    for draw in (_residual_vectors_figure, _residual_stats_figure, _coverage_figure, _image_figure):
-        fig = draw(ctx)
-        if fig is not None:
-            figures.append(fig)
+    with _DRAWING:
+        figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
+        for draw in (
+            _residual_vectors_figure,
+            _residual_stats_figure,
+            _coverage_figure,
+            _image_figure,
+        ):
+            fig = draw(ctx)
+            if fig is not None:
+                figures.append(fig)
     return Report(
         title=title,
         summary=tuple(_summary(ctx)),

@@ -156,3 +156,12 @@ def test_calib_does_not_import_matplotlib() -> None:
         "sys.exit('matplotlib' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_truth_as_a_profile_is_the_reference() -> None:
+    result, _ = _comparison()
+    cam = _camera()
+    truth = Profile(cam.intrinsics, cam.model, cam.image_size)
+    report = make_report(result.best.to_profile(), result=result, truth=truth)
+    assert "distorted by truth" in report.figure("lines").caption
+    assert "minus that of truth" in report.figure("radial").caption

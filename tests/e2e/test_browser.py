@@ -15,7 +15,7 @@ from typing import Any
 
 import httpx
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, FilePayload, Page, sync_playwright
 
 from tests.service import boards
 from tests.service.conftest import ROOT, Server, start_server
@@ -92,7 +92,7 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
         page.click("#new-camera button[type=submit]")
 
     # upload rendered checkerboards and watch the job
-    files = [
+    files: list[FilePayload] = [
         {"name": name, "mimeType": "image/png", "buffer": data}
         for name, data in boards.board_pngs()
     ]
