@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import warnings
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeGuard
@@ -158,7 +160,7 @@ def build_maps(
         raise InvalidParameterError(f"map_type must be one of {list(MAP_TYPES)}, got {map_type!r}")
     _check_camera_and_model(intrinsics, model)
     R_m = _check_rotation(R)
-    region = ValidRegion.trace(intrinsics, model, (width, height))
+    region = ValidRegion.of(intrinsics, model, (width, height))
     if new_camera is not None and alpha is not None:
         raise InvalidParameterError("give either new_camera or alpha, not both")
     if alpha is not None:
@@ -207,7 +209,7 @@ def optimal_new_camera(
     width, height = _check_size(size, "float32")
     _check_camera_and_model(intrinsics, model)
     R_m = _check_rotation(R)
-    region = ValidRegion.trace(intrinsics, model, (width, height))
+    region = ValidRegion.of(intrinsics, model, (width, height))
     P = region.optimal_new_camera(_check_alpha(alpha), R_m)
     return P, region.undistort_roi(P @ R_m)
 
@@ -385,6 +387,32 @@ class ValidRegion:
     size: tuple[int, int]
 
     @classmethod
+    def of(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
+        """The region of a camera, traced once and kept for the next tables of that camera.
+
+        Tables for other ``alpha``, ``R``, new camera matrices, directions and
+        types reuse it; the last :data:`_REGION_CACHE_SIZE` cameras are kept.
+        """
+        key = (
+            type(model),
+            model.vector.tobytes(),
+            repr(sorted(model.options.items())),
+            intrinsics,
+            size,
+        )
+        with _REGION_LOCK:
+            region = _REGIONS.get(key)
+            if region is not None:
+                _REGIONS.move_to_end(key)
+                return region
+        region = cls.trace(intrinsics, model, size)
+        with _REGION_LOCK:
+            _REGIONS[key] = region
+            while len(_REGIONS) > _REGION_CACHE_SIZE:
+                _REGIONS.popitem(last=False)
+        return region
+
+    @classmethod
     def trace(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
         """Undistort the image edges (one call of the model's inverse) and cut them."""
         xy, ok = model.undistort(intrinsics.normalized_from_pixels(_edge_pixels(size)))
@@ -483,6 +511,10 @@ class ValidRegion:
         rect = _shrink_towards(inner, np.array([K.u0, K.v0]), has_source)
         return _pixel_rect(rect, width, height)
 
+
+_REGION_CACHE_SIZE = 32
+_REGIONS: OrderedDict[tuple[Any, ...], ValidRegion] = OrderedDict()
+_REGION_LOCK = threading.Lock()
 
 #: Parameters in [0, 1] along each image edge at which the boundary is traced.
 EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)

@@ -412,3 +412,20 @@ def test_tables_are_frozen() -> None:
     assert isinstance(t, RemapTables)
     with pytest.raises(AttributeError):
         t.roi = (0, 0, 1, 1)  # type: ignore[misc]
+
+
+def test_the_valid_region_is_kept_per_camera_and_model() -> None:
+    # The region is cached by camera, model class, parameters, options and size:
+    # a lens that differs in any of them gets its own.
+    a = build_maps(K, example("r2r4"), SIZE, alpha=0.0).camera_matrix
+    again = build_maps(K, example("r2r4"), SIZE, alpha=0.0).camera_matrix
+    np.testing.assert_array_equal(a, again)
+    stronger = build_maps(K, make_model("r2r4", {"k1": -0.3, "k2": 0.05}), SIZE, alpha=0.0)
+    assert stronger.camera_matrix[0, 0] < a[0, 0]
+    other_r2 = make_model("piecewise", EXAMPLES["piecewise"][0], r2=0.7)
+    assert not np.array_equal(
+        build_maps(K, other_r2, SIZE, alpha=0.0).camera_matrix,
+        build_maps(K, example("piecewise"), SIZE, alpha=0.0).camera_matrix,
+    )
+    shifted = Intrinsics(K.alpha, K.gamma, K.beta, K.u0 + 5.0, K.v0)
+    assert build_maps(shifted, example("r2r4"), SIZE, alpha=0.0).camera_matrix[0, 2] != a[0, 2]

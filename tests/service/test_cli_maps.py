@@ -118,11 +118,12 @@ def test_maps_needs_out(profile: Path) -> None:
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_image_corrects_like_the_library(profile: Path, tmp_path: Path, dtype: type) -> None:
     rng = np.random.default_rng(1)
-    image = (rng.random((SIZE[1], SIZE[0], 3)) * 250).astype(dtype)
+    image: np.ndarray = (rng.random((SIZE[1], SIZE[0], 3)) * 250).astype(dtype)
     src, dst = tmp_path / "in.png", tmp_path / "out.png"
     cv2.imwrite(str(src), image)
     assert run(["image", str(profile), str(src), str(dst), "--alpha", "0"]) == 0
     out = cv2.imread(str(dst), cv2.IMREAD_UNCHANGED)
+    assert out is not None
     t = build_maps(K, LENS, SIZE, alpha=0.0)
     np.testing.assert_array_equal(out, cv2.remap(image, t.map1, t.map2, cv2.INTER_LINEAR))
     assert out.dtype == dtype
