@@ -74,8 +74,9 @@ MAX_NFEV = 200
 #: Evaluations of the first leg of the refinement (see _solve).
 FIRST_LEG_NFEV = 2
 #: LSMR (the sparse trust-region solver) tolerances and iteration cap per
-#: parameter: loose LSMR steps stall the refinement far from the optimum, and
-#: these make each step as good as a dense solve at O(non-zeros) per LSMR iteration.
+#: parameter: with scipy's defaults (1e-6, min(m, n) iterations) the steps are too
+#: rough and the refinement stalls short of the optimum (measured: 200 evaluations
+#: without converging on Zhang's data); these make each step as good as a dense solve.
 LSMR_TOL = 1e-8
 LSMR_ITER_PER_PARAM = 10
 #: Relative step of the central difference d distort / d r2.
@@ -438,19 +439,25 @@ def calibrate_images(
 
 
 def _fit_spec(model: str, segments: int) -> tuple[str, dict[str, int]]:
-    """``(model id, options)`` for a model key (``"piecewise-3"`` means 3 segments)."""
-    if model in ALL_FITS and model != "piecewise":
-        model_id, options = ALL_FITS[model]
-        return model_id, dict(options)
+    """``(model id, options)`` for a model key (``"piecewise-3"``: 3 segments).
+
+    Raises:
+        UnknownModelError: not a registered model.
+        InvalidParameterError: a segment count the model does not accept.
+    """
     match = re.fullmatch(r"([a-z0-9]+)-(\d+)", str(model))
     model_id = match.group(1) if match else model
     cls = model_class(model_id)
     if "segments" not in cls.option_names:
+        if match:
+            raise InvalidParameterError(f"model {model_id!r} has no segments, got {model!r}")
         return model_id, {}
     k = int(match.group(2)) if match else segments
-    if isinstance(k, bool) or not 1 <= int(k) <= 16:
-        raise InvalidParameterError(f"segments must be an integer in [1, 16], got {k!r}")
-    return model_id, {"segments": int(k)}
+    if isinstance(k, bool) or not isinstance(k, int):
+        raise InvalidParameterError(f"segments must be an integer, got {k!r}")
+    options = {"segments": k}
+    cls(None, **options, r2=1.0)  # the model validates its own options
+    return model_id, options
 
 
 def _fit_name(model_id: str, options: dict[str, int]) -> str:

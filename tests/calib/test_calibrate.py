@@ -29,7 +29,12 @@ from calib.calibrate import (
     views_from_detections,
 )
 from calib.detect import Detection, detect_corners, load_image
-from calib.errors import CalibrationError, InvalidInputError, UnknownModelError
+from calib.errors import (
+    CalibrationError,
+    InvalidInputError,
+    InvalidParameterError,
+    UnknownModelError,
+)
 from calib.models import make_model
 from calib.pointsfile import zhang_views
 from calib.profile import Profile
@@ -409,3 +414,13 @@ def test_views_from_detections_skips_failures() -> None:
     views = views_from_detections(dets, (9, 6), 2.0)
     assert [v.name for v in views] == ["a"]
     assert views[0].object_points[1].tolist() == [2.0, 0.0, 0.0]
+
+
+def test_rejects_bad_segment_counts() -> None:
+    cam = virtual_camera(1)
+    with pytest.raises(InvalidParameterError, match="segments"):
+        calibrate(cam.views(), cam.image_size, "piecewise", segments=0)
+    with pytest.raises(InvalidParameterError, match="segments"):
+        calibrate(cam.views(), cam.image_size, "piecewise-99")
+    with pytest.raises(InvalidParameterError, match="no segments"):
+        calibrate(cam.views(), cam.image_size, "r2r4-3")
