@@ -509,7 +509,7 @@ def _residual_vectors_figure(ctx: _Context) -> Figure | None:
     w, h = ctx.size
     lengths = np.concatenate([np.linalg.norm(r, axis=1) for _, _, r in per_view])
     largest = float(np.max(lengths))
-    mag = _magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.04)
+    mag = _magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.08)
     ncols = min(4, len(shown))
     nrows = math.ceil(len(shown) / ncols)
     fig, axes = _figure((FIG_WIDTH / ncols) * (h / w) * nrows + 0.4 * nrows, ncols, nrows)
@@ -538,7 +538,7 @@ def _residual_vectors_figure(ctx: _Context) -> Figure | None:
             labelpos="W",
             fontproperties={"size": 7},
         )
-        ax.set_title(f"{name}: RMS {rms:.3g} px", fontsize=9)
+        ax.set_title(f"{_short(name)}: RMS {rms:.3g} px", fontsize=9)
         _image_axes(ax, ctx.size)
     for ax in axes_list[len(shown) :]:
         ax.set_visible(False)
@@ -580,7 +580,9 @@ def _residual_stats_figure(ctx: _Context) -> Figure | None:
         bars.axhline(total, color="black", lw=1.0, ls="--", label=f"overall {total:.3g} px")
         bars.legend(fontsize=8)
     bars.set_xticks(range(len(names)))
-    bars.set_xticklabels(names, rotation=60 if len(names) > 6 else 0, ha="right", fontsize=7)
+    bars.set_xticklabels(
+        [_short(n) for n in names], rotation=60 if len(names) > 6 else 0, ha="right", fontsize=7
+    )
     bars.set_ylabel("RMS (px)")
     bars.set_title("RMS per view")
     bars.grid(axis="y", alpha=0.3)
@@ -595,7 +597,7 @@ def _residual_stats_figure(ctx: _Context) -> Figure | None:
         cloud.axhline(0, color="#999999", lw=0.6)
         cloud.axvline(0, color="#999999", lw=0.6)
         mean = res.residuals.mean(axis=0)
-        cloud.set_title(f"residuals (mean {mean[0]:+.2g}, {mean[1]:+.2g} px)")
+        cloud.set_title(f"residuals (mean {mean[0]:+.3f}, {mean[1]:+.3f} px)")
         cloud.set_xlabel("du (px)")
         cloud.set_ylabel("dv (px)")
         caption += " Middle: every residual (du, dv); an off-centre or elongated cloud is a bias."
@@ -714,24 +716,26 @@ def _image_figure(ctx: _Context) -> Figure | None:
     after_ax.imshow(after if after.ndim == 2 else after[..., ::-1], cmap=cmap, vmin=0, vmax=255)
     view = next((v for v in ctx.views or [] if v.name == ctx.image_name), None)
     caption = (
-        f"{ctx.image_name or 'A calibration image'} as taken (left) and undistorted by "
+        f"{_short(ctx.image_name) or 'A calibration image'} as taken (left) and undistorted by "
         f"{ctx.primary.name} with the same camera matrix (right)."
     )
     if view is not None:
         rows = _board_rows(view)
         fixed = undistort_points(view.image_points, K, model, P=K.K)
-        bows = []
+        bows, bows_before = [], []
         for row in rows:
             before_ax.plot(
                 view.image_points[row, 0], view.image_points[row, 1], color="#D55E00", lw=1
             )
             after_ax.plot(fixed[row, 0], fixed[row, 1], color="#009E73", lw=1)
             bows.append(_bow(fixed[row]))
+            bows_before.append(_bow(view.image_points[row]))
         if bows:
             caption += (
                 " The board's rows and columns are drawn through the detected corners; after "
-                f"undistortion they are straight to {max(bows):.3g} px (largest distance of a "
-                "corner from its line's best straight line)."
+                f"undistortion they are straight to {max(bows):.3g} px, before "
+                f"{max(bows_before):.3g} px (largest distance of a corner from its line's best "
+                "straight line)."
             )
     before_ax.set_title("before")
     after_ax.set_title("after")
@@ -752,6 +756,12 @@ def _board_rows(view: View) -> list[NDArray[np.int64]]:
             if len(idx) >= 3:
                 rows.append(idx[np.argsort(obj[idx, 1 - axis])])
     return rows
+
+
+def _short(name: str, limit: int = 28) -> str:
+    """A view or image name for a plot label: its file name, cut to ``limit`` characters."""
+    base = name.replace("\\", "/").rsplit("/", 1)[-1]
+    return base if len(base) <= limit else base[: limit - 1] + "…"
 
 
 def _bow(points: FloatArray) -> float:

@@ -6,13 +6,21 @@ import re
 import subprocess
 import sys
 from functools import cache
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import ModelComparison, calibrate
+from calib.calibrate import (
+    CalibrationResult,
+    ModelComparison,
+    calibrate,
+    calibrate_images,
+    views_from_detections,
+)
 from calib.camera import Intrinsics
+from calib.detect import load_image
 from calib.errors import InvalidInputError
 from calib.models import make_model
 from calib.profile import Profile
@@ -165,3 +173,26 @@ def test_truth_as_a_profile_is_the_reference() -> None:
     report = make_report(result.best.to_profile(), result=result, truth=truth)
     assert "distorted by truth" in report.figure("lines").caption
     assert "minus that of truth" in report.figure("radial").caption
+
+
+@pytest.mark.realdata
+def test_real_board_rows_are_straight_after_undistortion(shared_data: Path) -> None:
+    """OpenCV's sample left camera (13 photographs of a 9x6 board): visible barrel distortion."""
+    paths = sorted((shared_data / "opencv-left").glob("left*.jpg"))
+    images = [(p.name, load_image(p)) for p in paths]
+    detections, result = calibrate_images(images, (9, 6), 1.0, "piecewise")
+    assert isinstance(result, CalibrationResult)
+    views = views_from_detections(detections, (9, 6), 1.0)
+    name, image = images[0]
+    report = make_report(
+        result.to_profile(), result=result, views=views, image=image, image_name=name
+    )
+    assert [f.key for f in report.figures] == ALL_FIGURES
+    caption = report.figure("image").caption
+    found = re.search(r"straight to ([\d.]+) px, before ([\d.]+) px", caption)
+    assert found is not None, caption
+    after, before = (float(v) for v in found.groups())
+    # the raw rows bow by ~1.7 px; undistorted, what is left is the corner noise (~0.2 px)
+    assert before > 1.0 and after < before / 4
+    # the boards of these photographs stay in the middle of the image
+    assert any("reach only" in w for w in report.warnings)
