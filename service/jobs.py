@@ -26,7 +26,12 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from sqlalchemy.exc import SQLAlchemyError
+
+from calib.calibrate import MIN_VIEWS, calibrate, views_from_detections
+from calib.detect import Detection, decode_image, detect_corners, parse_pattern
 from calib.errors import CalibError, CalibrationError, InvalidInputError
+from calib.pointsfile import parse_points
 from service.settings import Settings
 from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput
 
@@ -58,21 +63,28 @@ def set_decoder_limit(max_pixels: int) -> None:
 
 # -- the worker process side -------------------------------------------------------
 _worker_store: Store | None = None
+#: The server process that started this worker (None outside a worker).
+_server_pid: int | None = None
 
 
 def _init_worker(url: str, max_pixels: int) -> None:
-    global _worker_store
+    global _worker_store, _server_pid
     set_decoder_limit(max_pixels)
     _worker_store = Store(url)
-    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+    _server_pid = os.getppid()
+    threading.Thread(target=_exit_with_parent, args=(_server_pid,), daemon=True).start()
 
 
 def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
-    """End this worker when its server is gone (killed): its job is interrupted anyway."""
     while True:
         time.sleep(interval)
-        if os.getppid() != parent:
-            os._exit(3)
+        _exit_if_orphaned(parent)
+
+
+def _exit_if_orphaned(parent: int | None) -> None:
+    """End this worker now if its server is gone (killed): its job is interrupted anyway."""
+    if parent is not None and os.getppid() != parent:
+        os._exit(3)
 
 
 def _run_in_worker(cid: str, server_id: str) -> str:
@@ -98,6 +110,7 @@ def run_calibration(store: Store, cid: str, server_id: str) -> str:
         summary = json_safe(result.to_dict())
         if detections is not None:
             summary["detections"] = detections
+        _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
         version = store.succeed(cid, summary, document)
         return "succeeded" if version is not None else "dropped"
     except CalibError as exc:
@@ -109,23 +122,33 @@ def run_calibration(store: Store, cid: str, server_id: str) -> str:
         return FAILED
 
 
+def _report(
+    store: Store,
+    cid: str,
+    stage: str,
+    done: int | None = None,
+    total: int | None = None,
+    fraction: float | None = None,
+) -> None:
+    """Write progress, best effort: a database outage must not end a running job."""
+    try:
+        store.set_progress(cid, stage, done, total, fraction)
+    except SQLAlchemyError as exc:
+        log.warning("calibration %s: progress not recorded: %s", cid, type(exc).__name__)
+
+
 def _views(
     store: Store, cid: str, options: dict[str, Any], kind: str, inputs: list[StoredInput]
 ) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
-    from calib.calibrate import MIN_VIEWS, views_from_detections
-    from calib.detect import Detection, decode_image, detect_corners, parse_pattern
-
     if kind == "points":
-        from calib.pointsfile import parse_points
-
-        store.set_progress(cid, "reading points", 0, 0, 0.0)
+        _report(store, cid, "reading points", 0, 0, 0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         return list(points.views), points.image_size, None
 
     pattern_text = str(options["pattern"])
     pattern = parse_pattern(pattern_text)
     total = len(inputs)
-    store.set_progress(cid, "detecting corners", 0, total, 0.0)
+    _report(store, cid, "detecting corners", 0, total, 0.0)
     detections = []
     for i, item in enumerate(inputs):
         cached = store.get_detection(item.sha256, pattern_text)
@@ -135,7 +158,7 @@ def _views(
             det = detect_corners(decode_image(item.data or b"", item.name), pattern, item.name)
             store.put_detection(item.sha256, pattern_text, json_safe(det.to_dict()))
         detections.append(det)
-        store.set_progress(cid, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
+        _report(store, cid, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
     sizes = sorted({tuple(d.image_size) for d in detections})
     if len(sizes) > 1:
         raise InvalidInputError(
@@ -155,8 +178,6 @@ def _views(
 def _fit(
     store: Store, cid: str, views: list[Any], image_size: tuple[int, int], options: dict[str, Any]
 ) -> Any:
-    from calib.calibrate import calibrate
-
     start = DETECT_SHARE if options.get("pattern") else 0.0
     last = [0.0]
 
@@ -165,9 +186,9 @@ def _fit(
         if now - last[0] >= PROGRESS_INTERVAL:
             last[0] = now
             f = start + (1.0 - start) * min(max(float(fraction), 0.0), 1.0)
-            store.set_progress(cid, stage[:32], fraction=f)
+            _report(store, cid, stage[:32], fraction=f)
 
-    store.set_progress(cid, "fitting", fraction=start)
+    _report(store, cid, "fitting", fraction=start)
     return calibrate(
         views,
         image_size,
@@ -190,6 +211,8 @@ class JobRunner:
         self._stop = threading.Event()
         self._heart: threading.Thread | None = None
         self._futures: dict[str, Future[str]] = {}
+        #: Jobs that ended failed while the database was down: cid -> reason.
+        self._unrecorded: dict[str, str] = {}
         self.on_finish: Callable[[str, str], None] | None = None
 
     @property
@@ -237,12 +260,21 @@ class JobRunner:
             if isinstance(exc, BrokenProcessPool):
                 with self._pool_lock:
                     self._pool = None
-            try:
-                self.store.fail(cid, f"the worker process died: {type(exc).__name__}: {exc}")
-            except Exception:
-                log.exception("could not mark calibration %s failed", cid)
+                reason = f"the worker process died: {type(exc).__name__}: {exc}"
+            else:  # the worker could not record the job's end (database down)
+                reason = f"internal error: the outcome was not recorded: {type(exc).__name__}"
+            self._record_failure(cid, reason)
         if self.on_finish is not None:
             self.on_finish(cid, status)
+
+    def _record_failure(self, cid: str, reason: str) -> None:
+        """Mark a job failed now, or at the next heartbeat if the database is down."""
+        try:
+            self.store.fail(cid, reason)
+            self._unrecorded.pop(cid, None)
+        except SQLAlchemyError:
+            log.warning("calibration %s failed; recording it when the database is back", cid)
+            self._unrecorded[cid] = reason
 
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.settings.heartbeat_seconds):
@@ -251,6 +283,9 @@ class JobRunner:
                 self.store.fail_interrupted(self.stale_after)
             except Exception as exc:  # database down: try again next beat
                 log.warning("heartbeat failed: %s", exc)
+                continue
+            for cid, reason in list(self._unrecorded.items()):
+                self._record_failure(cid, reason)
 
     def pending(self) -> int:
         return len(self._futures)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -9,10 +10,13 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy.exc import OperationalError
 
 from calib.calibrate import calibrate, views_from_detections
 from calib.detect import decode_image, detect_corners
+from service.jobs import JobRunner, run_calibration
 from service.main import create_app
+from service.migrations import upgrade
 from service.store import INTERRUPTED, Store, Upload
 from tests.service import boards
 from tests.service.conftest import make_settings, snapshot, wait_for, wait_job
@@ -110,8 +114,6 @@ def test_interrupted_job_is_retried_from_stored_inputs(
     settings = make_settings(tmp_path)
     # A server that queued a job and died before running it (its heartbeat stopped).
     dead = Store(settings.url)
-    from service.migrations import upgrade
-
     upgrade(dead.engine)
     dead.create_camera(CAM)
     gone = dead.register_server()
@@ -265,3 +267,62 @@ def test_unknown_camera_and_calibration(
     assert_error(client.get("/calibrations/../etc"), 404, "not_found")
     assert_error(client.get("/calibrations/xyz"), 422, "invalid_input")
     assert_error(client.post("/calibrations/" + "a" * 32 + "/retry"), 404, "not_found")
+
+
+class FlakyStore(Store):
+    """A store whose progress writes fail, as while the database is down."""
+
+    def set_progress(self, *args: Any, **kwargs: Any) -> None:
+        raise OperationalError("UPDATE calibrations", {}, Exception("server closed the connection"))
+
+
+def test_a_job_survives_progress_writes_failing(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    settings = make_settings(tmp_path)
+    store = FlakyStore(settings.url)
+    upgrade(store.engine)
+    store.create_camera(CAM)
+    sid = store.register_server()
+    options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
+    job = store.create_calibration(
+        CAM, options, "images", [Upload(n, b) for n, b in board_images], server_id=sid
+    )
+    assert run_calibration(store, job.id, sid) == "succeeded"  # in this process, no pool
+    assert store.get_calibration(job.id).profile_version == 1
+    store.close()
+
+
+def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
+    tmp_path: Path,
+) -> None:
+    settings = make_settings(tmp_path, heartbeat_seconds=0.1)
+    store = Store(settings.url)
+    upgrade(store.engine)
+    store.create_camera(CAM)
+    runner = JobRunner(store, settings)
+    runner.start()
+    try:
+        job = store.create_calibration(
+            CAM, {}, "images", [Upload("a.png", b"x")], server_id=runner.server_id
+        )
+        store.claim(job.id, runner.server_id)
+        real_fail = store.fail
+        calls = []
+
+        def down(cid: str, reason: str, result: Any = None) -> None:
+            calls.append(cid)
+            if len(calls) == 1:
+                raise OperationalError("UPDATE calibrations", {}, Exception("connection refused"))
+            real_fail(cid, reason, result)
+
+        store.fail = down  # type: ignore[method-assign]
+        future: Future[str] = Future()
+        future.set_exception(OperationalError("UPDATE", {}, Exception("connection refused")))
+        runner._done(job.id, future)
+        assert store.get_calibration(job.id).status == "running"  # not recorded yet
+        done = wait_for(lambda: store.get_calibration(job.id).status == "failed", 10, "the retry")
+        assert done and "not recorded" in (store.get_calibration(job.id).error or "")
+    finally:
+        runner.stop()
+        store.close()
