@@ -1,0 +1,245 @@
+"""The HTTP half of docker/smoke-test.sh: talks to the container on 127.0.0.1.
+
+Run with the project's venv (it uses calib on the host as the reference):
+
+    smoke_client.py calibrate URL --token T --camera ID     # camera, images, job, maps
+    smoke_client.py start-job URL --token T --camera ID     # queue a job, print its id
+    smoke_client.py retry-interrupted URL --token T --job CID
+
+Every check that fails raises SystemExit with a message saying what was expected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import time
+from urllib.parse import urlsplit
+
+import cv2
+import httpx
+import numpy as np
+
+from calib.maps import build_maps
+from calib.models import make_model
+from calib.profile import Profile
+from calib.simulate import VirtualCamera, chessboard_camera, render_chessboards
+
+PATTERN = "9x6"
+SQUARE_SIZE = 25.0
+IMAGE_SIZE = (640, 480)
+FOCAL = 560.0
+TRUTH = make_model("r2r4", {"k1": -0.18, "k2": 0.05})  # barrel, a few px at the corners
+JOB_TIMEOUT = 150.0  # s; a job takes seconds, plus numba compiling in a fresh container
+#: Largest difference between the served maps and the host's build_maps, in pixels.
+#: Same code and the same pinned numpy/numba on the same CPU: expected 0.
+MAP_TOLERANCE = 1e-4
+
+
+def fail(message: str) -> None:
+    raise SystemExit(f"smoke_client: FAILED: {message}")
+
+
+def expect(response: httpx.Response, status: int, what: str) -> httpx.Response:
+    if response.status_code != status:
+        fail(f"{what}: expected HTTP {status}, got {response.status_code}: {response.text[:500]}")
+    return response
+
+
+def synthetic_pngs(count: int) -> list[tuple[str, bytes]]:
+    """Chessboard photographs rendered by the project's simulator, as PNG files."""
+    camera = simulated_camera(count)
+    cols, rows = (int(n) for n in PATTERN.split("x"))
+    images = render_chessboards(
+        camera,
+        (cols, rows),
+        SQUARE_SIZE,
+        blur_sigma=0.6,
+        noise_sigma=1.0,
+        rng=np.random.default_rng(6),
+    )
+    out = []
+    for k, image in enumerate(images):
+        ok, buf = cv2.imencode(".png", image)
+        if not ok:
+            fail("cv2.imencode could not write a PNG of a simulated view")
+        out.append((f"view{k:02d}.png", buf.tobytes()))
+    return out
+
+
+def simulated_camera(count: int) -> VirtualCamera:
+    cols, rows = (int(n) for n in PATTERN.split("x"))
+    return chessboard_camera(TRUTH, (cols, rows), SQUARE_SIZE, IMAGE_SIZE, FOCAL, views=count)
+
+
+def post_calibration(client: httpx.Client, camera: str, count: int) -> str:
+    files = [("images", (name, data, "image/png")) for name, data in synthetic_pngs(count)]
+    data = {"pattern": PATTERN, "square_size": str(SQUARE_SIZE), "model": "piecewise"}
+    r = expect(
+        client.post(f"/cameras/{camera}/calibrations", files=files, data=data),
+        202,
+        "POST calibrations",
+    )
+    body = r.json()
+    if body.get("status") != "queued" or not body.get("calibration_id"):
+        fail(f"POST calibrations: unexpected body {body}")
+    return str(body["calibration_id"])
+
+
+def wait_job(client: httpx.Client, cid: str) -> dict:
+    deadline = time.monotonic() + JOB_TIMEOUT
+    last = None
+    while time.monotonic() < deadline:
+        job = expect(client.get(f"/calibrations/{cid}"), 200, "GET calibration").json()
+        state = (job["status"], job["progress"]["fraction"])
+        if state != last:
+            print(f"  job {cid[:8]}: {job['status']} {job['progress']}", file=sys.stderr)
+            last = state
+        if job["status"] == "succeeded":
+            return job
+        if job["status"] == "failed":
+            fail(f"calibration {cid} failed: {job.get('error')}")
+        time.sleep(0.5)
+    fail(f"calibration {cid} did not finish within {JOB_TIMEOUT:.0f} s (last: {last})")
+    raise AssertionError  # unreachable
+
+
+def check_maps(client: httpx.Client, camera: str, version: int) -> None:
+    """Served maps equal the host's build_maps for the served profile."""
+    r = expect(
+        client.get(f"/cameras/{camera}/profile", params={"version": version}), 200, "profile"
+    )
+    profile = Profile.from_json(r.content)
+    for map_type, alpha in (("float32", None), ("fixed16", 0.0)):
+        params: dict[str, str | float] = {"map_type": map_type}
+        if alpha is not None:
+            params["alpha"] = alpha
+        r = expect(client.get(f"/cameras/{camera}/maps", params=params), 200, f"maps {params}")
+        if r.headers.get("x-profile-version") != str(version):
+            fail(f"maps: X-Profile-Version {r.headers.get('x-profile-version')}, want {version}")
+        etag = r.headers.get("etag")
+        served = np.load(io.BytesIO(r.content))
+        ref = build_maps(
+            profile.intrinsics, profile.model, profile.image_size, alpha=alpha, map_type=map_type
+        )
+        w, h = profile.image_size
+        if served["map1"].shape[:2] != (h, w):
+            fail(f"maps {map_type}: shape {served['map1'].shape}, want ({h}, {w}, ...)")
+        if map_type == "float32":
+            diff = max(
+                float(np.max(np.abs(served["map1"] - ref.map1))),
+                float(np.max(np.abs(served["map2"] - ref.map2))),
+            )
+            if not diff <= MAP_TOLERANCE:
+                fail(f"maps float32 differ from build_maps by {diff} px")
+        else:
+            if not (
+                np.array_equal(served["map1"], ref.map1)
+                and np.array_equal(served["map2"], ref.map2)
+            ):
+                n = int(np.count_nonzero(served["map1"] != ref.map1))
+                fail(f"maps fixed16 differ from build_maps ({n} map1 entries)")
+        if not np.allclose(served["camera_matrix"], ref.camera_matrix, rtol=0, atol=1e-9):
+            fail(f"maps {map_type}: camera_matrix {served['camera_matrix']} != {ref.camera_matrix}")
+        if tuple(int(v) for v in served["roi"]) != tuple(ref.roi):
+            fail(f"maps {map_type}: roi {served['roi']} != {ref.roi}")
+        r = client.get(f"/cameras/{camera}/maps", params=params, headers={"If-None-Match": etag})
+        expect(r, 304, f"maps {map_type} with If-None-Match")
+        print(f"  maps {map_type} {w}x{h} equal to build_maps, ETag {etag} -> 304", file=sys.stderr)
+
+
+def check_fit(client: httpx.Client, camera: str, version: int) -> None:
+    """The profile the container fitted is the simulated camera (a loose check)."""
+    r = expect(
+        client.get(f"/cameras/{camera}/profile", params={"version": version}), 200, "profile"
+    )
+    profile = Profile.from_json(r.content)
+    if profile.image_size != IMAGE_SIZE:
+        fail(f"profile image_size {profile.image_size}, simulated {IMAGE_SIZE}")
+    K = profile.intrinsics
+    # 1 % of the focal length: far looser than the fit (noise 1 grey level), far tighter
+    # than a calibration that went wrong.
+    if abs(K.alpha - FOCAL) > 0.01 * FOCAL or abs(K.beta - FOCAL) > 0.01 * FOCAL:
+        fail(f"fitted focal lengths ({K.alpha:.2f}, {K.beta:.2f}) px, simulated {FOCAL}")
+    print(
+        f"  fitted {profile.model.id}: focal ({K.alpha:.2f}, {K.beta:.2f}) px, simulated {FOCAL}",
+        file=sys.stderr,
+    )
+
+
+def cmd_calibrate(client: httpx.Client, args: argparse.Namespace) -> None:
+    expect(client.get("/healthz"), 200, "healthz")
+    expect(client.get("/readyz"), 200, "readyz")
+    camera = args.camera
+    anonymous = httpx.Client(base_url=str(client.base_url), timeout=client.timeout)
+    expect(anonymous.post("/cameras", json={"id": camera}), 401, "POST /cameras without a token")
+    wrong = {"Authorization": "Bearer not-the-token"}
+    expect(anonymous.post("/cameras", json={"id": camera}, headers=wrong), 403, "wrong token")
+    expect(
+        client.post("/cameras", json={"id": camera, "description": "container smoke test"}),
+        201,
+        "POST /cameras",
+    )
+    cid = post_calibration(client, camera, args.views)
+    job = wait_job(client, cid)
+    version = job["profile_version"]
+    if not isinstance(version, int):
+        fail(f"succeeded job has no profile_version: {job}")
+    print(f"  calibration {cid[:8]} -> profile version {version}", file=sys.stderr)
+    check_fit(client, camera, version)
+    check_maps(client, camera, version)
+    metrics = expect(client.get("/metrics"), 200, "metrics").text
+    if "# TYPE" not in metrics:
+        fail(f"/metrics is not Prometheus text: {metrics[:200]}")
+
+
+def cmd_start_job(client: httpx.Client, args: argparse.Namespace) -> None:
+    print(post_calibration(client, args.camera, args.views))
+
+
+def cmd_retry_interrupted(client: httpx.Client, args: argparse.Namespace) -> None:
+    job = expect(client.get(f"/calibrations/{args.job}"), 200, "GET calibration").json()
+    print(
+        f"  job {args.job[:8]} after restart: {job['status']}: {job.get('error')}", file=sys.stderr
+    )
+    if job["status"] != "failed":
+        fail(f"a job cut off by SIGTERM should be failed after a restart, is {job['status']}")
+    # Retry even when the reason is wrong, so one run tells both things.
+    expect(client.post(f"/calibrations/{args.job}/retry"), 202, "POST retry")
+    retried = wait_job(client, args.job)
+    version = retried["profile_version"]
+    print(f"  retried job {args.job[:8]} -> profile version {version}", file=sys.stderr)
+    check_maps(client, retried["camera_id"], version)
+    if "interrupted" not in (job.get("error") or ""):
+        fail(
+            "a job cut off by SIGTERM should be marked interrupted (issue 5/6), "
+            f"its error is: {job.get('error')!r}"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, func in (
+        ("calibrate", cmd_calibrate),
+        ("start-job", cmd_start_job),
+        ("retry-interrupted", cmd_retry_interrupted),
+    ):
+        p = sub.add_parser(name)
+        p.add_argument("url")
+        p.add_argument("--token", required=True)
+        p.add_argument("--camera", default="smoke-cam")
+        p.add_argument("--views", type=int, default=8)
+        p.add_argument("--job")
+        p.set_defaults(func=func)
+    args = parser.parse_args()
+    if urlsplit(args.url).hostname != "127.0.0.1":
+        fail(f"the smoke test only talks to 127.0.0.1, not {args.url}")
+    headers = {"Authorization": f"Bearer {args.token}"}
+    with httpx.Client(base_url=args.url, headers=headers, timeout=60.0) as client:
+        args.func(client, args)
+
+
+if __name__ == "__main__":
+    main()
