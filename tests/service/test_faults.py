@@ -1,0 +1,284 @@
+"""Faults with real processes: a server SIGKILLed during a calibration, simultaneous
+calibrations of one camera, and PostgreSQL restarted under load.
+
+Each runs ``undistort serve`` (conftest.start_server) on SQLite and on the
+PostgreSQL of 127.0.0.1:5432 (a fresh schema per test). Beside test_server.py's
+kill test this one kills with part of the images detected, on both backends, and checks the
+stored inputs byte for byte and that no profile version exists until the retry.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, text
+
+from bench.procs import alive, descendants
+from service.store import INTERRUPTED, Store
+from tests.service import boards
+from tests.service.conftest import PG_ADMIN_URL, Server, snapshot, start_server, wait_for, wait_job
+
+CAM = "line3-cam1"
+FORM = {"pattern": "9x6", "square_size": "1.0"}
+
+
+def env_for(db_url: str, job_workers: int = 1) -> dict[str, str]:
+    return {
+        "UNDISTORT_DATABASE_URL": db_url,
+        "UNDISTORT_JOB_WORKERS": str(job_workers),
+        "UNDISTORT_HEARTBEAT_SECONDS": "0.5",
+    }
+
+
+def upload(images: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes, str]]]:
+    return [("images", (name, data, "image/png")) for name, data in images]
+
+
+def kill_server(server: Server) -> None:
+    """SIGKILL the server and wait until its job workers have gone too (they poll their parent)."""
+    below = descendants(server.proc.pid)
+    os.kill(server.proc.pid, signal.SIGKILL)
+    server.proc.wait(10)
+    wait_for(lambda: not any(alive(p) for p in below), 30, "the job workers to exit")
+
+
+def test_sigkill_during_a_calibration_then_restart_and_retry(
+    tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    first = start_server(tmp_path / "first", env_for(db_url))
+    try:
+        with first.client() as http:
+            assert http.post("/cameras", json={"id": CAM}).status_code == 201
+            r = http.post(
+                f"/cameras/{CAM}/calibrations",
+                files=upload(board_images),
+                data={**FORM, "model": "all"},  # every model: seconds of fitting after detection
+            )
+            assert r.status_code == 202, r.text
+            cid = r.json()["calibration_id"]
+
+            def midway() -> bool:
+                job = http.get(f"/calibrations/{cid}").json()
+                assert job["status"] in ("queued", "running"), job  # not over before the kill
+                return bool(job["progress"]["images_done"] >= 2)
+
+            # killed with detections stored for some images, and at least 4 images and
+            # the whole fit still to go (some seconds of work)
+            wait_for(midway, 120, "the job to detect two images", 0.05)
+        kill_server(first)
+    finally:
+        first.stop()
+
+    store = Store(db_url)
+    try:
+        killed = snapshot(store)
+        assert killed["profile_versions"] == []  # nothing half-written
+        assert len(killed["detections"]) >= 2  # the work done before the kill is kept
+        stored = store.load_inputs(cid)  # raises if a blob does not match its sha256
+        assert [(i.name, i.data) for i in stored] == board_images  # inputs intact, in order
+    finally:
+        store.close()
+
+    second = start_server(tmp_path / "second", env_for(db_url))
+    try:
+        with second.client() as http:
+            job = http.get(f"/calibrations/{cid}").json()
+            assert (job["status"], job["error"], job["profile_version"]) == (
+                "failed",
+                INTERRUPTED,
+                None,
+            )
+            assert http.get(f"/cameras/{CAM}").json()["active_version"] is None
+            assert http.get(f"/cameras/{CAM}/profile").status_code == 404
+            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+            done = wait_job(http.get, cid, timeout=600)
+            assert done["status"] == "succeeded", done["error"]
+            assert (done["attempts"], done["profile_version"]) == (2, 1)
+            versions = http.get(f"/cameras/{CAM}/profile/versions").json()
+            assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
+    finally:
+        second.stop()
+
+
+def test_simultaneous_calibrations_of_one_camera(
+    tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    """Two job workers finish the same work at about the same moment, twice over."""
+    server = start_server(tmp_path, env_for(db_url, job_workers=2))
+    try:
+        with server.client() as http:
+            assert http.post("/cameras", json={"id": CAM}).status_code == 201
+            cids = []
+            for model in ("r2r4", "r2r4", "r1r2", "r1r2"):
+                r = http.post(
+                    f"/cameras/{CAM}/calibrations",
+                    files=upload(board_images[:4]),
+                    data={**FORM, "model": model},
+                )
+                assert r.status_code == 202, r.text
+                cids.append(r.json()["calibration_id"])
+            jobs = [wait_job(http.get, cid, timeout=300) for cid in cids]
+            assert [j["status"] for j in jobs] == ["succeeded"] * 4, [j["error"] for j in jobs]
+            assert sorted(j["profile_version"] for j in jobs) == [1, 2, 3, 4]
+            versions = http.get(f"/cameras/{CAM}/profile/versions").json()
+            assert [v["version"] for v in versions] == [1, 2, 3, 4]
+            by_job = {j["id"]: j["profile_version"] for j in jobs}
+            assert {v["calibration_id"]: v["version"] for v in versions} == by_job
+            camera = http.get(f"/cameras/{CAM}").json()
+            assert (camera["versions"], camera["active_version"]) == (4, 4)
+    finally:
+        server.stop()
+
+
+# -- PostgreSQL restarted under load ------------------------------------------------------
+
+
+def pg_ctl(action: str) -> None:
+    (version,) = os.listdir("/etc/postgresql")
+    subprocess.run(
+        ["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", action],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+
+
+def pg_answers() -> bool:
+    engine = create_engine(PG_ADMIN_URL, connect_args={"connect_timeout": 2})
+    try:
+        with engine.connect() as conn:
+            return conn.execute(text("SELECT 1")).scalar() == 1
+    except Exception:
+        return False
+    finally:
+        engine.dispose()
+
+
+@dataclass
+class Outcome:
+    at: float
+    status: int | None  # None: no HTTP answer at all
+    error: str | None = None
+
+
+@dataclass
+class Load:
+    """Client threads sending reads and writes until stopped (at most ``limit`` requests each)."""
+
+    url: str
+    threads: int = 2
+    limit: int = 20000
+    outcomes: list[Outcome] = field(default_factory=list)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _workers: list[threading.Thread] = field(default_factory=list)
+
+    def _run(self, k: int) -> None:
+        requests: list[tuple[str, str, dict[str, Any]]] = [
+            ("GET", f"/cameras/{CAM}/profile", {}),
+            ("GET", f"/cameras/{CAM}/maps", {"params": {"map_type": "fixed16"}}),
+            ("POST", f"/cameras/{CAM}/undistort-points", {"json": {"points": [[10.0, 20.0]]}}),
+            ("POST", "/cameras", {"json": {"id": f"load-{k}-0"}}),
+            ("GET", "/readyz", {}),
+        ]
+        with httpx.Client(base_url=self.url, timeout=30.0) as http:
+            for i in range(self.limit):
+                if self._stop.is_set():
+                    return
+                method, path, kw = requests[i % len(requests)]
+                if path == "/cameras":
+                    kw = {"json": {"id": f"load-{k}-{i}"}}
+                try:
+                    r = http.request(method, path, **kw)
+                    body = r.json() if r.status_code >= 400 else None
+                    self.outcomes.append(
+                        Outcome(time.monotonic(), r.status_code, body and body.get("error"))
+                    )
+                except httpx.HTTPError as exc:
+                    self.outcomes.append(Outcome(time.monotonic(), None, type(exc).__name__))
+                time.sleep(0.01)  # pacing, not synchronisation: about 100 requests/s a thread
+
+    def __enter__(self) -> Load:
+        self._workers = [threading.Thread(target=self._run, args=(k,)) for k in range(self.threads)]
+        for t in self._workers:
+            t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        for t in self._workers:
+            t.join(60)
+
+    def since(self, t: float) -> list[Outcome]:
+        return [o for o in list(self.outcomes) if o.at >= t]
+
+
+@pytest.fixture
+def pg_restarts(pg_admin: Any) -> Iterator[None]:
+    """Whatever the test does, PostgreSQL is running and answering afterwards."""
+    assert pg_answers(), "PostgreSQL is not running before the test"
+    try:
+        yield
+    finally:
+        if not pg_answers():
+            pg_ctl("start")
+        wait_for(pg_answers, 120, "PostgreSQL to answer again", 0.5)
+        pg_admin.dispose()  # its pooled connections died with the old server
+
+
+@pytest.mark.postgres
+def test_postgres_restart_under_load_is_503_then_recovers(
+    tmp_path: Path, pg_url: str, pg_restarts: None
+) -> None:
+    server = start_server(tmp_path, env_for(pg_url))
+    pid = server.proc.pid
+    try:
+        with server.client() as http:
+            assert http.post("/cameras", json={"id": CAM}).status_code == 201
+            profile = boards.true_profile().to_json()
+            assert http.put(f"/cameras/{CAM}/profile", content=profile).status_code == 201
+        with Load(server.url) as load:
+            wait_for(lambda: any(o.status == 200 for o in load.outcomes), 30, "the load to run")
+            stopped_at = time.monotonic()
+            try:
+                pg_ctl("stop")
+                wait_for(
+                    lambda: sum(o.status == 503 for o in load.since(stopped_at)) >= 10,
+                    60,
+                    "503s while PostgreSQL is down",
+                )
+            finally:
+                pg_ctl("start")
+                wait_for(pg_answers, 120, "PostgreSQL to answer again", 0.5)
+            started_at = time.monotonic()
+            wait_for(
+                lambda: sum(o.status == 200 for o in load.since(started_at)) >= 20,
+                60,
+                "requests to succeed again",
+            )
+            recovered_at = time.monotonic()
+            wait_for(lambda: len(load.since(recovered_at)) >= 20, 30, "more requests")
+        down = load.since(stopped_at)
+        # While it was down every answer was a clean 503 (or a success from a cache-free
+        # path racing the stop); never a 500, never a dropped connection.
+        assert {o.status for o in down} <= {200, 201, 503}, sorted(
+            {(o.status, o.error) for o in down}, key=str
+        )
+        assert {o.error for o in down if o.status == 503} == {"unavailable"}
+        after = load.since(recovered_at)
+        assert all(o.status in (200, 201) for o in after), [(o.status, o.error) for o in after]
+        assert server.proc.poll() is None and server.proc.pid == pid  # not restarted
+        with server.client() as http:
+            assert http.get("/readyz").status_code == 200
+            assert http.get(f"/cameras/{CAM}/profile").text == profile
+    finally:
+        server.stop()
