@@ -126,6 +126,7 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     cells = page.locator("#cameras tbody tr", has_text=CAM).locator("td").all_inner_texts()
     quality = httpx.get(f"{server.url}/cameras/{CAM}/profile", timeout=60).json()["quality"]
     assert cells == [CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}", "1"]
+    page.screenshot(path=str(ARTIFACTS / "cameras.png"))
 
     # the report: every plot rendered; keep a screenshot
     page.goto(f"{server.url}/cameras/{CAM}/report")
