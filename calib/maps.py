@@ -689,15 +689,18 @@ def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
     returned kernel, so the segment choice (a chain of selects over the
     knots) and Horner's rule unroll, and the pixel loop vectorises; numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
-    with K segments).
+    with K segments). The knots and the coefficients (row-major) come as
+    tuples: passed by value, they cannot alias the tables being written, so
+    they stay in registers (as arrays they are reloaded for every pixel,
+    four times slower).
     """
 
     @nb.njit(cache=True, parallel=True, error_model="numpy")
     def kernel(
         M_inv: NDArray[np.float64],
         camera: NDArray[np.float64],
-        knots: NDArray[np.float64],
-        coeffs: NDArray[np.float64],
+        knots: tuple[float, ...],
+        coeffs: tuple[float, ...],
         r_valid: float,
         x_hi: float,
         y_hi: float,
@@ -723,9 +726,9 @@ def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
                 # knot the last segment continues), then Horner.
                 f = 0.0
                 for p in range(n_coeffs - 1, -1, -1):
-                    c = coeffs[0, p]
+                    c = coeffs[p]
                     for k in range(n_seg - 1):
-                        c = coeffs[k + 1, p] if r > knots[k] else c
+                        c = coeffs[(k + 1) * n_coeffs + p] if r > knots[k] else c
                     f = f * r + c
                 u = fx * x * f + skew * y * f + u0
                 v = fy * y * f + v0
@@ -840,7 +843,8 @@ def _fill_tables(
             K = intrinsics
             camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
             kernel = _undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1])
-            kernel(_inverse(M), camera, knots, coeffs, r_valid, *store)
+            knots_t = (*knots.tolist(), math.inf)  # never empty (one segment: no knots)
+            kernel(_inverse(M), camera, knots_t, tuple(coeffs.ravel().tolist()), r_valid, *store)
         else:
             knots_rd = knots * model.radial_function(knots)
             rd_valid = r_valid * float(model.radial_function(r_valid))
