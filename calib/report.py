@@ -328,7 +328,9 @@ def _radial_figure(ctx: _Context) -> Figure:
     fig, (ax, dax) = _figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
     r = np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES)
     ref_name, ref_K, ref_model = ctx.reference
-    f_ref = radial_function(ref_model, r)
+    # with nothing to compare, the right panel is the lens's own displacement (f_ref = 1)
+    compare = ctx.truth is not None or len(ctx.fits) > 1
+    f_ref = radial_function(ref_model, r) if compare else np.ones_like(r)
     if ctx.truth is not None:
         ax.plot(r, f_ref, color="black", lw=2.4, alpha=0.35, label="truth")
     for fit in ctx.fits:
@@ -362,14 +364,23 @@ def _radial_figure(ctx: _Context) -> Figure:
     ax.set_ylabel("f(r) = r_d / r")
     ax.set_title("f(r) per model")
     ax.legend(fontsize=8, loc="lower left")
-    dax.set_ylabel(f"radial displacement minus {ref_name}'s (px)")
-    dax.set_title(f"difference from {ref_name}, in pixels (α·r·Δf)")
     caption = (
         f"f(r) over [0, {ctx.r_corner:.4g}], the undistorted radius of the farthest image corner. "
         "Grey: beyond the farthest calibration point, where the model extrapolates. "
-        f"Right: each model's radial displacement minus that of {ref_name}, in pixels "
-        f"(α = {ref_K.alpha:.1f} px)."
     )
+    if compare:
+        dax.set_ylabel(f"radial displacement minus {ref_name}'s (px)")
+        dax.set_title(f"difference from {ref_name}, in pixels (α·r·Δf)")
+        caption += (
+            f"Right: each model's radial displacement minus that of {ref_name}, in pixels "
+            f"(α = {ref_K.alpha:.1f} px)."
+        )
+    else:
+        dax.set_ylabel("radial displacement (px)")
+        dax.set_title("how far the lens moves a point, in pixels (α·r·(f − 1))")
+        caption += (
+            f"Right: the distortion in pixels (α = {ref_K.alpha:.1f} px); negative is barrel."
+        )
     return Figure("radial", "1. Radial distortion f(r)", caption, _png(fig))
 
 
@@ -421,7 +432,7 @@ def _lines_figure(ctx: _Context) -> Figure:
     errors = [float(np.nanmax(np.linalg.norm(b - ideal, axis=-1))) for _, b, _ in backs]
     largest = max([e for e in errors if math.isfinite(e)], default=0.0)
     mag = _magnification(largest, ctx.size)
-    ncols = min(4, 1 + len(backs))
+    ncols = max(2, min(4, 1 + len(backs)))
     nrows = math.ceil((1 + len(backs)) / ncols)
     w, h = ctx.size
     fig, axes = _figure(FIG_WIDTH / ncols * h / w * nrows + 0.5, ncols, nrows)

@@ -101,7 +101,6 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     page.fill("#upload [name=square_size]", "1")
     page.select_option("#upload [name=model]", "auto")
     page.click("#upload button[type=submit]")
-    page.wait_for_selector("#job-status.running, #job-status.queued, #job-status.succeeded")
     page.wait_for_selector("#job-status.succeeded, #job-status.failed", timeout=JOB_TIMEOUT_MS)
     status = page.locator("#job-status").inner_text()
     assert status.startswith("succeeded: profile version 1"), status
