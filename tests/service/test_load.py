@@ -1,0 +1,20 @@
+"""A few seconds of bench/load.py's mixed load against ``undistort serve --workers 2``.
+
+The full run is ``make load`` (``python -m bench.load``); this short one checks
+what must hold whatever the machine: no request fails, the background
+calibration succeeds, and every HTTP worker's peak memory stays under the maps
+cache limit plus the stated margin.
+"""
+
+from __future__ import annotations
+
+from bench.load import KINDS, run_load
+
+
+def test_short_mixed_load_has_no_errors_and_bounded_memory() -> None:
+    result = run_load(seconds=3.0)
+    assert result.errors == []
+    assert set(result.latencies) == set(KINDS)  # every kind of request was sent
+    assert result.calibrations >= 1
+    assert len(result.worker_peaks) == 2 and all(p > 0 for p in result.worker_peaks)
+    assert result.memory_ok, (result.worker_peaks, result.cache_bytes, result.margin_bytes)
