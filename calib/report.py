@@ -850,6 +850,11 @@ def _warnings(ctx: _Context) -> list[str]:
             f"{ctx.r_corner:.4g}): pixels beyond it have no valid undistortion."
         )
     res = ctx.primary.result
+    if res is None and any(f.result is not None for f in ctx.fits):
+        out.append(
+            "The result given holds no fit equal to the profile (model, parameters, intrinsics): "
+            "it is drawn beside the profile, but the residuals shown cannot be the profile's."
+        )
     if res is not None and not res.convergence.success:
         out.append(f"The optimiser did not converge: {res.convergence.message}")
     if ctx.r_points is not None and ctx.r_points < 0.7 * ctx.r_corner:

@@ -196,3 +196,11 @@ def test_real_board_rows_are_straight_after_undistortion(shared_data: Path) -> N
     assert before > 1.0 and after < before / 4
     # the boards of these photographs stay in the middle of the image
     assert any("reach only" in w for w in report.warnings)
+
+
+def test_warns_when_the_result_is_not_the_profiles() -> None:
+    result, views = _comparison()
+    other = Profile(Intrinsics(500.0, 0.0, 500.0, 319.5, 239.5), LENS, _camera().image_size)
+    report = make_report(other, result=result, views=views)
+    assert any("no fit equal to the profile" in w for w in report.warnings)
+    assert "residual_vectors" not in [f.key for f in report.figures]
