@@ -50,14 +50,15 @@ def pg_url(pg_admin: Any) -> Iterator[str]:
     schema = f"ut_{uuid.uuid4().hex[:16]}"
     with pg_admin.connect() as conn:
         conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    yield f"{PG_ADMIN_URL}?options=-csearch_path%3D{schema}"
+    # application_name marks every connection of this test, so leftovers can be ended
+    yield f"{PG_ADMIN_URL}?options=-csearch_path%3D{schema}&application_name={schema}"
     with pg_admin.connect() as conn:
         conn.execute(
             text(
                 "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
-                "WHERE pid <> pg_backend_pid() AND query LIKE :q"
+                "WHERE application_name = :name AND pid <> pg_backend_pid()"
             ),
-            {"q": f"%{schema}%"},
+            {"name": schema},
         )
         conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
 
