@@ -63,6 +63,10 @@ MIN_POINTS_PER_VIEW = 4
 #: Views whose board normal is within this angle of the optical axis carry no
 #: focal-length information; if every view is, the problem is degenerate.
 MIN_TILT_DEG = 2.0
+#: Plausible cameras: fy / fx within this factor of 1, focal length below this
+#: many image diagonals (a field of view of ~0.06 deg).
+MAX_ASPECT = 5.0
+MAX_FOCAL_DIAGONALS = 1000.0
 #: least_squares stopping tolerances (relative change of J, of the parameters,
 #: scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
 #: the J of 1e-12 to 9 decimals and the focal length to ~1e-8 relative (its std is
@@ -567,6 +571,7 @@ def _initialise(data: _Problem) -> _Init:
         raise CalibrationError(
             "Zhang initialisation gave no finite camera: the poses are degenerate"
         )
+    _check_plausible(K[0, 0], K[1, 1], data.image_size, "Zhang initialisation")
     tilts = [math.degrees(math.acos(min(1.0, abs(float(cv2.Rodrigues(r)[0][2, 2]))))) for r in rv]
     if max(tilts) < MIN_TILT_DEG:
         raise CalibrationError(
@@ -677,39 +682,90 @@ class _Refinement:
         view holding the farthest point.
         """
         blocks, r2_part = self._jacobian_blocks(x)
-        ng = self.n_global
         if whitening is not None:
-            blocks = self._per_view_product(blocks, whitening.row_maps)
+            return self._whitened_jacobian(blocks, r2_part, whitening)
         n = len(blocks)
         if r2_part is None:
             return scipy.sparse.csr_matrix(
                 (blocks.ravel(), self._indices, self._indptr), shape=(2 * n, self.n_params)
             )
         dense, m = r2_part  # (n, 2, 6): d residual / d pose of view m through r2
-        if whitening is not None:
-            blocks[:, :, :ng] += dense @ whitening.T_cross[m]
-            dense = dense @ whitening.T_views[m]
         # Every row gets six more entries, in view m's pose columns; in m's own rows
         # they repeat columns already present, and a CSR matrix sums duplicates.
-        width = self._width + 6
         data = np.concatenate([blocks, dense], axis=2).ravel()
-        tail = np.broadcast_to(ng + 6 * m + np.arange(6), (2 * n, 6))
-        indices = np.concatenate([self._indices.reshape(2 * n, -1), tail], axis=1).ravel()
-        indptr = np.arange(2 * n + 1, dtype=np.int64) * width
-        return scipy.sparse.csr_matrix((data, indices, indptr), shape=(2 * n, self.n_params))
+        indices = np.concatenate(
+            [self._indices.reshape(2 * n, -1), self._pose_columns(m, 2 * n)], axis=1
+        ).ravel()
+        return self._csr(data, indices, self._width + 6)
 
-    def _per_view_product(self, blocks: FloatArray, maps: FloatArray) -> FloatArray:
-        """``blocks`` ``(N, 2, W)`` with the rows of view v multiplied by ``maps[v]`` ``(W, W)``."""
-        rows = blocks.reshape(-1, self._width)  # a view's rows are contiguous
+    def _pose_columns(self, view: int, rows: int) -> NDArray[np.int64]:
+        return np.broadcast_to(self.n_global + 6 * view + np.arange(6), (rows, 6))
+
+    def _csr(self, data: FloatArray, indices: NDArray[np.int64], width: int) -> Any:
+        rows = len(data) // width
+        indptr = np.arange(rows + 1, dtype=np.int64) * width
+        return scipy.sparse.csr_matrix((data, indices, indptr), shape=(rows, self.n_params))
+
+    def _extended_rows(
+        self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, shared_view: int | None
+    ) -> tuple[FloatArray, FloatArray | None, int | None]:
+        """Jacobian rows in the layout of a whitening: ``(2N, S + 6)`` over
+        ``[shared, own pose]`` (shared = intrinsics, distortion and, when r2 is
+        tracked, the pose of ``shared_view``), and the ``(2N, 6)`` derivative by
+        the pose of the current farthest-point view when that is another view."""
+        ng = self.n_global
+        rows = blocks.reshape(-1, self._width)
+        if shared_view is None:
+            return rows.copy(), None, None
+        n2 = len(rows)
+        ext = np.zeros((n2, ng + 12))
+        ext[:, :ng] = rows[:, :ng]
+        ext[:, ng + 6 :] = rows[:, ng:]
+        own = np.repeat(self.data.view_of_point == shared_view, 2)
+        ext[own, ng : ng + 6] = rows[own, ng:]  # that view's own pose is shared
+        ext[own, ng + 6 :] = 0.0
+        if r2_part is None:
+            return ext, None, None
+        dense, m = r2_part
+        d = dense.reshape(n2, 6)
+        if m == shared_view:
+            ext[:, ng : ng + 6] += d
+            return ext, None, None
+        mine = np.repeat(self.data.view_of_point == m, 2)
+        ext[mine, ng + 6 :] += d[mine]
+        other = d.copy()
+        other[mine] = 0.0
+        return ext, other, m
+
+    def _whitened_jacobian(
+        self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, white: _Whitening
+    ) -> Any:
+        ext, other, m = self._extended_rows(blocks, r2_part, white.shared_view)
+        n2 = len(ext)
+        s = len(white.T_global)
+        z = self._per_view_product(ext, white.row_maps)
+        shared_cols = np.broadcast_to(white.shared_columns, (n2, s))
+        own_cols = self._indices.reshape(n2, -1)[:, self.n_global :]
+        if other is None or m is None:
+            indices = np.concatenate([shared_cols, own_cols], axis=1).ravel()
+            return self._csr(z.ravel(), indices, s + 6)
+        z[:, :s] += other @ white.T_cross[m]
+        data = np.concatenate([z, other @ white.T_views[m]], axis=1).ravel()
+        indices = np.concatenate([shared_cols, own_cols, self._pose_columns(m, n2)], axis=1)
+        return self._csr(data, indices.ravel(), s + 12)
+
+    def _per_view_product(self, rows: FloatArray, maps: FloatArray) -> FloatArray:
+        """``rows`` ``(2N, W)`` with the rows of view v multiplied by ``maps[v]`` ``(W, W)``."""
         counts = np.diff(self.data.starts)
+        width = rows.shape[1]
         if np.all(counts == counts[0]):  # one batched product (e.g. chessboards)
-            out = np.matmul(rows.reshape(len(counts), -1, self._width), maps)
-            return out.reshape(blocks.shape)
+            out = np.matmul(rows.reshape(len(counts), -1, width), maps)
+            return out.reshape(rows.shape)
         out = np.empty_like(rows)
         starts = 2 * self.data.starts
         for v in range(self.data.n_views):
             out[starts[v] : starts[v + 1]] = rows[starts[v] : starts[v + 1]] @ maps[v]
-        return out.reshape(blocks.shape)
+        return out
 
     def _jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
         """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
@@ -774,71 +830,94 @@ class _Refinement:
 
         ``J^T J`` has the arrow shape of bundle adjustment: a shared block A, a 6x6
         block C_v per view and couplings B_v. With the Schur complement
-        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_gg = S^(-1/2)``,
-        ``T_vv = C_v^(-1/2)`` and ``T_vg = -C_v^-1 B_v^T T_gg`` (and ``T_gv = 0``), so
-        a residual of view v still depends on z_g and z_v only: ``J T`` keeps the
+        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_ss = S^(-1/2)``,
+        ``T_vv = C_v^(-1/2)`` and ``T_vs = -C_v^-1 B_v^T T_ss`` (and ``T_sv = 0``), so
+        a residual of view v still depends on z_s and z_v only: ``J T`` keeps the
         sparsity of J, while LSMR, whose iteration count follows the conditioning,
-        needs a few iterations per step instead of dozens. The problem is the same
-        least-squares problem in other coordinates.
+        needs a few iterations per step instead of dozens. For a model tracking r2
+        every residual also depends on the pose of the view holding the farthest
+        point (through r2), so that pose joins the shared block. The problem is the
+        same least-squares problem in other coordinates.
         """
-        blocks, _ = self._jacobian_blocks(x)
-        ng = self.n_global
+        blocks, r2_part = self._jacobian_blocks(x)
+        shared_view = None if r2_part is None else r2_part[1]
+        ext, _, _ = self._extended_rows(blocks, r2_part, shared_view)
+        s = ext.shape[1] - 6
         V = self.data.n_views
-        rows = blocks.reshape(-1, self._width)
         starts = 2 * self.data.starts
-        A = rows[:, :ng].T @ rows[:, :ng]
-        B = np.empty((V, ng, 6))
-        C = np.empty((V, 6, 6))
+        A = ext[:, :s].T @ ext[:, :s]
+        B = np.zeros((V, s, 6))
+        C = np.tile(np.eye(6), (V, 1, 1))
         for v in range(V):
-            part = rows[starts[v] : starts[v + 1]]
-            B[v] = part[:, :ng].T @ part[:, ng:]
-            C[v] = part[:, ng:].T @ part[:, ng:]
+            if v == shared_view:
+                continue  # its pose is in the shared block
+            part = ext[starts[v] : starts[v + 1]]
+            B[v] = part[:, :s].T @ part[:, s:]
+            C[v] = part[:, s:].T @ part[:, s:]
         pairs = [_inverse_sqrt(Cv) for Cv in C]
         T_views = np.array([p[0] for p in pairs])
         inv_views = np.array([p[1] for p in pairs])
         C_inv = np.einsum("vij,vkj->vik", T_views, T_views)  # C^-1 = C^-1/2 C^-1/2
         S = A - np.einsum("vij,vjk,vlk->il", B, C_inv, B)
-        T_g, inv_g = _inverse_sqrt(0.5 * (S + S.T))
-        T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_g)
-        return _Whitening(T_g, inv_g, T_views, inv_views, T_cross)
+        T_s, inv_s = _inverse_sqrt(0.5 * (S + S.T))
+        T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_s)
+        shared = np.arange(self.n_global)
+        if shared_view is not None:
+            shared = np.concatenate([shared, self.n_global + 6 * shared_view + np.arange(6)])
+        return _Whitening(
+            T_s, inv_s, T_views, inv_views, T_cross, shared, np.diag(A).copy(), shared_view
+        )
 
 
 @dataclass(frozen=True)
 class _Whitening:
-    """The change of variables ``x = T z`` of :meth:`_Refinement.whitening` and its inverse."""
+    """The change of variables ``x = T z`` of :meth:`_Refinement.whitening` and its inverse.
 
-    T_global: FloatArray  # (G, G)
+    z has the layout of x. The shared block s is the intrinsics and distortion
+    (columns ``shared_columns``), plus the pose of ``shared_view`` when r2 is
+    tracked; every other view v has ``x_v = T_vv z_v + T_vs z_s`` and
+    ``x_s = T_ss z_s``.
+    """
+
+    T_global: FloatArray  # (S, S)
     inv_global: FloatArray
-    T_views: FloatArray  # (V, 6, 6)
+    T_views: FloatArray  # (V, 6, 6); identity for shared_view
     inv_views: FloatArray
-    T_cross: FloatArray  # (V, 6, G): x_v = T_vv z_v + T_vg z_g
+    T_cross: FloatArray  # (V, 6, S); zero for shared_view
+    shared_columns: NDArray[np.int64]  # (S,)
+    hessian_diagonal: FloatArray  # (S,): diagonal of J^T J over the shared block
+    shared_view: int | None = None
 
     @property
     def row_maps(self) -> FloatArray:
-        """``(V, G + 6, G + 6)``: a Jacobian row of view v, ``[d/dx_g, d/dx_v]``, times
-        ``[[T_gg, 0], [T_vg, T_vv]]`` is ``[d/dz_g, d/dz_v]``."""
+        """``(V, S + 6, S + 6)``: a Jacobian row of view v, ``[d/dx_s, d/dx_v]``, times
+        ``[[T_ss, 0], [T_vs, T_vv]]`` is ``[d/dz_s, d/dz_v]``."""
         cached = self.__dict__.get("_row_maps")
         if cached is None:
-            ng = len(self.T_global)
-            cached = np.zeros((len(self.T_views), ng + 6, ng + 6))
-            cached[:, :ng, :ng] = self.T_global
-            cached[:, ng:, :ng] = self.T_cross
-            cached[:, ng:, ng:] = self.T_views
+            s = len(self.T_global)
+            cached = np.zeros((len(self.T_views), s + 6, s + 6))
+            cached[:, :s, :s] = self.T_global
+            cached[:, s:, :s] = self.T_cross
+            cached[:, s:, s:] = self.T_views
             object.__setattr__(self, "_row_maps", cached)
         return cached
 
     def x_from_z(self, z: FloatArray) -> FloatArray:
-        ng = len(self.T_global)
-        zg = z[:ng]
-        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6)) + self.T_cross @ zg
-        return np.concatenate([self.T_global @ zg, poses.ravel()])
+        zs = z[self.shared_columns]
+        ng = len(z) - 6 * len(self.T_views)
+        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6)) + self.T_cross @ zs
+        x = np.concatenate([z[:ng], poses.ravel()])
+        x[self.shared_columns] = self.T_global @ zs
+        return x
 
     def z_from_x(self, x: FloatArray) -> FloatArray:
-        ng = len(self.T_global)
-        zg = self.inv_global @ x[:ng]
-        rest = x[ng:].reshape(-1, 6) - self.T_cross @ zg
+        zs = self.inv_global @ x[self.shared_columns]
+        ng = len(x) - 6 * len(self.T_views)
+        rest = x[ng:].reshape(-1, 6) - self.T_cross @ zs
         poses = np.einsum("vij,vj->vi", self.inv_views, rest)
-        return np.concatenate([zg, poses.ravel()])
+        z = np.concatenate([x[:ng], poses.ravel()])
+        z[self.shared_columns] = zs
+        return z
 
 
 def _inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -861,15 +940,15 @@ def _refine(
     x0 = problem.pack(init.intrinsics, dist0, init.rvecs, init.tvecs)
     t0 = time.perf_counter()
     with _serial_numba():
-        sol, white = _solve(problem, x0)
+        sol = _solve(problem, x0)
         if not np.isfinite(sol.x).all() or sol.status < 0:
             raise CalibrationError(f"refinement of {name} failed: {sol.message}")
-        std = _standard_deviations(problem, sol.jac, white, 2.0 * float(sol.cost))
+        std = _standard_deviations(problem, sol.x, 2.0 * float(sol.cost))
         seconds = time.perf_counter() - t0
         return _result(problem, sol, std, name, seconds)
 
 
-def _solve(problem: _Refinement, x0: FloatArray) -> tuple[Any, _Whitening]:
+def _solve(problem: _Refinement, x0: FloatArray) -> Any:
     """least_squares in whitened variables, in two legs; ``x`` of the result is in x.
 
     The first leg (:data:`FIRST_LEG_NFEV` evaluations) starts at x0 with the
@@ -887,7 +966,7 @@ def _solve(problem: _Refinement, x0: FloatArray) -> tuple[Any, _Whitening]:
     sol.x = white.x_from_z(sol.x)
     sol.nfev += first.nfev
     sol.njev = (sol.njev or 0) + (first.njev or 0)
-    return sol, white
+    return sol
 
 
 def _least_squares(problem: _Refinement, white: _Whitening, x0: FloatArray, max_nfev: int) -> Any:
@@ -940,6 +1019,7 @@ def _result(
         intr = Intrinsics(*x[:N_INTRINSICS])
     except InvalidParameterError as exc:
         raise CalibrationError(f"fit {name} gave no valid camera matrix: {exc}") from exc
+    _check_plausible(intr.alpha, intr.beta, data.image_size, f"fit {name}")
     r_points = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
     _check_monotonic(model, r_points, name)
     r_corners, valid_radius, monotonic = _corner_validity(intr, model, data.image_size)
@@ -980,6 +1060,25 @@ def _result(
     )
 
 
+def _check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: str) -> None:
+    """Focal lengths of a real camera: similar in x and y, and not absurdly long.
+
+    Degenerate views (boards parallel to the image plane or to each other) let
+    Zhang's closed form return any camera; this is how that shows.
+
+    Raises:
+        CalibrationError: naming the focal lengths.
+    """
+    diagonal = math.hypot(*image_size)
+    ratio = fy / fx if fx > 0 else math.inf
+    if not (1.0 / MAX_ASPECT < ratio < MAX_ASPECT and max(fx, fy) < MAX_FOCAL_DIAGONALS * diagonal):
+        raise CalibrationError(
+            f"degenerate poses: {stage} gave an implausible camera (fx = {fx:.4g}, "
+            f"fy = {fy:.4g} px for a {image_size[0]}x{image_size[1]} image); tilt the board "
+            "differently between views"
+        )
+
+
 def _check_monotonic(model: LensModel, r_points: float, name: str) -> None:
     """A fit whose r f(r) turns over before its farthest point is a failed calibration.
 
@@ -1008,47 +1107,35 @@ def _corner_validity(
     return r_corners, valid, valid >= r_corners
 
 
-def _standard_deviations(
-    problem: _Refinement, jac_z: Any, white: _Whitening, J: float
-) -> dict[str, float]:
+def _standard_deviations(problem: _Refinement, x: FloatArray, J: float) -> dict[str, float]:
     """Standard deviations of intrinsics and distortion from ``sigma^2 (J^T J)^-1``.
 
-    ``jac_z`` is the Jacobian at the optimum in the whitened variables
-    (``x = T z``), so the covariance of x is ``T (J_z^T J_z)^-1 T^T``; T is block
-    diagonal, so the shared parameters' block is ``T_g [(J_z^T J_z)^-1]_gg T_g^T``.
+    ``J^T J`` has the arrow shape of :meth:`_Refinement.whitening`, whose shared
+    block of the inverse is the inverse Schur complement ``S^-1 = T_ss T_ss^T``:
+    only small matrices are inverted, at a cost linear in the views.
     sigma^2 = J / (2N - n_params) is the residual variance per coordinate.
 
     Raises:
-        CalibrationError: J^T J singular (the parameters are not determined).
+        CalibrationError: J^T J (nearly) singular: the parameters are not determined.
     """
-    JtJ = np.asarray(
-        (jac_z.T @ jac_z).toarray() if scipy.sparse.issparse(jac_z) else jac_z.T @ jac_z
-    )
-    scale = np.sqrt(np.diag(JtJ))
-    if np.any(scale == 0):
-        raise CalibrationError("degenerate problem: a parameter has no effect on the residuals")
-    normed = JtJ / np.outer(scale, scale)
-    ng = problem.n_global
-    try:
-        factor = scipy.linalg.cho_factor(normed)
-        cov_normed = scipy.linalg.cho_solve(factor, np.eye(len(normed))[:, :ng])[:ng]
-    except np.linalg.LinAlgError:
-        cov_normed = np.full((ng, ng), np.inf)
-    # The diagonal of the inverse of a unit-diagonal J^T J is each parameter's
-    # variance inflation 1 / (1 - R^2): how nearly a combination of the others it is.
-    inflation = float(np.max(np.diag(cov_normed)))
+    white = problem.whitening(x)
+    cov = white.T_global @ white.T_global.T
+    # cov_ii * H_ii is the variance inflation 1 / (1 - R^2) of parameter i: how
+    # nearly its column of J is a combination of the others.
+    inflation = float(np.max(np.diag(cov) * white.hessian_diagonal))
     if not (np.isfinite(inflation) and inflation < 1.0 / MIN_RCOND):
         raise CalibrationError(
             "degenerate poses: the intrinsic and distortion parameters are not determined "
             f"by these views (variance inflation {inflation:.3g})"
         )
-    cov_z = cov_normed / np.outer(scale[:ng], scale[:ng])
-    cov = white.T_global @ cov_z @ white.T_global.T
-    dof = jac_z.shape[0] - jac_z.shape[1]
+    n_rows = 2 * len(problem.data.image_points)
+    dof = n_rows - problem.n_params
     sigma2 = J / dof if dof > 0 else math.nan
+    ng = problem.n_global
     names = (*INTRINSIC_NAMES, *problem.cls.param_names_for(**problem.options))
     return {
-        n: float(math.sqrt(max(v, 0.0) * sigma2)) for n, v in zip(names, np.diag(cov), strict=True)
+        n: float(math.sqrt(max(v, 0.0) * sigma2))
+        for n, v in zip(names, np.diag(cov)[:ng], strict=True)
     }
 
 

@@ -265,11 +265,10 @@ def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool)
     np.testing.assert_allclose(
         problem.jacobian(x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()
     )
-    # At the whitening point J^T J in z is the identity (up to the r2 columns).
+    # At the whitening point J^T J in z is the identity (r2's columns included).
     xw = problem.distortion_step(x)
     Jz = problem.jacobian(xw, white).toarray()
-    if model_id == "r2r4":
-        np.testing.assert_allclose(Jz.T @ Jz, np.eye(n), atol=1e-8)
+    np.testing.assert_allclose(Jz.T @ Jz, np.eye(n), atol=1e-8)
 
 
 def test_jacobian_is_sparse_and_linear_in_views() -> None:
