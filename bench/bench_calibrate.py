@@ -142,6 +142,34 @@ def fit_table(result: ModelComparison) -> str:
     return "\n".join(rows)
 
 
+def scaling_section() -> str:
+    """Refinement time against the number of views (virtual chessboard camera)."""
+    import numpy as np
+
+    from calib.models import make_model
+    from calib.simulate import chessboard_camera
+
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    rows = ["| views | points | time (ms) | ms per view |", "|---:|---:|---:|---:|"]
+    for n_views in (10, 20, 40, 80):
+        cam = chessboard_camera(truth, views=n_views)
+        views = cam.views(0.1, np.random.default_rng(n_views))
+        data = _Problem.build(views, cam.image_size)
+        init = _initialise(data)
+        t = interleaved_medians(
+            {"r": partial(_refine, data, init, "piecewise", {"segments": 2}, "piecewise")},
+            repeat=5,
+        )["r"]
+        rows.append(
+            f"| {n_views} | {len(data.image_points)} | {1e3 * t:.1f} | {1e3 * t / n_views:.2f} |"
+        )
+    return (
+        "### Piecewise refinement time against the number of views\n\n"
+        "Virtual 640x480 camera, 9x6 board, 0.1 px noise; the sparse Jacobian keeps the cost "
+        "per view roughly constant.\n\n" + "\n".join(rows) + "\n"
+    )
+
+
 def zhang_section() -> str:
     pf = zhang_views(DATA / "zhang")
     result = calibrate(list(pf.views), pf.image_size, "all")
@@ -189,6 +217,7 @@ def run() -> str:
         [
             "## Calibration (issue 3)\n",
             timing_section(views),
+            scaling_section(),
             zhang_section(),
             opencv_section(views),
             simulation_section(),
