@@ -99,7 +99,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -141,7 +141,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -181,7 +181,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -249,7 +249,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -323,7 +323,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -370,7 +370,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -426,7 +426,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -479,7 +479,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -624,7 +624,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -747,7 +747,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -893,7 +893,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -964,7 +964,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -1032,7 +1032,7 @@ paths:
         required: true
         schema:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           description: camera id
           title: Camera Id
         description: camera id
@@ -1324,9 +1324,9 @@ components:
       properties:
         id:
           type: string
-          pattern: ^[A-Za-z0-9._-]{1,64}$
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
           title: Id
-          description: 1-64 of A-Z a-z 0-9 . _ -
+          description: 1-64 of A-Z a-z 0-9 . _ -, the first a letter or digit
         description:
           type: string
           maxLength: 1000

@@ -7,12 +7,19 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-#: What a camera id may look like (it is never used as a path).
-CAMERA_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+#: What a camera id may look like (it is never used as a path). It starts with a letter
+#: or digit, so "." and ".." (which clients resolve away in a URL path) are not ids.
+CAMERA_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
 #: The largest profile version (the database column is a 32-bit INTEGER).
 MAX_VERSION = 2**31 - 1
 
-CameraId = Annotated[str, Field(pattern=CAMERA_ID_PATTERN, description="1-64 of A-Z a-z 0-9 . _ -")]
+CameraId = Annotated[
+    str,
+    Field(
+        pattern=CAMERA_ID_PATTERN,
+        description="1-64 of A-Z a-z 0-9 . _ -, the first a letter or digit",
+    ),
+]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
 
