@@ -233,7 +233,16 @@ def test_invalid_camera_id_on_every_route(
         assert_error(r, 422, "invalid_input", "camera_id")
 
 
-@pytest.mark.parametrize("bad_id", ["a/b", "..%2F..%2Fetc", "%2E%2E", "a%2Fb"])
+@pytest.mark.parametrize("bad_id", [".", "..", "...", ".hidden", "-rf", "_x"])
+def test_camera_id_must_start_with_a_letter_or_digit(
+    client: TestClient, unchanged: None, bad_id: str
+) -> None:
+    # "." and ".." would be resolved away in a URL path: such a camera could be made but
+    # never read or deleted again (GET /cameras/.. is GET /)
+    assert_error(client.post("/cameras", json={"id": bad_id}), 422, "invalid_input", "id")
+
+
+@pytest.mark.parametrize("bad_id", ["a/b", "..%2F..%2Fetc", "%2E%2E", "%2E", "a%2Fb"])
 def test_camera_id_with_path_separators_is_no_camera(
     client: TestClient, camera: str, unchanged: None, bad_id: str
 ) -> None:
