@@ -12,7 +12,10 @@ minimising
 
 with an analytic sparse Jacobian: a point's residual depends on the shared
 parameters and its own view's pose only, so the Jacobian's size and the cost of
-an iteration grow linearly with the number of views.
+an iteration grow linearly with the number of views. The solver (trust region
+with LSMR on the sparse Jacobian) works in variables whitened by the Schur
+complement of ``J^T J``, which keeps that sparsity and makes each LSMR solve
+take a few iterations.
 
 Models with an ``r2`` option (``piecewise``) have r2 recomputed at every
 evaluation as the largest undistorted radius over all points; its dependence
@@ -815,15 +818,6 @@ class _Refinement:
         duv_dr2 = ((plus - minus) / (2.0 * h)) @ A2.T  # (n, 2)
         dr2_dpose = (xy[m] / r2) @ dxy_dpose[m]  # (6,)
         return blocks, (duv_dr2[:, :, None] * dr2_dpose, int(self.data.view_of_point[m]))
-
-    def distortion_step(self, x: FloatArray) -> FloatArray:
-        """``x`` with its distortion parameters replaced by one Gauss-Newton step on them."""
-        blocks, _ = self._jacobian_blocks(x)
-        J_dist = blocks[:, :, N_INTRINSICS : self.n_global].reshape(-1, self.n_dist)
-        step, *_ = np.linalg.lstsq(J_dist, -self.residuals(x), rcond=None)
-        out = x.copy()
-        out[N_INTRINSICS : self.n_global] += step
-        return out
 
     def whitening(self, x: FloatArray) -> _Whitening:
         """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.

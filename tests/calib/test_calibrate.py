@@ -257,7 +257,7 @@ def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool)
     problem = _Refinement(data, model_id, {"segments": 2} if model_id == "piecewise" else {})
     dist = np.array([0.97, -0.1, 0.9]) if model_id == "piecewise" else np.array([-0.3, 0.1])
     x = problem.pack(cam.intrinsics, dist, cam.rvecs, cam.tvecs)
-    white = problem.whitening(problem.distortion_step(x))
+    white = problem.whitening(x)
     n = len(x)
     T = np.stack([white.x_from_z(e) for e in np.eye(n)], axis=1)  # x = T z is linear
     np.testing.assert_allclose(white.z_from_x(white.x_from_z(x)), x, atol=1e-9 * np.abs(x).max())
@@ -266,8 +266,7 @@ def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool)
         problem.jacobian(x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()
     )
     # At the whitening point J^T J in z is the identity (r2's columns included).
-    xw = problem.distortion_step(x)
-    Jz = problem.jacobian(xw, white).toarray()
+    Jz = problem.jacobian(x, white).toarray()
     np.testing.assert_allclose(Jz.T @ Jz, np.eye(n), atol=1e-8)
 
 
