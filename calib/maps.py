@@ -681,18 +681,37 @@ def _store(
     map_y[i, j] = v
 
 
+_INTER_BITS = 5  # cv2.INTER_BITS: fixed16 tables hold positions in 1/32 px
+_INTER_TAB = 1 << _INTER_BITS
+# Adding and subtracting 1.5 * 2^52 rounds a double to an integer, ties to
+# even (without a call to rint, so the loop vectorises).
+_ROUND = 6755399441055744.0
+# Positions times 32 are clamped so that the integer position fits int16.
+_FIXED_LO, _FIXED_HI = -32768.0 * _INTER_TAB, 32767.0 * _INTER_TAB
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _fixed_position(u: float) -> int:
+    """cv2.convertMaps' rounding: the float32 value times 32 to the nearest integer."""
+    t = float(np.float32(u)) * _INTER_TAB
+    t = _FIXED_LO if t < _FIXED_LO else (_FIXED_HI if t > _FIXED_HI else t)
+    return int(np.int32((t + _ROUND) - _ROUND))
+
+
 @functools.cache
-def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
+def _undistort_radial_kernel(n_seg: int, n_coeffs: int, fixed: bool) -> Callable[..., None]:
     """The fused undistort-table kernel for one shape of coefficient table.
 
-    ``n_seg`` and ``n_coeffs`` are compile-time constants of the
+    ``n_seg``, ``n_coeffs`` and ``fixed`` are compile-time constants of the
     returned kernel, so the segment choice (a chain of selects over the
     knots) and Horner's rule unroll, and the pixel loop vectorises; numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
     they stay in registers (as arrays they are reloaded for every pixel,
-    four times slower).
+    four times slower). With ``fixed`` the kernel writes the fixed16 tables
+    directly (``fixed_xy`` viewed as ``(H, 2 W)`` int16), bit for bit what
+    cv2.convertMaps makes of the float32 ones, without those in between.
     """
 
     @nb.njit(cache=True, parallel=True, error_model="numpy")
@@ -706,11 +725,14 @@ def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
         y_hi: float,
         map_x: NDArray[np.float32],
         map_y: NDArray[np.float32],
+        fixed_xy: NDArray[np.int16],
+        fixed_frac: NDArray[np.uint16],
         valid: NDArray[np.bool_],
     ) -> None:
         height, width = valid.shape
         fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
         r2_valid = r_valid * r_valid
+        tol = INSIDE_TOLERANCE_PX
         for i in nb.prange(height):
             X0 = M_inv[0, 1] * i + M_inv[0, 2]
             Y0 = M_inv[1, 1] * i + M_inv[1, 2]
@@ -733,7 +755,17 @@ def _undistort_radial_kernel(n_seg: int, n_coeffs: int) -> Callable[..., None]:
                 u = fx * x * f + skew * y * f + u0
                 v = fy * y * f + v0
                 ok = (Z > 0.0) & (r2 <= r2_valid)
-                _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+                if not fixed:
+                    _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+                    continue
+                u = u if ok else OUTSIDE
+                v = v if ok else OUTSIDE
+                valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
+                iu = _fixed_position(u)
+                iv = _fixed_position(v)
+                fixed_xy[i, 2 * j] = iu >> _INTER_BITS
+                fixed_xy[i, 2 * j + 1] = iv >> _INTER_BITS
+                fixed_frac[i, j] = (iv & (_INTER_TAB - 1)) * _INTER_TAB + (iu & (_INTER_TAB - 1))
 
     return kernel  # type: ignore[no-any-return]
 
@@ -830,35 +862,60 @@ def _fill_tables(
     """The tables ``(map1, map2, valid)`` for the output camera ``M = P R``."""
     width, height = size
     valid = np.empty((height, width), dtype=np.bool_)
-    if map_type == "float32x2":
-        xy = np.empty((height, width, 2), dtype=np.float32)
-        map_x, map_y = xy[..., 0], xy[..., 1]
-    else:
-        map_x, map_y = (np.empty((height, width), dtype=np.float32) for _ in range(2))
-    store = (width - 1 + INSIDE_TOLERANCE_PX, height - 1 + INSIDE_TOLERANCE_PX, map_x, map_y, valid)
-    if _fused(model, direction):
-        knots = model.knots
+    limits = (width - 1 + INSIDE_TOLERANCE_PX, height - 1 + INSIDE_TOLERANCE_PX)
+    if direction == "undistort" and _fused(model, direction):
+        K = intrinsics
+        camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
         coeffs = model.coefficients
-        if direction == "undistort":
-            K = intrinsics
-            camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
-            kernel = _undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1])
-            knots_t = (*knots.tolist(), math.inf)  # never empty (one segment: no knots)
-            kernel(_inverse(M), camera, knots_t, tuple(coeffs.ravel().tolist()), r_valid, *store)
-        else:
-            knots_rd = knots * model.radial_function(knots)
+        fixed = map_type == "fixed16"
+        kernel = _undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed)
+        knots = (*model.knots.tolist(), math.inf)  # never empty (one segment: no knots)
+        args = (_inverse(M), camera, knots, tuple(coeffs.ravel().tolist()), r_valid, *limits)
+        if fixed:
+            fixed_xy = np.empty((height, width, 2), dtype=np.int16)
+            fixed_frac = np.empty((height, width), dtype=np.uint16)
+            rows = fixed_xy.reshape(height, 2 * width)
+            kernel(*args, _NO_FLOAT, _NO_FLOAT, rows, fixed_frac, valid)
+            return fixed_xy, fixed_frac, valid
+        map_x, map_y, xy = _float_tables(width, height, map_type)
+        kernel(*args, map_x, map_y, _NO_INT16, _NO_UINT16, valid)
+    else:
+        map_x, map_y, xy = _float_tables(width, height, map_type)
+        store = (*limits, map_x, map_y, valid)
+        if _fused(model, direction):
+            knots_r = model.knots
+            knots_rd = knots_r * model.radial_function(knots_r)
             rd_valid = r_valid * float(model.radial_function(r_valid))
             A_inv = _inverse(intrinsics.K)
-            _distort_radial_tables(A_inv, M, knots, knots_rd, coeffs, r_valid, rd_valid, *store)
-    else:
-        src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
-        _store_tables(src, ok, *store)
+            _distort_radial_tables(
+                A_inv, M, knots_r, knots_rd, model.coefficients, r_valid, rd_valid, *store
+            )
+        else:
+            src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
+            _store_tables(src, ok, *store)
     if map_type == "float32x2":
         return xy, None, valid
     if map_type == "fixed16":
-        fixed_xy, fixed_frac = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
-        return fixed_xy, fixed_frac, valid
+        # The distort and generic paths: the same values through cv2.convertMaps.
+        map1, map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        return np.asarray(map1), np.asarray(map2), valid
     return map_x, map_y, valid
+
+
+def _float_tables(
+    width: int, height: int, map_type: str
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    """``(map_x, map_y, xy)``: for "float32x2" views of one ``(H, W, 2)`` array ``xy``."""
+    if map_type == "float32x2":
+        xy = np.empty((height, width, 2), dtype=np.float32)
+        return xy[..., 0], xy[..., 1], xy
+    map_x, map_y = (np.empty((height, width), dtype=np.float32) for _ in range(2))
+    return map_x, map_y, map_x
+
+
+_NO_FLOAT = np.empty((1, 1), dtype=np.float32)
+_NO_INT16 = np.empty((1, 2), dtype=np.int16)
+_NO_UINT16 = np.empty((1, 1), dtype=np.uint16)
 
 
 def _inverse(M: FloatArray) -> FloatArray:

@@ -297,6 +297,22 @@ def test_strong_distortion_never_folds_corners(model: LensModel, alpha: float) -
         np.testing.assert_array_equal(d.valid, ok)
 
 
+@pytest.mark.parametrize(
+    "model", [*(example(m) for m in sorted(MODELS)), *strong_lenses()], ids=lambda m: m.id
+)
+@pytest.mark.parametrize("direction", ["undistort", "distort"])
+def test_fixed16_is_cv2_convert_maps_of_float32(model: LensModel, direction: str) -> None:
+    # Bit for bit, border entries included (the fused undistort kernel writes
+    # fixed16 itself; the other paths go through cv2.convertMaps).
+    args: dict[str, Any] = {"alpha": 1.0, "R": ROTATION, "direction": direction}
+    f = build_maps(K, model, SIZE, **args)
+    fx = build_maps(K, model, SIZE, map_type="fixed16", **args)
+    ref1, ref2 = cv2.convertMaps(*xy(f), cv2.CV_16SC2)
+    np.testing.assert_array_equal(fx.map1, ref1)
+    np.testing.assert_array_equal(fx.map2, ref2)
+    np.testing.assert_array_equal(fx.valid, f.valid)
+
+
 def test_turning_lens_points_beyond_the_valid_radius_to_the_border() -> None:
     model = strong_lenses()[1]
     r_valid = model.valid_radius()
