@@ -365,6 +365,19 @@ def test_undistort_image_any_channels_and_depth(dtype: type, channels: int | Non
         np.testing.assert_array_equal(out[..., 4], ref4)
 
 
+@pytest.mark.parametrize("interpolation", [cv2.INTER_NEAREST, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4])
+def test_images_with_many_channels_take_every_interpolation(interpolation: int) -> None:
+    # cv2.remap itself refuses more than 4 channels with cubic or Lanczos.
+    rng = np.random.default_rng(3)
+    image = rng.random((SIZE[1], SIZE[0], 7)).astype(np.float32)
+    model = example("opencv5")
+    out = distort_image(image, K, model, alpha=0.2, interpolation=interpolation)
+    t = build_maps(K, model, SIZE, alpha=0.2, direction="distort")
+    for c in (0, 6):
+        ref = cv2.remap(np.ascontiguousarray(image[..., c]), t.map1, t.map2, interpolation)
+        np.testing.assert_array_equal(out[..., c], ref)
+
+
 def test_distort_image_renders_a_straight_line_curved_and_back() -> None:
     model = example("r2r4")
     ideal = np.zeros((SIZE[1], SIZE[0]), np.float32)
