@@ -203,10 +203,9 @@ def simulation_section(trials: int = 8) -> str:
         parts.append(
             f"Camera {number}: truth {report.truth['model']} {report.truth['params']}, "
             f"{trials} trials, noise {report.noise} px. Mean ± std over trials; f(r) error = "
-            "largest |f_fit - f_true| on [0, r2]; line dev. = largest distance of the "
-            "straight-lines test from the true lines (mean over trials).\n\n"
-            + report.table()
-            + "\n"
+            "largest |f_fit - f_true| on [0, r2]; straight-lines test: line dev. = largest "
+            "distance from the true lines, line bow = largest distance from the best straight "
+            "line through each undistorted line (means over trials).\n\n" + report.table() + "\n"
         )
     return "\n".join(parts)
 

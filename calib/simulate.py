@@ -318,8 +318,9 @@ class SimulationReport:
     def table(self) -> str:
         """A Markdown table: one row per fit, mean ± std of every figure."""
         rows = [
-            "| fit | RMS (px) | f(r) error | line dev. (px) | GAIC/GMDL wins | parameters |",
-            "|---|---|---|---|---|---|",
+            "| fit | RMS (px) | f(r) error | line dev. (px) | line bow (px) | GAIC/GMDL wins "
+            "| parameters |",
+            "|---|---|---|---|---|---|---|",
         ]
         for key, s in self.stats.items():
             params = ", ".join(
@@ -329,7 +330,9 @@ class SimulationReport:
             )
             rows.append(
                 f"| {key} | {s.mean['rms']:.4f} ± {s.std['rms']:.4f} "
-                f"| {s.mean['f_error']:.2e} | {s.mean['max_deviation_px']:.3f} "
+                f"| {s.mean['f_error']:.2e} ± {s.std['f_error']:.1e} "
+                f"| {s.mean['max_deviation_px']:.3f} "
+                f"| {s.mean['max_bow_px']:.3f} "
                 f"| {self.gaic_wins.get(key, 0)}/{self.gmdl_wins.get(key, 0)} | {params} |"
             )
         return "\n".join(rows)
