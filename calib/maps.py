@@ -35,7 +35,7 @@ import threading
 import warnings
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal, TypeGuard
 
 import cv2
@@ -385,6 +385,17 @@ class ValidRegion:
     intrinsics: Intrinsics
     model: LensModel
     size: tuple[int, int]
+    #: Results per output camera (``_rectangles`` and ``distort_roi`` by ``M``).
+    _memo: dict[tuple[str, bytes], Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def _memoised(self, name: str, M: FloatArray, compute: Callable[[], Any]) -> Any:
+        key = (name, np.ascontiguousarray(M, dtype=np.float64).tobytes())
+        result = self._memo.get(key)
+        if result is None:
+            if len(self._memo) > 64:
+                self._memo.clear()
+            result = self._memo[key] = compute()
+        return result
 
     @classmethod
     def of(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
@@ -428,6 +439,12 @@ class ValidRegion:
         return cls(r_valid, sides, arc, intrinsics, model, size)
 
     def _rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
+        result: tuple[FloatArray, FloatArray] = self._memoised(
+            "rectangles", M, lambda: self._trace_rectangles(M)
+        )
+        return result
+
+    def _trace_rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Inner and outer rectangles ``(x0, y0, x1, y1)`` of the region seen through ``M``.
 
         As OpenCV's icvGetRectangles: the outer one bounds every boundary
@@ -483,6 +500,12 @@ class ValidRegion:
         return _pixel_rect(inner, *self.size)
 
     def distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
+        result: tuple[int, int, int, int] = self._memoised(
+            "distort_roi", M, lambda: self._trace_distort_roi(M)
+        )
+        return result
+
+    def _trace_distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
         """The valid rectangle of a distort table whose ideal image is ``M`` times the ray.
 
         The ideal image's edges are distorted into the raw image (one call of
