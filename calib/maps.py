@@ -24,7 +24,18 @@ iterative inverse did not converge, or behind the camera) is set to
 :data:`OUTSIDE`, a location ``cv2.remap`` treats as border for every
 interpolation; entries whose source is merely outside the image keep their
 true coordinates (so ``BORDER_REPLICATE`` and friends behave as with OpenCV's
-tables). :attr:`RemapTables.valid` says which entries sample inside the image.
+tables). :attr:`RemapTables.valid` says which entries sample inside the image
+(to :data:`INSIDE_TOLERANCE_PX`).
+
+How the tables are computed: purely radial models (``r2r4``, ``r1r2``,
+``piecewise``) by fused numba kernels that evaluate the model's coefficient
+table in place (undistort; a kernel compiled per table shape, which also
+writes fixed16 tables directly, bit-equal to ``cv2.convertMaps``) or its
+closed-form inverse per pixel via :func:`calib.cubic.cubic_root_in`
+(distort); every other case (``opencv5``, iterative inverses) through the
+model's own numpy ``distort`` / ``undistort``, then the same store. The valid
+region is traced once per camera (intrinsics, model and size) and kept, with
+its rectangles per output camera matrix, for the camera's further tables.
 """
 
 from __future__ import annotations
