@@ -237,7 +237,7 @@ def pg_restarts(pg_admin: Any) -> Iterator[None]:
 
 @pytest.mark.postgres
 def test_postgres_restart_under_load_is_503_then_recovers(
-    tmp_path: Path, pg_url: str, pg_restarts: None
+    tmp_path: Path, pg_url: str, pg_restarts: None, board_images: list[tuple[str, bytes]]
 ) -> None:
     server = start_server(tmp_path, env_for(pg_url))
     pid = server.proc.pid
@@ -246,6 +246,20 @@ def test_postgres_restart_under_load_is_503_then_recovers(
             assert http.post("/cameras", json={"id": CAM}).status_code == 201
             profile = boards.true_profile().to_json()
             assert http.put(f"/cameras/{CAM}/profile", content=profile).status_code == 201
+            # and a calibration in its worker process while the database goes away
+            assert http.post("/cameras", json={"id": "calib-cam"}).status_code == 201
+            r = http.post(
+                "/cameras/calib-cam/calibrations",
+                files=upload(board_images),
+                data={**FORM, "model": "all"},
+            )
+            assert r.status_code == 202, r.text
+            cid = r.json()["calibration_id"]
+            wait_for(
+                lambda: http.get(f"/calibrations/{cid}").json()["status"] == "running",
+                120,
+                "the calibration to run",
+            )
         with Load(server.url) as load:
             wait_for(lambda: any(o.status == 200 for o in load.outcomes), 30, "the load to run")
             stopped_at = time.monotonic()
@@ -280,5 +294,13 @@ def test_postgres_restart_under_load_is_503_then_recovers(
         with server.client() as http:
             assert http.get("/readyz").status_code == 200
             assert http.get(f"/cameras/{CAM}/profile").text == profile
+            # the calibration is not stuck: it finished, or failed and a retry finishes it
+            job = wait_job(http.get, cid, timeout=300)
+            if job["status"] == "failed":
+                assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+                job = wait_job(http.get, cid, timeout=300)
+            assert job["status"] == "succeeded", job["error"]
+            versions = http.get("/cameras/calib-cam/profile/versions").json()
+            assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
     finally:
         server.stop()
