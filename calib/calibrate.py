@@ -86,8 +86,9 @@ FIRST_LEG_NFEV = 2
 #: without converging on Zhang's data); these make each step as good as a dense solve.
 LSMR_TOL = 1e-8
 LSMR_ITER_PER_PARAM = 10
-#: Relative step of the central difference d distort / d r2.
-R2_STEP = 1e-6
+#: Relative step of the forward difference d distort / d r2: truncation ~1e-7,
+#: rounding ~1e-9 relative.
+R2_STEP = 1e-7
 #: Reciprocal of the largest variance inflation (1 / (1 - R^2)) of a shared
 #: parameter in J^T J beyond which the parameters count as not determined.
 MIN_RCOND = 1e-12
@@ -618,6 +619,7 @@ class _Refinement:
         self._indptr = np.arange(2 * n + 1, dtype=np.int64) * width
         self._width = width
         self._X = data.object_points
+        self._last_model: tuple[Any, LensModel] | None = None
 
     def pack(
         self, intr: Intrinsics, dist: FloatArray, rvecs: FloatArray, tvecs: FloatArray
@@ -653,11 +655,21 @@ class _Refinement:
         return cam, d_rot
 
     def model_at(self, x: FloatArray, xy: FloatArray) -> LensModel:
+        """The lens model at parameters x (r2 from the points ``xy`` when tracked).
+
+        The last one is kept: the optimiser asks for the residuals and then the
+        Jacobian at the same point.
+        """
         dist = x[N_INTRINSICS : self.n_global]
+        options: dict[str, Any] = dict(self.options)
         if self.tracks_r2:
-            r2 = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
-            return self.cls(dist, r2=r2, **self.options)
-        return self.cls(dist, **self.options)
+            options["r2"] = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+        key = (dist.tobytes(), tuple(sorted(options.items())))
+        if self._last_model is not None and self._last_model[0] == key:
+            return self._last_model[1]
+        model = self.cls(dist, **options)
+        self._last_model = (key, model)
+        return model
 
     def predict(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, LensModel]:
         cam, _ = self._camera_points(x)
@@ -814,8 +826,7 @@ class _Refinement:
         h = R2_STEP * r2
         dist = x[N_INTRINSICS : self.n_global]
         plus = self.cls(dist, r2=r2 + h, **self.options).distort(xy)
-        minus = self.cls(dist, r2=r2 - h, **self.options).distort(xy)
-        duv_dr2 = ((plus - minus) / (2.0 * h)) @ A2.T  # (n, 2)
+        duv_dr2 = ((plus - xd) / h) @ A2.T  # (n, 2)
         dr2_dpose = (xy[m] / r2) @ dxy_dpose[m]  # (6,)
         return blocks, (duv_dr2[:, :, None] * dr2_dpose, int(self.data.view_of_point[m]))
 
