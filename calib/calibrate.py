@@ -416,11 +416,12 @@ def calibrate_images(
         ``(detections, result)``; rejected images keep their reason in ``detections``.
 
     Raises:
-        InvalidInputError: images of different sizes, or no images.
+        InvalidInputError: images of different sizes, no images, a bad pattern or square size.
         CalibrationError: fewer than 3 images with the board found (their reasons listed).
     """
     if not images:
         raise InvalidInputError("no images given")
+    board_points(pattern, square_size)  # validate before the (slow) detection
     detections: list[Detection] = []
     for i, (name, image) in enumerate(images):
         if progress:

@@ -422,3 +422,13 @@ def test_rejects_bad_segment_counts() -> None:
         calibrate(cam.views(), cam.image_size, "piecewise-99")
     with pytest.raises(InvalidParameterError, match="no segments"):
         calibrate(cam.views(), cam.image_size, "r2r4-3")
+
+
+def test_calibrate_images_validates_before_detecting() -> None:
+    image = ("a.png", np.zeros((48, 64), np.uint8))
+    with pytest.raises(InvalidInputError, match="square size"):
+        calibrate_images([image] * 3, (9, 6), -1.0)
+    with pytest.raises(InvalidInputError, match="pattern"):
+        calibrate_images([image] * 3, (1, 6), 25.0)
+    with pytest.raises(InvalidInputError, match="no images"):
+        calibrate_images([], (9, 6), 25.0)
