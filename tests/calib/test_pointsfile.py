@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from calib.errors import InvalidInputError
 from calib.pointsfile import load_points, parse_points, points_file, zhang_views
@@ -94,3 +96,34 @@ def test_converts_zhang_data(shared_data) -> None:
     assert pf.object_points[:4].tolist() == [[0, -0.5], [0.5, -0.5], [0.5, 0], [0, 0]]
     first = np.loadtxt(shared_data / "zhang" / "data1.txt")[0, :2]
     assert pf.views[0].image_points[0].tolist() == first.tolist()
+
+
+coordinate = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n_points=st.integers(1, 12),
+    n_views=st.integers(1, 4),
+    data=st.data(),
+)
+def test_parse_write_parse_is_identity(n_points: int, n_views: int, data) -> None:
+    pair = st.lists(coordinate, min_size=2, max_size=2)
+    doc = {
+        "image_size": [data.draw(st.integers(1, 8000)), data.draw(st.integers(1, 8000))],
+        "object_points": data.draw(st.lists(pair, min_size=n_points, max_size=n_points)),
+        "views": [
+            {
+                "name": f"v{i}",
+                "image_points": data.draw(st.lists(pair, min_size=n_points, max_size=n_points)),
+            }
+            for i in range(n_views)
+        ],
+    }
+    first = parse_points(doc)
+    again = parse_points(json.loads(first.to_json()))
+    assert again.image_size == first.image_size
+    np.testing.assert_array_equal(again.object_points, first.object_points)
+    for a, b in zip(again.views, first.views, strict=True):
+        assert a.name == b.name
+        np.testing.assert_array_equal(a.image_points, b.image_points)
