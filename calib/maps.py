@@ -175,7 +175,7 @@ def build_maps(
     if new_camera is not None and alpha is not None:
         raise InvalidParameterError("give either new_camera or alpha, not both")
     if alpha is not None:
-        P = region.optimal_new_camera(_check_alpha(alpha), R_m)
+        P = region.optimal_new_camera(_check_alpha(alpha, (width, height)), R_m)
     elif new_camera is not None:
         P = _check_new_camera(new_camera)
     else:
@@ -221,7 +221,7 @@ def optimal_new_camera(
     _check_camera_and_model(intrinsics, model)
     R_m = _check_rotation(R)
     region = ValidRegion.of(intrinsics, model, (width, height))
-    P = region.optimal_new_camera(_check_alpha(alpha), R_m)
+    P = region.optimal_new_camera(_check_alpha(alpha, (width, height)), R_m)
     return P, region.undistort_roi(P @ R_m)
 
 
@@ -1016,7 +1016,12 @@ def _check_camera_and_model(intrinsics: object, model: object) -> None:
         raise InvalidParameterError(f"model must be a calib LensModel, got {type(model).__name__}")
 
 
-def _check_alpha(alpha: object) -> float:
+def _check_alpha(alpha: object, size: tuple[int, int]) -> float:
+    if min(size) < 2:
+        raise InvalidParameterError(
+            f"alpha needs an image of at least 2x2 pixels (it maps a rectangle onto the "
+            f"pixel centres), got size {size}"
+        )
     try:
         a = float(alpha)  # type: ignore[arg-type]
     except (TypeError, ValueError) as exc:

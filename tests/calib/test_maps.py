@@ -153,24 +153,31 @@ def pixel_grid(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(np.arange(size[0], dtype=float), np.arange(size[1], dtype=float))
 
 
+#: A camera with skew, which OpenCV's tables ignore and ours do not.
+K_SKEW = Intrinsics(520.0, 3.5, 515.0, 322.3, 236.8)
+
+
 @pytest.mark.parametrize("model_id", sorted(MODELS))
 @pytest.mark.parametrize("alpha", [0.0, 0.6])
-def test_tables_agree_with_the_point_transforms(model_id: str, alpha: float) -> None:
+@pytest.mark.parametrize("camera", [K, K_SKEW], ids=["K", "skewed"])
+def test_tables_agree_with_the_point_transforms(
+    model_id: str, alpha: float, camera: Intrinsics
+) -> None:
     # Each entry, pushed back through the other direction's point transform
     # (model.undistort / model.distort, in float64), returns to its pixel.
     model = example(model_id)
-    und = build_maps(K, model, SIZE, alpha=alpha, R=ROTATION)
+    und = build_maps(camera, model, SIZE, alpha=alpha, R=ROTATION)
     P = und.camera_matrix
     qx, qy = pixel_grid(SIZE)
     raw = np.stack([und.map1, xy(und)[1]], axis=-1)[und.valid].astype(float)
-    back = undistort_points(raw, K, model, R=ROTATION, P=P)
+    back = undistort_points(raw, camera, model, R=ROTATION, P=P)
     np.testing.assert_allclose(back, np.stack([qx, qy], axis=-1)[und.valid], atol=1e-3, rtol=0)
-    dis = build_maps(K, model, SIZE, new_camera=P, R=ROTATION, direction="distort")
-    ideal = np.stack([dis.map1, xy(dis)[1], np.ones(dis.map1.shape)], axis=-1)[dis.valid].astype(
-        float
-    )
-    rays = ideal @ np.linalg.inv(P @ ROTATION).T
-    forward = project_points(rays, np.eye(3), np.zeros(3), K, model)
+    # The distort table for a 3x4 new camera matrix (its first three columns count).
+    P34 = np.hstack([P, [[5.0], [1.0], [0.0]]])
+    dis = build_maps(camera, model, SIZE, new_camera=P34, R=ROTATION, direction="distort")
+    ideal = np.stack([dis.map1, xy(dis)[1], np.ones(dis.map1.shape)], axis=-1)[dis.valid]
+    rays = ideal.astype(float) @ np.linalg.inv(P @ ROTATION).T
+    forward = project_points(rays, np.eye(3), np.zeros(3), camera, model)
     np.testing.assert_allclose(forward, np.stack([qx, qy], axis=-1)[dis.valid], atol=1e-3, rtol=0)
 
 
@@ -413,6 +420,7 @@ def test_border_mode_and_value_are_used() -> None:
         ({"size": (640, 480, 3)}, InvalidParameterError, "size"),
         ({"alpha": 1.5}, InvalidParameterError, "alpha"),
         ({"alpha": "x"}, InvalidParameterError, "alpha"),
+        ({"alpha": 0.0, "size": (1, 480)}, InvalidParameterError, "2x2"),
         ({"alpha": 0.5, "new_camera": np.eye(3)}, InvalidParameterError, "either"),
         ({"new_camera": np.eye(2)}, ShapeError, "new_camera"),
         ({"new_camera": np.zeros((3, 3))}, InvalidParameterError, "new_camera"),
