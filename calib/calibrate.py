@@ -62,6 +62,8 @@ ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
     "opencv5": ("opencv5", {}),
 }
 MIN_VIEWS = 3
+#: Largest image side (OpenCV takes sizes as int; no sensor comes near this).
+MAX_IMAGE_SIDE = 100_000
 MIN_POINTS_PER_VIEW = 4
 #: Views whose board normal is within this angle of the optical axis carry no
 #: focal-length information; if every view is, the problem is degenerate.
@@ -501,8 +503,11 @@ class _Problem:
             raise InvalidInputError(
                 f"image_size must be (width, height), got {image_size!r}"
             ) from exc
-        if w <= 0 or h <= 0:
-            raise InvalidInputError(f"image_size must be positive, got {image_size!r}")
+        if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+            raise InvalidInputError(
+                f"image_size must be positive and at most {MAX_IMAGE_SIDE} px a side, "
+                f"got {image_size!r}"
+            )
         if len(views) < MIN_VIEWS:
             raise CalibrationError(f"need at least {MIN_VIEWS} views, got {len(views)}")
         objs, imgs = [], []

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.calibrate import View
+from calib.calibrate import MAX_IMAGE_SIDE, View
 from calib.camera import FloatArray
 from calib.errors import InvalidInputError
 
@@ -99,10 +99,13 @@ def parse_points(data: Any, source: str = "points file") -> PointsFile:
     if (
         not isinstance(size, list)
         or len(size) != 2
-        or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)
+        or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 < v <= MAX_IMAGE_SIDE for v in size
+        )
     ):
         raise InvalidInputError(
-            f"{source}: image_size must be [width, height] positive integers, got {size!r}"
+            f"{source}: image_size must be [width, height] integers in "
+            f"[1, {MAX_IMAGE_SIDE}], got {size!r}"
         )
     obj2 = _point_array(data["object_points"], f"{source}: object_points")
     obj = np.concatenate([obj2, np.zeros((len(obj2), 1))], axis=1)

@@ -377,6 +377,8 @@ def test_rejects_malformed_views() -> None:
         )
     with pytest.raises(InvalidInputError, match="image_size"):
         calibrate(views, (0, 480))
+    with pytest.raises(InvalidInputError, match="image_size"):
+        calibrate(views, (10**12, 480))
     with pytest.raises(UnknownModelError):
         calibrate(views, cam.image_size, "fisheye")
 

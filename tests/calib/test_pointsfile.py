@@ -59,6 +59,7 @@ def test_accepts_bytes() -> None:
         (lambda d: d.pop("views"), "missing"),
         (lambda d: d.update(image_size=[640]), "image_size"),
         (lambda d: d.update(image_size=[640.5, 480]), "image_size"),
+        (lambda d: d.update(image_size=[10**12, 480]), "image_size"),
         (lambda d: d.update(object_points=[]), "object_points"),
         (lambda d: d["object_points"].__setitem__(1, [1, "x"]), r"object_points\[1\]"),
         (
