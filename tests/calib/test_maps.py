@@ -206,13 +206,18 @@ def test_undistort_and_distort_maps_are_inverse(model_id: str, alpha: float) -> 
 
 @pytest.mark.parametrize("model_id", sorted(MODELS))
 @pytest.mark.parametrize("direction", ["undistort", "distort"])
-def test_roi_is_all_valid(model_id: str, direction: str) -> None:
+@pytest.mark.parametrize("rotate", [False, True])
+def test_roi_is_all_valid(model_id: str, direction: str, rotate: bool) -> None:
     model = example(model_id)
+    R = ROTATION if rotate else None
     for alpha in (0.0, 0.5, 1.0):
-        t = build_maps(K, model, SIZE, alpha=alpha, direction=direction)  # type: ignore[arg-type]
+        t = build_maps(K, model, SIZE, alpha=alpha, R=R, direction=direction)  # type: ignore[arg-type]
         x, y, w, h = t.roi
         assert w > 0.8 * SIZE[0] and h > 0.8 * SIZE[1]
         assert t.valid[y : y + h, x : x + w].all()
+    if direction == "undistort":
+        # alpha = 0 with a rotation still makes every output pixel valid.
+        assert build_maps(K, model, SIZE, alpha=0.0, R=R).valid.all()
 
 
 # -- map types -------------------------------------------------------------------------
