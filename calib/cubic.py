@@ -298,8 +298,9 @@ def _segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
     return r
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _undistort_radial(
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _undistort_one(
+    i: int,
     src: NDArray[np.float64],
     pre: NDArray[np.float64],
     use_pre: bool,
@@ -311,43 +312,63 @@ def _undistort_radial(
     out: NDArray[np.float64],
     valid: NDArray[np.bool_],
 ) -> None:
-    n = src.shape[0]
-    n_seg = plan.shape[0]
-    for i in nb.prange(n):
-        xd = src[i, 0]
-        yd = src[i, 1]
-        if use_pre:
-            xd, yd = (
-                pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
-                pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
-            )
-        rd = math.sqrt(xd * xd + yd * yd)
-        ok = True
-        if rd == 0.0:
-            x = 0.0
-            y = 0.0
-        elif not rd <= rd_valid:  # also catches NaN input
-            x = math.nan
-            y = math.nan
-            ok = False
-        else:
-            s = 0
-            while s < n_seg - 1 and rd > knots_rd[s]:
-                s += 1
-            r = _segment_root(plan, s, rd)
-            scale = r / rd
-            x = xd * scale
-            y = yd * scale
-            ok = not math.isnan(r)
-        if use_post:
-            w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
-            x, y = (
-                (post[0, 0] * x + post[0, 1] * y + post[0, 2]) / w,
-                (post[1, 0] * x + post[1, 1] * y + post[1, 2]) / w,
-            )
-        out[i, 0] = x
-        out[i, 1] = y
-        valid[i] = ok
+    xd = src[i, 0]
+    yd = src[i, 1]
+    if use_pre:
+        xd, yd = (
+            pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
+            pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
+        )
+    rd = math.sqrt(xd * xd + yd * yd)
+    ok = True
+    if rd == 0.0:
+        x = 0.0
+        y = 0.0
+    elif not rd <= rd_valid:  # also catches NaN input
+        x = math.nan
+        y = math.nan
+        ok = False
+    else:
+        n_seg = plan.shape[0]
+        s = 0
+        while s < n_seg - 1 and rd > knots_rd[s]:
+            s += 1
+        r = _segment_root(plan, s, rd)
+        scale = r / rd
+        x = xd * scale
+        y = yd * scale
+        ok = not math.isnan(r)
+    if use_post:
+        w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
+        x, y = (
+            (post[0, 0] * x + post[0, 1] * y + post[0, 2]) / w,
+            (post[1, 0] * x + post[1, 1] * y + post[1, 2]) / w,
+        )
+    out[i, 0] = x
+    out[i, 1] = y
+    valid[i] = ok
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _undistort_radial_serial(
+    src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
+):  # type: ignore[no-untyped-def]
+    for i in range(src.shape[0]):
+        _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _undistort_radial_parallel(
+    src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
+):  # type: ignore[no-untyped-def]
+    for i in nb.prange(src.shape[0]):
+        _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
+
+
+#: Below this many points the compiled kernels run serially: starting threads
+#: costs more than it saves on small arrays (a calibration evaluates about a
+#: thousand points many times, and under load the thread start dominated).
+PARALLEL_MIN_POINTS = 50_000
 
 
 class RadialInverse:
@@ -400,7 +421,12 @@ class RadialInverse:
         valid = np.empty(src.shape[0], dtype=np.bool_)
         pre_m = np.ascontiguousarray(pre, dtype=np.float64) if pre is not None else _NO_PRE
         post_m = np.ascontiguousarray(post, dtype=np.float64) if post is not None else _NO_POST
-        _undistort_radial(
+        kernel = (
+            _undistort_radial_parallel
+            if src.shape[0] >= PARALLEL_MIN_POINTS
+            else _undistort_radial_serial
+        )
+        kernel(
             src, pre_m, pre is not None, post_m, post is not None,
             self.plan, self.knots_rd, self.rd_valid, out, valid,
         )  # fmt: skip

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
-from calib.cubic import RadialInverse
+from calib.cubic import PARALLEL_MIN_POINTS, RadialInverse
 from calib.errors import InvalidParameterError
 from calib.solvers import invert_distortion
 
@@ -200,30 +200,33 @@ def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) ->
     return out
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _eval_piecewise_poly(
-    r: NDArray[np.float64],
-    knots: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    f: NDArray[np.float64],
-    df: NDArray[np.float64],
-    seg: NDArray[np.int64],
-) -> None:
-    """f(r), f'(r) and the segment index of a piecewise polynomial (Horner)."""
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _eval_one(
+    ri: float, knots: NDArray[np.float64], coeffs: NDArray[np.float64]
+) -> tuple[float, float, int]:
+    """f(r), f'(r) and the segment index of a piecewise polynomial at one radius (Horner)."""
     n_seg, n_c = coeffs.shape
+    s = 0
+    while s < n_seg - 1 and ri > knots[s]:
+        s += 1
+    v = coeffs[s, n_c - 1]
+    d = 0.0
+    for j in range(n_c - 2, -1, -1):
+        d = d * ri + v
+        v = v * ri + coeffs[s, j]
+    return v, d, s
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _eval_piecewise_poly_serial(r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
+    for i in range(r.shape[0]):
+        f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _eval_piecewise_poly_parallel(r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
     for i in nb.prange(r.shape[0]):
-        ri = r[i]
-        s = 0
-        while s < n_seg - 1 and ri > knots[s]:
-            s += 1
-        v = coeffs[s, n_c - 1]
-        d = 0.0
-        for j in range(n_c - 2, -1, -1):
-            d = d * ri + v
-            v = v * ri + coeffs[s, j]
-        f[i] = v
-        df[i] = d
-        seg[i] = s
+        f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
 
 
 #: Radii beyond this (normalized; 89.99994 degrees off-axis) are not lens geometry:
@@ -302,7 +305,12 @@ class RadialModel(LensModel):
         f = np.empty_like(flat)
         df = np.empty_like(flat)
         seg = np.empty(flat.shape, dtype=np.int64)
-        _eval_piecewise_poly(flat, self._knots, self._coeffs, f, df, seg)
+        kernel = (
+            _eval_piecewise_poly_parallel
+            if flat.size >= PARALLEL_MIN_POINTS
+            else _eval_piecewise_poly_serial
+        )
+        kernel(flat, self._knots, self._coeffs, f, df, seg)
         return f.reshape(r.shape), df.reshape(r.shape), seg.reshape(r.shape)
 
     def radial_function(self, r: ArrayLike) -> FloatArray:
