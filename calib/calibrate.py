@@ -27,13 +27,11 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
-import numba
 import numpy as np
 import scipy.linalg
 import scipy.optimize
@@ -950,13 +948,12 @@ def _refine(
         dist0 = np.array(list(problem.cls.initial_params(**options).values()), dtype=np.float64)
     x0 = problem.pack(init.intrinsics, dist0, init.rvecs, init.tvecs)
     t0 = time.perf_counter()
-    with _serial_numba():
-        sol = _solve(problem, x0)
-        if not np.isfinite(sol.x).all() or sol.status < 0:
-            raise CalibrationError(f"refinement of {name} failed: {sol.message}")
-        std = _standard_deviations(problem, sol.x, 2.0 * float(sol.cost))
-        seconds = time.perf_counter() - t0
-        return _result(problem, sol, std, name, seconds)
+    sol = _solve(problem, x0)
+    if not np.isfinite(sol.x).all() or sol.status < 0:
+        raise CalibrationError(f"refinement of {name} failed: {sol.message}")
+    std = _standard_deviations(problem, sol.x, 2.0 * float(sol.cost))
+    seconds = time.perf_counter() - t0
+    return _result(problem, sol, std, name, seconds)
 
 
 def _solve(problem: _Refinement, x0: FloatArray) -> Any:
@@ -998,22 +995,6 @@ def _least_squares(problem: _Refinement, white: _Whitening, x0: FloatArray, max_
         gtol=GTOL,
         max_nfev=max_nfev,
     )
-
-
-@contextmanager
-def _serial_numba() -> Iterator[None]:
-    """Run the models' numba kernels on one thread (for the calling thread only).
-
-    A refinement evaluates the model on ~10^3 points hundreds of times; at that
-    size a parallel launch costs more than it saves, and on a loaded machine
-    far more (measured: 5 ms instead of 0.03 ms per call).
-    """
-    previous = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(previous)
 
 
 def _result(
