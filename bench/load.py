@@ -12,11 +12,12 @@ with a deadline.
 Printed and written to docs/benchmarks.md (section ``load``): requests/s, p50
 and p99 latency, errors, and the peak memory (VmHWM) of each HTTP worker
 process against the cache limit plus :data:`MARGIN_BYTES`. The margin is the
-worker without any cache (Python, numpy, OpenCV, FastAPI, SQLAlchemy: about
-200 MB resident) plus the transient arrays of the requests in flight (a
-1920x1080 map build and a decoded, remapped and encoded image are some tens of
-MB each, a few at once). tests/service/test_load.py runs a few seconds of it
-and asserts zero errors and that bound.
+worker without any cache (Python, numpy, OpenCV, FastAPI, SQLAlchemy; measured
+210 MB resident idle, 260 MB once a first request has loaded the numerical
+code) plus the transient arrays of the requests in flight (a 1920x1080 map
+build and a decoded, remapped and encoded image are some tens of MB each, a few
+at once). tests/service/test_load.py runs a few seconds of it and asserts zero
+errors and that bound.
 """
 
 from __future__ import annotations
