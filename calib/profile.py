@@ -26,7 +26,7 @@ from typing import Any
 
 from calib.camera import Intrinsics
 from calib.errors import InvalidInputError, InvalidParameterError
-from calib.models import LensModel, make_model
+from calib.models import MODELS, LensModel, make_model
 
 PROFILE_FORMAT = "undistort-profile"
 PROFILE_FORMAT_VERSION = 1
@@ -148,26 +148,22 @@ def _json_safe(value: Any) -> Any:
 # -- OpenCV FileStorage YAML and ROS camera_info YAML ------------------------------
 #
 # Both carry a camera matrix and OpenCV's distortion vector (k1, k2, p1, p2, k3),
-# "plumb_bob" in ROS. Only models that are that vector can be written: a table
-# of converters per model id (no other model is expressible, so none is listed).
+# "plumb_bob" in ROS. Only models that are that vector can be written; each
+# model says so itself (LensModel.opencv_coefficients).
 
 _PLUMB_BOB = ("k1", "k2", "p1", "p2", "k3")
-_TO_PLUMB_BOB: dict[str, tuple[str, ...]] = {
-    "r2r4": ("k1", "k2"),  # (k1, k2, 0, 0, 0)
-    "opencv5": _PLUMB_BOB,
-}
 
 
 def _plumb_bob(profile: Profile, target: str) -> list[float]:
-    names = _TO_PLUMB_BOB.get(profile.model.id)
-    if names is None:
+    coeffs = profile.model.opencv_coefficients()
+    if coeffs is None:
+        expressible = sorted(m for m, cls in MODELS.items() if cls.opencv_expressible)
         raise InvalidInputError(
             f"a {profile.model.id!r} profile cannot be written as {target}: it holds only OpenCV's "
-            f"(k1, k2, p1, p2, k3) coefficients, which express the models {sorted(_TO_PLUMB_BOB)}; "
+            f"(k1, k2, p1, p2, k3) coefficients, which express the models {expressible}; "
             "use the JSON profile"
         )
-    params = profile.model.params
-    return [float(params.get(n, 0.0)) if n in names else 0.0 for n in _PLUMB_BOB]
+    return [float(c) for c in coeffs]
 
 
 def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:

@@ -36,6 +36,9 @@ class LensModel(ABC):
     closed_form_inverse: ClassVar[bool]
     #: Names of the construction options (e.g. ``r2`` and ``segments``).
     option_names: ClassVar[tuple[str, ...]] = ()
+    #: True when every model of this class is OpenCV's ``distCoeffs``
+    #: ``(k1, k2, p1, p2, k3)`` (see :meth:`opencv_coefficients`).
+    opencv_expressible: ClassVar[bool] = False
 
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         unknown = sorted(set(options) - set(self.option_names))
@@ -89,6 +92,10 @@ class LensModel(ABC):
     def to_dict(self) -> dict[str, Any]:
         """``{"model": id, "params": {...}, "options": {...}}`` (JSON-ready)."""
         return {"model": self.id, "params": self.params, "options": self.options}
+
+    def opencv_coefficients(self) -> FloatArray | None:
+        """OpenCV's ``distCoeffs`` ``(k1, k2, p1, p2, k3)`` of this lens, or None if it has none."""
+        return None
 
     def __repr__(self) -> str:
         opts = "".join(f", {k}={v!r}" for k, v in self._options.items())

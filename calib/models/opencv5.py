@@ -23,6 +23,10 @@ class OpenCV5(RadialModel):
     id = "opencv5"
     closed_form_inverse = False
     purely_radial = False
+    opencv_expressible = True
+
+    def opencv_coefficients(self) -> FloatArray:
+        return self.vector
 
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:

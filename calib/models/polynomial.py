@@ -19,6 +19,11 @@ class R2R4(RadialModel):
 
     id = "r2r4"
     closed_form_inverse = False
+    opencv_expressible = True
+
+    def opencv_coefficients(self) -> FloatArray:
+        k1, k2 = self._vector
+        return np.array([k1, k2, 0.0, 0.0, 0.0])
 
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:

@@ -166,3 +166,21 @@ def test_points_beyond_valid_radius_are_reported_not_folded(model_id: str) -> No
     assert ok.tolist() == [False, False, True]
     assert np.isnan(back[:2]).all()
     assert np.hypot(*back[2]) < r_valid
+
+
+@pytest.mark.parametrize("model_id", MODEL_IDS)
+def test_opencv_coefficients_reproduce_the_model(model_id: str) -> None:
+    """Where a model says it is OpenCV's distCoeffs, cv2.projectPoints with them must agree."""
+    import cv2
+
+    model = sample_model(model_id)
+    coeffs = model.opencv_coefficients()
+    assert (coeffs is not None) == MODELS[model_id].opencv_expressible
+    if coeffs is None:
+        return
+    obj = np.concatenate(
+        [np.random.default_rng(5).uniform(-1, 1, (50, 2)), np.ones((50, 1))], axis=1
+    )
+    ref, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), HD.K, coeffs)
+    ours = HD.pixels_from_normalized(model.distort(obj[:, :2]))
+    assert np.abs(ours - ref.reshape(-1, 2)).max() <= 1e-9
