@@ -13,6 +13,8 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from calib import Intrinsics, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
@@ -471,3 +473,50 @@ def test_the_valid_region_is_kept_per_camera_and_model() -> None:
     )
     shifted = Intrinsics(K.alpha, K.gamma, K.beta, K.u0 + 5.0, K.v0)
     assert build_maps(shifted, example("r2r4"), SIZE, alpha=0.0).camera_matrix[0, 2] != a[0, 2]
+
+
+# -- random lenses ------------------------------------------------------------------------
+
+K_SMALL = Intrinsics(130.0, 0.0, 128.0, 80.3, 59.6)
+SIZE_SMALL = (160, 120)
+
+
+def check_random_lens(model: LensModel, alpha: float) -> None:
+    """alpha = 0 all valid; the ROI all valid; entries = forward model; alpha = 1 keeps all."""
+    assert build_maps(K_SMALL, model, SIZE_SMALL, alpha=0.0).valid.all()
+    t = build_maps(K_SMALL, model, SIZE_SMALL, alpha=alpha)
+    x, y, w, h = t.roi
+    assert t.valid[y : y + h, x : x + w].all()
+    grid = np.stack(pixel_grid(SIZE_SMALL), axis=-1)
+    rays = np.concatenate([grid, np.ones((*grid.shape[:-1], 1))], axis=-1)
+    rays = rays @ np.linalg.inv(t.camera_matrix).T
+    forward = K_SMALL.pixels_from_normalized(model.distort(rays[..., :2] / rays[..., 2:]))
+    table = np.stack(xy(t), axis=-1)
+    np.testing.assert_allclose(table[t.valid], forward[t.valid], atol=1e-3, rtol=0)
+    one = build_maps(K_SMALL, model, SIZE_SMALL, alpha=1.0, direction="distort")
+    xy_u, ok = model.undistort(K_SMALL.normalized_from_pixels(grid))
+    ok &= np.hypot(xy_u[..., 0], xy_u[..., 1]) <= model.valid_radius()
+    np.testing.assert_array_equal(one.valid, ok)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    f1=st.floats(0.8, 1.15),
+    d1=st.floats(-0.6, 0.3),
+    f2=st.floats(0.5, 1.3),
+    r2=st.floats(0.3, 1.2),
+    alpha=st.floats(0.0, 1.0),
+)
+def test_random_piecewise_lenses(f1: float, d1: float, f2: float, r2: float, alpha: float) -> None:
+    # About a third of these turn over inside the image (valid radius < corner).
+    model = make_model("piecewise", {"f1": f1, "d1": d1, "f2": f2}, r2=r2)
+    assume(model.valid_radius() >= 0.25)
+    check_random_lens(model, alpha)
+
+
+@settings(max_examples=15, deadline=None)
+@given(k1=st.floats(-0.6, 0.4), k2=st.floats(-0.3, 0.4), alpha=st.floats(0.0, 1.0))
+def test_random_r2r4_lenses(k1: float, k2: float, alpha: float) -> None:
+    model = make_model("r2r4", {"k1": k1, "k2": k2})
+    assume(model.valid_radius() >= 0.3)
+    check_random_lens(model, alpha)
