@@ -11,10 +11,15 @@
 # camera, posts simulated checkerboards, polls the job, checks the served maps
 # against the host's calib.maps.build_maps, runs the image's HEALTHCHECK, sends
 # SIGTERM during a calibration and checks a clean, bounded exit, starts a new
-# container on the same volume and retries the interrupted job. Every container,
-# volume, network and image it created is removed on exit. Any failure exits
-# non-zero with a message starting "smoke-test: FAILED".
+# container on the same volume and retries the interrupted job, then runs two
+# replicas on one PostgreSQL database (its own, made and dropped on the server at
+# 127.0.0.1:5432) as docker/compose.yaml deploys them. Every container, volume,
+# network, image and database it created is removed on exit. Any failure exits
+# non-zero with a message starting "smoke-test: FAILED"; nothing is skipped.
 set -euo pipefail
+# The whole script is one { ... } block, so bash reads it completely before running
+# it: editing or checking out this file during a run cannot change the run.
+{
 
 root=$(cd "$(dirname "$0")/.." && pwd)
 scratch=${UNDISTORT_SMOKE_DIR:-/var/tmp/undistort-smoke}
@@ -26,6 +31,15 @@ network=undistort-$run_id
 volume=undistort-data-$run_id
 token=smoke-token-$$-$RANDOM
 mirror=${DEBIAN_MIRROR:-}
+
+# PostgreSQL on this machine's loopback (CI starts it); the test makes and drops its own database.
+pg_admin=${UNDISTORT_SMOKE_PG_ADMIN_URL:-postgresql://postgres@127.0.0.1:5432/postgres}
+pg_admin_host=${pg_admin#*@}
+pg_admin_host=${pg_admin_host%%/*}
+pg_db=undistort_smoke_$$
+pg_url=postgresql+psycopg://${pg_admin#postgresql://}
+pg_url=${pg_url%/*}/$pg_db
+pg_created=false
 
 HEALTH_TIMEOUT=90  # s from `podman run` to /healthz answering
 STOP_TIMEOUT=30    # s from SIGTERM to the container's exit
@@ -63,15 +77,54 @@ export CONTAINERS_CONF=$root/docker/containers.conf
 podman_args=(--root "$scratch/storage" --runroot "$scratch/runroot" --storage-driver vfs)
 pm() { podman "${podman_args[@]}" "$@"; }
 
+# What a run killed before its clean-up left (names carry the run's pid): remove it.
+stale() { # NAME: true when NAME belongs to a smoke run whose process is gone
+    [[ $1 =~ smoke-([0-9]+) ]] || return 1
+    [[ ${BASH_REMATCH[1]} != "$$" ]] && ! kill -0 "${BASH_REMATCH[1]}" 2>/dev/null
+}
+sweep_stale() {
+    local kind name names
+    for kind in container image volume network; do
+        case $kind in
+            container) names=$(pm ps -a --format '{{.Names}}' || true) ;;
+            image) names=$(pm images --format '{{.Repository}}:{{.Tag}}' || true) ;;
+            volume) names=$(pm volume ls --format '{{.Name}}' || true) ;;
+            network) names=$(pm network ls --format '{{.Name}}' || true) ;;
+        esac
+        for name in $names; do
+            if stale "$name"; then
+                case $kind in
+                    container) pm rm -f -v -t 0 "$name" ;;
+                    image) pm rmi -f "$name" ;;
+                    *) pm "$kind" rm -f "$name" ;;
+                esac >/dev/null 2>&1
+                log "removed $kind $name, left by an earlier run"
+            fi
+        done
+    done
+}
+sweep_stale
+
 containers=()
+problems=()  # checks that failed without stopping the rest; reported at the end
+bridge=
+# shellcheck disable=SC2317  # called by the EXIT trap
 cleanup() {
     local status=$?
     set +e
     for c in "${containers[@]}"; do
-        pm rm -f -t 0 "$c" >/dev/null 2>&1
+        pm rm -f -v -t 0 "$c" >/dev/null 2>&1
     done
     pm volume rm -f "$volume" >/dev/null 2>&1
+    if $pg_created; then
+        "${client[@]}" pg-drop "$pg_admin" "$pg_db" >/dev/null 2>&1 \
+            || echo "smoke-test: warning: could not drop database $pg_db" >&2
+    fi
     pm network rm -f "$network" >/dev/null 2>&1
+    # CNI normally deletes the bridge with the network; make sure it is gone.
+    if [[ -n $bridge ]] && ip link show "$bridge" >/dev/null 2>&1; then
+        ip link delete "$bridge" >/dev/null 2>&1
+    fi
     pm rmi -f "$image" "$base_image" >/dev/null 2>&1
     rm -rf "$work"
     local left
@@ -88,8 +141,8 @@ trap cleanup EXIT
 trap 'exit 130' INT TERM
 
 dump_logs() {
-    echo "---- podman logs $1 (last 60 lines) ----" >&2
-    pm logs "$1" 2>&1 | tail -60 >&2 || true
+    echo "---- podman logs $1 (last 60 lines, job polls left out) ----" >&2
+    pm logs "$1" 2>&1 | grep -v '"GET /calibrations/' | tail -60 >&2 || true
     echo "----" >&2
 }
 
@@ -162,7 +215,7 @@ pm image inspect --format '{{json .Config.Healthcheck}}' "$image" | grep -q heal
 # numba caches only functions defined in files; NUMBA_CACHE_DIR takes precedence
 # over the file's own __pycache__, so this checks that it is writable.
 pm run --rm -i --network none --health-cmd none --entrypoint sh "$image" \
-    -c 'cat >/tmp/probe.py && python3 /tmp/probe.py' >&2 <<'EOF' \
+    -c 'cat >/tmp/probe.py && python3 /tmp/probe.py' 2> >(grep -v 'systemd connection' >&2) >&2 <<'EOF' \
     || die "the image cannot import cv2/numba or write its numba cache and data dirs"
 import os, pathlib, cv2, numba
 from numba import njit
@@ -188,16 +241,28 @@ EOF
 # ---- run it ---------------------------------------------------------------------------
 free_port() { "$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 pm network create "$network" >/dev/null || die "podman network create failed"
+bridge=$(pm network inspect --format '{{.NetworkInterface}}' "$network")
 pm volume create "$volume" >/dev/null || die "podman volume create failed"
 
-start() { # NAME PORT: a container on the network and volume, published on 127.0.0.1 only
+start() { # NAME PORT [sqlite|postgres]: a container published on 127.0.0.1 only
     containers+=("$1")
-    pm run -d --name "$1" --network "$network" -p "127.0.0.1:$2:8000" \
-        -v "$volume:/data" -e UNDISTORT_API_TOKENS="$token" -e UNDISTORT_JOB_WORKERS=1 \
-        --health-interval disable "$image" >/dev/null 2>"$work/$1.run.log" || {
+    local where=(--network "$network" -p "127.0.0.1:$2:8000" -v "$volume:/data") args=()
+    if [[ ${3:-sqlite} == postgres ]]; then
+        # The host's PostgreSQL listens on the host's loopback only: share the host's
+        # network and bind the server to 127.0.0.1 (arguments after the image are
+        # appended to the entrypoint; the last --host wins).
+        where=(--network host -e UNDISTORT_DATABASE_URL="$pg_url")
+        args=(--host 127.0.0.1 --port "$2")
+    fi
+    pm run -d --name "$1" "${where[@]}" -e UNDISTORT_API_TOKENS="$token" \
+        -e UNDISTORT_JOB_WORKERS=1 --health-interval disable "$image" "${args[@]}" \
+        >/dev/null 2>"$work/$1.run.log" || {
         cat "$work/$1.run.log" >&2
         die "podman run $1 failed"
     }
+}
+
+wait_healthy() { # NAME PORT
     local deadline=$((SECONDS + HEALTH_TIMEOUT))
     until "$python" -c "import sys, httpx; sys.exit(httpx.get('http://127.0.0.1:$2/healthz', timeout=2).status_code != 200)" 2>/dev/null; do
         if [[ $(pm inspect --format '{{.State.Running}}' "$1") != true ]]; then
@@ -232,13 +297,14 @@ stop() { # NAME: SIGTERM, then a clean exit within STOP_TIMEOUT
 
 port=$(free_port)
 start "undistort-$run_id-a" "$port"
+wait_healthy "undistort-$run_id-a" "$port"
 url=http://127.0.0.1:$port
 
 pm healthcheck run "undistort-$run_id-a" >/dev/null || die "the image's HEALTHCHECK fails on a healthy server"
 log "HEALTHCHECK passes"
 
 log "calibration over HTTP: camera, simulated checkerboards, job, maps vs build_maps"
-"${client[@]}" calibrate "$url" --token "$token" --camera smoke-cam \
+"${client[@]}" calibrate "$url" --token "$token" --camera smoke-cam --save-profile "$work/profile.json" \
     || { dump_logs "undistort-$run_id-a"; die "the calibration walk-through failed"; }
 
 if pm logs "undistort-$run_id-a" 2>&1 | grep -qiE "cannot cache|NumbaWarning"; then
@@ -253,9 +319,42 @@ stop "undistort-$run_id-a"
 
 port=$(free_port)
 start "undistort-$run_id-b" "$port"
+wait_healthy "undistort-$run_id-b" "$port"
 log "a new container on the same volume: the interrupted job is marked so and retried"
-"${client[@]}" retry-interrupted "http://127.0.0.1:$port" --token "$token" \
-    --job "$job" || { dump_logs "undistort-$run_id-b"; die "the interrupted job was not recoverable"; }
+status=0
+"${client[@]}" retry-interrupted "http://127.0.0.1:$port" --token "$token" --job "$job" || status=$?
+if ((status == 3)); then
+    problems+=("the job cut off by SIGTERM was retried, but it was not marked interrupted (see above)")
+elif ((status != 0)); then
+    dump_logs "undistort-$run_id-b"
+    die "the job cut off by SIGTERM could not be recovered"
+fi
 stop "undistort-$run_id-b"
 
+# ---- two replicas on one PostgreSQL database (what docker/compose.yaml deploys) ----
+log "two replicas on one PostgreSQL database ($pg_admin_host)"
+"${client[@]}" pg-create "$pg_admin" "$pg_db" || die "could not create database $pg_db on $pg_admin_host"
+pg_created=true
+port1=$(free_port)
+port2=$port1
+while [[ $port2 == "$port1" ]]; do port2=$(free_port); done
+# Started together, as compose starts its replicas: both migrate the empty database.
+start "undistort-$run_id-pg1" "$port1" postgres
+start "undistort-$run_id-pg2" "$port2" postgres
+wait_healthy "undistort-$run_id-pg1" "$port1"
+wait_healthy "undistort-$run_id-pg2" "$port2"
+"${client[@]}" replicas "http://127.0.0.1:$port1" --other "http://127.0.0.1:$port2" \
+    --token "$token" --camera smoke-pg --profile "$work/profile.json" || {
+    dump_logs "undistort-$run_id-pg1"
+    dump_logs "undistort-$run_id-pg2"
+    die "two replicas on one PostgreSQL database do not serve the same maps"
+}
+stop "undistort-$run_id-pg1"
+stop "undistort-$run_id-pg2"
+
+if ((${#problems[@]})); then
+    die "$(printf '%s; ' "${problems[@]}")"
+fi
 log "all checks passed in $((SECONDS - t0)) s"
+exit 0
+}

@@ -5,6 +5,8 @@ Run with the project's venv (it uses calib on the host as the reference):
     smoke_client.py calibrate URL --token T --camera ID     # camera, images, job, maps
     smoke_client.py start-job URL --token T --camera ID     # queue a job, print its id
     smoke_client.py retry-interrupted URL --token T --job CID
+    smoke_client.py replicas URL --other URL2 --token T --camera ID --profile FILE
+    smoke_client.py pg-create|pg-drop ADMIN_URL DATABASE
 
 Every check that fails raises SystemExit with a message saying what was expected.
 """
@@ -189,6 +191,10 @@ def cmd_calibrate(client: httpx.Client, args: argparse.Namespace) -> None:
     print(f"  calibration {cid[:8]} -> profile version {version}", file=sys.stderr)
     check_fit(client, camera, version)
     check_maps(client, camera, version)
+    if args.save_profile:
+        r = client.get(f"/cameras/{camera}/profile", params={"version": version})
+        with open(args.save_profile, "wb") as f:
+            f.write(expect(r, 200, "profile").content)
     metrics = expect(client.get("/metrics"), 200, "metrics").text
     if "# TYPE" not in metrics:
         fail(f"/metrics is not Prometheus text: {metrics[:200]}")
@@ -212,19 +218,69 @@ def cmd_retry_interrupted(client: httpx.Client, args: argparse.Namespace) -> Non
     print(f"  retried job {args.job[:8]} -> profile version {version}", file=sys.stderr)
     check_maps(client, retried["camera_id"], version)
     if "interrupted" not in (job.get("error") or ""):
-        fail(
-            "a job cut off by SIGTERM should be marked interrupted (issue 5/6), "
-            f"its error is: {job.get('error')!r}"
+        # Exit 3: recovered, but the reason is wrong; the shell goes on and fails at the end.
+        print(
+            "smoke_client: FAILED: a job cut off by SIGTERM should be marked interrupted "
+            f"(issues 5 and 6), its error is: {job.get('error')!r}",
+            file=sys.stderr,
         )
+        raise SystemExit(3)
+
+
+def cmd_replicas(client: httpx.Client, args: argparse.Namespace) -> None:
+    """Two servers on one PostgreSQL database: a profile put to one is served by the other."""
+    other = httpx.Client(base_url=args.other, headers=dict(client.headers), timeout=client.timeout)
+    for c in (client, other):
+        expect(c.get("/readyz"), 200, f"readyz of {c.base_url}")
+    camera = args.camera
+    expect(client.post("/cameras", json={"id": camera}), 201, "POST /cameras on replica 1")
+    with open(args.profile, "rb") as f:
+        document = f.read()
+    r = client.put(
+        f"/cameras/{camera}/profile", content=document, headers={"Content-Type": "application/json"}
+    )
+    if r.status_code not in (200, 201):
+        fail(f"PUT profile on replica 1: HTTP {r.status_code}: {r.text[:300]}")
+    expect(other.get(f"/cameras/{camera}"), 200, "the camera created on replica 1, on replica 2")
+    params = {"map_type": "fixed16", "alpha": 0.0}
+    one = expect(client.get(f"/cameras/{camera}/maps", params=params), 200, "maps on replica 1")
+    two = expect(other.get(f"/cameras/{camera}/maps", params=params), 200, "maps on replica 2")
+    if one.headers["etag"] != two.headers["etag"] or one.content != two.content:
+        fail(f"replicas disagree: ETag {one.headers['etag']} vs {two.headers['etag']}")
+    r = other.get(
+        f"/cameras/{camera}/maps", params=params, headers={"If-None-Match": one.headers["etag"]}
+    )
+    expect(r, 304, "replica 2 with replica 1's ETag")
+    check_maps(other, camera, int(two.headers["x-profile-version"]))
+    print(f"  both replicas serve {camera} with ETag {one.headers['etag']}", file=sys.stderr)
+
+
+def cmd_pg(admin_url: str, action: str, database: str) -> None:
+    """Create or drop the smoke test's own database on the PostgreSQL server."""
+    import psycopg
+
+    if not database.startswith("undistort_smoke_"):
+        fail(f"refusing to touch database {database!r}")
+    with psycopg.connect(admin_url, autocommit=True, connect_timeout=5) as conn:
+        if action == "create":
+            conn.execute(f'CREATE DATABASE "{database}"')
+        else:
+            conn.execute(f'DROP DATABASE IF EXISTS "{database}" WITH (FORCE)')
 
 
 def main() -> None:
+    if len(sys.argv) == 4 and sys.argv[1] in ("pg-create", "pg-drop"):
+        if urlsplit(sys.argv[2]).hostname != "127.0.0.1":
+            fail(f"the smoke test only talks to 127.0.0.1, not {sys.argv[2]}")
+        cmd_pg(sys.argv[2], sys.argv[1].removeprefix("pg-"), sys.argv[3])
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name, func in (
         ("calibrate", cmd_calibrate),
         ("start-job", cmd_start_job),
         ("retry-interrupted", cmd_retry_interrupted),
+        ("replicas", cmd_replicas),
     ):
         p = sub.add_parser(name)
         p.add_argument("url")
@@ -232,10 +288,14 @@ def main() -> None:
         p.add_argument("--camera", default="smoke-cam")
         p.add_argument("--views", type=int, default=8)
         p.add_argument("--job")
+        p.add_argument("--save-profile", help="calibrate: write the profile JSON here")
+        p.add_argument("--profile", help="replicas: the profile JSON to import")
+        p.add_argument("--other", help="replicas: the second server's URL")
         p.set_defaults(func=func)
     args = parser.parse_args()
-    if urlsplit(args.url).hostname != "127.0.0.1":
-        fail(f"the smoke test only talks to 127.0.0.1, not {args.url}")
+    for url in (args.url, args.other or args.url):
+        if urlsplit(url).hostname != "127.0.0.1":
+            fail(f"the smoke test only talks to 127.0.0.1, not {url}")
     headers = {"Authorization": f"Bearer {args.token}"}
     with httpx.Client(base_url=args.url, headers=headers, timeout=60.0) as client:
         args.func(client, args)
