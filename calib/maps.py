@@ -835,7 +835,7 @@ def _distort_radial_tables(
                 while s < n_seg - 1 and rd > knots_rd[s]:
                     s += 1
                 lo = 0.0 if s == 0 else knots_r[s - 1]
-                hi = min(knots_r[s], r_valid) if s < n_seg - 1 else r_valid
+                hi = knots_r[s] if s < n_seg - 1 else r_valid
                 r = cubic_root_in(coeffs[s, 2], coeffs[s, 1], coeffs[s, 0], -rd, lo, hi)
                 ok = r <= r_valid  # False for NaN
                 scale = r / rd
@@ -917,12 +917,16 @@ def _fill_tables(
         map_x, map_y, xy = _float_tables(width, height, map_type)
         store = (*limits, map_x, map_y, valid)
         if _fused(model, direction):
-            knots_r = model.knots
+            # Only the segments that start inside the valid radius: beyond the
+            # turning point r f(r) falls again, so a later knot's r_d says
+            # nothing about which segment holds a root below it.
+            knots_r = model.knots[model.knots < r_valid]
+            coeffs = model.coefficients[: len(knots_r) + 1]
             knots_rd = knots_r * model.radial_function(knots_r)
             rd_valid = r_valid * float(model.radial_function(r_valid))
             A_inv = _inverse(intrinsics.K)
             _distort_radial_tables(
-                A_inv, M, knots_r, knots_rd, model.coefficients, r_valid, rd_valid, *store
+                A_inv, M, knots_r, knots_rd, np.ascontiguousarray(coeffs), r_valid, rd_valid, *store
             )
         else:
             src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)

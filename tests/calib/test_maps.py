@@ -27,12 +27,16 @@ from calib.maps import (
     undistort_image,
 )
 from calib.models import MODELS, LensModel
+from calib.models.base import RadialModel
 
 SIZE = (640, 480)
 K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
 #: A 1920x1080 camera with fx = 1000, as in model.md section 3.
 K_HD = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
 SIZE_HD = (1920, 1080)
+#: A small camera for the tests that walk many lenses.
+K_SMALL = Intrinsics(130.0, 0.0, 128.0, 80.3, 59.6)
+SIZE_SMALL = (160, 120)
 
 #: One mild example lens per registered model (about 10 % barrel at the corner).
 EXAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
@@ -327,6 +331,24 @@ def test_fixed16_is_cv2_convert_maps_of_float32(model: LensModel, direction: str
     np.testing.assert_array_equal(fx.valid, f.valid)
 
 
+def test_a_lens_turning_over_in_its_first_segment() -> None:
+    # r f(r) peaks at r = 0.73, before the knot at 0.8: the second segment's
+    # knot lies beyond the valid radius and must not steer the inverse.
+    model = make_model("piecewise", {"f1": 0.55, "d1": -0.9, "f2": 0.5}, r2=1.6)
+    assert isinstance(model, RadialModel)
+    assert model.valid_radius() < model.knots[0]
+    d = build_maps(K_SMALL, model, SIZE_SMALL, new_camera=K_SMALL.K, direction="distort")
+    grid = np.stack(pixel_grid(SIZE_SMALL), axis=-1)
+    inside, band = has_pre_image(model, K_SMALL, grid)
+    assert inside.mean() > 0.5
+    has_source = d.map1 != OUTSIDE
+    np.testing.assert_array_equal(has_source[~band], inside[~band])
+    ideal = np.stack([*xy(d), np.ones(d.map1.shape)], axis=-1)[has_source].astype(float)
+    rays = ideal @ np.linalg.inv(K_SMALL.K).T
+    forward = project_points(rays, np.eye(3), np.zeros(3), K_SMALL, model)
+    np.testing.assert_allclose(forward, grid[has_source], atol=1e-3, rtol=0)
+
+
 def test_turning_lens_points_beyond_the_valid_radius_to_the_border() -> None:
     model = strong_lenses()[1]
     r_valid = model.valid_radius()
@@ -477,9 +499,6 @@ def test_the_valid_region_is_kept_per_camera_and_model() -> None:
 
 # -- random lenses ------------------------------------------------------------------------
 
-K_SMALL = Intrinsics(130.0, 0.0, 128.0, 80.3, 59.6)
-SIZE_SMALL = (160, 120)
-
 
 def check_random_lens(model: LensModel, alpha: float) -> None:
     """alpha = 0 all valid; the ROI all valid; entries = forward model; alpha = 1 keeps all."""
@@ -494,9 +513,25 @@ def check_random_lens(model: LensModel, alpha: float) -> None:
     table = np.stack(xy(t), axis=-1)
     np.testing.assert_allclose(table[t.valid], forward[t.valid], atol=1e-3, rtol=0)
     one = build_maps(K_SMALL, model, SIZE_SMALL, alpha=1.0, direction="distort")
-    xy_u, ok = model.undistort(K_SMALL.normalized_from_pixels(grid))
-    ok &= np.hypot(xy_u[..., 0], xy_u[..., 1]) <= model.valid_radius()
-    np.testing.assert_array_equal(one.valid, ok)
+    inside, band = has_pre_image(model, K_SMALL, grid)
+    np.testing.assert_array_equal(one.valid[~band], inside[~band])
+
+
+def has_pre_image(
+    model: LensModel, camera: Intrinsics, pixels: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which raw pixels ``(..., 2)`` have a pre-image within the valid radius (a radial model).
+
+    Decided by the forward model alone, r_d <= r_valid f(r_valid) (independent
+    of any inverse), with the 1e-9 band around that radius where rounding may
+    go either way.
+    """
+    assert isinstance(model, RadialModel)
+    r_valid = model.valid_radius()
+    rd_valid = r_valid * float(model.radial_function(r_valid))
+    xy_d = camera.normalized_from_pixels(pixels)
+    rd = np.hypot(xy_d[..., 0], xy_d[..., 1])
+    return rd <= rd_valid, np.abs(rd - rd_valid) < 1e-9 * rd_valid
 
 
 @settings(max_examples=40, deadline=None)
