@@ -53,8 +53,9 @@ def example(model_id: str) -> LensModel:
 
 
 def opencv_coefficients(model: LensModel) -> np.ndarray:
-    p = model.params
-    return np.array([p["k1"], p["k2"], p.get("p1", 0.0), p.get("p2", 0.0), p.get("k3", 0.0)])
+    dist = model.opencv_coefficients()
+    assert dist is not None
+    return dist
 
 
 def xy(tables: RemapTables) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +81,8 @@ def test_every_registered_model_has_an_example() -> None:
 
 # -- against OpenCV --------------------------------------------------------------
 
-OPENCV_MODELS = ("r2r4", "opencv5")
+#: The models OpenCV can express, from the registry (r2r4 and opencv5 today).
+OPENCV_MODELS = sorted(m for m, cls in MODELS.items() if cls.opencv_expressible)
 ROTATION = cv2.Rodrigues(np.array([0.02, -0.03, 0.01]))[0]
 
 
@@ -372,9 +374,7 @@ def test_opencv_alpha_zero_is_not_all_valid_where_ours_is() -> None:
     # rectangle, traced with an unconverged inverse, reaches pixels that have
     # no source in the image.
     model = strong_lenses()[0]
-    params = model.params
-    dist = np.array([params["k1"], params["k2"], 0, 0, 0])
-    P_ref, _ = cv2.getOptimalNewCameraMatrix(K_HD.K, dist, SIZE_HD, 0.0)
+    P_ref, _ = cv2.getOptimalNewCameraMatrix(K_HD.K, opencv_coefficients(model), SIZE_HD, 0.0)
     P, _ = optimal_new_camera(K_HD, model, SIZE_HD, 0.0)
     assert not build_maps(K_HD, model, SIZE_HD, new_camera=P_ref).valid.all()
     assert build_maps(K_HD, model, SIZE_HD, new_camera=P).valid.all()
