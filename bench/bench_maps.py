@@ -46,7 +46,7 @@ def run() -> str:
     r_corner = float(np.hypot(*invert_distortion(r2r4, corner)[0][0]))
     piecewise = similar_piecewise(r2r4, r_corner)
     iterative = IterativePiecewise(piecewise.params, **piecewise.options)
-    dist = np.array([K1, K2, 0.0, 0.0, 0.0])
+    dist = r2r4.opencv_coefficients()
     P = K.K
 
     def opencv(m1type: int) -> tuple[np.ndarray, np.ndarray]:
