@@ -20,6 +20,7 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis import checks
 from schemathesis.config import SchemathesisConfig
+from schemathesis.core.media_types import YAML_MEDIA_TYPES
 
 from tests.service import boards
 from tests.service.conftest import ROOT, Server, start_server
@@ -58,6 +59,17 @@ CHECKS = [
     checks.response_schema_conformance,
     checks.negative_data_rejection,
 ]
+
+
+@schemathesis.deserializer(*YAML_MEDIA_TYPES)  # all of them: any matches application/yaml
+def yaml_document_text(
+    ctx: schemathesis.DeserializationContext, response: schemathesis.Response
+) -> str:
+    """The profile exports are declared ``application/yaml`` with ``type: string``: the
+    document's text is the value to check. (Parsing it would fail on OpenCV's own
+    FileStorage header ``%YAML:1.0``, which no YAML 1.1 parser takes; test_api.py
+    checks that OpenCV reads the export.)"""
+    return response.content.decode(response.encoding or "utf-8")
 
 
 def seed(http: httpx.Client) -> None:
