@@ -384,8 +384,14 @@ class RadialInverse:
     def __init__(
         self, knots_r: NDArray[np.float64], coeffs: NDArray[np.float64], r_valid: float
     ) -> None:
-        knots_r = np.ascontiguousarray(knots_r, dtype=np.float64)
-        coeffs = np.ascontiguousarray(coeffs, dtype=np.float64)
+        knots_r = np.asarray(knots_r, dtype=np.float64)
+        coeffs = np.asarray(coeffs, dtype=np.float64)
+        # Segments past the valid radius are never used: r_valid's own segment
+        # ends the table there (a knot beyond the fold may have a smaller r_d
+        # than r_valid and would otherwise catch points).
+        last = int(np.searchsorted(knots_r, r_valid, side="left"))
+        knots_r = np.ascontiguousarray(knots_r[:last])
+        coeffs = np.ascontiguousarray(coeffs[: last + 1])
         c = coeffs[:-1]
         self.knots_rd = np.ascontiguousarray(
             knots_r * (c[:, 0] + knots_r * (c[:, 1] + knots_r * c[:, 2]))

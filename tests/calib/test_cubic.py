@@ -129,3 +129,22 @@ def test_cubic_root_in_finds_the_first_root(c3: float, c2: float, c1: float, roo
     # One rounding of the terms, divided by the slope: the root's conditioning.
     scale = abs(c3) * root**3 + abs(c2) * root**2 + abs(c1) * root + 1e-300
     assert abs(r - root) <= 4e-16 * scale / slope + 1e-15
+
+
+def test_valid_radius_before_a_knot_ends_the_inverse_there() -> None:
+    """The fold lies in the first segment: r_d values past it must not reach segment 2.
+
+    Reported by the maps work: f1=0.55, d1=-0.9, f2=0.5, r2=1.6 folds at r ~ 0.729,
+    before the knot r1 = 0.8, where r f(r) has already fallen again.
+    """
+    model = make_model("piecewise", {"f1": 0.55, "d1": -0.9, "f2": 0.5}, r2=1.6)
+    assert isinstance(model, RadialModel)
+    r_valid = model.valid_radius()
+    assert r_valid < 0.8
+    rd_max = float(model.distort(np.array([[r_valid, 0.0]]))[0, 0])
+    xy_d = np.array([[rd_max * 0.999, 0.0], [rd_max * 1.001, 0.0], [0.4459, 0.0], [0.45, 0.0]])
+    back, ok = model.undistort(xy_d)
+    expected = xy_d[:, 0] <= rd_max
+    assert ok.tolist() == expected.tolist()
+    assert np.all(np.hypot(back[ok, 0], back[ok, 1]) <= r_valid)
+    np.testing.assert_allclose(model.distort(back[ok]), xy_d[ok], atol=1e-12)
