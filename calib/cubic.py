@@ -262,8 +262,8 @@ def plan_segments(
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def _segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
-    """The undistorted radius for r_d on segment s of a plan."""
+def segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
+    """The undistorted radius for r_d on segment s of a plan (numba-callable; see RadialInverse)."""
     lo = plan[s, _LO]
     hi = plan[s, _HI]
     c0 = plan[s, _C0]
@@ -333,7 +333,7 @@ def _undistort_one(
         s = 0
         while s < n_seg - 1 and rd > knots_rd[s]:
             s += 1
-        r = _segment_root(plan, s, rd)
+        r = segment_root(plan, s, rd)
         scale = r / rd
         x = xd * scale
         y = yd * scale

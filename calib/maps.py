@@ -31,8 +31,8 @@ How the tables are computed: purely radial models (``r2r4``, ``r1r2``,
 ``piecewise``) by fused numba kernels that evaluate the model's coefficient
 table in place (undistort; a kernel compiled per table shape, which also
 writes fixed16 tables directly, bit-equal to ``cv2.convertMaps``) or its
-closed-form inverse per pixel via :func:`calib.cubic.cubic_root_in`
-(distort); every other case (``opencv5``, iterative inverses) through the
+closed-form inverse per pixel, planned per segment by
+:class:`calib.cubic.RadialInverse` (distort); every other case (``opencv5``, iterative inverses) through the
 model's own numpy ``distort`` / ``undistort``, then the same store. The valid
 region is traced once per camera (intrinsics, model and size) and kept, with
 its rectangles per output camera matrix, for the camera's further tables.
@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, Intrinsics
-from calib.cubic import cubic_root_in
+from calib.cubic import RadialInverse, segment_root
 from calib.errors import InvalidParameterError, ShapeError
 from calib.models.base import LensModel, RadialModel
 from calib.projection import rotation_matrix
@@ -689,7 +689,7 @@ def _pixel_rect(rect: FloatArray, width: int, height: int) -> tuple[int, int, in
 #
 # One path per kind of model, all ending in the same store (_store): fused
 # numba kernels for purely radial models (the coefficient table evaluated in
-# place; the closed-form inverse via calib.cubic.cubic_root_in), and the
+# place; the closed-form inverse planned by calib.cubic.RadialInverse), and the
 # model's own numpy distort / undistort for the others.
 
 
@@ -808,10 +808,8 @@ def _undistort_radial_kernel(n_seg: int, n_coeffs: int, fixed: bool) -> Callable
 def _distort_radial_tables(
     A_inv: NDArray[np.float64],
     M: NDArray[np.float64],
-    knots_r: NDArray[np.float64],
+    plan: NDArray[np.float64],
     knots_rd: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    r_valid: float,
     rd_valid: float,
     x_hi: float,
     y_hi: float,
@@ -819,9 +817,9 @@ def _distort_radial_tables(
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
 ) -> None:
-    """Distort tables of a piecewise-quadratic model: closed-form inverse, then ``M``."""
+    """Distort tables of a piecewise-quadratic model: the planned closed-form inverse, then ``M``."""
     height, width = valid.shape
-    n_seg = coeffs.shape[0]
+    n_seg = plan.shape[0]
     for i in nb.prange(height):
         for j in range(width):
             xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
@@ -834,10 +832,8 @@ def _distort_radial_tables(
                 s = 0
                 while s < n_seg - 1 and rd > knots_rd[s]:
                     s += 1
-                lo = 0.0 if s == 0 else knots_r[s - 1]
-                hi = knots_r[s] if s < n_seg - 1 else r_valid
-                r = cubic_root_in(coeffs[s, 2], coeffs[s, 1], coeffs[s, 0], -rd, lo, hi)
-                ok = r <= r_valid  # False for NaN
+                r = segment_root(plan, s, rd)
+                ok = not math.isnan(r)
                 scale = r / rd
                 x = xd * scale
                 y = yd * scale
@@ -917,16 +913,12 @@ def _fill_tables(
         map_x, map_y, xy = _float_tables(width, height, map_type)
         store = (*limits, map_x, map_y, valid)
         if _fused(model, direction):
-            # Only the segments that start inside the valid radius: beyond the
-            # turning point r f(r) falls again, so a later knot's r_d says
-            # nothing about which segment holds a root below it.
-            knots_r = model.knots[model.knots < r_valid]
-            coeffs = model.coefficients[: len(knots_r) + 1]
-            knots_rd = knots_r * model.radial_function(knots_r)
-            rd_valid = r_valid * float(model.radial_function(r_valid))
+            # The model's closed-form inverse, planned for this table's valid
+            # radius (the image's corner radius may end it before the fold).
+            inverse = RadialInverse(model.knots, model.coefficients, r_valid)
             A_inv = _inverse(intrinsics.K)
             _distort_radial_tables(
-                A_inv, M, knots_r, knots_rd, np.ascontiguousarray(coeffs), r_valid, rd_valid, *store
+                A_inv, M, inverse.plan, inverse.knots_rd, inverse.rd_valid, *store
             )
         else:
             src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
