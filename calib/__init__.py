@@ -8,12 +8,13 @@ numba and OpenCV, never the service.
 from calib import errors
 from calib.camera import Intrinsics
 from calib.models import MODELS, LensModel, make_model, model_from_dict
-from calib.projection import project_points, undistort_points
+from calib.projection import distort_points, project_points, undistort_points
 
 __all__ = [
     "MODELS",
     "Intrinsics",
     "LensModel",
+    "distort_points",
     "errors",
     "make_model",
     "model_from_dict",

@@ -102,3 +102,35 @@ def undistort_points(
     pre: FloatArray = np.linalg.inv(intrinsics.K)[:2].astype(np.float64)  # pixels -> normalized
     xy, _ = model.undistort_mapped(pix, pre=pre, post=post)
     return xy
+
+
+def distort_points(
+    points: ArrayLike,
+    intrinsics: Intrinsics,
+    model: LensModel,
+    P: ArrayLike | None = None,
+) -> FloatArray:
+    """Distort ideal points into raw pixels: the inverse of :func:`undistort_points`.
+
+    Args:
+        points: undistorted points ``(..., 2)``: normalized coordinates, or
+            (with ``P``) pixels of the camera matrix P.
+        intrinsics: the camera matrix A of the raw (distorted) image.
+        model: the lens model (forward distortion: no iteration).
+        P: optional 3x3 camera matrix the input pixels belong to.
+
+    Returns:
+        Raw pixels ``(..., 2)``; NaN for points beyond the model's valid radius
+        (model.md section 4), which have no trustworthy image.
+    """
+    pts = as_points(points, "points")
+    if P is not None:
+        Pm = np.asarray(P, dtype=np.float64)
+        if Pm.shape not in ((3, 3), (3, 4)):
+            raise ShapeError(f"P must be 3x3 or 3x4, got {Pm.shape}")
+        pts = Intrinsics.from_matrix(Pm[:, :3]).normalized_from_pixels(pts)
+    out = intrinsics.pixels_from_normalized(model.distort(pts))
+    with np.errstate(invalid="ignore"):
+        beyond = ~(np.hypot(pts[..., 0], pts[..., 1]) <= model.valid_radius())
+    out[beyond] = np.nan
+    return out

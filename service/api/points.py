@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from fastapi import APIRouter
 
-from calib.projection import undistort_points
+from calib.projection import distort_points, undistort_points
 from service.api.cameras import ERRORS, CameraPath
 from service.api.profiles import VersionQuery
 from service.deps import MapsDep
@@ -50,7 +50,5 @@ def distort_points_route(
     record, profile = maps.profile(camera_id, version)
     pts = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
     K = profile.intrinsics
-    xy = K.normalized_from_pixels(pts) if body.input == "pixels" else pts
-    valid = np.hypot(xy[:, 0], xy[:, 1]) <= profile.model.valid_radius()
-    out = K.pixels_from_normalized(profile.model.distort(xy))
-    return _response(out, valid, record.version)
+    out = distort_points(pts, K, profile.model, P=K.K if body.input == "pixels" else None)
+    return _response(out, np.ones(len(pts), bool), record.version)

@@ -26,7 +26,7 @@ from calib.camera import FloatArray
 from calib.errors import InvalidInputError
 from calib.maps import MAP_TYPES, build_maps, distort_image, undistort_image
 from calib.profile import Profile
-from calib.projection import undistort_points
+from calib.projection import distort_points, undistort_points
 from service.maps_service import npz_bytes, scaled_intrinsics
 
 INTERPOLATIONS = {
@@ -210,13 +210,11 @@ def run_points(args: argparse.Namespace) -> int:
     as_json = text.lstrip().startswith("[")
     points = _parse_points_json(text) if as_json else _parse_points_lines(text)
     K, model = profile.intrinsics, profile.model
+    P = None if args.normalized else K.K
     if args.distort:
-        xy = points if args.normalized else K.normalized_from_pixels(points)
-        out = K.pixels_from_normalized(model.distort(xy))
-        with np.errstate(invalid="ignore"):
-            out[~(np.hypot(xy[:, 0], xy[:, 1]) <= model.valid_radius())] = np.nan
+        out = distort_points(points, K, model, P=P)
     else:
-        out = undistort_points(points, K, model, P=None if args.normalized else K.K)
+        out = undistort_points(points, K, model, P=P)
     bad = int((~np.isfinite(out).all(axis=1)).sum())
     if as_json:
         rows = [[float(u), float(v)] if math.isfinite(u + v) else None for u, v in out.tolist()]

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib import Intrinsics, make_model, project_points, undistort_points
+from calib import Intrinsics, distort_points, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
 from calib.solvers import invert_distortion
 from tests.calib.lenses import HD, HD_SIZE, SAMPLES
@@ -151,3 +151,19 @@ def test_bad_shapes_are_named() -> None:
         undistort_points(np.zeros((4, 3)), HD, model)
     with pytest.raises(ShapeError, match="P must"):
         undistort_points(np.zeros((4, 2)), HD, model, P=np.eye(2))
+
+
+@pytest.mark.parametrize("model_id", sorted(SAMPLES))
+def test_distort_points_inverts_undistort_points(model_id: str) -> None:
+    model = make_model(model_id, SAMPLES[model_id][0], **SAMPLES[model_id][1])
+    pix = image_grid(80)
+    ideal = undistort_points(pix, HD, model, P=HD.K)
+    np.testing.assert_allclose(distort_points(ideal, HD, model, P=HD.K), pix, atol=1e-9)
+    normalized = undistort_points(pix, HD, model)
+    np.testing.assert_allclose(distort_points(normalized, HD, model), pix, atol=1e-9)
+
+
+def test_distort_points_refuses_points_beyond_the_valid_radius() -> None:
+    model = make_model("r2r4", {"k1": -0.5, "k2": 0.0})  # folds at r = sqrt(2/3)
+    out = distort_points(np.array([[0.5, 0.0], [0.9, 0.0]]), HD, model)
+    assert np.isfinite(out[0]).all() and np.isnan(out[1]).all()
