@@ -56,6 +56,24 @@ class Profile:
     def height(self) -> int:
         return self.image_size[1]
 
+    def intrinsics_for(self, width: int, height: int) -> Intrinsics:
+        """The intrinsics of this camera when its images are resized to ``width x height``.
+
+        With the pixel-centre origin (docs/conventions.md) a resize by ``s`` maps
+        ``u`` to ``(u + 0.5) s - 0.5``. The lens model, in normalized units, is unchanged.
+        """
+        K = self.intrinsics
+        if (width, height) == self.image_size:
+            return K
+        sx, sy = width / self.width, height / self.height
+        return Intrinsics(
+            K.alpha * sx,
+            K.gamma * sx,
+            K.beta * sy,
+            (K.u0 + 0.5) * sx - 0.5,
+            (K.v0 + 0.5) * sy - 0.5,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "format": PROFILE_FORMAT,

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.camera import Intrinsics
 from calib.maps import RemapTables, build_maps
 from calib.profile import Profile
 from service.cache import ByteLRU
@@ -66,20 +65,6 @@ def npz_bytes(tables: RemapTables) -> bytes:
     return buf.getvalue()
 
 
-def scaled_intrinsics(profile: Profile, width: int, height: int) -> Intrinsics:
-    """The intrinsics of the profile's camera when its images are resized to ``width x height``.
-
-    With the pixel-centre origin a resize by ``s`` maps ``u`` to ``(u + 0.5) s - 0.5``.
-    """
-    K = profile.intrinsics
-    if (width, height) == profile.image_size:
-        return K
-    sx, sy = width / profile.width, height / profile.height
-    return Intrinsics(
-        K.alpha * sx, K.gamma * sx, K.beta * sy, (K.u0 + 0.5) * sx - 0.5, (K.v0 + 0.5) * sy - 0.5
-    )
-
-
 class MapsService:
     def __init__(self, store: Store, cache_bytes: int, max_map_pixels: int) -> None:
         self.store = store
@@ -119,7 +104,7 @@ class MapsService:
 
         def build() -> CachedMaps:
             tables = build_maps(
-                scaled_intrinsics(profile, request.width, request.height),
+                profile.intrinsics_for(request.width, request.height),
                 profile.model,
                 (request.width, request.height),
                 alpha=request.alpha,

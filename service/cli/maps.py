@@ -27,7 +27,7 @@ from calib.errors import InvalidInputError
 from calib.maps import MAP_TYPES, build_maps, distort_image, undistort_image
 from calib.profile import Profile
 from calib.projection import distort_points, undistort_points
-from service.maps_service import npz_bytes, scaled_intrinsics
+from service.maps_service import npz_bytes
 
 INTERPOLATIONS = {
     "nearest": cv2.INTER_NEAREST,
@@ -136,7 +136,7 @@ def run_maps(args: argparse.Namespace) -> int:
     profile = Profile.load(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
-        scaled_intrinsics(profile, width, height),
+        profile.intrinsics_for(width, height),
         profile.model,
         (width, height),
         alpha=args.alpha,

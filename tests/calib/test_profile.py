@@ -81,3 +81,15 @@ def test_models_opencv_cannot_express_are_refused_with_the_reason(model_id: str)
     for export in (to_opencv_yaml, to_ros_yaml):
         with pytest.raises(InvalidInputError, match=rf"{model_id}.*cannot be written"):
             export(profile)
+
+
+def test_intrinsics_for_a_resized_image_match_resized_projection() -> None:
+    """Independent check: project at full size, resize the pixel coordinates by hand."""
+    profile = Profile(HD, sample_model("piecewise"), HD_SIZE)
+    half = profile.intrinsics_for(960, 540)
+    xy = np.random.default_rng(2).uniform(-0.5, 0.5, (20, 2))
+    full = HD.pixels_from_normalized(xy)
+    np.testing.assert_allclose(
+        half.pixels_from_normalized(xy), (full + 0.5) * 0.5 - 0.5, atol=1e-12
+    )
+    assert profile.intrinsics_for(*HD_SIZE) == HD
