@@ -72,10 +72,11 @@ def _init_worker(url: str, max_pixels: int) -> None:
     set_decoder_limit(max_pixels)
     _worker_store = Store(url)
     _server_pid = os.getppid()
-    threading.Thread(target=_exit_with_parent, args=(_server_pid,), daemon=True).start()
+    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
 
 
-def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
+def exit_with_parent(parent: int, interval: float = 1.0) -> None:
+    """Poll (in a daemon thread) and end this process once ``parent`` is gone."""
     while True:
         time.sleep(interval)
         _exit_if_orphaned(parent)

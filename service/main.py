@@ -8,6 +8,9 @@ happens at import time, so tests build apps on temporary databases.
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -19,7 +22,7 @@ from fastapi.openapi.utils import get_openapi
 from service.api import calibrations, cameras, health, images, maps, points, profiles, report
 from service.deps import require_token
 from service.errors import install_error_handlers
-from service.jobs import JobRunner, set_decoder_limit
+from service.jobs import JobRunner, exit_with_parent, set_decoder_limit
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyLimit, RecordMetrics
@@ -135,4 +138,8 @@ def install_openapi(app: FastAPI) -> None:
 
 def app_from_env() -> FastAPI:
     """The uvicorn factory (``uvicorn --factory service.main:app_from_env``)."""
+    if multiprocessing.parent_process() is not None:
+        # a worker of `undistort serve --workers N`: a SIGKILLed supervisor cannot stop
+        # it, so it ends itself rather than live on holding the port and its jobs
+        threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
     return create_app(Settings())
