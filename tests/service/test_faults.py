@@ -45,11 +45,18 @@ def upload(images: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes,
 
 
 def kill_server(server: Server) -> None:
-    """SIGKILL the server and wait until its job workers have gone too (they poll their parent)."""
+    """SIGKILL the server and wait until every process below it has gone too (HTTP
+    workers and job workers poll their parent); whatever is left after that is killed
+    and fails the test."""
     below = descendants(server.proc.pid)
     os.kill(server.proc.pid, signal.SIGKILL)
     server.proc.wait(10)
-    wait_for(lambda: not any(alive(p) for p in below), 30, "the job workers to exit")
+    try:
+        wait_for(lambda: not any(alive(p) for p in below), 30, "its processes to exit")
+    finally:
+        for pid in below:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 def test_sigkill_during_a_calibration_then_restart_and_retry(
@@ -106,6 +113,45 @@ def test_sigkill_during_a_calibration_then_restart_and_retry(
             assert (done["attempts"], done["profile_version"]) == (2, 1)
             versions = http.get(f"/cameras/{CAM}/profile/versions").json()
             assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
+    finally:
+        second.stop()
+
+
+def test_sigkilled_multi_worker_server_leaves_nothing_running(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    """``serve --workers 2``: a SIGKILL reaches only the supervisor; its HTTP workers (and
+    their job workers) must not live on holding the port and the job."""
+    env = env_for(f"sqlite:///{tmp_path / 'store.sqlite3'}")
+    first = start_server(tmp_path / "first", env, workers=2)
+    try:
+        with first.client() as http:
+            assert http.post("/cameras", json={"id": CAM}).status_code == 201
+            r = http.post(
+                f"/cameras/{CAM}/calibrations",
+                files=upload(board_images),
+                data={**FORM, "model": "all"},
+            )
+            cid = r.json()["calibration_id"]
+            wait_for(
+                lambda: http.get(f"/calibrations/{cid}").json()["progress"]["images_done"] >= 1,
+                120,
+                "the job to run",
+                0.05,
+            )
+        kill_server(first)
+        with pytest.raises(httpx.ConnectError):
+            httpx.get(f"{first.url}/healthz", timeout=5)
+    finally:
+        first.stop()
+    second = start_server(tmp_path / "second", env, workers=2)
+    try:
+        with second.client() as http:
+            job = http.get(f"/calibrations/{cid}").json()
+            assert (job["status"], job["error"]) == ("failed", INTERRUPTED)
+            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+            done = wait_job(http.get, cid, timeout=600)
+            assert (done["status"], done["profile_version"]) == ("succeeded", 1), done["error"]
     finally:
         second.stop()
 
