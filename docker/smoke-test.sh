@@ -278,9 +278,11 @@ wait_healthy() { # NAME PORT
     log "$1 healthy on 127.0.0.1:$2"
 }
 
-stop() { # NAME: SIGTERM, then a clean exit within STOP_TIMEOUT
+stop() { # NAME [FLAG [PID]]: SIGTERM (then create FLAG, thaw PID); a clean exit within STOP_TIMEOUT
     local begin=$SECONDS code
     pm kill --signal TERM "$1" >/dev/null || die "podman kill -s TERM $1 failed"
+    [[ -z ${2:-} ]] || touch "$2"
+    [[ -z ${3:-} ]] || "${client[@]}" thaw "$3" || die "could not thaw the worker $3"
     code=$(timeout "$STOP_TIMEOUT" podman "${podman_args[@]}" wait "$1") || {
         dump_logs "$1"
         die "$1 did not exit within $STOP_TIMEOUT s of SIGTERM"
@@ -313,9 +315,23 @@ if pm logs "undistort-$run_id-a" 2>&1 | grep -qiE "cannot cache|NumbaWarning"; t
 fi
 
 log "SIGTERM during a calibration job"
-job=$("${client[@]}" start-job "$url" --token "$token" --camera smoke-cam --views 12) \
-    || die "could not queue the calibration to interrupt"
-stop "undistort-$run_id-a"
+# The calibration worker (UNDISTORT_JOB_WORKERS=1, started by the first job), by its
+# host pid: frozen while it runs the job, so the job is surely running at SIGTERM.
+workers=$(pm top "undistort-$run_id-a" hpid args | awk '/spawn_main/ {print $1}')
+[[ $workers =~ ^[0-9]+$ ]] || die "expected one calibration worker process, found: '$workers'"
+job=$("${client[@]}" start-job "$url" --token "$token" --camera smoke-cam --views 12 \
+    --freeze "$workers") || die "could not queue the calibration to interrupt"
+# ... and a request in flight: SIGTERM comes between the two halves of its body.
+mkdir "$work/flags"
+"${client[@]}" slow-request "$url" --token "$token" --flag-dir "$work/flags" &
+slow_pid=$!
+for _ in $(seq 600); do
+    [[ -e $work/flags/started ]] || ! kill -0 "$slow_pid" 2>/dev/null && break
+    sleep 0.1
+done
+[[ -e $work/flags/started ]] || die "the in-flight request did not start"
+stop "undistort-$run_id-a" "$work/flags/go" "$workers"
+wait "$slow_pid" || die "a request in flight when SIGTERM came was not answered"
 
 port=$(free_port)
 start "undistort-$run_id-b" "$port"

@@ -3,8 +3,10 @@
 Run with the project's venv (it uses calib on the host as the reference):
 
     smoke_client.py calibrate URL --token T --camera ID     # camera, images, job, maps
-    smoke_client.py start-job URL --token T --camera ID     # queue a job, print its id
+    smoke_client.py start-job URL --token T --camera ID [--freeze PID...]  # print its id
+    smoke_client.py thaw PID                                # SIGCONT once SIGTERM is pending
     smoke_client.py retry-interrupted URL --token T --job CID
+    smoke_client.py slow-request URL --token T --flag-dir DIR  # in flight across SIGTERM
     smoke_client.py replicas URL --other URL2 --token T --camera ID --profile FILE
     smoke_client.py pg-create|pg-drop ADMIN_URL DATABASE
 
@@ -15,8 +17,12 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
+import signal
 import sys
 import time
+from collections.abc import Iterator
+from pathlib import Path
 from urllib.parse import urlsplit
 
 import cv2
@@ -37,6 +43,7 @@ JOB_TIMEOUT = 150.0  # s; a job takes seconds, plus numba compiling in a fresh c
 #: Largest difference between the served maps and the host's build_maps, in pixels.
 #: Same code and the same pinned numpy/numba on the same CPU: expected 0.
 MAP_TOLERANCE = 1e-4
+THAW_TIMEOUT = 20.0  # s from SIGTERM to the server signalling its frozen worker
 
 
 def fail(message: str) -> None:
@@ -201,7 +208,83 @@ def cmd_calibrate(client: httpx.Client, args: argparse.Namespace) -> None:
 
 
 def cmd_start_job(client: httpx.Client, args: argparse.Namespace) -> None:
-    print(post_calibration(client, args.camera, args.views))
+    """Queue a job; with --freeze, SIGSTOP the worker as soon as it runs the job.
+
+    A calibration of simulated views takes a second or two, too short to be sure
+    of sending SIGTERM while it runs; the frozen worker keeps it running as long as
+    needed (the shell thaws it once the server has told it to stop, see ``thaw``).
+    """
+    cid = post_calibration(client, args.camera, args.views)
+    if args.freeze:
+        deadline = time.monotonic() + JOB_TIMEOUT
+        while True:
+            job = expect(client.get(f"/calibrations/{cid}"), 200, "GET calibration").json()
+            if job["status"] == "running":
+                for pid in args.freeze:
+                    os.kill(pid, signal.SIGSTOP)
+                break
+            if job["status"] != "queued":
+                fail(f"job {cid} was {job['status']} before it could be frozen while running")
+            if time.monotonic() > deadline:
+                fail(f"job {cid} did not start running within {JOB_TIMEOUT:.0f} s")
+            time.sleep(0.01)
+        print(
+            f"  job {cid[:8]} running, worker {args.freeze} frozen: {job['progress']}",
+            file=sys.stderr,
+        )
+    print(cid)
+
+
+def thaw(pid: int, timeout: float) -> None:
+    """SIGCONT a frozen worker once a SIGTERM is pending for it (the server stopping it).
+
+    Thawed earlier, it could finish the job before the server stops it. Thawed after
+    ``timeout`` in any case, so that a server that never signals its workers is seen
+    (the job then is not interrupted, and the next check says so).
+    """
+    deadline = time.monotonic() + timeout
+    sigterm = 1 << (signal.SIGTERM - 1)
+    while time.monotonic() < deadline:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except FileNotFoundError:
+            return
+        pending = 0
+        for line in status.splitlines():
+            if line.startswith(("SigPnd:", "ShdPnd:")):
+                pending |= int(line.split()[1], 16)
+        if pending & sigterm:
+            break
+        time.sleep(0.02)
+    else:
+        print(f"  worker {pid} got no SIGTERM within {timeout:.0f} s; thawing it", file=sys.stderr)
+    os.kill(pid, signal.SIGCONT)
+
+
+def cmd_slow_request(client: httpx.Client, args: argparse.Namespace) -> None:
+    """A request in flight across SIGTERM: it must still be answered.
+
+    The body (a camera to create) is streamed in two parts. After the first is on
+    the wire (and a second for the server to read the head), ``DIR/started``
+    appears; the shell then sends SIGTERM and creates ``DIR/go``, and the rest is
+    sent. uvicorn lets requests in progress finish before it stops.
+    """
+    flags = Path(args.flag_dir)
+
+    def body() -> Iterator[bytes]:
+        yield b'{"id": "in-flight-cam", '
+        time.sleep(1.0)  # the server reads the request head; nothing to poll for it
+        (flags / "started").touch()
+        deadline = time.monotonic() + 60
+        while not (flags / "go").exists():
+            if time.monotonic() > deadline:
+                fail("slow request: no go from the shell within 60 s")
+            time.sleep(0.05)
+        yield b'"description": "sent across SIGTERM"}'
+
+    r = client.post("/cameras", content=body(), headers={"Content-Type": "application/json"})
+    expect(r, 201, "a request in flight when SIGTERM came")
+    print("  the request in flight across SIGTERM was answered: 201", file=sys.stderr)
 
 
 def cmd_retry_interrupted(client: httpx.Client, args: argparse.Namespace) -> None:
@@ -269,6 +352,9 @@ def cmd_pg(admin_url: str, action: str, database: str) -> None:
 
 
 def main() -> None:
+    if len(sys.argv) == 3 and sys.argv[1] == "thaw":
+        thaw(int(sys.argv[2]), THAW_TIMEOUT)
+        return
     if len(sys.argv) == 4 and sys.argv[1] in ("pg-create", "pg-drop"):
         if urlsplit(sys.argv[2]).hostname != "127.0.0.1":
             fail(f"the smoke test only talks to 127.0.0.1, not {sys.argv[2]}")
@@ -280,6 +366,7 @@ def main() -> None:
         ("calibrate", cmd_calibrate),
         ("start-job", cmd_start_job),
         ("retry-interrupted", cmd_retry_interrupted),
+        ("slow-request", cmd_slow_request),
         ("replicas", cmd_replicas),
     ):
         p = sub.add_parser(name)
@@ -291,6 +378,10 @@ def main() -> None:
         p.add_argument("--save-profile", help="calibrate: write the profile JSON here")
         p.add_argument("--profile", help="replicas: the profile JSON to import")
         p.add_argument("--other", help="replicas: the second server's URL")
+        p.add_argument("--flag-dir", help="slow-request: where the started/go files are")
+        p.add_argument(
+            "--freeze", type=int, nargs="*", help="start-job: host pids of the job workers"
+        )
         p.set_defaults(func=func)
     args = parser.parse_args()
     for url in (args.url, args.other or args.url):
