@@ -335,7 +335,7 @@ def _remap_image(
     tables = build_maps(
         intrinsics, model, size, new_camera=new_camera, alpha=alpha, R=R, direction=direction
     )
-    return _remap(image, tables, interpolation, border_mode, border_value)
+    return remap_image(image, tables, interpolation, border_mode, border_value)
 
 
 def _check_image(image: object) -> None:
@@ -346,14 +346,19 @@ def _check_image(image: object) -> None:
         raise ShapeError(f"image dtype must be uint8, uint16 or float32, got {image.dtype}")
 
 
-def _remap(
+def remap_image(
     image: NDArray[Any],
     tables: RemapTables,
-    interpolation: int,
-    border_mode: int,
-    border_value: float,
+    interpolation: int = cv2.INTER_LINEAR,
+    border_mode: int = cv2.BORDER_CONSTANT,
+    border_value: float = 0.0,
 ) -> NDArray[Any]:
-    """cv2.remap for any channel count (OpenCV takes at most 4 at once)."""
+    """``cv2.remap`` of an image through tables already built (e.g. cached ones).
+
+    Any channel count: OpenCV's remap takes at most 4 channels at once with
+    some interpolations, so wider images go through in chunks of 4.
+    """
+    _check_image(image)
     src = np.ascontiguousarray(image)
     if src.ndim == 2 or src.shape[2] <= 4:
         out = cv2.remap(
@@ -366,7 +371,7 @@ def _remap(
         )
         return out.reshape(image.shape)
     chunks = [
-        _remap(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)
+        remap_image(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)
         for c in range(0, src.shape[2], 4)
     ]
     return np.concatenate(chunks, axis=2)

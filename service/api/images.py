@@ -9,6 +9,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from calib.maps import remap_image
 from service.api.cameras import ERRORS, CameraPath
 from service.api.profiles import VersionQuery
 from service.deps import MapsDep, SettingsDep
@@ -139,13 +140,7 @@ def _correct(
     # fixed16 tables it rounds source positions to 1/32 pixel).
     cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", "float32"))
     tables = cached.tables
-    corrected = cv2.remap(
-        image,
-        tables.map1,
-        tables.map2,
-        INTERPOLATIONS[interpolation],
-        borderMode=cv2.BORDER_CONSTANT,
-    )
+    corrected = remap_image(image, tables, INTERPOLATIONS[interpolation], cv2.BORDER_CONSTANT)
     fmt = fmt or ("jpeg" if data[:2] == b"\xff\xd8" else "png")
     if fmt == "jpeg" and corrected.dtype != np.uint8:
         raise UnprocessableError(
