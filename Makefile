@@ -5,7 +5,9 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest serve bench fuzz load clean
+.PHONY: install test lint typecheck pytest serve bench fuzz load smoke openapi clean
+
+install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,11 +27,29 @@ typecheck: $(STAMP)
 pytest: $(STAMP)
 	$(BIN)/pytest $(PYTEST_ARGS)
 
+# The service on http://127.0.0.1:8000, SQLite in ./data.
 serve: $(STAMP)
 	$(BIN)/undistort serve
 
+# Benchmarks: ratios against OpenCV / in-process baselines, written to docs/benchmarks.md.
 bench: $(STAMP)
 	$(BIN)/python -m bench
+
+# The long schemathesis run against a real server (the test command runs a short one).
+fuzz: $(STAMP)
+	$(BIN)/python -m bench.fuzz
+
+# A bounded mixed load on loopback against 2 workers; results in docs/benchmarks.md.
+load: $(STAMP)
+	$(BIN)/python -m bench.load
+
+# Build the container with podman and exercise it over HTTP (needs root; see docker/).
+smoke: $(STAMP)
+	bash docker/smoke-test.sh
+
+# Regenerate openapi.yaml after changing the HTTP API (a test compares it with the app).
+openapi: $(STAMP)
+	$(BIN)/python -m service.openapi > openapi.yaml
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
