@@ -59,29 +59,44 @@ def kill_server(server: Server) -> None:
                 os.kill(pid, signal.SIGKILL)
 
 
+def calibrate_every_model(http: httpx.Client, camera: str, images: list[tuple[str, bytes]]) -> str:
+    """Create ``camera`` and queue a calibration of every model (seconds of work); its id."""
+    assert http.post("/cameras", json={"id": camera}).status_code == 201
+    r = http.post(
+        f"/cameras/{camera}/calibrations", files=upload(images), data={**FORM, "model": "all"}
+    )
+    assert r.status_code == 202, r.text
+    return str(r.json()["calibration_id"])
+
+
+def wait_detected(http: httpx.Client, cid: str, images: int) -> None:
+    """Until the running job has detected ``images`` images (failing if it ended first)."""
+
+    def detected() -> bool:
+        job = http.get(f"/calibrations/{cid}").json()
+        assert job["status"] in ("queued", "running"), job  # not over before the fault
+        return bool(job["progress"]["images_done"] >= images)
+
+    wait_for(detected, 120, f"the job to detect {images} images", 0.05)
+
+
+def retry_to_success(http: httpx.Client, cid: str) -> dict[str, Any]:
+    assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+    done = wait_job(http.get, cid, timeout=600)
+    assert done["status"] == "succeeded", done["error"]
+    return done
+
+
 def test_sigkill_during_a_calibration_then_restart_and_retry(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
     first = start_server(tmp_path / "first", env_for(db_url))
     try:
         with first.client() as http:
-            assert http.post("/cameras", json={"id": CAM}).status_code == 201
-            r = http.post(
-                f"/cameras/{CAM}/calibrations",
-                files=upload(board_images),
-                data={**FORM, "model": "all"},  # every model: seconds of fitting after detection
-            )
-            assert r.status_code == 202, r.text
-            cid = r.json()["calibration_id"]
-
-            def midway() -> bool:
-                job = http.get(f"/calibrations/{cid}").json()
-                assert job["status"] in ("queued", "running"), job  # not over before the kill
-                return bool(job["progress"]["images_done"] >= 2)
-
+            cid = calibrate_every_model(http, CAM, board_images)
             # killed with detections stored for some images, and at least 4 images and
             # the whole fit still to go (some seconds of work)
-            wait_for(midway, 120, "the job to detect two images", 0.05)
+            wait_detected(http, cid, 2)
         kill_server(first)
     finally:
         first.stop()
@@ -107,9 +122,7 @@ def test_sigkill_during_a_calibration_then_restart_and_retry(
             )
             assert http.get(f"/cameras/{CAM}").json()["active_version"] is None
             assert http.get(f"/cameras/{CAM}/profile").status_code == 404
-            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
-            done = wait_job(http.get, cid, timeout=600)
-            assert done["status"] == "succeeded", done["error"]
+            done = retry_to_success(http, cid)
             assert (done["attempts"], done["profile_version"]) == (2, 1)
             versions = http.get(f"/cameras/{CAM}/profile/versions").json()
             assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
@@ -126,19 +139,8 @@ def test_sigkilled_multi_worker_server_leaves_nothing_running(
     first = start_server(tmp_path / "first", env, workers=2)
     try:
         with first.client() as http:
-            assert http.post("/cameras", json={"id": CAM}).status_code == 201
-            r = http.post(
-                f"/cameras/{CAM}/calibrations",
-                files=upload(board_images),
-                data={**FORM, "model": "all"},
-            )
-            cid = r.json()["calibration_id"]
-            wait_for(
-                lambda: http.get(f"/calibrations/{cid}").json()["progress"]["images_done"] >= 1,
-                120,
-                "the job to run",
-                0.05,
-            )
+            cid = calibrate_every_model(http, CAM, board_images)
+            wait_detected(http, cid, 1)
         kill_server(first)
         with pytest.raises(httpx.ConnectError):
             httpx.get(f"{first.url}/healthz", timeout=5)
@@ -149,9 +151,7 @@ def test_sigkilled_multi_worker_server_leaves_nothing_running(
         with second.client() as http:
             job = http.get(f"/calibrations/{cid}").json()
             assert (job["status"], job["error"]) == ("failed", INTERRUPTED)
-            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
-            done = wait_job(http.get, cid, timeout=600)
-            assert (done["status"], done["profile_version"]) == ("succeeded", 1), done["error"]
+            assert retry_to_success(http, cid)["profile_version"] == 1
     finally:
         second.stop()
 
@@ -293,19 +293,8 @@ def test_postgres_restart_under_load_is_503_then_recovers(
             profile = boards.true_profile().to_json()
             assert http.put(f"/cameras/{CAM}/profile", content=profile).status_code == 201
             # and a calibration in its worker process while the database goes away
-            assert http.post("/cameras", json={"id": "calib-cam"}).status_code == 201
-            r = http.post(
-                "/cameras/calib-cam/calibrations",
-                files=upload(board_images),
-                data={**FORM, "model": "all"},
-            )
-            assert r.status_code == 202, r.text
-            cid = r.json()["calibration_id"]
-            wait_for(
-                lambda: http.get(f"/calibrations/{cid}").json()["status"] == "running",
-                120,
-                "the calibration to run",
-            )
+            cid = calibrate_every_model(http, "calib-cam", board_images)
+            wait_detected(http, cid, 1)
         with Load(server.url) as load:
             wait_for(lambda: any(o.status == 200 for o in load.outcomes), 30, "the load to run")
             stopped_at = time.monotonic()
@@ -341,11 +330,8 @@ def test_postgres_restart_under_load_is_503_then_recovers(
             assert http.get("/readyz").status_code == 200
             assert http.get(f"/cameras/{CAM}/profile").text == profile
             # the calibration is not stuck: it finished, or failed and a retry finishes it
-            job = wait_job(http.get, cid, timeout=300)
-            if job["status"] == "failed":
-                assert http.post(f"/calibrations/{cid}/retry").status_code == 202
-                job = wait_job(http.get, cid, timeout=300)
-            assert job["status"] == "succeeded", job["error"]
+            if wait_job(http.get, cid, timeout=300)["status"] == "failed":
+                retry_to_success(http, cid)
             versions = http.get("/cameras/calib-cam/profile/versions").json()
             assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
     finally:
