@@ -74,8 +74,18 @@ mkdir -p "$scratch"
 work=$(mktemp -d "$scratch/run.XXXXXX")
 export CONTAINERS_CONF=$root/docker/containers.conf
 # Storage of our own (vfs) so nothing is shared with other podman users of the machine.
-podman_args=(--root "$scratch/storage" --runroot "$scratch/runroot" --storage-driver vfs)
+# Run state on tmpfs (/run), so that a reboot cannot leave stale locks behind.
+podman_args=(--root "$scratch/storage" --runroot /run/undistort-smoke --storage-driver vfs)
 pm() { podman "${podman_args[@]}" "$@"; }
+if ! pm info >"$work/podman-info.log" 2>&1; then
+    # Only the base tarball is kept between runs: the private storage can go.
+    log "resetting the private podman storage in $scratch/storage ($(tail -1 "$work/podman-info.log"))"
+    rm -rf "$scratch/storage" /run/undistort-smoke
+    pm info >"$work/podman-info.log" 2>&1 || {
+        cat "$work/podman-info.log" >&2
+        die "podman does not work here (log above)"
+    }
+fi
 
 # What a run killed before its clean-up left (names carry the run's pid): remove it.
 stale() { # NAME: true when NAME belongs to a smoke run whose process is gone
