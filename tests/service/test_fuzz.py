@@ -50,7 +50,8 @@ CONFIG = SchemathesisConfig.from_dict(
 )
 schema = schemathesis.openapi.from_path(ROOT / "openapi.yaml", config=CONFIG)
 
-#: "No 5xx, every response conforms to the schema", and invalid data is refused.
+#: "No 5xx, every response conforms to the schema"; invalid data, missing or wrong
+#: tokens and undocumented methods are refused.
 CHECKS = [
     checks.not_a_server_error,
     checks.status_code_conformance,
@@ -58,6 +59,9 @@ CHECKS = [
     checks.response_headers_conformance,
     checks.response_schema_conformance,
     checks.negative_data_rejection,
+    checks.ignored_auth,
+    checks.unsupported_method,
+    checks.missing_required_header,
 ]
 
 
