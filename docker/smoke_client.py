@@ -344,7 +344,16 @@ def cmd_pg(admin_url: str, action: str, database: str) -> None:
 
     if not database.startswith("undistort_smoke_"):
         fail(f"refusing to touch database {database!r}")
-    with psycopg.connect(admin_url, autocommit=True, connect_timeout=5) as conn:
+    deadline = time.monotonic() + 30  # a server restarting (tests do that) comes back
+    while True:
+        try:
+            conn = psycopg.connect(admin_url, autocommit=True, connect_timeout=5)
+            break
+        except psycopg.OperationalError as exc:
+            if time.monotonic() > deadline:
+                fail(f"PostgreSQL at {urlsplit(admin_url).netloc} does not answer: {exc}")
+            time.sleep(1)
+    with conn:
         if action == "create":
             conn.execute(f'CREATE DATABASE "{database}"')
         else:
