@@ -261,7 +261,14 @@ class JobRunner:
             if isinstance(exc, BrokenProcessPool):
                 with self._pool_lock:
                     self._pool = None
-                reason = f"the worker process died: {type(exc).__name__}: {exc}"
+                # stop() terminates the workers itself: that is an interruption
+                # (retryable), not a crash, and this callback runs before stop()
+                # gets to mark the job.
+                reason = (
+                    INTERRUPTED
+                    if self._stop.is_set()
+                    else f"the worker process died: {type(exc).__name__}: {exc}"
+                )
             else:  # the worker could not record the job's end (database down)
                 reason = f"internal error: the outcome was not recorded: {type(exc).__name__}"
             self._record_failure(cid, reason)

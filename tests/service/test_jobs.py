@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -323,6 +324,40 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
         assert store.get_calibration(job.id).status == "running"  # not recorded yet
         done = wait_for(lambda: store.get_calibration(job.id).status == "failed", 10, "the retry")
         assert done and "not recorded" in (store.get_calibration(job.id).error or "")
+    finally:
+        runner.stop()
+        store.close()
+
+
+@pytest.mark.parametrize("stopping", [False, True])
+def test_a_worker_lost_to_shutdown_is_interrupted_not_crashed(
+    tmp_path: Path, stopping: bool
+) -> None:
+    """stop() terminates the pool; the broken-pool callback must not call that a crash.
+
+    Found by the container smoke test: SIGTERM mid-job recorded "the worker process
+    died" (before stop() could mark the job), so the job did not read as interrupted.
+    """
+    settings = make_settings(tmp_path)
+    store = Store(settings.url)
+    upgrade(store.engine)
+    store.create_camera(CAM)
+    runner = JobRunner(store, settings)
+    runner.start()
+    try:
+        job = store.create_calibration(
+            CAM, {}, "images", [Upload("a.png", b"x")], server_id=runner.server_id
+        )
+        store.claim(job.id, runner.server_id)
+        if stopping:
+            runner._stop.set()
+        future: Future[str] = Future()
+        future.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
+        runner._done(job.id, future)
+        error = store.get_calibration(job.id).error or ""
+        assert store.get_calibration(job.id).status == "failed"
+        assert (error == INTERRUPTED) is stopping
+        assert ("worker process died" in error) is not stopping
     finally:
         runner.stop()
         store.close()
