@@ -18,8 +18,8 @@ $(STAMP): pyproject.toml
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check calib service tests bench
-	$(BIN)/ruff format --check calib service tests bench
+	$(BIN)/ruff check calib service tests bench docker
+	$(BIN)/ruff format --check calib service tests bench docker
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
