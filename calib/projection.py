@@ -95,10 +95,8 @@ def undistort_points(
         if post.shape != (3, 3):
             raise ShapeError(f"R must be 3x3, got {post.shape}")
     if P is not None:
-        Pm = np.asarray(P, dtype=np.float64)
-        if Pm.shape not in ((3, 3), (3, 4)):
-            raise ShapeError(f"P must be 3x3 or 3x4, got {Pm.shape}")
-        post = Pm[:, :3] if post is None else Pm[:, :3] @ post
+        Pm = _new_camera_matrix(P)
+        post = Pm if post is None else Pm @ post
     pre: FloatArray = np.linalg.inv(intrinsics.K)[:2].astype(np.float64)  # pixels -> normalized
     xy, _ = model.undistort_mapped(pix, pre=pre, post=post)
     return xy
@@ -125,12 +123,17 @@ def distort_points(
     """
     pts = as_points(points, "points")
     if P is not None:
-        Pm = np.asarray(P, dtype=np.float64)
-        if Pm.shape not in ((3, 3), (3, 4)):
-            raise ShapeError(f"P must be 3x3 or 3x4, got {Pm.shape}")
-        pts = Intrinsics.from_matrix(Pm[:, :3]).normalized_from_pixels(pts)
+        pts = Intrinsics.from_matrix(_new_camera_matrix(P)).normalized_from_pixels(pts)
     out = intrinsics.pixels_from_normalized(model.distort(pts))
     with np.errstate(invalid="ignore"):
         beyond = ~(np.hypot(pts[..., 0], pts[..., 1]) <= model.valid_radius())
     out[beyond] = np.nan
     return out
+
+
+def _new_camera_matrix(P: ArrayLike) -> FloatArray:
+    """The 3x3 part of a new camera matrix or projection matrix P (OpenCV's ``P``)."""
+    Pm = np.asarray(P, dtype=np.float64)
+    if Pm.shape not in ((3, 3), (3, 4)):
+        raise ShapeError(f"P must be 3x3 or 3x4, got {Pm.shape}")
+    return Pm[:, :3]
