@@ -2,7 +2,8 @@
 
 Damped Newton on ``distort(x) = x_d`` per point, with the model's analytic
 2x2 point Jacobian. It stops a point when the (undamped) Newton step falls below
-``tol`` (normalized units) and reports the points that did not get there in
+``tol`` (normalized units), or its residual reaches the forward model's
+rounding floor, and reports the points that did not get there in
 ``max_iter`` iterations; they are never returned as if they had converged.
 """
 
@@ -19,6 +20,9 @@ if TYPE_CHECKING:
 #: Newton step (normalized units) below which a point counts as converged.
 #: 1e-14 is about 100 ulp at r = 1: the inverse is then exact to rounding.
 DEFAULT_TOLERANCE = 1e-14
+#: A residual (normalized units, relative to max(1, |x_d|)) this small is the
+#: forward model's own rounding: the point has converged whatever its step.
+RESIDUAL_FLOOR = 4.0 * float(np.finfo(np.float64).eps)
 #: Iteration cap. Damped Newton converges quadratically; 50 is ample margin.
 DEFAULT_MAX_ITERATIONS = 50
 _MAX_HALVINGS = 30
@@ -83,7 +87,13 @@ def invert_distortion(
         step_len = np.abs(step).max(axis=1)
         x[active] = trial
         residual = trial_res
-        done = step_len <= tol * np.maximum(1.0, np.abs(trial).max(axis=1))
+        # Converged: the step is below tol, or the residual is at the forward
+        # model's rounding floor (near the fold, where d(r f)/dr is small, one
+        # ulp of residual is a step above tol, and no iterate can do better).
+        floor = RESIDUAL_FLOOR * np.maximum(1.0, np.abs(target[active]).max(axis=1))
+        done = (step_len <= tol * np.maximum(1.0, np.abs(trial).max(axis=1))) | (
+            np.abs(residual).max(axis=1) <= floor
+        )
         bad = ~np.isfinite(step_len)
         converged[active[done]] = True
         keep = ~(done | bad)

@@ -167,3 +167,19 @@ def test_distort_points_refuses_points_beyond_the_valid_radius() -> None:
     model = make_model("r2r4", {"k1": -0.5, "k2": 0.0})  # folds at r = sqrt(2/3)
     out = distort_points(np.array([[0.5, 0.0], [0.9, 0.0]]), HD, model)
     assert np.isfinite(out[0]).all() and np.isnan(out[1]).all()
+
+
+def test_iterative_inverse_converges_near_the_fold() -> None:
+    """Found by the maps property test: 2.3e-5 below the fold's r_d, Newton reaches a
+    residual of one ulp, while its step (an ulp over the small slope) stays above
+    1e-14; such a point has converged and must not be reported as failed."""
+    model = make_model("r2r4", {"k1": -0.4228107260211821, "k2": 0.0})
+    r_valid = model.valid_radius()
+    rd_valid = r_valid * float(model.radial_function(r_valid))
+    # The failing pixel (5, 44) of the maps test's camera (130, 128, 80.3, 59.6).
+    xy_d = np.array([[(5.0 - 80.3) / 130.0, (44.0 - 59.6) / 128.0]])
+    assert np.hypot(*xy_d[0]) < rd_valid
+    xy, ok = model.undistort(xy_d)
+    assert ok.all()
+    np.testing.assert_allclose(model.distort(xy), xy_d, atol=1e-15)
+    assert (np.hypot(xy[:, 0], xy[:, 1]) <= r_valid).all()
