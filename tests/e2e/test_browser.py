@@ -17,8 +17,9 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, FilePayload, Page, sync_playwright
 
-from tests.service import boards
-from tests.service.conftest import ROOT, Server, start_server
+from bench import boards
+from bench.server import Server, start_server
+from tests.service.conftest import ROOT
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [

@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from bench import boards
+from bench.server import free_port
 from calib.maps import build_maps
 from calib.models import make_model
 from calib.profile import Profile
 from service.main import create_app
 from service.store import Store
-from tests.service import boards
-from tests.service.conftest import free_port, make_settings, snapshot
+from tests.service.conftest import make_settings, snapshot
 
 CAM = "line3-cam1"
 

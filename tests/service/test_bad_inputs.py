@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.service import boards, test_api
+from bench import boards
+from tests.service import test_api
 from tests.service.test_api import assert_error, png_header, raw_view
 from tests.service.test_jobs import FORM, files
 

@@ -23,10 +23,11 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
+from bench import boards
 from bench.procs import alive, descendants
+from bench.server import Server, start_server, wait_for
 from service.store import INTERRUPTED, Store
-from tests.service import boards
-from tests.service.conftest import PG_ADMIN_URL, Server, snapshot, start_server, wait_for, wait_job
+from tests.service.conftest import PG_ADMIN_URL, snapshot, wait_job
 
 CAM = "line3-cam1"
 FORM = {"pattern": "9x6", "square_size": "1.0"}

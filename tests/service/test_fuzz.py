@@ -22,8 +22,9 @@ from schemathesis import checks
 from schemathesis.config import SchemathesisConfig
 from schemathesis.core.media_types import YAML_MEDIA_TYPES
 
-from tests.service import boards
-from tests.service.conftest import ROOT, Server, start_server
+from bench import boards
+from bench.server import Server, start_server
+from tests.service.conftest import ROOT
 
 CAM = "fuzz-cam"
 #: Tokens are on, as on the line: the fuzzer sends the write token, and its

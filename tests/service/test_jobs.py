@@ -13,14 +13,15 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.exc import OperationalError
 
+from bench import boards
+from bench.server import wait_for
 from calib.calibrate import calibrate, views_from_detections
 from calib.detect import decode_image, detect_corners
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
 from service.migrations import upgrade
 from service.store import INTERRUPTED, Store, Upload
-from tests.service import boards
-from tests.service.conftest import make_settings, snapshot, wait_for, wait_job
+from tests.service.conftest import make_settings, snapshot, wait_job
 from tests.service.test_api import assert_error, store_of
 
 CAM = "cam1"

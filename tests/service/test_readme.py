@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.service.conftest import ROOT, start_server
+from bench.server import start_server
+from tests.service.conftest import ROOT
 
 README = ROOT / "README.md"
 

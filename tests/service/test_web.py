@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from bench import boards
 from calib.calibrate import ModelComparison, calibrate_images
 from calib.detect import decode_image
 from calib.report import make_report
 from service.cli import main
-from tests.service import boards
 from tests.service.conftest import make_settings, wait_job
 from tests.service.test_api import assert_error
 

@@ -1,4 +1,4 @@
-"""Synthetic checkerboard photographs for the service tests, rendered by calib.simulate.
+"""Synthetic checkerboard photographs for the service tests and benchmarks, rendered by calib.simulate.
 
 The camera is :func:`calib.simulate.chessboard_camera` (640x480, a 9x6 board
 in deterministic tilted poses) with a moderate barrel ``r2r4`` lens; the
