@@ -65,6 +65,10 @@ def set_decoder_limit(max_pixels: int) -> None:
 _worker_store: Store | None = None
 #: The server process that started this worker (None outside a worker).
 _server_pid: int | None = None
+#: Set by an HTTP worker of `undistort serve --workers N` for its job workers: the
+#: supervisor's pid. A job worker also ends when the supervisor is gone, without
+#: waiting for its HTTP worker to notice (up to a poll interval later).
+SUPERVISOR_ENV = "UNDISTORT_SUPERVISOR_PID"
 
 
 def _init_worker(url: str, max_pixels: int) -> None:
@@ -82,9 +86,34 @@ def exit_with_parent(parent: int, interval: float = 1.0) -> None:
         _exit_if_orphaned(parent)
 
 
+def _parent_of(pid: int) -> int | None:
+    """The parent pid of ``pid`` from /proc (None where it cannot be read)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            stat = fh.read()
+    except OSError:
+        return None
+    return int(stat.rsplit(")", 1)[1].split()[1])  # the name (field 2) may hold spaces
+
+
+def _supervisor_gone() -> bool:
+    """In an HTTP worker of `serve --workers N`: whether its supervisor was killed."""
+    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
+    return bool(supervisor) and os.getppid() != supervisor
+
+
 def _exit_if_orphaned(parent: int | None) -> None:
-    """End this worker now if its server is gone (killed): its job is interrupted anyway."""
-    if parent is not None and os.getppid() != parent:
+    """End this worker now if its server is gone (killed): its job is interrupted anyway.
+
+    "Gone" is seen as re-parenting (a killed process may linger as a zombie):
+    this process's parent changed, or, under a supervisor, the parent's parent did.
+    """
+    if parent is None:
+        return
+    if os.getppid() != parent:
+        os._exit(3)
+    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
+    if supervisor and parent != supervisor and _parent_of(parent) not in (None, supervisor):
         os._exit(3)
 
 
@@ -259,6 +288,10 @@ class JobRunner:
         status = "failed" if exc is not None else future.result()
         if exc is not None:
             if isinstance(exc, BrokenProcessPool):
+                if _supervisor_gone():
+                    # The server was killed and its job workers ended with it:
+                    # record nothing (the job reads interrupted after a restart).
+                    os._exit(3)
                 with self._pool_lock:
                     self._pool = None
                 # stop() terminates the workers itself: that is an interruption

@@ -22,7 +22,7 @@ from fastapi.openapi.utils import get_openapi
 from service.api import calibrations, cameras, health, images, maps, points, profiles, report
 from service.deps import require_token
 from service.errors import install_error_handlers
-from service.jobs import JobRunner, exit_with_parent, set_decoder_limit
+from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyLimit, RecordMetrics
@@ -142,4 +142,5 @@ def app_from_env() -> FastAPI:
         # a worker of `undistort serve --workers N`: a SIGKILLed supervisor cannot stop
         # it, so it ends itself rather than live on holding the port and its jobs
         threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
+        os.environ[SUPERVISOR_ENV] = str(os.getppid())  # inherited by its job workers
     return create_app(Settings())

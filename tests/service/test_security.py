@@ -24,10 +24,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 import service
+from bench import boards
+from bench.server import Server, start_server
 from service import deps
 from service.main import create_app
-from tests.service import boards
-from tests.service.conftest import ROOT, Server, make_settings, start_server, wait_job
+from tests.service.conftest import ROOT, make_settings, wait_job
 
 TOKEN = f"write-{uuid.uuid4().hex}"
 READ_TOKEN = f"read-{uuid.uuid4().hex}"
@@ -313,6 +314,9 @@ def test_uploaded_file_names_are_never_paths(
 SERVER_FILE_CALLS = {
     "service/db.py:make_engine: Path(parsed.database).parent.mkdir",
     "service/db.py:make_engine: Path",
+    # a job worker reads its server's parent pid from /proc/<pid>/stat (a fixed
+    # path of a pid, never a name from a request)
+    "service/jobs.py:_parent_of: open",
 }
 #: Methods that touch the filesystem (str.join or list.remove are not among them).
 _FS_METHODS = {
@@ -320,7 +324,9 @@ _FS_METHODS = {
     "rmdir", "touch", "iterdir", "glob", "rglob", "symlink_to", "chmod", "makedirs", "listdir",
 }  # fmt: skip
 #: Module functions that are not about files.
-_NOT_FS = {"os.getpid", "os.getppid", "os.kill", "os._exit", "os.cpu_count", "os.getenv"}
+_NOT_FS = {
+    "os.getpid", "os.getppid", "os.kill", "os._exit", "os.cpu_count", "os.getenv", "os.environ.get",
+}  # fmt: skip
 
 
 def _is_fs_call(call: ast.Call, pathlib_names: set[str]) -> bool:
