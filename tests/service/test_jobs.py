@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -295,20 +297,30 @@ def test_a_job_survives_progress_writes_failing(
     store.close()
 
 
-def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
-    tmp_path: Path,
-) -> None:
-    settings = make_settings(tmp_path, heartbeat_seconds=0.1)
-    store = Store(settings.url)
+@contextmanager
+def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRunner, str]]:
+    """A started runner and a calibration it has claimed (its callbacks driven by hand)."""
+    config = make_settings(tmp_path, **settings)
+    store = Store(config.url)
     upgrade(store.engine)
     store.create_camera(CAM)
-    runner = JobRunner(store, settings)
+    runner = JobRunner(store, config)
     runner.start()
     try:
         job = store.create_calibration(
             CAM, {}, "images", [Upload("a.png", b"x")], server_id=runner.server_id
         )
         store.claim(job.id, runner.server_id)
+        yield store, runner, job.id
+    finally:
+        runner.stop()
+        store.close()
+
+
+def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
+    tmp_path: Path,
+) -> None:
+    with claimed_job(tmp_path, heartbeat_seconds=0.1) as (store, runner, cid):
         real_fail = store.fail
         calls = []
 
@@ -321,13 +333,10 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
         store.fail = down  # type: ignore[method-assign]
         future: Future[str] = Future()
         future.set_exception(OperationalError("UPDATE", {}, Exception("connection refused")))
-        runner._done(job.id, future)
-        assert store.get_calibration(job.id).status == "running"  # not recorded yet
-        done = wait_for(lambda: store.get_calibration(job.id).status == "failed", 10, "the retry")
-        assert done and "not recorded" in (store.get_calibration(job.id).error or "")
-    finally:
-        runner.stop()
-        store.close()
+        runner._done(cid, future)
+        assert store.get_calibration(cid).status == "running"  # not recorded yet
+        done = wait_for(lambda: store.get_calibration(cid).status == "failed", 10, "the retry")
+        assert done and "not recorded" in (store.get_calibration(cid).error or "")
 
 
 @pytest.mark.parametrize("stopping", [False, True])
@@ -339,26 +348,13 @@ def test_a_worker_lost_to_shutdown_is_interrupted_not_crashed(
     Found by the container smoke test: SIGTERM mid-job recorded "the worker process
     died" (before stop() could mark the job), so the job did not read as interrupted.
     """
-    settings = make_settings(tmp_path)
-    store = Store(settings.url)
-    upgrade(store.engine)
-    store.create_camera(CAM)
-    runner = JobRunner(store, settings)
-    runner.start()
-    try:
-        job = store.create_calibration(
-            CAM, {}, "images", [Upload("a.png", b"x")], server_id=runner.server_id
-        )
-        store.claim(job.id, runner.server_id)
+    with claimed_job(tmp_path) as (store, runner, cid):
         if stopping:
             runner._stop.set()
         future: Future[str] = Future()
         future.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
-        runner._done(job.id, future)
-        error = store.get_calibration(job.id).error or ""
-        assert store.get_calibration(job.id).status == "failed"
+        runner._done(cid, future)
+        error = store.get_calibration(cid).error or ""
+        assert store.get_calibration(cid).status == "failed"
         assert (error == INTERRUPTED) is stopping
         assert ("worker process died" in error) is not stopping
-    finally:
-        runner.stop()
-        store.close()
