@@ -97,6 +97,79 @@ def _quadratic_root_in(c2: float, c1: float, c0: float, lo: float, hi: float) ->
     return r
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _depressed(a: float, b: float) -> tuple[float, float, float]:
+    """The monic cubic ``r^3 + a r^2 + b r + c`` depressed by ``r = t - shift``.
+
+    Returns ``(shift, p/3, q - c)``: ``t^3 + p t + q = 0`` with ``q`` less the
+    constant term, which is added by the caller (for the closed-form inverse it
+    is the only term that depends on ``r_d``).
+    """
+    shift = a / 3.0
+    return shift, (b - a * shift) / 3.0, ((2.0 / 27.0) * a * a - b / 3.0) * a
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _trigonometric_constants(third_p: float) -> tuple[float, float]:
+    """``(m, arg_scale)`` of the trigonometric form for ``p/3 < 0``: ``2 sqrt(-p/3)``, ``1 / ((p/3) sqrt(-p/3))``."""
+    root = math.sqrt(-third_p)
+    return 2.0 * root, 1.0 / (third_p * root)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _discriminant(half_q: float, third_p: float) -> float:
+    return half_q * half_q + third_p * third_p * third_p
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _depressed_root(
+    half_q: float, third_p: float, shift: float, m: float, arg_scale: float, rank: float
+) -> float:
+    """A root ``t - shift`` of the depressed cubic ``t^3 + p t + q`` (the one formula).
+
+    With a positive discriminant the one real root, by Cardano's formula
+    written without the cancellation of the textbook form
+    ``cbrt(-q/2 + sqrt(D)) + cbrt(-q/2 - sqrt(D))`` (``A`` and ``B = -p/(3A)``);
+    otherwise the three real roots ``t_k = m cos(theta - 2 pi k / 3)`` with
+    ``cos(3 theta) = (3q / 2p) sqrt(-3/p)`` (written with q/2 and p/3), of which
+    the one of ``rank`` k (0 the largest, 1 the middle, 2 the smallest) is
+    returned; the triple root at ``p = q = 0``; NaN for a negative (unknown) rank.
+    ``m`` and ``arg_scale`` come from :func:`_trigonometric_constants`.
+    """
+    disc = _discriminant(half_q, third_p)
+    if disc > 0.0:
+        big = abs(half_q) + math.sqrt(disc)
+        A = -math.copysign(np.cbrt(big), half_q) if half_q != 0.0 else np.cbrt(big)
+        return (A - third_p / A if A != 0.0 else 0.0) - shift
+    if third_p == 0.0:
+        return -shift  # triple root
+    if rank < 0.0:
+        return math.nan
+    arg = half_q * arg_scale
+    if arg > 1.0:
+        arg = 1.0
+    elif arg < -1.0:
+        arg = -1.0
+    return m * math.cos(math.acos(arg) / 3.0 - rank * _TWO_PI_3) - shift
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _polish(c3: float, c2: float, c1: float, c0: float, r: float) -> float:
+    """Two Newton corrections of a root of ``c3 r^3 + c2 r^2 + c1 r + c0``.
+
+    A fixed count: no loop and no convergence test. The analytic value is
+    within about eps * |largest root| (or the dropped cubic term) of the
+    root; each step squares that error times f''/(2 g), which is large only
+    near the fold (g -> 0).
+    """
+    for _ in range(2):
+        value = ((c3 * r + c2) * r + c1) * r + c0
+        slope = (3.0 * c3 * r + 2.0 * c2) * r + c1
+        if slope != 0.0:
+            r -= value / slope
+    return r
+
+
 @nb.njit(cache=True, error_model="numpy")
 def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: float) -> float:
     """The real root of ``c3 r^3 + c2 r^2 + c1 r + c0`` in ``[lo, hi]`` (``hi`` may be inf).
@@ -120,40 +193,14 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
         err_cubic = _EPS * (abs(c2 / c3) + 1.0) * (1.0 + (abs(c2) + abs(c3) * r) * r / g)
         use_quadratic = err_quadratic <= err_cubic
     if not use_quadratic:
-        a = c2 / c3
-        b = c1 / c3
-        c = c0 / c3
-        shift = a / 3.0
-        p = b - a * shift
-        qq = ((2.0 / 27.0) * a * a - b / 3.0) * a + c
-        half_q = 0.5 * qq
-        third_p = p / 3.0
-        disc = half_q * half_q + third_p * third_p * third_p
-        if disc > 0.0:
-            # One real root; A and B = -p/(3A) avoid the cancellation of the
-            # textbook form cbrt(-q/2 + sqrt(D)) + cbrt(-q/2 - sqrt(D)).
-            big = abs(half_q) + math.sqrt(disc)
-            A = -math.copysign(np.cbrt(big), half_q) if half_q != 0.0 else np.cbrt(big)
-            r_one = (A - third_p / A if A != 0.0 else 0.0) - shift
-        elif third_p == 0.0:
-            r_one = -shift  # triple root
-        else:
-            # Three real roots (trigonometric form); take the largest in magnitude.
-            m = 2.0 * math.sqrt(-third_p)
-            # cos(3 theta) = (3q / 2p) sqrt(-3/p), written with q/2 and p/3.
-            arg = half_q / (third_p * math.sqrt(-third_p))
-            if arg > 1.0:
-                arg = 1.0
-            elif arg < -1.0:
-                arg = -1.0
-            theta = math.acos(arg) / 3.0  # in [0, pi/3]
-            # The roots are t_k = m cos(theta - 2 pi k / 3): t_0 the largest,
-            # t_1 the middle one, t_2 the smallest. After the shift the one
-            # largest in magnitude is t_0 when the shift is negative, else t_2.
-            if shift <= 0.0:
-                r_one = m * math.cos(theta) - shift
-            else:
-                r_one = m * math.cos(theta - 2.0 * _TWO_PI_3) - shift
+        shift, third_p, q_base = _depressed(c2 / c3, c1 / c3)
+        half_q = 0.5 * (q_base + c0 / c3)
+        m, arg_scale = (0.0, 0.0)
+        if third_p < 0.0:
+            m, arg_scale = _trigonometric_constants(third_p)
+        # Of three real roots the formula gives the largest in magnitude: t_0
+        # when the shift is negative, else t_2.
+        r_one = _depressed_root(half_q, third_p, shift, m, arg_scale, 0.0 if shift <= 0.0 else 2.0)
         # The formula's root (the largest in magnitude) is accurate to eps
         # relative; the other two come from dividing it out of the original
         # cubic from the constant term (backward deflation, stable for the
@@ -167,16 +214,7 @@ def cubic_root_in(c3: float, c2: float, c1: float, c0: float, lo: float, hi: flo
             r = _nearest(_quadratic_root_in(-c3 * r_one, c1 + c0 / r_one, c0, lo, hi), r, lo, hi)
     if math.isnan(r):
         return r
-    # Two Newton corrections on the original cubic: a fixed count, no loop and
-    # no convergence test. The analytic value is within about eps * |largest
-    # root| (or the dropped cubic term) of the root; each step squares that
-    # error times f''/(2 g), which is large only near the fold (g -> 0).
-    for _ in range(2):
-        value = ((c3 * r + c2) * r + c1) * r + c0
-        slope = (3.0 * c3 * r + 2.0 * c2) * r + c1
-        if slope != 0.0:
-            r -= value / slope
-    return r
+    return _polish(c3, c2, c1, c0, r)
 
 
 # Columns of a segment plan (see plan_segments).
@@ -192,11 +230,9 @@ _GENERAL, _FAST = 0.0, 1.0
 _WELL_SCALED = 1e4
 
 
-def _depressed(c: NDArray[np.float64]) -> tuple[float, float, float]:
-    """(shift, p/3, q without the r_d term) of the monic cubic of segment c = (c0, c1, c2)."""
-    a, b = c[1] / c[2], c[0] / c[2]
-    shift = a / 3.0
-    return shift, (b - a * shift) / 3.0, ((2.0 / 27.0) * a * a - b / 3.0) * a
+def _segment_depressed(c: NDArray[np.float64]) -> tuple[float, float, float]:
+    """:func:`_depressed` for the cubic ``c2 r^3 + c1 r^2 + c0 r - r_d`` of segment c = (c0, c1, c2)."""
+    return _depressed(c[1] / c[2], c[0] / c[2])  # type: ignore[no-any-return]
 
 
 def _rank_of_wanted(c: NDArray[np.float64], lo: float, hi: float) -> float:
@@ -207,19 +243,18 @@ def _rank_of_wanted(c: NDArray[np.float64], lo: float, hi: float) -> float:
     sampled r_d values confirm it, and any disagreement means "unknown" (the
     general solver is then used for those points).
     """
-    shift, third_p, q_base = _depressed(c)
+    shift, third_p, q_base = _segment_depressed(c)
     if third_p >= 0.0:
         return -1.0  # never three real roots
+    m, arg_scale = _trigonometric_constants(third_p)
     top = hi if math.isfinite(hi) else max(2.0 * lo, lo + 1.0)
     ranks = set()
     for r in np.linspace(lo, top, 9)[1:-1]:
         rd = r * (c[0] + r * (c[1] + r * c[2]))
         half_q = 0.5 * (q_base - rd / c[2])
-        if half_q * half_q + third_p**3 > 0.0:
+        if _discriminant(half_q, third_p) > 0.0:
             continue
-        m = 2.0 * math.sqrt(-third_p)
-        theta = math.acos(max(-1.0, min(1.0, half_q / (third_p * math.sqrt(-third_p))))) / 3.0
-        roots = [m * math.cos(theta - k * _TWO_PI_3) - shift for k in range(3)]
+        roots = [_depressed_root(half_q, third_p, shift, m, arg_scale, k) for k in (0.0, 1.0, 2.0)]
         ranks.add(int(np.argmin([abs(x - r) for x in roots])))
     if len(ranks) != 1:
         return -1.0
@@ -250,13 +285,11 @@ def plan_segments(
             or abs(c[0]) > _WELL_SCALED * abs(c[2])
         ):
             continue
-        shift, third_p, q_base = _depressed(c)
+        shift, third_p, q_base = _segment_depressed(c)
         plan[s, _MODE] = _FAST
         plan[s, [_SHIFT, _THIRD_P, _Q_BASE, _INV_C3]] = shift, third_p, q_base, 1.0 / c[2]
         if third_p < 0.0:
-            root = math.sqrt(-third_p)
-            plan[s, _M] = 2.0 * root
-            plan[s, _ARG_SCALE] = 1.0 / (third_p * root)
+            plan[s, [_M, _ARG_SCALE]] = _trigonometric_constants(third_p)
             plan[s, _RANK] = _rank_of_wanted(c, lo, hi)
     return plan
 
@@ -264,38 +297,47 @@ def plan_segments(
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
     """The undistorted radius for r_d on segment s of a plan (numba-callable; see RadialInverse)."""
-    lo = plan[s, _LO]
-    hi = plan[s, _HI]
     c0 = plan[s, _C0]
     c1 = plan[s, _C1]
     c2 = plan[s, _C2]
-    rank = plan[s, _RANK]
-    if plan[s, _MODE] != _FAST:
-        return cubic_root_in(c2, c1, c0, -rd, lo, hi)
-    third_p = plan[s, _THIRD_P]
-    half_q = 0.5 * (plan[s, _Q_BASE] - rd * plan[s, _INV_C3])
-    disc = half_q * half_q + third_p * third_p * third_p
-    shift = plan[s, _SHIFT]
-    if disc > 0.0:
-        big = abs(half_q) + math.sqrt(disc)
-        A = -math.copysign(np.cbrt(big), half_q) if half_q != 0.0 else np.cbrt(big)
-        r = (A - third_p / A if A != 0.0 else 0.0) - shift
-    elif rank >= 0.0:
-        arg = half_q * plan[s, _ARG_SCALE]
-        if arg > 1.0:
-            arg = 1.0
-        elif arg < -1.0:
-            arg = -1.0
-        r = plan[s, _M] * math.cos(math.acos(arg) / 3.0 - rank * _TWO_PI_3) - shift
-    else:
-        return cubic_root_in(c2, c1, c0, -rd, lo, hi)
-    # The same two fixed Newton corrections as cubic_root_in.
-    for _ in range(2):
-        value = ((c2 * r + c1) * r + c0) * r - rd
-        slope = (3.0 * c2 * r + 2.0 * c1) * r + c0
-        if slope != 0.0:
-            r -= value / slope
-    return r
+    if plan[s, _MODE] == _FAST:
+        half_q = 0.5 * (plan[s, _Q_BASE] - rd * plan[s, _INV_C3])
+        r = _depressed_root(
+            half_q,
+            plan[s, _THIRD_P],
+            plan[s, _SHIFT],
+            plan[s, _M],
+            plan[s, _ARG_SCALE],
+            plan[s, _RANK],
+        )
+        if not math.isnan(r):
+            return _polish(c2, c1, c0, -rd, r)
+    return cubic_root_in(c2, c1, c0, -rd, plan[s, _LO], plan[s, _HI])
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def undistort_point(
+    plan: NDArray[np.float64], knots_rd: NDArray[np.float64], rd_valid: float, xd: float, yd: float
+) -> tuple[float, float, bool]:
+    """The closed-form inverse of one distorted normalized point: ``(x, y, ok)``.
+
+    The segment is found by comparing r_d with the knots' r_d (increasing on
+    the valid range), the radius by :func:`segment_root`, and the point is
+    scaled along its ray. ``(0, 0, True)`` at the centre; ``(NaN, NaN, False)``
+    beyond ``rd_valid`` (also for NaN input).
+    """
+    rd = math.sqrt(xd * xd + yd * yd)
+    if rd == 0.0:
+        return 0.0, 0.0, True
+    if not rd <= rd_valid:
+        return math.nan, math.nan, False
+    n_seg = plan.shape[0]
+    s = 0
+    while s < n_seg - 1 and rd > knots_rd[s]:
+        s += 1
+    r = segment_root(plan, s, rd)
+    scale = r / rd
+    return xd * scale, yd * scale, not math.isnan(r)
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
@@ -319,25 +361,7 @@ def _undistort_one(
             pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
             pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
         )
-    rd = math.sqrt(xd * xd + yd * yd)
-    ok = True
-    if rd == 0.0:
-        x = 0.0
-        y = 0.0
-    elif not rd <= rd_valid:  # also catches NaN input
-        x = math.nan
-        y = math.nan
-        ok = False
-    else:
-        n_seg = plan.shape[0]
-        s = 0
-        while s < n_seg - 1 and rd > knots_rd[s]:
-            s += 1
-        r = segment_root(plan, s, rd)
-        scale = r / rd
-        x = xd * scale
-        y = yd * scale
-        ok = not math.isnan(r)
+    x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd)
     if use_post:
         w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
         x, y = (

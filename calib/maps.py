@@ -28,37 +28,50 @@ tables). :attr:`RemapTables.valid` says which entries sample inside the image
 (to :data:`INSIDE_TOLERANCE_PX`).
 
 How the tables are computed: purely radial models (``r2r4``, ``r1r2``,
-``piecewise``) by fused numba kernels that evaluate the model's coefficient
-table in place (undistort; a kernel compiled per table shape, which also
-writes fixed16 tables directly, bit-equal to ``cv2.convertMaps``) or its
-closed-form inverse per pixel, planned per segment by
-:class:`calib.cubic.RadialInverse` (distort); every other case (``opencv5``, iterative inverses) through the
-model's own numpy ``distort`` / ``undistort``, then the same store. The valid
-region is traced once per camera (intrinsics, model and size) and kept, with
-its rectangles per output camera matrix, for the camera's further tables.
+``piecewise``) by the fused kernels of :mod:`calib.map_kernels` (the forward
+model evaluated in place for undistort tables, the closed-form inverse of
+:mod:`calib.cubic` for distort tables); every other case (``opencv5``,
+iterative inverses) through the model's own numpy ``distort`` /
+``undistort``, then the same store. The valid region, ROIs and ``alpha``
+come from :class:`calib.region.ValidRegion`, traced once per camera and kept.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-import threading
-import warnings
-from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal, TypeGuard
 
 import cv2
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, Intrinsics
-from calib.cubic import RadialInverse, segment_root
+from calib.cubic import RadialInverse
 from calib.errors import InvalidParameterError, ShapeError
+from calib.map_kernels import (
+    OUTSIDE,
+    distort_radial_tables,
+    store_tables,
+    undistort_radial_kernel,
+)
 from calib.models.base import LensModel, RadialModel
 from calib.projection import rotation_matrix
+from calib.region import INSIDE_TOLERANCE_PX, ValidRegion, homogeneous, project
+
+__all__ = [
+    "DIRECTIONS",
+    "INSIDE_TOLERANCE_PX",
+    "MAP_TYPES",
+    "MAX_SIDE",
+    "OUTSIDE",
+    "RemapTables",
+    "build_maps",
+    "distort_image",
+    "optimal_new_camera",
+    "remap_image",
+    "undistort_image",
+]
 
 Direction = Literal["undistort", "distort"]
 MapType = Literal["float32", "float32x2", "fixed16"]
@@ -66,23 +79,8 @@ MapType = Literal["float32", "float32x2", "fixed16"]
 DIRECTIONS: tuple[str, ...] = ("undistort", "distort")
 MAP_TYPES: tuple[str, ...] = ("float32", "float32x2", "fixed16")
 
-#: Table value for entries with no trustworthy source. It is far enough left
-#: of the image that even the 8-tap Lanczos kernel sees only border pixels.
-OUTSIDE = -16.0
-#: A source this close outside the image (pixels) still counts as inside: it is
-#: the accuracy the tables are specified to, and cv2.remap blends it with the
-#: border at a weight below that.
-INSIDE_TOLERANCE_PX = 1e-3
 #: Largest map side: fixed16 tables hold integer pixel positions in int16.
 MAX_SIDE = 32767
-#: Samples per image edge when tracing the valid region's boundary (OpenCV
-#: uses 9): about 2 px apart on a 1920 px edge, so a parabola through the
-#: extreme sample and its neighbours finds a side's extreme to ~1e-5 px.
-_SIDE_SAMPLES = 1025
-_ARC_SAMPLES = 720
-#: The image's farthest corner radius is widened by this factor before it caps
-#: the valid radius: the cap only has to keep far-off table entries finite.
-_RADIUS_MARGIN = 1.01
 
 
 @dataclass(frozen=True)
@@ -377,499 +375,7 @@ def remap_image(
     return np.concatenate(chunks, axis=2)
 
 
-# -- the valid region and the new camera matrix ---------------------------------
-
-
-@dataclass(frozen=True)
-class ValidRegion:
-    """The raw image's pre-image within the valid radius, traced on its boundary.
-
-    Attributes:
-        r_valid: the valid radius (normalized units): ``model.valid_radius`` up
-            to the undistorted radius of the image's farthest boundary point.
-        sides: undistorted rays ``(4, n, 3)`` of the left, right, top and bottom
-            image edges at the parameters :data:`EDGE_T` (NaN where beyond the
-            valid radius).
-        arc: undistorted rays ``(m, 3)`` of the valid-radius circle that lie
-            inside the image (empty when the circle is outside it).
-        intrinsics, model, size: what it was traced for.
-    """
-
-    r_valid: float
-    sides: FloatArray
-    arc: FloatArray
-    intrinsics: Intrinsics
-    model: LensModel
-    size: tuple[int, int]
-    #: Results per output camera (``_rectangles`` and ``distort_roi`` by ``M``).
-    _memo: dict[tuple[str, bytes], Any] = field(default_factory=dict, compare=False, repr=False)
-
-    def _memoised(self, name: str, M: FloatArray, compute: Callable[[], Any]) -> Any:
-        key = (name, np.ascontiguousarray(M, dtype=np.float64).tobytes())
-        result = self._memo.get(key)
-        if result is None:
-            if len(self._memo) > 64:
-                self._memo.clear()
-            result = self._memo[key] = compute()
-        return result
-
-    @classmethod
-    def of(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
-        """The region of a camera, traced once and kept for the next tables of that camera.
-
-        Tables for other ``alpha``, ``R``, new camera matrices, directions and
-        types reuse it; the last :data:`_REGION_CACHE_SIZE` cameras are kept.
-        """
-        key = (
-            type(model),
-            model.vector.tobytes(),
-            repr(sorted(model.options.items())),
-            intrinsics,
-            size,
-        )
-        with _REGION_LOCK:
-            region = _REGIONS.get(key)
-            if region is not None:
-                _REGIONS.move_to_end(key)
-                return region
-        region = cls.trace(intrinsics, model, size)
-        with _REGION_LOCK:
-            _REGIONS[key] = region
-            while len(_REGIONS) > _REGION_CACHE_SIZE:
-                _REGIONS.popitem(last=False)
-        return region
-
-    @classmethod
-    def trace(cls, intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> ValidRegion:
-        """Undistort the image edges (one call of the model's inverse) and cut them."""
-        xy, ok = model.undistort(intrinsics.normalized_from_pixels(_edge_pixels(size)))
-        r = np.hypot(xy[..., 0], xy[..., 1])
-        r_far = float(r.max()) * _RADIUS_MARGIN if ok.all() else math.inf
-        r_valid = float(model.valid_radius(r_far))
-        with np.errstate(invalid="ignore"):
-            ok &= r <= r_valid
-        sides = _rays(np.where(ok[..., None], xy, np.nan))
-        arc = np.empty((0, 3))
-        if math.isfinite(r_valid) and r_valid < r_far:
-            arc = _rays(_arc_inside(intrinsics, model, size, r_valid))
-        return cls(r_valid, sides, arc, intrinsics, model, size)
-
-    def _rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
-        result: tuple[FloatArray, FloatArray] = self._memoised(
-            "rectangles", M, lambda: self._trace_rectangles(M)
-        )
-        return result
-
-    def _trace_rectangles(self, M: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Inner and outer rectangles ``(x0, y0, x1, y1)`` of the region seen through ``M``.
-
-        As OpenCV's icvGetRectangles: the outer one bounds every boundary
-        point; the inner one is bounded by the innermost point of each side,
-        then shrunk towards the principal ray until its corners are within
-        the valid radius.
-        """
-        sides = _project(self.sides, M)
-        arc = _project(self.arc, M)
-        if not (np.isfinite(sides).all(axis=-1).any() or np.isfinite(arc).all(axis=-1).any()):
-            raise InvalidParameterError("no part of the image is valid through this R / new camera")
-        inner, outer = _side_extremes(sides)
-        with np.errstate(invalid="ignore"):
-            outer = np.array(
-                [
-                    np.nanmin([outer[0], *arc[:, 0]]),
-                    np.nanmin([outer[1], *arc[:, 1]]),
-                    np.nanmax([outer[2], *arc[:, 0]]),
-                    np.nanmax([outer[3], *arc[:, 1]]),
-                ]
-            )
-        inner = np.where(np.isnan(inner), outer, inner)
-        inner = np.concatenate([np.maximum(inner[:2], outer[:2]), np.minimum(inner[2:], outer[2:])])
-        if len(self.arc) == 0:
-            return inner, outer  # the valid circle is outside the image
-        centre = _project(np.array([0.0, 0.0, 1.0]), M)
-        M_inv = np.linalg.inv(M)
-
-        def within_radius(q: FloatArray) -> NDArray[np.bool_]:
-            rays = _rays(q) @ M_inv.T
-            with np.errstate(invalid="ignore", divide="ignore"):
-                r = np.hypot(rays[..., 0], rays[..., 1]) / rays[..., 2]
-            return (rays[..., 2] > 0) & (r <= self.r_valid)
-
-        return _shrink_towards(inner, centre, within_radius), outer
-
-    def optimal_new_camera(self, alpha: float, R: FloatArray) -> FloatArray:
-        """cv2.getOptimalNewCameraMatrix's interpolation between the two rectangles."""
-        inner, outer = self._rectangles(R)
-        width, height = self.size
-
-        def viewport(rect: FloatArray) -> FloatArray:
-            """The camera matrix that maps ``rect`` onto the image's pixel centres."""
-            fx = (width - 1) / (rect[2] - rect[0])
-            fy = (height - 1) / (rect[3] - rect[1])
-            return np.array([[fx, 0.0, -fx * rect[0]], [0.0, fy, -fy * rect[1]], [0.0, 0.0, 1.0]])
-
-        return (1.0 - alpha) * viewport(inner) + alpha * viewport(outer)
-
-    def undistort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
-        """The valid rectangle of an undistort table whose output pixels are ``M`` times the ray."""
-        inner, _ = self._rectangles(M)
-        return _pixel_rect(inner, *self.size)
-
-    def distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
-        result: tuple[int, int, int, int] = self._memoised(
-            "distort_roi", M, lambda: self._trace_distort_roi(M)
-        )
-        return result
-
-    def _trace_distort_roi(self, M: FloatArray) -> tuple[int, int, int, int]:
-        """The valid rectangle of a distort table whose ideal image is ``M`` times the ray.
-
-        The ideal image's edges are distorted into the raw image (one call of
-        the forward model) and the inner rectangle taken as above.
-        """
-        width, height = self.size
-        K, model = self.intrinsics, self.model
-        rays = _rays(_edge_pixels(self.size)) @ np.linalg.inv(M).T
-        with np.errstate(invalid="ignore", divide="ignore"):
-            xy = rays[..., :2] / rays[..., 2:]
-            keep = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= self.r_valid)
-        raw = K.pixels_from_normalized(model.distort(np.where(keep[..., None], xy, 0.0)))
-        raw[~keep] = np.nan
-        inner, _ = _side_extremes(raw)
-        inner = np.where(np.isnan(inner), [0.0, 0.0, width - 1.0, height - 1.0], inner)
-        inner = np.clip(inner, 0.0, [width - 1.0, height - 1.0, width - 1.0, height - 1.0])
-        if len(self.arc) == 0:
-            return _pixel_rect(inner, width, height)  # every raw pixel has a source
-
-        def has_source(q: FloatArray) -> NDArray[np.bool_]:
-            xy_u, ok = model.undistort(K.normalized_from_pixels(q))
-            with np.errstate(invalid="ignore"):
-                ok &= np.hypot(xy_u[..., 0], xy_u[..., 1]) <= self.r_valid
-            return ok
-
-        rect = _shrink_towards(inner, np.array([K.u0, K.v0]), has_source)
-        return _pixel_rect(rect, width, height)
-
-
-_REGION_CACHE_SIZE = 32
-_REGIONS: OrderedDict[tuple[Any, ...], ValidRegion] = OrderedDict()
-_REGION_LOCK = threading.Lock()
-
-#: Parameters in [0, 1] along each image edge at which the boundary is traced.
-EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)
-
-
-def _edge_pixels(size: tuple[int, int]) -> FloatArray:
-    """Pixels ``(4, n, 2)`` along the left, right, top and bottom edges, pixel centre to centre."""
-    w1, h1 = size[0] - 1.0, size[1] - 1.0
-    out = np.empty((4, len(EDGE_T), 2))
-    out[0, :, 0], out[0, :, 1] = 0.0, EDGE_T * h1
-    out[1, :, 0], out[1, :, 1] = w1, EDGE_T * h1
-    out[2, :, 0], out[2, :, 1] = EDGE_T * w1, 0.0
-    out[3, :, 0], out[3, :, 1] = EDGE_T * w1, h1
-    return out
-
-
-def _side_extremes(sides: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Inner and outer rectangles ``(x0, y0, x1, y1)`` of four edge curves ``(4, n, 2)``.
-
-    The inner one is bounded by the innermost point of the left, top, right
-    and bottom curves, the outer one by the outermost of all. An extreme
-    between samples (a side bowing out of a strongly distorted image) is found
-    by a parabola through the extreme sample and its neighbours. NaN where a
-    side has no valid point.
-    """
-    inner = np.array(
-        [
-            _extreme(sides[0, :, 0], 1.0),
-            _extreme(sides[2, :, 1], 1.0),
-            _extreme(sides[1, :, 0], -1.0),
-            _extreme(sides[3, :, 1], -1.0),
-        ]
-    )
-    lowest = [[_extreme(sides[s, :, axis], -1.0) for s in range(4)] for axis in (0, 1)]
-    highest = [[_extreme(sides[s, :, axis], 1.0) for s in range(4)] for axis in (0, 1)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN: no valid point
-        outer = np.array([*np.nanmin(lowest, axis=1), *np.nanmax(highest, axis=1)])
-    return inner, outer
-
-
-def _extreme(values: FloatArray, sign: float) -> float:
-    """The largest (sign 1) or smallest (sign -1) value of a sampled smooth curve (NaN-aware)."""
-    v = sign * values
-    if np.isnan(v).all():
-        return math.nan
-    k = int(np.nanargmax(v))
-    best = float(v[k])
-    if 0 < k < len(v) - 1 and np.isfinite(v[k - 1]) and np.isfinite(v[k + 1]):
-        a, c = float(v[k - 1]), float(v[k + 1])
-        curvature = a - 2.0 * best + c
-        if curvature < 0.0:
-            best -= (c - a) ** 2 / (8.0 * curvature)
-    return sign * best
-
-
-def _arc_inside(
-    intrinsics: Intrinsics, model: LensModel, size: tuple[int, int], r_valid: float
-) -> FloatArray:
-    """Points ``(m, 2)`` of the circle ``r = r_valid`` whose image lies inside the image.
-
-    Sampled uniformly in angle, plus the points where the circle crosses the
-    image edges (found in three passes of 64 samples per crossing), which are
-    extremes of the region.
-    """
-
-    def inside(theta: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-        circle = r_valid * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-        px = intrinsics.pixels_from_normalized(model.distort(circle))
-        return circle, _inside(px[..., 0], px[..., 1], *size)
-
-    theta = np.linspace(0.0, 2.0 * math.pi, _ARC_SAMPLES + 1)
-    circle, ok = inside(theta)
-    change = np.flatnonzero(ok[:-1] != ok[1:])
-    lo, hi, lo_ok = theta[change], theta[change + 1], ok[change]
-    steps = np.linspace(0.0, 1.0, 65)
-    for _ in range(3):  # each pass 64 times finer: 2 pi / 720 / 64^3 rad
-        t = lo[:, None] + (hi - lo)[:, None] * steps
-        _, t_ok = inside(t)
-        first = np.argmax(t_ok != lo_ok[:, None], axis=1)  # first sample past the crossing
-        rows = np.arange(len(t))
-        lo, hi = t[rows, first - 1], t[rows, first]
-    crossings, _ = inside(np.where(lo_ok, lo, hi))
-    return np.concatenate([circle[:-1][ok[:-1]], crossings])
-
-
-def _rays(xy: FloatArray) -> FloatArray:
-    return np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
-
-
-def _project(rays: FloatArray, M: FloatArray) -> FloatArray:
-    """``M`` times rays ``(..., 3)``, dehomogenised to ``(..., 2)`` (NaN behind the camera)."""
-    q = rays @ M.T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = q[..., :2] / q[..., 2:]
-    out[~(q[..., 2] > 0)] = np.nan
-    return out
-
-
-def _shrink_towards(
-    rect: FloatArray, centre: FloatArray, inside: Callable[[FloatArray], NDArray[np.bool_]]
-) -> FloatArray:
-    """Shrink ``rect`` (x0, y0, x1, y1) towards ``centre`` until ``inside`` holds at its corners.
-
-    ``inside`` describes a convex set containing ``centre`` (the valid-radius
-    cone seen through a homography), so one common factor found by sampling
-    each corner's segment keeps the whole rectangle inside.
-    """
-    corners = np.array(
-        [[rect[0], rect[1]], [rect[2], rect[1]], [rect[0], rect[3]], [rect[2], rect[3]]]
-    )
-    lo, hi = 0.0, 1.0
-    if inside(corners).all():
-        return rect
-    for _ in range(2):  # a coarse and a fine pass: 1/64^2 of the corner distance
-        t = np.linspace(lo, hi, 65)
-        q = centre + t[:, None, None] * (corners - centre)  # (65, 4, 2)
-        ok = inside(q).all(axis=1)
-        first_bad = int(np.argmin(ok)) if not ok.all() else len(t)
-        lo, hi = float(t[max(first_bad - 1, 0)]), float(t[min(first_bad, len(t) - 1)])
-    shrunk = centre + lo * (corners - centre)
-    return np.array([shrunk[0, 0], shrunk[0, 1], shrunk[3, 0], shrunk[3, 1]])
-
-
-def _pixel_rect(rect: FloatArray, width: int, height: int) -> tuple[int, int, int, int]:
-    """The whole pixels of ``rect`` (x0, y0, x1, y1) inside the image, as (x, y, w, h)."""
-    tol = INSIDE_TOLERANCE_PX
-    x0 = max(math.ceil(rect[0] - tol), 0)
-    y0 = max(math.ceil(rect[1] - tol), 0)
-    x1 = min(math.floor(rect[2] + tol), width - 1)
-    y1 = min(math.floor(rect[3] + tol), height - 1)
-    if x1 < x0 or y1 < y0:
-        return (0, 0, 0, 0)
-    return (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
-
-
-# -- per-pixel sources -----------------------------------------------------------
-#
-# One path per kind of model, all ending in the same store (_store): fused
-# numba kernels for purely radial models (the coefficient table evaluated in
-# place; the closed-form inverse planned by calib.cubic.RadialInverse), and the
-# model's own numpy distort / undistort for the others.
-
-
-@nb.njit(cache=True, inline="always", error_model="numpy")
-def _store(
-    i: int,
-    j: int,
-    u: float,
-    v: float,
-    ok: bool,
-    x_hi: float,
-    y_hi: float,
-    map_x: NDArray[np.float32],
-    map_y: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-) -> None:
-    """Write one table entry: the source (u, v), or OUTSIDE when not ``ok`` (branch-free)."""
-    tol = INSIDE_TOLERANCE_PX
-    u = u if ok else OUTSIDE
-    v = v if ok else OUTSIDE
-    valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
-    map_x[i, j] = u
-    map_y[i, j] = v
-
-
-_INTER_BITS = 5  # cv2.INTER_BITS: fixed16 tables hold positions in 1/32 px
-_INTER_TAB = 1 << _INTER_BITS
-# Adding and subtracting 1.5 * 2^52 rounds a double to an integer, ties to
-# even (without a call to rint, so the loop vectorises).
-_ROUND = 6755399441055744.0
-# Positions times 32 are clamped so that the integer position fits int16.
-_FIXED_LO, _FIXED_HI = -32768.0 * _INTER_TAB, 32767.0 * _INTER_TAB
-
-
-@nb.njit(cache=True, inline="always", error_model="numpy")
-def _fixed_position(u: float) -> int:
-    """cv2.convertMaps' rounding: the float32 value times 32 to the nearest integer."""
-    t = float(np.float32(u)) * _INTER_TAB
-    t = _FIXED_LO if t < _FIXED_LO else (_FIXED_HI if t > _FIXED_HI else t)
-    return int(np.int32((t + _ROUND) - _ROUND))
-
-
-@functools.cache
-def _undistort_radial_kernel(n_seg: int, n_coeffs: int, fixed: bool) -> Callable[..., None]:
-    """The fused undistort-table kernel for one shape of coefficient table.
-
-    ``n_seg``, ``n_coeffs`` and ``fixed`` are compile-time constants of the
-    returned kernel, so the segment choice (a chain of selects over the
-    knots) and Horner's rule unroll, and the pixel loop vectorises; numba
-    caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
-    with K segments). The knots and the coefficients (row-major) come as
-    tuples: passed by value, they cannot alias the tables being written, so
-    they stay in registers (as arrays they are reloaded for every pixel,
-    four times slower). With ``fixed`` the kernel writes the fixed16 tables
-    directly (``fixed_xy`` viewed as ``(H, 2 W)`` int16), bit for bit what
-    cv2.convertMaps makes of the float32 ones, without those in between.
-    """
-
-    @nb.njit(cache=True, parallel=True, error_model="numpy")
-    def kernel(
-        M_inv: NDArray[np.float64],
-        camera: NDArray[np.float64],
-        knots: tuple[float, ...],
-        coeffs: tuple[float, ...],
-        r_valid: float,
-        x_hi: float,
-        y_hi: float,
-        map_x: NDArray[np.float32],
-        map_y: NDArray[np.float32],
-        fixed_xy: NDArray[np.int16],
-        fixed_frac: NDArray[np.uint16],
-        valid: NDArray[np.bool_],
-    ) -> None:
-        height, width = valid.shape
-        fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
-        r2_valid = r_valid * r_valid
-        tol = INSIDE_TOLERANCE_PX
-        for i in nb.prange(height):
-            X0 = M_inv[0, 1] * i + M_inv[0, 2]
-            Y0 = M_inv[1, 1] * i + M_inv[1, 2]
-            Z0 = M_inv[2, 1] * i + M_inv[2, 2]
-            for j in range(width):
-                Z = Z0 + M_inv[2, 0] * j
-                inv_z = 1.0 / Z
-                x = (X0 + M_inv[0, 0] * j) * inv_z
-                y = (Y0 + M_inv[1, 0] * j) * inv_z
-                r2 = x * x + y * y
-                r = math.sqrt(r2)
-                # f(r): the segment's coefficients by selects (beyond the last
-                # knot the last segment continues), then Horner.
-                f = 0.0
-                for p in range(n_coeffs - 1, -1, -1):
-                    c = coeffs[p]
-                    for k in range(n_seg - 1):
-                        c = coeffs[(k + 1) * n_coeffs + p] if r > knots[k] else c
-                    f = f * r + c
-                u = fx * x * f + skew * y * f + u0
-                v = fy * y * f + v0
-                ok = (Z > 0.0) & (r2 <= r2_valid)
-                if not fixed:
-                    _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
-                    continue
-                u = u if ok else OUTSIDE
-                v = v if ok else OUTSIDE
-                valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
-                iu = _fixed_position(u)
-                iv = _fixed_position(v)
-                fixed_xy[i, 2 * j] = iu >> _INTER_BITS
-                fixed_xy[i, 2 * j + 1] = iv >> _INTER_BITS
-                fixed_frac[i, j] = (iv & (_INTER_TAB - 1)) * _INTER_TAB + (iu & (_INTER_TAB - 1))
-
-    return kernel  # type: ignore[no-any-return]
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _distort_radial_tables(
-    A_inv: NDArray[np.float64],
-    M: NDArray[np.float64],
-    plan: NDArray[np.float64],
-    knots_rd: NDArray[np.float64],
-    rd_valid: float,
-    x_hi: float,
-    y_hi: float,
-    map_x: NDArray[np.float32],
-    map_y: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-) -> None:
-    """Distort tables of a piecewise-quadratic model: the planned closed-form inverse, then ``M``."""
-    height, width = valid.shape
-    n_seg = plan.shape[0]
-    for i in nb.prange(height):
-        for j in range(width):
-            xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
-            yd = A_inv[1, 0] * j + A_inv[1, 1] * i + A_inv[1, 2]
-            rd = math.sqrt(xd * xd + yd * yd)
-            x = 0.0
-            y = 0.0
-            ok = rd <= rd_valid
-            if ok and rd > 0.0:
-                s = 0
-                while s < n_seg - 1 and rd > knots_rd[s]:
-                    s += 1
-                r = segment_root(plan, s, rd)
-                ok = not math.isnan(r)
-                scale = r / rd
-                x = xd * scale
-                y = yd * scale
-            u = 0.0
-            v = 0.0
-            if ok:
-                w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
-                ok = w > 0.0
-                u = (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w
-                v = (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
-            _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _store_tables(
-    src: NDArray[np.float64],
-    ok: NDArray[np.bool_],
-    x_hi: float,
-    y_hi: float,
-    map_x: NDArray[np.float32],
-    map_y: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-) -> None:
-    """Tables from sources ``(H, W, 2)`` computed elsewhere (NaN-safe)."""
-    height, width = valid.shape
-    for i in nb.prange(height):
-        for j in range(width):
-            u = src[i, j, 0]
-            v = src[i, j, 1]
-            good = ok[i, j] and math.isfinite(u) and math.isfinite(v)
-            _store(i, j, u, v, good, x_hi, y_hi, map_x, map_y, valid)
+# -- filling the tables --------------------------------------------------------
 
 
 def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel]:
@@ -903,7 +409,7 @@ def _fill_tables(
         camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
         coeffs = model.coefficients
         fixed = map_type == "fixed16"
-        kernel = _undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed)
+        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed)
         knots = (*model.knots.tolist(), math.inf)  # never empty (one segment: no knots)
         args = (_inverse(M), camera, knots, tuple(coeffs.ravel().tolist()), r_valid, *limits)
         if fixed:
@@ -922,12 +428,12 @@ def _fill_tables(
             # radius (the image's corner radius may end it before the fold).
             inverse = RadialInverse(model.knots, model.coefficients, r_valid)
             A_inv = _inverse(intrinsics.K)
-            _distort_radial_tables(
+            distort_radial_tables(
                 A_inv, M, inverse.plan, inverse.knots_rd, inverse.rd_valid, *store
             )
         else:
             src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
-            _store_tables(src, ok, *store)
+            store_tables(src, ok, *store)
     if map_type == "float32x2":
         return xy, None, valid
     if map_type == "fixed16":
@@ -970,7 +476,7 @@ def _numpy_sources(
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     grid = np.stack([u, v], axis=-1)
     if direction == "undistort":
-        rays = _rays(grid) @ np.linalg.inv(M).T
+        rays = homogeneous(grid) @ np.linalg.inv(M).T
         with np.errstate(invalid="ignore", divide="ignore"):
             xy = rays[..., :2] / rays[..., 2:]
             ok = (rays[..., 2] > 0) & (np.hypot(xy[..., 0], xy[..., 1]) <= r_valid)
@@ -979,14 +485,8 @@ def _numpy_sources(
     xy, ok = model.undistort(intrinsics.normalized_from_pixels(grid))
     with np.errstate(invalid="ignore"):
         ok &= np.hypot(xy[..., 0], xy[..., 1]) <= r_valid
-    src = _project(_rays(np.where(ok[..., None], xy, 0.0)), M)
+    src = project(homogeneous(np.where(ok[..., None], xy, 0.0)), M)
     return src, ok
-
-
-def _inside(x: FloatArray, y: FloatArray, width: int, height: int) -> NDArray[np.bool_]:
-    tol = INSIDE_TOLERANCE_PX
-    with np.errstate(invalid="ignore"):
-        return (x >= -tol) & (x <= width - 1 + tol) & (y >= -tol) & (y <= height - 1 + tol)
 
 
 # -- argument checks ---------------------------------------------------------------
