@@ -1,6 +1,6 @@
 """The REST service (issue 5) on loopback against the same work done in-process.
 
-A real ``undistort serve`` (SQLite in a temporary directory) with one
+A real ``undistort serve`` (tests.support.server, SQLite in a temporary directory) with one
 1920x1080 piecewise profile, one httpx client with keep-alive:
 
 * ``GET maps`` on a cache hit (float32 and fixed16) against serialising the
@@ -15,11 +15,7 @@ Then a mixed load against 2 HTTP workers: requests/s, p50/p99 latency, errors.
 
 from __future__ import annotations
 
-import os
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -35,14 +31,15 @@ from calib.maps import build_maps
 from calib.models import make_model
 from calib.profile import Profile
 from service.maps_service import npz_bytes
+from tests.support.server import start_server
 
-ROOT = Path(__file__).resolve().parent.parent
 SIZE = (1920, 1080)
 MAPS_TARGET = 2.0
 IMAGE_TARGET = 1.3
 LOAD_SECONDS = 15.0
 LOAD_CLIENTS = 4
 CAMERA = "bench-cam"
+JOB_ENV = {"UNDISTORT_JOB_WORKERS": "1"}
 
 
 def profile() -> Profile:
@@ -59,54 +56,6 @@ def test_image() -> np.ndarray:
     noise = rng.normal(0, 12, (SIZE[1], SIZE[0], 3)).astype(np.float32)
     image = board[..., None] + noise + np.stack([x / 20, y / 12, (x + y) / 30], axis=-1)
     return np.clip(image, 0, 255).astype(np.uint8)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class _Server:
-    """``undistort serve`` in a subprocess, stopped on exit."""
-
-    def __init__(self, data_dir: str, workers: int) -> None:
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        exe = str(Path(sys.executable).parent / "undistort")
-        env = {**os.environ, "UNDISTORT_DATA_DIR": data_dir, "UNDISTORT_JOB_WORKERS": "1"}
-        self.proc = subprocess.Popen(
-            [
-                exe,
-                "serve",
-                "--port",
-                str(self.port),
-                "--workers",
-                str(workers),
-                "--log-level",
-                "warning",
-            ],
-            cwd=ROOT,
-            env=env,
-        )
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError("the service did not start")
-            time.sleep(0.2)
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
 
 
 def _setup(http: httpx.Client) -> None:
@@ -237,14 +186,14 @@ def run() -> str:
         "",
     ]
     with tempfile.TemporaryDirectory() as tmp:
-        one = _Server(str(Path(tmp) / "one"), workers=1)
+        one = start_server(Path(tmp) / "one", JOB_ENV, workers=1)
         try:
             with httpx.Client(base_url=one.url, timeout=60) as http:
                 _setup(http)
                 lines += _latency_table(http, jpeg)
         finally:
             one.stop()
-        two = _Server(str(Path(tmp) / "two"), workers=2)
+        two = start_server(Path(tmp) / "two", JOB_ENV, workers=2)
         try:
             with httpx.Client(base_url=two.url, timeout=60) as http:
                 _setup(http)

@@ -35,11 +35,11 @@ import cv2
 import httpx
 import numpy as np
 
-from bench import boards
 from bench.bench_service import CAMERA, profile, test_image
-from bench.procs import children, command_line, descendants, memory_bytes
 from bench.report import write_section
-from bench.server import Server, start_server
+from tests.support import boards
+from tests.support.procs import children, command_line, descendants, memory_bytes
+from tests.support.server import Server, start_server
 
 SECONDS = 20.0
 CLIENTS = 4

@@ -1,7 +1,11 @@
-"""Shared test fixtures.
+"""Shared test fixtures and session checks.
 
 In CI (``CI`` set) a skipped test is a failure: every test here is required,
 including those on ../shared/data and the PostgreSQL server.
+
+Tests never stop, restart or reconfigure a server they did not start: the shared
+PostgreSQL server's start time is read before and after the session, and a
+session that changed it fails.
 """
 
 from __future__ import annotations
@@ -19,6 +23,43 @@ settings.load_profile("project")
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
+_PG_STARTED = pytest.StashKey[str | None]()
+
+
+def _shared_pg_start_time() -> str | None:
+    """``pg_postmaster_start_time()`` of the shared test server, None if it does not answer."""
+    from sqlalchemy import create_engine, text
+
+    from tests.support.service import PG_ADMIN_URL
+
+    engine = create_engine(PG_ADMIN_URL, connect_args={"connect_timeout": 2})
+    try:
+        with engine.connect() as conn:
+            return str(conn.execute(text("SELECT pg_postmaster_start_time()")).scalar())
+    except Exception:
+        return None
+    finally:
+        engine.dispose()
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_PG_STARTED] = _shared_pg_start_time()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    before = session.config.stash.get(_PG_STARTED, None)
+    if before is None:
+        return
+    after = _shared_pg_start_time()
+    if after != before:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        message = (
+            f"the shared PostgreSQL server was restarted or stopped during the tests "
+            f"(started {before}, now {after}); tests must use tests.support.postgres instead"
+        )
+        if reporter is not None:
+            reporter.write_line(message, red=True)
 
 
 @pytest.fixture(scope="session")

@@ -44,7 +44,7 @@ from calib.simulate import (
     render_chessboards,
     virtual_camera,
 )
-from tests.calib.lenses import SAMPLES
+from tests.support.lenses import SAMPLES
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pytest
 from calib import MODELS, make_model, model_from_dict
 from calib.errors import InvalidParameterError, ShapeError, UnknownModelError
 from calib.models.base import RadialModel
-from tests.calib.lenses import HD, HD_SIZE, SAMPLES, sample_model
+from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
 MODEL_IDS = sorted(MODELS)
 

@@ -12,7 +12,7 @@ import pytest
 from calib import Intrinsics, make_model
 from calib.errors import InvalidInputError, InvalidParameterError, UnknownModelError
 from calib.profile import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
-from tests.calib.lenses import HD, HD_SIZE, SAMPLES, sample_model
+from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
 
 @pytest.mark.parametrize("model_id", sorted(SAMPLES))

@@ -9,7 +9,7 @@ import pytest
 from calib import Intrinsics, distort_points, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
 from calib.solvers import invert_distortion
-from tests.calib.lenses import HD, HD_SIZE, SAMPLES
+from tests.support.lenses import HD, HD_SIZE, SAMPLES
 
 OPENCV_MODELS = ["r2r4", "opencv5"]
 TIGHT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 1000, 1e-14)

@@ -17,9 +17,9 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, FilePayload, Page, sync_playwright
 
-from bench import boards
-from bench.server import Server, start_server
-from tests.service.conftest import ROOT
+from tests.support import boards
+from tests.support.server import Server, start_server
+from tests.support.service import ROOT
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [

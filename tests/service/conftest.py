@@ -6,7 +6,6 @@ each test gets its own schema (via ``search_path``), dropped afterwards.
 
 from __future__ import annotations
 
-import os
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,17 +15,13 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
-from bench import boards
-from bench.server import wait_for
 from service.main import create_app
 from service.migrations import upgrade
 from service.settings import Settings
 from service.store import Store
+from tests.support import boards
+from tests.support.service import CAM, PG_ADMIN_URL, make_settings, snapshot, store_of
 
-PG_ADMIN_URL = os.environ.get(
-    "UNDISTORT_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
-)
-ROOT = Path(__file__).resolve().parents[2]
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
 
 
@@ -71,17 +66,6 @@ def store(db_url: str) -> Iterator[Store]:
     s.close()
 
 
-def make_settings(tmp_path: Path, url: str | None = None, **overrides: Any) -> Settings:
-    values: dict[str, Any] = {
-        "data_dir": tmp_path / "data",
-        "database_url": url,
-        "job_workers": 1,
-        "heartbeat_seconds": 0.5,
-        **overrides,
-    }
-    return Settings(**values)
-
-
 @pytest.fixture
 def settings(tmp_path: Path) -> Settings:
     return make_settings(tmp_path)
@@ -95,33 +79,24 @@ def client(settings: Settings) -> Iterator[TestClient]:
 
 @pytest.fixture(scope="session")
 def board_images() -> list[tuple[str, bytes]]:
-    """Six rendered 640x480 checkerboard PNGs through the true lens of bench/boards.py."""
+    """Six rendered 640x480 checkerboard PNGs through the true lens of tests.support.boards."""
     return boards.board_pngs()
 
 
-# -- waiting, snapshots --------------------------------------------------------------
+@pytest.fixture
+def camera(client: TestClient) -> str:
+    """The camera ``CAM`` holding the true profile of tests.support.boards."""
+    assert client.post("/cameras", json={"id": CAM, "description": "left"}).status_code == 201
+    assert (
+        client.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json()).status_code
+        == 201
+    )
+    return CAM
 
 
-def wait_job(get: Any, cid: str, timeout: float = 120.0) -> dict[str, Any]:
-    """Poll ``GET /calibrations/{cid}`` (``get`` is client.get) until the job has finished."""
-
-    def finished() -> dict[str, Any] | None:
-        body = get(f"/calibrations/{cid}").json()
-        return body if body["status"] in ("succeeded", "failed") else None
-
-    result: dict[str, Any] = wait_for(finished, timeout, f"calibration {cid}", 0.2)
-    return result
-
-
-def snapshot(store: Store) -> dict[str, list[tuple[Any, ...]]]:
-    """Every row of every table except the servers' heartbeats (for store-unchanged checks)."""
-    from service.db import Base
-
-    out = {}
-    with store.engine.connect() as conn:
-        for name, table in Base.metadata.tables.items():
-            if name == "servers":
-                continue
-            rows = conn.execute(table.select()).all()
-            out[name] = sorted((tuple(r) for r in rows), key=repr)
-    return out
+@pytest.fixture
+def unchanged(client: TestClient) -> Iterator[None]:
+    """Fails the test if the store changed (the request under test must have had no effect)."""
+    before = snapshot(store_of(client))
+    yield
+    assert snapshot(store_of(client)) == before

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import struct
-import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -15,72 +13,23 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from bench import boards
-from bench.server import free_port
 from calib.maps import build_maps
 from calib.models import make_model
 from calib.profile import Profile
 from service.main import create_app
 from service.store import Store
-from tests.service.conftest import make_settings, snapshot
-
-CAM = "line3-cam1"
-
-
-def store_of(client: TestClient) -> Store:
-    store: Store = client.app.state.store  # type: ignore[attr-defined]
-    return store
-
-
-def assert_error(response: Any, status: int, code: str, *words: str) -> dict[str, Any]:
-    assert response.status_code == status, response.text
-    body = response.json()
-    assert set(body) == {"error", "detail"} and body["error"] == code, body
-    for word in words:
-        assert word in body["detail"], body
-    return dict(body)
-
-
-@pytest.fixture
-def camera(client: TestClient) -> str:
-    assert client.post("/cameras", json={"id": CAM, "description": "left"}).status_code == 201
-    assert (
-        client.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json()).status_code
-        == 201
-    )
-    return CAM
-
-
-@pytest.fixture
-def unchanged(client: TestClient) -> Iterator[None]:
-    """Fails the test if the store changed (the request under test must have had no effect)."""
-    before = snapshot(store_of(client))
-    yield
-    assert snapshot(store_of(client)) == before
-
-
-def png(image: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", image)
-    assert ok
-    return buf.tobytes()
-
-
-def png_header(width: int, height: int) -> bytes:
-    """A PNG that declares width x height but holds one tiny IDAT (a decompression bomb's header)."""
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-        )
-
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", ihdr)
-        + chunk(b"IDAT", zlib.compress(b"\0" * 64))
-        + chunk(b"IEND", b"")
-    )
-
+from tests.support import boards
+from tests.support.server import free_port
+from tests.support.service import (
+    CAM,
+    assert_error,
+    make_settings,
+    png,
+    png_header,
+    raw_view,
+    snapshot,
+    store_of,
+)
 
 # -- cameras ---------------------------------------------------------------------------
 
@@ -391,11 +340,6 @@ def test_maps_of_unknown_or_uncalibrated_camera(client: TestClient) -> None:
 
 
 # -- images -------------------------------------------------------------------------------------
-
-
-def raw_view() -> np.ndarray:
-    gray = boards.board_image(0)
-    return cv2.merge([gray, np.roll(gray, 3, axis=1), 255 - gray])  # a colour image
 
 
 def expected_correction(

@@ -22,14 +22,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from bench import boards
-from tests.service import test_api
-from tests.service.test_api import assert_error, png_header, raw_view
-from tests.service.test_jobs import FORM, files
-
-# The fixtures of test_api.py: a camera with the true profile, and the store-unchanged check.
-camera = test_api.camera
-unchanged = test_api.unchanged
+from tests.support import boards
+from tests.support.service import FORM, assert_error, files, png_header, raw_view
 
 #: Every route under /cameras/{camera_id}: (method, path after the id, request keywords).
 CAMERA_ROUTES: list[tuple[str, str, dict[str, Any]]] = [

@@ -1,8 +1,9 @@
 """Faults with real processes: a server SIGKILLed during a calibration, simultaneous
 calibrations of one camera, and PostgreSQL restarted under load.
 
-Each runs ``undistort serve`` (conftest.start_server) on SQLite and on the
-PostgreSQL of 127.0.0.1:5432 (a fresh schema per test). Beside test_server.py's
+Each runs ``undistort serve`` (tests.support.server.start_server) on SQLite and on
+the PostgreSQL of 127.0.0.1:5432 (a fresh schema per test); the restart test stops
+and starts a private cluster of its own (tests.support.postgres), never the shared server. Beside test_server.py's
 kill test this one kills with part of the images detected, on both backends, and checks the
 stored inputs byte for byte and that no profile version exists until the retry.
 """
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -21,16 +21,13 @@ from typing import Any
 
 import httpx
 import pytest
-from sqlalchemy import create_engine, text
 
-from bench import boards
-from bench.procs import alive, descendants
-from bench.server import Server, start_server, wait_for
 from service.store import INTERRUPTED, Store
-from tests.service.conftest import PG_ADMIN_URL, snapshot, wait_job
-
-CAM = "line3-cam1"
-FORM = {"pattern": "9x6", "square_size": "1.0"}
+from tests.support import boards
+from tests.support.postgres import PrivateCluster, private_cluster
+from tests.support.procs import alive, descendants
+from tests.support.server import Server, start_server, wait_for
+from tests.support.service import CAM, FORM, files, snapshot, wait_job
 
 
 def env_for(db_url: str, job_workers: int = 1) -> dict[str, str]:
@@ -39,10 +36,6 @@ def env_for(db_url: str, job_workers: int = 1) -> dict[str, str]:
         "UNDISTORT_JOB_WORKERS": str(job_workers),
         "UNDISTORT_HEARTBEAT_SECONDS": "0.5",
     }
-
-
-def upload(images: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes, str]]]:
-    return [("images", (name, data, "image/png")) for name, data in images]
 
 
 def kill_server(server: Server) -> None:
@@ -64,7 +57,7 @@ def calibrate_every_model(http: httpx.Client, camera: str, images: list[tuple[st
     """Create ``camera`` and queue a calibration of every model (seconds of work); its id."""
     assert http.post("/cameras", json={"id": camera}).status_code == 201
     r = http.post(
-        f"/cameras/{camera}/calibrations", files=upload(images), data={**FORM, "model": "all"}
+        f"/cameras/{camera}/calibrations", files=files(images), data={**FORM, "model": "all"}
     )
     assert r.status_code == 202, r.text
     return str(r.json()["calibration_id"])
@@ -169,7 +162,7 @@ def test_simultaneous_calibrations_of_one_camera(
             for model in ("r2r4", "r2r4", "r1r2", "r1r2"):
                 r = http.post(
                     f"/cameras/{CAM}/calibrations",
-                    files=upload(board_images[:4]),
+                    files=files(board_images[:4]),
                     data={**FORM, "model": model},
                 )
                 assert r.status_code == 202, r.text
@@ -188,27 +181,6 @@ def test_simultaneous_calibrations_of_one_camera(
 
 
 # -- PostgreSQL restarted under load ------------------------------------------------------
-
-
-def pg_ctl(action: str) -> None:
-    (version,) = os.listdir("/etc/postgresql")
-    subprocess.run(
-        ["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", action],
-        check=True,
-        capture_output=True,
-        timeout=120,
-    )
-
-
-def pg_answers() -> bool:
-    engine = create_engine(PG_ADMIN_URL, connect_args={"connect_timeout": 2})
-    try:
-        with engine.connect() as conn:
-            return conn.execute(text("SELECT 1")).scalar() == 1
-    except Exception:
-        return False
-    finally:
-        engine.dispose()
 
 
 @dataclass
@@ -270,23 +242,17 @@ class Load:
 
 
 @pytest.fixture
-def pg_restarts(pg_admin: Any) -> Iterator[None]:
-    """Whatever the test does, PostgreSQL is running and answering afterwards."""
-    assert pg_answers(), "PostgreSQL is not running before the test"
-    try:
-        yield
-    finally:
-        if not pg_answers():
-            pg_ctl("start")
-        wait_for(pg_answers, 120, "PostgreSQL to answer again", 0.5)
-        pg_admin.dispose()  # its pooled connections died with the old server
+def pg_cluster() -> Iterator[PrivateCluster]:
+    """A PostgreSQL cluster of this test's own (the shared server is never stopped)."""
+    with private_cluster() as cluster:
+        yield cluster
 
 
 @pytest.mark.postgres
 def test_postgres_restart_under_load_is_503_then_recovers(
-    tmp_path: Path, pg_url: str, pg_restarts: None, board_images: list[tuple[str, bytes]]
+    tmp_path: Path, pg_cluster: PrivateCluster, board_images: list[tuple[str, bytes]]
 ) -> None:
-    server = start_server(tmp_path, env_for(pg_url))
+    server = start_server(tmp_path, env_for(pg_cluster.url))
     pid = server.proc.pid
     try:
         with server.client() as http:
@@ -300,15 +266,15 @@ def test_postgres_restart_under_load_is_503_then_recovers(
             wait_for(lambda: any(o.status == 200 for o in load.outcomes), 30, "the load to run")
             stopped_at = time.monotonic()
             try:
-                pg_ctl("stop")
+                pg_cluster.stop()
                 wait_for(
                     lambda: sum(o.status == 503 for o in load.since(stopped_at)) >= 10,
                     60,
                     "503s while PostgreSQL is down",
                 )
             finally:
-                pg_ctl("start")
-                wait_for(pg_answers, 120, "PostgreSQL to answer again", 0.5)
+                pg_cluster.start()
+                wait_for(pg_cluster.answers, 120, "PostgreSQL to answer again", 0.5)
             started_at = time.monotonic()
             wait_for(
                 lambda: sum(o.status == 200 for o in load.since(started_at)) >= 20,

@@ -22,9 +22,9 @@ from schemathesis import checks
 from schemathesis.config import SchemathesisConfig
 from schemathesis.core.media_types import YAML_MEDIA_TYPES
 
-from bench import boards
-from bench.server import Server, start_server
-from tests.service.conftest import ROOT
+from tests.support import boards
+from tests.support.server import Server, start_server
+from tests.support.service import ROOT
 
 CAM = "fuzz-cam"
 #: Tokens are on, as on the line: the fuzzer sends the write token, and its

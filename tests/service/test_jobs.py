@@ -15,23 +15,27 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.exc import OperationalError
 
-from bench import boards
-from bench.server import wait_for
 from calib.calibrate import calibrate, views_from_detections
 from calib.detect import decode_image, detect_corners
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
 from service.migrations import upgrade
 from service.store import INTERRUPTED, Store, Upload
-from tests.service.conftest import make_settings, snapshot, wait_job
-from tests.service.test_api import assert_error, store_of
+from tests.support import boards
+from tests.support.server import wait_for
+from tests.support.service import (
+    FORM,
+    assert_error,
+    files,
+    make_settings,
+    png,
+    png_header,
+    snapshot,
+    store_of,
+    wait_job,
+)
 
 CAM = "cam1"
-FORM = {"pattern": "9x6", "square_size": "1.0"}
-
-
-def files(images: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes, str]]]:
-    return [("images", (name, data, "image/png")) for name, data in images]
 
 
 @pytest.fixture
@@ -172,10 +176,6 @@ def test_points_file_calibration(
     assert job["input_kind"] == "points" and job["detections"][0]["name"] == "points.json"
 
 
-def png(image: np.ndarray) -> bytes:
-    return cv2.imencode(".png", image)[1].tobytes()
-
-
 @pytest.mark.parametrize(
     ("form", "upload", "status", "code", "words"),
     [
@@ -210,7 +210,6 @@ def test_bad_calibration_requests(
     code: str,
     words: list[str],
 ) -> None:
-    from tests.service.test_api import png_header
 
     good = board_images[:5]
     cut = good[0][1][: len(good[0][1]) // 2]

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.server import start_server
-from tests.service.conftest import ROOT
+from tests.support.server import start_server
+from tests.support.service import ROOT
 
 README = ROOT / "README.md"
 

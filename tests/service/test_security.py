@@ -24,11 +24,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 import service
-from bench import boards
-from bench.server import Server, start_server
 from service import deps
 from service.main import create_app
-from tests.service.conftest import ROOT, make_settings, wait_job
+from tests.support import boards
+from tests.support.server import Server, start_server
+from tests.support.service import ROOT, make_settings, wait_job
 
 TOKEN = f"write-{uuid.uuid4().hex}"
 READ_TOKEN = f"read-{uuid.uuid4().hex}"

@@ -15,12 +15,12 @@ import httpx
 import numpy as np
 import pytest
 
-from bench import boards
-from bench.server import Server, start_server, wait_for
 from calib.maps import build_maps
 from calib.profile import Profile
 from service.client import CalibrationFailedError, UndistortClient, UndistortError
-from tests.service.conftest import wait_job
+from tests.support import boards
+from tests.support.server import Server, start_server, wait_for
+from tests.support.service import wait_job
 
 FORM = {"pattern": "9x6", "square_size": "1.0", "model": "r2r4"}
 

@@ -14,7 +14,7 @@ from service.db import Base
 from service.errors import ConflictError, NotFoundError
 from service.migrations import upgrade
 from service.store import FAILED, INTERRUPTED, QUEUED, RUNNING, SUCCEEDED, Store, Upload
-from tests.service.conftest import snapshot
+from tests.support.service import snapshot
 
 
 def test_migrations_match_the_tables(store: Store) -> None:

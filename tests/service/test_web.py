@@ -12,13 +12,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from bench import boards
 from calib.calibrate import ModelComparison, calibrate_images
 from calib.detect import decode_image
 from calib.report import make_report
 from service.cli import main
-from tests.service.conftest import make_settings, wait_job
-from tests.service.test_api import assert_error
+from tests.support import boards
+from tests.support.service import assert_error, make_settings, wait_job
 
 CAM = "line3-cam1"
 SECTIONS = ["radial", "lines", "residual_vectors", "residual_stats", "coverage", "tables", "image"]

@@ -17,7 +17,7 @@ from typing import Any
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: The installed ``undistort`` command of this interpreter's environment.
 UNDISTORT = str(Path(sys.executable).parent / "undistort")
 

@@ -1,0 +1,12 @@
+"""Test support shared by the tests and the benchmarks: one home for every helper.
+
+- :mod:`tests.support.server`: a real ``undistort serve`` on a free loopback port.
+- :mod:`tests.support.boards`: synthetic checkerboard photographs through a known lens.
+- :mod:`tests.support.procs`: a server's process tree and memory, read from /proc.
+- :mod:`tests.support.lenses`: one sample lens per registered model.
+- :mod:`tests.support.service`: settings, waiting, store snapshots and HTTP error checks.
+- :mod:`tests.support.postgres`: a private, throwaway PostgreSQL cluster.
+
+Test modules import helpers from here, never from each other; ``bench/`` imports
+the server harness and the boards from here too.
+"""
