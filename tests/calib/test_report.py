@@ -92,17 +92,24 @@ def test_html_is_self_contained() -> None:
 def test_selection_table_lists_every_fit_and_the_winner() -> None:
     result, _ = _comparison()
     report = _full_report()
-    tables = dict(report.tables)
-    selection = tables["Model selection"]
-    for key in result.fits:
-        assert f"</span>{key}</td>" in selection
-    winner_row = re.search(r'<tr class="winner">(.*?)</tr>', selection)
-    assert winner_row is not None and result.selection["gaic"] in winner_row.group(1)
-    assert f"{result.best.gaic:.4f}" in selection
-    std = tables["Parameters and standard deviations"]
-    assert f"± {result.best.std['alpha']:.2g}</td>" in std
+    selection = report.table("Model selection")
+    assert selection.column("fit") == list(result.fits)
+    winners = [r.cells[0].text for r in selection.rows if r.kind == "winner"]
+    # marked: the GAIC winner and the 'auto' choice (GAIC's among closed-form inverses)
+    assert set(winners) == {
+        result.selection[k] for k in ("gaic", "auto") if result.selection.get(k)
+    }
+    assert f"{result.best.gaic:.4f}" in selection.column("GAIC")
+    std = report.table("Parameters and standard deviations")
+    assert any(a.endswith(f"± {result.best.std['alpha']:.2g}") for a in std.column("alpha"))
     for name in result.best.model.param_names:
-        assert f"{name} " in std
+        assert any(f"{name} " in d for d in std.column("distortion"))
+    # and the page shows them: a swatch before each fit's name, the winner's row marked
+    page = report.html()
+    for key in result.fits:
+        assert f"</span>{key}</td>" in page
+    winner_row = re.search(r'<tr class="winner">(.*?)</tr>', page)
+    assert winner_row is not None and result.selection["gaic"] in winner_row.group(1)
 
 
 def test_profile_alone_draws_what_it_can_and_says_what_is_missing() -> None:
@@ -204,3 +211,11 @@ def test_warns_when_the_result_is_not_the_profiles() -> None:
     report = make_report(other, result=result, views=views)
     assert any("no fit equal to the profile" in w for w in report.warnings)
     assert "residual_vectors" not in [f.key for f in report.figures]
+
+
+def test_html_escapes_every_value() -> None:
+    # a title and an image name are caller text: they reach the page escaped (Jinja2 autoescape)
+    profile = Profile(Intrinsics(500.0, 0.0, 500.0, 319.5, 239.5), LENS, (640, 480))
+    page = make_report(profile, title='<script>alert("x")</script>').html()
+    assert "<script" not in page
+    assert "&lt;script&gt;alert(&#34;x&#34;)&lt;/script&gt;" in page

@@ -135,7 +135,8 @@ def test_cli_report_from_profile_result_and_images(tmp_path: Path) -> None:
     assert _figure_ids(page) == SECTIONS
     # the same report the library draws from the same inputs
     expected = make_report(result.best.to_profile(), result=result)
-    assert dict(expected.tables)["Model selection"] in page
+    for row in expected.table("Model selection").rows:
+        assert "".join(f"<td>{c.text}</td>" for c in row.cells[1:]) in page
     first_png = base64.b64decode(re.findall(r'base64,([^"]+)', page)[0])
     image = cv2.imdecode(np.frombuffer(first_png, np.uint8), cv2.IMREAD_COLOR)
     assert image is not None and image.shape[1] > 500

@@ -1,0 +1,169 @@
+"""What a report is drawn from: the fits, the reference lens, the views and the image, checked.
+
+:func:`make_context` gathers and validates the inputs of
+:func:`calib.report.make_report` once; the figures and texts read the
+:class:`Context`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.calibrate import CalibrationResult, ModelComparison, View
+from calib.camera import Intrinsics
+from calib.errors import InvalidInputError
+from calib.models import LensModel
+from calib.profile import Profile
+from calib.simulate import VirtualCamera
+
+#: Colours of the fits, in fit order (colour-blind-safe, Okabe-Ito).
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A fitted model as the figures see it (a result, or a bare profile)."""
+
+    name: str
+    intrinsics: Intrinsics
+    model: LensModel
+    result: CalibrationResult | None
+    colour: str
+
+
+@dataclass
+class Context:
+    """The inputs of one report, checked; figures that cannot be drawn add to ``missing``."""
+
+    profile: Profile
+    fits: list[Fit]
+    primary: Fit
+    comparison: ModelComparison | None
+    views: list[View] | None
+    image: NDArray[Any] | None
+    image_name: str
+    truth: VirtualCamera | None
+    r_corner: float
+    r_points: float | None
+    missing: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.profile.image_size
+
+    @property
+    def reference(self) -> tuple[str, Intrinsics, LensModel]:
+        """The lens the others are compared with: the truth if known, else the profile's."""
+        if self.truth is not None:
+            return "truth", self.truth.intrinsics, self.truth.model
+        return self.primary.name, self.primary.intrinsics, self.primary.model
+
+
+def make_context(
+    profile: Profile,
+    result: CalibrationResult | ModelComparison | None,
+    views: Sequence[View] | None,
+    image: NDArray[Any] | None,
+    image_name: str,
+    truth: VirtualCamera | Profile | None,
+) -> Context:
+    comparison = result if isinstance(result, ModelComparison) else None
+    results: dict[str, CalibrationResult] = (
+        dict(result.fits) if isinstance(result, ModelComparison) else {}
+    )
+    if isinstance(result, CalibrationResult):
+        results[result.name] = result
+    fits = [
+        Fit(k, r.intrinsics, r.model, r, PALETTE[i % len(PALETTE)])
+        for i, (k, r) in enumerate(results.items())
+    ]
+    primary = _matching_fit(profile, fits)
+    if primary is None:
+        name = str(profile.quality.get("fit") or profile.model.id)
+        primary = Fit(name, profile.intrinsics, profile.model, None, "#000000")
+        fits.insert(0, primary)
+    if image is not None and (image.ndim not in (2, 3) or image.shape[1::-1] != profile.image_size):
+        raise InvalidInputError(
+            f"the image is {image.shape[1::-1]} but the profile is for {profile.image_size}"
+        )
+    view_list = None if views is None else list(views)
+    if view_list is not None and primary.result is not None:
+        _check_views(view_list, primary.result)
+    if isinstance(truth, Profile):
+        truth = camera_of(truth.intrinsics, truth.model, truth.image_size, "truth")
+    r_points = primary.result.r_points if primary.result is not None else None
+    if r_points is None and isinstance(profile.quality.get("r_points"), int | float):
+        r_points = float(profile.quality["r_points"])
+    return Context(
+        profile=profile,
+        fits=fits,
+        primary=primary,
+        comparison=comparison,
+        views=view_list,
+        image=image,
+        image_name=image_name,
+        truth=truth,
+        r_corner=_corner_radius(profile.intrinsics, profile.model, profile.image_size),
+        r_points=r_points,
+    )
+
+
+def _matching_fit(profile: Profile, fits: list[Fit]) -> Fit | None:
+    """The fit the profile was made from: same model, parameters and intrinsics."""
+    for fit in sorted(fits, key=lambda f: f.name != profile.quality.get("fit")):
+        if fit.model.to_dict() == profile.model.to_dict() and fit.intrinsics == profile.intrinsics:
+            return fit
+    return None
+
+
+def _check_views(views: list[View], result: CalibrationResult) -> None:
+    names = [v.name for v in views]
+    expected = [v.name for v in result.views]
+    count = sum(len(v.image_points) for v in views)
+    if names != expected or count != result.N:
+        raise InvalidInputError(
+            f"the views ({len(views)}: {names[:4]}..., {count} points) are not those of the "
+            f"result ({len(expected)}: {expected[:4]}..., {result.N} points)"
+        )
+
+
+def _corner_radius(intr: Intrinsics, model: LensModel, size: tuple[int, int]) -> float:
+    """Undistorted radius of the farthest image corner (the model's valid radius when a
+    corner has no pre-image)."""
+    w, h = size
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+    xy, ok = model.undistort(intr.normalized_from_pixels(corners))
+    if ok.all():
+        return float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+    valid = float(model.valid_radius())
+    if math.isfinite(valid):
+        return valid
+    return float(np.max(np.hypot(*intr.normalized_from_pixels(corners).T)))
+
+
+def camera_of(
+    K: Intrinsics, model: LensModel, size: tuple[int, int], name: str = "reference"
+) -> VirtualCamera:
+    """A lens as the 'true camera' of :func:`calib.simulate.straight_lines` (no poses)."""
+    none = np.zeros((0, 3))
+    return VirtualCamera(K, model, none, none, none, size, name=name)
+
+
+def number(value: Any) -> float | None:
+    """``value`` as a float if it is a finite number (not a bool), else None."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def number_dict(value: Any) -> dict[str, float]:
+    """The finite numbers of a dict (e.g. a profile's per-view RMS), keyed by str."""
+    if not isinstance(value, dict):
+        return {}
+    return {str(k): n for k, v in value.items() if (n := number(v)) is not None}

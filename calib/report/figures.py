@@ -1,0 +1,599 @@
+"""The report's pictures, drawn with matplotlib (Agg, object-oriented API, no pyplot state).
+
+:func:`draw_figures` draws, from a :class:`calib.report.context.Context`: f(r)
+against the reference (``radial``), straight lines (``lines``), residual vectors
+and per-view statistics (``residual_vectors``, ``residual_stats``), corner
+coverage (``coverage``) and one image before and after (``image``). A figure
+that needs data the context lacks is left out and noted in ``ctx.missing``.
+Matplotlib is imported only here, when a report is drawn; reports drawn in
+several threads are drawn one at a time.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.calibrate import View
+from calib.camera import FloatArray, Intrinsics
+from calib.maps import undistort_image
+from calib.models import LensModel, RadialModel
+from calib.projection import undistort_points
+from calib.report.context import PALETTE, Context, Fit, camera_of, number, number_dict
+from calib.report.document import Figure
+from calib.simulate import straight_lines
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure as MplFigure
+
+#: Resolution of the PNG figures (dots per inch of matplotlib's inches).
+DPI = 110
+#: Width of every figure in inches (the page shows it at most 1100 px wide).
+FIG_WIDTH = 11.0
+#: Samples of f(r) between 0 and the corner radius.
+RADIAL_SAMPLES = 600
+#: The straight-lines grid: lines per direction and samples per line.
+GRID_LINES = 11
+GRID_SAMPLES = 101
+#: The magnified error of a picture spans about this share of the image diagonal.
+MAGNIFIED_SHARE = 0.04
+#: Cells of the coverage grid along the image width.
+COVERAGE_CELLS = 12
+#: Views shown as residual-vector panels (the worst ones when there are more).
+MAX_VIEW_PANELS = 16
+#: Matplotlib is not thread-safe (its font cache and text layout are shared), so
+#: reports made in several threads (the service's thread pool) draw one at a time.
+_DRAWING = threading.Lock()
+
+
+def draw_figures(ctx: Context) -> list[Figure]:
+    """Every figure the context has the data for, in report order."""
+    with _DRAWING:
+        figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
+        for draw in (
+            _residual_vectors_figure,
+            _residual_stats_figure,
+            _coverage_figure,
+            _image_figure,
+        ):
+            fig = draw(ctx)
+            if fig is not None:
+                figures.append(fig)
+    return figures
+
+
+# -- figure 1: f(r) ------------------------------------------------------------------
+
+
+def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
+    """f(r) of a model at radii ``r`` (n,): its radial part for radial models, otherwise
+    ``|distort(r, 0)| / r`` on the x axis."""
+    if isinstance(model, RadialModel):
+        return np.asarray(model.radial_function(r), dtype=np.float64)
+    xy = np.stack([r, np.zeros_like(r)], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.linalg.norm(model.distort(xy), axis=-1) / r
+    return np.where(r > 0, f, 1.0)
+
+
+def _radial_figure(ctx: Context) -> Figure:
+    fig, (ax, dax) = _figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
+    r = np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES)
+    ref_name, ref_K, ref_model = ctx.reference
+    # with nothing to compare, the right panel is the lens's own displacement (f_ref = 1)
+    compare = ctx.truth is not None or len(ctx.fits) > 1
+    f_ref = radial_function(ref_model, r) if compare else np.ones_like(r)
+    if ctx.truth is not None:
+        ax.plot(r, f_ref, color="black", lw=2.4, alpha=0.35, label="truth")
+    for fit in ctx.fits:
+        f = radial_function(fit.model, r)
+        primary = fit is ctx.primary
+        style: dict[str, Any] = {"color": fit.colour, "lw": 1.8 if primary else 1.1}
+        label = fit.name + (" (profile)" if primary and len(ctx.fits) > 1 else "")
+        ax.plot(r, f, label=label, **style)
+        dax.plot(r, ref_K.alpha * r * (f - f_ref), label=fit.name, **style)
+    markers = _radial_markers(ctx)
+    for a in (ax, dax):
+        for value, _, colour, ls in markers:
+            a.axvline(value, color=colour, ls=ls, lw=0.9)
+        if ctx.r_points is not None and ctx.r_points < ctx.r_corner:
+            a.axvspan(ctx.r_points, ctx.r_corner, color="#999999", alpha=0.12, lw=0)
+        a.set_xlim(0.0, ctx.r_corner)
+        a.set_xlabel("undistorted radius r (normalized)")
+        a.grid(alpha=0.3)
+    for value, text, colour, _ in markers:
+        ax.annotate(
+            text,
+            (value, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(2, -2),
+            textcoords="offset points",
+            va="top",
+            fontsize=8,
+            color=colour,
+            rotation=90,
+        )
+    ax.set_ylabel("f(r) = r_d / r")
+    ax.set_title("f(r) per model")
+    ax.legend(fontsize=8, loc="lower left")
+    caption = (
+        f"f(r) over [0, {ctx.r_corner:.4g}], the undistorted radius of the farthest image corner. "
+        "Grey: beyond the farthest calibration point, where the model extrapolates. "
+    )
+    if compare:
+        dax.set_ylabel(f"radial displacement minus {ref_name}'s (px)")
+        dax.set_title(f"difference from {ref_name}, in pixels (α·r·Δf)")
+        caption += (
+            f"Right: each model's radial displacement minus that of {ref_name}, in pixels "
+            f"(α = {ref_K.alpha:.1f} px)."
+        )
+    else:
+        dax.set_ylabel("radial displacement (px)")
+        dax.set_title("how far the lens moves a point, in pixels (α·r·(f − 1))")
+        caption += (
+            f"Right: the distortion in pixels (α = {ref_K.alpha:.1f} px); negative is barrel."
+        )
+    return Figure("radial", "1. Radial distortion f(r)", caption, _png(fig))
+
+
+def _radial_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
+    """``(r, label, colour, line style)`` of the profile's knots, r2, data reach, valid radius."""
+    model = ctx.primary.model
+    out: list[tuple[float, str, str, str]] = []
+    if isinstance(model, RadialModel):
+        for i, k in enumerate(model.knots, start=1):
+            out.append((float(k), f"r{i}", "#555555", ":"))
+    r2 = model.options.get("r2")
+    if r2 is not None:
+        n = len(model.knots) + 1 if isinstance(model, RadialModel) else 2
+        out.append((float(r2), "r2" if n == 2 else f"r{n} = r2", "#555555", "--"))
+    if ctx.r_points is not None and (r2 is None or abs(ctx.r_points - float(r2)) > 1e-9):
+        out.append((ctx.r_points, "farthest point", "#555555", "--"))
+    valid = float(model.valid_radius(ctx.r_corner))
+    if valid < ctx.r_corner:
+        out.append((valid, "valid radius", "#B00020", "-"))
+    return out
+
+
+# -- figure 2: straight lines -----------------------------------------------------
+
+
+def _grid_lines(size: tuple[int, int]) -> FloatArray:
+    """``(2 GRID_LINES, GRID_SAMPLES, 2)`` horizontal and vertical lines spanning the image
+    (the grid of :func:`calib.simulate.straight_lines`)."""
+    w, h = size
+    t = np.linspace(0.0, 1.0, GRID_SAMPLES)
+    lines = []
+    for s in np.linspace(0.05, 0.95, GRID_LINES):
+        lines.append(np.stack([t * (w - 1), np.full_like(t, s * (h - 1))], axis=1))
+        lines.append(np.stack([np.full_like(t, s * (w - 1)), t * (h - 1)], axis=1))
+    return np.stack(lines)
+
+
+def _lines_figure(ctx: Context) -> Figure:
+    ref_name, ref_K, ref_model = ctx.reference
+    camera = ctx.truth or camera_of(ref_K, ref_model, ctx.size)
+    ideal = _grid_lines(ctx.size)
+    raw = ref_K.pixels_from_normalized(ref_model.distort(ref_K.normalized_from_pixels(ideal)))
+    compared = [f for f in ctx.fits if ctx.truth is not None or f is not ctx.primary]
+    backs: list[tuple[Fit, FloatArray, dict[str, float]]] = []
+    for fit in compared:
+        xy, _ = fit.model.undistort(fit.intrinsics.normalized_from_pixels(raw))
+        back = fit.intrinsics.pixels_from_normalized(xy)
+        backs.append((fit, back, straight_lines(camera, fit.intrinsics, fit.model)))
+    errors = [float(np.nanmax(np.linalg.norm(b - ideal, axis=-1))) for _, b, _ in backs]
+    largest = max([e for e in errors if math.isfinite(e)], default=0.0)
+    mag = _magnification(largest, ctx.size)
+    ncols = max(2, min(4, 1 + len(backs)))
+    nrows = math.ceil((1 + len(backs)) / ncols)
+    w, h = ctx.size
+    fig, axes = _figure(FIG_WIDTH / ncols * h / w * nrows + 0.5, ncols, nrows)
+    axes_list = list(np.ravel(axes))
+    first = axes_list[0]
+    for line in ideal:
+        first.plot(line[:, 0], line[:, 1], color="#BBBBBB", lw=0.8)
+    for line in raw:
+        first.plot(line[:, 0], line[:, 1], color="black", lw=1.0)
+    first.set_title(f"as imaged through {ref_name}", fontsize=9)
+    for ax, (fit, back, numbers) in zip(axes_list[1:], backs, strict=False):
+        shown = ideal + mag * (back - ideal)
+        for line in ideal:
+            ax.plot(line[:, 0], line[:, 1], color="#BBBBBB", lw=0.8)
+        for line in shown:
+            ax.plot(line[:, 0], line[:, 1], color=fit.colour, lw=1.0)
+        ax.set_title(
+            f"{fit.name}\ndeviation {_px(numbers['max_deviation_px'])}, "
+            f"bow {_px(numbers['max_bow_px'])}",
+            fontsize=9,
+        )
+    for ax in axes_list:
+        _image_axes(ax, ctx.size)
+    for ax in axes_list[1 + len(backs) :]:
+        ax.set_visible(False)
+    if backs:
+        caption = (
+            f"A grid of straight lines is distorted by {ref_name} and undistorted by each fit "
+            f"(its own intrinsics and lens); the error is drawn magnified {_times(mag)}. "
+            "Deviation: largest distance from the true line; bow: from the best straight "
+            "line through the result (px)."
+        )
+    else:
+        caption = (
+            f"The grid of straight lines as the lens ({ref_name}) images it. With the "
+            "full result (every fitted model) or the truth, each model's undistortion of it is "
+            "drawn too."
+        )
+    return Figure("lines", "2. Straight lines", caption, _png(fig))
+
+
+# -- figure 3: residuals ------------------------------------------------------------
+
+
+def _per_view(ctx: Context) -> list[tuple[str, FloatArray, FloatArray]] | None:
+    """``(name, observed (n, 2), residuals (n, 2))`` per view of the profile's fit."""
+    res = ctx.primary.result
+    if res is None or ctx.views is None:
+        return None
+    out = []
+    start = 0
+    for view in ctx.views:
+        n = len(view.image_points)
+        out.append((view.name, view.image_points, res.residuals[start : start + n]))
+        start += n
+    return out
+
+
+def _residual_vectors_figure(ctx: Context) -> Figure | None:
+    per_view = _per_view(ctx)
+    if per_view is None:
+        ctx.missing.append(
+            (
+                "Residual vectors over the image",
+                "needs the full result and its correspondences (the calibration images or "
+                "points file)",
+            )
+        )
+        return None
+    res = ctx.primary.result
+    assert res is not None
+    shown = per_view
+    if len(per_view) > MAX_VIEW_PANELS:
+        worst = sorted(per_view, key=lambda v: -float(np.mean(np.sum(v[2] ** 2, axis=1))))
+        keep = {v[0] for v in worst[:MAX_VIEW_PANELS]}
+        shown = [v for v in per_view if v[0] in keep]
+    w, h = ctx.size
+    lengths = np.concatenate([np.linalg.norm(r, axis=1) for _, _, r in per_view])
+    largest = float(np.max(lengths))
+    mag = _magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.08)
+    ncols = min(4, len(shown))
+    nrows = math.ceil(len(shown) / ncols)
+    fig, axes = _figure((FIG_WIDTH / ncols) * (h / w) * nrows + 0.4 * nrows, ncols, nrows)
+    axes_list = list(np.ravel(axes))
+    key_px = _round_125(float(np.percentile(lengths, 90)))
+    for ax, (name, uv, r) in zip(axes_list, shown, strict=False):
+        rms = math.sqrt(float(np.mean(np.sum(r**2, axis=1))))
+        ax.scatter(uv[:, 0], uv[:, 1], s=2, color="#888888")
+        arrows = ax.quiver(
+            uv[:, 0],
+            uv[:, 1],
+            r[:, 0] * mag,
+            r[:, 1] * mag,
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            color=ctx.primary.colour if ctx.primary.colour != "#000000" else PALETTE[0],
+            width=0.005,
+        )
+        ax.quiverkey(
+            arrows,
+            0.80,
+            0.06,
+            key_px * mag,
+            f"{key_px:g} px",
+            labelpos="W",
+            fontproperties={"size": 7},
+        )
+        ax.set_title(f"{_short(name)}: RMS {rms:.3g} px", fontsize=9)
+        _image_axes(ax, ctx.size)
+    for ax in axes_list[len(shown) :]:
+        ax.set_visible(False)
+    note = (
+        f" The {MAX_VIEW_PANELS} views with the largest RMS of {len(per_view)} are shown."
+        if len(shown) < len(per_view)
+        else ""
+    )
+    caption = (
+        f"Residuals (observed minus predicted) of {ctx.primary.name} at every corner, "
+        f"magnified {_times(mag)}; the largest is {largest:.3g} px. Systematic patterns (all "
+        "vectors pointing outwards near the edge, swirls) mean the model or the detection is "
+        "wrong; a random cloud is noise." + note
+    )
+    return Figure("residual_vectors", "3a. Residual vectors per view", caption, _png(fig))
+
+
+def _residual_stats_figure(ctx: Context) -> Figure | None:
+    res = ctx.primary.result
+    per_view_rms: dict[str, float] = (
+        res.per_view_rms
+        if res is not None
+        else number_dict(ctx.profile.quality.get("per_view_rms"))
+    )
+    if not per_view_rms:
+        ctx.missing.append(("Per-view RMS", "the profile records no per-view RMS"))
+        return None
+    per_view = _per_view(ctx)
+    panels = 1 + (res is not None) + (per_view is not None)
+    fig, axes = _figure(3.6, ncols=panels)
+    axes_list = list(np.ravel(axes))
+    bars = axes_list[0]
+    names = list(per_view_rms)
+    values = np.array([per_view_rms[n] for n in names])
+    total = res.rms if res is not None else number(ctx.profile.quality.get("rms"))
+    colour = ctx.primary.colour if ctx.primary.colour != "#000000" else PALETTE[0]
+    bars.bar(range(len(names)), values, color=colour)
+    if total is not None:
+        bars.axhline(total, color="black", lw=1.0, ls="--", label=f"overall {total:.3g} px")
+        bars.legend(fontsize=8)
+    bars.set_xticks(range(len(names)))
+    bars.set_xticklabels(
+        [_short(n) for n in names], rotation=60 if len(names) > 6 else 0, ha="right", fontsize=7
+    )
+    bars.set_ylabel("RMS (px)")
+    bars.set_title("RMS per view")
+    bars.grid(axis="y", alpha=0.3)
+    caption = "Left: RMS reprojection error of each view and overall."
+    if res is not None:
+        cloud = axes_list[1]
+        cloud.scatter(res.residuals[:, 0], res.residuals[:, 1], s=3, alpha=0.5, color=colour)
+        lim = 1.1 * float(np.max(np.abs(res.residuals))) or 1.0
+        cloud.set_xlim(-lim, lim)
+        cloud.set_ylim(lim, -lim)
+        cloud.set_aspect("equal")
+        cloud.axhline(0, color="#999999", lw=0.6)
+        cloud.axvline(0, color="#999999", lw=0.6)
+        mean = res.residuals.mean(axis=0)
+        cloud.set_title(f"residuals (mean {mean[0]:+.3f}, {mean[1]:+.3f} px)")
+        cloud.set_xlabel("du (px)")
+        cloud.set_ylabel("dv (px)")
+        caption += " Middle: every residual (du, dv); an off-centre or elongated cloud is a bias."
+    if per_view is not None:
+        radial = axes_list[-1]
+        K = ctx.primary.intrinsics
+        uv = np.concatenate([p for _, p, _ in per_view])
+        r = np.concatenate([q for _, _, q in per_view])
+        dist = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
+        mag = np.linalg.norm(r, axis=1)
+        radial.scatter(dist, mag, s=3, alpha=0.5, color=colour)
+        edges = np.linspace(0.0, float(dist.max()) * 1.0001, 11)
+        idx = np.digitize(dist, edges) - 1
+        centres, rms_bins = [], []
+        for b in range(len(edges) - 1):
+            sel = idx == b
+            if np.count_nonzero(sel) >= 3:
+                centres.append(0.5 * (edges[b] + edges[b + 1]))
+                rms_bins.append(math.sqrt(float(np.mean(mag[sel] ** 2))))
+        radial.plot(centres, rms_bins, color="black", lw=1.5, marker="o", ms=3, label="RMS per bin")
+        radial.legend(fontsize=8)
+        radial.set_xlabel("distance from the principal point (px)")
+        radial.set_ylabel("|residual| (px)")
+        radial.set_title("residuals against radius")
+        radial.grid(alpha=0.3)
+        caption += (
+            " Right: residual length against the distance from the principal point; a rising "
+            "RMS curve means the model bends away from the lens towards the edge."
+        )
+    return Figure("residual_stats", "3b. Residual statistics", caption, _png(fig))
+
+
+# -- figure 4: coverage ----------------------------------------------------------------
+
+
+def _coverage_figure(ctx: Context) -> Figure | None:
+    if ctx.views is None:
+        ctx.missing.append(
+            ("Corner coverage", "needs the correspondences (the calibration images or points file)")
+        )
+        return None
+    w, h = ctx.size
+    uv = np.concatenate([v.image_points for v in ctx.views])
+    nx = COVERAGE_CELLS
+    ny = max(1, round(nx * h / w))
+    counts, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=(ny, nx), range=((0, h), (0, w)))
+    covered = float(np.count_nonzero(counts)) / counts.size
+    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
+    shown = np.ma.masked_equal(counts, 0)
+    im = ax.imshow(
+        shown,
+        extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+        cmap="Greens",
+        alpha=0.55,
+        interpolation="nearest",
+        vmin=0,
+    )
+    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="corners per cell")
+    for i, view in enumerate(ctx.views):
+        p = view.image_points
+        ax.scatter(p[:, 0], p[:, 1], s=3, color=PALETTE[i % len(PALETTE)])
+    hull = cv2.convexHull(uv.astype(np.float32)).reshape(-1, 2)
+    ax.fill(hull[:, 0], hull[:, 1], fill=False, ec="black", lw=1.0, ls="--")
+    K, model = ctx.primary.intrinsics, ctx.primary.model
+    reach = ""
+    if ctx.r_points is not None:
+        curve = _radius_curve(K, model, ctx.r_points)
+        ax.plot(curve[:, 0], curve[:, 1], color="#555555", lw=1.4, label="farthest point's radius")
+        reach = (
+            f" Outside the solid grey curve (the radius of the farthest calibration point, "
+            f"{100 * ctx.r_points / ctx.r_corner:.0f}% of the corner radius) the model "
+            "extrapolates."
+        )
+    valid = float(model.valid_radius(ctx.r_corner))
+    if valid < ctx.r_corner:
+        curve = _radius_curve(K, model, valid)
+        ax.plot(curve[:, 0], curve[:, 1], color="#B00020", lw=1.4, label="valid radius")
+        reach += " Red: the valid radius; beyond it the model is not usable."
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="lower right")
+    _image_axes(ax, ctx.size)
+    ax.set_title(
+        f"{len(uv)} corners in {len(ctx.views)} views; {100 * covered:.0f}% of the "
+        f"{nx}x{ny} cells have data"
+    )
+    caption = (
+        "Where the calibration has data: every corner (one colour per view), corners per cell, "
+        "and their convex hull (dashed)." + reach
+    )
+    return Figure("coverage", "4. Corner coverage", caption, _png(fig))
+
+
+def _radius_curve(K: Intrinsics, model: LensModel, r: float, samples: int = 361) -> FloatArray:
+    """The pixels ``(samples, 2)`` of the undistorted circle of radius ``r``."""
+    t = np.linspace(0.0, 2.0 * math.pi, samples)
+    xy = r * np.stack([np.cos(t), np.sin(t)], axis=1)
+    return K.pixels_from_normalized(model.distort(xy))
+
+
+# -- figure 6: one image before and after -----------------------------------------------
+
+
+def _image_figure(ctx: Context) -> Figure | None:
+    if ctx.image is None:
+        ctx.missing.append(("Before/after image", "needs one calibration image"))
+        return None
+    K, model = ctx.primary.intrinsics, ctx.primary.model
+    image = ctx.image
+    if image.dtype != np.uint8:
+        image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    after = undistort_image(image, K, model)
+    fig, (before_ax, after_ax) = _figure(FIG_WIDTH / 2 * image.shape[0] / image.shape[1] + 0.6)
+    cmap = "gray" if image.ndim == 2 else None
+    shown = image if image.ndim == 2 else image[..., ::-1]
+    before_ax.imshow(shown, cmap=cmap, vmin=0, vmax=255)
+    after_ax.imshow(after if after.ndim == 2 else after[..., ::-1], cmap=cmap, vmin=0, vmax=255)
+    view = next((v for v in ctx.views or [] if v.name == ctx.image_name), None)
+    caption = (
+        f"{_short(ctx.image_name) or 'A calibration image'} as taken (left) and undistorted by "
+        f"{ctx.primary.name} with the same camera matrix (right)."
+    )
+    if view is not None:
+        rows = _board_rows(view)
+        fixed = undistort_points(view.image_points, K, model, P=K.K)
+        bows, bows_before = [], []
+        for row in rows:
+            before_ax.plot(
+                view.image_points[row, 0], view.image_points[row, 1], color="#D55E00", lw=1
+            )
+            after_ax.plot(fixed[row, 0], fixed[row, 1], color="#009E73", lw=1)
+            bows.append(_bow(fixed[row]))
+            bows_before.append(_bow(view.image_points[row]))
+        if bows:
+            caption += (
+                " The board's rows and columns are drawn through the detected corners; after "
+                f"undistortion they are straight to {max(bows):.3g} px, before "
+                f"{max(bows_before):.3g} px (largest distance of a corner from its line's best "
+                "straight line)."
+            )
+    before_ax.set_title("before")
+    after_ax.set_title("after")
+    for ax in (before_ax, after_ax):
+        ax.set_xticks([])
+        ax.set_yticks([])
+    return Figure("image", "6. Before and after undistortion", caption, _png(fig))
+
+
+def _board_rows(view: View) -> list[NDArray[np.int64]]:
+    """Indices of the points of each target row and column (equal Y or X, >= 3 points),
+    ordered along it."""
+    obj = view.object_points
+    rows = []
+    for axis in (1, 0):
+        for value in np.unique(np.round(obj[:, axis], 9)):
+            idx = np.flatnonzero(np.isclose(obj[:, axis], value, atol=1e-9))
+            if len(idx) >= 3:
+                rows.append(idx[np.argsort(obj[idx, 1 - axis])])
+    return rows
+
+
+def _short(name: str, limit: int = 28) -> str:
+    """A view or image name for a plot label: its file name, cut to ``limit`` characters."""
+    base = name.replace("\\", "/").rsplit("/", 1)[-1]
+    return base if len(base) <= limit else base[: limit - 1] + "…"
+
+
+def _bow(points: FloatArray) -> float:
+    """Largest distance of ``points`` (n, 2) from their best straight line."""
+    finite = points[np.isfinite(points).all(axis=1)]
+    if len(finite) < 3:
+        return math.nan
+    centred = finite - finite.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    return float(np.max(np.abs(centred @ vt[1])))
+
+
+# -- drawing helpers --------------------------------------------------------------------
+
+
+def _figure(
+    height: float,
+    ncols: int = 2,
+    nrows: int = 1,
+    width_ratios: Sequence[float] | None = None,
+    width: float = FIG_WIDTH,
+) -> tuple[MplFigure, Any]:
+    """A figure (Agg, no pyplot) of ``nrows x ncols`` axes: ``(figure, flat axes array)``."""
+    from matplotlib.figure import Figure as MplFigure
+
+    fig = MplFigure(figsize=(width, max(height, 2.0)), dpi=DPI, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, width_ratios=width_ratios)
+    return fig, axes.ravel()
+
+
+def _png(fig: MplFigure) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    return buf.getvalue()
+
+
+def _image_axes(ax: Axes, size: tuple[int, int]) -> None:
+    """Pixel axes of an image: y down, equal aspect, the image frame drawn."""
+    w, h = size
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+
+
+def _magnification(
+    largest_px: float, size: tuple[int, int], share: float = MAGNIFIED_SHARE
+) -> float:
+    """A 1-2-5 factor that makes an error of ``largest_px`` span ``share`` of the diagonal."""
+    if not (largest_px > 0 and math.isfinite(largest_px)):
+        return 1.0
+    return max(1.0, _round_125(share * math.hypot(*size) / largest_px))
+
+
+def _round_125(value: float) -> float:
+    """The largest of 1, 2, 5 times a power of ten that is <= ``value`` (1 for 0)."""
+    if not (value > 0 and math.isfinite(value)):
+        return 1.0
+    exponent = math.floor(math.log10(value))
+    mantissa = max(m for m in (1, 2, 5) if m * 10.0**exponent <= value * (1 + 1e-12))
+    return float(mantissa * 10.0**exponent)
+
+
+def _times(mag: float) -> str:
+    return f"×{mag:,.0f}" if mag >= 1 else f"×{mag:g}"
+
+
+def _px(value: float) -> str:
+    return "n/a" if not math.isfinite(value) else f"{value:.3g} px"

@@ -1,0 +1,39 @@
+"""The report as one self-contained HTML page: ``templates/report.html`` through Jinja2.
+
+Every value reaches the page through the template, autoescaped; the figures are
+inline ``data:`` PNGs, the style inline, no script and no external asset.
+Jinja2 is imported only when a page is rendered.
+"""
+
+from __future__ import annotations
+
+import base64
+from functools import cache
+from typing import TYPE_CHECKING
+
+from calib.report.document import Report
+
+if TYPE_CHECKING:
+    import jinja2
+
+
+@cache
+def _environment() -> jinja2.Environment:
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("calib.report", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+    )
+    env.filters["b64"] = lambda data: base64.b64encode(data).decode("ascii")
+    return env
+
+
+def render(report: Report) -> str:
+    """The page of ``report`` (the tables after the figures 1-4, before the image)."""
+    before = [f for f in report.figures if f.key != "image"]
+    after = [f for f in report.figures if f.key == "image"]
+    template = _environment().get_template("report.html")
+    return template.render(report=report, before=before, after=after)

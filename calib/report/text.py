@@ -1,0 +1,193 @@
+"""The report's words: the summary rows, the warnings and the tables (as data, not HTML)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from calib.models import LensModel
+from calib.report.context import Context, number, number_dict
+from calib.report.document import Cell, Row, Table
+
+
+def summary(ctx: Context) -> list[tuple[str, str]]:
+    p, q = ctx.profile, ctx.profile.quality
+    K = p.intrinsics
+    rows = [
+        ("model", _model_text(ctx.primary.name, p.model)),
+        ("image size", f"{p.width} x {p.height}"),
+        (
+            "intrinsics",
+            f"α {K.alpha:.3f}, β {K.beta:.3f}, γ {K.gamma:.4f}, u0 {K.u0:.3f}, v0 {K.v0:.3f}",
+        ),
+        ("parameters", ", ".join(f"{n} {v:.6g}" for n, v in p.model.params.items())),
+    ]
+    res = ctx.primary.result
+    rms = res.rms if res is not None else number(q.get("rms"))
+    if rms is not None:
+        n = res.N if res is not None else q.get("N")
+        views = len(res.views) if res is not None else len(number_dict(q.get("per_view_rms")))
+        rows.append(("RMS", f"{rms:.4f} px over {n} points in {views} views"))
+    valid = float(p.model.valid_radius(ctx.r_corner))
+    rows.append(
+        (
+            "valid radius",
+            "to the image corners"
+            if valid >= ctx.r_corner
+            else f"{valid:.4g} (corners at {ctx.r_corner:.4g})",
+        )
+    )
+    if ctx.r_points is not None:
+        rows.append(
+            ("data reach", f"{100 * ctx.r_points / ctx.r_corner:.0f}% of the corner radius")
+        )
+    if res is not None:
+        c = res.convergence
+        rows.append(
+            (
+                "optimiser",
+                f"{'converged' if c.success else 'NOT converged'}: {c.message} "
+                f"({c.nfev} evaluations, {c.seconds:.2f} s)",
+            )
+        )
+    return rows
+
+
+def _model_text(name: str, model: LensModel) -> str:
+    """``"piecewise-3 (piecewise: segments 3, r2 0.5237)"``."""
+    options = ", ".join(
+        f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}" for k, v in model.options.items()
+    )
+    detail = f"{model.id}: {options}" if options else model.id
+    return name if detail == name else f"{name} ({detail})"
+
+
+def warnings(ctx: Context) -> list[str]:
+    out = []
+    model = ctx.primary.model
+    valid = float(model.valid_radius(ctx.r_corner))
+    if valid < ctx.r_corner:
+        out.append(
+            f"r·f(r) stops increasing at r = {valid:.4g}, inside the image (corner radius "
+            f"{ctx.r_corner:.4g}): pixels beyond it have no valid undistortion."
+        )
+    res = ctx.primary.result
+    if res is None and any(f.result is not None for f in ctx.fits):
+        out.append(
+            "The result given holds no fit equal to the profile (model, parameters, intrinsics): "
+            "it is drawn beside the profile, but the residuals shown cannot be the profile's."
+        )
+    if res is not None and not res.convergence.success:
+        out.append(f"The optimiser did not converge: {res.convergence.message}")
+    if ctx.r_points is not None and ctx.r_points < 0.7 * ctx.r_corner:
+        out.append(
+            f"The calibration points reach only {100 * ctx.r_points / ctx.r_corner:.0f}% of the "
+            "corner radius: the outer image is extrapolated. Add views with the board near the "
+            "corners."
+        )
+    if res is not None and len(res.views) > 1:
+        rms = np.array([v.rms for v in res.views])
+        worst = int(np.argmax(rms))
+        if rms[worst] > 3.0 * float(np.median(rms)):
+            out.append(
+                f"View {res.views[worst].name} has an RMS of {rms[worst]:.3g} px, over three "
+                "times the median: check its detection."
+            )
+    return out
+
+
+def tables(ctx: Context) -> list[Table]:
+    """The model-selection table, and the standard deviations where they are known."""
+    out = [_selection_table(ctx)]
+    std = _std_table(ctx)
+    if std is not None:
+        out.append(std)
+    return out
+
+
+def _selection_table(ctx: Context) -> Table:
+    sel = ctx.comparison.selection if ctx.comparison is not None else {}
+    head = ("fit", "p", "N", "J (px²)", "RMS (px)", "GAIC", "GMDL", "chosen by")
+    rows = []
+    for fit in ctx.fits:
+        res = fit.result
+        q = ctx.profile.quality if res is None else {}
+        chosen = [k.upper() for k in ("gaic", "gmdl") if sel.get(k) == fit.name]
+        if sel.get("auto") == fit.name:
+            chosen.append("auto")
+        if fit is ctx.primary:
+            chosen.append("profile")
+        texts = [
+            str(res.p if res is not None else len(fit.model.param_names)),
+            str(res.N if res is not None else q.get("N", "–")),
+            _cell(res.J if res is not None else q.get("J"), ".4f"),
+            _cell(res.rms if res is not None else q.get("rms"), ".5f"),
+            _cell(res.gaic if res is not None else q.get("gaic"), ".4f"),
+            _cell(res.gmdl if res is not None else q.get("gmdl"), ".4f"),
+            ", ".join(chosen),
+        ]
+        best = fit.name in (sel.get("gaic"), sel.get("auto"))
+        cells = (Cell(fit.name, fit.colour), *(Cell(x) for x in texts))
+        rows.append(Row(cells, "winner" if best else ""))
+    failed = ctx.comparison.failed if ctx.comparison is not None else {}
+    for key, reason in failed.items():
+        rows.append(Row((Cell(key), Cell(f"failed: {reason}")), "failed"))
+    if sel:
+        note = (
+            f"Noise ε² = {float(sel['eps2']):.5g} px² estimated from {sel['reference']}; "
+            f"L = {float(sel['L']):.0f} px. Smaller GAIC and GMDL are better; 'auto' is the "
+            "GAIC winner among models with a closed-form inverse."
+        )
+    else:
+        note = (
+            "One model was fitted: GAIC and GMDL compare models, so they need a calibration "
+            "with model=all or auto."
+        )
+    return Table("Model selection", head, tuple(rows), note)
+
+
+def _std_table(ctx: Context) -> Table | None:
+    """One row per fit: every intrinsic and distortion parameter as ``value ± std``."""
+    fits = [(f, f.result.std) for f in ctx.fits if f.result is not None]
+    if not fits:
+        profile_std = number_dict(ctx.profile.quality.get("std"))
+        if not profile_std:
+            return None
+        fits = [(ctx.primary, profile_std)]
+    intrinsic_names = tuple(ctx.primary.intrinsics.to_dict())
+    rows = []
+    for fit, std in fits:
+        intr = fit.intrinsics.to_dict()
+        dist = [f"{n} {_with_std(v, std.get(n))}" for n, v in fit.model.params.items()]
+        r2 = fit.model.options.get("r2")
+        if r2 is not None:
+            dist.append(f"r2 {float(r2):.6g} (from the points)")
+        cells = (
+            Cell(fit.name, fit.colour),
+            *(Cell(_with_std(intr[n], std.get(n))) for n in intrinsic_names),
+            Cell("\n".join(dist)),
+        )
+        rows.append(Row(cells))
+    return Table(
+        "Parameters and standard deviations",
+        ("fit", *intrinsic_names, "distortion"),
+        tuple(rows),
+        "Standard deviations from σ²(JᵀJ)⁻¹ at the optimum, σ² the residual variance per "
+        "coordinate.",
+        css_class="std",
+    )
+
+
+def _with_std(value: float, std: float | None) -> str:
+    """``value ± std`` with the value rounded one digit past the std's second significant one."""
+    if std is None or not (math.isfinite(std) and std > 0):
+        return f"{value:.6g}"
+    decimals = max(0, 2 - math.floor(math.log10(std)))
+    return f"{value:.{decimals}f} ± {std:.2g}"
+
+
+def _cell(value: Any, fmt: str) -> str:
+    x = number(value)
+    return "–" if x is None else format(x, fmt)
