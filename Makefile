@@ -1,11 +1,17 @@
 # One entry point for every developer task. `make test` is the README's test
-# command and what .ci/run calls; it sets up the virtual environment itself.
+# command and what .ci/run calls; it sets up what the tests need itself: the
+# virtual environment, the system's Chromium for the browser tests (installed
+# with apt-get when run as root), and PostgreSQL (the machine's server on
+# 127.0.0.1:5432, or a private cluster the tests make from the installed server
+# binaries; the fault tests always use their own).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+HOST   ?= 127.0.0.1
+PORT   ?= 8000
 
-.PHONY: install test lint typecheck pytest serve bench fuzz load smoke openapi clean
+.PHONY: install browser test lint typecheck pytest serve bench fuzz load smoke openapi clean
 
 install: $(STAMP)
 
@@ -15,7 +21,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-test: $(STAMP) lint typecheck pytest
+test: $(STAMP) browser lint typecheck pytest
+
+# Chromium for tests/e2e (see tools/ensure-browser.sh: installs it as root, else says what to do).
+browser:
+	@bash tools/ensure-browser.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check calib service tests bench docker
@@ -27,9 +37,9 @@ typecheck: $(STAMP)
 pytest: $(STAMP)
 	$(BIN)/pytest $(PYTEST_ARGS)
 
-# The service on http://127.0.0.1:8000, SQLite in ./data.
+# The service on http://$(HOST):$(PORT) (make serve PORT=8080 HOST=127.0.0.1), SQLite in ./data.
 serve: $(STAMP)
-	$(BIN)/undistort serve
+	$(BIN)/undistort serve --host $(HOST) --port $(PORT)
 
 # Benchmarks: ratios against OpenCV / in-process baselines, written to docs/benchmarks.md.
 bench: $(STAMP)

@@ -769,6 +769,7 @@ paths:
           - nearest
           - linear
           - cubic
+          - lanczos4
           - lanczos
           type: string
           default: linear

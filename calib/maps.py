@@ -78,6 +78,15 @@ MapType = Literal["float32", "float32x2", "fixed16"]
 
 DIRECTIONS: tuple[str, ...] = ("undistort", "distort")
 MAP_TYPES: tuple[str, ...] = ("float32", "float32x2", "fixed16")
+#: ``cv2.remap`` interpolations by name, OpenCV's (``INTER_LANCZOS4`` is ``"lanczos4"``);
+#: ``"lanczos"`` is accepted for it too (the name the HTTP API first used).
+INTERPOLATIONS: dict[str, int] = {
+    "nearest": cv2.INTER_NEAREST,
+    "linear": cv2.INTER_LINEAR,
+    "cubic": cv2.INTER_CUBIC,
+    "lanczos4": cv2.INTER_LANCZOS4,
+    "lanczos": cv2.INTER_LANCZOS4,
+}
 
 #: Largest map side: fixed16 tables hold integer pixel positions in int16.
 MAX_SIDE = 32767

@@ -9,7 +9,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from calib.maps import remap_image
+from calib.maps import INTERPOLATIONS, remap_image
 from service.api.cameras import ERRORS, CameraPath
 from service.api.profiles import VersionQuery
 from service.deps import MapsDep, SettingsDep
@@ -20,13 +20,8 @@ from service.schemas import ErrorBody
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["images"])
 
-INTERPOLATIONS = {
-    "nearest": cv2.INTER_NEAREST,
-    "linear": cv2.INTER_LINEAR,
-    "cubic": cv2.INTER_CUBIC,
-    "lanczos": cv2.INTER_LANCZOS4,
-}
-Interpolation = Literal["nearest", "linear", "cubic", "lanczos"]
+#: The names of calib.maps.INTERPOLATIONS (tests/service/test_api.py checks they agree).
+Interpolation = Literal["nearest", "linear", "cubic", "lanczos4", "lanczos"]
 ImageFormat = Literal["png", "jpeg"]
 _MEDIA = {"png": "image/png", "jpeg": "image/jpeg"}
 

@@ -24,17 +24,11 @@ import numpy as np
 
 from calib.camera import FloatArray
 from calib.errors import InvalidInputError
-from calib.maps import MAP_TYPES, build_maps, distort_image, undistort_image
+from calib.maps import INTERPOLATIONS, MAP_TYPES, build_maps, distort_image, undistort_image
 from calib.profile import Profile
 from calib.projection import distort_points, undistort_points
 from service.maps_service import npz_bytes
 
-INTERPOLATIONS = {
-    "nearest": cv2.INTER_NEAREST,
-    "linear": cv2.INTER_LINEAR,
-    "cubic": cv2.INTER_CUBIC,
-    "lanczos4": cv2.INTER_LANCZOS4,
-}
 #: The table types the command offers (float32x2 is a library-only layout).
 CLI_MAP_TYPES = tuple(t for t in MAP_TYPES if t != "float32x2")
 
@@ -57,8 +51,17 @@ def register(subparsers: Any) -> None:
         default="undistort",
         help="undistort: corrected pixel -> raw pixel; distort: raw pixel -> ideal pixel",
     )
-    m.add_argument("--type", choices=CLI_MAP_TYPES, default="float32", help="table type")
-    m.add_argument("--out", required=True, metavar="MAPS.npz", help="output file")
+    m.add_argument(
+        "--map-type",
+        "--type",
+        dest="map_type",
+        choices=CLI_MAP_TYPES,
+        default="float32",
+        help="table type, as the service's map_type (default float32)",
+    )
+    m.add_argument(
+        "--out", required=True, metavar="MAPS.npz", help="output file (a numpy .npz archive)"
+    )
     m.set_defaults(func=run_maps)
 
     i = subparsers.add_parser(
@@ -73,7 +76,10 @@ def register(subparsers: Any) -> None:
     )
     _alpha_argument(i)
     i.add_argument(
-        "--interpolation", choices=sorted(INTERPOLATIONS), default="linear", help="default linear"
+        "--interpolation",
+        choices=list(INTERPOLATIONS),
+        default="linear",
+        help="cv2.INTER_* by name (default linear)",
     )
     i.add_argument(
         "--distort", action="store_true", help="render the raw view of an ideal image instead"
@@ -108,8 +114,9 @@ def _alpha_argument(parser: argparse.ArgumentParser) -> None:
         "--alpha",
         type=float,
         help=(
-            "free scaling in [0, 1]: 0 every output pixel valid, 1 every source pixel kept "
-            "(default: keep the profile's camera matrix)"
+            "free scaling in [0, 1] as in cv2.getOptimalNewCameraMatrix: 0 every output "
+            "pixel valid, 1 every source pixel kept (without --alpha: the profile's camera "
+            "matrix)"
         ),
     )
 
@@ -133,6 +140,11 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def run_maps(args: argparse.Namespace) -> int:
+    if Path(args.out).suffix.lower() != ".npz":
+        raise InvalidInputError(
+            f"--out {args.out!r}: the tables are written as a numpy .npz archive "
+            "(map1, map2, camera_matrix, roi); give a file name ending in .npz"
+        )
     profile = Profile.load(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
@@ -141,12 +153,12 @@ def run_maps(args: argparse.Namespace) -> int:
         (width, height),
         alpha=args.alpha,
         direction=args.direction,
-        map_type=args.type,
+        map_type=args.map_type,
     )
     _write(args.out, npz_bytes(tables))
     x, y, w, h = tables.roi
     print(
-        f"{args.out}: {width}x{height} {args.direction} tables ({args.type}), "
+        f"{args.out}: {width}x{height} {args.direction} tables ({args.map_type}), "
         f"roi x={x} y={y} w={w} h={h}, {100 * tables.valid.mean():.2f}% valid"
     )
     return 0

@@ -10,7 +10,10 @@ a screenshot of the report is kept in ``test-artifacts/report.png``.
 
 from __future__ import annotations
 
+import os
+import shutil
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -21,7 +24,8 @@ from tests.support import boards
 from tests.support.server import Server, start_server
 from tests.support.service import ROOT
 
-CHROMIUM = "/usr/bin/chromium"
+#: The system's Chromium (``make test`` installs Debian's package when run as root).
+CHROMIUM = os.environ.get("UNDISTORT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
@@ -49,6 +53,13 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
+    if not Path(CHROMIUM).is_file():
+        # outside CI a skip that says what to install; in CI (tests/conftest.py) a failure
+        pytest.skip(
+            f"Chromium not found ({CHROMIUM}): install Debian's package with "
+            "`apt-get install chromium` (as root, `make test` does it), or point "
+            "UNDISTORT_CHROMIUM at a Chromium binary"
+        )
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield b

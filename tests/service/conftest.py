@@ -1,7 +1,8 @@
 """Fixtures of the service tests: stores on SQLite and PostgreSQL, apps, a real server.
 
-PostgreSQL is the server on 127.0.0.1:5432 (database ``test``, trust auth);
-each test gets its own schema (via ``search_path``), dropped afterwards.
+PostgreSQL is the server on 127.0.0.1:5432 (database ``test``, trust auth), or a
+private cluster when that one does not answer; each test gets its own schema (via
+``search_path``), dropped afterwards. No test stops or reconfigures that server.
 """
 
 from __future__ import annotations
@@ -20,14 +21,37 @@ from service.migrations import upgrade
 from service.settings import Settings
 from service.store import Store
 from tests.support import boards
+from tests.support.postgres import answers, private_cluster, server_bindir
 from tests.support.service import CAM, PG_ADMIN_URL, make_settings, snapshot, store_of
 
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
 
 
 @pytest.fixture(scope="session")
-def pg_admin() -> Iterator[Any]:
-    engine = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+def pg_server() -> Iterator[str]:
+    """The URL of the PostgreSQL database the tests make their schemas in.
+
+    The machine's server (``UNDISTORT_TEST_PG_URL``, default 127.0.0.1:5432
+    database ``test``) when it answers; otherwise a private cluster made from the
+    installed server binaries for this session (tests.support.postgres), so a
+    machine without a running server still runs every test.
+    """
+    if answers(PG_ADMIN_URL):
+        yield PG_ADMIN_URL
+        return
+    if server_bindir() is None:
+        pytest.skip(
+            f"PostgreSQL does not answer at {PG_ADMIN_URL} and no server binaries are "
+            "installed: install Debian's postgresql package (apt-get install postgresql) "
+            "or set UNDISTORT_TEST_PG_URL"
+        )
+    with private_cluster() as cluster:
+        yield cluster.url
+
+
+@pytest.fixture(scope="session")
+def pg_admin(pg_server: str) -> Iterator[Any]:
+    engine = create_engine(pg_server, isolation_level="AUTOCOMMIT")
     yield engine
     engine.dispose()
 
@@ -39,7 +63,8 @@ def pg_url(pg_admin: Any) -> Iterator[str]:
     with pg_admin.connect() as conn:
         conn.execute(text(f'CREATE SCHEMA "{schema}"'))
     # application_name marks every connection of this test, so leftovers can be ended
-    yield f"{PG_ADMIN_URL}?options=-csearch_path%3D{schema}&application_name={schema}"
+    base = pg_admin.url.render_as_string(hide_password=False)
+    yield f"{base}?options=-csearch_path%3D{schema}&application_name={schema}"
     with pg_admin.connect() as conn:
         conn.execute(
             text(

@@ -349,7 +349,7 @@ def expected_correction(
     return cv2.remap(image, t.map1, t.map2, interpolation, borderMode=cv2.BORDER_CONSTANT)
 
 
-@pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic", "lanczos"])
+@pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic", "lanczos4", "lanczos"])
 def test_undistort_png_equals_in_process_remap(
     client: TestClient, camera: str, interpolation: str
 ) -> None:
@@ -366,9 +366,20 @@ def test_undistort_png_equals_in_process_remap(
         "nearest": cv2.INTER_NEAREST,
         "linear": cv2.INTER_LINEAR,
         "cubic": cv2.INTER_CUBIC,
-        "lanczos": cv2.INTER_LANCZOS4,
+        "lanczos4": cv2.INTER_LANCZOS4,
+        "lanczos": cv2.INTER_LANCZOS4,  # the API's first name for it, still accepted
     }[interpolation]
     np.testing.assert_array_equal(got, expected_correction(image, flag, 0.25))
+
+
+def test_interpolation_names_are_calib_maps_names() -> None:
+    # the API's query values are exactly the library's table (one list of names)
+    from typing import get_args
+
+    from calib.maps import INTERPOLATIONS
+    from service.api.images import Interpolation
+
+    assert set(get_args(Interpolation)) == set(INTERPOLATIONS)
 
 
 def test_undistort_multipart_and_jpeg(client: TestClient, camera: str) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from calib import Intrinsics, make_model, undistort_points
-from calib.maps import build_maps
+from calib.maps import build_maps, undistort_image
 from calib.profile import Profile
 from service.cli import main
 
@@ -48,7 +48,7 @@ def test_maps_writes_the_library_tables(
 ) -> None:
     out = tmp_path / "maps.npz"
     argv = ["maps", str(profile), "--size", "640x480", "--alpha", "0.3", "--direction", direction]
-    assert run([*argv, "--type", map_type, "--out", str(out)]) == 0
+    assert run([*argv, "--map-type", map_type, "--out", str(out)]) == 0
     ref = build_maps(K, LENS, SIZE, alpha=0.3, direction=direction, map_type=map_type)  # type: ignore[arg-type]
     with np.load(out) as npz:
         assert set(npz.files) == {"map1", "map2", "camera_matrix", "roi"}
@@ -106,6 +106,25 @@ def test_maps_rejects_a_missing_or_corrupt_profile(
     assert "not valid JSON" in capsys.readouterr().err
 
 
+def test_maps_type_is_the_services_map_type(profile: Path, tmp_path: Path) -> None:
+    # --map-type as the HTTP query parameter; --type, its first name, still works
+    for option in ("--map-type", "--type"):
+        out = tmp_path / f"maps{option}.npz"
+        assert run(["maps", str(profile), option, "fixed16", "--out", str(out)]) == 0
+        with np.load(out) as npz:
+            assert npz["map1"].dtype == np.int16 and npz["map2"].dtype == np.uint16
+
+
+@pytest.mark.parametrize("name", ["maps.npy", "maps", "maps.npz.tmp"])
+def test_maps_out_must_be_an_npz(
+    profile: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    # the file is an .npz archive: another name would mislead np.load's readers
+    assert run(["maps", str(profile), "--out", str(tmp_path / name)]) == 2
+    assert ".npz" in capsys.readouterr().err
+    assert not (tmp_path / name).exists()
+
+
 def test_maps_needs_out(profile: Path) -> None:
     with pytest.raises(SystemExit) as exc:
         run(["maps", str(profile)])
@@ -113,6 +132,20 @@ def test_maps_needs_out(profile: Path) -> None:
 
 
 # -- image --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("interpolation", ["nearest", "cubic", "lanczos4"])
+def test_image_interpolation_by_opencv_name(
+    profile: Path, tmp_path: Path, interpolation: str
+) -> None:
+    image = (np.random.default_rng(2).random((SIZE[1], SIZE[0])) * 250).astype(np.uint8)
+    src, dst = tmp_path / "in.png", tmp_path / "out.png"
+    cv2.imwrite(str(src), image)
+    argv = ["image", str(profile), str(src), str(dst), "--interpolation", interpolation]
+    assert run(argv) == 0
+    flag = {"nearest": cv2.INTER_NEAREST, "cubic": cv2.INTER_CUBIC, "lanczos4": cv2.INTER_LANCZOS4}
+    expected = undistort_image(image, K, LENS, interpolation=flag[interpolation])
+    np.testing.assert_array_equal(cv2.imread(str(dst), cv2.IMREAD_UNCHANGED), expected)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -40,11 +41,13 @@ def workdir(tmp_path: Path, shared_data: Path) -> Path:
 @pytest.mark.realdata
 def test_readme_walkthrough_and_client_snippet(tmp_path: Path, workdir: Path) -> None:
     server = start_server(tmp_path / "server", {"UNDISTORT_JOB_WORKERS": "1"})
+    files = tmp_path / "out"
+    files.mkdir()
     try:
         run = subprocess.run(
             ["bash", "-euo", "pipefail", "-c", block("sh")],
             cwd=workdir,
-            env={"URL": server.url, "PATH": "/usr/bin:/bin"},
+            env={"URL": server.url, "PATH": "/usr/bin:/bin", "OUT": str(files)},
             capture_output=True,
             text=True,
             timeout=600,
@@ -53,18 +56,23 @@ def test_readme_walkthrough_and_client_snippet(tmp_path: Path, workdir: Path) ->
         out = run.stdout
         assert "succeeded 13 / 13" in out and "\n304\n" in out
         assert "corrected (480, 640, 3)" in out
-        with np.load(workdir / "maps.npz") as maps:
+        with np.load(files / "maps.npz") as maps:
             assert maps["map1"].shape == (480, 640, 2)
-        assert (workdir / "left01-served.jpg").stat().st_size > 0
+        assert (files / "left01-served.jpg").stat().st_size > 0
+        assert (files / "left01-corrected.png").stat().st_size > 0
+        # nothing written where it was pasted (the repository root)
+        assert sorted(p.name for p in workdir.iterdir()) == [".venv"]
         snippet = block("python").replace("http://127.0.0.1:8000", server.url)
         run = subprocess.run(
             [sys.executable, "-c", snippet],
             cwd=workdir,
+            env={**os.environ, "TMPDIR": str(tmp_path)},
             capture_output=True,
             text=True,
             timeout=600,
         )
         assert run.returncode == 0, run.stdout + run.stderr
         assert "profile version 2" in run.stdout
+        assert sorted(p.name for p in workdir.iterdir()) == [".venv"]
     finally:
         server.stop()

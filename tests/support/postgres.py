@@ -29,6 +29,18 @@ from tests.support.server import free_port
 SERVER_USER = "postgres"
 
 
+def answers(url: str) -> bool:
+    """The database at ``url`` accepts a connection and answers ``SELECT 1`` within 2 s."""
+    engine = create_engine(url, connect_args={"connect_timeout": 2})
+    try:
+        with engine.connect() as conn:
+            return conn.execute(text("SELECT 1")).scalar() == 1
+    except Exception:
+        return False
+    finally:
+        engine.dispose()
+
+
 def server_bindir() -> Path | None:
     """The newest installed PostgreSQL server's bin directory (holding initdb, pg_ctl), if any."""
     found = sorted(
@@ -97,14 +109,7 @@ class PrivateCluster:
 
     def answers(self) -> bool:
         """The server accepts a connection and answers ``SELECT 1`` within 2 s."""
-        engine = create_engine(self.url, connect_args={"connect_timeout": 2})
-        try:
-            with engine.connect() as conn:
-                return conn.execute(text("SELECT 1")).scalar() == 1
-        except Exception:
-            return False
-        finally:
-            engine.dispose()
+        return answers(self.url)
 
     def remove(self) -> None:
         """Stop the server if it runs (immediately) and delete the cluster's directory."""
