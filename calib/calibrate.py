@@ -42,7 +42,7 @@ from calib.camera import FloatArray, Intrinsics
 from calib.detect import Detection, board_points, detect_corners
 from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
 from calib.models import MODELS, LensModel, model_class, model_from_dict
-from calib.profile import Profile
+from calib.profile import ParameterCovariance, Profile
 from calib.selection import REFERENCE_MODEL, Selection, select
 
 Progress = Callable[[str, float], None]
@@ -175,6 +175,7 @@ class CalibrationResult:
         monotonic: r f(r) increases out to every image corner.
         convergence: the optimiser's report.
         gaic, gmdl: selection scores when fitted as part of a comparison.
+        covariance: the parameter covariance and coverage (projection uncertainty).
     """
 
     name: str
@@ -192,6 +193,7 @@ class CalibrationResult:
     convergence: Convergence
     gaic: float | None = None
     gmdl: float | None = None
+    covariance: ParameterCovariance | None = None
 
     @property
     def N(self) -> int:
@@ -238,6 +240,8 @@ class CalibrationResult:
         }
         if self.r2 is not None:
             out["r2"] = self.r2
+        if self.covariance is not None:
+            out["covariance"] = self.covariance.to_dict()
         if residuals:
             out["residuals"] = self.residuals.tolist()
         return out
@@ -267,6 +271,11 @@ class CalibrationResult:
                 convergence=Convergence(**data["convergence"]),
                 gaic=data.get("gaic"),
                 gmdl=data.get("gmdl"),
+                covariance=(
+                    ParameterCovariance.from_dict(data["covariance"])
+                    if data.get("covariance") is not None
+                    else None
+                ),
             )
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise InvalidInputError(f"malformed calibration result: {exc!r}") from exc
@@ -290,7 +299,7 @@ class CalibrationResult:
         if self.gaic is not None:
             quality["gaic"] = self.gaic
             quality["gmdl"] = self.gmdl
-        return Profile(self.intrinsics, self.model, self.image_size, quality)
+        return Profile(self.intrinsics, self.model, self.image_size, quality, self.covariance)
 
 
 @dataclass(frozen=True)
@@ -394,6 +403,39 @@ def views_from_detections(
     return [View(d.name, obj, d.corners) for d in detections if d.corners is not None]
 
 
+def detect_images(
+    images: Sequence[tuple[str, NDArray[Any]]],
+    pattern: tuple[int, int],
+    square_size: float,
+    progress: Progress | None = None,
+) -> list[Detection]:
+    """Detect the chessboard in every image (the detection of every calibration and check).
+
+    Args:
+        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
+        pattern: ``(columns, rows)`` of inner corners.
+        square_size: square side in user units.
+        progress: called with ``("detect NAME", fraction)`` per image.
+
+    Raises:
+        InvalidInputError: no images, images of different sizes, a bad pattern or square size.
+    """
+    if not images:
+        raise InvalidInputError("no images given")
+    board_points(pattern, square_size)  # validate before the (slow) detection
+    detections: list[Detection] = []
+    for i, (name, image) in enumerate(images):
+        if progress:
+            progress(f"detect {name}", i / len(images))
+        detections.append(detect_corners(image, pattern, name))
+    if progress:
+        progress("detect", 1.0)
+    if len({d.image_size for d in detections}) != 1:
+        listing = ", ".join(f"{d.name} {d.image_size[0]}x{d.image_size[1]}" for d in detections)
+        raise InvalidInputError(f"images have different sizes: {listing}")
+    return detections
+
+
 def calibrate_images(
     images: Sequence[tuple[str, NDArray[Any]]],
     pattern: tuple[int, int],
@@ -419,20 +461,8 @@ def calibrate_images(
         InvalidInputError: images of different sizes, no images, a bad pattern or square size.
         CalibrationError: fewer than 3 images with the board found (their reasons listed).
     """
-    if not images:
-        raise InvalidInputError("no images given")
-    board_points(pattern, square_size)  # validate before the (slow) detection
-    detections: list[Detection] = []
-    for i, (name, image) in enumerate(images):
-        if progress:
-            progress(f"detect {name}", i / len(images))
-        detections.append(detect_corners(image, pattern, name))
-    if progress:
-        progress("detect", 1.0)
+    detections = detect_images(images, pattern, square_size, progress)
     sizes = {d.image_size for d in detections}
-    if len(sizes) != 1:
-        listing = ", ".join(f"{d.name} {d.image_size[0]}x{d.image_size[1]}" for d in detections)
-        raise InvalidInputError(f"images have different sizes: {listing}")
     views = views_from_detections(detections, pattern, square_size)
     if len(views) < MIN_VIEWS:
         rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
@@ -657,6 +687,22 @@ class _Refinement:
                 dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
                 d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
         return cam, d_rot
+
+    def r2_gradient(self, x: FloatArray, view: int) -> FloatArray:
+        """``(6,)`` d r2 / d pose of ``view`` (the one holding the farthest point), by
+        central differences (r2 is a maximum: smooth while the farthest point stays)."""
+        out = np.empty(6)
+        base = self.n_global + 6 * view
+        for k in range(6):
+            h = 1e-6 * max(1.0, abs(float(x[base + k])))
+            radii = []
+            for sign in (1.0, -1.0):
+                xk = x.copy()
+                xk[base + k] += sign * h
+                cam, _ = self._camera_points(xk)
+                radii.append(float(np.max(np.hypot(cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2]))))
+            out[k] = (radii[0] - radii[1]) / (2 * h)
+        return out
 
     def model_at(self, x: FloatArray, xy: FloatArray) -> LensModel:
         """The lens model at parameters x (r2 from the points ``xy`` when tracked).
@@ -951,9 +997,9 @@ def _refine(
     sol = _solve(problem, x0)
     if not np.isfinite(sol.x).all() or sol.status < 0:
         raise CalibrationError(f"refinement of {name} failed: {sol.message}")
-    std = _standard_deviations(problem, sol.x, 2.0 * float(sol.cost))
+    std, covariance = _standard_deviations(problem, sol.x, 2.0 * float(sol.cost))
     seconds = time.perf_counter() - t0
-    return _result(problem, sol, std, name, seconds)
+    return replace(_result(problem, sol, std, name, seconds), covariance=covariance)
 
 
 def _solve(problem: _Refinement, x0: FloatArray) -> Any:
@@ -1099,13 +1145,19 @@ def _corner_validity(
     return r_corners, valid, valid >= r_corners
 
 
-def _standard_deviations(problem: _Refinement, x: FloatArray, J: float) -> dict[str, float]:
-    """Standard deviations of intrinsics and distortion from ``sigma^2 (J^T J)^-1``.
+def _standard_deviations(
+    problem: _Refinement, x: FloatArray, J: float
+) -> tuple[dict[str, float], ParameterCovariance]:
+    """Standard deviations of intrinsics and distortion from ``sigma^2 (J^T J)^-1``,
+    and that covariance (the profile's, for projection uncertainty).
 
     ``J^T J`` has the arrow shape of :meth:`_Refinement.whitening`, whose shared
     block of the inverse is the inverse Schur complement ``S^-1 = T_ss T_ss^T``:
     only small matrices are inverted, at a cost linear in the views.
-    sigma^2 = J / (2N - n_params) is the residual variance per coordinate.
+    sigma^2 = J / (2N - n_params) is the residual variance per coordinate. For
+    models whose r2 follows the data, r2 is a function of the pose of the view
+    holding the farthest point, which is in the shared block: its row of the
+    covariance is that pose's, through the gradient of r2.
 
     Raises:
         CalibrationError: J^T J (nearly) singular: the parameters are not determined.
@@ -1125,10 +1177,21 @@ def _standard_deviations(problem: _Refinement, x: FloatArray, J: float) -> dict[
     sigma2 = J / dof if dof > 0 else math.nan
     ng = problem.n_global
     names = (*INTRINSIC_NAMES, *problem.cls.param_names_for(**problem.options))
-    return {
+    std = {
         n: float(math.sqrt(max(v, 0.0) * sigma2))
         for n, v in zip(names, np.diag(cov)[:ng], strict=True)
     }
+    G = np.eye(ng, len(cov))
+    if white.shared_view is not None:
+        names = (*names, "r2")
+        G = np.vstack(
+            [G, np.concatenate([np.zeros(ng), problem.r2_gradient(x, white.shared_view)])]
+        )
+    hull = cv2.convexHull(problem.data.image_points.astype(np.float32)).reshape(-1, 2)
+    covariance = ParameterCovariance(
+        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
+    )
+    return std, covariance
 
 
 # -- model="all" --------------------------------------------------------------------

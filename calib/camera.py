@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.errors import InvalidParameterError, ShapeError
+from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
 
 FloatArray = NDArray[np.float64]
 
@@ -36,6 +36,53 @@ def as_points(points: ArrayLike, name: str = "points", dim: int = 2) -> FloatArr
     if arr.ndim == 0 or arr.shape[-1] != dim:
         raise ShapeError(f"{name} must have shape (..., {dim}), got {arr.shape}")
     return arr
+
+
+def checked_size(size: object, name: str = "size") -> tuple[int, int]:
+    """``size`` as ``(width, height)`` of positive integers.
+
+    Raises:
+        InvalidInputError: anything else, naming the value.
+    """
+    if (
+        not isinstance(size, tuple | list)
+        or len(size) != 2
+        or not all(
+            isinstance(v, int | np.integer) and not isinstance(v, bool) and v > 0 for v in size
+        )
+    ):
+        raise InvalidInputError(
+            f"{name} must be two positive integers (width, height), got {size!r}"
+        )
+    return int(size[0]), int(size[1])
+
+
+def pixel_grid(size: tuple[int, int], columns: int, rows: int) -> FloatArray:
+    """``(rows, columns, 2)`` pixels spanning an image from pixel centre ``(0, 0)`` to
+    ``(width - 1, height - 1)``, evenly spaced (``columns``, ``rows`` >= 2).
+
+    Raises:
+        InvalidInputError: a bad size.
+        InvalidParameterError: a count that is not an integer >= 2.
+    """
+    w, h = checked_size(size)
+    for name, value in (("columns", columns), ("rows", rows)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 2:
+            raise InvalidParameterError(f"grid {name} must be an integer >= 2, got {value!r}")
+    u = np.linspace(0.0, w - 1.0, int(columns))
+    v = np.linspace(0.0, h - 1.0, int(rows))
+    U, V = np.meshgrid(u, v)
+    return np.stack([U, V], axis=-1)
+
+
+def resized_pixels(pixels: ArrayLike, scale: tuple[float, float]) -> FloatArray:
+    """Pixels ``(..., 2)`` of an image resized by ``(sx, sy)``: with the pixel-centre
+    origin a resize maps ``u`` to ``(u + 0.5) sx - 0.5`` (likewise v)."""
+    p = as_points(pixels)
+    out = np.empty_like(p)
+    out[..., 0] = (p[..., 0] + 0.5) * scale[0] - 0.5
+    out[..., 1] = (p[..., 1] + 0.5) * scale[1] - 0.5
+    return out
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,13 @@ JSON layout (``format`` and ``format_version`` identify it)::
      "options": {"r2": .., "segments": 2},
      "intrinsics": {"alpha": .., "gamma": .., "beta": .., "u0": .., "v0": ..},
      "image_size": [width, height],
-     "quality": {"rms": .., "J": .., "N": .., ...}}
+     "quality": {"rms": .., "J": .., "N": .., ...},
+     "covariance": {"parameters": ["alpha", .., "f2"], "matrix": [[..]],
+                    "sigma_px": .., "coverage": [[u, v], ..]}}
+
+``covariance`` (optional; profiles written before it existed, or read from
+OpenCV/ROS YAML, have none) is what projection uncertainty needs
+(:mod:`calib.uncertainty`, docs/conventions.md "Projection uncertainty").
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from calib.camera import Intrinsics
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError, InvalidParameterError
 from calib.models import MODELS, LensModel, make_model
 
@@ -33,13 +42,101 @@ PROFILE_FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
+class ParameterCovariance:
+    """The refinement's covariance of the intrinsics and lens parameters.
+
+    Attributes:
+        parameters: names in the order of ``matrix``: ``alpha, gamma, beta, u0,
+            v0``, then the model's ``param_names`` and, for models whose ``r2``
+            option follows the data, ``"r2"``.
+        matrix: ``(M, M)`` covariance ``sigma^2 [(J^T J)^-1]`` of those
+            parameters with the board poses marginalised (the block of the
+            inverse, i.e. the inverse Schur complement).
+        sigma_px: the observation noise estimated from the (inlier) residuals,
+            px per coordinate; ``matrix`` already includes it.
+        coverage: ``(K, 2)`` convex hull (pixels, counter-clockwise) of every
+            observed corner: the region the data covers.
+    """
+
+    parameters: tuple[str, ...]
+    matrix: FloatArray
+    sigma_px: float
+    coverage: FloatArray
+
+    def __post_init__(self) -> None:
+        m = np.asarray(self.matrix, dtype=np.float64)
+        hull = np.asarray(self.coverage, dtype=np.float64)
+        n = len(self.parameters)
+        if m.shape != (n, n) or not np.isfinite(m).all():
+            raise InvalidInputError(
+                f"covariance matrix must be a finite {n}x{n} array for {n} parameters, "
+                f"got shape {m.shape}"
+            )
+        if hull.ndim != 2 or hull.shape[1] != 2 or len(hull) < 3 or not np.isfinite(hull).all():
+            raise InvalidInputError(
+                f"covariance coverage must be a polygon of >= 3 finite (u, v), got {hull.shape}"
+            )
+        if not (isinstance(self.sigma_px, int | float) and math.isfinite(self.sigma_px)):
+            raise InvalidInputError(f"covariance sigma_px must be finite, got {self.sigma_px!r}")
+        object.__setattr__(self, "parameters", tuple(str(p) for p in self.parameters))
+        object.__setattr__(self, "matrix", 0.5 * (m + m.T))
+        object.__setattr__(self, "coverage", hull)
+        object.__setattr__(self, "sigma_px", float(self.sigma_px))
+
+    def covers(self, pixels: FloatArray) -> NDArray[np.bool_]:
+        """``(...)`` mask of the pixels ``(..., 2)`` inside :attr:`coverage` (edges included)."""
+        p = np.asarray(pixels, dtype=np.float64)
+        a = self.coverage
+        b = np.roll(a, -1, axis=0)
+        # z of (b - a) x (p - a) per edge: one sign all round inside a convex polygon.
+        cross = (b[:, 0] - a[:, 0]) * (p[..., None, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (
+            p[..., None, 0] - a[:, 0]
+        )
+        with np.errstate(invalid="ignore"):
+            out: NDArray[np.bool_] = np.all(cross >= 0, axis=-1) | np.all(cross <= 0, axis=-1)
+        return out & np.isfinite(p).all(axis=-1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "parameters": list(self.parameters),
+            "matrix": self.matrix.tolist(),
+            "sigma_px": self.sigma_px,
+            "coverage": self.coverage.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> ParameterCovariance:
+        """Raises InvalidInputError naming the malformed field."""
+        if not isinstance(data, dict):
+            raise InvalidInputError("profile covariance must be an object")
+        try:
+            return cls(
+                tuple(data["parameters"]),
+                np.asarray(data["matrix"], dtype=np.float64),
+                data["sigma_px"],
+                np.asarray(data["coverage"], dtype=np.float64),
+            )
+        except KeyError as exc:
+            raise InvalidInputError(f"profile covariance is missing {exc.args[0]!r}") from exc
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InvalidInputError):
+                raise
+            raise InvalidInputError(f"malformed profile covariance: {exc}") from exc
+
+
+@dataclass(frozen=True)
 class Profile:
-    """A calibrated camera: intrinsics, lens model and image size (width, height)."""
+    """A calibrated camera: intrinsics, lens model and image size (width, height).
+
+    ``covariance`` is None for profiles that carry no uncertainty information
+    (older profiles, OpenCV/ROS YAML imports).
+    """
 
     intrinsics: Intrinsics
     model: LensModel
     image_size: tuple[int, int]
     quality: dict[str, Any] = field(default_factory=dict)
+    covariance: ParameterCovariance | None = None
 
     def __post_init__(self) -> None:
         w, h = self.image_size
@@ -75,7 +172,7 @@ class Profile:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "format": PROFILE_FORMAT,
             "format_version": PROFILE_FORMAT_VERSION,
             **self.model.to_dict(),
@@ -83,6 +180,9 @@ class Profile:
             "image_size": list(self.image_size),
             "quality": _json_safe(self.quality),
         }
+        if self.covariance is not None:
+            out["covariance"] = self.covariance.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: Any) -> Profile:
@@ -118,11 +218,13 @@ class Profile:
             raise InvalidInputError("profile params and options must be objects")
         model = make_model(data["model"], data["params"], **options)
         quality = data.get("quality") or {}
+        covariance = data.get("covariance")
         return cls(
             Intrinsics.from_dict(data["intrinsics"]),
             model,
             (int(size[0]), int(size[1])),
             dict(quality) if isinstance(quality, dict) else {},
+            None if covariance is None else ParameterCovariance.from_dict(covariance),
         )
 
     def to_json(self, indent: int | None = 2) -> str:

@@ -1,0 +1,340 @@
+"""Projection uncertainty at infinity: how far a raw pixel's ray can be trusted, in pixels.
+
+The refinement's covariance of the intrinsics and lens parameters (poses
+marginalised, scaled by the residual variance; stored in the profile as
+:class:`~calib.profile.ParameterCovariance`) is propagated, to first order, to
+the ray each raw pixel unprojects to. A perturbed camera that differs from the
+nominal one only by a rotation sees the world identically (for points at
+infinity), so, as in mrcal, the best-fitting rotation between the perturbed
+and the nominal rays is removed first; it is fitted over the region the data
+covers (the convex hull of the observed corners). What remains, projected back
+to pixels, has a 2x2 covariance per pixel; the reported figure is the 1 sigma
+spread in its worst direction (the square root of its largest eigenvalue).
+
+The mathematics, the choice of fit region and its approximations are in
+docs/conventions.md ("Projection uncertainty").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.camera import (
+    FloatArray,
+    Intrinsics,
+    as_points,
+    checked_size,
+    pixel_grid,
+    resized_pixels,
+)
+from calib.errors import InvalidInputError
+from calib.models import LensModel
+from calib.profile import ParameterCovariance, Profile
+
+INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
+#: The rotation is fitted on a FIT_GRID x FIT_GRID grid over the coverage's
+#: bounding box, the points inside the coverage kept (a few hundred rays: the fit
+#: is a 3x3 solve, and denser grids change the result by < 1e-3 relative).
+FIT_GRID = 24
+#: Relative step of the forward difference d pixel / d r2 (as the refinement's).
+R2_STEP = 1e-7
+#: Points per chunk of the per-pixel products (bounds the memory of a dense grid).
+CHUNK = 65536
+
+
+def covariance_of(profile: Profile) -> ParameterCovariance:
+    """The profile's parameter covariance.
+
+    Raises:
+        InvalidInputError: the profile carries none (written before uncertainty was
+            stored, or imported from OpenCV/ROS YAML): recalibrate to get it.
+    """
+    cov = profile.covariance
+    if cov is None:
+        raise InvalidInputError(
+            "this profile has no parameter covariance, so its projection uncertainty is "
+            "unknown: it was written before covariances were stored or imported from "
+            "YAML; recalibrate to get one"
+        )
+    expected = (*INTRINSIC_NAMES, *profile.model.param_names)
+    names = cov.parameters
+    if names not in (expected, (*expected, "r2")) or (
+        names[-1] == "r2" and "r2" not in profile.model.options
+    ):
+        raise InvalidInputError(
+            f"profile covariance is over {list(names)}, which does not match the model's "
+            f"parameters {list(expected)}"
+        )
+    return cov
+
+
+def pixel_parameter_jacobian(
+    intrinsics: Intrinsics, model: LensModel, xy: FloatArray, with_r2: bool = False
+) -> tuple[FloatArray, FloatArray]:
+    """Derivatives of a pixel at fixed undistorted normalized points ``xy`` ``(N, 2)``.
+
+    Returns:
+        ``(d_params (N, 2, M), d_xy (N, 2, 2))``: by ``alpha, gamma, beta, u0,
+        v0``, the model's parameters (and ``r2`` if ``with_r2``), and by the
+        point. The r2 column is a forward difference of relative step
+        :data:`R2_STEP`.
+    """
+    d_point, d_dist = model.jacobian(xy, params=True)
+    if d_dist is None:  # pragma: no cover - every model returns it when asked
+        raise InvalidInputError(f"model {model.id!r} gave no parameter Jacobian")
+    xd = model.distort(xy)
+    a, g, b = intrinsics.alpha, intrinsics.gamma, intrinsics.beta
+    A2 = np.array([[a, g], [0.0, b]])
+    n, p = len(xy), d_dist.shape[-1]
+    J = np.zeros((n, 2, 5 + p + int(with_r2)))
+    J[:, 0, 0] = xd[:, 0]
+    J[:, 0, 1] = xd[:, 1]
+    J[:, 1, 2] = xd[:, 1]
+    J[:, 0, 3] = 1.0
+    J[:, 1, 4] = 1.0
+    J[:, :, 5 : 5 + p] = np.einsum("ij,njp->nip", A2, d_dist)
+    if with_r2:
+        r2 = float(model.options["r2"])
+        h = R2_STEP * r2
+        plus = model.with_params(model.vector, r2=r2 + h).distort(xy)
+        J[:, :, -1] = (plus - xd) @ A2.T / h
+    return J, np.einsum("ij,njk->nik", A2, d_point)
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """Unit rays ``v`` ``(N, 3)`` of raw pixels, their derivatives by the parameters at
+    fixed pixel ``dv (N, 3, M)``, the pixel Jacobian at fixed ray ``J (N, 2, M)`` and
+    ``dq/dv (N, 2, 3)``; rows of invalid pixels are NaN."""
+
+    v: FloatArray
+    dv: FloatArray
+    J: FloatArray
+    dq_dv: FloatArray
+    valid: NDArray[np.bool_]
+
+
+def _rays(profile: Profile, cov: ParameterCovariance, pixels: FloatArray) -> _Rays:
+    K, model = profile.intrinsics, profile.model
+    xy, ok = model.undistort(K.normalized_from_pixels(pixels))
+    n, m = len(pixels), len(cov.parameters)
+    v = np.full((n, 3), np.nan)
+    dv = np.full((n, 3, m), np.nan)
+    J = np.full((n, 2, m), np.nan)
+    dq_dv = np.full((n, 2, 3), np.nan)
+    if ok.any():
+        x = xy[ok]
+        Jp, Dq = pixel_parameter_jacobian(K, model, x, cov.parameters[-1] == "r2")
+        # Unprojecting a fixed pixel: q(xy, theta) = const, so dxy/dtheta = -Dq^-1 J.
+        dxy = -np.linalg.solve(Dq, Jp)
+        w = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+        norm = np.linalg.norm(w, axis=1)
+        unit = w / norm[:, None]
+        # d (w / |w|) / d xy = (I - v v^T)[:, :2] / |w|
+        dv_dxy = (np.eye(3)[None, :, :2] - unit[:, :, None] * unit[:, None, :2]) / norm[
+            :, None, None
+        ]
+        # d (x, y) / d v for x = v_x / v_z, y = v_y / v_z
+        vz = unit[:, 2]
+        dxy_dv = np.zeros((len(x), 2, 3))
+        dxy_dv[:, 0, 0] = dxy_dv[:, 1, 1] = 1.0 / vz
+        dxy_dv[:, :, 2] = -unit[:, :2] / vz[:, None] ** 2
+        v[ok] = unit
+        dv[ok] = dv_dxy @ dxy
+        J[ok] = Jp
+        dq_dv[ok] = Dq @ dxy_dv
+    return _Rays(v, dv, J, dq_dv, ok)
+
+
+def _cross_matrices(v: FloatArray) -> FloatArray:
+    """``[v]x`` ``(N, 3, 3)``, with ``[v]x w = v x w``."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
+    return out
+
+
+def fit_points(cov: ParameterCovariance, grid: int = FIT_GRID) -> FloatArray:
+    """The pixels ``(K, 2)`` the compensating rotation is fitted over: a ``grid x grid``
+    lattice over the coverage's bounding box, those inside the coverage."""
+    lo, hi = cov.coverage.min(axis=0), cov.coverage.max(axis=0)
+    u, v = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
+    pts = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
+    return pts[cov.covers(pts)]
+
+
+def _rotation_gain(profile: Profile, cov: ParameterCovariance) -> FloatArray:
+    """``(3, M)``: the compensating rotation ``omega = gain @ delta`` for a parameter
+    perturbation delta, the least-squares fit of ``dv delta + omega x v ~ 0`` over
+    :func:`fit_points`.
+
+    Raises:
+        InvalidInputError: too few of the fit points unproject (a coverage outside
+            the lens's valid region).
+    """
+    rays = _rays(profile, cov, fit_points(cov))
+    v, dv = rays.v[rays.valid], rays.dv[rays.valid]
+    if len(v) < 3:
+        raise InvalidInputError(
+            "fewer than 3 pixels of the profile's coverage unproject: cannot fit the "
+            "compensating rotation"
+        )
+    X = _cross_matrices(v)  # omega x v = -[v]x omega
+    H = np.einsum("nji,njk->ik", X, X)
+    rhs = np.einsum("nji,njm->im", X, dv)
+    gain: FloatArray = np.linalg.solve(H, rhs)
+    return gain
+
+
+def _check_size(profile: Profile, size: tuple[int, int] | None) -> tuple[float, float]:
+    if size is None:
+        return 1.0, 1.0
+    w, h = checked_size(size)
+    return w / profile.width, h / profile.height
+
+
+def projection_covariance(
+    profile: Profile, pixels: ArrayLike, size: tuple[int, int] | None = None
+) -> FloatArray:
+    """The 2x2 covariance (px^2) of each raw pixel's projection at infinity.
+
+    Args:
+        profile: a profile with a :class:`~calib.profile.ParameterCovariance`.
+        pixels: raw pixels ``(..., 2)``.
+        size: ``(width, height)`` the pixels belong to when the images are resized
+            from the profile's size (as :meth:`Profile.intrinsics_for`).
+
+    Returns:
+        ``(..., 2, 2)``; NaN where a pixel has no ray (beyond the valid radius).
+
+    Raises:
+        InvalidInputError: the profile has no covariance, or a bad size.
+    """
+    cov = covariance_of(profile)
+    sx, sy = _check_size(profile, size)
+    pts = as_points(pixels, "pixels")
+    flat = pts.reshape(-1, 2)
+    native = resized_pixels(flat, (1.0 / sx, 1.0 / sy))
+    gain = _rotation_gain(profile, cov)
+    out = np.full((len(flat), 2, 2), np.nan)
+    S = np.diag([sx, sy])
+    for start in range(0, len(flat), CHUNK):
+        rays = _rays(profile, cov, native[start : start + CHUNK])
+        ok = rays.valid
+        # pixel change for delta: -J delta + dq/dv (omega x v) = -(J + dq/dv [v]x gain) delta
+        G = rays.J[ok] + rays.dq_dv[ok] @ _cross_matrices(rays.v[ok]) @ gain
+        block = np.einsum("nim,mk,njk->nij", G, cov.matrix, G)
+        chunk = out[start : start + CHUNK]
+        chunk[ok] = S @ block @ S
+    return out.reshape(*pts.shape[:-1], 2, 2)
+
+
+def projection_uncertainty(
+    profile: Profile, pixels: ArrayLike, size: tuple[int, int] | None = None
+) -> FloatArray:
+    """1 sigma projection uncertainty at infinity of raw pixels, worst direction, in px.
+
+    The square root of the largest eigenvalue of :func:`projection_covariance`.
+
+    Args:
+        profile: a profile with a :class:`~calib.profile.ParameterCovariance`.
+        pixels: raw pixels ``(..., 2)``.
+        size: as for :func:`projection_covariance`.
+
+    Returns:
+        ``(...)`` px; NaN where a pixel has no ray.
+
+    Raises:
+        InvalidInputError: the profile has no covariance, or a bad size.
+
+    Example:
+        >>> from calib.simulate import virtual_camera
+        >>> from calib.calibrate import calibrate
+        >>> import numpy as np
+        >>> cam = virtual_camera(1)
+        >>> fit = calibrate(cam.views(0.5, np.random.default_rng(0)), cam.image_size, "r2r4")
+        >>> float(projection_uncertainty(fit.to_profile(), [[110.0, 110.0]])[0]) < 0.5
+        True
+    """
+    C = projection_covariance(profile, pixels, size)
+    ok = np.isfinite(C).all(axis=(-2, -1))
+    out = np.full(C.shape[:-2], np.nan)
+    if ok.any():
+        w = np.linalg.eigvalsh(C[ok])
+        out[ok] = np.sqrt(np.maximum(w[..., -1], 0.0))
+    return out
+
+
+@dataclass(frozen=True)
+class UncertaintyGrid:
+    """Projection uncertainty on a grid of raw pixels.
+
+    Attributes:
+        size: ``(width, height)`` of the image.
+        pixels: ``(R, C, 2)`` the grid's pixels.
+        sigma: ``(R, C)`` 1 sigma worst-direction uncertainty, px (NaN: no ray).
+        covered: ``(R, C)`` inside the region the calibration data covers.
+    """
+
+    size: tuple[int, int]
+    pixels: FloatArray
+    sigma: FloatArray
+    covered: NDArray[np.bool_]
+
+    def summary(self) -> dict[str, float | None]:
+        """Median and max of sigma over the data region and over the whole image (px)."""
+
+        def stats(mask: NDArray[np.bool_]) -> tuple[float | None, float | None]:
+            values = self.sigma[mask & np.isfinite(self.sigma)]
+            if not len(values):
+                return None, None
+            return float(np.median(values)), float(np.max(values))
+
+        cov_med, cov_max = stats(self.covered)
+        all_med, all_max = stats(np.ones_like(self.covered))
+        return {
+            "median_covered": cov_med,
+            "max_covered": cov_max,
+            "median": all_med,
+            "max": all_max,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``pixels`` and ``sigma`` flat, row by row (None for no ray)."""
+        sigma = [None if not np.isfinite(s) else float(s) for s in self.sigma.ravel()]
+        return {
+            "size": list(self.size),
+            "grid": [int(self.sigma.shape[1]), int(self.sigma.shape[0])],
+            "pixels": self.pixels.reshape(-1, 2).tolist(),
+            "sigma": sigma,
+            "covered": self.covered.ravel().tolist(),
+            **self.summary(),
+        }
+
+
+def uncertainty_grid(
+    profile: Profile, grid: tuple[int, int] = (64, 36), size: tuple[int, int] | None = None
+) -> UncertaintyGrid:
+    """Projection uncertainty over a ``columns x rows`` grid spanning the image.
+
+    Args:
+        profile: a profile with a covariance.
+        grid: ``(columns, rows)``, each >= 2.
+        size: image ``(width, height)``; default the profile's.
+
+    Raises:
+        InvalidInputError: no covariance, bad size.
+        InvalidParameterError: bad grid.
+    """
+    cov = covariance_of(profile)
+    sx, sy = _check_size(profile, size)
+    full = size or profile.image_size
+    pixels = pixel_grid(full, grid[0], grid[1])
+    sigma = projection_uncertainty(profile, pixels, size)
+    native = resized_pixels(pixels, (1.0 / sx, 1.0 / sy))
+    return UncertaintyGrid((int(full[0]), int(full[1])), pixels, sigma, cov.covers(native))
