@@ -25,22 +25,29 @@ paths:
                 type: array
                 title: Response List Cameras Cameras Get
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: &id001
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
           content: *id001
         '422':
           description: invalid input
           content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
       security:
-      - HTTPBearer: []
+      - bearer: []
     post:
       tags:
       - cameras
@@ -69,10 +76,16 @@ paths:
           description: Unprocessable Entity
           content: *id001
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
@@ -80,19 +93,21 @@ paths:
         '400':
           description: the body cannot be parsed
           content: *id001
-        '413':
-          description: the body is over the upload limit
+        '408':
+          description: the body did not arrive in time
           content: *id001
+        '413':
+          description: the body is over the route's limit
+          content: *id001
+      x-required-role: write
       security:
-      - HTTPBearer: []
+      - bearer: []
   /cameras/{camera_id}:
     get:
       tags:
       - cameras
       summary: Get Camera
       operationId: get_camera_cameras__camera_id__get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -120,21 +135,28 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
     delete:
       tags:
       - cameras
       summary: Delete Camera
       operationId: delete_camera_cameras__camera_id__delete
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -158,14 +180,23 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: admin
+      security:
+      - bearer: []
   /cameras/{camera_id}/profile:
     get:
       tags:
@@ -173,8 +204,6 @@ paths:
       summary: Get Profile
       description: 'The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML.'
       operationId: get_profile_cameras__camera_id__profile_get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -227,22 +256,29 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
     put:
       tags:
       - profiles
       summary: Put Profile
       description: Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
       operationId: put_profile_cameras__camera_id__profile_put
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -287,16 +323,25 @@ paths:
           content: *id001
           description: Request Entity Too Large
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
         '400':
           description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
           content: *id001
       requestBody:
         required: true
@@ -309,14 +354,15 @@ paths:
             schema:
               type: string
               description: OpenCV or ROS YAML
+      x-required-role: write
+      security:
+      - bearer: []
   /cameras/{camera_id}/profile/versions:
     get:
       tags:
       - profiles
       summary: List Versions
       operationId: list_versions_cameras__camera_id__profile_versions_get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -347,14 +393,23 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/profile/activate:
     post:
       tags:
@@ -362,8 +417,6 @@ paths:
       summary: Activate
       description: Make ``version`` the active one (roll back or forward).
       operationId: activate_cameras__camera_id__profile_activate_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -397,10 +450,16 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
@@ -408,9 +467,15 @@ paths:
         '400':
           description: the body cannot be parsed
           content: *id001
-        '413':
-          description: the body is over the upload limit
+        '408':
+          description: the body did not arrive in time
           content: *id001
+        '413':
+          description: the body is over the route's limit
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
   /cameras/{camera_id}/calibrations:
     post:
       tags:
@@ -418,8 +483,6 @@ paths:
       summary: Create Calibration
       description: Store the inputs and queue a calibration; poll ``GET /calibrations/{cid}``.
       operationId: create_calibration_cameras__camera_id__calibrations_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -455,10 +518,16 @@ paths:
           content: *id001
           description: Request Entity Too Large
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
@@ -466,13 +535,17 @@ paths:
         '400':
           description: the body cannot be parsed
           content: *id001
+        '408':
+          description: the body did not arrive in time
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
     get:
       tags:
       - calibrations
       summary: List Calibrations
       operationId: list_calibrations_cameras__camera_id__calibrations_get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -503,22 +576,29 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /calibrations/{calibration_id}:
     get:
       tags:
       - calibrations
       summary: Get Calibration
       operationId: get_calibration_calibrations__calibration_id__get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: calibration_id
         in: path
@@ -546,14 +626,23 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /calibrations/{calibration_id}/retry:
     post:
       tags:
@@ -561,8 +650,6 @@ paths:
       summary: Retry Calibration
       description: Queue a failed calibration again, from its stored inputs.
       operationId: retry_calibration_calibrations__calibration_id__retry_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: calibration_id
         in: path
@@ -596,14 +683,23 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Conflict
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
   /cameras/{camera_id}/maps:
     get:
       tags:
@@ -616,8 +712,6 @@ paths:
 
         intrinsics are scaled; the lens model is unchanged).'
       operationId: get_maps_cameras__camera_id__maps_get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -724,14 +818,23 @@ paths:
         '304':
           description: not modified (If-None-Match matched the ETag)
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/undistort:
     post:
       tags:
@@ -739,8 +842,6 @@ paths:
       summary: Undistort
       description: Correct one image with the active (or given) profile version.
       operationId: undistort_cameras__camera_id__undistort_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -841,16 +942,25 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unsupported Media Type
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
         '400':
           description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
           content: *id001
       requestBody:
         required: true
@@ -876,6 +986,9 @@ paths:
                   format: binary
               required:
               - image
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/undistort-points:
     post:
       tags:
@@ -886,8 +999,6 @@ paths:
 
         A point with no pre-image inside the model''s valid radius is null, valid false.'
       operationId: undistort_points_route_cameras__camera_id__undistort_points_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -933,10 +1044,16 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
@@ -944,9 +1061,15 @@ paths:
         '400':
           description: the body cannot be parsed
           content: *id001
-        '413':
-          description: the body is over the upload limit
+        '408':
+          description: the body did not arrive in time
           content: *id001
+        '413':
+          description: the body is over the route's limit
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/distort-points:
     post:
       tags:
@@ -957,8 +1080,6 @@ paths:
 
         Points beyond the model''s valid radius are null, valid false.'
       operationId: distort_points_route_cameras__camera_id__distort_points_post
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -1004,10 +1125,16 @@ paths:
           content: *id001
           description: Unprocessable Entity
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
@@ -1015,9 +1142,15 @@ paths:
         '400':
           description: the body cannot be parsed
           content: *id001
-        '413':
-          description: the body is over the upload limit
+        '408':
+          description: the body did not arrive in time
           content: *id001
+        '413':
+          description: the body is over the route's limit
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/report:
     get:
       tags:
@@ -1025,8 +1158,6 @@ paths:
       summary: Get Report
       description: 'The calibration report of the active (or given) version: one HTML page, images inline.'
       operationId: get_report_cameras__camera_id__report_get
-      security:
-      - HTTPBearer: []
       parameters:
       - name: camera_id
         in: path
@@ -1075,14 +1206,23 @@ paths:
         '304':
           description: not modified (If-None-Match matched the ETag)
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
           content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /healthz:
     get:
       tags:
@@ -1098,23 +1238,30 @@ paths:
               schema:
                 $ref: '#/components/schemas/Health'
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
           content: *id001
         '422':
           description: invalid input
           content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: none
   /readyz:
     get:
       tags:
       - health
       summary: Readyz
-      description: The database answers.
+      description: The database answers; ``warnings`` names insecure configuration.
       operationId: readyz_readyz_get
       responses:
         '200':
@@ -1122,19 +1269,26 @@ paths:
           content:
             application/json:
               schema:
-                $ref: '#/components/schemas/Health'
+                $ref: '#/components/schemas/Ready'
         '503':
           description: Service Unavailable
           content: *id001
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
           content: *id001
         '422':
           description: invalid input
           content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+      x-required-role: none
   /metrics:
     get:
       tags:
@@ -1150,17 +1304,24 @@ paths:
               schema:
                 type: string
         '401':
-          description: a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)
+          description: a bearer token is needed (the route's role has tokens set)
           content: *id001
         '403':
-          description: the bearer token is not allowed
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
           content: *id001
         '422':
           description: invalid input
           content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
         '503':
           description: the database is unavailable
           content: *id001
+      x-required-role: none
 components:
   schemas:
     ActivateRequest:
@@ -1565,8 +1726,25 @@ components:
       - images_total
       - fraction
       title: Progress
+    Ready:
+      properties:
+        status:
+          type: string
+          title: Status
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: configuration problems (say writes open while reads need a token)
+      type: object
+      required:
+      - status
+      title: Ready
   securitySchemes:
-    HTTPBearer:
+    bearer:
       type: http
-      description: UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS
       scheme: bearer
+      description: 'a token of UNDISTORT_READ_TOKENS, UNDISTORT_WRITE_TOKENS (UNDISTORT_API_TOKENS) or
+        UNDISTORT_ADMIN_TOKENS; a role''s routes are open while it has no tokens. Roles: read, write,
+        admin.'

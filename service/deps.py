@@ -1,25 +1,22 @@
-"""FastAPI dependencies: the app's settings, store, caches and jobs, and auth.
+"""FastAPI dependencies: the app's settings, store, caches and jobs.
 
 Everything a route needs comes from ``request.app.state`` (built by
 :func:`service.main.create_app`), never from a module-level singleton.
+Authentication is not a dependency: :class:`service.middleware.Gate` does it
+before the body is read.
 """
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
 from fastapi import Depends, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.errors import ForbiddenError, UnauthorizedError
 from service.jobs import JobRunner
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.settings import Settings
 from service.store import Store
-
-WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
 
 def get_settings(request: Request) -> Settings:
@@ -45,41 +42,6 @@ def get_maps(request: Request) -> MapsService:
 def get_metrics(request: Request) -> Metrics:
     metrics: Metrics = request.app.state.metrics
     return metrics
-
-
-_bearer = HTTPBearer(auto_error=False, description="UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS")
-
-
-def token_matches(given: str, tokens: tuple[str, ...]) -> bool:
-    """Constant-time check of ``given`` against every token (no early exit)."""
-    given_b = given.encode()
-    found = False
-    for token in tokens:
-        found |= hmac.compare_digest(given_b, token.encode())
-    return found
-
-
-def require_token(
-    request: Request,
-    settings: Annotated[Settings, Depends(get_settings)],
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> None:
-    """Writes need a token of ``UNDISTORT_API_TOKENS`` when it is set; reads one of
-    ``UNDISTORT_READ_TOKENS`` (or a write token) when that is set."""
-    writes = settings.write_token_set
-    if request.method in WRITE_METHODS:
-        tokens = writes
-    else:
-        reads = settings.read_token_set
-        tokens = reads + writes if reads else ()
-    if not tokens:
-        return
-    if credentials is None or not credentials.credentials:
-        raise UnauthorizedError(
-            "this request needs 'Authorization: Bearer <token>'", {"WWW-Authenticate": "Bearer"}
-        )
-    if not token_matches(credentials.credentials, tokens):
-        raise ForbiddenError("the bearer token is not allowed to do this")
 
 
 StoreDep = Annotated[Store, Depends(get_store)]

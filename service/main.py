@@ -15,22 +15,23 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import Depends, FastAPI
+from fastapi import FastAPI, params
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 
 from service.api import calibrations, cameras, health, images, maps, points, profiles, report
-from service.deps import require_token
+from service.auth import Role, Tokens, required_role
 from service.errors import install_error_handlers
 from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
 from service.maps_service import MapsService
 from service.metrics import Metrics
-from service.middleware import BodyLimit, RecordMetrics
+from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, flat_routes
 from service.migrations import upgrade
 from service.schemas import ErrorBody
 from service.settings import Settings
 from service.store import Store
-from service.web import pages
+from service.web import login, pages
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The application for ``settings`` (default: from the environment)."""
     settings = settings or Settings()
     metrics = Metrics()
+    tokens = Tokens.from_settings(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -57,6 +59,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         metrics.jobs_running.set_function(jobs.pending)
         jobs.start()
         app.state.store, app.state.jobs, app.state.maps = store, jobs, maps_service
+        for warning in tokens.warnings():
+            log.warning("INSECURE CONFIGURATION: %s", warning)
         log.info(
             "undistort service ready on %s", store.engine.url.render_as_string(hide_password=True)
         )
@@ -74,40 +78,77 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.metrics = metrics
+    app.state.tokens = tokens
     metrics.watch_cache(
         lambda: app.state.maps.stats() if hasattr(app.state, "maps") else (0, 0, 0, 0)
     )
     install_error_handlers(app)
-    guarded = [Depends(require_token)]
-    for module in (cameras, profiles, calibrations, maps, images, points, report, pages):
-        app.include_router(module.router, dependencies=guarded)
+    # every route is guarded by the Gate middleware (service/auth.py's role table)
+    for module in (cameras, profiles, calibrations, maps, images, points, report, pages, login):
+        app.include_router(module.router)
     app.include_router(health.router)
+    app.router.redirect_slashes = False  # HttpSemantics redirects, without the Host header
+    app.add_middleware(
+        Gate,
+        router=app.router,
+        tokens=tokens,
+        guard_docs=settings.guard_docs,
+        body=body_rules(app, settings),
+    )
+    app.add_middleware(HttpSemantics, router=app.router)
     if settings.cors_origin_list:
         app.add_middleware(
             CORSMiddleware,
             allow_origins=settings.cors_origin_list,
             allow_methods=["*"],
             allow_headers=["*"],
-            expose_headers=["ETag", "X-Profile-Version"],
+            expose_headers=["ETag", "X-Profile-Version", "X-Camera-Matrix", "X-ROI"],
         )
-    app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
     app.add_middleware(RecordMetrics, metrics=metrics)
-    install_openapi(app)
+    install_openapi(app, settings.guard_docs)
     return app
+
+
+def body_rules(app: FastAPI, settings: Settings) -> BodyRules:
+    """The body limit of each route: uploads get the upload limit, the rest far less."""
+    limits = {
+        ("POST", "/cameras/{camera_id}/undistort"): settings.max_upload_bytes,
+        ("PUT", "/cameras/{camera_id}/profile"): settings.max_document_bytes,
+        ("POST", "/cameras/{camera_id}/undistort-points"): settings.max_points_bytes,
+        ("POST", "/cameras/{camera_id}/distort-points"): settings.max_points_bytes,
+    }
+    for route in flat_routes(app.router):
+        if isinstance(route, APIRoute) and any(
+            isinstance(f.field_info, params.File) for f in route.dependant.body_params
+        ):
+            for method in route.methods or ():
+                limits[(method, route.path)] = settings.max_upload_bytes
+    return BodyRules(
+        limits=limits,
+        default=settings.max_json_bytes,
+        idle_seconds=settings.body_idle_seconds,
+        total_seconds=settings.body_total_seconds,
+    )
 
 
 #: Errors any operation can answer: (status, when). 422 replaces FastAPI's own body.
 _COMMON_ERRORS = {
-    "401": "a bearer token is needed (UNDISTORT_API_TOKENS / UNDISTORT_READ_TOKENS set)",
-    "403": "the bearer token is not allowed",
+    "401": "a bearer token is needed (the route's role has tokens set)",
+    "403": "the bearer token does not hold the route's role",
+    "405": "the method is not allowed here (the Allow header lists those that are)",
     "422": "invalid input",
+    "500": "an unexpected error (the server log has the details)",
     "503": "the database is unavailable",
 }
-_BODY_ERRORS = {"400": "the body cannot be parsed", "413": "the body is over the upload limit"}
+_BODY_ERRORS = {
+    "400": "the body cannot be parsed",
+    "408": "the body did not arrive in time",
+    "413": "the body is over the route's limit",
+}
 
 
-def install_openapi(app: FastAPI) -> None:
-    """Document the one error body on every operation (what the handlers really send)."""
+def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
+    """Document the one error body and the role each operation needs (as the Gate applies it)."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is not None:
@@ -117,8 +158,12 @@ def install_openapi(app: FastAPI) -> None:
         )
         ref = {"$ref": "#/components/schemas/ErrorBody"}
         error = {"application/json": {"schema": ref}}
-        for methods in doc.get("paths", {}).values():
-            for op in methods.values():
+        for path, methods in doc.get("paths", {}).items():
+            for method, op in methods.items():
+                role = required_role(method.upper(), path, guard_docs)
+                op["x-required-role"] = "none" if role is None else role.name.lower()
+                if role is not None:
+                    op["security"] = [{"bearer": []}]
                 responses = op.setdefault("responses", {})
                 extra = dict(_COMMON_ERRORS)
                 if "requestBody" in op:
@@ -126,7 +171,17 @@ def install_openapi(app: FastAPI) -> None:
                 for status, text in extra.items():
                     entry = responses.setdefault(status, {"description": text})
                     entry["content"] = error
-        schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+        components = doc.setdefault("components", {})
+        components["securitySchemes"] = {
+            "bearer": {
+                "type": "http",
+                "scheme": "bearer",
+                "description": "a token of UNDISTORT_READ_TOKENS, UNDISTORT_WRITE_TOKENS "
+                "(UNDISTORT_API_TOKENS) or UNDISTORT_ADMIN_TOKENS; a role's routes are open "
+                f"while it has no tokens. Roles: {', '.join(r.name.lower() for r in Role)}.",
+            }
+        }
+        schemas = components.setdefault("schemas", {})
         schemas.pop("HTTPValidationError", None)
         schemas.pop("ValidationError", None)
         schemas["ErrorBody"] = ErrorBody.model_json_schema()

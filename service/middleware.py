@@ -1,61 +1,179 @@
-"""ASGI middleware: the request-body limit (enforced while streaming) and metrics."""
+"""ASGI middleware: the gate (auth and body limits before the body is read) and metrics."""
 
 from __future__ import annotations
 
+import asyncio
 import time
+from dataclasses import dataclass
 from typing import Any
+from urllib.parse import quote
 
+from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
+from starlette.responses import RedirectResponse
+from starlette.routing import BaseRoute, Match, Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.auth import Tokens, required_role
 from service.errors import error_response
 from service.metrics import Metrics
+from service.web.login import WEB_PAGES, credentials, csrf_ok, login_url
 
 
-class BodyLimit:
-    """Refuse bodies over ``limit`` bytes with 413, before reading them whole.
+@dataclass(frozen=True)
+class BodyRules:
+    """How much body a route may send, and how long it may take."""
 
-    A declared ``Content-Length`` over the limit is refused at once; otherwise
-    bytes are counted as they arrive and the request fails as soon as the
-    count passes the limit.
+    #: Bytes per route (``(method, path template)``); routes not listed get ``default``.
+    limits: dict[tuple[str, str], int]
+    default: int
+    #: Seconds the client may pause between two pieces of the body.
+    idle_seconds: float
+    #: Seconds the whole body may take.
+    total_seconds: float
+
+
+def flat_routes(router: Router) -> list[BaseRoute]:
+    """The routes of ``router`` with the included routers' routes in their place."""
+    out: list[BaseRoute] = []
+    for route in router.routes:
+        included = getattr(route, "original_router", None)  # FastAPI's include_router
+        out.extend(flat_routes(included) if included is not None else [route])
+    return out
+
+
+def route_path(routes: list[BaseRoute], scope: Scope) -> tuple[str | None, bool]:
+    """The template of the route that answers ``scope`` and whether it takes the method
+    (None: no route has the path; a 404 follows. False: a 405 follows)."""
+    partial = None
+    for route in routes:
+        match, _ = route.matches(scope)
+        if match is Match.FULL:
+            return str(getattr(route, "path", "")), True
+        if match is Match.PARTIAL and partial is None:
+            partial = str(getattr(route, "path", ""))
+    return partial, False
+
+
+class Gate:
+    """Authentication, then the body limits, before the route reads a byte of the body.
+
+    The route is found from the path and method alone (as the router will);
+    :func:`service.auth.required_role` says which role it needs and the token
+    comes from the ``Authorization: Bearer`` header or the web login's cookie.
+    A refused request is answered at once with ``Connection: close`` and its
+    body is never read. Then the body is held to the route's byte limit (a
+    declared ``Content-Length`` over it is refused at once, otherwise bytes
+    are counted as they arrive) and to the read timeouts.
     """
 
-    def __init__(self, app: ASGIApp, limit: int) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        router: Router,
+        tokens: Tokens,
+        guard_docs: bool,
+        body: BodyRules,
+    ) -> None:
         self.app = app
-        self.limit = limit
+        self.routes = flat_routes(router)
+        self.tokens = tokens
+        self.guard_docs = guard_docs
+        self.body = body
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        method = scope["method"]
+        path, takes_method = route_path(self.routes, scope)
+        # a known path with another method is a 405 that runs nothing and reads no body
+        refusal = None if path and not takes_method else self._refusal(scope, method, path)
+        if refusal is not None:
+            await refusal(scope, receive, send)
+            return
+        limit = self.body.limits.get((method, path or ""), self.body.default)
         for name, value in scope.get("headers", ()):
             if name == b"content-length":
                 try:
                     declared = int(value)
                 except ValueError:
                     declared = -1
-                if declared > self.limit:
-                    await self._refuse(scope, receive, send)
+                if declared > limit:
+                    await _too_large(limit)(scope, receive, send)
                     return
-        seen = 0
+        await self.app(scope, self._bounded(receive, limit), send)
 
-        async def counted() -> Message:
-            nonlocal seen
-            message = await receive()
+    def _refusal(self, scope: Scope, method: str, path: str | None) -> ASGIApp | None:
+        # a path no route answers is guarded by its method too: a 404 says nothing to strangers
+        role = required_role(method, path or scope["path"], self.guard_docs)
+        if role is None or self.tokens.accepted(role) is None:
+            return None
+        headers = Headers(scope=scope)
+        given, from_cookie = credentials(headers)
+        if given is None:
+            if method in ("GET", "HEAD") and path in WEB_PAGES:
+                return RedirectResponse(login_url(scope), status_code=303)
+            return error_response(
+                401,
+                "unauthorized",
+                "this request needs 'Authorization: Bearer <token>' (or the web login)",
+                {"WWW-Authenticate": "Bearer", "Connection": "close"},
+            )
+        if not self.tokens.allows(role, given):
+            return error_response(
+                403,
+                "forbidden",
+                f"the token does not hold the {role.name.lower()} role this request needs",
+                {"Connection": "close"},
+            )
+        if from_cookie and method not in ("GET", "HEAD", "OPTIONS") and not csrf_ok(headers):
+            return error_response(
+                403,
+                "forbidden",
+                "a request authenticated by the login cookie needs the X-CSRF-Token header",
+                {"Connection": "close"},
+            )
+        return None
+
+    def _bounded(self, receive: Receive, limit: int) -> Receive:
+        seen = 0
+        done = False
+        deadline = time.monotonic() + self.body.total_seconds
+
+        async def bounded() -> Message:
+            nonlocal seen, done
+            if done:  # after the body: a wait for the disconnect, unbounded
+                return await receive()
+            timeout = min(self.body.idle_seconds, deadline - time.monotonic())
+            try:
+                message = await asyncio.wait_for(receive(), timeout=max(timeout, 0.0))
+            except TimeoutError:
+                raise HTTPException(
+                    408,
+                    f"the request body did not arrive in time (at most "
+                    f"{self.body.idle_seconds:g} s between pieces, "
+                    f"{self.body.total_seconds:g} s in all)",
+                    {"Connection": "close"},
+                ) from None
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > self.limit:
-                    raise HTTPException(413, self._detail())
+                if seen > limit:
+                    raise HTTPException(413, _too_large_detail(limit), {"Connection": "close"})
+                done = not message.get("more_body", False)
+            else:
+                done = True
             return message
 
-        await self.app(scope, counted, send)
+        return bounded
 
-    def _detail(self) -> str:
-        return f"request body larger than the limit of {self.limit} bytes"
 
-    async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
-        response = error_response(413, "too_large", self._detail(), {"Connection": "close"})
-        await response(scope, receive, send)
+def _too_large_detail(limit: int) -> str:
+    return f"request body larger than the limit of {limit} bytes for this route"
+
+
+def _too_large(limit: int) -> ASGIApp:
+    return error_response(413, "too_large", _too_large_detail(limit), {"Connection": "close"})
 
 
 class RecordMetrics:
@@ -85,3 +203,43 @@ class RecordMetrics:
             self.metrics.observe_request(
                 scope["method"], path, status[0], time.perf_counter() - start
             )
+
+
+class HttpSemantics:
+    """HEAD on every GET route, and the trailing-slash redirect without the Host header.
+
+    A HEAD request is routed as a GET and its body dropped (the headers, with
+    the GET's Content-Length, are sent). A path with a trailing slash that only
+    matches without it is redirected (307) with a relative ``Location``, so the
+    answer never names a host the client made up.
+    """
+
+    def __init__(self, app: ASGIApp, router: Router) -> None:
+        self.app = app
+        self.routes = flat_routes(router)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        path: str = scope["path"]
+        if path != "/" and path.endswith("/") and not self._matches(scope):
+            bare = "/" + path.strip("/")
+            if not bare.startswith("//") and self._matches({**scope, "path": bare}):
+                query = scope.get("query_string", b"").decode("latin-1")
+                location = quote(bare) + (f"?{query}" if query else "")
+                await RedirectResponse(location, status_code=307)(scope, receive, send)
+                return
+        if scope["method"] != "HEAD":
+            await self.app(scope, receive, send)
+            return
+
+        async def headers_only(message: Message) -> None:
+            if message["type"] == "http.response.body":
+                message = {**message, "body": b""}
+            await send(message)
+
+        await self.app({**scope, "method": "GET"}, receive, headers_only)
+
+    def _matches(self, scope: Scope) -> bool:
+        return route_path(self.routes, scope)[0] is not None

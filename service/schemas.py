@@ -121,3 +121,10 @@ class PointsResponse(BaseModel):
 
 class Health(BaseModel):
     status: str
+
+
+class Ready(Health):
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="configuration problems (say writes open while reads need a token)",
+    )

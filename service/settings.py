@@ -30,14 +30,48 @@ class Settings(BaseSettings):
         default=None,
         description="SQLAlchemy URL, e.g. postgresql+psycopg://user@host/db; default SQLite.",
     )
-    api_tokens: str = Field(
-        default="", description="Comma-separated bearer tokens for POST/PUT/DELETE."
-    )
     read_tokens: str = Field(
-        default="", description="Comma-separated bearer tokens for reads (GET)."
+        default="",
+        description="Comma-separated bearer tokens of the read role (maps, profiles, reports, "
+        "points, corrected images); unset: reads are open.",
+    )
+    write_tokens: str = Field(
+        default="",
+        description="Comma-separated bearer tokens of the write role (create, calibrate, import, "
+        "activate); they can read too.",
+    )
+    api_tokens: str = Field(
+        default="",
+        description="The former name of write_tokens (both lists are write tokens).",
+    )
+    admin_tokens: str = Field(
+        default="",
+        description="Comma-separated bearer tokens of the admin role (delete); they can do "
+        "everything. Unset: write tokens are admins too (as before roles existed).",
+    )
+    guard_docs: bool = Field(
+        default=True,
+        description="/docs, /redoc and /openapi.json need a read token when reads do.",
     )
 
-    max_upload_bytes: int = Field(default=256 * 2**20, gt=0, description="Largest request body.")
+    max_upload_bytes: int = Field(
+        default=256 * 2**20, gt=0, description="Largest upload (images, points files)."
+    )
+    max_json_bytes: int = Field(
+        default=64 * 2**10, gt=0, description="Largest JSON body of the other routes."
+    )
+    max_points_bytes: int = Field(
+        default=8 * 2**20, gt=0, description="Largest body of /undistort-points, /distort-points."
+    )
+    max_document_bytes: int = Field(
+        default=2**20, gt=0, description="Largest profile document to PUT /profile."
+    )
+    body_idle_seconds: float = Field(
+        default=30.0, gt=0, description="Longest pause between two pieces of a request body."
+    )
+    body_total_seconds: float = Field(
+        default=600.0, gt=0, description="Longest time a request body may take in all."
+    )
     max_image_pixels: int = Field(
         default=50_000_000, gt=0, description="Largest decoded image (w*h)."
     )
@@ -66,7 +100,11 @@ class Settings(BaseSettings):
 
     @property
     def write_token_set(self) -> tuple[str, ...]:
-        return _split_tokens(self.api_tokens)
+        return _split_tokens(self.write_tokens) + _split_tokens(self.api_tokens)
+
+    @property
+    def admin_token_set(self) -> tuple[str, ...]:
+        return _split_tokens(self.admin_tokens)
 
     @property
     def read_token_set(self) -> tuple[str, ...]:

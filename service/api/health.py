@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 
 from service.deps import MetricsDep, StoreDep
 from service.errors import UnavailableError
-from service.schemas import ErrorBody, Health
+from service.schemas import ErrorBody, Health, Ready
 
 router = APIRouter(tags=["health"])
 
@@ -18,13 +18,13 @@ def healthz() -> Health:
 
 
 @router.get("/readyz", responses={503: {"model": ErrorBody}})
-def readyz(store: StoreDep) -> Health:
-    """The database answers."""
+def readyz(store: StoreDep, request: Request) -> Ready:
+    """The database answers; ``warnings`` names insecure configuration."""
     try:
         store.ping()
     except Exception as exc:
         raise UnavailableError(f"database not reachable: {type(exc).__name__}") from exc
-    return Health(status="ready")
+    return Ready(status="ready", warnings=request.app.state.tokens.warnings())
 
 
 @router.get(

@@ -18,7 +18,9 @@ from fastapi.responses import HTMLResponse
 from calib.calibrate import ALL_FITS
 from calib.models import MODELS
 from service.api.cameras import CameraPath
+from service.auth import Tokens
 from service.deps import SettingsDep, StoreDep
+from service.settings import Settings
 from service.store import Camera, ProfileVersion
 from service.web import templates
 
@@ -28,10 +30,15 @@ router = APIRouter(include_in_schema=False)
 MODEL_CHOICES = ("piecewise", "auto", "all", *MODELS, *(k for k in ALL_FITS if k not in MODELS))
 
 
-def _page(title: str, body: str) -> HTMLResponse:
+def _page(title: str, body: str, settings: Settings) -> HTMLResponse:
+    logout = templates.LOGOUT_FORM if Tokens.from_settings(settings).any else ""
     return HTMLResponse(
         templates.PAGE.substitute(
-            title=html.escape(title), style=templates.STYLE, body=body, script=templates.SCRIPT
+            title=html.escape(title),
+            style=templates.STYLE,
+            body=body,
+            script=templates.SCRIPT,
+            logout=logout,
         )
     )
 
@@ -67,10 +74,8 @@ def cameras_page(store: StoreDep, settings: SettingsDep) -> HTMLResponse:
             f"<td>{e(model)}</td><td>{rms}</td><td>{camera.versions}</td></tr>"
         )
     empty = "" if rows else '<p class="muted">No cameras yet: create one below.</p>'
-    body = templates.CAMERAS.substitute(
-        rows="".join(rows), empty=empty, token=_token_field(settings.write_token_set)
-    )
-    return _page("undistort: cameras", body)
+    body = templates.CAMERAS.substitute(rows="".join(rows), empty=empty)
+    return _page("undistort: cameras", body, settings)
 
 
 @router.get("/ui/cameras/{camera_id}", response_class=HTMLResponse)
@@ -85,10 +90,9 @@ def camera_page(camera_id: CameraPath, store: StoreDep, settings: SettingsDep) -
         description=html.escape(camera.description),
         versions=_versions_table(camera, versions),
         models=models,
-        token=_token_field(settings.write_token_set),
         report=_report_section(camera),
     )
-    return _page(f"undistort: {camera.id}", body)
+    return _page(f"undistort: {camera.id}", body, settings)
 
 
 def _versions_table(camera: Camera, versions: list[ProfileVersion]) -> str:
@@ -135,7 +139,3 @@ def _report_section(camera: Camera) -> str:
         f'open the report on its own page</a></p><iframe class="report" src="{url}" '
         f'title="calibration report"></iframe>'
     )
-
-
-def _token_field(tokens: tuple[str, ...]) -> str:
-    return templates.TOKEN_FIELD if tokens else ""

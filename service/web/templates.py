@@ -10,6 +10,7 @@ body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: 
        margin: 0; background: #fafafa; }
 header { background: #1f2933; color: #fff; padding: 10px 24px; }
 header a { color: #fff; text-decoration: none; font-weight: 600; }
+header form.logout { float: right; margin: 0; }
 main { max-width: 1180px; margin: 0 auto; padding: 12px 24px 48px; }
 h1 { font-size: 22px; margin: 12px 0 4px; }
 h2 { font-size: 17px; margin: 26px 0 8px; }
@@ -35,7 +36,7 @@ PAGE = Template(
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <link rel="icon" href="data:,">
 <style>$style</style></head>
-<body><header><a href="/">undistort</a> <span class="muted">camera calibration service</span>
+<body><header>$logout<a href="/">undistort</a> <span class="muted">camera calibration service</span>
 </header><main>$body</main>
 <script>$script</script></body></html>
 """
@@ -51,7 +52,6 @@ $empty
 <label>id <input type="text" name="id" required maxlength="64" placeholder="line3-cam1">
 </label>
 <label>description <input type="text" name="description" size="36"></label>
-$token
 <button type="submit">Create</button> <span id="new-camera-status"></span>
 </form>
 """
@@ -70,7 +70,6 @@ $versions
   required></label>
 <label>model <select name="model">$models</select></label>
 <label>segments <input type="number" name="segments" value="2" min="1" max="16"></label>
-$token
 <br><button type="submit">Upload and calibrate</button>
 <div id="job" hidden><progress id="job-progress" max="1" value="0"></progress>
 <span id="job-status"></span> <span id="job-stage" class="muted"></span>
@@ -80,19 +79,33 @@ $report
 """
 )
 
-TOKEN_FIELD = (
-    '<label>API token <input type="password" name="token" autocomplete="off" '
-    'placeholder="UNDISTORT_API_TOKENS"></label>'
+#: In the header of every page when the service has tokens: end the login.
+LOGOUT_FORM = (
+    '<form method="post" action="/logout" class="logout"><button type="submit">log out'
+    "</button></form>"
+)
+
+LOGIN = Template(
+    """<h1>Log in</h1>
+$message
+<form class="card" method="post" action="/login" id="login">
+<input type="hidden" name="next" value="$next">
+<label>token <input type="password" name="token" required autocomplete="current-password"
+  placeholder="a read, write or admin token"></label>
+<button type="submit">Log in</button>
+</form>
+<p class="muted">The token is kept in an HttpOnly cookie of this site for 12 hours; its role
+(read, write or admin) decides what the pages may do.</p>
+"""
 )
 
 #: The pages' behaviour: create a camera, activate a version, upload images and poll the job.
 SCRIPT = """
 "use strict";
-function authHeaders(form) {
-  const field = form ? form.querySelector("[name=token]") : null;
-  const token = field && field.value ? field.value : sessionStorage.getItem("undistort-token");
-  if (field && field.value) { sessionStorage.setItem("undistort-token", field.value); }
-  return token ? {"Authorization": "Bearer " + token} : {};
+function authHeaders() {
+  // the login cookie authenticates; its CSRF twin proves the call comes from these pages
+  const csrf = document.cookie.split("; ").find((c) => c.startsWith("undistort_csrf="));
+  return csrf ? {"X-CSRF-Token": csrf.slice("undistort_csrf=".length)} : {};
 }
 async function errorText(response) {
   try { const body = await response.json(); return body.detail || response.statusText; }
@@ -106,7 +119,7 @@ if (newCamera) {
     const data = new FormData(newCamera);
     const response = await fetch("/cameras", {
       method: "POST",
-      headers: {"Content-Type": "application/json", ...authHeaders(newCamera)},
+      headers: {"Content-Type": "application/json", ...authHeaders()},
       body: JSON.stringify({id: data.get("id"), description: data.get("description") || ""}),
     });
     if (response.ok) { location.href = "/ui/cameras/" + encodeURIComponent(data.get("id")); }
@@ -117,7 +130,7 @@ for (const button of document.querySelectorAll("button[data-activate]")) {
   button.addEventListener("click", async () => {
     const response = await fetch(button.dataset.url, {
       method: "POST",
-      headers: {"Content-Type": "application/json", ...authHeaders(null)},
+      headers: {"Content-Type": "application/json", ...authHeaders()},
       body: JSON.stringify({version: Number(button.dataset.activate)}),
     });
     if (response.ok) { location.reload(); }
@@ -130,12 +143,11 @@ if (upload) {
     event.preventDefault();
     const camera = upload.dataset.camera;
     const data = new FormData(upload);
-    data.delete("token");
     document.getElementById("job").hidden = false;
     const status = document.getElementById("job-status");
     status.className = ""; status.textContent = "uploading";
     const response = await fetch("/cameras/" + encodeURIComponent(camera) + "/calibrations", {
-      method: "POST", headers: authHeaders(upload), body: data,
+      method: "POST", headers: authHeaders(), body: data,
     });
     if (!response.ok) {
       status.className = "failed"; status.textContent = "failed: " + await errorText(response);
@@ -147,7 +159,7 @@ if (upload) {
 }
 async function poll(cid) {
   const status = document.getElementById("job-status");
-  const response = await fetch("/calibrations/" + cid, {headers: authHeaders(null)});
+  const response = await fetch("/calibrations/" + cid, {headers: authHeaders()});
   if (!response.ok) {
     status.className = "failed"; status.textContent = await errorText(response); return;
   }

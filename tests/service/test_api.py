@@ -536,7 +536,7 @@ def test_points_bad_bodies(client: TestClient, camera: str, unchanged: None, bod
 
 def test_health_ready_metrics(client: TestClient) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
-    assert client.get("/readyz").json() == {"status": "ready"}
+    assert client.get("/readyz").json() == {"status": "ready", "warnings": []}
     client.get("/cameras")
     text = client.get("/metrics").text
     assert 'undistort_http_requests_total{method="GET",route="/cameras",status="200"} 1.0' in text
@@ -609,7 +609,8 @@ def test_read_tokens_guard_reads(tmp_path: Path) -> None:
 
 
 def test_upload_limit_is_enforced_while_streaming(tmp_path: Path) -> None:
-    with TestClient(create_app(make_settings(tmp_path, max_upload_bytes=1000))) as client:
+    settings = make_settings(tmp_path, max_upload_bytes=1000, max_document_bytes=1000)
+    with TestClient(create_app(settings)) as client:
         client.post("/cameras", json={"id": CAM})
         before = snapshot(store_of(client))
         big = b"x" * 5000

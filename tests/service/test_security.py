@@ -24,7 +24,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 import service
-from service import deps
+from service import auth as auth_module
 from service.main import create_app
 from tests.support import boards
 from tests.support.server import Server, start_server
@@ -48,6 +48,7 @@ def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         "UNDISTORT_API_TOKENS": f"{TOKEN},another-token",
         "UNDISTORT_READ_TOKENS": READ_TOKEN,
         "UNDISTORT_MAX_UPLOAD_BYTES": str(LIMIT),
+        "UNDISTORT_MAX_DOCUMENT_BYTES": str(LIMIT),
         "UNDISTORT_JOB_WORKERS": "1",
     }
     server = start_server(tmp_path_factory.mktemp("secured"), env)
@@ -118,7 +119,7 @@ def test_tokens_never_logged_by_the_server(secured: Server) -> None:
 
 
 def test_token_comparison_is_constant_time(monkeypatch: pytest.MonkeyPatch) -> None:
-    source = Path(deps.__file__).read_text()
+    source = Path(auth_module.__file__).read_text()
     tree = ast.parse(source)
     func = next(
         n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == "token_matches"
@@ -136,17 +137,17 @@ def test_token_comparison_is_constant_time(monkeypatch: pytest.MonkeyPatch) -> N
             assert "credentials" not in text, text
     # every configured token is compared, whichever matches: no early exit
     seen: list[bytes] = []
-    real = deps.hmac.compare_digest
+    real = auth_module.hmac.compare_digest
 
     def counting(a: bytes, b: bytes) -> bool:
         seen.append(b)
         return real(a, b)
 
-    monkeypatch.setattr(deps.hmac, "compare_digest", counting)
+    monkeypatch.setattr(auth_module.hmac, "compare_digest", counting)
     tokens = ("first", "second", "third")
     for given in ("first", "third", "nope"):
         seen.clear()
-        assert deps.token_matches(given, tokens) == (given in tokens)
+        assert auth_module.token_matches(given, tokens) == (given in tokens)
         assert seen == [t.encode() for t in tokens]
 
 

@@ -68,13 +68,13 @@ def test_camera_page_of_unknown_camera_is_404(client: TestClient) -> None:
     assert_error(client.get("/ui/cameras/nope"), 404, "not_found")
 
 
-def test_token_field_only_when_writes_need_a_token(tmp_path: Path) -> None:
+def test_logout_button_only_when_the_service_has_tokens(tmp_path: Path) -> None:
     from service.main import create_app
 
     with TestClient(create_app(make_settings(tmp_path, api_tokens="s3cret"))) as c:
-        assert 'name="token"' in c.get("/").text
+        assert 'action="/logout"' in c.get("/").text  # reads are open: no login needed
     with TestClient(create_app(make_settings(tmp_path))) as c:
-        assert 'name="token"' not in c.get("/").text
+        assert 'action="/logout"' not in c.get("/").text
 
 
 def test_report_of_an_imported_profile(imported: TestClient) -> None:
