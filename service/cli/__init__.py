@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "service.cli.calibrate",
     "service.cli.maps",
     "service.cli.report",
+    "service.cli.uncertainty",
     "service.cli.serve",
 )
 

@@ -121,18 +121,18 @@ def _alpha_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"1920x1080"`` -> ``(1920, 1080)``.
+def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
+    """``"1920x1080"`` -> ``(1920, 1080)`` (also a ``--grid COLUMNSxROWS``).
 
     Raises:
         InvalidInputError: naming the text when it is not WIDTHxHEIGHT with positive integers.
     """
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-        raise InvalidInputError(f"--size must be WIDTHxHEIGHT, e.g. 1920x1080, got {text!r}")
+        raise InvalidInputError(f"{option} must be WIDTHxHEIGHT, e.g. 1920x1080, got {text!r}")
     w, h = (int(p) for p in parts)
     if w <= 0 or h <= 0:
-        raise InvalidInputError(f"--size must be positive, got {text!r}")
+        raise InvalidInputError(f"{option} must be positive, got {text!r}")
     return w, h
 
 
@@ -218,9 +218,7 @@ def _read_image(path: str) -> np.ndarray:
 
 def run_points(args: argparse.Namespace) -> int:
     profile = Profile.load(args.profile)
-    text = sys.stdin.read()
-    as_json = text.lstrip().startswith("[")
-    points = _parse_points_json(text) if as_json else _parse_points_lines(text)
+    points, as_json = read_stdin_points()
     K, model = profile.intrinsics, profile.model
     P = None if args.normalized else K.K
     if args.distort:
@@ -242,6 +240,17 @@ def run_points(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def read_stdin_points() -> tuple[FloatArray, bool]:
+    """Points on stdin, "u v" lines or a JSON array of pairs: ``(points (N, 2), was JSON)``.
+
+    Raises:
+        InvalidInputError: naming the line or the problem.
+    """
+    text = sys.stdin.read()
+    as_json = text.lstrip().startswith("[")
+    return (_parse_points_json(text) if as_json else _parse_points_lines(text)), as_json
 
 
 def _parse_points_json(text: str) -> FloatArray:

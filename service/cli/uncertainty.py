@@ -1,0 +1,181 @@
+"""``undistort uncertainty``, ``undistort verify`` and ``undistort diff``.
+
+``uncertainty`` prints the projection uncertainty at infinity of raw pixels
+(a ``--grid`` over the image, or pixels on stdin as "u v" lines or a JSON
+array); ``verify`` checks new board images (or a points file) against a
+profile with only the poses solved, exiting 0 on pass and 1 on fail; ``diff``
+compares two profiles' projections after the best-fitting rotation. The
+mathematics is in docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from calib.calibrate import detect_images
+from calib.detect import load_image, parse_pattern
+from calib.diff import DEFAULT_GRID, projection_diff
+from calib.errors import InvalidInputError
+from calib.pointsfile import load_points
+from calib.profile import Profile
+from calib.uncertainty import projection_uncertainty, uncertainty_grid
+from calib.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
+from service.cli.maps import parse_size, read_stdin_points
+
+#: Exit code of a verification that fails (errors exit 2, as every command).
+EXIT_FAIL = 1
+
+
+def register(subparsers: Any) -> None:
+    u = subparsers.add_parser(
+        "uncertainty",
+        help="projection uncertainty of raw pixels (1 sigma, worst direction, px)",
+        description=(
+            "Projection uncertainty at infinity of raw pixels from the profile's parameter "
+            "covariance: over a --grid spanning the image, or for pixels on stdin "
+            "('u v' lines or a JSON array of pairs)."
+        ),
+    )
+    u.add_argument("profile", help="profile JSON (with a covariance: calibrated by undistort)")
+    u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
+    u.add_argument("--size", help="image size WIDTHxHEIGHT (default: the profile's)")
+    u.add_argument("--json", action="store_true", help='print {"pixels": [...], "sigma": [...]}')
+    u.set_defaults(func=run_uncertainty)
+
+    v = subparsers.add_parser(
+        "verify",
+        help="check a running camera against its profile (exit 0 pass, 1 fail)",
+        description=(
+            "Fit only the board poses of new images (or a points file) with the profile fixed "
+            "and compare the RMS reprojection error with --max-rms."
+        ),
+    )
+    v.add_argument("profile", help="profile JSON")
+    v.add_argument("images", nargs="*", metavar="IMAGES", help="board images")
+    v.add_argument("--pattern", help="inner corners as COLUMNSxROWS, e.g. 9x6")
+    v.add_argument("--square", type=float, help="square size in your units")
+    v.add_argument("--points", metavar="FILE", help="JSON points file instead of images")
+    v.add_argument(
+        "--max-rms",
+        type=float,
+        default=DEFAULT_MAX_RMS_PX,
+        metavar="PX",
+        help=f"pass when the RMS is at most this (default {DEFAULT_MAX_RMS_PX} px)",
+    )
+    v.add_argument("--json", action="store_true", help="print the check as JSON")
+    v.set_defaults(func=run_verify)
+
+    d = subparsers.add_parser(
+        "diff",
+        help="pixel difference of two profiles after the best-fitting rotation",
+        description=(
+            "How differently two calibrations project (as mrcal-show-projection-diff): "
+            "median, p95 and max over the image and over the region both data cover."
+        ),
+    )
+    d.add_argument("a", metavar="A.json", help="first profile")
+    d.add_argument("b", metavar="B.json", help="second profile")
+    d.add_argument("--size", help="image size WIDTHxHEIGHT (default: A's)")
+    d.add_argument("--grid", help=f"COLUMNSxROWS (default {DEFAULT_GRID[0]}x{DEFAULT_GRID[1]})")
+    d.add_argument("--json", action="store_true", help="print the statistics and the grid")
+    d.set_defaults(func=run_diff)
+
+
+def _grid(text: str | None, default: tuple[int, int] | None = None) -> tuple[int, int] | None:
+    if text is None:
+        return default
+    grid = parse_size(text, "--grid")
+    if min(grid) < 2:
+        raise InvalidInputError(f"--grid needs at least 2 columns and 2 rows, got {text!r}")
+    return grid
+
+
+def _px(value: float | None) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.4g} px"
+
+
+def run_uncertainty(args: argparse.Namespace) -> int:
+    profile = Profile.load(args.profile)
+    size = parse_size(args.size) if args.size else None
+    grid = _grid(args.grid)
+    as_json = bool(args.json)
+    if grid is not None:
+        g = uncertainty_grid(profile, grid, size)
+        pixels, sigma = g.pixels.reshape(-1, 2), g.sigma.ravel()
+        s = g.summary()
+        print(
+            f"uncertainty: median {_px(s['median_covered'])}, max {_px(s['max_covered'])} "
+            f"where the data are; max {_px(s['max'])} over the image",
+            file=sys.stderr,
+        )
+    else:
+        pixels, from_json = read_stdin_points()
+        as_json = as_json or from_json
+        sigma = projection_uncertainty(profile, pixels, size)
+    if as_json:
+        values = [float(x) if math.isfinite(x) else None for x in sigma]
+        print(json.dumps({"pixels": pixels.tolist(), "sigma": values}))
+    else:
+        for (u, v), s_px in zip(pixels.tolist(), sigma.tolist(), strict=True):
+            print(f"{u:.6g} {v:.6g} {s_px:.6g}")
+    return 0
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    profile = Profile.load(args.profile)
+    result: Verification
+    if args.points:
+        if args.images:
+            raise InvalidInputError("give either images or --points, not both")
+        points = load_points(args.points)
+        result = verify(profile, list(points.views), points.image_size, args.max_rms)
+    else:
+        if not args.images:
+            raise InvalidInputError("no images given (or use --points FILE)")
+        if args.pattern is None or args.square is None:
+            raise InvalidInputError("board images need --pattern COLSxROWS and --square SIZE")
+        pattern = parse_pattern(args.pattern)
+        images = [(path, load_image(path)) for path in args.images]
+        detections = detect_images(images, pattern, args.square)
+        for det in detections:
+            if not det.ok:
+                print(f"{det.name}: skipped ({det.reason})", file=sys.stderr)
+        result = verify_detections(profile, detections, pattern, args.square, args.max_rms)
+    worst = result.worst
+    text = (
+        f"verify: {result.verdict} (RMS {result.rms:.4g} px, threshold {result.max_rms_px:g} px; "
+        f"worst corner {worst.worst_px:.4g} px in {worst.name} #{worst.worst_index})"
+    )
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+        print(text, file=sys.stderr)
+    else:
+        print(text)
+        for view in result.views:
+            print(f"  {view.name}: RMS {view.rms:.4g} px, worst {view.worst_px:.4g} px")
+    return 0 if result.verdict == "pass" else EXIT_FAIL
+
+
+def run_diff(args: argparse.Namespace) -> int:
+    a, b = Profile.load(args.a), Profile.load(args.b)
+    size = parse_size(args.size) if args.size else None
+    result = projection_diff(a, b, size, _grid(args.grid) or DEFAULT_GRID)
+    whole = result.stats()
+    text = (
+        f"diff: median {_px(whole['median'])}, p95 {_px(whole['p95'])}, "
+        f"max {_px(whole['max'])} over the image"
+    )
+    if result.covered.any():
+        c = result.stats(result.covered)
+        text += f"; median {_px(c['median'])}, max {_px(c['max'])} where both data are"
+    text += f" (rotation fitted over the {result.fit_region})"
+    if args.json:
+        print(json.dumps(result.to_dict(), allow_nan=False))
+        print(text, file=sys.stderr)
+    else:
+        print(text)
+    return 0
