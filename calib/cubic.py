@@ -35,6 +35,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.parallel import run_chunked
+
 # A quadratic term smaller than this fraction of the linear one at the root is
 # dropped (the line); the Newton steps then bring the root to rounding level.
 _NEGLIGIBLE = 1e-7
@@ -373,19 +375,12 @@ def _undistort_one(
     valid[i] = ok
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _undistort_radial_serial(
-    src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _undistort_radial(
+    start, stop, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
 ):  # type: ignore[no-untyped-def]
-    for i in range(src.shape[0]):
-        _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _undistort_radial_parallel(
-    src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
-):  # type: ignore[no-untyped-def]
-    for i in nb.prange(src.shape[0]):
+    """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
+    for i in nb.prange(start, stop):
         _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
 
 
@@ -393,6 +388,8 @@ def _undistort_radial_parallel(
 #: costs more than it saves on small arrays (a calibration evaluates about a
 #: thousand points many times, and under load the thread start dominated).
 PARALLEL_MIN_POINTS = 50_000
+#: Points per chunk of work shared between threads (about 1 ms of work).
+_CHUNK_POINTS = 1 << 15
 
 
 class RadialInverse:
@@ -451,15 +448,12 @@ class RadialInverse:
         valid = np.empty(src.shape[0], dtype=np.bool_)
         pre_m = np.ascontiguousarray(pre, dtype=np.float64) if pre is not None else _NO_PRE
         post_m = np.ascontiguousarray(post, dtype=np.float64) if post is not None else _NO_POST
-        kernel = (
-            _undistort_radial_parallel
-            if src.shape[0] >= PARALLEL_MIN_POINTS
-            else _undistort_radial_serial
-        )
-        kernel(
+        args = (
             src, pre_m, pre is not None, post_m, post is not None,
             self.plan, self.knots_rd, self.rd_valid, out, valid,
         )  # fmt: skip
+        n = src.shape[0]
+        run_chunked(_undistort_radial, n, args, _CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
         return out.reshape(*shape, 2), valid.reshape(shape)
 
 

@@ -68,23 +68,39 @@ def _fixed_position(u: float) -> int:
 
 
 @functools.cache
-def undistort_radial_kernel(n_seg: int, n_coeffs: int, fixed: bool) -> Callable[..., None]:
+def undistort_radial_kernel(
+    n_seg: int, n_coeffs: int, fixed: bool, even: bool
+) -> Callable[..., None]:
     """The fused undistort-table kernel for one shape of coefficient table.
 
-    ``n_seg``, ``n_coeffs`` and ``fixed`` are compile-time constants of the
-    returned kernel, so the segment choice (a chain of selects over the
+    ``n_seg``, ``n_coeffs``, ``fixed`` and ``even`` are compile-time constants
+    of the returned kernel, so the segment choice (a chain of selects over the
     knots) and Horner's rule unroll, and the pixel loop vectorises; numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
     they stay in registers (as arrays they are reloaded for every pixel,
-    four times slower). With ``fixed`` the kernel writes the fixed16 tables
-    directly (``fixed_xy`` viewed as ``(H, 2 W)`` int16), bit for bit what
+    four times slower).
+
+    What the profile showed (docs/benchmarks.md): a vectorised pixel costs
+    about one double division (``1 / Z``) and one square root, the rest is
+    multiply-adds. So the division is made once per row when the output
+    camera has no projective part along a row (``M_inv[2, 0] == 0``, the case
+    without a rectification tilt; the branch is loop-invariant, the compiler
+    unswitches it), and with ``even`` (f a polynomial in r^2, as ``r2r4``:
+    the coefficients and knots then come in powers of r^2) there is no square
+    root either. With ``fixed`` the kernel writes the fixed16 tables directly
+    (``fixed_xy`` viewed as ``(H, 2 W)`` int16), bit for bit what
     cv2.convertMaps makes of the float32 ones, without those in between.
+
+    The kernel fills rows ``[row0, row1)`` and releases the GIL, for
+    :func:`calib.parallel.run_chunked`.
     """
 
-    @nb.njit(cache=True, parallel=True, error_model="numpy")
+    @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
     def kernel(
+        row0: int,
+        row1: int,
         M_inv: NDArray[np.float64],
         camera: NDArray[np.float64],
         knots: tuple[float, ...],
@@ -98,29 +114,32 @@ def undistort_radial_kernel(n_seg: int, n_coeffs: int, fixed: bool) -> Callable[
         fixed_frac: NDArray[np.uint16],
         valid: NDArray[np.bool_],
     ) -> None:
-        height, width = valid.shape
+        width = valid.shape[1]
         fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
         r2_valid = r_valid * r_valid
         tol = INSIDE_TOLERANCE_PX
-        for i in nb.prange(height):
+        a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
+        projective = a20 != 0.0
+        for i in nb.prange(row0, row1):
             X0 = M_inv[0, 1] * i + M_inv[0, 2]
             Y0 = M_inv[1, 1] * i + M_inv[1, 2]
             Z0 = M_inv[2, 1] * i + M_inv[2, 2]
+            inv_z0 = 1.0 / Z0
             for j in range(width):
-                Z = Z0 + M_inv[2, 0] * j
-                inv_z = 1.0 / Z
-                x = (X0 + M_inv[0, 0] * j) * inv_z
-                y = (Y0 + M_inv[1, 0] * j) * inv_z
+                Z = Z0 + a20 * j
+                inv_z = 1.0 / Z if projective else inv_z0
+                x = (X0 + a00 * j) * inv_z
+                y = (Y0 + a10 * j) * inv_z
                 r2 = x * x + y * y
-                r = math.sqrt(r2)
-                # f(r): the segment's coefficients by selects (beyond the last
-                # knot the last segment continues), then Horner.
+                t = r2 if even else math.sqrt(r2)
+                # f: the segment's coefficients by selects (beyond the last
+                # knot the last segment continues), then Horner in t.
                 f = 0.0
                 for p in range(n_coeffs - 1, -1, -1):
                     c = coeffs[p]
                     for k in range(n_seg - 1):
-                        c = coeffs[(k + 1) * n_coeffs + p] if r > knots[k] else c
-                    f = f * r + c
+                        c = coeffs[(k + 1) * n_coeffs + p] if t > knots[k] else c
+                    f = f * t + c
                 u = fx * x * f + skew * y * f + u0
                 v = fy * y * f + v0
                 ok = (Z > 0.0) & (r2 <= r2_valid)

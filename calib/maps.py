@@ -56,6 +56,7 @@ from calib.map_kernels import (
     undistort_radial_kernel,
 )
 from calib.models.base import LensModel, RadialModel
+from calib.parallel import run_chunked
 from calib.projection import rotation_matrix
 from calib.region import INSIDE_TOLERANCE_PX, ValidRegion, homogeneous, project
 
@@ -131,6 +132,9 @@ def build_maps(
     R: ArrayLike | None = None,
     direction: Direction = "undistort",
     map_type: MapType = "float32",
+    map1: NDArray[Any] | None = None,
+    map2: NDArray[Any] | None = None,
+    valid: NDArray[np.bool_] | None = None,
 ) -> RemapTables:
     """Build ``cv2.remap`` tables for a calibrated camera.
 
@@ -149,6 +153,13 @@ def build_maps(
             raw one) or ``"distort"`` (output is the raw image, the source an
             ideal undistorted image of camera ``P R`` and the same size).
         map_type: ``"float32"``, ``"float32x2"`` or ``"fixed16"``.
+        map1, map2: optional arrays to write the tables into (as the
+            ``map1`` / ``map2`` arguments of ``cv2.initUndistortRectifyMap``),
+            e.g. the previous tables of a camera whose maps are rebuilt: the
+            layout of :class:`RemapTables` for ``map_type``, C-contiguous and
+            writeable (``map2`` None for ``"float32x2"``). They are returned
+            in the result; without them new arrays are allocated.
+        valid: optional ``(H, W)`` bool array for the mask, likewise.
 
     Returns:
         The tables, the new camera matrix, the valid-pixel ROI and mask.
@@ -157,7 +168,9 @@ def build_maps(
         InvalidParameterError: a bad ``size``, ``alpha``, ``direction`` or
             ``map_type``, both ``alpha`` and ``new_camera``, or a singular
             ``new_camera`` / ``R``.
-        ShapeError: ``new_camera`` or ``R`` of the wrong shape.
+        ShapeError: ``new_camera`` or ``R`` of the wrong shape; ``map1``,
+            ``map2`` or ``valid`` of the wrong shape or dtype, not
+            C-contiguous, read-only, or overlapping one another.
 
     Example:
         >>> from calib.models import make_model
@@ -177,6 +190,7 @@ def build_maps(
     if map_type not in MAP_TYPES:
         raise InvalidParameterError(f"map_type must be one of {list(MAP_TYPES)}, got {map_type!r}")
     _check_camera_and_model(intrinsics, model)
+    out = _output_tables(map_type, (width, height), map1, map2, valid)
     R_m = _check_rotation(R)
     region = ValidRegion.of(intrinsics, model, (width, height))
     if new_camera is not None and alpha is not None:
@@ -188,11 +202,9 @@ def build_maps(
     else:
         P = intrinsics.K
     M = P @ R_m
-    map1, map2, valid = _fill_tables(
-        intrinsics, model, M, (width, height), region.r_valid, direction, map_type
-    )
+    _fill_tables(intrinsics, model, M, region.r_valid, direction, out)
     roi = region.undistort_roi(M) if direction == "undistort" else region.distort_roi(M)
-    return RemapTables(map1, map2, P, roi, valid)
+    return RemapTables(out.map1, out.map2, P, roi, out.valid)
 
 
 def optimal_new_camera(
@@ -400,67 +412,137 @@ def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel]:
     return model.closed_form_inverse and model.coefficients.shape[1] == 3
 
 
+@dataclass(frozen=True)
+class _Output:
+    """The arrays a table is written into (``map1``, ``map2``, ``valid`` as returned)."""
+
+    map_type: str
+    map1: NDArray[Any]
+    map2: NDArray[Any] | None
+    valid: NDArray[np.bool_]
+
+    def float_tables(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """``(map_x, map_y)`` to write float32 sources into (new ones for fixed16)."""
+        if self.map_type == "float32x2":
+            return self.map1[..., 0], self.map1[..., 1]
+        if self.map_type == "fixed16":
+            height, width = self.valid.shape
+            return np.empty((height, width), np.float32), np.empty((height, width), np.float32)
+        assert self.map2 is not None
+        return self.map1, self.map2
+
+
+#: The dtype and shape (with H, W) of map1 and map2 for each map type.
+_LAYOUTS: dict[str, tuple[tuple[Any, bool], tuple[Any, bool] | None]] = {
+    "float32": ((np.float32, False), (np.float32, False)),
+    "float32x2": ((np.float32, True), None),
+    "fixed16": ((np.int16, True), (np.uint16, False)),
+}
+
+
+def _output_tables(
+    map_type: str,
+    size: tuple[int, int],
+    map1: NDArray[Any] | None,
+    map2: NDArray[Any] | None,
+    valid: NDArray[np.bool_] | None,
+) -> _Output:
+    """The caller's arrays, checked against the layout of ``map_type``, or new ones."""
+    width, height = size
+    layout1, layout2 = _LAYOUTS[map_type]
+    given: list[NDArray[Any]] = []
+
+    def take(name: str, array: object, dtype: Any, pair: bool) -> NDArray[Any]:
+        shape = (height, width, 2) if pair else (height, width)
+        if array is None:
+            return np.empty(shape, dtype=dtype)
+        want = f"a C-contiguous writeable {np.dtype(dtype).name} array of shape {shape}"
+        if not isinstance(array, np.ndarray):
+            raise ShapeError(f"{name} must be {want}, got {type(array).__name__}")
+        if array.dtype != dtype or array.shape != shape:
+            raise ShapeError(
+                f"{name} for map_type {map_type!r} must be {want}, "
+                f"got {array.dtype.name} of shape {array.shape}"
+            )
+        if not array.flags.c_contiguous or not array.flags.writeable:
+            raise ShapeError(f"{name} must be {want}, got a non-contiguous or read-only array")
+        for other in given:
+            if np.may_share_memory(array, other):
+                raise ShapeError(f"{name} overlaps another output array")
+        given.append(array)
+        return array
+
+    out1 = take("map1", map1, *layout1)
+    if layout2 is None:
+        if map2 is not None:
+            raise ShapeError(f"map_type {map_type!r} has no map2; got an array for it")
+        out2 = None
+    else:
+        out2 = take("map2", map2, *layout2)
+    return _Output(map_type, out1, out2, take("valid", valid, np.bool_, False))
+
+
+#: Pixels per chunk of work shared between threads (calib.parallel): about
+#: 0.1 ms of work, so a late thread delays a call by at most that.
+_CHUNK_PIXELS = 1 << 16
+
+
 def _fill_tables(
     intrinsics: Intrinsics,
     model: LensModel,
     M: FloatArray,
-    size: tuple[int, int],
     r_valid: float,
     direction: str,
-    map_type: str,
-) -> tuple[NDArray[Any], NDArray[Any] | None, NDArray[np.bool_]]:
-    """The tables ``(map1, map2, valid)`` for the output camera ``M = P R``."""
-    width, height = size
-    valid = np.empty((height, width), dtype=np.bool_)
+    out: _Output,
+) -> None:
+    """Write the tables for the output camera ``M = P R`` into ``out``."""
+    height, width = out.valid.shape
     limits = (width - 1 + INSIDE_TOLERANCE_PX, height - 1 + INSIDE_TOLERANCE_PX)
+    rows = max(1, _CHUNK_PIXELS // width)
     if direction == "undistort" and _fused(model, direction):
         K = intrinsics
         camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
-        coeffs = model.coefficients
-        fixed = map_type == "fixed16"
-        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed)
-        knots = (*model.knots.tolist(), math.inf)  # never empty (one segment: no knots)
-        args = (_inverse(M), camera, knots, tuple(coeffs.ravel().tolist()), r_valid, *limits)
+        knots, coeffs, even = _radial_table(model)
+        fixed = out.map_type == "fixed16"
+        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed, even)
+        args = (_inverse(M), camera, tuple(knots), tuple(coeffs.ravel().tolist()), r_valid, *limits)
         if fixed:
-            fixed_xy = np.empty((height, width, 2), dtype=np.int16)
-            fixed_frac = np.empty((height, width), dtype=np.uint16)
-            rows = fixed_xy.reshape(height, 2 * width)
-            kernel(*args, _NO_FLOAT, _NO_FLOAT, rows, fixed_frac, valid)
-            return fixed_xy, fixed_frac, valid
-        map_x, map_y, xy = _float_tables(width, height, map_type)
-        kernel(*args, map_x, map_y, _NO_INT16, _NO_UINT16, valid)
-    else:
-        map_x, map_y, xy = _float_tables(width, height, map_type)
-        store = (*limits, map_x, map_y, valid)
-        if _fused(model, direction):
-            # The model's closed-form inverse, planned for this table's valid
-            # radius (the image's corner radius may end it before the fold).
-            inverse = RadialInverse(model.knots, model.coefficients, r_valid)
-            A_inv = _inverse(intrinsics.K)
-            distort_radial_tables(
-                A_inv, M, inverse.plan, inverse.knots_rd, inverse.rd_valid, *store
-            )
+            fixed_xy = out.map1.reshape(height, 2 * width)
+            tables = (_NO_FLOAT, _NO_FLOAT, fixed_xy, out.map2, out.valid)
         else:
-            src, ok = _numpy_sources(intrinsics, model, M, size, r_valid, direction)
-            store_tables(src, ok, *store)
-    if map_type == "float32x2":
-        return xy, None, valid
-    if map_type == "fixed16":
+            tables = (*out.float_tables(), _NO_INT16, _NO_UINT16, out.valid)
+        run_chunked(kernel, height, (*args, *tables), rows)
+        return
+    map_x, map_y = out.float_tables()
+    store = (*limits, map_x, map_y, out.valid)
+    if _fused(model, direction):
+        # The model's closed-form inverse, planned for this table's valid
+        # radius (the image's corner radius may end it before the fold).
+        inverse = RadialInverse(model.knots, model.coefficients, r_valid)
+        A_inv = _inverse(intrinsics.K)
+        distort_radial_tables(A_inv, M, inverse.plan, inverse.knots_rd, inverse.rd_valid, *store)
+    else:
+        src, ok = _numpy_sources(intrinsics, model, M, (width, height), r_valid, direction)
+        store_tables(src, ok, *store)
+    if out.map_type == "fixed16":
         # The distort and generic paths: the same values through cv2.convertMaps.
-        map1, map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
-        return np.asarray(map1), np.asarray(map2), valid
-    return map_x, map_y, valid
+        cv2.convertMaps(map_x, map_y, cv2.CV_16SC2, dstmap1=out.map1, dstmap2=out.map2)
 
 
-def _float_tables(
-    width: int, height: int, map_type: str
-) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
-    """``(map_x, map_y, xy)``: for "float32x2" views of one ``(H, W, 2)`` array ``xy``."""
-    if map_type == "float32x2":
-        xy = np.empty((height, width, 2), dtype=np.float32)
-        return xy[..., 0], xy[..., 1], xy
-    map_x, map_y = (np.empty((height, width), dtype=np.float32) for _ in range(2))
-    return map_x, map_y, map_x
+def _radial_table(model: RadialModel) -> tuple[list[float], FloatArray, bool]:
+    """``(knots, coeffs, even)`` of f for the undistort kernel.
+
+    With ``even`` (every odd power's coefficient zero, as ``r2r4``'s) f is a
+    polynomial in r^2: the coefficients of the even powers and the squared
+    knots are returned, so the kernel needs no square root. The knot list
+    ends in inf (never empty: one segment has no knots).
+    """
+    coeffs = model.coefficients
+    knots = model.knots
+    even = coeffs.shape[1] > 1 and not coeffs[:, 1::2].any()
+    if even:
+        return [*(knots * knots).tolist(), math.inf], np.ascontiguousarray(coeffs[:, ::2]), True
+    return [*knots.tolist(), math.inf], coeffs, False
 
 
 _NO_FLOAT = np.empty((1, 1), dtype=np.float32)

@@ -113,6 +113,28 @@ def test_matches_opencv_init_undistort_rectify_map(
     np.testing.assert_array_equal(~v, outside)
 
 
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("rotate", [False, True])
+def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate: bool) -> None:
+    # Reference: each output pixel's ray through numpy in float64, distorted
+    # by the model's own (numpy) distort and projected with A, then compared
+    # with the float32 table: at most half a float32 step from it (correct
+    # rounding), plus 1e-9 px for the float64 evaluations' own rounding. With
+    # R the kernels divide per pixel, without it once per row.
+    model = example(model_id)
+    R = ROTATION if rotate else None
+    t = build_maps(K, model, SIZE, alpha=0.3, R=R)
+    qx, qy = pixel_grid(SIZE)
+    q = np.stack([qx, qy, np.ones_like(qx)], axis=-1).reshape(-1, 3).astype(np.float64)
+    R_m = np.eye(3) if R is None else R
+    rays = q @ np.linalg.inv(t.camera_matrix @ R_m).T
+    ref = K.pixels_from_normalized(model.distort(rays[:, :2] / rays[:, 2:])).reshape(*qx.shape, 2)
+    v = t.valid
+    for table, exact in zip(xy(t), (ref[..., 0], ref[..., 1]), strict=True):
+        half_step = 0.5 * np.spacing(np.abs(exact[v]).astype(np.float32)).astype(np.float64)
+        assert (np.abs(table[v] - exact[v]) <= half_step + 1e-9).all()
+
+
 @pytest.mark.parametrize("model_id", OPENCV_MODELS)
 @pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
 def test_alpha_agrees_with_opencv_on_a_mild_lens(model_id: str, alpha: float) -> None:
@@ -463,6 +485,58 @@ def test_rejects_bad_arguments(kwargs: dict[str, Any], error: type[Exception], m
     size = args.pop("size")
     with pytest.raises(error, match=match):
         build_maps(K, example("r2r4"), size, **args)
+
+
+# -- caller-supplied output arrays ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("map_type", ["float32", "float32x2", "fixed16"])
+@pytest.mark.parametrize("direction", ["undistort", "distort"])
+def test_tables_are_written_into_caller_arrays(
+    model_id: str, map_type: str, direction: str
+) -> None:
+    # The arrays given are the ones returned, filled bit for bit as new ones
+    # would be (they start out as garbage, so every entry must be written).
+    model = example(model_id)
+    args: dict[str, Any] = {"alpha": 0.5, "R": ROTATION, "direction": direction}
+    fresh = build_maps(K, model, SIZE, map_type=map_type, **args)  # type: ignore[arg-type]
+    map1 = np.full_like(fresh.map1, 7)
+    map2 = None if fresh.map2 is None else np.full_like(fresh.map2, 7)
+    valid = np.zeros_like(fresh.valid) if direction == "undistort" else ~fresh.valid
+    again = build_maps(K, model, SIZE, map_type=map_type, map1=map1, map2=map2, valid=valid, **args)  # type: ignore[arg-type]
+    assert again.map1 is map1 and again.map2 is map2 and again.valid is valid
+    np.testing.assert_array_equal(map1, fresh.map1)
+    if map2 is not None:
+        np.testing.assert_array_equal(map2, fresh.map2)
+    np.testing.assert_array_equal(valid, fresh.valid)
+    assert again.roi == fresh.roi
+
+
+def test_rejects_bad_output_arrays() -> None:
+    h, w = SIZE[1], SIZE[0]
+    f32 = np.zeros((h, w), np.float32)
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"map1": np.zeros((h, w + 1), np.float32), "map2": f32}, r"map1 .*shape \(480, 640\)"),
+        ({"map1": np.zeros((h, w), np.float64), "map2": f32}, "map1 .*float32.*got float64"),
+        ({"map1": f32, "map2": np.zeros((h, w), np.int16)}, "map2 .*float32.*got int16"),
+        ({"map1": np.zeros((h, 2 * w), np.float32)[:, ::2], "map2": f32}, "non-contiguous"),
+        ({"map1": f32, "map2": f32}, "map2 overlaps"),
+        ({"map1": [[0.0]]}, "map1 must be .*got list"),
+        (
+            {"map_type": "float32x2", "map1": np.zeros((h, w, 2), np.float32), "map2": f32},
+            "no map2",
+        ),
+        ({"map_type": "fixed16", "map1": np.zeros((h, w, 2), np.uint16)}, "map1 .*int16.*uint16"),
+        ({"map_type": "fixed16", "map2": np.zeros((h, w, 2), np.uint16)}, "map2 .*shape"),
+        ({"valid": np.zeros((h, w), np.uint8)}, "valid .*bool.*uint8"),
+    ]
+    read_only = np.zeros((h, w), np.float32)
+    read_only.flags.writeable = False
+    cases.append(({"map1": read_only}, "read-only"))
+    for kwargs, match in cases:
+        with pytest.raises(ShapeError, match=match):
+            build_maps(K, example("r2r4"), SIZE, **kwargs)
 
 
 def test_rejects_bad_images() -> None:

@@ -1,0 +1,127 @@
+"""Work sharing for the compiled kernels: chunks of rows (or points) taken by whichever thread is free.
+
+numba's ``prange`` splits a loop into one equal share per thread up front and
+ends in a barrier, so on a busy machine the call lasts as long as the most
+delayed thread: a thread that the operating system schedules a time slice
+late (4-8 ms) makes a 2 ms table take 8 ms, and two threads were often slower
+than one. Here the calling thread works through the chunks itself, helper
+threads (a fixed pool) take chunks too when they get a core, and the call
+waits only for chunks a helper has actually started; a helper that has not
+woken up by then finds nothing left and does nothing.
+
+Kernels are numba functions compiled with ``nogil=True`` that take the chunk's
+``(start, stop)`` as their first two arguments. They are written as
+``prange(start, stop)`` loops compiled with ``parallel=True`` and run on one
+numba thread per calling thread (numba's thread count is per thread): numba
+compiles a parallel loop body about twice as fast as the same plain loop
+(measured on the table and point kernels, docs/benchmarks.md), and the work
+sharing is done here.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numba as nb
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+_POOL_LOCK = threading.Lock()
+
+
+def threads() -> int:
+    """The number of threads a kernel call uses: numba's thread count (``NUMBA_NUM_THREADS``)."""
+    return max(1, int(nb.get_num_threads()))
+
+
+def _helpers(count: int) -> ThreadPoolExecutor:
+    global _POOL, _POOL_SIZE
+    with _POOL_LOCK:
+        if _POOL is None or count > _POOL_SIZE:
+            if _POOL is not None:
+                _POOL.shutdown(wait=False)
+            _POOL = ThreadPoolExecutor(
+                max_workers=count, thread_name_prefix="calib-kernel", initializer=_one_thread
+            )
+            _POOL_SIZE = count
+        return _POOL
+
+
+def _one_thread() -> None:
+    nb.set_num_threads(1)
+
+
+class _Chunks:
+    """The chunks of one call: claimed one at a time; helpers' chunks counted while in flight."""
+
+    def __init__(self, total: int, size: int) -> None:
+        self.total = total
+        self.size = size
+        self._next = itertools.count()
+        self._lock = threading.Condition()
+        self._in_flight = 0
+
+    def claim(self, helper: bool) -> tuple[int, int] | None:
+        with self._lock:
+            start = next(self._next) * self.size
+            if start >= self.total:
+                return None
+            if helper:
+                self._in_flight += 1
+        return start, min(start + self.size, self.total)
+
+    def done(self) -> None:
+        with self._lock:
+            self._in_flight -= 1
+            self._lock.notify_all()
+
+    def wait(self) -> None:
+        with self._lock:
+            while self._in_flight:
+                self._lock.wait()
+
+
+def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], chunk: int) -> None:
+    """Run ``kernel(start, stop, *args)`` over ``[0, total)`` in chunks of ``chunk``.
+
+    With one thread (or one chunk) the kernel runs once on the calling thread.
+    """
+    n_threads = threads()
+    if n_threads == 1 or total <= chunk:
+        _on_this_thread(kernel, 0, total, args)
+        return
+    chunks = _Chunks(total, chunk)
+
+    def helper() -> None:
+        while (span := chunks.claim(helper=True)) is not None:
+            try:
+                kernel(span[0], span[1], *args)
+            finally:
+                chunks.done()
+
+    pool = _helpers(n_threads - 1)
+    for _ in range(min(n_threads - 1, -(-total // chunk) - 1)):
+        pool.submit(helper)
+    nb.set_num_threads(1)
+    try:
+        while (span := chunks.claim(helper=False)) is not None:
+            kernel(span[0], span[1], *args)
+    finally:
+        nb.set_num_threads(n_threads)
+    chunks.wait()
+
+
+def _on_this_thread(
+    kernel: Callable[..., None], start: int, stop: int, args: tuple[Any, ...]
+) -> None:
+    """``kernel(start, stop, *args)`` on one numba thread (the calling one)."""
+    n_threads = nb.get_num_threads()
+    nb.set_num_threads(1)
+    try:
+        kernel(start, stop, *args)
+    finally:
+        nb.set_num_threads(n_threads)
