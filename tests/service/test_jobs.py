@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
@@ -322,11 +323,15 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
     with claimed_job(tmp_path, heartbeat_seconds=0.1) as (store, runner, cid):
         real_fail = store.fail
         calls = []
+        # the heartbeat thread's retry waits for this, so "not recorded yet" is read
+        # before the retry can record it (no race with the 0.1 s heartbeat)
+        checked = threading.Event()
 
         def down(cid: str, reason: str, result: Any = None) -> None:
             calls.append(cid)
             if len(calls) == 1:
                 raise OperationalError("UPDATE calibrations", {}, Exception("connection refused"))
+            assert checked.wait(30), "the test did not read the status"
             real_fail(cid, reason, result)
 
         store.fail = down  # type: ignore[method-assign]
@@ -334,6 +339,7 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
         future.set_exception(OperationalError("UPDATE", {}, Exception("connection refused")))
         runner._done(cid, future)
         assert store.get_calibration(cid).status == "running"  # not recorded yet
+        checked.set()
         done = wait_for(lambda: store.get_calibration(cid).status == "failed", 10, "the retry")
         assert done and "not recorded" in (store.get_calibration(cid).error or "")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -236,3 +237,35 @@ def run_together(work: Callable[[int], None], n: int) -> None:
     for t in threads:
         t.join(120)
     assert errors == []
+
+
+def test_sqlite_connections_wait_for_locks_in_wal_mode(tmp_path: Path) -> None:
+    # Concurrent writers queue on the busy timeout (BEGIN IMMEDIATE, WAL) instead of
+    # failing with "database is locked"; every pooled connection is set up the same.
+    from sqlalchemy import text
+
+    from service.db import SQLITE_BUSY_SECONDS
+
+    url = f"sqlite:///{tmp_path / 'store.sqlite3'}"
+    first, second = Store(url), Store(url)
+    try:
+        upgrade(first.engine)
+        for s in (first, second):
+            with s.engine.connect() as conn:
+                assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+                busy = conn.execute(text("PRAGMA busy_timeout")).scalar()
+                assert busy == int(SQLITE_BUSY_SECONDS * 1000)
+                assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+        # a writer holding the lock makes the other wait, not fail: it commits after it
+        with first._write() as held:
+            held.execute(text("SELECT 1"))
+            done: list[str] = []
+            writer = threading.Thread(target=lambda: done.append(second.create_camera("w").id))
+            writer.start()
+            writer.join(0.5)
+            assert writer.is_alive() and done == []  # waiting on the write lock
+        writer.join(30)
+        assert done == ["w"]
+    finally:
+        first.close()
+        second.close()
