@@ -66,6 +66,23 @@ class Settings(BaseSettings):
     max_document_bytes: int = Field(
         default=2**20, gt=0, description="Largest profile document to PUT /profile."
     )
+    header_timeout_seconds: float = Field(
+        default=10.0,
+        gt=0,
+        description="Longest time a request line and headers may take (then 408 and close).",
+    )
+    max_header_bytes: int = Field(
+        default=64 * 2**10, gt=0, description="Largest request line and headers (then 431)."
+    )
+    keep_alive_seconds: int = Field(
+        default=5, gt=0, description="How long an idle keep-alive connection stays open."
+    )
+    max_connections: int = Field(
+        default=1000, gt=0, description="Most open connections per server process (then 503)."
+    )
+    max_connections_per_client: int = Field(
+        default=200, gt=0, description="Most open connections of one client address (then 503)."
+    )
     body_idle_seconds: float = Field(
         default=30.0, gt=0, description="Longest pause between two pieces of a request body."
     )

@@ -28,8 +28,12 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from service.settings import Settings
+
     if args.workers < 1:
         raise SystemExit("undistort serve: --workers must be >= 1")
+    settings = Settings()
+    _raise_file_limit(settings.max_connections + 256)
     uvicorn.run(
         "service.main:app_from_env",
         factory=True,
@@ -39,5 +43,22 @@ def run(args: argparse.Namespace) -> int:
         log_level=args.log_level,
         proxy_headers=False,
         server_header=False,
+        # slow clients: service/connections.py bounds the request head's time and size and
+        # the open connections; uvicorn closes idle keep-alive connections and answers 503
+        # past limit_concurrency (connections or requests in progress)
+        http="service.connections:GuardedHttpToolsProtocol",
+        timeout_keep_alive=settings.keep_alive_seconds,
+        limit_concurrency=settings.max_connections,
+        h11_max_incomplete_event_size=settings.max_header_bytes,
     )
     return 0
+
+
+def _raise_file_limit(wanted: int) -> None:
+    """Let the process hold ``wanted`` file descriptors if the hard limit allows."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != resource.RLIM_INFINITY and soft < wanted:
+        target = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))

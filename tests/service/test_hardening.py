@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from tests.support import boards
-from tests.support.server import Server, start_server
+from tests.support.server import Server, start_server, wait_for
 
 READ, WRITE, ADMIN = "read-tok-1", "write-tok-2", "admin-tok-3"
 CAM = "hard-cam"
@@ -55,17 +55,23 @@ def raw(server: Server, head: bytes, wait: float = 10.0) -> tuple[int, bytes, fl
     start = time.monotonic()
     with socket.create_connection((parts.hostname, parts.port), timeout=wait) as sock:
         sock.sendall(head)
-        data = b""
-        while b"\r\n\r\n" not in data or len(data.split(b"\r\n\r\n", 1)[1]) < 10:
-            try:
-                chunk = sock.recv(65536)
-            except (TimeoutError, ConnectionResetError):
-                break
-            if not chunk:
-                break
-            data += chunk
+        data = _answer_of(sock, whole=lambda d: len(d.partition(b"\r\n\r\n")[2]) >= 10)
     status = int(data.split(b" ", 2)[1]) if data.startswith(b"HTTP/1.1 ") else 0
     return status, data, time.monotonic() - start
+
+
+def _answer_of(sock: socket.socket, whole: Any = lambda data: False) -> bytes:
+    """What the server sends until it closes (or ``whole(data)`` says it is enough)."""
+    data = b""
+    while not whole(data):
+        try:
+            chunk = sock.recv(65536)
+        except (TimeoutError, ConnectionResetError):
+            break
+        if not chunk:
+            break
+        data += chunk
+    return data
 
 
 def request_head(method: str, path: str, headers: dict[str, str]) -> bytes:
@@ -269,3 +275,88 @@ def test_errors_are_json_on_unknown_routes(roles: Server) -> None:
     with httpx.Client(base_url=roles.url, headers=bearer(READ)) as http:
         r = http.get("/no/such/route")
         assert r.status_code == 404 and r.json()["error"] == "not_found"
+
+
+# -- slow clients ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """A server with short head deadlines and small connection bounds."""
+    env = {
+        "UNDISTORT_HEADER_TIMEOUT_SECONDS": "2",
+        "UNDISTORT_MAX_CONNECTIONS_PER_CLIENT": "40",
+        "UNDISTORT_MAX_CONNECTIONS": "100",
+        "UNDISTORT_MAX_HEADER_BYTES": "8192",
+    }
+    server = start_server(tmp_path_factory.mktemp("guarded"), env)
+    yield server
+    server.stop()
+
+
+def _half_open(server: Server, source: str, n: int) -> list[socket.socket]:
+    """``n`` connections from ``source`` that send half a request head and stop."""
+    parts = urlsplit(server.url)
+    out = []
+    for _ in range(n):
+        sock = socket.create_connection(
+            (parts.hostname, parts.port), timeout=10, source_address=(source, 0)
+        )
+        sock.sendall(b"GET /cameras HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
+        out.append(sock)
+    return out
+
+
+def test_half_sent_head_is_answered_408_and_closed(guarded: Server) -> None:
+    start = time.monotonic()
+    (sock,) = _half_open(guarded, "127.0.0.1", 1)
+    with sock:
+        data = _answer_of(sock)
+    took = time.monotonic() - start
+    assert data.startswith(b"HTTP/1.1 408 ") and b'"timeout"' in data, data
+    assert 1.5 < took < 8, took
+    # a kept-alive connection gets the same deadline for its next request's head
+    parts = urlsplit(guarded.url)
+    with socket.create_connection((parts.hostname, parts.port), timeout=10) as sock:
+        sock.sendall(request_head("GET", "/healthz", {}))
+        first = sock.recv(4096)
+        assert first.startswith(b"HTTP/1.1 200 "), first
+        sock.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")  # and never the blank line
+        rest = _answer_of(sock)  # the first answer's body may come in this read too
+        assert rest.split(b"HTTP/1.1 ", 1)[-1].startswith(b"408 "), rest
+
+
+def test_oversized_head_is_431(guarded: Server) -> None:
+    head = request_head("GET", "/healthz", {"X-Big": "a" * 20_000})
+    status, data, _ = raw(guarded, head)
+    assert status == 431 and b'"too_large"' in data, data[:200]
+
+
+def test_connection_bounds_keep_normal_clients_served(guarded: Server) -> None:
+    """40 half-open connections fill one client's share: that client's next connection is
+    503 at once, while another client (another loopback address) is served normally."""
+    socks = _half_open(guarded, "127.0.0.2", 40)
+    try:
+        parts = urlsplit(guarded.url)
+        with socket.create_connection(
+            (parts.hostname, parts.port), timeout=10, source_address=("127.0.0.2", 0)
+        ) as extra:
+            extra.sendall(request_head("GET", "/healthz", {}))
+            data = _answer_of(extra)
+        assert data.startswith(b"HTTP/1.1 503 ") and b"retry-after: 1" in data.lower(), data
+        start = time.monotonic()
+        r = httpx.get(f"{guarded.url}/healthz", timeout=5)
+        assert r.status_code == 200 and time.monotonic() - start < 2
+    finally:
+        for s in socks:
+            s.close()
+
+    # the half-open ones are gone; the client may connect again
+    def served() -> bool:
+        with socket.create_connection(
+            (parts.hostname, parts.port), timeout=10, source_address=("127.0.0.2", 0)
+        ) as again:
+            again.sendall(request_head("GET", "/healthz", {}))
+            return again.recv(4096).startswith(b"HTTP/1.1 200 ")
+
+    wait_for(served, 10, "the client's connections to be released")
