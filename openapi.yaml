@@ -700,6 +700,347 @@ paths:
       x-required-role: write
       security:
       - bearer: []
+  /cameras/{camera_id}/uncertainty:
+    get:
+      tags:
+      - checks
+      summary: Get Uncertainty
+      description: 'Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
+
+
+        422 when the profile carries no covariance (imported, or older than covariances).'
+      operationId: get_uncertainty_cameras__camera_id__uncertainty_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 100000
+            minimum: 1
+          - type: 'null'
+          title: Width
+      - name: height
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 100000
+            minimum: 1
+          - type: 'null'
+          title: Height
+      - name: grid
+        in: query
+        required: false
+        schema:
+          type: string
+          pattern: ^\d{1,4}x\d{1,4}$
+          description: COLUMNSxROWS
+          default: 64x36
+          title: Grid
+        description: COLUMNSxROWS
+      - name: version
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 2147483647
+            minimum: 1
+          - type: 'null'
+          description: 'profile version (default: the active one)'
+          title: Version
+        description: 'profile version (default: the active one)'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/UncertaintyPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/verify:
+    post:
+      tags:
+      - checks
+      summary: Post Verify
+      description: 'Check a running camera: fit only the board poses with the profile fixed.
+
+
+        The verdict is ``pass`` when the RMS over all points is at most ``max_rms_px``.
+
+        The check is stored with its time (``GET /cameras/{id}/verifications``).'
+      operationId: post_verify_cameras__camera_id__verify_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      requestBody:
+        content:
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/Body_post_verify_cameras__camera_id__verify_post'
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VerificationPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '413':
+          content: *id001
+          description: Request Entity Too Large
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
+  /cameras/{camera_id}/verifications:
+    get:
+      tags:
+      - checks
+      summary: List Verifications
+      description: The camera's drift checks, newest first.
+      operationId: list_verifications_cameras__camera_id__verifications_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 500
+          minimum: 1
+          default: 100
+          title: Limit
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/VerificationPublic'
+                title: Response List Verifications Cameras  Camera Id  Verifications Get
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/diff:
+    get:
+      tags:
+      - checks
+      summary: Get Diff
+      description: 'How differently two versions project, after the best-fitting rotation (px).
+
+
+        As ``mrcal-show-projection-diff``: median, p95 and max over the image where
+
+        both are valid, the same over the region both calibrations'' data cover, and
+
+        the grid.'
+      operationId: get_diff_cameras__camera_id__diff_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: from
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 2147483647
+            minimum: 1
+          - type: 'null'
+          description: 'default: the version `to` replaced'
+          title: From
+        description: 'default: the version `to` replaced'
+      - name: to
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 2147483647
+            minimum: 1
+          - type: 'null'
+          description: 'profile version (default: the active one)'
+          title: To
+        description: 'profile version (default: the active one)'
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 100000
+            minimum: 1
+          - type: 'null'
+          title: Width
+      - name: height
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 100000
+            minimum: 1
+          - type: 'null'
+          title: Height
+      - name: grid
+        in: query
+        required: false
+        schema:
+          type: string
+          pattern: ^\d{1,4}x\d{1,4}$
+          description: COLUMNSxROWS
+          default: 60x40
+          title: Grid
+        description: COLUMNSxROWS
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/DiffPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/maps:
     get:
       tags:
@@ -1388,6 +1729,54 @@ components:
           description: refit the stored inputs of this calibration
       type: object
       title: Body_create_calibration_cameras__camera_id__calibrations_post
+    Body_post_verify_cameras__camera_id__verify_post:
+      properties:
+        images:
+          anyOf:
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
+          - type: 'null'
+          title: Images
+          description: 1-5 board images
+        points:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Points
+          description: a points JSON file instead of images
+        pattern:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Pattern
+          description: inner corners, e.g. 9x6
+        square_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Square Size
+        max_rms_px:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Max Rms Px
+          description: 'threshold (default: the server''s setting)'
+        version:
+          anyOf:
+          - type: integer
+            maximum: 2147483647.0
+            minimum: 1.0
+          - type: 'null'
+          title: Version
+      type: object
+      title: Body_post_verify_cameras__camera_id__verify_post
     CalibrationAccepted:
       properties:
         calibration_id:
@@ -1570,6 +1959,111 @@ components:
       - size
       - detected
       title: DetectionPublic
+    DiffPublic:
+      properties:
+        camera_id:
+          type: string
+          title: Camera Id
+        from_version:
+          type: integer
+          title: From Version
+        to_version:
+          type: integer
+          title: To Version
+        size:
+          items:
+            type: integer
+          type: array
+          title: Size
+        grid:
+          items:
+            type: integer
+          type: array
+          title: Grid
+        median:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Median
+          description: px, over the image where both are valid
+        p95:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P95
+        max:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max
+        covered:
+          anyOf:
+          - $ref: '#/components/schemas/DiffStats'
+          - type: 'null'
+          description: the same over the region both calibrations' data cover
+        fit_region:
+          type: string
+          enum:
+          - coverage
+          - image
+          title: Fit Region
+        rotation_deg:
+          type: number
+          title: Rotation Deg
+        pixels:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Pixels
+        difference:
+          items:
+            anyOf:
+            - type: number
+            - type: 'null'
+          type: array
+          title: Difference
+      type: object
+      required:
+      - camera_id
+      - from_version
+      - to_version
+      - size
+      - grid
+      - median
+      - p95
+      - max
+      - covered
+      - fit_region
+      - rotation_deg
+      - pixels
+      - difference
+      title: DiffPublic
+      description: The pixel difference of two profile versions after the best-fitting rotation.
+    DiffStats:
+      properties:
+        median:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Median
+        p95:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P95
+        max:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max
+      type: object
+      required:
+      - median
+      - p95
+      - max
+      title: DiffStats
     DistortPointsRequest:
       properties:
         points:
@@ -1694,6 +2188,12 @@ components:
           type: string
           format: date-time
           title: Created At
+        previous_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Previous Version
+          description: the version that was active when this one was added
       type: object
       required:
       - version
@@ -1741,6 +2241,147 @@ components:
       required:
       - status
       title: Ready
+    UncertaintyPublic:
+      properties:
+        camera_id:
+          type: string
+          title: Camera Id
+        version:
+          type: integer
+          title: Version
+        size:
+          items:
+            type: integer
+          type: array
+          title: Size
+          description: '[width, height]'
+        grid:
+          items:
+            type: integer
+          type: array
+          title: Grid
+          description: '[columns, rows]'
+        pixels:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Pixels
+          description: raw pixels, row by row
+        sigma:
+          items:
+            anyOf:
+            - type: number
+            - type: 'null'
+          type: array
+          title: Sigma
+          description: '1 sigma worst-direction uncertainty per pixel (px); null: no ray'
+        covered:
+          items:
+            type: boolean
+          type: array
+          title: Covered
+          description: inside the region the calibration data cover
+        median_covered:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Median Covered
+        max_covered:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max Covered
+        median:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Median
+        max:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max
+      type: object
+      required:
+      - camera_id
+      - version
+      - size
+      - grid
+      - pixels
+      - sigma
+      - covered
+      - median_covered
+      - max_covered
+      - median
+      - max
+      title: UncertaintyPublic
+      description: Projection uncertainty at infinity over a grid (docs/conventions.md).
+    VerificationPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        camera_id:
+          type: string
+          title: Camera Id
+        profile_version:
+          type: integer
+          title: Profile Version
+        verdict:
+          type: string
+          enum:
+          - pass
+          - fail
+          title: Verdict
+        rms:
+          type: number
+          title: Rms
+        max_rms_px:
+          type: number
+          title: Max Rms Px
+        input_kind:
+          type: string
+          enum:
+          - images
+          - points
+          title: Input Kind
+        worst:
+          additionalProperties: true
+          type: object
+          title: Worst
+          description: '{view, index, px} of the worst corner'
+        per_view_rms:
+          additionalProperties:
+            type: number
+          type: object
+          title: Per View Rms
+        views:
+          items:
+            additionalProperties: true
+            type: object
+          type: array
+          title: Views
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+      type: object
+      required:
+      - id
+      - camera_id
+      - profile_version
+      - verdict
+      - rms
+      - max_rms_px
+      - input_kind
+      - worst
+      - per_view_rms
+      - views
+      - created_at
+      title: VerificationPublic
+      description: 'A stored drift check: poses fitted with the profile fixed.'
   securitySchemes:
     bearer:
       type: http

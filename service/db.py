@@ -76,6 +76,25 @@ class ProfileVersionRow(Base):
     source: Mapped[str] = mapped_column(String(32))
     calibration_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    #: The version that was active when this one was added (what it replaced).
+    previous_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+
+class VerificationRow(Base):
+    """One drift check of a camera against a profile version (``POST /verify``)."""
+
+    __tablename__ = "verifications"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    camera_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("cameras.id", ondelete="CASCADE"), index=True
+    )
+    profile_version: Mapped[int] = mapped_column(Integer)
+    verdict: Mapped[str] = mapped_column(String(8))
+    rms: Mapped[float] = mapped_column(Float)
+    max_rms_px: Mapped[float] = mapped_column(Float)
+    input_kind: Mapped[str] = mapped_column(String(16))
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
 
 
 class CalibrationRow(Base):

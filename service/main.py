@@ -20,7 +20,17 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
-from service.api import calibrations, cameras, health, images, maps, points, profiles, report
+from service.api import (
+    calibrations,
+    cameras,
+    checks,
+    health,
+    images,
+    maps,
+    points,
+    profiles,
+    report,
+)
 from service.auth import Role, Tokens, required_role
 from service.errors import install_error_handlers
 from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
@@ -84,7 +94,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_error_handlers(app)
     # every route is guarded by the Gate middleware (service/auth.py's role table)
-    for module in (cameras, profiles, calibrations, maps, images, points, report, pages, login):
+    for module in (
+        cameras,
+        profiles,
+        calibrations,
+        checks,
+        maps,
+        images,
+        points,
+        report,
+        pages,
+        login,
+    ):
         app.include_router(module.router)
     app.include_router(health.router)
     app.router.redirect_slashes = False  # HttpSemantics redirects, without the Host header

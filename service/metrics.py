@@ -48,6 +48,12 @@ class Metrics:
             ["event"],
             registry=self.registry,
         )
+        self.verifications = Counter(
+            "undistort_verifications",
+            "drift checks (POST /cameras/{id}/verify) by verdict",
+            ["verdict"],
+            registry=self.registry,
+        )
         self.jobs_running = Gauge(
             "undistort_calibration_jobs_pending",
             "calibration jobs handed to this server's worker pool and not finished",

@@ -52,6 +52,9 @@ class ProfileVersionPublic(BaseModel):
     calibration_id: str | None
     sha256: str
     created_at: dt.datetime
+    previous_version: int | None = Field(
+        None, description="the version that was active when this one was added"
+    )
 
 
 class ActivateRequest(BaseModel):
@@ -128,3 +131,63 @@ class Ready(Health):
         default_factory=list,
         description="configuration problems (say writes open while reads need a token)",
     )
+
+
+class UncertaintyPublic(BaseModel):
+    """Projection uncertainty at infinity over a grid (docs/conventions.md)."""
+
+    camera_id: str
+    version: int
+    size: list[int] = Field(description="[width, height]")
+    grid: list[int] = Field(description="[columns, rows]")
+    pixels: list[list[float]] = Field(description="raw pixels, row by row")
+    sigma: list[float | None] = Field(
+        description="1 sigma worst-direction uncertainty per pixel (px); null: no ray"
+    )
+    covered: list[bool] = Field(description="inside the region the calibration data cover")
+    median_covered: float | None
+    max_covered: float | None
+    median: float | None
+    max: float | None
+
+
+class DiffStats(BaseModel):
+    median: float | None
+    p95: float | None
+    max: float | None
+
+
+class DiffPublic(BaseModel):
+    """The pixel difference of two profile versions after the best-fitting rotation."""
+
+    camera_id: str
+    from_version: int
+    to_version: int
+    size: list[int]
+    grid: list[int]
+    median: float | None = Field(description="px, over the image where both are valid")
+    p95: float | None
+    max: float | None
+    covered: DiffStats | None = Field(
+        description="the same over the region both calibrations' data cover"
+    )
+    fit_region: Literal["coverage", "image"]
+    rotation_deg: float
+    pixels: list[list[float]]
+    difference: list[float | None]
+
+
+class VerificationPublic(BaseModel):
+    """A stored drift check: poses fitted with the profile fixed."""
+
+    id: str
+    camera_id: str
+    profile_version: int
+    verdict: Literal["pass", "fail"]
+    rms: float
+    max_rms_px: float
+    input_kind: Literal["images", "points"]
+    worst: dict[str, Any] = Field(description="{view, index, px} of the worst corner")
+    per_view_rms: dict[str, float]
+    views: list[dict[str, Any]]
+    created_at: dt.datetime

@@ -93,6 +93,15 @@ class Settings(BaseSettings):
         default=50_000_000, gt=0, description="Largest decoded image (w*h)."
     )
     max_images: int = Field(default=200, gt=0, description="Most images per calibration.")
+    verify_max_images: int = Field(
+        default=5, gt=0, le=50, description="Most images of one (synchronous) verification."
+    )
+    verify_max_rms_px: float = Field(
+        default=1.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="Default threshold of a verification: pass when its RMS is at most this (px).",
+    )
     max_map_pixels: int = Field(
         default=8192 * 8192, gt=0, description="Largest map (width*height)."
     )

@@ -33,6 +33,7 @@ from service.db import (
     DetectionRow,
     ProfileVersionRow,
     ServerRow,
+    VerificationRow,
     make_engine,
     utcnow,
 )
@@ -69,6 +70,23 @@ class ProfileVersion:
     calibration_id: str | None
     created_at: dt.datetime
     active: bool
+    #: the version that was active when this one was added
+    previous_version: int | None = None
+
+
+@dataclass(frozen=True)
+class Verification:
+    """One stored drift check (``result`` is :meth:`calib.verify.Verification.to_dict`)."""
+
+    id: str
+    camera_id: str
+    profile_version: int
+    verdict: str
+    rms: float
+    max_rms_px: float
+    input_kind: str
+    result: dict[str, Any]
+    created_at: dt.datetime
 
 
 @dataclass(frozen=True)
@@ -128,6 +146,21 @@ def _version(row: ProfileVersionRow, active: int | None) -> ProfileVersion:
         row.calibration_id,
         _aware(row.created_at),
         row.version == active,
+        row.previous_version,
+    )
+
+
+def _verification(row: VerificationRow) -> Verification:
+    return Verification(
+        row.id,
+        row.camera_id,
+        row.profile_version,
+        row.verdict,
+        row.rms,
+        row.max_rms_px,
+        row.input_kind,
+        row.result,
+        _aware(row.created_at),
     )
 
 
@@ -219,6 +252,7 @@ class Store:
             )
             s.execute(delete(CalibrationRow).where(CalibrationRow.camera_id == camera_id))
             s.execute(delete(ProfileVersionRow).where(ProfileVersionRow.camera_id == camera_id))
+            s.execute(delete(VerificationRow).where(VerificationRow.camera_id == camera_id))
             s.delete(row)
             s.flush()
             used = select(CalibrationInputRow.sha256)
@@ -257,6 +291,7 @@ class Store:
             source=source,
             calibration_id=calibration_id,
             created_at=utcnow(),
+            previous_version=camera.active_version,
         )
         s.add(row)
         camera.active_version = row.version
@@ -293,6 +328,47 @@ class Store:
                 raise NotFoundError(f"camera {camera_id!r} has no profile version {version}")
             camera.active_version = version
             return _version(row, version)
+
+    # -- verifications ------------------------------------------------------------
+    def add_verification(
+        self,
+        camera_id: str,
+        profile_version: int,
+        input_kind: str,
+        result: dict[str, Any],
+    ) -> Verification:
+        """Store a drift check (``result`` has ``verdict``, ``rms`` and ``max_rms_px``)."""
+
+        def work(s: Session) -> VerificationRow:
+            self._camera_row(s, camera_id, lock=True)  # 404 if deleted meanwhile
+            row = VerificationRow(
+                id=uuid.uuid4().hex,
+                camera_id=camera_id,
+                profile_version=profile_version,
+                verdict=str(result["verdict"]),
+                rms=float(result["rms"]),
+                max_rms_px=float(result["max_rms_px"]),
+                input_kind=input_kind,
+                result=result,
+                created_at=utcnow(),
+            )
+            s.add(row)
+            s.flush()
+            return row
+
+        return _verification(self._transact(work))
+
+    def list_verifications(self, camera_id: str, limit: int = 100) -> list[Verification]:
+        """The camera's checks, newest first."""
+        with self._read() as s:
+            self._camera_row(s, camera_id)
+            rows = s.scalars(
+                select(VerificationRow)
+                .where(VerificationRow.camera_id == camera_id)
+                .order_by(VerificationRow.created_at.desc(), VerificationRow.id)
+                .limit(limit)
+            ).all()
+            return [_verification(r) for r in rows]
 
     # -- calibrations -------------------------------------------------------------
     def create_calibration(

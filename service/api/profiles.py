@@ -50,6 +50,7 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
         calibration_id=v.calibration_id,
         sha256=v.sha256,
         created_at=v.created_at,
+        previous_version=v.previous_version,
     )
 
 

@@ -1,0 +1,192 @@
+"""The check routes in-process: uncertainty, verify (stored, counted) and version diffs.
+
+References are the library calls the routes wrap (calib.uncertainty,
+calib.verify, calib.diff) on the same profiles; the tests check validation,
+storage, the JSON error shape and that failed requests store nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from calib.calibrate import CalibrationResult, calibrate
+from calib.diff import projection_diff
+from calib.pointsfile import points_file
+from calib.profile import Profile
+from calib.uncertainty import uncertainty_grid
+from service.store import Store
+from tests.support import boards
+from tests.support.service import assert_error, files
+
+
+@cache
+def _fitted() -> Profile:
+    """A profile calibrated from noisy exact points of the boards' camera (has a covariance)."""
+    cam = boards.camera()
+    result = calibrate(cam.views(0.2, np.random.default_rng(11)), cam.image_size, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    return result.to_profile()
+
+
+def _points_json(noise: float = 0.2, views: int = 2, seed: int = 1, intrinsics=None) -> bytes:
+    cam = boards.camera()
+    if intrinsics is not None:
+        cam = type(cam)(
+            intrinsics, cam.model, cam.rvecs, cam.tvecs, cam.object_points, cam.image_size
+        )
+    vs = cam.views(noise, np.random.default_rng(seed) if noise else None)[:views]
+    doc = points_file(cam.image_size, cam.object_points, [(v.name, v.image_points) for v in vs])
+    return doc.to_json().encode()
+
+
+@pytest.fixture
+def fitted(client: TestClient, camera: str) -> str:
+    """CAM with version 1 the true profile and version 2 (active) a calibrated one."""
+    assert client.put(f"/cameras/{camera}/profile", content=_fitted().to_json()).status_code == 201
+    return camera
+
+
+def test_uncertainty_grid_matches_the_library(client: TestClient, fitted: str) -> None:
+    r = client.get(f"/cameras/{fitted}/uncertainty", params={"grid": "9x7"})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    expected = uncertainty_grid(_fitted(), (9, 7))
+    assert body["version"] == 2 and body["grid"] == [9, 7] and body["size"] == [640, 480]
+    np.testing.assert_allclose(body["sigma"], expected.sigma.ravel(), rtol=1e-12)
+    assert body["median_covered"] < body["max"]
+    big = client.get(
+        f"/cameras/{fitted}/uncertainty", params={"grid": "9x7", "width": 1280, "height": 960}
+    )
+    assert big.json()["size"] == [1280, 960]
+
+
+def test_uncertainty_errors(client: TestClient, fitted: str, unchanged: None) -> None:
+    # version 1 was imported without a covariance
+    assert_error(
+        client.get(f"/cameras/{fitted}/uncertainty?version=1"), 422, "invalid_input", "covariance"
+    )
+    assert_error(
+        client.get(f"/cameras/{fitted}/uncertainty?grid=1x9"), 422, "invalid_input", "grid"
+    )
+    assert_error(
+        client.get(f"/cameras/{fitted}/uncertainty?grid=999x9"), 422, "invalid_input", "256"
+    )
+    assert_error(client.get(f"/cameras/{fitted}/uncertainty?grid=abc"), 422, "invalid_input")
+    assert_error(
+        client.get(f"/cameras/{fitted}/uncertainty?width=100"), 422, "invalid_input", "height"
+    )
+    assert_error(client.get(f"/cameras/{fitted}/uncertainty?version=9"), 404, "not_found", "9")
+    assert_error(client.get("/cameras/nobody/uncertainty"), 404, "not_found", "nobody")
+
+
+def test_verify_points_stores_lists_and_counts(client: TestClient, fitted: str) -> None:
+    r = client.post(
+        f"/cameras/{fitted}/verify",
+        files={"points": ("p.json", _points_json(), "application/json")},
+    )
+    assert r.status_code == 201, r.text
+    good = r.json()
+    assert good["verdict"] == "pass" and good["profile_version"] == 2 and good["max_rms_px"] == 1.0
+    assert good["input_kind"] == "points" and set(good["per_view_rms"]) == {"view1", "view2"}
+    K = boards.K_TRUE
+    zoomed = type(K)(K.alpha * 1.1, 0.0, K.beta * 1.1, K.u0, K.v0)  # refocused by 10 %
+    r = client.post(
+        f"/cameras/{fitted}/verify",
+        files={"points": ("p.json", _points_json(0.0, intrinsics=zoomed), "application/json")},
+        data={"max_rms_px": "0.3", "version": "1"},
+    )
+    bad = r.json()
+    assert r.status_code == 201 and bad["verdict"] == "fail" and bad["profile_version"] == 1
+    assert bad["rms"] > 0.3 and bad["max_rms_px"] == 0.3
+    listed = client.get(f"/cameras/{fitted}/verifications").json()
+    assert [v["id"] for v in listed] == [bad["id"], good["id"]]  # newest first
+    metrics = client.get("/metrics").text
+    assert 'undistort_verifications_total{verdict="pass"} 1.0' in metrics
+    assert 'undistort_verifications_total{verdict="fail"} 1.0' in metrics
+
+
+def test_verify_images_through_detection(
+    client: TestClient, fitted: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    r = client.post(
+        f"/cameras/{fitted}/verify",
+        files=files(board_images[:2]),
+        data={"pattern": "9x6", "square_size": "1"},
+    )
+    assert r.status_code == 201, r.text
+    assert r.json()["verdict"] == "pass" and r.json()["input_kind"] == "images"
+
+
+def test_verify_bad_input_stores_nothing(
+    client: TestClient, fitted: str, board_images: list[tuple[str, bytes]], unchanged: None
+) -> None:
+    url = f"/cameras/{fitted}/verify"
+    assert_error(client.post(url, data={"pattern": "9x6"}), 422, "invalid_input", "either")
+    six = files(board_images[:6])
+    assert_error(
+        client.post(url, files=six, data={"pattern": "9x6", "square_size": "1"}),
+        413,
+        "too_large",
+        "5",
+    )
+    assert_error(client.post(url, files=files(board_images[:1])), 422, "invalid_input", "pattern")
+    r = client.post(
+        url,
+        files=files(board_images[:1]),
+        data={"pattern": "9x6", "square_size": "1", "max_rms_px": "-1"},
+    )
+    assert r.status_code == 422
+    junk = {"points": ("p.json", b"{not json", "application/json")}
+    assert_error(client.post(url, files=junk), 422, "invalid_input")
+    blank = [("images", ("blank.png", _blank_png(), "image/png"))]
+    assert_error(
+        client.post(url, files=blank, data={"pattern": "9x6", "square_size": "1"}),
+        422,
+        "invalid_input",
+        "none of the images",
+    )
+    assert client.get(f"/cameras/{fitted}/verifications").json() == []
+
+
+def _blank_png() -> bytes:
+    import cv2
+
+    return cv2.imencode(".png", np.full((480, 640), 128, np.uint8))[1].tobytes()
+
+
+def test_diff_of_versions(client: TestClient, fitted: str) -> None:
+    r = client.get(f"/cameras/{fitted}/diff", params={"grid": "11x9"})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert (body["from_version"], body["to_version"]) == (1, 2)  # 2 replaced 1
+    expected = projection_diff(boards.true_profile(), _fitted(), grid=(11, 9))
+    assert body["median"] == pytest.approx(expected.stats()["median"], rel=1e-12)
+    assert body["fit_region"] == "image"  # the true profile carries no coverage
+    same = client.get(f"/cameras/{fitted}/diff", params={"from": 2, "to": 2}).json()
+    assert same["max"] < 1e-9
+    versions = client.get(f"/cameras/{fitted}/profile/versions").json()
+    assert [v["previous_version"] for v in versions] == [None, 1]
+
+
+def test_diff_errors(client: TestClient, fitted: str, unchanged: None) -> None:
+    assert_error(client.get(f"/cameras/{fitted}/diff?to=1"), 404, "not_found", "from")
+    assert_error(client.get(f"/cameras/{fitted}/diff?from=7"), 404, "not_found", "7")
+    assert_error(client.get(f"/cameras/{fitted}/diff?grid=2x300"), 422, "invalid_input", "grid")
+    assert_error(client.get(f"/cameras/{fitted}/diff?from=0"), 422, "invalid_input")
+
+
+def test_store_keeps_checks_per_camera(store: Store) -> None:
+    store.create_camera("a")
+    store.add_profile_version("a", _fitted().to_json(), "import")
+    result = {"verdict": "pass", "rms": 0.1, "max_rms_px": 1.0, "views": []}
+    first = store.add_verification("a", 1, "points", result)
+    assert store.list_verifications("a") == [first]
+    assert json.loads(json.dumps(first.result)) == result
+    store.delete_camera("a")
+    store.create_camera("a")
+    assert store.list_verifications("a") == []
