@@ -1,10 +1,11 @@
-"""Building cv2.remap tables on a 1920x1080 camera (issue 4).
+"""Building cv2.remap tables on a 1920x1080 camera (issues 4 and 16).
 
 Camera fx = fy = 1000, principal point at the centre, new camera matrix = A.
 OpenCV builds its tables for the `r2r4` lens k = (-0.3, 0.1); ours are built
-for the `piecewise` lens of the same strength (least-squares fit of f(r), as
-in bench_points) and, for reference, for the same `r2r4` lens, whose tables
-are compared with OpenCV's entry by entry. The distort tables (raw pixel ->
+for that lens and for every other purely radial model of the registry fitted
+to it (least squares on f(r) up to the image corner, bench_points.similar).
+Every comparison is interleaved (bench.timing) and run twice: alone, and
+beside a second process spinning on one CPU. The distort tables (raw pixel ->
 ideal pixel) of the piecewise lens are built with its closed-form inverse and
 with the same lens through the generic iterative solver, which is what a
 model without a closed form costs.
@@ -13,24 +14,35 @@ model without a closed form costs.
 from __future__ import annotations
 
 import itertools
-import statistics
+import tracemalloc
+from typing import Any
 
 import cv2
-import numba
 import numpy as np
 
-from bench.bench_points import similar_piecewise
-from bench.timing import interleaved_medians
-from calib import Intrinsics, make_model
-from calib.maps import build_maps
-from calib.models.base import RadialModel
+from bench.bench_points import reference_lenses
+from bench.timing import (
+    MODES,
+    Timing,
+    contention,
+    interleaved,
+    interleaved_medians,
+    load_average,
+    ms,
+)
+from calib import Intrinsics
+from calib.maps import RemapTables, build_maps
+from calib.models.base import LensModel
 from calib.models.piecewise import Piecewise
-from calib.solvers import invert_distortion
+from calib.parallel import threads
 
 K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
 SIZE = (1920, 1080)
-K1, K2 = -0.3, 0.1
-ROUNDS = 25
+ROUNDS = 21
+#: Targets of issue 16: ours / OpenCV (median) and our best time.
+RATIO_TARGET = 0.5
+BEST_TARGET_S = 3e-3
+MEMORY_TARGET = 1.3
 
 
 class IterativePiecewise(Piecewise):
@@ -39,107 +51,175 @@ class IterativePiecewise(Piecewise):
     closed_form_inverse = False
 
 
-def run() -> str:
-    r2r4 = make_model("r2r4", {"k1": K1, "k2": K2})
-    assert isinstance(r2r4, RadialModel)
-    corner = K.normalized_from_pixels(np.array([[0.0, 0.0]]))
-    r_corner = float(np.hypot(*invert_distortion(r2r4, corner)[0][0]))
-    piecewise = similar_piecewise(r2r4, r_corner)
-    iterative = IterativePiecewise(piecewise.params, **piecewise.options)
-    dist = r2r4.opencv_coefficients()
-    P = K.K
+def _opencv(dist: np.ndarray, m1type: int) -> tuple[np.ndarray, np.ndarray]:
+    return cv2.initUndistortRectifyMap(K.K, dist, None, K.K, SIZE, m1type)
 
-    def opencv(m1type: int) -> tuple[np.ndarray, np.ndarray]:
-        return cv2.initUndistortRectifyMap(K.K, dist, None, P, SIZE, m1type)
 
+def _nbytes(tables: RemapTables) -> int:
+    return sum(a.nbytes for a in (tables.map1, tables.map2, tables.valid) if a is not None)
+
+
+def peak_memory_ratio(model: LensModel, map_type: str) -> tuple[float, int]:
+    """Peak traced allocation while building one set of tables, over the tables' own bytes."""
+    build_maps(K, model, SIZE, new_camera=K.K, map_type=map_type)  # type: ignore[arg-type]
+    tracemalloc.start()
+    try:
+        tables = build_maps(K, model, SIZE, new_camera=K.K, map_type=map_type)  # type: ignore[arg-type]
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak / _nbytes(tables), _nbytes(tables)
+
+
+def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
+    reused: dict[str, RemapTables] = {
+        f"{k}_{mt}": build_maps(K, m, SIZE, new_camera=K.K, map_type=mt)
+        for k, m in lenses.items()
+        for mt in ("float32", "fixed16")
+    }
+    methods: dict[str, Any] = {
+        "cv_float32": lambda: _opencv(dist, cv2.CV_32FC1),
+        "cv_fixed16": lambda: _opencv(dist, cv2.CV_16SC2),
+    }
+    for key, model in lenses.items():
+        for map_type in ("float32", "fixed16"):
+            methods[f"{key}_{map_type}"] = lambda m=model, mt=map_type: build_maps(
+                K, m, SIZE, new_camera=K.K, map_type=mt
+            )
+            t = reused[f"{key}_{map_type}"]
+            methods[f"{key}_{map_type}_out"] = lambda m=model, mt=map_type, t=t: build_maps(
+                K, m, SIZE, new_camera=K.K, map_type=mt, map1=t.map1, map2=t.map2, valid=t.valid
+            )
     fresh = itertools.count(1)
+    piecewise = lenses["piecewise"]
 
-    def new_camera_first_tables() -> object:
+    def first_tables_of_a_camera() -> object:
         """A camera not seen before (its valid region is traced, not cached)."""
         K_new = Intrinsics(K.alpha, K.gamma, K.beta, K.u0 + 1e-9 * next(fresh), K.v0)
-        return build_maps(K_new, piecewise, SIZE, new_camera=P)
+        return build_maps(K_new, piecewise, SIZE, new_camera=K.K)
 
-    methods = {
-        "cv_float": lambda: opencv(cv2.CV_32FC1),
-        "ours_float": lambda: build_maps(K, piecewise, SIZE, new_camera=P),
-        "ours_cold": new_camera_first_tables,
-        "ours_r2r4": lambda: build_maps(K, r2r4, SIZE, new_camera=P),
-        "cv_fixed": lambda: opencv(cv2.CV_16SC2),
-        "ours_fixed": lambda: build_maps(K, piecewise, SIZE, new_camera=P, map_type="fixed16"),
-    }
-    # One call of each per round, interleaved; the median and the best round
-    # of each ratio are reported (the best is the least disturbed by the
-    # other jobs on this shared machine).
-    interleaved_medians(methods, repeat=1, warmup=2)
-    rounds = [interleaved_medians(methods, repeat=1, warmup=0) for _ in range(ROUNDS)]
-    median = {k: statistics.median(r[k] for r in rounds) for k in methods}
-    best = {k: min(r[k] for r in rounds) for k in methods}
-    distort = interleaved_medians(
-        {
-            "closed": lambda: build_maps(K, piecewise, SIZE, new_camera=P, direction="distort"),
-            "iterative": lambda: build_maps(K, iterative, SIZE, new_camera=P, direction="distort"),
-        },
-        repeat=3,
-    )
+    methods["cold"] = first_tables_of_a_camera
+    return interleaved(methods, rounds=ROUNDS, warmup=2)
 
-    # Agreement: our r2r4 tables against OpenCV's; closed form against iterative.
-    ref_x, ref_y = opencv(cv2.CV_32FC1)
-    ours = build_maps(K, r2r4, SIZE, new_camera=P)
+
+def run() -> str:
+    reference, lenses = reference_lenses()
+    dist = reference.opencv_coefficients()
+    assert dist is not None
+    lines = [
+        "## Remap tables (`calib.maps.build_maps`)",
+        "",
+        __doc__.split("\n\n", 1)[1].strip(),
+        "",
+    ]
+    verdicts: list[str] = []
+    for mode in MODES:
+        with contention(mode != MODES[0]):
+            load = load_average()
+            t = _timed(lenses, dist)
+        lines += [
+            f"### {mode} (load average before: {load})",
+            "",
+            "| tables (1920x1080) | OpenCV: median (best) | ours: median (best) | "
+            "ours into given arrays: median (best) | ratio ours / OpenCV: median (best) | "
+            "CPU ours / OpenCV |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key in lenses:
+            for map_type in ("float32", "fixed16"):
+                base, ours, out = (
+                    t[f"cv_{map_type}"],
+                    t[f"{key}_{map_type}"],
+                    t[f"{key}_{map_type}_out"],
+                )
+                ratio = ours.median / base.median
+                lines.append(
+                    f"| undistort, {map_type}, {lenses[key].id} ({key}) | {ms(base.median)} "
+                    f"({ms(base.best)}) | {ms(ours.median)} ({ms(ours.best)}) | "
+                    f"{ms(out.median)} ({ms(out.best)}) | **{ratio:.2f}** "
+                    f"({ours.best / base.best:.2f}) | {ours.cpu_median / base.cpu_median:.2f} |"
+                )
+                met = ratio <= RATIO_TARGET and ours.best <= BEST_TARGET_S
+                verdicts.append(
+                    f"{mode}, {key} {map_type}: ratio {ratio:.2f}, best {ms(ours.best)} "
+                    f"({'met' if met else 'NOT met'})"
+                )
+        cold = t["cold"]
+        lines += [
+            f"| undistort, float32, first tables of a camera (piecewise) | "
+            f"{ms(t['cv_float32'].median)} | {ms(cold.median)} ({ms(cold.best)}) | - | "
+            f"**{cold.median / t['cv_float32'].median:.2f}** | - |",
+            "",
+        ]
+
+    # Exactness: our r2r4 tables against OpenCV's; fixed16 bit-equal to cv2.convertMaps.
+    ref_x, ref_y = _opencv(dist, cv2.CV_32FC1)
+    ours = build_maps(K, reference, SIZE, new_camera=K.K)
     v = ours.valid
     assert ours.map2 is not None
     err_cv = max(np.abs(ours.map1 - ref_x)[v].max(), np.abs(ours.map2 - ref_y)[v].max())
-    closed = build_maps(K, piecewise, SIZE, new_camera=P, direction="distort")
-    slow = build_maps(K, iterative, SIZE, new_camera=P, direction="distort")
+    for model in lenses.values():
+        f = build_maps(K, model, SIZE, new_camera=K.K)
+        fx = build_maps(K, model, SIZE, new_camera=K.K, map_type="fixed16")
+        c1, c2 = cv2.convertMaps(f.map1, f.map2, cv2.CV_16SC2)
+        assert np.array_equal(fx.map1, c1) and np.array_equal(fx.map2, c2), model
+
+    memory = []
+    for key, model in lenses.items():
+        for map_type in ("float32", "fixed16"):
+            ratio, size = peak_memory_ratio(model, map_type)
+            memory.append(
+                f"| {key}, {map_type} | {size / 2**20:.1f} MiB | **{ratio:.3f}** | "
+                f"{'met' if ratio <= MEMORY_TARGET else 'NOT met'} |"
+            )
+
+    piecewise = lenses["piecewise"]
+    iterative = IterativePiecewise(piecewise.params, **piecewise.options)
+    distort = interleaved_medians(
+        {
+            "closed": lambda: build_maps(K, piecewise, SIZE, new_camera=K.K, direction="distort"),
+            "iterative": lambda: build_maps(
+                K, iterative, SIZE, new_camera=K.K, direction="distort"
+            ),
+        },
+        repeat=1,
+    )
+    closed = build_maps(K, piecewise, SIZE, new_camera=K.K, direction="distort")
+    slow = build_maps(K, iterative, SIZE, new_camera=K.K, direction="distort")
     both = closed.valid & slow.valid
     assert closed.map2 is not None and slow.map2 is not None
     err_it = max(
         np.abs(closed.map1 - slow.map1)[both].max(), np.abs(closed.map2 - slow.map2)[both].max()
     )
-
-    def ms(seconds: float) -> str:
-        return f"{1e3 * seconds:.1f} ms"
-
-    def row(label: str, ours: str, base: str) -> str:
-        return (
-            f"| {label} | {ms(median[base])} ({ms(best[base])}) | "
-            f"{ms(median[ours])} ({ms(best[ours])}) | "
-            f"**{median[ours] / median[base]:.2f}** ({best[ours] / best[base]:.2f}) |"
-        )
-
-    rows = [
-        "| tables (1920x1080) | OpenCV: median (best) | ours: median (best) | "
-        "ratio ours / OpenCV: median (best) |",
-        "|---|---|---|---|",
-        row("undistort, float32 (piecewise vs cv2 r2r4)", "ours_float", "cv_float"),
-        row("undistort, fixed16 (piecewise vs cv2 r2r4)", "ours_fixed", "cv_fixed"),
-        row("undistort, float32, first tables of a camera", "ours_cold", "cv_float"),
-        row("undistort, float32, the same r2r4 lens", "ours_r2r4", "cv_float"),
-    ]
-    distort_rows = [
-        "| distort tables, float32 | iterative inverse | closed form | ratio |",
-        "|---|---|---|---|",
-        f"| piecewise lens | {ms(distort['iterative'])} | {ms(distort['closed'])} | "
-        f"**{distort['closed'] / distort['iterative']:.3f}** |",
-    ]
     return "\n".join(
         [
-            "## Remap tables (`calib.maps.build_maps`)",
+            *lines,
+            f"Targets (issue 16): ours / OpenCV <= {RATIO_TARGET} (median) and ours <= "
+            f"{ms(BEST_TARGET_S)} (best), in both modes:",
             "",
-            __doc__.split("\n\n", 1)[1].strip(),
+            *(f"- {v}" for v in verdicts),
             "",
-            *rows,
+            "Peak memory of building one set of tables (tracemalloc peak during the call "
+            "over the bytes of map1 + map2 + valid):",
             "",
-            *distort_rows,
+            "| tables | size | peak / size | target <= 1.3 |",
+            "|---|---|---|---|",
+            *memory,
+            "",
+            "| distort tables, float32 | iterative inverse | closed form | ratio |",
+            "|---|---|---|---|",
+            f"| piecewise lens | {ms(distort['iterative'])} | {ms(distort['closed'])} | "
+            f"**{distort['closed'] / distort['iterative']:.3f}** |",
             "",
             f"Our r2r4 tables equal `cv2.initUndistortRectifyMap`'s to {err_cv:.1e} px on "
-            "every valid entry; the closed-form and iterative distort tables agree to "
-            f"{err_it:.1e} px. Ours include the validity mask, the ROI and the "
-            "valid-radius check, which OpenCV's do not; the fixed16 tables come from the "
-            "same kernel, bit-equal to `cv2.convertMaps` of the float32 ones. A camera's "
-            "valid region (for the ROI and "
-            "alpha) is traced on its first tables and kept for the next ones; the "
-            "'first tables' row pays for it. "
-            f"{ROUNDS} interleaved rounds (3 for the distort pair); numba threads: "
-            f"{numba.get_num_threads()}.",
+            "every valid entry; every lens's fixed16 tables are bit-equal to `cv2.convertMaps` "
+            "of its float32 ones (checked here); the closed-form and iterative distort tables "
+            f"agree to {err_it:.1e} px. Ours include the validity mask, the ROI and the "
+            "valid-radius check, which OpenCV's do not. A camera's valid region (for the ROI "
+            "and alpha) is traced on its first tables and kept; the 'first tables' row pays "
+            f"for it. {ROUNDS} interleaved rounds per mode (1 for the distort pair); threads: "
+            f"{threads()} (ours), {cv2.getNumThreads()} (OpenCV). The CPU column is process CPU "
+            "time (all threads), which load on the machine does not inflate as it does wall "
+            "time.",
         ]
     )

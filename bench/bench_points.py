@@ -1,11 +1,13 @@
-"""Undistorting 1,000,000 pixel points: the closed form vs cv2.undistortPoints (issue 2).
+"""Undistorting 1,000,000 pixel points: the closed form vs cv2.undistortPoints (issues 2 and 16).
 
 Camera 1920x1080, fx = fy = 1000. OpenCV runs the `r2r4` lens k = (-0.3, 0.1);
 ours runs the `piecewise` lens of the same strength (least-squares fit of its
 f(r) to that lens's over the image). Ground truth for each lens: pixels spread
 uniformly over the image are undistorted by the generic Newton solver to 1e-14
 and then re-distorted by the forward model, so every input pixel has an exactly
-known undistorted position (the forward model is the primitive).
+known undistorted position (the forward model is the primitive). Every
+comparison is interleaved (bench.timing) and run twice: alone, and beside a
+second process spinning on one CPU.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import cv2
 import numba
 import numpy as np
 
-from bench.timing import interleaved_medians
+from bench.timing import MODES, contention, interleaved, load_average, ms
 from calib import Intrinsics, make_model, undistort_points
+from calib.models import MODELS
 from calib.models.base import RadialModel
+from calib.parallel import threads
 from calib.solvers import invert_distortion
 
 N_POINTS = 1_000_000
@@ -24,20 +28,45 @@ K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
 SIZE = (1920, 1080)
 K1, K2 = -0.3, 0.1
 TARGET_PX = 1e-9
+RATIO_TARGET = 0.5
+ROUNDS = 11
 
 
-def similar_piecewise(reference: RadialModel, r_max: float) -> RadialModel:
-    """Least-squares (f1, d1, f2) whose f(r) matches ``reference`` on [0, r_max], r2 = r_max."""
-    template = make_model("piecewise", None, r2=r_max)
+def similar(model_id: str, reference: RadialModel, r_max: float, **options: object) -> RadialModel:
+    """The lens of ``model_id`` whose f(r) best matches ``reference`` on [0, r_max] (least squares).
+
+    Models with a knot radius option ``r2`` get ``r2 = r_max``. f is affine in
+    the parameters of every radial model, so one linear solve is exact.
+    """
+    if "r2" in MODELS[model_id].option_names:
+        options = {"r2": r_max, **options}
+    template = make_model(model_id, None, **options)
     assert isinstance(template, RadialModel)
     r = np.linspace(0, r_max, 400)
     f_ref = reference.radial_function(r)
-    base = template.radial_function(r)  # f at the initial (1, 0, 1)
+    base = template.radial_function(r)  # f at the initial parameters
     J = template.radial_param_jacobian(r)
     delta, *_ = np.linalg.lstsq(J, f_ref - base, rcond=None)
     model = template.with_params(template.vector + delta)
     assert isinstance(model, RadialModel)
     return model
+
+
+def reference_lenses() -> tuple[RadialModel, dict[str, RadialModel]]:
+    """OpenCV's r2r4 lens and every purely radial model of the registry fitted to it.
+
+    Keys are model ids, plus ``piecewise-4`` (four segments) for the cost of more knots.
+    """
+    r2r4 = make_model("r2r4", {"k1": K1, "k2": K2})
+    assert isinstance(r2r4, RadialModel)
+    corner = K.normalized_from_pixels(np.array([[0.0, 0.0]]))
+    r_corner = float(np.hypot(*invert_distortion(r2r4, corner)[0][0]))
+    lenses: dict[str, RadialModel] = {}
+    for model_id, cls in MODELS.items():
+        if issubclass(cls, RadialModel) and cls.purely_radial:
+            lenses[model_id] = similar(model_id, r2r4, r_corner)
+    lenses["piecewise-4"] = similar("piecewise", r2r4, r_corner, segments=4)
+    return r2r4, lenses
 
 
 def exact_points(model: RadialModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -51,11 +80,8 @@ def exact_points(model: RadialModel, rng: np.random.Generator) -> tuple[np.ndarr
 
 def run() -> str:
     rng = np.random.default_rng(2026)
-    r2r4 = make_model("r2r4", {"k1": K1, "k2": K2})
-    assert isinstance(r2r4, RadialModel)
-    corner = K.normalized_from_pixels(np.array([[0.0, 0.0]]))
-    r_corner = float(np.hypot(*invert_distortion(r2r4, corner)[0][0]))
-    piecewise = similar_piecewise(r2r4, r_corner)
+    r2r4, lenses = reference_lenses()
+    piecewise = lenses["piecewise"]
 
     pix_cv, exact_cv = exact_points(r2r4, rng)
     pix_pw, exact_pw = exact_points(piecewise, rng)
@@ -83,43 +109,71 @@ def run() -> str:
     err_matched = float(np.abs(opencv(matched) - exact_cv).max())
     err_ours = float(np.abs(ours() - exact_pw).max())
 
-    threads = numba.get_num_threads()
+    n_threads = threads()
 
     def ours_one_thread() -> np.ndarray:
         numba.set_num_threads(1)
         try:
             return ours()
         finally:
-            numba.set_num_threads(threads)
+            numba.set_num_threads(n_threads)
 
-    t = interleaved_medians(
-        {
-            "ours": ours,
-            "ours_1": ours_one_thread,
-            "default": lambda: opencv(None),
-            "matched": lambda: opencv(matched),
-        }
-    )
-    ratio_a = t["ours"] / t["default"]
-    speedup_b = t["matched"] / t["ours"]
     p = piecewise.params
     lines = [
-        "## Undistorting 1,000,000 points (issue 2)",
+        "## Undistorting 1,000,000 points (issues 2 and 16)",
         "",
-        f"1920x1080, fx = 1000. OpenCV: `r2r4` k = ({K1}, {K2}). Ours: `piecewise` of the same strength "
-        f"(f1 = {p['f1']:.5f}, d1 = {p['d1']:.5f}, f2 = {p['f2']:.5f}, r2 = {piecewise.options['r2']:.4f}), closed form.",
+        f"1920x1080, fx = 1000. OpenCV: `r2r4` k = ({K1}, {K2}). Ours: `piecewise` of the same "
+        f"strength (f1 = {p['f1']:.5f}, d1 = {p['d1']:.5f}, f2 = {p['f2']:.5f}, "
+        f"r2 = {piecewise.options['r2']:.4f}), closed form.",
         "Errors against exactly known undistorted positions (see bench/bench_points.py). "
-        f"OpenCV runs with its default threading ({cv2.getNumThreads()} threads).",
+        f"OpenCV runs with its default threading ({cv2.getNumThreads()} threads); ours with "
+        f"{n_threads} threads sharing chunks of points (calib.parallel).",
         "",
-        "| method | time (ms) | time / OpenCV default | max error (px) |",
-        "|---|---:|---:|---:|",
-        f"| ours: piecewise closed form ({threads} numba threads) | {t['ours'] * 1e3:.1f} | {ratio_a:.2f} | {err_ours:.2e} |",
-        f"| ours, 1 thread (for reference) | {t['ours_1'] * 1e3:.1f} | {t['ours_1'] / t['default']:.2f} | {err_ours:.2e} |",
-        f"| (a) cv2.undistortPoints, default (5 iterations) | {t['default'] * 1e3:.1f} | 1.00 | {err_default:.2e} |",
-        f"| (b) cv2.undistortPoints, {matched} iterations (smallest reaching 1e-9 px) | {t['matched'] * 1e3:.1f} "
-        f"| {t['matched'] / t['default']:.2f} | {err_matched:.2e} |",
+    ]
+    verdicts = []
+    slow = None
+    for mode in MODES:
+        with contention(mode != MODES[0]):
+            load = load_average()
+            methods = {"ours": ours, "ours_1": ours_one_thread, "default": lambda: opencv(None)}
+            if slow is None:
+                methods["matched"] = lambda: opencv(matched)
+            t = interleaved(methods, rounds=ROUNDS, warmup=1)
+        slow = t.get("matched", slow)
+        base = t["default"]
+        ratio = t["ours"].median / base.median
+        lines += [
+            f"### {mode} (load average before: {load})",
+            "",
+            "| method | median (best) | median / OpenCV default (best) | CPU / OpenCV | "
+            "max error (px) |",
+            "|---|---:|---:|---:|---:|",
+        ]
+        for key, label, err in (
+            ("ours", f"ours: piecewise closed form ({n_threads} threads)", err_ours),
+            ("ours_1", "ours, 1 thread", err_ours),
+            ("default", "(a) cv2.undistortPoints, default (5 iterations)", err_default),
+        ):
+            lines.append(
+                f"| {label} | {ms(t[key].median)} ({ms(t[key].best)}) | "
+                f"**{t[key].median / base.median:.2f}** ({t[key].best / base.best:.2f}) | "
+                f"{t[key].cpu_median / base.cpu_median:.2f} | {err:.2e} |"
+            )
+        if "matched" in t:
+            lines.append(
+                f"| (b) cv2.undistortPoints, {matched} iterations (smallest reaching 1e-9 px) | "
+                f"{ms(t['matched'].median)} | {t['matched'].median / base.median:.2f} | "
+                f"{t['matched'].cpu_median / base.cpu_median:.2f} | {err_matched:.2e} |"
+            )
+        lines.append("")
+        met = ratio <= RATIO_TARGET and err_ours <= TARGET_PX
+        verdicts.append(f"- {mode}: ours / (a) {ratio:.2f} ({'met' if met else 'NOT met'})")
+    assert slow is not None
+    lines += [
+        f"Targets: ours / (a) <= {RATIO_TARGET} (median) and ours exact to 1e-9 px — "
+        f"measured **{err_ours:.1e} px**; (b) / ours = "
+        f"{slow.median / t['ours'].median:.1f}x in the last mode.",
         "",
-        f"Targets: ours / (a) <= 1.0 — measured **{ratio_a:.2f}**; (b) / ours >= 5 — measured **{speedup_b:.1f}x**; "
-        f"ours exact to 1e-9 px — measured **{err_ours:.1e} px**.",
+        *verdicts,
     ]
     return "\n".join(lines)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from collections.abc import Callable
 
 import numba as nb
@@ -55,6 +56,8 @@ _INTER_TAB = 1 << _INTER_BITS
 # Adding and subtracting 1.5 * 2^52 rounds a double to an integer, ties to
 # even (without a call to rint, so the loop vectorises).
 _ROUND = 6755399441055744.0
+# The bit offsets of x and y when an int16 pair (x, y) is read as one int32.
+_PAIR_SHIFT_X, _PAIR_SHIFT_Y = (0, 16) if sys.byteorder == "little" else (16, 0)
 # Positions times 32 are clamped so that the integer position fits int16.
 _FIXED_LO, _FIXED_HI = -32768.0 * _INTER_TAB, 32767.0 * _INTER_TAB
 
@@ -69,12 +72,12 @@ def _fixed_position(u: float) -> int:
 
 @functools.cache
 def undistort_radial_kernel(
-    n_seg: int, n_coeffs: int, fixed: bool, even: bool
+    n_seg: int, n_coeffs: int, fixed: bool, even: bool, projective: bool
 ) -> Callable[..., None]:
     """The fused undistort-table kernel for one shape of coefficient table.
 
-    ``n_seg``, ``n_coeffs``, ``fixed`` and ``even`` are compile-time constants
-    of the returned kernel, so the segment choice (a chain of selects over the
+    ``n_seg``, ``n_coeffs``, ``fixed``, ``even`` and ``projective`` are
+    compile-time constants of the returned kernel, so the segment choice (a chain of selects over the
     knots) and Horner's rule unroll, and the pixel loop vectorises; numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
@@ -84,14 +87,15 @@ def undistort_radial_kernel(
 
     What the profile showed (docs/benchmarks.md): a vectorised pixel costs
     about one double division (``1 / Z``) and one square root, the rest is
-    multiply-adds. So the division is made once per row when the output
-    camera has no projective part along a row (``M_inv[2, 0] == 0``, the case
-    without a rectification tilt; the branch is loop-invariant, the compiler
-    unswitches it), and with ``even`` (f a polynomial in r^2, as ``r2r4``:
+    multiply-adds. So the division is made once per row unless
+    ``projective`` (the output camera has a projective part along a row,
+    ``M_inv[2, 0] != 0``: a rectification tilt; a runtime select would still
+    compute the division for every pixel), and with ``even`` (f a polynomial in r^2, as ``r2r4``:
     the coefficients and knots then come in powers of r^2) there is no square
     root either. With ``fixed`` the kernel writes the fixed16 tables directly
-    (``fixed_xy`` viewed as ``(H, 2 W)`` int16), bit for bit what
-    cv2.convertMaps makes of the float32 ones, without those in between.
+    (``fixed_xy``: the ``(H, W, 2)`` int16 table viewed as ``(H, W)`` int32,
+    one store per pixel), bit for bit what cv2.convertMaps makes of the
+    float32 ones, without those in between.
 
     The kernel fills rows ``[row0, row1)`` and releases the GIL, for
     :func:`calib.parallel.run_chunked`.
@@ -110,7 +114,7 @@ def undistort_radial_kernel(
         y_hi: float,
         map_x: NDArray[np.float32],
         map_y: NDArray[np.float32],
-        fixed_xy: NDArray[np.int16],
+        fixed_xy: NDArray[np.int32],
         fixed_frac: NDArray[np.uint16],
         valid: NDArray[np.bool_],
     ) -> None:
@@ -119,15 +123,13 @@ def undistort_radial_kernel(
         r2_valid = r_valid * r_valid
         tol = INSIDE_TOLERANCE_PX
         a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
-        projective = a20 != 0.0
         for i in nb.prange(row0, row1):
             X0 = M_inv[0, 1] * i + M_inv[0, 2]
             Y0 = M_inv[1, 1] * i + M_inv[1, 2]
             Z0 = M_inv[2, 1] * i + M_inv[2, 2]
             inv_z0 = 1.0 / Z0
             for j in range(width):
-                Z = Z0 + a20 * j
-                inv_z = 1.0 / Z if projective else inv_z0
+                inv_z = 1.0 / (Z0 + a20 * j) if projective else inv_z0
                 x = (X0 + a00 * j) * inv_z
                 y = (Y0 + a10 * j) * inv_z
                 r2 = x * x + y * y
@@ -142,7 +144,8 @@ def undistort_radial_kernel(
                     f = f * t + c
                 u = fx * x * f + skew * y * f + u0
                 v = fy * y * f + v0
-                ok = (Z > 0.0) & (r2 <= r2_valid)
+                # 1 / Z > 0 exactly where Z > 0 (in front of the camera).
+                ok = (inv_z > 0.0) & (r2 <= r2_valid)
                 if not fixed:
                     _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
                     continue
@@ -151,8 +154,11 @@ def undistort_radial_kernel(
                 valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
                 iu = _fixed_position(u)
                 iv = _fixed_position(v)
-                fixed_xy[i, 2 * j] = iu >> _INTER_BITS
-                fixed_xy[i, 2 * j + 1] = iv >> _INTER_BITS
+                # The int16 pair (x, y) as one int32 store (contiguous, vectorises).
+                fixed_xy[i, j] = np.int32(
+                    ((iu >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_X
+                    | ((iv >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_Y
+                )
                 fixed_frac[i, j] = (iv & (_INTER_TAB - 1)) * _INTER_TAB + (iu & (_INTER_TAB - 1))
 
     return kernel  # type: ignore[no-any-return]

@@ -447,15 +447,29 @@ def _output_tables(
     map2: NDArray[Any] | None,
     valid: NDArray[np.bool_] | None,
 ) -> _Output:
-    """The caller's arrays, checked against the layout of ``map_type``, or new ones."""
+    """The caller's arrays, checked against the layout of ``map_type``, or new ones.
+
+    New arrays are views of one allocation: the first touch of fresh memory
+    (page faults) costs about as much as computing the tables, and one block
+    is what the allocator keeps and hands back on the next call (three
+    separate ones were returned to the system and faulted in again; see
+    docs/benchmarks.md).
+    """
     width, height = size
     layout1, layout2 = _LAYOUTS[map_type]
+    if layout2 is None and map2 is not None:
+        raise ShapeError(f"map_type {map_type!r} has no map2; got an array for it")
+    wanted = [("map1", map1, *layout1), ("valid", valid, np.bool_, False)]
+    if layout2 is not None:
+        wanted.insert(1, ("map2", map2, *layout2))
     given: list[NDArray[Any]] = []
-
-    def take(name: str, array: object, dtype: Any, pair: bool) -> NDArray[Any]:
+    missing: list[tuple[str, tuple[int, ...], Any]] = []
+    arrays: dict[str, NDArray[Any]] = {}
+    for name, array, dtype, pair in wanted:
         shape = (height, width, 2) if pair else (height, width)
         if array is None:
-            return np.empty(shape, dtype=dtype)
+            missing.append((name, shape, dtype))
+            continue
         want = f"a C-contiguous writeable {np.dtype(dtype).name} array of shape {shape}"
         if not isinstance(array, np.ndarray):
             raise ShapeError(f"{name} must be {want}, got {type(array).__name__}")
@@ -470,16 +484,24 @@ def _output_tables(
             if np.may_share_memory(array, other):
                 raise ShapeError(f"{name} overlaps another output array")
         given.append(array)
-        return array
+        arrays[name] = array
+    arrays.update(_one_block(missing))
+    return _Output(map_type, arrays["map1"], arrays.get("map2"), arrays["valid"])
 
-    out1 = take("map1", map1, *layout1)
-    if layout2 is None:
-        if map2 is not None:
-            raise ShapeError(f"map_type {map_type!r} has no map2; got an array for it")
-        out2 = None
-    else:
-        out2 = take("map2", map2, *layout2)
-    return _Output(map_type, out1, out2, take("valid", valid, np.bool_, False))
+
+def _one_block(parts: list[tuple[str, tuple[int, ...], Any]]) -> dict[str, NDArray[Any]]:
+    """New arrays ``{name: (shape, dtype)}`` as 64-byte aligned views of one allocation."""
+    sizes = [
+        -(-math.prod(shape) * np.dtype(dtype).itemsize // 64) * 64 for _, shape, dtype in parts
+    ]
+    block = np.empty(sum(sizes) + 64, dtype=np.uint8)
+    start = -block.ctypes.data % 64
+    out = {}
+    for (name, shape, dtype), n in zip(parts, sizes, strict=True):
+        count = math.prod(shape) * np.dtype(dtype).itemsize
+        out[name] = block[start : start + count].view(dtype).reshape(shape)
+        start += n
+    return out
 
 
 #: Pixels per chunk of work shared between threads (calib.parallel): about
@@ -504,13 +526,15 @@ def _fill_tables(
         camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
         knots, coeffs, even = _radial_table(model)
         fixed = out.map_type == "fixed16"
-        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed, even)
-        args = (_inverse(M), camera, tuple(knots), tuple(coeffs.ravel().tolist()), r_valid, *limits)
+        M_inv = _inverse(M)
+        projective = bool(M_inv[2, 0] != 0.0)
+        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed, even, projective)
+        args = (M_inv, camera, tuple(knots), tuple(coeffs.ravel().tolist()), r_valid, *limits)
         if fixed:
-            fixed_xy = out.map1.reshape(height, 2 * width)
+            fixed_xy = out.map1.view(np.int32).reshape(height, width)
             tables = (_NO_FLOAT, _NO_FLOAT, fixed_xy, out.map2, out.valid)
         else:
-            tables = (*out.float_tables(), _NO_INT16, _NO_UINT16, out.valid)
+            tables = (*out.float_tables(), _NO_INT32, _NO_UINT16, out.valid)
         run_chunked(kernel, height, (*args, *tables), rows)
         return
     map_x, map_y = out.float_tables()
@@ -546,7 +570,7 @@ def _radial_table(model: RadialModel) -> tuple[list[float], FloatArray, bool]:
 
 
 _NO_FLOAT = np.empty((1, 1), dtype=np.float32)
-_NO_INT16 = np.empty((1, 2), dtype=np.int16)
+_NO_INT32 = np.empty((1, 1), dtype=np.int32)
 _NO_UINT16 = np.empty((1, 1), dtype=np.uint16)
 
 
