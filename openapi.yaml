@@ -449,6 +449,12 @@ paths:
         '422':
           content: *id001
           description: Unprocessable Entity
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
         '401':
           description: a bearer token is needed (the route's role has tokens set)
           content: *id001
@@ -1672,6 +1678,11 @@ components:
           maximum: 2147483647.0
           minimum: 1.0
           title: Version
+        force:
+          type: boolean
+          title: Force
+          description: activate a version whose calibration the quality gate rejected
+          default: false
       additionalProperties: false
       type: object
       required:
@@ -1810,6 +1821,7 @@ components:
           - running
           - succeeded
           - failed
+          - rejected
           title: Status
         options:
           additionalProperties: true

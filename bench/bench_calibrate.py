@@ -20,23 +20,30 @@ from pathlib import Path
 from typing import Any
 
 from bench.timing import interleaved_medians
-from calib.calibrate import (
-    ALL_FITS,
-    INIT_FLAGS,
-    ModelComparison,
-    View,
-    _initialise,
-    _Problem,
-    _refine,
-    calibrate,
-    views_from_detections,
-)
+from calib.calibrate import INIT_FLAGS, _Run, calibrate, views_from_detections
 from calib.detect import detect_corners, load_image
+from calib.modelkeys import ALL_FITS, FitSpec
 from calib.pointsfile import zhang_views
+from calib.refine import Problem
+from calib.results import CalibrationResult, ModelComparison, View
+from calib.robust import OutlierPolicy
 from calib.simulate import run_trials, virtual_camera
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 TARGET_RATIO = 2.0
+#: Issue 11: the refinement with outlier rejection against cv2.calibrateCamera.
+TARGET_RATIO_ROBUST = 3.0
+
+
+def refiner(views: list[View], size: tuple[int, int], robust: bool = False) -> _Run:
+    """Steps (i)-(iii) done once; ``refine`` then times step (iv) alone."""
+    return _Run(Problem.build(views, size), frozenset(), OutlierPolicy(), robust, 200)
+
+
+def refine(run: _Run, key: str) -> CalibrationResult:
+    """Step (iv) of one model (with the run's outlier rejection) and its result."""
+    model_id, options = ALL_FITS.get(key, ("piecewise", {"segments": 2}))
+    return run._result(run.fit(FitSpec(model_id, dict(options)), None), key, strict=False)
 
 
 def zhang_published() -> dict[str, float]:
@@ -61,8 +68,8 @@ def timing_section(views: list[View]) -> str:
     import numpy as np
 
     size = (640, 480)
-    data = _Problem.build(views, size)
-    init = _initialise(data)
+    plain = refiner(views, size)
+    robust = refiner(views, size, robust=True)
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32) for v in views]
 
@@ -81,8 +88,9 @@ def timing_section(views: list[View]) -> str:
         "cv2.calibrateCamera (r2r4)": opencv,
         "cv2 one thread": opencv_one_thread,
     }
-    for key, (model_id, options) in ALL_FITS.items():
-        methods[f"refine {key}"] = partial(_refine, data, init, model_id, options, key)
+    for key in ALL_FITS:
+        methods[f"refine {key}"] = partial(refine, plain, key)
+    methods["refine piecewise, outlier rejection"] = partial(refine, robust, "piecewise")
     methods["calibrate(piecewise), init included"] = lambda: calibrate(views, size, "piecewise")
     times = interleaved_medians(methods, repeat=21)
     t_cv = times["cv2.calibrateCamera (r2r4)"]
@@ -93,13 +101,20 @@ def timing_section(views: list[View]) -> str:
         f"| cv2.calibrateCamera, one OpenCV thread (ours run on one) "
         f"| {1e3 * times['cv2 one thread']:.1f} | {times['cv2 one thread'] / t_cv:.2f} | - | - |",
     ]
-    for key, (model_id, options) in ALL_FITS.items():
-        fit = _refine(data, init, model_id, options, key)
+    for key in ALL_FITS:
+        fit = refine(plain, key)
         t = times[f"refine {key}"]
         rows.append(
             f"| ours: refine {key} (step iv) | {1e3 * t:.1f} | {t / t_cv:.2f} "
             f"| {fit.convergence.nfev} | {fit.rms:.5f} |"
         )
+    fit = refine(robust, "piecewise")
+    t_robust = times["refine piecewise, outlier rejection"]
+    rows.append(
+        f"| ours: refine piecewise with outlier rejection ({fit.n_outliers} rejected; "
+        f"RMS all points {fit.rms_all:.5f}) | {1e3 * t_robust:.1f} | {t_robust / t_cv:.2f} "
+        f"| {fit.convergence.nfev} | {fit.rms:.5f} |"
+    )
     t_all = times["calibrate(piecewise), init included"]
     rows.append(
         f"| ours: calibrate(piecewise), steps i-iv | {1e3 * t_all:.1f} | {t_all / t_cv:.2f} | - | - |"
@@ -110,7 +125,9 @@ def timing_section(views: list[View]) -> str:
         "### Refinement time on OpenCV's 13 left chessboards (702 corners, 86 parameters)\n\n"
         + "\n".join(rows)
         + f"\n\nTarget: piecewise refinement / cv2.calibrateCamera <= {TARGET_RATIO:.0f} — "
-        f"measured **{ratio:.2f}** ({ratio_1:.2f} against OpenCV on one thread). The "
+        f"measured **{ratio:.2f}** ({ratio_1:.2f} against OpenCV on one thread). "
+        f"Target with outlier rejection (issue 11) <= {TARGET_RATIO_ROBUST:.0f} — measured "
+        f"**{t_robust / t_cv:.2f}**. The "
         "refinement is least_squares (trf, LSMR on the sparse Jacobian) in Schur-whitened "
         "variables; most of its time is scipy's per-iteration overhead, the rest our "
         "residuals and Jacobian (~1 ms per iteration together).\n"
@@ -154,14 +171,11 @@ def scaling_section() -> str:
     for n_views in (10, 20, 40, 80):
         cam = chessboard_camera(truth, views=n_views)
         views = cam.views(0.1, np.random.default_rng(n_views))
-        data = _Problem.build(views, cam.image_size)
-        init = _initialise(data)
-        t = interleaved_medians(
-            {"r": partial(_refine, data, init, "piecewise", {"segments": 2}, "piecewise")},
-            repeat=5,
-        )["r"]
+        run = refiner(views, cam.image_size)
+        t = interleaved_medians({"r": partial(refine, run, "piecewise")}, repeat=5)["r"]
         rows.append(
-            f"| {n_views} | {len(data.image_points)} | {1e3 * t:.1f} | {1e3 * t / n_views:.2f} |"
+            f"| {n_views} | {len(run.data.image_points)} | {1e3 * t:.1f} "
+            f"| {1e3 * t / n_views:.2f} |"
         )
     return (
         "### Piecewise refinement time against the number of views\n\n"

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from calib.calibrate import MAX_IMAGE_SIDE, View
 from calib.camera import FloatArray
 from calib.errors import InvalidInputError
+from calib.results import MAX_IMAGE_SIDE, View
 
 
 @dataclass(frozen=True)

@@ -23,13 +23,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate import ALL_FITS, ModelComparison, Progress, View, calibrate
+from calib.calibrate import Progress, calibrate
 from calib.camera import FloatArray, Intrinsics
 from calib.detect import board_points
 from calib.errors import InvalidParameterError
 from calib.maps import build_maps
+from calib.modelkeys import ALL_FITS
 from calib.models import LensModel, make_model
 from calib.projection import project_points, rotation_matrix
+from calib.results import ModelComparison, View
 
 
 def rotation_zyz(a: float, b: float, c: float) -> FloatArray:

@@ -60,6 +60,9 @@ class ProfileVersionPublic(BaseModel):
 class ActivateRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     version: Annotated[int, Field(ge=1, le=MAX_VERSION)]
+    force: bool = Field(
+        False, description="activate a version whose calibration the quality gate rejected"
+    )
 
 
 class CalibrationAccepted(BaseModel):
@@ -87,7 +90,7 @@ class DetectionPublic(BaseModel):
 class CalibrationPublic(BaseModel):
     id: str
     camera_id: str
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: Literal["queued", "running", "succeeded", "failed", "rejected"]
     options: dict[str, Any]
     input_kind: Literal["images", "points"]
     progress: Progress

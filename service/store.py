@@ -43,6 +43,9 @@ T = TypeVar("T")
 
 #: Job states; ``queued`` and ``running`` are the live ones.
 QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
+#: A job whose fit the quality gate failed: it ended, its profile version is stored
+#: for inspection but not activated (activation needs ``force``).
+REJECTED = "rejected"
 LIVE_STATES = (QUEUED, RUNNING)
 INTERRUPTED = "interrupted: the server running this job stopped before it finished"
 
@@ -276,6 +279,7 @@ class Store:
         document: str,
         source: str,
         calibration_id: str | None,
+        activate: bool = True,
     ) -> ProfileVersionRow:
         camera = self._camera_row(s, camera_id, lock=True)
         last = s.scalar(
@@ -294,7 +298,8 @@ class Store:
             previous_version=camera.active_version,
         )
         s.add(row)
-        camera.active_version = row.version
+        if activate:
+            camera.active_version = row.version
         s.flush()
         return row
 
@@ -320,12 +325,22 @@ class Store:
             ).all()
             return [_version(r, camera.active_version) for r in rows]
 
-    def activate(self, camera_id: str, version: int) -> ProfileVersion:
+    def activate(self, camera_id: str, version: int, force: bool = False) -> ProfileVersion:
+        """Make ``version`` the active one; a version of a rejected calibration only
+        with ``force`` (ConflictError otherwise, naming the calibration)."""
         with self._write() as s:
             camera = self._camera_row(s, camera_id, lock=True)
             row = s.get(ProfileVersionRow, (camera_id, version))
             if row is None:
                 raise NotFoundError(f"camera {camera_id!r} has no profile version {version}")
+            if not force and row.calibration_id is not None:
+                job = s.get(CalibrationRow, row.calibration_id)
+                if job is not None and job.status == REJECTED:
+                    raise ConflictError(
+                        f"profile version {version} comes from calibration {job.id}, which "
+                        f"the quality gate rejected ({job.error}); activate it with force "
+                        "to serve it anyway"
+                    )
             camera.active_version = version
             return _version(row, version)
 
@@ -550,8 +565,13 @@ class Store:
         except IntegrityError:
             pass  # stored meanwhile by another job: detections are deterministic
 
-    def succeed(self, cid: str, result: dict[str, Any], document: str) -> int | None:
+    def succeed(
+        self, cid: str, result: dict[str, Any], document: str, rejected: str | None = None
+    ) -> int | None:
         """Store the result and the new profile version in one transaction.
+
+        With ``rejected`` (the quality gate's reasons) the job ends
+        :data:`REJECTED` and its version is stored but not activated.
 
         Returns the new version, or None when the job is no longer running
         here (its camera deleted, or it was marked interrupted meanwhile).
@@ -561,12 +581,14 @@ class Store:
             row = s.get(CalibrationRow, cid)
             if row is None or row.status != RUNNING:
                 return None
-            version = self._insert_version(s, row.camera_id, document, "calibration", cid)
-            row.status = SUCCEEDED
-            row.stage = "done"
+            version = self._insert_version(
+                s, row.camera_id, document, "calibration", cid, activate=rejected is None
+            )
+            row.status = SUCCEEDED if rejected is None else REJECTED
+            row.stage = "done" if rejected is None else REJECTED
             row.fraction = 1.0
             row.result = result
-            row.error = None
+            row.error = rejected
             row.profile_version = version.version
             row.updated_at = utcnow()
             return version.version

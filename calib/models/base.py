@@ -116,6 +116,15 @@ class LensModel(ABC):
             parameters in ``param_names`` order (None when ``params`` is False).
         """
 
+    def distort_r2_jacobian(self, xy: ArrayLike) -> FloatArray:
+        """``d distort / d r2`` at ``xy`` ``(..., 2)`` with the parameters held, for
+        models with the option ``r2``; returns ``(..., 2)``.
+
+        Raises:
+            InvalidParameterError: the model has no option r2.
+        """
+        raise InvalidParameterError(f"model {self.id!r} has no option r2")
+
     @abstractmethod
     def valid_radius(self, r_max: float = math.inf) -> float:
         """Largest undistorted radius ``<= r_max`` up to which ``r f(r)`` increases (model.md 4)."""

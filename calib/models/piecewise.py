@@ -14,8 +14,9 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from calib.camera import FloatArray
+from calib.camera import FloatArray, as_points
 from calib.errors import InvalidParameterError
 from calib.models.base import RadialModel
 
@@ -108,6 +109,21 @@ class Piecewise(RadialModel):
     def coefficient_table_exact(self) -> FloatArray:
         """The coefficients computed directly from the parameters (no affine split)."""
         return piecewise_coefficients(self._vector, self.r2, self.segments)
+
+    def distort_r2_jacobian(self, xy: ArrayLike) -> FloatArray:
+        """``d distort / d r2`` with the parameters held (analytic).
+
+        The knots scale with r2 while the knot values ``f_i`` and the slope ``d1``
+        (per unit of r) are held, so ``f(r; r2, d1) = F(r / r2; r2 d1)`` with F the
+        model on unit knots. Hence ``d f / d r2 = -(r / r2) f'(r) + (d1 / r2) d f / d d1``
+        and ``d x_d / d r2 = x d f / d r2``.
+        """
+        pts = as_points(xy)
+        r = np.hypot(pts[..., 0], pts[..., 1])
+        _, df, _ = self._evaluate(r)
+        df_dd1 = self.radial_param_jacobian(r)[..., 1]
+        r2, d1 = self.r2, float(self._vector[1])
+        return pts * ((-r / r2) * df + (d1 / r2) * df_dd1)[..., None]
 
     def __init__(self, params: Any = None, **options: Any) -> None:
         super().__init__(params, **options)

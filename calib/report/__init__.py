@@ -38,12 +38,12 @@ from typing import Any
 
 from numpy.typing import NDArray
 
-from calib.calibrate import CalibrationResult, ModelComparison, View
 from calib.profile import Profile
 from calib.report import text
 from calib.report.context import make_context
 from calib.report.document import Cell, Figure, Report, Row, Table
 from calib.report.figures import draw_figures, radial_function
+from calib.results import CalibrationResult, ModelComparison, View
 from calib.simulate import VirtualCamera
 
 __all__ = ["Cell", "Figure", "Report", "Row", "Table", "make_report", "radial_function"]

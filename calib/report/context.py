@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate import CalibrationResult, ModelComparison, View
 from calib.camera import Intrinsics
 from calib.errors import InvalidInputError
 from calib.models import LensModel
 from calib.profile import Profile
+from calib.results import CalibrationResult, ModelComparison, View
 from calib.simulate import VirtualCamera
 
 #: Colours of the fits, in fit order (colour-blind-safe, Okabe-Ito).
@@ -126,10 +126,10 @@ def _check_views(views: list[View], result: CalibrationResult) -> None:
     names = [v.name for v in views]
     expected = [v.name for v in result.views]
     count = sum(len(v.image_points) for v in views)
-    if names != expected or count != result.N:
+    if names != expected or count != len(result.residuals):
         raise InvalidInputError(
             f"the views ({len(views)}: {names[:4]}..., {count} points) are not those of the "
-            f"result ({len(expected)}: {expected[:4]}..., {result.N} points)"
+            f"result ({len(expected)}: {expected[:4]}..., {len(result.residuals)} points)"
         )
 
 

@@ -21,13 +21,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate import View
 from calib.camera import FloatArray, Intrinsics
 from calib.maps import undistort_image
 from calib.models import LensModel, RadialModel
 from calib.projection import undistort_points
 from calib.report.context import PALETTE, Context, Fit, camera_of, number, number_dict
 from calib.report.document import Figure
+from calib.results import View
 from calib.simulate import straight_lines
 
 if TYPE_CHECKING:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from typing import Annotated
 
 from fastapi import APIRouter, File, Form, Path, UploadFile
 
 from calib.detect import decode_image, parse_pattern
-from calib.models import model_class
+from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import parse_points
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, SettingsDep, StoreDep
@@ -25,19 +24,15 @@ from service.store import Calibration, Upload
 
 router = APIRouter(tags=["calibrations"])
 
-#: Model keys besides the registry's: a comparison of all models, or its automatic choice.
-COMPARISONS = ("all", "auto")
 CalibrationPath = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="calibration id")]
 _UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}}
 
 
-def check_model(model: str) -> str:
-    """A registry id, ``piecewise-K``, ``all`` or ``auto``."""
-    if model in COMPARISONS:
-        return model
-    base = re.sub(r"-\d+$", "", model)
-    model_class(base)  # UnknownModelError (422) names the known ones
-    return model
+def check_model(model: str, segments: int) -> str:
+    """The model key, validated by the one grammar (:mod:`calib.modelkeys`): a bad
+    key or K is a 422 naming it."""
+    spec = parse_model_key(model, segments)
+    return spec if isinstance(spec, str) else spec.key
 
 
 def public(job: Calibration) -> CalibrationPublic:
@@ -118,7 +113,7 @@ def create_calibration(
     ] = None,
     pattern: Annotated[str | None, Form(description="inner corners, e.g. 9x6")] = None,
     square_size: Annotated[float | None, Form(gt=0, allow_inf_nan=False)] = None,
-    model: Annotated[str, Form(max_length=32)] = "piecewise",
+    model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = "piecewise",
     segments: Annotated[int, Form(ge=1, le=16)] = 2,
     inputs_from: Annotated[
         str | None,
@@ -137,7 +132,7 @@ def create_calibration(
             "send exactly one of: 'images' files, one 'points' file, or 'inputs_from' "
             f"(got {given or 'none'})"
         )
-    options: dict[str, object] = {"model": check_model(model), "segments": segments}
+    options: dict[str, object] = {"model": check_model(model, segments), "segments": segments}
     uploads: list[Upload] = []
     kind = "images"
     if inputs_from is not None:

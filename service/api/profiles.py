@@ -120,7 +120,7 @@ def list_versions(camera_id: CameraPath, store: StoreDep) -> list[ProfileVersion
     return [version_public(v) for v in store.list_versions(camera_id)]
 
 
-@router.post("/activate", responses=ERRORS)
+@router.post("/activate", responses={**ERRORS, 409: {"model": ErrorBody}})
 def activate(camera_id: CameraPath, body: ActivateRequest, store: StoreDep) -> ProfileVersionPublic:
     """Make ``version`` the active one (roll back or forward)."""
-    return version_public(store.activate(camera_id, body.version))
+    return version_public(store.activate(camera_id, body.version, force=body.force))

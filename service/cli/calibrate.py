@@ -13,12 +13,12 @@ import json
 import sys
 from typing import Any, TextIO
 
-from calib.calibrate import ALL_FITS, CalibrationResult, ModelComparison, calibrate_images
+from calib.calibrate import calibrate_images
 from calib.detect import load_image, parse_pattern
-from calib.errors import InvalidInputError
-from calib.models import MODELS
+from calib.errors import CalibError, InvalidInputError
+from calib.modelkeys import model_key_choices, parse_model_key
+from calib.results import CalibrationResult, ModelComparison
 
-MODEL_CHOICES = (*MODELS, *(k for k in ALL_FITS if k not in MODELS), "all", "auto")
 BAR_WIDTH = 30
 
 
@@ -37,8 +37,12 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--model",
         default="piecewise",
-        choices=MODEL_CHOICES,
-        help="lens model, 'all' to fit and compare every model, or 'auto' (default piecewise)",
+        type=_model_key,
+        help=(
+            f"lens model: one of {', '.join(model_key_choices())} or ID-K such as "
+            "piecewise-6; 'all' fits and compares every model, 'auto' picks one "
+            "(default piecewise)"
+        ),
     )
     p.add_argument(
         "--segments", type=int, default=2, help="segments of the piecewise model (default 2)"
@@ -60,6 +64,15 @@ def register(subparsers: Any) -> None:
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
     s.set_defaults(func=run_simulate)
+
+
+def _model_key(text: str) -> str:
+    """argparse type: the one model-key grammar (:mod:`calib.modelkeys`)."""
+    try:
+        parse_model_key(text)
+    except CalibError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 class ProgressBar:

@@ -15,8 +15,7 @@ from urllib.parse import quote, urlencode
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
-from calib.calibrate import ALL_FITS
-from calib.models import MODELS
+from calib.modelkeys import model_key_choices
 from service.api.cameras import CameraPath
 from service.auth import Tokens
 from service.deps import SettingsDep, StoreDep
@@ -27,7 +26,7 @@ from service.web import templates
 router = APIRouter(include_in_schema=False)
 
 #: The model choices of the upload form, the default first.
-MODEL_CHOICES = ("piecewise", "auto", "all", *MODELS, *(k for k in ALL_FITS if k not in MODELS))
+MODEL_CHOICES = tuple(model_key_choices())
 
 
 def _page(title: str, body: str, settings: Settings) -> HTMLResponse:

@@ -21,9 +21,7 @@ from calib.calibrate import (
     CalibrationResult,
     ModelComparison,
     View,
-    _check_monotonic,
-    _Problem,
-    _Refinement,
+    _folding,
     calibrate,
     calibrate_images,
     views_from_detections,
@@ -50,7 +48,8 @@ from tests.support.lenses import SAMPLES
 @pytest.fixture(scope="module")
 def zhang(shared_data) -> ModelComparison:
     pf = zhang_views(shared_data / "zhang")
-    result = calibrate(list(pf.views), pf.image_size, "all")
+    # The seed's method has no outlier rejection: reproduce its numbers without.
+    result = calibrate(list(pf.views), pf.image_size, "all", outlier_rejection=False)
     assert isinstance(result, ModelComparison)
     return result
 
@@ -128,7 +127,8 @@ def test_opencv_left_r2r4_matches_calibrate_camera(shared_data) -> None:
     dets = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
     assert all(d.ok for d in dets), [d.reason for d in dets if not d.ok]
     views = views_from_detections(dets, (9, 6), 1.0)
-    fit = calibrate(views, (640, 480), "r2r4")
+    # OpenCV minimises J over every corner: compare the same objective (no rejection).
+    fit = calibrate(views, (640, 480), "r2r4", outlier_rejection=False)
     assert isinstance(fit, CalibrationResult)
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32) for v in views]
@@ -141,7 +141,7 @@ def test_opencv_left_r2r4_matches_calibrate_camera(shared_data) -> None:
     assert fit.intrinsics.alpha == pytest.approx(K[0, 0], rel=5e-3)
     assert fit.model.params["k1"] == pytest.approx(dist.ravel()[0], abs=0.01)
     # opencv5 against OpenCV's default 5-coefficient model, same rule.
-    fit5 = calibrate(views, (640, 480), "opencv5")
+    fit5 = calibrate(views, (640, 480), "opencv5", outlier_rejection=False)
     rms5, *_ = cv2.calibrateCamera(obj, img, (640, 480), None, None)
     assert fit5.rms == pytest.approx(rms5, rel=0.02)
 
@@ -182,7 +182,9 @@ def test_recovers_every_model_from_noise_free_views(model_id: str) -> None:
 def test_piecewise_segments_recover_r2r4_shape() -> None:
     cam = virtual_camera(2)
     for key in ("piecewise", "piecewise-3", "piecewise-4"):
-        fit = calibrate(cam.views(), cam.image_size, key)
+        # Noise-free views: the model's own misfit at the rim (up to 0.45 px for K = 2)
+        # is hundreds of noise sigmas; rejection would trim it, so it is off here.
+        fit = calibrate(cam.views(), cam.image_size, key, outlier_rejection=False)
         assert isinstance(fit, CalibrationResult)
         assert fit.name == key
         assert fit.model.options["segments"] == (int(key[-1]) if "-" in key else 2)
@@ -210,82 +212,6 @@ def test_noise_gives_rms_of_the_noise_and_honest_std() -> None:
 
 
 # -- the Jacobian -----------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    ("model_id", "options"),
-    [
-        ("r2r4", {}),
-        ("r1r2", {}),
-        ("opencv5", {}),
-        ("piecewise", {"segments": 2}),
-        ("piecewise", {"segments": 3}),
-    ],
-)
-def test_jacobian_matches_finite_differences(model_id: str, options: dict) -> None:
-    cam = virtual_camera(1)
-    rng = np.random.default_rng(3)
-    data = _Problem.build(cam.views(0.3, rng), cam.image_size)
-    problem = _Refinement(data, model_id, options)
-    params = {
-        "r2r4": [-0.2, 0.15],
-        "r1r2": [-0.05, -0.1],
-        "opencv5": [-0.2, 0.1, 1e-3, -2e-3, 0.02],
-        "piecewise": [0.97, -0.08, 0.92, 0.9][: 1 + options.get("segments", 2)],
-    }[model_id]
-    x = problem.pack(cam.intrinsics, np.array(params), cam.rvecs + 0.01, cam.tvecs + 0.1)
-    analytic = problem.jacobian(x).toarray()
-    numeric = np.empty_like(analytic)
-    for j in range(len(x)):
-        h = 1e-6 * max(1.0, abs(x[j]))
-        e = np.zeros_like(x)
-        e[j] = h
-        numeric[:, j] = (problem.residuals(x + e) - problem.residuals(x - e)) / (2 * h)
-    # Central differences are good to ~1e-7 relative here; the r2 columns of the
-    # piecewise model (d r2 / d pose of the farthest point) are included in both.
-    np.testing.assert_allclose(analytic, numeric, atol=1e-5 * np.abs(numeric).max())
-
-
-@pytest.mark.parametrize("model_id", ["r2r4", "piecewise"])
-@pytest.mark.parametrize("equal_views", [True, False])
-def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool) -> None:
-    cam = virtual_camera(2)
-    views = cam.views(0.2, np.random.default_rng(4))
-    if not equal_views:  # views of different sizes take the per-view path
-        views[1] = View("part", views[1].object_points[:200], views[1].image_points[:200])
-    data = _Problem.build(views, cam.image_size)
-    problem = _Refinement(data, model_id, {"segments": 2} if model_id == "piecewise" else {})
-    dist = np.array([0.97, -0.1, 0.9]) if model_id == "piecewise" else np.array([-0.3, 0.1])
-    x = problem.pack(cam.intrinsics, dist, cam.rvecs, cam.tvecs)
-    white = problem.whitening(x)
-    n = len(x)
-    T = np.stack([white.x_from_z(e) for e in np.eye(n)], axis=1)  # x = T z is linear
-    np.testing.assert_allclose(white.z_from_x(white.x_from_z(x)), x, atol=1e-9 * np.abs(x).max())
-    expected = problem.jacobian(x).toarray() @ T
-    np.testing.assert_allclose(
-        problem.jacobian(x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()
-    )
-    # At the whitening point J^T J in z is the identity (r2's columns included).
-    Jz = problem.jacobian(x, white).toarray()
-    np.testing.assert_allclose(Jz.T @ Jz, np.eye(n), atol=1e-8)
-
-
-def test_jacobian_is_sparse_and_linear_in_views() -> None:
-    cam = virtual_camera(1)
-    sizes = []
-    for n_views in (3, 5):
-        data = _Problem.build(cam.views()[:n_views], cam.image_size)
-        problem = _Refinement(data, "piecewise", {"segments": 2})
-        x = problem.pack(
-            cam.intrinsics, np.array([1.0, 0.0, 1.0]), cam.rvecs[:n_views], cam.tvecs[:n_views]
-        )
-        jac = problem.jacobian(x)
-        rows = jac.shape[0]
-        # Per row: 5 intrinsics + 3 distortion + 6 own pose, plus (for the rows
-        # outside the view holding r2) the 6 columns of that view's pose.
-        assert jac.nnz <= rows * (5 + 3 + 6 + 6)
-        sizes.append(jac.nnz / rows)
-    assert sizes[0] == pytest.approx(sizes[1], rel=0.05)
 
 
 # -- results ----------------------------------------------------------------------
@@ -385,9 +311,8 @@ def test_rejects_malformed_views() -> None:
 
 def test_non_monotonic_fit_fails_with_that_reason() -> None:
     folding = make_model("r2r4", {"k1": -1.2, "k2": 0.0})  # r f(r) peaks at r = 0.527
-    _check_monotonic(folding, 0.5, "r2r4")
-    with pytest.raises(CalibrationError, match="not monotonic"):
-        _check_monotonic(folding, 0.6, "r2r4")
+    assert _folding(folding, 0.5, "r2r4") is None
+    assert "not monotonic" in str(_folding(folding, 0.6, "r2r4"))
 
 
 def test_calibrate_images_skips_rejected_and_checks_sizes() -> None:

@@ -153,6 +153,9 @@ def test_undistort_rejects_alpha_outside_unit_interval(
         ({"square_size": "-0.0"}, ["square_size"]),
         ({"segments": "17"}, ["segments"]),
         ({"model": "piecewise-x"}, ["piecewise-x"]),
+        ({"model": "piecewise-99999"}, ["segments", "[1, 16]"]),
+        ({"model": "r2r4-3"}, ["r2r4", "no segments"]),
+        ({"model": "piecewise-3", "segments": "4"}, ["disagree"]),
     ],
 )
 def test_calibration_rejects_bad_form(

@@ -14,7 +14,16 @@ from alembic.migration import MigrationContext
 from service.db import Base
 from service.errors import ConflictError, NotFoundError
 from service.migrations import upgrade
-from service.store import FAILED, INTERRUPTED, QUEUED, RUNNING, SUCCEEDED, Store, Upload
+from service.store import (
+    FAILED,
+    INTERRUPTED,
+    QUEUED,
+    REJECTED,
+    RUNNING,
+    SUCCEEDED,
+    Store,
+    Upload,
+)
 from tests.support.service import snapshot
 
 
@@ -144,6 +153,28 @@ def test_success_writes_result_and_version_together(store: Store) -> None:
     job = store.get_calibration(cid)
     assert (job.status, job.result, job.profile_version) == (SUCCEEDED, {"rms": 0.1}, 1)
     assert store.get_profile("c").calibration_id == cid
+
+
+def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> None:
+    store.create_camera("c")
+    sid = store.register_server()
+    good = _job(store, sid)
+    assert store.claim(good, sid)
+    assert store.succeed(good, {"rms": 0.1}, '{"p": 1}') == 1
+    bad = _job(store, sid)
+    assert store.claim(bad, sid)
+    assert store.succeed(bad, {"rms": 7.0}, '{"p": 2}', rejected="verdict fail: rms") == 2
+    job = store.get_calibration(bad)
+    assert (job.status, job.profile_version, job.error) == (REJECTED, 2, "verdict fail: rms")
+    assert store.get_profile("c").version == 1  # the active profile is unchanged
+    assert store.get_profile("c", 2).document == '{"p": 2}'  # kept for inspection
+    with pytest.raises(ConflictError, match=f"{bad}.*force"):
+        store.activate("c", 2)
+    assert store.get_profile("c").version == 1
+    assert store.activate("c", 2, force=True).active
+    assert store.activate("c", 1).active  # rolling back needs no force
+    with pytest.raises(ConflictError, match="only a failed one"):
+        store.requeue(bad, sid)
 
 
 def test_failed_job_is_requeued_from_stored_inputs(store: Store) -> None:

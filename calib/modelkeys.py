@@ -1,0 +1,114 @@
+"""The model-key grammar: the one place that says what ``--model`` / ``model=`` accepts.
+
+A model key is one of
+
+* ``all``: fit every model of :data:`ALL_FITS` and compare them (model.md section 6);
+* ``auto``: the same comparison, its choice being the GAIC winner among usable
+  models with a closed-form inverse;
+* a model id of the registry :data:`calib.models.MODELS` (``r2r4``, ``piecewise``...);
+* ``ID-K`` for a model with segments (``piecewise-3``: K = 3 segments),
+  ``1 <= K <=`` the model's own bound (:data:`calib.models.piecewise.MAX_SEGMENTS`).
+
+The CLI, the HTTP API and the web form all call :func:`parse_model_key`; a bad
+key is refused with an :class:`~calib.errors.UnknownModelError` or
+:class:`~calib.errors.InvalidParameterError` naming it.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from calib.errors import InvalidParameterError
+from calib.models import MODELS, model_class
+
+#: Keys that compare models instead of fitting one.
+COMPARISONS = ("all", "auto")
+#: The fits of ``model="all"``: key -> (model id, options other than r2).
+ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
+    "r2r4": ("r2r4", {}),
+    "r1r2": ("r1r2", {}),
+    "piecewise": ("piecewise", {"segments": 2}),
+    "piecewise-3": ("piecewise", {"segments": 3}),
+    "piecewise-4": ("piecewise", {"segments": 4}),
+    "opencv5": ("opencv5", {}),
+}
+#: Segments of a model id given without ``-K``.
+DEFAULT_SEGMENTS = 2
+#: Longest key accepted (longer text is refused before any parsing).
+MAX_KEY_LENGTH = 32
+_KEY = re.compile(r"([a-z][a-z0-9]*)(?:-(\d{1,6}))?")
+
+
+@dataclass(frozen=True)
+class FitSpec:
+    """One fit: the registry id and its options (other than r2)."""
+
+    model_id: str
+    options: dict[str, int]
+
+    @property
+    def key(self) -> str:
+        """The canonical key (``piecewise`` for 2 segments, ``piecewise-3`` for 3)."""
+        k = self.options.get("segments")
+        return self.model_id if k is None or k == DEFAULT_SEGMENTS else f"{self.model_id}-{k}"
+
+
+def parse_model_key(key: Any, segments: int | None = None) -> str | FitSpec:
+    """Parse and validate a model key.
+
+    Args:
+        key: ``"all"``, ``"auto"``, a registry id or ``"ID-K"``.
+        segments: K for a model with segments given without ``-K`` (default 2);
+            refused with a key that names K itself when the two disagree.
+
+    Returns:
+        The comparison key (``"all"`` / ``"auto"``) or the :class:`FitSpec`.
+
+    Raises:
+        UnknownModelError: not a registered model.
+        InvalidParameterError: malformed key, a segment count on a model
+            without segments, or K outside the model's bound.
+
+    Example:
+        >>> parse_model_key("piecewise-3")
+        FitSpec(model_id='piecewise', options={'segments': 3})
+        >>> parse_model_key("auto")
+        'auto'
+    """
+    if not isinstance(key, str) or not key or len(key) > MAX_KEY_LENGTH:
+        raise InvalidParameterError(
+            f"model must be a key of at most {MAX_KEY_LENGTH} characters, got {key!r}"
+        )
+    if key in COMPARISONS:
+        return key
+    match = _KEY.fullmatch(key)
+    if match is None:
+        raise InvalidParameterError(
+            f"malformed model key {key!r}: expected one of {model_key_choices()} "
+            "or ID-K (e.g. piecewise-3)"
+        )
+    model_id, k_text = match.group(1), match.group(2)
+    cls = model_class(model_id)  # UnknownModelError names the known ones
+    if "segments" not in cls.option_names:
+        if k_text is not None or segments not in (None, DEFAULT_SEGMENTS):
+            raise InvalidParameterError(f"model {model_id!r} has no segments, got {key!r}")
+        return FitSpec(model_id, {})
+    if k_text is not None and segments not in (None, DEFAULT_SEGMENTS, int(k_text)):
+        raise InvalidParameterError(
+            f"model key {key!r} and segments={segments!r} disagree; give K once"
+        )
+    k: Any = (
+        int(k_text) if k_text is not None else (DEFAULT_SEGMENTS if segments is None else segments)
+    )
+    if isinstance(k, bool) or not isinstance(k, int):
+        raise InvalidParameterError(f"segments must be an integer, got {k!r}")
+    cls(None, segments=k, r2=1.0)  # the model validates its own bound on K
+    return FitSpec(model_id, {"segments": k})
+
+
+def model_key_choices() -> list[str]:
+    """The keys a form or a CLI lists (the default first; any ``ID-K`` is accepted too)."""
+    keys = ["piecewise", *COMPARISONS, *MODELS, *ALL_FITS]
+    return list(dict.fromkeys(keys))

@@ -1,0 +1,708 @@
+"""Step (iv) of Zhang's method: the full-scale refinement of eq. (5) and its covariance.
+
+All parameters together -- alpha, gamma (skew), beta, u0, v0, the model's
+distortion parameters and a Rodrigues rotation plus translation per view -- are
+refined by ``scipy.optimize.least_squares`` minimising
+
+    J = sum_views sum_points w_ij || m_ij - m^(A, k, R_i, t_i, M_j) ||^2     (eq. 5)
+
+with an analytic sparse Jacobian: a point's residual depends on the shared
+parameters and its own view's pose only, so the Jacobian's size and the cost of
+an iteration grow linearly with the number of views. The solver (trust region
+with LSMR on the sparse Jacobian) works in variables whitened by the Schur
+complement of ``J^T J``, which keeps that sparsity and makes each LSMR solve
+take a few iterations.
+
+Models with an ``r2`` option (``piecewise``) have r2 recomputed at every
+evaluation as the largest undistorted radius over all points; its dependence
+on the pose of the view holding that point is part of the Jacobian (analytic:
+:meth:`calib.models.LensModel.distort_r2_jacobian`).
+
+The weights w_ij are 1 for inliers and 0 for the points the robust refinement
+(:mod:`calib.calibrate`) rejected; parameters can be held fixed (:data:`FIX_NAMES`).
+The covariance of the intrinsics and lens parameters, poses marginalised, is
+``sigma^2 (J^T J)^-1`` with sigma from the inlier residuals.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+from numpy.typing import NDArray
+
+from calib.camera import FloatArray, Intrinsics
+from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
+from calib.models import LensModel, model_class
+from calib.profile import ParameterCovariance
+from calib.results import INTRINSIC_NAMES, MAX_IMAGE_SIDE, View
+
+MIN_VIEWS = 3
+MIN_POINTS_PER_VIEW = 4
+#: least_squares stopping tolerances (relative change of J, of the parameters,
+#: scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
+#: the J of 1e-12 to 9 decimals and the focal length to ~1e-8 relative (its std is
+#: ~1e-3 relative) with one or two fewer iterations.
+FTOL = 1e-10
+XTOL = 1e-10
+GTOL = 1e-10
+#: Default cap on residual evaluations of one refinement.
+MAX_NFEV = 200
+#: Evaluations of the first leg of the refinement (see solve).
+FIRST_LEG_NFEV = 2
+#: LSMR (the sparse trust-region solver) tolerances and iteration cap per
+#: parameter: with scipy's defaults (1e-6, min(m, n) iterations) the steps are too
+#: rough and the refinement stalls short of the optimum (measured: 200 evaluations
+#: without converging on Zhang's data); these make each step as good as a dense solve.
+LSMR_TOL = 1e-8
+LSMR_ITER_PER_PARAM = 10
+#: Reciprocal of the largest variance inflation (1 / (1 - R^2)) of a shared
+#: parameter in J^T J beyond which the parameters count as not determined.
+MIN_RCOND = 1e-12
+
+N_INTRINSICS = len(INTRINSIC_NAMES)
+#: What can be held fixed, as OpenCV's CALIB_FIX_* flags: ``skew`` (gamma = 0),
+#: ``aspect`` (beta = alpha: square pixels), ``principal-point`` (u0, v0 at the
+#: image centre, ((w - 1) / 2, (h - 1) / 2)).
+FIX_NAMES = ("skew", "aspect", "principal-point")
+
+
+def parse_fix(value: str | Collection[str] | None) -> frozenset[str]:
+    """The fix flags from ``"skew,aspect"`` or a collection of names.
+
+    Raises:
+        InvalidParameterError: naming an unknown flag and the known ones.
+    """
+    if value is None:
+        return frozenset()
+    items = value.split(",") if isinstance(value, str) else list(value)
+    names = {str(i).strip() for i in items if str(i).strip()}
+    unknown = sorted(names - set(FIX_NAMES))
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown fix flag(s) {unknown}; known flags: {', '.join(FIX_NAMES)}"
+        )
+    return frozenset(names)
+
+
+def fixed_parameter_names(fix: Collection[str]) -> tuple[str, ...]:
+    """The intrinsics a set of fix flags holds (``beta`` is tied to alpha by ``aspect``)."""
+    out = []
+    if "skew" in fix:
+        out.append("gamma")
+    if "aspect" in fix:
+        out.append("beta")
+    if "principal-point" in fix:
+        out += ["u0", "v0"]
+    return tuple(out)
+
+
+def cv2_fix_flags(fix: Collection[str]) -> int:
+    """The matching ``cv2.calibrateCamera`` flags (it has no skew)."""
+    flags = 0
+    if "aspect" in fix:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if "principal-point" in fix:
+        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
+    return flags
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The stacked correspondences of all views."""
+
+    names: tuple[str, ...]
+    image_size: tuple[int, int]
+    object_points: FloatArray  # (N, 3)
+    image_points: FloatArray  # (N, 2)
+    view_of_point: NDArray[np.int64]  # (N,)
+    starts: NDArray[np.int64]  # (V + 1,)
+    views: tuple[View, ...]
+
+    @property
+    def n_views(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def build(cls, views: Sequence[View], image_size: tuple[int, int]) -> Problem:
+        try:
+            w, h = (int(v) for v in image_size)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                f"image_size must be (width, height), got {image_size!r}"
+            ) from exc
+        if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE):
+            raise InvalidInputError(
+                f"image_size must be positive and at most {MAX_IMAGE_SIDE} px a side, "
+                f"got {image_size!r}"
+            )
+        if len(views) < MIN_VIEWS:
+            raise CalibrationError(f"need at least {MIN_VIEWS} views, got {len(views)}")
+        objs, imgs = [], []
+        for v in views:
+            obj = np.asarray(v.object_points, dtype=np.float64)
+            img = np.asarray(v.image_points, dtype=np.float64)
+            if obj.ndim != 2 or obj.shape[1] != 3 or img.ndim != 2 or img.shape[1] != 2:
+                raise InvalidInputError(
+                    f"view {v.name!r}: object points must be (N, 3) and image points (N, 2), "
+                    f"got {obj.shape} and {img.shape}"
+                )
+            if len(obj) != len(img):
+                raise InvalidInputError(
+                    f"view {v.name!r}: {len(obj)} object points but {len(img)} image points"
+                )
+            if not (np.isfinite(obj).all() and np.isfinite(img).all()):
+                raise InvalidInputError(f"view {v.name!r}: points must be finite")
+            if np.any(obj[:, 2] != 0.0):
+                raise InvalidInputError(f"view {v.name!r}: the target must be planar with Z = 0")
+            if (
+                len(obj) < MIN_POINTS_PER_VIEW
+                or np.linalg.matrix_rank(obj[:, :2] - obj[:, :2].mean(0)) < 2
+            ):
+                raise CalibrationError(
+                    f"view {v.name!r} has too few points ({len(obj)}) or they are collinear: "
+                    f"a view needs >= {MIN_POINTS_PER_VIEW} points spanning the plane"
+                )
+            objs.append(obj)
+            imgs.append(img)
+        counts = np.array([len(o) for o in objs])
+        return cls(
+            names=tuple(v.name for v in views),
+            image_size=(w, h),
+            object_points=np.concatenate(objs),
+            image_points=np.concatenate(imgs),
+            view_of_point=np.repeat(np.arange(len(views)), counts),
+            starts=np.concatenate([[0], np.cumsum(counts)]),
+            views=tuple(views),
+        )
+
+
+class Refinement:
+    """Residuals and sparse Jacobian of eq. (5) over the packed parameter vector.
+
+    Layout: ``[free intrinsics, distortion (P), (rvec, tvec) per view]``, the
+    free intrinsics being ``alpha, gamma, beta, u0, v0`` less those held by
+    ``fix``: the full shared vector is ``M @ free + c`` (:meth:`full_globals`).
+
+    Args:
+        data: the stacked correspondences.
+        model_id, options: the lens model (options other than r2).
+        fix: fix flags (:data:`FIX_NAMES`).
+        inliers: ``(N,)`` points that count (default all); see :meth:`set_inliers`.
+    """
+
+    def __init__(
+        self,
+        data: Problem,
+        model_id: str,
+        options: dict[str, int],
+        fix: Collection[str] = (),
+        inliers: NDArray[np.bool_] | None = None,
+    ) -> None:
+        self.data = data
+        self.cls = model_class(model_id)
+        self.model_id = model_id
+        self.options = dict(options)
+        self.fix = frozenset(fix)
+        self.tracks_r2 = "r2" in self.cls.option_names
+        self.n_dist = len(self.cls.param_names_for(**options))
+        self.n_full = N_INTRINSICS + self.n_dist
+        #: the shared parameters are ``expand @ x[:n_global] + offset`` (fix flags)
+        self.expand, self._offset, self._free = _shared_map(self.fix, self.n_dist, data.image_size)
+        self.n_global = len(self._free)
+        self.n_params = self.n_global + 6 * data.n_views
+        n = len(data.image_points)
+        width = self.n_global + 6
+        cols = np.empty((n, width), dtype=np.int64)
+        cols[:, : self.n_global] = np.arange(self.n_global)
+        cols[:, self.n_global :] = self.n_global + 6 * data.view_of_point[:, None] + np.arange(6)
+        self._indices = np.repeat(cols, 2, axis=0).ravel()
+        self._indptr = np.arange(2 * n + 1, dtype=np.int64) * width
+        self._width = width
+        self._X = data.object_points
+        self._last_model: tuple[Any, LensModel] | None = None
+        self.weights = np.ones(n)
+        if inliers is not None:
+            self.set_inliers(inliers)
+
+    def set_inliers(self, inliers: NDArray[np.bool_]) -> None:
+        """Count only the points flagged True (the others get weight 0)."""
+        self.weights = np.asarray(inliers, dtype=np.float64).reshape(-1)
+
+    @property
+    def n_inliers(self) -> int:
+        return int(np.count_nonzero(self.weights))
+
+    def full_globals(self, x: FloatArray) -> FloatArray:
+        """``(5 + P,)`` alpha, gamma, beta, u0, v0 and the distortion at x."""
+        return self.expand @ x[: self.n_global] + self._offset
+
+    def pack(
+        self, intr: Intrinsics, dist: FloatArray, rvecs: FloatArray, tvecs: FloatArray
+    ) -> FloatArray:
+        full = np.concatenate([[intr.alpha, intr.gamma, intr.beta, intr.u0, intr.v0], dist])
+        poses = np.concatenate([rvecs, tvecs], axis=1).ravel()
+        return np.concatenate([full[self._free], poses])
+
+    def unpack_poses(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        poses = x[self.n_global :].reshape(-1, 6)
+        return poses[:, :3], poses[:, 3:]
+
+    def _camera_points(
+        self, x: FloatArray, derivatives: bool = False
+    ) -> tuple[FloatArray, FloatArray]:
+        """Camera-frame points ``(N, 3)`` and, if asked, ``d X_c / d rvec`` ``(N, 3, 3)``
+        (else an empty array).
+
+        One small matrix product per view (the views' points are contiguous).
+        """
+        rvecs, tvecs = self.unpack_poses(x)
+        starts = self.data.starts
+        X2 = self._X[:, :2]  # the target is planar: Z = 0
+        cam = np.empty((len(X2), 3))
+        d_rot = np.empty((len(X2) if derivatives else 0, 3, 3))
+        for i, r in enumerate(rvecs):
+            R, jac = cv2.Rodrigues(r)
+            a, b = starts[i], starts[i + 1]
+            cam[a:b] = X2[a:b] @ R[:, :2].T + tvecs[i]
+            if derivatives:
+                # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
+                dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
+                d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
+        return cam, d_rot
+
+    def model_at(self, x: FloatArray, xy: FloatArray) -> LensModel:
+        """The lens model at parameters x (r2 from the points ``xy`` when tracked).
+
+        The last one is kept: the optimiser asks for the residuals and then the
+        Jacobian at the same point.
+        """
+        dist = self.full_globals(x)[N_INTRINSICS:]
+        options: dict[str, Any] = dict(self.options)
+        if self.tracks_r2:
+            options["r2"] = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+        key = (dist.tobytes(), tuple(sorted(options.items())))
+        if self._last_model is not None and self._last_model[0] == key:
+            return self._last_model[1]
+        model = self.cls(dist, **options)
+        self._last_model = (key, model)
+        return model
+
+    def predict(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, LensModel]:
+        cam, _ = self._camera_points(x)
+        xy = cam[:, :2] / cam[:, 2:3]
+        model = self.model_at(x, xy)
+        xd = model.distort(xy)
+        a, g, b, u0, v0 = self.full_globals(x)[:N_INTRINSICS]
+        uv = np.empty_like(xd)
+        uv[:, 0] = a * xd[:, 0] + g * xd[:, 1] + u0
+        uv[:, 1] = b * xd[:, 1] + v0
+        return uv, xy, cam, model
+
+    def residuals(self, x: FloatArray) -> FloatArray:
+        uv, _, _, _ = self.predict(x)
+        return ((uv - self.data.image_points) * self.weights[:, None]).ravel()
+
+    def jacobian(
+        self, x: FloatArray, whitening: _Whitening | None = None
+    ) -> scipy.sparse.csr_matrix:
+        """The sparse ``(2N, n_params)`` Jacobian of :meth:`residuals`, or, given a
+        whitening ``x = T z``, that of ``residuals(T z)`` with respect to z.
+
+        Either way a row of view v has entries in the shared columns and v's six
+        pose columns only, plus (models tracking r2) the six pose columns of the
+        view holding the farthest point.
+        """
+        blocks, r2_part = self._jacobian_blocks(x)
+        if whitening is not None:
+            return self._whitened_jacobian(blocks, r2_part, whitening)
+        n = len(blocks)
+        if r2_part is None:
+            return scipy.sparse.csr_matrix(
+                (blocks.ravel(), self._indices, self._indptr), shape=(2 * n, self.n_params)
+            )
+        dense, m = r2_part  # (n, 2, 6): d residual / d pose of view m through r2
+        # Every row gets six more entries, in view m's pose columns; in m's own rows
+        # they repeat columns already present, and a CSR matrix sums duplicates.
+        data = np.concatenate([blocks, dense], axis=2).ravel()
+        indices = np.concatenate(
+            [self._indices.reshape(2 * n, -1), self._pose_columns(m, 2 * n)], axis=1
+        ).ravel()
+        return self._csr(data, indices, self._width + 6)
+
+    def _pose_columns(self, view: int, rows: int) -> NDArray[np.int64]:
+        return np.broadcast_to(self.n_global + 6 * view + np.arange(6), (rows, 6))
+
+    def _csr(self, data: FloatArray, indices: NDArray[np.int64], width: int) -> Any:
+        rows = len(data) // width
+        indptr = np.arange(rows + 1, dtype=np.int64) * width
+        return scipy.sparse.csr_matrix((data, indices, indptr), shape=(rows, self.n_params))
+
+    def _extended_rows(
+        self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, shared_view: int | None
+    ) -> tuple[FloatArray, FloatArray | None, int | None]:
+        """Jacobian rows in the layout of a whitening: ``(2N, S + 6)`` over
+        ``[shared, own pose]`` (shared = intrinsics, distortion and, when r2 is
+        tracked, the pose of ``shared_view``), and the ``(2N, 6)`` derivative by
+        the pose of the current farthest-point view when that is another view."""
+        ng = self.n_global
+        rows = blocks.reshape(-1, self._width)
+        if shared_view is None:
+            return rows.copy(), None, None
+        n2 = len(rows)
+        ext = np.zeros((n2, ng + 12))
+        ext[:, :ng] = rows[:, :ng]
+        ext[:, ng + 6 :] = rows[:, ng:]
+        own = np.repeat(self.data.view_of_point == shared_view, 2)
+        ext[own, ng : ng + 6] = rows[own, ng:]  # that view's own pose is shared
+        ext[own, ng + 6 :] = 0.0
+        if r2_part is None:
+            return ext, None, None
+        dense, m = r2_part
+        d = dense.reshape(n2, 6)
+        if m == shared_view:
+            ext[:, ng : ng + 6] += d
+            return ext, None, None
+        mine = np.repeat(self.data.view_of_point == m, 2)
+        ext[mine, ng + 6 :] += d[mine]
+        other = d.copy()
+        other[mine] = 0.0
+        return ext, other, m
+
+    def _whitened_jacobian(
+        self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, white: _Whitening
+    ) -> Any:
+        ext, other, m = self._extended_rows(blocks, r2_part, white.shared_view)
+        n2 = len(ext)
+        s = len(white.T_global)
+        z = self._per_view_product(ext, white.row_maps)
+        shared_cols = np.broadcast_to(white.shared_columns, (n2, s))
+        own_cols = self._indices.reshape(n2, -1)[:, self.n_global :]
+        if other is None or m is None:
+            indices = np.concatenate([shared_cols, own_cols], axis=1).ravel()
+            return self._csr(z.ravel(), indices, s + 6)
+        z[:, :s] += other @ white.T_cross[m]
+        data = np.concatenate([z, other @ white.T_views[m]], axis=1).ravel()
+        indices = np.concatenate([shared_cols, own_cols, self._pose_columns(m, n2)], axis=1)
+        return self._csr(data, indices.ravel(), s + 12)
+
+    def _per_view_product(self, rows: FloatArray, maps: FloatArray) -> FloatArray:
+        """``rows`` ``(2N, W)`` with the rows of view v multiplied by ``maps[v]`` ``(W, W)``."""
+        counts = np.diff(self.data.starts)
+        width = rows.shape[1]
+        if np.all(counts == counts[0]):  # one batched product (e.g. chessboards)
+            out = np.matmul(rows.reshape(len(counts), -1, width), maps)
+            return out.reshape(rows.shape)
+        out = np.empty_like(rows)
+        starts = 2 * self.data.starts
+        for v in range(self.data.n_views):
+            out[starts[v] : starts[v + 1]] = rows[starts[v] : starts[v + 1]] @ maps[v]
+        return out
+
+    def _jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
+        """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
+        models tracking r2 the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose of the
+        view holding the farthest point, with that view's index."""
+        cam, d_rot = self._camera_points(x, derivatives=True)
+        z = cam[:, 2]
+        xy = cam[:, :2] / z[:, None]
+        model = self.model_at(x, xy)
+        d_point, d_params = model.jacobian(xy, params=True)
+        if d_params is None:  # pragma: no cover - every model returns it when asked
+            raise CalibrationError(f"model {self.model_id!r} gave no parameter Jacobian")
+        xd = model.distort(xy)
+        a, g, b = self.full_globals(x)[:3]
+        n = len(xy)
+        nf = self.n_full
+        full = np.zeros((n, 2, nf))  # d uv / d (alpha, gamma, beta, u0, v0, distortion)
+        full[:, 0, 0] = xd[:, 0]  # alpha
+        full[:, 0, 1] = xd[:, 1]  # gamma
+        full[:, 1, 2] = xd[:, 1]  # beta
+        full[:, 0, 3] = 1.0  # u0
+        full[:, 1, 4] = 1.0  # v0
+        full[:, 0, N_INTRINSICS:] = a * d_params[:, 0] + g * d_params[:, 1]
+        full[:, 1, N_INTRINSICS:] = b * d_params[:, 1]
+        ng = self.n_global
+        blocks = np.empty((n, 2, self._width))
+        blocks[:, :, :ng] = full @ self.expand  # the free shared parameters
+        # d cam / d (rvec, t) (n, 3, 6)
+        dcam = np.zeros((n, 3, 6))
+        dcam[:, :, :3] = d_rot
+        dcam[:, 0, 3] = dcam[:, 1, 4] = dcam[:, 2, 5] = 1.0
+        # d xy / d pose (n, 2, 6) through x = X_c / Z_c, y = Y_c / Z_c
+        dxy_dpose = (dcam[:, :2, :] - xy[:, :, None] * dcam[:, 2:3, :]) / z[:, None, None]
+        # d uv / d xy = A2 @ d xd / d xy, with A2 = [[a, g], [0, b]]
+        du = a * d_point[:, 0, :] + g * d_point[:, 1, :]  # (n, 2)
+        dv = b * d_point[:, 1, :]
+        blocks[:, 0, ng:] = du[:, 0, None] * dxy_dpose[:, 0] + du[:, 1, None] * dxy_dpose[:, 1]
+        blocks[:, 1, ng:] = dv[:, 0, None] * dxy_dpose[:, 0] + dv[:, 1, None] * dxy_dpose[:, 1]
+        w = self.weights[:, None, None]
+        blocks *= w
+        if not self.tracks_r2:
+            return blocks, None
+        m, dr2_dpose = _r2_pose_gradient(xy, dxy_dpose)
+        A2 = np.array([[a, g], [0.0, b]])
+        duv_dr2 = model.distort_r2_jacobian(xy) @ A2.T  # (n, 2)
+        dense = duv_dr2[:, :, None] * dr2_dpose * w
+        return blocks, (dense, int(self.data.view_of_point[m]))
+
+    def r2_gradient(self, x: FloatArray) -> tuple[int, FloatArray]:
+        """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point
+        (analytic; r2 is a maximum, smooth while the farthest point stays)."""
+        cam, d_rot = self._camera_points(x, derivatives=True)
+        z = cam[:, 2]
+        xy = cam[:, :2] / z[:, None]
+        dcam = np.zeros((len(xy), 3, 6))
+        dcam[:, :, :3] = d_rot
+        dcam[:, 0, 3] = dcam[:, 1, 4] = dcam[:, 2, 5] = 1.0
+        dxy_dpose = (dcam[:, :2, :] - xy[:, :, None] * dcam[:, 2:3, :]) / z[:, None, None]
+        m, grad = _r2_pose_gradient(xy, dxy_dpose)
+        return int(self.data.view_of_point[m]), grad
+
+    def whitening(self, x: FloatArray) -> _Whitening:
+        """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.
+
+        ``J^T J`` has the arrow shape of bundle adjustment: a shared block A, a 6x6
+        block C_v per view and couplings B_v. With the Schur complement
+        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_ss = S^(-1/2)``,
+        ``T_vv = C_v^(-1/2)`` and ``T_vs = -C_v^-1 B_v^T T_ss`` (and ``T_sv = 0``), so
+        a residual of view v still depends on z_s and z_v only: ``J T`` keeps the
+        sparsity of J, while LSMR, whose iteration count follows the conditioning,
+        needs a few iterations per step instead of dozens. For a model tracking r2
+        every residual also depends on the pose of the view holding the farthest
+        point (through r2), so that pose joins the shared block. The problem is the
+        same least-squares problem in other coordinates.
+        """
+        blocks, r2_part = self._jacobian_blocks(x)
+        shared_view = None if r2_part is None else r2_part[1]
+        ext, _, _ = self._extended_rows(blocks, r2_part, shared_view)
+        s = ext.shape[1] - 6
+        V = self.data.n_views
+        starts = 2 * self.data.starts
+        A = ext[:, :s].T @ ext[:, :s]
+        B = np.zeros((V, s, 6))
+        C = np.tile(np.eye(6), (V, 1, 1))
+        for v in range(V):
+            if v == shared_view:
+                continue  # its pose is in the shared block
+            part = ext[starts[v] : starts[v + 1]]
+            B[v] = part[:, :s].T @ part[:, s:]
+            C[v] = part[:, s:].T @ part[:, s:]
+        pairs = [_inverse_sqrt(Cv) for Cv in C]
+        T_views = np.array([p[0] for p in pairs])
+        inv_views = np.array([p[1] for p in pairs])
+        C_inv = np.einsum("vij,vkj->vik", T_views, T_views)  # C^-1 = C^-1/2 C^-1/2
+        S = A - np.einsum("vij,vjk,vlk->il", B, C_inv, B)
+        T_s, inv_s = _inverse_sqrt(0.5 * (S + S.T))
+        T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_s)
+        shared = np.arange(self.n_global)
+        if shared_view is not None:
+            shared = np.concatenate([shared, self.n_global + 6 * shared_view + np.arange(6)])
+        return _Whitening(
+            T_s, inv_s, T_views, inv_views, T_cross, shared, np.diag(A).copy(), shared_view
+        )
+
+
+@dataclass(frozen=True)
+class _Whitening:
+    """The change of variables ``x = T z`` of :meth:`Refinement.whitening` and its inverse.
+
+    z has the layout of x. The shared block s is the intrinsics and distortion
+    (columns ``shared_columns``), plus the pose of ``shared_view`` when r2 is
+    tracked; every other view v has ``x_v = T_vv z_v + T_vs z_s`` and
+    ``x_s = T_ss z_s``.
+    """
+
+    T_global: FloatArray  # (S, S)
+    inv_global: FloatArray
+    T_views: FloatArray  # (V, 6, 6); identity for shared_view
+    inv_views: FloatArray
+    T_cross: FloatArray  # (V, 6, S); zero for shared_view
+    shared_columns: NDArray[np.int64]  # (S,)
+    hessian_diagonal: FloatArray  # (S,): diagonal of J^T J over the shared block
+    shared_view: int | None = None
+
+    @property
+    def row_maps(self) -> FloatArray:
+        """``(V, S + 6, S + 6)``: a Jacobian row of view v, ``[d/dx_s, d/dx_v]``, times
+        ``[[T_ss, 0], [T_vs, T_vv]]`` is ``[d/dz_s, d/dz_v]``."""
+        cached = self.__dict__.get("_row_maps")
+        if cached is None:
+            s = len(self.T_global)
+            cached = np.zeros((len(self.T_views), s + 6, s + 6))
+            cached[:, :s, :s] = self.T_global
+            cached[:, s:, :s] = self.T_cross
+            cached[:, s:, s:] = self.T_views
+            object.__setattr__(self, "_row_maps", cached)
+        return cached
+
+    def x_from_z(self, z: FloatArray) -> FloatArray:
+        zs = z[self.shared_columns]
+        ng = len(z) - 6 * len(self.T_views)
+        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6)) + self.T_cross @ zs
+        x = np.concatenate([z[:ng], poses.ravel()])
+        x[self.shared_columns] = self.T_global @ zs
+        return x
+
+    def z_from_x(self, x: FloatArray) -> FloatArray:
+        zs = self.inv_global @ x[self.shared_columns]
+        ng = len(x) - 6 * len(self.T_views)
+        rest = x[ng:].reshape(-1, 6) - self.T_cross @ zs
+        poses = np.einsum("vij,vj->vi", self.inv_views, rest)
+        z = np.concatenate([x[:ng], poses.ravel()])
+        z[self.shared_columns] = zs
+        return z
+
+
+def _inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix, eigenvalues floored at
+    1e-12 of the largest (so a parameter with no effect stays put)."""
+    w, V = np.linalg.eigh(G)
+    w = np.maximum(w, 1e-12 * max(float(w[-1]), 1e-300))
+    s = np.sqrt(w)
+    return (V / s) @ V.T, (V * s) @ V.T
+
+
+def solve(problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV) -> Any:
+    """least_squares in whitened variables, in two legs; ``x`` of the result is in x.
+
+    The first leg (:data:`FIRST_LEG_NFEV` evaluations) starts at x0 with the
+    whitening of x0, where LSMR's first step is nearly exact; the Hessian then
+    changes most (the distortion moves away from its start), so the second leg
+    re-whitens where the first ended and runs to convergence. Each leg is the
+    same least-squares problem in its own coordinates; the counts of both legs
+    are reported together (at most ``max_nfev`` evaluations in all).
+    """
+    white = problem.whitening(x0)
+    first_nfev = min(FIRST_LEG_NFEV, max_nfev)
+    first = _least_squares(problem, white, x0, first_nfev)
+    x1 = white.x_from_z(first.x)
+    white = problem.whitening(x1)
+    sol = _least_squares(problem, white, x1, max(max_nfev - int(first.nfev), 1))
+    sol.x = white.x_from_z(sol.x)
+    sol.nfev += first.nfev
+    sol.njev = (sol.njev or 0) + (first.njev or 0)
+    return sol
+
+
+def _least_squares(problem: Refinement, white: _Whitening, x0: FloatArray, max_nfev: int) -> Any:
+    return scipy.optimize.least_squares(
+        lambda z: problem.residuals(white.x_from_z(z)),
+        white.z_from_x(x0),
+        jac=lambda z: problem.jacobian(white.x_from_z(z), white),
+        method="trf",
+        x_scale=1.0,
+        tr_solver="lsmr",
+        tr_options={
+            "atol": LSMR_TOL,
+            "btol": LSMR_TOL,
+            "maxiter": LSMR_ITER_PER_PARAM * problem.n_params,
+        },
+        ftol=FTOL,
+        xtol=XTOL,
+        gtol=GTOL,
+        max_nfev=max_nfev,
+    )
+
+
+@dataclass(frozen=True)
+class Covariance:
+    """The refinement's covariance and how well the data determines it.
+
+    Attributes:
+        parameters: ``sigma^2 (J^T J)^-1`` of alpha, gamma, beta, u0, v0, the
+            distortion parameters and (models tracking it) r2, poses
+            marginalised (fixed parameters have zero rows), with the noise
+            ``sigma_px`` from the inlier residuals and the convex hull of the corners.
+        inflation: the largest variance inflation ``1 / (1 - R^2)`` among the free
+            shared parameters (how nearly one is a combination of the others).
+    """
+
+    parameters: ParameterCovariance
+    inflation: float
+
+    @property
+    def std(self) -> dict[str, float]:
+        """Standard deviations of the intrinsics and distortion parameters (r2 left out)."""
+        cov = self.parameters
+        return {
+            n: float(math.sqrt(max(v, 0.0)))
+            for n, v in zip(cov.parameters, np.diag(cov.matrix), strict=True)
+            if n != "r2"
+        }
+
+
+def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
+    """The :class:`Covariance` at the solution x with inlier residual J.
+
+    ``J^T J`` has the arrow shape of :meth:`Refinement.whitening`, whose shared
+    block of the inverse is the inverse Schur complement ``S^-1 = T_ss T_ss^T``:
+    only small matrices are inverted, at a cost linear in the views.
+    sigma^2 = J / (2 N - n_params) is the residual variance per coordinate, N
+    the inliers. For models whose r2 follows the data, r2 is a function of the
+    pose of the view holding the farthest point, which is in the shared block:
+    its row of the covariance is that pose's, through the gradient of r2.
+
+    Raises:
+        CalibrationError: J^T J (nearly) singular: the parameters are not determined.
+    """
+    white = problem.whitening(x)
+    cov = white.T_global @ white.T_global.T
+    # cov_ii * H_ii is the variance inflation 1 / (1 - R^2) of parameter i: how
+    # nearly its column of J is a combination of the others.
+    inflation = float(np.max(np.diag(cov) * white.hessian_diagonal))
+    if not (np.isfinite(inflation) and inflation < 1.0 / MIN_RCOND):
+        raise CalibrationError(
+            "degenerate poses: the intrinsic and distortion parameters are not determined "
+            f"by these views (variance inflation {inflation:.3g})"
+        )
+    dof = 2 * problem.n_inliers - problem.n_params
+    sigma2 = J / dof if dof > 0 else math.nan
+    ng = problem.n_global
+    names: tuple[str, ...] = (*INTRINSIC_NAMES, *problem.cls.param_names_for(**problem.options))
+    G = np.zeros((problem.n_full, len(cov)))  # shared block -> full parameters
+    G[:, :ng] = problem.expand
+    if white.shared_view is not None:
+        view, grad = problem.r2_gradient(x)
+        if view != white.shared_view:  # pragma: no cover - same x, same farthest point
+            raise CalibrationError("internal: r2's view moved between two evaluations")
+        names = (*names, "r2")
+        G = np.vstack([G, np.concatenate([np.zeros(ng), grad])])
+    hull = cv2.convexHull(problem.data.image_points.astype(np.float32)).reshape(-1, 2)
+    parameters = ParameterCovariance(
+        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
+    )
+    return Covariance(parameters, inflation)
+
+
+def _r2_pose_gradient(xy: FloatArray, dxy_dpose: FloatArray) -> tuple[int, FloatArray]:
+    """r2 = |xy_m| of the farthest point m: its derivative follows m's pose only."""
+    r = np.hypot(xy[:, 0], xy[:, 1])
+    m = int(np.argmax(r))
+    return m, (xy[m] / float(r[m])) @ dxy_dpose[m]
+
+
+def _shared_map(
+    fix: frozenset[str], n_dist: int, image_size: tuple[int, int]
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """``(M, c, free)``: the shared parameters are ``M @ x_free + c``, and
+    ``x_free = full[free]`` for a full vector that honours the fix flags."""
+    n_full = N_INTRINSICS + n_dist
+    held = fixed_parameter_names(fix)
+    free = [i for i in range(n_full) if i >= N_INTRINSICS or INTRINSIC_NAMES[i] not in held]
+    M = np.zeros((n_full, len(free)))
+    for j, i in enumerate(free):
+        M[i, j] = 1.0
+    c = np.zeros(n_full)
+    if "aspect" in fix:
+        M[2, free.index(0)] = 1.0  # beta = alpha
+    if "principal-point" in fix:
+        c[3] = (image_size[0] - 1) / 2.0
+        c[4] = (image_size[1] - 1) / 2.0
+    return M, c, np.asarray(free, dtype=np.int64)

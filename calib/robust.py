@@ -1,0 +1,109 @@
+"""The outlier rule of the robust refinement: which corners a fit may set aside.
+
+After a fit, a corner is an outlier when its residual length exceeds ``k sigma``,
+sigma being a robust (MAD-based) estimate of the noise per image coordinate
+taken over *all* residuals, so a few gross errors do not inflate it:
+
+    sigma = 1.4826 * median(| r - median(r) |)     (both coordinates pooled)
+
+For Gaussian noise of that sigma the residual length is Rayleigh distributed and
+``P(|r| > k sigma) = exp(-k^2 / 2)``: :data:`OUTLIER_K` = 5 flags 4e-6 of good
+corners with Gaussian noise; real corner residuals have heavier tails (on
+OpenCV's left and right boards k = 5 rejects 3 %, k = 4 4-5 %, k = 6 2 %).
+A residual below :data:`MIN_OUTLIER_PX` is never an outlier. At most
+:data:`MAX_OUTLIER_SHARE` of all points (the largest residuals first) and never more than half of one view's points are flagged: a
+fit that needs more is not rescued by rejection, and the quality gate says so.
+docs/conventions.md explains the choice against a robust loss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.camera import FloatArray
+from calib.errors import InvalidParameterError
+
+#: Residual threshold in robust sigmas.
+OUTLIER_K = 5.0
+#: A residual below this is never an outlier, px: it is at the accuracy of the corner
+#: detectors themselves (and keeps noise-free data from losing points to rounding).
+MIN_OUTLIER_PX = 0.1
+#: Largest share of all points that may be rejected.
+MAX_OUTLIER_SHARE = 0.05
+#: Largest share of one view's points that may be rejected.
+MAX_VIEW_SHARE = 0.5
+#: Fit / reject / refit rounds at most (the set usually settles in two).
+MAX_ROUNDS = 5
+#: MAD of a Gaussian is 0.6745 sigma.
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class OutlierPolicy:
+    """The named settings of outlier rejection (defaults as documented above)."""
+
+    k: float = OUTLIER_K
+    min_residual_px: float = MIN_OUTLIER_PX
+    max_share: float = MAX_OUTLIER_SHARE
+    max_view_share: float = MAX_VIEW_SHARE
+    max_rounds: int = MAX_ROUNDS
+
+    def __post_init__(self) -> None:
+        if not (self.k > 0 and np.isfinite(self.k)):
+            raise InvalidParameterError(f"outlier threshold k must be > 0, got {self.k!r}")
+        if not (0 <= self.max_share < 0.5 and 0 <= self.max_view_share < 1):
+            raise InvalidParameterError(
+                f"outlier shares must be in [0, 0.5) and [0, 1), got {self.max_share!r} "
+                f"and {self.max_view_share!r}"
+            )
+        if self.max_rounds < 1:
+            raise InvalidParameterError(f"max_rounds must be >= 1, got {self.max_rounds!r}")
+
+
+def robust_sigma(residuals: FloatArray) -> float:
+    """The MAD estimate of the noise per coordinate of ``(N, 2)`` residuals, px."""
+    r = np.asarray(residuals, dtype=np.float64).reshape(-1)
+    return float(MAD_TO_SIGMA * np.median(np.abs(r - np.median(r))))
+
+
+def flag_outliers(
+    residuals: FloatArray,
+    starts: NDArray[np.int64],
+    policy: OutlierPolicy | None = None,
+    min_points_per_view: int = 4,
+) -> NDArray[np.bool_]:
+    """``(N,)`` True for points whose residual exceeds ``k`` robust sigmas.
+
+    Args:
+        residuals: ``(N, 2)`` observed minus predicted pixels of every point.
+        starts: ``(V + 1,)`` offsets of each view's points.
+        policy: the thresholds (default :class:`OutlierPolicy`).
+        min_points_per_view: points a view keeps whatever its residuals.
+
+    Returns:
+        The outlier flags; within the bounds the largest residuals go first.
+    """
+    policy = policy or OutlierPolicy()
+    norms = np.hypot(residuals[:, 0], residuals[:, 1])
+    sigma = robust_sigma(residuals)
+    flagged = np.zeros(len(norms), dtype=bool)
+    candidates = np.flatnonzero(norms > max(policy.k * sigma, policy.min_residual_px))
+    budget = int(policy.max_share * len(norms))
+    view_of = np.searchsorted(starts, np.arange(len(norms)), side="right") - 1
+    counts = np.diff(starts)
+    left = np.minimum(
+        np.floor(policy.max_view_share * counts), np.maximum(counts - min_points_per_view, 0)
+    ).astype(np.int64)
+    for i in candidates[np.argsort(-norms[candidates])]:
+        if budget <= 0:
+            break
+        v = view_of[i]
+        if left[v] <= 0:
+            continue
+        flagged[i] = True
+        left[v] -= 1
+        budget -= 1
+    return flagged
