@@ -11,15 +11,26 @@ STAMP  := $(VENV)/.installed
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: install browser test lint typecheck pytest serve bench fuzz load smoke openapi clean
+.PHONY: install lock browser test lint typecheck pytest serve bench fuzz load smoke openapi clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# The dev venv: the project editable with every extra, the service's set pinned by
+# requirements.lock (the library alone is `pip install .`; extras service, postgres,
+# report, ros, dev).
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev]'
 	touch $(STAMP)
+
+# Re-pin requirements.lock from a clean venv of the service's dependency set.
+lock:
+	rm -rf $(VENV)-lock && $(PYTHON) -m venv $(VENV)-lock
+	$(VENV)-lock/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)-lock/bin/python -m pip install --quiet '.[service,postgres]'
+	{ sed -n '/^#/p' requirements.lock; $(VENV)-lock/bin/pip freeze --exclude undistort; } > requirements.lock.new
+	mv requirements.lock.new requirements.lock && rm -rf $(VENV)-lock
 
 test: $(STAMP) browser lint typecheck pytest
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -305,7 +306,7 @@ def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:
     return make_model("opencv5", values)
 
 
-def _yaml_number_list(values: Any, source: str, count: int) -> list[float]:
+def _finite_numbers(values: Any, source: str, count: int) -> list[float]:
     if not isinstance(values, list) or len(values) != count:
         raise InvalidInputError(f"{source} must be a list of {count} numbers, got {values!r}"[:300])
     out = []
@@ -316,24 +317,13 @@ def _yaml_number_list(values: Any, source: str, count: int) -> list[float]:
     return out
 
 
-def _yaml_matrix(node: Any, source: str) -> tuple[int, int, list[float]]:
-    if not isinstance(node, dict) or not {"rows", "cols", "data"} <= set(node):
-        raise InvalidInputError(f"{source} must be a matrix with rows, cols and data")
-    rows, cols = node["rows"], node["cols"]
-    if not all(
-        isinstance(v, int) and not isinstance(v, bool) and 0 < v <= 16 for v in (rows, cols)
-    ):
-        raise InvalidInputError(f"{source} has bad rows/cols {rows!r}/{cols!r}")
-    return rows, cols, _yaml_number_list(node["data"], f"{source} data", rows * cols)
-
-
-def _yaml_image_size(doc: dict[str, Any], source: str) -> tuple[int, int]:
-    w, h = doc.get("image_width"), doc.get("image_height")
-    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (w, h)):
+def _image_size(width: Any, height: Any, source: str) -> tuple[int, int]:
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
         raise InvalidInputError(
-            f"{source}: image_width and image_height must be positive integers, got {w!r}, {h!r}"
+            f"{source}: image_width and image_height must be positive integers, "
+            f"got {width!r}, {height!r}"
         )
-    return int(w), int(h)  # type: ignore[arg-type]
+    return int(width), int(height)
 
 
 def _intrinsics_from(rows: int, cols: int, data: list[float], source: str) -> Intrinsics:
@@ -345,95 +335,138 @@ def _intrinsics_from(rows: int, cols: int, data: list[float], source: str) -> In
         raise InvalidInputError(f"{source}: bad camera_matrix: {exc}") from exc
 
 
-def _load_yaml(text: str | bytes, source: str) -> dict[str, Any]:
-    import yaml
+def _distortion_vector(rows: int, cols: int, coeffs: list[float], source: str) -> list[float]:
+    if 1 not in (rows, cols):
+        raise InvalidInputError(
+            f"{source}: distortion_coefficients must be a vector, got {rows}x{cols}"
+        )
+    return coeffs
 
-    class _Loader(yaml.SafeLoader):
-        pass
 
-    def _matrix(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
-        return loader.construct_mapping(node, deep=True)  # type: ignore[arg-type]
-
-    _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _matrix)
+def _text(text: str | bytes, source: str) -> str:
     if isinstance(text, bytes):
         try:
-            text = text.decode("utf-8")
+            return text.decode("utf-8")
         except UnicodeDecodeError as exc:
             raise InvalidInputError(f"{source} is not UTF-8 text") from exc
-    # OpenCV writes "%YAML:1.0", which is not a YAML 1.1 directive.
-    lines = text.splitlines()
-    if lines and lines[0].startswith("%YAML:"):
-        lines = lines[1:]
-    try:
-        doc = yaml.load("\n".join(lines), Loader=_Loader)
-    except yaml.YAMLError as exc:
-        raise InvalidInputError(f"{source} is not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict):
-        raise InvalidInputError(f"{source} must be a YAML mapping, got {type(doc).__name__}")
-    return doc
+    return text
 
 
-def _fmt(values: list[float]) -> str:
-    return "[ " + ", ".join(repr(float(v)) for v in values) + " ]"
+# OpenCV's own YAML goes through cv2.FileStorage, both ways.
 
 
 def to_opencv_yaml(profile: Profile) -> str:
     """The profile as OpenCV FileStorage YAML (``camera_matrix``, ``distortion_coefficients``).
 
-    Readable by ``cv2.FileStorage``; the camera's skew is kept in the matrix.
+    Written by ``cv2.FileStorage`` itself, so OpenCV reads it back; the camera's
+    skew is kept in the matrix, the RMS as ``avg_reprojection_error``.
 
     Raises:
         InvalidInputError: the model is not expressible as (k1, k2, p1, p2, k3).
     """
     coeffs = _plumb_bob(profile, "OpenCV YAML")
-    K = profile.intrinsics.K.reshape(-1).tolist()
-    lines = [
-        "%YAML:1.0",
-        "---",
-        f"image_width: {profile.width}",
-        f"image_height: {profile.height}",
-        "camera_matrix: !!opencv-matrix",
-        "   rows: 3",
-        "   cols: 3",
-        "   dt: d",
-        f"   data: {_fmt(K)}",
-        "distortion_coefficients: !!opencv-matrix",
-        "   rows: 1",
-        "   cols: 5",
-        "   dt: d",
-        f"   data: {_fmt(coeffs)}",
-    ]
+    fs = cv2.FileStorage(
+        ".yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
+    )
+    fs.write("image_width", int(profile.width))
+    fs.write("image_height", int(profile.height))
+    fs.write("camera_matrix", profile.intrinsics.K.astype(np.float64))
+    fs.write("distortion_coefficients", np.asarray([coeffs], dtype=np.float64))
     rms = profile.quality.get("rms")
-    if isinstance(rms, int | float) and math.isfinite(rms):
-        lines.append(f"avg_reprojection_error: {float(rms)!r}")
-    return "\n".join(lines) + "\n"
+    if isinstance(rms, int | float) and not isinstance(rms, bool) and math.isfinite(rms):
+        fs.write("avg_reprojection_error", float(rms))
+    return str(fs.releaseAndGetString())
+
+
+def _file_storage(text: str | bytes, source: str) -> Any:
+    flags = cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
+    body = _text(text, source)
+    if not body.strip():
+        raise InvalidInputError(f"{source} is empty")
+    try:
+        fs = cv2.FileStorage(body, flags)
+    except (cv2.error, SystemError) as exc:
+        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise InvalidInputError(f"{source} is not valid YAML: {detail}"[:300]) from exc
+    if not fs.isOpened() or not fs.root().isMap():
+        raise InvalidInputError(f"{source} must be a YAML mapping")
+    return fs
+
+
+def _storage_matrix(fs: Any, key: str, source: str) -> tuple[int, int, list[float]]:
+    node = fs.getNode(key)
+    if not node.isMap() or not {"rows", "cols", "data"} <= set(node.keys()):
+        raise InvalidInputError(f"{source}: {key} must be an !!opencv-matrix with rows, cols, data")
+    try:
+        mat = node.mat()
+    except (cv2.error, SystemError) as exc:
+        raise InvalidInputError(f"{source}: {key} is not an OpenCV matrix: {exc}"[:300]) from exc
+    if mat is None or mat.ndim != 2 or mat.size > 256:
+        raise InvalidInputError(f"{source}: {key} must be an !!opencv-matrix with rows, cols, data")
+    data = mat.astype(np.float64).ravel()
+    if not np.isfinite(data).all():
+        raise InvalidInputError(f"{source}: {key} must hold finite numbers")
+    return int(mat.shape[0]), int(mat.shape[1]), data.tolist()
+
+
+def _storage_int(fs: Any, key: str) -> Any:
+    node = fs.getNode(key)
+    return int(node.real()) if node.isInt() else (None if node.empty() else node.string() or "?")
 
 
 def from_opencv_yaml(text: str | bytes) -> Profile:
     """Parse OpenCV FileStorage YAML (as ``cv2.FileStorage`` or our writer makes it).
 
-    The coefficients become an ``r2r4`` model when p1, p2 and k3 are zero,
-    otherwise ``opencv5``; ``image_width``/``image_height`` are required.
+    Read with ``cv2.FileStorage``. The coefficients become an ``r2r4`` model when
+    p1, p2 and k3 are zero, otherwise ``opencv5``; ``image_width``/``image_height``
+    are required.
 
     Raises:
         InvalidInputError: naming the missing or malformed field.
     """
     source = "OpenCV YAML"
-    doc = _load_yaml(text, source)
-    for key in ("camera_matrix", "distortion_coefficients"):
-        if key not in doc:
-            raise InvalidInputError(f"{source} is missing {key!r}")
-    K = _intrinsics_from(*_yaml_matrix(doc["camera_matrix"], "camera_matrix"), source)
-    rows, cols, coeffs = _yaml_matrix(doc["distortion_coefficients"], "distortion_coefficients")
-    if 1 not in (rows, cols):
-        raise InvalidInputError(
-            f"{source}: distortion_coefficients must be a vector, got {rows}x{cols}"
+    fs = _file_storage(text, source)
+    try:
+        for key in ("camera_matrix", "distortion_coefficients"):
+            if fs.getNode(key).empty():
+                raise InvalidInputError(f"{source} is missing {key!r}")
+        K = _intrinsics_from(*_storage_matrix(fs, "camera_matrix", source), source)
+        coeffs = _distortion_vector(*_storage_matrix(fs, "distortion_coefficients", source), source)
+        size = _image_size(
+            _storage_int(fs, "image_width"), _storage_int(fs, "image_height"), source
         )
-    quality: dict[str, Any] = {}
-    rms = doc.get("avg_reprojection_error")
-    if isinstance(rms, int | float) and not isinstance(rms, bool) and math.isfinite(rms):
-        quality["rms"] = float(rms)
-    return Profile(K, _from_plumb_bob(coeffs, source), _yaml_image_size(doc, source), quality)
+        quality: dict[str, Any] = {}
+        rms = fs.getNode("avg_reprojection_error")
+        if (rms.isReal() or rms.isInt()) and math.isfinite(rms.real()):
+            quality["rms"] = float(rms.real())
+    finally:
+        fs.release()
+    return Profile(K, _from_plumb_bob(coeffs, source), size, quality)
+
+
+# ROS camera_info YAML (camera_calibration_parsers' layout) goes through PyYAML.
+
+
+def _yaml() -> Any:
+    try:
+        import yaml
+    except ModuleNotFoundError as exc:  # the library alone has no YAML package
+        raise InvalidInputError(
+            "ROS camera_info YAML needs PyYAML: pip install 'undistort[ros]'"
+        ) from exc
+    return yaml
+
+
+def _ros_matrix(doc: dict[str, Any], key: str, source: str) -> tuple[int, int, list[float]]:
+    node = doc.get(key)
+    if not isinstance(node, dict) or not {"rows", "cols", "data"} <= set(node):
+        raise InvalidInputError(f"{source}: {key} must be a matrix with rows, cols and data")
+    rows, cols = node["rows"], node["cols"]
+    if not all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 < v <= 16 for v in (rows, cols)
+    ):
+        raise InvalidInputError(f"{source}: {key} has bad rows/cols {rows!r}/{cols!r}")
+    return rows, cols, _finite_numbers(node["data"], f"{source}: {key} data", rows * cols)
 
 
 def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
@@ -444,22 +477,29 @@ def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
     """
     coeffs = _plumb_bob(profile, "ROS camera_info (plumb_bob)")
     K = profile.intrinsics.K
-    P = [*K[0].tolist(), 0.0, *K[1].tolist(), 0.0, *K[2].tolist(), 0.0]
-    name = json.dumps(str(camera_name))  # a JSON string is a valid YAML scalar
-    return (
-        f"image_width: {profile.width}\n"
-        f"image_height: {profile.height}\n"
-        f"camera_name: {name}\n"
-        "camera_matrix:\n  rows: 3\n  cols: 3\n"
-        f"  data: {_fmt(K.reshape(-1).tolist())}\n"
-        "distortion_model: plumb_bob\n"
-        "distortion_coefficients:\n  rows: 1\n  cols: 5\n"
-        f"  data: {_fmt(coeffs)}\n"
-        "rectification_matrix:\n  rows: 3\n  cols: 3\n"
-        f"  data: {_fmt([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])}\n"
-        "projection_matrix:\n  rows: 3\n  cols: 4\n"
-        f"  data: {_fmt(P)}\n"
-    )
+    P = np.hstack([K, np.zeros((3, 1))])
+
+    def matrix(m: NDArray[np.float64]) -> dict[str, Any]:
+        return {"rows": int(m.shape[0]), "cols": int(m.shape[1]), "data": m.ravel().tolist()}
+
+    doc = {
+        "image_width": int(profile.width),
+        "image_height": int(profile.height),
+        "camera_name": str(camera_name),
+        "camera_matrix": matrix(K),
+        "distortion_model": "plumb_bob",
+        "distortion_coefficients": matrix(np.asarray([coeffs], dtype=np.float64)),
+        "rectification_matrix": matrix(np.eye(3)),
+        "projection_matrix": matrix(P),
+    }
+    yaml = _yaml()
+
+    def flow_list(dumper: Any, data: list[Any]) -> Any:  # data: [ ... ] as ROS writes it
+        return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=True)
+
+    dumper: Any = type("_RosDumper", (yaml.SafeDumper,), {})
+    dumper.add_representer(list, flow_list)
+    return str(yaml.dump(doc, Dumper=dumper, sort_keys=False, allow_unicode=True))
 
 
 def from_ros_yaml(text: str | bytes) -> Profile:
@@ -469,7 +509,13 @@ def from_ros_yaml(text: str | bytes) -> Profile:
         InvalidInputError: another distortion model, or a missing/malformed field.
     """
     source = "ROS camera_info YAML"
-    doc = _load_yaml(text, source)
+    yaml = _yaml()
+    try:
+        doc = yaml.safe_load(_text(text, source))
+    except yaml.YAMLError as exc:
+        raise InvalidInputError(f"{source} is not valid YAML: {exc}"[:300]) from exc
+    if not isinstance(doc, dict):
+        raise InvalidInputError(f"{source} must be a YAML mapping, got {type(doc).__name__}")
     for key in ("camera_matrix", "distortion_coefficients", "distortion_model"):
         if key not in doc:
             raise InvalidInputError(f"{source} is missing {key!r}")
@@ -478,10 +524,106 @@ def from_ros_yaml(text: str | bytes) -> Profile:
             f"{source}: distortion_model {doc['distortion_model']!r} is not supported; "
             "only plumb_bob is"
         )
-    K = _intrinsics_from(*_yaml_matrix(doc["camera_matrix"], "camera_matrix"), source)
-    rows, cols, coeffs = _yaml_matrix(doc["distortion_coefficients"], "distortion_coefficients")
-    if 1 not in (rows, cols):
+    K = _intrinsics_from(*_ros_matrix(doc, "camera_matrix", source), source)
+    coeffs = _distortion_vector(*_ros_matrix(doc, "distortion_coefficients", source), source)
+    size = _image_size(doc.get("image_width"), doc.get("image_height"), source)
+    return Profile(K, _from_plumb_bob(coeffs, source), size)
+
+
+# -- one table of profile formats (the CLI and the service read and write through it) --
+
+#: The formats a profile is read from and written to.
+PROFILE_FORMATS: tuple[str, ...] = ("json", "opencv-yaml", "ros-yaml")
+
+
+def read_profile(data: str | bytes, fmt: str) -> Profile:
+    """A profile from a document in ``fmt`` (one of :data:`PROFILE_FORMATS`).
+
+    Raises:
+        InvalidInputError: an unknown format, or a document that is not a valid profile.
+    """
+    readers = {
+        "json": Profile.from_json,
+        "opencv-yaml": from_opencv_yaml,
+        "ros-yaml": from_ros_yaml,
+    }
+    if fmt not in readers:
         raise InvalidInputError(
-            f"{source}: distortion_coefficients must be a vector, got {rows}x{cols}"
+            f"profile format must be one of {list(PROFILE_FORMATS)}, got {fmt!r}"
         )
-    return Profile(K, _from_plumb_bob(coeffs, source), _yaml_image_size(doc, source))
+    return readers[fmt](data)
+
+
+def write_profile(profile: Profile, fmt: str, camera_name: str = "camera") -> str:
+    """The document of ``profile`` in ``fmt`` (``camera_name`` is ROS's field).
+
+    Raises:
+        InvalidInputError: an unknown format, or a model the format cannot express.
+    """
+    if fmt == "json":
+        return profile.to_json()
+    if fmt == "opencv-yaml":
+        return to_opencv_yaml(profile)
+    if fmt == "ros-yaml":
+        return to_ros_yaml(profile, camera_name)
+    raise InvalidInputError(f"profile format must be one of {list(PROFILE_FORMATS)}, got {fmt!r}")
+
+
+def detect_format(data: str | bytes) -> str:
+    """The format of a profile document by its content: JSON (``{``), ROS camera_info
+    (a ``distortion_model`` field) or else OpenCV FileStorage YAML."""
+    body = data.encode("utf-8", "replace") if isinstance(data, str) else data
+    if body.lstrip()[:1] in (b"{", b"["):
+        return "json"
+    return "ros-yaml" if b"distortion_model" in body else "opencv-yaml"
+
+
+def _checked_format(fmt: str) -> str:
+    if fmt not in PROFILE_FORMATS:
+        raise InvalidInputError(
+            f"profile format must be one of {list(PROFILE_FORMATS)}, got {fmt!r}"
+        )
+    return fmt
+
+
+def load_profile(path: str | Path, fmt: str | None = None) -> Profile:
+    """Read a profile file: our JSON, OpenCV YAML or ROS camera_info YAML.
+
+    The format is ``fmt`` if given (one of :data:`PROFILE_FORMATS`), else read from
+    the content (:func:`detect_format`).
+
+    Raises:
+        InvalidInputError: the file cannot be read or is not a valid profile.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise InvalidInputError(f"cannot read profile {str(path)!r}: {exc.strerror}") from exc
+    return read_profile(data, _checked_format(fmt) if fmt is not None else detect_format(data))
+
+
+def save_profile(profile: Profile, path: str | Path, fmt: str | None = None) -> None:
+    """Write a profile file in ``fmt`` or the format its name says, atomically.
+
+    ``.yaml``/``.yml`` are OpenCV YAML, ``.ros.yaml``/``.ros.yml`` ROS camera_info
+    (its ``camera_name`` the file's stem), anything else our JSON.
+
+    Raises:
+        InvalidInputError: the format cannot express the model, or the file cannot be written.
+    """
+    path = Path(path)
+    fmt = _checked_format(fmt) if fmt is not None else _format_of_name(path)
+    text = write_profile(profile, fmt, path.name.split(".")[0])
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(text if text.endswith("\n") else text + "\n")
+        tmp.replace(path)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot write profile {str(path)!r}: {exc.strerror}") from exc
+
+
+def _format_of_name(path: str | Path) -> str:
+    name = Path(path).name.lower()
+    if name.endswith((".ros.yaml", ".ros.yml")):
+        return "ros-yaml"
+    return "opencv-yaml" if name.endswith((".yaml", ".yml")) else "json"

@@ -20,7 +20,7 @@ ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PIP_NO_CACHE_DIR=1
 COPY wheels/ /wheels/
 RUN python3 -m venv /opt/undistort \
-    && /opt/undistort/bin/pip install --no-index --find-links=/wheels --no-cache-dir undistort \
+    && /opt/undistort/bin/pip install --no-index --find-links=/wheels --no-cache-dir 'undistort[service,postgres]' \
     && /opt/undistort/bin/python -c "import cv2, numba, calib, service" \
     && /opt/undistort/bin/undistort --help >/dev/null
 

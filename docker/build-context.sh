@@ -49,13 +49,16 @@ else
     git -C "$root" archive --format=tar HEAD | tar -C "$src" -xf -
 fi
 
-# Pin every dependency to the version installed in the venv, i.e. the one the tests ran with.
-"$pip" list --disable-pip-version-check --format=freeze --exclude-editable >"$src/.pins.txt"
+# Every dependency pinned by the committed lock file (the versions `make install` tests with).
+if [[ ! -f $src/requirements.lock ]]; then
+    echo "build-context: requirements.lock missing from the source" >&2
+    exit 1
+fi
 
 rm -rf "$out/wheels"
 mkdir -p "$out/wheels"
-if ! "$pip" wheel --quiet --disable-pip-version-check --constraint "$src/.pins.txt" \
-        --wheel-dir "$out/wheels" "$src" >"$src/.pip.log" 2>&1; then
+if ! "$pip" wheel --quiet --disable-pip-version-check --constraint "$src/requirements.lock" \
+        --wheel-dir "$out/wheels" "$src[service,postgres]" >"$src/.pip.log" 2>&1; then
     cat "$src/.pip.log" >&2
     echo "build-context: pip wheel failed (log above)" >&2
     exit 1

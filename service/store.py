@@ -219,13 +219,12 @@ class Store:
 
     def list_cameras(self) -> list[Camera]:
         with self._read() as s:
-            counts = dict(
-                s.execute(
-                    select(ProfileVersionRow.camera_id, func.count()).group_by(
-                        ProfileVersionRow.camera_id
-                    )
-                ).all()
-            )
+            grouped = s.execute(
+                select(ProfileVersionRow.camera_id, func.count()).group_by(
+                    ProfileVersionRow.camera_id
+                )
+            ).all()
+            counts: dict[str, int] = {camera_id: int(n) for camera_id, n in grouped}
             rows = s.scalars(select(CameraRow).order_by(CameraRow.id)).all()
             return [_camera(r, counts.get(r.id, 0)) for r in rows]
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from calib.profile import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
+from calib.profile import detect_format, read_profile, write_profile
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, StoreDep
 from service.errors import UnprocessableError
@@ -23,16 +22,6 @@ VersionQuery = Annotated[
     Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
 ]
 
-#: Export: format -> (media type, writer). JSON is the stored document itself.
-_WRITERS: dict[str, tuple[str, Callable[[Profile, str], str]]] = {
-    "opencv-yaml": ("application/yaml", lambda p, name: to_opencv_yaml(p)),
-    "ros-yaml": ("application/yaml", to_ros_yaml),
-}
-_READERS: dict[str, Callable[[bytes], Profile]] = {
-    "json": Profile.from_json,
-    "opencv-yaml": from_opencv_yaml,
-    "ros-yaml": from_ros_yaml,
-}
 
 _PROFILE_BODY = {
     "content": {
@@ -79,15 +68,9 @@ def get_profile(
     headers = _version_headers(record)
     if format == "json":
         return Response(record.document, media_type="application/json", headers=headers)
-    media_type, writer = _WRITERS[format]
-    return Response(writer(profile, camera_id), media_type=media_type, headers=headers)
-
-
-def _sniff(body: bytes) -> str:
-    head = body.lstrip()[:1]
-    if head in (b"{", b"["):
-        return "json"
-    return "ros-yaml" if b"distortion_model" in body else "opencv-yaml"
+    # JSON is the stored document itself; the YAML formats are written by calib.profile
+    text = write_profile(profile, format, camera_id)
+    return Response(text, media_type="application/yaml", headers=headers)
 
 
 @router.put(
@@ -106,12 +89,12 @@ async def put_profile(
     body = await request.body()
     if not body.strip():
         raise UnprocessableError("the request body is empty; send a profile document")
-    fmt = format or _sniff(body)
+    fmt = format or detect_format(body)
     return await run_in_threadpool(_import, store, camera_id, fmt, body)
 
 
 def _import(store: Store, camera_id: str, fmt: str, body: bytes) -> ProfileVersionPublic:
-    profile = _READERS[fmt](body)
+    profile = read_profile(body, fmt)
     return version_public(store.add_profile_version(camera_id, profile.to_json(), "import"))
 
 

@@ -11,6 +11,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+import yaml
 from fastapi.testclient import TestClient
 
 from calib.maps import build_maps
@@ -103,7 +104,10 @@ def test_profile_exports_to_opencv_and_ros(client: TestClient, camera: str, tmp_
     assert fs.getNode("image_width").real() == 640
     fs.release()
     ros = client.get(f"/cameras/{camera}/profile", params={"format": "ros-yaml"}).text
-    assert "distortion_model: plumb_bob" in ros and 'camera_name: "line3-cam1"' in ros
+    doc = yaml.safe_load(ros)  # ROS's camera_info layout, parsed by a YAML library
+    assert doc["distortion_model"] == "plumb_bob" and doc["camera_name"] == "line3-cam1"
+    assert doc["distortion_coefficients"] == {"rows": 1, "cols": 5, "data": [-0.18, 0.05, 0, 0, 0]}
+    assert doc["projection_matrix"]["cols"] == 4 and doc["image_height"] == 480
 
 
 def test_profile_imports_opencv_and_ros_as_new_versions(client: TestClient, camera: str) -> None:
