@@ -8,8 +8,9 @@ A real ``undistort serve`` (tests.support.server, SQLite in a temporary director
 * ``POST undistort`` of a JPEG against in-process decode + ``cv2.remap`` (the
   same float32 tables) + JPEG encode.
 
-Targets: maps <= 2x, images <= 1.3x the in-process baseline (median). The
-methods take turns (bench.timing), so load on the shared machine hits both.
+Targets (issue 16): maps <= 1.5x, images <= 1.2x the in-process baseline
+(median). The methods take turns (bench.timing), so load on the shared machine
+hits both; the comparison runs alone and beside a CPU-bound process.
 Then a mixed load against 2 HTTP workers: requests/s, p50/p99 latency, errors.
 """
 
@@ -25,7 +26,7 @@ import cv2
 import httpx
 import numpy as np
 
-from bench.timing import interleaved_medians
+from bench.timing import MODES, Timing, contention, interleaved, load_average, ms
 from calib.camera import Intrinsics
 from calib.maps import build_maps
 from calib.models import make_model
@@ -34,8 +35,9 @@ from service.maps_service import npz_bytes
 from tests.support.server import start_server
 
 SIZE = (1920, 1080)
-MAPS_TARGET = 2.0
-IMAGE_TARGET = 1.3
+MAPS_TARGET = 1.5
+IMAGE_TARGET = 1.2
+ROUNDS = 15
 LOAD_SECONDS = 15.0
 LOAD_CLIENTS = 4
 CAMERA = "bench-cam"
@@ -66,7 +68,7 @@ def _setup(http: httpx.Client) -> None:
 
 def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
     p = profile()
-    rows = []
+    rows: list[tuple[str, dict[str, Timing], float]] = []
     for map_type in ("float32", "fixed16"):
         params = {"map_type": map_type}
         tables = build_maps(p.intrinsics, p.model, SIZE, map_type=map_type)  # type: ignore[arg-type]
@@ -76,7 +78,7 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
             r = http.get(f"/cameras/{CAMERA}/maps", params=params)
             assert r.status_code == 200 and len(r.content) > 0
 
-        t = interleaved_medians({"http": over_http, "local": lambda t=tables: npz_bytes(t)})
+        t = interleaved({"http": over_http, "local": lambda t=tables: npz_bytes(t)}, ROUNDS)
         rows.append(
             (
                 f"GET maps {map_type} (cache hit), {len(npz_bytes(tables)) / 2**20:.1f} MB",
@@ -101,17 +103,21 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
         assert r.status_code == 200
 
     http_image()
-    t = interleaved_medians({"http": http_image, "local": local_image})
+    t = interleaved({"http": http_image, "local": local_image}, ROUNDS)
     rows.append((f"POST undistort JPEG {len(jpeg) / 2**20:.1f} MB", t, IMAGE_TARGET))
     lines = [
-        "| operation | over HTTP (ms) | in-process (ms) | ratio | target |",
+        "| operation | over HTTP: median (best) | in-process: median (best) | "
+        "ratio: median (best) | target |",
         "|---|---:|---:|---:|---:|",
     ]
     for name, t, target in rows:
-        ratio = t["http"] / t["local"]
+        http_t, local_t = t["http"], t["local"]
+        ratio = http_t.median / local_t.median
         verdict = "met" if ratio <= target else "missed"
         lines.append(
-            f"| {name} | {t['http'] * 1e3:.1f} | {t['local'] * 1e3:.1f} | {ratio:.2f}x | <= {target}x ({verdict}) |"
+            f"| {name} | {ms(http_t.median)} ({ms(http_t.best)}) | {ms(local_t.median)} "
+            f"({ms(local_t.best)}) | {ratio:.2f}x ({http_t.best / local_t.best:.2f}x) | "
+            f"<= {target}x ({verdict}) |"
         )
     return lines
 
@@ -180,7 +186,7 @@ def run() -> str:
     lines = [
         "### Service on loopback (1920x1080, one client, keep-alive)",
         "",
-        "Medians of interleaved runs; the in-process column is the same work without HTTP "
+        f"{ROUNDS} interleaved rounds; the in-process column is the same work without HTTP "
         "(maps: `np.savez` of the cached arrays; images: decode + `cv2.remap` with the same "
         "float32 tables + JPEG encode at quality 95).",
         "",
@@ -190,7 +196,11 @@ def run() -> str:
         try:
             with httpx.Client(base_url=one.url, timeout=60) as http:
                 _setup(http)
-                lines += _latency_table(http, jpeg)
+                for mode in MODES:
+                    with contention(mode != MODES[0]):
+                        load = load_average()
+                        table = _latency_table(http, jpeg)
+                    lines += [f"{mode} (load average before: {load}):", "", *table, ""]
         finally:
             one.stop()
         two = start_server(Path(tmp) / "two", JOB_ENV, workers=2)

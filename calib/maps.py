@@ -449,11 +449,11 @@ def _output_tables(
 ) -> _Output:
     """The caller's arrays, checked against the layout of ``map_type``, or new ones.
 
-    New arrays are views of one allocation: the first touch of fresh memory
-    (page faults) costs about as much as computing the tables, and one block
-    is what the allocator keeps and hands back on the next call (three
-    separate ones were returned to the system and faulted in again; see
-    docs/benchmarks.md).
+    New arrays are separate allocations (not views of one block), so a caller
+    that drops one of them (the service drops ``valid``) frees its memory.
+    Their first touch (page faults) costs about as much as computing the
+    tables (docs/benchmarks.md); callers that rebuild tables reuse their
+    arrays through ``map1`` / ``map2`` / ``valid``.
     """
     width, height = size
     layout1, layout2 = _LAYOUTS[map_type]
@@ -485,23 +485,9 @@ def _output_tables(
                 raise ShapeError(f"{name} overlaps another output array")
         given.append(array)
         arrays[name] = array
-    arrays.update(_one_block(missing))
+    for name, new_shape, dtype in missing:
+        arrays[name] = np.empty(new_shape, dtype=dtype)
     return _Output(map_type, arrays["map1"], arrays.get("map2"), arrays["valid"])
-
-
-def _one_block(parts: list[tuple[str, tuple[int, ...], Any]]) -> dict[str, NDArray[Any]]:
-    """New arrays ``{name: (shape, dtype)}`` as 64-byte aligned views of one allocation."""
-    sizes = [
-        -(-math.prod(shape) * np.dtype(dtype).itemsize // 64) * 64 for _, shape, dtype in parts
-    ]
-    block = np.empty(sum(sizes) + 64, dtype=np.uint8)
-    start = -block.ctypes.data % 64
-    out = {}
-    for (name, shape, dtype), n in zip(parts, sizes, strict=True):
-        count = math.prod(shape) * np.dtype(dtype).itemsize
-        out[name] = block[start : start + count].view(dtype).reshape(shape)
-        start += n
-    return out
 
 
 #: Pixels per chunk of work shared between threads (calib.parallel): about
