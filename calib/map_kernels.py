@@ -164,8 +164,10 @@ def undistort_radial_kernel(
     return kernel  # type: ignore[no-any-return]
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def distort_radial_tables(
+    row0: int,
+    row1: int,
     A_inv: NDArray[np.float64],
     M: NDArray[np.float64],
     plan: NDArray[np.float64],
@@ -177,9 +179,12 @@ def distort_radial_tables(
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
 ) -> None:
-    """Distort tables of a piecewise-quadratic model: the planned closed-form inverse, then ``M``."""
-    height, width = valid.shape
-    for i in nb.prange(height):
+    """Distort tables of a piecewise-quadratic model: the planned closed-form inverse, then ``M``.
+
+    Rows ``[row0, row1)``, for :func:`calib.parallel.run_chunked`.
+    """
+    width = valid.shape[1]
+    for i in nb.prange(row0, row1):
         for j in range(width):
             xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
             yd = A_inv[1, 0] * j + A_inv[1, 1] * i + A_inv[1, 2]
@@ -194,8 +199,10 @@ def distort_radial_tables(
             _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def store_tables(
+    row0: int,
+    row1: int,
     src: NDArray[np.float64],
     ok: NDArray[np.bool_],
     x_hi: float,
@@ -204,9 +211,9 @@ def store_tables(
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
 ) -> None:
-    """Tables from sources ``(H, W, 2)`` computed elsewhere (NaN-safe)."""
-    height, width = valid.shape
-    for i in nb.prange(height):
+    """Tables from sources ``(H, W, 2)`` computed elsewhere (NaN-safe), rows ``[row0, row1)``."""
+    width = valid.shape[1]
+    for i in nb.prange(row0, row1):
         for j in range(width):
             u = src[i, j, 0]
             v = src[i, j, 1]

@@ -529,11 +529,11 @@ def _fill_tables(
         # The model's closed-form inverse, planned for this table's valid
         # radius (the image's corner radius may end it before the fold).
         inverse = RadialInverse(model.knots, model.coefficients, r_valid)
-        A_inv = _inverse(intrinsics.K)
-        distort_radial_tables(A_inv, M, inverse.plan, inverse.knots_rd, inverse.rd_valid, *store)
+        plan = (inverse.plan, inverse.knots_rd, inverse.rd_valid)
+        run_chunked(distort_radial_tables, height, (_inverse(intrinsics.K), M, *plan, *store), rows)
     else:
         src, ok = _numpy_sources(intrinsics, model, M, (width, height), r_valid, direction)
-        store_tables(src, ok, *store)
+        run_chunked(store_tables, height, (src, ok, *store), rows)
     if out.map_type == "fixed16":
         # The distort and generic paths: the same values through cv2.convertMaps.
         cv2.convertMaps(map_x, map_y, cv2.CV_16SC2, dstmap1=out.map1, dstmap2=out.map2)
