@@ -18,7 +18,11 @@ calibration image, the true camera of a simulation):
 5. the model-selection table and the parameter standard deviations (HTML
    tables, not pictures);
 6. ``image``: one calibration image before and after undistortion, the board
-   rows drawn through the corners.
+   rows drawn through the corners;
+7. ``uncertainty``: the projection uncertainty over the image (from the
+   profile's covariance) with the corners' coverage;
+8. ``diff``: the pixel difference to a previous calibration (after the best
+   rotation) over the image.
 
 A figure that needs data the caller did not give is left out, and the report
 says what it would need. :meth:`Report.html` is one self-contained HTML page
@@ -57,6 +61,7 @@ def make_report(
     image: NDArray[Any] | None = None,
     image_name: str = "",
     truth: VirtualCamera | Profile | None = None,
+    previous: Profile | None = None,
     title: str = "Calibration report",
 ) -> Report:
     """Draw the report of a calibration.
@@ -76,6 +81,8 @@ def make_report(
         image_name: its name; when it is a view's name, that view's corners are drawn.
         truth: the true camera of simulated data (a virtual camera, or a
             profile of it); f(r) and the straight lines are then compared with it.
+        previous: the calibration this one replaces (e.g. the camera's previously
+            active version), for the difference heatmap.
         title: the page title.
 
     Returns:
@@ -93,7 +100,7 @@ def make_report(
         >>> [f.key for f in report.figures]
         ['radial', 'lines']
     """
-    ctx = make_context(profile, result, views, image, image_name, truth)
+    ctx = make_context(profile, result, views, image, image_name, truth, previous)
     figures = draw_figures(ctx)
     return Report(
         title=title,

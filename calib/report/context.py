@@ -51,6 +51,7 @@ class Context:
     truth: VirtualCamera | None
     r_corner: float
     r_points: float | None
+    previous: Profile | None = None
     missing: list[tuple[str, str]] = field(default_factory=list)
 
     @property
@@ -72,6 +73,7 @@ def make_context(
     image: NDArray[Any] | None,
     image_name: str,
     truth: VirtualCamera | Profile | None,
+    previous: Profile | None = None,
 ) -> Context:
     comparison = result if isinstance(result, ModelComparison) else None
     results: dict[str, CalibrationResult] = (
@@ -111,6 +113,7 @@ def make_context(
         truth=truth,
         r_corner=_corner_radius(profile.intrinsics, profile.model, profile.image_size),
         r_points=r_points,
+        previous=previous,
     )
 
 

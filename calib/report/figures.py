@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
+from calib.diff import ProjectionDiff, projection_diff
 from calib.maps import undistort_image
 from calib.models import LensModel, RadialModel
 from calib.projection import undistort_points
@@ -29,6 +30,7 @@ from calib.report.context import PALETTE, Context, Fit, camera_of, number, numbe
 from calib.report.document import Figure
 from calib.results import View
 from calib.simulate import straight_lines
+from calib.uncertainty import uncertainty_grid
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -47,6 +49,8 @@ GRID_SAMPLES = 101
 MAGNIFIED_SHARE = 0.04
 #: Cells of the coverage grid along the image width.
 COVERAGE_CELLS = 12
+#: Grid columns of the uncertainty and difference heatmaps (rows follow the aspect).
+HEATMAP_COLUMNS = 64
 #: Views shown as residual-vector panels (the worst ones when there are more).
 MAX_VIEW_PANELS = 16
 #: Matplotlib is not thread-safe (its font cache and text layout are shared), so
@@ -63,6 +67,8 @@ def draw_figures(ctx: Context) -> list[Figure]:
             _residual_stats_figure,
             _coverage_figure,
             _image_figure,
+            _uncertainty_figure,
+            _diff_figure,
         ):
             fig = draw(ctx)
             if fig is not None:
@@ -535,6 +541,122 @@ def _bow(points: FloatArray) -> float:
     centred = finite - finite.mean(axis=0)
     _, _, vt = np.linalg.svd(centred, full_matrices=False)
     return float(np.max(np.abs(centred @ vt[1])))
+
+
+# -- figures 7 and 8: uncertainty and difference heatmaps --------------------------------
+
+
+def _heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
+    w, h = size
+    return HEATMAP_COLUMNS, max(2, round(HEATMAP_COLUMNS * h / w))
+
+
+def _heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> Any:
+    """``values`` ``(R, C)`` on a grid spanning the image (pixel centres (0, 0) to
+    (w - 1, h - 1)), drawn over the image's pixel axes; NaN left blank."""
+    w, h = size
+    rows, cols = values.shape
+    du, dv = (w - 1) / (cols - 1) / 2, (h - 1) / (rows - 1) / 2
+    im = ax.imshow(
+        np.ma.masked_invalid(values),
+        extent=(-du, w - 1 + du, h - 1 + dv, -dv),
+        cmap=cmap,
+        interpolation="bilinear",
+        vmin=0.0,
+    )
+    _image_axes(ax, size)
+    return im
+
+
+def _outline(ax: Axes, polygon: FloatArray, label: str) -> None:
+    closed = np.vstack([polygon, polygon[:1]])
+    ax.plot(closed[:, 0], closed[:, 1], color="white", lw=2.2)
+    ax.plot(closed[:, 0], closed[:, 1], color="black", lw=1.0, ls="--", label=label)
+
+
+def _uncertainty_figure(ctx: Context) -> Figure | None:
+    cov = ctx.profile.covariance
+    if cov is None:
+        ctx.missing.append(
+            (
+                "Projection uncertainty",
+                "needs a profile with the parameter covariance (calibrated by this version "
+                "of undistort, not imported)",
+            )
+        )
+        return None
+    grid = uncertainty_grid(ctx.profile, _heatmap_grid(ctx.size))
+    s = grid.summary()
+    w, h = ctx.size
+    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
+    im = _heatmap(ax, grid.sigma, ctx.size, "magma_r")
+    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="1σ uncertainty, worst direction (px)")
+    if ctx.views is not None:
+        uv = np.concatenate([v.image_points for v in ctx.views])
+        ax.scatter(uv[:, 0], uv[:, 1], s=2, color="#1f77b4", label="corners")
+    _outline(ax, cov.coverage, "data region (corners' hull)")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(
+        f"median {_px(s['median_covered'] or math.nan)}, max {_px(s['max_covered'] or math.nan)} "
+        f"in the data region; max {_px(s['max'] or math.nan)} over the image"
+    )
+    caption = (
+        "Projection uncertainty at infinity: the 1σ spread of each raw pixel's ray, after the "
+        "best-fitting rotation, in its worst direction (from the refinement's covariance, "
+        f"σ = {cov.sigma_px:.3g} px from the residuals; docs/conventions.md). Outside the "
+        "dashed data region the model extrapolates and the uncertainty grows."
+    )
+    return Figure("uncertainty", "7. Projection uncertainty", caption, _png(fig))
+
+
+def _diff_figure(ctx: Context) -> Figure | None:
+    if ctx.previous is None:  # a first calibration: nothing to compare with, nothing missing
+        return None
+    diff = projection_diff(ctx.previous, ctx.profile, ctx.size, _heatmap_grid(ctx.size))
+    png = _diff_png(diff)
+    s, c = diff.stats(), diff.stats(diff.covered) if diff.covered.any() else None
+    caption = (
+        "The pixel difference between the previous calibration and this one over the image, "
+        f"after the best-fitting rotation (fitted over the {diff.fit_region}), as "
+        f"mrcal-show-projection-diff: median {_px(s['median'] or math.nan)}, p95 "
+        f"{_px(s['p95'] or math.nan)}, max {_px(s['max'] or math.nan)}"
+        + (
+            f"; where both data are: median {_px(c['median'] or math.nan)}, max "
+            f"{_px(c['max'] or math.nan)}."
+            if c
+            else "."
+        )
+    )
+    return Figure("diff", "8. Difference to the previous calibration", caption, png)
+
+
+def diff_png(diff: ProjectionDiff) -> bytes:
+    """The heatmap of a :class:`calib.diff.ProjectionDiff` as PNG (the report's figure 8)."""
+    with _DRAWING:
+        return _diff_png(diff)
+
+
+def _diff_png(diff: ProjectionDiff) -> bytes:
+    w, h = diff.size
+    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
+    im = _heatmap(ax, diff.difference, diff.size, "viridis")
+    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="projection difference (px)")
+    if diff.covered.any():
+        ax.contour(
+            diff.pixels[..., 0],
+            diff.pixels[..., 1],
+            diff.covered.astype(float),
+            levels=[0.5],
+            colors="white",
+            linewidths=1.2,
+            linestyles="--",
+        )
+    s = diff.stats()
+    ax.set_title(
+        f"median {_px(s['median'] or math.nan)}, max {_px(s['max'] or math.nan)}"
+        + (" (dashed: where both data are)" if diff.covered.any() else "")
+    )
+    return _png(fig)
 
 
 # -- drawing helpers --------------------------------------------------------------------

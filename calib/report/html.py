@@ -17,6 +17,10 @@ if TYPE_CHECKING:
     import jinja2
 
 
+#: The figures shown after the tables (item 5), in report order.
+AFTER_TABLES = ("image", "uncertainty", "diff")
+
+
 @cache
 def _environment() -> jinja2.Environment:
     import jinja2
@@ -32,8 +36,9 @@ def _environment() -> jinja2.Environment:
 
 
 def render(report: Report) -> str:
-    """The page of ``report`` (the tables after the figures 1-4, before the image)."""
-    before = [f for f in report.figures if f.key != "image"]
-    after = [f for f in report.figures if f.key == "image"]
+    """The page of ``report`` (the tables after the figures 1-4, before the image and
+    the uncertainty and difference maps)."""
+    before = [f for f in report.figures if f.key not in AFTER_TABLES]
+    after = [f for f in report.figures if f.key in AFTER_TABLES]
     template = _environment().get_template("report.html")
     return template.render(report=report, before=before, after=after)

@@ -32,7 +32,7 @@ HTML = "text/html; charset=utf-8"
 #: Byte limit of the in-memory cache of rendered reports (a report is ~0.5-2 MB).
 REPORT_CACHE_BYTES = 64 * 2**20
 #: Bumped when the report's drawing changes, so cached copies and ETags go stale.
-REPORT_REVISION = "1"
+REPORT_REVISION = "2"
 _cache_lock = threading.Lock()
 
 
@@ -78,7 +78,8 @@ def get_report(
 
 
 def report_etag(record: ProfileVersion) -> str:
-    key = f"{record.sha256};{record.calibration_id};{REPORT_REVISION}"
+    # versions are immutable: the one a version replaced is part of it
+    key = f"{record.sha256};{record.calibration_id};{record.previous_version};{REPORT_REVISION}"
     return f'"report-v{record.version}-{hashlib.sha256(key.encode()).hexdigest()[:24]}"'
 
 
@@ -97,12 +98,17 @@ def render_report(store: Store, record: ProfileVersion) -> str:
         result = (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
         views, image_name, image = _inputs(store, job)
     source = f"calibration {record.calibration_id}" if record.calibration_id else "imported"
+    previous = None
+    if record.previous_version is not None:
+        replaced = store.get_profile(record.camera_id, record.previous_version)
+        previous = Profile.from_json(replaced.document)
     return make_report(
         profile,
         result=result,
         views=views,
         image=image,
         image_name=image_name,
+        previous=previous,
         title=f"{record.camera_id}, profile version {record.version} ({source})",
     ).html()
 

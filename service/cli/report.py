@@ -56,6 +56,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--points", metavar="FILE", help="the JSON points file calibrated on")
     p.add_argument("--image", metavar="FILE", help="image shown before/after (default: the first)")
     p.add_argument("--truth", metavar="PROFILE", help="the true camera of simulated data")
+    p.add_argument(
+        "--previous", metavar="PROFILE", help="the calibration this one replaces (difference map)"
+    )
     p.add_argument("--title", help="page title (default: the profile's file name)")
     p.set_defaults(func=run_report)
 
@@ -98,6 +101,7 @@ def run_report(args: argparse.Namespace) -> int:
         image=image,
         image_name=image_name,
         truth=truth,
+        previous=Profile.load(args.previous) if args.previous else None,
         title=args.title or f"Calibration report: {Path(args.profile).name}",
     )
     out = Path(args.out)

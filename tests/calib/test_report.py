@@ -30,7 +30,16 @@ from calib.simulate import VirtualCamera, chessboard_camera, render_chessboard
 PATTERN = (9, 6)
 SQUARE = 1.0
 LENS = make_model("r2r4", {"k1": -0.18, "k2": 0.05})
-ALL_FIGURES = ["radial", "lines", "residual_vectors", "residual_stats", "coverage", "image"]
+ALL_FIGURES = [
+    "radial",
+    "lines",
+    "residual_vectors",
+    "residual_stats",
+    "coverage",
+    "image",
+    "uncertainty",
+    "diff",
+]
 
 
 @cache
@@ -58,6 +67,7 @@ def _full_report() -> Report:
         image=image,
         image_name=views[0].name,
         truth=_camera(),
+        previous=result.fits["r2r4"].to_profile(),
         title="simulated camera",
     )
 
@@ -122,6 +132,7 @@ def test_profile_alone_draws_what_it_can_and_says_what_is_missing() -> None:
         "Per-view RMS",
         "Corner coverage",
         "Before/after image",
+        "Projection uncertainty",
     }
     assert "Not drawn" in report.html()
 
@@ -194,7 +205,7 @@ def test_real_board_rows_are_straight_after_undistortion(shared_data: Path) -> N
     report = make_report(
         result.to_profile(), result=result, views=views, image=image, image_name=name
     )
-    assert [f.key for f in report.figures] == ALL_FIGURES
+    assert [f.key for f in report.figures] == [k for k in ALL_FIGURES if k != "diff"]
     caption = report.figure("image").caption
     found = re.search(r"straight to ([\d.]+) px, before ([\d.]+) px", caption)
     assert found is not None, caption
@@ -219,3 +230,22 @@ def test_html_escapes_every_value() -> None:
     page = make_report(profile, title='<script>alert("x")</script>').html()
     assert "<script" not in page
     assert "&lt;script&gt;alert(&#34;x&#34;)&lt;/script&gt;" in page
+
+
+def test_uncertainty_and_diff_figures() -> None:
+    """Figure 7 needs the profile's covariance, figure 8 a previous calibration; their
+    captions carry the numbers of calib.uncertainty / calib.diff on the same profiles."""
+    from calib.diff import projection_diff
+
+    result, _ = _comparison()
+    figures = {f.key: f for f in _full_report().figures}
+    expected = projection_diff(
+        result.fits["r2r4"].to_profile(), result.best.to_profile(), grid=(64, 48)
+    ).stats()
+    assert f"{expected['median']:.3g} px" in figures["diff"].caption
+    assert "σ = " in figures["uncertainty"].caption
+    best = result.best
+    bare = make_report(Profile(best.intrinsics, best.model, best.image_size))
+    missing = dict(bare.missing)
+    assert "covariance" in missing["Projection uncertainty"]
+    assert "diff" not in [f.key for f in bare.figures]  # nothing to compare with

@@ -20,7 +20,16 @@ from tests.support import boards
 from tests.support.service import assert_error, make_settings, wait_job
 
 CAM = "line3-cam1"
-SECTIONS = ["radial", "lines", "residual_vectors", "residual_stats", "coverage", "tables", "image"]
+SECTIONS = [
+    "radial",
+    "lines",
+    "residual_vectors",
+    "residual_stats",
+    "coverage",
+    "tables",
+    "image",
+    "uncertainty",
+]
 
 
 @pytest.fixture
