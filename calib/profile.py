@@ -612,7 +612,7 @@ def save_profile(profile: Profile, path: str | Path, fmt: str | None = None) -> 
         InvalidInputError: the format cannot express the model, or the file cannot be written.
     """
     path = Path(path)
-    fmt = _checked_format(fmt) if fmt is not None else _format_of_name(path)
+    fmt = output_format(path, fmt)
     text = write_profile(profile, fmt, path.name.split(".")[0])
     tmp = path.with_name(path.name + ".tmp")
     try:
@@ -622,7 +622,11 @@ def save_profile(profile: Profile, path: str | Path, fmt: str | None = None) -> 
         raise InvalidInputError(f"cannot write profile {str(path)!r}: {exc.strerror}") from exc
 
 
-def _format_of_name(path: str | Path) -> str:
+def output_format(path: str | Path, fmt: str | None = None) -> str:
+    """The format a profile written to ``path`` gets: ``fmt``, else by the file name
+    (``.yaml``/``.yml`` OpenCV, ``.ros.yaml``/``.ros.yml`` ROS, otherwise JSON)."""
+    if fmt is not None:
+        return _checked_format(fmt)
     name = Path(path).name.lower()
     if name.endswith((".ros.yaml", ".ros.yml")):
         return "ros-yaml"

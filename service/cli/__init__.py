@@ -18,6 +18,7 @@ from calib.errors import CalibError
 COMMAND_MODULES = (
     "service.cli.calibrate",
     "service.cli.maps",
+    "service.cli.profiles",
     "service.cli.report",
     "service.cli.uncertainty",
     "service.cli.serve",

@@ -18,6 +18,7 @@ from calib.detect import load_image, parse_pattern
 from calib.errors import CalibError, InvalidInputError
 from calib.modelkeys import model_key_choices, parse_model_key
 from calib.results import CalibrationResult, ModelComparison
+from service.cli.profiles import add_output_arguments, write_profile_file
 
 BAR_WIDTH = 30
 
@@ -48,7 +49,12 @@ def register(subparsers: Any) -> None:
         "--segments", type=int, default=2, help="segments of the piecewise model (default 2)"
     )
     p.add_argument("--points", metavar="FILE", help="JSON points file instead of images")
-    p.add_argument("--out", metavar="PROFILE", help="write the profile JSON here")
+    p.add_argument(
+        "--out",
+        metavar="PROFILE",
+        help="write the profile here (.json; .yaml OpenCV, .ros.yaml ROS camera_info)",
+    )
+    add_output_arguments(p)
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
     p.set_defaults(func=run_calibrate)
 
@@ -76,28 +82,42 @@ def _model_key(text: str) -> str:
 
 
 class ProgressBar:
-    """A one-line progress bar on a stream (redrawn in place on a terminal)."""
+    """Progress of a calibration on a stream (stderr by default).
+
+    On a terminal a tqdm bar redrawn in place; otherwise (a log file, a pipe) one
+    plain line per update, so the log stays readable.
+    """
 
     def __init__(self, stream: TextIO | None = None) -> None:
         self.stream = sys.stderr if stream is None else stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
-        self.open = False
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._bar: Any = None
 
     def __call__(self, stage: str, fraction: float) -> None:
-        filled = round(BAR_WIDTH * min(max(fraction, 0.0), 1.0))
-        line = f"[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {100 * fraction:3.0f}% {stage}"
-        if self.tty:
-            self.stream.write("\r\x1b[2K" + line)
-            self.open = True
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+        percent = round(100 * min(max(fraction, 0.0), 1.0))
+        if not self.tty:
+            filled = round(BAR_WIDTH * percent / 100)
+            bar = "#" * filled + "." * (BAR_WIDTH - filled)
+            self.stream.write(f"[{bar}] {percent:3d}% {stage}\n")
+            self.stream.flush()
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=100,
+                file=self.stream,
+                bar_format="{percentage:3.0f}%|{bar:" + str(BAR_WIDTH) + "}| {desc}",
+                dynamic_ncols=True,
+            )
+        self._bar.n = percent
+        self._bar.set_description_str(stage, refresh=False)
+        self._bar.refresh()
 
     def close(self) -> None:
-        if self.open:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.open = False
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
@@ -140,7 +160,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         bar.close()
     best = result.best if isinstance(result, ModelComparison) else result
     if args.out:
-        best.to_profile().save(args.out)
+        write_profile_file(best.to_profile(), args.out, args)
     if args.json:
         print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
         print(summary(result), file=sys.stderr)

@@ -25,7 +25,7 @@ import numpy as np
 from calib.camera import FloatArray
 from calib.errors import InvalidInputError
 from calib.maps import INTERPOLATIONS, MAP_TYPES, build_maps, distort_image, undistort_image
-from calib.profile import Profile
+from calib.profile import load_profile
 from calib.projection import distort_points, undistort_points
 from service.maps_service import npz_bytes
 
@@ -145,7 +145,7 @@ def run_maps(args: argparse.Namespace) -> int:
             f"--out {args.out!r}: the tables are written as a numpy .npz archive "
             "(map1, map2, camera_matrix, roi); give a file name ending in .npz"
         )
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
         profile.intrinsics_for(width, height),
@@ -175,7 +175,7 @@ def _write(path: str, data: bytes) -> None:
 
 
 def run_image(args: argparse.Namespace) -> int:
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     image = _read_image(args.input)
     h, w = image.shape[:2]
     if (w, h) != profile.image_size:
@@ -217,7 +217,7 @@ def _read_image(path: str) -> np.ndarray:
 
 
 def run_points(args: argparse.Namespace) -> int:
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     points, as_json = read_stdin_points()
     K, model = profile.intrinsics, profile.model
     P = None if args.normalized else K.K

@@ -67,10 +67,10 @@ def run_report(args: argparse.Namespace) -> int:
     from calib.calibrate import CalibrationResult, ModelComparison, views_from_detections
     from calib.detect import detect_corners, load_image, parse_pattern
     from calib.pointsfile import load_points
-    from calib.profile import Profile
+    from calib.profile import load_profile
     from calib.report import make_report
 
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     result: CalibrationResult | ModelComparison | None = None
     if args.result:
         data = _read_json(args.result)
@@ -93,7 +93,7 @@ def run_report(args: argparse.Namespace) -> int:
         image_name, image = loaded[0]
     if args.image:
         image_name, image = args.image, load_image(args.image)
-    truth = Profile.load(args.truth) if args.truth else None
+    truth = load_profile(args.truth) if args.truth else None
     report = make_report(
         profile,
         result=result,

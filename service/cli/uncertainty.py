@@ -21,7 +21,7 @@ from calib.detect import load_image, parse_pattern
 from calib.diff import DEFAULT_GRID, projection_diff
 from calib.errors import InvalidInputError
 from calib.pointsfile import load_points
-from calib.profile import Profile
+from calib.profile import load_profile
 from calib.uncertainty import projection_uncertainty, uncertainty_grid
 from calib.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
 from service.cli.maps import parse_size, read_stdin_points
@@ -99,7 +99,7 @@ def _px(value: float | None) -> str:
 
 
 def run_uncertainty(args: argparse.Namespace) -> int:
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     size = parse_size(args.size) if args.size else None
     grid = _grid(args.grid)
     as_json = bool(args.json)
@@ -126,7 +126,7 @@ def run_uncertainty(args: argparse.Namespace) -> int:
 
 
 def run_verify(args: argparse.Namespace) -> int:
-    profile = Profile.load(args.profile)
+    profile = load_profile(args.profile)
     result: Verification
     if args.points:
         if args.images:
@@ -161,7 +161,7 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_diff(args: argparse.Namespace) -> int:
-    a, b = Profile.load(args.a), Profile.load(args.b)
+    a, b = load_profile(args.a), load_profile(args.b)
     size = parse_size(args.size) if args.size else None
     result = projection_diff(a, b, size, _grid(args.grid) or DEFAULT_GRID)
     whole = result.stats()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 
 import cv2
@@ -157,3 +158,29 @@ def test_simulate_table_and_json(capsys) -> None:
     doc = json.loads(capsys.readouterr().out)
     assert doc["trials"] == 2 and doc["noise"] == 0.5
     assert set(doc["fits"]) >= {"r2r4", "piecewise"}
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_redraws_in_place_on_a_terminal_only() -> None:
+    # the bar asks the stream it writes to whether it is a terminal (it once asked
+    # its constructor argument, None by default, and so never redrew in place)
+    from service.cli.calibrate import ProgressBar
+
+    term = _Terminal()
+    bar = ProgressBar(term)
+    for k in range(5):
+        bar(f"view {k}", k / 4)
+    bar.close()
+    drawn = term.getvalue()
+    assert "\r" in drawn and drawn.count("\n") <= 1 and "100%" in drawn and "view 4" in drawn
+    log = io.StringIO()
+    bar = ProgressBar(log)
+    for k in range(5):
+        bar(f"view {k}", k / 4)
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue() and len(lines) == 5 and lines[-1].endswith("100% view 4")

@@ -1,0 +1,82 @@
+"""``undistort export``, and the profile files every subcommand reads and writes.
+
+Wherever the command takes a profile it reads our JSON, OpenCV FileStorage YAML
+or ROS camera_info YAML (:func:`calib.profile.load_profile`, by content); where
+it writes one (``calibrate --out``, ``export``) the file name picks the format:
+``.yaml``/``.yml`` OpenCV, ``.ros.yaml``/``.ros.yml`` ROS, anything else JSON
+(``--format`` overrides). A lens those YAML formats cannot express (piecewise,
+r1r2) is refused unless ``--approximate``: then the closest OpenCV model over the
+valid image area is written and its largest deviation in px stated, refused
+above ``--max-deviation`` (default :data:`calib.approximate.MAX_DEVIATION_PX`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from calib.approximate import MAX_DEVIATION_PX, approximate_opencv
+from calib.profile import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "export",
+        help="convert a profile between JSON, OpenCV YAML and ROS camera_info YAML",
+        description=(
+            "Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new "
+            "name says (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives."
+        ),
+    )
+    p.add_argument("profile", metavar="PROFILE", help="profile file (JSON, OpenCV or ROS YAML)")
+    p.add_argument("out", metavar="OUT", help="file to write")
+    add_output_arguments(p)
+    p.set_defaults(func=run_export)
+
+
+def add_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--format``, ``--approximate`` and ``--max-deviation`` of a command that writes a profile."""
+    parser.add_argument(
+        "--format",
+        choices=PROFILE_FORMATS,
+        help="format of the written profile (default: by its file name)",
+    )
+    parser.add_argument(
+        "--approximate",
+        action="store_true",
+        help=(
+            "for a lens OpenCV/ROS YAML cannot express, write the closest OpenCV model "
+            "fitted over the valid image area (its largest deviation is printed)"
+        ),
+    )
+    parser.add_argument(
+        "--max-deviation",
+        type=float,
+        default=MAX_DEVIATION_PX,
+        metavar="PX",
+        help=f"refuse an approximation deviating more than this (default {MAX_DEVIATION_PX} px)",
+    )
+
+
+def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) -> None:
+    """Write ``profile`` to ``path`` as the output arguments say; report on stderr."""
+    fmt = output_format(path, args.format)
+    if fmt != "json" and args.approximate and profile.model.opencv_coefficients() is None:
+        approx = approximate_opencv(profile, args.max_deviation)
+        print(
+            f"{path}: the {profile.model.id} lens approximated by OpenCV's (k1, k2, p1, p2, k3): "
+            f"largest deviation {approx.max_deviation_px:.3g} px, RMS "
+            f"{approx.rms_deviation_px:.3g} px over {approx.points} pixels of the valid image "
+            f"area (limit {args.max_deviation:g} px)",
+            file=sys.stderr,
+        )
+        profile = approx.profile
+    save_profile(profile, path, fmt)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    profile = load_profile(args.profile)
+    write_profile_file(profile, args.out, args)
+    print(f"{args.out}: {output_format(args.out, args.format)} profile written", file=sys.stderr)
+    return 0
