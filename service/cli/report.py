@@ -101,7 +101,7 @@ def run_report(args: argparse.Namespace) -> int:
         image=image,
         image_name=image_name,
         truth=truth,
-        previous=Profile.load(args.previous) if args.previous else None,
+        previous=load_profile(args.previous) if args.previous else None,
         title=args.title or f"Calibration report: {Path(args.profile).name}",
     )
     out = Path(args.out)
