@@ -1047,6 +1047,79 @@ paths:
       x-required-role: read
       security:
       - bearer: []
+  /cameras/{camera_id}/diff/heatmap:
+    get:
+      tags:
+      - checks
+      summary: Get Diff Heatmap
+      description: The difference of ``GET /diff`` as a heatmap (the report's figure), PNG.
+      operationId: get_diff_heatmap_cameras__camera_id__diff_heatmap_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: from
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 2147483647
+            minimum: 1
+          - type: 'null'
+          description: 'default: the version `to` replaced'
+          title: From
+        description: 'default: the version `to` replaced'
+      - name: to
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 2147483647
+            minimum: 1
+          - type: 'null'
+          description: 'profile version (default: the active one)'
+          title: To
+        description: 'profile version (default: the active one)'
+      responses:
+        '200':
+          description: a PNG heatmap
+          content:
+            image/png: {}
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/maps:
     get:
       tags:

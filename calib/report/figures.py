@@ -546,7 +546,8 @@ def _bow(points: FloatArray) -> float:
 # -- figures 7 and 8: uncertainty and difference heatmaps --------------------------------
 
 
-def _heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
+def heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
+    """``(columns, rows)`` of a heatmap grid over an image of ``size``."""
     w, h = size
     return HEATMAP_COLUMNS, max(2, round(HEATMAP_COLUMNS * h / w))
 
@@ -585,7 +586,7 @@ def _uncertainty_figure(ctx: Context) -> Figure | None:
             )
         )
         return None
-    grid = uncertainty_grid(ctx.profile, _heatmap_grid(ctx.size))
+    grid = uncertainty_grid(ctx.profile, heatmap_grid(ctx.size))
     s = grid.summary()
     w, h = ctx.size
     fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
@@ -612,7 +613,7 @@ def _uncertainty_figure(ctx: Context) -> Figure | None:
 def _diff_figure(ctx: Context) -> Figure | None:
     if ctx.previous is None:  # a first calibration: nothing to compare with, nothing missing
         return None
-    diff = projection_diff(ctx.previous, ctx.profile, ctx.size, _heatmap_grid(ctx.size))
+    diff = projection_diff(ctx.previous, ctx.profile, ctx.size, heatmap_grid(ctx.size))
     png = _diff_png(diff)
     s, c = diff.stats(), diff.stats(diff.covered) if diff.covered.any() else None
     caption = (

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from calib.calibrate import detect_images
 from calib.detect import decode_image, parse_pattern
-from calib.diff import DEFAULT_GRID, projection_diff
+from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
 from calib.pointsfile import parse_points
 from calib.profile import Profile
 from calib.uncertainty import uncertainty_grid
@@ -25,6 +25,7 @@ from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, MetricsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
 from service.imageinfo import check_image_pixels
+from service.maps_service import MapsService
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
@@ -191,15 +192,19 @@ def list_verifications(
 
 
 def version_diff(
-    maps: MapsDep,
+    maps: MapsService,
     camera_id: str,
     to_version: int | None,
     from_version: int | None,
     size: tuple[int, int] | None = None,
     grid: tuple[int, int] = DEFAULT_GRID,
-) -> DiffPublic:
-    """The diff of ``from_version`` (default: the one ``to_version`` replaced) to
-    ``to_version`` (default: the active one)."""
+) -> tuple[int, int, ProjectionDiff]:
+    """``(from, to, diff)`` of ``from_version`` (default: the one ``to_version``
+    replaced) to ``to_version`` (default: the active one).
+
+    Raises:
+        NotFoundError: no such version, or no ``from`` and ``to`` replaced none.
+    """
     to_record, to_profile = maps.profile(camera_id, to_version)
     if from_version is None:
         from_version = to_record.previous_version
@@ -209,29 +214,26 @@ def version_diff(
                 "give 'from'"
             )
     from_record, from_profile = maps.profile(camera_id, from_version)
-    result = projection_diff(from_profile, to_profile, size, grid).to_dict()
-    return DiffPublic(
-        camera_id=camera_id,
-        from_version=from_record.version,
-        to_version=to_record.version,
-        **result,
-    )
+    diff = projection_diff(from_profile, to_profile, size, grid)
+    return from_record.version, to_record.version, diff
+
+
+FromQuery = Annotated[
+    int | None,
+    Query(alias="from", ge=1, le=MAX_VERSION, description="default: the version `to` replaced"),
+]
+GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 
 
 @router.get("/diff", responses=ERRORS)
 def get_diff(
     camera_id: CameraPath,
     maps: MapsDep,
-    from_: Annotated[
-        int | None,
-        Query(alias="from", ge=1, le=MAX_VERSION, description="default: the version `to` replaced"),
-    ] = None,
+    from_: FromQuery = None,
     to: VersionQuery = None,
     width: SideQuery = None,
     height: SideQuery = None,
-    grid: Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")] = (
-        f"{DEFAULT_GRID[0]}x{DEFAULT_GRID[1]}"
-    ),
+    grid: GridQuery = f"{DEFAULT_GRID[0]}x{DEFAULT_GRID[1]}",
 ) -> DiffPublic:
     """How differently two versions project, after the best-fitting rotation (px).
 
@@ -239,4 +241,26 @@ def get_diff(
     both are valid, the same over the region both calibrations' data cover, and
     the grid.
     """
-    return version_diff(maps, camera_id, to, from_, _size(width, height), _grid(grid))
+    first, last, diff = version_diff(maps, camera_id, to, from_, _size(width, height), _grid(grid))
+    return DiffPublic(camera_id=camera_id, from_version=first, to_version=last, **diff.to_dict())
+
+
+@router.get(
+    "/diff/heatmap",
+    response_class=Response,
+    responses={**ERRORS, 200: {"content": {"image/png": {}}, "description": "a PNG heatmap"}},
+)
+def get_diff_heatmap(
+    camera_id: CameraPath,
+    maps: MapsDep,
+    from_: FromQuery = None,
+    to: VersionQuery = None,
+) -> Response:
+    """The difference of ``GET /diff`` as a heatmap (the report's figure), PNG."""
+    from calib.report.figures import diff_png, heatmap_grid
+
+    record, profile = maps.profile(camera_id, to)
+    grid = heatmap_grid(profile.image_size)
+    first, last, diff = version_diff(maps, camera_id, record.version, from_, None, grid)
+    headers = {"X-Diff-Versions": f"{first}->{last}", "Cache-Control": "no-cache"}
+    return Response(diff_png(diff), media_type="image/png", headers=headers)

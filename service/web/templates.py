@@ -28,6 +28,9 @@ progress { width: 320px; height: 14px; vertical-align: middle; }
 #job-status.failed, .error { color: #a11; }
 #job-status.succeeded { color: #0a6b35; }
 iframe.report { width: 100%; height: 1400px; border: 1px solid #ddd; background: #fff; }
+tr.fail td { background: #fbeaea; }
+tr.pass td { background: #eef7ee; }
+img.heatmap { max-width: 720px; width: 100%; border: 1px solid #ddd; background: #fff; }
 """
 
 PAGE = Template(
@@ -62,6 +65,9 @@ CAMERA = Template(
 <p class="muted">$description</p>
 <h2>Profile versions</h2>
 $versions
+$changes
+<h2>Drift checks</h2>
+$checks
 <h2>Calibrate</h2>
 <form class="card" id="upload" data-camera="$camera">
 <label>images <input type="file" name="images" accept="image/*" multiple required></label><br>

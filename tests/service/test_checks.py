@@ -190,3 +190,16 @@ def test_store_keeps_checks_per_camera(store: Store) -> None:
     store.delete_camera("a")
     store.create_camera("a")
     assert store.list_verifications("a") == []
+
+
+def test_camera_page_lists_checks_and_version_changes(client: TestClient, fitted: str) -> None:
+    points = {"points": ("p.json", _points_json(), "application/json")}
+    check = client.post(f"/cameras/{fitted}/verify", files=points).json()
+    page = client.get(f"/ui/cameras/{fitted}").text
+    assert f'id="check-{check["id"]}"' in page and "<strong>pass</strong>" in page
+    expected = projection_diff(boards.true_profile(), _fitted()).stats()
+    assert 'id="change-2"' in page and f"{expected['median']:.3g} px" in page
+    heatmap = client.get(f"/cameras/{fitted}/diff/heatmap", params={"from": 1, "to": 2})
+    assert heatmap.status_code == 200 and heatmap.content.startswith(b"\x89PNG")
+    assert heatmap.headers["x-diff-versions"] == "1->2"
+    assert f'src="/cameras/{fitted}/diff/heatmap?from=1&to=2"' in page
