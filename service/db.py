@@ -98,6 +98,8 @@ class VerificationRow(Base):
 
 
 class CalibrationRow(Base):
+    """A calibration job: queued in the database, claimed by any server with a free worker."""
+
     __tablename__ = "calibrations"
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     camera_id: Mapped[str] = mapped_column(
@@ -113,10 +115,20 @@ class CalibrationRow(Base):
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     profile_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: The server running the job (None while it is queued).
     server_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    #: Starts so far; with ``server_id`` it names one claim of the job.
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
     updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    #: When it joined the queue (the queue is first in, first out).
+    queued_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    #: When the current attempt started.
+    started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: Until when the running job belongs to ``server_id``; renewed by its heartbeat.
+    lease_expires_at: Mapped[dt.datetime | None] = mapped_column(
+        DateTime(timezone=True), nullable=True
+    )
 
 
 class BlobRow(Base):

@@ -69,6 +69,18 @@ class UnavailableError(ApiError):
     status, code = 503, "unavailable"
 
 
+class TooManyJobsError(ApiError):
+    """One camera has as many live jobs as it may (429; Retry-After says when to retry)."""
+
+    status, code = 429, "too_many_jobs"
+
+
+class QueueFullError(ApiError):
+    """The calibration queue is full (503; Retry-After says when to retry)."""
+
+    status, code = 503, "queue_full"
+
+
 _STATUS_CODES = {
     400: "bad_request",
     401: "unauthorized",

@@ -1,20 +1,27 @@
-"""Calibration jobs: run in a pool of worker processes, never in a request.
+"""Calibration jobs: queued in the database, run by worker processes of any server.
 
-The request stores the inputs and queues the job (:meth:`Store.create_calibration`);
-:class:`JobRunner` hands its id to a worker process, which reads the inputs
-back from the database, detects corners (stored per image and pattern, so a
-refit or a retry does not detect again), calibrates, and writes progress and
-the result through its own :class:`~service.store.Store`. The new profile
+The request stores the inputs and queues the job (:meth:`Store.create_calibration`).
+Each server's :class:`JobRunner` keeps up to ``job_workers`` worker processes
+busy: it claims the oldest queued job in the database under a lease
+(:meth:`Store.claim_next`), hands it to an idle worker, and watches the worker.
+The worker reads the inputs back from the database, detects corners (stored per
+image and pattern, so a refit or a retry does not detect again), calibrates, and
+writes progress and the result through its own :class:`~service.store.Store`,
+each write conditional on its :class:`~service.store.Claim`; the new profile
 version and the job's success are one transaction.
 
-Each server process registers itself and keeps a heartbeat; a job whose server
-stopped (crashed, killed, restarted) is marked failed as interrupted by the
-next server to look, and ``retry`` queues it again from the stored inputs.
+One worker process per running job, so one job can be stopped alone: when it
+runs over ``job_timeout_seconds`` (it fails), when it was cancelled or its
+camera deleted (seen at the next poll, on whichever server), or when the
+server stops. The server's heartbeat renews the leases of its jobs; any server
+puts a job whose lease ran out (its server died) back in the queue, and fails
+it after ``job_max_attempts`` starts. A server stopping on SIGTERM puts its
+running jobs back in the queue for another server (or itself, restarted).
 """
 
 from __future__ import annotations
 
-import functools
+import contextlib
 import logging
 import math
 import multiprocessing
@@ -22,8 +29,9 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from multiprocessing.process import BaseProcess
 from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
@@ -32,8 +40,9 @@ from calib.calibrate import MIN_VIEWS, calibrate, views_from_detections
 from calib.detect import Detection, decode_image, detect_corners, parse_pattern
 from calib.errors import CalibError, CalibrationError, InvalidInputError
 from calib.pointsfile import parse_points
+from service.errors import NotFoundError
 from service.settings import Settings
-from service.store import FAILED, INTERRUPTED, LIVE_STATES, Store, StoredInput
+from service.store import FAILED, Claim, Store, StoredInput
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +50,8 @@ log = logging.getLogger(__name__)
 DETECT_SHARE = 0.3
 #: Seconds between progress writes of the fitting stage.
 PROGRESS_INTERVAL = 0.25
+#: Seconds a stopped worker gets to exit after SIGTERM before it is killed.
+STOP_GRACE = 5.0
 
 
 def json_safe(value: Any) -> Any:
@@ -62,21 +73,12 @@ def set_decoder_limit(max_pixels: int) -> None:
 
 
 # -- the worker process side -------------------------------------------------------
-_worker_store: Store | None = None
 #: The server process that started this worker (None outside a worker).
 _server_pid: int | None = None
 #: Set by an HTTP worker of `undistort serve --workers N` for its job workers: the
 #: supervisor's pid. A job worker also ends when the supervisor is gone, without
 #: waiting for its HTTP worker to notice (up to a poll interval later).
 SUPERVISOR_ENV = "UNDISTORT_SUPERVISOR_PID"
-
-
-def _init_worker(url: str, max_pixels: int) -> None:
-    global _worker_store, _server_pid
-    set_decoder_limit(max_pixels)
-    _worker_store = Store(url)
-    _server_pid = os.getppid()
-    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
 
 
 def exit_with_parent(parent: int, interval: float = 1.0) -> None:
@@ -103,7 +105,7 @@ def _supervisor_gone() -> bool:
 
 
 def _exit_if_orphaned(parent: int | None) -> None:
-    """End this worker now if its server is gone (killed): its job is interrupted anyway.
+    """End this worker now if its server is gone (killed): its job is taken over anyway.
 
     "Gone" is seen as re-parenting (a killed process may linger as a zombie):
     this process's parent changed, or, under a supervisor, the parent's parent did.
@@ -117,44 +119,56 @@ def _exit_if_orphaned(parent: int | None) -> None:
         os._exit(3)
 
 
-def _run_in_worker(cid: str, server_id: str) -> str:
-    assert _worker_store is not None, "worker not initialised"
-    return run_calibration(_worker_store, cid, server_id)
+def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
+    """A job worker process: run the claims its server sends, one at a time, until None."""
+    global _server_pid
+    set_decoder_limit(max_pixels)
+    store = Store(url)
+    _server_pid = os.getppid()
+    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
+    while True:
+        try:
+            claim = conn.recv()
+        except (EOFError, OSError):
+            return
+        if claim is None:
+            return
+        conn.send(run_calibration(store, claim))
 
 
-def run_calibration(store: Store, cid: str, server_id: str) -> str:
-    """Run one queued calibration to the end; returns its final status.
+def run_calibration(store: Store, claim: Claim) -> str:
+    """Run one claimed calibration to the end; returns its final status.
 
     Library errors (bad images, no board found, a fit that failed) make the
     job fail with their message; the store keeps the inputs for a retry.
     """
-    if not store.claim(cid, server_id):
-        return "skipped"
     try:
-        job = store.get_calibration(cid)
-        inputs = store.load_inputs(cid)
-        views, image_size, detections = _views(store, cid, job.options, job.input_kind, inputs)
-        result = _fit(store, cid, views, image_size, job.options)
+        job = store.get_calibration(claim.cid)
+        inputs = store.load_inputs(claim.cid)
+        views, image_size, detections = _views(store, claim, job.options, job.input_kind, inputs)
+        result = _fit(store, claim, views, image_size, job.options)
         best = getattr(result, "best", result)
         document = best.to_profile().to_json()
         summary = json_safe(result.to_dict())
         if detections is not None:
             summary["detections"] = detections
         _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-        version = store.succeed(cid, summary, document)
+        version = store.succeed(claim, summary, document)
         return "succeeded" if version is not None else "dropped"
+    except NotFoundError:
+        return "dropped"  # deleted with its camera meanwhile
     except CalibError as exc:
-        store.fail(cid, str(exc))
+        store.fail(claim, str(exc))
         return FAILED
     except Exception as exc:  # a bug: keep the worker alive and say what happened
-        log.exception("calibration %s crashed", cid)
-        store.fail(cid, f"internal error: {type(exc).__name__}: {exc}")
+        log.exception("calibration %s crashed", claim.cid)
+        store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
         return FAILED
 
 
 def _report(
     store: Store,
-    cid: str,
+    claim: Claim,
     stage: str,
     done: int | None = None,
     total: int | None = None,
@@ -162,23 +176,23 @@ def _report(
 ) -> None:
     """Write progress, best effort: a database outage must not end a running job."""
     try:
-        store.set_progress(cid, stage, done, total, fraction)
+        store.set_progress(claim, stage, done, total, fraction)
     except SQLAlchemyError as exc:
-        log.warning("calibration %s: progress not recorded: %s", cid, type(exc).__name__)
+        log.warning("calibration %s: progress not recorded: %s", claim.cid, type(exc).__name__)
 
 
 def _views(
-    store: Store, cid: str, options: dict[str, Any], kind: str, inputs: list[StoredInput]
+    store: Store, claim: Claim, options: dict[str, Any], kind: str, inputs: list[StoredInput]
 ) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
     if kind == "points":
-        _report(store, cid, "reading points", 0, 0, 0.0)
+        _report(store, claim, "reading points", 0, 0, 0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         return list(points.views), points.image_size, None
 
     pattern_text = str(options["pattern"])
     pattern = parse_pattern(pattern_text)
     total = len(inputs)
-    _report(store, cid, "detecting corners", 0, total, 0.0)
+    _report(store, claim, "detecting corners", 0, total, 0.0)
     detections = []
     for i, item in enumerate(inputs):
         cached = store.get_detection(item.sha256, pattern_text)
@@ -188,7 +202,7 @@ def _views(
             det = detect_corners(decode_image(item.data or b"", item.name), pattern, item.name)
             store.put_detection(item.sha256, pattern_text, json_safe(det.to_dict()))
         detections.append(det)
-        _report(store, cid, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
+        _report(store, claim, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
     sizes = sorted({tuple(d.image_size) for d in detections})
     if len(sizes) > 1:
         raise InvalidInputError(
@@ -206,7 +220,11 @@ def _views(
 
 
 def _fit(
-    store: Store, cid: str, views: list[Any], image_size: tuple[int, int], options: dict[str, Any]
+    store: Store,
+    claim: Claim,
+    views: list[Any],
+    image_size: tuple[int, int],
+    options: dict[str, Any],
 ) -> Any:
     start = DETECT_SHARE if options.get("pattern") else 0.0
     last = [0.0]
@@ -216,9 +234,9 @@ def _fit(
         if now - last[0] >= PROGRESS_INTERVAL:
             last[0] = now
             f = start + (1.0 - start) * min(max(float(fraction), 0.0), 1.0)
-            _report(store, cid, stage[:32], fraction=f)
+            _report(store, claim, stage[:32], fraction=f)
 
-    _report(store, cid, "fitting", fraction=start)
+    _report(store, claim, "fitting", fraction=start)
     return calibrate(
         views,
         image_size,
@@ -229,124 +247,245 @@ def _fit(
 
 
 # -- the server side -------------------------------------------------------------------
+@dataclass
+class _Worker:
+    """One job worker process, the pipe it takes claims on, and the claim it runs."""
+
+    proc: BaseProcess
+    conn: Connection
+    claim: Claim | None = None
+    started: float = 0.0
+
+    def stop(self) -> None:
+        """End the process (SIGTERM, then SIGKILL after :data:`STOP_GRACE`)."""
+        self.proc.terminate()
+        self.proc.join(STOP_GRACE)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(STOP_GRACE)
+        self.conn.close()
+
+
 class JobRunner:
-    """The process pool of one server, its heartbeat, and the interrupted-job sweep."""
+    """One server's job workers: it claims queued jobs, watches them, and keeps its leases.
+
+    Two daemon threads: the dispatcher (claims jobs for idle workers, collects
+    their outcomes, stops the workers of jobs over time, cancelled or deleted)
+    and the heartbeat (the server's liveness, the leases of its jobs, taking
+    back other servers' lost jobs). ``on_event(cid, event)`` hears every outcome
+    (for the metrics).
+    """
 
     def __init__(self, store: Store, settings: Settings) -> None:
         self.store = store
         self.settings = settings
         self.server_id = ""
-        self._pool: ProcessPoolExecutor | None = None
-        self._pool_lock = threading.Lock()
+        self._ctx = multiprocessing.get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._lock = threading.Lock()  # guards _workers' claims (read by the heartbeat)
         self._stop = threading.Event()
-        self._heart: threading.Thread | None = None
-        self._futures: dict[str, Future[str]] = {}
-        #: Jobs that ended failed while the database was down: cid -> reason.
-        self._unrecorded: dict[str, str] = {}
-        self.on_finish: Callable[[str, str], None] | None = None
+        self._wake_r, self._wake_w = multiprocessing.Pipe(duplex=False)
+        self._woken = threading.Event()
+        self._threads: list[threading.Thread] = []
+        #: Jobs that ended failed while the database was down: claim -> reason.
+        self._unrecorded: dict[Claim, str] = {}
+        self.on_event: Callable[[str, str], None] | None = None
 
-    @property
-    def stale_after(self) -> float:
-        return 3.0 * self.settings.heartbeat_seconds
-
+    # -- the API side ------------------------------------------------------------
     def start(self) -> None:
         self.server_id = self.store.register_server()
-        for cid in self.store.fail_interrupted(self.stale_after):
-            log.warning("calibration %s was interrupted by a restart; marked failed", cid)
-        self._heart = threading.Thread(
-            target=self._heartbeat, name="undistort-heartbeat", daemon=True
-        )
-        self._heart.start()
+        self._reap()
+        for target, name in ((self._dispatch, "jobs"), (self._heartbeat, "heartbeat")):
+            thread = threading.Thread(target=target, name=f"undistort-{name}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
 
-    def _ensure_pool(self) -> ProcessPoolExecutor:
-        with self._pool_lock:
-            if self._pool is None:
-                self._pool = ProcessPoolExecutor(
-                    max_workers=self.settings.job_workers,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_init_worker,
-                    initargs=(self.store.url, self.settings.max_image_pixels),
-                )
-            return self._pool
-
-    def submit(self, cid: str) -> None:
-        """Hand a queued job to the pool (returns at once)."""
-        try:
-            future = self._ensure_pool().submit(_run_in_worker, cid, self.server_id)
-        except BrokenProcessPool:
-            with self._pool_lock:
-                self._pool = None
-            future = self._ensure_pool().submit(_run_in_worker, cid, self.server_id)
-        self._futures[cid] = future
-        future.add_done_callback(functools.partial(self._done, cid))
-
-    def _done(self, cid: str, future: Future[str]) -> None:
-        self._futures.pop(cid, None)
-        if future.cancelled():
+    def wake(self) -> None:
+        """Look at the queue and the running jobs now (a job was queued or cancelled)."""
+        if self._woken.is_set():  # one byte in the pipe is enough (and bounds the pipe)
             return
-        exc = future.exception()
-        status = "failed" if exc is not None else future.result()
-        if exc is not None:
-            if isinstance(exc, BrokenProcessPool):
+        self._woken.set()
+        with contextlib.suppress(OSError):  # stopped
+            self._wake_w.send_bytes(b"!")
+
+    def pending(self) -> int:
+        """Jobs running on this server now."""
+        with self._lock:
+            return sum(w.claim is not None for w in self._workers)
+
+    def running(self) -> list[Claim]:
+        with self._lock:
+            return [w.claim for w in self._workers if w.claim is not None]
+
+    def stop(self) -> None:
+        """Stop the threads and the workers; the jobs running here go back to the queue."""
+        self._stop.set()
+        self.wake()
+        for thread in self._threads:
+            thread.join(30)
+        with self._lock:
+            workers, self._workers = self._workers, []
+        for worker in workers:
+            worker.proc.terminate()
+        for worker in workers:
+            worker.stop()
+        if not self.server_id:
+            return
+        try:
+            for cid in self.store.release(self.server_id):
+                log.warning("calibration %s: back in the queue (this server stopped)", cid)
+                self._emit(cid, "released")
+            self.store.unregister_server(self.server_id)
+        except Exception as exc:  # the leases run out and another server takes the jobs
+            log.warning("could not record shutdown: %s", exc)
+
+    def _emit(self, cid: str, event: str) -> None:
+        if self.on_event is not None:
+            self.on_event(cid, event)
+
+    # -- the dispatcher thread ----------------------------------------------------
+    def _dispatch(self) -> None:
+        poll = self.settings.job_poll_seconds
+        while not self._stop.is_set():
+            for step in (self._collect, self._enforce, self._fill):
+                try:
+                    step()
+                except Exception as exc:  # the database is down: again at the next poll
+                    log.warning("jobs: %s failed: %s: %s", step.__name__, type(exc).__name__, exc)
+            busy = [w for w in self._workers if w.claim is not None]
+            ready = [self._wake_r, *(w.conn for w in busy), *(w.proc.sentinel for w in busy)]
+            wait(ready, timeout=poll)  # type: ignore[arg-type]
+            while self._wake_r.poll():
+                self._wake_r.recv_bytes()
+            self._woken.clear()  # a wake from now on sends again; the steps come next anyway
+
+    def _collect(self) -> None:
+        """Outcomes of workers that finished their job; workers that died running one."""
+        for worker in list(self._workers):
+            claim = worker.claim
+            if claim is None:
+                continue
+            try:
+                if not worker.conn.poll():
+                    if worker.proc.is_alive():
+                        continue
+                    raise EOFError
+                status = str(worker.conn.recv())
+            except (EOFError, OSError):
                 if _supervisor_gone():
                     # The server was killed and its job workers ended with it:
-                    # record nothing (the job reads interrupted after a restart).
+                    # record nothing (the job is taken over when its lease expires).
                     os._exit(3)
-                with self._pool_lock:
-                    self._pool = None
-                # stop() terminates the workers itself: that is an interruption
-                # (retryable), not a crash, and this callback runs before stop()
-                # gets to mark the job.
-                reason = (
-                    INTERRUPTED
-                    if self._stop.is_set()
-                    else f"the worker process died: {type(exc).__name__}: {exc}"
-                )
-            else:  # the worker could not record the job's end (database down)
-                reason = f"internal error: the outcome was not recorded: {type(exc).__name__}"
-            self._record_failure(cid, reason)
-        if self.on_finish is not None:
-            self.on_finish(cid, status)
+                self._retire(worker)
+                code = worker.proc.exitcode
+                self._record_failure(claim, f"the worker process died (exit code {code})")
+                self._emit(claim.cid, FAILED)
+                continue
+            with self._lock:
+                worker.claim = None
+            self._emit(claim.cid, status)
 
-    def _record_failure(self, cid: str, reason: str) -> None:
+    def _enforce(self) -> None:
+        """Stop the workers of jobs over their time limit or no longer held here."""
+        busy = [w for w in self._workers if w.claim is not None]
+        if not busy:
+            return
+        limit = self.settings.job_timeout_seconds
+        now = time.monotonic()
+        for worker in busy:
+            claim = worker.claim
+            if claim is not None and now - worker.started > limit:
+                self._retire(worker)
+                self._record_failure(
+                    claim,
+                    f"timed out: the job ran over its limit of {limit:g} s "
+                    "(UNDISTORT_JOB_TIMEOUT_SECONDS) and was stopped",
+                )
+                self._emit(claim.cid, "timed_out")
+        claims = [w.claim for w in self._workers if w.claim is not None]
+        held = self.store.held(claims)
+        for worker in list(self._workers):
+            claim = worker.claim
+            if claim is not None and claim.cid not in held:
+                log.info("calibration %s: no longer running here; stopping its worker", claim.cid)
+                self._retire(worker)
+                self._emit(claim.cid, "stopped")
+
+    def _retire(self, worker: _Worker) -> None:
+        with self._lock:
+            self._workers.remove(worker)
+        worker.stop()
+
+    def _fill(self) -> None:
+        """Claim queued jobs while a worker is free."""
+        while not self._stop.is_set() and self.pending() < self.settings.job_workers:
+            claim = self.store.claim_next(self.server_id, self.settings.job_lease_seconds)
+            if claim is None:
+                return
+            self._hand_over(claim)
+
+    def _hand_over(self, claim: Claim) -> None:
+        idle = [w for w in self._workers if w.claim is None]
+        for worker in idle:
+            if worker.proc.is_alive():
+                try:
+                    worker.conn.send(claim)
+                except OSError:
+                    pass
+                else:
+                    with self._lock:
+                        worker.claim, worker.started = claim, time.monotonic()
+                    return
+            self._retire(worker)
+        parent, child = self._ctx.Pipe()
+        proc = self._ctx.Process(
+            target=worker_main,
+            args=(child, self.store.url, self.settings.max_image_pixels),
+            name="undistort-job-worker",
+            daemon=True,
+        )
+        proc.start()
+        child.close()
+        parent.send(claim)
+        with self._lock:
+            self._workers.append(_Worker(proc, parent, claim, time.monotonic()))
+
+    def _record_failure(self, claim: Claim, reason: str) -> None:
         """Mark a job failed now, or at the next heartbeat if the database is down."""
         try:
-            self.store.fail(cid, reason)
-            self._unrecorded.pop(cid, None)
+            self.store.fail(claim, reason)
+            self._unrecorded.pop(claim, None)
         except SQLAlchemyError:
-            log.warning("calibration %s failed; recording it when the database is back", cid)
-            self._unrecorded[cid] = reason
+            log.warning("calibration %s failed; recording it when the database is back", claim.cid)
+            self._unrecorded[claim] = reason
 
+    # -- the heartbeat thread -------------------------------------------------------
     def _heartbeat(self) -> None:
         while not self._stop.wait(self.settings.heartbeat_seconds):
             try:
                 self.store.heartbeat(self.server_id)
-                self.store.fail_interrupted(self.stale_after)
+                self.store.renew_leases(self.running(), self.settings.job_lease_seconds)
             except Exception as exc:  # database down: try again next beat
                 log.warning("heartbeat failed: %s", exc)
                 continue
-            for cid, reason in list(self._unrecorded.items()):
-                self._record_failure(cid, reason)
+            self._reap()
+            for claim, reason in list(self._unrecorded.items()):
+                self._record_failure(claim, reason)
 
-    def pending(self) -> int:
-        return len(self._futures)
-
-    def stop(self) -> None:
-        """Stop the heartbeat and the workers; jobs still live here become interrupted."""
-        self._stop.set()
-        live = list(self._futures)
-        with self._pool_lock:
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            for proc in list(getattr(pool, "_processes", {}).values()):
-                proc.terminate()
-            pool.shutdown(wait=True, cancel_futures=True)
-        if self.server_id:
-            try:
-                for cid in live:
-                    job = self.store.get_calibration(cid)
-                    if job.status in LIVE_STATES:
-                        self.store.fail(cid, INTERRUPTED)
-                self.store.unregister_server(self.server_id)
-            except Exception as exc:
-                log.warning("could not record shutdown: %s", exc)
+    def _reap(self) -> None:
+        """Take back the jobs of servers that are gone (any server's, this one's too)."""
+        try:
+            reaped = self.store.reap(
+                self.settings.job_lease_seconds, self.settings.job_max_attempts
+            )
+        except Exception as exc:
+            log.warning("could not look for lost jobs: %s", exc)
+            return
+        for cid in reaped.requeued:
+            log.warning("calibration %s: its server is gone; back in the queue", cid)
+            self._emit(cid, "requeued")
+        for cid in reaped.failed:
+            log.warning("calibration %s: its server is gone, no attempts left; failed", cid)
+            self._emit(cid, FAILED)
+        if reaped.requeued:
+            self.wake()

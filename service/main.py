@@ -64,7 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store = Store(settings.url)
         upgrade(store.engine)
         jobs = JobRunner(store, settings)
-        jobs.on_finish = lambda cid, status: metrics.jobs.labels(status).inc()
+        jobs.on_event = lambda cid, event: metrics.jobs.labels(event).inc()
         maps_service = MapsService(store, settings.map_cache_bytes, settings.max_map_pixels)
         metrics.jobs_running.set_function(jobs.pending)
         jobs.start()

@@ -44,7 +44,8 @@ class Metrics:
         )
         self.jobs = Counter(
             "undistort_calibration_jobs",
-            "calibration jobs by outcome (queued, succeeded, failed, retried)",
+            "calibration job events (queued, succeeded, failed, cancelled, timed_out, retried, "
+            "requeued: taken over from a lost server, released: put back by a stopping server)",
             ["event"],
             registry=self.registry,
         )
@@ -56,7 +57,7 @@ class Metrics:
         )
         self.jobs_running = Gauge(
             "undistort_calibration_jobs_pending",
-            "calibration jobs handed to this server's worker pool and not finished",
+            "calibration jobs running in this server's worker processes",
             registry=self.registry,
         )
 

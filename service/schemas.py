@@ -65,9 +65,13 @@ class ActivateRequest(BaseModel):
     )
 
 
+#: A job's states: queued and running are live; the others are final.
+JobStatus = Literal["queued", "running", "succeeded", "rejected", "failed", "cancelled"]
+
+
 class CalibrationAccepted(BaseModel):
     calibration_id: str
-    status: Literal["queued", "running", "succeeded", "failed"]
+    status: JobStatus
 
 
 class Progress(BaseModel):
@@ -90,7 +94,11 @@ class DetectionPublic(BaseModel):
 class CalibrationPublic(BaseModel):
     id: str
     camera_id: str
-    status: Literal["queued", "running", "succeeded", "failed", "rejected"]
+    status: JobStatus = Field(
+        description="queued (waiting for a free worker on any server), running, or final: "
+        "succeeded, rejected (the quality gate failed the fit; see error), failed (see "
+        "error), cancelled"
+    )
     options: dict[str, Any]
     input_kind: Literal["images", "points"]
     progress: Progress
@@ -100,9 +108,13 @@ class CalibrationPublic(BaseModel):
     )
     error: str | None
     profile_version: int | None
-    attempts: int
+    attempts: int = Field(
+        description="starts so far: a job whose server died is taken over, up to "
+        "UNDISTORT_JOB_MAX_ATTEMPTS"
+    )
     created_at: dt.datetime
     updated_at: dt.datetime
+    started_at: dt.datetime | None = Field(None, description="when the last attempt started")
 
 
 class PointsRequest(BaseModel):

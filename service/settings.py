@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -109,13 +109,72 @@ class Settings(BaseSettings):
         default=512 * 2**20, ge=0, description="Byte limit of the maps cache."
     )
 
-    job_workers: int = Field(default=max(1, min(2, os.cpu_count() or 1)), gt=0)
+    max_job_pixels: int = Field(
+        default=2_000_000_000,
+        gt=0,
+        description="Most decoded pixels (sum of w*h) over the images of one calibration.",
+    )
+    max_points: int = Field(
+        default=2_000_000, gt=0, description="Most image points in one points-file calibration."
+    )
+
+    job_workers: int = Field(
+        default=max(1, min(2, os.cpu_count() or 1)),
+        gt=0,
+        description="Calibration worker processes of each server process (jobs run at once).",
+    )
     heartbeat_seconds: float = Field(
-        default=5.0, gt=0, description="How often a server says it is alive."
+        default=5.0,
+        gt=0,
+        description="How often a server says it is alive and renews the leases of its jobs.",
+    )
+    job_lease_seconds: float = Field(
+        default=30.0,
+        gt=0,
+        description="A running job's lease: a job whose server did not renew it for this long "
+        "(the server died) is taken over by another server. At least 2 heartbeats.",
+    )
+    job_max_attempts: int = Field(
+        default=3,
+        gt=0,
+        description="Most starts of one job; a job whose server died this often fails.",
+    )
+    job_timeout_seconds: float = Field(
+        default=900.0,
+        gt=0,
+        description="Longest one attempt of a job may run; then its worker is stopped and the "
+        "job fails.",
+    )
+    job_poll_seconds: float = Field(
+        default=1.0,
+        gt=0,
+        description="How often a server looks for queued jobs and for cancelled ones it runs.",
+    )
+    max_queued_jobs: int = Field(
+        default=64,
+        gt=0,
+        description="Most queued jobs (all servers); more submissions answer 503 with Retry-After.",
+    )
+    max_jobs_per_camera: int = Field(
+        default=4,
+        gt=0,
+        description="Most queued or running jobs of one camera; more answer 429 with Retry-After.",
+    )
+    job_retry_after_seconds: int = Field(
+        default=30, gt=0, description="The Retry-After of a submission refused for a full queue."
     )
     cors_origins: str = Field(
         default="", description="Comma-separated allowed CORS origins (none by default)."
     )
+
+    @model_validator(mode="after")
+    def _lease_outlasts_heartbeats(self) -> Settings:
+        if self.job_lease_seconds < 2 * self.heartbeat_seconds:
+            raise ValueError(
+                f"job_lease_seconds ({self.job_lease_seconds}) must be at least twice "
+                f"heartbeat_seconds ({self.heartbeat_seconds}): a lease is renewed every heartbeat"
+            )
+        return self
 
     @property
     def url(self) -> str:

@@ -6,6 +6,15 @@ versions are numbered per camera without gaps or duplicates even when two
 calibrations finish at once: the camera row is locked (``SELECT ... FOR
 UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE`` on SQLite) before the next number
 is taken, and the (camera, version) primary key is the backstop, with a retry.
+
+Calibration jobs queue in the ``calibrations`` table. A server with a free
+worker claims the oldest queued one (``SELECT ... FOR UPDATE SKIP LOCKED`` on
+PostgreSQL, so replicas never claim the same job and never wait for each other;
+on SQLite the write lock that ``BEGIN IMMEDIATE`` takes serialises the claims),
+and holds it under a lease its heartbeat renews. A job whose lease ran out (its
+server died) goes back to the queue for any server to take over, up to a bound
+on its attempts. Every write of a running job names its :class:`Claim`, so the
+worker of a claim that was lost (cancelled, taken over) can no longer change it.
 """
 
 from __future__ import annotations
@@ -37,17 +46,30 @@ from service.db import (
     make_engine,
     utcnow,
 )
-from service.errors import ConflictError, NotFoundError
+from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
 
 T = TypeVar("T")
 
-#: Job states; ``queued`` and ``running`` are the live ones.
-QUEUED, RUNNING, SUCCEEDED, FAILED = "queued", "running", "succeeded", "failed"
+#: Job states; ``queued`` and ``running`` are the live ones, the others are final.
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = (
+    "queued",
+    "running",
+    "succeeded",
+    "failed",
+    "cancelled",
+)
 #: A job whose fit the quality gate failed: it ended, its profile version is stored
 #: for inspection but not activated (activation needs ``force``).
 REJECTED = "rejected"
 LIVE_STATES = (QUEUED, RUNNING)
-INTERRUPTED = "interrupted: the server running this job stopped before it finished"
+#: States a job can be retried from (``POST /calibrations/{cid}/retry``).
+RETRYABLE_STATES = (FAILED, CANCELLED)
+#: The stage of a job put back in the queue because its server stopped or died.
+RELEASED_STAGE = "requeued: server stopped"
+TAKEN_OVER_STAGE = "requeued: lease expired"
+CANCELLED_REASON = "cancelled by request"
+#: Key of the PostgreSQL advisory lock that makes the queue bound exact across replicas.
+_QUEUE_LOCK_KEY = 0x756E6471  # "undq"
 
 
 def sha256_hex(data: bytes) -> str:
@@ -110,6 +132,32 @@ class StoredInput:
 
 
 @dataclass(frozen=True)
+class Claim:
+    """One attempt of a job on one server: what its writes must still match."""
+
+    cid: str
+    server_id: str
+    attempt: int
+
+
+@dataclass(frozen=True)
+class QueueLimits:
+    """Bounds checked when a job joins the queue (settings ``max_queued_jobs`` ...)."""
+
+    max_queued: int
+    max_per_camera: int
+    retry_after: int
+
+
+@dataclass(frozen=True)
+class Reaped:
+    """Jobs whose lease ran out: back in the queue, or failed after their last attempt."""
+
+    requeued: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
 class Calibration:
     id: str
     camera_id: str
@@ -126,6 +174,9 @@ class Calibration:
     attempts: int
     created_at: dt.datetime
     updated_at: dt.datetime
+    queued_at: dt.datetime | None = None
+    started_at: dt.datetime | None = None
+    server_id: str | None = None
     inputs: list[StoredInput] = field(default_factory=list)
     detections: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -392,18 +443,24 @@ class Store:
         input_kind: str,
         uploads: Sequence[Upload] = (),
         inputs_from: str | None = None,
-        server_id: str | None = None,
+        limits: QueueLimits | None = None,
     ) -> Calibration:
         """Queue a calibration with its inputs stored (by sha256) in the same transaction.
 
         ``inputs_from`` reuses the inputs of an earlier calibration of the same
         camera instead of ``uploads`` (refitting another model needs no upload).
+
+        Raises:
+            TooManyJobsError: the camera has ``limits.max_per_camera`` live jobs.
+            QueueFullError: ``limits.max_queued`` jobs are queued already.
         """
         now = utcnow()
         cid = uuid.uuid4().hex
 
         def work(s: Session) -> None:
             self._camera_row(s, camera_id, lock=True)
+            if limits is not None:
+                self._check_queue(s, camera_id, limits)
             kind = input_kind
             if inputs_from is not None:
                 source = s.get(CalibrationRow, inputs_from)
@@ -437,9 +494,10 @@ class Store:
                 progress_total=len(items) if kind == "images" else 0,
                 fraction=0.0,
                 attempts=0,
-                server_id=server_id,
+                server_id=None,
                 created_at=now,
                 updated_at=now,
+                queued_at=now,
             )
             s.add(row)
             s.flush()
@@ -448,6 +506,30 @@ class Store:
 
         self._transact(work)
         return self.get_calibration(cid)
+
+    def _check_queue(self, s: Session, camera_id: str, limits: QueueLimits) -> None:
+        """Refuse one more job past the bounds (the camera row is locked by the caller)."""
+        live = s.scalar(
+            select(func.count()).where(
+                CalibrationRow.camera_id == camera_id, CalibrationRow.status.in_(LIVE_STATES)
+            )
+        )
+        if int(live or 0) >= limits.max_per_camera:
+            raise TooManyJobsError(
+                f"camera {camera_id!r} has {live} calibrations queued or running, the limit "
+                f"(UNDISTORT_MAX_JOBS_PER_CAMERA) is {limits.max_per_camera}; wait for one "
+                "to finish or cancel one",
+                {"Retry-After": str(limits.retry_after)},
+            )
+        if self.is_postgres:  # one count-and-insert at a time across replicas
+            s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _QUEUE_LOCK_KEY})
+        queued = s.scalar(select(func.count()).where(CalibrationRow.status == QUEUED))
+        if int(queued or 0) >= limits.max_queued:
+            raise QueueFullError(
+                f"the calibration queue is full ({queued} jobs queued, the limit "
+                f"UNDISTORT_MAX_QUEUED_JOBS is {limits.max_queued}); retry later",
+                {"Retry-After": str(limits.retry_after)},
+            )
 
     def get_calibration(self, cid: str, with_data: bool = False) -> Calibration:
         with self._read() as s:
@@ -491,6 +573,9 @@ class Store:
                 row.attempts,
                 _aware(row.created_at),
                 _aware(row.updated_at),
+                _aware(row.queued_at),
+                None if row.started_at is None else _aware(row.started_at),
+                row.server_id,
                 inputs,
                 {sha: res for sha, res in det_rows},
             )
@@ -513,25 +598,78 @@ class Store:
                 raise RuntimeError(f"stored input {item.name!r} of calibration {cid} is corrupt")
         return inputs
 
-    def claim(self, cid: str, server_id: str) -> bool:
-        """Mark a queued job running on ``server_id``; False if it is not queued."""
+    # -- the queue -----------------------------------------------------------------
+    def claim_next(self, server_id: str, lease_seconds: float) -> Claim | None:
+        """Take the oldest queued job for ``server_id`` under a lease; None if none is queued.
+
+        ``FOR UPDATE SKIP LOCKED`` lets replicas claim at once without taking the
+        same job or waiting on each other's; SQLite ignores it and serialises the
+        claims on its write lock instead.
+        """
+        with self._read() as s:  # a look first: an empty queue takes no write lock
+            if s.scalar(select(CalibrationRow.id).where(CalibrationRow.status == QUEUED)) is None:
+                return None
+        now = utcnow()
         with self._write() as s:
-            result = s.execute(
-                update(CalibrationRow)
-                .where(CalibrationRow.id == cid, CalibrationRow.status == QUEUED)
-                .values(
-                    status=RUNNING,
-                    server_id=server_id,
-                    stage="starting",
-                    attempts=CalibrationRow.attempts + 1,
-                    updated_at=utcnow(),
+            row = s.scalars(
+                select(CalibrationRow)
+                .where(CalibrationRow.status == QUEUED)
+                .order_by(CalibrationRow.queued_at, CalibrationRow.id)
+                .limit(1)
+                .with_for_update(skip_locked=True)
+            ).one_or_none()
+            if row is None:
+                return None
+            row.status = RUNNING
+            row.server_id = server_id
+            row.stage = "starting"
+            row.attempts += 1
+            row.started_at = now
+            row.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
+            row.updated_at = now
+            return Claim(row.id, server_id, row.attempts)
+
+    @staticmethod
+    def _held(claim: Claim) -> Any:
+        """The SQL condition that ``claim`` still holds its job."""
+        return (
+            (CalibrationRow.id == claim.cid)
+            & (CalibrationRow.status == RUNNING)
+            & (CalibrationRow.server_id == claim.server_id)
+            & (CalibrationRow.attempts == claim.attempt)
+        )
+
+    def held(self, claims: Sequence[Claim]) -> set[str]:
+        """The ids of those ``claims`` that still hold their job (not cancelled, deleted,
+        finished or taken over)."""
+        if not claims:
+            return set()
+        with self._read() as s:
+            rows = s.execute(
+                select(CalibrationRow.id, CalibrationRow.server_id, CalibrationRow.attempts).where(
+                    CalibrationRow.id.in_([c.cid for c in claims]),
+                    CalibrationRow.status == RUNNING,
                 )
-            )
-        return bool(cast(CursorResult[Any], result).rowcount)
+            ).all()
+        now = {(cid, sid, n) for cid, sid, n in rows}
+        return {c.cid for c in claims if (c.cid, c.server_id, c.attempt) in now}
+
+    def renew_leases(self, claims: Sequence[Claim], lease_seconds: float) -> None:
+        """Extend the leases of the jobs ``claims`` still hold (the heartbeat does this)."""
+        if not claims:
+            return
+        now = utcnow()
+        with self._write() as s:
+            for claim in claims:
+                s.execute(
+                    update(CalibrationRow)
+                    .where(self._held(claim))
+                    .values(lease_expires_at=now + dt.timedelta(seconds=lease_seconds))
+                )
 
     def set_progress(
         self,
-        cid: str,
+        claim: Claim,
         stage: str,
         done: int | None = None,
         total: int | None = None,
@@ -545,11 +683,7 @@ class Store:
         if fraction is not None:
             values["fraction"] = fraction
         with self._write() as s:
-            s.execute(
-                update(CalibrationRow)
-                .where(CalibrationRow.id == cid, CalibrationRow.status == RUNNING)
-                .values(**values)
-            )
+            s.execute(update(CalibrationRow).where(self._held(claim)).values(**values))
 
     def get_detection(self, sha: str, pattern: str) -> dict[str, Any] | None:
         with self._read() as s:
@@ -565,23 +699,27 @@ class Store:
             pass  # stored meanwhile by another job: detections are deterministic
 
     def succeed(
-        self, cid: str, result: dict[str, Any], document: str, rejected: str | None = None
+        self, claim: Claim, result: dict[str, Any], document: str, rejected: str | None = None
     ) -> int | None:
         """Store the result and the new profile version in one transaction.
 
         With ``rejected`` (the quality gate's reasons) the job ends
         :data:`REJECTED` and its version is stored but not activated.
 
-        Returns the new version, or None when the job is no longer running
-        here (its camera deleted, or it was marked interrupted meanwhile).
+        Returns the new version, or None when ``claim`` no longer holds the job
+        (its camera deleted, the job cancelled or taken over meanwhile).
         """
 
         def work(s: Session) -> int | None:
-            row = s.get(CalibrationRow, cid)
-            if row is None or row.status != RUNNING:
+            row = s.get(CalibrationRow, claim.cid, with_for_update=True)
+            if row is None or (row.status, row.server_id, row.attempts) != (
+                RUNNING,
+                claim.server_id,
+                claim.attempt,
+            ):
                 return None
             version = self._insert_version(
-                s, row.camera_id, document, "calibration", cid, activate=rejected is None
+                s, row.camera_id, document, "calibration", claim.cid, activate=rejected is None
             )
             row.status = SUCCEEDED if rejected is None else REJECTED
             row.stage = "done" if rejected is None else REJECTED
@@ -589,40 +727,107 @@ class Store:
             row.result = result
             row.error = rejected
             row.profile_version = version.version
+            row.lease_expires_at = None
             row.updated_at = utcnow()
             return version.version
 
         return self._transact(work)
 
-    def fail(self, cid: str, reason: str, result: dict[str, Any] | None = None) -> None:
+    def fail(self, claim: Claim, reason: str, result: dict[str, Any] | None = None) -> bool:
+        """End the job of ``claim`` failed with ``reason``; False if the claim was lost."""
+        return self._end(claim, FAILED, reason, result)
+
+    def _end(
+        self, claim: Claim, status: str, reason: str, result: dict[str, Any] | None = None
+    ) -> bool:
         with self._write() as s:
-            s.execute(
+            done = s.execute(
                 update(CalibrationRow)
-                .where(CalibrationRow.id == cid, CalibrationRow.status.in_(LIVE_STATES))
+                .where(self._held(claim))
                 .values(
-                    status=FAILED, stage="failed", error=reason, result=result, updated_at=utcnow()
+                    status=status,
+                    stage=status,
+                    error=reason,
+                    result=result,
+                    lease_expires_at=None,
+                    updated_at=utcnow(),
                 )
             )
+        return bool(cast(CursorResult[Any], done).rowcount)
 
-    def requeue(self, cid: str, server_id: str | None = None) -> Calibration:
-        """Put a failed job back in the queue (its inputs are already stored)."""
+    def cancel(self, cid: str) -> Calibration:
+        """Cancel a queued or running job (its server stops the worker when it next looks).
+
+        Raises:
+            NotFoundError: no such calibration.
+            ConflictError: the job has ended already.
+        """
         with self._write() as s:
-            row = s.get(CalibrationRow, cid)
+            row = s.get(CalibrationRow, cid, with_for_update=True)
             if row is None:
                 raise NotFoundError(f"calibration {cid!r} not found")
-            if row.status != FAILED:
+            if row.status not in LIVE_STATES:
                 raise ConflictError(
-                    f"calibration {cid} is {row.status}; only a failed one can be retried"
+                    f"calibration {cid} is {row.status}; only a queued or running one can be "
+                    "cancelled"
                 )
-            row.status = QUEUED
-            row.stage = "queued"
-            row.error = None
-            row.result = None
-            row.progress_done = 0
-            row.fraction = 0.0
-            row.server_id = server_id
+            row.status = CANCELLED
+            row.stage = CANCELLED
+            row.error = CANCELLED_REASON
+            row.lease_expires_at = None
             row.updated_at = utcnow()
         return self.get_calibration(cid)
+
+    def requeue(self, cid: str, limits: QueueLimits | None = None) -> Calibration:
+        """Put a failed or cancelled job back in the queue (its inputs are already stored)."""
+
+        def work(s: Session) -> None:
+            row = s.get(CalibrationRow, cid, with_for_update=True)
+            if row is None:
+                raise NotFoundError(f"calibration {cid!r} not found")
+            if row.status not in RETRYABLE_STATES:
+                raise ConflictError(
+                    f"calibration {cid} is {row.status}; only a failed or cancelled one can be "
+                    "retried"
+                )
+            if limits is not None:
+                self._camera_row(s, row.camera_id, lock=True)
+                self._check_queue(s, row.camera_id, limits)
+            self._to_queue(row, "queued", utcnow())
+            row.error = None
+            row.result = None
+
+        self._transact(work)
+        return self.get_calibration(cid)
+
+    @staticmethod
+    def _to_queue(row: CalibrationRow, stage: str, now: dt.datetime) -> None:
+        row.status = QUEUED
+        row.stage = stage
+        row.server_id = None
+        row.progress_done = 0
+        row.fraction = 0.0
+        row.started_at = None
+        row.lease_expires_at = None
+        row.queued_at = now
+        row.updated_at = now
+
+    def release(self, server_id: str) -> list[str]:
+        """Put every job running on ``server_id`` back in the queue (a server stopping).
+
+        One statement whatever happened to the jobs meanwhile (a deleted camera's
+        job is simply no longer there); returns the ids requeued.
+        """
+        now = utcnow()
+        with self._write() as s:
+            rows = s.scalars(
+                select(CalibrationRow)
+                .where(CalibrationRow.server_id == server_id, CalibrationRow.status == RUNNING)
+                .with_for_update()
+            ).all()
+            for row in rows:
+                self._to_queue(row, RELEASED_STAGE, now)
+            return [row.id for row in rows]
 
     # -- servers and interrupted jobs ---------------------------------------------
     def register_server(self) -> str:
@@ -654,35 +859,49 @@ class Store:
         with self._write() as s:
             s.execute(delete(ServerRow).where(ServerRow.id == server_id))
 
-    def fail_interrupted(self, stale_after: float) -> list[str]:
-        """Mark failed the live jobs whose server is gone; returns their ids.
+    def reap(self, lease_seconds: float, max_attempts: int) -> Reaped:
+        """Take back the jobs whose server is gone: to the queue, or failed after the last try.
 
-        A server is gone when its heartbeat is older than ``stale_after``
-        seconds, or when it ran on this host and its process no longer exists
-        (so a restarted server finds its own cut-off jobs at once).
+        A job is lost when its lease has run out, or its server is gone: a server
+        whose heartbeat is older than ``lease_seconds``, or that ran on this host
+        and whose process no longer exists (so a restarted server takes over its
+        own cut-off jobs at once). Gone servers' rows are removed.
         """
         now = utcnow()
         host = socket.gethostname()
+        out = Reaped()
         with self._write() as s:
             alive = set()
-            for row in s.scalars(select(ServerRow)).all():
-                fresh = (now - _aware(row.heartbeat_at)).total_seconds() <= stale_after
-                if fresh and not (row.hostname == host and not _pid_alive(row.pid)):
-                    alive.add(row.id)
+            for server in s.scalars(select(ServerRow)).all():
+                fresh = (now - _aware(server.heartbeat_at)).total_seconds() <= lease_seconds
+                if fresh and not (server.hostname == host and not _pid_alive(server.pid)):
+                    alive.add(server.id)
                 else:
-                    s.delete(row)
-            jobs = s.scalars(
-                select(CalibrationRow).where(CalibrationRow.status.in_(LIVE_STATES))
+                    s.delete(server)
+            running = s.scalars(
+                select(CalibrationRow)
+                .where(CalibrationRow.status == RUNNING)
+                .with_for_update(skip_locked=True)
             ).all()
-            failed = []
-            for job in jobs:
-                if job.server_id not in alive:
+            for job in running:
+                expired = job.lease_expires_at is None or _aware(job.lease_expires_at) < now
+                if job.server_id in alive and not expired:
+                    continue
+                if job.attempts >= max_attempts:
                     job.status = FAILED
-                    job.stage = "failed"
-                    job.error = INTERRUPTED
+                    job.stage = FAILED
+                    job.error = (
+                        f"gave up after {job.attempts} attempts (UNDISTORT_JOB_MAX_ATTEMPTS="
+                        f"{max_attempts}): the server running it stopped before it finished "
+                        "and its lease expired"
+                    )
+                    job.lease_expires_at = None
                     job.updated_at = now
-                    failed.append(job.id)
-            return failed
+                    out.failed.append(job.id)
+                else:
+                    self._to_queue(job, TAKEN_OVER_STAGE, now)
+                    out.requeued.append(job.id)
+        return out
 
 
 def _pid_alive(pid: int) -> bool:

@@ -1,14 +1,19 @@
-"""Calibration jobs: ``POST /cameras/{id}/calibrations``, ``GET /calibrations/{cid}``, retry."""
+"""Calibration jobs: ``POST /cameras/{id}/calibrations``, ``GET /calibrations/{cid}``, retry, cancel.
+
+A submission is checked whole (inputs parsed, per-job bounds on images, pixels
+and points) before it is stored and queued; the queue's bounds answer 429 (one
+camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
+"""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, UploadFile
 
 from calib.detect import decode_image, parse_pattern
 from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
-from calib.pointsfile import parse_points
+from calib.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
@@ -20,12 +25,23 @@ from service.schemas import (
     ErrorBody,
     Progress,
 )
-from service.store import Calibration, Upload
+from service.settings import Settings
+from service.store import Calibration, QueueLimits, Upload
 
 router = APIRouter(tags=["calibrations"])
 
 CalibrationPath = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="calibration id")]
-_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}}
+_QUEUE_ERRORS: dict[int | str, dict[str, Any]] = {
+    429: {"model": ErrorBody, "description": "the camera has too many live jobs (Retry-After)"},
+    503: {"model": ErrorBody, "description": "the queue is full or the database is down"},
+}
+_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}, **_QUEUE_ERRORS}
+
+
+def queue_limits(settings: Settings) -> QueueLimits:
+    return QueueLimits(
+        settings.max_queued_jobs, settings.max_jobs_per_camera, settings.job_retry_after_seconds
+    )
 
 
 def check_model(model: str, segments: int) -> str:
@@ -70,15 +86,18 @@ def public(job: Calibration) -> CalibrationPublic:
         attempts=job.attempts,
         created_at=job.created_at,
         updated_at=job.updated_at,
+        started_at=job.started_at,
     )
 
 
-def _read_images(files: list[UploadFile], max_images: int, max_pixels: int) -> list[Upload]:
+def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
+    max_images, max_pixels = settings.max_images, settings.max_image_pixels
     if len(files) > max_images:
         raise TooLargeError(
             f"{len(files)} images is over the limit of {max_images} per calibration"
         )
     uploads, sizes = [], {}
+    pixels = 0
     for i, f in enumerate(files):
         name = (f.filename or f"image{i}")[:255]
         data = f.file.read()
@@ -87,6 +106,12 @@ def _read_images(files: list[UploadFile], max_images: int, max_pixels: int) -> l
         check_image_pixels(data, name, max_pixels)
         image = decode_image(data, name)
         sizes[name] = (image.shape[1], image.shape[0])
+        pixels += image.shape[0] * image.shape[1]
+        if pixels > settings.max_job_pixels:
+            raise TooLargeError(
+                f"the images up to {name!r} hold {pixels} pixels, over the limit of "
+                f"{settings.max_job_pixels} per calibration (UNDISTORT_MAX_JOB_PIXELS)"
+            )
         uploads.append(Upload(name, data))
     if len(set(sizes.values())) > 1:
         listing = ", ".join(f"{n} {w}x{h}" for n, (w, h) in sizes.items())
@@ -146,7 +171,7 @@ def create_calibration(
         kind = "points"
         data = points.file.read()
         name = (points.filename or "points.json")[:255]
-        parse_points(data, name)  # 422 with the problem, before anything is stored
+        _check_points(parse_points(data, name), settings)  # 422/413 before anything is stored
         uploads = [Upload(name, data)]
     elif kind == "images":
         if pattern is None or square_size is None:
@@ -156,11 +181,11 @@ def create_calibration(
         cols, rows = parse_pattern(pattern)
         options.update(pattern=f"{cols}x{rows}", square_size=float(square_size))
         if images:
-            uploads = _read_images(images, settings.max_images, settings.max_image_pixels)
+            uploads = _read_images(images, settings)
     job = store.create_calibration(
-        camera_id, options, kind, uploads, inputs_from=inputs_from, server_id=jobs.server_id
+        camera_id, options, kind, uploads, inputs_from=inputs_from, limits=queue_limits(settings)
     )
-    jobs.submit(job.id)
+    jobs.wake()
     metrics.jobs.labels("queued").inc()
     return CalibrationAccepted(calibration_id=job.id, status="queued")
 
@@ -178,13 +203,47 @@ def get_calibration(calibration_id: CalibrationPath, store: StoreDep) -> Calibra
 @router.post(
     "/calibrations/{calibration_id}/retry",
     status_code=202,
-    responses={**ERRORS, 409: {"model": ErrorBody}},
+    responses={**ERRORS, 409: {"model": ErrorBody}, **_QUEUE_ERRORS},
 )
 def retry_calibration(
-    calibration_id: CalibrationPath, store: StoreDep, jobs: JobsDep, metrics: MetricsDep
+    calibration_id: CalibrationPath,
+    store: StoreDep,
+    jobs: JobsDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
 ) -> CalibrationAccepted:
-    """Queue a failed calibration again, from its stored inputs."""
-    job = store.requeue(calibration_id, jobs.server_id)
-    jobs.submit(job.id)
+    """Queue a failed or cancelled calibration again, from its stored inputs."""
+    job = store.requeue(calibration_id, queue_limits(settings))
+    jobs.wake()
     metrics.jobs.labels("retried").inc()
     return CalibrationAccepted(calibration_id=job.id, status="queued")
+
+
+@router.post(
+    "/calibrations/{calibration_id}/cancel",
+    responses={**ERRORS, 409: {"model": ErrorBody}},
+)
+def cancel_calibration(
+    calibration_id: CalibrationPath, store: StoreDep, jobs: JobsDep, metrics: MetricsDep
+) -> CalibrationPublic:
+    """Cancel a queued or running calibration; its worker is stopped (on whichever server
+    runs it) within ``UNDISTORT_JOB_POLL_SECONDS``, and nothing of it is stored."""
+    job = store.cancel(calibration_id)
+    jobs.wake()
+    metrics.jobs.labels("cancelled").inc()
+    return public(job)
+
+
+def _check_points(points: PointsFile, settings: Settings) -> None:
+    """The per-job bounds on a points file: views as images, and all their points."""
+    if len(points.views) > settings.max_images:
+        raise TooLargeError(
+            f"{len(points.views)} views is over the limit of {settings.max_images} per "
+            "calibration (UNDISTORT_MAX_IMAGES)"
+        )
+    total = sum(len(v.image_points) for v in points.views)
+    if total > settings.max_points:
+        raise TooLargeError(
+            f"the points file holds {total} image points, over the limit of "
+            f"{settings.max_points} per calibration (UNDISTORT_MAX_POINTS)"
+        )

@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Response
 
-from service.deps import StoreDep
+from service.deps import JobsDep, StoreDep
 from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
 from service.store import Camera
 
@@ -44,6 +44,9 @@ def get_camera(camera_id: CameraPath, store: StoreDep) -> CameraPublic:
 
 
 @router.delete("/{camera_id}", status_code=204, responses=ERRORS)
-def delete_camera(camera_id: CameraPath, store: StoreDep) -> Response:
+def delete_camera(camera_id: CameraPath, store: StoreDep, jobs: JobsDep) -> Response:
+    """Delete the camera with its profiles and calibrations; its running jobs are stopped
+    (their servers see them gone within ``UNDISTORT_JOB_POLL_SECONDS``)."""
     store.delete_camera(camera_id)
+    jobs.wake()
     return Response(status_code=204)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 from collections.abc import Iterator
-from concurrent.futures import Future
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -14,15 +14,18 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
 from calib.calibrate import calibrate, views_from_detections
 from calib.detect import decode_image, detect_corners
+from service.db import ServerRow
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
 from service.migrations import upgrade
-from service.store import INTERRUPTED, Store, Upload
+from service.store import RELEASED_STAGE, Claim, Store, Upload
 from tests.support import boards
+from tests.support.procs import alive, command_line, descendants
 from tests.support.server import wait_for
 from tests.support.service import (
     FORM,
@@ -117,11 +120,12 @@ def test_boards_not_found_fails_the_job_with_reasons(client: TestClient, cam: st
     assert client.get(f"/cameras/{cam}").json()["versions"] == 0
 
 
-def test_interrupted_job_is_retried_from_stored_inputs(
+def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     settings = make_settings(tmp_path)
-    # A server that queued a job and died before running it (its heartbeat stopped).
+    # A server that claimed a job and died running it (its heartbeat stopped, its row
+    # was removed as gone).
     dead = Store(settings.url)
     upgrade(dead.engine)
     dead.create_camera(CAM)
@@ -131,21 +135,19 @@ def test_interrupted_job_is_retried_from_stored_inputs(
         {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0},
         "images",
         [Upload(n, b) for n, b in board_images],
-        server_id=gone,
     )
-    dead.claim(job.id, gone)
+    assert dead.claim_next(gone, lease_seconds=60) is not None
     dead.unregister_server(gone)
     dead.close()
-    with TestClient(create_app(settings)) as client:  # start-up finds it
-        got = client.get(f"/calibrations/{job.id}").json()
-        assert (got["status"], got["error"]) == ("failed", INTERRUPTED)
-        r = client.post(f"/calibrations/{job.id}/retry")
-        assert r.status_code == 202
+    with TestClient(create_app(settings)) as client:  # start-up finds it and runs it again
         done = wait_job(client.get, job.id)
-        assert (
-            done["status"] == "succeeded" and done["attempts"] == 2 and done["profile_version"] == 1
-        )
+        assert (done["status"], done["attempts"], done["profile_version"]) == (
+            "succeeded",
+            2,
+            1,
+        ), done["error"]
         assert_error(client.post(f"/calibrations/{job.id}/retry"), 409, "conflict", "succeeded")
+        assert_error(client.post(f"/calibrations/{job.id}/cancel"), 409, "conflict", "succeeded")
 
 
 def test_points_file_calibration(
@@ -289,17 +291,17 @@ def test_a_job_survives_progress_writes_failing(
     store.create_camera(CAM)
     sid = store.register_server()
     options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-    job = store.create_calibration(
-        CAM, options, "images", [Upload(n, b) for n, b in board_images], server_id=sid
-    )
-    assert run_calibration(store, job.id, sid) == "succeeded"  # in this process, no pool
+    job = store.create_calibration(CAM, options, "images", [Upload(n, b) for n, b in board_images])
+    claim = store.claim_next(sid, lease_seconds=60)
+    assert claim is not None and claim.cid == job.id
+    assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
     assert store.get_calibration(job.id).profile_version == 1
     store.close()
 
 
 @contextmanager
-def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRunner, str]]:
-    """A started runner and a calibration it has claimed (its callbacks driven by hand)."""
+def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRunner, Claim]]:
+    """A started runner and a claim of it on a calibration that no worker runs."""
     config = make_settings(tmp_path, **settings)
     store = Store(config.url)
     upgrade(store.engine)
@@ -307,11 +309,10 @@ def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRun
     runner = JobRunner(store, config)
     runner.start()
     try:
-        job = store.create_calibration(
-            CAM, {}, "images", [Upload("a.png", b"x")], server_id=runner.server_id
-        )
-        store.claim(job.id, runner.server_id)
-        yield store, runner, job.id
+        store.create_calibration(CAM, {}, "images", [Upload("a.png", b"x")])
+        claim = store.claim_next(runner.server_id, lease_seconds=60)
+        assert claim is not None
+        yield store, runner, claim
     finally:
         runner.stop()
         store.close()
@@ -320,46 +321,97 @@ def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRun
 def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
     tmp_path: Path,
 ) -> None:
-    with claimed_job(tmp_path, heartbeat_seconds=0.1) as (store, runner, cid):
+    with claimed_job(tmp_path, heartbeat_seconds=0.1, job_lease_seconds=60) as (
+        store,
+        runner,
+        claim,
+    ):
         real_fail = store.fail
         calls = []
         # the heartbeat thread's retry waits for this, so "not recorded yet" is read
         # before the retry can record it (no race with the 0.1 s heartbeat)
         checked = threading.Event()
 
-        def down(cid: str, reason: str, result: Any = None) -> None:
-            calls.append(cid)
+        def down(claim: Claim, reason: str, result: Any = None) -> bool:
+            calls.append(claim)
             if len(calls) == 1:
                 raise OperationalError("UPDATE calibrations", {}, Exception("connection refused"))
             assert checked.wait(30), "the test did not read the status"
-            real_fail(cid, reason, result)
+            return real_fail(claim, reason, result)
 
         store.fail = down  # type: ignore[method-assign]
-        future: Future[str] = Future()
-        future.set_exception(OperationalError("UPDATE", {}, Exception("connection refused")))
-        runner._done(cid, future)
-        assert store.get_calibration(cid).status == "running"  # not recorded yet
+        runner._record_failure(claim, "the worker process died (exit code -9)")
+        assert store.get_calibration(claim.cid).status == "running"  # not recorded yet
         checked.set()
-        done = wait_for(lambda: store.get_calibration(cid).status == "failed", 10, "the retry")
-        assert done and "not recorded" in (store.get_calibration(cid).error or "")
+        done = wait_for(
+            lambda: store.get_calibration(claim.cid).status == "failed", 10, "the retry"
+        )
+        assert done and "worker process died" in (store.get_calibration(claim.cid).error or "")
 
 
-@pytest.mark.parametrize("stopping", [False, True])
-def test_a_worker_lost_to_shutdown_is_interrupted_not_crashed(
-    tmp_path: Path, stopping: bool
+def job_worker_pids(pid: int) -> list[int]:
+    """The calibration worker processes below the server process ``pid``."""
+    return [p for p in descendants(pid) if "spawn_main" in command_line(p) and alive(p)]
+
+
+@contextmanager
+def running_job(
+    tmp_path: Path, board_images: list[tuple[str, bytes]], **settings: Any
+) -> Iterator[tuple[Store, JobRunner, str, int]]:
+    """A runner of this process running a calibration of every model in its worker; the
+    worker is frozen (SIGSTOP) so that the job surely runs until the test acts."""
+    config = make_settings(tmp_path, **settings)
+    store = Store(config.url)
+    upgrade(store.engine)
+    store.create_camera(CAM)
+    runner = JobRunner(store, config)
+    runner.start()
+    worker = 0
+    try:
+        options = {"model": "all", "segments": 2, "pattern": "9x6", "square_size": 1.0}
+        images = [Upload(n, b) for n, b in board_images]
+        cid = store.create_calibration(CAM, options, "images", images).id
+        runner.wake()
+        wait_for(lambda: store.get_calibration(cid).status == "running", 60, "the job to run")
+        (worker,) = wait_for(lambda: job_worker_pids(os.getpid()), 60, "its worker")
+        os.kill(worker, signal.SIGSTOP)
+        yield store, runner, cid, worker
+    finally:
+        if alive(worker):
+            os.kill(worker, signal.SIGCONT)
+        runner.stop()
+        store.close()
+
+
+def test_stop_puts_the_running_job_back_in_the_queue(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
-    """stop() terminates the pool; the broken-pool callback must not call that a crash.
+    """A server stopping (SIGTERM) ends its workers and requeues their jobs, for another
+    server or itself restarted: an interruption is not a failure."""
+    with running_job(tmp_path, board_images) as (store, runner, cid, worker):
+        runner.stop()
+        assert not alive(worker)
+        job = store.get_calibration(cid)
+        assert (job.status, job.stage, job.error, job.attempts) == (
+            "queued",
+            RELEASED_STAGE,
+            None,
+            1,
+        )
+        with store.engine.connect() as conn:  # unregistered
+            assert conn.execute(select(ServerRow)).all() == []
 
-    Found by the container smoke test: SIGTERM mid-job recorded "the worker process
-    died" (before stop() could mark the job), so the job did not read as interrupted.
-    """
-    with claimed_job(tmp_path) as (store, runner, cid):
-        if stopping:
-            runner._stop.set()
-        future: Future[str] = Future()
-        future.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
-        runner._done(cid, future)
-        error = store.get_calibration(cid).error or ""
-        assert store.get_calibration(cid).status == "failed"
-        assert (error == INTERRUPTED) is stopping
-        assert ("worker process died" in error) is not stopping
+
+def test_a_worker_that_dies_fails_its_job_and_the_next_job_runs(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    with running_job(tmp_path, board_images) as (store, runner, cid, worker):
+        os.kill(worker, signal.SIGKILL)
+        wait_for(lambda: store.get_calibration(cid).status == "failed", 30, "the job to fail")
+        assert store.get_calibration(cid).error == "the worker process died (exit code -9)"
+        options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
+        images = [Upload(n, b) for n, b in board_images]
+        after = store.create_calibration(CAM, options, "images", images).id
+        runner.wake()
+        wait_for(lambda: store.get_calibration(after).status == "succeeded", 120, "the next job")
+        assert store.get_calibration(after).profile_version == 1

@@ -5,22 +5,25 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
 from service.db import Base
-from service.errors import ConflictError, NotFoundError
+from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
 from service.migrations import upgrade
 from service.store import (
+    CANCELLED,
     FAILED,
-    INTERRUPTED,
     QUEUED,
     REJECTED,
+    RELEASED_STAGE,
     RUNNING,
     SUCCEEDED,
+    TAKEN_OVER_STAGE,
+    Claim,
+    QueueLimits,
     Store,
     Upload,
 )
@@ -94,16 +97,18 @@ def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store)
     assert store.get_camera("c").active_version == 20
 
 
-def _job(store: Store, server_id: str | None = None, **options: Any) -> str:
+def _job(store: Store, camera: str = "c", limits: QueueLimits | None = None) -> str:
     uploads = [Upload("a.png", b"first"), Upload("b.png", b"second"), Upload("c.png", b"first")]
     job = store.create_calibration(
-        "c",
-        {"pattern": "9x6", "square_size": 1.0, **options},
-        "images",
-        uploads,
-        server_id=server_id,
+        camera, {"pattern": "9x6", "square_size": 1.0}, "images", uploads, limits=limits
     )
     return job.id
+
+
+def _claim(store: Store, server_id: str, lease: float = 60.0) -> Claim:
+    claim = store.claim_next(server_id, lease)
+    assert claim is not None
+    return claim
 
 
 def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
@@ -142,28 +147,34 @@ def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
 def test_success_writes_result_and_version_together(store: Store) -> None:
     store.create_camera("c")
     sid = store.register_server()
-    cid = _job(store, sid)
-    assert store.succeed(cid, {"rms": 0.1}, "{}") is None  # not running: nothing written
-    assert store.claim(cid, sid)
-    assert not store.claim(cid, sid)
-    store.set_progress(cid, "detecting", 2, 3, 0.2)
+    cid = _job(store)
+    claim = _claim(store, sid)
+    assert claim == Claim(cid, sid, 1)
+    assert store.claim_next(sid, 60) is None  # claimed once, and nothing else is queued
+    store.set_progress(claim, "detecting", 2, 3, 0.2)
     job = store.get_calibration(cid)
     assert (job.status, job.stage, job.progress_done, job.attempts) == (RUNNING, "detecting", 2, 1)
-    assert store.succeed(cid, {"rms": 0.1}, '{"p": 1}') == 1
+    assert job.server_id == sid and job.started_at is not None
+    # another attempt's claim (the job taken over meanwhile) writes nothing
+    stale = Claim(cid, sid, 0)
+    assert store.succeed(stale, {"rms": 0.1}, "{}") is None and not store.fail(stale, "x")
+    store.set_progress(stale, "stale", 0, 3, 0.0)
+    assert store.get_calibration(cid).stage == "detecting"
+    assert store.succeed(claim, {"rms": 0.1}, '{"p": 1}') == 1
     job = store.get_calibration(cid)
     assert (job.status, job.result, job.profile_version) == (SUCCEEDED, {"rms": 0.1}, 1)
     assert store.get_profile("c").calibration_id == cid
+    assert store.held([claim]) == set()
 
 
 def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> None:
     store.create_camera("c")
     sid = store.register_server()
-    good = _job(store, sid)
-    assert store.claim(good, sid)
-    assert store.succeed(good, {"rms": 0.1}, '{"p": 1}') == 1
-    bad = _job(store, sid)
-    assert store.claim(bad, sid)
-    assert store.succeed(bad, {"rms": 7.0}, '{"p": 2}', rejected="verdict fail: rms") == 2
+    _job(store)
+    assert store.succeed(_claim(store, sid), {"rms": 0.1}, '{"p": 1}') == 1
+    bad = _job(store)
+    claim = _claim(store, sid)
+    assert store.succeed(claim, {"rms": 7.0}, '{"p": 2}', rejected="verdict fail: rms") == 2
     job = store.get_calibration(bad)
     assert (job.status, job.profile_version, job.error) == (REJECTED, 2, "verdict fail: rms")
     assert store.get_profile("c").version == 1  # the active profile is unchanged
@@ -180,31 +191,144 @@ def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> 
 def test_failed_job_is_requeued_from_stored_inputs(store: Store) -> None:
     store.create_camera("c")
     sid = store.register_server()
-    cid = _job(store, sid)
+    cid = _job(store)
     with pytest.raises(ConflictError):
         store.requeue(cid)
-    store.claim(cid, sid)
-    store.fail(cid, "no board")
+    assert store.fail(_claim(store, sid), "no board")
     job = store.get_calibration(cid)
     assert (job.status, job.error) == (FAILED, "no board")
-    again = store.requeue(cid, sid)
-    assert (again.status, again.error, again.attempts) == (QUEUED, None, 1)
+    again = store.requeue(cid)
+    assert (again.status, again.error, again.attempts, again.server_id) == (QUEUED, None, 1, None)
     assert [i.data for i in store.load_inputs(cid)] == [b"first", b"second", b"first"]
+    assert _claim(store, sid).attempt == 2
 
 
-def test_jobs_of_a_stopped_server_become_interrupted(store: Store) -> None:
+def test_the_queue_is_first_in_first_out(store: Store) -> None:
     store.create_camera("c")
-    alive = store.register_server()
-    gone = store.register_server()
-    mine, theirs, orphan = _job(store, alive), _job(store, gone), _job(store, None)
-    store.claim(theirs, gone)
-    store.unregister_server(gone)
-    assert sorted(store.fail_interrupted(stale_after=60)) == sorted([theirs, orphan])
-    assert store.get_calibration(mine).status == QUEUED
-    job = store.get_calibration(theirs)
-    assert (job.status, job.error) == (FAILED, INTERRUPTED)
-    # a stale heartbeat counts as gone too
-    assert store.fail_interrupted(stale_after=-1) == [mine]
+    sid = store.register_server()
+    cids = [_job(store) for _ in range(3)]
+    assert [_claim(store, sid).cid for _ in cids] == cids
+    assert store.claim_next(sid, 60) is None
+
+
+def test_concurrent_claims_take_each_job_once(db_url: str, store: Store) -> None:
+    """Four servers claiming at once from twelve jobs: every job exactly once (SKIP LOCKED
+    on PostgreSQL, the write lock on SQLite)."""
+    store.create_camera("c")
+    cids = {_job(store) for _ in range(12)}
+    others = [Store(db_url) for _ in range(4)]
+    sids = [s.register_server() for s in others]
+    got: list[list[Claim]] = [[] for _ in others]
+
+    def claim(k: int) -> None:
+        while (c := others[k].claim_next(sids[k], 60)) is not None:
+            got[k].append(c)
+
+    run_together(claim, len(others))
+    for s in others:
+        s.close()
+    claimed = [c.cid for claims in got for c in claims]
+    assert sorted(claimed) == sorted(cids)  # all of them, none twice
+    assert all(c.attempt == 1 for claims in got for c in claims)
+    assert {store.get_calibration(c).status for c in cids} == {RUNNING}
+
+
+def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt(
+    store: Store,
+) -> None:
+    store.create_camera("c")
+    alive, gone = store.register_server(), store.register_server()
+    cid = _job(store)
+    mine = _job(store)
+    claim = _claim(store, gone)
+    assert _claim(store, alive).cid == mine
+    assert store.reap(lease_seconds=60, max_attempts=2).requeued == []  # all leases fresh
+    store.unregister_server(gone)  # as the reaper does once its heartbeat is stale
+    reaped = store.reap(lease_seconds=60, max_attempts=2)
+    assert (reaped.requeued, reaped.failed) == ([cid], [])
+    job = store.get_calibration(cid)
+    assert (job.status, job.stage, job.server_id, job.attempts) == (
+        QUEUED,
+        TAKEN_OVER_STAGE,
+        None,
+        1,
+    )
+    assert store.succeed(claim, {}, "{}") is None  # the lost claim can no longer finish it
+    # the second attempt's lease runs out although its server is alive (its heartbeat
+    # stopped renewing it): that was the last attempt
+    second = _claim(store, alive, lease=-1.0)
+    assert second == Claim(cid, alive, 2)
+    reaped = store.reap(lease_seconds=60, max_attempts=2)
+    assert (reaped.requeued, reaped.failed) == ([], [cid])
+    job = store.get_calibration(cid)
+    assert job.status == FAILED and "gave up after 2 attempts" in (job.error or "")
+    assert store.get_calibration(mine).status == RUNNING  # a live lease is left alone
+
+
+def test_leases_are_renewed_for_held_claims_only(store: Store) -> None:
+    store.create_camera("c")
+    sid = store.register_server()
+    _job(store)
+    claim = _claim(store, sid, lease=-1.0)  # expired at once
+    store.renew_leases([claim], 60)
+    assert store.reap(lease_seconds=60, max_attempts=3).requeued == []
+    store.renew_leases([Claim(claim.cid, sid, 7)], -1.0)  # not its claim: no effect
+    assert store.reap(lease_seconds=60, max_attempts=3).requeued == []
+    assert store.held([claim, Claim(claim.cid, "other", 1)]) == {claim.cid}
+
+
+def test_a_stopping_server_puts_its_running_jobs_back(store: Store) -> None:
+    store.create_camera("c")
+    store.create_camera("d")
+    sid, other = store.register_server(), store.register_server()
+    deleted, kept, theirs = _job(store, "d"), _job(store), _job(store)
+    _claim(store, sid), _claim(store, sid), _claim(store, other)
+    store.delete_camera("d")  # a running job of a deleted camera is simply gone
+    assert store.release(sid) == [kept]
+    job = store.get_calibration(kept)
+    assert (job.status, job.stage, job.server_id) == (QUEUED, RELEASED_STAGE, None)
+    assert store.get_calibration(theirs).status == RUNNING
+    with pytest.raises(NotFoundError):
+        store.get_calibration(deleted)
+
+
+def test_cancel_queued_and_running_jobs(store: Store) -> None:
+    store.create_camera("c")
+    sid = store.register_server()
+    running, queued = _job(store), _job(store)
+    claim = _claim(store, sid)
+    for cid in (queued, running):
+        job = store.cancel(cid)
+        assert (job.status, job.error) == (CANCELLED, "cancelled by request")
+        with pytest.raises(ConflictError, match="only a queued or running one"):
+            store.cancel(cid)
+    assert store.held([claim]) == set()  # its server stops the worker
+    assert store.succeed(claim, {}, "{}") is None and store.get_camera("c").versions == 0
+    assert store.claim_next(sid, 60) is None
+    assert store.requeue(queued).status == QUEUED  # a cancelled job can be retried
+    with pytest.raises(NotFoundError):
+        store.cancel("0" * 32)
+
+
+def test_queue_bounds_per_camera_and_overall(store: Store) -> None:
+    store.create_camera("c")
+    store.create_camera("d")
+    limits = QueueLimits(max_queued=3, max_per_camera=2, retry_after=7)
+    sid = store.register_server()
+    first = _job(store, limits=limits)
+    _job(store, limits=limits)
+    with pytest.raises(TooManyJobsError, match=r"limit .* is 2") as many:
+        _job(store, limits=limits)
+    assert many.value.headers == {"Retry-After": "7"}
+    _job(store, "d", limits=limits)
+    with pytest.raises(QueueFullError, match="3 jobs queued") as full:
+        _job(store, "d", limits=limits)
+    assert full.value.headers == {"Retry-After": "7"} and full.value.status == 503
+    store.fail(_claim(store, sid), "done")  # a finished job frees both bounds
+    _job(store, "d", limits=limits)
+    with pytest.raises(QueueFullError):
+        store.requeue(first, limits)
+    assert len(snapshot(store)["calibrations"]) == 4  # the refused ones stored nothing
 
 
 def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
@@ -226,12 +350,13 @@ def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
 
 def test_a_server_given_up_for_gone_registers_again(store: Store) -> None:
     sid = store.register_server()
-    store.fail_interrupted(stale_after=-1)  # everyone looks gone
+    store.reap(lease_seconds=-1, max_attempts=3)  # everyone looks gone
     store.heartbeat(sid)
     store.create_camera("c")
-    cid = _job(store, sid)
-    assert store.fail_interrupted(stale_after=60) == []
-    assert store.get_calibration(cid).status == QUEUED
+    _job(store)
+    claim = _claim(store, sid)
+    assert store.reap(lease_seconds=60, max_attempts=3).requeued == []
+    assert store.held([claim]) == {claim.cid}
 
 
 def test_concurrent_uploads_of_one_image_store_it_once(db_url: str, store: Store) -> None:

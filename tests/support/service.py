@@ -38,6 +38,8 @@ def make_settings(tmp_path: Path, url: str | None = None, **overrides: Any) -> S
         "database_url": url,
         "job_workers": 1,
         "heartbeat_seconds": 0.5,
+        "job_lease_seconds": 2.0,
+        "job_poll_seconds": 0.2,
         **overrides,
     }
     return Settings(**values)
@@ -53,7 +55,7 @@ def wait_job(get: Any, cid: str, timeout: float = 120.0) -> dict[str, Any]:
 
     def finished() -> dict[str, Any] | None:
         body = get(f"/calibrations/{cid}").json()
-        return body if body["status"] in ("succeeded", "failed") else None
+        return body if body["status"] not in ("queued", "running") else None
 
     result: dict[str, Any] = wait_for(finished, timeout, f"calibration {cid}", 0.2)
     return result
