@@ -156,6 +156,9 @@ paths:
       tags:
       - cameras
       summary: Delete Camera
+      description: 'Delete the camera with its profiles and calibrations; its running jobs are stopped
+
+        (their servers see them gone within ``UNDISTORT_JOB_POLL_SECONDS``).'
       operationId: delete_camera_cameras__camera_id__delete
       parameters:
       - name: camera_id
@@ -523,6 +526,15 @@ paths:
         '413':
           content: *id001
           description: Request Entity Too Large
+        '429':
+          description: the camera has too many live jobs (Retry-After)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: the queue is full or the database is down
+          content: *id001
         '401':
           description: a bearer token is needed (the route's role has tokens set)
           content: *id001
@@ -534,9 +546,6 @@ paths:
           content: *id001
         '500':
           description: an unexpected error (the server log has the details)
-          content: *id001
-        '503':
-          description: the database is unavailable
           content: *id001
         '400':
           description: the body cannot be parsed
@@ -654,7 +663,7 @@ paths:
       tags:
       - calibrations
       summary: Retry Calibration
-      description: Queue a failed calibration again, from its stored inputs.
+      description: Queue a failed or cancelled calibration again, from its stored inputs.
       operationId: retry_calibration_calibrations__calibration_id__retry_post
       parameters:
       - name: calibration_id
@@ -673,6 +682,71 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/CalibrationAccepted'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '429':
+          description: the camera has too many live jobs (Retry-After)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: the queue is full or the database is down
+          content: *id001
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
+  /calibrations/{calibration_id}/cancel:
+    post:
+      tags:
+      - calibrations
+      summary: Cancel Calibration
+      description: 'Cancel a queued or running calibration; its worker is stopped (on whichever server
+
+        runs it) within ``UNDISTORT_JOB_POLL_SECONDS``, and nothing of it is stored.'
+      operationId: cancel_calibration_calibrations__calibration_id__cancel_post
+      parameters:
+      - name: calibration_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: calibration id
+          title: Calibration Id
+        description: calibration id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CalibrationPublic'
         '404':
           content:
             application/json:
@@ -1872,7 +1946,9 @@ components:
           - queued
           - running
           - succeeded
+          - rejected
           - failed
+          - cancelled
           title: Status
       type: object
       required:
@@ -1893,9 +1969,12 @@ components:
           - queued
           - running
           - succeeded
-          - failed
           - rejected
+          - failed
+          - cancelled
           title: Status
+          description: 'queued (waiting for a free worker on any server), running, or final: succeeded,
+            rejected (the quality gate failed the fit; see error), failed (see error), cancelled'
         options:
           additionalProperties: true
           type: object
@@ -1933,6 +2012,7 @@ components:
         attempts:
           type: integer
           title: Attempts
+          description: 'starts so far: a job whose server died is taken over, up to UNDISTORT_JOB_MAX_ATTEMPTS'
         created_at:
           type: string
           format: date-time
@@ -1941,6 +2021,13 @@ components:
           type: string
           format: date-time
           title: Updated At
+        started_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Started At
+          description: when the last attempt started
       type: object
       required:
       - id

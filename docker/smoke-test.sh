@@ -11,8 +11,8 @@
 # camera, posts simulated checkerboards, polls the job, checks the served maps
 # against the host's calib.maps.build_maps, runs the image's HEALTHCHECK, sends
 # SIGTERM during a calibration and checks a clean, bounded exit, starts a new
-# container on the same volume and retries the interrupted job, then runs two
-# replicas on one PostgreSQL database (its own, made and dropped on the server at
+# container on the same volume that runs the job SIGTERM put back in the queue,
+# then runs two replicas on one PostgreSQL database (its own, made and dropped on the server at
 # 127.0.0.1:5432) as docker/compose.yaml deploys them. Every container, volume,
 # network, image and database it created is removed on exit. Any failure exits
 # non-zero with a message starting "smoke-test: FAILED"; nothing is skipped.
@@ -346,14 +346,10 @@ wait "$slow_pid" || die "a request in flight when SIGTERM came was not answered"
 port=$(free_port)
 start "undistort-$run_id-b" "$port"
 wait_healthy "undistort-$run_id-b" "$port"
-log "a new container on the same volume: the interrupted job is marked so and retried"
-status=0
-"${client[@]}" retry-interrupted "http://127.0.0.1:$port" --token "$token" --job "$job" || status=$?
-if ((status == 3)); then
-    problems+=("the job cut off by SIGTERM was retried, but it was not marked interrupted (see above)")
-elif ((status != 0)); then
+log "a new container on the same volume: it runs the job SIGTERM put back in the queue"
+if ! "${client[@]}" resumed "http://127.0.0.1:$port" --token "$token" --job "$job"; then
     dump_logs "undistort-$run_id-b"
-    die "the job cut off by SIGTERM could not be recovered"
+    die "the job cut off by SIGTERM was not run to the end by the new container"
 fi
 stop "undistort-$run_id-b"
 

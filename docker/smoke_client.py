@@ -5,7 +5,7 @@ Run with the project's venv (it uses calib on the host as the reference):
     smoke_client.py calibrate URL --token T --camera ID     # camera, images, job, maps
     smoke_client.py start-job URL --token T --camera ID [--freeze PID...]  # print its id
     smoke_client.py thaw PID                                # SIGCONT once SIGTERM is pending
-    smoke_client.py retry-interrupted URL --token T --job CID
+    smoke_client.py resumed URL --token T --job CID          # the requeued job ran to the end
     smoke_client.py slow-request URL --token T --flag-dir DIR  # in flight across SIGTERM
     smoke_client.py replicas URL --other URL2 --token T --camera ID --profile FILE
     smoke_client.py pg-create|pg-drop ADMIN_URL DATABASE
@@ -287,27 +287,24 @@ def cmd_slow_request(client: httpx.Client, args: argparse.Namespace) -> None:
     print("  the request in flight across SIGTERM was answered: 201", file=sys.stderr)
 
 
-def cmd_retry_interrupted(client: httpx.Client, args: argparse.Namespace) -> None:
-    job = expect(client.get(f"/calibrations/{args.job}"), 200, "GET calibration").json()
+def cmd_resumed(client: httpx.Client, args: argparse.Namespace) -> None:
+    """The job cut off by SIGTERM went back to the queue; the new container runs it.
+
+    Two starts: the one SIGTERM cut off and the one that finished (a job that had
+    finished before SIGTERM would show one, a job marked failed would not finish).
+    """
+    job = wait_job(client, args.job)
     print(
-        f"  job {args.job[:8]} after restart: {job['status']}: {job.get('error')}", file=sys.stderr
+        f"  job {args.job[:8]} after restart: {job['status']}, attempts {job['attempts']}, "
+        f"profile version {job['profile_version']}",
+        file=sys.stderr,
     )
-    if job["status"] != "failed":
-        fail(f"a job cut off by SIGTERM should be failed after a restart, is {job['status']}")
-    # Retry even when the reason is wrong, so one run tells both things.
-    expect(client.post(f"/calibrations/{args.job}/retry"), 202, "POST retry")
-    retried = wait_job(client, args.job)
-    version = retried["profile_version"]
-    print(f"  retried job {args.job[:8]} -> profile version {version}", file=sys.stderr)
-    check_maps(client, retried["camera_id"], version)
-    if "interrupted" not in (job.get("error") or ""):
-        # Exit 3: recovered, but the reason is wrong; the shell goes on and fails at the end.
-        print(
-            "smoke_client: FAILED: a job cut off by SIGTERM should be marked interrupted "
-            f"(issues 5 and 6), its error is: {job.get('error')!r}",
-            file=sys.stderr,
+    if job["attempts"] != 2:
+        fail(
+            "the job cut off by SIGTERM should have run twice (cut off, then to the end), "
+            f"it ran {job['attempts']} time(s)"
         )
-        raise SystemExit(3)
+    check_maps(client, job["camera_id"], job["profile_version"])
 
 
 def cmd_replicas(client: httpx.Client, args: argparse.Namespace) -> None:
@@ -374,7 +371,7 @@ def main() -> None:
     for name, func in (
         ("calibrate", cmd_calibrate),
         ("start-job", cmd_start_job),
-        ("retry-interrupted", cmd_retry_interrupted),
+        ("resumed", cmd_resumed),
         ("slow-request", cmd_slow_request),
         ("replicas", cmd_replicas),
     ):

@@ -256,14 +256,22 @@ class _Worker:
     claim: Claim | None = None
     started: float = 0.0
 
-    def stop(self) -> None:
-        """End the process (SIGTERM, then SIGKILL after :data:`STOP_GRACE`)."""
-        self.proc.terminate()
+    def kill(self) -> None:
+        """End the process now (its job is abandoned: nothing of it is kept)."""
+        self.proc.kill()
         self.proc.join(STOP_GRACE)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join(STOP_GRACE)
         self.conn.close()
+
+
+def _stop_all(workers: list[_Worker]) -> None:
+    """SIGTERM every worker, and SIGKILL those still there after :data:`STOP_GRACE`."""
+    for worker in workers:
+        worker.proc.terminate()
+    deadline = time.monotonic() + STOP_GRACE
+    for worker in workers:
+        worker.proc.join(max(0.0, deadline - time.monotonic()))
+    for worker in workers:
+        worker.kill()
 
 
 class JobRunner:
@@ -325,10 +333,7 @@ class JobRunner:
             thread.join(30)
         with self._lock:
             workers, self._workers = self._workers, []
-        for worker in workers:
-            worker.proc.terminate()
-        for worker in workers:
-            worker.stop()
+        _stop_all(workers)
         if not self.server_id:
             return
         try:
@@ -414,7 +419,7 @@ class JobRunner:
     def _retire(self, worker: _Worker) -> None:
         with self._lock:
             self._workers.remove(worker)
-        worker.stop()
+        worker.kill()
 
     def _fill(self) -> None:
         """Claim queued jobs while a worker is free."""

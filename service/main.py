@@ -61,7 +61,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         set_decoder_limit(settings.max_image_pixels)
-        store = Store(settings.url)
+        store = Store(settings.url, host=settings.instance_name)
         upgrade(store.engine)
         jobs = JobRunner(store, settings)
         jobs.on_event = lambda cid, event: metrics.jobs.labels(event).inc()

@@ -128,6 +128,13 @@ class Settings(BaseSettings):
         gt=0,
         description="How often a server says it is alive and renews the leases of its jobs.",
     )
+    instance_name: str = Field(
+        default="",
+        max_length=255,
+        description="The name this server registers under (default: the host name). A "
+        "server takes over the jobs of a dead server of its own name at once (its pid is "
+        "gone), those of others when their lease expires.",
+    )
     job_lease_seconds: float = Field(
         default=30.0,
         gt=0,

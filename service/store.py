@@ -221,8 +221,10 @@ def _verification(row: VerificationRow) -> Verification:
 class Store:
     """The one way the service reads and writes its database."""
 
-    def __init__(self, url: str, engine: Engine | None = None) -> None:
+    def __init__(self, url: str, engine: Engine | None = None, host: str = "") -> None:
         self.url = url
+        #: The name this process's servers register under (default: the host name).
+        self.host = host or socket.gethostname()
         self.engine = engine or make_engine(url)
         self._write_engine = self.engine.execution_options(**{BEGIN_IMMEDIATE: True})
         self.is_postgres = self.engine.dialect.name == "postgresql"
@@ -846,7 +848,7 @@ class Store:
                 s.add(
                     ServerRow(
                         id=server_id,
-                        hostname=socket.gethostname(),
+                        hostname=self.host,
                         pid=os.getpid(),
                         started_at=now,
                         heartbeat_at=now,
@@ -864,11 +866,12 @@ class Store:
 
         A job is lost when its lease has run out, or its server is gone: a server
         whose heartbeat is older than ``lease_seconds``, or that ran on this host
-        and whose process no longer exists (so a restarted server takes over its
-        own cut-off jobs at once). Gone servers' rows are removed.
+        (registered under :attr:`host`) and whose process no longer exists (so a
+        restarted server takes over its own cut-off jobs at once). Gone servers'
+        rows are removed.
         """
         now = utcnow()
-        host = socket.gethostname()
+        host = self.host
         out = Reaped()
         with self._write() as s:
             alive = set()

@@ -10,8 +10,6 @@ stored inputs byte for byte and that no profile version exists until the retry.
 
 from __future__ import annotations
 
-import os
-import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -22,66 +20,23 @@ from typing import Any
 import httpx
 import pytest
 
-from service.store import INTERRUPTED, Store
+from service.store import Store
 from tests.support import boards
+from tests.support.jobs import (
+    assert_one_version_by,
+    calibrate_every_model,
+    env_for,
+    kill_server,
+    retry_to_success,
+    wait_detected,
+    wait_succeeded,
+)
 from tests.support.postgres import PrivateCluster, private_cluster
-from tests.support.procs import alive, descendants
-from tests.support.server import Server, start_server, wait_for
+from tests.support.server import start_server, wait_for
 from tests.support.service import CAM, FORM, files, snapshot, wait_job
 
 
-def env_for(db_url: str, job_workers: int = 1) -> dict[str, str]:
-    return {
-        "UNDISTORT_DATABASE_URL": db_url,
-        "UNDISTORT_JOB_WORKERS": str(job_workers),
-        "UNDISTORT_HEARTBEAT_SECONDS": "0.5",
-    }
-
-
-def kill_server(server: Server) -> None:
-    """SIGKILL the server and wait until every process below it has gone too (HTTP
-    workers and job workers poll their parent); whatever is left after that is killed
-    and fails the test."""
-    below = descendants(server.proc.pid)
-    os.kill(server.proc.pid, signal.SIGKILL)
-    server.proc.wait(10)
-    try:
-        wait_for(lambda: not any(alive(p) for p in below), 30, "its processes to exit")
-    finally:
-        for pid in below:
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
-
-
-def calibrate_every_model(http: httpx.Client, camera: str, images: list[tuple[str, bytes]]) -> str:
-    """Create ``camera`` and queue a calibration of every model (seconds of work); its id."""
-    assert http.post("/cameras", json={"id": camera}).status_code == 201
-    r = http.post(
-        f"/cameras/{camera}/calibrations", files=files(images), data={**FORM, "model": "all"}
-    )
-    assert r.status_code == 202, r.text
-    return str(r.json()["calibration_id"])
-
-
-def wait_detected(http: httpx.Client, cid: str, images: int) -> None:
-    """Until the running job has detected ``images`` images (failing if it ended first)."""
-
-    def detected() -> bool:
-        job = http.get(f"/calibrations/{cid}").json()
-        assert job["status"] in ("queued", "running"), job  # not over before the fault
-        return bool(job["progress"]["images_done"] >= images)
-
-    wait_for(detected, 120, f"the job to detect {images} images", 0.05)
-
-
-def retry_to_success(http: httpx.Client, cid: str) -> dict[str, Any]:
-    assert http.post(f"/calibrations/{cid}/retry").status_code == 202
-    done = wait_job(http.get, cid, timeout=600)
-    assert done["status"] == "succeeded", done["error"]
-    return done
-
-
-def test_sigkill_during_a_calibration_then_restart_and_retry(
+def test_sigkill_during_a_calibration_then_a_restart_takes_it_over(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
     first = start_server(tmp_path / "first", env_for(db_url))
@@ -102,24 +57,17 @@ def test_sigkill_during_a_calibration_then_restart_and_retry(
         assert len(killed["detections"]) >= 2  # the work done before the kill is kept
         stored = store.load_inputs(cid)  # raises if a blob does not match its sha256
         assert [(i.name, i.data) for i in stored] == board_images  # inputs intact, in order
+        assert store.get_calibration(cid).status == "running"  # until someone takes it over
     finally:
         store.close()
 
+    # The restarted server sees the dead server's process gone and takes the job over
+    # at once, from the stored inputs and detections: no manual retry.
     second = start_server(tmp_path / "second", env_for(db_url))
     try:
         with second.client() as http:
-            job = http.get(f"/calibrations/{cid}").json()
-            assert (job["status"], job["error"], job["profile_version"]) == (
-                "failed",
-                INTERRUPTED,
-                None,
-            )
-            assert http.get(f"/cameras/{CAM}").json()["active_version"] is None
-            assert http.get(f"/cameras/{CAM}/profile").status_code == 404
-            done = retry_to_success(http, cid)
-            assert (done["attempts"], done["profile_version"]) == (2, 1)
-            versions = http.get(f"/cameras/{CAM}/profile/versions").json()
-            assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
+            wait_succeeded(http, cid, attempts=2, version=1)
+            assert_one_version_by(http, CAM, cid)
     finally:
         second.stop()
 
@@ -140,12 +88,16 @@ def test_sigkilled_multi_worker_server_leaves_nothing_running(
             httpx.get(f"{first.url}/healthz", timeout=5)
     finally:
         first.stop()
+    store = Store(env["UNDISTORT_DATABASE_URL"])
+    try:  # nothing of the killed server recorded anything after the kill
+        job = store.get_calibration(cid)
+        assert (job.status, job.attempts, job.profile_version) == ("running", 1, None)
+    finally:
+        store.close()
     second = start_server(tmp_path / "second", env, workers=2)
     try:
         with second.client() as http:
-            job = http.get(f"/calibrations/{cid}").json()
-            assert (job["status"], job["error"]) == ("failed", INTERRUPTED)
-            assert retry_to_success(http, cid)["profile_version"] == 1
+            wait_succeeded(http, cid, attempts=2, version=1)
     finally:
         second.stop()
 
@@ -299,7 +251,6 @@ def test_postgres_restart_under_load_is_503_then_recovers(
             # the calibration is not stuck: it finished, or failed and a retry finishes it
             if wait_job(http.get, cid, timeout=300)["status"] == "failed":
                 retry_to_success(http, cid)
-            versions = http.get("/cameras/calib-cam/profile/versions").json()
-            assert [(v["version"], v["calibration_id"]) for v in versions] == [(1, cid)]
+            assert_one_version_by(http, "calib-cam", cid)
     finally:
         server.stop()

@@ -150,7 +150,7 @@ def test_client_calibrate_reports_progress(
             )
 
 
-def test_killed_server_marks_its_job_interrupted_and_retry_succeeds(
+def test_killed_servers_job_is_taken_over_by_the_restarted_server(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     env = {"UNDISTORT_JOB_WORKERS": "1"}
@@ -174,17 +174,15 @@ def test_killed_server_marks_its_job_interrupted_and_retry_succeeds(
     second = start_server(tmp_path, env)
     try:
         with second.client() as http:
-            job = http.get(f"/calibrations/{cid}").json()
-            assert job["status"] == "failed" and "interrupted" in job["error"]
-            assert http.get("/cameras/cam").json()["versions"] == 0  # nothing half-written
-            # its inputs are intact: the uploaded bytes, by sha256
-            assert [d["sha256"] for d in job["detections"]] == [
-                hashlib.sha256(b).hexdigest() for _, b in board_images
-            ]
-            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+            # the dead server's process is gone: the new one takes its job over at once
             done = wait_job(http.get, cid, timeout=300)
             assert done["status"] == "succeeded", done["error"]
             assert done["profile_version"] == 1 and done["attempts"] == 2
+            # from its inputs as uploaded: the bytes, by sha256
+            assert [d["sha256"] for d in done["detections"]] == [
+                hashlib.sha256(b).hexdigest() for _, b in board_images
+            ]
+            assert http.get("/cameras/cam").json()["versions"] == 1  # one, not two
     finally:
         second.stop()
 
