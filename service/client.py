@@ -288,7 +288,8 @@ class UndistortClient:
         timeout: float = 1800.0,
         poll: float = 0.5,
     ) -> dict[str, Any]:
-        """Poll a calibration until it has succeeded (returned) or failed (raised)."""
+        """Poll a calibration until it has succeeded (returned) or ended otherwise (failed,
+        cancelled: raised)."""
         deadline = time.monotonic() + timeout
         while True:
             job = dict(self._json("GET", f"/calibrations/{calibration_id}"))
@@ -296,7 +297,7 @@ class UndistortClient:
                 progress(job["progress"])
             if job["status"] == "succeeded":
                 return job
-            if job["status"] == "failed":
+            if job["status"] not in ("queued", "running"):
                 raise CalibrationFailedError(job)
             if time.monotonic() > deadline:
                 raise TimeoutError(f"calibration {calibration_id} not finished after {timeout}s")

@@ -67,6 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         jobs.on_event = lambda cid, event: metrics.jobs.labels(event).inc()
         maps_service = MapsService(store, settings.map_cache_bytes, settings.max_map_pixels)
         metrics.jobs_running.set_function(jobs.pending)
+        metrics.watch_queue(store.queued)
         jobs.start()
         app.state.store, app.state.jobs, app.state.maps = store, jobs, maps_service
         for warning in tokens.warnings():

@@ -5,6 +5,7 @@ With ``--workers N`` each worker process reports its own figures.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
@@ -44,8 +45,9 @@ class Metrics:
         )
         self.jobs = Counter(
             "undistort_calibration_jobs",
-            "calibration job events (queued, succeeded, failed, cancelled, timed_out, retried, "
-            "requeued: taken over from a lost server, released: put back by a stopping server)",
+            "calibration job events (queued, succeeded, failed, cancelled, timed_out, retried; "
+            "stopped: a worker ended for a job cancelled or deleted; requeued: taken over from "
+            "a lost server; released: put back by a stopping server)",
             ["event"],
             registry=self.registry,
         )
@@ -60,6 +62,22 @@ class Metrics:
             "calibration jobs running in this server's worker processes",
             registry=self.registry,
         )
+        self.jobs_queued = Gauge(
+            "undistort_calibration_jobs_queued",
+            "calibration jobs waiting in the queue (the database's, for every server)",
+            registry=self.registry,
+        )
+
+    def watch_queue(self, queued: Callable[[], int]) -> None:
+        """Report the queue's length (NaN while the database does not answer)."""
+
+        def length() -> float:
+            try:
+                return float(queued())
+            except Exception:
+                return math.nan
+
+        self.jobs_queued.set_function(length)
 
     def watch_cache(self, stats: Callable[[], tuple[int, int, int, int]]) -> None:
         self.registry.register(_CacheCollector(stats))

@@ -158,7 +158,7 @@ class Settings(BaseSettings):
         description="How often a server looks for queued jobs and for cancelled ones it runs.",
     )
     max_queued_jobs: int = Field(
-        default=64,
+        default=32,
         gt=0,
         description="Most queued jobs (all servers); more submissions answer 503 with Retry-After.",
     )

@@ -462,7 +462,7 @@ class Store:
         def work(s: Session) -> None:
             self._camera_row(s, camera_id, lock=True)
             if limits is not None:
-                self._check_queue(s, camera_id, limits)
+                self._check_camera_jobs(s, camera_id, limits)
             kind = input_kind
             if inputs_from is not None:
                 source = s.get(CalibrationRow, inputs_from)
@@ -501,6 +501,8 @@ class Store:
                 updated_at=now,
                 queued_at=now,
             )
+            if limits is not None:  # last, so the queue's lock is held only to the commit
+                self._check_queue(s, limits)
             s.add(row)
             s.flush()
             for i, (name, sha) in enumerate(items):
@@ -509,8 +511,9 @@ class Store:
         self._transact(work)
         return self.get_calibration(cid)
 
-    def _check_queue(self, s: Session, camera_id: str, limits: QueueLimits) -> None:
-        """Refuse one more job past the bounds (the camera row is locked by the caller)."""
+    @staticmethod
+    def _check_camera_jobs(s: Session, camera_id: str, limits: QueueLimits) -> None:
+        """Refuse one more live job of a camera (whose row the caller has locked)."""
         live = s.scalar(
             select(func.count()).where(
                 CalibrationRow.camera_id == camera_id, CalibrationRow.status.in_(LIVE_STATES)
@@ -523,6 +526,9 @@ class Store:
                 "to finish or cancel one",
                 {"Retry-After": str(limits.retry_after)},
             )
+
+    def _check_queue(self, s: Session, limits: QueueLimits) -> None:
+        """Refuse one more queued job past the bound of the whole queue."""
         if self.is_postgres:  # one count-and-insert at a time across replicas
             s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _QUEUE_LOCK_KEY})
         queued = s.scalar(select(func.count()).where(CalibrationRow.status == QUEUED))
@@ -631,6 +637,12 @@ class Store:
             row.updated_at = now
             return Claim(row.id, server_id, row.attempts)
 
+    def queued(self) -> int:
+        """Jobs waiting in the queue (of every server)."""
+        with self._read() as s:
+            n = s.scalar(select(func.count()).where(CalibrationRow.status == QUEUED))
+        return int(n or 0)
+
     @staticmethod
     def _held(claim: Claim) -> Any:
         """The SQL condition that ``claim`` still holds its job."""
@@ -713,6 +725,13 @@ class Store:
         """
 
         def work(s: Session) -> int | None:
+            camera_id = s.scalar(
+                select(CalibrationRow.camera_id).where(CalibrationRow.id == claim.cid)
+            )
+            if camera_id is None:
+                return None
+            # the camera's row first, then the job's: the order delete_camera locks them in
+            self._camera_row(s, camera_id, lock=True)
             row = s.get(CalibrationRow, claim.cid, with_for_update=True)
             if row is None or (row.status, row.server_id, row.attempts) != (
                 RUNNING,
@@ -784,8 +803,12 @@ class Store:
         """Put a failed or cancelled job back in the queue (its inputs are already stored)."""
 
         def work(s: Session) -> None:
+            camera_id = s.scalar(select(CalibrationRow.camera_id).where(CalibrationRow.id == cid))
+            if camera_id is None:
+                raise NotFoundError(f"calibration {cid!r} not found")
+            self._camera_row(s, camera_id, lock=True)  # the camera first, as everywhere
             row = s.get(CalibrationRow, cid, with_for_update=True)
-            if row is None:
+            if row is None:  # deleted with its camera meanwhile
                 raise NotFoundError(f"calibration {cid!r} not found")
             if row.status not in RETRYABLE_STATES:
                 raise ConflictError(
@@ -793,8 +816,8 @@ class Store:
                     "retried"
                 )
             if limits is not None:
-                self._camera_row(s, row.camera_id, lock=True)
-                self._check_queue(s, row.camera_id, limits)
+                self._check_camera_jobs(s, camera_id, limits)
+                self._check_queue(s, limits)
             self._to_queue(row, "queued", utcnow())
             row.error = None
             row.result = None
@@ -875,7 +898,7 @@ class Store:
         out = Reaped()
         with self._write() as s:
             alive = set()
-            for server in s.scalars(select(ServerRow)).all():
+            for server in s.scalars(select(ServerRow).order_by(ServerRow.id)).all():
                 fresh = (now - _aware(server.heartbeat_at)).total_seconds() <= lease_seconds
                 if fresh and not (server.hostname == host and not _pid_alive(server.pid)):
                     alive.add(server.id)

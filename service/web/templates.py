@@ -25,7 +25,7 @@ label { display: inline-block; margin: 4px 14px 4px 0; }
 input[type=text], input[type=number], select { padding: 3px 6px; }
 button { padding: 4px 12px; cursor: pointer; }
 progress { width: 320px; height: 14px; vertical-align: middle; }
-#job-status.failed, .error { color: #a11; }
+#job-status.failed, #job-status.cancelled, .error { color: #a11; }
 #job-status.succeeded { color: #0a6b35; }
 iframe.report { width: 100%; height: 1400px; border: 1px solid #ddd; background: #fff; }
 tr.fail td { background: #fbeaea; }
@@ -186,8 +186,8 @@ async function poll(cid) {
     const link = document.createElement("a");
     link.href = location.pathname; link.textContent = " show it"; link.id = "job-done";
     status.append(link);
-  } else if (job.status === "failed") {
-    status.textContent = "failed: " + job.error;
+  } else if (job.status !== "queued" && job.status !== "running") {
+    status.textContent = job.status + ": " + job.error;  // failed, cancelled
   } else {
     status.textContent = job.status;
     setTimeout(() => poll(cid), 500);

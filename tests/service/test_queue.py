@@ -53,6 +53,9 @@ def test_cancel_and_camera_delete_stop_running_jobs(
             assert http.get(f"/calibrations/{cid}").json()["status"] == "cancelled"
             assert_error(http.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "cancelled")
             assert_error(http.post(f"/calibrations/{'0' * 32}/cancel"), 404, "not_found")
+            metrics = http.get("/metrics").text
+            assert 'undistort_calibration_jobs_total{event="cancelled"} 1.0' in metrics
+            assert 'undistort_calibration_jobs_total{event="stopped"} 1.0' in metrics
 
             doomed = calibrate_every_model(http, "delete-cam", board_images)
             worker = freeze_running_job(http, server.proc.pid, doomed)
@@ -128,6 +131,7 @@ def test_queue_and_per_job_bounds(tmp_path: Path, board_images: list[tuple[str, 
             r = http.post("/cameras/c/calibrations", files=files(five), data=FORM)
             assert_error(r, 503, "queue_full", "UNDISTORT_MAX_QUEUED_JOBS", "2 jobs queued")
             assert r.headers["retry-after"] == "11"
+            assert "\nundistort_calibration_jobs_queued 2.0\n" in http.get("/metrics").text
             # per-job bounds, checked before the queue's
             r = http.post("/cameras/c/calibrations", files=files(board_images), data=FORM)
             assert_error(r, 413, "too_large", "UNDISTORT_MAX_JOB_PIXELS", "view5.png")
