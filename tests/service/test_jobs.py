@@ -25,7 +25,8 @@ from service.main import create_app
 from service.migrations import upgrade
 from service.store import RELEASED_STAGE, Claim, Store, Upload
 from tests.support import boards
-from tests.support.procs import alive, command_line, descendants
+from tests.support.jobs import job_workers
+from tests.support.procs import alive
 from tests.support.server import wait_for
 from tests.support.service import (
     FORM,
@@ -349,11 +350,6 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
         assert done and "worker process died" in (store.get_calibration(claim.cid).error or "")
 
 
-def job_worker_pids(pid: int) -> list[int]:
-    """The calibration worker processes below the server process ``pid``."""
-    return [p for p in descendants(pid) if "spawn_main" in command_line(p) and alive(p)]
-
-
 @contextmanager
 def running_job(
     tmp_path: Path, board_images: list[tuple[str, bytes]], **settings: Any
@@ -373,7 +369,7 @@ def running_job(
         cid = store.create_calibration(CAM, options, "images", images).id
         runner.wake()
         wait_for(lambda: store.get_calibration(cid).status == "running", 60, "the job to run")
-        (worker,) = wait_for(lambda: job_worker_pids(os.getpid()), 60, "its worker")
+        (worker,) = wait_for(lambda: job_workers(os.getpid()), 60, "its worker")
         os.kill(worker, signal.SIGSTOP)
         yield store, runner, cid, worker
     finally:
