@@ -184,7 +184,7 @@ def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> 
     assert store.get_profile("c").version == 1
     assert store.activate("c", 2, force=True).active
     assert store.activate("c", 1).active  # rolling back needs no force
-    with pytest.raises(ConflictError, match="only a failed one"):
+    with pytest.raises(ConflictError, match="only a failed or cancelled one"):
         store.requeue(bad, sid)
 
 
