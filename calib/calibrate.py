@@ -50,6 +50,7 @@ from calib.refine import (
     parse_fix,
     solve,
 )
+from calib.region import corner_radius
 from calib.results import (
     INTRINSIC_NAMES,
     MAX_IMAGE_SIDE,
@@ -614,11 +615,8 @@ def _corner_validity(
     intr: Intrinsics, model: LensModel, image_size: tuple[int, int]
 ) -> tuple[float, float, bool]:
     """``(r_corners, valid_radius, monotonic to the corners)`` (model.md section 4)."""
-    w, h = image_size
-    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
-    xy, ok = model.undistort(intr.normalized_from_pixels(corners))
-    if not ok.all():
+    r_corners = corner_radius(intr, model, image_size)
+    if math.isnan(r_corners):
         return math.nan, float(model.valid_radius()), False
-    r_corners = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
     valid = float(model.valid_radius(r_corners))
     return r_corners, valid, valid >= r_corners

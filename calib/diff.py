@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics, checked_size, pixel_grid, resized_pixels
 from calib.errors import InvalidInputError
+from calib.jsonsafe import json_safe
 from calib.models import LensModel
 from calib.profile import Profile
 from calib.projection import project_points
@@ -97,9 +98,7 @@ class ProjectionDiff:
                 np.degrees(np.arccos(np.clip((np.trace(self.rotation) - 1) / 2, -1, 1)))
             ),
             "pixels": self.pixels.reshape(-1, 2).tolist(),
-            "difference": [
-                None if not np.isfinite(d) else float(d) for d in self.difference.ravel()
-            ],
+            "difference": json_safe(self.difference.ravel()),
         }
 
 

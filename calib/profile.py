@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError, InvalidParameterError
+from calib.jsonsafe import json_safe
 from calib.models import MODELS, LensModel, make_model
 
 PROFILE_FORMAT = "undistort-profile"
@@ -179,7 +180,7 @@ class Profile:
             **self.model.to_dict(),
             "intrinsics": self.intrinsics.to_dict(),
             "image_size": list(self.image_size),
-            "quality": _json_safe(self.quality),
+            "quality": json_safe(self.quality),
         }
         if self.covariance is not None:
             out["covariance"] = self.covariance.to_dict()
@@ -253,17 +254,6 @@ class Profile:
         except OSError as exc:
             raise InvalidInputError(f"cannot read profile {str(path)!r}: {exc.strerror}") from exc
         return cls.from_json(text)
-
-
-def _json_safe(value: Any) -> Any:
-    """Replace non-finite floats by None so the document is strict JSON."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 # -- OpenCV FileStorage YAML and ROS camera_info YAML ------------------------------

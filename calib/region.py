@@ -219,6 +219,24 @@ _REGION_LOCK = threading.Lock()
 EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)
 
 
+def image_corners(size: tuple[int, int]) -> FloatArray:
+    """The four outer corners ``(4, 2)`` of a ``(width, height)`` image (pixel-centre origin)."""
+    w, h = size
+    return np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+
+
+def corner_radius(intrinsics: Intrinsics, model: LensModel, size: tuple[int, int]) -> float:
+    """The undistorted radius of the image's farthest corner (model.md section 4).
+
+    NaN when a corner has no pre-image under ``model`` (the lens turns over
+    before the corner): then no radius reaches it.
+    """
+    xy, ok = model.undistort(intrinsics.normalized_from_pixels(image_corners(size)))
+    if not ok.all():
+        return math.nan
+    return float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+
+
 def _edge_pixels(size: tuple[int, int]) -> FloatArray:
     """Pixels ``(4, n, 2)`` along the left, right, top and bottom edges, pixel centre to centre."""
     w1, h1 = size[0] - 1.0, size[1] - 1.0

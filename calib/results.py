@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
+from calib.jsonsafe import finite_or_none
 from calib.models import LensModel, model_from_dict
 from calib.profile import ParameterCovariance, Profile
 
@@ -399,11 +400,6 @@ class ModelComparison:
             return cls(fits, dict(data["selection"]), dict(data.get("failed", {})))
         except (KeyError, TypeError, AttributeError) as exc:
             raise InvalidInputError(f"malformed model comparison: {exc!r}") from exc
-
-
-def finite_or_none(value: float) -> float | None:
-    """JSON has no NaN or infinity: they are written as null."""
-    return value if math.isfinite(value) else None
 
 
 def _none_to_nan(value: float | None) -> float:

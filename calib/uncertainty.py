@@ -32,6 +32,7 @@ from calib.camera import (
     resized_pixels,
 )
 from calib.errors import InvalidInputError
+from calib.jsonsafe import json_safe
 from calib.models import LensModel
 from calib.profile import ParameterCovariance, Profile
 
@@ -306,7 +307,7 @@ class UncertaintyGrid:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``pixels`` and ``sigma`` flat, row by row (None for no ray)."""
-        sigma = [None if not np.isfinite(s) else float(s) for s in self.sigma.ravel()]
+        sigma = json_safe(self.sigma.ravel().astype(np.float64))
         return {
             "size": list(self.size),
             "grid": [int(self.sigma.shape[1]), int(self.sigma.shape[0])],

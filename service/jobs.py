@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import multiprocessing
 import os
 import threading
@@ -39,6 +38,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from calib.calibrate import MIN_VIEWS, calibrate, views_from_detections
 from calib.detect import Detection, decode_image, detect_corners, parse_pattern
 from calib.errors import CalibError, CalibrationError, InvalidInputError
+from calib.jsonsafe import json_safe
 from calib.pointsfile import parse_points
 from service.errors import NotFoundError
 from service.settings import Settings
@@ -52,19 +52,6 @@ DETECT_SHARE = 0.3
 PROGRESS_INTERVAL = 0.25
 #: Seconds a stopped worker gets to exit after SIGTERM before it is killed.
 STOP_GRACE = 5.0
-
-
-def json_safe(value: Any) -> Any:
-    """A JSON-ready copy: numpy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if hasattr(value, "tolist"):
-        return json_safe(value.tolist())
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    return value
 
 
 def set_decoder_limit(max_pixels: int) -> None:

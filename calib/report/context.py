@@ -19,6 +19,7 @@ from calib.camera import Intrinsics
 from calib.errors import InvalidInputError
 from calib.models import LensModel
 from calib.profile import Profile
+from calib.region import corner_radius, image_corners
 from calib.results import CalibrationResult, ModelComparison, View
 from calib.simulate import VirtualCamera
 
@@ -139,15 +140,13 @@ def _check_views(views: list[View], result: CalibrationResult) -> None:
 def _corner_radius(intr: Intrinsics, model: LensModel, size: tuple[int, int]) -> float:
     """Undistorted radius of the farthest image corner (the model's valid radius when a
     corner has no pre-image)."""
-    w, h = size
-    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
-    xy, ok = model.undistort(intr.normalized_from_pixels(corners))
-    if ok.all():
-        return float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+    r = corner_radius(intr, model, size)
+    if math.isfinite(r):
+        return r
     valid = float(model.valid_radius())
     if math.isfinite(valid):
         return valid
-    return float(np.max(np.hypot(*intr.normalized_from_pixels(corners).T)))
+    return float(np.max(np.hypot(*intr.normalized_from_pixels(image_corners(size)).T)))
 
 
 def camera_of(

@@ -227,7 +227,7 @@ def run_points(args: argparse.Namespace) -> int:
         out = undistort_points(points, K, model, P=P)
     bad = int((~np.isfinite(out).all(axis=1)).sum())
     if as_json:
-        rows = [[float(u), float(v)] if math.isfinite(u + v) else None for u, v in out.tolist()]
+        rows = [[u, v] if math.isfinite(u + v) else None for u, v in out.tolist()]
         print(json.dumps(rows))
     else:
         for u, v in out.tolist():

@@ -20,6 +20,7 @@ from calib.calibrate import detect_images
 from calib.detect import load_image, parse_pattern
 from calib.diff import DEFAULT_GRID, projection_diff
 from calib.errors import InvalidInputError
+from calib.jsonsafe import finite_or_none
 from calib.pointsfile import load_points
 from calib.profile import load_profile
 from calib.uncertainty import projection_uncertainty, uncertainty_grid
@@ -117,7 +118,7 @@ def run_uncertainty(args: argparse.Namespace) -> int:
         as_json = as_json or from_json
         sigma = projection_uncertainty(profile, pixels, size)
     if as_json:
-        values = [float(x) if math.isfinite(x) else None for x in sigma]
+        values = [finite_or_none(float(x)) for x in sigma]
         print(json.dumps({"pixels": pixels.tolist(), "sigma": values}))
     else:
         for (u, v), s_px in zip(pixels.tolist(), sigma.tolist(), strict=True):

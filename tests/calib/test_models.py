@@ -10,6 +10,7 @@ import pytest
 from calib import MODELS, make_model, model_from_dict
 from calib.errors import InvalidParameterError, ShapeError, UnknownModelError
 from calib.models.base import RadialModel
+from calib.solvers import invert_distortion
 from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
 MODEL_IDS = sorted(MODELS)
@@ -150,7 +151,42 @@ def test_valid_radius_is_where_rd_stops_increasing(model_id: str) -> None:
     g = model.radial_function(r) + r * model.radial_derivative(r)
     first = r[np.argmax(g <= 0)] if (g <= 0).any() else 3.0
     assert model.valid_radius(3.0) == pytest.approx(first, abs=2e-5)
-    assert model.valid_radius(0.1) == 0.1 if first > 0.1 else True
+    # below the turn-over valid_radius is its cap; past it, the turn-over itself
+    for cap in (0.1, 0.5 * first, 2.0 * first):
+        assert model.valid_radius(cap) == pytest.approx(min(cap, first), abs=2e-5)
+
+
+CLOSED_FORM = [m for m in MODEL_IDS if MODELS[m].closed_form_inverse]
+
+
+def test_some_models_have_a_closed_form_inverse() -> None:
+    assert {"piecewise", "r1r2"} <= set(CLOSED_FORM)
+
+
+@pytest.mark.parametrize("model_id", CLOSED_FORM)
+@pytest.mark.parametrize("strength", [1.0, 3.0])
+def test_closed_form_inverse_matches_the_generic_solver(model_id: str, strength: float) -> None:
+    """Every closed-form inverse against calib.solvers.invert_distortion (damped Newton on
+    the forward model, an independent computation): the same points, the same validity,
+    over the whole distorted image and, with the lens exaggerated, past its fold."""
+    params, options = SAMPLES[model_id]
+    model = make_model(model_id, {k: strength * v for k, v in params.items()}, **options)
+    w, h = HD_SIZE
+    rng = np.random.default_rng(11)
+    pixels = rng.uniform([-0.5 - w / 2, -0.5 - h / 2], [1.5 * w, 1.5 * h], (4000, 2))
+    xy_d = HD.normalized_from_pixels(pixels)
+    closed, ok = model.undistort(xy_d)
+    generic, converged = invert_distortion(model, xy_d)
+    r = np.hypot(generic[..., 0], generic[..., 1])
+    inside = converged & (r < model.valid_radius() * (1 - 1e-9))
+    assert inside.sum() > 500  # hundreds of points are compared
+    # where the solver finds a root inside the valid radius, the closed form finds it too
+    assert ok[inside].all()
+    # 1e-12 normalized is ~1e-9 px at fx = 1000
+    assert np.abs(closed[inside] - generic[inside]).max() <= 1e-12
+    # and a point the closed form calls valid is a root of the forward model
+    back = model.distort(closed[ok])
+    assert np.abs(back - xy_d[ok]).max() <= 1e-12
 
 
 @pytest.mark.parametrize("model_id", MODEL_IDS)

@@ -43,11 +43,26 @@ def test_migrating_twice_changes_nothing(store: Store) -> None:
 
 
 def test_concurrent_migrations_run_once(db_url: str) -> None:
+    from alembic.script import ScriptDirectory
+
+    from service.migrations import alembic_config
+
     stores = [Store(db_url) for _ in range(3)]
-    run_together(lambda k: upgrade(stores[k].engine), len(stores))
-    stores[0].create_camera("ok")
-    for s in stores:
-        s.close()
+    try:
+        run_together(lambda k: upgrade(stores[k].engine), len(stores))
+        head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+        with stores[0].engine.connect() as conn:
+            # one version row, at the head, and the tables exactly the metadata's
+            context = MigrationContext.configure(conn)
+            assert context.get_current_heads() == (head,)
+            assert compare_metadata(context, Base.metadata) == []
+            assert conn.exec_driver_sql("SELECT count(*) FROM alembic_version").scalar() == 1
+        # and every store works on the one schema: a write of one is read by another
+        stores[0].create_camera("ok")
+        assert [c.id for c in stores[2].list_cameras()] == ["ok"]
+    finally:
+        for s in stores:
+            s.close()
 
 
 def test_camera_lifecycle(store: Store) -> None:

@@ -1,0 +1,32 @@
+"""Strict JSON for the library's documents: NaN and infinity (which JSON lacks) become null.
+
+One rule for every document written (profiles, results, detections, the
+service's job records, the command's JSON output): a non-finite float is
+``None``, numpy scalars and arrays become Python numbers and lists.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value`` itself if finite, else None (JSON's null)."""
+    return value if math.isfinite(value) else None
+
+
+def json_safe(value: Any) -> Any:
+    """A JSON-ready copy of ``value``: dicts (str keys), lists, numbers, strings, None.
+
+    numpy scalars and arrays become Python values (``tolist``); non-finite floats None.
+    """
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist"):
+        return json_safe(value.tolist())
+    if isinstance(value, float):
+        return finite_or_none(value)
+    return value
