@@ -1,0 +1,1 @@
+"""The test suite: tests/calib and tests/service mirror the packages; tests/support holds the helpers."""

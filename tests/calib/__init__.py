@@ -1,0 +1,1 @@
+"""Tests of the library (calib/), one module per library module."""

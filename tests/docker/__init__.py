@@ -1,0 +1,1 @@
+"""Tests of the container build: the Dockerfile (hadolint) and the smoke test's client."""

@@ -1,0 +1,1 @@
+"""End-to-end tests: the web pages in a real browser against a real server."""

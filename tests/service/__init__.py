@@ -1,0 +1,1 @@
+"""Tests of the service (service/): store, jobs, routes, CLI, real server processes."""
