@@ -1901,12 +1901,14 @@ components:
           description: 1-5 board images
         points:
           anyOf:
-          - type: string
-            format: binary
-            contentMediaType: application/octet-stream
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
           - type: 'null'
           title: Points
-          description: a points JSON file instead of images
+          description: one points JSON file instead of images
         pattern:
           anyOf:
           - type: string

@@ -136,7 +136,7 @@ def post_verify(
     metrics: MetricsDep,
     images: Annotated[list[UploadFile] | None, File(description="1-5 board images")] = None,
     points: Annotated[
-        UploadFile | None, File(description="a points JSON file instead of images")
+        list[UploadFile] | None, File(description="one points JSON file instead of images")
     ] = None,
     pattern: Annotated[str | None, Form(description="inner corners, e.g. 9x6")] = None,
     square_size: Annotated[float | None, Form(gt=0, allow_inf_nan=False)] = None,
@@ -157,8 +157,11 @@ def post_verify(
     threshold = settings.verify_max_rms_px if max_rms_px is None else max_rms_px
     kind: Literal["images", "points"]
     if points is not None:
+        if len(points) != 1:
+            raise UnprocessableError(f"send one 'points' file, got {len(points)}")
         kind = "points"
-        parsed = parse_points(points.file.read(), (points.filename or "points.json")[:255])
+        upload = points[0]
+        parsed = parse_points(upload.file.read(), (upload.filename or "points.json")[:255])
         if len(parsed.views) > settings.verify_max_images:
             raise TooLargeError(
                 f"{len(parsed.views)} views is over the limit of {settings.verify_max_images} "

@@ -141,6 +141,8 @@ def test_verify_bad_input_stores_nothing(
         data={"pattern": "9x6", "square_size": "1", "max_rms_px": "-1"},
     )
     assert r.status_code == 422
+    two = [("points", ("p.json", _points_json(), "application/json"))] * 2
+    assert_error(client.post(url, files=two), 422, "invalid_input", "one 'points' file, got 2")
     junk = {"points": ("p.json", b"{not json", "application/json")}
     assert_error(client.post(url, files=junk), 422, "invalid_input")
     blank = [("images", ("blank.png", _blank_png(), "image/png"))]
