@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
-from calib.detect import Detection, board_points, detect_corners
+from calib.detect import Detection, Target, common_image_size
 from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
 from calib.modelkeys import ALL_FITS, FitSpec, parse_model_key
 from calib.models import MODELS, LensModel
@@ -168,62 +168,85 @@ def calibrate(
 
 
 def views_from_detections(
-    detections: Sequence[Detection], pattern: tuple[int, int], square_size: float
-) -> list[View]:
-    """The views of the detections that found the board (the others are skipped)."""
-    obj = board_points(pattern, square_size)
-    return [View(d.name, obj, d.corners) for d in detections if d.corners is not None]
+    detections: Sequence[Detection], target: Target, min_views: int = MIN_VIEWS
+) -> tuple[list[View], tuple[int, int]]:
+    """The views to calibrate on: one per detection that found the target.
+
+    This is the one place that turns detections into views and decides whether
+    there are enough of them (the CLI, the service's jobs and its report use it).
+
+    Args:
+        detections: one per image, in order; rejected ones are skipped.
+        target: the target detected; a view's object points are those of the ids found.
+        min_views: fewest views wanted (a calibration needs :data:`MIN_VIEWS`, a check 1).
+
+    Returns:
+        ``(views, image_size)``: the views named as their detections, and the
+        images' common ``(width, height)``.
+
+    Raises:
+        InvalidInputError: no detections, or images of different sizes (listed).
+        CalibrationError: fewer than ``min_views`` images with the target
+            found, with the reason of every rejected image.
+    """
+    size = common_image_size([(d.name, d.image_size) for d in detections])
+    views = [
+        View(d.name, target.object_points_of(d), d.corners)
+        for d in detections
+        if d.corners is not None
+    ]
+    if len(views) < min_views:
+        rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
+        raise CalibrationError(
+            f"need at least {min_views} images with the {target.kind} {target.pattern_text} "
+            f"found, got {len(views)} of {len(detections)}"
+            + (f" (rejected: {rejected})" if rejected else "")
+        )
+    return views, size
 
 
 def detect_images(
     images: Sequence[tuple[str, NDArray[Any]]],
-    pattern: tuple[int, int],
-    square_size: float,
+    target: Target,
     progress: Progress | None = None,
 ) -> list[Detection]:
-    """Detect the chessboard in every image (the detection of every calibration and check).
+    """Detect the target in every image (the detection of every calibration and check).
 
     Args:
         images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
-        pattern: ``(columns, rows)`` of inner corners.
-        square_size: square side in user units.
+        target: the target (:func:`calib.detect.make_target`).
         progress: called with ``("detect NAME", fraction)`` per image.
 
     Raises:
-        InvalidInputError: no images, images of different sizes, a bad pattern or square size.
+        InvalidInputError: no images, images of different sizes (listed).
     """
     if not images:
         raise InvalidInputError("no images given")
-    board_points(pattern, square_size)  # validate before the (slow) detection
     detections: list[Detection] = []
     for i, (name, image) in enumerate(images):
         if progress:
             progress(f"detect {name}", i / len(images))
-        detections.append(detect_corners(image, pattern, name))
+        detections.append(target.detect(image, name))
     if progress:
         progress("detect", 1.0)
-    if len({d.image_size for d in detections}) != 1:
-        listing = ", ".join(f"{d.name} {d.image_size[0]}x{d.image_size[1]}" for d in detections)
-        raise InvalidInputError(f"images have different sizes: {listing}")
+    common_image_size([(d.name, d.image_size) for d in detections])
     return detections
 
 
 def calibrate_images(
     images: Sequence[tuple[str, NDArray[Any]]],
-    pattern: tuple[int, int],
-    square_size: float,
+    target: Target,
     model: str = "piecewise",
     *,
     segments: int | None = None,
     progress: Progress | None = None,
     **options: Any,
 ) -> tuple[list[Detection], CalibrationResult | ModelComparison]:
-    """Detect the chessboard in every image and calibrate on those where it was found.
+    """Detect the target in every image and calibrate on those where it was found.
 
     Args:
         images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
-        pattern: ``(columns, rows)`` of inner corners.
-        square_size: square side in user units.
+        target: the target (:func:`calib.detect.make_target`).
         model, segments: as for :func:`calibrate`.
         **options: the other keywords of :func:`calibrate` (fix, outlier_rejection, ...).
         progress: called with ``("detect NAME", fraction)`` per image, then by the fit.
@@ -232,21 +255,13 @@ def calibrate_images(
         ``(detections, result)``; rejected images keep their reason in ``detections``.
 
     Raises:
-        InvalidInputError: images of different sizes, no images, a bad pattern or square size.
-        CalibrationError: fewer than 3 images with the board found (their reasons listed).
+        InvalidInputError: images of different sizes, no images.
+        CalibrationError: fewer than 3 images with the target found (their reasons listed).
     """
-    detections = detect_images(images, pattern, square_size, progress)
-    sizes = {d.image_size for d in detections}
-    views = views_from_detections(detections, pattern, square_size)
-    if len(views) < MIN_VIEWS:
-        rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
-        raise CalibrationError(
-            f"need at least {MIN_VIEWS} images with the {pattern[0]}x{pattern[1]} board found, "
-            f"got {len(views)} of {len(detections)}"
-            + (f" (rejected: {rejected})" if rejected else "")
-        )
+    detections = detect_images(images, target, progress)
+    views, size = views_from_detections(detections, target)
     return detections, calibrate(
-        views, sizes.pop(), model, segments=segments, progress=progress, **options
+        views, size, model, segments=segments, progress=progress, **options
     )
 
 

@@ -1,15 +1,29 @@
 """The JSON points file: pre-extracted correspondences of a planar target.
 
-For targets that are not chessboards (dots, separate squares, a survey). Layout::
+For targets the image detectors do not cover, or correspondences made elsewhere.
+The target is planar (Z = 0), points are ``[X, Y]``, pixels follow the project
+convention (centre of the top-left pixel at (0, 0)). Two layouts are read:
+
+Format 1 (no ``format`` key): one object-point list for all views, every view
+sees every point and ``image_points[k]`` belongs to ``object_points[k]``::
 
     {"image_size": [w, h],
      "object_points": [[X, Y], ...],
      "views": [{"name": "...", "image_points": [[u, v], ...]}, ...]}
 
-The target is planar (Z = 0); ``image_points[k]`` of every view belongs to
-``object_points[k]``. Pixels follow the project convention (centre of the
-top-left pixel at (0, 0)). :func:`zhang_views` converts Zhang's published data
-set (``Model.txt`` and ``data1..5.txt``) into the same views.
+Format 2 (``"format": 2``): a view may see part of the target. Each view has
+either its own ``object_points`` (as many as its ``image_points``), or ``ids``
+indexing the top-level ``object_points`` (then optional when every view has its
+own)::
+
+    {"format": 2, "image_size": [w, h],
+     "object_points": [[X, Y], ...],
+     "views": [{"name": "a", "image_points": [[u, v], ...], "ids": [0, 5, ...]},
+               {"name": "b", "image_points": [[u, v], ...], "object_points": [[X, Y], ...]}]}
+
+:func:`points_file` builds (and :meth:`PointsFile.save` writes) format 2, with ids
+when the views' points come from one target list. :func:`zhang_views` converts
+Zhang's published data set (``Model.txt`` and ``data1..5.txt``).
 """
 
 from __future__ import annotations
@@ -27,23 +41,43 @@ from calib.camera import FloatArray
 from calib.errors import InvalidInputError
 from calib.results import MAX_IMAGE_SIDE, View
 
+#: The layout :meth:`PointsFile.to_dict` writes; :func:`parse_points` reads 1 and 2.
+FORMAT = 2
+FORMATS = (1, 2)
+
 
 @dataclass(frozen=True)
 class PointsFile:
-    """A parsed points file: image size, target points ``(N, 2)`` and the views."""
+    """A parsed points file.
+
+    Attributes:
+        image_size: ``(width, height)``.
+        views: the views, each with its own ``(n, 3)`` object points (Z = 0).
+        object_points: ``(N, 2)`` target points the views' ids index, or None.
+        ids: per view, the ``(n,)`` ids into ``object_points``, or None per view
+            (and None altogether) where the view carries its own object points.
+    """
 
     image_size: tuple[int, int]
-    object_points: FloatArray
     views: tuple[View, ...]
+    object_points: FloatArray | None = None
+    ids: tuple[np.ndarray | None, ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "image_size": list(self.image_size),
-            "object_points": self.object_points.tolist(),
-            "views": [
-                {"name": v.name, "image_points": v.image_points.tolist()} for v in self.views
-            ],
-        }
+        out: dict[str, Any] = {"format": FORMAT, "image_size": list(self.image_size)}
+        if self.object_points is not None:
+            out["object_points"] = self.object_points.tolist()
+        views = []
+        for k, v in enumerate(self.views):
+            item: dict[str, Any] = {"name": v.name, "image_points": v.image_points.tolist()}
+            ids = None if self.ids is None else self.ids[k]
+            if ids is not None and self.object_points is not None:
+                item["ids"] = [int(i) for i in ids]
+            else:
+                item["object_points"] = v.object_points[:, :2].tolist()
+            views.append(item)
+        out["views"] = views
+        return out
 
     def to_json(self, indent: int | None = None) -> str:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
@@ -72,15 +106,38 @@ def _point_array(value: Any, where: str, count: int | None = None) -> FloatArray
     return arr
 
 
+def _planar(obj2: FloatArray) -> FloatArray:
+    return np.concatenate([obj2, np.zeros((len(obj2), 1))], axis=1)
+
+
+def _id_array(value: Any, where: str, count: int, n_targets: int | None) -> np.ndarray:
+    if n_targets is None:
+        raise InvalidInputError(f"{where}: ids need the top-level object_points they index")
+    if (
+        not isinstance(value, list)
+        or len(value) != count
+        or not all(isinstance(i, int) and not isinstance(i, bool) for i in value)
+    ):
+        raise InvalidInputError(
+            f"{where}: ids must be {count} integers, one per image point, got {value!r:.80}"
+        )
+    ids = np.asarray(value, dtype=np.int64)
+    if count and (ids.min() < 0 or ids.max() >= n_targets):
+        raise InvalidInputError(f"{where}: ids must lie in 0..{n_targets - 1}")
+    if len(np.unique(ids)) != len(ids):
+        raise InvalidInputError(f"{where}: ids must not repeat")
+    return ids
+
+
 def parse_points(data: Any, source: str = "points file") -> PointsFile:
-    """Validate a points document.
+    """Validate a points document (format 1 or 2, see the module docstring).
 
     Args:
         data: the decoded JSON value, or its text / UTF-8 bytes.
         source: name used in error messages (e.g. the file name).
 
     Returns:
-        A :class:`PointsFile` whose views carry ``(N, 3)`` object points (Z = 0).
+        A :class:`PointsFile` whose views carry ``(n, 3)`` object points (Z = 0).
 
     Raises:
         InvalidInputError: naming ``source`` and the offending field.
@@ -88,11 +145,15 @@ def parse_points(data: Any, source: str = "points file") -> PointsFile:
     if isinstance(data, bytes | bytearray | str):
         try:
             data = json.loads(data)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise InvalidInputError(f"{source}: not valid JSON: {exc}") from exc
     if not isinstance(data, dict):
         raise InvalidInputError(f"{source}: must be a JSON object, got {type(data).__name__}")
-    missing = [k for k in ("image_size", "object_points", "views") if k not in data]
+    fmt = data.get("format", 1)
+    if isinstance(fmt, bool) or fmt not in FORMATS:
+        raise InvalidInputError(f"{source}: format must be one of {list(FORMATS)}, got {fmt!r}")
+    required = ("image_size", "object_points", "views") if fmt == 1 else ("image_size", "views")
+    missing = [k for k in required if k not in data]
     if missing:
         raise InvalidInputError(f"{source}: missing {missing}")
     size = data["image_size"]
@@ -107,12 +168,16 @@ def parse_points(data: Any, source: str = "points file") -> PointsFile:
             f"{source}: image_size must be [width, height] integers in "
             f"[1, {MAX_IMAGE_SIDE}], got {size!r}"
         )
-    obj2 = _point_array(data["object_points"], f"{source}: object_points")
-    obj = np.concatenate([obj2, np.zeros((len(obj2), 1))], axis=1)
+    obj2 = (
+        _point_array(data["object_points"], f"{source}: object_points")
+        if "object_points" in data
+        else None
+    )
     views_data = data["views"]
     if not isinstance(views_data, list) or not views_data:
         raise InvalidInputError(f"{source}: views must be a non-empty list")
-    views = []
+    views: list[View] = []
+    all_ids: list[np.ndarray | None] = []
     names: set[str] = set()
     for i, v in enumerate(views_data):
         if not isinstance(v, dict) or "image_points" not in v:
@@ -121,11 +186,33 @@ def parse_points(data: Any, source: str = "points file") -> PointsFile:
         if name in names:
             raise InvalidInputError(f"{source}: duplicate view name {name!r}")
         names.add(name)
-        img = _point_array(
-            v["image_points"], f"{source}: views[{i}] ({name}) image_points", len(obj)
-        )
+        where = f"{source}: views[{i}] ({name})"
+        ids = None
+        if fmt == 1:
+            assert obj2 is not None
+            img = _point_array(v["image_points"], f"{where} image_points", len(obj2))
+            obj = _planar(obj2)
+        else:
+            img = _point_array(v["image_points"], f"{where} image_points")
+            if "object_points" in v and "ids" in v:
+                raise InvalidInputError(f"{where}: give object_points or ids, not both")
+            if "object_points" in v:
+                own = _point_array(v["object_points"], f"{where} object_points")
+                if len(own) != len(img):
+                    raise InvalidInputError(
+                        f"{where}: {len(own)} object_points but {len(img)} image_points"
+                    )
+                obj = _planar(own)
+            elif "ids" in v:
+                ids = _id_array(v["ids"], where, len(img), None if obj2 is None else len(obj2))
+                assert obj2 is not None
+                obj = _planar(obj2[ids])
+            else:
+                raise InvalidInputError(f"{where}: a format 2 view needs object_points or ids")
+        all_ids.append(ids)
         views.append(View(name, obj, img))
-    return PointsFile((size[0], size[1]), obj2, tuple(views))
+    has_ids = any(i is not None for i in all_ids)
+    return PointsFile((size[0], size[1]), tuple(views), obj2, tuple(all_ids) if has_ids else None)
 
 
 def load_points(path: str | Path) -> PointsFile:
@@ -143,19 +230,36 @@ def load_points(path: str | Path) -> PointsFile:
 
 
 def points_file(
-    image_size: tuple[int, int], object_points: FloatArray, views: Sequence[tuple[str, FloatArray]]
+    image_size: tuple[int, int],
+    object_points: FloatArray,
+    views: Sequence[tuple[str, FloatArray] | tuple[str, FloatArray, Any]],
 ) -> PointsFile:
-    """Build a points file from ``(N, 2)`` (or ``(N, 3)`` with Z = 0) target points and
-    ``(name, (N, 2) pixels)`` views, validated like a parsed one."""
+    """Build a points file from target points and views, validated like a parsed one.
+
+    Args:
+        image_size: ``(width, height)``.
+        object_points: ``(N, 2)`` (or ``(N, 3)`` with Z = 0) target points.
+        views: ``(name, (n, 2) pixels)`` for a view of every point in order, or
+            ``(name, (n, 2) pixels, (n,) ids)`` for a view of some of them.
+
+    Raises:
+        InvalidInputError: a non-planar target or inconsistent views.
+    """
     obj = np.asarray(object_points, dtype=np.float64)
     if obj.ndim == 2 and obj.shape[1] == 3:
         if np.any(obj[:, 2] != 0):
             raise InvalidInputError("object points must be planar (Z = 0)")
         obj = obj[:, :2]
+    items = []
+    for view in views:
+        name, pixels = view[0], np.asarray(view[1])
+        ids = view[2] if len(view) > 2 else range(len(pixels))  # type: ignore[misc]
+        items.append({"name": name, "image_points": pixels.tolist(), "ids": [int(i) for i in ids]})
     doc = {
+        "format": 2,
         "image_size": [int(image_size[0]), int(image_size[1])],
         "object_points": obj.tolist(),
-        "views": [{"name": n, "image_points": np.asarray(p).tolist()} for n, p in views],
+        "views": items,
     }
     return parse_points(doc)
 

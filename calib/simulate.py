@@ -15,7 +15,7 @@ real data.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from calib.calibrate import Progress, calibrate
 from calib.camera import FloatArray, Intrinsics
-from calib.detect import board_points
+from calib.detect import ChessboardTarget, Target
 from calib.errors import InvalidParameterError
 from calib.maps import build_maps
 from calib.modelkeys import ALL_FITS
@@ -180,40 +180,69 @@ def chessboard_camera(
     views: int = 8,
     fill: float = 0.55,
 ) -> VirtualCamera:
-    """A virtual camera looking at a chessboard from ``views`` tilted poses.
+    """:func:`target_camera` looking at a chessboard (``pattern`` = inner corners)."""
+    return target_camera(
+        truth, ChessboardTarget(pattern, square_size), image_size, focal, views, fill
+    )
 
-    The board's centre sits on rays spread over the image, at the distance where
-    the board spans about ``fill`` of the image width, tilted by 20-35 deg about
-    alternating axes; the poses are deterministic.
+
+def target_camera(
+    truth: LensModel,
+    target: Target,
+    image_size: tuple[int, int] = (640, 480),
+    focal: float = 560.0,
+    views: int = 8,
+    fill: float | Sequence[float] = 0.55,
+    spread: float = 0.18,
+) -> VirtualCamera:
+    """A virtual camera looking at a target from ``views`` tilted poses.
+
+    The target's centre sits on rays spread over the image (``spread`` of its
+    size off the centre), at the distance where the target spans about ``fill``
+    of the image width or height (its points' extent plus a square each side,
+    whichever side is tighter), tilted by
+    20-35 deg about alternating axes; the poses are deterministic. A ``fill``
+    above 1 puts part of the target outside the image (a view only a partial
+    target like ChArUco can use).
 
     Args:
         truth: the true lens model.
-        pattern: ``(columns, rows)`` of inner corners.
-        square_size: square side (user units).
+        target: the target; its object points become the camera's.
         image_size: ``(width, height)``.
         focal: focal length in pixels (no skew, principal point at the centre).
         views: number of poses (>= 3).
-        fill: fraction of the image width the board spans.
+        fill: fraction of the image width the target spans, one for all views or one per view.
+        spread: how far off the image centre the target's centre lies (fraction of the size).
+
+    Raises:
+        InvalidParameterError: fewer than 3 views, or not one fill per view.
     """
     if views < 3:
         raise InvalidParameterError(f"need at least 3 views, got {views}")
+    fills = [float(fill)] * views if isinstance(fill, int | float) else [float(f) for f in fill]
+    if len(fills) != views or not all(f > 0 for f in fills):
+        raise InvalidParameterError(f"fill must be > 0, one value or one per view, got {fill!r}")
     w, h = image_size
     K = Intrinsics(focal, 0.0, focal, (w - 1) / 2.0, (h - 1) / 2.0)
-    obj = board_points(pattern, square_size)
-    centre = obj.mean(axis=0)
-    board_width = (pattern[0] + 1) * square_size
-    depth = focal * board_width / (fill * w)
+    obj = target.object_points()
+    centre = (obj.min(axis=0) + obj.max(axis=0)) / 2.0
+    # The target's extent (points plus a square each side) relative to the image's.
+    extent = max(
+        (float(np.ptp(obj[:, 0])) + 2.0 * target.square_size) / w,
+        (float(np.ptp(obj[:, 1])) + 2.0 * target.square_size) / h,
+    )
     rvecs, tvecs = [], []
     for i in range(views):
+        depth = focal * extent / fills[i]
         angle = 2.0 * math.pi * i / views
         tilt = math.radians(20.0 + 15.0 * ((i * 7) % 4) / 3.0)
         axis = np.array([math.cos(angle + 0.5), math.sin(angle + 0.5), 0.0])
         R = cv2.Rodrigues(axis * tilt)[0] @ rotation_zyz(0.0, 0.0, 0.15 * math.sin(3 * angle))
-        offset = 0.18 * np.array([w * math.cos(angle), h * math.sin(angle)]) / focal * depth
+        offset = spread * np.array([w * math.cos(angle), h * math.sin(angle)]) / focal * depth
         t = np.array([offset[0], offset[1], depth]) - R @ centre
         rvecs.append(cv2.Rodrigues(R)[0].ravel())
         tvecs.append(t)
-    return VirtualCamera(K, truth, np.array(rvecs), np.array(tvecs), obj, (w, h), 0.0, "chessboard")
+    return VirtualCamera(K, truth, np.array(rvecs), np.array(tvecs), obj, (w, h), 0.0, target.kind)
 
 
 # -- errors against the truth -----------------------------------------------------
@@ -414,6 +443,9 @@ def largest_radius(camera: VirtualCamera) -> float:
 
 # -- synthetic images ---------------------------------------------------------------
 
+#: Texture resolution of :func:`render_targets`: texels per square (or grid spacing).
+TEXELS_PER_SQUARE = 96
+
 
 def render_chessboard(
     camera: VirtualCamera,
@@ -422,50 +454,69 @@ def render_chessboard(
     square_size: float,
     **options: Any,
 ) -> NDArray[np.uint8]:
-    """Render one view; see :func:`render_chessboards` for the options."""
-    return render_chessboards(camera, pattern, square_size, views=[view], **options)[0]
+    """One view of a chessboard; see :func:`render_targets` for the options."""
+    return render_targets(camera, ChessboardTarget(pattern, square_size), views=[view], **options)[
+        0
+    ]
 
 
 def render_chessboards(
+    camera: VirtualCamera, pattern: tuple[int, int], square_size: float, **options: Any
+) -> list[NDArray[np.uint8]]:
+    """The views of a chessboard; see :func:`render_targets` for the options."""
+    return render_targets(camera, ChessboardTarget(pattern, square_size), **options)
+
+
+#: A rectangle ``(x0, y0, x1, y1)`` in raw-image pixels.
+Rect = tuple[float, float, float, float]
+
+
+def render_targets(
     camera: VirtualCamera,
-    pattern: tuple[int, int],
-    square_size: float,
+    target: Target,
     *,
     views: Sequence[int] | None = None,
+    hide: Mapping[int, Sequence[Rect]] | None = None,
     supersample: int = 2,
     blur_sigma: float = 0.0,
     noise_sigma: float = 0.0,
     rng: np.random.Generator | None = None,
     dark: int = 30,
     light: int = 225,
+    hidden_level: int = 128,
 ) -> list[NDArray[np.uint8]]:
-    """Render the raw images a virtual camera sees of a chessboard in its poses.
+    """Render the raw images a virtual camera sees of a target in its poses.
 
-    The exact distortion is applied by remapping an ideal board through the
+    The exact distortion is applied by remapping the ideal target through the
     model: :func:`calib.maps.build_maps` (direction ``"distort"``) gives, for
     every raw pixel, where it lies in the ideal undistorted image (closed-form
     inverse where the truth has one, otherwise the converged iterative one);
-    that ideal pixel's ray meets the board plane, whose chessboard colour is
-    evaluated analytically. Pixels are averaged over ``supersample^2``
-    sub-pixels (anti-aliasing), then optionally blurred and noised. The
-    tables are built once for all views.
+    that ideal pixel's ray meets the target plane, where the printed target
+    (:meth:`calib.detect.Target.draw` at :data:`TEXELS_PER_SQUARE` texels per
+    square: OpenCV's own board image for ChArUco, anti-aliased circles for
+    circle grids) is sampled bilinearly. Pixels are averaged over
+    ``supersample^2`` sub-pixels (anti-aliasing), then optionally blurred and
+    noised. The tables are built once for all views.
 
     Args:
-        camera: the virtual camera; its target is ignored, the board is
-            ``(columns + 1) x (rows + 1)`` squares with inner corner (i, j) at
-            ``(i s, j s, 0)`` (the points of :func:`calib.detect.board_points`),
-            on a background of the light grey level.
-        pattern: ``(columns, rows)`` of inner corners.
-        square_size: square side ``s``.
+        camera: the virtual camera; its own target points are ignored.
+        target: what to draw; its object points are where ``target.object_points()``
+            says, so ``camera.project()`` of a camera made for this target gives
+            the exact pixels.
         views: indices of the poses (default all).
+        hide: per view index, rectangles of raw pixels covered by a uniform
+            object of grey level ``hidden_level`` (a partly hidden target).
         supersample: sub-pixels per side (>= 1).
         blur_sigma: Gaussian blur std in pixels (0: none).
         noise_sigma: Gaussian noise std in grey levels (0: none; needs ``rng``).
         rng: random generator for the noise.
-        dark, light: grey levels of the black and of the white squares.
+        dark, light: grey levels of the target's black and white (also the background).
 
     Returns:
         One ``(H, W)`` uint8 image per view.
+
+    Raises:
+        InvalidParameterError: bad supersampling, noise without a generator.
     """
     if supersample < 1:
         raise InvalidParameterError(f"supersample must be >= 1, got {supersample}")
@@ -486,24 +537,43 @@ def render_chessboards(
     )
     rays = np.linalg.inv(tables.camera_matrix) @ ideal  # (3, n) undistorted rays
     valid = tables.valid.ravel()
-    cols, rows = pattern
+    ppu = TEXELS_PER_SQUARE / target.square_size
+    texture, margin = target.draw(ppu)
+    # Texel value 0 (black) -> dark, 255 (white) -> light.
+    shade = (dark + (light - dark) * (texture.astype(np.float32) / 255.0)).astype(np.float32)
     images = []
     for v in range(len(camera.rvecs)) if views is None else views:
         R = rotation_matrix(camera.rvecs[v])
-        H = np.column_stack([R[:, 0], R[:, 1], camera.tvecs[v]])  # board plane -> rays
+        H = np.column_stack([R[:, 0], R[:, 1], camera.tvecs[v]])  # target plane -> rays
         q = np.linalg.inv(H) @ rays
+        ahead = valid & (q[2] > 0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            bx = q[0] / (q[2] * square_size)
-            by = q[1] / (q[2] * square_size)
-        inside = valid & (q[2] > 0) & (bx >= -1) & (bx < cols) & (by >= -1) & (by < rows)
-        dark_square = inside & ((np.floor(bx) + np.floor(by)) % 2 == 0)
-        fine = np.where(dark_square, float(dark), float(light)).astype(np.float32)
-        image: NDArray[Any] = fine.reshape(h * s, w * s)
+            # Target point (x, y) is texel ((x + margin) ppu - 0.5, ...) of the drawing.
+            tu = np.where(ahead, (q[0] / q[2] + margin) * ppu - 0.5, -1e6)
+            tv = np.where(ahead, (q[1] / q[2] + margin) * ppu - 0.5, -1e6)
+        fine = cv2.remap(
+            shade,
+            np.clip(tu, -1e6, 1e6).astype(np.float32).reshape(h * s, w * s),
+            np.clip(tv, -1e6, 1e6).astype(np.float32).reshape(h * s, w * s),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=float(light),
+        )
+        image: NDArray[Any] = fine
         if s > 1:
             image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        for x0, y0, x1, y1 in (hide or {}).get(v, ()):
+            _cover(image, (x0, y0, x1, y1), float(hidden_level))
         if blur_sigma > 0:
             image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
         if noise_sigma > 0 and rng is not None:
             image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
         images.append(np.clip(np.rint(image), 0, 255).astype(np.uint8))
     return images
+
+
+def _cover(image: NDArray[Any], rect: Rect, level: float) -> None:
+    """Fill a rectangle of raw pixels (edges at pixel boundaries, clipped to the image)."""
+    h, w = image.shape
+    x0, y0, x1, y1 = (round(c) for c in rect)
+    image[max(y0, 0) : min(y1, h), max(x0, 0) : min(x1, w)] = level

@@ -26,7 +26,7 @@ import scipy.optimize
 
 from calib.calibrate import MIN_POINTS_PER_VIEW, View, views_from_detections
 from calib.camera import FloatArray, Intrinsics
-from calib.detect import Detection
+from calib.detect import Detection, Target
 from calib.errors import CalibrationError, InvalidInputError
 from calib.profile import Profile
 from calib.projection import project_points
@@ -223,22 +223,18 @@ def verify(
 def verify_detections(
     profile: Profile,
     detections: Sequence[Detection],
-    pattern: tuple[int, int],
-    square_size: float,
+    target: Target,
     max_rms_px: float = DEFAULT_MAX_RMS_PX,
 ) -> Verification:
-    """:func:`verify` on the detections that found the board (from
+    """:func:`verify` on the detections that found the target (from
     :func:`calib.calibrate.detect_images`, the calibration's detection).
 
     Raises:
-        InvalidInputError: images of different sizes, or no image with the board found.
+        InvalidInputError: images of different sizes, or no image with the target found.
     """
     _check_threshold(max_rms_px)
-    sizes = {d.image_size for d in detections}
-    if len(sizes) != 1:
-        raise InvalidInputError("images to verify have different sizes")
-    views = views_from_detections(detections, pattern, square_size)
-    if not views:
+    if not any(d.ok for d in detections):
         reasons = "; ".join(f"{d.name}: {d.reason}" for d in detections)
-        raise InvalidInputError(f"the board was found in none of the images ({reasons})")
-    return verify(profile, views, sizes.pop(), max_rms_px)
+        raise InvalidInputError(f"the {target.kind} was found in none of the images ({reasons})")
+    views, size = views_from_detections(detections, target, min_views=1)
+    return verify(profile, views, size, max_rms_px)

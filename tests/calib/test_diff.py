@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from calib.calibrate import CalibrationResult, calibrate, detect_images, views_from_detections
 from calib.camera import Intrinsics, pixel_grid
-from calib.detect import load_image
+from calib.detect import ChessboardTarget, load_image
 from calib.diff import projection_diff
 from calib.errors import InvalidInputError
 from calib.models import make_model
@@ -119,8 +119,9 @@ def test_different_virtual_cameras_differ_by_many_pixels() -> None:
 @pytest.mark.realdata
 def test_disjoint_halves_of_a_real_set_differ_by_a_fraction_of_a_pixel(shared_data: Path) -> None:
     paths = sorted((shared_data / "opencv-left").glob("left*.jpg"))
-    detections = detect_images([(p.name, load_image(p)) for p in paths], (9, 6), 1.0)
-    views = views_from_detections(detections, (9, 6), 1.0)
+    board = ChessboardTarget((9, 6), 1.0)
+    detections = detect_images([(p.name, load_image(p)) for p in paths], board)
+    views, _ = views_from_detections(detections, board)
     assert len(views) == 13
     size = detections[0].image_size
     even, odd = _fit(views[0::2], size), _fit(views[1::2], size)  # 7 and 6 images

@@ -16,6 +16,7 @@ import pytest
 
 from calib.calibrate import View, detect_images
 from calib.camera import Intrinsics
+from calib.detect import ChessboardTarget
 from calib.errors import InvalidInputError
 from calib.models import make_model
 from calib.profile import Profile
@@ -105,13 +106,14 @@ def test_threshold_and_input_errors() -> None:
 
 def test_images_through_the_calibration_detection() -> None:
     images = render_chessboards(CAMERA, (9, 6), 25.0, views=[1], supersample=1, blur_sigma=0.5)
-    detections = detect_images([(f"v{i}.png", im) for i, im in enumerate(images)], (9, 6), 25.0)
-    good = verify_detections(PROFILE, detections, (9, 6), 25.0, max_rms_px=0.5)
+    board = ChessboardTarget((9, 6), 25.0)
+    detections = detect_images([(f"v{i}.png", im) for i, im in enumerate(images)], board)
+    good = verify_detections(PROFILE, detections, board, max_rms_px=0.5)
     assert good.verdict == "pass" and good.rms < 0.2
     swapped = make_model("r2r4", {"k1": -0.2, "k2": 0.05})  # another lens
     bad_profile = Profile(CAMERA.intrinsics, swapped, CAMERA.image_size)
-    bad = verify_detections(bad_profile, detections, (9, 6), 25.0, max_rms_px=0.5)
+    bad = verify_detections(bad_profile, detections, board, max_rms_px=0.5)
     assert bad.verdict == "fail"
     blank = np.full((480, 640), 128, np.uint8)
     with pytest.raises(InvalidInputError, match="none of the images"):
-        verify_detections(PROFILE, detect_images([("blank", blank)], (9, 6), 25.0), (9, 6), 25.0)
+        verify_detections(PROFILE, detect_images([("blank", blank)], board), board)
