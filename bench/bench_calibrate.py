@@ -21,7 +21,7 @@ from typing import Any
 
 from bench.timing import interleaved_medians
 from calib.calibrate import INIT_FLAGS, _Run, calibrate, views_from_detections
-from calib.detect import detect_corners, load_image
+from calib.detect import ChessboardTarget, load_image
 from calib.modelkeys import ALL_FITS, FitSpec
 from calib.pointsfile import zhang_views
 from calib.refine import Problem
@@ -56,11 +56,12 @@ def zhang_published() -> dict[str, float]:
 
 def opencv_views() -> list[View]:
     paths = sorted((DATA / "opencv-left").glob("left*.jpg"))
-    detections = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
+    board = ChessboardTarget((9, 6), 1.0)
+    detections = [board.detect(load_image(p), p.name) for p in paths]
     missing = [d.name for d in detections if not d.ok]
     if missing:
         raise RuntimeError(f"chessboard not found in {missing}")
-    return views_from_detections(detections, (9, 6), 1.0)
+    return views_from_detections(detections, board)[0]
 
 
 def timing_section(views: list[View]) -> str:

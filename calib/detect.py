@@ -63,6 +63,8 @@ DICTIONARIES: dict[str, int] = {
     for name in sorted(dir(cv2.aruco))
     if name.startswith("DICT_") and name.upper() == name
 }
+#: The dictionary a form offers first (the one OpenCV's ChArUco samples use).
+DEFAULT_DICTIONARY = "DICT_5X5_100"
 #: Circle blobs: the smallest area (px^2) a circle may have, and the largest as a
 #: fraction of the image area.
 MIN_CIRCLE_AREA = 12.0

@@ -151,12 +151,16 @@ class CalibrationInputRow(Base):
 
 
 class DetectionRow(Base):
-    """Corners found in one image (by content) for one pattern: refits need no re-upload."""
+    """Points found in one image (by content) for one target: refits need no re-upload.
+
+    ``target`` is :attr:`calib.detect.Target.description`; ``result`` is the
+    detection without a name (the names belong to the uploads, which may differ).
+    """
 
     __tablename__ = "detections"
     __table_args__ = (ForeignKeyConstraint(["sha256"], ["blobs.sha256"], ondelete="CASCADE"),)
     sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
-    pattern: Mapped[str] = mapped_column(String(16), primary_key=True)
+    target: Mapped[str] = mapped_column(String(128), primary_key=True)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
 
 

@@ -4,8 +4,8 @@ The request stores the inputs and queues the job (:meth:`Store.create_calibratio
 Each server's :class:`JobRunner` keeps up to ``job_workers`` worker processes
 busy: it claims the oldest queued job in the database under a lease
 (:meth:`Store.claim_next`), hands it to an idle worker, and watches the worker.
-The worker reads the inputs back from the database, detects corners (stored per
-image and pattern, so a refit or a retry does not detect again), calibrates, and
+The worker reads the inputs back from the database, detects the target (stored per
+image and target, so a refit or a retry does not detect again), calibrates, and
 writes progress and the result through its own :class:`~service.store.Store`,
 each write conditional on its :class:`~service.store.Claim`; the new profile
 version and the job's success are one transaction.
@@ -35,9 +35,9 @@ from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from calib.calibrate import MIN_VIEWS, calibrate, views_from_detections
-from calib.detect import Detection, decode_image, detect_corners, parse_pattern
-from calib.errors import CalibError, CalibrationError, InvalidInputError
+from calib.calibrate import calibrate, views_from_detections
+from calib.detect import Detection, decode_image, target_from_dict
+from calib.errors import CalibError
 from calib.jsonsafe import json_safe
 from calib.pointsfile import parse_points
 from service.errors import NotFoundError
@@ -176,34 +176,34 @@ def _views(
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         return list(points.views), points.image_size, None
 
-    pattern_text = str(options["pattern"])
-    pattern = parse_pattern(pattern_text)
+    target = target_from_dict(options)
+    key = target.description
     total = len(inputs)
     _report(store, claim, "detecting corners", 0, total, 0.0)
     detections = []
     for i, item in enumerate(inputs):
-        cached = store.get_detection(item.sha256, pattern_text)
+        # A detection belongs to the image's content and the target; its name is
+        # this upload's (the same bytes may have been uploaded under another name,
+        # for another camera).
+        cached = store.get_detection(item.sha256, key)
         if cached is not None:
-            det = Detection.from_dict(cached)
+            det = Detection.from_dict(cached, name=item.name)
         else:
-            det = detect_corners(decode_image(item.data or b"", item.name), pattern, item.name)
-            store.put_detection(item.sha256, pattern_text, json_safe(det.to_dict()))
+            det = target.detect(decode_image(item.data or b"", item.name), item.name)
+            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
         detections.append(det)
         _report(store, claim, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
-    sizes = sorted({tuple(d.image_size) for d in detections})
-    if len(sizes) > 1:
-        raise InvalidInputError(
-            f"images of different sizes {sizes}: one calibration needs one size"
-        )
-    views = views_from_detections(detections, pattern, float(options["square_size"]))
-    if len(views) < MIN_VIEWS:
-        rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
-        raise CalibrationError(
-            f"need at least {MIN_VIEWS} images with the {pattern_text} board found, got "
-            f"{len(views)} of {total}" + (f" (rejected: {rejected})" if rejected else "")
-        )
-    summary = [{"name": d.name, "ok": bool(d.ok), "reason": d.reason} for d in detections]
-    return views, sizes[0], summary  # type: ignore[return-value]
+    views, size = views_from_detections(detections, target)
+    summary = [
+        {
+            "name": d.name,
+            "ok": bool(d.ok),
+            "points": None if d.corners is None else len(d.corners),
+            "reason": d.reason,
+        }
+        for d in detections
+    ]
+    return list(views), size, summary
 
 
 def _fit(

@@ -33,6 +33,8 @@ from sqlalchemy import CursorResult, Engine, delete, func, null, select, text, u
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from calib.detect import target_from_dict
+from calib.errors import InvalidInputError
 from service.db import (
     BEGIN_IMMEDIATE,
     BlobRow,
@@ -74,6 +76,15 @@ _QUEUE_LOCK_KEY = 0x756E6471  # "undq"
 
 def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def detection_key(options: dict[str, Any]) -> str | None:
+    """The key of an image calibration's stored detections: its target's description
+    (None when the options describe no valid target)."""
+    try:
+        return target_from_dict(options).description
+    except InvalidInputError:
+        return None
 
 
 @dataclass(frozen=True)
@@ -558,13 +569,17 @@ class Store:
                 .order_by(CalibrationInputRow.position)
             ).all()
             inputs = [StoredInput(p, n, h, z, d) for p, n, h, z, d in found]
-            pattern = str(row.options.get("pattern", ""))
-            det_rows = s.execute(
-                select(DetectionRow.sha256, DetectionRow.result).where(
-                    DetectionRow.pattern == pattern,
-                    DetectionRow.sha256.in_([i.sha256 for i in inputs]),
-                )
-            ).all()
+            key = detection_key(row.options) if row.input_kind == "images" else None
+            det_rows = (
+                s.execute(
+                    select(DetectionRow.sha256, DetectionRow.result).where(
+                        DetectionRow.target == key,
+                        DetectionRow.sha256.in_([i.sha256 for i in inputs]),
+                    )
+                ).all()
+                if key is not None
+                else []
+            )
             return Calibration(
                 row.id,
                 row.camera_id,
@@ -699,16 +714,18 @@ class Store:
         with self._write() as s:
             s.execute(update(CalibrationRow).where(self._held(claim)).values(**values))
 
-    def get_detection(self, sha: str, pattern: str) -> dict[str, Any] | None:
+    def get_detection(self, sha: str, target: str) -> dict[str, Any] | None:
+        """The stored detection of an image (by content) for a target description."""
         with self._read() as s:
-            row = s.get(DetectionRow, (sha, pattern))
+            row = s.get(DetectionRow, (sha, target))
             return None if row is None else row.result
 
-    def put_detection(self, sha: str, pattern: str, result: dict[str, Any]) -> None:
+    def put_detection(self, sha: str, target: str, result: dict[str, Any]) -> None:
+        """Store a detection of an image for a target (its record without a name)."""
         try:
             with self._write() as s:
-                if s.get(DetectionRow, (sha, pattern)) is None:
-                    s.add(DetectionRow(sha256=sha, pattern=pattern, result=result))
+                if s.get(DetectionRow, (sha, target)) is None:
+                    s.add(DetectionRow(sha256=sha, target=target, result=result))
         except IntegrityError:
             pass  # stored meanwhile by another job: detections are deterministic
 

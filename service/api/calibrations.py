@@ -7,11 +7,11 @@ camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, File, Form, Path, UploadFile
 
-from calib.detect import decode_image, parse_pattern
+from calib.detect import DEFAULT_TARGET, TARGETS, common_image_size, decode_image, make_target
 from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
@@ -96,7 +96,7 @@ def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
         raise TooLargeError(
             f"{len(files)} images is over the limit of {max_images} per calibration"
         )
-    uploads, sizes = [], {}
+    uploads, sizes = [], []
     pixels = 0
     for i, f in enumerate(files):
         name = (f.filename or f"image{i}")[:255]
@@ -105,7 +105,7 @@ def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
             raise UnprocessableError(f"image {name!r} is empty")
         check_image_pixels(data, name, max_pixels)
         image = decode_image(data, name)
-        sizes[name] = (image.shape[1], image.shape[0])
+        sizes.append((name, (image.shape[1], image.shape[0])))
         pixels += image.shape[0] * image.shape[1]
         if pixels > settings.max_job_pixels:
             raise TooLargeError(
@@ -113,11 +113,7 @@ def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
                 f"{settings.max_job_pixels} per calibration (UNDISTORT_MAX_JOB_PIXELS)"
             )
         uploads.append(Upload(name, data))
-    if len(set(sizes.values())) > 1:
-        listing = ", ".join(f"{n} {w}x{h}" for n, (w, h) in sizes.items())
-        raise UnprocessableError(
-            f"images have different sizes ({listing}); one calibration needs one size"
-        )
+    common_image_size(sizes)  # 422 naming every size, before anything is stored
     return uploads
 
 
@@ -132,12 +128,38 @@ def create_calibration(
     jobs: JobsDep,
     settings: SettingsDep,
     metrics: MetricsDep,
-    images: Annotated[list[UploadFile] | None, File(description="checkerboard images")] = None,
+    images: Annotated[list[UploadFile] | None, File(description="images of the target")] = None,
     points: Annotated[
         UploadFile | None, File(description="a points JSON file instead of images")
     ] = None,
-    pattern: Annotated[str | None, Form(description="inner corners, e.g. 9x6")] = None,
-    square_size: Annotated[float | None, Form(gt=0, allow_inf_nan=False)] = None,
+    target: Annotated[
+        Literal[tuple(TARGETS)] | None,  # type: ignore[valid-type]
+        Form(description=f"the calibration target (default {DEFAULT_TARGET})"),
+    ] = None,
+    pattern: Annotated[
+        str | None,
+        Form(
+            max_length=16,
+            description="COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), "
+            "squares of a ChArUco board (11x8), circles of a grid (4x11)",
+        ),
+    ] = None,
+    square_size: Annotated[
+        float | None,
+        Form(
+            gt=0,
+            allow_inf_nan=False,
+            description="square side (chessboard, ChArUco) or circle spacing (grids)",
+        ),
+    ] = None,
+    marker_size: Annotated[
+        float | None,
+        Form(gt=0, allow_inf_nan=False, description="ChArUco marker side (square's units)"),
+    ] = None,
+    dictionary: Annotated[
+        str | None,
+        Form(max_length=32, description="ChArUco dictionary, OpenCV's name: DICT_5X5_100, ..."),
+    ] = None,
     model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = "piecewise",
     segments: Annotated[int, Form(ge=1, le=16)] = 2,
     inputs_from: Annotated[
@@ -165,7 +187,11 @@ def create_calibration(
         if source.camera_id != camera_id:
             raise NotFoundError(f"calibration {inputs_from!r} of camera {camera_id!r} not found")
         kind = source.input_kind
-        pattern = pattern or source.options.get("pattern")
+        if target is None and pattern is None:  # the same target unless another is given
+            target = source.options.get("target", DEFAULT_TARGET)
+            pattern = source.options.get("pattern")
+            marker_size = marker_size or source.options.get("marker_size")
+            dictionary = dictionary or source.options.get("dictionary")
         square_size = square_size or source.options.get("square_size")
     if points is not None:
         kind = "points"
@@ -178,8 +204,8 @@ def create_calibration(
             raise UnprocessableError(
                 "'pattern' (like 9x6) and 'square_size' are required with images"
             )
-        cols, rows = parse_pattern(pattern)
-        options.update(pattern=f"{cols}x{rows}", square_size=float(square_size))
+        board = make_target(target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary)
+        options.update(board.to_dict())
         if images:
             uploads = _read_images(images, settings)
     job = store.create_calibration(

@@ -4,7 +4,7 @@ The report (:func:`calib.report.make_report`) is drawn from what the store
 keeps: the version's profile document, and when the version came from a
 calibration job, the job's full result, its correspondences (the stored
 detections of its images, or its points file) and its first image with the
-board found. An imported profile gets the pictures a profile alone gives.
+target found. An imported profile gets the pictures a profile alone gives.
 
 A version is immutable, so its report is too: it is cached in memory (LRU,
 bounded in bytes) and served with an ETag of the version's content.
@@ -19,7 +19,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, Query, Request, Response
 
 from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
-from calib.detect import Detection, decode_image, parse_pattern
+from calib.detect import Detection, decode_image, target_from_dict
 from calib.profile import Profile
 from service.api.cameras import ERRORS, CameraPath
 from service.cache import ByteLRU
@@ -114,21 +114,22 @@ def render_report(store: Store, record: ProfileVersion) -> str:
 
 
 def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
-    """The job's correspondences, and the name and pixels of its first image with the board."""
+    """The job's correspondences, and the name and pixels of its first image with the target."""
     if job.input_kind == "points":
         from calib.pointsfile import parse_points
 
-        stored = store.load_inputs(job.id)
-        return list(parse_points(stored[0].data or b"", stored[0].name).views), "", None
-    detections = [
-        Detection.from_dict(job.detections[i.sha256])
-        for i in job.inputs
-        if i.sha256 in job.detections
+        points = store.load_inputs(job.id)[0]
+        return list(parse_points(points.data or b"", points.name).views), "", None
+    # Each detection is named as this job's upload of the image (a stored detection
+    # is shared by every upload of the same bytes, whatever they were called).
+    stored = [
+        (item, Detection.from_dict(job.detections[item.sha256], name=item.name))
+        for item in job.inputs
+        if item.sha256 in job.detections
     ]
-    pattern = parse_pattern(str(job.options["pattern"]))
-    views = views_from_detections(detections, pattern, float(job.options["square_size"]))
-    first = next((d for d in detections if d.ok), None)
+    views, _ = views_from_detections([d for _, d in stored], target_from_dict(job.options))
+    first = next((item for item, d in stored if d.ok), None)
     if first is None:
         return views, "", None
-    item = next(i for i in store.load_inputs(job.id) if i.name == first.name)
-    return views, first.name, decode_image(item.data or b"", item.name)
+    data = next(i.data for i in store.load_inputs(job.id) if i.position == first.position)
+    return views, first.name, decode_image(data or b"", first.name)

@@ -1,7 +1,7 @@
 """``undistort calibrate`` and ``undistort simulate``.
 
-``calibrate`` detects a chessboard in every image (or reads a JSON points
-file), fits one model or all of them, prints a summary table (or the full
+``calibrate`` detects a target (chessboard, ChArUco board or circle grid) in
+every image (or reads a JSON points file), fits one model or all of them, prints a summary table (or the full
 result as JSON with ``--json``) and writes the profile with ``--out``.
 ``simulate`` runs the seed's virtual-camera experiment and prints its table.
 """
@@ -14,7 +14,7 @@ import sys
 from typing import Any, TextIO
 
 from calib.calibrate import calibrate_images
-from calib.detect import load_image, parse_pattern
+from calib.detect import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
 from calib.errors import CalibError, InvalidInputError
 from calib.modelkeys import model_key_choices, parse_model_key
 from calib.results import CalibrationResult, ModelComparison
@@ -26,15 +26,15 @@ BAR_WIDTH = 30
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "calibrate",
-        help="calibrate a camera from chessboard images or a points file",
+        help="calibrate a camera from target images or a points file",
         description=(
             "Calibrate a camera (Zhang's method, full refinement of every parameter) from "
-            "chessboard images or a JSON points file, and write its profile."
+            "images of a chessboard, ChArUco board or circle grid, or a JSON points file, "
+            "and write its profile."
         ),
     )
-    p.add_argument("images", nargs="*", metavar="IMAGES", help="chessboard images")
-    p.add_argument("--pattern", help="inner corners as COLUMNSxROWS, e.g. 9x6")
-    p.add_argument("--square", type=float, help="square size in your units (e.g. mm)")
+    p.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
+    add_target_arguments(p)
     p.add_argument(
         "--model",
         default="piecewise",
@@ -79,6 +79,45 @@ def _model_key(text: str) -> str:
     except CalibError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def add_target_arguments(p: argparse.ArgumentParser) -> None:
+    """The target options (``--target --pattern --square --marker --dictionary``)."""
+    p.add_argument(
+        "--target",
+        default=DEFAULT_TARGET,
+        choices=tuple(TARGETS),
+        help=f"the calibration target (default {DEFAULT_TARGET})",
+    )
+    p.add_argument(
+        "--pattern",
+        help=(
+            "COLUMNSxROWS as OpenCV takes it: inner corners of a chessboard (e.g. 9x6), "
+            "squares of a ChArUco board (e.g. 11x8), circles of a grid (e.g. 4x11)"
+        ),
+    )
+    p.add_argument(
+        "--square",
+        type=float,
+        help="square side (chessboard, ChArUco) or circle spacing (grids) in your units",
+    )
+    p.add_argument("--marker", type=float, help="ChArUco marker side, in the square's units")
+    p.add_argument(
+        "--dictionary",
+        metavar="NAME",
+        help=f"ChArUco dictionary, an OpenCV name such as DICT_5X5_100 ({len(DICTIONARIES)} known)",
+    )
+
+
+def target_from_args(args: argparse.Namespace) -> Target:
+    """The target the options describe.
+
+    Raises:
+        InvalidInputError: a missing pattern or square size, or invalid target options.
+    """
+    if args.pattern is None or args.square is None:
+        raise InvalidInputError(f"{args.target} images need --pattern COLSxROWS and --square SIZE")
+    return make_target(args.target, args.pattern, args.square, args.marker, args.dictionary)
 
 
 class ProgressBar:
@@ -140,17 +179,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
         else:
             if not args.images:
                 raise InvalidInputError("no images given (or use --points FILE)")
-            if args.pattern is None or args.square is None:
-                raise InvalidInputError(
-                    "chessboard images need --pattern COLSxROWS and --square SIZE"
-                )
-            pattern = parse_pattern(args.pattern)
+            target = target_from_args(args)
             images = []
             for i, path in enumerate(args.images):
                 bar(f"reading {path}", i / len(args.images))
                 images.append((path, load_image(path)))
             detections, result = calibrate_images(
-                images, pattern, args.square, args.model, segments=args.segments, progress=bar
+                images, target, args.model, segments=args.segments, progress=bar
             )
             bar.close()
             for d in detections:

@@ -6,8 +6,8 @@ command takes what ``undistort calibrate`` was given and printed:
 
 * ``--result FILE``: the full result, ``undistort calibrate --json > FILE``
   (every fitted model, the selection table, the residuals and the poses);
-* the calibration inputs -- the same images (``--images``) with ``--pattern``
-  and ``--square``, or ``--points FILE`` -- which place the residuals in the image
+* the calibration inputs -- the same images (``--images``) with the same target
+  options (``--target``, ``--pattern``, ``--square``, ...), or ``--points FILE`` -- which place the residuals in the image
   and give the corner coverage (detection is deterministic, so the images
   give back the corners the result was fitted on);
 * ``--image``: the picture shown before and after undistortion (default: the
@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from calib.errors import InvalidInputError
+from service.cli.calibrate import add_target_arguments, target_from_args
 
 
 def register(subparsers: Any) -> None:
@@ -51,8 +52,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--result", metavar="FILE", help="the full result JSON (undistort calibrate --json)"
     )
-    p.add_argument("--pattern", help="inner corners of the images' board, e.g. 9x6")
-    p.add_argument("--square", type=float, help="square size of the board")
+    add_target_arguments(p)
     p.add_argument("--points", metavar="FILE", help="the JSON points file calibrated on")
     p.add_argument("--image", metavar="FILE", help="image shown before/after (default: the first)")
     p.add_argument("--truth", metavar="PROFILE", help="the true camera of simulated data")
@@ -65,7 +65,7 @@ def register(subparsers: Any) -> None:
 
 def run_report(args: argparse.Namespace) -> int:
     from calib.calibrate import CalibrationResult, ModelComparison, views_from_detections
-    from calib.detect import detect_corners, load_image, parse_pattern
+    from calib.detect import load_image
     from calib.pointsfile import load_points
     from calib.profile import load_profile
     from calib.report import make_report
@@ -84,13 +84,13 @@ def run_report(args: argparse.Namespace) -> int:
     if args.points:
         views = list(load_points(args.points).views)
     elif args.images:
-        if args.pattern is None or args.square is None:
-            raise InvalidInputError("calibration images need --pattern COLSxROWS and --square SIZE")
-        pattern = parse_pattern(args.pattern)
+        target = target_from_args(args)
         loaded = [(path, load_image(path)) for path in args.images]
-        detections = [detect_corners(img, pattern, name) for name, img in loaded]
-        views = views_from_detections(detections, pattern, args.square)
-        image_name, image = loaded[0]
+        detections = [target.detect(img, name) for name, img in loaded]
+        views, _ = views_from_detections(detections, target)
+        image_name, image = next(
+            ((n, im) for (n, im), d in zip(loaded, detections, strict=True) if d.ok), loaded[0]
+        )
     if args.image:
         image_name, image = args.image, load_image(args.image)
     truth = load_profile(args.truth) if args.truth else None

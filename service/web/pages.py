@@ -15,6 +15,7 @@ from urllib.parse import quote, urlencode
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
+from calib.detect import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from calib.errors import CalibError
 from calib.modelkeys import model_key_choices
 from service.api.cameras import CameraPath
@@ -95,6 +96,11 @@ def camera_page(
     camera = store.get_camera(camera_id)
     versions = store.list_versions(camera_id)
     models = "".join(f'<option value="{m}">{m}</option>' for m in MODEL_CHOICES)
+    targets = "".join(f'<option value="{t}">{t}</option>' for t in TARGETS)
+    dictionaries = "".join(
+        f'<option value="{d}"{" selected" if d == DEFAULT_DICTIONARY else ""}>{d}</option>'
+        for d in DICTIONARIES
+    )
     body = templates.CAMERA.substitute(
         camera=html.escape(camera.id),
         description=html.escape(camera.description),
@@ -102,6 +108,8 @@ def camera_page(
         changes=_changes_section(camera, versions, maps),
         checks=_checks_table(store.list_verifications(camera_id, MAX_CHECKS_SHOWN)),
         models=models,
+        targets=targets,
+        dictionaries=dictionaries,
         report=_report_section(camera),
     )
     return _page(f"undistort: {camera.id}", body, settings)

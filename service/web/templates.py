@@ -71,9 +71,15 @@ $checks
 <h2>Calibrate</h2>
 <form class="card" id="upload" data-camera="$camera">
 <label>images <input type="file" name="images" accept="image/*" multiple required></label><br>
-<label>pattern (inner corners) <input type="text" name="pattern" value="9x6" size="6" required></label>
+<label>target <select name="target">$targets</select></label>
+<label>pattern <input type="text" name="pattern" value="9x6" size="6" required
+  title="COLSxROWS as OpenCV takes it: inner corners of a chessboard, squares of a ChArUco board, circles of a grid"></label>
 <label>square size <input type="number" name="square_size" value="1" step="any" min="0"
-  required></label>
+  required title="square side, or circle spacing of a grid"></label>
+<span id="charuco-fields" hidden>
+<label>marker size <input type="number" name="marker_size" step="any" min="0"></label>
+<label>dictionary <select name="dictionary">$dictionaries</select></label>
+</span>
 <label>model <select name="model">$models</select></label>
 <label>segments <input type="number" name="segments" value="2" min="1" max="16"></label>
 <br><button type="submit">Upload and calibrate</button>
@@ -145,10 +151,16 @@ for (const button of document.querySelectorAll("button[data-activate]")) {
 }
 const upload = document.getElementById("upload");
 if (upload) {
+  const targetField = upload.querySelector("[name=target]");
+  const charucoFields = document.getElementById("charuco-fields");
+  const showCharuco = () => { charucoFields.hidden = targetField.value !== "charuco"; };
+  targetField.addEventListener("change", showCharuco);
+  showCharuco();
   upload.addEventListener("submit", async (event) => {
     event.preventDefault();
     const camera = upload.dataset.camera;
     const data = new FormData(upload);
+    if (data.get("target") !== "charuco") { data.delete("marker_size"); data.delete("dictionary"); }
     document.getElementById("job").hidden = false;
     const status = document.getElementById("job-status");
     status.className = ""; status.textContent = "uploading";
@@ -177,7 +189,7 @@ async function poll(cid) {
   const list = document.getElementById("job-images");
   list.replaceChildren(...job.detections.filter((d) => d.detected !== null).map((d) => {
     const item = document.createElement("li");
-    item.textContent = d.name + ": " + (d.detected ? d.corners + " corners" : d.reason);
+    item.textContent = d.name + ": " + (d.detected ? d.corners + " points" : d.reason);
     return item;
   }));
   status.className = job.status;

@@ -26,7 +26,7 @@ from calib.calibrate import (
     calibrate_images,
     views_from_detections,
 )
-from calib.detect import Detection, detect_corners, load_image
+from calib.detect import ChessboardTarget, Detection, load_image
 from calib.errors import (
     CalibrationError,
     InvalidInputError,
@@ -124,11 +124,13 @@ def _largest_radius(fit: CalibrationResult, object_points: np.ndarray) -> float:
 @pytest.mark.realdata
 def test_opencv_left_r2r4_matches_calibrate_camera(shared_data) -> None:
     paths = sorted((shared_data / "opencv-left").glob("left*.jpg"))
-    dets = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
+    board = ChessboardTarget((9, 6), 1.0)
+    dets = [board.detect(load_image(p), p.name) for p in paths]
     assert all(d.ok for d in dets), [d.reason for d in dets if not d.ok]
-    views = views_from_detections(dets, (9, 6), 1.0)
+    views, size = views_from_detections(dets, board)
+    assert size == (640, 480)
     # OpenCV minimises J over every corner: compare the same objective (no rejection).
-    fit = calibrate(views, (640, 480), "r2r4", outlier_rejection=False)
+    fit = calibrate(views, size, "r2r4", outlier_rejection=False)
     assert isinstance(fit, CalibrationResult)
     obj = [v.object_points.astype(np.float32) for v in views]
     img = [v.image_points.astype(np.float32) for v in views]
@@ -320,7 +322,8 @@ def test_calibrate_images_skips_rejected_and_checks_sizes() -> None:
     cam = chessboard_camera(truth, views=4)
     images = [(f"v{i}.png", im) for i, im in enumerate(render_chessboards(cam, (9, 6), 25.0))]
     blank = ("blank.png", np.full((480, 640), 200, np.uint8))
-    dets, fit = calibrate_images([*images, blank], (9, 6), 25.0, "r2r4")
+    board = ChessboardTarget((9, 6), 25.0)
+    dets, fit = calibrate_images([*images, blank], board, "r2r4")
     assert isinstance(fit, CalibrationResult)
     assert [d.ok for d in dets] == [True, True, True, True, False]
     assert [v.name for v in fit.views] == [n for n, _ in images]
@@ -328,16 +331,19 @@ def test_calibrate_images_skips_rejected_and_checks_sizes() -> None:
     assert fit.intrinsics.alpha == pytest.approx(560.0, rel=2e-3)
     assert radial_error(fit.model, truth, fit.r_points) < 2e-3
     with pytest.raises(InvalidInputError, match="different sizes"):
-        calibrate_images([*images, ("small.png", np.zeros((240, 320), np.uint8))], (9, 6), 25.0)
+        calibrate_images([*images, ("small.png", np.zeros((240, 320), np.uint8))], board)
     with pytest.raises(CalibrationError, match=r"blank\.png"):
-        calibrate_images([images[0], blank, blank], (9, 6), 25.0)
+        calibrate_images([images[0], blank, blank], board)
 
 
 def test_views_from_detections_skips_failures() -> None:
     corners = np.zeros((54, 2))
     dets = [Detection("a", (640, 480), corners), Detection("b", (640, 480), None, "not found")]
-    views = views_from_detections(dets, (9, 6), 2.0)
-    assert [v.name for v in views] == ["a"]
+    c = Detection("c", (640, 480), corners[:6], None, np.arange(48, 54))
+    views, size = views_from_detections([*dets, c, dets[0]], ChessboardTarget((9, 6), 2.0))
+    assert size == (640, 480)
+    assert [v.name for v in views] == ["a", "c", "a"]
+    assert views[1].object_points[0].tolist() == [6.0, 10.0, 0.0]  # id 48: row 5, column 3
     assert views[0].object_points[1].tolist() == [2.0, 0.0, 0.0]
 
 
@@ -351,11 +357,6 @@ def test_rejects_bad_segment_counts() -> None:
         calibrate(cam.views(), cam.image_size, "r2r4-3")
 
 
-def test_calibrate_images_validates_before_detecting() -> None:
-    image = ("a.png", np.zeros((48, 64), np.uint8))
-    with pytest.raises(InvalidInputError, match="square size"):
-        calibrate_images([image] * 3, (9, 6), -1.0)
-    with pytest.raises(InvalidInputError, match="pattern"):
-        calibrate_images([image] * 3, (1, 6), 25.0)
+def test_calibrate_images_rejects_no_images() -> None:
     with pytest.raises(InvalidInputError, match="no images"):
-        calibrate_images([], (9, 6), 25.0)
+        calibrate_images([], ChessboardTarget((9, 6), 25.0))

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from calib.detect import (
+    ChessboardTarget,
     Detection,
     board_points,
     decode_image,
-    detect_corners,
     load_image,
     parse_pattern,
 )
@@ -20,6 +20,7 @@ from calib.simulate import chessboard_camera, render_chessboards
 
 PATTERN = (9, 6)
 SQUARE = 25.0
+BOARD = ChessboardTarget(PATTERN, SQUARE)
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +93,7 @@ def test_decode_image_colour_to_gray() -> None:
 def test_detects_rendered_board_to_subpixel(rendered) -> None:
     camera, images = rendered
     for image, exact in zip(images, camera.project(), strict=True):
-        det = detect_corners(image, PATTERN, "synthetic")
+        det = BOARD.detect(image, "synthetic")
         assert det.ok and det.reason is None
         assert det.image_size == (640, 480)
         assert det.corners is not None and det.corners.shape == (54, 2)
@@ -107,7 +108,7 @@ def test_detects_rendered_board_to_subpixel(rendered) -> None:
 
 
 def test_reports_missing_board() -> None:
-    det = detect_corners(np.full((120, 160), 200, np.uint8), PATTERN, "blank.png")
+    det = BOARD.detect(np.full((120, 160), 200, np.uint8), "blank.png")
     assert not det.ok
     assert det.corners is None
     assert det.reason is not None and "9x6" in det.reason
@@ -116,13 +117,13 @@ def test_reports_missing_board() -> None:
 
 def test_wrong_pattern_is_rejected(rendered) -> None:
     _, images = rendered
-    det = detect_corners(images[0], (9, 7), "v0")
+    det = ChessboardTarget((9, 7), SQUARE).detect(images[0], "v0")
     assert not det.ok
 
 
 def test_detection_dict_round_trip(rendered) -> None:
     _, images = rendered
-    det = detect_corners(images[1], PATTERN, "v1")
+    det = BOARD.detect(images[1], "v1")
     back = Detection.from_dict(det.to_dict())
     assert back.name == "v1" and back.image_size == det.image_size
     assert back.corners is not None and det.corners is not None
@@ -133,7 +134,7 @@ def test_detection_dict_round_trip(rendered) -> None:
 
 def test_rejects_non_image_array() -> None:
     with pytest.raises(InvalidInputError, match="shape"):
-        detect_corners(np.zeros((2, 2, 2, 2)), PATTERN, "odd")
+        BOARD.detect(np.zeros((2, 2, 2, 2)), "odd")
 
 
 @pytest.mark.realdata
@@ -141,14 +142,14 @@ def test_finds_all_13_opencv_left_boards(shared_data) -> None:
     paths = sorted((shared_data / "opencv-left").glob("left*.jpg"))
     assert len(paths) == 13
     for path in paths:
-        det = detect_corners(load_image(path), PATTERN, path.name)
+        det = BOARD.detect(load_image(path), path.name)
         assert det.ok, f"{path.name}: {det.reason}"
 
 
 def test_falls_back_to_classic_detector_with_subpixel(rendered, monkeypatch) -> None:
     camera, images = rendered
     monkeypatch.setattr(cv2, "findChessboardCornersSB", lambda *a, **k: (False, None))
-    det = detect_corners(images[0], PATTERN, "fallback")
+    det = BOARD.detect(images[0], "fallback")
     assert det.ok and det.corners is not None
     err = _match_order(det.corners, camera.project()[0]) - camera.project()[0]
     # findChessboardCorners + cornerSubPix: sub-pixel, though less accurate than the

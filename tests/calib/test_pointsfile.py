@@ -128,3 +128,76 @@ def test_parse_write_parse_is_identity(n_points: int, n_views: int, data) -> Non
     for a, b in zip(again.views, first.views, strict=True):
         assert a.name == b.name
         np.testing.assert_array_equal(a.image_points, b.image_points)
+
+
+def sample_v2() -> dict:
+    return {
+        "format": 2,
+        "image_size": [640, 480],
+        "object_points": [[0, 0], [1, 0], [0, 1], [1, 1], [2, 2]],
+        "views": [
+            {"name": "a", "image_points": [[10, 10], [20, 10], [10, 20]], "ids": [0, 1, 2]},
+            {
+                "name": "b",
+                "image_points": [[11, 10], [21, 10], [11, 20], [21, 21]],
+                "object_points": [[5, 5], [6, 5], [5, 6], [6, 6]],
+            },
+            {"name": "c", "image_points": [[30, 30], [12, 12]], "ids": [4, 3]},
+        ],
+    }
+
+
+def test_format_2_views_see_part_of_the_target() -> None:
+    pf = parse_points(sample_v2())
+    a, b, c = pf.views
+    assert a.object_points.tolist() == [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    assert b.object_points[0].tolist() == [5.0, 5.0, 0.0] and len(b.image_points) == 4
+    assert c.object_points.tolist() == [[2, 2, 0], [1, 1, 0]]
+    assert pf.ids is not None and pf.ids[1] is None and pf.ids[2].tolist() == [4, 3]
+
+
+def test_format_2_round_trip_keeps_ids_and_own_points(tmp_path) -> None:
+    pf = parse_points(sample_v2())
+    path = tmp_path / "partial.json"
+    pf.save(path)
+    data = json.loads(path.read_text())
+    assert data["format"] == 2
+    assert "ids" in data["views"][0] and "object_points" in data["views"][1]
+    back = load_points(path)
+    for x, y in zip(back.views, pf.views, strict=True):
+        np.testing.assert_array_equal(x.object_points, y.object_points)
+        np.testing.assert_array_equal(x.image_points, y.image_points)
+
+
+def test_points_file_with_ids_of_a_partial_view() -> None:
+    obj = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=float)
+    pf = points_file((64, 48), obj, [("full", obj * 10), ("part", obj[[1, 3]] * 10, [1, 3])])
+    assert pf.views[1].object_points.tolist() == [[1, 0, 0], [1, 1, 0]]
+    assert parse_points(pf.to_json()).views[1].object_points.tolist() == [[1, 0, 0], [1, 1, 0]]
+
+
+def test_format_1_still_reads_and_a_unknown_format_is_refused() -> None:
+    assert len(parse_points(sample_doc()).views) == 2  # no "format": format 1
+    assert len(parse_points({**sample_doc(), "format": 1}).views) == 2
+    with pytest.raises(InvalidInputError, match="format must be one of"):
+        parse_points({**sample_doc(), "format": 3})
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d["views"][0].pop("ids"), r"views\[0\] \(a\): a format 2 view needs"),
+        (lambda d: d["views"][0].update(ids=[0, 1]), "ids must be 3 integers"),
+        (lambda d: d["views"][0].update(ids=[0, 1, 9]), r"ids must lie in 0\.\.4"),
+        (lambda d: d["views"][0].update(ids=[0, 1, 1]), "must not repeat"),
+        (lambda d: d["views"][0].update(ids=[0, 1, True]), "ids must be 3 integers"),
+        (lambda d: d["views"][1]["object_points"].pop(), "3 object_points but 4 image_points"),
+        (lambda d: d["views"][1].update(ids=[0, 1, 2, 3]), "not both"),
+        (lambda d: d.pop("object_points"), "ids need the top-level object_points"),
+    ],
+)
+def test_format_2_rejects_malformed(mutate, message: str) -> None:
+    doc = sample_v2()
+    mutate(doc)
+    with pytest.raises(InvalidInputError, match=message):
+        parse_points(doc, "partial.json")

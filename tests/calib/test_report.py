@@ -20,7 +20,7 @@ from calib.calibrate import (
     views_from_detections,
 )
 from calib.camera import Intrinsics
-from calib.detect import load_image
+from calib.detect import ChessboardTarget, load_image
 from calib.errors import InvalidInputError
 from calib.models import make_model
 from calib.profile import Profile
@@ -198,9 +198,10 @@ def test_real_board_rows_are_straight_after_undistortion(shared_data: Path) -> N
     """OpenCV's sample left camera (13 photographs of a 9x6 board): visible barrel distortion."""
     paths = sorted((shared_data / "opencv-left").glob("left*.jpg"))
     images = [(p.name, load_image(p)) for p in paths]
-    detections, result = calibrate_images(images, (9, 6), 1.0, "piecewise")
+    board = ChessboardTarget((9, 6), 1.0)
+    detections, result = calibrate_images(images, board, "piecewise")
     assert isinstance(result, CalibrationResult)
-    views = views_from_detections(detections, (9, 6), 1.0)
+    views, _ = views_from_detections(detections, board)
     name, image = images[0]
     report = make_report(
         result.to_profile(), result=result, views=views, image=image, image_name=name

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from calib.calibrate import CalibrationResult, View, calibrate
-from calib.detect import board_points, detect_corners
+from calib.detect import ChessboardTarget, board_points
 from calib.errors import InvalidParameterError
 from calib.models import make_model
 from calib.simulate import (
@@ -127,7 +127,7 @@ def test_rendered_chessboard_calibrates_to_the_truth() -> None:
     views = []
     for i in range(6):
         im = render_chessboard(cam, i, (9, 6), 25.0, blur_sigma=0.5)
-        det = detect_corners(im, (9, 6), f"v{i}")
+        det = ChessboardTarget((9, 6), 25.0).detect(im, f"v{i}")
         assert det.corners is not None
         views.append(View(det.name, board_points((9, 6), 25.0), det.corners))
     fit = calibrate(views, cam.image_size, "piecewise")

@@ -15,7 +15,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from calib.detect import decode_image, detect_corners, parse_pattern
+from calib.detect import ChessboardTarget, decode_image, parse_pattern
 
 SCRIPT = Path(__file__).resolve().parents[2] / "docker" / "smoke_client.py"
 
@@ -33,10 +33,11 @@ def test_simulated_views_are_detected(smoke_client: ModuleType) -> None:
     pngs = smoke_client.synthetic_pngs(3)
     assert len(pngs) == 3
     pattern = parse_pattern(smoke_client.PATTERN)
+    board = ChessboardTarget(pattern, 1.0)
     for name, data in pngs:
         image = decode_image(data, name)
         assert image.shape[::-1] == smoke_client.IMAGE_SIZE
-        detection = detect_corners(image, pattern, name)
+        detection = board.detect(image, name)
         assert detection.corners is not None, f"{name}: {detection}"
         assert len(detection.corners) == pattern[0] * pattern[1]
 

@@ -18,7 +18,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
 from calib.calibrate import calibrate, views_from_detections
-from calib.detect import decode_image, detect_corners
+from calib.detect import ChessboardTarget, decode_image
 from service.db import ServerRow
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
@@ -70,8 +70,9 @@ def test_calibration_creates_the_profile_it_reports(
     assert {d["corners"] for d in job["detections"]} == {54}
     assert job["profile_version"] == 1 and job["attempts"] == 1
     # the same numbers as the library on the same images
-    dets = [detect_corners(decode_image(b, n), boards.PATTERN, n) for n, b in board_images]
-    ref = calibrate(views_from_detections(dets, boards.PATTERN, 1.0), boards.SIZE, "r2r4")
+    board = ChessboardTarget(boards.PATTERN, 1.0)
+    dets = [board.detect(decode_image(b, n), n) for n, b in board_images]
+    ref = calibrate(views_from_detections(dets, board)[0], boards.SIZE, "r2r4")
     profile = client.get(f"/cameras/{cam}/profile").json()
     assert profile["params"] == pytest.approx(ref.model.params, rel=1e-9)  # type: ignore[union-attr]
     assert job["result"]["rms"] == pytest.approx(ref.rms, rel=1e-9)  # type: ignore[union-attr]
@@ -156,7 +157,9 @@ def test_points_file_calibration(
 ) -> None:
     import json
 
-    dets = [detect_corners(decode_image(b, n), boards.PATTERN, n) for n, b in board_images]
+    dets = [
+        ChessboardTarget(boards.PATTERN, 1.0).detect(decode_image(b, n), n) for n, b in board_images
+    ]
     from calib.detect import board_points
 
     obj = board_points(boards.PATTERN, 1.0)[:, :2].tolist()

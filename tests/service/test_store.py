@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from sqlalchemy import text
 
 from service.db import Base
 from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
@@ -40,6 +41,27 @@ def test_migrating_twice_changes_nothing(store: Store) -> None:
     before = snapshot(store)
     upgrade(store.engine)
     assert snapshot(store) == before
+
+
+def test_migration_keys_old_chessboard_detections_by_target(db_url: str) -> None:
+    """Detections stored under a chessboard pattern ("9x6", before other targets) are
+    found by the target description after migration 0002."""
+    store = Store(db_url)
+    upgrade(store.engine, "0001")
+    with store.engine.begin() as conn:
+        conn.execute(
+            text("INSERT INTO blobs (sha256, size, data) VALUES ('ab', 1, :d)"), {"d": b"x"}
+        )
+        conn.execute(
+            text("INSERT INTO detections (sha256, pattern, result) VALUES ('ab', '9x6', :r)"),
+            {"r": '{"corners": null}'},
+        )
+    upgrade(store.engine)
+    assert store.get_detection("ab", "chessboard 9x6") == {"corners": None}
+    long_key = "charuco 12x9 DICT_APRILTAG_36H11 m/s=0.733333"  # longer than the old 16
+    store.put_detection("ab", long_key, {"corners": None})
+    assert store.get_detection("ab", long_key) == {"corners": None}
+    store.close()
 
 
 def test_concurrent_migrations_run_once(db_url: str) -> None:
@@ -151,11 +173,13 @@ def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
     sha = store.get_calibration(cid).inputs[0].sha256
-    assert store.get_detection(sha, "9x6") is None
-    store.put_detection(sha, "9x6", {"name": "a.png", "corners": [[1.0, 2.0]]})
-    store.put_detection(sha, "9x6", {"name": "again"})  # first one wins: deterministic anyway
-    assert store.get_detection(sha, "9x6") == {"name": "a.png", "corners": [[1.0, 2.0]]}
-    assert store.get_detection(sha, "7x5") is None
+    assert store.get_detection(sha, "chessboard 9x6") is None
+    store.put_detection(sha, "chessboard 9x6", {"name": "a.png", "corners": [[1.0, 2.0]]})
+    store.put_detection(
+        sha, "chessboard 9x6", {"name": "again"}
+    )  # first one wins: deterministic anyway
+    assert store.get_detection(sha, "chessboard 9x6") == {"name": "a.png", "corners": [[1.0, 2.0]]}
+    assert store.get_detection(sha, "chessboard 7x5") is None
     assert len(store.get_calibration(cid).detections) == 1
 
 
@@ -351,7 +375,7 @@ def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
     store.create_camera("keep")
     cid = _job(store)
     sha = store.get_calibration(cid).inputs[0].sha256
-    store.put_detection(sha, "9x6", {"corners": None})
+    store.put_detection(sha, "chessboard 9x6", {"corners": None})
     store.add_profile_version("c", "{}", "import")
     store.create_calibration("keep", {}, "images", [Upload("x.png", b"second")])
     store.delete_camera("c")

@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from calib.calibrate import ModelComparison, calibrate_images
-from calib.detect import decode_image
+from calib.detect import ChessboardTarget, decode_image
 from calib.report import make_report
 from service.cli import main
 from tests.support import boards
@@ -130,7 +130,7 @@ def test_cli_report_from_profile_result_and_images(tmp_path: Path) -> None:
         (tmp_path / name).write_bytes(data)
         paths.append(str(tmp_path / name))
     images = [(p, decode_image(d, n)) for p, (n, d) in zip(paths, pngs, strict=True)]
-    _, result = calibrate_images(images, boards.PATTERN, boards.SQUARE, "all")
+    _, result = calibrate_images(images, ChessboardTarget(boards.PATTERN, boards.SQUARE), "all")
     assert isinstance(result, ModelComparison)
     profile = tmp_path / "cam.json"
     result.best.to_profile().save(profile)
