@@ -17,7 +17,7 @@ import sys
 from typing import Any
 
 from calib.calibrate import detect_images
-from calib.detect import load_image, parse_pattern
+from calib.detect import load_image
 from calib.diff import DEFAULT_GRID, projection_diff
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
@@ -25,6 +25,7 @@ from calib.pointsfile import load_points
 from calib.profile import load_profile
 from calib.uncertainty import projection_uncertainty, uncertainty_grid
 from calib.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
+from service.cli.calibrate import add_target_arguments, target_from_args
 from service.cli.maps import parse_size, read_stdin_points
 
 #: Exit code of a verification that fails (errors exit 2, as every command).
@@ -56,9 +57,8 @@ def register(subparsers: Any) -> None:
         ),
     )
     v.add_argument("profile", help="profile JSON")
-    v.add_argument("images", nargs="*", metavar="IMAGES", help="board images")
-    v.add_argument("--pattern", help="inner corners as COLUMNSxROWS, e.g. 9x6")
-    v.add_argument("--square", type=float, help="square size in your units")
+    v.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
+    add_target_arguments(v)
     v.add_argument("--points", metavar="FILE", help="JSON points file instead of images")
     v.add_argument(
         "--max-rms",
@@ -137,15 +137,13 @@ def run_verify(args: argparse.Namespace) -> int:
     else:
         if not args.images:
             raise InvalidInputError("no images given (or use --points FILE)")
-        if args.pattern is None or args.square is None:
-            raise InvalidInputError("board images need --pattern COLSxROWS and --square SIZE")
-        pattern = parse_pattern(args.pattern)
+        target = target_from_args(args)
         images = [(path, load_image(path)) for path in args.images]
-        detections = detect_images(images, pattern, args.square)
+        detections = detect_images(images, target)
         for det in detections:
             if not det.ok:
                 print(f"{det.name}: skipped ({det.reason})", file=sys.stderr)
-        result = verify_detections(profile, detections, pattern, args.square, args.max_rms)
+        result = verify_detections(profile, detections, target, args.max_rms)
     worst = result.worst
     text = (
         f"verify: {result.verdict} (RMS {result.rms:.4g} px, threshold {result.max_rms_px:g} px; "
