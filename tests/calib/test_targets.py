@@ -272,3 +272,23 @@ def test_circles_draw_anti_aliased() -> None:
     cx, cy = moments["m10"] / moments["m00"], moments["m01"] / moments["m00"]
     assert cx == pytest.approx(margin * 4 - 0.5, abs=0.02)
     assert cy == pytest.approx(margin * 4 - 0.5, abs=0.02)
+
+
+def test_report_draws_partial_views(rendered: dict[str, Rendered]) -> None:
+    """Coverage and residual figures of a ChArUco calibration whose views see different
+    parts of the board: every view's own points, counted once."""
+    from calib.report import make_report
+
+    r = rendered["charuco"]
+    views, _ = views_from_detections(r.detections, r.target)
+    report = make_report(
+        r.fit.to_profile(),
+        result=r.fit,
+        views=views,
+        image=r.images[3],
+        image_name=r.detections[3].name,
+    )
+    keys = [f.key for f in report.figures]
+    assert {"residual_vectors", "residual_stats", "coverage", "image"} <= set(keys), keys
+    assert report.missing == ()
+    assert "straight to" in report.figure("image").caption  # rows of a partial view drawn

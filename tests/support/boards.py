@@ -1,4 +1,4 @@
-"""Synthetic checkerboard photographs for the service tests and benchmarks, rendered by calib.simulate.
+"""Synthetic target photographs (chessboards, a ChArUco board) for the service tests and benchmarks, rendered by calib.simulate.
 
 The camera is :func:`calib.simulate.chessboard_camera` (640x480, a 9x6 board
 in deterministic tilted poses) with a moderate barrel ``r2r4`` lens; the
@@ -13,9 +13,16 @@ import cv2
 import numpy as np
 
 from calib.camera import Intrinsics
+from calib.detect import target_from_dict
 from calib.models import make_model
 from calib.profile import Profile
-from calib.simulate import VirtualCamera, chessboard_camera, render_chessboards
+from calib.simulate import (
+    VirtualCamera,
+    chessboard_camera,
+    render_chessboards,
+    render_targets,
+    target_camera,
+)
 
 PATTERN = (9, 6)  # inner corners
 SQUARE = 1.0
@@ -51,3 +58,28 @@ def _pngs() -> tuple[tuple[str, bytes], ...]:
 
 def board_pngs(n: int = VIEWS) -> list[tuple[str, bytes]]:
     return list(_pngs()[:n])
+
+
+#: A ChArUco board (squares 10x7, marker 3/4 of the square) seen through a lens with
+#: a closed-form inverse (fast to render); views 2 and 3 see part of it only.
+CHARUCO = {
+    "target": "charuco",
+    "pattern": "10x7",
+    "square_size": 20.0,
+    "marker_size": 15.0,
+    "dictionary": "DICT_5X5_100",
+}
+CHARUCO_LENS = make_model("r1r2", {"k1": -0.06, "k2": -0.12})
+CHARUCO_HIDE = {2: [(400.0, 0.0, 640.0, 480.0)], 3: [(0.0, 0.0, 320.0, 220.0)]}
+
+
+@cache
+def charuco_pngs() -> tuple[tuple[str, bytes], ...]:
+    """Five PNGs of :data:`CHARUCO` (views 2 and 3 partly covered)."""
+    target = target_from_dict(CHARUCO)
+    cam = target_camera(CHARUCO_LENS, target, (640, 480), 520.0, views=5, fill=0.6)
+    images = render_targets(cam, target, hide=CHARUCO_HIDE, blur_sigma=0.5)
+    return tuple(
+        (f"charuco{k}.png", cv2.imencode(".png", image)[1].tobytes())
+        for k, image in enumerate(images)
+    )
