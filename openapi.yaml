@@ -1858,14 +1858,10 @@ components:
         target:
           anyOf:
           - type: string
-            enum:
-            - chessboard
-            - charuco
-            - circles
-            - acircles
+            pattern: ^(chessboard|charuco|circles|acircles)$
           - type: 'null'
           title: Target
-          description: the calibration target (default chessboard)
+          description: 'the calibration target: chessboard, charuco, circles, acircles (default chessboard)'
         pattern:
           anyOf:
           - type: string
@@ -1937,18 +1933,42 @@ components:
           - type: 'null'
           title: Points
           description: one points JSON file instead of images
+        target:
+          anyOf:
+          - type: string
+            pattern: ^(chessboard|charuco|circles|acircles)$
+          - type: 'null'
+          title: Target
+          description: 'the calibration target: chessboard, charuco, circles, acircles (default chessboard)'
         pattern:
           anyOf:
           - type: string
+            maxLength: 16
           - type: 'null'
           title: Pattern
-          description: inner corners, e.g. 9x6
+          description: 'COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), squares of
+            a ChArUco board (11x8), circles of a grid (4x11)'
         square_size:
           anyOf:
           - type: number
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Square Size
+          description: square side (chessboard, ChArUco) or circle spacing (grids)
+        marker_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Marker Size
+          description: ChArUco marker side (square's units)
+        dictionary:
+          anyOf:
+          - type: string
+            maxLength: 32
+          - type: 'null'
+          title: Dictionary
+          description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
         max_rms_px:
           anyOf:
           - type: number

@@ -7,11 +7,18 @@ camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, UploadFile
 
-from calib.detect import DEFAULT_TARGET, TARGETS, common_image_size, decode_image, make_target
+from calib.detect import (
+    DEFAULT_TARGET,
+    TARGETS,
+    Target,
+    common_image_size,
+    decode_image,
+    make_target,
+)
 from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
@@ -42,6 +49,53 @@ def queue_limits(settings: Settings) -> QueueLimits:
     return QueueLimits(
         settings.max_queued_jobs, settings.max_jobs_per_camera, settings.job_retry_after_seconds
     )
+
+
+#: The target fields of a form with images (calibrations, verifications).
+TargetForm = Annotated[
+    str | None,
+    Form(
+        pattern=f"^({'|'.join(TARGETS)})$",
+        description=f"the calibration target: {', '.join(TARGETS)} (default {DEFAULT_TARGET})",
+    ),
+]
+PatternForm = Annotated[
+    str | None,
+    Form(
+        max_length=16,
+        description="COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), "
+        "squares of a ChArUco board (11x8), circles of a grid (4x11)",
+    ),
+]
+SquareForm = Annotated[
+    float | None,
+    Form(
+        gt=0,
+        allow_inf_nan=False,
+        description="square side (chessboard, ChArUco) or circle spacing (grids)",
+    ),
+]
+MarkerForm = Annotated[
+    float | None,
+    Form(gt=0, allow_inf_nan=False, description="ChArUco marker side (square's units)"),
+]
+DictionaryForm = Annotated[
+    str | None,
+    Form(max_length=32, description="ChArUco dictionary, OpenCV's name: DICT_5X5_100, ..."),
+]
+
+
+def target_of_form(
+    target: str | None,
+    pattern: str | None,
+    square_size: float | None,
+    marker_size: float | None,
+    dictionary: str | None,
+) -> Target:
+    """The target a form with images describes (422 naming what is missing or wrong)."""
+    if pattern is None or square_size is None:
+        raise UnprocessableError("'pattern' (like 9x6) and 'square_size' are required with images")
+    return make_target(target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary)
 
 
 def check_model(model: str, segments: int) -> str:
@@ -132,34 +186,11 @@ def create_calibration(
     points: Annotated[
         UploadFile | None, File(description="a points JSON file instead of images")
     ] = None,
-    target: Annotated[
-        Literal[tuple(TARGETS)] | None,  # type: ignore[valid-type]
-        Form(description=f"the calibration target (default {DEFAULT_TARGET})"),
-    ] = None,
-    pattern: Annotated[
-        str | None,
-        Form(
-            max_length=16,
-            description="COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), "
-            "squares of a ChArUco board (11x8), circles of a grid (4x11)",
-        ),
-    ] = None,
-    square_size: Annotated[
-        float | None,
-        Form(
-            gt=0,
-            allow_inf_nan=False,
-            description="square side (chessboard, ChArUco) or circle spacing (grids)",
-        ),
-    ] = None,
-    marker_size: Annotated[
-        float | None,
-        Form(gt=0, allow_inf_nan=False, description="ChArUco marker side (square's units)"),
-    ] = None,
-    dictionary: Annotated[
-        str | None,
-        Form(max_length=32, description="ChArUco dictionary, OpenCV's name: DICT_5X5_100, ..."),
-    ] = None,
+    target: TargetForm = None,
+    pattern: PatternForm = None,
+    square_size: SquareForm = None,
+    marker_size: MarkerForm = None,
+    dictionary: DictionaryForm = None,
     model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = "piecewise",
     segments: Annotated[int, Form(ge=1, le=16)] = 2,
     inputs_from: Annotated[
@@ -200,11 +231,7 @@ def create_calibration(
         _check_points(parse_points(data, name), settings)  # 422/413 before anything is stored
         uploads = [Upload(name, data)]
     elif kind == "images":
-        if pattern is None or square_size is None:
-            raise UnprocessableError(
-                "'pattern' (like 9x6) and 'square_size' are required with images"
-            )
-        board = make_target(target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary)
+        board = target_of_form(target, pattern, square_size, marker_size, dictionary)
         options.update(board.to_dict())
         if images:
             uploads = _read_images(images, settings)

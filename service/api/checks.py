@@ -15,12 +15,20 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from calib.calibrate import detect_images
-from calib.detect import decode_image, parse_pattern
+from calib.detect import Target, decode_image
 from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
 from calib.pointsfile import parse_points
 from calib.profile import Profile
 from calib.uncertainty import uncertainty_grid
 from calib.verify import Verification, verify, verify_detections
+from service.api.calibrations import (
+    DictionaryForm,
+    MarkerForm,
+    PatternForm,
+    SquareForm,
+    TargetForm,
+    target_of_form,
+)
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, MetricsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
@@ -102,8 +110,7 @@ def _public(v: StoredVerification) -> VerificationPublic:
 def _verify_images(
     profile: Profile,
     files: list[UploadFile],
-    pattern: str | None,
-    square_size: float | None,
+    board: Target,
     threshold: float,
     max_images: int,
     max_pixels: int,
@@ -112,9 +119,6 @@ def _verify_images(
         raise TooLargeError(
             f"{len(files)} images is over the limit of {max_images} per verification"
         )
-    if pattern is None or square_size is None:
-        raise UnprocessableError("'pattern' (like 9x6) and 'square_size' are required with images")
-    board = parse_pattern(pattern)
     images = []
     for i, f in enumerate(files):
         name = (f.filename or f"image{i}")[:255]
@@ -123,8 +127,8 @@ def _verify_images(
             raise UnprocessableError(f"image {name!r} is empty")
         check_image_pixels(data, name, max_pixels)
         images.append((name, decode_image(data, name)))
-    detections = detect_images(images, board, square_size)
-    return verify_detections(profile, detections, board, square_size, threshold)
+    detections = detect_images(images, board)
+    return verify_detections(profile, detections, board, threshold)
 
 
 @router.post("/verify", status_code=201, responses=_UPLOAD_ERRORS)
@@ -138,8 +142,11 @@ def post_verify(
     points: Annotated[
         list[UploadFile] | None, File(description="one points JSON file instead of images")
     ] = None,
-    pattern: Annotated[str | None, Form(description="inner corners, e.g. 9x6")] = None,
-    square_size: Annotated[float | None, Form(gt=0, allow_inf_nan=False)] = None,
+    target: TargetForm = None,
+    pattern: PatternForm = None,
+    square_size: SquareForm = None,
+    marker_size: MarkerForm = None,
+    dictionary: DictionaryForm = None,
     max_rms_px: Annotated[
         float | None,
         Form(gt=0, allow_inf_nan=False, description="threshold (default: the server's setting)"),
@@ -173,8 +180,7 @@ def post_verify(
         result = _verify_images(
             profile,
             images or [],
-            pattern,
-            square_size,
+            target_of_form(target, pattern, square_size, marker_size, dictionary),
             threshold,
             settings.verify_max_images,
             settings.max_image_pixels,

@@ -45,9 +45,9 @@ def test_migrating_twice_changes_nothing(store: Store) -> None:
 
 def test_migration_keys_old_chessboard_detections_by_target(db_url: str) -> None:
     """Detections stored under a chessboard pattern ("9x6", before other targets) are
-    found by the target description after migration 0002."""
+    found by the target description after migration 0004."""
     store = Store(db_url)
-    upgrade(store.engine, "0001")
+    upgrade(store.engine, "0003")
     with store.engine.begin() as conn:
         conn.execute(
             text("INSERT INTO blobs (sha256, size, data) VALUES ('ab', 1, :d)"), {"d": b"x"}

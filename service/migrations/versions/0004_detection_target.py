@@ -6,8 +6,8 @@ does not fit the 16 characters of ``detections.pattern``; the column becomes
 (``"9x6"``) get the description their target has now (``"chessboard 9x6"``),
 so a refit still finds them.
 
-Revision ID: 0002_detection_target
-Revises: 0001
+Revision ID: 0004
+Revises: 0003
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0002_detection_target"
-down_revision = "0001"
+revision = "0004"
+down_revision = "0003"
 branch_labels = None
 depends_on = None
 
