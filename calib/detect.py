@@ -550,7 +550,18 @@ class CharucoTarget(Target):
         return np.asarray(image, dtype=np.uint8), margin
 
 
-class _CircleGrid(Target):
+def blob_detector(image_size: tuple[int, int]) -> Any:
+    """The ``cv2.SimpleBlobDetector`` of circle grids in images of ``(width, height)``:
+    blobs of :data:`MIN_CIRCLE_AREA` px^2 up to :data:`MAX_CIRCLE_AREA_FRACTION` of the
+    image (OpenCV's default limit, 5000 px^2, misses the circles of a near grid)."""
+    params = cv2.SimpleBlobDetector.Params()
+    params.minArea = MIN_CIRCLE_AREA
+    params.maxArea = MAX_CIRCLE_AREA_FRACTION * image_size[0] * image_size[1]
+    params.minDistBetweenBlobs = 2.0
+    return cv2.SimpleBlobDetector.create(params)
+
+
+class CircleGridTarget(Target):
     """Circle grids found by ``cv2.findCirclesGrid``; dark circles on white."""
 
     counts = "circles"
@@ -561,13 +572,8 @@ class _CircleGrid(Target):
     def detect(self, image: NDArray[Any], name: str = "") -> Detection:
         gray = _gray_input(image, name)
         h, w = gray.shape
-        params = cv2.SimpleBlobDetector.Params()
-        params.minArea = MIN_CIRCLE_AREA
-        params.maxArea = MAX_CIRCLE_AREA_FRACTION * w * h
-        params.minDistBetweenBlobs = 2.0
-        blobs = cv2.SimpleBlobDetector.create(params)
         found, centres = cv2.findCirclesGrid(
-            gray, self.pattern, flags=self.flags, blobDetector=blobs
+            gray, self.pattern, flags=self.flags, blobDetector=blob_detector((w, h))
         )
         return self._grid(name, (int(w), int(h)), bool(found), centres)
 
@@ -593,7 +599,7 @@ class _CircleGrid(Target):
         return image, margin
 
 
-class CirclesTarget(_CircleGrid):
+class CirclesTarget(CircleGridTarget):
     """A symmetric circle grid: centre (i, j) at ``(j s, i s, 0)``, row i, column j."""
 
     kind = "circles"
@@ -606,7 +612,7 @@ class CirclesTarget(_CircleGrid):
         return np.stack([j * s, i * s, np.zeros(len(i))], axis=1).astype(np.float64)
 
 
-class AsymmetricCirclesTarget(_CircleGrid):
+class AsymmetricCirclesTarget(CircleGridTarget):
     """OpenCV's asymmetric circle grid: centre (i, j) at ``((2 j + i mod 2) s, i s, 0)``."""
 
     kind = "acircles"

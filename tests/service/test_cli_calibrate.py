@@ -184,3 +184,50 @@ def test_progress_bar_redraws_in_place_on_a_terminal_only() -> None:
     bar.close()
     lines = log.getvalue().splitlines()
     assert "\r" not in log.getvalue() and len(lines) == 5 and lines[-1].endswith("100% view 4")
+
+
+@pytest.fixture(scope="module")
+def circle_images(tmp_path_factory) -> list[str]:
+    """Four views of an asymmetric circle grid (OpenCV's 4x11, spacing 20) through r1r2."""
+    from calib.detect import make_target
+    from calib.simulate import render_targets, target_camera
+
+    folder = tmp_path_factory.mktemp("circles")
+    grid = make_target("acircles", "4x11", 20.0)
+    cam = target_camera(make_model("r1r2", {"k1": -0.06, "k2": -0.12}), grid, focal=520.0, views=4)
+    paths = []
+    for i, image in enumerate(render_targets(cam, grid, blur_sigma=0.5)):
+        path = folder / f"grid{i}.png"
+        cv2.imwrite(str(path), image)
+        paths.append(str(path))
+    return paths
+
+
+def test_calibrate_circle_grid_images(circle_images, tmp_path, capsys) -> None:
+    out = tmp_path / "grid.json"
+    args = ["calibrate", *circle_images, "--target", "acircles", "--pattern", "4x11"]
+    code = main([*args, "--square", "20", "--model", "r1r2", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    profile = Profile.load(out)
+    # The truth: fx = 520 px (the grid's virtual camera); a fraction of a percent.
+    assert profile.intrinsics.alpha == pytest.approx(520.0, rel=3e-3)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--target", "charuco", "--marker", "15", "--dictionary", "DICT_1X1_1"], "unknown ArUco"),
+        (["--target", "charuco", "--marker", "30", "--dictionary", "DICT_5X5_100"], "smaller"),
+        (["--target", "circles", "--dictionary", "DICT_5X5_100"], "only apply to a charuco"),
+        (
+            ["--target", "charuco", "--marker", "15", "--dictionary", "DICT_5X5_100"],
+            "charuco 4x11 found, got 0 of 4",
+        ),
+    ],
+)
+def test_calibrate_refuses_bad_targets(circle_images, tmp_path, capsys, extra, message) -> None:
+    out = tmp_path / "never.json"
+    args = ["calibrate", *circle_images, "--pattern", "4x11", "--square", "20", *extra]
+    assert main([*args, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()

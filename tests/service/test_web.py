@@ -68,6 +68,12 @@ def test_camera_page_has_versions_report_maps_and_upload_form(imported: TestClie
     )
     assert f'<iframe class="report" src="/cameras/{CAM}/report?version=2"' in page
     assert 'id="upload"' in page and 'name="images"' in page and 'type="file"' in page
+    # every target kind, and ChArUco's marker size and dictionary (OpenCV's names)
+    for kind in ("chessboard", "charuco", "circles", "acircles"):
+        assert f'<option value="{kind}">{kind}</option>' in page
+    assert 'name="marker_size"' in page
+    assert '<option value="DICT_5X5_100" selected>DICT_5X5_100</option>' in page
+    assert '<option value="DICT_APRILTAG_36H11">' in page
     # the maps link downloads what the API serves
     maps = imported.get(f"/cameras/{CAM}/maps", params={"version": 1, "map_type": "fixed16"})
     assert maps.status_code == 200 and maps.headers["X-Profile-Version"] == "1"
