@@ -15,9 +15,12 @@ Kinds (``pattern`` is always ``(columns, rows)`` as OpenCV takes it):
   is at ``(i s, j s, 0)``, row by row, columns varying fastest.
 - ``charuco``: squares of a ``cv2.aruco.CharucoBoard`` with square side ``s``,
   marker side ``m`` and a predefined dictionary (``DICT_5X5_100``, ...);
-  ``cv2.aruco.CharucoDetector`` finds the corners of a partly visible board, and
-  a view is kept when it has at least :data:`MIN_PARTIAL_POINTS` corners that
-  are not collinear. Corner ids and positions are OpenCV's
+  ``cv2.aruco.CharucoDetector`` finds the corners of a partly visible board
+  (markers refined with ``CORNER_REFINE_SUBPIX``, then each chessboard corner
+  interpolated from its neighbouring markers and refined by ``cv2.cornerSubPix``
+  inside ``detectBoard``; a further cornerSubPix pass measured no better), and a
+  view is kept when it has at least :data:`MIN_PARTIAL_POINTS` corners that are
+  not collinear. Corner ids and positions are OpenCV's
   (``board.getChessboardCorners()``: the first inner corner is at ``(s, s, 0)``).
 - ``circles``: a symmetric grid of circles, centre (i, j) at ``(i s, j s, 0)``.
 - ``acircles``: OpenCV's asymmetric grid, centre (j, i) at
