@@ -21,6 +21,7 @@ sharing is done here.
 from __future__ import annotations
 
 import itertools
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -55,6 +56,15 @@ def _one_thread() -> None:
     nb.set_num_threads(1)
 
 
+def _forget_pool() -> None:
+    """In a forked child the pool's threads do not exist: start a new pool when needed."""
+    global _POOL, _POOL_SIZE
+    _POOL, _POOL_SIZE = None, 0
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 class _Chunks:
     """The chunks of one call: claimed one at a time; helpers' chunks counted while in flight."""
 
@@ -64,6 +74,7 @@ class _Chunks:
         self._next = itertools.count()
         self._lock = threading.Condition()
         self._in_flight = 0
+        self.error: BaseException | None = None
 
     def claim(self, helper: bool) -> tuple[int, int] | None:
         with self._lock:
@@ -74,10 +85,17 @@ class _Chunks:
                 self._in_flight += 1
         return start, min(start + self.size, self.total)
 
-    def done(self) -> None:
+    def done(self, error: BaseException | None) -> None:
         with self._lock:
             self._in_flight -= 1
+            if error is not None and self.error is None:
+                self.error = error
             self._lock.notify_all()
+
+    def close(self) -> None:
+        """No more chunks are handed out (after the last one, or when the caller failed)."""
+        with self._lock:
+            self.total = 0
 
     def wait(self) -> None:
         with self._lock:
@@ -89,6 +107,7 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
     """Run ``kernel(start, stop, *args)`` over ``[0, total)`` in chunks of ``chunk``.
 
     With one thread (or one chunk) the kernel runs once on the calling thread.
+    An exception in a helper's chunk is raised here, after the other chunks.
     """
     n_threads = threads()
     if n_threads == 1 or total <= chunk:
@@ -98,10 +117,12 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
 
     def helper() -> None:
         while (span := chunks.claim(helper=True)) is not None:
+            error = None
             try:
                 kernel(span[0], span[1], *args)
-            finally:
-                chunks.done()
+            except BaseException as exc:  # re-raised by the caller below
+                error = exc
+            chunks.done(error)
 
     pool = _helpers(n_threads - 1)
     for _ in range(min(n_threads - 1, -(-total // chunk) - 1)):
@@ -112,7 +133,10 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
             kernel(span[0], span[1], *args)
     finally:
         nb.set_num_threads(n_threads)
-    chunks.wait()
+        chunks.close()
+        chunks.wait()  # no helper writes after the call returns (or raises)
+    if chunks.error is not None:
+        raise chunks.error
 
 
 def _on_this_thread(

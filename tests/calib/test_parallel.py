@@ -51,3 +51,14 @@ def test_concurrent_callers_do_not_mix_their_chunks() -> None:
         w.join()
     for counts in arrays:
         np.testing.assert_array_equal(counts, np.full(counts.size, 5))
+
+
+@pytest.mark.parametrize("failing", [0, 3, 9])
+def test_an_error_in_any_chunk_is_raised(failing: int) -> None:
+    # Whichever thread runs the failing chunk, the caller gets the exception.
+    def kernel(start: int, stop: int) -> None:
+        if start == failing * 10:
+            raise ValueError(f"chunk at {start}")
+
+    with pytest.raises(ValueError, match=f"chunk at {failing * 10}"):
+        run_chunked(kernel, 100, (), 10)
