@@ -108,47 +108,42 @@ def pixel_parameter_jacobian(
 
 @dataclass(frozen=True)
 class _Rays:
-    """Unit rays ``v`` ``(N, 3)`` of raw pixels, their derivatives by the parameters at
-    fixed pixel ``dv (N, 3, M)``, the pixel Jacobian at fixed ray ``J (N, 2, M)`` and
-    ``dq/dv (N, 2, 3)``; rows of invalid pixels are NaN."""
+    """The pixels that have a ray (``valid`` of the input): unit rays ``v (N, 3)``, the
+    pixel Jacobian at fixed ray ``J (N, 2, M)``, ``dq/dv (N, 2, 3)`` and, when asked,
+    the rays' derivatives by the parameters at fixed pixel ``dv (N, 3, M)``."""
 
     v: FloatArray
-    dv: FloatArray
     J: FloatArray
     dq_dv: FloatArray
+    dv: FloatArray | None
     valid: NDArray[np.bool_]
 
 
-def _rays(profile: Profile, cov: ParameterCovariance, pixels: FloatArray) -> _Rays:
+def _rays(
+    profile: Profile, cov: ParameterCovariance, pixels: FloatArray, with_dv: bool = False
+) -> _Rays:
     K, model = profile.intrinsics, profile.model
     xy, ok = model.undistort(K.normalized_from_pixels(pixels))
-    n, m = len(pixels), len(cov.parameters)
-    v = np.full((n, 3), np.nan)
-    dv = np.full((n, 3, m), np.nan)
-    J = np.full((n, 2, m), np.nan)
-    dq_dv = np.full((n, 2, 3), np.nan)
-    if ok.any():
-        x = xy[ok]
-        Jp, Dq = pixel_parameter_jacobian(K, model, x, cov.parameters[-1] == "r2")
-        # Unprojecting a fixed pixel: q(xy, theta) = const, so dxy/dtheta = -Dq^-1 J.
-        dxy = -np.linalg.solve(Dq, Jp)
-        w = np.concatenate([x, np.ones((len(x), 1))], axis=1)
-        norm = np.linalg.norm(w, axis=1)
-        unit = w / norm[:, None]
-        # d (w / |w|) / d xy = (I - v v^T)[:, :2] / |w|
+    x = xy[ok]
+    J, Dq = pixel_parameter_jacobian(K, model, x, cov.parameters[-1] == "r2")
+    w = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+    norm = np.linalg.norm(w, axis=1)
+    unit = w / norm[:, None]
+    # d (x, y) / d v for x = v_x / v_z, y = v_y / v_z
+    vz = unit[:, 2]
+    dxy_dv = np.zeros((len(x), 2, 3))
+    dxy_dv[:, 0, 0] = dxy_dv[:, 1, 1] = 1.0 / vz
+    dxy_dv[:, :, 2] = -unit[:, :2] / vz[:, None] ** 2
+    dv = None
+    if with_dv:
+        # Unprojecting a fixed pixel: q(xy, theta) = const, so dxy/dtheta = -Dq^-1 J;
+        # d (w / |w|) / d xy = (I - v v^T)[:, :2] / |w|.
+        dxy = -np.linalg.solve(Dq, J)
         dv_dxy = (np.eye(3)[None, :, :2] - unit[:, :, None] * unit[:, None, :2]) / norm[
             :, None, None
         ]
-        # d (x, y) / d v for x = v_x / v_z, y = v_y / v_z
-        vz = unit[:, 2]
-        dxy_dv = np.zeros((len(x), 2, 3))
-        dxy_dv[:, 0, 0] = dxy_dv[:, 1, 1] = 1.0 / vz
-        dxy_dv[:, :, 2] = -unit[:, :2] / vz[:, None] ** 2
-        v[ok] = unit
-        dv[ok] = dv_dxy @ dxy
-        J[ok] = Jp
-        dq_dv[ok] = Dq @ dxy_dv
-    return _Rays(v, dv, J, dq_dv, ok)
+        dv = dv_dxy @ dxy
+    return _Rays(unit, J, Dq @ dxy_dv, dv, ok)
 
 
 def _cross_matrices(v: FloatArray) -> FloatArray:
@@ -178,9 +173,9 @@ def _rotation_gain(profile: Profile, cov: ParameterCovariance) -> FloatArray:
         InvalidInputError: too few of the fit points unproject (a coverage outside
             the lens's valid region).
     """
-    rays = _rays(profile, cov, fit_points(cov))
-    v, dv = rays.v[rays.valid], rays.dv[rays.valid]
-    if len(v) < 3:
+    rays = _rays(profile, cov, fit_points(cov), with_dv=True)
+    v, dv = rays.v, rays.dv
+    if len(v) < 3 or dv is None:
         raise InvalidInputError(
             "fewer than 3 pixels of the profile's coverage unproject: cannot fit the "
             "compensating rotation"
@@ -226,12 +221,11 @@ def projection_covariance(
     S = np.diag([sx, sy])
     for start in range(0, len(flat), CHUNK):
         rays = _rays(profile, cov, native[start : start + CHUNK])
-        ok = rays.valid
         # pixel change for delta: -J delta + dq/dv (omega x v) = -(J + dq/dv [v]x gain) delta
-        G = rays.J[ok] + rays.dq_dv[ok] @ _cross_matrices(rays.v[ok]) @ gain
-        block = np.einsum("nim,mk,njk->nij", G, cov.matrix, G)
+        G = rays.J + (rays.dq_dv @ _cross_matrices(rays.v)) @ gain
+        G = S @ G  # (N, 2, M): pixels of the requested size
         chunk = out[start : start + CHUNK]
-        chunk[ok] = S @ block @ S
+        chunk[rays.valid] = (G @ cov.matrix) @ G.transpose(0, 2, 1)
     return out.reshape(*pts.shape[:-1], 2, 2)
 
 
@@ -263,11 +257,10 @@ def projection_uncertainty(
         True
     """
     C = projection_covariance(profile, pixels, size)
-    ok = np.isfinite(C).all(axis=(-2, -1))
-    out = np.full(C.shape[:-2], np.nan)
-    if ok.any():
-        w = np.linalg.eigvalsh(C[ok])
-        out[ok] = np.sqrt(np.maximum(w[..., -1], 0.0))
+    a, b, c = C[..., 0, 0], C[..., 0, 1], C[..., 1, 1]
+    # the larger eigenvalue of [[a, b], [b, c]]
+    largest = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
+    out: FloatArray = np.sqrt(np.maximum(largest, 0.0))
     return out
 
 
