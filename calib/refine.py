@@ -674,7 +674,9 @@ def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
             raise CalibrationError("internal: r2's view moved between two evaluations")
         names = (*names, "r2")
         G = np.vstack([G, np.concatenate([np.zeros(ng), grad])])
-    hull = cv2.convexHull(problem.data.image_points.astype(np.float32)).reshape(-1, 2)
+    # the region the data cover: the inliers' hull (a rejected corner is not data)
+    kept = problem.data.image_points[problem.weights > 0]
+    hull = cv2.convexHull(kept.astype(np.float32)).reshape(-1, 2)
     parameters = ParameterCovariance(
         names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
     )

@@ -143,3 +143,21 @@ def test_noise_free_calibration_has_near_zero_uncertainty() -> None:
     exact = calibrate(cam.views(), cam.image_size, "r2r4")
     assert isinstance(exact, CalibrationResult)
     assert np.nanmax(uncertainty_grid(exact.to_profile(), (8, 8)).sigma) < 1e-6
+
+
+def test_coverage_is_the_hull_of_the_inliers() -> None:
+    """A corner the robust refinement rejects is not data: it does not widen the region
+    the uncertainty's rotation is fitted over (or the diff's)."""
+    cam = virtual_camera(1)
+    views = cam.views(0.5, np.random.default_rng(5))
+    moved = views[0].image_points.copy()
+    moved[0] = (2.0, 2.0)  # a gross outlier in the image corner, beyond every other corner
+    views[0] = type(views[0])(views[0].name, views[0].object_points, moved)
+    fit = calibrate(views, cam.image_size, "r2r4")
+    assert isinstance(fit, CalibrationResult) and fit.outlier is not None
+    assert fit.outlier.sum() >= 1
+    cov = fit.to_profile().covariance
+    assert cov is not None
+    assert not cov.covers(moved[:1])[0]
+    inliers = np.concatenate([v.image_points for v in views])[~fit.outlier]
+    assert cov.covers(inliers + 0.0).mean() > 0.99  # edges: float32 hull rounding
