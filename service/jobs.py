@@ -371,7 +371,7 @@ class JobRunner:
                 self._retire(worker)
                 code = worker.proc.exitcode
                 self._record_failure(claim, f"the worker process died (exit code {code})")
-                self._emit(claim.cid, FAILED)
+                self._emit(claim.cid, "died")
                 continue
             with self._lock:
                 worker.claim = None

@@ -46,7 +46,8 @@ class Metrics:
         self.jobs = Counter(
             "undistort_calibration_jobs",
             "calibration job events (queued, succeeded, failed, cancelled, timed_out, retried; "
-            "stopped: a worker ended for a job cancelled or deleted; requeued: taken over from "
+            "died: its worker process died; stopped: a worker ended for a job cancelled or "
+            "deleted; requeued: taken over from "
             "a lost server; released: put back by a stopping server)",
             ["event"],
             registry=self.registry,

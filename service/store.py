@@ -630,7 +630,8 @@ class Store:
         claims on its write lock instead.
         """
         with self._read() as s:  # a look first: an empty queue takes no write lock
-            if s.scalar(select(CalibrationRow.id).where(CalibrationRow.status == QUEUED)) is None:
+            first = select(CalibrationRow.id).where(CalibrationRow.status == QUEUED).limit(1)
+            if s.scalar(first) is None:
                 return None
         now = utcnow()
         with self._write() as s:
