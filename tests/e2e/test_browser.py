@@ -142,7 +142,7 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     # the report: every plot rendered; keep a screenshot
     page.goto(f"{server.url}/cameras/{CAM}/report")
     images = _images_rendered(page)
-    assert len(images) == 6, images
+    assert len(images) == 7, images  # six figures and the uncertainty map (no diff: first version)
     assert all(i["complete"] and i["width"] > 0 for i in images), images
     page.screenshot(path=str(ARTIFACTS / "report.png"), full_page=True)
     assert (ARTIFACTS / "report.png").stat().st_size > 50_000
