@@ -250,12 +250,18 @@ class UndistortClient:
         progress: Callable[[dict[str, Any]], None] | None = None,
         timeout: float = 1800.0,
         poll: float = 0.5,
+        *,
+        target: str = "chessboard",
+        marker_size: float | None = None,
+        dictionary: str | None = None,
     ) -> dict[str, Any]:
         """Upload images, wait for the job, return its final state.
 
         Args:
             images: paths, or ``(name, bytes)`` pairs.
             progress: called with the job's ``progress`` on every poll.
+            target, marker_size, dictionary: the target (``chessboard``, ``charuco``,
+                ``circles``, ``acircles``); ChArUco's marker side and dictionary name.
 
         Raises:
             UndistortError: the request was refused.
@@ -271,11 +277,16 @@ class UndistortClient:
                 name, data = path.name, path.read_bytes()
             files.append(("images", (name, data, "application/octet-stream")))
         form = {
+            "target": target,
             "pattern": pattern,
             "square_size": str(square_size),
             "model": model,
             "segments": str(segments),
         }
+        if marker_size is not None:
+            form["marker_size"] = str(marker_size)
+        if dictionary is not None:
+            form["dictionary"] = dictionary
         cid = self._json("POST", f"/cameras/{camera_id}/calibrations", files=files, data=form)[
             "calibration_id"
         ]

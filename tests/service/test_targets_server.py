@@ -155,3 +155,33 @@ def test_wrong_pattern_fails_the_job_listing_every_image(server: Server) -> None
         )
         assert r.status_code == 202, r.text
         assert wait_job(http.get, r.json()["calibration_id"])["status"] == "succeeded"
+
+
+def test_python_client_calibrates_a_charuco_board(server: Server) -> None:
+    from service.client import CalibrationFailedError, UndistortClient
+
+    named = list(boards.charuco_pngs())
+    c = boards.CHARUCO
+    with UndistortClient(server.url) as client:
+        client.create_camera("client-charuco")
+        job = client.calibrate(
+            "client-charuco",
+            named,
+            str(c["pattern"]),
+            float(c["square_size"]),  # type: ignore[arg-type]
+            model="r1r2",
+            target="charuco",
+            marker_size=float(c["marker_size"]),  # type: ignore[arg-type]
+            dictionary=str(c["dictionary"]),
+        )
+        assert job["status"] == "succeeded" and job["options"]["target"] == "charuco"
+        with pytest.raises(CalibrationFailedError, match="charuco 5x4 found"):
+            client.calibrate(
+                "client-charuco",
+                named[:3],
+                "5x4",
+                20.0,
+                target="charuco",
+                marker_size=15.0,
+                dictionary="DICT_5X5_100",
+            )
