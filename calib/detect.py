@@ -471,6 +471,11 @@ class CharucoTarget(Target):
         self.dictionary = key
         self._dict = cv2.aruco.getPredefinedDictionary(DICTIONARIES[key])
         cols, rows = self.pattern
+        if (cols - 1) * (rows - 1) < MIN_PARTIAL_POINTS:
+            raise InvalidInputError(
+                f"a {cols}x{rows} charuco board has {(cols - 1) * (rows - 1)} corners, fewer "
+                f"than the {MIN_PARTIAL_POINTS} a view needs"
+            )
         markers = (cols * rows) // 2
         available = int(self._dict.bytesList.shape[0])
         if markers > available:

@@ -223,6 +223,7 @@ def test_grid_with_another_pattern_is_not_found(rendered: dict[str, Rendered], k
             "200 markers but DICT_4X4_50 has only 50",
         ),
         (("charuco", "2x5", 20.0, 15.0, "DICT_5X5_100"), "at least 3x3 squares"),
+        (("charuco", "3x3", 20.0, 15.0, "DICT_5X5_100"), "4 corners, fewer than the 6"),
         (("chessboard", "9x6", 20.0, 15.0, None), "only apply to a charuco target"),
         (("circles", "9x6", 20.0, None, "DICT_5X5_100"), "only apply to a charuco target"),
         (("dots", "9x6", 20.0, None, None), "unknown target 'dots'"),
