@@ -2168,7 +2168,7 @@ components:
           - type: integer
           - type: 'null'
           title: Corners
-          description: number of corners found
+          description: number of target points found (corners or circle centres)
         reason:
           anyOf:
           - type: string

@@ -87,7 +87,9 @@ class DetectionPublic(BaseModel):
     size: int = Field(description="bytes uploaded")
     detected: bool | None = Field(description="None until the image is processed")
     image_size: list[int] | None = None
-    corners: int | None = Field(None, description="number of corners found")
+    corners: int | None = Field(
+        None, description="number of target points found (corners or circle centres)"
+    )
     reason: str | None = None
 
 
