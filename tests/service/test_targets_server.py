@@ -185,3 +185,36 @@ def test_python_client_calibrates_a_charuco_board(server: Server) -> None:
                 marker_size=15.0,
                 dictionary="DICT_5X5_100",
             )
+
+
+def test_points_file_format_2_with_partial_views(server: Server) -> None:
+    """The ChArUco detections as a format 2 points file (ids into the board's points):
+    the service calibrates the partial views it expresses."""
+    from calib.detect import decode_image, target_from_dict
+    from calib.pointsfile import points_file
+
+    board = target_from_dict(boards.CHARUCO)
+    detections = [board.detect(decode_image(b, n), n) for n, b in boards.charuco_pngs()]
+    doc = points_file(
+        (640, 480),
+        board.object_points(),
+        [(d.name, d.corners, d.ids) for d in detections if d.corners is not None],
+    )
+    assert any(len(v.image_points) < len(board.object_points()) for v in doc.views)
+    with server.client() as http:
+        assert http.post("/cameras", json={"id": "points-v2"}).status_code == 201
+        files = {"points": ("partial.json", doc.to_json().encode(), "application/json")}
+        r = http.post("/cameras/points-v2/calibrations", files=files, data={"model": "r1r2"})
+        assert r.status_code == 202, r.text
+        job = wait_job(http.get, r.json()["calibration_id"])
+        assert job["status"] == "succeeded", job["error"]
+        assert job["result"]["N"] == sum(len(v.image_points) for v in doc.views)
+        bad = json.loads(doc.to_json())
+        bad["views"][0]["ids"][0] = 10_000
+        files = {"points": ("bad.json", json.dumps(bad).encode(), "application/json")}
+        assert_error(
+            http.post("/cameras/points-v2/calibrations", files=files),
+            422,
+            "invalid_input",
+            "ids must lie in 0..53",
+        )
