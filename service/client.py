@@ -182,16 +182,28 @@ class UndistortClient:
 
     # -- points and images ----------------------------------------------------------------
     def undistort_points(
-        self, camera_id: str, points: ArrayLike, output: str = "pixels", version: int | None = None
+        self,
+        camera_id: str,
+        points: ArrayLike,
+        output: str = "pixels",
+        version: int | None = None,
+        alpha: float | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Undistorted points ``(N, 2)`` (NaN where not valid) and the valid mask."""
-        return self._points("undistort-points", camera_id, points, {"output": output}, version)
+        """Undistorted points ``(N, 2)`` (NaN where not valid) and the valid mask; pixels of
+        the camera matrix of the maps with the same ``alpha``."""
+        extra = {"output": output}
+        return self._points("undistort-points", camera_id, points, extra, version, alpha)
 
     def distort_points(
-        self, camera_id: str, points: ArrayLike, input: str = "pixels", version: int | None = None
+        self,
+        camera_id: str,
+        points: ArrayLike,
+        input: str = "pixels",
+        version: int | None = None,
+        alpha: float | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Distorted pixels ``(N, 2)`` of undistorted points (NaN where not valid) and the mask."""
-        return self._points("distort-points", camera_id, points, {"input": input}, version)
+        return self._points("distort-points", camera_id, points, {"input": input}, version, alpha)
 
     def _points(
         self,
@@ -200,9 +212,11 @@ class UndistortClient:
         points: ArrayLike,
         extra: dict[str, str],
         version: int | None,
+        alpha: float | None,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        params = {"version": version} if version is not None else {}
+        given = (("version", version), ("alpha", alpha))
+        params = {name: value for name, value in given if value is not None}
         body = self._json(
             "POST",
             f"/cameras/{camera_id}/{route}",

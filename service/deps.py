@@ -8,9 +8,11 @@ before the body is read.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated
+from urllib.parse import urlencode
 
-from fastapi import Depends, Request
+from fastapi import Depends, Query, Request, Response
 
 from service.jobs import JobRunner
 from service.maps_service import MapsService
@@ -44,8 +46,37 @@ def get_metrics(request: Request) -> Metrics:
     return metrics
 
 
+#: The largest page of a list, and its default.
+MAX_PAGE, DEFAULT_PAGE = 1000, 100
+
+
+@dataclass(frozen=True)
+class Page:
+    """``limit`` / ``offset`` of a list route."""
+
+    limit: int
+    offset: int
+    request: Request
+
+    def link_next(self, response: Response, count: int) -> None:
+        """A ``Link: <...>; rel="next"`` header when this page is full (relative URL)."""
+        if count < self.limit:
+            return
+        query = {**self.request.query_params, "offset": str(self.offset + count)}
+        response.headers["Link"] = f'<{self.request.url.path}?{urlencode(query)}>; rel="next"'
+
+
+def get_page(
+    request: Request,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAGE, description="page size")] = DEFAULT_PAGE,
+    offset: Annotated[int, Query(ge=0, le=2**31 - 1, description="items to skip")] = 0,
+) -> Page:
+    return Page(limit, offset, request)
+
+
 StoreDep = Annotated[Store, Depends(get_store)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 JobsDep = Annotated[JobRunner, Depends(get_jobs)]
 MapsDep = Annotated[MapsService, Depends(get_maps)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+PageQuery = Annotated[Page, Depends(get_page)]

@@ -101,10 +101,19 @@ _OPENCV_MESSAGE = re.compile(
 )
 
 
+#: What an OpenCV function's refusal means for a client, where it is known.
+_OPENCV_MEANING = {
+    "validateInputImageSize": "the image declares more pixels than the decoder's limit",
+}
+
+
 def public_detail(text: str) -> str:
     """``text`` with OpenCV's internal messages put in words (no paths, no assertions)."""
 
     def say(m: re.Match[str]) -> str:
+        meaning = _OPENCV_MEANING.get(m.group(3))
+        if meaning is not None:
+            return meaning
         return f"OpenCV's {m.group(3)} refused the input ({m.group(2).strip().lower()})"
 
     return _OPENCV_MESSAGE.sub(say, text).strip()
@@ -174,6 +183,8 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(cv2.error)
     async def _opencv(request: Request, exc: cv2.error) -> JSONResponse:
         log.warning("OpenCV refused a request's input: %s", exc)
+        if getattr(exc, "func", "") == "validateInputImageSize":
+            return error_response(413, "too_large", str(exc))
         return error_response(422, "invalid_input", str(exc))
 
     @app.exception_handler(DataError)

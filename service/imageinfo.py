@@ -1,54 +1,41 @@
 """Image dimensions read from the file header, before anything is decoded.
 
-So a decompression bomb (a small PNG declaring 100000 x 100000 pixels) is
-refused without allocating it. Formats not recognised here are still bounded
-by OpenCV's own decoder limit (``OPENCV_IO_MAX_IMAGE_PIXELS``).
+So a decompression bomb (a small PNG, BMP or TIFF declaring 50000 x 50000
+pixels) is refused without allocating it. Pillow reads the header of every
+format it knows (PNG, JPEG, BMP, TIFF, WebP, GIF, PNM, ...) without decoding
+the pixels; formats it does not know are still bounded by OpenCV's own decoder
+limit (``OPENCV_IO_MAX_IMAGE_PIXELS``, whose refusal becomes a 422).
 """
 
 from __future__ import annotations
 
-import struct
+import io
+import threading
+import warnings
+
+from PIL import Image, UnidentifiedImageError
 
 from service.errors import TooLargeError
 
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-#: JPEG start-of-frame markers (baseline, progressive, lossless, ...), not DHT/JPG/DAC.
-_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+#: Pillow's own bomb check (Image.MAX_IMAGE_PIXELS) would hide the declared size; it is
+#: lifted while a header is read, under this lock (nothing here decodes pixels with Pillow).
+_pillow_limit = threading.Lock()
 
 
 def image_dimensions(data: bytes) -> tuple[int, int] | None:
-    """``(width, height)`` from a PNG or JPEG header, None if not found."""
-    if data.startswith(_PNG_SIGNATURE) and len(data) >= 24 and data[12:16] == b"IHDR":
-        w, h = struct.unpack(">II", data[16:24])
-        return int(w), int(h)
-    if data.startswith(b"\xff\xd8"):
-        return _jpeg_dimensions(data)
-    return None
-
-
-def _jpeg_dimensions(data: bytes) -> tuple[int, int] | None:
-    i = 2
-    n = len(data)
-    while i + 4 <= n:
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        if marker == 0xFF:  # fill byte
-            i += 1
-            continue
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-            i += 2
-            continue
-        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
-        if marker in _SOF_MARKERS:
-            if i + 9 > n:
-                return None
-            h, w = struct.unpack(">HH", data[i + 5 : i + 9])
-            return int(w), int(h)
-        if length < 2:
-            return None
-        i += 2 + length
-    return None
+    """``(width, height)`` from the image header, None if Pillow does not know the format."""
+    try:
+        with _pillow_limit, warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            kept, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+            try:
+                with Image.open(io.BytesIO(data)) as image:  # reads the header only
+                    width, height = image.size
+            finally:
+                Image.MAX_IMAGE_PIXELS = kept
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError):
+        return None
+    return int(width), int(height)
 
 
 def check_image_pixels(data: bytes, name: str, max_pixels: int) -> None:

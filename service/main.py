@@ -32,13 +32,14 @@ from service.api import (
     report,
 )
 from service.auth import Role, Tokens, required_role
+from service.budget import ByteBudget
 from service.errors import install_error_handlers
 from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, flat_routes
 from service.migrations import upgrade
-from service.schemas import ErrorBody
+from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
 from service.store import Store
 from service.web import login, pages
@@ -65,7 +66,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upgrade(store.engine)
         jobs = JobRunner(store, settings)
         jobs.on_event = lambda cid, event: metrics.jobs.labels(event).inc()
-        maps_service = MapsService(store, settings.map_cache_bytes, settings.max_map_pixels)
+        budget = ByteBudget(
+            settings.map_build_bytes, settings.map_build_queue, settings.map_build_wait_seconds
+        )
+        maps_service = MapsService(store, settings.map_cache_bytes, settings.max_map_pixels, budget)
         metrics.jobs_running.set_function(jobs.pending)
         metrics.watch_queue(store.queued)
         jobs.start()
@@ -207,6 +211,8 @@ def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
         schemas.pop("HTTPValidationError", None)
         schemas.pop("ValidationError", None)
         schemas["ErrorBody"] = ErrorBody.model_json_schema()
+        for body in (PointsRequest, DistortPointsRequest):  # parsed in a thread, not by FastAPI
+            schemas[body.__name__] = body.model_json_schema()
         app.openapi_schema = doc
         return doc
 

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.maps import RemapTables, build_maps
+from calib.camera import Intrinsics
+from calib.maps import RemapTables, build_maps, optimal_new_camera
 from calib.profile import Profile
+from service.budget import ByteBudget
 from service.cache import ByteLRU
 from service.errors import UnprocessableError
 from service.store import ProfileVersion, Store
@@ -65,12 +67,25 @@ def npz_bytes(tables: RemapTables) -> bytes:
     return buf.getvalue()
 
 
+#: What a map build holds while it runs, per pixel (measured: about 21 bytes for float32
+#: tables at 4096x4096 — tables, valid mask and the .npz body; docs/benchmarks.md).
+MAP_BUILD_BYTES_PER_PIXEL = 24
+
+
 class MapsService:
-    def __init__(self, store: Store, cache_bytes: int, max_map_pixels: int) -> None:
+    def __init__(
+        self,
+        store: Store,
+        cache_bytes: int,
+        max_map_pixels: int,
+        budget: ByteBudget | None = None,
+    ) -> None:
         self.store = store
         self.max_map_pixels = max_map_pixels
+        self.budget = budget or ByteBudget(2**62, 0, 0.0)
         self.cache: ByteLRU[CachedMaps] = ByteLRU(cache_bytes, lambda m: m.nbytes)
         self._profiles: dict[str, Profile] = {}
+        self._frames: dict[tuple[str, tuple[int, int], float], np.ndarray] = {}
         self._lock = threading.Lock()
 
     def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
@@ -85,6 +100,43 @@ class MapsService:
                     self._profiles.clear()
                 self._profiles[record.sha256] = parsed
         return record, parsed
+
+    def frame(
+        self,
+        record: ProfileVersion,
+        profile: Profile,
+        size: tuple[int, int],
+        alpha: float | None,
+        camera_matrix: list[list[float]] | None = None,
+    ) -> tuple[Intrinsics, np.ndarray]:
+        """The raw camera at ``size`` and the new camera matrix of its undistorted pixels.
+
+        The same matrix ``GET maps`` with this size and ``alpha`` uses (its
+        ``camera_matrix``): ``alpha`` as in :func:`calib.maps.optimal_new_camera`,
+        an explicit ``camera_matrix``, or with neither the raw camera's own.
+        """
+        K = profile.intrinsics_for(*size)
+        if camera_matrix is not None:
+            if alpha is not None:
+                raise UnprocessableError("give either alpha or camera_matrix, not both")
+            P = np.asarray(camera_matrix, dtype=np.float64)
+            if not (P[2] == [0.0, 0.0, 1.0]).all() or P[0, 0] <= 0 or P[1, 1] <= 0:
+                raise UnprocessableError(
+                    "camera_matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
+                )
+            return K, P
+        if alpha is None:
+            return K, K.K
+        key = (record.sha256, size, float(alpha))
+        with self._lock:
+            cached = self._frames.get(key)
+        if cached is None:
+            cached, _ = optimal_new_camera(K, profile.model, size, alpha)
+            with self._lock:
+                if len(self._frames) > 4096:
+                    self._frames.clear()
+                self._frames[key] = cached
+        return K, cached
 
     def etag(self, record: ProfileVersion, request: MapsRequest) -> str:
         digest = hashlib.sha256(f"{record.sha256};{request.token()}".encode()).hexdigest()[:24]
@@ -103,6 +155,10 @@ class MapsService:
         key = (record.sha256, request.token())
 
         def build() -> CachedMaps:
+            with self.budget.reserve(pixels * MAP_BUILD_BYTES_PER_PIXEL, f"map {request.token()}"):
+                return built()
+
+        def built() -> CachedMaps:
             tables = build_maps(
                 profile.intrinsics_for(request.width, request.height),
                 profile.model,

@@ -21,6 +21,10 @@ CameraId = Annotated[
     ),
 ]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+#: Text stored as given: no control characters but tab and newlines (PostgreSQL refuses NUL).
+PLAIN_TEXT_PATTERN = r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f]*$"
+#: Request bodies: unknown fields refused, no coercion ("1" or true is not a number).
+STRICT = ConfigDict(extra="forbid", strict=True)
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
 
 
@@ -32,9 +36,9 @@ class ErrorBody(BaseModel):
 
 
 class CameraCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     id: CameraId
-    description: Annotated[str, Field(max_length=1000)] = ""
+    description: Annotated[str, Field(max_length=1000, pattern=PLAIN_TEXT_PATTERN)] = ""
 
 
 class CameraPublic(BaseModel):
@@ -58,7 +62,7 @@ class ProfileVersionPublic(BaseModel):
 
 
 class ActivateRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     version: Annotated[int, Field(ge=1, le=MAX_VERSION)]
     force: bool = Field(
         False, description="activate a version whose calibration the quality gate rejected"
@@ -93,7 +97,10 @@ class DetectionPublic(BaseModel):
     reason: str | None = None
 
 
-class CalibrationPublic(BaseModel):
+class CalibrationSummary(BaseModel):
+    """A calibration in a list: its state, without the result and the per-image details
+    (``GET /calibrations/{cid}`` has those; lists never embed heavy arrays)."""
+
     id: str
     camera_id: str
     status: JobStatus = Field(
@@ -103,11 +110,8 @@ class CalibrationPublic(BaseModel):
     )
     options: dict[str, Any]
     input_kind: Literal["images", "points"]
+    inputs: int = Field(description="number of uploaded inputs (images or one points file)")
     progress: Progress
-    detections: list[DetectionPublic]
-    result: dict[str, Any] | None = Field(
-        None, description="the calibration result (with the model-selection table for all/auto)"
-    )
     error: str | None
     profile_version: int | None
     attempts: int = Field(
@@ -119,24 +123,54 @@ class CalibrationPublic(BaseModel):
     started_at: dt.datetime | None = Field(None, description="when the last attempt started")
 
 
+class CalibrationPublic(CalibrationSummary):
+    """One calibration with its result and what was found in each input."""
+
+    detections: list[DetectionPublic]
+    result: dict[str, Any] | None = Field(
+        None, description="the calibration result (with the model-selection table for all/auto)"
+    )
+
+
+Row3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+CameraMatrix = Annotated[
+    list[Row3],
+    Field(
+        min_length=3,
+        max_length=3,
+        description="an explicit new camera matrix (3x3, rows) for the undistorted pixels, "
+        "instead of the alpha query parameter",
+    ),
+]
+#: Points per request (a body of that many is about 8 MiB, the points body limit).
+MAX_POINTS = 500_000
+
+
 class PointsRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    points: Annotated[list[Point], Field(max_length=1_000_000)]
+    model_config = STRICT
+    points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
     output: Literal["pixels", "normalized"] = "pixels"
+    camera_matrix: CameraMatrix | None = None
 
 
 class DistortPointsRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    points: Annotated[list[Point], Field(max_length=1_000_000)]
+    model_config = STRICT
+    points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
     input: Literal["pixels", "normalized"] = Field(
-        "pixels", description="undistorted points in pixels of the camera matrix, or normalized"
+        "pixels", description="undistorted points in pixels of the new camera matrix, or normalized"
     )
+    camera_matrix: CameraMatrix | None = None
 
 
 class PointsResponse(BaseModel):
     points: list[list[float | None]] = Field(description="null where not valid")
     valid: list[bool]
     version: int
+    camera_matrix: list[list[float]] | None = Field(
+        description="the camera matrix of the undistorted pixels (as GET maps with the same "
+        "width, height and alpha serves it); null for normalized coordinates"
+    )
+    image_size: list[int] = Field(description="[width, height] of the distorted image")
 
 
 class Health(BaseModel):

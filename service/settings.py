@@ -103,7 +103,22 @@ class Settings(BaseSettings):
         description="Default threshold of a verification: pass when its RMS is at most this (px).",
     )
     max_map_pixels: int = Field(
-        default=8192 * 8192, gt=0, description="Largest map (width*height)."
+        default=32 * 2**20,
+        gt=0,
+        description="Largest map (width*height): 33.5 MP, room for the 20-30 MP cameras of a "
+        "line (8192x4096, 6576x4384); 8192x8192 needs a higher limit.",
+    )
+    map_build_bytes: int = Field(
+        default=2**30,
+        gt=0,
+        description="Memory budget of the map builds running at once (about 24 bytes a "
+        "pixel each); builds past it wait.",
+    )
+    map_build_queue: int = Field(
+        default=8, ge=0, description="Most map builds waiting for the budget (then 503)."
+    )
+    map_build_wait_seconds: float = Field(
+        default=30.0, ge=0, description="Longest wait of a map build for the budget (then 503)."
     )
     map_cache_bytes: int = Field(
         default=512 * 2**20, ge=0, description="Byte limit of the maps cache."

@@ -281,7 +281,7 @@ class Store:
             raise ConflictError(f"camera {camera_id!r} already exists") from None
         return _camera(row)
 
-    def list_cameras(self) -> list[Camera]:
+    def list_cameras(self, limit: int | None = None, offset: int = 0) -> list[Camera]:
         with self._read() as s:
             grouped = s.execute(
                 select(ProfileVersionRow.camera_id, func.count()).group_by(
@@ -289,7 +289,9 @@ class Store:
                 )
             ).all()
             counts: dict[str, int] = {camera_id: int(n) for camera_id, n in grouped}
-            rows = s.scalars(select(CameraRow).order_by(CameraRow.id)).all()
+            rows = s.scalars(
+                select(CameraRow).order_by(CameraRow.id).limit(limit).offset(offset)
+            ).all()
             return [_camera(r, counts.get(r.id, 0)) for r in rows]
 
     def get_camera(self, camera_id: str) -> Camera:
@@ -378,13 +380,17 @@ class Store:
                 raise NotFoundError(f"camera {camera_id!r} has no profile version {wanted}")
             return _version(row, camera.active_version)
 
-    def list_versions(self, camera_id: str) -> list[ProfileVersion]:
+    def list_versions(
+        self, camera_id: str, limit: int | None = None, offset: int = 0
+    ) -> list[ProfileVersion]:
         with self._read() as s:
             camera = self._camera_row(s, camera_id)
             rows = s.scalars(
                 select(ProfileVersionRow)
                 .where(ProfileVersionRow.camera_id == camera_id)
                 .order_by(ProfileVersionRow.version)
+                .limit(limit)
+                .offset(offset)
             ).all()
             return [_version(r, camera.active_version) for r in rows]
 
@@ -603,13 +609,18 @@ class Store:
                 {sha: res for sha, res in det_rows},
             )
 
-    def list_calibrations(self, camera_id: str) -> list[Calibration]:
+    def list_calibrations(
+        self, camera_id: str, limit: int | None = None, offset: int = 0
+    ) -> list[Calibration]:
+        """The camera's calibrations, oldest first (``limit`` of them from ``offset``)."""
         with self._read() as s:
             self._camera_row(s, camera_id)
             ids = s.scalars(
                 select(CalibrationRow.id)
                 .where(CalibrationRow.camera_id == camera_id)
-                .order_by(CalibrationRow.created_at)
+                .order_by(CalibrationRow.created_at, CalibrationRow.id)
+                .limit(limit)
+                .offset(offset)
             ).all()
         return [self.get_calibration(cid) for cid in ids]
 

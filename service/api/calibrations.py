@@ -7,9 +7,10 @@ camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Path, UploadFile
+from fastapi import APIRouter, File, Form, Path, Response, UploadFile
 
 from calib.detect import (
     DEFAULT_TARGET,
@@ -22,12 +23,13 @@ from calib.detect import (
 from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
-from service.deps import JobsDep, MetricsDep, SettingsDep, StoreDep
+from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
 from service.imageinfo import check_image_pixels
 from service.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
+    CalibrationSummary,
     DetectionPublic,
     ErrorBody,
     Progress,
@@ -105,6 +107,40 @@ def check_model(model: str, segments: int) -> str:
     return spec if isinstance(spec, str) else spec.key
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def upload_name(given: str | None, default: str) -> str:
+    """An uploaded file's name as it is kept (at most 255 characters; no control characters)."""
+    name = (given or default)[:255]
+    if _CONTROL.search(name):
+        raise UnprocessableError(f"file name {name!r} has control characters")
+    return name
+
+
+def summary(job: Calibration) -> CalibrationSummary:
+    return CalibrationSummary(
+        id=job.id,
+        camera_id=job.camera_id,
+        status=job.status,  # type: ignore[arg-type]
+        options=job.options,
+        input_kind=job.input_kind,  # type: ignore[arg-type]
+        inputs=len(job.inputs),
+        progress=Progress(
+            stage=job.stage,
+            images_done=job.progress_done,
+            images_total=job.progress_total,
+            fraction=job.fraction,
+        ),
+        error=job.error,
+        profile_version=job.profile_version,
+        attempts=job.attempts,
+        created_at=job.created_at,
+        updated_at=job.updated_at,
+        started_at=job.started_at,
+    )
+
+
 def public(job: Calibration) -> CalibrationPublic:
     detections = []
     for item in job.inputs:
@@ -121,27 +157,7 @@ def public(job: Calibration) -> CalibrationPublic:
                 reason=None if det is None else det.get("reason"),
             )
         )
-    return CalibrationPublic(
-        id=job.id,
-        camera_id=job.camera_id,
-        status=job.status,  # type: ignore[arg-type]
-        options=job.options,
-        input_kind=job.input_kind,  # type: ignore[arg-type]
-        progress=Progress(
-            stage=job.stage,
-            images_done=job.progress_done,
-            images_total=job.progress_total,
-            fraction=job.fraction,
-        ),
-        detections=detections,
-        result=job.result,
-        error=job.error,
-        profile_version=job.profile_version,
-        attempts=job.attempts,
-        created_at=job.created_at,
-        updated_at=job.updated_at,
-        started_at=job.started_at,
-    )
+    return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=job.result)
 
 
 def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
@@ -153,7 +169,7 @@ def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
     uploads, sizes = [], []
     pixels = 0
     for i, f in enumerate(files):
-        name = (f.filename or f"image{i}")[:255]
+        name = upload_name(f.filename, f"image{i}")
         data = f.file.read()
         if not data:
             raise UnprocessableError(f"image {name!r} is empty")
@@ -227,7 +243,7 @@ def create_calibration(
     if points is not None:
         kind = "points"
         data = points.file.read()
-        name = (points.filename or "points.json")[:255]
+        name = upload_name(points.filename, "points.json")
         _check_points(parse_points(data, name), settings)  # 422/413 before anything is stored
         uploads = [Upload(name, data)]
     elif kind == "images":
@@ -244,8 +260,13 @@ def create_calibration(
 
 
 @router.get("/cameras/{camera_id}/calibrations", responses=ERRORS)
-def list_calibrations(camera_id: CameraPath, store: StoreDep) -> list[CalibrationPublic]:
-    return [public(j) for j in store.list_calibrations(camera_id)]
+def list_calibrations(
+    camera_id: CameraPath, store: StoreDep, page: PageQuery, response: Response
+) -> list[CalibrationSummary]:
+    """The camera's calibrations, oldest first, a page at a time (``Link: rel="next"``)."""
+    jobs = store.list_calibrations(camera_id, limit=page.limit, offset=page.offset)
+    page.link_next(response, len(jobs))
+    return [summary(j) for j in jobs]
 
 
 @router.get("/calibrations/{calibration_id}", responses=ERRORS)

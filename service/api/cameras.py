@@ -6,7 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Response
 
-from service.deps import JobsDep, StoreDep
+from service.deps import JobsDep, PageQuery, StoreDep
 from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
 from service.store import Camera
 
@@ -34,8 +34,11 @@ def create_camera(body: CameraCreate, store: StoreDep, response: Response) -> Ca
 
 
 @router.get("")
-def list_cameras(store: StoreDep) -> list[CameraPublic]:
-    return [public(c) for c in store.list_cameras()]
+def list_cameras(store: StoreDep, page: PageQuery, response: Response) -> list[CameraPublic]:
+    """The cameras by id, a page at a time (``Link: rel="next"`` while there may be more)."""
+    cameras = store.list_cameras(limit=page.limit, offset=page.offset)
+    page.link_next(response, len(cameras))
+    return [public(c) for c in cameras]
 
 
 @router.get("/{camera_id}", responses=ERRORS)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Literal
 
 import cv2
@@ -11,6 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from calib.maps import INTERPOLATIONS, remap_image
 from service.api.cameras import ERRORS, CameraPath
+from service.api.maps import AlphaQuery
 from service.api.profiles import VersionQuery
 from service.deps import MapsDep, SettingsDep
 from service.errors import UnprocessableError, UnsupportedMediaTypeError
@@ -69,7 +71,8 @@ async def _image_bytes(request: Request) -> tuple[bytes, str]:
             "content": {
                 m: {"schema": {"type": "string", "format": "binary"}} for m in _MEDIA.values()
             },
-            "description": "the corrected image, the profile's image size",
+            "description": "the corrected image, the profile's image size; X-Camera-Matrix "
+            "(JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region",
         },
         413: {"model": ErrorBody},
         415: {"model": ErrorBody},
@@ -80,7 +83,7 @@ async def undistort(
     request: Request,
     maps: MapsDep,
     settings: SettingsDep,
-    alpha: Annotated[float | None, Query(ge=0.0, le=1.0, allow_inf_nan=False)] = None,
+    alpha: AlphaQuery = None,
     interpolation: Interpolation = "linear",
     format: Annotated[
         ImageFormat | None, Query(description="default: jpeg for a JPEG, else png")
@@ -90,7 +93,7 @@ async def undistort(
 ) -> Response:
     """Correct one image with the active (or given) profile version."""
     data, name = await _image_bytes(request)
-    out, media_type, version_used = await run_in_threadpool(
+    out, media_type, version_used, frame = await run_in_threadpool(
         _correct,
         maps,
         settings.max_image_pixels,
@@ -103,7 +106,18 @@ async def undistort(
         quality,
         version,
     )
-    return Response(out, media_type=media_type, headers={"X-Profile-Version": str(version_used)})
+    return Response(
+        out, media_type=media_type, headers={"X-Profile-Version": str(version_used), **frame}
+    )
+
+
+def frame_headers(camera_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> dict[str, str]:
+    """The corrected image's camera matrix (JSON rows) and valid ROI (JSON x, y, w, h)."""
+    rows = np.asarray(camera_matrix, dtype=np.float64).tolist()
+    return {
+        "X-Camera-Matrix": json.dumps(rows, separators=(",", ":")),
+        "X-ROI": json.dumps([int(v) for v in roi], separators=(",", ":")),
+    }
 
 
 def _correct(
@@ -117,7 +131,7 @@ def _correct(
     fmt: str | None,
     quality: int,
     version: int | None,
-) -> tuple[bytes, str, int]:
+) -> tuple[bytes, str, int, dict[str, str]]:
     record, profile = maps.profile(camera_id, version)
     if not data:
         raise UnprocessableError("the image is empty")
@@ -147,4 +161,5 @@ def _correct(
     ok, encoded = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), corrected, params)
     if not ok:
         raise UnprocessableError(f"the corrected image cannot be encoded as {fmt}")
-    return encoded.tobytes(), _MEDIA[fmt], record.version
+    frame = frame_headers(tables.camera_matrix, tables.roi)
+    return encoded.tobytes(), _MEDIA[fmt], record.version, frame

@@ -14,6 +14,13 @@ from service.maps_service import MapsRequest
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
 
 NPZ = "application/octet-stream"
+#: The frame of a map (or of points): the image size and the free scaling.
+WidthQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
+HeightQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
+AlphaQuery = Annotated[
+    float | None,
+    Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),
+]
 
 
 @router.get(
@@ -31,16 +38,9 @@ NPZ = "application/octet-stream"
 def get_maps(
     camera_id: CameraPath,
     maps: MapsDep,
-    width: Annotated[
-        int | None, Query(ge=1, le=32767, description="default: the profile's")
-    ] = None,
-    height: Annotated[
-        int | None, Query(ge=1, le=32767, description="default: the profile's")
-    ] = None,
-    alpha: Annotated[
-        float | None,
-        Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),
-    ] = None,
+    width: WidthQuery = None,
+    height: HeightQuery = None,
+    alpha: AlphaQuery = None,
     direction: Literal["undistort", "distort"] = "undistort",
     map_type: Literal["float32", "fixed16"] = "float32",
     version: VersionQuery = None,

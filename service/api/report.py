@@ -16,12 +16,13 @@ import hashlib
 import threading
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi import APIRouter, Header, Request, Response
 
 from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
 from calib.detect import Detection, decode_image, target_from_dict
 from calib.profile import Profile
 from service.api.cameras import ERRORS, CameraPath
+from service.api.profiles import VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
 from service.store import Calibration, ProfileVersion, Store
@@ -60,9 +61,7 @@ def get_report(
     camera_id: CameraPath,
     request: Request,
     store: StoreDep,
-    version: Annotated[
-        int | None, Query(ge=1, description="profile version (default: the active one)")
-    ] = None,
+    version: VersionQuery = None,
     if_none_match: Annotated[str | None, Header()] = None,
 ) -> Response:
     """The calibration report of the active (or given) version: one HTML page, images inline."""

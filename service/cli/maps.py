@@ -24,7 +24,14 @@ import numpy as np
 
 from calib.camera import FloatArray
 from calib.errors import InvalidInputError
-from calib.maps import INTERPOLATIONS, MAP_TYPES, build_maps, distort_image, undistort_image
+from calib.maps import (
+    INTERPOLATIONS,
+    MAP_TYPES,
+    build_maps,
+    distort_image,
+    optimal_new_camera,
+    undistort_image,
+)
 from calib.profile import load_profile
 from calib.projection import distort_points, undistort_points
 from service.maps_service import npz_bytes
@@ -91,11 +98,17 @@ def register(subparsers: Any) -> None:
         help="undistort (or distort) points read on stdin",
         description=(
             "Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write "
-            "them undistorted, in pixels of the profile's camera matrix, in the same form. "
-            "Points with no valid pre-image are written as nan (JSON: null)."
+            "them undistorted, in pixels of the camera matrix of `undistort maps` with the "
+            "same --size and --alpha (default: the profile's own), in the same form; the "
+            "matrix is written to stderr. Points with no valid pre-image are written as nan "
+            "(JSON: null)."
         ),
     )
     p.add_argument("profile", help="profile JSON")
+    p.add_argument(
+        "--size", help="WIDTHxHEIGHT of the image the points are in (default: the profile's)"
+    )
+    _alpha_argument(p)
     p.add_argument(
         "--normalized",
         action="store_true",
@@ -219,8 +232,10 @@ def _read_image(path: str) -> np.ndarray:
 def run_points(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     points, as_json = read_stdin_points()
-    K, model = profile.intrinsics, profile.model
-    P = None if args.normalized else K.K
+    size = parse_size(args.size) if args.size else profile.image_size
+    K, model = profile.intrinsics_for(*size), profile.model
+    new_camera = K.K if args.alpha is None else optimal_new_camera(K, model, size, args.alpha)[0]
+    P = None if args.normalized else new_camera
     if args.distort:
         out = distort_points(points, K, model, P=P)
     else:
@@ -232,6 +247,9 @@ def run_points(args: argparse.Namespace) -> int:
     else:
         for u, v in out.tolist():
             print(f"{u:.12g} {v:.12g}")
+    if P is not None:
+        rows = np.asarray(P, dtype=np.float64).tolist()
+        print(f"undistort points: pixels of camera matrix {json.dumps(rows)}", file=sys.stderr)
     if bad:
         print(
             f"undistort points: {bad} of {len(out)} point(s) have no valid "

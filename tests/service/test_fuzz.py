@@ -46,7 +46,7 @@ CONFIG = SchemathesisConfig.from_dict(
     {
         "dictionaries": {"cameras": {"values": [CAM]}},
         "parameters": {"path.camera_id": {"dictionary": "cameras", "probability": 0.5}},
-        "auth": {"openapi": {"HTTPBearer": {"bearer": TOKEN}}},
+        "auth": {"openapi": {"bearer": {"bearer": TOKEN}}},
     }
 )
 schema = schemathesis.openapi.from_path(ROOT / "openapi.yaml", config=CONFIG)
