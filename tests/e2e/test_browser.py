@@ -169,5 +169,61 @@ def test_activate_an_older_version(server: Server, browser: Browser) -> None:
     assert console.errors == []
 
 
+def test_login_cookie_and_csrf_in_the_browser(tmp_path: Path, browser: Browser) -> None:
+    """With tokens set the pages send the browser to the login form; after logging in with
+    a write token the page's own script creates a camera (the cookie and its CSRF header)
+    and activates a version; a read token's login sees the pages but its change is 403."""
+    env = {"UNDISTORT_READ_TOKENS": "r-token", "UNDISTORT_WRITE_TOKENS": "w-token"}
+    srv = start_server(tmp_path, env)
+    try:
+        with httpx.Client(
+            base_url=srv.url, timeout=60, headers={"Authorization": "Bearer w-token"}
+        ) as c:
+            c.post("/cameras", json={"id": "guarded"})
+            for _ in range(2):
+                assert (
+                    c.put(
+                        "/cameras/guarded/profile", content=boards.true_profile().to_json()
+                    ).status_code
+                    == 201
+                )
+        page = browser.new_page()
+        page.goto(f"{srv.url}/ui/cameras/guarded")
+        assert "/login" in page.url
+        page.fill("#login [name=token]", "w-token")
+        with page.expect_navigation():
+            page.click("#login button[type=submit]")
+        assert page.url.endswith("/ui/cameras/guarded")
+        cookies = {c["name"]: c for c in page.context.cookies()}
+        assert (
+            cookies["undistort_token"]["httpOnly"]
+            and cookies["undistort_token"]["sameSite"] == "Strict"
+        )
+        assert page.evaluate("document.cookie").find("undistort_token") == -1  # not for scripts
+        with page.expect_navigation():
+            page.click("#version-1 button[data-activate]")
+        assert "active" in page.locator("#version-1").inner_text()
+        page.goto(srv.url + "/")
+        page.fill("#new-camera [name=id]", "made-in-browser")
+        with page.expect_navigation():
+            page.click("#new-camera button[type=submit]")
+        assert page.url.endswith("/ui/cameras/made-in-browser")
+        # log out, log in with the read token: pages yes, changes no
+        with page.expect_navigation():
+            page.click("form.logout button")
+        page.goto(srv.url + "/")
+        assert "/login" in page.url
+        page.fill("#login [name=token]", "r-token")
+        with page.expect_navigation():
+            page.click("#login button[type=submit]")
+        page.fill("#new-camera [name=id]", "not-allowed")
+        page.click("#new-camera button[type=submit]")
+        page.wait_for_selector("#new-camera-status.error")
+        assert "role" in page.locator("#new-camera-status").inner_text()
+        page.close()
+    finally:
+        srv.stop()
+
+
 def test_artifacts_folder_is_ignored() -> None:
     assert "test-artifacts/" in (ROOT / ".gitignore").read_text().split()

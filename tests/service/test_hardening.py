@@ -675,3 +675,23 @@ def test_map_builds_share_a_memory_budget(tmp_path: Path) -> None:
                 assert r.headers["retry-after"] == "1" and "budget" in r.json()["detail"]
     finally:
         server.stop()
+
+
+def test_docs_follow_reads_unless_configured_open(tmp_path: Path) -> None:
+    env = {
+        "UNDISTORT_READ_TOKENS": "r",
+        "UNDISTORT_WRITE_TOKENS": "w",
+        "UNDISTORT_GUARD_DOCS": "false",
+    }
+    server = start_server(tmp_path, env)
+    try:
+        with server.client() as http:
+            for path in ("/docs", "/redoc", "/openapi.json"):
+                assert http.get(path).status_code == 200, path
+            assert http.get("/cameras").status_code == 401
+            assert (
+                http.get("/openapi.json").json()["paths"]["/cameras"]["get"]["x-required-role"]
+                == "read"
+            )
+    finally:
+        server.stop()
