@@ -1,15 +1,17 @@
 """The HTTP connections of ``undistort serve``: uvicorn's protocol with slow-client bounds.
 
-uvicorn closes idle keep-alive connections (``timeout_keep_alive``) and can
-answer 503 past ``limit_concurrency``, but it waits forever for a request head
-that never completes, and keeps every connection it accepts (each one a file
-descriptor). :class:`GuardedHttpToolsProtocol` adds, per connection:
+uvicorn closes idle keep-alive connections (``timeout_keep_alive``), but it
+waits forever for a request head that never completes, keeps every connection
+it accepts (each one a file descriptor; its ``limit_concurrency`` answers a
+plain-text 503 only once a request head has arrived) and answers a request it
+cannot parse in plain text. :class:`GuardedHttpToolsProtocol` adds, per connection:
 
 - a deadline for the request head (``UNDISTORT_HEADER_TIMEOUT_SECONDS``, from
   the connection's start or the request's first byte): past it, 408 and close;
 - a bound on the bytes of the request head (``UNDISTORT_MAX_HEADER_BYTES``): 431;
 - bounds on open connections, in all (``UNDISTORT_MAX_CONNECTIONS``) and per
-  client address (``UNDISTORT_MAX_CONNECTIONS_PER_CLIENT``): 503 and close at once.
+  client address (``UNDISTORT_MAX_CONNECTIONS_PER_CLIENT``): 503 and close at once;
+- the project's JSON error body on uvicorn's own 400 (a request it cannot parse).
 
 The body's pace is the Gate middleware's business (:mod:`service.middleware`).
 The limits come from :class:`service.settings.Settings` (the environment),
@@ -153,6 +155,10 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
                 f"the request line and headers did not arrive within {seconds:g} s",
             )
         )
+
+    def send_400_response(self, msg: str) -> None:
+        """uvicorn's answer to a request it cannot parse, as the JSON error body."""
+        self._close_with(_answer(400, "Bad Request", "bad_request", msg))
 
     def _refuse(self, detail: str) -> None:
         self._close_with(

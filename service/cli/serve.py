@@ -44,11 +44,10 @@ def run(args: argparse.Namespace) -> int:
         proxy_headers=False,
         server_header=False,
         # slow clients: service/connections.py bounds the request head's time and size and
-        # the open connections; uvicorn closes idle keep-alive connections and answers 503
-        # past limit_concurrency (connections or requests in progress)
+        # the open connections (its 503 is the JSON error body, at accept time, which
+        # uvicorn's limit_concurrency is not); uvicorn closes idle keep-alive connections
         http="service.connections:GuardedHttpToolsProtocol",
         timeout_keep_alive=settings.keep_alive_seconds,
-        limit_concurrency=settings.max_connections,
         h11_max_incomplete_event_size=settings.max_header_bytes,
     )
     return 0

@@ -695,3 +695,8 @@ def test_docs_follow_reads_unless_configured_open(tmp_path: Path) -> None:
             )
     finally:
         server.stop()
+
+
+def test_unparseable_request_is_the_json_error_body(guarded: Server) -> None:
+    status, data, _ = raw(guarded, b"GET / HTTP/1.1\r\nHost: x\r\nBad Header Line\r\n\r\n")
+    assert status == 400 and b"application/json" in data and b'"bad_request"' in data, data
