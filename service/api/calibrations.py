@@ -24,7 +24,7 @@ from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
-from service.errors import NotFoundError, TooLargeError, UnprocessableError
+from service.errors import NotFoundError, TooLargeError, UnprocessableError, public_detail
 from service.imageinfo import check_image_pixels
 from service.schemas import (
     CalibrationAccepted,
@@ -132,7 +132,7 @@ def summary(job: Calibration) -> CalibrationSummary:
             images_total=job.progress_total,
             fraction=job.fraction,
         ),
-        error=job.error,
+        error=None if job.error is None else public_detail(job.error),
         profile_version=job.profile_version,
         attempts=job.attempts,
         created_at=job.created_at,
@@ -154,7 +154,7 @@ def public(job: Calibration) -> CalibrationPublic:
                 detected=None if det is None else corners is not None,
                 image_size=None if det is None else list(det["image_size"]),
                 corners=None if corners is None else len(corners),
-                reason=None if det is None else det.get("reason"),
+                reason=None if det is None else public_detail(str(det.get("reason") or "")) or None,
             )
         )
     return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=job.result)

@@ -700,3 +700,17 @@ def test_docs_follow_reads_unless_configured_open(tmp_path: Path) -> None:
 def test_unparseable_request_is_the_json_error_body(guarded: Server) -> None:
     status, data, _ = raw(guarded, b"GET / HTTP/1.1\r\nHost: x\r\nBad Header Line\r\n\r\n")
     assert status == 400 and b"application/json" in data and b'"bad_request"' in data, data
+
+
+def test_opencv_messages_are_put_in_words() -> None:
+    """A real cv2.error text (OpenCV's own, from a failing call here) loses its source
+    path and assertion in every detail the service sends."""
+    from service.errors import public_detail
+
+    with pytest.raises(cv2.error) as caught:
+        cv2.remap(np.zeros((0, 0), np.uint8), np.zeros((2, 2), np.float32), None, cv2.INTER_LINEAR)
+    text = f"the image cannot be corrected: {caught.value}"
+    assert ".cpp" in text and "OpenCV(" in text  # what OpenCV says
+    said = public_detail(text)
+    assert ".cpp" not in said and "OpenCV(" not in said and "remap" in said, said
+    assert said.startswith("the image cannot be corrected: OpenCV's ")
