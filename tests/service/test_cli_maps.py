@@ -193,6 +193,34 @@ def test_points_lines_in_lines_out(
     np.testing.assert_allclose(got, undistort_points(np.array(PIXELS), K, LENS, P=K.K), atol=1e-8)
 
 
+@pytest.mark.parametrize("size", [None, (320, 240)])
+def test_points_in_the_frame_of_maps_with_the_same_alpha(
+    profile: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    size: tuple[int, int] | None,
+) -> None:
+    """`points --alpha 0` pixels are those of `maps --alpha 0`: the camera matrix it names
+    is the maps' and the map at an undistorted point samples the raw point back."""
+    extra = ["--size", f"{size[0]}x{size[1]}"] if size else []
+    assert (
+        run(["maps", str(profile), "--alpha", "0", "--out", str(tmp_path / "m.npz"), *extra]) == 0
+    )
+    capsys.readouterr()  # what maps said
+    with np.load(tmp_path / "m.npz") as z:
+        map1, map2, P = z["map1"], z["map2"], z["camera_matrix"]
+    scale = 1.0 if size is None else size[0] / SIZE[0]
+    raw = (np.array(PIXELS[:2]) * scale).tolist()
+    assert run(["points", str(profile), "--alpha", "0", *extra], json.dumps(raw), monkeypatch) == 0
+    captured = capsys.readouterr()
+    named = json.loads(captured.err.split("camera matrix ", 1)[1].splitlines()[0])
+    np.testing.assert_allclose(named, P, rtol=1e-12)
+    for (u, v), (su, sv) in zip(json.loads(captured.out), raw, strict=True):
+        iu, iv = round(u), round(v)  # the map at the nearest pixel: within about a pixel
+        np.testing.assert_allclose([map1[iv, iu], map2[iv, iu]], [su, sv], atol=1.5)
+
+
 def test_points_json_normalized(
     profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
