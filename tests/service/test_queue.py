@@ -17,9 +17,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from pydantic import ValidationError
 from sqlalchemy import select
 
 from service.db import ServerRow
+from service.settings import Settings
 from service.store import RELEASED_STAGE, TAKEN_OVER_STAGE, Store
 from tests.support.jobs import (
     assert_one_version_by,
@@ -260,3 +262,11 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt(
             assert http.get("/cameras/doomed").json()["versions"] == 0
     finally:
         last.stop()
+
+
+def test_a_lease_shorter_than_two_heartbeats_is_refused() -> None:
+    """A lease the heartbeat cannot renew in time would hand running jobs to other
+    servers while they run: the settings refuse it, naming both."""
+    with pytest.raises(ValidationError, match=r"job_lease_seconds .* heartbeat_seconds"):
+        Settings(heartbeat_seconds=5.0, job_lease_seconds=9.0)
+    assert Settings(heartbeat_seconds=5.0, job_lease_seconds=10.0).job_lease_seconds == 10.0
