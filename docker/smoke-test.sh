@@ -196,7 +196,7 @@ log "host venv from the same wheelhouse (the reference for the checks), in the b
 (
     "$python" -m venv "$work/venv" \
         && "$work/venv/bin/pip" install --quiet --disable-pip-version-check --no-index \
-            --find-links "$work/context/wheels" undistort
+            --find-links "$work/context/wheels" 'undistort[service,postgres]'
 ) >"$work/venv.log" 2>&1 &
 venv_pid=$!
 client=("$work/venv/bin/python" "$root/docker/smoke_client.py")
