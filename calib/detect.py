@@ -433,6 +433,8 @@ class CharucoTarget(Target):
         square_size: square side.
         marker_size: marker side, smaller than the square.
         dictionary: an OpenCV predefined dictionary name (a key of :data:`DICTIONARIES`).
+        legacy: the layout OpenCV drew before 4.6.0 (``CharucoBoard.setLegacyPattern``);
+            it differs from today's on boards with an even number of rows.
 
     Raises:
         InvalidInputError: an unknown dictionary, a marker not smaller than the
@@ -450,6 +452,7 @@ class CharucoTarget(Target):
         square_size: float,
         marker_size: float | None = None,
         dictionary: str | None = None,
+        legacy: bool = False,
     ) -> None:
         super().__init__(pattern, square_size)
         if marker_size is None:
@@ -486,16 +489,22 @@ class CharucoTarget(Target):
         self.board = cv2.aruco.CharucoBoard(
             (cols, rows), self.square_size, self.marker_size, self._dict
         )
+        self.legacy = bool(legacy)
+        self.board.setLegacyPattern(self.legacy)
         self._detector: Any = None
 
     @property
     def description(self) -> str:
         # Only the marker/square ratio changes what the detector sees.
         ratio = self.marker_size / self.square_size
-        return f"charuco {self.pattern_text} {self.dictionary} m/s={ratio:.6g}"
+        legacy = " legacy" if self.legacy else ""
+        return f"charuco {self.pattern_text} {self.dictionary} m/s={ratio:.6g}{legacy}"
 
     def to_dict(self) -> dict[str, Any]:
-        return {**super().to_dict(), "marker_size": self.marker_size, "dictionary": self.dictionary}
+        out = {**super().to_dict(), "marker_size": self.marker_size, "dictionary": self.dictionary}
+        if self.legacy:
+            out["legacy"] = True
+        return out
 
     def object_points(self) -> FloatArray:
         return np.asarray(self.board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
@@ -542,9 +551,15 @@ class CharucoTarget(Target):
                 f"markers with ids up to {max(beyond)} seen but a {self.pattern_text} board has "
                 f"ids 0..{limit - 1}: does the pattern match the board?"
             )
+        hint = ""
+        if n == 0 and len(seen) >= 4 and self.pattern[1] % 2 == 0:
+            hint = (
+                "; markers but no corners: a board drawn by OpenCV before 4.6 needs the "
+                "legacy pattern" + (" (or does not need it)" if self.legacy else "")
+            )
         return (
             f"{n} ChArUco corners found ({len(seen)} markers), fewer than the "
-            f"{MIN_PARTIAL_POINTS} a view needs"
+            f"{MIN_PARTIAL_POINTS} a view needs{hint}"
         )
 
     def draw(self, pixels_per_unit: float) -> tuple[NDArray[np.uint8], float]:
@@ -647,6 +662,7 @@ def make_target(
     square_size: float = 1.0,
     marker_size: float | None = None,
     dictionary: str | None = None,
+    legacy: bool = False,
 ) -> Target:
     """A target from its description (as the CLI and the HTTP API take it).
 
@@ -655,6 +671,7 @@ def make_target(
         pattern: ``(columns, rows)`` or ``"COLSxROWS"``.
         square_size: square side or grid spacing, > 0.
         marker_size, dictionary: ChArUco only (and required there).
+        legacy: ChArUco only: OpenCV's layout before 4.6 (:class:`CharucoTarget`).
 
     Raises:
         InvalidInputError: an unknown kind, a bad pattern or size, ChArUco
@@ -669,8 +686,12 @@ def make_target(
         raise InvalidInputError(f"unknown target {kind!r}; known: {', '.join(TARGETS)}")
     pat = parse_pattern(pattern) if isinstance(pattern, str) else pattern
     if cls is CharucoTarget:
-        return CharucoTarget(pat, square_size, marker_size, dictionary)
-    extra = [n for n, v in (("marker size", marker_size), ("dictionary", dictionary)) if v]
+        return CharucoTarget(pat, square_size, marker_size, dictionary, legacy)
+    extra = [
+        n
+        for n, v in (("marker size", marker_size), ("dictionary", dictionary), ("legacy", legacy))
+        if v
+    ]
     if extra:
         raise InvalidInputError(f"{' and '.join(extra)} only apply to a charuco target, not {kind}")
     return cls(pat, square_size)
@@ -690,6 +711,7 @@ def target_from_dict(data: dict[str, Any]) -> Target:
             float(data["square_size"]),
             data.get("marker_size"),
             data.get("dictionary"),
+            bool(data.get("legacy", False)),
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, InvalidInputError):

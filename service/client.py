@@ -268,14 +268,16 @@ class UndistortClient:
         target: str = "chessboard",
         marker_size: float | None = None,
         dictionary: str | None = None,
+        legacy: bool = False,
     ) -> dict[str, Any]:
         """Upload images, wait for the job, return its final state.
 
         Args:
             images: paths, or ``(name, bytes)`` pairs.
             progress: called with the job's ``progress`` on every poll.
-            target, marker_size, dictionary: the target (``chessboard``, ``charuco``,
-                ``circles``, ``acircles``); ChArUco's marker side and dictionary name.
+            target, marker_size, dictionary, legacy: the target (``chessboard``,
+                ``charuco``, ``circles``, ``acircles``); ChArUco's marker side, dictionary
+                name and whether the board has OpenCV's layout before 4.6.
 
         Raises:
             UndistortError: the request was refused.
@@ -301,6 +303,8 @@ class UndistortClient:
             form["marker_size"] = str(marker_size)
         if dictionary is not None:
             form["dictionary"] = dictionary
+        if legacy:
+            form["legacy"] = "true"
         cid = self._json("POST", f"/cameras/{camera_id}/calibrations", files=files, data=form)[
             "calibration_id"
         ]

@@ -87,17 +87,26 @@ DictionaryForm = Annotated[
 ]
 
 
+LegacyForm = Annotated[
+    bool,
+    Form(description="ChArUco board drawn by OpenCV before 4.6 (layout of even row counts)"),
+]
+
+
 def target_of_form(
     target: str | None,
     pattern: str | None,
     square_size: float | None,
     marker_size: float | None,
     dictionary: str | None,
+    legacy: bool = False,
 ) -> Target:
     """The target a form with images describes (422 naming what is missing or wrong)."""
     if pattern is None or square_size is None:
         raise UnprocessableError("'pattern' (like 9x6) and 'square_size' are required with images")
-    return make_target(target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary)
+    return make_target(
+        target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary, legacy
+    )
 
 
 def check_model(model: str, segments: int) -> str:
@@ -207,6 +216,7 @@ def create_calibration(
     square_size: SquareForm = None,
     marker_size: MarkerForm = None,
     dictionary: DictionaryForm = None,
+    legacy: LegacyForm = False,
     model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = "piecewise",
     segments: Annotated[int, Form(ge=1, le=16)] = 2,
     inputs_from: Annotated[
@@ -239,6 +249,7 @@ def create_calibration(
             pattern = source.options.get("pattern")
             marker_size = marker_size or source.options.get("marker_size")
             dictionary = dictionary or source.options.get("dictionary")
+            legacy = legacy or bool(source.options.get("legacy", False))
         square_size = square_size or source.options.get("square_size")
     if points is not None:
         kind = "points"
@@ -247,7 +258,7 @@ def create_calibration(
         _check_points(parse_points(data, name), settings)  # 422/413 before anything is stored
         uploads = [Upload(name, data)]
     elif kind == "images":
-        board = target_of_form(target, pattern, square_size, marker_size, dictionary)
+        board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         options.update(board.to_dict())
         if images:
             uploads = _read_images(images, settings)

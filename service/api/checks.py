@@ -23,6 +23,7 @@ from calib.uncertainty import uncertainty_grid
 from calib.verify import Verification, verify, verify_detections
 from service.api.calibrations import (
     DictionaryForm,
+    LegacyForm,
     MarkerForm,
     PatternForm,
     SquareForm,
@@ -147,6 +148,7 @@ def post_verify(
     square_size: SquareForm = None,
     marker_size: MarkerForm = None,
     dictionary: DictionaryForm = None,
+    legacy: LegacyForm = False,
     max_rms_px: Annotated[
         float | None,
         Form(gt=0, allow_inf_nan=False, description="threshold (default: the server's setting)"),
@@ -180,7 +182,7 @@ def post_verify(
         result = _verify_images(
             profile,
             images or [],
-            target_of_form(target, pattern, square_size, marker_size, dictionary),
+            target_of_form(target, pattern, square_size, marker_size, dictionary, legacy),
             threshold,
             settings.verify_max_images,
             settings.max_image_pixels,

@@ -107,6 +107,11 @@ def add_target_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help=f"ChArUco dictionary, an OpenCV name such as DICT_5X5_100 ({len(DICTIONARIES)} known)",
     )
+    p.add_argument(
+        "--legacy",
+        action="store_true",
+        help="ChArUco board drawn by OpenCV before 4.6 (its layout differs for even row counts)",
+    )
 
 
 def target_from_args(args: argparse.Namespace) -> Target:
@@ -117,7 +122,9 @@ def target_from_args(args: argparse.Namespace) -> Target:
     """
     if args.pattern is None or args.square is None:
         raise InvalidInputError(f"{args.target} images need --pattern COLSxROWS and --square SIZE")
-    return make_target(args.target, args.pattern, args.square, args.marker, args.dictionary)
+    return make_target(
+        args.target, args.pattern, args.square, args.marker, args.dictionary, args.legacy
+    )
 
 
 class ProgressBar:

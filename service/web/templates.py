@@ -79,6 +79,7 @@ $checks
 <span id="charuco-fields" hidden>
 <label>marker size <input type="number" name="marker_size" step="any" min="0"></label>
 <label>dictionary <select name="dictionary">$dictionaries</select></label>
+<label><input type="checkbox" name="legacy" value="true"> drawn by OpenCV before 4.6</label>
 </span>
 <label>model <select name="model">$models</select></label>
 <label>segments <input type="number" name="segments" value="2" min="1" max="16"></label>
@@ -160,7 +161,9 @@ if (upload) {
     event.preventDefault();
     const camera = upload.dataset.camera;
     const data = new FormData(upload);
-    if (data.get("target") !== "charuco") { data.delete("marker_size"); data.delete("dictionary"); }
+    if (data.get("target") !== "charuco") {
+      data.delete("marker_size"); data.delete("dictionary"); data.delete("legacy");
+    }
     document.getElementById("job").hidden = false;
     const status = document.getElementById("job-status");
     status.className = ""; status.textContent = "uploading";

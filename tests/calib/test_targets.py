@@ -293,3 +293,22 @@ def test_report_draws_partial_views(rendered: dict[str, Rendered]) -> None:
     assert {"residual_vectors", "residual_stats", "coverage", "image"} <= set(keys), keys
     assert report.missing == ()
     assert "straight to" in report.figure("image").caption  # rows of a partial view drawn
+
+
+def test_legacy_charuco_boards() -> None:
+    """A board drawn by OpenCV before 4.6 (even row count): its corners are found only
+    with ``legacy``, and the detector says so otherwise."""
+    legacy = make_target("charuco", "10x8", 20.0, 15.0, "DICT_5X5_100", legacy=True)
+    today = make_target("charuco", "10x8", 20.0, 15.0, "DICT_5X5_100")
+    assert legacy.description != today.description
+    assert target_from_dict(legacy.to_dict()) == legacy
+    camera = target_camera(TRUTH, legacy, SIZE, FOCAL, 3, fill=0.6)
+    image = render_targets(camera, legacy, views=[0], blur_sigma=0.5)[0]
+    found = legacy.detect(image, "legacy.png")
+    assert found.corners is not None and found.ids is not None
+    err = found.corners - camera.project()[0][found.ids]
+    assert len(found.ids) > 50 and np.abs(err).max() < 0.35
+    missed = today.detect(image, "legacy.png")
+    assert not missed.ok and missed.reason is not None and "legacy pattern" in missed.reason
+    with pytest.raises(InvalidInputError, match="legacy only apply to a charuco"):
+        make_target("circles", "4x4", 1.0, legacy=True)

@@ -219,6 +219,7 @@ def test_calibrate_circle_grid_images(circle_images, tmp_path, capsys) -> None:
         (["--target", "charuco", "--marker", "15", "--dictionary", "DICT_1X1_1"], "unknown ArUco"),
         (["--target", "charuco", "--marker", "30", "--dictionary", "DICT_5X5_100"], "smaller"),
         (["--target", "circles", "--dictionary", "DICT_5X5_100"], "only apply to a charuco"),
+        (["--target", "acircles", "--legacy"], "legacy only apply to a charuco"),
         (
             ["--target", "charuco", "--marker", "15", "--dictionary", "DICT_5X5_100"],
             "charuco 4x11 found, got 0 of 4",

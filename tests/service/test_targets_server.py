@@ -114,6 +114,10 @@ def test_charuco_with_partial_views_calibrates(server: Server) -> None:
             ("only apply to a charuco",),
         ),
         ({"target": "dots", "pattern": "9x6", "square_size": 1.0}, ("target",)),
+        (
+            {"target": "circles", "pattern": "9x6", "square_size": 1.0, "legacy": "true"},
+            ("legacy only apply to a charuco",),
+        ),
         ({"target": "acircles", "pattern": "4", "square_size": 1.0}, ("pattern",)),
     ],
 )
