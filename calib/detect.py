@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import re
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -266,15 +267,13 @@ def decode_image(data: bytes, name: str) -> NDArray[np.uint8]:
     return _as_gray(image, name)
 
 
-def common_image_size(
-    sizes: dict[str, tuple[int, int]] | list[tuple[str, tuple[int, int]]],
-) -> tuple[int, int]:
-    """The one ``(width, height)`` of a set of named images.
+def common_image_size(sizes: Sequence[tuple[str, tuple[int, int]]]) -> tuple[int, int]:
+    """The one ``(width, height)`` of ``(name, (width, height))`` pairs (names may repeat).
 
     Raises:
         InvalidInputError: no images, or images of different sizes (each listed).
     """
-    items = list(sizes.items()) if isinstance(sizes, dict) else list(sizes)
+    items = list(sizes)
     if not items:
         raise InvalidInputError("no images given")
     distinct = {tuple(s) for _, s in items}
