@@ -14,7 +14,6 @@ script sends it with every call.
 from __future__ import annotations
 
 import hmac
-import html
 import secrets
 from typing import Annotated
 from urllib.parse import urlencode
@@ -27,7 +26,7 @@ from starlette.types import Scope
 
 from service.auth import Tokens
 from service.deps import SettingsDep
-from service.web import templates
+from service.web import render
 
 router = APIRouter(include_in_schema=False)
 
@@ -84,12 +83,8 @@ def login_page(
     next: Annotated[str, Query(max_length=2000)] = "/",
     error: Annotated[str | None, Query(max_length=20)] = None,
 ) -> HTMLResponse:
-    message = '<p class="error">That token is not valid.</p>' if error else ""
-    body = templates.LOGIN.substitute(next=html.escape(_safe_next(next)), message=message)
-    return HTMLResponse(
-        templates.PAGE.substitute(
-            title="undistort: log in", style=templates.STYLE, body=body, script="", logout=""
-        )
+    return render.page(
+        "login.html", "undistort: log in", script=False, next=_safe_next(next), error=bool(error)
     )
 
 

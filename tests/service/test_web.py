@@ -61,7 +61,7 @@ def test_cameras_page_lists_active_version_model_and_rms(imported: TestClient) -
 def test_camera_page_has_versions_report_maps_and_upload_form(imported: TestClient) -> None:
     imported.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
     page = imported.get(f"/ui/cameras/{CAM}").text
-    assert '<tr class=active id="version-2">' in page
+    assert '<tr class="active" id="version-2">' in page
     assert 'data-activate="1"' in page and 'data-activate="2"' not in page
     assert f'href="/cameras/{CAM}/maps?version=1&amp;map_type=fixed16&amp;alpha=0"' in page or (
         f'href="/cameras/{CAM}/maps?version=1&map_type=fixed16&alpha=0"' in page
