@@ -32,7 +32,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # `pip install undistort` is the library alone
+            raise SystemExit(
+                f"undistort: the command needs the service's dependencies ({exc.name} is "
+                "missing): pip install 'undistort[service]'"
+            ) from exc
+        module.register(sub)
     return parser
 
 
