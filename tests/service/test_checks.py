@@ -204,4 +204,5 @@ def test_camera_page_lists_checks_and_version_changes(client: TestClient, fitted
     heatmap = client.get(f"/cameras/{fitted}/diff/heatmap", params={"from": 1, "to": 2})
     assert heatmap.status_code == 200 and heatmap.content.startswith(b"\x89PNG")
     assert heatmap.headers["x-diff-versions"] == "1->2"
-    assert f'src="/cameras/{fitted}/diff/heatmap?from=1&to=2"' in page
+    # the page's heatmap is that one (an attribute's "&" is written "&amp;" in HTML)
+    assert f'src="/cameras/{fitted}/diff/heatmap?from=1&amp;to=2"' in page
