@@ -389,7 +389,7 @@ def _undistort_radial(
 #: thousand points many times, and under load the thread start dominated).
 PARALLEL_MIN_POINTS = 50_000
 #: Points per chunk of work shared between threads (about 1 ms of work).
-_CHUNK_POINTS = 1 << 15
+CHUNK_POINTS = 1 << 15
 
 
 class RadialInverse:
@@ -453,7 +453,7 @@ class RadialInverse:
             self.plan, self.knots_rd, self.rd_valid, out, valid,
         )  # fmt: skip
         n = src.shape[0]
-        run_chunked(_undistort_radial, n, args, _CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
+        run_chunked(_undistort_radial, n, args, CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
         return out.reshape(*shape, 2), valid.reshape(shape)
 
 

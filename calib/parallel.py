@@ -16,10 +16,20 @@ numba thread per calling thread (numba's thread count is per thread): numba
 compiles a parallel loop body about twice as fast as the same plain loop
 (measured on the table and point kernels, docs/benchmarks.md), and the work
 sharing is done here.
+
+Threading layers: numba's ``workqueue`` layer (the one it falls back to where
+neither TBB nor OpenMP loads, e.g. a slim container without libgomp) must not
+be entered by two threads at once: it prints "Concurrent access has been
+detected" and leaves chunks undone, so tables come out wrong. At import this
+module asks numba for a thread-safe layer whenever one loads; where none does
+(or ``NUMBA_THREADING_LAYER`` names ``workqueue``), every kernel call takes one
+process-wide lock and runs on the calling thread with all of numba's threads,
+so concurrent callers queue instead of corrupting each other.
 """
 
 from __future__ import annotations
 
+import importlib
 import itertools
 import os
 import threading
@@ -28,6 +38,34 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba as nb
+
+_SAFE_LAYERS = ("tbb", "omp", "threadsafe")
+
+
+def _choose_threading_layer() -> bool:
+    """Ask numba for a thread-safe layer where one loads; True if kernels may run concurrently.
+
+    An explicit ``NUMBA_THREADING_LAYER`` is respected. Must run before the first
+    parallel kernel launch (numba reads the setting then), hence at import.
+    """
+    chosen = os.environ.get("NUMBA_THREADING_LAYER", "").strip().lower()
+    if chosen and chosen != "default":
+        return chosen in _SAFE_LAYERS
+    for pool in ("tbbpool", "omppool"):
+        try:
+            importlib.import_module(f"numba.np.ufunc.{pool}")
+        except (ImportError, OSError):
+            continue
+        nb.config.THREADING_LAYER = "threadsafe"  # type: ignore[attr-defined]
+        return True
+    return False
+
+
+#: True where kernels may be launched from several threads at once (TBB or OpenMP).
+THREADSAFE = _choose_threading_layer()
+#: Held around every launch where it is not (the workqueue layer).
+_LAUNCH = threading.Lock()
+
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
@@ -109,6 +147,10 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
     With one thread (or one chunk) the kernel runs once on the calling thread.
     An exception in a helper's chunk is raised here, after the other chunks.
     """
+    if not THREADSAFE:
+        with _LAUNCH:  # one launch at a time; numba's own threads share the loop
+            kernel(0, total, *args)
+        return
     n_threads = threads()
     if n_threads == 1 or total <= chunk:
         _on_this_thread(kernel, 0, total, args)

@@ -21,8 +21,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
-from calib.cubic import PARALLEL_MIN_POINTS, RadialInverse
+from calib.cubic import CHUNK_POINTS, PARALLEL_MIN_POINTS, RadialInverse
 from calib.errors import InvalidParameterError
+from calib.parallel import run_chunked
 from calib.solvers import invert_distortion
 
 ParamsLike = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
@@ -239,9 +240,10 @@ def _eval_piecewise_poly_serial(r, knots, coeffs, f, df, seg):  # type: ignore[n
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
-def _eval_piecewise_poly_parallel(r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
-    for i in nb.prange(r.shape[0]):
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _eval_piecewise_poly_chunk(start, stop, r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
+    """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
+    for i in nb.prange(start, stop):
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
 
 
@@ -321,12 +323,11 @@ class RadialModel(LensModel):
         f = np.empty_like(flat)
         df = np.empty_like(flat)
         seg = np.empty(flat.shape, dtype=np.int64)
-        kernel = (
-            _eval_piecewise_poly_parallel
-            if flat.size >= PARALLEL_MIN_POINTS
-            else _eval_piecewise_poly_serial
-        )
-        kernel(flat, self._knots, self._coeffs, f, df, seg)
+        args = (flat, self._knots, self._coeffs, f, df, seg)
+        if flat.size >= PARALLEL_MIN_POINTS:
+            run_chunked(_eval_piecewise_poly_chunk, flat.size, args, CHUNK_POINTS)
+        else:
+            _eval_piecewise_poly_serial(*args)
         return f.reshape(r.shape), df.reshape(r.shape), seg.reshape(r.shape)
 
     def radial_function(self, r: ArrayLike) -> FloatArray:

@@ -62,3 +62,67 @@ def test_an_error_in_any_chunk_is_raised(failing: int) -> None:
 
     with pytest.raises(ValueError, match=f"chunk at {failing * 10}"):
         run_chunked(kernel, 100, (), 10)
+
+
+def test_a_thread_safe_layer_is_chosen_where_one_loads() -> None:
+    # This machine has OpenMP (libgomp); numba would otherwise be free to pick workqueue.
+    from calib import parallel
+
+    counts = np.zeros(10, dtype=np.int64)
+    run_chunked(_count, 10, (counts,), 3)
+    assert parallel.THREADSAFE
+    assert nb.threading_layer() in ("tbb", "omp")
+
+
+# Run in a child with the workqueue layer forced: concurrent table and point calls
+# from four threads must equal the same calls made one after another, and numba
+# must not report concurrent access (which it does while leaving work undone).
+_WORKQUEUE_CHILD = """
+import threading
+import numpy as np
+from calib import Intrinsics, make_model, undistort_points
+from calib import parallel
+from calib.maps import build_maps
+
+assert not parallel.THREADSAFE
+K = Intrinsics(alpha=900.0, gamma=0.0, beta=905.0, u0=639.5, v0=479.5)
+lens = make_model("piecewise", {"f1": 0.97, "d1": -0.08, "f2": 0.90}, r2=1.0)
+pixels = np.random.default_rng(0).uniform(0, 1280, (200_000, 2))
+
+def work():
+    t = build_maps(K, lens, (1280, 960), alpha=0.0, map_type="float32")
+    return t.map1, t.map2, undistort_points(pixels, K, lens)
+
+expected = work()
+results = [None] * 4
+def run(i):
+    results[i] = [work() for _ in range(3)]
+threads = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+for per_thread in results:
+    for got in per_thread:
+        for a, b in zip(got, expected):
+            np.testing.assert_array_equal(a, b)
+print("ok")
+"""
+
+
+def test_concurrent_calls_are_correct_on_the_workqueue_layer() -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"}
+    done = subprocess.run(
+        [sys.executable, "-c", _WORKQUEUE_CHILD],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"
+    assert "Concurrent access" not in done.stderr, done.stderr
