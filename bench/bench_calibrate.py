@@ -54,8 +54,8 @@ def zhang_published() -> dict[str, float]:
     return dict(zip(names, map(float, [*lines[0], *lines[1]]), strict=True))
 
 
-def opencv_views() -> list[View]:
-    paths = sorted((DATA / "opencv-left").glob("left*.jpg"))
+def opencv_views(side: str = "left") -> list[View]:
+    paths = sorted((DATA / "opencv-left").glob(f"{side}*.jpg"))
     board = ChessboardTarget((9, 6), 1.0)
     detections = [board.detect(load_image(p), p.name) for p in paths]
     missing = [d.name for d in detections if not d.ok]
@@ -211,6 +211,43 @@ def opencv_section(views: list[View]) -> str:
     )
 
 
+def robust_section() -> str:
+    """Issue 11: outlier rejection on real corners, beside cv2.calibrateCamera."""
+    import cv2
+    import numpy as np
+
+    rows = [
+        "| set | model | cv2.calibrateCamera RMS (all) | ours, no rejection: RMS (all) "
+        "| ours, rejection: RMS inliers | RMS all | rejected | alpha (no rejection / rejection) "
+        "| std(alpha) (no rej. / rej.) | verdict |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for side in ("left", "right"):
+        views = opencv_views(side)
+        obj = [v.object_points.astype(np.float32) for v in views]
+        img = [v.image_points.astype(np.float32) for v in views]
+        for key, flags in (("r2r4", INIT_FLAGS), ("opencv5", 0)):
+            rms_cv = cv2.calibrateCamera(obj, img, (640, 480), None, None, flags=flags)[0]
+            plain = calibrate(views, (640, 480), key, outlier_rejection=False)
+            fit = calibrate(views, (640, 480), key)
+            assert isinstance(plain, CalibrationResult) and isinstance(fit, CalibrationResult)
+            share = fit.n_outliers / len(fit.residuals)
+            rows.append(
+                f"| OpenCV {side} (13 x 54) | {key} | {rms_cv:.4f} | {plain.rms:.4f} "
+                f"| **{fit.rms:.4f}** | {fit.rms_all:.4f} | {fit.n_outliers} ({100 * share:.1f} %) "
+                f"| {plain.intrinsics.alpha:.2f} / {fit.intrinsics.alpha:.2f} "
+                f"| {plain.std['alpha']:.3f} / {fit.std['alpha']:.3f} "
+                f"| {fit.verdict.status if fit.verdict else '-'} |"
+            )
+    return (
+        "### Outlier rejection on real corners (issue 11)\n\n"
+        "Same corners (calib.detect) for OpenCV and ours. cv2.calibrateCamera minimises over "
+        "every corner: compare it with ours without rejection (ours adds the skew). With "
+        "rejection (the default: fit, reject residuals > 5 robust sigmas, refit) the inlier RMS "
+        "drops below the all-points RMS with a small rejected share.\n\n" + "\n".join(rows) + "\n"
+    )
+
+
 def simulation_section(trials: int = 8) -> str:
     parts = ["### The seed's virtual cameras (model.md section 7)\n"]
     for number in (1, 2):
@@ -234,6 +271,7 @@ def run() -> str:
             scaling_section(),
             zhang_section(),
             opencv_section(views),
+            robust_section(),
             simulation_section(),
         ]
     )

@@ -21,6 +21,7 @@ The model keys are :mod:`calib.modelkeys`.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -37,6 +38,7 @@ from calib.errors import CalibrationError, InvalidInputError, InvalidParameterEr
 from calib.modelkeys import ALL_FITS, FitSpec, parse_model_key
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
+from calib.quality import FAIL, PASS, QualityPolicy, assess
 from calib.refine import (
     MAX_NFEV,
     MIN_POINTS_PER_VIEW,
@@ -48,6 +50,7 @@ from calib.refine import (
     cv2_fix_flags,
     fixed_parameter_names,
     parse_fix,
+    polish,
     solve,
 )
 from calib.region import corner_radius
@@ -76,6 +79,8 @@ MIN_TILT_DEG = 2.0
 #: (calib.quality) judges plausibility finely; these refuse what is no camera.
 MAX_ASPECT = 5.0
 MAX_FOCAL_DIAGONALS = 1000.0
+#: Gauss-Newton steps of the robust refinement between two judgements of the corners.
+ROUND_STEPS = 2
 #: Radii on which a smaller fit's f(r) is projected onto a K-segment space.
 PROJECTION_SAMPLES = 256
 
@@ -112,6 +117,7 @@ def calibrate(
     outlier_rejection: bool = True,
     outlier_policy: OutlierPolicy | None = None,
     max_nfev: int = MAX_NFEV,
+    quality: QualityPolicy | None = None,
 ) -> CalibrationResult | ModelComparison:
     """Calibrate a camera from planar-target correspondences.
 
@@ -131,10 +137,12 @@ def calibrate(
             and refit (:mod:`calib.robust`); on by default.
         outlier_policy: its thresholds (default :class:`calib.robust.OutlierPolicy`).
         max_nfev: cap on residual evaluations of each refinement.
+        quality: the thresholds of the quality gate (default
+            :class:`calib.quality.QualityPolicy`); every fit gets its ``verdict``.
 
     Returns:
         A :class:`CalibrationResult`, or a :class:`ModelComparison` for
-        ``"all"`` and ``"auto"``.
+        ``"all"`` and ``"auto"`` (whose ``best`` prefers a fit the gate does not fail).
 
     Raises:
         CalibrationError: fewer than 3 usable views, degenerate poses (all
@@ -156,7 +164,14 @@ def calibrate(
     if isinstance(max_nfev, bool) or not isinstance(max_nfev, int) or max_nfev < 1:
         raise InvalidParameterError(f"max_nfev must be a positive integer, got {max_nfev!r}")
     data = Problem.build(views, image_size)
-    run = _Run(data, flags, outlier_policy or OutlierPolicy(), outlier_rejection, max_nfev)
+    run = _Run(
+        data,
+        flags,
+        outlier_policy or OutlierPolicy(),
+        outlier_rejection,
+        max_nfev,
+        quality or QualityPolicy(),
+    )
     if isinstance(spec, str):
         return run.compare(progress)
     if progress:
@@ -260,6 +275,13 @@ def calibrate_images(
     """
     detections = detect_images(images, target, progress)
     views, size = views_from_detections(detections, target)
+    # each view carries its image's hash: the quality gate names copies of one image
+    hashes = [
+        hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest()
+        for (_, im), d in zip(images, detections, strict=True)
+        if d.corners is not None
+    ]
+    views = [replace(v, sha256=h) for v, h in zip(views, hashes, strict=True)]
     return detections, calibrate(
         views, size, model, segments=segments, progress=progress, **options
     )
@@ -348,8 +370,10 @@ class _Run:
         policy: OutlierPolicy,
         robust: bool,
         max_nfev: int,
+        quality: QualityPolicy | None = None,
     ) -> None:
         self.data = data
+        self.quality = quality or QualityPolicy()
         self.fix = fix
         self.policy = policy
         self.robust = robust
@@ -413,24 +437,54 @@ class _Run:
         return best
 
     def _reject(self, solved: _Solved, name: str) -> _Solved:
-        """Fit, flag, refit until the outlier set settles (at most ``max_rounds``)."""
+        """Fit, flag, refit until the outlier set settles (at most ``max_rounds``).
+
+        A refit starts at the last solution, where the optimum has moved little:
+        Gauss-Newton steps (:func:`calib.refine.polish`) reach it; when they do
+        not converge, the full solver runs from there.
+        """
         problem = solved.problem
         current = np.zeros(len(self.data.image_points), dtype=bool)
-        for _ in range(self.policy.max_rounds):
-            uv, _, _, _ = problem.predict(solved.sol.x)
+        sol, x = solved.sol, solved.sol.x
+        nfev, njev, seconds = solved.nfev, solved.njev, solved.seconds
+        t0 = time.perf_counter()
+        white = None
+        converged = True  # x is the optimum for the current (empty) outlier set
+        for _ in range(2 * self.policy.max_rounds):
+            uv, _, _, _ = problem.predict(x)
             flagged = flag_outliers(
                 self.data.image_points - uv, self.data.starts, self.policy, MIN_POINTS_PER_VIEW
             )
             if np.array_equal(flagged, current):
-                break
-            current = flagged
-            problem.set_inliers(~flagged)
-            nfev, njev, seconds = solved.nfev, solved.njev, solved.seconds
-            solved = self._solve(problem, solved.sol.x, name)
-            solved.nfev += nfev
-            solved.njev += njev
-            solved.seconds += seconds
-        return solved
+                if converged:
+                    break  # judged at the optimum of its own inliers: settled
+            else:
+                current = flagged
+                problem.set_inliers(~flagged)
+                white = white or problem.whitening(x)
+                # a few steps are enough to judge the corners again
+                x, steps, _ = polish(problem, x, ROUND_STEPS, white)
+                nfev, njev, converged = nfev + steps, njev + steps, False
+                continue
+            x, steps, converged = polish(problem, x, white=white)
+            nfev, njev = nfev + steps, njev + steps
+            if not converged:  # the optimum moved too far for Gauss-Newton alone
+                full = self._solve(problem, x, name)
+                sol, x = full.sol, full.sol.x
+                nfev, njev, converged = nfev + full.nfev, njev + full.njev, True
+        if not converged:
+            full = self._solve(problem, x, name)
+            sol, x = full.sol, full.sol.x
+            nfev, njev = nfev + full.nfev, njev + full.njev
+        sol.x = x
+        return _Solved(
+            problem,
+            sol,
+            float(np.sum(problem.residuals(x) ** 2)),
+            nfev,
+            njev,
+            seconds + time.perf_counter() - t0,
+        )
 
     def single(self, spec: FitSpec) -> CalibrationResult:
         """One model, robust; a piecewise-K fit also starts from the smaller fits
@@ -483,9 +537,10 @@ class _Run:
             if k in fits and MODELS[mid].closed_form_inverse and fits[k].usable
         ]
         usable = [k for k in fits if fits[k].usable]
+        passing = [k for k in closed if _status(fits[k]) != FAIL]
         scored = {k: replace(f, gaic=sel.gaic[k], gmdl=sel.gmdl[k]) for k, f in fits.items()}
         selection = sel.to_dict()
-        selection["auto"] = sel.winner_among(closed or usable or list(fits))
+        selection["auto"] = sel.winner_among(passing or closed or usable or list(fits))
         return ModelComparison(scored, selection, failed)
 
     def _result(self, solved: _Solved, name: str, strict: bool = True) -> CalibrationResult:
@@ -505,7 +560,8 @@ class _Run:
             intr = Intrinsics(*full[:N_INTRINSICS])
         except InvalidParameterError as exc:
             raise CalibrationError(f"fit {name} gave no valid camera matrix: {exc}") from exc
-        _check_plausible(intr.alpha, intr.beta, data.image_size, f"fit {name}")
+        # An implausible camera from a finished fit is the quality gate's to judge
+        # (focal, aspect, skew...): the job keeps it for inspection, rejected.
         r_points = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
         folding = _folding(model, r_points, name)
         if folding is not None and strict:
@@ -525,6 +581,7 @@ class _Run:
                     math.sqrt(float(np.mean(sq[a:b][keep]))) if keep.any() else math.nan,
                     int(b - a),
                     int(np.count_nonzero(~keep)),
+                    data.views[i].sha256,
                 )
             )
         convergence = Convergence(
@@ -536,7 +593,7 @@ class _Run:
             optimality=float(sol.optimality),
             seconds=solved.seconds,
         )
-        return CalibrationResult(
+        result = CalibrationResult(
             name=name,
             model=model,
             intrinsics=intr,
@@ -559,6 +616,11 @@ class _Run:
             usable=folding is None,
             unusable_reason=folding,
         )
+        return replace(result, verdict=assess(result, self.quality))
+
+
+def _status(fit: CalibrationResult) -> str:
+    return PASS if fit.verdict is None else fit.verdict.status
 
 
 def _segments_of(problem: Refinement) -> int:

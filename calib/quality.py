@@ -1,14 +1,153 @@
 """The quality gate: a verdict (pass / warn / fail) with named reasons for every fit.
 
-Placeholder types only in this commit; the checks follow.
+A fit that is plainly wrong must be refused, not served: the wrong board size
+gives RMS 5 px and a skew of half the focal length, three copies of one image
+give any focal length, boards that are all nearly parallel to the image do not
+determine it. :func:`assess` measures a :class:`~calib.results.CalibrationResult`
+against a :class:`QualityPolicy` of named thresholds and returns a
+:class:`Verdict`: ``fail`` when any check fails, else ``warn`` when any warns,
+else ``pass``; each :class:`Reason` carries the measured value and the
+threshold it crossed.
+
+The checks (``Reason.check``):
+
+* ``rms`` -- RMS over the inliers, px;
+* ``view_rms`` -- the worst view's inlier RMS over the median view's;
+* ``converged`` -- the optimiser reached its tolerance;
+* ``usable`` -- r f(r) increases over the fit's own points (it does not fold);
+* ``monotonic_corners`` -- r f(r) increases out to the image corners;
+* ``focal`` -- alpha and beta in image diagonals;
+* ``skew`` -- |gamma| / alpha;
+* ``aspect`` -- beta / alpha;
+* ``principal_point`` -- distance of (u0, v0) from the image centre, in image
+  widths / heights;
+* ``duplicate_images`` / ``duplicate_views`` -- views of one image (same hash)
+  or with (nearly) the same corners;
+* ``distinct_poses`` -- views left once duplicates count once;
+* ``tilt`` -- the largest angle between a board and the image plane: boards
+  parallel to the image do not fix the focal length;
+* ``orientation_spread`` -- the largest angle between two boards: parallel
+  boards are Zhang's degenerate case;
+* ``coverage`` -- share of the cells of a grid over the image holding corners;
+* ``outliers`` -- share of corners the robust refinement rejected;
+* ``conditioning`` -- the largest variance inflation of a parameter in J^T J;
+* ``focal_std`` -- the standard deviation of alpha relative to alpha.
+
+The defaults are set from the real data sets (OpenCV's left/right boards and
+Zhang's data pass with a margin of 2-10x on every check, see
+docs/conventions.md) and from what no working camera does.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+
+from calib.errors import InvalidParameterError
+
+if TYPE_CHECKING:
+    from calib.results import CalibrationResult
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
+_RANK = {PASS: 0, WARN: 1, FAIL: 2}
+
+
+@dataclass(frozen=True)
+class QualityPolicy:
+    """The named thresholds of the gate (``warn_*`` warn, ``fail_*`` fail).
+
+    Attributes:
+        warn_rms_px, fail_rms_px: inlier RMS, px.
+        warn_view_rms_ratio, fail_view_rms_ratio: worst view's RMS / median view's.
+        view_rms_floor_px: views with an RMS below this are never named by ``view_rms``.
+        min_focal_diagonals, max_focal_diagonals: focal lengths in image diagonals
+            (0.1: a 160 deg fisheye; 20: a ~3 deg telephoto).
+        warn_skew_ratio, fail_skew_ratio: |gamma| / alpha.
+        warn_aspect_ratio, fail_aspect_ratio: beta / alpha (or its inverse) above this.
+        warn_principal_offset, fail_principal_offset: |u0 - cx| / w or |v0 - cy| / h.
+        duplicate_px: views whose corners are within this median distance are one pose.
+        min_distinct_poses: fewer distinct poses fail.
+        warn_min_tilt_deg, fail_min_tilt_deg: the most tilted board, deg.
+        warn_min_spread_deg, fail_min_spread_deg: the largest angle between two boards.
+        coverage_grid: cells per side of the coverage grid.
+        warn_min_coverage, fail_min_coverage: share of cells holding corners.
+        warn_outlier_share: share of corners rejected as outliers.
+        warn_inflation, fail_inflation: largest variance inflation 1 / (1 - R^2).
+        warn_focal_std_ratio, fail_focal_std_ratio: std(alpha) / alpha.
+    """
+
+    warn_rms_px: float = 1.0
+    fail_rms_px: float = 2.0
+    warn_view_rms_ratio: float = 3.0
+    fail_view_rms_ratio: float = 5.0
+    view_rms_floor_px: float = 0.3
+    min_focal_diagonals: float = 0.1
+    max_focal_diagonals: float = 20.0
+    warn_skew_ratio: float = 0.01
+    fail_skew_ratio: float = 0.05
+    warn_aspect_ratio: float = 1.05
+    fail_aspect_ratio: float = 1.25
+    warn_principal_offset: float = 0.15
+    fail_principal_offset: float = 0.3
+    duplicate_px: float = 1.0
+    min_distinct_poses: int = 3
+    warn_min_tilt_deg: float = 15.0
+    fail_min_tilt_deg: float = 8.0
+    warn_min_spread_deg: float = 10.0
+    fail_min_spread_deg: float = 5.0
+    coverage_grid: int = 8
+    warn_min_coverage: float = 0.35
+    fail_min_coverage: float = 0.1
+    warn_outlier_share: float = 0.04
+    warn_inflation: float = 1e6
+    fail_inflation: float = 1e9
+    warn_focal_std_ratio: float = 0.01
+    fail_focal_std_ratio: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InvalidParameterError(f"quality {f.name} must be a number, got {value!r}")
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidParameterError(
+                    f"quality {f.name} must be finite and >= 0, got {value}"
+                )
+        if self.coverage_grid < 1 or int(self.coverage_grid) != self.coverage_grid:
+            raise InvalidParameterError(
+                f"quality coverage_grid must be a positive integer, got {self.coverage_grid}"
+            )
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def with_overrides(self, values: Mapping[str, Any]) -> QualityPolicy:
+        """A copy with ``values`` (name -> number) replaced.
+
+        Raises:
+            InvalidParameterError: an unknown name (the known ones listed) or a bad value.
+        """
+        unknown = sorted(set(values) - set(self.names()))
+        if unknown:
+            raise InvalidParameterError(
+                f"unknown quality threshold(s) {unknown}; known: {', '.join(self.names())}"
+            )
+        converted: dict[str, Any] = {}
+        for name, value in values.items():
+            kind = type(getattr(self, name))
+            try:
+                converted[name] = kind(value)
+            except (TypeError, ValueError) as exc:
+                raise InvalidParameterError(
+                    f"quality {name} must be a number, got {value!r}"
+                ) from exc
+        return replace(self, **converted)
 
 
 @dataclass(frozen=True)
@@ -32,9 +171,283 @@ class Verdict:
     status: str
     reasons: tuple[Reason, ...] = ()
 
+    @property
+    def failures(self) -> tuple[Reason, ...]:
+        return tuple(r for r in self.reasons if r.level == FAIL)
+
+    def summary(self) -> str:
+        """One line: the status and the reasons' messages, failures first."""
+        ordered = sorted(self.reasons, key=lambda r: -_RANK[r.level])
+        if not ordered:
+            return self.status
+        return f"{self.status}: " + "; ".join(f"{r.level} {r.message}" for r in ordered)
+
     def to_dict(self) -> dict[str, Any]:
         return {"status": self.status, "reasons": [r.to_dict() for r in self.reasons]}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Verdict:
         return cls(str(data["status"]), tuple(Reason(**r) for r in data.get("reasons", ())))
+
+
+class _Findings:
+    def __init__(self) -> None:
+        self.reasons: list[Reason] = []
+
+    def add(self, check: str, level: str, value: float, threshold: float, message: str) -> None:
+        self.reasons.append(
+            Reason(check, level, _json_number(value), _json_number(threshold), message)
+        )
+
+    def above(self, check: str, value: float, warn: float, fail: float, what: str) -> None:
+        """A finding when ``value`` exceeds ``warn`` (or ``fail``); NaN fails."""
+        if not math.isfinite(value) or value > fail:
+            self.add(check, FAIL, value, fail, f"{what} {value:.4g} > {fail:.4g}")
+        elif value > warn:
+            self.add(check, WARN, value, warn, f"{what} {value:.4g} > {warn:.4g}")
+
+    def below(self, check: str, value: float, warn: float, fail: float, what: str) -> None:
+        if not math.isfinite(value) or value < fail:
+            self.add(check, FAIL, value, fail, f"{what} {value:.4g} < {fail:.4g}")
+        elif value < warn:
+            self.add(check, WARN, value, warn, f"{what} {value:.4g} < {warn:.4g}")
+
+
+def assess(result: CalibrationResult, policy: QualityPolicy | None = None) -> Verdict:
+    """The verdict of the gate on one fit (see the module docstring for the checks).
+
+    Example:
+        >>> from calib.calibrate import calibrate
+        >>> from calib.simulate import virtual_camera
+        >>> cam = virtual_camera(1)
+        >>> fit = calibrate(cam.views(0.2), cam.image_size, "r2r4")
+        >>> assess(fit).status in ("pass", "warn")
+        True
+    """
+    p = policy or QualityPolicy()
+    out = _Findings()
+    _fit_checks(result, p, out)
+    _camera_checks(result, p, out)
+    _pose_checks(result, p, out)
+    worst = max((r.level for r in out.reasons), key=_RANK.__getitem__, default=PASS)
+    return Verdict(worst, tuple(out.reasons))
+
+
+def _fit_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:
+    out.above("rms", res.rms, p.warn_rms_px, p.fail_rms_px, "inlier RMS (px)")
+    rms = np.array([v.rms for v in res.views], dtype=np.float64)
+    finite = rms[np.isfinite(rms)]
+    if len(finite) and float(finite.max()) > p.view_rms_floor_px:
+        worst = int(np.nanargmax(rms))
+        ratio = float(finite.max() / np.median(finite))
+        out.above(
+            "view_rms",
+            ratio,
+            p.warn_view_rms_ratio,
+            p.fail_view_rms_ratio,
+            f"view {res.views[worst].name!r}: RMS / median view RMS",
+        )
+    if not res.convergence.success:
+        out.add(
+            "converged",
+            FAIL,
+            float(res.convergence.nfev),
+            math.nan,
+            f"the refinement did not converge ({res.convergence.message}; "
+            f"{res.convergence.nfev} evaluations)",
+        )
+    if not res.usable:
+        out.add("usable", FAIL, res.r_points, math.nan, res.unusable_reason or "folds")
+    if not res.monotonic:
+        out.add(
+            "monotonic_corners",
+            WARN,
+            res.valid_radius,
+            res.r_corners,
+            f"r f(r) stops increasing at r = {res.valid_radius:.4g}, before the image "
+            "corners"
+            + (f" (r = {res.r_corners:.4g})" if math.isfinite(res.r_corners) else "")
+            + ": maps are masked beyond it",
+        )
+    share = res.n_outliers / max(len(res.residuals), 1)
+    if share > p.warn_outlier_share:
+        out.add(
+            "outliers",
+            WARN,
+            share,
+            p.warn_outlier_share,
+            f"{res.n_outliers} corners ({100 * share:.1f} %) rejected as outliers "
+            f"> {100 * p.warn_outlier_share:.1f} %",
+        )
+    out.above(
+        "conditioning",
+        res.variance_inflation,
+        p.warn_inflation,
+        p.fail_inflation,
+        "largest variance inflation of a parameter",
+    )
+    std = res.std.get("alpha", math.nan)
+    out.above(
+        "focal_std",
+        std / res.intrinsics.alpha,
+        p.warn_focal_std_ratio,
+        p.fail_focal_std_ratio,
+        "std(alpha) / alpha",
+    )
+
+
+def _camera_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:
+    k = res.intrinsics
+    w, h = res.image_size
+    diagonal = math.hypot(w, h)
+    for name, f in (("alpha", k.alpha), ("beta", k.beta)):
+        ratio = f / diagonal
+        if not (p.min_focal_diagonals <= ratio <= p.max_focal_diagonals):
+            bound = (
+                p.min_focal_diagonals if ratio < p.min_focal_diagonals else p.max_focal_diagonals
+            )
+            out.add(
+                "focal",
+                FAIL,
+                ratio,
+                bound,
+                f"{name} = {f:.4g} px is {ratio:.3g} image diagonals, outside "
+                f"[{p.min_focal_diagonals:g}, {p.max_focal_diagonals:g}]",
+            )
+    out.above(
+        "skew", abs(k.gamma) / k.alpha, p.warn_skew_ratio, p.fail_skew_ratio, "|gamma| / alpha"
+    )
+    aspect = k.beta / k.alpha
+    out.above(
+        "aspect",
+        max(aspect, 1.0 / aspect),
+        p.warn_aspect_ratio,
+        p.fail_aspect_ratio,
+        f"beta / alpha = {aspect:.4g}: its distance from 1, as a ratio,",
+    )
+    offset = max(abs(k.u0 - (w - 1) / 2) / w, abs(k.v0 - (h - 1) / 2) / h)
+    out.above(
+        "principal_point",
+        offset,
+        p.warn_principal_offset,
+        p.fail_principal_offset,
+        f"principal point ({k.u0:.1f}, {k.v0:.1f}) off the image centre by (image sides)",
+    )
+
+
+def _pose_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:
+    groups = _pose_groups(res, p.duplicate_px, out)
+    distinct = len(set(groups))
+    if distinct < p.min_distinct_poses:
+        out.add(
+            "distinct_poses",
+            FAIL,
+            distinct,
+            p.min_distinct_poses,
+            f"{distinct} distinct board pose(s) among {len(res.views)} views < "
+            f"{p.min_distinct_poses}: the intrinsics are not determined",
+        )
+    normals = np.array([cv2.Rodrigues(v.rvec)[0][:, 2] for v in res.views])
+    tilts = np.degrees(np.arccos(np.clip(np.abs(normals[:, 2]), 0.0, 1.0)))
+    out.below(
+        "tilt",
+        float(tilts.max()),
+        p.warn_min_tilt_deg,
+        p.fail_min_tilt_deg,
+        "largest board tilt against the image plane (deg)",
+    )
+    cos = np.clip(np.abs(normals @ normals.T), 0.0, 1.0)
+    spread = float(np.degrees(np.arccos(cos.min())))
+    out.below(
+        "orientation_spread",
+        spread,
+        p.warn_min_spread_deg,
+        p.fail_min_spread_deg,
+        "largest angle between two boards (deg)",
+    )
+    if res.image_points is not None:
+        out.below(
+            "coverage",
+            _coverage(res.image_points, res.image_size, int(p.coverage_grid)),
+            p.warn_min_coverage,
+            p.fail_min_coverage,
+            f"share of the {int(p.coverage_grid)}x{int(p.coverage_grid)} image cells "
+            "holding corners",
+        )
+
+
+def _pose_groups(res: CalibrationResult, duplicate_px: float, out: _Findings) -> list[int]:
+    """The index of the first view each view duplicates (itself when none), with one
+    warning per kind: same image hash, or the same corners within ``duplicate_px``."""
+    starts = res.view_starts
+    groups = list(range(len(res.views)))
+    same_image: list[str] = []
+    same_corners: list[str] = []
+    closest = math.inf
+    for j, vj in enumerate(res.views):
+        for i in range(j):
+            if groups[i] != i:
+                continue
+            vi = res.views[i]
+            if vi.sha256 is not None and vi.sha256 == vj.sha256:
+                groups[j] = i
+                same_image.append(f"{vj.name!r} = {vi.name!r}")
+                break
+            distance = _corner_distance(res, starts, i, j)
+            if distance is not None and distance < duplicate_px:
+                groups[j] = i
+                same_corners.append(f"{vj.name!r} ~ {vi.name!r}")
+                closest = min(closest, distance)
+                break
+    if same_image:
+        out.add(
+            "duplicate_images",
+            WARN,
+            len(same_image),
+            0,
+            f"{len(same_image)} view(s) are copies of another image (same sha256): "
+            + _listing(same_image),
+        )
+    if same_corners:
+        out.add(
+            "duplicate_views",
+            WARN,
+            closest,
+            duplicate_px,
+            f"{len(same_corners)} view(s) have the corners of another view (median distance "
+            f"down to {closest:.3g} px < {duplicate_px:g} px): " + _listing(same_corners),
+        )
+    return groups
+
+
+def _listing(items: list[str], most: int = 5) -> str:
+    return ", ".join(items[:most]) + (f" and {len(items) - most} more" if len(items) > most else "")
+
+
+def _corner_distance(res: CalibrationResult, starts: Any, i: int, j: int) -> float | None:
+    """Median distance between the corners of views i and j when they see the same
+    target points in the same order (else None)."""
+    if res.image_points is None or res.object_points is None:
+        return None
+    a = slice(starts[i], starts[i + 1])
+    b = slice(starts[j], starts[j + 1])
+    if starts[i + 1] - starts[i] != starts[j + 1] - starts[j]:
+        return None
+    if not np.array_equal(res.object_points[a], res.object_points[b]):
+        return None
+    d = np.hypot(*(res.image_points[a] - res.image_points[b]).T)
+    return float(np.median(d))
+
+
+def _coverage(points: Any, image_size: tuple[int, int], grid: int) -> float:
+    w, h = image_size
+    ix = np.clip(((points[:, 0] + 0.5) / w * grid).astype(int), 0, grid - 1)
+    iy = np.clip(((points[:, 1] + 0.5) / h * grid).astype(int), 0, grid - 1)
+    cells = np.zeros((grid, grid), dtype=bool)
+    cells[iy, ix] = True
+    return float(cells.mean())
+
+
+def _json_number(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None

@@ -452,6 +452,24 @@ class Refinement:
         dense = duv_dr2[:, :, None] * dr2_dpose * w
         return blocks, (dense, int(self.data.view_of_point[m]))
 
+    def gradient(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(r, J^T r)``: the residuals and the gradient of J / 2 in x, from the
+        per-point blocks (no sparse matrix is built)."""
+        r = self.residuals(x)
+        blocks, r2_part = self._jacobian_blocks(x)
+        ng = self.n_global
+        per_point = np.einsum("nkw,nk->nw", blocks, r.reshape(-1, 2))
+        g = np.zeros(self.n_params)
+        g[:ng] = per_point[:, :ng].sum(axis=0)
+        counts = np.diff(self.data.starts)
+        poses = np.add.reduceat(per_point[:, ng:], self.data.starts[:-1], axis=0)
+        poses[counts == 0] = 0.0
+        g[ng:] = poses.ravel()
+        if r2_part is not None:
+            dense, m = r2_part
+            g[ng + 6 * m : ng + 6 * m + 6] += np.einsum("nkw,nk->w", dense, r.reshape(-1, 2))
+        return r, g
+
     def r2_gradient(self, x: FloatArray) -> tuple[int, FloatArray]:
         """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point
         (analytic; r2 is a maximum, smooth while the farthest point stays)."""
@@ -550,6 +568,21 @@ class _Whitening:
         x[self.shared_columns] = self.T_global @ zs
         return x
 
+    def z_gradient(self, g: FloatArray) -> FloatArray:
+        """A gradient in x as one in z: ``T^T g`` (the adjoint of :meth:`x_from_z`)."""
+        ng = len(g) - 6 * len(self.T_views)
+        g_poses = g[ng:].reshape(-1, 6)
+        out = np.zeros_like(g)
+        zv = np.einsum("vji,vj->vi", self.T_views, g_poses)
+        if self.shared_view is not None:
+            zv[self.shared_view] = 0.0  # its pose is in the shared block
+        out[ng:] = zv.ravel()
+        zs = self.T_global.T @ g[self.shared_columns] + np.einsum(
+            "vji,vj->i", self.T_cross, g_poses
+        )
+        out[self.shared_columns] = zs
+        return out
+
     def z_from_x(self, x: FloatArray) -> FloatArray:
         zs = self.inv_global @ x[self.shared_columns]
         ng = len(x) - 6 * len(self.T_views)
@@ -589,6 +622,44 @@ def solve(problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV) -> Any:
     sol.nfev += first.nfev
     sol.njev = (sol.njev or 0) + (first.njev or 0)
     return sol
+
+
+#: Gauss-Newton steps of :func:`polish` at most.
+POLISH_STEPS = 8
+
+
+def polish(
+    problem: Refinement,
+    x: FloatArray,
+    max_steps: int = POLISH_STEPS,
+    white: _Whitening | None = None,
+) -> tuple[FloatArray, int, bool]:
+    """Gauss-Newton steps from a point near the optimum: ``(x, steps, converged)``.
+
+    In the variables whitened at x, ``J^T J`` is the identity, so a Gauss-Newton
+    step is ``-J_z^T r = -T^T J^T r``; the whitening is computed once and kept
+    (near the optimum ``J^T J`` hardly changes, so the steps converge at once),
+    and a step costs one gradient from the per-point blocks, against
+    least_squares' per-iteration overhead. Used after the inlier set changed a
+    little (the robust refinement); a step that does not lower J ends the polish
+    unconverged, and the caller runs :func:`solve` instead. Converged is a
+    relative decrease of J below :data:`FTOL`, least_squares' own test. ``white``
+    reuses a whitening computed nearby (e.g. before a few points left).
+    """
+    white = white or problem.whitening(x)
+    r, g = problem.gradient(x)
+    J = float(r @ r)
+    for step in range(1, max_steps + 1):
+        x_new = white.x_from_z(white.z_from_x(x) - white.z_gradient(g))
+        r_new, g_new = problem.gradient(x_new)
+        J_new = float(r_new @ r_new)
+        if not (np.isfinite(J_new) and J_new <= J):
+            return x, step, False
+        decrease = J - J_new
+        x, r, g, J = x_new, r_new, g_new, J_new
+        if decrease <= FTOL * J:
+            return x, step, True
+    return x, max_steps, False
 
 
 def _least_squares(problem: Refinement, white: _Whitening, x0: FloatArray, max_nfev: int) -> Any:

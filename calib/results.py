@@ -62,7 +62,8 @@ class ViewPose:
     """A refined view: rotation (Rodrigues) and translation camera-from-target.
 
     ``rms`` is over the view's inliers; ``n_points`` counts all its points and
-    ``n_outliers`` those the robust refinement rejected.
+    ``n_outliers`` those the robust refinement rejected; ``sha256`` is the
+    image's hash when the view's carried one.
     """
 
     name: str
@@ -71,16 +72,20 @@ class ViewPose:
     rms: float
     n_points: int = 0
     n_outliers: int = 0
+    sha256: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "name": self.name,
             "rvec": self.rvec.tolist(),
             "tvec": self.tvec.tolist(),
-            "rms": self.rms,
+            "rms": finite_or_none(self.rms),
             "n_points": self.n_points,
             "n_outliers": self.n_outliers,
         }
+        if self.sha256 is not None:
+            out["sha256"] = self.sha256
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ViewPose:
@@ -88,9 +93,10 @@ class ViewPose:
             str(data["name"]),
             np.asarray(data["rvec"], dtype=np.float64),
             np.asarray(data["tvec"], dtype=np.float64),
-            float(data["rms"]),
+            _none_to_nan(data["rms"]),
             int(data.get("n_points", 0)),
             int(data.get("n_outliers", 0)),
+            data.get("sha256"),
         )
 
 
@@ -400,6 +406,14 @@ class ModelComparison:
             return cls(fits, dict(data["selection"]), dict(data.get("failed", {})))
         except (KeyError, TypeError, AttributeError) as exc:
             raise InvalidInputError(f"malformed model comparison: {exc!r}") from exc
+
+
+def without_arrays(data: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a result's or comparison's JSON without the :data:`HEAVY_KEYS`."""
+    out = {k: v for k, v in data.items() if k not in HEAVY_KEYS}
+    if isinstance(data.get("fits"), dict):
+        out["fits"] = {k: without_arrays(v) for k, v in data["fits"].items()}
+    return out
 
 
 def _none_to_nan(value: float | None) -> float:

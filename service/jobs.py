@@ -28,7 +28,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 from typing import Any
@@ -40,9 +40,11 @@ from calib.detect import Detection, decode_image, target_from_dict
 from calib.errors import CalibError
 from calib.jsonsafe import json_safe
 from calib.pointsfile import parse_points
+from calib.quality import FAIL, PASS, QualityPolicy, Verdict
+from calib.refine import MAX_NFEV
 from service.errors import NotFoundError
 from service.settings import Settings
-from service.store import FAILED, Claim, Store, StoredInput
+from service.store import FAILED, REJECTED, SUCCEEDED, Claim, Store, StoredInput
 
 log = logging.getLogger(__name__)
 
@@ -139,9 +141,15 @@ def run_calibration(store: Store, claim: Claim) -> str:
         summary = json_safe(result.to_dict())
         if detections is not None:
             summary["detections"] = detections
+        verdict = best.verdict or Verdict(PASS)
+        summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
+        # The quality gate: a failed fit is stored for inspection, never activated.
+        rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
         _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-        version = store.succeed(claim, summary, document)
-        return "succeeded" if version is not None else "dropped"
+        version = store.succeed(claim, summary, document, rejected=rejected)
+        if version is None:
+            return "dropped"
+        return REJECTED if rejected else SUCCEEDED
     except NotFoundError:
         return "dropped"  # deleted with its camera meanwhile
     except CalibError as exc:
@@ -203,7 +211,12 @@ def _views(
         }
         for d in detections
     ]
-    return list(views), size, summary
+    # Each view carries its image's hash: the quality gate names copies of one image.
+    found = [
+        item.sha256 for item, d in zip(inputs, detections, strict=True) if d.corners is not None
+    ]
+    views = [replace(v, sha256=sha) for v, sha in zip(views, found, strict=True)]
+    return views, size, summary
 
 
 def _fit(
@@ -230,6 +243,10 @@ def _fit(
         str(options.get("model", "piecewise")),
         segments=int(options.get("segments", 2)),
         progress=progress,
+        fix=options.get("fix") or (),
+        outlier_rejection=bool(options.get("outlier_rejection", True)),
+        max_nfev=int(options.get("max_nfev", MAX_NFEV)),
+        quality=QualityPolicy().with_overrides(options.get("quality") or {}),
     )
 
 

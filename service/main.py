@@ -7,6 +7,7 @@ happens at import time, so tests build apps on temporary databases.
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing
 import os
@@ -41,7 +42,7 @@ from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, fl
 from service.migrations import upgrade
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
-from service.store import Store
+from service.store import REJECTED, SUCCEEDED, Store
 from service.web import login, pages
 
 log = logging.getLogger(__name__)
@@ -51,6 +52,19 @@ DESCRIPTION = """\
 Camera profiles with versioned calibrations, calibration jobs, `cv2.remap`
 tables, corrected images and points. Errors are `{"error": code, "detail": text}`.
 """
+
+
+def _count_job(store: Store, metrics: Metrics, cid: str, status: str) -> None:
+    """Count a finished job by outcome and, when it has one, by the verdict of its fit."""
+    metrics.jobs.labels(status).inc()
+    if status not in (SUCCEEDED, REJECTED):
+        return
+    try:
+        verdict = (store.get_calibration(cid).result or {}).get("verdict") or {}
+    except Exception as exc:  # the count is best effort; the job is recorded anyway
+        log.warning("calibration %s: verdict not counted: %s", cid, type(exc).__name__)
+        return
+    metrics.verdicts.labels(str(verdict.get("status", "unknown"))).inc()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -65,7 +79,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store = Store(settings.url, host=settings.instance_name)
         upgrade(store.engine)
         jobs = JobRunner(store, settings)
-        jobs.on_event = lambda cid, event: metrics.jobs.labels(event).inc()
+        jobs.on_event = functools.partial(_count_job, store, metrics)
         budget = ByteBudget(
             settings.map_build_bytes, settings.map_build_queue, settings.map_build_wait_seconds
         )

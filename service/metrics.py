@@ -45,11 +45,17 @@ class Metrics:
         )
         self.jobs = Counter(
             "undistort_calibration_jobs",
-            "calibration job events (queued, succeeded, failed, cancelled, timed_out, retried; "
+            "calibration job events (queued, succeeded, rejected, failed, cancelled, timed_out, retried; "
             "died: its worker process died; stopped: a worker ended for a job cancelled or "
             "deleted; requeued: taken over from "
             "a lost server; released: put back by a stopping server)",
             ["event"],
+            registry=self.registry,
+        )
+        self.verdicts = Counter(
+            "undistort_calibration_verdicts",
+            "finished calibrations by the quality gate's verdict (pass, warn, fail)",
+            ["verdict"],
             registry=self.registry,
         )
         self.verifications = Counter(

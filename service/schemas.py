@@ -112,6 +112,11 @@ class CalibrationSummary(BaseModel):
     input_kind: Literal["images", "points"]
     inputs: int = Field(description="number of uploaded inputs (images or one points file)")
     progress: Progress
+    verdict: dict[str, Any] | None = Field(
+        None,
+        description="the quality gate's verdict on the chosen fit: status pass/warn/fail and "
+        "reasons (check, level, value, threshold, message); fail ends the job 'rejected'",
+    )
     error: str | None
     profile_version: int | None
     attempts: int = Field(
@@ -128,7 +133,9 @@ class CalibrationPublic(CalibrationSummary):
 
     detections: list[DetectionPublic]
     result: dict[str, Any] | None = Field(
-        None, description="the calibration result (with the model-selection table for all/auto)"
+        None,
+        description="the calibration result (with the model-selection table for all/auto); "
+        "its per-point arrays only with ?arrays=true",
     )
 
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from calib.quality import QualityPolicy
 
 
 def _split_tokens(text: str) -> tuple[str, ...]:
@@ -123,6 +125,25 @@ class Settings(BaseSettings):
     map_cache_bytes: int = Field(
         default=512 * 2**20, ge=0, description="Byte limit of the maps cache."
     )
+
+    quality_thresholds: dict[str, float] = Field(
+        default_factory=dict,
+        description="Overrides of the quality gate's thresholds (calib.quality.QualityPolicy), "
+        'as JSON, e.g. {"fail_rms_px": 3.0}; a job whose fit fails them ends rejected.',
+    )
+    calibration_max_evaluations: int = Field(
+        default=200,
+        gt=0,
+        le=10_000,
+        description="Cap on residual evaluations of each refinement (a fit that needs more "
+        "did not converge, and the quality gate fails it).",
+    )
+
+    @field_validator("quality_thresholds")
+    @classmethod
+    def _known_thresholds(cls, value: dict[str, float]) -> dict[str, float]:
+        QualityPolicy().with_overrides(value)  # names and values checked once, at start-up
+        return value
 
     max_job_pixels: int = Field(
         default=2_000_000_000,

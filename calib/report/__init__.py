@@ -109,4 +109,5 @@ def make_report(
         tables=tuple(text.tables(ctx)),
         warnings=tuple(text.warnings(ctx)),
         missing=tuple(ctx.missing),
+        verdict=text.verdict(ctx),
     )

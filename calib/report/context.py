@@ -98,6 +98,8 @@ def make_context(
     view_list = None if views is None else list(views)
     if view_list is not None and primary.result is not None:
         _check_views(view_list, primary.result)
+    if view_list is None and primary.result is not None:
+        view_list = kept_views(primary.result)
     if isinstance(truth, Profile):
         truth = camera_of(truth.intrinsics, truth.model, truth.image_size, "truth")
     r_points = primary.result.r_points if primary.result is not None else None
@@ -116,6 +118,18 @@ def make_context(
         r_points=r_points,
         previous=previous,
     )
+
+
+def kept_views(result: CalibrationResult) -> list[View] | None:
+    """The views a result keeps (its corners and target points), so a report needs no
+    images; None for a result written before results kept them."""
+    if result.image_points is None or result.object_points is None:
+        return None
+    s = result.view_starts
+    return [
+        View(v.name, result.object_points[a:b], result.image_points[a:b], v.sha256)
+        for v, a, b in zip(result.views, s[:-1], s[1:], strict=True)
+    ]
 
 
 def _matching_fit(profile: Profile, fits: list[Fit]) -> Fit | None:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from calib.quality import Verdict
+
 
 @dataclass(frozen=True)
 class Cell:
@@ -63,6 +65,8 @@ class Report:
         tables: the tables (model selection, standard deviations), as data.
         warnings: what an engineer must look at before trusting the profile.
         missing: ``(what, why)`` for every figure that was left out.
+        verdict: the quality gate's verdict on the profile's fit (status and
+            reasons), shown first; None when the profile carries none.
     """
 
     title: str
@@ -71,6 +75,7 @@ class Report:
     tables: tuple[Table, ...]
     warnings: tuple[str, ...] = ()
     missing: tuple[tuple[str, str], ...] = ()
+    verdict: Verdict | None = None
 
     def figure(self, key: str) -> Figure:
         """The figure called ``key``.

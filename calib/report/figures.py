@@ -243,16 +243,18 @@ def _lines_figure(ctx: Context) -> Figure:
 # -- figure 3: residuals ------------------------------------------------------------
 
 
-def _per_view(ctx: Context) -> list[tuple[str, FloatArray, FloatArray]] | None:
-    """``(name, observed (n, 2), residuals (n, 2))`` per view of the profile's fit."""
+def _per_view(ctx: Context) -> list[tuple[str, FloatArray, FloatArray, NDArray[np.bool_]]] | None:
+    """``(name, observed (n, 2), residuals (n, 2), outlier (n,))`` per view of the profile's fit."""
     res = ctx.primary.result
     if res is None or ctx.views is None:
         return None
     out = []
     start = 0
+    flags = res.outlier_mask
     for view in ctx.views:
         n = len(view.image_points)
-        out.append((view.name, view.image_points, res.residuals[start : start + n]))
+        sl = slice(start, start + n)
+        out.append((view.name, view.image_points, res.residuals[sl], flags[sl]))
         start += n
     return out
 
@@ -276,7 +278,7 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
         keep = {v[0] for v in worst[:MAX_VIEW_PANELS]}
         shown = [v for v in per_view if v[0] in keep]
     w, h = ctx.size
-    lengths = np.concatenate([np.linalg.norm(r, axis=1) for _, _, r in per_view])
+    lengths = np.concatenate([np.linalg.norm(r[~o], axis=1) for _, _, r, o in per_view])
     largest = float(np.max(lengths))
     mag = _magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.08)
     ncols = min(4, len(shown))
@@ -284,9 +286,14 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
     fig, axes = _figure((FIG_WIDTH / ncols) * (h / w) * nrows + 0.4 * nrows, ncols, nrows)
     axes_list = list(np.ravel(axes))
     key_px = _round_125(float(np.percentile(lengths, 90)))
-    for ax, (name, uv, r) in zip(axes_list, shown, strict=False):
-        rms = math.sqrt(float(np.mean(np.sum(r**2, axis=1))))
+    for ax, (name, uv_all, r_all, out) in zip(axes_list, shown, strict=False):
+        uv, r = uv_all[~out], r_all[~out]
+        rms = math.sqrt(float(np.mean(np.sum(r**2, axis=1)))) if len(r) else math.nan
         ax.scatter(uv[:, 0], uv[:, 1], s=2, color="#888888")
+        if out.any():  # rejected corners: a red cross, not an arrow (they did not count)
+            ax.scatter(
+                uv_all[out, 0], uv_all[out, 1], s=28, marker="x", color="#C00000", linewidths=1.2
+            )
         arrows = ax.quiver(
             uv[:, 0],
             uv[:, 1],
@@ -307,7 +314,8 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
             labelpos="W",
             fontproperties={"size": 7},
         )
-        ax.set_title(f"{_short(name)}: RMS {rms:.3g} px", fontsize=9)
+        rejected = f", {int(out.sum())} rejected" if out.any() else ""
+        ax.set_title(f"{_short(name)}: RMS {rms:.3g} px{rejected}", fontsize=9)
         _image_axes(ax, ctx.size)
     for ax in axes_list[len(shown) :]:
         ax.set_visible(False)
@@ -320,7 +328,8 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
         f"Residuals (observed minus predicted) of {ctx.primary.name} at every corner, "
         f"magnified {_times(mag)}; the largest is {largest:.3g} px. Systematic patterns (all "
         "vectors pointing outwards near the edge, swirls) mean the model or the detection is "
-        "wrong; a random cloud is noise." + note
+        f"wrong; a random cloud is noise. Red crosses: the {res.n_outliers} corners the robust "
+        "refinement rejected as outliers (the RMS is over the others)." + note
     )
     return Figure("residual_vectors", "3a. Residual vectors per view", caption, _png(fig))
 
@@ -373,10 +382,21 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
     if per_view is not None:
         radial = axes_list[-1]
         K = ctx.primary.intrinsics
-        uv = np.concatenate([p for _, p, _ in per_view])
-        r = np.concatenate([q for _, _, q in per_view])
-        dist = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
-        mag = np.linalg.norm(r, axis=1)
+        uv = np.concatenate([p for _, p, _, _ in per_view])
+        r = np.concatenate([q for _, _, q, _ in per_view])
+        rejected = np.concatenate([o for _, _, _, o in per_view])
+        dist_all = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
+        mag_all = np.linalg.norm(r, axis=1)
+        if rejected.any():
+            radial.scatter(
+                dist_all[rejected],
+                mag_all[rejected],
+                s=16,
+                marker="x",
+                color="#C00000",
+                label="rejected",
+            )
+        dist, mag = dist_all[~rejected], mag_all[~rejected]
         radial.scatter(dist, mag, s=3, alpha=0.5, color=colour)
         edges = np.linspace(0.0, float(dist.max()) * 1.0001, 11)
         idx = np.digitize(dist, edges) - 1

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from calib.models import LensModel
+from calib.quality import Verdict
 from calib.report.context import Context, number, number_dict
 from calib.report.document import Cell, Row, Table
 
@@ -29,7 +30,17 @@ def summary(ctx: Context) -> list[tuple[str, str]]:
     if rms is not None:
         n = res.N if res is not None else q.get("N")
         views = len(res.views) if res is not None else len(number_dict(q.get("per_view_rms")))
-        rows.append(("RMS", f"{rms:.4f} px over {n} points in {views} views"))
+        rows.append(("RMS", f"{rms:.4f} px over {n} points (inliers) in {views} views"))
+    rms_all = res.rms_all if res is not None else number(q.get("rms_all"))
+    n_out = res.n_outliers if res is not None else q.get("n_outliers")
+    if rms_all is not None and n_out is not None:
+        rows.append(
+            (
+                "outliers",
+                f"{n_out} corners rejected (red crosses in 3a); RMS over all corners "
+                f"{rms_all:.4f} px",
+            )
+        )
     valid = float(p.model.valid_radius(ctx.r_corner))
     rows.append(
         (
@@ -62,6 +73,21 @@ def _model_text(name: str, model: LensModel) -> str:
     )
     detail = f"{model.id}: {options}" if options else model.id
     return name if detail == name else f"{name} ({detail})"
+
+
+def verdict(ctx: Context) -> Verdict | None:
+    """The quality gate's verdict on the profile's fit: the result's, else the one the
+    profile's quality records."""
+    res = ctx.primary.result
+    if res is not None and res.verdict is not None:
+        return res.verdict
+    stored = ctx.profile.quality.get("verdict")
+    if isinstance(stored, dict):
+        try:
+            return Verdict.from_dict(stored)
+        except (KeyError, TypeError, ValueError):
+            return None
+    return None
 
 
 def warnings(ctx: Context) -> list[str]:
@@ -119,6 +145,10 @@ def _selection_table(ctx: Context) -> Table:
             chosen.append("auto")
         if fit is ctx.primary:
             chosen.append("profile")
+        if res is not None and not res.usable:
+            chosen.append(f"NOT USABLE: {res.unusable_reason}")
+        elif res is not None and res.verdict is not None and res.verdict.status != "pass":
+            chosen.append(f"gate: {res.verdict.status}")
         texts = [
             str(res.p if res is not None else len(fit.model.param_names)),
             str(res.N if res is not None else q.get("N", "–")),
@@ -130,7 +160,8 @@ def _selection_table(ctx: Context) -> Table:
         ]
         best = fit.name in (sel.get("gaic"), sel.get("auto"))
         cells = (Cell(fit.name, fit.colour), *(Cell(x) for x in texts))
-        rows.append(Row(cells, "winner" if best else ""))
+        unusable = res is not None and not res.usable
+        rows.append(Row(cells, "unusable" if unusable else "winner" if best else ""))
     failed = ctx.comparison.failed if ctx.comparison is not None else {}
     for key, reason in failed.items():
         rows.append(Row((Cell(key), Cell(f"failed: {reason}")), "failed"))
@@ -138,7 +169,9 @@ def _selection_table(ctx: Context) -> Table:
         note = (
             f"Noise ε² = {float(sel['eps2']):.5g} px² estimated from {sel['reference']}; "
             f"L = {float(sel['L']):.0f} px. Smaller GAIC and GMDL are better; 'auto' is the "
-            "GAIC winner among models with a closed-form inverse."
+            "GAIC winner among usable models with a closed-form inverse that the quality gate "
+            "does not fail. A fit that folds inside its own points stays in the table, with "
+            "its J, marked not usable. Every fit is on the same inliers (the outliers of r2r4)."
         )
     else:
         note = (

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Path, Response, UploadFile
+from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
 
 from calib.detect import (
     DEFAULT_TARGET,
@@ -22,6 +22,8 @@ from calib.detect import (
 )
 from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
 from calib.pointsfile import PointsFile, parse_points
+from calib.refine import parse_fix
+from calib.results import without_arrays
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError, public_detail
@@ -141,6 +143,7 @@ def summary(job: Calibration) -> CalibrationSummary:
             images_total=job.progress_total,
             fraction=job.fraction,
         ),
+        verdict=(job.result or {}).get("verdict"),
         error=None if job.error is None else public_detail(job.error),
         profile_version=job.profile_version,
         attempts=job.attempts,
@@ -150,7 +153,8 @@ def summary(job: Calibration) -> CalibrationSummary:
     )
 
 
-def public(job: Calibration) -> CalibrationPublic:
+def public(job: Calibration, arrays: bool = False) -> CalibrationPublic:
+    """The job JSON; the per-point arrays of its result only with ``arrays``."""
     detections = []
     for item in job.inputs:
         det = job.detections.get(item.sha256) if job.input_kind == "images" else None
@@ -166,7 +170,8 @@ def public(job: Calibration) -> CalibrationPublic:
                 reason=None if det is None else public_detail(str(det.get("reason") or "")) or None,
             )
         )
-    return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=job.result)
+    result = job.result if arrays or job.result is None else without_arrays(job.result)
+    return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=result)
 
 
 def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
@@ -223,6 +228,17 @@ def create_calibration(
         str | None,
         Form(pattern=r"^[0-9a-f]{32}$", description="refit the stored inputs of this calibration"),
     ] = None,
+    fix: Annotated[
+        str | None,
+        Form(
+            max_length=64,
+            description="parameters to hold, comma-separated: skew, aspect, principal-point "
+            "(default none: skew free)",
+        ),
+    ] = None,
+    outlier_rejection: Annotated[
+        bool, Form(description="reject corners beyond k robust sigmas and refit (default on)")
+    ] = True,
 ) -> CalibrationAccepted:
     """Store the inputs and queue a calibration; poll ``GET /calibrations/{cid}``."""
     store.get_camera(camera_id)  # 404 before looking at the inputs
@@ -236,7 +252,15 @@ def create_calibration(
             "send exactly one of: 'images' files, one 'points' file, or 'inputs_from' "
             f"(got {given or 'none'})"
         )
-    options: dict[str, object] = {"model": check_model(model, segments), "segments": segments}
+    options: dict[str, object] = {
+        "model": check_model(model, segments),
+        "segments": segments,
+        "fix": sorted(parse_fix(fix)),
+        "outlier_rejection": outlier_rejection,
+        # the job records the gate it is judged by (a retry is judged alike)
+        "quality": dict(settings.quality_thresholds),
+        "max_nfev": settings.calibration_max_evaluations,
+    }
     uploads: list[Upload] = []
     kind = "images"
     if inputs_from is not None:
@@ -281,8 +305,18 @@ def list_calibrations(
 
 
 @router.get("/calibrations/{calibration_id}", responses=ERRORS)
-def get_calibration(calibration_id: CalibrationPath, store: StoreDep) -> CalibrationPublic:
-    return public(store.get_calibration(calibration_id))
+def get_calibration(
+    calibration_id: CalibrationPath,
+    store: StoreDep,
+    arrays: Annotated[
+        bool,
+        Query(
+            description="include the per-point arrays (corners, residuals, outlier flags) of "
+            "every fit; large"
+        ),
+    ] = False,
+) -> CalibrationPublic:
+    return public(store.get_calibration(calibration_id), arrays)
 
 
 @router.post(

@@ -17,6 +17,8 @@ from calib.calibrate import calibrate_images
 from calib.detect import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
 from calib.errors import CalibError, InvalidInputError
 from calib.modelkeys import model_key_choices, parse_model_key
+from calib.quality import FAIL, PASS, QualityPolicy, Verdict
+from calib.refine import FIX_NAMES, parse_fix
 from calib.results import CalibrationResult, ModelComparison
 from service.cli.profiles import add_output_arguments, write_profile_file
 
@@ -48,6 +50,33 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--segments", type=int, default=2, help="segments of the piecewise model (default 2)"
     )
+    p.add_argument(
+        "--fix",
+        type=_fix_flags,
+        default=frozenset(),
+        metavar="FLAGS",
+        help=f"parameters to hold, comma-separated: {', '.join(FIX_NAMES)} (default none)",
+    )
+    p.add_argument(
+        "--no-outlier-rejection",
+        dest="outlier_rejection",
+        action="store_false",
+        help="keep every corner (default: reject corners beyond k robust sigmas and refit)",
+    )
+    p.add_argument(
+        "--quality",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        type=_threshold,
+        help="override a threshold of the quality gate, e.g. fail_rms_px=3 (repeatable; "
+        f"names: {', '.join(QualityPolicy.names())})",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write the profile even when the quality gate fails the fit (exit code stays 3)",
+    )
     p.add_argument("--points", metavar="FILE", help="JSON points file instead of images")
     p.add_argument(
         "--out",
@@ -70,6 +99,24 @@ def register(subparsers: Any) -> None:
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
     s.set_defaults(func=run_simulate)
+
+
+def _fix_flags(text: str) -> frozenset[str]:
+    try:
+        return parse_fix(text)
+    except CalibError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _threshold(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep:
+            raise InvalidInputError(f"expected NAME=VALUE, got {text!r}")
+        QualityPolicy().with_overrides({name.strip(): value.strip()})
+    except (CalibError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name.strip(), float(value)
 
 
 def _model_key(text: str) -> str:
@@ -171,6 +218,11 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from calib.pointsfile import load_points
 
     bar = ProgressBar()
+    fit_options: dict[str, Any] = {
+        "fix": args.fix,
+        "outlier_rejection": args.outlier_rejection,
+        "quality": QualityPolicy().with_overrides(dict(args.quality)),
+    }
     try:
         if args.points:
             if args.images:
@@ -182,6 +234,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
                 args.model,
                 segments=args.segments,
                 progress=bar,
+                **fit_options,
             )
         else:
             if not args.images:
@@ -192,7 +245,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
                 bar(f"reading {path}", i / len(args.images))
                 images.append((path, load_image(path)))
             detections, result = calibrate_images(
-                images, target, args.model, segments=args.segments, progress=bar
+                images,
+                target,
+                args.model,
+                segments=args.segments,
+                progress=bar,
+                **fit_options,
             )
             bar.close()
             for d in detections:
@@ -201,16 +259,40 @@ def run_calibrate(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     best = result.best if isinstance(result, ModelComparison) else result
-    if args.out:
+    verdict = best.verdict or Verdict(PASS)
+    failed = verdict.status == FAIL
+    if args.out and (not failed or args.force):
         write_profile_file(best.to_profile(), args.out, args)
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+        out = result.to_dict()
+        out["verdict"] = {"fit": best.name, **verdict.to_dict()}
+        print(json.dumps(out, indent=2, allow_nan=False))
         print(summary(result), file=sys.stderr)
     else:
         print(summary(result))
+    print(verdict_text(best.name, verdict), file=sys.stderr)
     if args.out:
-        print(f"profile ({best.name}) written to {args.out}", file=sys.stderr)
-    return 0
+        if failed and not args.force:
+            print(
+                f"no profile written: the quality gate failed {best.name} "
+                "(--force writes it anyway)",
+                file=sys.stderr,
+            )
+        else:
+            print(f"profile ({best.name}) written to {args.out}", file=sys.stderr)
+    return EXIT_REJECTED if failed else 0
+
+
+#: Exit code of a calibration the quality gate failed (2 is a library error).
+EXIT_REJECTED = 3
+
+
+def verdict_text(name: str, verdict: Verdict) -> str:
+    """The verdict and its reasons, one per line, failures first."""
+    lines = [f"quality gate ({name}): {verdict.status.upper()}"]
+    for r in sorted(verdict.reasons, key=lambda r: r.level != FAIL):
+        lines.append(f"  {r.level}: [{r.check}] {r.message}")
+    return "\n".join(lines)
 
 
 def summary(result: CalibrationResult | ModelComparison) -> str:
@@ -222,12 +304,16 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
     )
     lines = [header, "-" * len(header)]
     for key, f in fits.items():
+        status = "" if f.verdict is None else f"  [{f.verdict.status}]"
         k = f.intrinsics
         params = " ".join(f"{n}={v:.6g}" for n, v in f.model.params.items())
         if f.r2 is not None:
             params += f" r2={f.r2:.6g}"
         if not f.monotonic:
             params += "  (not monotonic to the image corners)"
+        if not f.usable:
+            params += f"  NOT USABLE: {f.unusable_reason}"
+        params += status
         lines.append(
             f"{key:<12} {f.N:>5} {f.p:>2} {f.J:>11.4f} {f.rms:>9.5f} {_num(f.gaic):>11} "
             f"{_num(f.gmdl):>11} {k.alpha:>9.3f} {k.gamma:>8.4f} {k.beta:>9.3f} {k.u0:>8.3f} "
@@ -246,6 +332,11 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
     else:
         per_view = ", ".join(f"{n} {v:.3f}" for n, v in result.per_view_rms.items())
         lines.append(f"per-view RMS: {per_view}")
+    best = result.best if isinstance(result, ModelComparison) else result
+    lines.append(
+        f"{best.name}: RMS {best.rms:.5f} px over {best.N} inliers, {best.rms_all:.5f} px over "
+        f"all {len(best.residuals)} corners; {best.n_outliers} rejected as outliers"
+    )
     return "\n".join(lines)
 
 

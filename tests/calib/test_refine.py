@@ -7,7 +7,7 @@ import pytest
 
 from calib.errors import InvalidParameterError
 from calib.models import make_model
-from calib.refine import Problem, Refinement, covariance, parse_fix, solve
+from calib.refine import Problem, Refinement, covariance, parse_fix, polish, solve
 from calib.results import View
 from calib.simulate import virtual_camera
 
@@ -170,3 +170,41 @@ def test_parse_fix_names_unknown_flags() -> None:
     assert parse_fix(None) == frozenset()
     with pytest.raises(InvalidParameterError, match="unknown fix flag"):
         parse_fix("skew,focal")
+
+
+@pytest.mark.parametrize("model_id", ["r2r4", "piecewise"])
+def test_gradient_and_its_whitened_form_match_the_sparse_jacobian(model_id: str) -> None:
+    cam = virtual_camera(2)
+    data = Problem.build(cam.views(0.2, np.random.default_rng(8)), cam.image_size)
+    inliers = np.ones(len(data.image_points), dtype=bool)
+    inliers[::37] = False
+    problem = Refinement(data, model_id, {"segments": 2} if model_id == "piecewise" else {})
+    problem.set_inliers(inliers)
+    dist = np.array([0.97, -0.1, 0.9]) if model_id == "piecewise" else np.array([-0.3, 0.1])
+    x = problem.pack(cam.intrinsics, dist, cam.rvecs, cam.tvecs)
+    r, g = problem.gradient(x)
+    np.testing.assert_allclose(r, problem.residuals(x))
+    expected = problem.jacobian(x).T @ r
+    np.testing.assert_allclose(g, expected, atol=1e-10 * np.abs(expected).max())
+    white = problem.whitening(x)
+    expected_z = problem.jacobian(x, white).T @ r
+    np.testing.assert_allclose(
+        white.z_gradient(g), expected_z, atol=1e-9 * np.abs(expected_z).max()
+    )
+
+
+def test_polish_reaches_the_optimum_after_a_few_points_leave() -> None:
+    cam = virtual_camera(1)
+    data = Problem.build(cam.views(0.3, np.random.default_rng(9)), cam.image_size)
+    problem = Refinement(data, "piecewise", {"segments": 2})
+    x0 = problem.pack(cam.intrinsics, np.array([1.0, 0.0, 1.0]), cam.rvecs, cam.tvecs)
+    x = solve(problem, x0).x
+    inliers = np.ones(len(data.image_points), dtype=bool)
+    inliers[[3, 100, 700]] = False
+    problem.set_inliers(inliers)
+    polished, steps, converged = polish(problem, x)
+    reference = solve(problem, x).x
+    assert converged and steps <= 8
+    J = [float(np.sum(problem.residuals(v) ** 2)) for v in (polished, reference)]
+    assert J[0] == pytest.approx(J[1], rel=1e-9)
+    np.testing.assert_allclose(polished[:8], reference[:8], rtol=1e-6)

@@ -76,7 +76,9 @@ def test_calibrate_all_json(points_path, tmp_path, capsys) -> None:
     )
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"fits", "selection"}
+    assert set(doc) == {"fits", "selection", "verdict"}
+    assert doc["verdict"]["fit"] == doc["selection"]["auto"]
+    assert doc["verdict"]["status"] in ("pass", "warn")
     assert set(doc["fits"]) == {
         "r2r4",
         "r1r2",
@@ -86,15 +88,21 @@ def test_calibrate_all_json(points_path, tmp_path, capsys) -> None:
         "opencv5",
     }
     for key, fit in doc["fits"].items():
-        for field in ("model", "params", "intrinsics", "J", "rms", "N", "p", "gaic", "gmdl"):
+        for field in (
+            *("model", "params", "intrinsics", "J", "rms", "N", "p", "gaic", "gmdl"),
+            *("rms_all", "n_outliers", "outliers", "verdict", "residuals", "outlier"),
+        ):
             assert field in fit, (key, field)
+        assert fit["n_outliers"] == len(fit["outliers"]) == sum(fit["outlier"])
         assert set(fit["intrinsics"]) == {"alpha", "gamma", "beta", "u0", "v0"}
         if fit["model"] == "piecewise":
             assert fit["r2"] > 0
     sel = doc["selection"]
     assert sel["reference"] == "r2r4"
     assert sel["gaic"] in doc["fits"] and sel["gmdl"] in doc["fits"]
-    assert sel["eps2"] == pytest.approx(doc["fits"]["r2r4"]["J"] / (256 * 5 - 2))
+    ref = doc["fits"]["r2r4"]
+    assert ref["N"] == 256 * 5 - ref["n_outliers"]  # one outlier set for every fit
+    assert sel["eps2"] == pytest.approx(ref["J"] / (ref["N"] - 2))
     # --out with "all" holds the auto choice (GAIC winner with a closed-form inverse)
     profile = Profile.load(out)
     assert profile.quality["fit"] == sel["auto"]

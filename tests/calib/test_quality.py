@@ -1,0 +1,70 @@
+"""Tests of calib.quality: the policy's named thresholds and the verdict's reasons."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from calib.calibrate import calibrate
+from calib.errors import InvalidParameterError
+from calib.quality import FAIL, PASS, WARN, QualityPolicy, Verdict, assess
+from calib.results import CalibrationResult
+from calib.simulate import virtual_camera
+
+
+@pytest.fixture(scope="module")
+def fit() -> CalibrationResult:
+    cam = virtual_camera(1)
+    result = calibrate(cam.views(0.3, np.random.default_rng(2)), cam.image_size, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    return result
+
+
+def test_every_threshold_is_named_and_checked() -> None:
+    policy = QualityPolicy().with_overrides({"fail_rms_px": "3", "min_distinct_poses": 4})
+    assert policy.fail_rms_px == 3.0 and policy.min_distinct_poses == 4
+    with pytest.raises(InvalidParameterError, match=r"unknown quality threshold.*fail_rms_px"):
+        QualityPolicy().with_overrides({"fail_rms": 3})
+    with pytest.raises(InvalidParameterError, match="fail_rms_px"):
+        QualityPolicy().with_overrides({"fail_rms_px": "high"})
+    with pytest.raises(InvalidParameterError, match="finite"):
+        QualityPolicy(fail_rms_px=float("nan"))
+
+
+def test_reasons_carry_value_and_threshold(fit: CalibrationResult) -> None:
+    assert assess(fit).status == PASS
+    strict = assess(fit, QualityPolicy(warn_rms_px=0.1, fail_rms_px=10.0))
+    assert strict.status == WARN
+    (reason,) = [r for r in strict.reasons if r.check == "rms"]
+    assert reason.level == WARN and reason.threshold == 0.1
+    assert reason.value == pytest.approx(fit.rms)
+    failing = assess(fit, QualityPolicy(warn_rms_px=0.05, fail_rms_px=0.1))
+    assert failing.status == FAIL and failing.failures[0].check == "rms"
+    assert "inlier RMS" in failing.summary()
+
+
+def test_verdict_json_round_trip(fit: CalibrationResult) -> None:
+    verdict = assess(fit, QualityPolicy(warn_min_tilt_deg=89.0))
+    assert verdict.status == WARN
+    back = Verdict.from_dict(json.loads(json.dumps(verdict.to_dict(), allow_nan=False)))
+    assert back == verdict
+    result = CalibrationResult.from_dict(json.loads(json.dumps(fit.to_dict(), allow_nan=False)))
+    assert result.verdict == fit.verdict
+
+
+def test_implausible_cameras_fail_by_name(fit: CalibrationResult) -> None:
+    from dataclasses import replace
+
+    from calib.camera import Intrinsics
+
+    k = fit.intrinsics
+    skewed = replace(fit, intrinsics=Intrinsics(k.alpha, 0.5 * k.alpha, k.beta, k.u0, k.v0))
+    assert {r.check for r in assess(skewed).failures} >= {"skew"}
+    squashed = replace(fit, intrinsics=Intrinsics(k.alpha, k.gamma, 2 * k.alpha, k.u0, k.v0))
+    assert {r.check for r in assess(squashed).failures} >= {"aspect"}
+    offset = replace(fit, intrinsics=Intrinsics(k.alpha, k.gamma, k.beta, 0.0, k.v0))
+    assert {r.check for r in assess(offset).failures} >= {"principal_point"}
+    long = replace(fit, intrinsics=Intrinsics(1e5, 0.0, 1e5, k.u0, k.v0))
+    assert {r.check for r in assess(long).failures} >= {"focal"}

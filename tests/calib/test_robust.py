@@ -1,0 +1,136 @@
+"""Tests of the robust refinement (calib.robust and its loop in calib.calibrate)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.calibrate import calibrate
+from calib.errors import InvalidParameterError
+from calib.models import make_model
+from calib.results import CalibrationResult, View
+from calib.robust import OutlierPolicy, flag_outliers, robust_sigma
+from calib.simulate import chessboard_camera
+
+NOISE_PX = 0.2
+
+
+def _moved(
+    views: list[View], share: float, rng: np.random.Generator
+) -> tuple[list[View], set[int]]:
+    """The views with ``share`` of all corners moved by 4-25 px in a random direction,
+    and the indices (into the concatenated points) of the moved ones."""
+    counts = [len(v.image_points) for v in views]
+    total = sum(counts)
+    chosen = set(rng.choice(total, size=round(share * total), replace=False).tolist())
+    out, start = [], 0
+    for v, n in zip(views, counts, strict=True):
+        pts = v.image_points.copy()
+        for i in range(n):
+            if start + i in chosen:
+                angle = rng.uniform(0, 2 * np.pi)
+                pts[i] += rng.uniform(4.0, 25.0) * np.array([np.cos(angle), np.sin(angle)])
+        out.append(View(v.name, v.object_points, pts))
+        start += n
+    return out, chosen
+
+
+def test_moved_corners_are_flagged_and_the_fit_stays_within_one_sigma() -> None:
+    # 20 views of a 9x6 board (1080 corners), 0.2 px noise, 2 % of corners moved by
+    # 4-25 px. Reference: the robust fit of the same noisy data without the moves.
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    cam = chessboard_camera(truth, views=20)
+    rng = np.random.default_rng(11)
+    clean = cam.views(NOISE_PX, rng)
+    dirty, moved = _moved(clean, 0.02, rng)
+    ref = calibrate(clean, cam.image_size, "piecewise")
+    fit = calibrate(dirty, cam.image_size, "piecewise")
+    assert isinstance(ref, CalibrationResult) and isinstance(fit, CalibrationResult)
+    flagged = set(np.flatnonzero(fit.outlier_mask).tolist())
+    good = len(fit.residuals) - len(moved)
+    assert len(flagged & moved) >= 0.95 * len(moved)
+    assert len(flagged - moved) <= 0.005 * good
+    for name in ("alpha", "beta", "u0", "v0", "gamma"):
+        assert abs(getattr(fit.intrinsics, name) - getattr(ref.intrinsics, name)) < ref.std[name]
+    for name, value in ref.model.params.items():
+        assert abs(fit.model.params[name] - value) < ref.std[name], name
+    # The listing names each flagged corner by view and index into that view.
+    assert len(fit.outliers) == fit.n_outliers
+    names = [v.name for v in fit.views]
+    listed = {int(fit.view_starts[names.index(o["view"])]) + o["index"] for o in fit.outliers}
+    assert listed == flagged
+    assert min(o["residual"] for o in fit.outliers) > 4 * NOISE_PX
+    # Without rejection the moved corners pull the fit far off.
+    plain = calibrate(dirty, cam.image_size, "piecewise", outlier_rejection=False)
+    assert isinstance(plain, CalibrationResult)
+    assert plain.n_outliers == 0 and plain.rms == plain.rms_all
+    assert abs(plain.intrinsics.alpha - ref.intrinsics.alpha) > 3 * ref.std["alpha"]
+
+
+def test_gaussian_noise_loses_no_corner() -> None:
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    cam = chessboard_camera(truth, views=10)
+    fit = calibrate(cam.views(NOISE_PX, np.random.default_rng(3)), cam.image_size, "r2r4")
+    assert isinstance(fit, CalibrationResult)
+    assert fit.n_outliers == 0
+    assert fit.sigma == pytest.approx(NOISE_PX, rel=0.1)
+
+
+def test_share_bounds_hold() -> None:
+    rng = np.random.default_rng(0)
+    residuals = rng.normal(0, 0.2, (400, 2))
+    residuals[:60] += 10.0  # 15 % gross errors, 40 in the first view
+    starts = np.array([0, 40, 400])
+    policy = OutlierPolicy(max_share=0.05, max_view_share=0.5)
+    flagged = flag_outliers(residuals, starts, policy)
+    assert flagged.sum() == 20  # 5 % of 400
+    assert flagged[:40].sum() <= 20
+    assert robust_sigma(residuals) < 0.4  # the MAD ignores the 15 % gross errors
+    with pytest.raises(InvalidParameterError):
+        OutlierPolicy(k=0.0)
+    with pytest.raises(InvalidParameterError):
+        OutlierPolicy(max_share=0.6)
+
+
+@pytest.mark.realdata
+def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> None:
+    for views in opencv_views.values():
+        fit = calibrate(views, (640, 480), "piecewise")
+        assert isinstance(fit, CalibrationResult)
+        share = fit.n_outliers / len(fit.residuals)
+        assert 0 < share <= 0.05
+        assert fit.rms < fit.rms_all
+        assert fit.verdict is not None and fit.verdict.status == "pass"
+
+
+@pytest.fixture(scope="module")
+def opencv_views(shared_data) -> dict[str, list[View]]:
+    from calib.calibrate import views_from_detections
+    from calib.detect import detect_corners, load_image
+
+    out = {}
+    for side in ("left", "right"):
+        paths = sorted((shared_data / "opencv-left").glob(f"{side}*.jpg"))
+        detections = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
+        out[side] = views_from_detections(detections, (9, 6), 1.0)
+    return out
+
+
+@pytest.mark.realdata
+def test_more_segments_never_end_worse_than_a_contained_space(opencv_views) -> None:
+    # On the same corners (rejection off, so every fit sees the same points): the
+    # space of K = 4 contains K = 2 and every K contains r1r2 (one quadratic).
+    views = opencv_views["left"]
+    fits = {
+        key: calibrate(views, (640, 480), key, outlier_rejection=False)
+        for key in ("r1r2", "piecewise", "piecewise-3", "piecewise-4")
+    }
+    J = {k: f.J for k, f in fits.items()}  # type: ignore[union-attr]
+    tol = 1e-9 * J["r1r2"]
+    assert J["piecewise-4"] <= J["piecewise"] + tol
+    for key in ("piecewise", "piecewise-3", "piecewise-4"):
+        assert J[key] <= J["r1r2"] + tol, key
+    comparison = calibrate(views, (640, 480), "all")
+    Jall = {k: f.J for k, f in comparison.fits.items()}  # type: ignore[union-attr]
+    assert Jall["piecewise-4"] <= Jall["piecewise"] + tol
+    assert Jall["piecewise-3"] <= Jall["r1r2"] + tol
