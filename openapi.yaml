@@ -9,56 +9,17 @@ info:
   version: 1.0.0
 paths:
   /cameras:
-    get:
-      tags:
-      - cameras
-      summary: List Cameras
-      operationId: list_cameras_cameras_get
-      responses:
-        '200':
-          description: Successful Response
-          content:
-            application/json:
-              schema:
-                items:
-                  $ref: '#/components/schemas/CameraPublic'
-                type: array
-                title: Response List Cameras Cameras Get
-        '401':
-          description: a bearer token is needed (the route's role has tokens set)
-          content: &id001
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
-        '403':
-          description: the bearer token does not hold the route's role
-          content: *id001
-        '405':
-          description: the method is not allowed here (the Allow header lists those that are)
-          content: *id001
-        '422':
-          description: invalid input
-          content: *id001
-        '500':
-          description: an unexpected error (the server log has the details)
-          content: *id001
-        '503':
-          description: the database is unavailable
-          content: *id001
-      x-required-role: read
-      security:
-      - bearer: []
     post:
       tags:
       - cameras
       summary: Create Camera
       operationId: create_camera_cameras_post
       requestBody:
+        required: true
         content:
           application/json:
             schema:
               $ref: '#/components/schemas/CameraCreate'
-        required: true
       responses:
         '201':
           description: Successful Response
@@ -67,14 +28,17 @@ paths:
               schema:
                 $ref: '#/components/schemas/CameraPublic'
         '409':
-          description: Conflict
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
         '422':
+          content: &id001
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
           description: Unprocessable Entity
-          content: *id001
         '401':
           description: a bearer token is needed (the route's role has tokens set)
           content: *id001
@@ -100,6 +64,66 @@ paths:
           description: the body is over the route's limit
           content: *id001
       x-required-role: write
+      security:
+      - bearer: []
+    get:
+      tags:
+      - cameras
+      summary: List Cameras
+      description: 'The cameras by id, a page at a time (``Link: rel="next"`` while there may be more).'
+      operationId: list_cameras_cameras_get
+      parameters:
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          description: page size
+          default: 100
+          title: Limit
+        description: page size
+      - name: offset
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 2147483647
+          minimum: 0
+          description: items to skip
+          default: 0
+          title: Offset
+        description: items to skip
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/CameraPublic'
+                title: Response List Cameras Cameras Get
+        '422':
+          description: Validation Error
+          content: *id001
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
       security:
       - bearer: []
   /cameras/{camera_id}:
@@ -365,6 +389,7 @@ paths:
       tags:
       - profiles
       summary: List Versions
+      description: 'The camera''s profile versions, oldest first, a page at a time (``Link: rel="next"``).'
       operationId: list_versions_cameras__camera_id__profile_versions_get
       parameters:
       - name: camera_id
@@ -376,6 +401,28 @@ paths:
           description: camera id
           title: Camera Id
         description: camera id
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          description: page size
+          default: 100
+          title: Limit
+        description: page size
+      - name: offset
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 2147483647
+          minimum: 0
+          description: items to skip
+          default: 0
+          title: Offset
+        description: items to skip
       responses:
         '200':
           description: Successful Response
@@ -560,6 +607,7 @@ paths:
       tags:
       - calibrations
       summary: List Calibrations
+      description: 'The camera''s calibrations, oldest first, a page at a time (``Link: rel="next"``).'
       operationId: list_calibrations_cameras__camera_id__calibrations_get
       parameters:
       - name: camera_id
@@ -571,6 +619,28 @@ paths:
           description: camera id
           title: Camera Id
         description: camera id
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          description: page size
+          default: 100
+          title: Limit
+        description: page size
+      - name: offset
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 2147483647
+          minimum: 0
+          description: items to skip
+          default: 0
+          title: Offset
+        description: items to skip
       responses:
         '200':
           description: Successful Response
@@ -579,7 +649,7 @@ paths:
               schema:
                 type: array
                 items:
-                  $ref: '#/components/schemas/CalibrationPublic'
+                  $ref: '#/components/schemas/CalibrationSummary'
                 title: Response List Calibrations Cameras  Camera Id  Calibrations Get
         '404':
           content:
@@ -1365,7 +1435,9 @@ paths:
             maximum: 1.0
             minimum: 0.0
           - type: 'null'
+          description: 'free scaling; default: keep A'
           title: Alpha
+        description: 'free scaling; default: keep A'
       - name: interpolation
         in: query
         required: false
@@ -1417,7 +1489,8 @@ paths:
         description: 'profile version (default: the active one)'
       responses:
         '200':
-          description: the corrected image, the profile's image size
+          description: the corrected image, the profile's image size; X-Camera-Matrix (JSON rows) and
+            X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region
           content:
             image/png:
               schema:
@@ -1498,7 +1571,7 @@ paths:
       tags:
       - points
       summary: Undistort Points Route
-      description: 'Distorted pixels to undistorted pixels (of the same camera matrix) or normalized.
+      description: 'Distorted pixels to undistorted pixels (of the maps'' camera matrix) or normalized.
 
 
         A point with no pre-image inside the model''s valid radius is null, valid false.'
@@ -1525,12 +1598,42 @@ paths:
           description: 'profile version (default: the active one)'
           title: Version
         description: 'profile version (default: the active one)'
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/PointsRequest'
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Width
+        description: 'default: the profile''s'
+      - name: height
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Height
+        description: 'default: the profile''s'
+      - name: alpha
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
+          description: 'free scaling; default: keep A'
+          title: Alpha
+        description: 'free scaling; default: keep A'
       responses:
         '200':
           description: Successful Response
@@ -1571,6 +1674,12 @@ paths:
         '413':
           description: the body is over the route's limit
           content: *id001
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PointsRequest'
       x-required-role: read
       security:
       - bearer: []
@@ -1579,10 +1688,9 @@ paths:
       tags:
       - points
       summary: Distort Points Route
-      description: 'Undistorted points (pixels of the camera matrix, or normalized) to distorted pixels.
+      description: 'Undistorted points (pixels of the maps'' camera matrix, or normalized) to distorted
 
-
-        Points beyond the model''s valid radius are null, valid false.'
+        pixels. Points beyond the model''s valid radius are null, valid false.'
       operationId: distort_points_route_cameras__camera_id__distort_points_post
       parameters:
       - name: camera_id
@@ -1606,12 +1714,42 @@ paths:
           description: 'profile version (default: the active one)'
           title: Version
         description: 'profile version (default: the active one)'
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/DistortPointsRequest'
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Width
+        description: 'default: the profile''s'
+      - name: height
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 32767
+            minimum: 1
+          - type: 'null'
+          description: 'default: the profile''s'
+          title: Height
+        description: 'default: the profile''s'
+      - name: alpha
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: number
+            maximum: 1.0
+            minimum: 0.0
+          - type: 'null'
+          description: 'free scaling; default: keep A'
+          title: Alpha
+        description: 'free scaling; default: keep A'
       responses:
         '200':
           description: Successful Response
@@ -1652,6 +1790,12 @@ paths:
         '413':
           description: the body is over the route's limit
           content: *id001
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/DistortPointsRequest'
       x-required-role: read
       security:
       - bearer: []
@@ -1678,6 +1822,7 @@ paths:
         schema:
           anyOf:
           - type: integer
+            maximum: 2147483647
             minimum: 1
           - type: 'null'
           description: 'profile version (default: the active one)'
@@ -1856,7 +2001,7 @@ components:
             type: array
           - type: 'null'
           title: Images
-          description: checkerboard images
+          description: images of the target
         points:
           anyOf:
           - type: string
@@ -1865,18 +2010,42 @@ components:
           - type: 'null'
           title: Points
           description: a points JSON file instead of images
+        target:
+          anyOf:
+          - type: string
+            pattern: ^(chessboard|charuco|circles|acircles)$
+          - type: 'null'
+          title: Target
+          description: 'the calibration target: chessboard, charuco, circles, acircles (default chessboard)'
         pattern:
           anyOf:
           - type: string
+            maxLength: 16
           - type: 'null'
           title: Pattern
-          description: inner corners, e.g. 9x6
+          description: 'COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), squares of
+            a ChArUco board (11x8), circles of a grid (4x11)'
         square_size:
           anyOf:
           - type: number
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Square Size
+          description: square side (chessboard, ChArUco) or circle spacing (grids)
+        marker_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Marker Size
+          description: ChArUco marker side (square's units)
+        dictionary:
+          anyOf:
+          - type: string
+            maxLength: 32
+          - type: 'null'
+          title: Dictionary
+          description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
         model:
           type: string
           maxLength: 32
@@ -1924,24 +2093,50 @@ components:
           description: 1-5 board images
         points:
           anyOf:
-          - type: string
-            format: binary
-            contentMediaType: application/octet-stream
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
           - type: 'null'
           title: Points
-          description: a points JSON file instead of images
+          description: one points JSON file instead of images
+        target:
+          anyOf:
+          - type: string
+            pattern: ^(chessboard|charuco|circles|acircles)$
+          - type: 'null'
+          title: Target
+          description: 'the calibration target: chessboard, charuco, circles, acircles (default chessboard)'
         pattern:
           anyOf:
           - type: string
+            maxLength: 16
           - type: 'null'
           title: Pattern
-          description: inner corners, e.g. 9x6
+          description: 'COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), squares of
+            a ChArUco board (11x8), circles of a grid (4x11)'
         square_size:
           anyOf:
           - type: number
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Square Size
+          description: square side (chessboard, ChArUco) or circle spacing (grids)
+        marker_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Marker Size
+          description: ChArUco marker side (square's units)
+        dictionary:
+          anyOf:
+          - type: string
+            maxLength: 32
+          - type: 'null'
+          title: Dictionary
+          description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
         max_rms_px:
           anyOf:
           - type: number
@@ -2008,8 +2203,49 @@ components:
           - images
           - points
           title: Input Kind
+        inputs:
+          type: integer
+          title: Inputs
+          description: number of uploaded inputs (images or one points file)
         progress:
           $ref: '#/components/schemas/Progress'
+        verdict:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Verdict
+          description: 'the quality gate''s verdict on the chosen fit: status pass/warn/fail and reasons
+            (check, level, value, threshold, message); fail ends the job ''rejected'''
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+        profile_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Profile Version
+        attempts:
+          type: integer
+          title: Attempts
+          description: 'starts so far: a job whose server died is taken over, up to UNDISTORT_JOB_MAX_ATTEMPTS'
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        updated_at:
+          type: string
+          format: date-time
+          title: Updated At
+        started_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Started At
+          description: when the last attempt started
         detections:
           items:
             $ref: '#/components/schemas/DetectionPublic'
@@ -2023,6 +2259,59 @@ components:
           title: Result
           description: the calibration result (with the model-selection table for all/auto); its per-point
             arrays only with ?arrays=true
+      type: object
+      required:
+      - id
+      - camera_id
+      - status
+      - options
+      - input_kind
+      - inputs
+      - progress
+      - error
+      - profile_version
+      - attempts
+      - created_at
+      - updated_at
+      - detections
+      title: CalibrationPublic
+      description: One calibration with its result and what was found in each input.
+    CalibrationSummary:
+      properties:
+        id:
+          type: string
+          title: Id
+        camera_id:
+          type: string
+          title: Camera Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - rejected
+          - failed
+          - cancelled
+          title: Status
+          description: 'queued (waiting for a free worker on any server), running, or final: succeeded,
+            rejected (the quality gate failed the fit; see error), failed (see error), cancelled'
+        options:
+          additionalProperties: true
+          type: object
+          title: Options
+        input_kind:
+          type: string
+          enum:
+          - images
+          - points
+          title: Input Kind
+        inputs:
+          type: integer
+          title: Inputs
+          description: number of uploaded inputs (images or one points file)
+        progress:
+          $ref: '#/components/schemas/Progress'
         verdict:
           anyOf:
           - additionalProperties: true
@@ -2067,14 +2356,17 @@ components:
       - status
       - options
       - input_kind
+      - inputs
       - progress
-      - detections
       - error
       - profile_version
       - attempts
       - created_at
       - updated_at
-      title: CalibrationPublic
+      title: CalibrationSummary
+      description: 'A calibration in a list: its state, without the result and the per-image details
+
+        (``GET /calibrations/{cid}`` has those; lists never embed heavy arrays).'
     CameraCreate:
       properties:
         id:
@@ -2085,6 +2377,7 @@ components:
         description:
           type: string
           maxLength: 1000
+          pattern: ^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f]*$
           title: Description
           default: ''
       additionalProperties: false
@@ -2150,7 +2443,7 @@ components:
           - type: integer
           - type: 'null'
           title: Corners
-          description: number of corners found
+          description: number of target points found (corners or circle centres)
         reason:
           anyOf:
           - type: string
@@ -2268,31 +2561,6 @@ components:
       - p95
       - max
       title: DiffStats
-    DistortPointsRequest:
-      properties:
-        points:
-          items:
-            items:
-              type: number
-            type: array
-            maxItems: 2
-            minItems: 2
-          type: array
-          maxItems: 1000000
-          title: Points
-        input:
-          type: string
-          enum:
-          - pixels
-          - normalized
-          title: Input
-          description: undistorted points in pixels of the camera matrix, or normalized
-          default: pixels
-      additionalProperties: false
-      type: object
-      required:
-      - points
-      title: DistortPointsRequest
     ErrorBody:
       description: 'Every error response: a stable code and a human-readable detail.'
       properties:
@@ -2316,30 +2584,6 @@ components:
       required:
       - status
       title: Health
-    PointsRequest:
-      properties:
-        points:
-          items:
-            items:
-              type: number
-            type: array
-            maxItems: 2
-            minItems: 2
-          type: array
-          maxItems: 1000000
-          title: Points
-        output:
-          type: string
-          enum:
-          - pixels
-          - normalized
-          title: Output
-          default: pixels
-      additionalProperties: false
-      type: object
-      required:
-      - points
-      title: PointsRequest
     PointsResponse:
       properties:
         points:
@@ -2360,11 +2604,30 @@ components:
         version:
           type: integer
           title: Version
+        camera_matrix:
+          anyOf:
+          - items:
+              items:
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          title: Camera Matrix
+          description: the camera matrix of the undistorted pixels (as GET maps with the same width, height
+            and alpha serves it); null for normalized coordinates
+        image_size:
+          items:
+            type: integer
+          type: array
+          title: Image Size
+          description: '[width, height] of the distorted image'
       type: object
       required:
       - points
       - valid
       - version
+      - camera_matrix
+      - image_size
       title: PointsResponse
     ProfileVersionPublic:
       properties:
@@ -2586,6 +2849,87 @@ components:
       - created_at
       title: VerificationPublic
       description: 'A stored drift check: poses fitted with the profile fixed.'
+    PointsRequest:
+      additionalProperties: false
+      properties:
+        points:
+          items:
+            items:
+              type: number
+            maxItems: 2
+            minItems: 2
+            type: array
+          maxItems: 500000
+          title: Points
+          type: array
+        output:
+          default: pixels
+          enum:
+          - pixels
+          - normalized
+          title: Output
+          type: string
+        camera_matrix:
+          anyOf:
+          - description: an explicit new camera matrix (3x3, rows) for the undistorted pixels, instead
+              of the alpha query parameter
+            items:
+              items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            maxItems: 3
+            minItems: 3
+            type: array
+          - type: 'null'
+          default: null
+          title: Camera Matrix
+      required:
+      - points
+      title: PointsRequest
+      type: object
+    DistortPointsRequest:
+      additionalProperties: false
+      properties:
+        points:
+          items:
+            items:
+              type: number
+            maxItems: 2
+            minItems: 2
+            type: array
+          maxItems: 500000
+          title: Points
+          type: array
+        input:
+          default: pixels
+          description: undistorted points in pixels of the new camera matrix, or normalized
+          enum:
+          - pixels
+          - normalized
+          title: Input
+          type: string
+        camera_matrix:
+          anyOf:
+          - description: an explicit new camera matrix (3x3, rows) for the undistorted pixels, instead
+              of the alpha query parameter
+            items:
+              items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            maxItems: 3
+            minItems: 3
+            type: array
+          - type: 'null'
+          default: null
+          title: Camera Matrix
+      required:
+      - points
+      title: DistortPointsRequest
+      type: object
   securitySchemes:
     bearer:
       type: http
