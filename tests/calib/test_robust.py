@@ -106,13 +106,14 @@ def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> Non
 @pytest.fixture(scope="module")
 def opencv_views(shared_data) -> dict[str, list[View]]:
     from calib.calibrate import views_from_detections
-    from calib.detect import detect_corners, load_image
+    from calib.detect import ChessboardTarget, load_image
 
+    board = ChessboardTarget((9, 6), 1.0)
     out = {}
     for side in ("left", "right"):
         paths = sorted((shared_data / "opencv-left").glob(f"{side}*.jpg"))
-        detections = [detect_corners(load_image(p), (9, 6), p.name) for p in paths]
-        out[side] = views_from_detections(detections, (9, 6), 1.0)
+        detections = [board.detect(load_image(p), p.name) for p in paths]
+        out[side] = views_from_detections(detections, board)[0]
     return out
 
 
