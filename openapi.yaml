@@ -2046,6 +2046,11 @@ components:
           - type: 'null'
           title: Dictionary
           description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
+        legacy:
+          type: boolean
+          title: Legacy
+          description: ChArUco board drawn by OpenCV before 4.6 (layout of even row counts)
+          default: false
         model:
           type: string
           maxLength: 32
@@ -2137,6 +2142,11 @@ components:
           - type: 'null'
           title: Dictionary
           description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
+        legacy:
+          type: boolean
+          title: Legacy
+          description: ChArUco board drawn by OpenCV before 4.6 (layout of even row counts)
+          default: false
         max_rms_px:
           anyOf:
           - type: number
