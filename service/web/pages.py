@@ -44,23 +44,6 @@ def _logout(settings: Settings) -> bool:
     return Tokens.from_settings(settings).any
 
 
-def _verdict_cell(document: str) -> str:
-    """The quality gate's verdict of a stored profile, coloured, with its reasons."""
-    try:
-        verdict = (json.loads(document).get("quality") or {}).get("verdict") or {}
-    except (json.JSONDecodeError, AttributeError):
-        verdict = {}
-    status = str(verdict.get("status", "–"))
-    reasons = [r for r in verdict.get("reasons", []) if isinstance(r, dict)]
-    items = "".join(
-        f'<li class="verdict-{html.escape(str(r.get("level")))}">'
-        f"{html.escape(str(r.get('level')))}: {html.escape(str(r.get('message')))}</li>"
-        for r in sorted(reasons, key=lambda r: r.get("level") != "fail")
-    )
-    listing = f'<ul class="reasons">{items}</ul>' if items else ""
-    return f'<td class="verdict-{html.escape(status)}"><strong>{html.escape(status)}</strong>{listing}</td>'
-
-
 def _quality(document: str) -> tuple[str, str]:
     """``(model, RMS)`` of a stored profile document, for the tables."""
     try:
@@ -116,7 +99,6 @@ def camera_page(
         if camera.active_version is None
         else f"/cameras/{quote(camera.id)}/report?version={camera.active_version}"
     )
-<<<<<<< HEAD
     return render.page(
         "camera.html",
         f"undistort: {camera.id}",
@@ -132,54 +114,6 @@ def camera_page(
         dictionaries=DICTIONARIES,
         default_dictionary=DEFAULT_DICTIONARY,
         report_url=report_url,
-=======
-    body = templates.CAMERA.substitute(
-        camera=html.escape(camera.id),
-        description=html.escape(camera.description),
-        versions=_versions_table(camera, versions),
-        changes=_changes_section(camera, versions, maps),
-        checks=_checks_table(store.list_verifications(camera_id, MAX_CHECKS_SHOWN)),
-        models=models,
-        targets=targets,
-        dictionaries=dictionaries,
-        report=_report_section(camera),
-    )
-    return _page(f"undistort: {camera.id}", body, settings)
-
-
-def _versions_table(camera: Camera, versions: list[ProfileVersion]) -> str:
-    if not versions:
-        return '<p class="muted">No profile yet: calibrate below, or PUT a profile.</p>'
-    base = f"/cameras/{quote(camera.id)}"
-    rows = []
-    for v in reversed(versions):
-        model, rms = _quality(v.document)
-        query = urlencode({"version": v.version})
-        maps = urlencode({"version": v.version, "map_type": "fixed16", "alpha": 0})
-        if v.active:
-            state = "<strong>active</strong>"
-        else:
-            state = (
-                f'<button type="button" data-activate="{v.version}" '
-                f'data-url="{base}/profile/activate">activate</button>'
-            )
-        rows.append(
-            f'<tr{" class=active" if v.active else ""} id="version-{v.version}">'
-            f"<td>{v.version}</td><td>{v.created_at:%Y-%m-%d %H:%M:%S} UTC</td>"
-            f"<td>{html.escape(v.source)}</td><td>{html.escape(model)}</td><td>{rms}</td>"
-            f"{_verdict_cell(v.document)}<td>{state}</td>"
-            f'<td><a href="{base}/report?{query}">report</a> · '
-            f'<a href="{base}/maps?{maps}" download="{html.escape(camera.id)}-v{v.version}-maps.npz">'
-            f"maps (.npz)</a> · "
-            f'<a href="{base}/profile?{query}">profile</a></td></tr>'
-        )
-    return (
-        '<table id="versions"><thead><tr><th>version</th><th>created</th><th>source</th>'
-        "<th>model</th><th>RMS (px)</th><th>quality gate</th><th>state</th><th></th></tr></thead>"
-        f"<tbody>{''.join(rows)}</tbody></table>"
-        '<p class="muted">Maps: fixed16 tables for <code>cv2.remap</code> at the profile\'s '
-        "image size, alpha 0 (every output pixel valid).</p>"
->>>>>>> 192e16a (Quality gate (calib/quality.py) enforced by the service, CLI, report and web page; robust refinement refits by Gauss-Newton steps; fix/outlier_rejection fields and flags)
     )
 
 
