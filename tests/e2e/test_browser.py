@@ -118,6 +118,13 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     assert status.startswith("succeeded: profile version 1"), status
     assert page.locator("#job-progress").get_attribute("value") == "1"
     assert page.locator("#job-images li").count() == len(files)
+    # the quality gate's verdict of the job, as the job JSON has it
+    (listed,) = httpx.get(f"{server.url}/cameras/{CAM}/calibrations", timeout=60).json()
+    job = httpx.get(f"{server.url}/calibrations/{listed['id']}", timeout=60).json()
+    verdict = job["verdict"]
+    assert page.locator("#job-verdict-status").inner_text() == verdict["status"]
+    shown = page.locator("#job-reasons li").all_inner_texts()
+    assert shown == [f"{r['level']}: {r['message']}" for r in verdict["reasons"]]
 
     # the camera page now shows version 1, active, with its report and maps; the
     # report in its iframe is drawn on first request (seconds on a loaded machine), so
@@ -151,6 +158,36 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     page.screenshot(path=str(ARTIFACTS / "report.png"), full_page=True)
     assert (ARTIFACTS / "report.png").stat().st_size > 50_000
 
+    assert console.errors == []
+
+
+def test_a_rejected_job_shows_its_reasons(server: Server, browser: Browser) -> None:
+    # three copies of one rendered board: the quality gate fails the fit (one pose)
+    with httpx.Client(base_url=server.url, timeout=60) as client:
+        client.post("/cameras", json={"id": "dup-cam"}).raise_for_status()
+    page = browser.new_page()
+    console = Console(page)
+    page.goto(f"{server.url}/ui/cameras/dup-cam")
+    (name, data) = boards.board_pngs()[0]
+    copies: list[FilePayload] = [
+        {"name": f"copy{i}-{name}", "mimeType": "image/png", "buffer": data} for i in range(3)
+    ]
+    page.set_input_files("#upload [name=images]", copies)
+    page.fill("#upload [name=pattern]", "9x6")
+    page.fill("#upload [name=square_size]", "1")
+    page.select_option("#upload [name=model]", "piecewise")
+    page.click("#upload button[type=submit]")
+    page.wait_for_selector(
+        "#job-status.rejected, #job-status.succeeded, #job-status.failed", timeout=JOB_TIMEOUT_MS
+    )
+    assert page.locator("#job-status").get_attribute("class") == "rejected"
+    assert page.locator("#job-verdict-status").inner_text() == "fail"
+    (listed,) = httpx.get(f"{server.url}/cameras/dup-cam/calibrations", timeout=60).json()
+    job = httpx.get(f"{server.url}/calibrations/{listed['id']}", timeout=60).json()
+    failures = [r for r in job["verdict"]["reasons"] if r["level"] == "fail"]
+    assert failures, job["verdict"]
+    shown = page.locator("#job-reasons li.verdict-fail").all_inner_texts()
+    assert shown == [f"fail: {r['message']}" for r in failures]
     assert console.errors == []
 
 

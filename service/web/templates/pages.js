@@ -62,6 +62,22 @@ if (upload) {
     poll(accepted.calibration_id);
   });
 }
+// The quality gate's verdict of a finished job: its status and every reason, in colour.
+function showVerdict(verdict) {
+  const line = document.getElementById("job-verdict");
+  const reasons = document.getElementById("job-reasons");
+  if (!verdict) { line.hidden = true; reasons.replaceChildren(); return; }
+  line.hidden = false;
+  const status = document.getElementById("job-verdict-status");
+  status.textContent = verdict.status;
+  line.className = "verdict-" + verdict.status;
+  reasons.replaceChildren(...verdict.reasons.map((r) => {
+    const item = document.createElement("li");
+    item.className = "verdict-" + r.level;
+    item.textContent = r.level + ": " + r.message;
+    return item;
+  }));
+}
 async function poll(cid) {
   const status = document.getElementById("job-status");
   const response = await fetch("/calibrations/" + cid, {headers: authHeaders()});
@@ -79,6 +95,7 @@ async function poll(cid) {
     item.textContent = d.name + ": " + (d.detected ? d.corners + " points" : d.reason);
     return item;
   }));
+  showVerdict(job.verdict);
   status.className = job.status;
   if (job.status === "succeeded") {
     status.textContent = "succeeded: profile version " + job.profile_version;
