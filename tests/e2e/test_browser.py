@@ -188,6 +188,10 @@ def test_a_rejected_job_shows_its_reasons(server: Server, browser: Browser) -> N
     assert failures, job["verdict"]
     shown = page.locator("#job-reasons li.verdict-fail").all_inner_texts()
     assert shown == [f"fail: {r['message']}" for r in failures]
+    # stored for inspection, never served
+    camera = httpx.get(f"{server.url}/cameras/dup-cam", timeout=60).json()
+    assert camera["active_version"] is None, camera
+    assert httpx.get(f"{server.url}/cameras/dup-cam/maps", timeout=60).status_code == 404
     assert console.errors == []
 
 
