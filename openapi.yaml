@@ -966,7 +966,22 @@ paths:
 
         The verdict is ``pass`` when the RMS over all points is at most ``max_rms_px``.
 
-        The check is stored with its time (``GET /cameras/{id}/verifications``).'
+        The check is stored with its time (``GET /cameras/{id}/verifications``).
+
+
+        Up to ``UNDISTORT_VERIFY_SYNC_MAX_IMAGES`` images or views (and
+
+        ``UNDISTORT_VERIFY_SYNC_MAX_PIXELS`` pixels) the check is answered at once
+
+        (201). A larger one, up to ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
+
+        queued as a job (202, its state in the body and a ``Location`` to poll,
+
+        ``GET /cameras/{id}/verifications/{vid}``), under the queue''s bounds of the
+
+        calibrations (429, 503 with ``Retry-After``). Everything is checked before
+
+        anything is stored.'
       operationId: post_verify_cameras__camera_id__verify_post
       parameters:
       - name: camera_id
@@ -999,9 +1014,29 @@ paths:
         '422':
           content: *id001
           description: Unprocessable Entity
+        '202':
+          description: 'too large to answer at once: queued as a job; poll the Location (GET /cameras/{id}/verifications/{vid})'
+          headers:
+            Location:
+              description: the verification's URL
+              schema:
+                type: string
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VerificationJobPublic'
         '413':
+          description: over UNDISTORT_VERIFY_MAX_IMAGES or a job bound
           content: *id001
-          description: Request Entity Too Large
+        '429':
+          description: the camera has too many live jobs (Retry-After)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: the queue is full or the database is down
+          content: *id001
         '401':
           description: a bearer token is needed (the route's role has tokens set)
           content: *id001
@@ -1013,9 +1048,6 @@ paths:
           content: *id001
         '500':
           description: an unexpected error (the server log has the details)
-          content: *id001
-        '503':
-          description: the database is unavailable
           content: *id001
         '400':
           description: the body cannot be parsed
@@ -1087,6 +1119,208 @@ paths:
           description: the database is unavailable
           content: *id001
       x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/verifications/{verification_id}:
+    get:
+      tags:
+      - checks
+      summary: Get Verification
+      description: 'One verification: its job''s state while queued or running (and how it ended),
+
+        with the check (``verification``, the body of a synchronous ``POST /verify``)
+
+        once it succeeded. A check answered at once reads succeeded, without a job.'
+      operationId: get_verification_cameras__camera_id__verifications__verification_id__get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: verification_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: verification (or its job's) id
+          title: Verification Id
+        description: verification (or its job's) id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VerificationJobPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/verifications/{verification_id}/cancel:
+    post:
+      tags:
+      - checks
+      summary: Cancel Verification
+      description: Cancel a queued or running verification job (its worker stops, nothing is stored).
+      operationId: cancel_verification_cameras__camera_id__verifications__verification_id__cancel_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: verification_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: verification (or its job's) id
+          title: Verification Id
+        description: verification (or its job's) id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VerificationJobPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
+  /cameras/{camera_id}/verifications/{verification_id}/retry:
+    post:
+      tags:
+      - checks
+      summary: Retry Verification
+      description: Queue a failed or cancelled verification job again, from its stored inputs.
+      operationId: retry_verification_cameras__camera_id__verifications__verification_id__retry_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: verification_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{32}$
+          description: verification (or its job's) id
+          title: Verification Id
+        description: verification (or its job's) id
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VerificationJobPublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '429':
+          description: the camera has too many live jobs (Retry-After)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: the queue is full or the database is down
+          content: *id001
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+      x-required-role: write
       security:
       - bearer: []
   /cameras/{camera_id}/diff:
@@ -2095,7 +2329,7 @@ components:
             type: array
           - type: 'null'
           title: Images
-          description: 1-5 board images
+          description: board images (up to UNDISTORT_VERIFY_MAX_IMAGES)
         points:
           anyOf:
           - items:
@@ -2795,6 +3029,93 @@ components:
       - max
       title: UncertaintyPublic
       description: Projection uncertainty at infinity over a grid (docs/conventions.md).
+    VerificationJobPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+          description: the job's id, which the stored check keeps
+        camera_id:
+          type: string
+          title: Camera Id
+        status:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - rejected
+          - failed
+          - cancelled
+          title: Status
+          description: 'queued, running, or final: succeeded (the check is in ''verification'', its verdict
+            pass or fail), failed (see error), cancelled'
+        profile_version:
+          type: integer
+          title: Profile Version
+          description: the version checked against
+        max_rms_px:
+          type: number
+          title: Max Rms Px
+        input_kind:
+          type: string
+          enum:
+          - images
+          - points
+          title: Input Kind
+        progress:
+          anyOf:
+          - $ref: '#/components/schemas/Progress'
+          - type: 'null'
+          description: the job's; None for a check answered at once
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+        attempts:
+          type: integer
+          title: Attempts
+          description: 'starts so far (0: answered at once)'
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        updated_at:
+          type: string
+          format: date-time
+          title: Updated At
+        started_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Started At
+        verification:
+          anyOf:
+          - $ref: '#/components/schemas/VerificationPublic'
+          - type: 'null'
+          description: 'the check once stored: the body of a synchronous POST /verify'
+      type: object
+      required:
+      - id
+      - camera_id
+      - status
+      - profile_version
+      - max_rms_px
+      - input_kind
+      - progress
+      - error
+      - attempts
+      - created_at
+      - updated_at
+      title: VerificationJobPublic
+      description: 'A verification and its state: a job while queued or running, then its check.
+
+
+        ``POST /verify`` answers a small check at once (201, the check itself) and queues
+
+        a larger one (202, this); ``GET /cameras/{id}/verifications/{vid}`` shows either.'
     VerificationPublic:
       properties:
         id:

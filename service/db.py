@@ -98,10 +98,15 @@ class VerificationRow(Base):
 
 
 class CalibrationRow(Base):
-    """A calibration job: queued in the database, claimed by any server with a free worker."""
+    """A job: queued in the database, claimed by any server with a free worker.
+
+    ``kind`` is ``calibration`` (a new profile version) or ``verification`` (a drift
+    check too large to answer at once); both wait in this one queue.
+    """
 
     __tablename__ = "calibrations"
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16), default="calibration")
     camera_id: Mapped[str] = mapped_column(
         String(64), ForeignKey("cameras.id", ondelete="CASCADE"), index=True
     )

@@ -1,4 +1,8 @@
-"""Calibration jobs: queued in the database, run by worker processes of any server.
+"""Jobs: queued in the database, run by worker processes of any server.
+
+Two kinds share the one queue: calibrations (a new profile version) and
+verifications too large to answer at once (a stored drift check); the claim
+names the kind, and :data:`RUNNERS` the function its worker runs.
 
 The request stores the inputs and queues the job (:meth:`Store.create_calibration`).
 Each server's :class:`JobRunner` keeps up to ``job_workers`` worker processes
@@ -36,20 +40,33 @@ from typing import Any
 from sqlalchemy.exc import SQLAlchemyError
 
 from calib.calibrate import calibrate, views_from_detections
-from calib.detect import Detection, decode_image, target_from_dict
+from calib.detect import Detection, Target, decode_image, target_from_dict
 from calib.errors import CalibError
 from calib.jsonsafe import json_safe
 from calib.pointsfile import parse_points
+from calib.profile import Profile
 from calib.quality import FAIL, PASS, QualityPolicy, Verdict
 from calib.refine import MAX_NFEV
+from calib.verify import verify, verify_detections
 from service.errors import NotFoundError
 from service.settings import Settings
-from service.store import FAILED, REJECTED, SUCCEEDED, Claim, Store, StoredInput
+from service.store import (
+    CALIBRATION,
+    FAILED,
+    REJECTED,
+    SUCCEEDED,
+    VERIFICATION,
+    Claim,
+    Store,
+    StoredInput,
+)
 
 log = logging.getLogger(__name__)
 
 #: Share of the progress fraction spent detecting corners (the rest is fitting).
 DETECT_SHARE = 0.3
+#: The same for a verification, whose fit (the poses only) is quick.
+VERIFY_DETECT_SHARE = 0.9
 #: Seconds between progress writes of the fitting stage.
 PROGRESS_INTERVAL = 0.25
 #: Seconds a stopped worker gets to exit after SIGTERM before it is killed.
@@ -122,7 +139,12 @@ def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
             return
         if claim is None:
             return
-        conn.send(run_calibration(store, claim))
+        conn.send(run_job(store, claim))
+
+
+def run_job(store: Store, claim: Claim) -> str:
+    """Run one claimed job of any kind to the end; returns its final status."""
+    return RUNNERS[claim.kind](store, claim)
 
 
 def run_calibration(store: Store, claim: Claim) -> str:
@@ -161,6 +183,54 @@ def run_calibration(store: Store, claim: Claim) -> str:
         return FAILED
 
 
+def run_verification(store: Store, claim: Claim) -> str:
+    """Run one claimed verification to the end; returns its final status.
+
+    The same computation as ``POST /verify`` answers at once (:func:`calib.verify.verify`
+    on the same detection), against the profile version named when it was queued.
+    The check and the job's end are one transaction (:meth:`Store.succeed_verification`);
+    a library error (no board found, a pose that cannot be fitted) fails the job with
+    its message and stores no check.
+    """
+    try:
+        job = store.get_calibration(claim.cid, kind=VERIFICATION)
+        options = job.options
+        record = store.get_profile(job.camera_id, int(options["profile_version"]))
+        profile = Profile.from_json(record.document)
+        inputs = store.load_inputs(claim.cid)
+        threshold = float(options["max_rms_px"])
+        if job.input_kind == "points":
+            _report(store, claim, "reading points", 0, 0, 0.0)
+            points = parse_points(inputs[0].data or b"", inputs[0].name)
+            _report(store, claim, "fitting poses", fraction=0.5)
+            result = verify(profile, list(points.views), points.image_size, threshold)
+        else:
+            target = target_from_dict(options)
+            detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
+            _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
+            result = verify_detections(profile, detections, target, threshold)
+        _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
+        if not store.succeed_verification(claim, json_safe(result.to_dict())):
+            return "dropped"
+        return SUCCEEDED
+    except NotFoundError:
+        return "dropped"  # deleted with its camera meanwhile
+    except CalibError as exc:
+        store.fail(claim, str(exc))
+        return FAILED
+    except Exception as exc:  # a bug: keep the worker alive and say what happened
+        log.exception("verification %s crashed", claim.cid)
+        store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
+        return FAILED
+
+
+#: What a worker runs for a claim of each job kind.
+RUNNERS: dict[str, Callable[[Store, Claim], str]] = {
+    CALIBRATION: run_calibration,
+    VERIFICATION: run_verification,
+}
+
+
 def _report(
     store: Store,
     claim: Claim,
@@ -185,22 +255,7 @@ def _views(
         return list(points.views), points.image_size, None
 
     target = target_from_dict(options)
-    key = target.description
-    total = len(inputs)
-    _report(store, claim, "detecting corners", 0, total, 0.0)
-    detections = []
-    for i, item in enumerate(inputs):
-        # A detection belongs to the image's content and the target; its name is
-        # this upload's (the same bytes may have been uploaded under another name,
-        # for another camera).
-        cached = store.get_detection(item.sha256, key)
-        if cached is not None:
-            det = Detection.from_dict(cached, name=item.name)
-        else:
-            det = target.detect(decode_image(item.data or b"", item.name), item.name)
-            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
-        detections.append(det)
-        _report(store, claim, "detecting corners", i + 1, total, DETECT_SHARE * (i + 1) / total)
+    detections = _detections(store, claim, target, inputs, DETECT_SHARE)
     views, size = views_from_detections(detections, target)
     summary = [
         {
@@ -217,6 +272,30 @@ def _views(
     ]
     views = [replace(v, sha256=sha) for v, sha in zip(views, found, strict=True)]
     return views, size, summary
+
+
+def _detections(
+    store: Store, claim: Claim, target: Target, inputs: list[StoredInput], share: float
+) -> list[Detection]:
+    """The target found in each stored image, reusing stored detections; the progress
+    fraction goes from 0 to ``share`` over the images."""
+    key = target.description
+    total = len(inputs)
+    _report(store, claim, "detecting corners", 0, total, 0.0)
+    detections = []
+    for i, item in enumerate(inputs):
+        # A detection belongs to the image's content and the target; its name is
+        # this upload's (the same bytes may have been uploaded under another name,
+        # for another camera).
+        cached = store.get_detection(item.sha256, key)
+        if cached is not None:
+            det = Detection.from_dict(cached, name=item.name)
+        else:
+            det = target.detect(decode_image(item.data or b"", item.name), item.name)
+            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
+        detections.append(det)
+        _report(store, claim, "detecting corners", i + 1, total, share * (i + 1) / total)
+    return detections
 
 
 def _fit(

@@ -42,7 +42,7 @@ from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, fl
 from service.migrations import upgrade
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
-from service.store import REJECTED, SUCCEEDED, Store
+from service.store import REJECTED, SUCCEEDED, VERIFICATION, Store
 from service.web import login, pages
 
 log = logging.getLogger(__name__)
@@ -55,16 +55,21 @@ tables, corrected images and points. Errors are `{"error": code, "detail": text}
 
 
 def _count_job(store: Store, metrics: Metrics, cid: str, status: str) -> None:
-    """Count a finished job by outcome and, when it has one, by the verdict of its fit."""
+    """Count a finished job by outcome and, when it has one, by its verdict: the quality
+    gate's of a calibration's fit, pass/fail of a verification (as a synchronous one)."""
     metrics.jobs.labels(status).inc()
     if status not in (SUCCEEDED, REJECTED):
         return
     try:
-        verdict = (store.get_calibration(cid).result or {}).get("verdict") or {}
+        job = store.get_calibration(cid, kind=None)
     except Exception as exc:  # the count is best effort; the job is recorded anyway
-        log.warning("calibration %s: verdict not counted: %s", cid, type(exc).__name__)
+        log.warning("job %s: verdict not counted: %s", cid, type(exc).__name__)
         return
-    metrics.verdicts.labels(str(verdict.get("status", "unknown"))).inc()
+    verdict = (job.result or {}).get("verdict") or {}
+    if job.kind == VERIFICATION:
+        metrics.verifications.labels(str(verdict)).inc()
+    else:
+        metrics.verdicts.labels(str(verdict.get("status", "unknown"))).inc()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

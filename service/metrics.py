@@ -45,7 +45,8 @@ class Metrics:
         )
         self.jobs = Counter(
             "undistort_calibration_jobs",
-            "calibration job events (queued, succeeded, rejected, failed, cancelled, timed_out, retried; "
+            "job events, calibrations and queued verifications (queued, succeeded, rejected, "
+            "failed, cancelled, timed_out, retried; "
             "died: its worker process died; stopped: a worker ended for a job cancelled or "
             "deleted; requeued: taken over from "
             "a lost server; released: put back by a stopping server)",
@@ -60,18 +61,18 @@ class Metrics:
         )
         self.verifications = Counter(
             "undistort_verifications",
-            "drift checks (POST /cameras/{id}/verify) by verdict",
+            "drift checks (POST /cameras/{id}/verify, answered at once or as a job) by verdict",
             ["verdict"],
             registry=self.registry,
         )
         self.jobs_running = Gauge(
             "undistort_calibration_jobs_pending",
-            "calibration jobs running in this server's worker processes",
+            "jobs (calibrations, verifications) running in this server's worker processes",
             registry=self.registry,
         )
         self.jobs_queued = Gauge(
             "undistort_calibration_jobs_queued",
-            "calibration jobs waiting in the queue (the database's, for every server)",
+            "jobs waiting in the queue (the database's, for every server)",
             registry=self.registry,
         )
 

@@ -249,3 +249,30 @@ class VerificationPublic(BaseModel):
     per_view_rms: dict[str, float]
     views: list[dict[str, Any]]
     created_at: dt.datetime
+
+
+class VerificationJobPublic(BaseModel):
+    """A verification and its state: a job while queued or running, then its check.
+
+    ``POST /verify`` answers a small check at once (201, the check itself) and queues
+    a larger one (202, this); ``GET /cameras/{id}/verifications/{vid}`` shows either.
+    """
+
+    id: str = Field(description="the job's id, which the stored check keeps")
+    camera_id: str
+    status: JobStatus = Field(
+        description="queued, running, or final: succeeded (the check is in "
+        "'verification', its verdict pass or fail), failed (see error), cancelled"
+    )
+    profile_version: int = Field(description="the version checked against")
+    max_rms_px: float
+    input_kind: Literal["images", "points"]
+    progress: Progress | None = Field(description="the job's; None for a check answered at once")
+    error: str | None
+    attempts: int = Field(description="starts so far (0: answered at once)")
+    created_at: dt.datetime
+    updated_at: dt.datetime
+    started_at: dt.datetime | None = None
+    verification: VerificationPublic | None = Field(
+        None, description="the check once stored: the body of a synchronous POST /verify"
+    )

@@ -96,7 +96,22 @@ class Settings(BaseSettings):
     )
     max_images: int = Field(default=200, gt=0, description="Most images per calibration.")
     verify_max_images: int = Field(
-        default=5, gt=0, le=50, description="Most images of one (synchronous) verification."
+        default=50,
+        gt=0,
+        description="Most images (or points-file views) of one verification (then 413); "
+        "past verify_sync_max_images it is queued as a job.",
+    )
+    verify_sync_max_images: int = Field(
+        default=5,
+        gt=0,
+        description="Most images (or views) of a verification answered at once (201); a "
+        "larger one is queued as a job (202, poll its Location).",
+    )
+    verify_sync_max_pixels: int = Field(
+        default=40_000_000,
+        gt=0,
+        description="Most decoded pixels (sum of w*h) of a verification answered at once; "
+        "more are queued as a job (bounded by max_job_pixels).",
     )
     verify_max_rms_px: float = Field(
         default=1.0,

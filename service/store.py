@@ -7,7 +7,8 @@ calibrations finish at once: the camera row is locked (``SELECT ... FOR
 UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE`` on SQLite) before the next number
 is taken, and the (camera, version) primary key is the backstop, with a retry.
 
-Calibration jobs queue in the ``calibrations`` table. A server with a free
+Jobs queue in the ``calibrations`` table: calibrations, and verifications too
+large to answer at once (``kind`` says which; one queue, one set of bounds). A server with a free
 worker claims the oldest queued one (``SELECT ... FOR UPDATE SKIP LOCKED`` on
 PostgreSQL, so replicas never claim the same job and never wait for each other;
 on SQLite the write lock that ``BEGIN IMMEDIATE`` takes serialises the claims),
@@ -70,6 +71,8 @@ RETRYABLE_STATES = (FAILED, CANCELLED)
 RELEASED_STAGE = "requeued: server stopped"
 TAKEN_OVER_STAGE = "requeued: lease expired"
 CANCELLED_REASON = "cancelled by request"
+#: Job kinds: a calibration makes a profile version; a verification stores a drift check.
+CALIBRATION, VERIFICATION = "calibration", "verification"
 #: Key of the PostgreSQL advisory lock that makes the queue bound exact across replicas.
 _QUEUE_LOCK_KEY = 0x756E6471  # "undq"
 
@@ -149,6 +152,8 @@ class Claim:
     cid: str
     server_id: str
     attempt: int
+    #: what the job is (:data:`CALIBRATION`, :data:`VERIFICATION`): what its worker runs
+    kind: str = CALIBRATION
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,9 @@ class Reaped:
 
 @dataclass(frozen=True)
 class Calibration:
+    """A job of the queue: a calibration, or (``kind`` :data:`VERIFICATION`) a queued
+    drift check, whose ``options`` name its target, threshold and profile version."""
+
     id: str
     camera_id: str
     status: str
@@ -190,6 +198,7 @@ class Calibration:
     server_id: str | None = None
     inputs: list[StoredInput] = field(default_factory=list)
     detections: dict[str, dict[str, Any]] = field(default_factory=dict)
+    kind: str = CALIBRATION
 
 
 def _aware(t: dt.datetime) -> dt.datetime:
@@ -212,6 +221,22 @@ def _version(row: ProfileVersionRow, active: int | None) -> ProfileVersion:
         _aware(row.created_at),
         row.version == active,
         row.previous_version,
+    )
+
+
+def _verification_row(
+    vid: str, camera_id: str, profile_version: int, input_kind: str, result: dict[str, Any]
+) -> VerificationRow:
+    return VerificationRow(
+        id=vid,
+        camera_id=camera_id,
+        profile_version=profile_version,
+        verdict=str(result["verdict"]),
+        rms=float(result["rms"]),
+        max_rms_px=float(result["max_rms_px"]),
+        input_kind=input_kind,
+        result=result,
+        created_at=utcnow(),
     )
 
 
@@ -425,22 +450,69 @@ class Store:
 
         def work(s: Session) -> VerificationRow:
             self._camera_row(s, camera_id, lock=True)  # 404 if deleted meanwhile
-            row = VerificationRow(
-                id=uuid.uuid4().hex,
-                camera_id=camera_id,
-                profile_version=profile_version,
-                verdict=str(result["verdict"]),
-                rms=float(result["rms"]),
-                max_rms_px=float(result["max_rms_px"]),
-                input_kind=input_kind,
-                result=result,
-                created_at=utcnow(),
+            row = _verification_row(
+                uuid.uuid4().hex, camera_id, profile_version, input_kind, result
             )
             s.add(row)
             s.flush()
             return row
 
         return _verification(self._transact(work))
+
+    def get_verification(self, camera_id: str, vid: str) -> Verification | None:
+        """The stored check ``vid`` of a camera; None if there is none (yet)."""
+        with self._read() as s:
+            self._camera_row(s, camera_id)
+            row = s.get(VerificationRow, vid)
+            return None if row is None or row.camera_id != camera_id else _verification(row)
+
+    def succeed_verification(self, claim: Claim, result: dict[str, Any]) -> bool:
+        """End a verification job: store its check (under the job's id) and end the job
+        succeeded, in one transaction; the job's uploads, no longer needed, go with it
+        (as a synchronous check keeps none).
+
+        Returns False when ``claim`` no longer holds the job (its camera deleted, the
+        job cancelled or taken over meanwhile): nothing is stored then.
+        """
+
+        def work(s: Session) -> bool:
+            camera_id = s.scalar(
+                select(CalibrationRow.camera_id).where(CalibrationRow.id == claim.cid)
+            )
+            if camera_id is None:
+                return False
+            self._camera_row(s, camera_id, lock=True)  # the camera first, as everywhere
+            row = s.get(CalibrationRow, claim.cid, with_for_update=True)
+            if row is None or (row.status, row.server_id, row.attempts) != (
+                RUNNING,
+                claim.server_id,
+                claim.attempt,
+            ):
+                return False
+            version = int(row.options["profile_version"])
+            s.add(_verification_row(row.id, camera_id, version, row.input_kind, result))
+            row.status = SUCCEEDED
+            row.stage = "done"
+            row.fraction = 1.0
+            row.result = {k: result[k] for k in ("verdict", "rms", "max_rms_px")}
+            row.error = None
+            row.profile_version = version
+            row.lease_expires_at = None
+            row.updated_at = utcnow()
+            shas = select(CalibrationInputRow.sha256).where(
+                CalibrationInputRow.calibration_id == row.id
+            )
+            mine = set(s.scalars(shas).all())
+            s.execute(
+                delete(CalibrationInputRow).where(CalibrationInputRow.calibration_id == row.id)
+            )
+            s.flush()
+            unused = select(CalibrationInputRow.sha256)
+            for table in (DetectionRow, BlobRow):
+                s.execute(delete(table).where(table.sha256.in_(mine), table.sha256.not_in(unused)))
+            return True
+
+        return self._transact(work)
 
     def list_verifications(self, camera_id: str, limit: int = 100) -> list[Verification]:
         """The camera's checks, newest first."""
@@ -463,8 +535,10 @@ class Store:
         uploads: Sequence[Upload] = (),
         inputs_from: str | None = None,
         limits: QueueLimits | None = None,
+        kind: str = CALIBRATION,
     ) -> Calibration:
-        """Queue a calibration with its inputs stored (by sha256) in the same transaction.
+        """Queue a job (a calibration, or a verification with ``kind``) with its inputs
+        stored (by sha256) in the same transaction.
 
         ``inputs_from`` reuses the inputs of an earlier calibration of the same
         camera instead of ``uploads`` (refitting another model needs no upload).
@@ -480,14 +554,14 @@ class Store:
             self._camera_row(s, camera_id, lock=True)
             if limits is not None:
                 self._check_camera_jobs(s, camera_id, limits)
-            kind = input_kind
+            stored_kind = input_kind
             if inputs_from is not None:
                 source = s.get(CalibrationRow, inputs_from)
-                if source is None or source.camera_id != camera_id:
+                if source is None or source.camera_id != camera_id or source.kind != CALIBRATION:
                     raise NotFoundError(
                         f"calibration {inputs_from!r} of camera {camera_id!r} not found"
                     )
-                kind = source.input_kind
+                stored_kind = source.input_kind
                 rows = s.execute(
                     select(CalibrationInputRow.name, CalibrationInputRow.sha256)
                     .where(CalibrationInputRow.calibration_id == inputs_from)
@@ -504,13 +578,14 @@ class Store:
                     items.append((up.name, sha))
             row = CalibrationRow(
                 id=cid,
+                kind=kind,
                 camera_id=camera_id,
                 status=QUEUED,
                 options=options,
-                input_kind=kind,
+                input_kind=stored_kind,
                 stage="queued",
                 progress_done=0,
-                progress_total=len(items) if kind == "images" else 0,
+                progress_total=len(items) if stored_kind == "images" else 0,
                 fraction=0.0,
                 attempts=0,
                 server_id=None,
@@ -526,7 +601,7 @@ class Store:
                 s.add(CalibrationInputRow(calibration_id=cid, position=i, name=name, sha256=sha))
 
         self._transact(work)
-        return self.get_calibration(cid)
+        return self.get_calibration(cid, kind=kind)
 
     @staticmethod
     def _check_camera_jobs(s: Session, camera_id: str, limits: QueueLimits) -> None:
@@ -538,7 +613,8 @@ class Store:
         )
         if int(live or 0) >= limits.max_per_camera:
             raise TooManyJobsError(
-                f"camera {camera_id!r} has {live} calibrations queued or running, the limit "
+                f"camera {camera_id!r} has {live} jobs (calibrations, verifications) queued "
+                "or running, the limit "
                 f"(UNDISTORT_MAX_JOBS_PER_CAMERA) is {limits.max_per_camera}; wait for one "
                 "to finish or cancel one",
                 {"Retry-After": str(limits.retry_after)},
@@ -551,16 +627,19 @@ class Store:
         queued = s.scalar(select(func.count()).where(CalibrationRow.status == QUEUED))
         if int(queued or 0) >= limits.max_queued:
             raise QueueFullError(
-                f"the calibration queue is full ({queued} jobs queued, the limit "
+                f"the job queue is full ({queued} jobs queued, the limit "
                 f"UNDISTORT_MAX_QUEUED_JOBS is {limits.max_queued}); retry later",
                 {"Retry-After": str(limits.retry_after)},
             )
 
-    def get_calibration(self, cid: str, with_data: bool = False) -> Calibration:
+    def get_calibration(
+        self, cid: str, with_data: bool = False, kind: str | None = CALIBRATION
+    ) -> Calibration:
+        """The job ``cid`` of ``kind`` (None: of any kind); NotFoundError if there is none."""
         with self._read() as s:
             row = s.get(CalibrationRow, cid)
-            if row is None:
-                raise NotFoundError(f"calibration {cid!r} not found")
+            if row is None or (kind is not None and row.kind != kind):
+                raise NotFoundError(f"{kind or 'job'} {cid!r} not found")
             data_col = BlobRow.data if with_data else null().label("data")
             found = s.execute(
                 select(
@@ -607,6 +686,7 @@ class Store:
                 row.server_id,
                 inputs,
                 {sha: res for sha, res in det_rows},
+                row.kind,
             )
 
     def list_calibrations(
@@ -617,7 +697,7 @@ class Store:
             self._camera_row(s, camera_id)
             ids = s.scalars(
                 select(CalibrationRow.id)
-                .where(CalibrationRow.camera_id == camera_id)
+                .where(CalibrationRow.camera_id == camera_id, CalibrationRow.kind == CALIBRATION)
                 .order_by(CalibrationRow.created_at, CalibrationRow.id)
                 .limit(limit)
                 .offset(offset)
@@ -626,10 +706,10 @@ class Store:
 
     def load_inputs(self, cid: str) -> list[StoredInput]:
         """The stored inputs with their bytes, each checked against its sha256."""
-        inputs = self.get_calibration(cid, with_data=True).inputs
+        inputs = self.get_calibration(cid, with_data=True, kind=None).inputs
         for item in inputs:
             if item.data is None or sha256_hex(item.data) != item.sha256:
-                raise RuntimeError(f"stored input {item.name!r} of calibration {cid} is corrupt")
+                raise RuntimeError(f"stored input {item.name!r} of job {cid} is corrupt")
         return inputs
 
     # -- the queue -----------------------------------------------------------------
@@ -662,7 +742,7 @@ class Store:
             row.started_at = now
             row.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
             row.updated_at = now
-            return Claim(row.id, server_id, row.attempts)
+            return Claim(row.id, server_id, row.attempts, row.kind)
 
     def queued(self) -> int:
         """Jobs waiting in the queue (of every server)."""
@@ -805,44 +885,48 @@ class Store:
             )
         return bool(cast(CursorResult[Any], done).rowcount)
 
-    def cancel(self, cid: str) -> Calibration:
+    def cancel(self, cid: str, kind: str = CALIBRATION) -> Calibration:
         """Cancel a queued or running job (its server stops the worker when it next looks).
 
         Raises:
-            NotFoundError: no such calibration.
+            NotFoundError: no such job of ``kind``.
             ConflictError: the job has ended already.
         """
         with self._write() as s:
             row = s.get(CalibrationRow, cid, with_for_update=True)
-            if row is None:
-                raise NotFoundError(f"calibration {cid!r} not found")
+            if row is None or row.kind != kind:
+                raise NotFoundError(f"{kind} {cid!r} not found")
             if row.status not in LIVE_STATES:
                 raise ConflictError(
-                    f"calibration {cid} is {row.status}; only a queued or running one can be "
-                    "cancelled"
+                    f"{kind} {cid} is {row.status}; only a queued or running one can be cancelled"
                 )
             row.status = CANCELLED
             row.stage = CANCELLED
             row.error = CANCELLED_REASON
             row.lease_expires_at = None
             row.updated_at = utcnow()
-        return self.get_calibration(cid)
+        return self.get_calibration(cid, kind=kind)
 
-    def requeue(self, cid: str, limits: QueueLimits | None = None) -> Calibration:
+    def requeue(
+        self, cid: str, limits: QueueLimits | None = None, kind: str = CALIBRATION
+    ) -> Calibration:
         """Put a failed or cancelled job back in the queue (its inputs are already stored)."""
 
         def work(s: Session) -> None:
-            camera_id = s.scalar(select(CalibrationRow.camera_id).where(CalibrationRow.id == cid))
+            camera_id = s.scalar(
+                select(CalibrationRow.camera_id).where(
+                    CalibrationRow.id == cid, CalibrationRow.kind == kind
+                )
+            )
             if camera_id is None:
-                raise NotFoundError(f"calibration {cid!r} not found")
+                raise NotFoundError(f"{kind} {cid!r} not found")
             self._camera_row(s, camera_id, lock=True)  # the camera first, as everywhere
             row = s.get(CalibrationRow, cid, with_for_update=True)
             if row is None:  # deleted with its camera meanwhile
-                raise NotFoundError(f"calibration {cid!r} not found")
+                raise NotFoundError(f"{kind} {cid!r} not found")
             if row.status not in RETRYABLE_STATES:
                 raise ConflictError(
-                    f"calibration {cid} is {row.status}; only a failed or cancelled one can be "
-                    "retried"
+                    f"{kind} {cid} is {row.status}; only a failed or cancelled one can be retried"
                 )
             if limits is not None:
                 self._check_camera_jobs(s, camera_id, limits)
@@ -852,7 +936,7 @@ class Store:
             row.result = None
 
         self._transact(work)
-        return self.get_calibration(cid)
+        return self.get_calibration(cid, kind=kind)
 
     @staticmethod
     def _to_queue(row: CalibrationRow, stage: str, now: dt.datetime) -> None:

@@ -11,6 +11,7 @@ import re
 from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
+from numpy.typing import NDArray
 
 from calib.detect import (
     DEFAULT_TARGET,
@@ -42,11 +43,11 @@ from service.store import Calibration, QueueLimits, Upload
 router = APIRouter(tags=["calibrations"])
 
 CalibrationPath = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="calibration id")]
-_QUEUE_ERRORS: dict[int | str, dict[str, Any]] = {
+QUEUE_ERRORS: dict[int | str, dict[str, Any]] = {
     429: {"model": ErrorBody, "description": "the camera has too many live jobs (Retry-After)"},
     503: {"model": ErrorBody, "description": "the queue is full or the database is down"},
 }
-_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}, **_QUEUE_ERRORS}
+_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}, **QUEUE_ERRORS}
 
 
 def queue_limits(settings: Settings) -> QueueLimits:
@@ -174,31 +175,54 @@ def public(job: Calibration, arrays: bool = False) -> CalibrationPublic:
     return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=result)
 
 
-def _read_images(files: list[UploadFile], settings: Settings) -> list[Upload]:
-    max_images, max_pixels = settings.max_images, settings.max_image_pixels
+def read_images(
+    files: list[UploadFile],
+    settings: Settings,
+    max_images: int,
+    what: str = "calibration",
+    setting: str = "UNDISTORT_MAX_IMAGES",
+    keep_pixels: int = 0,
+) -> tuple[list[Upload], list[tuple[str, NDArray[Any]]] | None]:
+    """The uploaded images of a job, each decoded once and checked (count, pixels per
+    image and in all, one common size) before anything is stored.
+
+    Args:
+        max_images: the most images, and ``setting`` the variable that says so.
+        what: the job's name in the errors ("calibration", "verification").
+        keep_pixels: the decoded images are returned too while they hold at most this
+            many pixels in all (a check answered at once); past it they are dropped.
+
+    Returns:
+        ``(uploads, decoded)``; ``decoded`` is None past ``keep_pixels``.
+    """
     if len(files) > max_images:
         raise TooLargeError(
-            f"{len(files)} images is over the limit of {max_images} per calibration"
+            f"{len(files)} images is over the limit of {max_images} per {what} ({setting})"
         )
     uploads, sizes = [], []
+    decoded: list[tuple[str, NDArray[Any]]] | None = []
     pixels = 0
     for i, f in enumerate(files):
         name = upload_name(f.filename, f"image{i}")
         data = f.file.read()
         if not data:
             raise UnprocessableError(f"image {name!r} is empty")
-        check_image_pixels(data, name, max_pixels)
+        check_image_pixels(data, name, settings.max_image_pixels)
         image = decode_image(data, name)
         sizes.append((name, (image.shape[1], image.shape[0])))
         pixels += image.shape[0] * image.shape[1]
         if pixels > settings.max_job_pixels:
             raise TooLargeError(
                 f"the images up to {name!r} hold {pixels} pixels, over the limit of "
-                f"{settings.max_job_pixels} per calibration (UNDISTORT_MAX_JOB_PIXELS)"
+                f"{settings.max_job_pixels} per {what} (UNDISTORT_MAX_JOB_PIXELS)"
             )
         uploads.append(Upload(name, data))
+        if decoded is not None and pixels <= keep_pixels:
+            decoded.append((name, image))
+        else:
+            decoded = None
     common_image_size(sizes)  # 422 naming every size, before anything is stored
-    return uploads
+    return uploads, decoded
 
 
 @router.post(
@@ -279,13 +303,14 @@ def create_calibration(
         kind = "points"
         data = points.file.read()
         name = upload_name(points.filename, "points.json")
-        _check_points(parse_points(data, name), settings)  # 422/413 before anything is stored
+        # 422/413 before anything is stored
+        check_points(parse_points(data, name), settings, settings.max_images)
         uploads = [Upload(name, data)]
     elif kind == "images":
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         options.update(board.to_dict())
         if images:
-            uploads = _read_images(images, settings)
+            uploads, _ = read_images(images, settings, settings.max_images)
     job = store.create_calibration(
         camera_id, options, kind, uploads, inputs_from=inputs_from, limits=queue_limits(settings)
     )
@@ -322,7 +347,7 @@ def get_calibration(
 @router.post(
     "/calibrations/{calibration_id}/retry",
     status_code=202,
-    responses={**ERRORS, 409: {"model": ErrorBody}, **_QUEUE_ERRORS},
+    responses={**ERRORS, 409: {"model": ErrorBody}, **QUEUE_ERRORS},
 )
 def retry_calibration(
     calibration_id: CalibrationPath,
@@ -353,16 +378,22 @@ def cancel_calibration(
     return public(job)
 
 
-def _check_points(points: PointsFile, settings: Settings) -> None:
-    """The per-job bounds on a points file: views as images, and all their points."""
-    if len(points.views) > settings.max_images:
+def check_points(
+    points: PointsFile,
+    settings: Settings,
+    max_views: int,
+    what: str = "calibration",
+    setting: str = "UNDISTORT_MAX_IMAGES",
+) -> None:
+    """The per-job bounds on a points file: views as images (``max_views``, the variable
+    ``setting``), and all their points."""
+    if len(points.views) > max_views:
         raise TooLargeError(
-            f"{len(points.views)} views is over the limit of {settings.max_images} per "
-            "calibration (UNDISTORT_MAX_IMAGES)"
+            f"{len(points.views)} views is over the limit of {max_views} per {what} ({setting})"
         )
     total = sum(len(v.image_points) for v in points.views)
     if total > settings.max_points:
         raise TooLargeError(
             f"the points file holds {total} image points, over the limit of "
-            f"{settings.max_points} per calibration (UNDISTORT_MAX_POINTS)"
+            f"{settings.max_points} per {what} (UNDISTORT_MAX_POINTS)"
         )

@@ -3,45 +3,60 @@
 ``GET /cameras/{id}/uncertainty`` (projection uncertainty over a grid),
 ``POST /cameras/{id}/verify`` (board images or a points file fitted with the
 profile fixed; stored, counted in the metrics), ``GET /cameras/{id}/verifications``
-(the stored checks) and ``GET /cameras/{id}/diff`` (two versions' projections
-compared after the best-fitting rotation). The mathematics is in
-docs/conventions.md; these routes validate, call :mod:`calib` and store.
+(the stored checks), ``GET /cameras/{id}/verifications/{vid}`` (one, or the state
+of its job) and ``GET /cameras/{id}/diff`` (two versions' projections compared
+after the best-fitting rotation). The mathematics is in docs/conventions.md;
+these routes validate, call :mod:`calib` and store.
+
+A verification of at most ``verify_sync_max_images`` images (or views) holding at
+most ``verify_sync_max_pixels`` pixels is answered at once (201). A larger one,
+up to ``verify_max_images`` and the per-job bounds of a calibration, is stored and
+queued as a job of the calibrations' queue (202 with a ``Location`` to poll): the
+same computation, run by :func:`service.jobs.run_verification`, stored alike.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, File, Form, Query, Response, UploadFile
+from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
+from fastapi.encoders import jsonable_encoder
+from fastapi.responses import JSONResponse
 
 from calib.calibrate import detect_images
-from calib.detect import Target, decode_image
 from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
 from calib.pointsfile import parse_points
-from calib.profile import Profile
 from calib.uncertainty import uncertainty_grid
 from calib.verify import Verification, verify, verify_detections
 from service.api.calibrations import (
+    QUEUE_ERRORS,
     DictionaryForm,
     LegacyForm,
     MarkerForm,
     PatternForm,
     SquareForm,
     TargetForm,
+    check_points,
+    queue_limits,
+    read_images,
     target_of_form,
+    upload_name,
 )
 from service.api.cameras import ERRORS, CameraPath
-from service.deps import MapsDep, MetricsDep, SettingsDep, StoreDep
-from service.errors import NotFoundError, TooLargeError, UnprocessableError
-from service.imageinfo import check_image_pixels
+from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
+from service.errors import NotFoundError, UnprocessableError, public_detail
 from service.maps_service import MapsService
+from service.metrics import Metrics
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
     ErrorBody,
+    Progress,
     UncertaintyPublic,
+    VerificationJobPublic,
     VerificationPublic,
 )
+from service.store import VERIFICATION, Calibration, Store, Upload
 from service.store import Verification as StoredVerification
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["checks"])
@@ -56,7 +71,25 @@ VersionQuery = Annotated[
     Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
 ]
 SideQuery = Annotated[int | None, Query(ge=1, le=100_000)]
-_UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}}
+_UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
+    **ERRORS,
+    202: {
+        "model": VerificationJobPublic,
+        "description": "too large to answer at once: queued as a job; poll the Location "
+        "(GET /cameras/{id}/verifications/{vid})",
+        "headers": {
+            "Location": {
+                "description": "the verification's URL",
+                "schema": {"type": "string"},
+            }
+        },
+    },
+    413: {"model": ErrorBody, "description": "over UNDISTORT_VERIFY_MAX_IMAGES or a job bound"},
+    **QUEUE_ERRORS,
+}
+VerificationPath = Annotated[
+    str, Path(pattern=r"^[0-9a-f]{32}$", description="verification (or its job's) id")
+]
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -108,38 +141,60 @@ def _public(v: StoredVerification) -> VerificationPublic:
     )
 
 
-def _verify_images(
-    profile: Profile,
-    files: list[UploadFile],
-    board: Target,
-    threshold: float,
-    max_images: int,
-    max_pixels: int,
-) -> Verification:
-    if len(files) > max_images:
-        raise TooLargeError(
-            f"{len(files)} images is over the limit of {max_images} per verification"
+def _job_public(job: Calibration | None, check: StoredVerification | None) -> VerificationJobPublic:
+    """A verification's state: its job's (if it was queued), and its check once stored."""
+    if job is None:  # answered at once: no job, only the check
+        assert check is not None
+        return VerificationJobPublic(
+            id=check.id,
+            camera_id=check.camera_id,
+            status="succeeded",
+            profile_version=check.profile_version,
+            max_rms_px=check.max_rms_px,
+            input_kind=check.input_kind,  # type: ignore[arg-type]
+            progress=None,
+            error=None,
+            attempts=0,
+            created_at=check.created_at,
+            updated_at=check.created_at,
+            verification=_public(check),
         )
-    images = []
-    for i, f in enumerate(files):
-        name = (f.filename or f"image{i}")[:255]
-        data = f.file.read()
-        if not data:
-            raise UnprocessableError(f"image {name!r} is empty")
-        check_image_pixels(data, name, max_pixels)
-        images.append((name, decode_image(data, name)))
-    detections = detect_images(images, board)
-    return verify_detections(profile, detections, board, threshold)
+    return VerificationJobPublic(
+        id=job.id,
+        camera_id=job.camera_id,
+        status=job.status,  # type: ignore[arg-type]
+        profile_version=int(job.options["profile_version"]),
+        max_rms_px=float(job.options["max_rms_px"]),
+        input_kind=job.input_kind,  # type: ignore[arg-type]
+        progress=Progress(
+            stage=job.stage,
+            images_done=job.progress_done,
+            images_total=job.progress_total,
+            fraction=job.fraction,
+        ),
+        error=None if job.error is None else public_detail(job.error),
+        attempts=job.attempts,
+        created_at=job.created_at,
+        updated_at=job.updated_at,
+        started_at=job.started_at,
+        verification=None if check is None else _public(check),
+    )
 
 
-@router.post("/verify", status_code=201, responses=_UPLOAD_ERRORS)
+@router.post(
+    "/verify", status_code=201, response_model=VerificationPublic, responses=_UPLOAD_ERRORS
+)
 def post_verify(
     camera_id: CameraPath,
     store: StoreDep,
     maps: MapsDep,
     settings: SettingsDep,
     metrics: MetricsDep,
-    images: Annotated[list[UploadFile] | None, File(description="1-5 board images")] = None,
+    jobs: JobsDep,
+    images: Annotated[
+        list[UploadFile] | None,
+        File(description="board images (up to UNDISTORT_VERIFY_MAX_IMAGES)"),
+    ] = None,
     points: Annotated[
         list[UploadFile] | None, File(description="one points JSON file instead of images")
     ] = None,
@@ -154,40 +209,76 @@ def post_verify(
         Form(gt=0, allow_inf_nan=False, description="threshold (default: the server's setting)"),
     ] = None,
     version: Annotated[int | None, Form(ge=1, le=MAX_VERSION)] = None,
-) -> VerificationPublic:
+) -> Any:
     """Check a running camera: fit only the board poses with the profile fixed.
 
     The verdict is ``pass`` when the RMS over all points is at most ``max_rms_px``.
     The check is stored with its time (``GET /cameras/{id}/verifications``).
+
+    Up to ``UNDISTORT_VERIFY_SYNC_MAX_IMAGES`` images or views (and
+    ``UNDISTORT_VERIFY_SYNC_MAX_PIXELS`` pixels) the check is answered at once
+    (201). A larger one, up to ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
+    queued as a job (202, its state in the body and a ``Location`` to poll,
+    ``GET /cameras/{id}/verifications/{vid}``), under the queue's bounds of the
+    calibrations (429, 503 with ``Retry-After``). Everything is checked before
+    anything is stored.
     """
     record, profile = maps.profile(camera_id, version)
     if (images is None) == (points is None):
         raise UnprocessableError("send either 'images' files or one 'points' file")
     threshold = settings.verify_max_rms_px if max_rms_px is None else max_rms_px
+    sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
+    bound = ("verification", "UNDISTORT_VERIFY_MAX_IMAGES")
     kind: Literal["images", "points"]
+    options: dict[str, Any] = {"max_rms_px": threshold, "profile_version": record.version}
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
         kind = "points"
-        upload = points[0]
-        parsed = parse_points(upload.file.read(), (upload.filename or "points.json")[:255])
-        if len(parsed.views) > settings.verify_max_images:
-            raise TooLargeError(
-                f"{len(parsed.views)} views is over the limit of {settings.verify_max_images} "
-                "per verification"
-            )
-        result = verify(profile, list(parsed.views), parsed.image_size, threshold)
+        data = points[0].file.read()
+        name = upload_name(points[0].filename, "points.json")
+        parsed = parse_points(data, name)
+        check_points(parsed, settings, settings.verify_max_images, *bound)
+        if len(parsed.views) <= sync_max:
+            result = verify(profile, list(parsed.views), parsed.image_size, threshold)
+            return _store_check(store, metrics, camera_id, record.version, kind, result)
+        uploads = [Upload(name, data)]
     else:
         kind = "images"
-        result = _verify_images(
-            profile,
+        board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
+        uploads, decoded = read_images(
             images or [],
-            target_of_form(target, pattern, square_size, marker_size, dictionary, legacy),
-            threshold,
+            settings,
             settings.verify_max_images,
-            settings.max_image_pixels,
+            *bound,
+            keep_pixels=settings.verify_sync_max_pixels if len(images or []) <= sync_max else 0,
         )
-    stored = store.add_verification(camera_id, record.version, kind, result.to_dict())
+        if decoded is not None:
+            detections = detect_images(decoded, board)
+            result = verify_detections(profile, detections, board, threshold)
+            return _store_check(store, metrics, camera_id, record.version, kind, result)
+        options.update(board.to_dict())
+    job = store.create_calibration(
+        camera_id, options, kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
+    )
+    jobs.wake()
+    metrics.jobs.labels("queued").inc()
+    return JSONResponse(
+        jsonable_encoder(_job_public(job, None)),
+        status_code=202,
+        headers={"Location": f"/cameras/{camera_id}/verifications/{job.id}"},
+    )
+
+
+def _store_check(
+    store: Store,
+    metrics: Metrics,
+    camera_id: str,
+    version: int,
+    kind: str,
+    result: Verification,
+) -> VerificationPublic:
+    stored = store.add_verification(camera_id, version, kind, result.to_dict())
     metrics.verifications.labels(result.verdict).inc()
     return _public(stored)
 
@@ -200,6 +291,77 @@ def list_verifications(
 ) -> list[VerificationPublic]:
     """The camera's drift checks, newest first."""
     return [_public(v) for v in store.list_verifications(camera_id, limit)]
+
+
+def _job_of(store: Store, camera_id: str, vid: str) -> Calibration | None:
+    """The job of verification ``vid`` of the camera (None: it was answered at once)."""
+    try:
+        job = store.get_calibration(vid, kind=VERIFICATION)
+    except NotFoundError:
+        return None
+    return job if job.camera_id == camera_id else None
+
+
+@router.get("/verifications/{verification_id}", responses=ERRORS)
+def get_verification(
+    camera_id: CameraPath, verification_id: VerificationPath, store: StoreDep
+) -> VerificationJobPublic:
+    """One verification: its job's state while queued or running (and how it ended),
+    with the check (``verification``, the body of a synchronous ``POST /verify``)
+    once it succeeded. A check answered at once reads succeeded, without a job."""
+    check = store.get_verification(camera_id, verification_id)
+    job = _job_of(store, camera_id, verification_id)
+    if job is None and check is None:
+        raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
+    return _job_public(job, check)
+
+
+def _queued_job(store: Store, camera_id: str, vid: str) -> Calibration:
+    job = _job_of(store, camera_id, vid)
+    if job is None:
+        what = "was answered at once" if store.get_verification(camera_id, vid) else "not found"
+        raise NotFoundError(f"verification job {vid!r} of camera {camera_id!r} {what}")
+    return job
+
+
+@router.post(
+    "/verifications/{verification_id}/cancel",
+    responses={**ERRORS, 409: {"model": ErrorBody}},
+)
+def cancel_verification(
+    camera_id: CameraPath,
+    verification_id: VerificationPath,
+    store: StoreDep,
+    jobs: JobsDep,
+    metrics: MetricsDep,
+) -> VerificationJobPublic:
+    """Cancel a queued or running verification job (its worker stops, nothing is stored)."""
+    _queued_job(store, camera_id, verification_id)
+    job = store.cancel(verification_id, kind=VERIFICATION)
+    jobs.wake()
+    metrics.jobs.labels("cancelled").inc()
+    return _job_public(job, None)
+
+
+@router.post(
+    "/verifications/{verification_id}/retry",
+    status_code=202,
+    responses={**ERRORS, 409: {"model": ErrorBody}, **QUEUE_ERRORS},
+)
+def retry_verification(
+    camera_id: CameraPath,
+    verification_id: VerificationPath,
+    store: StoreDep,
+    jobs: JobsDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+) -> VerificationJobPublic:
+    """Queue a failed or cancelled verification job again, from its stored inputs."""
+    _queued_job(store, camera_id, verification_id)
+    job = store.requeue(verification_id, queue_limits(settings), kind=VERIFICATION)
+    jobs.wake()
+    metrics.jobs.labels("retried").inc()
+    return _job_public(job, None)
 
 
 def version_diff(

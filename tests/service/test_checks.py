@@ -127,12 +127,15 @@ def test_verify_bad_input_stores_nothing(
 ) -> None:
     url = f"/cameras/{fitted}/verify"
     assert_error(client.post(url, data={"pattern": "9x6"}), 422, "invalid_input", "either")
-    six = files(board_images[:6])
+    # over the bound of a queued one (6 images would be queued: tests/service/test_verify_jobs.py)
+    many = files((board_images * 9)[:51])
     assert_error(
-        client.post(url, files=six, data={"pattern": "9x6", "square_size": "1"}),
+        client.post(url, files=many, data={"pattern": "9x6", "square_size": "1"}),
         413,
         "too_large",
-        "5",
+        "51 images",
+        "limit of 50",
+        "UNDISTORT_VERIFY_MAX_IMAGES",
     )
     assert_error(client.post(url, files=files(board_images[:1])), 422, "invalid_input", "pattern")
     r = client.post(
