@@ -39,12 +39,29 @@ class UndistortError(RuntimeError):
         self.status, self.code, self.detail = status, code, detail
 
 
-class CalibrationFailedError(UndistortError):
-    """A calibration job that ended failed; ``job`` is its final state."""
+class JobFailedError(UndistortError):
+    """A job that ended otherwise than succeeded (failed, cancelled); ``job`` is its
+    final state."""
+
+    code = "job_failed"
 
     def __init__(self, job: dict[str, Any]) -> None:
-        super().__init__(200, "calibration_failed", str(job.get("error")))
+        super().__init__(200, self.code, str(job.get("error")))
         self.job = job
+
+
+class CalibrationFailedError(JobFailedError):
+    """A calibration job that ended failed; ``job`` is its final state."""
+
+    code = "calibration_failed"
+
+
+class VerificationFailedError(JobFailedError):
+    """A queued verification that ended without a check (say no board was found).
+
+    A check whose verdict is ``fail`` is not an error: it is the answer."""
+
+    code = "verification_failed"
 
 
 class UndistortClient:
@@ -284,30 +301,14 @@ class UndistortClient:
             CalibrationFailedError: the job failed (its error is the detail).
             TimeoutError: the job did not finish within ``timeout`` seconds.
         """
-        files = []
-        for item in images:
-            if isinstance(item, tuple):
-                name, data = item
-            else:
-                path = Path(item)
-                name, data = path.name, path.read_bytes()
-            files.append(("images", (name, data, "application/octet-stream")))
         form = {
-            "target": target,
-            "pattern": pattern,
-            "square_size": str(square_size),
+            **_target_form(target, pattern, square_size, marker_size, dictionary, legacy),
             "model": model,
             "segments": str(segments),
         }
-        if marker_size is not None:
-            form["marker_size"] = str(marker_size)
-        if dictionary is not None:
-            form["dictionary"] = dictionary
-        if legacy:
-            form["legacy"] = "true"
-        cid = self._json("POST", f"/cameras/{camera_id}/calibrations", files=files, data=form)[
-            "calibration_id"
-        ]
+        cid = self._json(
+            "POST", f"/cameras/{camera_id}/calibrations", files=_files("images", images), data=form
+        )["calibration_id"]
         return self.wait(cid, progress, timeout, poll)
 
     def wait(
@@ -319,18 +320,113 @@ class UndistortClient:
     ) -> dict[str, Any]:
         """Poll a calibration until it has succeeded (returned) or ended otherwise (failed,
         cancelled: raised)."""
+        url = f"/calibrations/{calibration_id}"
+        return self._poll(url, CalibrationFailedError, progress, timeout, poll)
+
+    def _poll(
+        self,
+        url: str,
+        failed: type[JobFailedError],
+        progress: Callable[[dict[str, Any]], None] | None,
+        timeout: float,
+        poll: float,
+    ) -> dict[str, Any]:
+        """GET a job's ``url`` until it has succeeded (returned) or ended otherwise (raised)."""
         deadline = time.monotonic() + timeout
         while True:
-            job = dict(self._json("GET", f"/calibrations/{calibration_id}"))
-            if progress is not None:
+            job = dict(self._json("GET", url))
+            if progress is not None and job.get("progress") is not None:
                 progress(job["progress"])
             if job["status"] == "succeeded":
                 return job
             if job["status"] not in ("queued", "running"):
-                raise CalibrationFailedError(job)
+                raise failed(job)
             if time.monotonic() > deadline:
-                raise TimeoutError(f"calibration {calibration_id} not finished after {timeout}s")
+                raise TimeoutError(f"{url} not finished after {timeout}s")
             time.sleep(poll)
+
+    # -- verification -----------------------------------------------------------------------
+    def verify(
+        self,
+        camera_id: str,
+        images: Iterable[str | os.PathLike[str] | tuple[str, bytes]] = (),
+        pattern: str | None = None,
+        square_size: float | None = None,
+        *,
+        points: str | os.PathLike[str] | tuple[str, bytes] | None = None,
+        max_rms_px: float | None = None,
+        version: int | None = None,
+        target: str = "chessboard",
+        marker_size: float | None = None,
+        dictionary: str | None = None,
+        legacy: bool = False,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+        timeout: float = 1800.0,
+        poll: float = 0.5,
+    ) -> dict[str, Any]:
+        """Check a running camera against its profile (board images, or a ``points`` file).
+
+        A small check is answered at once; a larger one is queued by the service
+        (202) and polled here until it ends. Either way the stored check is
+        returned: ``verdict`` (``pass``/``fail``), ``rms``, ``worst``,
+        ``per_view_rms``, ``max_rms_px``.
+
+        Raises:
+            UndistortError: the request was refused (413 over the service's bound, ...).
+            VerificationFailedError: the queued check failed (say no board was found).
+            TimeoutError: it did not finish within ``timeout`` seconds.
+        """
+        form: dict[str, str] = {}
+        if points is not None:
+            files = _files("points", [points])
+        else:
+            if pattern is None or square_size is None:
+                raise ValueError("images need pattern and square_size")
+            files = _files("images", images)
+            form = _target_form(target, pattern, square_size, marker_size, dictionary, legacy)
+        if max_rms_px is not None:
+            form["max_rms_px"] = str(max_rms_px)
+        if version is not None:
+            form["version"] = str(version)
+        r = self._request("POST", f"/cameras/{camera_id}/verify", files=files, data=form)
+        if r.status_code != 202:
+            return dict(r.json())
+        job = self._poll(r.headers["location"], VerificationFailedError, progress, timeout, poll)
+        return dict(job["verification"])
+
+
+def _files(
+    field: str, items: Iterable[str | os.PathLike[str] | tuple[str, bytes]]
+) -> list[tuple[str, tuple[str, bytes, str]]]:
+    """Paths or ``(name, bytes)`` pairs as multipart files of ``field``."""
+    out = []
+    for item in items:
+        if isinstance(item, tuple):
+            name, data = item
+        else:
+            path = Path(item)
+            name, data = path.name, path.read_bytes()
+        out.append((field, (name, data, "application/octet-stream")))
+    return out
+
+
+def _target_form(
+    target: str,
+    pattern: str,
+    square_size: float,
+    marker_size: float | None,
+    dictionary: str | None,
+    legacy: bool,
+) -> dict[str, str]:
+    """The form fields that describe a target (calibrations and verifications)."""
+    form = {"target": target, "pattern": pattern, "square_size": str(square_size)}
+    if marker_size is not None:
+        form["marker_size"] = str(marker_size)
+    if dictionary is not None:
+        form["dictionary"] = dictionary
+    if legacy:
+        form["legacy"] = "true"
+    return form
 
 
 def _parse_npz(body: bytes) -> Maps:

@@ -15,9 +15,17 @@ import httpx
 import numpy as np
 import pytest
 
+from calib.calibrate import detect_images
+from calib.detect import ChessboardTarget, decode_image
 from calib.maps import build_maps
 from calib.profile import Profile
-from service.client import CalibrationFailedError, UndistortClient, UndistortError
+from calib.verify import verify_detections
+from service.client import (
+    CalibrationFailedError,
+    UndistortClient,
+    UndistortError,
+    VerificationFailedError,
+)
 from tests.support import boards
 from tests.support.server import Server, start_server, wait_for
 from tests.support.service import wait_job
@@ -148,6 +156,35 @@ def test_client_calibrate_reports_progress(
             client.calibrate(
                 "client-cam", [("a.png", blank)] * 3, "9x6", 1.0, model="r2r4", poll=0.1
             )
+
+
+def test_client_verify_answered_at_once_or_polled(
+    server: Server, calibrated: dict[str, Any], board_images: list[tuple[str, bytes]]
+) -> None:
+    """Two boards are answered at once (201), six queued (202) and polled to the end; both
+    return the stored check, whose RMS is calib.verify's on the served profile."""
+    board = ChessboardTarget(boards.PATTERN, 1.0)
+    seen: list[dict[str, Any]] = []
+    with UndistortClient(server.url) as client, server.client() as http:
+        profile = Profile.from_json(http.get("/cameras/line3-cam1/profile").content)
+        for n in (2, 6):
+            check = client.verify(
+                "line3-cam1", board_images[:n], "9x6", 1.0, progress=seen.append, poll=0.1
+            )
+            decoded = [(name, decode_image(data, name)) for name, data in board_images[:n]]
+            ref = verify_detections(profile, detect_images(decoded, board), board)
+            assert check["verdict"] == ref.verdict == "pass"
+            assert check["rms"] == pytest.approx(ref.rms, rel=1e-9)
+            assert set(check["per_view_rms"]) == {name for name, _ in board_images[:n]}
+        assert seen and seen[-1]["fraction"] == 1.0  # only the queued one had progress
+        listed = http.get("/cameras/line3-cam1/verifications").json()
+        assert listed[0] == check
+        blank = cv2.imencode(".png", np.full((480, 640), 255, np.uint8))[1].tobytes()
+        with pytest.raises(VerificationFailedError, match="none of the images"):
+            client.verify("line3-cam1", [("a.png", blank)] * 6, "9x6", 1.0, poll=0.1)
+        with pytest.raises(UndistortError) as err:
+            client.verify("line3-cam1", [("a.png", blank)] * 51, "9x6", 1.0)
+        assert (err.value.status, err.value.code) == (413, "too_large")
 
 
 def test_killed_servers_job_is_taken_over_by_the_restarted_server(
