@@ -172,7 +172,8 @@ class Settings(BaseSettings):
     job_workers: int = Field(
         default=max(1, min(2, os.cpu_count() or 1)),
         gt=0,
-        description="Calibration worker processes of each server process (jobs run at once).",
+        description="Job worker processes (calibrations, queued verifications) of each server "
+        "process (jobs run at once).",
     )
     heartbeat_seconds: float = Field(
         default=5.0,
