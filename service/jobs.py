@@ -143,44 +143,45 @@ def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
 
 
 def run_job(store: Store, claim: Claim) -> str:
-    """Run one claimed job of any kind to the end; returns its final status."""
-    return RUNNERS[claim.kind](store, claim)
-
-
-def run_calibration(store: Store, claim: Claim) -> str:
-    """Run one claimed calibration to the end; returns its final status.
+    """Run one claimed job of any kind to the end; returns its final status.
 
     Library errors (bad images, no board found, a fit that failed) make the
     job fail with their message; the store keeps the inputs for a retry.
     """
     try:
-        job = store.get_calibration(claim.cid)
-        inputs = store.load_inputs(claim.cid)
-        views, image_size, detections = _views(store, claim, job.options, job.input_kind, inputs)
-        result = _fit(store, claim, views, image_size, job.options)
-        best = getattr(result, "best", result)
-        document = best.to_profile().to_json()
-        summary = json_safe(result.to_dict())
-        if detections is not None:
-            summary["detections"] = detections
-        verdict = best.verdict or Verdict(PASS)
-        summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
-        # The quality gate: a failed fit is stored for inspection, never activated.
-        rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
-        _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-        version = store.succeed(claim, summary, document, rejected=rejected)
-        if version is None:
-            return "dropped"
-        return REJECTED if rejected else SUCCEEDED
+        return RUNNERS[claim.kind](store, claim)
     except NotFoundError:
         return "dropped"  # deleted with its camera meanwhile
     except CalibError as exc:
         store.fail(claim, str(exc))
         return FAILED
     except Exception as exc:  # a bug: keep the worker alive and say what happened
-        log.exception("calibration %s crashed", claim.cid)
+        log.exception("%s %s crashed", claim.kind, claim.cid)
         store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
         return FAILED
+
+
+def run_calibration(store: Store, claim: Claim) -> str:
+    """Run one claimed calibration to the end (errors raised: :func:`run_job` records
+    them); returns its final status."""
+    job = store.get_calibration(claim.cid)
+    inputs = store.load_inputs(claim.cid)
+    views, image_size, detections = _views(store, claim, job.options, job.input_kind, inputs)
+    result = _fit(store, claim, views, image_size, job.options)
+    best = getattr(result, "best", result)
+    document = best.to_profile().to_json()
+    summary = json_safe(result.to_dict())
+    if detections is not None:
+        summary["detections"] = detections
+    verdict = best.verdict or Verdict(PASS)
+    summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
+    # The quality gate: a failed fit is stored for inspection, never activated.
+    rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
+    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
+    version = store.succeed(claim, summary, document, rejected=rejected)
+    if version is None:
+        return "dropped"
+    return REJECTED if rejected else SUCCEEDED
 
 
 def run_verification(store: Store, claim: Claim) -> str:
@@ -189,39 +190,29 @@ def run_verification(store: Store, claim: Claim) -> str:
     The same computation as ``POST /verify`` answers at once (:func:`calib.verify.verify`
     on the same detection), against the profile version named when it was queued.
     The check and the job's end are one transaction (:meth:`Store.succeed_verification`);
-    a library error (no board found, a pose that cannot be fitted) fails the job with
-    its message and stores no check.
+    a library error (no board found, a pose that cannot be fitted) is raised, and
+    :func:`run_job` fails the job with its message: no check is stored.
     """
-    try:
-        job = store.get_calibration(claim.cid, kind=VERIFICATION)
-        options = job.options
-        record = store.get_profile(job.camera_id, int(options["profile_version"]))
-        profile = Profile.from_json(record.document)
-        inputs = store.load_inputs(claim.cid)
-        threshold = float(options["max_rms_px"])
-        if job.input_kind == "points":
-            _report(store, claim, "reading points", 0, 0, 0.0)
-            points = parse_points(inputs[0].data or b"", inputs[0].name)
-            _report(store, claim, "fitting poses", fraction=0.5)
-            result = verify(profile, list(points.views), points.image_size, threshold)
-        else:
-            target = target_from_dict(options)
-            detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
-            _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
-            result = verify_detections(profile, detections, target, threshold)
-        _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-        if not store.succeed_verification(claim, json_safe(result.to_dict())):
-            return "dropped"
-        return SUCCEEDED
-    except NotFoundError:
-        return "dropped"  # deleted with its camera meanwhile
-    except CalibError as exc:
-        store.fail(claim, str(exc))
-        return FAILED
-    except Exception as exc:  # a bug: keep the worker alive and say what happened
-        log.exception("verification %s crashed", claim.cid)
-        store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
-        return FAILED
+    job = store.get_calibration(claim.cid, kind=VERIFICATION)
+    options = job.options
+    record = store.get_profile(job.camera_id, int(options["profile_version"]))
+    profile = Profile.from_json(record.document)
+    inputs = store.load_inputs(claim.cid)
+    threshold = float(options["max_rms_px"])
+    if job.input_kind == "points":
+        _report(store, claim, "reading points", 0, 0, 0.0)
+        points = parse_points(inputs[0].data or b"", inputs[0].name)
+        _report(store, claim, "fitting poses", fraction=0.5)
+        result = verify(profile, list(points.views), points.image_size, threshold)
+    else:
+        target = target_from_dict(options)
+        detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
+        _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
+        result = verify_detections(profile, detections, target, threshold)
+    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
+    if not store.succeed_verification(claim, json_safe(result.to_dict())):
+        return "dropped"
+    return SUCCEEDED
 
 
 #: What a worker runs for a claim of each job kind.

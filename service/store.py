@@ -476,21 +476,11 @@ class Store:
         """
 
         def work(s: Session) -> bool:
-            camera_id = s.scalar(
-                select(CalibrationRow.camera_id).where(CalibrationRow.id == claim.cid)
-            )
-            if camera_id is None:
-                return False
-            self._camera_row(s, camera_id, lock=True)  # the camera first, as everywhere
-            row = s.get(CalibrationRow, claim.cid, with_for_update=True)
-            if row is None or (row.status, row.server_id, row.attempts) != (
-                RUNNING,
-                claim.server_id,
-                claim.attempt,
-            ):
+            row = self._lock_held(s, claim)
+            if row is None:
                 return False
             version = int(row.options["profile_version"])
-            s.add(_verification_row(row.id, camera_id, version, row.input_kind, result))
+            s.add(_verification_row(row.id, row.camera_id, version, row.input_kind, result))
             row.status = SUCCEEDED
             row.stage = "done"
             row.fraction = 1.0
@@ -834,19 +824,8 @@ class Store:
         """
 
         def work(s: Session) -> int | None:
-            camera_id = s.scalar(
-                select(CalibrationRow.camera_id).where(CalibrationRow.id == claim.cid)
-            )
-            if camera_id is None:
-                return None
-            # the camera's row first, then the job's: the order delete_camera locks them in
-            self._camera_row(s, camera_id, lock=True)
-            row = s.get(CalibrationRow, claim.cid, with_for_update=True)
-            if row is None or (row.status, row.server_id, row.attempts) != (
-                RUNNING,
-                claim.server_id,
-                claim.attempt,
-            ):
+            row = self._lock_held(s, claim)
+            if row is None:
                 return None
             version = self._insert_version(
                 s, row.camera_id, document, "calibration", claim.cid, activate=rejected is None
@@ -862,6 +841,23 @@ class Store:
             return version.version
 
         return self._transact(work)
+
+    def _lock_held(self, s: Session, claim: Claim) -> CalibrationRow | None:
+        """Lock the job's camera and the job's row, if ``claim`` still holds the job (else
+        None: its camera deleted, the job cancelled or taken over meanwhile)."""
+        camera_id = s.scalar(select(CalibrationRow.camera_id).where(CalibrationRow.id == claim.cid))
+        if camera_id is None:
+            return None
+        # the camera's row first, then the job's: the order delete_camera locks them in
+        self._camera_row(s, camera_id, lock=True)
+        row = s.get(CalibrationRow, claim.cid, with_for_update=True)
+        if row is None or (row.status, row.server_id, row.attempts) != (
+            RUNNING,
+            claim.server_id,
+            claim.attempt,
+        ):
+            return None
+        return row
 
     def fail(self, claim: Claim, reason: str, result: dict[str, Any] | None = None) -> bool:
         """End the job of ``claim`` failed with ``reason``; False if the claim was lost."""
