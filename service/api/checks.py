@@ -141,24 +141,26 @@ def _public(v: StoredVerification) -> VerificationPublic:
     )
 
 
-def _job_public(job: Calibration | None, check: StoredVerification | None) -> VerificationJobPublic:
-    """A verification's state: its job's (if it was queued), and its check once stored."""
-    if job is None:  # answered at once: no job, only the check
-        assert check is not None
-        return VerificationJobPublic(
-            id=check.id,
-            camera_id=check.camera_id,
-            status="succeeded",
-            profile_version=check.profile_version,
-            max_rms_px=check.max_rms_px,
-            input_kind=check.input_kind,  # type: ignore[arg-type]
-            progress=None,
-            error=None,
-            attempts=0,
-            created_at=check.created_at,
-            updated_at=check.created_at,
-            verification=_public(check),
-        )
+def _answered_public(check: StoredVerification) -> VerificationJobPublic:
+    """The state of a check answered at once: succeeded, without a job."""
+    return VerificationJobPublic(
+        id=check.id,
+        camera_id=check.camera_id,
+        status="succeeded",
+        profile_version=check.profile_version,
+        max_rms_px=check.max_rms_px,
+        input_kind=check.input_kind,  # type: ignore[arg-type]
+        progress=None,
+        error=None,
+        attempts=0,
+        created_at=check.created_at,
+        updated_at=check.created_at,
+        verification=_public(check),
+    )
+
+
+def _job_public(job: Calibration, check: StoredVerification | None) -> VerificationJobPublic:
+    """A queued verification's state: its job's, and its check once stored."""
     return VerificationJobPublic(
         id=job.id,
         camera_id=job.camera_id,
@@ -228,38 +230,39 @@ def post_verify(
         raise UnprocessableError("send either 'images' files or one 'points' file")
     threshold = settings.verify_max_rms_px if max_rms_px is None else max_rms_px
     sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
-    bound = ("verification", "UNDISTORT_VERIFY_MAX_IMAGES")
-    kind: Literal["images", "points"]
+    bound = "UNDISTORT_VERIFY_MAX_IMAGES"
+    input_kind: Literal["images", "points"]
     options: dict[str, Any] = {"max_rms_px": threshold, "profile_version": record.version}
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
-        kind = "points"
+        input_kind = "points"
         data = points[0].file.read()
         name = upload_name(points[0].filename, "points.json")
         parsed = parse_points(data, name)
-        check_points(parsed, settings, settings.verify_max_images, *bound)
+        check_points(parsed, settings, settings.verify_max_images, "verification", bound)
         if len(parsed.views) <= sync_max:
             result = verify(profile, list(parsed.views), parsed.image_size, threshold)
-            return _store_check(store, metrics, camera_id, record.version, kind, result)
+            return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         uploads = [Upload(name, data)]
     else:
-        kind = "images"
+        input_kind = "images"
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         uploads, decoded = read_images(
             images or [],
             settings,
             settings.verify_max_images,
-            *bound,
+            "verification",
+            bound,
             keep_pixels=settings.verify_sync_max_pixels if len(images or []) <= sync_max else 0,
         )
         if decoded is not None:
             detections = detect_images(decoded, board)
             result = verify_detections(profile, detections, board, threshold)
-            return _store_check(store, metrics, camera_id, record.version, kind, result)
+            return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         options.update(board.to_dict())
     job = store.create_calibration(
-        camera_id, options, kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
+        camera_id, options, input_kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
     )
     jobs.wake()
     metrics.jobs.labels("queued").inc()
@@ -275,10 +278,10 @@ def _store_check(
     metrics: Metrics,
     camera_id: str,
     version: int,
-    kind: str,
+    input_kind: str,
     result: Verification,
 ) -> VerificationPublic:
-    stored = store.add_verification(camera_id, version, kind, result.to_dict())
+    stored = store.add_verification(camera_id, version, input_kind, result.to_dict())
     metrics.verifications.labels(result.verdict).inc()
     return _public(stored)
 
@@ -311,12 +314,14 @@ def get_verification(
     once it succeeded. A check answered at once reads succeeded, without a job."""
     check = store.get_verification(camera_id, verification_id)
     job = _job_of(store, camera_id, verification_id)
-    if job is None and check is None:
-        raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
-    return _job_public(job, check)
+    if job is not None:
+        return _job_public(job, check)
+    if check is not None:
+        return _answered_public(check)
+    raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
 
 
-def _queued_job(store: Store, camera_id: str, vid: str) -> Calibration:
+def _verification_job(store: Store, camera_id: str, vid: str) -> Calibration:
     job = _job_of(store, camera_id, vid)
     if job is None:
         what = "was answered at once" if store.get_verification(camera_id, vid) else "not found"
@@ -336,7 +341,7 @@ def cancel_verification(
     metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Cancel a queued or running verification job (its worker stops, nothing is stored)."""
-    _queued_job(store, camera_id, verification_id)
+    _verification_job(store, camera_id, verification_id)
     job = store.cancel(verification_id, kind=VERIFICATION)
     jobs.wake()
     metrics.jobs.labels("cancelled").inc()
@@ -357,7 +362,7 @@ def retry_verification(
     metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Queue a failed or cancelled verification job again, from its stored inputs."""
-    _queued_job(store, camera_id, verification_id)
+    _verification_job(store, camera_id, verification_id)
     job = store.requeue(verification_id, queue_limits(settings), kind=VERIFICATION)
     jobs.wake()
     metrics.jobs.labels("retried").inc()
