@@ -8,11 +8,11 @@ UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE`` on SQLite) before the next number
 is taken, and the (camera, version) primary key is the backstop, with a retry.
 
 Jobs queue in the ``calibrations`` table: calibrations, and verifications too
-large to answer at once (``kind`` says which; one queue, one set of bounds). A server with a free
-worker claims the oldest queued one (``SELECT ... FOR UPDATE SKIP LOCKED`` on
-PostgreSQL, so replicas never claim the same job and never wait for each other;
-on SQLite the write lock that ``BEGIN IMMEDIATE`` takes serialises the claims),
-and holds it under a lease its heartbeat renews. A job whose lease ran out (its
+large to answer at once (``kind`` says which; one queue, one set of bounds). A
+server with a free worker claims the oldest queued one (``SELECT ... FOR UPDATE
+SKIP LOCKED`` on PostgreSQL, so replicas never claim the same job and never wait
+for each other; on SQLite the write lock that ``BEGIN IMMEDIATE`` takes
+serialises the claims), and holds it under a lease its heartbeat renews. A job whose lease ran out (its
 server died) goes back to the queue for any server to take over, up to a bound
 on its attempts. Every write of a running job names its :class:`Claim`, so the
 worker of a claim that was lost (cancelled, taken over) can no longer change it.
