@@ -31,9 +31,9 @@ from service.main import create_app
 from service.migrations import upgrade
 from service.store import VERIFICATION, Store, Upload
 from tests.support import boards
-from tests.support.jobs import job_workers
+from tests.support.jobs import calibrate_every_model, env_for, freeze_running_job, job_workers
 from tests.support.procs import alive
-from tests.support.server import wait_for
+from tests.support.server import start_server, wait_for
 from tests.support.service import CAM, FORM, assert_error, files, make_settings, snapshot, store_of
 
 BOARD = ChessboardTarget(boards.PATTERN, boards.SQUARE)
@@ -333,3 +333,41 @@ def test_roles(tmp_path: Path, board_images: list[tuple[str, bytes]]) -> None:
             0.1,
         )
         assert done["verification"]["verdict"] == "pass"
+
+
+def test_a_queued_verification_outlives_its_sigkilled_server(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    """Real servers on one SQLite file: a verification queued behind a running calibration
+    (its one worker frozen) is not lost when the server is SIGKILLed; the next server
+    runs it from the uploads the request stored."""
+    env = env_for(f"sqlite:///{tmp_path / 'store.sqlite3'}")
+    first = start_server(tmp_path / "first", env)
+    try:
+        with first.client() as http:
+            http.post("/cameras", json={"id": CAM})
+            http.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
+            cid = calibrate_every_model(http, CAM, board_images, create=False)
+            worker = freeze_running_job(http, first.proc.pid, cid)
+            r = http.post(f"/cameras/{CAM}/verify", files=files(board_images), data=FORM)
+            job = accepted(r)
+        os.kill(first.proc.pid, signal.SIGKILL)  # nothing of it records anything after this
+        os.kill(worker, signal.SIGKILL)
+        first.proc.wait(10)
+    finally:
+        first.stop()
+    second = start_server(tmp_path / "second", env)
+    try:
+        with second.client() as http:
+            done = wait_for(
+                lambda: (
+                    (b := http.get(r.headers["location"]).json())["status"] == "succeeded" and b
+                ),
+                120,
+                "the second server to run the verification",
+                0.1,
+            )
+            assert (done["id"], done["attempts"]) == (job["id"], 1)
+            assert_same_check(done["verification"], reference(board_images, 1.0))
+    finally:
+        second.stop()
