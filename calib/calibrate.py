@@ -50,7 +50,6 @@ from calib.refine import (
     cv2_fix_flags,
     fixed_parameter_names,
     parse_fix,
-    polish,
     solve,
 )
 from calib.region import corner_radius
@@ -64,6 +63,7 @@ from calib.results import (
     ViewPose,
 )
 from calib.robust import OutlierPolicy, flag_outliers
+from calib.schur import DAMPING_WARM
 from calib.selection import REFERENCE_MODEL, Selection, select
 
 Progress = Callable[[str, float], None]
@@ -79,8 +79,10 @@ MIN_TILT_DEG = 2.0
 #: (calib.quality) judges plausibility finely; these refuse what is no camera.
 MAX_ASPECT = 5.0
 MAX_FOCAL_DIAGONALS = 1000.0
-#: Gauss-Newton steps of the robust refinement between two judgements of the corners.
-ROUND_STEPS = 2
+#: Evaluations of a refit of the robust refinement while its outlier set still
+#: changes (the start and two Gauss-Newton steps: the residuals are then within
+#: ~1e-6 of the optimum's, enough to judge the corners again).
+ROUND_NFEV = 3
 #: Radii on which a smaller fit's f(r) is projected onto a K-segment space.
 PROJECTION_SAMPLES = 256
 
@@ -437,53 +439,50 @@ class _Run:
         return best
 
     def _reject(self, solved: _Solved, name: str) -> _Solved:
-        """Fit, flag, refit until the outlier set settles (at most ``max_rounds``).
+        """Fit, flag, refit until the outlier set settles (at most ``max_rounds`` refits).
 
-        A refit starts at the last solution, where the optimum has moved little:
-        Gauss-Newton steps (:func:`calib.refine.polish`) reach it; when they do
-        not converge, the full solver runs from there.
+        A refit starts at the last solution, near the new optimum: warm-started
+        Gauss-Newton steps (:func:`calib.refine.solve` with :data:`DAMPING_WARM`)
+        reach it in a few evaluations. While the set still changes, a refit stops
+        after :data:`ROUND_NFEV` evaluations (enough to judge the corners again);
+        once the set is the same twice, the last refit runs to convergence. The
+        evaluations of all rounds count against ``max_nfev``; the convergence
+        reported is the last refit's. A first fit that did not converge is not
+        judged (its residuals are not those of an optimum).
         """
-        problem = solved.problem
+        problem, sol = solved.problem, solved.sol
+        if not sol.success:
+            return solved
         current = np.zeros(len(self.data.image_points), dtype=bool)
-        sol, x = solved.sol, solved.sol.x
-        nfev, njev, seconds = solved.nfev, solved.njev, solved.seconds
+        nfev, njev = solved.nfev, solved.njev
         t0 = time.perf_counter()
-        white = None
-        converged = True  # x is the optimum for the current (empty) outlier set
-        for _ in range(2 * self.policy.max_rounds):
-            uv, _, _, _ = problem.predict(x)
+        rounds, converged = 0, True
+        while nfev < self.max_nfev:
+            uv, _, _, _ = problem.predict(sol.x)
             flagged = flag_outliers(
                 self.data.image_points - uv, self.data.starts, self.policy, MIN_POINTS_PER_VIEW
             )
-            if np.array_equal(flagged, current):
+            if np.array_equal(flagged, current) or rounds == self.policy.max_rounds:
                 if converged:
                     break  # judged at the optimum of its own inliers: settled
+                budget = self.max_nfev - nfev  # finish the last refit
             else:
                 current = flagged
                 problem.set_inliers(~flagged)
-                white = white or problem.whitening(x)
-                # a few steps are enough to judge the corners again
-                x, steps, _ = polish(problem, x, ROUND_STEPS, white)
-                nfev, njev, converged = nfev + steps, njev + steps, False
-                continue
-            x, steps, converged = polish(problem, x, white=white)
-            nfev, njev = nfev + steps, njev + steps
-            if not converged:  # the optimum moved too far for Gauss-Newton alone
-                full = self._solve(problem, x, name)
-                sol, x = full.sol, full.sol.x
-                nfev, njev, converged = nfev + full.nfev, njev + full.njev, True
-        if not converged:
-            full = self._solve(problem, x, name)
-            sol, x = full.sol, full.sol.x
-            nfev, njev = nfev + full.nfev, njev + full.njev
-        sol.x = x
+                rounds += 1
+                budget = min(ROUND_NFEV, self.max_nfev - nfev)
+            sol = solve(problem, sol.x, budget, DAMPING_WARM)
+            nfev, njev = nfev + int(sol.nfev), njev + int(sol.njev)
+            converged = bool(sol.success)
+            if not converged and budget == self.max_nfev - nfev + int(sol.nfev):
+                break  # out of evaluations: reported as not converged
         return _Solved(
             problem,
             sol,
-            float(np.sum(problem.residuals(x) ** 2)),
+            float(np.sum(problem.residuals(sol.x) ** 2)),
             nfev,
             njev,
-            seconds + time.perf_counter() - t0,
+            solved.seconds + time.perf_counter() - t0,
         )
 
     def single(self, spec: FitSpec) -> CalibrationResult:

@@ -2,16 +2,16 @@
 
 All parameters together -- alpha, gamma (skew), beta, u0, v0, the model's
 distortion parameters and a Rodrigues rotation plus translation per view -- are
-refined by ``scipy.optimize.least_squares`` minimising
+refined by Levenberg-Marquardt (:mod:`calib.schur`) minimising
 
     J = sum_views sum_points w_ij || m_ij - m^(A, k, R_i, t_i, M_j) ||^2     (eq. 5)
 
-with an analytic sparse Jacobian: a point's residual depends on the shared
-parameters and its own view's pose only, so the Jacobian's size and the cost of
-an iteration grow linearly with the number of views. The solver (trust region
-with LSMR on the sparse Jacobian) works in variables whitened by the Schur
-complement of ``J^T J``, which keeps that sparsity and makes each LSMR solve
-take a few iterations.
+with an analytic Jacobian: a point's residual depends on the shared parameters
+and its own view's pose only, so ``J^T J`` has the arrow shape of bundle
+adjustment and each step solves it by its Schur complement (6x6 blocks per
+view, one small shared block), at a cost linear in the number of views. The
+sparse Jacobian (:meth:`Refinement.jacobian`) and its whitened form remain for
+checks against scipy's least_squares.
 
 Models with an ``r2`` option (``piecewise``) have r2 recomputed at every
 evaluation as the largest undistorted radius over all points; its dependence
@@ -33,7 +33,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import scipy.optimize
 import scipy.sparse
 from numpy.typing import NDArray
 
@@ -42,6 +41,7 @@ from calib.errors import CalibrationError, InvalidInputError, InvalidParameterEr
 from calib.models import LensModel, model_class
 from calib.profile import ParameterCovariance
 from calib.results import INTRINSIC_NAMES, MAX_IMAGE_SIDE, View
+from calib.schur import DAMPING_COLD, DAMPING_WARM, ArrowSystem, levenberg_marquardt
 
 MIN_VIEWS = 3
 MIN_POINTS_PER_VIEW = 4
@@ -54,14 +54,6 @@ XTOL = 1e-10
 GTOL = 1e-10
 #: Default cap on residual evaluations of one refinement.
 MAX_NFEV = 200
-#: Evaluations of the first leg of the refinement (see solve).
-FIRST_LEG_NFEV = 2
-#: LSMR (the sparse trust-region solver) tolerances and iteration cap per
-#: parameter: with scipy's defaults (1e-6, min(m, n) iterations) the steps are too
-#: rough and the refinement stalls short of the optimum (measured: 200 evaluations
-#: without converging on Zhang's data); these make each step as good as a dense solve.
-LSMR_TOL = 1e-8
-LSMR_ITER_PER_PARAM = 10
 #: Reciprocal of the largest variance inflation (1 / (1 - R^2)) of a shared
 #: parameter in J^T J beyond which the parameters count as not determined.
 MIN_RCOND = 1e-12
@@ -227,6 +219,7 @@ class Refinement:
         self._width = width
         self._X = data.object_points
         self._last_model: tuple[Any, LensModel] | None = None
+        self._last_camera: tuple[bytes, FloatArray, FloatArray] | None = None
         self.weights = np.ones(n)
         if inliers is not None:
             self.set_inliers(inliers)
@@ -254,27 +247,29 @@ class Refinement:
         poses = x[self.n_global :].reshape(-1, 6)
         return poses[:, :3], poses[:, 3:]
 
-    def _camera_points(
-        self, x: FloatArray, derivatives: bool = False
-    ) -> tuple[FloatArray, FloatArray]:
-        """Camera-frame points ``(N, 3)`` and, if asked, ``d X_c / d rvec`` ``(N, 3, 3)``
-        (else an empty array).
+    def _camera_points(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Camera-frame points ``(N, 3)`` and ``d X_c / d rvec`` ``(N, 3, 3)``.
 
-        One small matrix product per view (the views' points are contiguous).
+        One small matrix product per view (the views' points are contiguous). The
+        last result is kept: the solver asks for the residuals at a point and then
+        for the Jacobian at the same point.
         """
+        key = x.tobytes()
+        if self._last_camera is not None and self._last_camera[0] == key:
+            return self._last_camera[1], self._last_camera[2]
         rvecs, tvecs = self.unpack_poses(x)
         starts = self.data.starts
         X2 = self._X[:, :2]  # the target is planar: Z = 0
         cam = np.empty((len(X2), 3))
-        d_rot = np.empty((len(X2) if derivatives else 0, 3, 3))
+        d_rot = np.empty((len(X2), 3, 3))
         for i, r in enumerate(rvecs):
             R, jac = cv2.Rodrigues(r)
             a, b = starts[i], starts[i + 1]
             cam[a:b] = X2[a:b] @ R[:, :2].T + tvecs[i]
-            if derivatives:
-                # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
-                dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
-                d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
+            # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
+            dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
+            d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
+        self._last_camera = (key, cam, d_rot)
         return cam, d_rot
 
     def model_at(self, x: FloatArray, xy: FloatArray) -> LensModel:
@@ -409,7 +404,7 @@ class Refinement:
         """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
         models tracking r2 the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose of the
         view holding the farthest point, with that view's index."""
-        cam, d_rot = self._camera_points(x, derivatives=True)
+        cam, d_rot = self._camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
         model = self.model_at(x, xy)
@@ -473,7 +468,7 @@ class Refinement:
     def r2_gradient(self, x: FloatArray) -> tuple[int, FloatArray]:
         """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point
         (analytic; r2 is a maximum, smooth while the farthest point stays)."""
-        cam, d_rot = self._camera_points(x, derivatives=True)
+        cam, d_rot = self._camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
         dcam = np.zeros((len(xy), 3, 6))
@@ -483,45 +478,82 @@ class Refinement:
         m, grad = _r2_pose_gradient(xy, dxy_dpose)
         return int(self.data.view_of_point[m]), grad
 
-    def whitening(self, x: FloatArray) -> _Whitening:
-        """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.
+    def normal_equations(self, x: FloatArray, r: FloatArray | None = None) -> ArrowSystem:
+        """``J^T J`` and ``J^T r`` at x in the arrow form of :mod:`calib.schur`.
 
-        ``J^T J`` has the arrow shape of bundle adjustment: a shared block A, a 6x6
-        block C_v per view and couplings B_v. With the Schur complement
-        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_ss = S^(-1/2)``,
-        ``T_vv = C_v^(-1/2)`` and ``T_vs = -C_v^-1 B_v^T T_ss`` (and ``T_sv = 0``), so
-        a residual of view v still depends on z_s and z_v only: ``J T`` keeps the
-        sparsity of J, while LSMR, whose iteration count follows the conditioning,
-        needs a few iterations per step instead of dozens. For a model tracking r2
-        every residual also depends on the pose of the view holding the farthest
-        point (through r2), so that pose joins the shared block. The problem is the
-        same least-squares problem in other coordinates.
+        The shared block is the free intrinsics and distortion and, for a model
+        tracking r2, the pose of the view holding the farthest point (every
+        residual depends on it through r2); every other view's pose is its own
+        6x6 block. Built from the per-point Jacobian blocks, one batched product
+        per view, without a sparse matrix. ``r`` is :meth:`residuals` at x when
+        the caller has it.
         """
+        r = self.residuals(x) if r is None else r
         blocks, r2_part = self._jacobian_blocks(x)
         shared_view = None if r2_part is None else r2_part[1]
         ext, _, _ = self._extended_rows(blocks, r2_part, shared_view)
         s = ext.shape[1] - 6
         V = self.data.n_views
-        starts = 2 * self.data.starts
-        A = ext[:, :s].T @ ext[:, :s]
-        B = np.zeros((V, s, 6))
-        C = np.tile(np.eye(6), (V, 1, 1))
-        for v in range(V):
-            if v == shared_view:
-                continue  # its pose is in the shared block
-            part = ext[starts[v] : starts[v + 1]]
-            B[v] = part[:, :s].T @ part[:, s:]
-            C[v] = part[:, s:].T @ part[:, s:]
-        pairs = [_inverse_sqrt(Cv) for Cv in C]
-        T_views = np.array([p[0] for p in pairs])
-        inv_views = np.array([p[1] for p in pairs])
-        C_inv = np.einsum("vij,vkj->vik", T_views, T_views)  # C^-1 = C^-1/2 C^-1/2
+        counts = np.diff(self.data.starts)
+        if np.all(counts == counts[0]):  # one batched product (e.g. chessboards)
+            E = ext.reshape(V, -1, s + 6)
+            H = np.matmul(E.transpose(0, 2, 1), E)
+            g = np.einsum("vni,vn->vi", E, r.reshape(V, -1))
+        else:
+            starts = 2 * self.data.starts
+            H = np.empty((V, s + 6, s + 6))
+            g = np.empty((V, s + 6))
+            for v in range(V):
+                part = ext[starts[v] : starts[v + 1]]
+                H[v] = part.T @ part
+                g[v] = part.T @ r[starts[v] : starts[v + 1]]
+        own = np.ones(V, dtype=bool)
+        C = H[:, s:, s:].copy()
+        B = H[:, :s, s:].copy()
+        g_views = g[:, s:].copy()
+        shared = np.arange(self.n_global)
+        if shared_view is not None:
+            own[shared_view] = False  # its pose is in the shared block
+            C[shared_view] = np.eye(6)
+            B[shared_view] = 0.0
+            g_views[shared_view] = 0.0
+            shared = np.concatenate([shared, self.n_global + 6 * shared_view + np.arange(6)])
+        view_columns = self.n_global + 6 * np.arange(V)[:, None] + np.arange(6)
+        return ArrowSystem(
+            H[:, :s, :s].sum(axis=0),
+            B,
+            C,
+            g[:, :s].sum(axis=0),
+            g_views,
+            shared,
+            view_columns,
+            own,
+            0.5 * float(r @ r),
+        )
+
+    def whitening(self, x: FloatArray) -> _Whitening:
+        """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.
+
+        ``J^T J`` has the arrow shape of bundle adjustment
+        (:meth:`normal_equations`): a shared block A, a 6x6 block C_v per view
+        and couplings B_v. With the Schur complement
+        ``S = A - sum_v B_v C_v^-1 B_v^T``, T has the blocks ``T_ss = S^(-1/2)``,
+        ``T_vv = C_v^(-1/2)`` and ``T_vs = -C_v^-1 B_v^T T_ss`` (and ``T_sv = 0``), so
+        a residual of view v still depends on z_s and z_v only: ``J T`` keeps the
+        sparsity of J. For a model tracking r2 every residual also depends on the
+        pose of the view holding the farthest point (through r2), so that pose
+        joins the shared block. :func:`covariance` reads the shared block of
+        ``(J^T J)^-1 = T T^T`` from it, ``S^-1 = T_ss T_ss^T``.
+        """
+        eq = self.normal_equations(x)
+        A, B, C = eq.A, eq.B, eq.C
+        shared_view = None if eq.own.all() else int(np.flatnonzero(~eq.own)[0])
+        T_views, inv_views = _inverse_sqrt(C)
+        C_inv = np.matmul(T_views, T_views.transpose(0, 2, 1))  # C^-1 = C^-1/2 C^-1/2
         S = A - np.einsum("vij,vjk,vlk->il", B, C_inv, B)
         T_s, inv_s = _inverse_sqrt(0.5 * (S + S.T))
         T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_s)
-        shared = np.arange(self.n_global)
-        if shared_view is not None:
-            shared = np.concatenate([shared, self.n_global + 6 * shared_view + np.arange(6)])
+        shared = eq.shared_columns
         return _Whitening(
             T_s, inv_s, T_views, inv_views, T_cross, shared, np.diag(A).copy(), shared_view
         )
@@ -594,34 +626,25 @@ class _Whitening:
 
 
 def _inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix, eigenvalues floored at
-    1e-12 of the largest (so a parameter with no effect stays put)."""
+    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix ``(..., k, k)`` (a stack is
+    done at once), eigenvalues floored at 1e-12 of the largest (so a parameter
+    with no effect stays put)."""
     w, V = np.linalg.eigh(G)
-    w = np.maximum(w, 1e-12 * max(float(w[-1]), 1e-300))
-    s = np.sqrt(w)
-    return (V / s) @ V.T, (V * s) @ V.T
+    w = np.maximum(w, 1e-12 * np.maximum(w[..., -1:], 1e-300))
+    s = np.sqrt(w)[..., None, :]
+    Vt = np.swapaxes(V, -1, -2)
+    return (V / s) @ Vt, (V * s) @ Vt
 
 
-def solve(problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV) -> Any:
-    """least_squares in whitened variables, in two legs; ``x`` of the result is in x.
-
-    The first leg (:data:`FIRST_LEG_NFEV` evaluations) starts at x0 with the
-    whitening of x0, where LSMR's first step is nearly exact; the Hessian then
-    changes most (the distortion moves away from its start), so the second leg
-    re-whitens where the first ended and runs to convergence. Each leg is the
-    same least-squares problem in its own coordinates; the counts of both legs
-    are reported together (at most ``max_nfev`` evaluations in all).
-    """
-    white = problem.whitening(x0)
-    first_nfev = min(FIRST_LEG_NFEV, max_nfev)
-    first = _least_squares(problem, white, x0, first_nfev)
-    x1 = white.x_from_z(first.x)
-    white = problem.whitening(x1)
-    sol = _least_squares(problem, white, x1, max(max_nfev - int(first.nfev), 1))
-    sol.x = white.x_from_z(sol.x)
-    sol.nfev += first.nfev
-    sol.njev = (sol.njev or 0) + (first.njev or 0)
-    return sol
+def solve(
+    problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV, damping: float = DAMPING_COLD
+) -> Any:
+    """Levenberg-Marquardt from x0 (:func:`calib.schur.levenberg_marquardt`): each
+    step solves the arrow-shaped normal equations of :meth:`Refinement.normal_equations`
+    by their Schur complement, and the stopping tests are least_squares' with
+    :data:`FTOL`, :data:`XTOL`, :data:`GTOL`. ``damping`` :data:`DAMPING_WARM`
+    starts from a nearby optimum with Gauss-Newton steps."""
+    return levenberg_marquardt(problem, x0, max_nfev, FTOL, XTOL, GTOL, damping)
 
 
 #: Gauss-Newton steps of :func:`polish` at most.
@@ -629,57 +652,17 @@ POLISH_STEPS = 8
 
 
 def polish(
-    problem: Refinement,
-    x: FloatArray,
-    max_steps: int = POLISH_STEPS,
-    white: _Whitening | None = None,
+    problem: Refinement, x: FloatArray, max_steps: int = POLISH_STEPS
 ) -> tuple[FloatArray, int, bool]:
-    """Gauss-Newton steps from a point near the optimum: ``(x, steps, converged)``.
+    """Warm-started steps from a point near the optimum: ``(x, steps, converged)``.
 
-    In the variables whitened at x, ``J^T J`` is the identity, so a Gauss-Newton
-    step is ``-J_z^T r = -T^T J^T r``; the whitening is computed once and kept
-    (near the optimum ``J^T J`` hardly changes, so the steps converge at once),
-    and a step costs one gradient from the per-point blocks, against
-    least_squares' per-iteration overhead. Used after the inlier set changed a
-    little (the robust refinement); a step that does not lower J ends the polish
-    unconverged, and the caller runs :func:`solve` instead. Converged is a
-    relative decrease of J below :data:`FTOL`, least_squares' own test. ``white``
-    reuses a whitening computed nearby (e.g. before a few points left).
+    :func:`solve` with :data:`DAMPING_WARM` (Gauss-Newton steps, damped only
+    if one fails) and at most ``max_steps`` steps; converged is least_squares'
+    test (e.g. a relative decrease of J below :data:`FTOL`). Used after the
+    inlier set changed a little (the robust refinement): 1-3 steps.
     """
-    white = white or problem.whitening(x)
-    r, g = problem.gradient(x)
-    J = float(r @ r)
-    for step in range(1, max_steps + 1):
-        x_new = white.x_from_z(white.z_from_x(x) - white.z_gradient(g))
-        r_new, g_new = problem.gradient(x_new)
-        J_new = float(r_new @ r_new)
-        if not (np.isfinite(J_new) and J_new <= J):
-            return x, step, False
-        decrease = J - J_new
-        x, r, g, J = x_new, r_new, g_new, J_new
-        if decrease <= FTOL * J:
-            return x, step, True
-    return x, max_steps, False
-
-
-def _least_squares(problem: Refinement, white: _Whitening, x0: FloatArray, max_nfev: int) -> Any:
-    return scipy.optimize.least_squares(
-        lambda z: problem.residuals(white.x_from_z(z)),
-        white.z_from_x(x0),
-        jac=lambda z: problem.jacobian(white.x_from_z(z), white),
-        method="trf",
-        x_scale=1.0,
-        tr_solver="lsmr",
-        tr_options={
-            "atol": LSMR_TOL,
-            "btol": LSMR_TOL,
-            "maxiter": LSMR_ITER_PER_PARAM * problem.n_params,
-        },
-        ftol=FTOL,
-        xtol=XTOL,
-        gtol=GTOL,
-        max_nfev=max_nfev,
-    )
+    sol = solve(problem, x, max_steps + 1, DAMPING_WARM)
+    return sol.x, int(sol.nfev) - 1, bool(sol.success)
 
 
 @dataclass(frozen=True)
