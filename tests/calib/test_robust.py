@@ -8,7 +8,7 @@ import pytest
 from calib.calibrate import calibrate
 from calib.errors import InvalidParameterError
 from calib.models import make_model
-from calib.results import CalibrationResult, View
+from calib.results import INTRINSIC_NAMES, CalibrationResult, View
 from calib.robust import OutlierPolicy, flag_outliers, robust_sigma
 from calib.simulate import chessboard_camera
 
@@ -135,3 +135,48 @@ def test_more_segments_never_end_worse_than_a_contained_space(opencv_views) -> N
     Jall = {k: f.J for k, f in comparison.fits.items()}  # type: ignore[union-attr]
     assert Jall["piecewise-4"] <= Jall["piecewise"] + tol
     assert Jall["piecewise-3"] <= Jall["r1r2"] + tol
+
+
+@pytest.mark.parametrize("model_key", ["r2r4", "piecewise"])
+def test_refits_end_at_the_optimum_of_the_final_inliers(model_key: str) -> None:
+    # The rounds' refits are warm-started Gauss-Newton steps, the intermediate ones
+    # cut short: the end must still be the optimum on the final inlier set.
+    # Reference: scipy's least_squares (MINPACK LM, dense Jacobian) on those
+    # inliers, from the robust fit's own solution.
+    import scipy.optimize
+
+    from calib.refine import Problem, Refinement
+
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    cam = chessboard_camera(truth, views=10)
+    rng = np.random.default_rng(21)
+    dirty, _ = _moved(cam.views(NOISE_PX, rng), 0.03, rng)
+    fit = calibrate(dirty, cam.image_size, model_key)
+    assert isinstance(fit, CalibrationResult) and fit.n_outliers > 0
+    assert fit.convergence.success
+    options = {"segments": 2} if model_key == "piecewise" else {}
+    model_id = "piecewise" if model_key == "piecewise" else model_key
+    problem = Refinement(
+        Problem.build(dirty, cam.image_size), model_id, options, inliers=~fit.outlier_mask
+    )
+    x = problem.pack(
+        fit.intrinsics,
+        np.array([fit.model.params[n] for n in problem.cls.param_names_for(**options)]),
+        np.array([v.rvec for v in fit.views]),
+        np.array([v.tvec for v in fit.views]),
+    )
+    assert float(np.sum(problem.residuals(x) ** 2)) == pytest.approx(fit.J, rel=1e-12)
+    reference = scipy.optimize.least_squares(
+        problem.residuals,
+        x,
+        jac=lambda v: problem.jacobian(v).toarray(),
+        method="lm",
+        ftol=1e-15,
+        xtol=1e-15,
+        gtol=1e-15,
+    )
+    cost = 0.5 * fit.J
+    assert cost == pytest.approx(reference.cost, rel=1e-9)
+    for name in ("alpha", "beta", "u0", "v0", "gamma"):
+        ref = problem.full_globals(reference.x)[INTRINSIC_NAMES.index(name)]
+        assert abs(getattr(fit.intrinsics, name) - ref) < 1e-3 * fit.std[name], name
