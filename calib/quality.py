@@ -379,7 +379,7 @@ def _pose_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> No
 def _pose_groups(res: CalibrationResult, duplicate_px: float, out: _Findings) -> list[int]:
     """The index of the first view each view duplicates (itself when none), with one
     warning per kind: same image hash, or the same corners within ``duplicate_px``."""
-    starts = res.view_starts
+    distances = _corner_distances(res)
     groups = list(range(len(res.views)))
     same_image: list[str] = []
     same_corners: list[str] = []
@@ -393,8 +393,8 @@ def _pose_groups(res: CalibrationResult, duplicate_px: float, out: _Findings) ->
                 groups[j] = i
                 same_image.append(f"{vj.name!r} = {vi.name!r}")
                 break
-            distance = _corner_distance(res, starts, i, j)
-            if distance is not None and distance < duplicate_px:
+            distance = float(distances[i, j])
+            if distance < duplicate_px:
                 groups[j] = i
                 same_corners.append(f"{vj.name!r} ~ {vi.name!r}")
                 closest = min(closest, distance)
@@ -424,19 +424,27 @@ def _listing(items: list[str], most: int = 5) -> str:
     return ", ".join(items[:most]) + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
-def _corner_distance(res: CalibrationResult, starts: Any, i: int, j: int) -> float | None:
-    """Median distance between the corners of views i and j when they see the same
-    target points in the same order (else None)."""
+def _corner_distances(res: CalibrationResult) -> Any:
+    """``(V, V)`` median distance between the corners of views i and j when they see
+    the same target points in the same order (else infinity): one median per view
+    over all the views it can be compared with."""
+    n_views = len(res.views)
+    out = np.full((n_views, n_views), math.inf)
     if res.image_points is None or res.object_points is None:
-        return None
-    a = slice(starts[i], starts[i + 1])
-    b = slice(starts[j], starts[j + 1])
-    if starts[i + 1] - starts[i] != starts[j + 1] - starts[j]:
-        return None
-    if not np.array_equal(res.object_points[a], res.object_points[b]):
-        return None
-    d = np.hypot(*(res.image_points[a] - res.image_points[b]).T)
-    return float(np.median(d))
+        return out
+    starts = res.view_starts
+    same: dict[bytes, list[int]] = {}  # views with identical target points
+    for i in range(n_views):
+        obj = np.ascontiguousarray(res.object_points[starts[i] : starts[i + 1]]) + 0.0  # -0 = 0
+        same.setdefault(obj.tobytes() + obj.shape[0].to_bytes(8, "little"), []).append(i)
+    for members in same.values():
+        if len(members) < 2:
+            continue
+        points = np.stack([res.image_points[starts[i] : starts[i + 1]] for i in members])
+        for k, i in enumerate(members[:-1]):
+            d = np.hypot(*(points[k + 1 :] - points[k]).transpose(2, 0, 1))  # (later, n)
+            out[i, members[k + 1 :]] = np.median(d, axis=1)
+    return np.minimum(out, out.T)
 
 
 def _coverage(points: Any, image_size: tuple[int, int], grid: int) -> float:

@@ -68,3 +68,24 @@ def test_implausible_cameras_fail_by_name(fit: CalibrationResult) -> None:
     assert {r.check for r in assess(offset).failures} >= {"principal_point"}
     long = replace(fit, intrinsics=Intrinsics(1e5, 0.0, 1e5, k.u0, k.v0))
     assert {r.check for r in assess(long).failures} >= {"focal"}
+
+
+def test_duplicate_views_are_found_by_their_corners() -> None:
+    # Camera 1's five poses plus a copy of view 2 with 0.05 px noise (the same
+    # corners: a duplicate) and a copy of view 3 with its points in reverse order
+    # (the same corners, but not the same target points in the same order: not
+    # compared). Reference: the median corner distance computed here directly.
+    from calib.results import View
+
+    cam = virtual_camera(1)
+    rng = np.random.default_rng(5)
+    views = cam.views(0.3, rng)
+    near = views[2].image_points + rng.normal(0, 0.05, views[2].image_points.shape)
+    views.append(View("copy", views[2].object_points, near))
+    views.append(View("reversed", views[3].object_points[::-1], views[3].image_points[::-1]))
+    result = calibrate(views, cam.image_size, "r2r4", outlier_rejection=False)
+    assert isinstance(result, CalibrationResult)
+    (reason,) = [r for r in result.verdict.reasons if r.check == "duplicate_views"]
+    expected = float(np.median(np.hypot(*(near - views[2].image_points).T)))
+    assert reason.value == pytest.approx(expected, rel=1e-12)
+    assert "'copy' ~ 'view3'" in reason.message and "reversed" not in reason.message
