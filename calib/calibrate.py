@@ -80,9 +80,11 @@ MIN_TILT_DEG = 2.0
 MAX_ASPECT = 5.0
 MAX_FOCAL_DIAGONALS = 1000.0
 #: Evaluations of a refit of the robust refinement while its outlier set still
-#: changes (the start and two Gauss-Newton steps: the residuals are then within
-#: ~1e-6 of the optimum's, enough to judge the corners again).
-ROUND_NFEV = 3
+#: changes: the start and one Gauss-Newton step (on OpenCV's boards J is then
+#: within 2e-5 of the refit's optimum, enough to judge the corners again). The
+#: refit of a set that no longer changes runs to convergence and is judged once
+#: more, so this cut changes the work, not the result.
+ROUND_NFEV = 2
 #: Radii on which a smaller fit's f(r) is projected onto a K-segment space.
 PROJECTION_SAMPLES = 256
 
