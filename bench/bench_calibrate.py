@@ -129,9 +129,11 @@ def timing_section(views: list[View]) -> str:
         f"measured **{ratio:.2f}** ({ratio_1:.2f} against OpenCV on one thread). "
         f"Target with outlier rejection (issue 11) <= {TARGET_RATIO_ROBUST:.0f} — measured "
         f"**{t_robust / t_cv:.2f}**. The "
-        "refinement is least_squares (trf, LSMR on the sparse Jacobian) in Schur-whitened "
-        "variables; most of its time is scipy's per-iteration overhead, the rest our "
-        "residuals and Jacobian (~1 ms per iteration together).\n"
+        "refinement is Levenberg-Marquardt with each step solved through the Schur complement "
+        "of the arrow-shaped J^T J (calib/schur.py: 6x6 pose blocks and the shared block, "
+        "dense and small); an iteration is one residual evaluation and one Jacobian. With "
+        "rejection the refits start at the last optimum with Gauss-Newton steps, one step "
+        "per round while the outlier set changes, then to convergence.\n"
     )
 
 

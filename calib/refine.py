@@ -45,8 +45,8 @@ from calib.schur import DAMPING_COLD, DAMPING_WARM, ArrowSystem, levenberg_marqu
 
 MIN_VIEWS = 3
 MIN_POINTS_PER_VIEW = 4
-#: least_squares stopping tolerances (relative change of J, of the parameters,
-#: scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
+#: Stopping tolerances, least_squares' tests (:func:`calib.schur.levenberg_marquardt`:
+#: relative change of J, scaled step, scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
 #: the J of 1e-12 to 9 decimals and the focal length to ~1e-8 relative (its std is
 #: ~1e-3 relative) with one or two fewer iterations.
 FTOL = 1e-10

@@ -102,7 +102,8 @@ class ViewPose:
 
 @dataclass(frozen=True)
 class Convergence:
-    """How the refinement ended (scipy's status and message, counts, time)."""
+    """How the refinement ended (status codes and messages as scipy's least_squares,
+    :mod:`calib.schur`; counts, time)."""
 
     success: bool
     status: int

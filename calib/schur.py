@@ -168,7 +168,8 @@ def levenberg_marquardt(
 
     Returns:
         ``OptimizeResult`` with x, cost, fun (the residuals at x), optimality
-        (the infinity norm of the scaled gradient at x), nfev, njev, status
+        (the infinity norm of the scaled gradient at the last Jacobian: x, or the
+        point before a last step that met ftol or xtol), nfev, njev, status
         (least_squares' codes: 0 out of evaluations, 1 gtol, 2 ftol, 3 xtol,
         4 ftol and xtol), success (status > 0) and message.
     """
