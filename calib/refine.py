@@ -258,17 +258,21 @@ class Refinement:
         if self._last_camera is not None and self._last_camera[0] == key:
             return self._last_camera[1], self._last_camera[2]
         rvecs, tvecs = self.unpack_poses(x)
-        starts = self.data.starts
         X2 = self._X[:, :2]  # the target is planar: Z = 0
-        cam = np.empty((len(X2), 3))
-        d_rot = np.empty((len(X2), 3, 3))
-        for i, r in enumerate(rvecs):
-            R, jac = cv2.Rodrigues(r)
-            a, b = starts[i], starts[i + 1]
-            cam[a:b] = X2[a:b] @ R[:, :2].T + tvecs[i]
-            # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
-            dR = jac.reshape(3, 3, 3)[:, :, :2]  # (k, i, j)
-            d_rot[a:b] = (X2[a:b] @ dR.reshape(9, 2).T).reshape(-1, 3, 3).transpose(0, 2, 1)
+        pairs = [cv2.Rodrigues(r) for r in rvecs]
+        R = np.array([p[0] for p in pairs])[:, :, :2]  # (V, i, j)
+        # jac[k] is d R / d rvec_k, row-major: d X_c_i / d rvec_k = sum_j dR_ij X_j
+        dR = np.array([p[1] for p in pairs]).reshape(-1, 3, 3, 3)[..., :2]  # (V, k, i, j)
+        counts = np.diff(self.data.starts)
+        if np.all(counts == counts[0]):  # batched products (e.g. chessboards)
+            X = X2.reshape(len(counts), -1, 2)
+            cam = (X @ R.transpose(0, 2, 1) + tvecs[:, None, :]).reshape(-1, 3)
+            d_rot = (X @ dR.reshape(-1, 9, 2).transpose(0, 2, 1)).reshape(-1, 3, 3)
+            d_rot = d_rot.transpose(0, 2, 1)  # (n, i, k)
+        else:
+            view = self.data.view_of_point
+            cam = np.einsum("nij,nj->ni", R[view], X2) + tvecs[view]
+            d_rot = np.einsum("nkij,nj->nik", dR[view], X2)
         self._last_camera = (key, cam, d_rot)
         return cam, d_rot
 
@@ -550,9 +554,10 @@ class Refinement:
         shared_view = None if eq.own.all() else int(np.flatnonzero(~eq.own)[0])
         T_views, inv_views = _inverse_sqrt(C)
         C_inv = np.matmul(T_views, T_views.transpose(0, 2, 1))  # C^-1 = C^-1/2 C^-1/2
-        S = A - np.einsum("vij,vjk,vlk->il", B, C_inv, B)
+        C_inv_Bt = C_inv @ B.transpose(0, 2, 1)  # (V, 6, S)
+        S = A - (B @ C_inv_Bt).sum(axis=0)
         T_s, inv_s = _inverse_sqrt(0.5 * (S + S.T))
-        T_cross = -np.einsum("vij,vkj,kl->vil", C_inv, B, T_s)
+        T_cross = -(C_inv_Bt @ T_s)
         shared = eq.shared_columns
         return _Whitening(
             T_s, inv_s, T_views, inv_views, T_cross, shared, np.diag(A).copy(), shared_view

@@ -208,3 +208,33 @@ def test_polish_reaches_the_optimum_after_a_few_points_leave() -> None:
     J = [float(np.sum(problem.residuals(v) ** 2)) for v in (polished, reference)]
     assert J[0] == pytest.approx(J[1], rel=1e-9)
     np.testing.assert_allclose(polished[:8], reference[:8], rtol=1e-6)
+
+
+@pytest.mark.parametrize("equal_views", [True, False])
+def test_camera_points_are_rotation_times_target_plus_translation(equal_views: bool) -> None:
+    # Reference: cv2.Rodrigues per view and X_c = R X + t, and central differences
+    # of that in the rotation vector (d X_c / d rvec).
+    import cv2
+
+    cam = virtual_camera(1)
+    views = cam.views(0.2, np.random.default_rng(12))
+    if not equal_views:
+        views[2] = View("part", views[2].object_points[:77], views[2].image_points[:77])
+    data = Problem.build(views, cam.image_size)
+    problem = Refinement(data, "r2r4", {})
+    x = problem.pack(cam.intrinsics, np.array([-0.2, 0.1]), cam.rvecs, cam.tvecs)
+    points, d_rot = problem._camera_points(x)
+    h = 1e-6
+    for v, view in enumerate(views):
+        rows = slice(data.starts[v], data.starts[v + 1])
+        X, t = view.object_points, cam.tvecs[v]
+
+        def at(r: np.ndarray, X: np.ndarray = X, t: np.ndarray = t) -> np.ndarray:
+            return X @ cv2.Rodrigues(r)[0].T + t
+
+        np.testing.assert_allclose(points[rows], at(cam.rvecs[v]), rtol=1e-14, atol=1e-12)
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            numeric = (at(cam.rvecs[v] + e) - at(cam.rvecs[v] - e)) / (2 * h)
+            np.testing.assert_allclose(d_rot[rows, :, k], numeric, atol=1e-7 * np.abs(X).max())
