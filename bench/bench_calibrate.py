@@ -182,7 +182,8 @@ def scaling_section() -> str:
         )
     return (
         "### Piecewise refinement time against the number of views\n\n"
-        "Virtual 640x480 camera, 9x6 board, 0.1 px noise; the sparse Jacobian keeps the cost "
+        "Virtual 640x480 camera, 9x6 board, 0.1 px noise; the arrow-shaped normal equations "
+        "(a 6x6 block per view, solved through the Schur complement) keep the cost "
         "per view roughly constant.\n\n" + "\n".join(rows) + "\n"
     )
 
