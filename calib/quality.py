@@ -424,10 +424,14 @@ def _listing(items: list[str], most: int = 5) -> str:
     return ", ".join(items[:most]) + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
+#: Corner distances computed at once by :func:`_corner_distances` at most.
+DISTANCE_CHUNK = 1 << 20
+
+
 def _corner_distances(res: CalibrationResult) -> Any:
     """``(V, V)`` median distance between the corners of views i and j when they see
-    the same target points in the same order (else infinity): one median per view
-    over all the views it can be compared with."""
+    the same target points in the same order (else infinity; infinity on the
+    diagonal): one median over many pairs at a time."""
     n_views = len(res.views)
     out = np.full((n_views, n_views), math.inf)
     if res.image_points is None or res.object_points is None:
@@ -441,10 +445,15 @@ def _corner_distances(res: CalibrationResult) -> Any:
         if len(members) < 2:
             continue
         points = np.stack([res.image_points[starts[i] : starts[i + 1]] for i in members])
-        for k, i in enumerate(members[:-1]):
-            d = np.hypot(*(points[k + 1 :] - points[k]).transpose(2, 0, 1))  # (later, n)
-            out[i, members[k + 1 :]] = np.median(d, axis=1)
-    return np.minimum(out, out.T)
+        index = np.asarray(members)
+        rows = max(1, DISTANCE_CHUNK // (len(members) * points.shape[1]))
+        for k in range(0, len(members), rows):
+            d = points[k : k + rows, None] - points[None]  # (rows, members, n, 2)
+            out[np.ix_(index[k : k + rows], index)] = np.median(
+                np.hypot(d[..., 0], d[..., 1]), axis=-1
+            )
+    np.fill_diagonal(out, math.inf)
+    return out
 
 
 def _coverage(points: Any, image_size: tuple[int, int], grid: int) -> float:
