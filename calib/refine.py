@@ -419,7 +419,12 @@ class Refinement:
         a, g, b = self.full_globals(x)[:3]
         n = len(xy)
         nf = self.n_full
-        full = np.zeros((n, 2, nf))  # d uv / d (alpha, gamma, beta, u0, v0, distortion)
+        ng = self.n_global
+        blocks = np.empty((n, 2, self._width))
+        # d uv / d (alpha, gamma, beta, u0, v0, distortion); with nothing fixed these
+        # are the free shared parameters themselves
+        full = blocks[:, :, :nf] if not self.fix else np.empty((n, 2, nf))
+        full[:, :, :N_INTRINSICS] = 0.0
         full[:, 0, 0] = xd[:, 0]  # alpha
         full[:, 0, 1] = xd[:, 1]  # gamma
         full[:, 1, 2] = xd[:, 1]  # beta
@@ -427,15 +432,9 @@ class Refinement:
         full[:, 1, 4] = 1.0  # v0
         full[:, 0, N_INTRINSICS:] = a * d_params[:, 0] + g * d_params[:, 1]
         full[:, 1, N_INTRINSICS:] = b * d_params[:, 1]
-        ng = self.n_global
-        blocks = np.empty((n, 2, self._width))
-        blocks[:, :, :ng] = full @ self.expand  # the free shared parameters
-        # d cam / d (rvec, t) (n, 3, 6)
-        dcam = np.zeros((n, 3, 6))
-        dcam[:, :, :3] = d_rot
-        dcam[:, 0, 3] = dcam[:, 1, 4] = dcam[:, 2, 5] = 1.0
-        # d xy / d pose (n, 2, 6) through x = X_c / Z_c, y = Y_c / Z_c
-        dxy_dpose = (dcam[:, :2, :] - xy[:, :, None] * dcam[:, 2:3, :]) / z[:, None, None]
+        if self.fix:
+            blocks[:, :, :ng] = full @ self.expand  # the free shared parameters
+        dxy_dpose = _dxy_dpose(xy, z, d_rot)
         # d uv / d xy = A2 @ d xd / d xy, with A2 = [[a, g], [0, b]]
         du = a * d_point[:, 0, :] + g * d_point[:, 1, :]  # (n, 2)
         dv = b * d_point[:, 1, :]
@@ -475,11 +474,7 @@ class Refinement:
         cam, d_rot = self._camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
-        dcam = np.zeros((len(xy), 3, 6))
-        dcam[:, :, :3] = d_rot
-        dcam[:, 0, 3] = dcam[:, 1, 4] = dcam[:, 2, 5] = 1.0
-        dxy_dpose = (dcam[:, :2, :] - xy[:, :, None] * dcam[:, 2:3, :]) / z[:, None, None]
-        m, grad = _r2_pose_gradient(xy, dxy_dpose)
+        m, grad = _r2_pose_gradient(xy, _dxy_dpose(xy, z, d_rot))
         return int(self.data.view_of_point[m]), grad
 
     def normal_equations(self, x: FloatArray, r: FloatArray | None = None) -> ArrowSystem:
@@ -740,6 +735,17 @@ def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
         names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
     )
     return Covariance(parameters, inflation)
+
+
+def _dxy_dpose(xy: FloatArray, z: FloatArray, d_rot: FloatArray) -> FloatArray:
+    """``(N, 2, 6)`` d (x, y) / d (rvec, t) of ``x = X_c / Z_c, y = Y_c / Z_c``, with
+    ``d X_c / d (rvec, t) = [d_rot | I]`` (``d_rot`` ``(N, 3, 3)``)."""
+    inv_z = 1.0 / z
+    out = np.zeros((len(xy), 2, 6))
+    out[:, :, :3] = (d_rot[:, :2, :] - xy[:, :, None] * d_rot[:, 2:3, :]) * inv_z[:, None, None]
+    out[:, 0, 3] = out[:, 1, 4] = inv_z
+    out[:, :, 5] = -xy * inv_z[:, None]
+    return out
 
 
 def _r2_pose_gradient(xy: FloatArray, dxy_dpose: FloatArray) -> tuple[int, FloatArray]:
