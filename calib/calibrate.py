@@ -447,8 +447,8 @@ class _Run:
         Gauss-Newton steps (:func:`calib.refine.solve` with :data:`DAMPING_WARM`)
         reach it in a few evaluations. While the set still changes, a refit stops
         after :data:`ROUND_NFEV` evaluations (enough to judge the corners again);
-        once the set is the same twice, the last refit runs to convergence. The
-        evaluations of all rounds count against ``max_nfev``; the convergence
+        once the set is the same twice, the last refit runs to convergence. Each
+        refit has ``max_nfev`` evaluations, as every refinement; the convergence
         reported is the last refit's. A first fit that did not converge is not
         judged (its residuals are not those of an optimum).
         """
@@ -459,7 +459,7 @@ class _Run:
         nfev, njev = solved.nfev, solved.njev
         t0 = time.perf_counter()
         rounds, converged = 0, True
-        while nfev < self.max_nfev:
+        while True:  # at most max_rounds refits and as many finishing ones
             uv, _, _, _ = problem.predict(sol.x)
             flagged = flag_outliers(
                 self.data.image_points - uv, self.data.starts, self.policy, MIN_POINTS_PER_VIEW
@@ -467,16 +467,16 @@ class _Run:
             if np.array_equal(flagged, current) or rounds == self.policy.max_rounds:
                 if converged:
                     break  # judged at the optimum of its own inliers: settled
-                budget = self.max_nfev - nfev  # finish the last refit
+                budget = self.max_nfev  # finish the last refit
             else:
                 current = flagged
                 problem.set_inliers(~flagged)
                 rounds += 1
-                budget = min(ROUND_NFEV, self.max_nfev - nfev)
+                budget = min(ROUND_NFEV, self.max_nfev)
             sol = solve(problem, sol.x, budget, DAMPING_WARM)
             nfev, njev = nfev + int(sol.nfev), njev + int(sol.njev)
             converged = bool(sol.success)
-            if not converged and budget == self.max_nfev - nfev + int(sol.nfev):
+            if not converged and budget == self.max_nfev:
                 break  # out of evaluations: reported as not converged
         return _Solved(
             problem,

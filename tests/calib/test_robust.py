@@ -180,3 +180,17 @@ def test_refits_end_at_the_optimum_of_the_final_inliers(model_key: str) -> None:
     for name in ("alpha", "beta", "u0", "v0", "gamma"):
         ref = problem.full_globals(reference.x)[INTRINSIC_NAMES.index(name)]
         assert abs(getattr(fit.intrinsics, name) - ref) < 1e-3 * fit.std[name], name
+
+
+def test_an_unconverged_first_fit_is_not_judged() -> None:
+    # Two evaluations cannot converge from the initial estimate: the corners are
+    # then not judged on residuals that are not an optimum's, and the fit says so.
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    cam = chessboard_camera(truth, views=10)
+    rng = np.random.default_rng(21)
+    dirty, _ = _moved(cam.views(NOISE_PX, rng), 0.03, rng)
+    short = calibrate(dirty, cam.image_size, "r2r4", max_nfev=2)
+    full = calibrate(dirty, cam.image_size, "r2r4")
+    assert isinstance(short, CalibrationResult) and isinstance(full, CalibrationResult)
+    assert not short.convergence.success and short.n_outliers == 0
+    assert full.convergence.success and full.n_outliers > 0
