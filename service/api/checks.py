@@ -56,7 +56,7 @@ from service.schemas import (
     VerificationJobPublic,
     VerificationPublic,
 )
-from service.store import VERIFICATION, Calibration, Store, Upload
+from service.store import SUCCEEDED, VERIFICATION, Calibration, Store, Upload
 from service.store import Verification as StoredVerification
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["checks"])
@@ -312,10 +312,16 @@ def get_verification(
     """One verification: its job's state while queued or running (and how it ended),
     with the check (``verification``, the body of a synchronous ``POST /verify``)
     once it succeeded. A check answered at once reads succeeded, without a job."""
-    check = store.get_verification(camera_id, verification_id)
+    # the job before its check: the check and the job's end commit together, so a job
+    # read as succeeded has its check (read the other way round, a job that ends
+    # between the two reads would show succeeded without one)
     job = _job_of(store, camera_id, verification_id)
     if job is not None:
+        check = (
+            store.get_verification(camera_id, verification_id) if job.status == SUCCEEDED else None
+        )
         return _job_public(job, check)
+    check = store.get_verification(camera_id, verification_id)
     if check is not None:
         return _answered_public(check)
     raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
