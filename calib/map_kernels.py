@@ -29,6 +29,33 @@ from calib.region import INSIDE_TOLERANCE_PX
 OUTSIDE = -16.0
 
 
+def float32_limits(width: int, height: int) -> tuple[np.float32, np.float32, np.float32]:
+    """``(lo, x_hi, y_hi)``: the validity bounds as float32, rounded inwards.
+
+    An entry is inside when its float32 value ``u`` (what ``cv2.remap`` samples)
+    satisfies ``-tol <= u <= width - 1 + tol`` (and likewise ``v``). With the
+    bounds rounded inwards to float32 the comparison can be made in float32
+    (eight lanes a vector instead of four) with the same result as in double.
+    """
+    tol = INSIDE_TOLERANCE_PX
+
+    def inward(bound: float, towards: float) -> np.float32:
+        b = np.float32(bound)
+        if (b < bound) if towards > bound else (b > bound):
+            b = np.nextafter(b, np.float32(towards))
+        return b  # type: ignore[no-any-return]
+
+    return inward(-tol, 0.0), inward(width - 1 + tol, 0.0), inward(height - 1 + tol, 0.0)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _inside(
+    u: np.float32, v: np.float32, lo: np.float32, x_hi: np.float32, y_hi: np.float32
+) -> bool:
+    """Whether the stored entry (u, v) samples inside the source image (see float32_limits)."""
+    return bool((u >= lo) & (u <= x_hi) & (v >= lo) & (v <= y_hi))
+
+
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def _store(
     i: int,
@@ -36,47 +63,73 @@ def _store(
     u: float,
     v: float,
     ok: bool,
-    x_hi: float,
-    y_hi: float,
+    lo: np.float32,
+    x_hi: np.float32,
+    y_hi: np.float32,
     map_x: NDArray[np.float32],
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
 ) -> None:
     """Write one table entry: the source (u, v), or OUTSIDE when not ``ok`` (branch-free)."""
-    tol = INSIDE_TOLERANCE_PX
-    u = u if ok else OUTSIDE
-    v = v if ok else OUTSIDE
-    valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
-    map_x[i, j] = u
-    map_y[i, j] = v
+    u32 = np.float32(u) if ok else np.float32(OUTSIDE)
+    v32 = np.float32(v) if ok else np.float32(OUTSIDE)
+    valid[i, j] = _inside(u32, v32, lo, x_hi, y_hi)
+    map_x[i, j] = u32
+    map_y[i, j] = v32
 
 
 _INTER_BITS = 5  # cv2.INTER_BITS: fixed16 tables hold positions in 1/32 px
 _INTER_TAB = 1 << _INTER_BITS
-# Adding and subtracting 1.5 * 2^52 rounds a double to an integer, ties to
-# even (without a call to rint, so the loop vectorises).
-_ROUND = 6755399441055744.0
-# The bit offsets of x and y when an int16 pair (x, y) is read as one int32.
-_PAIR_SHIFT_X, _PAIR_SHIFT_Y = (0, 16) if sys.byteorder == "little" else (16, 0)
+# The fixed16 conversion is made in float32, exactly: times 32 is exact, the
+# clamp bounds are integers, and adding and subtracting 1.5 * 2^23 rounds a
+# float32 of magnitude below 2^22 to an integer, ties to even (cvRound's
+# rounding, without a call to rint, so the loop vectorises).
+_ROUND32 = np.float32(1.5 * 2**23)
+_TAB32 = np.float32(_INTER_TAB)
+_INV_TAB32 = np.float32(1.0 / _INTER_TAB)
+# The bit offset of y when an int16 pair (x, y) is read as one int32.
+_PAIR_SHIFT_Y = 16 if sys.byteorder == "little" else 0
+_PAIR_SHIFT_X = 16 - _PAIR_SHIFT_Y
 # Positions times 32 are clamped so that the integer position fits int16.
-_FIXED_LO, _FIXED_HI = -32768.0 * _INTER_TAB, 32767.0 * _INTER_TAB
+_FIXED_LO, _FIXED_HI = np.float32(-32768.0 * _INTER_TAB), np.float32(32767.0 * _INTER_TAB)
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def _fixed_position(u: float) -> int:
-    """cv2.convertMaps' rounding: the float32 value times 32 to the nearest integer."""
-    t = float(np.float32(u)) * _INTER_TAB
+def _fixed_position(u: np.float32) -> tuple[np.float32, np.float32]:
+    """cv2.convertMaps' rounding of a float32 position: ``(whole, fraction)`` in px and 1/32 px.
+
+    ``u * 32`` to the nearest integer (clamped to the int16 range of whole
+    pixels), split into ``floor(/ 32)`` and the remainder, all exact in float32.
+    """
+    t = u * _TAB32
     t = _FIXED_LO if t < _FIXED_LO else (_FIXED_HI if t > _FIXED_HI else t)
-    return int(np.int32((t + _ROUND) - _ROUND))
+    t = (t + _ROUND32) - _ROUND32
+    whole = np.floor(t * _INV_TAB32)
+    return whole, t - whole * _TAB32
+
+
+#: Row geometry of the output camera, a compile-time case of the undistort
+#: kernel: ``x = M_inv (j, i, 1)`` with ``M_inv[1, 0] = M_inv[2, 0] = 0``
+#: (no rotation about the optical axis, no tilt: y and 1/Z are constant along
+#: a row), with only ``M_inv[2, 0] = 0`` (1/Z constant along a row), or
+#: general (a rectification tilt: one division per pixel).
+UPRIGHT, AFFINE, PROJECTIVE = 0, 1, 2
+
+
+def row_geometry(M_inv: NDArray[np.float64]) -> int:
+    """The :data:`UPRIGHT` / :data:`AFFINE` / :data:`PROJECTIVE` case of an inverse camera."""
+    if M_inv[2, 0] != 0.0:
+        return PROJECTIVE
+    return AFFINE if M_inv[1, 0] != 0.0 else UPRIGHT
 
 
 @functools.cache
 def undistort_radial_kernel(
-    n_seg: int, n_coeffs: int, fixed: bool, even: bool, projective: bool
+    n_seg: int, n_coeffs: int, fixed: bool, even: bool, geometry: int, mask: bool
 ) -> Callable[..., None]:
     """The fused undistort-table kernel for one shape of coefficient table.
 
-    ``n_seg``, ``n_coeffs``, ``fixed``, ``even`` and ``projective`` are
+    ``n_seg``, ``n_coeffs``, ``fixed``, ``even``, ``geometry`` and ``mask`` are
     compile-time constants of the returned kernel, so the segment choice (a chain of selects over the
     knots) and Horner's rule unroll, and the pixel loop vectorises; numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
@@ -85,23 +138,30 @@ def undistort_radial_kernel(
     they stay in registers (as arrays they are reloaded for every pixel,
     four times slower).
 
-    What the profile showed (docs/benchmarks.md): a vectorised pixel costs
-    about one double division (``1 / Z``) and one square root, the rest is
-    multiply-adds. So the division is made once per row unless
-    ``projective`` (the output camera has a projective part along a row,
-    ``M_inv[2, 0] != 0``: a rectification tilt; a runtime select would still
-    compute the division for every pixel), and with ``even`` (f a polynomial in r^2, as ``r2r4``:
-    the coefficients and knots then come in powers of r^2) there is no square
-    root either. With ``fixed`` the kernel writes the fixed16 tables directly
-    (``fixed_xy``: the ``(H, W, 2)`` int16 table viewed as ``(H, W)`` int32,
-    one store per pixel), bit for bit what cv2.convertMaps makes of the
-    float32 ones, without those in between.
+    What the profile showed (docs/benchmarks.md): the kernel is bound by its
+    arithmetic (a vectorised double multiply-add per term), so each pixel does
+    as few as the output camera allows. Along a row the ray is linear in the
+    column ``j``, so ``x``, ``y`` and the pixel-scaled ``fx x + skew y`` and
+    ``fy y`` are each one multiply-add from row constants (``geometry``
+    :data:`UPRIGHT`: ``y`` and ``fy y`` are row constants; :data:`PROJECTIVE`:
+    one division per pixel for ``1 / Z``); the column is converted from int32
+    (a vector instruction; from int64 it is not one without AVX-512).
+    Multiply-adds are fused (``fastmath={"contract"}``: rounding only, the
+    tables stay within float32 rounding of the model). With ``even`` (f a
+    polynomial in r^2, as ``r2r4``: the coefficients and knots then come in
+    powers of r^2) there is no square root. Everything after the float32
+    rounding of the source is float32: the validity test (against bounds
+    from :func:`float32_limits`) and, with ``fixed``, the fixed16 split,
+    written directly (``fixed_xy``: the ``(H, W, 2)`` int16 table viewed as
+    ``(H, W)`` int32, one store per pixel), bit for bit what cv2.convertMaps
+    makes of the float32 tables. Without ``mask`` the validity mask is not
+    written (``valid`` is a placeholder).
 
     The kernel fills rows ``[row0, row1)`` and releases the GIL, for
     :func:`calib.parallel.run_chunked`.
     """
 
-    @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+    @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
     def kernel(
         row0: int,
         row1: int,
@@ -110,28 +170,43 @@ def undistort_radial_kernel(
         knots: tuple[float, ...],
         coeffs: tuple[float, ...],
         r_valid: float,
-        x_hi: float,
-        y_hi: float,
+        lo: np.float32,
+        x_hi: np.float32,
+        y_hi: np.float32,
         map_x: NDArray[np.float32],
         map_y: NDArray[np.float32],
         fixed_xy: NDArray[np.int32],
         fixed_frac: NDArray[np.uint16],
         valid: NDArray[np.bool_],
     ) -> None:
-        width = valid.shape[1]
+        width = fixed_xy.shape[1] if fixed else map_x.shape[1]
         fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
         r2_valid = r_valid * r_valid
-        tol = INSIDE_TOLERANCE_PX
         a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
+        outside = np.float32(OUTSIDE)
         for i in nb.prange(row0, row1):
             X0 = M_inv[0, 1] * i + M_inv[0, 2]
             Y0 = M_inv[1, 1] * i + M_inv[1, 2]
             Z0 = M_inv[2, 1] * i + M_inv[2, 2]
             inv_z0 = 1.0 / Z0
+            # Row constants: x = xa + xb j, y = ya + yb j, and the same scaled to pixels.
+            xa, xb, ya, yb = X0 * inv_z0, a00 * inv_z0, Y0 * inv_z0, a10 * inv_z0
+            pa, pb, qa, qb = fx * xa + skew * ya, fx * xb + skew * yb, fy * ya, fy * yb
             for j in range(width):
-                inv_z = 1.0 / (Z0 + a20 * j) if projective else inv_z0
-                x = (X0 + a00 * j) * inv_z
-                y = (Y0 + a10 * j) * inv_z
+                jf = float(np.int32(j))
+                if geometry == PROJECTIVE:
+                    inv_z = 1.0 / (Z0 + a20 * jf)
+                    x = (X0 + a00 * jf) * inv_z
+                    y = (Y0 + a10 * jf) * inv_z
+                    px, py = fx * x + skew * y, fy * y
+                    # 1 / Z > 0 exactly where Z > 0 (in front of the camera).
+                    ahead = inv_z > 0.0
+                elif geometry == AFFINE:
+                    x, y, px, py = xa + xb * jf, ya + yb * jf, pa + pb * jf, qa + qb * jf
+                    ahead = inv_z0 > 0.0
+                else:
+                    x, y, px, py = xa + xb * jf, ya, pa + pb * jf, qa
+                    ahead = inv_z0 > 0.0
                 r2 = x * x + y * y
                 t = r2 if even else math.sqrt(r2)
                 # f: the segment's coefficients by selects (beyond the last
@@ -141,25 +216,24 @@ def undistort_radial_kernel(
                     c = coeffs[p]
                     for k in range(n_seg - 1):
                         c = coeffs[(k + 1) * n_coeffs + p] if t > knots[k] else c
-                    f = f * t + c
-                u = fx * x * f + skew * y * f + u0
-                v = fy * y * f + v0
-                # 1 / Z > 0 exactly where Z > 0 (in front of the camera).
-                ok = (inv_z > 0.0) & (r2 <= r2_valid)
+                    f = f * t + c if p < n_coeffs - 1 else c
+                ok = ahead & (r2 <= r2_valid)
+                u = np.float32(px * f + u0) if ok else outside
+                v = np.float32(py * f + v0) if ok else outside
+                if mask:
+                    valid[i, j] = _inside(u, v, lo, x_hi, y_hi)
                 if not fixed:
-                    _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+                    map_x[i, j] = u
+                    map_y[i, j] = v
                     continue
-                u = u if ok else OUTSIDE
-                v = v if ok else OUTSIDE
-                valid[i, j] = (u >= -tol) & (u <= x_hi) & (v >= -tol) & (v <= y_hi)
-                iu = _fixed_position(u)
-                iv = _fixed_position(v)
+                whole_u, frac_u = _fixed_position(u)
+                whole_v, frac_v = _fixed_position(v)
                 # The int16 pair (x, y) as one int32 store (contiguous, vectorises).
                 fixed_xy[i, j] = np.int32(
-                    ((iu >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_X
-                    | ((iv >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_Y
+                    ((np.int32(whole_u) & 0xFFFF) << _PAIR_SHIFT_X)
+                    | ((np.int32(whole_v) & 0xFFFF) << _PAIR_SHIFT_Y)
                 )
-                fixed_frac[i, j] = (iv & (_INTER_TAB - 1)) * _INTER_TAB + (iu & (_INTER_TAB - 1))
+                fixed_frac[i, j] = np.uint16(np.int32(frac_v * _TAB32 + frac_u))
 
     return kernel  # type: ignore[no-any-return]
 
@@ -173,8 +247,9 @@ def distort_radial_tables(
     plan: NDArray[np.float64],
     knots_rd: NDArray[np.float64],
     rd_valid: float,
-    x_hi: float,
-    y_hi: float,
+    lo: np.float32,
+    x_hi: np.float32,
+    y_hi: np.float32,
     map_x: NDArray[np.float32],
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
@@ -196,7 +271,7 @@ def distort_radial_tables(
                 ok = w > 0.0
                 u = (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w
                 v = (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
-            _store(i, j, u, v, ok, x_hi, y_hi, map_x, map_y, valid)
+            _store(i, j, u, v, ok, lo, x_hi, y_hi, map_x, map_y, valid)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
@@ -205,8 +280,9 @@ def store_tables(
     row1: int,
     src: NDArray[np.float64],
     ok: NDArray[np.bool_],
-    x_hi: float,
-    y_hi: float,
+    lo: np.float32,
+    x_hi: np.float32,
+    y_hi: np.float32,
     map_x: NDArray[np.float32],
     map_y: NDArray[np.float32],
     valid: NDArray[np.bool_],
@@ -218,4 +294,4 @@ def store_tables(
             u = src[i, j, 0]
             v = src[i, j, 1]
             good = ok[i, j] and math.isfinite(u) and math.isfinite(v)
-            _store(i, j, u, v, good, x_hi, y_hi, map_x, map_y, valid)
+            _store(i, j, u, v, good, lo, x_hi, y_hi, map_x, map_y, valid)

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, TypeGuard
+from typing import Any, Generic, Literal, TypeGuard, TypeVar
 
 import cv2
 import numpy as np
@@ -52,6 +52,8 @@ from calib.errors import InvalidParameterError, ShapeError
 from calib.map_kernels import (
     OUTSIDE,
     distort_radial_tables,
+    float32_limits,
+    row_geometry,
     store_tables,
     undistort_radial_kernel,
 )
@@ -93,8 +95,12 @@ INTERPOLATIONS: dict[str, int] = {
 MAX_SIDE = 32767
 
 
+#: The type of :attr:`RemapTables.valid`: the mask, or None where it was not asked for.
+Mask = TypeVar("Mask", NDArray[np.bool_], None)
+
+
 @dataclass(frozen=True)
-class RemapTables:
+class RemapTables(Generic[Mask]):
     """Look-up tables for ``cv2.remap(image, map1, map2, interpolation)``.
 
     Attributes:
@@ -109,14 +115,16 @@ class RemapTables:
             is valid (all of it, ``w`` and ``h`` in pixels; ``(0, 0, 0, 0)``
             when there is none).
         valid: ``(H, W)`` bool, True where the entry samples inside the source
-            image and within the model's valid region.
+            image and within the model's valid region (its float32 value
+            within :data:`INSIDE_TOLERANCE_PX` of the image); None when
+            :func:`build_maps` was asked not to compute it (``valid=False``).
     """
 
     map1: NDArray[Any]
     map2: NDArray[Any] | None
     camera_matrix: FloatArray
     roi: tuple[int, int, int, int]
-    valid: NDArray[np.bool_]
+    valid: Mask
 
 
 # -- entry point ---------------------------------------------------------------
@@ -134,8 +142,8 @@ def build_maps(
     map_type: MapType = "float32",
     map1: NDArray[Any] | None = None,
     map2: NDArray[Any] | None = None,
-    valid: NDArray[np.bool_] | None = None,
-) -> RemapTables:
+    valid: NDArray[np.bool_] | Literal[False] | None = None,
+) -> RemapTables[Any]:
     """Build ``cv2.remap`` tables for a calibrated camera.
 
     Args:
@@ -159,7 +167,12 @@ def build_maps(
             layout of :class:`RemapTables` for ``map_type``, C-contiguous and
             writeable (``map2`` None for ``"float32x2"``). They are returned
             in the result; without them new arrays are allocated.
-        valid: optional ``(H, W)`` bool array for the mask, likewise.
+        valid: optional ``(H, W)`` bool array for the mask, likewise; or
+            False: the mask is not computed (``RemapTables.valid`` is None),
+            for callers that need only the tables and the ROI (the ROI comes
+            from the camera's valid region, not from the mask). Computing and
+            writing the mask costs about a quarter of an undistort table's
+            time (docs/benchmarks.md).
 
     Returns:
         The tables, the new camera matrix, the valid-pixel ROI and mask.
@@ -352,7 +365,14 @@ def _remap_image(
     _check_image(image)
     size = (image.shape[1], image.shape[0])
     tables = build_maps(
-        intrinsics, model, size, new_camera=new_camera, alpha=alpha, R=R, direction=direction
+        intrinsics,
+        model,
+        size,
+        new_camera=new_camera,
+        alpha=alpha,
+        R=R,
+        direction=direction,
+        valid=False,
     )
     return remap_image(image, tables, interpolation, border_mode, border_value)
 
@@ -367,7 +387,7 @@ def _check_image(image: object) -> None:
 
 def remap_image(
     image: NDArray[Any],
-    tables: RemapTables,
+    tables: RemapTables[Any],
     interpolation: int = cv2.INTER_LINEAR,
     border_mode: int = cv2.BORDER_CONSTANT,
     border_value: float = 0.0,
@@ -417,19 +437,23 @@ class _Output:
     """The arrays a table is written into (``map1``, ``map2``, ``valid`` as returned)."""
 
     map_type: str
+    shape: tuple[int, int]
     map1: NDArray[Any]
     map2: NDArray[Any] | None
-    valid: NDArray[np.bool_]
+    valid: NDArray[np.bool_] | None
 
     def float_tables(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """``(map_x, map_y)`` to write float32 sources into (new ones for fixed16)."""
         if self.map_type == "float32x2":
             return self.map1[..., 0], self.map1[..., 1]
         if self.map_type == "fixed16":
-            height, width = self.valid.shape
-            return np.empty((height, width), np.float32), np.empty((height, width), np.float32)
+            return np.empty(self.shape, np.float32), np.empty(self.shape, np.float32)
         assert self.map2 is not None
         return self.map1, self.map2
+
+    def mask(self) -> NDArray[np.bool_]:
+        """The array the kernels write the mask into (a scratch one when none is wanted)."""
+        return self.valid if self.valid is not None else np.empty(self.shape, np.bool_)
 
 
 #: The dtype and shape (with H, W) of map1 and map2 for each map type.
@@ -445,21 +469,23 @@ def _output_tables(
     size: tuple[int, int],
     map1: NDArray[Any] | None,
     map2: NDArray[Any] | None,
-    valid: NDArray[np.bool_] | None,
+    valid: NDArray[np.bool_] | Literal[False] | None,
 ) -> _Output:
     """The caller's arrays, checked against the layout of ``map_type``, or new ones.
 
     New arrays are separate allocations (not views of one block), so a caller
-    that drops one of them (the service drops ``valid``) frees its memory.
-    Their first touch (page faults) costs about as much as computing the
-    tables (docs/benchmarks.md); callers that rebuild tables reuse their
-    arrays through ``map1`` / ``map2`` / ``valid``.
+    that drops one of them frees its memory. Their first touch (page faults)
+    costs about as much as computing the tables (docs/benchmarks.md); callers
+    that rebuild tables reuse their arrays through ``map1`` / ``map2`` /
+    ``valid``. ``valid=False``: no mask.
     """
     width, height = size
     layout1, layout2 = _LAYOUTS[map_type]
     if layout2 is None and map2 is not None:
         raise ShapeError(f"map_type {map_type!r} has no map2; got an array for it")
-    wanted = [("map1", map1, *layout1), ("valid", valid, np.bool_, False)]
+    wanted: list[tuple[str, Any, Any, bool]] = [("map1", map1, *layout1)]
+    if valid is not False:
+        wanted.append(("valid", valid, np.bool_, False))
     if layout2 is not None:
         wanted.insert(1, ("map2", map2, *layout2))
     given: list[NDArray[Any]] = []
@@ -487,7 +513,9 @@ def _output_tables(
         arrays[name] = array
     for name, new_shape, dtype in missing:
         arrays[name] = np.empty(new_shape, dtype=dtype)
-    return _Output(map_type, arrays["map1"], arrays.get("map2"), arrays["valid"])
+    return _Output(
+        map_type, (height, width), arrays["map1"], arrays.get("map2"), arrays.get("valid")
+    )
 
 
 #: Pixels per chunk of work shared between threads (calib.parallel): about
@@ -504,8 +532,8 @@ def _fill_tables(
     out: _Output,
 ) -> None:
     """Write the tables for the output camera ``M = P R`` into ``out``."""
-    height, width = out.valid.shape
-    limits = (width - 1 + INSIDE_TOLERANCE_PX, height - 1 + INSIDE_TOLERANCE_PX)
+    height, width = out.shape
+    limits = float32_limits(width, height)
     rows = max(1, _CHUNK_PIXELS // width)
     if direction == "undistort" and _fused(model, direction):
         K = intrinsics
@@ -513,18 +541,25 @@ def _fill_tables(
         knots, coeffs, even = _radial_table(model)
         fixed = out.map_type == "fixed16"
         M_inv = _inverse(M)
-        projective = bool(M_inv[2, 0] != 0.0)
-        kernel = undistort_radial_kernel(coeffs.shape[0], coeffs.shape[1], fixed, even, projective)
+        kernel = undistort_radial_kernel(
+            coeffs.shape[0],
+            coeffs.shape[1],
+            fixed,
+            even,
+            row_geometry(M_inv),
+            out.valid is not None,
+        )
         args = (M_inv, camera, tuple(knots), tuple(coeffs.ravel().tolist()), r_valid, *limits)
+        valid = out.valid if out.valid is not None else _NO_MASK
         if fixed:
             fixed_xy = out.map1.view(np.int32).reshape(height, width)
-            tables = (_NO_FLOAT, _NO_FLOAT, fixed_xy, out.map2, out.valid)
+            tables = (_NO_FLOAT, _NO_FLOAT, fixed_xy, out.map2, valid)
         else:
-            tables = (*out.float_tables(), _NO_INT32, _NO_UINT16, out.valid)
+            tables = (*out.float_tables(), _NO_INT32, _NO_UINT16, valid)
         run_chunked(kernel, height, (*args, *tables), rows)
         return
     map_x, map_y = out.float_tables()
-    store = (*limits, map_x, map_y, out.valid)
+    store = (*limits, map_x, map_y, out.mask())
     if _fused(model, direction):
         # The model's closed-form inverse, planned for this table's valid
         # radius (the image's corner radius may end it before the fold).
@@ -558,6 +593,7 @@ def _radial_table(model: RadialModel) -> tuple[list[float], FloatArray, bool]:
 _NO_FLOAT = np.empty((1, 1), dtype=np.float32)
 _NO_INT32 = np.empty((1, 1), dtype=np.int32)
 _NO_UINT16 = np.empty((1, 1), dtype=np.uint16)
+_NO_MASK = np.empty((1, 1), dtype=np.bool_)
 
 
 def _inverse(M: FloatArray) -> FloatArray:

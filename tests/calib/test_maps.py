@@ -84,6 +84,9 @@ def test_every_registered_model_has_an_example() -> None:
 #: The models OpenCV can express, from the registry (r2r4 and opencv5 today).
 OPENCV_MODELS = sorted(m for m, cls in MODELS.items() if cls.opencv_expressible)
 ROTATION = cv2.Rodrigues(np.array([0.02, -0.03, 0.01]))[0]
+#: A rotation about the optical axis only: rows of the output stay at one depth
+#: but not at one height (the kernels' affine-row case; ROTATION tilts them).
+ROLL = cv2.Rodrigues(np.array([0.0, 0.0, 0.05]))[0]
 
 
 @pytest.mark.parametrize("model_id", OPENCV_MODELS)
@@ -114,15 +117,16 @@ def test_matches_opencv_init_undistort_rectify_map(
 
 
 @pytest.mark.parametrize("model_id", sorted(MODELS))
-@pytest.mark.parametrize("rotate", [False, True])
-def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate: bool) -> None:
+@pytest.mark.parametrize("rotate", ["none", "roll", "tilt"])
+def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate: str) -> None:
     # Reference: each output pixel's ray through numpy in float64, distorted
     # by the model's own (numpy) distort and projected with A, then compared
     # with the float32 table: at most half a float32 step from it (correct
-    # rounding), plus 1e-9 px for the float64 evaluations' own rounding. With
-    # R the kernels divide per pixel, without it once per row.
+    # rounding), plus 1e-9 px for the float64 evaluations' own rounding. The
+    # three rotations are the kernels' three row cases (calib.map_kernels:
+    # upright, affine, projective).
     model = example(model_id)
-    R = ROTATION if rotate else None
+    R = {"none": None, "roll": ROLL, "tilt": ROTATION}[rotate]
     t = build_maps(K, model, SIZE, alpha=0.3, R=R)
     qx, qy = pixel_grid(SIZE)
     q = np.stack([qx, qy, np.ones_like(qx)], axis=-1).reshape(-1, 3).astype(np.float64)
@@ -511,6 +515,26 @@ def test_tables_are_written_into_caller_arrays(
         np.testing.assert_array_equal(map2, fresh.map2)
     np.testing.assert_array_equal(valid, fresh.valid)
     assert again.roi == fresh.roi
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+@pytest.mark.parametrize("map_type", ["float32", "fixed16"])
+@pytest.mark.parametrize("direction", ["undistort", "distort"])
+@pytest.mark.parametrize("R", [None, ROLL, ROTATION], ids=["none", "roll", "tilt"])
+def test_tables_without_the_mask_are_the_same_tables(
+    model_id: str, map_type: str, direction: str, R: np.ndarray | None
+) -> None:
+    # valid=False skips the mask (its own kernel variant for the fused
+    # undistort tables); the tables, matrix and ROI are those built with it.
+    model = example(model_id)
+    args: dict[str, Any] = {"alpha": 0.5, "R": R, "direction": direction, "map_type": map_type}
+    full = build_maps(K, model, SIZE, **args)
+    bare = build_maps(K, model, SIZE, valid=False, **args)
+    assert bare.valid is None and full.valid is not None
+    np.testing.assert_array_equal(bare.map1, full.map1)
+    np.testing.assert_array_equal(bare.map2, full.map2)
+    np.testing.assert_array_equal(bare.camera_matrix, full.camera_matrix)
+    assert bare.roi == full.roi
 
 
 def test_rejects_bad_output_arrays() -> None:
