@@ -83,12 +83,16 @@ def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
     }
     for key, model in lenses.items():
         for map_type in ("float32", "fixed16"):
+            # OpenCV's outputs (map1, map2; ours add the ROI), then ours with the mask too.
             methods[f"{key}_{map_type}"] = lambda m=model, mt=map_type: build_maps(
+                K, m, SIZE, new_camera=K.K, map_type=mt, valid=False
+            )
+            methods[f"{key}_{map_type}_mask"] = lambda m=model, mt=map_type: build_maps(
                 K, m, SIZE, new_camera=K.K, map_type=mt
             )
             t = reused[f"{key}_{map_type}"]
             methods[f"{key}_{map_type}_out"] = lambda m=model, mt=map_type, t=t: build_maps(
-                K, m, SIZE, new_camera=K.K, map_type=mt, map1=t.map1, map2=t.map2, valid=t.valid
+                K, m, SIZE, new_camera=K.K, map_type=mt, map1=t.map1, map2=t.map2, valid=False
             )
     fresh = itertools.count(1)
     piecewise = lenses["piecewise"]
@@ -96,7 +100,7 @@ def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
     def first_tables_of_a_camera() -> object:
         """A camera not seen before (its valid region is traced, not cached)."""
         K_new = Intrinsics(K.alpha, K.gamma, K.beta, K.u0 + 1e-9 * next(fresh), K.v0)
-        return build_maps(K_new, piecewise, SIZE, new_camera=K.K)
+        return build_maps(K_new, piecewise, SIZE, new_camera=K.K, valid=False)
 
     methods["cold"] = first_tables_of_a_camera
     return interleaved(methods, rounds=ROUNDS, warmup=2)
@@ -122,22 +126,25 @@ def run() -> str:
             "",
             "| tables (1920x1080) | OpenCV: median (best) | ours: median (best) | "
             "ours into given arrays: median (best) | ratio ours / OpenCV: median (best) | "
-            "CPU ours / OpenCV |",
-            "|---|---|---|---|---|---|",
+            "CPU ours / OpenCV | ours + mask: median (ratio, CPU ratio) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for key in lenses:
             for map_type in ("float32", "fixed16"):
-                base, ours, out = (
+                base, ours, out, mask = (
                     t[f"cv_{map_type}"],
                     t[f"{key}_{map_type}"],
                     t[f"{key}_{map_type}_out"],
+                    t[f"{key}_{map_type}_mask"],
                 )
                 ratio = ours.median / base.median
                 lines.append(
                     f"| undistort, {map_type}, {lenses[key].id} ({key}) | {ms(base.median)} "
                     f"({ms(base.best)}) | {ms(ours.median)} ({ms(ours.best)}) | "
                     f"{ms(out.median)} ({ms(out.best)}) | **{ratio:.2f}** "
-                    f"({ours.best / base.best:.2f}) | {ours.cpu_median / base.cpu_median:.2f} |"
+                    f"({ours.best / base.best:.2f}) | {ours.cpu_median / base.cpu_median:.2f} | "
+                    f"{ms(mask.median)} ({mask.median / base.median:.2f}, "
+                    f"{mask.cpu_median / base.cpu_median:.2f}) |"
                 )
                 met = ratio <= RATIO_TARGET and ours.best <= BEST_TARGET_S
                 verdicts.append(
@@ -148,7 +155,7 @@ def run() -> str:
         lines += [
             f"| undistort, float32, first tables of a camera (piecewise) | "
             f"{ms(t['cv_float32'].median)} | {ms(cold.median)} ({ms(cold.best)}) | - | "
-            f"**{cold.median / t['cv_float32'].median:.2f}** | - |",
+            f"**{cold.median / t['cv_float32'].median:.2f}** | - | - |",
             "",
         ]
 
@@ -214,8 +221,13 @@ def run() -> str:
             f"Our r2r4 tables equal `cv2.initUndistortRectifyMap`'s to {err_cv:.1e} px on "
             "every valid entry; every lens's fixed16 tables are bit-equal to `cv2.convertMaps` "
             "of its float32 ones (checked here); the closed-form and iterative distort tables "
-            f"agree to {err_it:.1e} px. Ours include the validity mask, the ROI and the "
-            "valid-radius check, which OpenCV's do not. A camera's valid region (for the ROI "
+            f"agree to {err_it:.1e} px. What each side produces: OpenCV map1 and map2; "
+            "ours (the ratio columns) map1, map2 and the valid-pixel ROI, with the "
+            "valid-radius check (`build_maps(..., valid=False)`); 'ours + mask' also the "
+            "validity mask (`valid`, 2 MB of bool), which OpenCV does not make. 'Into given "
+            "arrays' writes map1 and map2 into the arrays of an earlier call (OpenCV's "
+            "map1/map2 arguments), without the first-touch page faults of new arrays. "
+            "A camera's valid region (for the ROI "
             "and alpha) is traced on its first tables and kept; the 'first tables' row pays "
             f"for it. {ROUNDS} interleaved rounds per mode (1 for the distort pair); threads: "
             f"{threads()} (ours), {cv2.getNumThreads()} (OpenCV). The CPU column is process CPU "
