@@ -29,7 +29,10 @@ The kernels are compiled with numba and vectorised over any number of points.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
@@ -384,12 +387,206 @@ def _undistort_radial(
         _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
 
 
+#: The vectorised path (:func:`seeded_kernel`): r / r_d on each segment as a
+#: polynomial in r_d, good to this relative error at least (well inside the
+#: Newton steps' basin), then Newton steps.
+SEED_TOLERANCE = 1e-3
+#: What the vectorised path must reach on the plan's own check (relative to
+#: max(1, r)): 1e-14 of a normalized radius is 1e-11 px at fx = 1000.
+SEED_CHECK = 1e-14
+# Low degrees only: the kernel unrolls the seed (a longer one stays a loop and
+# the point loop does not vectorise).
+_SEED_DEGREES = (6, 8, 10, 12)
+_SEED_NEWTON = 2
+#: ``(mids, inv_halves, seeds, cubics, rd_hi, n_terms)``: what :func:`seeded_kernel` takes.
+SeedPlan = tuple[
+    tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...], float, int
+]
+_SEED_BLOCK = 512
+#: Fractions of the valid radius tried as the end of the seeded range.
+_SEED_FOLD_MARGINS = (1.0, 0.95, 0.9, 0.8)
+#: The seeded path covers undistorted radii up to this multiple of the last
+#: knot (or of 1, for one segment), within the valid radius; points beyond it
+#: (far outside any image) take the closed form.
+_SEED_REACH = 2.0
+
+
+@functools.cache
+def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Callable[..., None]:
+    """The vectorised closed-form inverse for ``n_seg`` segments and seeds of ``n_terms`` terms.
+
+    Per point, branch-free (so the loop vectorises, unlike the closed form's
+    cube root, arc cosine and cosine, which are library calls on branches):
+    the segment by selects over the knots' r_d; a seed ``r = r_d * s(z)``
+    with ``s`` the segment's polynomial in ``z = (r_d - mid) / half``
+    (:func:`seed_plan`); :data:`_SEED_NEWTON` Newton steps on the segment's
+    cubic; the scaling along the ray and the transforms. ``src`` and ``out``
+    are ``(x, y)`` pairs flattened to 1-D. Points beyond the
+    seeded range (or NaN) get ``valid = False`` here and are redone by the
+    closed form (:class:`RadialInverse`).
+    """
+
+    @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+    def kernel(
+        start,
+        stop,
+        src,
+        pre,
+        post,
+        knots,
+        mids,
+        inv_halves,
+        seeds,
+        cubics,
+        rd_hi,
+        out,
+        valid,
+    ):  # type: ignore[no-untyped-def]
+        # Blocks of points, each a plain inner loop over slices with an index
+        # known to be >= 0 (no wrap-around select: the one LLVM vectorises).
+        for block in nb.prange((stop - start + _SEED_BLOCK - 1) // _SEED_BLOCK):
+            first = start + block * _SEED_BLOCK
+            n = min(_SEED_BLOCK, stop - first)
+            src_b = src[2 * first : 2 * (first + n)]
+            out_b = out[2 * first : 2 * (first + n)]
+            valid_b = valid[first : first + n]
+            for i in range(n):
+                xd = src_b[2 * i]
+                yd = src_b[2 * i + 1]
+                if use_pre:
+                    xd, yd = (
+                        pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
+                        pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
+                    )
+                rd = math.sqrt(xd * xd + yd * yd)
+                mid = mids[0]
+                inv_half = inv_halves[0]
+                for k in range(n_seg - 1):
+                    mid = mids[k + 1] if rd > knots[k] else mid
+                    inv_half = inv_halves[k + 1] if rd > knots[k] else inv_half
+                z = (rd - mid) * inv_half
+                s = 0.0
+                for p in range(n_terms - 1, -1, -1):
+                    c = seeds[p]
+                    for k in range(n_seg - 1):
+                        c = seeds[(k + 1) * n_terms + p] if rd > knots[k] else c
+                    s = s * z + c if p < n_terms - 1 else c
+                c0, c1, c2 = cubics[0], cubics[1], cubics[2]
+                for k in range(n_seg - 1):
+                    c0 = cubics[3 * k + 3] if rd > knots[k] else c0
+                    c1 = cubics[3 * k + 4] if rd > knots[k] else c1
+                    c2 = cubics[3 * k + 5] if rd > knots[k] else c2
+                r = rd * s
+                for _ in range(_SEED_NEWTON):
+                    value = ((c2 * r + c1) * r + c0) * r - rd
+                    slope = (3.0 * c2 * r + 2.0 * c1) * r + c0
+                    r -= value / slope
+                scale = r / rd if rd > 0.0 else 0.0
+                x = xd * scale
+                y = yd * scale
+                if use_post:
+                    w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
+                    x, y = (
+                        (post[0, 0] * x + post[0, 1] * y + post[0, 2]) / w,
+                        (post[1, 0] * x + post[1, 1] * y + post[1, 2]) / w,
+                    )
+                out_b[2 * i] = x
+                out_b[2 * i + 1] = y
+                valid_b[i] = rd <= rd_hi
+
+    return kernel  # type: ignore[no-any-return]
+
+
+def _seed_step(
+    r: NDArray[np.float64], rd: NDArray[np.float64], c: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    for _ in range(_SEED_NEWTON):
+        value = ((c[2] * r + c[1]) * r + c[0]) * r - rd
+        slope = (3.0 * c[2] * r + 2.0 * c[1]) * r + c[0]
+        r = r - value / slope
+    return r
+
+
+def seed_plan(
+    inverse: RadialInverse,
+    knots_r: NDArray[np.float64],
+    coeffs: NDArray[np.float64],
+    r_valid: float,
+) -> SeedPlan | None:
+    """The polynomial seeds of :func:`seeded_kernel` for a planned inverse, or None.
+
+    On each segment ``[rd_lo, rd_hi]`` (the last one ends at the valid radius
+    or at :data:`_SEED_REACH` times the last knot, whichever is first; if the
+    fit fails there, at a fraction of a finite valid radius, :data:`_SEED_FOLD_MARGINS`)
+    ``r / r_d`` is interpolated at Chebyshev points of the exact closed form,
+    of the lowest degree in :data:`_SEED_DEGREES` whose seed is within
+    :data:`SEED_TOLERANCE` and whose Newton-refined result is within
+    :data:`SEED_CHECK` of the closed form on a dense check (4097 points a
+    segment). None when no range passes: the closed form is then used
+    throughout.
+
+    Returns:
+        ``(mids, inv_halves, seeds, cubics, rd_hi, n_terms)`` as the kernel takes them.
+    """
+    top = _SEED_REACH * max(float(knots_r[-1]) if knots_r.size else 0.0, 1.0)
+    # Short of a fold the seeded range stops before it (r(r_d) is singular
+    # there); points past it take the closed form.
+    for r_top in (min(r_valid * f, top) for f in _SEED_FOLD_MARGINS):
+        c = coeffs[-1]
+        rd_top = float(r_top * (c[0] + r_top * (c[1] + r_top * c[2])))
+        edges = [0.0, *inverse.knots_rd.tolist(), rd_top]
+        if not all(b > a for a, b in itertools.pairwise(edges)):
+            return None
+        for n_terms in (d + 1 for d in _SEED_DEGREES):
+            fitted = _fit_seeds(inverse, coeffs, edges, n_terms)
+            if fitted is not None:
+                mids, inv_halves, seeds = fitted
+                cubics = tuple(coeffs[:, :3].ravel().tolist())
+                return mids, inv_halves, seeds, cubics, rd_top, n_terms
+        if r_top == top:
+            return None  # the reach, not a fold, ended the range: a shorter one is no easier
+    return None
+
+
+def _fit_seeds(
+    inverse: RadialInverse, coeffs: NDArray[np.float64], edges: list[float], n_terms: int
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
+    """Seeds of ``n_terms`` terms on the segments between ``edges`` (r_d), or None (see seed_plan)."""
+    mids, inv_halves, seeds = [], [], []
+    nodes = np.cos(np.pi * (np.arange(n_terms) + 0.5) / n_terms)
+    for k in range(coeffs.shape[0]):
+        lo, hi = edges[k], edges[k + 1]
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        rd = mid + half * nodes
+        cheb = np.polynomial.chebyshev.chebfit(nodes, inverse.exact(rd) / rd, n_terms - 1)
+        power = np.polynomial.chebyshev.cheb2poly(cheb)
+        power = np.pad(power, (0, n_terms - power.size))  # trailing zeros may be dropped
+        check_rd = np.linspace(lo, hi, 4097)[1:]
+        exact = inverse.exact(check_rd)
+        seed = check_rd * np.polynomial.polynomial.polyval((check_rd - mid) / half, power)
+        refined = _seed_step(seed, check_rd, coeffs[k])
+        scale = np.maximum(1.0, np.abs(exact))
+        if not (
+            np.all(np.abs(seed - exact) <= SEED_TOLERANCE * scale)
+            and np.all(np.abs(refined - exact) <= SEED_CHECK * scale)
+        ):
+            return None
+        mids.append(mid)
+        inv_halves.append(1.0 / half)
+        seeds.extend(power.tolist())
+    return tuple(mids), tuple(inv_halves), tuple(seeds)
+
+
 #: Below this many points the compiled kernels run serially: starting threads
 #: costs more than it saves on small arrays (a calibration evaluates about a
 #: thousand points many times, and under load the thread start dominated).
 PARALLEL_MIN_POINTS = 50_000
 #: Points per chunk of work shared between threads (about 1 ms of work).
 CHUNK_POINTS = 1 << 15
+#: Below this many points the closed form is used directly: the seeded path
+#: gains per point but is planned once per inverse (about 1-30 ms), and a
+#: calibration makes a new lens, with about a thousand points, at every step.
+SEEDED_MIN_POINTS = 20_000
 
 
 class RadialInverse:
@@ -423,6 +620,47 @@ class RadialInverse:
             c = coeffs[-1]
             self.rd_valid = float(r_valid * (c[0] + r_valid * (c[1] + r_valid * c[2])))
         self.plan = plan_segments(knots_r, coeffs, r_valid)
+        self._seed_args = (knots_r, coeffs, r_valid)
+        self._seeds: SeedPlan | bool | None = False  # planned on first use (False: not yet)
+
+    @property
+    def seeds(self) -> SeedPlan | None:
+        """The vectorised path's seeds (:func:`seed_plan`), planned on first use; None if none."""
+        if self._seeds is False:
+            self._seeds = seed_plan(self, *self._seed_args)
+        return self._seeds  # type: ignore[return-value]
+
+    def exact(self, rd: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The closed-form undistorted radius of distorted radii ``rd`` (1-D), NaN where none."""
+        points = np.stack([rd, np.zeros_like(rd)], axis=-1)
+        xy, _ = self._closed_form(points, _NO_PRE, False, _NO_POST, False)
+        return xy[:, 0]  # type: ignore[no-any-return]
+
+    def _closed_form(
+        self,
+        src: NDArray[np.float64],
+        pre: NDArray[np.float64],
+        use_pre: bool,
+        post: NDArray[np.float64],
+        use_post: bool,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        out = np.empty_like(src)
+        valid = np.empty(src.shape[0], dtype=np.bool_)
+        args = (
+            src,
+            pre,
+            use_pre,
+            post,
+            use_post,
+            self.plan,
+            self.knots_rd,
+            self.rd_valid,
+            out,
+            valid,
+        )
+        n = src.shape[0]
+        run_chunked(_undistort_radial, n, args, CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
+        return out, valid
 
     def __call__(
         self,
@@ -444,16 +682,27 @@ class RadialInverse:
         """
         shape = points.shape[:-1]
         src = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        out = np.empty_like(src)
-        valid = np.empty(src.shape[0], dtype=np.bool_)
         pre_m = np.ascontiguousarray(pre, dtype=np.float64) if pre is not None else _NO_PRE
         post_m = np.ascontiguousarray(post, dtype=np.float64) if post is not None else _NO_POST
-        args = (
-            src, pre_m, pre is not None, post_m, post is not None,
-            self.plan, self.knots_rd, self.rd_valid, out, valid,
-        )  # fmt: skip
+        transforms = (pre_m, pre is not None, post_m, post is not None)
         n = src.shape[0]
-        run_chunked(_undistort_radial, n, args, CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
+        if n < SEEDED_MIN_POINTS or self.seeds is None:
+            out, valid = self._closed_form(src, *transforms)
+            return out.reshape(*shape, 2), valid.reshape(shape)
+        *tables, n_terms = self.seeds
+        out = np.empty_like(src)
+        valid = np.empty(n, dtype=np.bool_)
+        kernel = seeded_kernel(self.plan.shape[0], n_terms, pre is not None, post is not None)
+        # (x, y) pairs as one flat array: consecutive in the index, which
+        # vectorises (a row stride known only at run time does not)
+        knots = (*self.knots_rd.tolist(), math.inf)  # never empty (one segment: no knots)
+        flat = (src.reshape(-1), pre_m, post_m, knots, *tables)
+        args = (*flat, out.reshape(-1), valid)
+        run_chunked(kernel, n, args, CHUNK_POINTS if n >= PARALLEL_MIN_POINTS else n)
+        if not valid.all():
+            # beyond the seeded range, or NaN: the closed form decides
+            redo = np.flatnonzero(~valid)
+            out[redo], valid[redo] = self._closed_form(src[redo], *transforms)
         return out.reshape(*shape, 2), valid.reshape(shape)
 
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from calib import make_model
-from calib.cubic import cubic_root_in
+from calib import cubic, make_model
+from calib.cubic import RadialInverse, cubic_root_in
 from calib.models.base import RadialModel
 from calib.models.piecewise import Piecewise
 
@@ -29,10 +29,15 @@ def check_roundtrip(model: RadialModel, r_max: float, n: int = 2001) -> None:
     r = r[g >= G_MIN]
     theta = np.linspace(0, 2 * np.pi, r.size)
     xy = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
-    back, ok = model.undistort(model.distort(xy))
-    assert ok.all()
-    err = np.abs(back - xy).max()
-    assert err <= TOL, f"round-trip error {err:.3g} for {model!r}"
+    # Both paths of the closed form: point by point, and (where the lens has
+    # one) the vectorised seeded path that large arrays take.
+    for min_points in (cubic.SEEDED_MIN_POINTS, 1):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(cubic, "SEEDED_MIN_POINTS", min_points)
+            back, ok = model.undistort(model.distort(xy))
+        assert ok.all()
+        err = np.abs(back - xy).max()
+        assert err <= TOL, f"round-trip error {err:.3g} for {model!r} ({min_points=})"
 
 
 @settings(max_examples=300, deadline=None)
@@ -148,3 +153,46 @@ def test_valid_radius_before_a_knot_ends_the_inverse_there() -> None:
     assert ok.tolist() == expected.tolist()
     assert np.all(np.hypot(back[ok, 0], back[ok, 1]) <= r_valid)
     np.testing.assert_allclose(model.distort(back[ok]), xy_d[ok], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("model_id", "params", "options"),
+    [
+        ("piecewise", {"f1": 0.87681, "d1": -0.33746, "f2": 0.78199}, {"r2": 1.3878}),
+        ("piecewise", {"f1": 0.97, "d1": -0.06, "f2": 0.9}, {"r2": 0.8}),
+        (
+            "piecewise",
+            {"f1": 0.95, "f2": 0.9, "f3": 0.86, "f4": 0.83, "d1": -0.1},
+            {"r2": 1.2, "segments": 4},
+        ),
+        ("r1r2", {"k1": -0.05, "k2": -0.1}, {}),
+    ],
+)
+def test_seeded_path_agrees_with_the_closed_form(
+    model_id: str,
+    params: dict[str, float],
+    options: dict[str, float],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Many points take the vectorised path (polynomial seed + Newton steps)
+    # where the lens has one; the reference is the closed form itself, point by
+    # point, with the same transforms. Points far beyond the seeded range, at
+    # the centre and NaN go through the closed form's own cases.
+    model = make_model(model_id, params, **options)
+    assert isinstance(model, RadialModel)
+    inverse = RadialInverse(model.knots, model.coefficients, model.valid_radius())
+    rng = np.random.default_rng(7)
+    r = rng.uniform(0.0, 3.0, 5000) ** 2
+    theta = rng.uniform(0.0, 2 * np.pi, r.size)
+    pts = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
+    pts[:3] = [[0.0, 0.0], [np.nan, 0.1], [1e3, -1e3]]
+    pix = pts * 500.0 + [320.0, 240.0]
+    pre = np.array([[1 / 500.0, 0.0, -320.0 / 500.0], [0.0, 1 / 500.0, -240.0 / 500.0]])
+    post = np.array([[480.0, 0.0, 300.0], [0.0, 480.0, 250.0], [1e-4, 0.0, 1.0]])
+    monkeypatch.setattr(cubic, "SEEDED_MIN_POINTS", 1000)
+    got, ok = inverse(pix, pre=pre, post=post)
+    want, want_ok = inverse._closed_form(pix, pre, True, post, True)
+    np.testing.assert_array_equal(ok, want_ok)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-9)  # pixels
+    assert inverse.seeds is not None  # each of these lenses has a seeded path
