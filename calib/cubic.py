@@ -24,7 +24,9 @@ the rounding error of the formula (``O(eps * |largest root|)`` for Cardano) or
 the dropped cubic term, also near the fold where the slope ``g = d(r f)/dr`` is
 small and the root ill-conditioned. ``r_d = 0`` gives ``r = 0`` exactly.
 
-The kernels are compiled with numba and vectorised over any number of points.
+The kernels are compiled with numba. Large arrays take a vectorised path
+(:func:`seeded_kernel`): a polynomial seed per segment, planned once from the
+closed form and checked against it, then the same Newton steps, branch-free.
 """
 
 from __future__ import annotations
