@@ -124,7 +124,9 @@ def run() -> str:
         "",
         f"1920x1080, fx = 1000. OpenCV: `r2r4` k = ({K1}, {K2}). Ours: `piecewise` of the same "
         f"strength (f1 = {p['f1']:.5f}, d1 = {p['d1']:.5f}, f2 = {p['f2']:.5f}, "
-        f"r2 = {piecewise.options['r2']:.4f}), closed form.",
+        f"r2 = {piecewise.options['r2']:.4f}), closed-form inverse (for arrays this large its "
+        "vectorised path: a polynomial seed per segment planned from the closed form, then "
+        "Newton steps; calib.cubic.seeded_kernel).",
         "Errors against exactly known undistorted positions (see bench/bench_points.py). "
         f"OpenCV runs with its default threading ({cv2.getNumThreads()} threads); ours with "
         f"{n_threads} threads sharing chunks of points (calib.parallel).",
@@ -150,7 +152,7 @@ def run() -> str:
             "|---|---:|---:|---:|---:|",
         ]
         for key, label, err in (
-            ("ours", f"ours: piecewise closed form ({n_threads} threads)", err_ours),
+            ("ours", f"ours: piecewise, seeded closed form ({n_threads} threads)", err_ours),
             ("ours_1", "ours, 1 thread", err_ours),
             ("default", "(a) cv2.undistortPoints, default (5 iterations)", err_default),
         ):

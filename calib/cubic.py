@@ -413,6 +413,25 @@ _SEED_FOLD_MARGINS = (1.0, 0.95, 0.9, 0.8)
 _SEED_REACH = 2.0
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def segment_polynomial(at: float, t: float, knots, coeffs, n_seg: int, n_terms: int) -> float:  # type: ignore[no-untyped-def]
+    """Horner's rule in ``t`` with the coefficients of the segment of ``at``, branch-free.
+
+    ``coeffs`` row-major ``(n_seg, n_terms)`` as a tuple, lowest power first;
+    the segment is chosen by selects over ``knots`` (``at > knots[k]``: beyond
+    the last knot the last segment continues). ``n_seg`` and ``n_terms`` are
+    compile-time constants of the caller, so the loops unroll and a loop
+    around the call vectorises.
+    """
+    value = 0.0
+    for p in range(n_terms - 1, -1, -1):
+        c = coeffs[p]
+        for k in range(n_seg - 1):
+            c = coeffs[(k + 1) * n_terms + p] if at > knots[k] else c
+        value = value * t + c if p < n_terms - 1 else c
+    return value
+
+
 @functools.cache
 def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Callable[..., None]:
     """The vectorised closed-form inverse for ``n_seg`` segments and seeds of ``n_terms`` terms.
@@ -467,12 +486,7 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
                     mid = mids[k + 1] if rd > knots[k] else mid
                     inv_half = inv_halves[k + 1] if rd > knots[k] else inv_half
                 z = (rd - mid) * inv_half
-                s = 0.0
-                for p in range(n_terms - 1, -1, -1):
-                    c = seeds[p]
-                    for k in range(n_seg - 1):
-                        c = seeds[(k + 1) * n_terms + p] if rd > knots[k] else c
-                    s = s * z + c if p < n_terms - 1 else c
+                s = segment_polynomial(rd, z, knots, seeds, n_seg, n_terms)
                 c0, c1, c2 = cubics[0], cubics[1], cubics[2]
                 for k in range(n_seg - 1):
                     c0 = cubics[3 * k + 3] if rd > knots[k] else c0

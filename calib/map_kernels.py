@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.cubic import undistort_point
+from calib.cubic import segment_polynomial, undistort_point
 from calib.region import INSIDE_TOLERANCE_PX
 
 #: Table value for entries with no trustworthy source. It is far enough left
@@ -209,14 +209,7 @@ def undistort_radial_kernel(
                     ahead = inv_z0 > 0.0
                 r2 = x * x + y * y
                 t = r2 if even else math.sqrt(r2)
-                # f: the segment's coefficients by selects (beyond the last
-                # knot the last segment continues), then Horner in t.
-                f = 0.0
-                for p in range(n_coeffs - 1, -1, -1):
-                    c = coeffs[p]
-                    for k in range(n_seg - 1):
-                        c = coeffs[(k + 1) * n_coeffs + p] if t > knots[k] else c
-                    f = f * t + c if p < n_coeffs - 1 else c
+                f = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
                 ok = ahead & (r2 <= r2_valid)
                 u = np.float32(px * f + u0) if ok else outside
                 v = np.float32(py * f + v0) if ok else outside
