@@ -8,7 +8,6 @@ on one database gives the same maps the same ETag.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import threading
@@ -68,7 +67,8 @@ def npz_bytes(tables: RemapTables) -> bytes:
 
 
 #: What a map build holds while it runs, per pixel (measured: about 21 bytes for float32
-#: tables at 4096x4096 — tables, valid mask and the .npz body; docs/benchmarks.md).
+#: tables at 4096x4096 with the valid mask, which is no longer built — tables and the
+#: .npz body; docs/benchmarks.md; kept with its margin).
 MAP_BUILD_BYTES_PER_PIXEL = 24
 
 
@@ -166,10 +166,9 @@ class MapsService:
                 alpha=request.alpha,
                 direction=request.direction,  # type: ignore[arg-type]
                 map_type=request.map_type,  # type: ignore[arg-type]
+                valid=False,  # the mask is not served (the ROI comes from the valid region)
             )
-            # the valid mask is not served: keep only what the routes use
-            kept = dataclasses.replace(tables, valid=np.zeros((0, 0), bool))
-            return CachedMaps(self.etag(record, request), record.version, kept, npz_bytes(tables))
+            return CachedMaps(self.etag(record, request), record.version, tables, npz_bytes(tables))
 
         return self.cache.get_or_build(key, build)
 
