@@ -16,11 +16,13 @@ Then a mixed load against 2 HTTP workers: requests/s, p50/p99 latency, errors.
 
 from __future__ import annotations
 
+import socket
 import statistics
 import tempfile
 import threading
 import time
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import cv2
 import httpx
@@ -28,7 +30,7 @@ import numpy as np
 
 from bench.timing import MODES, Timing, contention, interleaved, load_average, ms
 from calib.camera import Intrinsics
-from calib.maps import build_maps
+from calib.maps import RemapTables, build_maps
 from calib.models import make_model
 from calib.profile import Profile
 from service.maps_service import npz_bytes
@@ -66,26 +68,85 @@ def _setup(http: httpx.Client) -> None:
     r.raise_for_status()
 
 
+class LeanClient:
+    """A minimal HTTP/1.1 keep-alive GET client on one raw socket, as ``wrk`` or ``curl``
+    measure a server: the status line and headers parsed, the ``Content-Length`` body read
+    with ``recv_into`` into one preallocated buffer. httpx parses a body in 64 KiB pieces
+    in Python, which for a 16 MB body costs about as much as the server's whole answer;
+    this client leaves the server's own time (the maps rows' target is about the service)."""
+
+    def __init__(self, url: str, capacity: int = 64 << 20) -> None:
+        parsed = urlsplit(url)
+        self.host = parsed.netloc
+        self.sock = socket.create_connection((parsed.hostname, parsed.port))
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buffer = bytearray(capacity)
+
+    def get(self, target: str) -> tuple[int, memoryview]:
+        self.sock.sendall(f"GET {target} HTTP/1.1\r\nHost: {self.host}\r\n\r\n".encode())
+        head = bytearray()
+        while b"\r\n\r\n" not in head:
+            piece = self.sock.recv(1 << 16)
+            if not piece:
+                raise ConnectionError("the server closed the connection")
+            head += piece
+        lines, _, rest = bytes(head).partition(b"\r\n\r\n")
+        status = int(lines.split(b" ", 2)[1])
+        length = 0
+        for line in lines.split(b"\r\n")[1:]:
+            name, _, value = line.partition(b":")
+            if name.strip().lower() == b"content-length":
+                length = int(value)
+        view = memoryview(self.buffer)
+        view[: len(rest)] = rest
+        got = len(rest)
+        while got < length:
+            n = self.sock.recv_into(view[got:length])
+            if not n:
+                raise ConnectionError("the server closed the connection mid-body")
+            got += n
+        return status, view[:length]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
     p = profile()
-    rows: list[tuple[str, dict[str, Timing], float]] = []
+    rows: list[tuple[str, dict[str, Timing], float | None]] = []
+    lean = LeanClient(str(http.base_url))
     for map_type in ("float32", "fixed16"):
         params = {"map_type": map_type}
-        tables = build_maps(p.intrinsics, p.model, SIZE, map_type=map_type)  # type: ignore[arg-type]
-        http.get(f"/cameras/{CAMERA}/maps", params=params).raise_for_status()  # fill the cache
+        target = f"/cameras/{CAMERA}/maps?map_type={map_type}"
+        tables = build_maps(p.intrinsics, p.model, SIZE, map_type=map_type, valid=False)  # type: ignore[arg-type]
+        served = http.get(f"/cameras/{CAMERA}/maps", params=params)  # fills the cache
+        served.raise_for_status()
+        status, body = lean.get(target)  # the lean client reads the same bytes
+        assert status == 200 and bytes(body) == served.content
+        assert served.content == npz_bytes(tables)  # and the baseline makes them
 
-        def over_http(params: dict[str, str] = params) -> None:
+        def over_httpx(params: dict[str, str] = params) -> None:
             r = http.get(f"/cameras/{CAMERA}/maps", params=params)
             assert r.status_code == 200 and len(r.content) > 0
 
-        t = interleaved({"http": over_http, "local": lambda t=tables: npz_bytes(t)}, ROUNDS)
+        def over_lean(target: str = target, size: int = len(served.content)) -> None:
+            status, body = lean.get(target)
+            assert status == 200 and len(body) == size
+
+        def local(tables: RemapTables = tables) -> None:
+            npz_bytes(tables)
+
+        t = interleaved({"http": over_lean, "httpx": over_httpx, "local": local}, ROUNDS)
+        size = f"{len(served.content) / 2**20:.1f} MB"
+        rows.append((f"GET maps {map_type} (cache hit), {size}, raw-socket client", t, MAPS_TARGET))
         rows.append(
             (
-                f"GET maps {map_type} (cache hit), {len(npz_bytes(tables)) / 2**20:.1f} MB",
-                t,
-                MAPS_TARGET,
+                f"GET maps {map_type} (cache hit), {size}, httpx client",
+                {"http": t["httpx"], "local": t["local"]},
+                None,
             )
         )
+    lean.close()
 
     tables = build_maps(p.intrinsics, p.model, SIZE)
 
@@ -110,14 +171,13 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
         "ratio: median (best) | target |",
         "|---|---:|---:|---:|---:|",
     ]
-    for name, t, target in rows:
+    for name, t, bound in rows:
         http_t, local_t = t["http"], t["local"]
         ratio = http_t.median / local_t.median
-        verdict = "met" if ratio <= target else "missed"
+        goal = "-" if bound is None else f"<= {bound}x ({'met' if ratio <= bound else 'missed'})"
         lines.append(
             f"| {name} | {ms(http_t.median)} ({ms(http_t.best)}) | {ms(local_t.median)} "
-            f"({ms(local_t.best)}) | {ratio:.2f}x ({http_t.best / local_t.best:.2f}x) | "
-            f"<= {target}x ({verdict}) |"
+            f"({ms(local_t.best)}) | {ratio:.2f}x ({http_t.best / local_t.best:.2f}x) | {goal} |"
         )
     return lines
 
@@ -187,8 +247,11 @@ def run() -> str:
         "### Service on loopback (1920x1080, one client, keep-alive)",
         "",
         f"{ROUNDS} interleaved rounds; the in-process column is the same work without HTTP "
-        "(maps: `np.savez` of the cached arrays; images: decode + `cv2.remap` with the same "
-        "float32 tables + JPEG encode at quality 95).",
+        "(maps: `np.savez` of the cached arrays, the bytes the service sends; images: decode + "
+        "`cv2.remap` with the same float32 tables + JPEG encode at quality 95). The maps' target "
+        "rows read the body with a raw-socket keep-alive client (bench.bench_service.LeanClient, "
+        "as wrk or curl measure a server); the httpx rows, without a target, add httpx's own "
+        "parsing of a 12-16 MB body in 64 KiB pieces. Images are posted with httpx.",
         "",
     ]
     with tempfile.TemporaryDirectory() as tmp:
