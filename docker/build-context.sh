@@ -57,10 +57,20 @@ fi
 
 rm -rf "$out/wheels"
 mkdir -p "$out/wheels"
-if ! "$pip" wheel --quiet --disable-pip-version-check --constraint "$src/requirements.lock" \
-        --wheel-dir "$out/wheels" "$src[service,postgres]" >"$src/.pip.log" 2>&1; then
-    cat "$src/.pip.log" >&2
-    echo "build-context: pip wheel failed (log above)" >&2
-    exit 1
-fi
+# A download cut off mid-body (IncompleteRead) is not among the failures pip retries
+# itself, so the whole step is retried; wheels already built are found again.
+for attempt in 1 2 3; do
+    if "$pip" wheel --quiet --disable-pip-version-check --constraint "$src/requirements.lock" \
+            --find-links "$out/wheels" --wheel-dir "$out/wheels" "$src[service,postgres]" \
+            >"$src/.pip.log" 2>&1; then
+        break
+    fi
+    if [[ $attempt == 3 ]]; then
+        cat "$src/.pip.log" >&2
+        echo "build-context: pip wheel failed 3 times (last log above)" >&2
+        exit 1
+    fi
+    echo "build-context: pip wheel failed (attempt $attempt: $(tail -n 1 "$src/.pip.log")); retrying" >&2
+    sleep 5
+done
 echo "build-context: $(find "$out/wheels" -name '*.whl' | wc -l) wheels in $out/wheels"

@@ -8,6 +8,7 @@ camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
 from __future__ import annotations
 
 import re
+from collections import Counter
 from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
@@ -199,11 +200,17 @@ def read_images(
         raise TooLargeError(
             f"{len(files)} images is over the limit of {max_images} per {what} ({setting})"
         )
+    names = [upload_name(f.filename, f"image{i}") for i, f in enumerate(files)]
+    repeated = {n: c for n, c in Counter(names).items() if c > 1}
+    if repeated:
+        given = ", ".join(f"{n!r} {c} times" for n, c in repeated.items())
+        raise UnprocessableError(
+            f"image file names must be distinct, as each names its view in the results: {given}"
+        )
     uploads, sizes = [], []
     decoded: list[tuple[str, NDArray[Any]]] | None = []
     pixels = 0
-    for i, f in enumerate(files):
-        name = upload_name(f.filename, f"image{i}")
+    for name, f in zip(names, files, strict=True):
         data = f.file.read()
         if not data:
             raise UnprocessableError(f"image {name!r} is empty")

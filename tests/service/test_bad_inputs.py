@@ -90,6 +90,18 @@ def test_calibration_rejects_truncated_jpeg(
     assert_error(r, 422, "invalid_input", "cut.jpg")
 
 
+@pytest.mark.parametrize("route", ["calibrations", "verify"])
+def test_uploads_with_the_same_file_name_are_refused(
+    client: TestClient, camera: str, unchanged: None, route: str
+) -> None:
+    # each name names its view in the results (detections, per-view RMS, outliers):
+    # two files of one name would merge two views into one entry
+    (name, data), *others = board_jpegs()
+    uploads = [*files(others), *files([(name, data)]), *files([(name, data)])]
+    r = client.post(f"/cameras/{camera}/{route}", files=uploads, data=FORM)
+    assert_error(r, 422, "invalid_input", "distinct", f"{name!r} 2 times")
+
+
 def test_undistort_rejects_jpeg_decompression_bomb(
     client: TestClient, camera: str, unchanged: None
 ) -> None:

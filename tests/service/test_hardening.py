@@ -425,7 +425,7 @@ def test_image_bombs_and_junk_to_undistort(
             assert "50000x50000" in detail
         r = http.post(
             f"/cameras/{CAM}/calibrations",
-            files=[("images", (f"a.{name}", data, "image/x-any"))] * 3,
+            files=[("images", (f"a{i}.{name}", data, "image/x-any")) for i in range(3)],
             data={"pattern": "9x6", "square_size": "1"},
             headers=bearer(WRITE),
         )

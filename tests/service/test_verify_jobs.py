@@ -198,7 +198,7 @@ def test_the_pixel_budget_and_the_bounds(
             "limit of 8",
             "UNDISTORT_VERIFY_MAX_IMAGES",
         )
-        eight = (board_images * 2)[:8]
+        eight = [(f"{i}-{n}", d) for i, (n, d) in enumerate((board_images * 2)[:8])]
         assert_error(submit(client, eight), 413, "too_large", "UNDISTORT_MAX_JOB_PIXELS")
         cam = chessboard_camera(boards.LENS_TRUE, boards.PATTERN, boards.SQUARE, views=9)
         views = [(v.name, v.image_points) for v in cam.views()]
