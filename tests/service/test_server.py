@@ -154,7 +154,12 @@ def test_client_calibrate_reports_progress(
         blank = cv2.imencode(".png", np.full((480, 640), 255, np.uint8))[1].tobytes()
         with pytest.raises(CalibrationFailedError, match="need at least 3"):
             client.calibrate(
-                "client-cam", [("a.png", blank)] * 3, "9x6", 1.0, model="r2r4", poll=0.1
+                "client-cam",
+                [(f"a{i}.png", blank) for i in range(3)],
+                "9x6",
+                1.0,
+                model="r2r4",
+                poll=0.1,
             )
 
 
@@ -181,9 +186,11 @@ def test_client_verify_answered_at_once_or_polled(
         assert listed[0] == check
         blank = cv2.imencode(".png", np.full((480, 640), 255, np.uint8))[1].tobytes()
         with pytest.raises(VerificationFailedError, match="none of the images"):
-            client.verify("line3-cam1", [("a.png", blank)] * 6, "9x6", 1.0, poll=0.1)
+            client.verify(
+                "line3-cam1", [(f"a{i}.png", blank) for i in range(6)], "9x6", 1.0, poll=0.1
+            )
         with pytest.raises(UndistortError) as err:
-            client.verify("line3-cam1", [("a.png", blank)] * 51, "9x6", 1.0)
+            client.verify("line3-cam1", [(f"a{i}.png", blank) for i in range(51)], "9x6", 1.0)
         assert (err.value.status, err.value.code) == (413, "too_large")
 
 
