@@ -131,6 +131,16 @@ def upload_name(given: str | None, default: str) -> str:
     return name
 
 
+def progress_of(job: Calibration) -> Progress:
+    """A job's progress as the job bodies show it (calibrations and queued verifications)."""
+    return Progress(
+        stage=job.stage,
+        images_done=job.progress_done,
+        images_total=job.progress_total,
+        fraction=job.fraction,
+    )
+
+
 def summary(job: Calibration) -> CalibrationSummary:
     return CalibrationSummary(
         id=job.id,
@@ -139,12 +149,7 @@ def summary(job: Calibration) -> CalibrationSummary:
         options=job.options,
         input_kind=job.input_kind,  # type: ignore[arg-type]
         inputs=len(job.inputs),
-        progress=Progress(
-            stage=job.stage,
-            images_done=job.progress_done,
-            images_total=job.progress_total,
-            fraction=job.fraction,
-        ),
+        progress=progress_of(job),
         verdict=(job.result or {}).get("verdict"),
         error=None if job.error is None else public_detail(job.error),
         profile_version=job.profile_version,
