@@ -432,6 +432,33 @@ def segment_polynomial(at: float, t: float, knots, coeffs, n_seg: int, n_terms: 
     return value
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def spline_polynomial(t: float, knots, base, jumps, n_seg: int, n_terms: int) -> float:  # type: ignore[no-untyped-def]
+    """A piecewise polynomial that is C^1 at its knots, in truncated powers, branch-free.
+
+    ``f(t) = p(t) + sum_k s_k^2 q_k(s_k)`` with ``s_k = max(t - knots[k], 0)``:
+    ``base`` holds the first segment's polynomial ``p`` (``n_terms``
+    coefficients, lowest power first) and ``jumps`` row-major per knot the
+    ``n_terms - 2`` coefficients of ``q_k`` (lowest power first), the change
+    of polynomial at that knot. Equal to :func:`segment_polynomial` of the
+    same segments (:func:`calib.maps` makes these tables from them), with a
+    max, a subtraction and two multiply-adds per knot instead of a compare
+    and a select per coefficient. ``n_seg`` and ``n_terms`` (at least 3) are
+    compile-time constants of the caller.
+    """
+    value = base[n_terms - 1]
+    for p in range(n_terms - 2, -1, -1):
+        value = value * t + base[p]
+    n_jump = n_terms - 2
+    for k in range(n_seg - 1):
+        s = max(t - knots[k], 0.0)
+        q = jumps[k * n_jump + n_jump - 1]
+        for p in range(n_jump - 2, -1, -1):
+            q = q * s + jumps[k * n_jump + p]
+        value += (s * q) * s
+    return value
+
+
 @functools.cache
 def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Callable[..., None]:
     """The vectorised closed-form inverse for ``n_seg`` segments and seeds of ``n_terms`` terms.

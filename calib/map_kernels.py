@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.cubic import segment_polynomial, undistort_point
+from calib.cubic import segment_polynomial, spline_polynomial, undistort_point
 from calib.region import INSIDE_TOLERANCE_PX
 
 #: Table value for entries with no trustworthy source. It is far enough left
@@ -80,13 +80,7 @@ def _store(
 
 _INTER_BITS = 5  # cv2.INTER_BITS: fixed16 tables hold positions in 1/32 px
 _INTER_TAB = 1 << _INTER_BITS
-# The fixed16 conversion is made in float32, exactly: times 32 is exact, the
-# clamp bounds are integers, and adding and subtracting 1.5 * 2^23 rounds a
-# float32 of magnitude below 2^22 to an integer, ties to even (cvRound's
-# rounding, without a call to rint, so the loop vectorises).
-_ROUND32 = np.float32(1.5 * 2**23)
 _TAB32 = np.float32(_INTER_TAB)
-_INV_TAB32 = np.float32(1.0 / _INTER_TAB)
 # The bit offset of y when an int16 pair (x, y) is read as one int32.
 _PAIR_SHIFT_Y = 16 if sys.byteorder == "little" else 0
 _PAIR_SHIFT_X = 16 - _PAIR_SHIFT_Y
@@ -95,17 +89,26 @@ _FIXED_LO, _FIXED_HI = np.float32(-32768.0 * _INTER_TAB), np.float32(32767.0 * _
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def _fixed_position(u: np.float32) -> tuple[np.float32, np.float32]:
-    """cv2.convertMaps' rounding of a float32 position: ``(whole, fraction)`` in px and 1/32 px.
+def _fixed_position(u: np.float32) -> np.int32:
+    """cv2.convertMaps' rounding of a float32 position to 1/32 px, as an int32.
 
-    ``u * 32`` to the nearest integer (clamped to the int16 range of whole
-    pixels), split into ``floor(/ 32)`` and the remainder, all exact in float32.
+    ``u * 32`` (exact in float32) clamped so that the whole pixels fit int16
+    (``vmaxps`` / ``vminps``; ``u`` is finite or infinite, never NaN, see
+    :data:`R_MAX`), then rounded to the nearest integer, ties to even
+    (cvRound's rounding; ``rint`` and the conversion compile to one vector
+    instruction). The whole pixels are the result ``>> 5`` (a floor), the
+    fraction ``& 31``.
     """
-    t = u * _TAB32
-    t = _FIXED_LO if t < _FIXED_LO else (_FIXED_HI if t > _FIXED_HI else t)
-    t = (t + _ROUND32) - _ROUND32
-    whole = np.floor(t * _INV_TAB32)
-    return whole, t - whole * _TAB32
+    t = min(max(u * _TAB32, _FIXED_LO), _FIXED_HI)
+    return np.int32(np.rint(t))
+
+
+#: The largest normalized radius an undistort kernel evaluates f at (a ray
+#: 0.00006 degrees from the image plane): rays beyond it are outside even
+#: where the lens is valid at every radius (``r_valid`` infinite), so every
+#: evaluated f, and every source, is finite or infinite, never NaN. Such
+#: sources would lie at least ``fx * 1e6`` pixels from the image.
+R_MAX = 1e6
 
 
 #: Row geometry of the output camera, a compile-time case of the undistort
@@ -125,13 +128,18 @@ def row_geometry(M_inv: NDArray[np.float64]) -> int:
 
 @functools.cache
 def undistort_radial_kernel(
-    n_seg: int, n_coeffs: int, fixed: bool, even: bool, geometry: int, mask: bool
+    n_seg: int, n_coeffs: int, fixed: bool, even: bool, geometry: int, mask: bool, spline: bool
 ) -> Callable[..., None]:
     """The fused undistort-table kernel for one shape of coefficient table.
 
-    ``n_seg``, ``n_coeffs``, ``fixed``, ``even``, ``geometry`` and ``mask`` are
-    compile-time constants of the returned kernel, so the segment choice (a chain of selects over the
-    knots) and Horner's rule unroll, and the pixel loop vectorises; numba
+    ``n_seg``, ``n_coeffs``, ``fixed``, ``even``, ``geometry``, ``mask`` and
+    ``spline`` are compile-time constants of the returned kernel, so the
+    segment choice and Horner's rule unroll, and the pixel loop vectorises.
+    With ``spline`` (f C^1 at its knots, as the piecewise models are) f is
+    evaluated in truncated powers (:func:`calib.cubic.spline_polynomial`:
+    ``coeffs`` is the first segment's, ``jumps`` the change at each knot);
+    otherwise each segment's coefficients are chosen by a chain of selects
+    over the knots (three knots: 0.74x the time of the selects). numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
@@ -169,6 +177,7 @@ def undistort_radial_kernel(
         camera: NDArray[np.float64],
         knots: tuple[float, ...],
         coeffs: tuple[float, ...],
+        jumps: tuple[float, ...],
         r_valid: float,
         lo: np.float32,
         x_hi: np.float32,
@@ -181,7 +190,7 @@ def undistort_radial_kernel(
     ) -> None:
         width = fixed_xy.shape[1] if fixed else map_x.shape[1]
         fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
-        r2_valid = r_valid * r_valid
+        r2_valid = min(r_valid, R_MAX) ** 2
         a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
         outside = np.float32(OUTSIDE)
         for i in nb.prange(row0, row1):
@@ -209,7 +218,10 @@ def undistort_radial_kernel(
                     ahead = inv_z0 > 0.0
                 r2 = x * x + y * y
                 t = r2 if even else math.sqrt(r2)
-                f = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
+                if spline:
+                    f = spline_polynomial(t, knots, coeffs, jumps, n_seg, n_coeffs)
+                else:
+                    f = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
                 ok = ahead & (r2 <= r2_valid)
                 u = np.float32(px * f + u0) if ok else outside
                 v = np.float32(py * f + v0) if ok else outside
@@ -219,14 +231,16 @@ def undistort_radial_kernel(
                     map_x[i, j] = u
                     map_y[i, j] = v
                     continue
-                whole_u, frac_u = _fixed_position(u)
-                whole_v, frac_v = _fixed_position(v)
+                tu = _fixed_position(u)
+                tv = _fixed_position(v)
                 # The int16 pair (x, y) as one int32 store (contiguous, vectorises).
                 fixed_xy[i, j] = np.int32(
-                    ((np.int32(whole_u) & 0xFFFF) << _PAIR_SHIFT_X)
-                    | ((np.int32(whole_v) & 0xFFFF) << _PAIR_SHIFT_Y)
+                    (((tu >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_X)
+                    | (((tv >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_Y)
                 )
-                fixed_frac[i, j] = np.uint16(np.int32(frac_v * _TAB32 + frac_u))
+                fixed_frac[i, j] = np.uint16(
+                    ((tv & (_INTER_TAB - 1)) << _INTER_BITS) | (tu & (_INTER_TAB - 1))
+                )
 
     return kernel  # type: ignore[no-any-return]
 

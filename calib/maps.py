@@ -538,18 +538,22 @@ def _fill_tables(
     if direction == "undistort" and _fused(model, direction):
         K = intrinsics
         camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
-        knots, coeffs, even = _radial_table(model)
+        f = _radial_table(model)
         fixed = out.map_type == "fixed16"
         M_inv = _inverse(M)
         kernel = undistort_radial_kernel(
-            coeffs.shape[0],
-            coeffs.shape[1],
+            f.coeffs.shape[0],
+            f.coeffs.shape[1],
             fixed,
-            even,
+            f.even,
             row_geometry(M_inv),
             out.valid is not None,
+            f.jumps is not None,
         )
-        args = (M_inv, camera, tuple(knots), tuple(coeffs.ravel().tolist()), r_valid, *limits)
+        # With jumps the kernel takes the first segment's coefficients and the jumps.
+        coeffs = f.coeffs if f.jumps is None else f.coeffs[0]
+        jumps = () if f.jumps is None else tuple(f.jumps.ravel().tolist())
+        args = (M_inv, camera, f.knots, tuple(coeffs.ravel().tolist()), jumps, r_valid, *limits)
         valid = out.valid if out.valid is not None else _NO_MASK
         if fixed:
             fixed_xy = out.map1.view(np.int32).reshape(height, width)
@@ -574,20 +578,66 @@ def _fill_tables(
         cv2.convertMaps(map_x, map_y, cv2.CV_16SC2, dstmap1=out.map1, dstmap2=out.map2)
 
 
-def _radial_table(model: RadialModel) -> tuple[list[float], FloatArray, bool]:
-    """``(knots, coeffs, even)`` of f for the undistort kernel.
+@dataclass(frozen=True)
+class _RadialTable:
+    """f as the undistort kernel evaluates it (:func:`_radial_table`)."""
+
+    knots: tuple[float, ...]
+    coeffs: FloatArray
+    even: bool
+    jumps: FloatArray | None
+
+
+#: How far (relative to f's size there) the segments may differ in value and
+#: slope at a knot for f to count as C^1 and be evaluated in truncated powers:
+#: a few float64 roundings of the coefficients, 1e-13 px at fx = 1000.
+_JOIN_TOLERANCE = 1e-15 * 64
+
+
+def _radial_table(model: RadialModel) -> _RadialTable:
+    """f as the undistort kernel takes it: knots, coefficients, in r or r^2, selects or jumps.
 
     With ``even`` (every odd power's coefficient zero, as ``r2r4``'s) f is a
-    polynomial in r^2: the coefficients of the even powers and the squared
-    knots are returned, so the kernel needs no square root. The knot list
-    ends in inf (never empty: one segment has no knots).
+    polynomial in t = r^2: the coefficients of the even powers and the
+    squared knots are used, so the kernel needs no square root. The knot list
+    ends in inf (never empty: one segment has no knots). Where the segments
+    join with equal value and slope (the piecewise models are C^1 by
+    construction) and are at least quadratic, ``jumps`` holds per knot the
+    change of polynomial in powers of ``s = t - t_k`` from s^2 up
+    (:func:`calib.cubic.spline_polynomial`); otherwise it is None and the
+    kernel selects each segment's coefficients.
     """
     coeffs = model.coefficients
     knots = model.knots
     even = coeffs.shape[1] > 1 and not coeffs[:, 1::2].any()
     if even:
-        return [*(knots * knots).tolist(), math.inf], np.ascontiguousarray(coeffs[:, ::2]), True
-    return [*knots.tolist(), math.inf], coeffs, False
+        knots, coeffs = knots * knots, np.ascontiguousarray(coeffs[:, ::2])
+    return _RadialTable(
+        (*knots.tolist(), math.inf), coeffs, bool(even), _truncated_powers(knots, coeffs)
+    )
+
+
+def _truncated_powers(knots: FloatArray, coeffs: FloatArray) -> FloatArray | None:
+    """``(S - 1, D - 1)``: each knot's change of polynomial in powers s^2..s^D, or None if not C^1."""
+    n_seg, n_terms = coeffs.shape
+    if n_seg == 1 or n_terms < 3:
+        return None
+    powers = np.arange(n_terms)
+    jumps = np.empty((n_seg - 1, n_terms - 2))
+    for k, t_k in enumerate(knots):
+        d = coeffs[k + 1] - coeffs[k]
+        # Taylor shift to s = t - t_k: e_m = sum_n d_n C(n, m) t_k^(n - m).
+        e = np.array(
+            [
+                sum(math.comb(n, m) * d[n] * t_k ** (n - m) for n in range(m, n_terms))
+                for m in range(n_terms)
+            ]
+        )
+        size = 1.0 + float(np.abs(coeffs[k]) @ np.abs(t_k) ** powers)
+        if abs(e[0]) > _JOIN_TOLERANCE * size or abs(e[1] * t_k) > _JOIN_TOLERANCE * size:
+            return None
+        jumps[k] = e[2:]
+    return jumps
 
 
 _NO_FLOAT = np.empty((1, 1), dtype=np.float32)

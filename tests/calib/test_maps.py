@@ -21,6 +21,7 @@ from calib.errors import InvalidParameterError, ShapeError
 from calib.maps import (
     OUTSIDE,
     RemapTables,
+    _radial_table,
     build_maps,
     distort_image,
     optimal_new_camera,
@@ -28,6 +29,7 @@ from calib.maps import (
 )
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
+from calib.models.piecewise import MAX_SEGMENTS
 
 SIZE = (640, 480)
 K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
@@ -116,7 +118,90 @@ def test_matches_opencv_init_undistort_rectify_map(
     np.testing.assert_array_equal(~v, outside)
 
 
-@pytest.mark.parametrize("model_id", sorted(MODELS))
+class Kinked(RadialModel):
+    """A test lens whose f is continuous but has a kink at r = 0.3 (not C^1).
+
+    ``f = 1 - k r^2`` up to the knot, then a straight line whose slope is 0.05
+    above the first segment's there. The undistort kernel evaluates C^1
+    piecewise lenses in truncated powers; this one must take the selects.
+    """
+
+    id = "test-kinked"
+    closed_form_inverse = False
+    knot = 0.3
+
+    @classmethod
+    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
+        return ("k",)
+
+    @classmethod
+    def initial_params(cls, **options: Any) -> dict[str, float]:
+        return {"k": 0.0}
+
+    def coefficient_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r_k, kink = self.knot, 0.05
+        # Segment 2: f(r_k) + (f'(r_k) + kink) (r - r_k), with f(r_k) = 1 - k r_k^2, f' = -2 k r_k.
+        base = np.array([[1.0, 0.0, 0.0], [1.0 - kink * r_k, kink, 0.0]])
+        jac = np.zeros((2, 3, 1))
+        jac[0, 2, 0] = -1.0
+        jac[1, 0, 0] = -r_k * r_k + 2 * r_k * r_k
+        jac[1, 1, 0] = -2 * r_k
+        return np.array([r_k]), base, jac
+
+
+#: Lenses besides the registry's examples whose tables take other kernel paths:
+#: four segments (three knots in truncated powers) and a kinked lens (selects).
+EXTRA_LENSES: dict[str, Any] = {
+    "piecewise-4": lambda: make_model(
+        "piecewise",
+        {"f1": 0.99, "d1": -0.04, "f2": 0.96, "f3": 0.92, "f4": 0.87},
+        r2=0.8,
+        segments=4,
+    ),
+    "kinked": lambda: Kinked({"k": 0.2}),
+}
+
+
+def lens(name: str) -> LensModel:
+    return EXTRA_LENSES[name]() if name in EXTRA_LENSES else example(name)
+
+
+def test_the_kinked_test_lens_is_continuous_with_a_kink() -> None:
+    model = lens("kinked")
+    r = Kinked.knot + np.array([-1e-9, 1e-9])
+    f = model.distort(np.stack([r, np.zeros(2)], axis=-1))[:, 0] / r
+    assert abs(f[1] - f[0]) < 1e-9
+    assert abs(1 - 0.2 * Kinked.knot**2 - f[0]) < 1e-9
+    slope = (model.coefficients[1, 1], -2 * 0.2 * Kinked.knot)
+    assert abs(slope[0] - slope[1] - 0.05) < 1e-12
+
+
+@pytest.mark.parametrize("segments", range(2, MAX_SEGMENTS + 1))
+def test_piecewise_lenses_are_evaluated_in_truncated_powers(segments: int) -> None:
+    # The kernel's truncated-power form of f against the model's own f
+    # (model.distort / r in float64, through the per-segment coefficients), to
+    # the coefficients' rounding (1e-13 of f is 1e-10 px at fx = 1000).
+    rng = np.random.default_rng(segments)
+    values = 1.0 - np.cumsum(rng.uniform(0.0, 0.04, segments))
+    params = {"f1": values[0], "d1": -0.05, **{f"f{i + 1}": v for i, v in enumerate(values)}}
+    model = make_model("piecewise", params, r2=0.9, segments=segments)
+    table = _radial_table(model)  # type: ignore[arg-type]
+    assert table.jumps is not None and table.jumps.shape == (segments - 1, 1)
+    r = np.linspace(1e-3, 1.6, 4001)
+    c = table.coeffs[0]
+    spline = c[0] + r * (c[1] + r * c[2])
+    for t_k, (jump,) in zip(table.knots[:-1], table.jumps, strict=True):
+        spline += jump * np.maximum(r - t_k, 0.0) ** 2
+    f = model.distort(np.stack([r, np.zeros_like(r)], axis=-1))[:, 0] / r
+    np.testing.assert_allclose(spline, f, rtol=0, atol=1e-13)
+
+
+def test_lenses_without_a_c1_join_take_the_selects() -> None:
+    assert _radial_table(lens("kinked")).jumps is None  # type: ignore[arg-type]
+    assert _radial_table(example("r1r2")).jumps is None  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("model_id", [*sorted(MODELS), *EXTRA_LENSES])
 @pytest.mark.parametrize("rotate", ["none", "roll", "tilt"])
 def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate: str) -> None:
     # Reference: each output pixel's ray through numpy in float64, distorted
@@ -124,8 +209,9 @@ def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate:
     # with the float32 table: at most half a float32 step from it (correct
     # rounding), plus 1e-9 px for the float64 evaluations' own rounding. The
     # three rotations are the kernels' three row cases (calib.map_kernels:
-    # upright, affine, projective).
-    model = example(model_id)
+    # upright, affine, projective); the extra lenses the kernels' two ways of
+    # evaluating a piecewise f (truncated powers, selects).
+    model = lens(model_id)
     R = {"none": None, "roll": ROLL, "tilt": ROTATION}[rotate]
     t = build_maps(K, model, SIZE, alpha=0.3, R=R)
     qx, qy = pixel_grid(SIZE)
