@@ -35,6 +35,7 @@ from calib.maps import RemapTables, build_maps
 from calib.models.base import LensModel
 from calib.models.piecewise import Piecewise
 from calib.parallel import threads
+from calib.pool import TABLE_POOL
 
 K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
 SIZE = (1920, 1080)
@@ -62,6 +63,7 @@ def _nbytes(tables: RemapTables) -> int:
 def peak_memory_ratio(model: LensModel, map_type: str) -> tuple[float, int]:
     """Peak traced allocation while building one set of tables, over the tables' own bytes."""
     build_maps(K, model, SIZE, new_camera=K.K, map_type=map_type)  # type: ignore[arg-type]
+    TABLE_POOL.clear()  # the traced build allocates its tables (no dropped ones to reuse)
     tracemalloc.start()
     try:
         tables = build_maps(K, model, SIZE, new_camera=K.K, map_type=map_type)  # type: ignore[arg-type]
@@ -72,11 +74,15 @@ def peak_memory_ratio(model: LensModel, map_type: str) -> tuple[float, int]:
 
 
 def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
-    reused: dict[str, RemapTables] = {
-        f"{k}_{mt}": build_maps(K, m, SIZE, new_camera=K.K, map_type=mt)
-        for k, m in lenses.items()
-        for mt in ("float32", "fixed16")
-    }
+    # The given arrays are the caller's own (not from the table pool).
+    reused: dict[str, RemapTables] = {}
+    for k, m in lenses.items():
+        for mt in ("float32", "fixed16"):
+            t = build_maps(K, m, SIZE, new_camera=K.K, map_type=mt, valid=False)
+            given = (np.empty_like(t.map1), np.empty_like(t.map2))
+            reused[f"{k}_{mt}"] = build_maps(
+                K, m, SIZE, new_camera=K.K, map_type=mt, map1=given[0], map2=given[1], valid=False
+            )
     methods: dict[str, Any] = {
         "cv_float32": lambda: _opencv(dist, cv2.CV_32FC1),
         "cv_fixed16": lambda: _opencv(dist, cv2.CV_16SC2),
@@ -93,6 +99,16 @@ def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
             t = reused[f"{key}_{map_type}"]
             methods[f"{key}_{map_type}_out"] = lambda m=model, mt=map_type, t=t: build_maps(
                 K, m, SIZE, new_camera=K.K, map_type=mt, map1=t.map1, map2=t.map2, valid=False
+            )
+            methods[f"{key}_{map_type}_new"] = lambda m=model, mt=map_type, t=t: build_maps(
+                K,
+                m,
+                SIZE,
+                new_camera=K.K,
+                map_type=mt,
+                map1=np.empty_like(t.map1),
+                map2=np.empty_like(t.map2),
+                valid=False,
             )
     fresh = itertools.count(1)
     piecewise = lenses["piecewise"]
@@ -125,23 +141,26 @@ def run() -> str:
             f"### {mode} (load average before: {load})",
             "",
             "| tables (1920x1080) | OpenCV: median (best) | ours: median (best) | "
-            "ours into given arrays: median (best) | ratio ours / OpenCV: median (best) | "
+            "ours into given arrays: median (best) | ours into new arrays: median (ratio) | "
+            "ratio ours / OpenCV: median (best) | "
             "CPU ours / OpenCV | ours + mask: median (ratio, CPU ratio) |",
-            "|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for key in lenses:
             for map_type in ("float32", "fixed16"):
-                base, ours, out, mask = (
+                base, ours, out, new, mask = (
                     t[f"cv_{map_type}"],
                     t[f"{key}_{map_type}"],
                     t[f"{key}_{map_type}_out"],
+                    t[f"{key}_{map_type}_new"],
                     t[f"{key}_{map_type}_mask"],
                 )
                 ratio = ours.median / base.median
                 lines.append(
                     f"| undistort, {map_type}, {lenses[key].id} ({key}) | {ms(base.median)} "
                     f"({ms(base.best)}) | {ms(ours.median)} ({ms(ours.best)}) | "
-                    f"{ms(out.median)} ({ms(out.best)}) | **{ratio:.2f}** "
+                    f"{ms(out.median)} ({ms(out.best)}) | {ms(new.median)} "
+                    f"({new.median / base.median:.2f}) | **{ratio:.2f}** "
                     f"({ours.best / base.best:.2f}) | {ours.cpu_median / base.cpu_median:.2f} | "
                     f"{ms(mask.median)} ({mask.median / base.median:.2f}, "
                     f"{mask.cpu_median / base.cpu_median:.2f}) |"
@@ -154,7 +173,7 @@ def run() -> str:
         cold = t["cold"]
         lines += [
             f"| undistort, float32, first tables of a camera (piecewise) | "
-            f"{ms(t['cv_float32'].median)} | {ms(cold.median)} ({ms(cold.best)}) | - | "
+            f"{ms(t['cv_float32'].median)} | {ms(cold.median)} ({ms(cold.best)}) | - | - | "
             f"**{cold.median / t['cv_float32'].median:.2f}** | - | - |",
             "",
         ]
@@ -226,7 +245,11 @@ def run() -> str:
             "valid-radius check (`build_maps(..., valid=False)`); 'ours + mask' also the "
             "validity mask (`valid`, 2 MB of bool), which OpenCV does not make. 'Into given "
             "arrays' writes map1 and map2 into the arrays of an earlier call (OpenCV's "
-            "map1/map2 arguments), without the first-touch page faults of new arrays. "
+            "map1/map2 arguments); 'into new arrays' into arrays the caller allocates anew "
+            "for every call (`np.empty`), so every call pays the first touch of fresh pages, "
+            "as OpenCV's calls may. Ours (the ratio column) allocates from `calib.pool`, "
+            "which hands out the memory of dropped tables again (the bench drops every "
+            "result, as a server does once a table is serialised or evicted). "
             "A camera's valid region (for the ROI "
             "and alpha) is traced on its first tables and kept; the 'first tables' row pays "
             f"for it. {ROUNDS} interleaved rounds per mode (1 for the distort pair); threads: "

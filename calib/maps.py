@@ -59,6 +59,7 @@ from calib.map_kernels import (
 )
 from calib.models.base import LensModel, RadialModel
 from calib.parallel import run_chunked
+from calib.pool import TABLE_POOL
 from calib.projection import rotation_matrix
 from calib.region import INSIDE_TOLERANCE_PX, ValidRegion, homogeneous, project
 
@@ -447,13 +448,15 @@ class _Output:
         if self.map_type == "float32x2":
             return self.map1[..., 0], self.map1[..., 1]
         if self.map_type == "fixed16":
-            return np.empty(self.shape, np.float32), np.empty(self.shape, np.float32)
+            return TABLE_POOL.empty(self.shape, np.float32), TABLE_POOL.empty(
+                self.shape, np.float32
+            )
         assert self.map2 is not None
         return self.map1, self.map2
 
     def mask(self) -> NDArray[np.bool_]:
         """The array the kernels write the mask into (a scratch one when none is wanted)."""
-        return self.valid if self.valid is not None else np.empty(self.shape, np.bool_)
+        return self.valid if self.valid is not None else TABLE_POOL.empty(self.shape, np.bool_)
 
 
 #: The dtype and shape (with H, W) of map1 and map2 for each map type.
@@ -473,11 +476,12 @@ def _output_tables(
 ) -> _Output:
     """The caller's arrays, checked against the layout of ``map_type``, or new ones.
 
-    New arrays are separate allocations (not views of one block), so a caller
-    that drops one of them frees its memory. Their first touch (page faults)
-    costs about as much as computing the tables (docs/benchmarks.md); callers
-    that rebuild tables reuse their arrays through ``map1`` / ``map2`` /
-    ``valid``. ``valid=False``: no mask.
+    New arrays are separate buffers (not views of one block) from
+    :data:`calib.pool.TABLE_POOL`: the memory of dropped tables when some is
+    free, as fresh memory's first touch (page faults) costs more than
+    computing the tables (docs/benchmarks.md). Callers that keep their arrays
+    rebuild into them through ``map1`` / ``map2`` / ``valid`` (OpenCV's
+    ``map1`` / ``map2``). ``valid=False``: no mask.
     """
     width, height = size
     layout1, layout2 = _LAYOUTS[map_type]
@@ -512,7 +516,7 @@ def _output_tables(
         given.append(array)
         arrays[name] = array
     for name, new_shape, dtype in missing:
-        arrays[name] = np.empty(new_shape, dtype=dtype)
+        arrays[name] = TABLE_POOL.empty(new_shape, dtype)
     return _Output(
         map_type, (height, width), arrays["map1"], arrays.get("map2"), arrays.get("valid")
     )

@@ -21,6 +21,7 @@ x-undistort: &undistort
     UNDISTORT_READ_TOKENS: ${UNDISTORT_READ_TOKENS:-}
     UNDISTORT_JOB_WORKERS: ${UNDISTORT_JOB_WORKERS:-1}
     UNDISTORT_MAP_CACHE_BYTES: ${UNDISTORT_MAP_CACHE_BYTES:-536870912}
+    UNDISTORT_TABLE_POOL_BYTES: ${UNDISTORT_TABLE_POOL_BYTES:-67108864}
   volumes:
     # With PostgreSQL the database is not here; the volume keeps the data dir
     # writable and persistent for whatever the service keeps beside it.

@@ -21,6 +21,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
+from calib.pool import TABLE_POOL
 from service.api import (
     calibrations,
     cameras,
@@ -81,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         set_decoder_limit(settings.max_image_pixels)
+        TABLE_POOL.limit = settings.table_pool_bytes
         store = Store(settings.url, host=settings.instance_name)
         upgrade(store.engine)
         jobs = JobRunner(store, settings)

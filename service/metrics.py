@@ -12,6 +12,8 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, gene
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
+from calib.pool import TABLE_POOL
+
 
 class _CacheCollector(Collector):
     def __init__(self, stats: Callable[[], tuple[int, int, int, int]]) -> None:
@@ -24,6 +26,11 @@ class _CacheCollector(Collector):
         yield GaugeMetricFamily("undistort_maps_cache_bytes", "bytes held by the maps cache", size)
         yield GaugeMetricFamily(
             "undistort_maps_cache_entries", "entries in the maps cache", entries
+        )
+        yield GaugeMetricFamily(
+            "undistort_table_pool_idle_bytes",
+            "bytes of dropped table buffers kept for reuse (UNDISTORT_TABLE_POOL_BYTES)",
+            TABLE_POOL.idle_bytes(),
         )
 
 

@@ -140,6 +140,13 @@ class Settings(BaseSettings):
     map_cache_bytes: int = Field(
         default=512 * 2**20, ge=0, description="Byte limit of the maps cache."
     )
+    table_pool_bytes: int = Field(
+        default=64 * 2**20,
+        ge=0,
+        description="Most bytes of table buffers kept for reuse by new map builds (calib.pool: "
+        "memory already touched, no page faults); at most this stays allocated beyond the "
+        "cache. 0 turns the pool off.",
+    )
 
     quality_thresholds: dict[str, float] = Field(
         default_factory=dict,

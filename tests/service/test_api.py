@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 
 from calib.maps import build_maps
 from calib.models import make_model
+from calib.pool import TABLE_POOL
 from calib.profile import Profile
 from service.main import create_app
 from service.store import Store
@@ -295,6 +296,22 @@ def test_maps_cache_stays_under_its_byte_limit(tmp_path: Path) -> None:
             assert client.get(f"/cameras/{CAM}/maps", params={"alpha": alpha}).status_code == 200
         cache = client.app.state.maps.cache  # type: ignore[attr-defined]
         assert 0 < cache.bytes <= limit and len(cache) == 1
+
+
+def test_table_pool_takes_its_limit_from_the_settings(tmp_path: Path) -> None:
+    limit = TABLE_POOL.limit
+    try:
+        settings = make_settings(tmp_path, table_pool_bytes=3 * 2**20)
+        with TestClient(create_app(settings)) as client:
+            assert TABLE_POOL.limit == 3 * 2**20
+            client.post("/cameras", json={"id": CAM})
+            client.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
+            assert client.get(f"/cameras/{CAM}/maps").status_code == 200
+            assert TABLE_POOL.held_bytes <= 3 * 2**20
+            metrics = client.get("/metrics").text
+            assert "undistort_table_pool_idle_bytes " in metrics
+    finally:
+        TABLE_POOL.limit = limit
 
 
 def test_maps_of_another_size_scale_the_camera(client: TestClient, camera: str) -> None:
