@@ -437,8 +437,9 @@ def spline_polynomial(t: float, knots, base, jumps, n_seg: int, n_terms: int) ->
     """A piecewise polynomial that is C^1 at its knots, in truncated powers, branch-free.
 
     ``f(t) = p(t) + sum_k s_k^2 q_k(s_k)`` with ``s_k = max(t - knots[k], 0)``:
-    ``base`` holds the first segment's polynomial ``p`` (``n_terms``
-    coefficients, lowest power first) and ``jumps`` row-major per knot the
+    ``base`` starts with the first segment's polynomial ``p`` (``n_terms``
+    coefficients, lowest power first; the rest of a coefficient table after
+    them is not read) and ``jumps`` row-major per knot the
     ``n_terms - 2`` coefficients of ``q_k`` (lowest power first), the change
     of polynomial at that knot. Equal to :func:`segment_polynomial` of the
     same segments (:func:`calib.maps` makes these tables from them), with a

@@ -111,6 +111,12 @@ def _fixed_position(u: np.float32) -> np.int32:
 R_MAX = 1e6
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _column(j: float, width: int) -> int:
+    """A column bound from a real ``j``, clamped to ``[0, width]`` (NaN to 0)."""
+    return int(min(max(j, 0.0), float(width))) if j == j else 0
+
+
 #: Row geometry of the output camera, a compile-time case of the undistort
 #: kernel: ``x = M_inv (j, i, 1)`` with ``M_inv[1, 0] = M_inv[2, 0] = 0``
 #: (no rotation about the optical axis, no tilt: y and 1/Z are constant along
@@ -135,11 +141,20 @@ def undistort_radial_kernel(
     ``n_seg``, ``n_coeffs``, ``fixed``, ``even``, ``geometry``, ``mask`` and
     ``spline`` are compile-time constants of the returned kernel, so the
     segment choice and Horner's rule unroll, and the pixel loop vectorises.
-    With ``spline`` (f C^1 at its knots, as the piecewise models are) f is
-    evaluated in truncated powers (:func:`calib.cubic.spline_polynomial`:
-    ``coeffs`` is the first segment's, ``jumps`` the change at each knot);
-    otherwise each segment's coefficients are chosen by a chain of selects
-    over the knots (three knots: 0.74x the time of the selects). numba
+    With ``spline`` (f C^1 at its knots, as the piecewise models are) and
+    rows along which r^2 is a quadratic in the column (no tilt: upright or
+    affine rows), each row is split into runs of one segment: the columns
+    with r <= knot k are one run around the vertex of that quadratic, found
+    from its roots, nested in the next knot's run, so each run is a plain
+    loop over one segment's polynomial (the piecewise lens then costs about
+    what the single-segment r1r2 does). A pixel within rounding of a knot may
+    fall on either side: f is C^1, so both segments agree there to far below
+    float32 rounding. With ``spline`` on tilted rows f is evaluated per pixel
+    in truncated powers (:func:`calib.cubic.spline_polynomial`, ``jumps`` the
+    change of polynomial at each knot); otherwise (a lens not C^1) each
+    segment's coefficients are chosen per pixel by a chain of selects over
+    the knots. One thread, in-process A/B (docs/benchmarks.md): piecewise
+    float32 0.78x, piecewise-4 0.67x the time of the selects. numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
@@ -169,6 +184,87 @@ def undistort_radial_kernel(
     :func:`calib.parallel.run_chunked`.
     """
 
+    # Rows split into runs of one segment each (see the docstring).
+    split = spline and geometry != PROJECTIVE
+
+    @nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
+    def pixels(  # type: ignore[no-untyped-def]
+        i,
+        j0,
+        j1,
+        seg,
+        row,
+        cam,
+        knots,
+        coeffs,
+        jumps,
+        r2_valid,
+        lo,
+        x_hi,
+        y_hi,
+        map_x,
+        map_y,
+        fixed_xy,
+        fixed_frac,
+        valid,
+    ) -> None:
+        """Entries ``j0 <= j < j1`` of row ``i``; with ``split`` all on segment ``seg``."""
+        X0, Y0, Z0, inv_z0, xa, xb, ya, yb, pa, pb, qa, qb, a00, a10, a20 = row
+        fx, skew, fy, u0, v0 = cam
+        outside = np.float32(OUTSIDE)
+        for jj in range(j0, j1):
+            # An unsigned column: numba then does not wrap negative indices
+            # (which would make the stores scattered, not vector stores).
+            j = np.uint64(jj)
+            jf = float(np.int32(jj))
+            if geometry == PROJECTIVE:
+                inv_z = 1.0 / (Z0 + a20 * jf)
+                x = (X0 + a00 * jf) * inv_z
+                y = (Y0 + a10 * jf) * inv_z
+                px, py = fx * x + skew * y, fy * y
+                # 1 / Z > 0 exactly where Z > 0 (in front of the camera).
+                ahead = inv_z > 0.0
+            elif geometry == AFFINE:
+                x, y, px, py = xa + xb * jf, ya + yb * jf, pa + pb * jf, qa + qb * jf
+                ahead = inv_z0 > 0.0
+            else:
+                x, y, px, py = xa + xb * jf, ya, pa + pb * jf, qa
+                ahead = inv_z0 > 0.0
+            r2 = x * x + y * y
+            t = r2 if even else math.sqrt(r2)
+            if split:
+                # Segment seg's polynomial (the selects on seg are the same for
+                # every j: the compiler hoists them out of the loop).
+                f = 0.0
+                for p in range(n_coeffs - 1, -1, -1):
+                    c = coeffs[p]
+                    for k in range(n_seg - 1):
+                        c = coeffs[(k + 1) * n_coeffs + p] if seg > k else c
+                    f = f * t + c if p < n_coeffs - 1 else c
+            elif spline:
+                f = spline_polynomial(t, knots, coeffs, jumps, n_seg, n_coeffs)
+            else:
+                f = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
+            ok = ahead & (r2 <= r2_valid)
+            u = np.float32(px * f + u0) if ok else outside
+            v = np.float32(py * f + v0) if ok else outside
+            if mask:
+                valid[i, j] = _inside(u, v, lo, x_hi, y_hi)
+            if not fixed:
+                map_x[i, j] = u
+                map_y[i, j] = v
+                continue
+            tu = _fixed_position(u)
+            tv = _fixed_position(v)
+            # The int16 pair (x, y) as one int32 store (contiguous, vectorises).
+            fixed_xy[i, j] = np.int32(
+                (((tu >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_X)
+                | (((tv >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_Y)
+            )
+            fixed_frac[i, j] = np.uint16(
+                ((tv & (_INTER_TAB - 1)) << _INTER_BITS) | (tu & (_INTER_TAB - 1))
+            )
+
     @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
     def kernel(
         row0: int,
@@ -192,7 +288,6 @@ def undistort_radial_kernel(
         fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
         r2_valid = min(r_valid, R_MAX) ** 2
         a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
-        outside = np.float32(OUTSIDE)
         for i in nb.prange(row0, row1):
             X0 = M_inv[0, 1] * i + M_inv[0, 2]
             Y0 = M_inv[1, 1] * i + M_inv[1, 2]
@@ -201,46 +296,94 @@ def undistort_radial_kernel(
             # Row constants: x = xa + xb j, y = ya + yb j, and the same scaled to pixels.
             xa, xb, ya, yb = X0 * inv_z0, a00 * inv_z0, Y0 * inv_z0, a10 * inv_z0
             pa, pb, qa, qb = fx * xa + skew * ya, fx * xb + skew * yb, fy * ya, fy * yb
-            for j in range(width):
-                jf = float(np.int32(j))
-                if geometry == PROJECTIVE:
-                    inv_z = 1.0 / (Z0 + a20 * jf)
-                    x = (X0 + a00 * jf) * inv_z
-                    y = (Y0 + a10 * jf) * inv_z
-                    px, py = fx * x + skew * y, fy * y
-                    # 1 / Z > 0 exactly where Z > 0 (in front of the camera).
-                    ahead = inv_z > 0.0
-                elif geometry == AFFINE:
-                    x, y, px, py = xa + xb * jf, ya + yb * jf, pa + pb * jf, qa + qb * jf
-                    ahead = inv_z0 > 0.0
-                else:
-                    x, y, px, py = xa + xb * jf, ya, pa + pb * jf, qa
-                    ahead = inv_z0 > 0.0
-                r2 = x * x + y * y
-                t = r2 if even else math.sqrt(r2)
-                if spline:
-                    f = spline_polynomial(t, knots, coeffs, jumps, n_seg, n_coeffs)
-                else:
-                    f = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
-                ok = ahead & (r2 <= r2_valid)
-                u = np.float32(px * f + u0) if ok else outside
-                v = np.float32(py * f + v0) if ok else outside
-                if mask:
-                    valid[i, j] = _inside(u, v, lo, x_hi, y_hi)
-                if not fixed:
-                    map_x[i, j] = u
-                    map_y[i, j] = v
-                    continue
-                tu = _fixed_position(u)
-                tv = _fixed_position(v)
-                # The int16 pair (x, y) as one int32 store (contiguous, vectorises).
-                fixed_xy[i, j] = np.int32(
-                    (((tu >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_X)
-                    | (((tv >> _INTER_BITS) & 0xFFFF) << _PAIR_SHIFT_Y)
+            row = (X0, Y0, Z0, inv_z0, xa, xb, ya, yb, pa, pb, qa, qb, a00, a10, a20)
+            cam = (fx, skew, fy, u0, v0)
+            if not split:
+                pixels(
+                    i,
+                    0,
+                    width,
+                    0,
+                    row,
+                    cam,
+                    knots,
+                    coeffs,
+                    jumps,
+                    r2_valid,
+                    lo,
+                    x_hi,
+                    y_hi,
+                    map_x,
+                    map_y,
+                    fixed_xy,
+                    fixed_frac,
+                    valid,
                 )
-                fixed_frac[i, j] = np.uint16(
-                    ((tv & (_INTER_TAB - 1)) << _INTER_BITS) | (tu & (_INTER_TAB - 1))
+                continue
+            # r^2 = A j^2 + B j + C along the row; the columns where r <= knot k
+            # are one run [a, b) around the vertex, nested in the next knot's.
+            A = xb * xb + yb * yb
+            B = 2.0 * (xa * xb + ya * yb)
+            C = xa * xa + ya * ya
+            vertex = -B / (2.0 * A) if A > 0.0 else 0.0
+            centre = _column(math.ceil(vertex) if math.isfinite(vertex) else 0.0, width)
+            a_in, b_in = centre, centre
+            for seg in range(n_seg):
+                if seg == n_seg - 1:
+                    a_out, b_out = 0, width
+                else:
+                    t_k = knots[seg]
+                    r2_k = t_k if even else t_k * t_k
+                    a_out, b_out = centre, centre
+                    disc = B * B - 4.0 * A * (C - r2_k)
+                    if A > 0.0 and disc >= 0.0:
+                        w = math.sqrt(disc)
+                        a_out = _column(math.ceil((-B - w) / (2.0 * A)), width)
+                        b_out = _column(math.floor((-B + w) / (2.0 * A)) + 1.0, width)
+                    elif A <= 0.0 and r2_k >= C:  # one ray for the whole row
+                        a_out, b_out = 0, width
+                    a_out, b_out = min(a_out, a_in), max(b_out, b_in)
+                pixels(
+                    i,
+                    a_out,
+                    a_in,
+                    seg,
+                    row,
+                    cam,
+                    knots,
+                    coeffs,
+                    jumps,
+                    r2_valid,
+                    lo,
+                    x_hi,
+                    y_hi,
+                    map_x,
+                    map_y,
+                    fixed_xy,
+                    fixed_frac,
+                    valid,
                 )
+                pixels(
+                    i,
+                    b_in,
+                    b_out,
+                    seg,
+                    row,
+                    cam,
+                    knots,
+                    coeffs,
+                    jumps,
+                    r2_valid,
+                    lo,
+                    x_hi,
+                    y_hi,
+                    map_x,
+                    map_y,
+                    fixed_xy,
+                    fixed_frac,
+                    valid,
+                )
+                a_in, b_in = a_out, b_out
 
     return kernel  # type: ignore[no-any-return]
 

@@ -554,10 +554,8 @@ def _fill_tables(
             out.valid is not None,
             f.jumps is not None,
         )
-        # With jumps the kernel takes the first segment's coefficients and the jumps.
-        coeffs = f.coeffs if f.jumps is None else f.coeffs[0]
         jumps = () if f.jumps is None else tuple(f.jumps.ravel().tolist())
-        args = (M_inv, camera, f.knots, tuple(coeffs.ravel().tolist()), jumps, r_valid, *limits)
+        args = (M_inv, camera, f.knots, tuple(f.coeffs.ravel().tolist()), jumps, r_valid, *limits)
         valid = out.valid if out.valid is not None else _NO_MASK
         if fixed:
             fixed_xy = out.map1.view(np.int32).reshape(height, width)
