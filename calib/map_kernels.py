@@ -300,28 +300,13 @@ def undistort_radial_kernel(
             cam = (fx, skew, fy, u0, v0)
             if not split:
                 pixels(
-                    i,
-                    0,
-                    width,
-                    0,
-                    row,
-                    cam,
-                    knots,
-                    coeffs,
-                    jumps,
-                    r2_valid,
-                    lo,
-                    x_hi,
-                    y_hi,
-                    map_x,
-                    map_y,
-                    fixed_xy,
-                    fixed_frac,
-                    valid,
-                )
+                    i, 0, width, 0, row, cam, knots, coeffs, jumps, r2_valid,
+                    lo, x_hi, y_hi, map_x, map_y, fixed_xy, fixed_frac, valid,
+                )  # fmt: skip
                 continue
             # r^2 = A j^2 + B j + C along the row; the columns where r <= knot k
             # are one run [a, b) around the vertex, nested in the next knot's.
+            # Segment seg covers [a_out, a_in) and [b_in, b_out).
             A = xb * xb + yb * yb
             B = 2.0 * (xa * xb + ya * yb)
             C = xa * xa + ya * ya
@@ -343,46 +328,11 @@ def undistort_radial_kernel(
                     elif A <= 0.0 and r2_k >= C:  # one ray for the whole row
                         a_out, b_out = 0, width
                     a_out, b_out = min(a_out, a_in), max(b_out, b_in)
-                pixels(
-                    i,
-                    a_out,
-                    a_in,
-                    seg,
-                    row,
-                    cam,
-                    knots,
-                    coeffs,
-                    jumps,
-                    r2_valid,
-                    lo,
-                    x_hi,
-                    y_hi,
-                    map_x,
-                    map_y,
-                    fixed_xy,
-                    fixed_frac,
-                    valid,
-                )
-                pixels(
-                    i,
-                    b_in,
-                    b_out,
-                    seg,
-                    row,
-                    cam,
-                    knots,
-                    coeffs,
-                    jumps,
-                    r2_valid,
-                    lo,
-                    x_hi,
-                    y_hi,
-                    map_x,
-                    map_y,
-                    fixed_xy,
-                    fixed_frac,
-                    valid,
-                )
+                for j0, j1 in ((a_out, a_in), (b_in, b_out)):
+                    pixels(
+                        i, j0, j1, seg, row, cam, knots, coeffs, jumps, r2_valid,
+                        lo, x_hi, y_hi, map_x, map_y, fixed_xy, fixed_frac, valid,
+                    )  # fmt: skip
                 a_in, b_in = a_out, b_out
 
     return kernel  # type: ignore[no-any-return]
