@@ -30,7 +30,17 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, TypeVar, cast
 
-from sqlalchemy import CursorResult, Engine, delete, func, null, select, text, update
+from sqlalchemy import (
+    CursorResult,
+    Engine,
+    bindparam,
+    delete,
+    func,
+    null,
+    select,
+    text,
+    update,
+)
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -208,6 +218,29 @@ def _aware(t: dt.datetime) -> dt.datetime:
 
 def _camera(row: CameraRow, versions: int = 0) -> Camera:
     return Camera(row.id, row.description, _aware(row.created_at), row.active_version, versions)
+
+
+#: The columns of a profile version, in the order get_profile selects them.
+_VERSION_NAMES = (
+    "camera_id", "version", "document", "sha256", "source", "calibration_id", "created_at",
+    "previous_version",
+)  # fmt: skip
+_VERSION_COLUMNS = tuple(getattr(ProfileVersionRow, name) for name in _VERSION_NAMES)
+
+
+def _profile_query(version: Any) -> Any:
+    """A camera's active version number, joined with its profile version ``version``."""
+    pv = ProfileVersionRow
+    return (
+        select(CameraRow.active_version, *_VERSION_COLUMNS)
+        .select_from(CameraRow)
+        .outerjoin(pv, (pv.camera_id == CameraRow.id) & (pv.version == version))
+        .where(CameraRow.id == bindparam("camera_id"))
+    )
+
+
+_ACTIVE_PROFILE = _profile_query(CameraRow.active_version)
+_PROFILE_VERSION = _profile_query(bindparam("version"))
 
 
 def _version(row: ProfileVersionRow, active: int | None) -> ProfileVersion:
@@ -394,16 +427,26 @@ class Store:
         return row
 
     def get_profile(self, camera_id: str, version: int | None = None) -> ProfileVersion:
-        """The active version (or ``version``) of a camera's profile."""
-        with self._read() as s:
-            camera = self._camera_row(s, camera_id)
-            wanted = version if version is not None else camera.active_version
-            if wanted is None:
+        """The active version (or ``version``) of a camera's profile.
+
+        One prepared query (the camera joined with the version) on a plain
+        connection: every request that serves a profile (maps, images, points)
+        starts here, and building the statement and an ORM session cost 4x the
+        query itself.
+        """
+        query = _ACTIVE_PROFILE if version is None else _PROFILE_VERSION
+        with self.engine.connect() as conn:
+            found = conn.execute(query, {"camera_id": camera_id, "version": version}).one_or_none()
+        if found is None:
+            raise NotFoundError(f"camera {camera_id!r} not found")
+        active, *columns = found
+        if columns[1] is None:  # the camera has no such version
+            if version is None and active is None:
                 raise NotFoundError(f"camera {camera_id!r} has no profile yet")
-            row = s.get(ProfileVersionRow, (camera_id, wanted))
-            if row is None:
-                raise NotFoundError(f"camera {camera_id!r} has no profile version {wanted}")
-            return _version(row, camera.active_version)
+            wanted = version if version is not None else active
+            raise NotFoundError(f"camera {camera_id!r} has no profile version {wanted}")
+        row = dict(zip(_VERSION_NAMES, columns, strict=True))
+        return _version(ProfileVersionRow(**row), active)
 
     def list_versions(
         self, camera_id: str, limit: int | None = None, offset: int = 0
