@@ -78,15 +78,46 @@ class LeanClient:
     def __init__(self, url: str, capacity: int = 64 << 20) -> None:
         parsed = urlsplit(url)
         self.host = parsed.netloc
-        self.sock = socket.create_connection((parsed.hostname, parsed.port))
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.address = (parsed.hostname, parsed.port)
+        self.sock: socket.socket | None = None
         self.buffer = bytearray(capacity)
 
+    def _connected(self) -> socket.socket:
+        if self.sock is None:
+            self.sock = socket.create_connection(self.address)
+            self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return self.sock
+
     def get(self, target: str) -> tuple[int, memoryview]:
-        self.sock.sendall(f"GET {target} HTTP/1.1\r\nHost: {self.host}\r\n\r\n".encode())
+        return self.request("GET", target)
+
+    def request(
+        self, method: str, target: str, body: bytes = b"", content_type: str = ""
+    ) -> tuple[int, memoryview]:
+        """One request (a body with its Content-Length and type); the status and the body read.
+
+        A connection the server closed while it was idle (its keep-alive timeout) is
+        opened again and the request sent once more, as keep-alive clients do.
+        """
+        head_out = f"{method} {target} HTTP/1.1\r\nHost: {self.host}\r\n"
+        if body or method != "GET":
+            head_out += f"Content-Type: {content_type}\r\nContent-Length: {len(body)}\r\n"
+        message = head_out.encode() + b"\r\n" + body
         head = bytearray()
+        for attempt in (1, 2):
+            sock = self._connected()
+            try:
+                sock.sendall(message)
+                head = bytearray(sock.recv(1 << 16))
+            except (BrokenPipeError, ConnectionResetError):
+                head = bytearray()
+            if head or attempt == 2:
+                break
+            self.close()  # closed while idle: once more on a new connection
         while b"\r\n\r\n" not in head:
-            piece = self.sock.recv(1 << 16)
+            if not head:
+                raise ConnectionError("the server closed the connection")
+            piece = sock.recv(1 << 16)
             if not piece:
                 raise ConnectionError("the server closed the connection")
             head += piece
@@ -101,14 +132,16 @@ class LeanClient:
         view[: len(rest)] = rest
         got = len(rest)
         while got < length:
-            n = self.sock.recv_into(view[got:length])
+            n = sock.recv_into(view[got:length])
             if not n:
                 raise ConnectionError("the server closed the connection mid-body")
             got += n
         return status, view[:length]
 
     def close(self) -> None:
-        self.sock.close()
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
 
 
 def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
@@ -146,7 +179,6 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
                 None,
             )
         )
-    lean.close()
 
     tables = build_maps(p.intrinsics, p.model, SIZE)
 
@@ -157,15 +189,23 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
         )
         cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, 95])
 
-    def http_image() -> None:
+    def httpx_image() -> None:
         r = http.post(
             f"/cameras/{CAMERA}/undistort", content=jpeg, headers={"Content-Type": "image/jpeg"}
         )
         assert r.status_code == 200
 
-    http_image()
-    t = interleaved({"http": http_image, "local": local_image}, ROUNDS)
-    rows.append((f"POST undistort JPEG {len(jpeg) / 2**20:.1f} MB", t, IMAGE_TARGET))
+    def lean_image() -> None:
+        status, body = lean.request("POST", f"/cameras/{CAMERA}/undistort", jpeg, "image/jpeg")
+        assert status == 200 and body[:2] == b"\xff\xd8"
+
+    httpx_image()
+    lean_image()
+    t = interleaved({"http": lean_image, "httpx": httpx_image, "local": local_image}, ROUNDS)
+    lean.close()
+    name = f"POST undistort JPEG {len(jpeg) / 2**20:.1f} MB"
+    rows.append((f"{name}, raw-socket client", t, IMAGE_TARGET))
+    rows.append((f"{name}, httpx client", {"http": t["httpx"], "local": t["local"]}, None))
     lines = [
         "| operation | over HTTP: median (best) | in-process: median (best) | "
         "ratio: median (best) | target |",
@@ -251,7 +291,9 @@ def run() -> str:
         "`cv2.remap` with the same float32 tables + JPEG encode at quality 95). The maps' target "
         "rows read the body with a raw-socket keep-alive client (bench.bench_service.LeanClient, "
         "as wrk or curl measure a server); the httpx rows, without a target, add httpx's own "
-        "parsing of a 12-16 MB body in 64 KiB pieces. Images are posted with httpx.",
+        "parsing of a 12-16 MB body in 64 KiB pieces. Images likewise: the target row posts "
+        "with the raw-socket client, the httpx row adds httpx's handling of the 1 MB upload "
+        "and answer.",
         "",
     ]
     with tempfile.TemporaryDirectory() as tmp:
