@@ -80,7 +80,6 @@ def _store(
 
 _INTER_BITS = 5  # cv2.INTER_BITS: fixed16 tables hold positions in 1/32 px
 _INTER_TAB = 1 << _INTER_BITS
-_TAB32 = np.float32(_INTER_TAB)
 # The bit offset of y when an int16 pair (x, y) is read as one int32.
 _PAIR_SHIFT_Y = 16 if sys.byteorder == "little" else 0
 _PAIR_SHIFT_X = 16 - _PAIR_SHIFT_Y
@@ -89,18 +88,20 @@ _FIXED_LO, _FIXED_HI = np.float32(-32768.0 * _INTER_TAB), np.float32(32767.0 * _
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def _fixed_position(u: np.float32) -> np.int32:
+def _fixed_position(t: np.float32) -> np.int32:
     """cv2.convertMaps' rounding of a float32 position to 1/32 px, as an int32.
 
-    ``u * 32`` (exact in float32) clamped so that the whole pixels fit int16
-    (``vmaxps`` / ``vminps``; ``u`` is finite or infinite, never NaN, see
+    ``t`` is the position times 32: the fixed16 kernels compute it directly,
+    with every pixel-unit constant times 32, which is exactly 32 times the
+    float32 ``u`` of the float32 tables (scaling by a power of two commutes
+    with every rounding). Clamped so that the whole pixels fit int16
+    (``vmaxps`` / ``vminps``; ``t`` is finite or infinite, never NaN, see
     :data:`R_MAX`), then rounded to the nearest integer, ties to even
     (cvRound's rounding; ``rint`` and the conversion compile to one vector
     instruction). The whole pixels are the result ``>> 5`` (a floor), the
     fraction ``& 31``.
     """
-    t = min(max(u * _TAB32, _FIXED_LO), _FIXED_HI)
-    return np.int32(np.rint(t))
+    return np.int32(np.rint(min(max(t, _FIXED_LO), _FIXED_HI)))
 
 
 #: The largest normalized radius an undistort kernel evaluates f at (a ray
@@ -186,8 +187,11 @@ def undistort_radial_kernel(
 
     # Rows split into runs of one segment each (see the docstring).
     split = spline and geometry != PROJECTIVE
+    # fixed16 kernels compute positions in 1/32 px.
+    scale = float(_INTER_TAB) if fixed else 1.0
+    scale32 = np.float32(scale)
 
-    @nb.njit(cache=True, error_model="numpy", fastmath={"contract"})
+    @nb.njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
     def pixels(  # type: ignore[no-untyped-def]
         i,
         j0,
@@ -211,7 +215,7 @@ def undistort_radial_kernel(
         """Entries ``j0 <= j < j1`` of row ``i``; with ``split`` all on segment ``seg``."""
         X0, Y0, Z0, inv_z0, xa, xb, ya, yb, pa, pb, qa, qb, a00, a10, a20 = row
         fx, skew, fy, u0, v0 = cam
-        outside = np.float32(OUTSIDE)
+        outside = np.float32(OUTSIDE * scale)
         for jj in range(j0, j1):
             # An unsigned column: numba then does not wrap negative indices
             # (which would make the stores scattered, not vector stores).
@@ -285,7 +289,10 @@ def undistort_radial_kernel(
         valid: NDArray[np.bool_],
     ) -> None:
         width = fixed_xy.shape[1] if fixed else map_x.shape[1]
-        fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
+        # In pixels, or for fixed16 in 1/32 pixels (see _fixed_position).
+        fx, skew, fy = camera[0] * scale, camera[1] * scale, camera[2] * scale
+        u0, v0 = camera[3] * scale, camera[4] * scale
+        lo, x_hi, y_hi = lo * scale32, x_hi * scale32, y_hi * scale32
         r2_valid = min(r_valid, R_MAX) ** 2
         a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
         for i in nb.prange(row0, row1):

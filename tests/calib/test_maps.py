@@ -433,10 +433,15 @@ def test_strong_distortion_never_folds_corners(model: LensModel, alpha: float) -
     "model", [*(example(m) for m in sorted(MODELS)), *strong_lenses()], ids=lambda m: m.id
 )
 @pytest.mark.parametrize("direction", ["undistort", "distort"])
-def test_fixed16_is_cv2_convert_maps_of_float32(model: LensModel, direction: str) -> None:
+@pytest.mark.parametrize("rotate", ["none", "roll", "tilt"])
+def test_fixed16_is_cv2_convert_maps_of_float32(
+    model: LensModel, direction: str, rotate: str
+) -> None:
     # Bit for bit, border entries included (the fused undistort kernel writes
-    # fixed16 itself; the other paths go through cv2.convertMaps).
-    args: dict[str, Any] = {"alpha": 1.0, "R": ROTATION, "direction": direction}
+    # fixed16 itself, in 1/32 px, with piecewise rows split into runs of one
+    # segment unless tilted; the other paths go through cv2.convertMaps).
+    R = {"none": None, "roll": ROLL, "tilt": ROTATION}[rotate]
+    args: dict[str, Any] = {"alpha": 1.0, "R": R, "direction": direction}
     f = build_maps(K, model, SIZE, **args)
     fx = build_maps(K, model, SIZE, map_type="fixed16", **args)
     ref1, ref2 = cv2.convertMaps(*xy(f), cv2.CV_16SC2)
