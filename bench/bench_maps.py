@@ -165,10 +165,10 @@ def run() -> str:
                     f"{ms(mask.median)} ({mask.median / base.median:.2f}, "
                     f"{mask.cpu_median / base.cpu_median:.2f}) |"
                 )
-                met = ratio <= RATIO_TARGET and ours.best <= BEST_TARGET_S
                 verdicts.append(
-                    f"{mode}, {key} {map_type}: ratio {ratio:.2f}, best {ms(ours.best)} "
-                    f"({'met' if met else 'NOT met'})"
+                    f"{mode}, {key} {map_type}: ratio {ratio:.2f} "
+                    f"({'met' if ratio <= RATIO_TARGET else 'NOT met'}), best {ms(ours.best)} "
+                    f"({'met' if ours.best <= BEST_TARGET_S else 'NOT met'})"
                 )
         cold = t["cold"]
         lines += [
