@@ -113,9 +113,26 @@ R_MAX = 1e6
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def _column(j: float, width: int) -> int:
-    """A column bound from a real ``j``, clamped to ``[0, width]`` (NaN to 0)."""
-    return int(min(max(j, 0.0), float(width))) if j == j else 0
+def _first_column(x: float, width: int) -> int:
+    """The first column ``j >= x``, within ``[0, width]`` (NaN: 0).
+
+    Clamped before rounding, so a huge or infinite ``x`` never reaches the
+    integer conversion."""
+    if not x > -1.0:
+        return 0
+    if not x < width:
+        return width
+    return math.ceil(x)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _end_column(x: float, width: int) -> int:
+    """One past the last column ``j <= x``, within ``[0, width]`` (NaN: 0)."""
+    if not x >= 0.0:
+        return 0
+    if not x < width:
+        return width
+    return math.floor(x) + 1
 
 
 #: Row geometry of the output camera, a compile-time case of the undistort
@@ -318,7 +335,7 @@ def undistort_radial_kernel(
             B = 2.0 * (xa * xb + ya * yb)
             C = xa * xa + ya * ya
             vertex = -B / (2.0 * A) if A > 0.0 else 0.0
-            centre = _column(math.ceil(vertex) if math.isfinite(vertex) else 0.0, width)
+            centre = _first_column(vertex, width)
             a_in, b_in = centre, centre
             for seg in range(n_seg):
                 if seg == n_seg - 1:
@@ -330,8 +347,8 @@ def undistort_radial_kernel(
                     disc = B * B - 4.0 * A * (C - r2_k)
                     if A > 0.0 and disc >= 0.0:
                         w = math.sqrt(disc)
-                        a_out = _column(math.ceil((-B - w) / (2.0 * A)), width)
-                        b_out = _column(math.floor((-B + w) / (2.0 * A)) + 1.0, width)
+                        a_out = _first_column((-B - w) / (2.0 * A), width)
+                        b_out = _end_column((-B + w) / (2.0 * A), width)
                     elif A <= 0.0 and r2_k >= C:  # one ray for the whole row
                         a_out, b_out = 0, width
                     a_out, b_out = min(a_out, a_in), max(b_out, b_in)

@@ -214,15 +214,39 @@ def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate:
     model = lens(model_id)
     R = {"none": None, "roll": ROLL, "tilt": ROTATION}[rotate]
     t = build_maps(K, model, SIZE, alpha=0.3, R=R)
-    qx, qy = pixel_grid(SIZE)
+    assert_forward_model(t, model, R, t.valid)
+
+
+def assert_forward_model(
+    t: RemapTables, model: LensModel, R: np.ndarray | None, where: np.ndarray
+) -> None:
+    """The float32 tables within half a float32 step (+1e-9 px) of the forward model at ``where``."""
+    qx, qy = pixel_grid(t.map1.shape[1::-1])
     q = np.stack([qx, qy, np.ones_like(qx)], axis=-1).reshape(-1, 3).astype(np.float64)
     R_m = np.eye(3) if R is None else R
     rays = q @ np.linalg.inv(t.camera_matrix @ R_m).T
     ref = K.pixels_from_normalized(model.distort(rays[:, :2] / rays[:, 2:])).reshape(*qx.shape, 2)
-    v = t.valid
     for table, exact in zip(xy(t), (ref[..., 0], ref[..., 1]), strict=True):
-        half_step = 0.5 * np.spacing(np.abs(exact[v]).astype(np.float32)).astype(np.float64)
-        assert (np.abs(table[v] - exact[v]) <= half_step + 1e-9).all()
+        half_step = 0.5 * np.spacing(np.abs(exact[where]).astype(np.float32)).astype(np.float64)
+        assert (np.abs(table[where] - exact[where]) <= half_step + 1e-9).all()
+
+
+@pytest.mark.parametrize("model_id", ["piecewise", "piecewise-4"])
+@pytest.mark.parametrize("centre", [(-150.0, 240.0), (900.0, 700.0), (320.0, -400.0)])
+def test_split_rows_with_the_centre_outside_the_image(
+    model_id: str, centre: tuple[float, float]
+) -> None:
+    # An output camera whose principal point lies off the image: along each
+    # row r^2 has its vertex left or right of the image (or every row is far
+    # from the axis), so the runs of one segment start or end at the border
+    # or are empty. Every computed source (not only those inside the image)
+    # against the forward model.
+    model = lens(model_id)
+    P = np.array([[900.0, 0.0, centre[0]], [0.0, 900.0, centre[1]], [0.0, 0.0, 1.0]])
+    t = build_maps(K, model, SIZE, new_camera=P)
+    computed = xy(t)[0] != OUTSIDE
+    assert computed.mean() > 0.3
+    assert_forward_model(t, model, None, computed)
 
 
 @pytest.mark.parametrize("model_id", OPENCV_MODELS)
