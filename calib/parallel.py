@@ -106,22 +106,24 @@ os.register_at_fork(after_in_child=_forget_pool)
 class _Chunks:
     """The chunks of one call: claimed one at a time; helpers' chunks counted while in flight."""
 
-    def __init__(self, total: int, size: int) -> None:
+    def __init__(self, total: int, size: int, args: tuple[Any, ...]) -> None:
         self.total = total
         self.size = size
+        self._args: tuple[Any, ...] | None = args
         self._next = itertools.count()
         self._lock = threading.Condition()
         self._in_flight = 0
         self.error: BaseException | None = None
 
-    def claim(self, helper: bool) -> tuple[int, int] | None:
+    def claim(self, helper: bool) -> tuple[int, int, tuple[Any, ...]] | None:
+        """The next chunk ``(start, stop, args)``, or None when there is none left."""
         with self._lock:
             start = next(self._next) * self.size
-            if start >= self.total:
+            if start >= self.total or self._args is None:
                 return None
             if helper:
                 self._in_flight += 1
-        return start, min(start + self.size, self.total)
+            return start, min(start + self.size, self.total), self._args
 
     def done(self, error: BaseException | None) -> None:
         with self._lock:
@@ -134,6 +136,7 @@ class _Chunks:
         """No more chunks are handed out (after the last one, or when the caller failed)."""
         with self._lock:
             self.total = 0
+            self._args = None
 
     def wait(self) -> None:
         with self._lock:
@@ -155,15 +158,20 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
     if n_threads == 1 or total <= chunk:
         _on_this_thread(kernel, 0, total, args)
         return
-    chunks = _Chunks(total, chunk)
+    chunks = _Chunks(total, chunk, args)
 
     def helper() -> None:
-        while (span := chunks.claim(helper=True)) is not None:
+        # The arguments (the caller's arrays) come with each chunk and are let go
+        # before the chunk is reported done: a helper still queued, or on its way
+        # out, holds no reference to them once the call has returned (the table
+        # pool reuses a buffer only when nothing refers to it).
+        while (work := chunks.claim(helper=True)) is not None:
             error = None
             try:
-                kernel(span[0], span[1], *args)
+                kernel(work[0], work[1], *work[2])
             except BaseException as exc:  # re-raised by the caller below
                 error = exc
+            work = None
             chunks.done(error)
 
     pool = _helpers(n_threads - 1)
