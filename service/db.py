@@ -10,6 +10,8 @@ busy timeout instead of failing on a lock upgrade.
 from __future__ import annotations
 
 import datetime as dt
+import sqlite3
+import time
 from pathlib import Path
 from typing import Any
 
@@ -169,6 +171,26 @@ class DetectionRow(Base):
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
 
 
+def _journal_in_wal(cur: Any) -> None:
+    """Switch a SQLite file to WAL unless it is already.
+
+    Connections opening one new file at once race for the switch, which needs
+    an exclusive lock; the loser can get "database is locked" at once rather
+    than after the busy timeout (seen once in CI, in three concurrent
+    migrations). It retries until the file is in WAL, within the busy timeout.
+    """
+    deadline = time.monotonic() + SQLITE_BUSY_SECONDS
+    while True:
+        try:
+            if str(cur.execute("PRAGMA journal_mode").fetchone()[0]).lower() != "wal":
+                cur.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url``; SQLite files get WAL, foreign keys and a busy timeout."""
     parsed = make_url(url)
@@ -189,8 +211,7 @@ def make_engine(url: str) -> Engine:
         # exclusive lock, so it is switched only when it is not WAL yet (the first
         # connection to a new file), never by every connection that opens.
         cur.execute(f"PRAGMA busy_timeout={int(SQLITE_BUSY_SECONDS * 1000)}")
-        if str(cur.execute("PRAGMA journal_mode").fetchone()[0]).lower() != "wal":
-            cur.execute("PRAGMA journal_mode=WAL")
+        _journal_in_wal(cur)
         cur.execute("PRAGMA foreign_keys=ON")
         cur.close()
 
