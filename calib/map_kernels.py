@@ -171,8 +171,9 @@ def undistort_radial_kernel(
     in truncated powers (:func:`calib.cubic.spline_polynomial`, ``jumps`` the
     change of polynomial at each knot); otherwise (a lens not C^1) each
     segment's coefficients are chosen per pixel by a chain of selects over
-    the knots. One thread, in-process A/B (docs/benchmarks.md): piecewise
-    float32 0.78x, piecewise-4 0.67x the time of the selects. numba
+    the knots. One thread, in-process A/B against the selects
+    (docs/benchmarks.md, third pass): piecewise float32 0.80-0.85x,
+    piecewise-4 0.51-0.61x. numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
@@ -192,8 +193,8 @@ def undistort_radial_kernel(
     polynomial in r^2, as ``r2r4``: the coefficients and knots then come in
     powers of r^2) there is no square root. Everything after the float32
     rounding of the source is float32: the validity test (against bounds
-    from :func:`float32_limits`) and, with ``fixed``, the fixed16 split,
-    written directly (``fixed_xy``: the ``(H, W, 2)`` int16 table viewed as
+    from :func:`float32_limits`) and, with ``fixed`` (positions computed in
+    1/32 px, see :func:`_fixed_position`), the fixed16 split, written directly (``fixed_xy``: the ``(H, W, 2)`` int16 table viewed as
     ``(H, W)`` int32, one store per pixel), bit for bit what cv2.convertMaps
     makes of the float32 tables. Without ``mask`` the validity mask is not
     written (``valid`` is a placeholder).
