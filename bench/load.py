@@ -11,18 +11,31 @@ with a deadline.
 
 Printed and written to docs/benchmarks.md (section ``load``): requests/s, p50
 and p99 latency, errors, and the peak memory (VmHWM) of each HTTP worker
-process against the cache limit plus :data:`MARGIN_BYTES`. The margin is the
-worker without any cache (Python, numpy, OpenCV, FastAPI, SQLAlchemy; measured
-210 MB resident idle, 260 MB once a first request has loaded the numerical
-code) plus the transient arrays of the requests in flight (a 1920x1080 map
-build and a decoded, remapped and encoded image are some tens of MB each, a few
-at once). tests/service/test_load.py runs a few seconds of it and asserts zero
-errors and that bound.
+process against a bound of four terms:
+
+- the service's code and libraries before any request (Python, numpy, OpenCV,
+  numba, scipy, FastAPI, SQLAlchemy): measured in the same run, as the resident
+  size of a fresh interpreter that has imported ``service.main``
+  (:func:`import_baseline`), because it depends on the installed library
+  versions (296 MB on the benchmark host in December 2026);
+- the maps cache limit :data:`CACHE_BYTES`;
+- the table pool's limit :data:`POOL_BYTES` (calib.pool: dropped tables kept
+  for reuse);
+- :data:`MARGIN_BYTES`: the numerical code loaded on first use (numba's
+  compiled kernels, about 55 MB for the first fixed16 build and 16 MB more for
+  float32) and the transient arrays of the requests in flight (a 1920x1080 map
+  build and a decoded, remapped and encoded image are some tens of MB each, a
+  few at once). Measured: a worker's peak was 200-245 MB above the import
+  baseline, cache and pool contents included.
+
+tests/service/test_load.py runs a few seconds of it and asserts zero errors and
+that bound.
 """
 
 from __future__ import annotations
 
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -45,7 +58,8 @@ SECONDS = 20.0
 CLIENTS = 4
 HTTP_WORKERS = 2
 CACHE_BYTES = 128 * 2**20
-MARGIN_BYTES = 384 * 2**20
+POOL_BYTES = 64 * 2**20
+MARGIN_BYTES = 192 * 2**20
 MAX_REQUESTS = 100_000  # per client thread, whatever the time
 CALIBRATION_CAMERA = "load-calib"
 CALIBRATION_TIMEOUT = 300.0
@@ -61,7 +75,9 @@ class LoadResult:
     calibrations: int = 0
     worker_peaks: list[int] = field(default_factory=list)
     tree_rss: int = 0
+    baseline_bytes: int = 0
     cache_bytes: int = CACHE_BYTES
+    pool_bytes: int = POOL_BYTES
     margin_bytes: int = MARGIN_BYTES
 
     @property
@@ -69,8 +85,26 @@ class LoadResult:
         return sum(len(v) for v in self.latencies.values())
 
     @property
+    def memory_bound(self) -> int:
+        """Most bytes a worker may have resident at its peak."""
+        return self.baseline_bytes + self.cache_bytes + self.pool_bytes + self.margin_bytes
+
+    @property
     def memory_ok(self) -> bool:
-        return all(peak <= self.cache_bytes + self.margin_bytes for peak in self.worker_peaks)
+        return all(peak <= self.memory_bound for peak in self.worker_peaks)
+
+
+def import_baseline() -> int:
+    """Resident bytes of a fresh interpreter that has imported the service, nothing run yet."""
+    code = (
+        "import os, service.main; from tests.support.procs import memory_bytes; "
+        "print(memory_bytes(os.getpid()))"
+    )
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    )
+    return int(done.stdout.split()[-1])
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -175,11 +209,15 @@ def run_load(seconds: float = SECONDS) -> LoadResult:
     """Start the server, run the load for ``seconds``, stop the server; the figures."""
     jpeg = cv2.imencode(".jpg", test_image(), [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
     with tempfile.TemporaryDirectory() as tmp:
-        env = {"UNDISTORT_MAP_CACHE_BYTES": str(CACHE_BYTES), "UNDISTORT_JOB_WORKERS": "1"}
+        env = {
+            "UNDISTORT_MAP_CACHE_BYTES": str(CACHE_BYTES),
+            "UNDISTORT_TABLE_POOL_BYTES": str(POOL_BYTES),
+            "UNDISTORT_JOB_WORKERS": "1",
+        }
         server = start_server(Path(tmp), env, workers=HTTP_WORKERS)
         try:
             _setup(server, jpeg)
-            result = LoadResult(seconds)
+            result = LoadResult(seconds, baseline_bytes=import_baseline())
             stop = threading.Event()
             background = threading.Thread(target=_calibrations, args=(server.url, stop, result))
             background.start()
@@ -222,11 +260,12 @@ def report(r: LoadResult) -> str:
             f"{percentile(values, 0.99) * 1e3:.1f} |"
         )
     peaks = ", ".join(f"{p / mib:.0f}" for p in r.worker_peaks)
-    bound = (r.cache_bytes + r.margin_bytes) / mib
     lines += [
         "",
-        f"Memory: peak resident size of each HTTP worker {peaks} MiB, bound: maps cache limit "
-        f"{r.cache_bytes / mib:.0f} MiB + margin {r.margin_bytes / mib:.0f} MiB = {bound:.0f} MiB "
+        f"Memory: peak resident size of each HTTP worker {peaks} MiB, bound: the service "
+        f"imported {r.baseline_bytes / mib:.0f} MiB + maps cache limit "
+        f"{r.cache_bytes / mib:.0f} MiB + table pool limit {r.pool_bytes / mib:.0f} MiB + margin "
+        f"{r.margin_bytes / mib:.0f} MiB = {r.memory_bound / mib:.0f} MiB "
         f"({'kept' if r.memory_ok else 'EXCEEDED'}); whole process tree (supervisor, workers, "
         f"job pool) {r.tree_rss / mib:.0f} MiB resident at the end.",
     ]

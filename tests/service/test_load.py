@@ -2,8 +2,10 @@
 
 The full run is ``make load`` (``python -m bench.load``); this short one checks
 what must hold whatever the machine: no request fails, the background
-calibration succeeds, and every HTTP worker's peak memory stays under the maps
-cache limit plus the stated margin.
+calibration succeeds, and every HTTP worker's peak memory stays under the bound
+bench/load.py states: the service's import footprint measured in the same run,
+plus the maps cache and table pool limits, plus a margin for first-use code and
+requests in flight.
 """
 
 from __future__ import annotations
@@ -17,4 +19,5 @@ def test_short_mixed_load_has_no_errors_and_bounded_memory() -> None:
     assert set(result.latencies) == set(KINDS)  # every kind of request was sent
     assert result.calibrations >= 1
     assert len(result.worker_peaks) == 2 and all(p > 0 for p in result.worker_peaks)
-    assert result.memory_ok, (result.worker_peaks, result.cache_bytes, result.margin_bytes)
+    assert result.baseline_bytes > 0
+    assert result.memory_ok, (result.worker_peaks, result.memory_bound)
