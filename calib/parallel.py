@@ -9,6 +9,15 @@ threads (a fixed pool) take chunks too when they get a core, and the call
 waits only for chunks a helper has actually started; a helper that has not
 woken up by then finds nothing left and does nothing.
 
+Helpers run on the other CPUs than the caller's for the call
+(:func:`_elsewhere`). Linux wakes a thread on the CPU of the thread that woke
+it when no CPU is idle, so beside a CPU-bound process (one CPU spinning, the
+caller on the other) the helper queued behind the caller and did nothing:
+1920x1080 fixed16 tables took 3.5 ms, as on one thread. Kept off the caller's
+CPU the helper shares the spinner's, where a thread just woken is run first,
+and the median fell to 2.8 ms (docs/benchmarks.md, "Helpers off the caller's
+CPU").
+
 Kernels are numba functions compiled with ``nogil=True`` that take the chunk's
 ``(start, stop)`` as their first two arguments. They are written as
 ``prange(start, stop)`` loops compiled with ``parallel=True`` and run on one
@@ -29,6 +38,8 @@ so concurrent callers queue instead of corrupting each other.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib
 import itertools
 import os
@@ -75,6 +86,40 @@ _POOL_LOCK = threading.Lock()
 def threads() -> int:
     """The number of threads a kernel call uses: numba's thread count (``NUMBA_NUM_THREADS``)."""
     return max(1, int(nb.get_num_threads()))
+
+
+def _current_cpu() -> Callable[[], int] | None:
+    """libc's ``sched_getcpu`` (the CPU the calling thread runs on), where there is one."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    try:
+        getcpu = ctypes.CDLL(None).sched_getcpu
+    except (OSError, AttributeError):
+        return None
+    getcpu.restype, getcpu.argtypes = ctypes.c_int, []
+    return getcpu  # type: ignore[no-any-return]
+
+
+_SCHED_GETCPU = _current_cpu()
+
+
+def _elsewhere() -> set[int] | None:
+    """The CPUs the calling thread may use other than the one it is on.
+
+    All it may use when it has only one; None where the platform cannot say.
+    """
+    if _SCHED_GETCPU is None:
+        return None
+    allowed = os.sched_getaffinity(0)
+    return allowed - {_SCHED_GETCPU()} or allowed
+
+
+def _run_on(cpus: set[int] | None) -> None:
+    """Keep the calling thread on ``cpus`` (None: leave it where it may run)."""
+    if cpus is not None:
+        # OSError: a CPU taken away meanwhile (a cpuset change); the thread runs anywhere.
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
 
 
 def _helpers(count: int) -> ThreadPoolExecutor:
@@ -159,8 +204,10 @@ def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], 
         _on_this_thread(kernel, 0, total, args)
         return
     chunks = _Chunks(total, chunk, args)
+    cpus = _elsewhere()
 
     def helper() -> None:
+        _run_on(cpus)
         # The arguments (the caller's arrays) come with each chunk and are let go
         # before the chunk is reported done: a helper still queued, or on its way
         # out, holds no reference to them once the call has returned (the table

@@ -6,12 +6,15 @@ its chunk, so an index skipped or done twice shows as a 0 or a 2.
 
 from __future__ import annotations
 
+import os
 import threading
+import time
 
 import numba as nb
 import numpy as np
 import pytest
 
+from calib import parallel
 from calib.parallel import run_chunked, threads
 
 
@@ -126,3 +129,34 @@ def test_concurrent_calls_are_correct_on_the_workqueue_layer() -> None:
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
     assert "Concurrent access" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("caller_cpu", [0, 1])
+def test_helpers_run_off_the_callers_cpu(monkeypatch: pytest.MonkeyPatch, caller_cpu: int) -> None:
+    # The caller's CPU is what sched_getcpu says at the call; here it says
+    # caller_cpu. Every chunk a helper runs is then restricted to the other
+    # CPUs the caller may use (all of them where it may use only one), and
+    # the caller's own affinity is left as it was.
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.fail("Linux-only behaviour tested on a platform without sched_setaffinity")
+    monkeypatch.setattr(parallel, "_SCHED_GETCPU", lambda: caller_cpu)
+    allowed = os.sched_getaffinity(0)
+    expected = (allowed - {caller_cpu}) or allowed
+    caller = threading.get_ident()
+    seen: list[tuple[int, frozenset[int]]] = []
+
+    def kernel(start: int, stop: int) -> None:
+        seen.append((threading.get_ident(), frozenset(os.sched_getaffinity(0))))
+        time.sleep(0.002)  # lets the helper take chunks too
+
+    before = threads()
+    nb.set_num_threads(min(2, nb.config.NUMBA_NUM_THREADS))
+    try:
+        if threads() < 2:
+            pytest.fail("needs numba's thread count >= 2 (NUMBA_NUM_THREADS)")
+        run_chunked(kernel, 40, (), 1)
+    finally:
+        nb.set_num_threads(before)
+    helper_cpus = {cpus for ident, cpus in seen if ident != caller}
+    assert helper_cpus == {frozenset(expected)}  # a helper ran, and only there
+    assert os.sched_getaffinity(0) == allowed
