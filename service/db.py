@@ -126,6 +126,9 @@ class CalibrationRow(Base):
     server_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     #: Starts so far; with ``server_id`` it names one claim of the job.
     attempts: Mapped[int] = mapped_column(Integer, default=0)
+    #: ``attempts`` when the job was last retried by hand: the reaper's limit on
+    #: automatic restarts counts from here (migration 0006).
+    attempts_at_retry: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
     updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
     #: When it joined the queue (the queue is first in, first out).

@@ -203,7 +203,8 @@ class Settings(BaseSettings):
     job_max_attempts: int = Field(
         default=3,
         gt=0,
-        description="Most starts of one job; a job whose server died this often fails.",
+        description="Most starts of one job (counted afresh from a manual retry); a job "
+        "whose server died this often fails.",
     )
     job_timeout_seconds: float = Field(
         default=900.0,

@@ -621,6 +621,7 @@ class Store:
                 progress_total=len(items) if stored_kind == "images" else 0,
                 fraction=0.0,
                 attempts=0,
+                attempts_at_retry=0,
                 server_id=None,
                 created_at=now,
                 updated_at=now,
@@ -971,6 +972,7 @@ class Store:
                 self._check_camera_jobs(s, camera_id, limits)
                 self._check_queue(s, limits)
             self._to_queue(row, "queued", utcnow())
+            row.attempts_at_retry = row.attempts  # a fresh budget of automatic restarts
             row.error = None
             row.result = None
 
@@ -1065,11 +1067,13 @@ class Store:
                 expired = job.lease_expires_at is None or _aware(job.lease_expires_at) < now
                 if job.server_id in alive and not expired:
                     continue
-                if job.attempts >= max_attempts:
+                tries = job.attempts - job.attempts_at_retry
+                if tries >= max_attempts:
+                    since = " since its last retry" if job.attempts_at_retry else ""
                     job.status = FAILED
                     job.stage = FAILED
                     job.error = (
-                        f"gave up after {job.attempts} attempts (UNDISTORT_JOB_MAX_ATTEMPTS="
+                        f"gave up after {tries} attempts{since} (UNDISTORT_JOB_MAX_ATTEMPTS="
                         f"{max_attempts}): the server running it stopped before it finished "
                         "and its lease expired"
                     )

@@ -304,6 +304,54 @@ def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt
     assert store.get_calibration(mine).status == RUNNING  # a live lease is left alone
 
 
+def test_a_manual_retry_gives_the_job_its_automatic_restarts_again(store: Store) -> None:
+    # The reaper gave up on the job after max_attempts lost starts; retried by
+    # hand it gets max_attempts starts again, while attempts keeps counting (it
+    # names the claim: the earlier attempts' workers can no longer write).
+    store.create_camera("c")
+    sid = store.register_server()
+    cid = _job(store)
+    first = _claim(store, sid, lease=-1.0)  # each lease expired at once: the server hung
+    store.reap(lease_seconds=60, max_attempts=2)
+    second = _claim(store, sid, lease=-1.0)
+    assert store.reap(lease_seconds=60, max_attempts=2).failed == [cid]
+    store.requeue(cid)
+    third = _claim(store, sid, lease=-1.0)
+    assert third == Claim(cid, sid, 3)
+    reaped = store.reap(lease_seconds=60, max_attempts=2)
+    assert (reaped.requeued, reaped.failed) == ([cid], [])  # 1 start since the retry
+    assert store.succeed(first, {}, "{}") is None and store.succeed(second, {}, "{}") is None
+    assert store.succeed(third, {}, "{}") is None  # taken back from its server
+    _claim(store, sid, lease=-1.0)
+    assert store.reap(lease_seconds=60, max_attempts=2).failed == [cid]
+    job = store.get_calibration(cid)
+    assert job.attempts == 4
+    assert "gave up after 2 attempts since its last retry" in (job.error or "")
+
+
+def test_migration_gives_stored_jobs_no_retry_yet(db_url: str) -> None:
+    """A job stored before migration 0006 counts all its attempts against the limit."""
+    store = Store(db_url)
+    upgrade(store.engine, "0005")
+    store.create_camera("c")  # the cameras table is as in 0005
+    now = "2026-12-18 00:00:00"
+    with store.engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO calibrations (id, kind, camera_id, status, options, input_kind, "
+                "stage, progress_done, progress_total, fraction, attempts, server_id, "
+                "created_at, updated_at, queued_at, lease_expires_at) VALUES ('j1', "
+                "'calibration', 'c', 'running', '{}', 'images', 'detecting', 0, 0, 0.0, 2, "
+                "'gone', :t, :t, :t, :t)"
+            ),
+            {"t": now},
+        )
+    upgrade(store.engine)
+    assert store.reap(lease_seconds=60, max_attempts=2).failed == ["j1"]
+    assert "gave up after 2 attempts (" in (store.get_calibration("j1").error or "")
+    store.close()
+
+
 def test_leases_are_renewed_for_held_claims_only(store: Store) -> None:
     store.create_camera("c")
     sid = store.register_server()
