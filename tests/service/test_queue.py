@@ -231,7 +231,7 @@ def test_a_replica_takes_over_the_job_of_a_sigkilled_one(
         b.stop()
 
 
-def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt(
+def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retried(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
     env = env_for(db_url, job_max_attempts=2)
@@ -260,8 +260,21 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt(
             assert "gave up after 2 attempts" in done["error"]
             assert "UNDISTORT_JOB_MAX_ATTEMPTS=2" in done["error"]
             assert http.get("/cameras/doomed").json()["versions"] == 0
+            # Retried by hand, the job has two starts of its own again: its
+            # server dying once more hands it over, it does not fail it.
+            assert http.post(f"/calibrations/{cid}/retry").status_code == 202
+            job = wait_status(http, cid, "running", timeout=60)
+            assert job["attempts"] == 3
+            wait_detected(http, cid, 1)
+        kill_server(last)
     finally:
         last.stop()
+    after = start_server(tmp_path / "after", env)
+    try:
+        with after.client() as http:
+            wait_succeeded(http, cid, attempts=4, version=1)
+    finally:
+        after.stop()
 
 
 def test_a_lease_shorter_than_two_heartbeats_is_refused() -> None:
