@@ -9,14 +9,14 @@ threads (a fixed pool) take chunks too when they get a core, and the call
 waits only for chunks a helper has actually started; a helper that has not
 woken up by then finds nothing left and does nothing.
 
-Helpers run on the other CPUs than the caller's for the call
+For each call the helpers run on CPUs other than the caller's
 (:func:`_elsewhere`). Linux wakes a thread on the CPU of the thread that woke
 it when no CPU is idle, so beside a CPU-bound process (one CPU spinning, the
-caller on the other) the helper queued behind the caller and did nothing:
-1920x1080 fixed16 tables took 3.5 ms, as on one thread. Kept off the caller's
-CPU the helper shares the spinner's, where a thread just woken is run first,
-and the median fell to 2.8 ms (docs/benchmarks.md, "Helpers off the caller's
-CPU").
+caller on the other) the helper queued behind the caller and did little: the
+piecewise lens's 1920x1080 fixed16 tables took 3.81 ms (median), about what
+one thread takes (3.37 ms). Kept off the caller's CPU the helper shares the
+spinner's, where a thread just woken runs first: 2.80 ms (docs/benchmarks.md,
+profile, fourth pass).
 
 Kernels are numba functions compiled with ``nogil=True`` that take the chunk's
 ``(start, stop)`` as their first two arguments. They are written as
