@@ -14,7 +14,7 @@ For each call the helpers run on CPUs other than the caller's
 it when no CPU is idle, so beside a CPU-bound process (one CPU spinning, the
 caller on the other) the helper queued behind the caller and did little: the
 piecewise lens's 1920x1080 fixed16 tables took 3.81 ms (median), about what
-one thread takes (3.37 ms). Kept off the caller's CPU the helper shares the
+one thread takes (3.63 ms). Kept off the caller's CPU the helper shares the
 spinner's, where a thread just woken runs first: 2.80 ms (docs/benchmarks.md,
 profile, fourth pass).
 
