@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -40,6 +41,11 @@ def flat_routes(router: Router) -> list[BaseRoute]:
         included = getattr(route, "original_router", None)  # FastAPI's include_router
         out.extend(flat_routes(included) if included is not None else [route])
     return out
+
+
+#: (method, path) pairs whose route the Gate remembers, and the longest path it remembers
+#: (a path names a camera, so there are many; a longer one is looked up every time).
+ROUTE_MEMO_SIZE, ROUTE_MEMO_PATH = 4096, 256
 
 
 def route_path(routes: list[BaseRoute], scope: Scope) -> tuple[str | None, bool]:
@@ -80,13 +86,26 @@ class Gate:
         self.tokens = tokens
         self.guard_docs = guard_docs
         self.body = body
+        # the routes are fixed once the app is built, so the answer for a path is too
+        self.remembered_route = functools.lru_cache(maxsize=ROUTE_MEMO_SIZE)(self._route)
+
+    def _route(self, method: str, path: str, root_path: str) -> tuple[str | None, bool]:
+        scope = {"type": "http", "method": method, "path": path, "root_path": root_path}
+        return route_path(self.routes, scope)
+
+    def route_of(self, scope: Scope) -> tuple[str | None, bool]:
+        """:func:`route_path` for ``scope``, remembered per method and path."""
+        method, path, root_path = scope["method"], scope["path"], scope.get("root_path", "")
+        if len(path) > ROUTE_MEMO_PATH:
+            return self._route(method, path, root_path)
+        return self.remembered_route(method, path, root_path)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         method = scope["method"]
-        path, takes_method = route_path(self.routes, scope)
+        path, takes_method = self.route_of(scope)
         # a known path with another method is a 405 that runs nothing and reads no body
         refusal = None if path and not takes_method else self._refusal(scope, method, path)
         if refusal is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import io
 import json
 from collections.abc import Iterator
@@ -18,7 +19,9 @@ from calib.maps import build_maps
 from calib.models import make_model
 from calib.pool import TABLE_POOL
 from calib.profile import Profile
+from service.deps import get_jobs, get_maps, get_metrics, get_settings, get_store
 from service.main import create_app
+from service.middleware import ROUTE_MEMO_PATH, Gate, route_path
 from service.store import Store
 from tests.support import boards
 from tests.support.server import free_port
@@ -79,6 +82,51 @@ def test_unknown_route_and_method_are_json(client: TestClient) -> None:
         422,
         "invalid_input",
     )
+
+
+def _gate(app: Any) -> Gate:
+    layer = app.middleware_stack or app.build_middleware_stack()
+    while not isinstance(layer, Gate):
+        layer = layer.app
+    return layer
+
+
+def test_the_gate_remembers_each_paths_route_as_the_routes_answer_it(client: TestClient) -> None:
+    """The Gate's remembered route of a path (it runs before auth on every request) is
+    what looking the path up in the routes gives (the independent answer), for every
+    route template with its parameters filled in, every method, unknown paths and a
+    root path; a path over ROUTE_MEMO_PATH characters is looked up and not remembered."""
+    gate = _gate(client.app)
+    paths = [
+        r.path.replace("{camera_id}", "cam-7").replace("{", "x").replace("}", "")
+        for r in gate.routes
+    ]
+    paths += ["/nowhere", "/cameras/cam-7/nowhere", "/cameras/", "/", "/cameras/a/b/c/maps"]
+    for root_path, prefix in (("", ""), ("", "/api"), ("/api", "/api")):
+        for path in paths:
+            for method in ("GET", "HEAD", "POST", "PUT", "DELETE", "PATCH"):
+                scope = {
+                    "type": "http",
+                    "method": method,
+                    "path": prefix + path,
+                    "root_path": root_path,
+                }
+                for _ in range(2):  # the second time from memory
+                    assert gate.route_of(scope) == route_path(gate.routes, scope), (method, path)
+    info = gate.remembered_route.cache_info()
+    assert info.hits >= info.misses > 0
+    long_path = "/cameras/" + "c" * ROUTE_MEMO_PATH + "/maps"
+    scope = {"type": "http", "method": "GET", "path": long_path, "root_path": ""}
+    assert gate.route_of(scope) == ("/cameras/{camera_id}/maps", True)
+    assert gate.remembered_route.cache_info().currsize == info.currsize
+
+
+@pytest.mark.parametrize("getter", [get_settings, get_store, get_jobs, get_maps, get_metrics])
+def test_app_state_dependencies_do_not_take_a_thread(getter: Any) -> None:
+    """FastAPI runs a plain-def dependency in its thread pool: two thread hand-offs per
+    dependency per request, about 0.2 ms each here (docs/benchmarks.md), for reading an
+    attribute. The app-state getters are coroutines so they run on the event loop."""
+    assert inspect.iscoroutinefunction(getter)
 
 
 # -- profiles ---------------------------------------------------------------------------
