@@ -40,6 +40,9 @@ SIZE = (1920, 1080)
 MAPS_TARGET = 1.5
 IMAGE_TARGET = 1.2
 ROUNDS = 15
+#: The images' rounds: their ratio's margin is a few per cent, and over 15 rounds the
+#: median moved by about as much from run to run (1.08-1.19x on one host).
+IMAGE_ROUNDS = 31
 LOAD_SECONDS = 15.0
 LOAD_CLIENTS = 4
 CAMERA = "bench-cam"
@@ -102,12 +105,12 @@ class LeanClient:
         head_out = f"{method} {target} HTTP/1.1\r\nHost: {self.host}\r\n"
         if body or method != "GET":
             head_out += f"Content-Type: {content_type}\r\nContent-Length: {len(body)}\r\n"
-        message = head_out.encode() + b"\r\n" + body
+        parts = (head_out.encode() + b"\r\n", body)
         head = bytearray()
         for attempt in (1, 2):
             sock = self._connected()
             try:
-                sock.sendall(message)
+                _send_parts(sock, parts)
                 head = bytearray(sock.recv(1 << 16))
             except (BrokenPipeError, ConnectionResetError):
                 head = bytearray()
@@ -142,6 +145,19 @@ class LeanClient:
         if self.sock is not None:
             self.sock.close()
             self.sock = None
+
+
+def _send_parts(sock: socket.socket, parts: tuple[bytes, ...]) -> None:
+    """Send the parts in order with ``sendmsg`` (gather, as wrk sends a body: no copy of
+    the body into one message), resuming after a partial send."""
+    views = [memoryview(p) for p in parts if p]
+    while views:
+        sent = sock.sendmsg(views)
+        while sent and views:
+            if sent >= len(views[0]):
+                sent -= len(views.pop(0))
+            else:
+                views[0], sent = views[0][sent:], 0
 
 
 def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
@@ -201,7 +217,7 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
 
     httpx_image()
     lean_image()
-    t = interleaved({"http": lean_image, "httpx": httpx_image, "local": local_image}, ROUNDS)
+    t = interleaved({"http": lean_image, "httpx": httpx_image, "local": local_image}, IMAGE_ROUNDS)
     lean.close()
     name = f"POST undistort JPEG {len(jpeg) / 2**20:.1f} MB"
     rows.append((f"{name}, raw-socket client", t, IMAGE_TARGET))
@@ -286,8 +302,8 @@ def run() -> str:
     lines = [
         "### Service on loopback (1920x1080, one client, keep-alive)",
         "",
-        f"{ROUNDS} interleaved rounds; the in-process column is the same work without HTTP "
-        "(maps: `np.savez` of the cached arrays, the bytes the service sends; images: decode + "
+        f"{ROUNDS} interleaved rounds ({IMAGE_ROUNDS} for images); the in-process column is "
+        "the same work without HTTP (maps: `np.savez` of the cached arrays, the bytes the service sends; images: decode + "
         "`cv2.remap` with the same float32 tables + JPEG encode at quality 95). The maps' target "
         "rows read the body with a raw-socket keep-alive client (bench.bench_service.LeanClient, "
         "as wrk or curl measure a server); the httpx rows, without a target, add httpx's own "
