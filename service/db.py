@@ -36,6 +36,10 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 SQLITE_BUSY_SECONDS = 60.0
 #: execution option that makes a SQLite transaction take the write lock at BEGIN.
 BEGIN_IMMEDIATE = "undistort_begin_immediate"
+#: execution option for a SQLite connection that runs one read statement: no BEGIN, the
+#: statement runs on its own (its own consistent snapshot). PostgreSQL's counterpart is
+#: ``isolation_level="AUTOCOMMIT"`` (:attr:`service.store.Store.single_read_engine`).
+SINGLE_READ = "undistort_single_read"
 
 
 def utcnow() -> dt.datetime:
@@ -220,7 +224,9 @@ def make_engine(url: str) -> Engine:
 
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Any) -> None:
-        immediate = conn.get_execution_options().get(BEGIN_IMMEDIATE, False)
-        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+        options = conn.get_execution_options()
+        if options.get(SINGLE_READ, False):
+            return
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if options.get(BEGIN_IMMEDIATE, False) else "BEGIN")
 
     return engine

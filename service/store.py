@@ -33,6 +33,7 @@ from typing import Any, TypeVar, cast
 from sqlalchemy import (
     CursorResult,
     Engine,
+    Row,
     bindparam,
     delete,
     func,
@@ -48,6 +49,7 @@ from calib.detect import target_from_dict
 from calib.errors import InvalidInputError
 from service.db import (
     BEGIN_IMMEDIATE,
+    SINGLE_READ,
     BlobRow,
     CalibrationInputRow,
     CalibrationRow,
@@ -243,7 +245,8 @@ _ACTIVE_PROFILE = _profile_query(CameraRow.active_version)
 _PROFILE_VERSION = _profile_query(bindparam("version"))
 
 
-def _version(row: ProfileVersionRow, active: int | None) -> ProfileVersion:
+def _version(row: ProfileVersionRow | Row[Any], active: int | None) -> ProfileVersion:
+    """The public record of a version from its ORM row or a row of its columns."""
     return ProfileVersion(
         row.camera_id,
         row.version,
@@ -297,6 +300,11 @@ class Store:
         self.engine = engine or make_engine(url)
         self._write_engine = self.engine.execution_options(**{BEGIN_IMMEDIATE: True})
         self.is_postgres = self.engine.dialect.name == "postgresql"
+        #: For one read statement, which is its own consistent snapshot: no transaction
+        #: around it (on PostgreSQL that is two round trips of three, BEGIN and ROLLBACK).
+        self.single_read_engine = self.engine.execution_options(
+            **({"isolation_level": "AUTOCOMMIT"} if self.is_postgres else {SINGLE_READ: True})
+        )
 
     def close(self) -> None:
         self.engine.dispose()
@@ -429,24 +437,24 @@ class Store:
     def get_profile(self, camera_id: str, version: int | None = None) -> ProfileVersion:
         """The active version (or ``version``) of a camera's profile.
 
-        One prepared query (the camera joined with the version) on a plain
-        connection: every request that serves a profile (maps, images, points)
-        starts here, and building the statement and an ORM session cost 4x the
-        query itself.
+        One prepared statement (the camera joined with the version), outside a
+        transaction, its row read as it is: every request that serves a profile
+        (maps, images, points) starts here. An ORM session cost 4x the query
+        itself; BEGIN and ROLLBACK around it cost PostgreSQL 0.6 ms of 1.5
+        (docs/benchmarks.md).
         """
         query = _ACTIVE_PROFILE if version is None else _PROFILE_VERSION
-        with self.engine.connect() as conn:
+        with self.single_read_engine.connect() as conn:
             found = conn.execute(query, {"camera_id": camera_id, "version": version}).one_or_none()
         if found is None:
             raise NotFoundError(f"camera {camera_id!r} not found")
-        active, *columns = found
-        if columns[1] is None:  # the camera has no such version
+        active = found.active_version
+        if found.version is None:  # the camera has no such version
             if version is None and active is None:
                 raise NotFoundError(f"camera {camera_id!r} has no profile yet")
             wanted = version if version is not None else active
             raise NotFoundError(f"camera {camera_id!r} has no profile version {wanted}")
-        row = dict(zip(_VERSION_NAMES, columns, strict=True))
-        return _version(ProfileVersionRow(**row), active)
+        return _version(found, active)
 
     def list_versions(
         self, camera_id: str, limit: int | None = None, offset: int = 0

@@ -5,11 +5,13 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import psycopg
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import text
+from sqlalchemy import event, text
 
 from service.db import Base
 from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
@@ -117,6 +119,44 @@ def test_versions_are_numbered_and_activatable(store: Store) -> None:
     # a new version becomes the active one again
     assert store.add_profile_version("c", "{}", "import").version == 3
     assert store.get_camera("c").active_version == 3
+
+
+def _in_transaction(dbapi_conn: Any) -> bool:
+    """Whether the driver's connection has a transaction open (sqlite3 or psycopg)."""
+    info = getattr(dbapi_conn, "info", None)
+    if info is not None and hasattr(info, "transaction_status"):
+        return info.transaction_status != psycopg.pq.TransactionStatus.IDLE
+    return bool(dbapi_conn.in_transaction)
+
+
+def test_the_profile_is_read_in_one_statement_outside_a_transaction(store: Store) -> None:
+    """get_profile serves every maps, image and points request, so it is one statement
+    with no BEGIN or ROLLBACK around it. The driver itself says whether a
+    transaction was open (the ORM path it replaced opened one), and the record is what
+    the ORM reads (list_versions)."""
+    store.create_camera("c")
+    store.add_profile_version("c", '{"a": 1}', "import")
+    store.add_profile_version("c", '{"a": 2}', "import")
+    store.activate("c", 1)
+    seen: list[tuple[str, bool]] = []
+
+    def after(conn: Any, cursor: Any, statement: str, *args: Any) -> None:
+        seen.append(
+            (statement.split()[0].upper(), _in_transaction(conn.connection.dbapi_connection))
+        )
+
+    event.listen(store.engine, "after_cursor_execute", after)
+    try:
+        active, second = store.get_profile("c"), store.get_profile("c", 2)
+    finally:
+        event.remove(store.engine, "after_cursor_execute", after)
+    assert seen == [("SELECT", False), ("SELECT", False)]
+    by_orm = {v.version: v for v in store.list_versions("c")}
+    assert active == by_orm[1] and second == by_orm[2]
+    assert active.active and not second.active
+    with store.engine.connect() as conn:  # other connections still begin as before
+        conn.execute(text("SELECT 1"))
+        assert _in_transaction(conn.connection.dbapi_connection)
 
 
 def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store) -> None:
