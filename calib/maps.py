@@ -386,6 +386,38 @@ def _check_image(image: object) -> None:
         raise ShapeError(f"image dtype must be uint8, uint16 or float32, got {image.dtype}")
 
 
+#: Output pixels per band of :func:`remap_image`: under the size at which OpenCV splits
+#: one remap over its own threads (``dst.total() / 2**16`` stripes), so a band runs
+#: whole on the thread that takes it.
+REMAP_BAND_PIXELS = (1 << 16) - 1
+
+
+def _remap_rows(
+    start: int,
+    stop: int,
+    src: NDArray[Any],
+    map1: NDArray[Any],
+    map2: NDArray[Any] | None,
+    out: NDArray[Any],
+    interpolation: int,
+    border_mode: int,
+    border_value: float,
+) -> None:
+    """``cv2.remap`` of the output rows ``[start, stop)`` into those rows of ``out``."""
+    band = out[start:stop]
+    got = cv2.remap(
+        src,
+        map1[start:stop],
+        None if map2 is None else map2[start:stop],
+        interpolation,
+        dst=band,
+        borderMode=border_mode,
+        borderValue=border_value,
+    )
+    if got.ctypes.data != band.ctypes.data:  # OpenCV answered in an array of its own
+        band[...] = got.reshape(band.shape)
+
+
 def remap_image(
     image: NDArray[Any],
     tables: RemapTables[Any],
@@ -395,21 +427,23 @@ def remap_image(
 ) -> NDArray[Any]:
     """``cv2.remap`` of an image through tables already built (e.g. cached ones).
 
+    The same pixels as one ``cv2.remap`` call, computed in bands of output rows
+    shared out by :mod:`calib.parallel` (its threads, ``NUMBA_NUM_THREADS``), as the
+    tables are. OpenCV's own thread pool wakes its helpers on the caller's CPU
+    when no CPU is idle; beside a CPU-bound process its 1080p colour remap then
+    takes about what one thread takes (docs/benchmarks.md).
+
     Any channel count: OpenCV's remap takes at most 4 channels at once with
     some interpolations, so wider images go through in chunks of 4.
     """
     _check_image(image)
     src = np.ascontiguousarray(image)
     if src.ndim == 2 or src.shape[2] <= 4:
-        out = cv2.remap(
-            src,
-            tables.map1,
-            tables.map2,
-            interpolation,
-            borderMode=border_mode,
-            borderValue=border_value,
-        )
-        return out.reshape(image.shape)
+        rows, cols = tables.map1.shape[:2]
+        out = np.empty((rows, cols, *src.shape[2:]), src.dtype)
+        args = (src, tables.map1, tables.map2, out, interpolation, border_mode, border_value)
+        run_chunked(_remap_rows, rows, args, max(1, REMAP_BAND_PIXELS // cols))
+        return out
     chunks = [
         remap_image(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)
         for c in range(0, src.shape[2], 4)

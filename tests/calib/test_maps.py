@@ -16,15 +16,19 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+import calib.maps as maps_module
 from calib import Intrinsics, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
 from calib.maps import (
+    INTERPOLATIONS,
     OUTSIDE,
+    REMAP_BAND_PIXELS,
     RemapTables,
     _radial_table,
     build_maps,
     distort_image,
     optimal_new_camera,
+    remap_image,
     undistort_image,
 )
 from calib.models import MODELS, LensModel
@@ -540,6 +544,69 @@ def test_undistort_image_any_channels_and_depth(dtype: type, channels: int | Non
     if channels == 5:
         ref4 = cv2.remap(np.ascontiguousarray(image[..., 4]), t.map1, t.map2, cv2.INTER_LINEAR)
         np.testing.assert_array_equal(out[..., 4], ref4)
+
+
+@pytest.mark.parametrize("size", [(641, 479), (1920, 1080), (97, 1201)])
+@pytest.mark.parametrize("map_type", ["float32", "float32x2", "fixed16"])
+def test_remap_image_in_bands_gives_one_cv2_remaps_pixels(
+    size: tuple[int, int], map_type: str
+) -> None:
+    """remap_image computes bands of rows on calib.parallel's threads; the reference is
+    one cv2.remap call over the whole image, bit for bit, for every depth, channel
+    count up to 4, interpolation and border mode (odd sizes: bands that do not divide
+    the height, and a width under one band's 65535 pixels)."""
+    w, h = size
+    k = Intrinsics(0.6 * w, 0.0, 0.6 * w, (w - 1) / 2, (h - 1) / 2)
+    tables = build_maps(k, example("piecewise"), size, map_type=map_type, valid=False)
+    rng = np.random.default_rng(w)
+    for dtype, channels in [
+        (np.uint8, 1),
+        (np.uint8, 3),
+        (np.uint8, 4),
+        (np.uint16, 3),
+        (np.float32, 1),
+    ]:
+        image = (rng.random((h, w, channels)) * 250).astype(dtype)
+        if channels == 1:
+            image = image[..., 0]
+        for interpolation in INTERPOLATIONS.values():
+            for border in (cv2.BORDER_CONSTANT, cv2.BORDER_REPLICATE, cv2.BORDER_REFLECT_101):
+                ref = cv2.remap(
+                    image, tables.map1, tables.map2, interpolation, borderMode=border, borderValue=9
+                )
+                out = remap_image(image, tables, interpolation, border, 9)
+                assert out.dtype == image.dtype
+                np.testing.assert_array_equal(
+                    out, ref, err_msg=f"{dtype} x{channels} {interpolation} {border}"
+                )
+
+
+def test_remap_image_bands_stay_under_opencvs_own_split(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each band is at most REMAP_BAND_PIXELS output pixels, so OpenCV runs it whole on
+    the thread that took it, also for the widest image cv2.remap takes (32766 columns,
+    two rows per band); tables whose map2 is None (one interleaved map) go through too."""
+    calls: list[tuple[int, int]] = []
+    real = maps_module.run_chunked
+
+    def recording(kernel: Any, total: int, args: tuple[Any, ...], chunk: int) -> None:
+        calls.append((total, chunk))
+        real(kernel, total, args, chunk)
+
+    monkeypatch.setattr(maps_module, "run_chunked", recording)
+    rng = np.random.default_rng(1)
+    for w, h in [(1920, 1080), (32_000, 5)]:
+        xy = np.dstack(
+            np.meshgrid(
+                np.arange(w, dtype=np.float32) * 0.999, np.arange(h, dtype=np.float32) + 0.25
+            )
+        )
+        tables = RemapTables(xy, None, np.eye(3), (0, 0, w, h), None)
+        image = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+        ref = cv2.remap(image, xy, None, cv2.INTER_LINEAR)
+        np.testing.assert_array_equal(remap_image(image, tables), ref)
+    assert [total for total, _ in calls] == [1080, 5]
+    for (_, chunk), width in zip(calls, (1920, 32_000), strict=True):  # the most rows that fit
+        assert chunk * width <= REMAP_BAND_PIXELS < (chunk + 1) * width
 
 
 @pytest.mark.parametrize("interpolation", [cv2.INTER_NEAREST, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4])
