@@ -31,7 +31,7 @@ from bench.timing import (
     ms,
 )
 from calib import Intrinsics
-from calib.maps import RemapTables, build_maps
+from calib.maps import RemapTables, build_maps, remap_image
 from calib.models.base import LensModel
 from calib.models.piecewise import Piecewise
 from calib.parallel import threads
@@ -122,6 +122,20 @@ def _timed(lenses: dict[str, LensModel], dist: np.ndarray) -> dict[str, Timing]:
     return interleaved(methods, rounds=ROUNDS, warmup=2)
 
 
+def _remap_timed(tables: RemapTables) -> dict[str, Timing]:
+    """A 1920x1080 colour image through cached float32 tables: remap_image, one cv2.remap."""
+    image = np.random.default_rng(4).integers(0, 256, (SIZE[1], SIZE[0], 3), dtype=np.uint8)
+    ours = remap_image(image, tables)
+    assert np.array_equal(ours, cv2.remap(image, tables.map1, tables.map2, cv2.INTER_LINEAR))
+    return interleaved(
+        {
+            "cv": lambda: cv2.remap(image, tables.map1, tables.map2, cv2.INTER_LINEAR),
+            "ours": lambda: remap_image(image, tables),
+        },
+        ROUNDS,
+    )
+
+
 def run() -> str:
     reference, lenses = reference_lenses()
     dist = reference.opencv_coefficients()
@@ -133,10 +147,17 @@ def run() -> str:
         "",
     ]
     verdicts: list[str] = []
+    cached = build_maps(K, lenses["piecewise"], SIZE, new_camera=K.K, valid=False)
+    remaps: list[str] = []
     for mode in MODES:
         with contention(mode != MODES[0]):
             load = load_average()
             t = _timed(lenses, dist)
+            r = _remap_timed(cached)
+        remaps.append(
+            f"| {mode} | {ms(r['cv'].median)} ({ms(r['cv'].best)}) | {ms(r['ours'].median)} "
+            f"({ms(r['ours'].best)}) | {r['ours'].median / r['cv'].median:.2f} |"
+        )
         lines += [
             f"### {mode} (load average before: {load})",
             "",
@@ -231,6 +252,15 @@ def run() -> str:
             "| tables | size | peak / size | target <= 1.3 |",
             "|---|---|---|---|",
             *memory,
+            "",
+            "Remapping a 1920x1080 colour image (uint8) through cached float32 tables of the "
+            "piecewise lens, bilinear: one `cv2.remap` call (OpenCV's thread pool) against "
+            "`calib.maps.remap_image` (bands of rows on calib.parallel's threads; the same "
+            f"pixels, checked here), {ROUNDS} interleaved rounds:",
+            "",
+            "| mode | cv2.remap: median (best) | remap_image: median (best) | ratio |",
+            "|---|---|---|---|",
+            *remaps,
             "",
             "| distort tables, float32 | iterative inverse | closed form | ratio |",
             "|---|---|---|---|",

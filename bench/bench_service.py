@@ -5,8 +5,8 @@ A real ``undistort serve`` (tests.support.server, SQLite in a temporary director
 
 * ``GET maps`` on a cache hit (float32 and fixed16) against serialising the
   same arrays in-process (``np.savez`` to memory, the body the service sends);
-* ``POST undistort`` of a JPEG against in-process decode + ``cv2.remap`` (the
-  same float32 tables) + JPEG encode.
+* ``POST undistort`` of a JPEG against in-process decode + ``calib.maps.remap_image``
+  (the route's call, the same float32 tables) + JPEG encode.
 
 Targets (issue 16): maps <= 1.5x, images <= 1.2x the in-process baseline
 (median). The methods take turns (bench.timing), so load on the shared machine
@@ -30,7 +30,7 @@ import numpy as np
 
 from bench.timing import MODES, Timing, contention, interleaved, load_average, ms
 from calib.camera import Intrinsics
-from calib.maps import RemapTables, build_maps
+from calib.maps import RemapTables, build_maps, remap_image
 from calib.models import make_model
 from calib.profile import Profile
 from service.maps_service import npz_bytes
@@ -200,9 +200,7 @@ def _latency_table(http: httpx.Client, jpeg: bytes) -> list[str]:
 
     def local_image() -> None:
         raw = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
-        out = cv2.remap(
-            raw, tables.map1, tables.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-        )
+        out = remap_image(raw, tables, cv2.INTER_LINEAR, cv2.BORDER_CONSTANT)  # as the route
         cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, 95])
 
     def httpx_image() -> None:
@@ -303,8 +301,9 @@ def run() -> str:
         "### Service on loopback (1920x1080, one client, keep-alive)",
         "",
         f"{ROUNDS} interleaved rounds ({IMAGE_ROUNDS} for images); the in-process column is "
-        "the same work without HTTP (maps: `np.savez` of the cached arrays, the bytes the service sends; images: decode + "
-        "`cv2.remap` with the same float32 tables + JPEG encode at quality 95). The maps' target "
+        "the same work without HTTP (maps: `np.savez` of the cached arrays, the bytes the "
+        "service sends; images: decode + `calib.maps.remap_image` with the same float32 tables, "
+        "as the route does, + JPEG encode at quality 95). The maps' target "
         "rows read the body with a raw-socket keep-alive client (bench.bench_service.LeanClient, "
         "as wrk or curl measure a server); the httpx rows, without a target, add httpx's own "
         "parsing of a 12-16 MB body in 64 KiB pieces. Images likewise: the target row posts "
