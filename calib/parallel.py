@@ -18,13 +18,14 @@ one thread takes (3.63 ms). Kept off the caller's CPU the helper shares the
 spinner's, where a thread just woken runs first: 2.80 ms (docs/benchmarks.md,
 profile, fourth pass).
 
-Kernels are numba functions compiled with ``nogil=True`` that take the chunk's
-``(start, stop)`` as their first two arguments. They are written as
-``prange(start, stop)`` loops compiled with ``parallel=True`` and run on one
-numba thread per calling thread (numba's thread count is per thread): numba
-compiles a parallel loop body about twice as fast as the same plain loop
-(measured on the table and point kernels, docs/benchmarks.md), and the work
-sharing is done here.
+Kernels take the chunk's ``(start, stop)`` as their first two arguments and
+release the GIL for their work: numba functions compiled with ``nogil=True``, or
+a function that hands its chunk to OpenCV (``calib.maps.remap_image``'s bands).
+The numba kernels are written as ``prange(start, stop)`` loops compiled with
+``parallel=True`` and run on one numba thread per calling thread (numba's thread
+count is per thread): numba compiles a parallel loop body about twice as fast as
+the same plain loop (measured on the table and point kernels, docs/benchmarks.md),
+and the work sharing is done here.
 
 Threading layers: numba's ``workqueue`` layer (the one it falls back to where
 neither TBB nor OpenMP loads, e.g. a slim container without libgomp) must not
