@@ -442,7 +442,7 @@ def remap_image(
         rows, cols = tables.map1.shape[:2]
         out = np.empty((rows, cols, *src.shape[2:]), src.dtype)
         args = (src, tables.map1, tables.map2, out, interpolation, border_mode, border_value)
-        run_chunked(_remap_rows, rows, args, max(1, REMAP_BAND_PIXELS // cols))
+        run_chunked(_remap_rows, rows, args, max(1, REMAP_BAND_PIXELS // cols), compiled=False)
         return out
     chunks = [
         remap_image(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)

@@ -20,7 +20,8 @@ profile, fourth pass).
 
 Kernels take the chunk's ``(start, stop)`` as their first two arguments and
 release the GIL for their work: numba functions compiled with ``nogil=True``, or
-a function that hands its chunk to OpenCV (``calib.maps.remap_image``'s bands).
+a function that hands its chunk to OpenCV (``calib.maps.remap_image``'s bands,
+``compiled=False``).
 The numba kernels are written as ``prange(start, stop)`` loops compiled with
 ``parallel=True`` and run on one numba thread per calling thread (numba's thread
 count is per thread): numba compiles a parallel loop body about twice as fast as
@@ -32,9 +33,10 @@ neither TBB nor OpenMP loads, e.g. a slim container without libgomp) must not
 be entered by two threads at once: it prints "Concurrent access has been
 detected" and leaves chunks undone, so tables come out wrong. At import this
 module asks numba for a thread-safe layer whenever one loads; where none does
-(or ``NUMBA_THREADING_LAYER`` names ``workqueue``), every kernel call takes one
-process-wide lock and runs on the calling thread with all of numba's threads,
-so concurrent callers queue instead of corrupting each other.
+(or ``NUMBA_THREADING_LAYER`` names ``workqueue``), every numba kernel call takes
+one process-wide lock and runs on the calling thread with all of numba's threads,
+so concurrent callers queue instead of corrupting each other. A kernel that runs
+no numba code (``run_chunked(..., compiled=False)``) is shared out as usual.
 """
 
 from __future__ import annotations
@@ -190,13 +192,23 @@ class _Chunks:
                 self._lock.wait()
 
 
-def run_chunked(kernel: Callable[..., None], total: int, args: tuple[Any, ...], chunk: int) -> None:
+def run_chunked(
+    kernel: Callable[..., None],
+    total: int,
+    args: tuple[Any, ...],
+    chunk: int,
+    *,
+    compiled: bool = True,
+) -> None:
     """Run ``kernel(start, stop, *args)`` over ``[0, total)`` in chunks of ``chunk``.
 
     With one thread (or one chunk) the kernel runs once on the calling thread.
     An exception in a helper's chunk is raised here, after the other chunks.
+    ``compiled=False`` is for a kernel that runs no numba code (it hands its
+    chunk to OpenCV): it is shared out on every threading layer, without the
+    workqueue layer's process-wide lock.
     """
-    if not THREADSAFE:
+    if compiled and not THREADSAFE:
         with _LAUNCH:  # one launch at a time; numba's own threads share the loop
             kernel(0, total, *args)
         return

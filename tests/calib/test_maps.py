@@ -588,9 +588,10 @@ def test_remap_image_bands_stay_under_opencvs_own_split(monkeypatch: pytest.Monk
     calls: list[tuple[int, int]] = []
     real = maps_module.run_chunked
 
-    def recording(kernel: Any, total: int, args: tuple[Any, ...], chunk: int) -> None:
+    def recording(kernel: Any, total: int, args: tuple[Any, ...], chunk: int, **kw: Any) -> None:
+        assert kw == {"compiled": False}  # OpenCV's work: no numba, no workqueue lock
         calls.append((total, chunk))
-        real(kernel, total, args, chunk)
+        real(kernel, total, args, chunk, **kw)
 
     monkeypatch.setattr(maps_module, "run_chunked", recording)
     rng = np.random.default_rng(1)

@@ -85,16 +85,17 @@ import threading
 import numpy as np
 from calib import Intrinsics, make_model, undistort_points
 from calib import parallel
-from calib.maps import build_maps
+from calib.maps import build_maps, remap_image
 
 assert not parallel.THREADSAFE
 K = Intrinsics(alpha=900.0, gamma=0.0, beta=905.0, u0=639.5, v0=479.5)
 lens = make_model("piecewise", {"f1": 0.97, "d1": -0.08, "f2": 0.90}, r2=1.0)
 pixels = np.random.default_rng(0).uniform(0, 1280, (200_000, 2))
+image = np.random.default_rng(1).integers(0, 256, (960, 1280, 3), dtype=np.uint8)
 
 def work():
     t = build_maps(K, lens, (1280, 960), alpha=0.0, map_type="float32")
-    return t.map1, t.map2, undistort_points(pixels, K, lens)
+    return t.map1, t.map2, undistort_points(pixels, K, lens), remap_image(image, t)
 
 expected = work()
 results = [None] * 4
@@ -129,6 +130,38 @@ def test_concurrent_calls_are_correct_on_the_workqueue_layer() -> None:
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
     assert "Concurrent access" not in done.stderr, done.stderr
+
+
+def test_a_kernel_without_numba_is_shared_out_without_the_workqueue_lock(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # On the workqueue layer every numba launch holds one process-wide lock. A
+    # kernel that runs no numba code (remap_image's bands, run by OpenCV) must
+    # not queue behind it: here the lock is held for the whole call, which must
+    # still finish, with every row done once, in chunks, on more than one thread
+    # where there are two.
+    monkeypatch.setattr(parallel, "THREADSAFE", False)
+    done = np.zeros(1000, np.int64)
+    seen: set[int] = set()
+
+    def kernel(start: int, stop: int, out: np.ndarray) -> None:
+        seen.add(threading.get_ident())
+        out[start:stop] += 1
+        time.sleep(0.005)  # long enough for a helper to take a chunk
+
+    finished = threading.Event()
+
+    def call() -> None:
+        parallel.run_chunked(kernel, 1000, (done,), 50, compiled=False)
+        finished.set()
+
+    with parallel._LAUNCH:
+        caller = threading.Thread(target=call)
+        caller.start()
+        assert finished.wait(timeout=30), "the call waited for the workqueue lock"
+    caller.join()
+    assert (done == 1).all()
+    assert len(seen) == min(2, parallel.threads())
 
 
 @pytest.mark.parametrize("caller_cpu", [0, 1])
