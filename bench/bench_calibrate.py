@@ -1,6 +1,6 @@
 """Calibration (issue 3): refinement time vs cv2.calibrateCamera, and every model's fit.
 
-Timing: OpenCV's 13 left sample chessboards (9x6, corners by calib.detect).
+Timing: OpenCV's 13 left sample chessboards (9x6, corners by calib.targets.base).
 ``cv2.calibrateCamera`` with the r2r4 model (k3 fixed, no tangential terms)
 against our step (iv) -- the full refinement of every parameter of each model
 from the same initial estimate -- and against our whole ``calibrate`` call
@@ -20,14 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from bench.timing import interleaved_medians
-from calib.calibrate import INIT_FLAGS, _Run, calibrate, views_from_detections
-from calib.detect import ChessboardTarget, load_image
-from calib.modelkeys import ALL_FITS, FitSpec
-from calib.pointsfile import zhang_views
-from calib.refine import Problem
-from calib.results import CalibrationResult, ModelComparison, View
-from calib.robust import OutlierPolicy
+from calib.calibration import CalibrationResult, ModelComparison, calibrate
+from calib.calibration.calibrate import INIT_FLAGS, _Run
+from calib.calibration.outliers import OutlierPolicy
+from calib.calibration.refine import Problem
+from calib.models.keys import ALL_FITS, FitSpec
 from calib.simulate import run_trials, virtual_camera
+from calib.targets import ChessboardTarget, View, load_image, views_from_detections
+from calib.targets.pointsfile import zhang_views
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 TARGET_RATIO = 2.0
@@ -244,7 +244,7 @@ def robust_section() -> str:
             )
     return (
         "### Outlier rejection on real corners (issue 11)\n\n"
-        "Same corners (calib.detect) for OpenCV and ours. cv2.calibrateCamera minimises over "
+        "Same corners (calib.targets.base) for OpenCV and ours. cv2.calibrateCamera minimises over "
         "every corner: compare it with ours without rejection (ours adds the skew). With "
         "rejection (the default: fit, reject residuals > 5 robust sigmas, refit) the inlier RMS "
         "drops below the all-points RMS with a small rejected share.\n\n" + "\n".join(rows) + "\n"

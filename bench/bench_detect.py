@@ -3,7 +3,7 @@
 One image per target kind is rendered by :func:`calib.simulate.render_targets`
 through an ``r1r2`` lens (fx = fy = 1000, the board tilted and spanning ~60 % of
 the image; blur 0.6 px, noise 2 grey levels). For each kind, ours (the
-:class:`calib.detect.Target` interface: grey conversion, the OpenCV call,
+:class:`calib.targets.base.Target` interface: grey conversion, the OpenCV call,
 ordering, ids and checks) and the bare OpenCV call it makes, with the same
 parameters, take turns in interleaved rounds (bench.timing), alone and beside a
 second CPU-bound process. The target: ours adds at most 20 %.
@@ -17,16 +17,11 @@ import cv2
 import numpy as np
 
 from bench.timing import MODES, contention, interleaved, load_average, ms
-from calib.detect import (
-    SB_FLAGS,
-    CharucoTarget,
-    CircleGridTarget,
-    Target,
-    blob_detector,
-    make_target,
-)
 from calib.models import make_model
 from calib.simulate import render_targets, target_camera
+from calib.targets import CharucoTarget, Target, make_target
+from calib.targets.chessboard import SB_FLAGS
+from calib.targets.circles import CircleGridTarget, blob_detector
 
 SIZE = (1280, 960)
 FOCAL = 1000.0

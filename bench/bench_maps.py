@@ -31,11 +31,10 @@ from bench.timing import (
     ms,
 )
 from calib import Intrinsics
-from calib.maps import RemapTables, build_maps, remap_image
+from calib.maps import TABLE_POOL, RemapTables, build_maps, remap_image
 from calib.models.base import LensModel
 from calib.models.piecewise import Piecewise
 from calib.parallel import threads
-from calib.pool import TABLE_POOL
 
 K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
 SIZE = (1920, 1080)
@@ -277,7 +276,7 @@ def run() -> str:
             "arrays' writes map1 and map2 into the arrays of an earlier call (OpenCV's "
             "map1/map2 arguments); 'into new arrays' into arrays the caller allocates anew "
             "for every call (`np.empty`), so every call pays the first touch of fresh pages, "
-            "as OpenCV's calls may. Ours (the ratio column) allocates from `calib.pool`, "
+            "as OpenCV's calls may. Ours (the ratio column) allocates from `calib.maps.pool`, "
             "which hands out the memory of dropped tables again (the bench drops every "
             "result, as a server does once a table is serialised or evicted). "
             "A camera's valid region (for the ROI "

@@ -20,8 +20,8 @@ from bench.timing import MODES, contention, interleaved, load_average, ms
 from calib import Intrinsics, make_model, undistort_points
 from calib.models import MODELS
 from calib.models.base import RadialModel
+from calib.models.iterative import invert_distortion
 from calib.parallel import threads
-from calib.solvers import invert_distortion
 
 N_POINTS = 1_000_000
 K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
@@ -126,7 +126,7 @@ def run() -> str:
         f"strength (f1 = {p['f1']:.5f}, d1 = {p['d1']:.5f}, f2 = {p['f2']:.5f}, "
         f"r2 = {piecewise.options['r2']:.4f}), closed-form inverse (for arrays this large its "
         "vectorised path: a polynomial seed per segment planned from the closed form, then "
-        "Newton steps; calib.cubic.seeded_kernel).",
+        "Newton steps; calib.models.radial_inverse.seeded_kernel).",
         "Errors against exactly known undistorted positions (see bench/bench_points.py). "
         f"OpenCV runs with its default threading ({cv2.getNumThreads()} threads); ours with "
         f"{n_threads} threads sharing chunks of points (calib.parallel).",

@@ -32,7 +32,7 @@ from bench.timing import MODES, Timing, contention, interleaved, load_average, m
 from calib.camera import Intrinsics
 from calib.maps import RemapTables, build_maps, remap_image
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles import Profile
 from service.maps_service import npz_bytes
 from tests.support.server import start_server
 

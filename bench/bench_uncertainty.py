@@ -15,15 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 from bench.timing import interleaved, load_average, ms
-from calib.calibrate import calibrate
+from calib.calibration import CalibrationResult, calibrate
 from calib.camera import pixel_grid
-from calib.diff import projection_diff
+from calib.checks.diff import projection_diff
+from calib.checks.uncertainty import uncertainty_grid
 from calib.models import make_model
-from calib.profile import Profile
-from calib.projection import undistort_points
-from calib.results import CalibrationResult
+from calib.points import undistort_points
+from calib.profiles import Profile
 from calib.simulate import chessboard_camera
-from calib.uncertainty import uncertainty_grid
 
 SIZE = (1920, 1080)
 GRIDS = ((64, 36), (240, 135), SIZE)

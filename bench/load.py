@@ -19,7 +19,7 @@ process against a bound of four terms:
   (:func:`import_baseline`), because it depends on the installed library
   versions (296 MB on the benchmark host in December 2026);
 - the maps cache limit :data:`CACHE_BYTES`;
-- the table pool's limit :data:`POOL_BYTES` (calib.pool: dropped tables kept
+- the table pool's limit :data:`POOL_BYTES` (calib.maps.pool: dropped tables kept
   for reuse);
 - :data:`MARGIN_BYTES`: the numerical code loaded on first use (numba's
   compiled kernels, about 55 MB for the first fixed16 build and 16 MB more for

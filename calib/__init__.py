@@ -8,7 +8,7 @@ numba and OpenCV, never the service.
 from calib import errors
 from calib.camera import Intrinsics
 from calib.models import MODELS, LensModel, make_model, model_from_dict
-from calib.projection import distort_points, project_points, undistort_points
+from calib.points import distort_points, project_points, undistort_points
 
 __all__ = [
     "MODELS",

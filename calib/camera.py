@@ -23,6 +23,10 @@ from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
 FloatArray = NDArray[np.float64]
 
 
+#: Largest image side (OpenCV takes sizes as int; no sensor comes near this).
+MAX_IMAGE_SIDE = 100_000
+
+
 def as_points(points: ArrayLike, name: str = "points", dim: int = 2) -> FloatArray:
     """Return ``points`` as a float64 array of shape ``(..., dim)``.
 

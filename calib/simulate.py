@@ -3,7 +3,7 @@
 A :class:`VirtualCamera` is a true camera -- intrinsics, any registered lens
 model as the truth, poses world-to-camera -- looking at a planar target. It
 projects the target exactly (optionally with Gaussian noise) into
-:class:`~calib.calibrate.View` s, so calibration can be checked against the
+:class:`~calib.targets.views.View` s, so calibration can be checked against the
 truth; :func:`run_trials` repeats that over noise draws and tabulates every
 model's fitted parameters, RMS and f(r) error; :func:`straight_lines`
 measures how straight a grid of lines stays after distortion by the truth and
@@ -23,15 +23,18 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate import Progress, calibrate
+from calib.calibration.calibrate import calibrate
+from calib.calibration.results import ModelComparison
 from calib.camera import FloatArray, Intrinsics
-from calib.detect import ChessboardTarget, Target
 from calib.errors import InvalidParameterError
-from calib.maps import build_maps
-from calib.modelkeys import ALL_FITS
+from calib.maps.tables import build_maps
 from calib.models import LensModel, make_model
-from calib.projection import project_points, rotation_matrix
-from calib.results import ModelComparison, View
+from calib.models.keys import ALL_FITS
+from calib.points import project_points, rotation_matrix
+from calib.progress import Progress
+from calib.targets.base import Target
+from calib.targets.chessboard import ChessboardTarget
+from calib.targets.views import View
 
 
 def rotation_zyz(a: float, b: float, c: float) -> FloatArray:
@@ -492,7 +495,7 @@ def render_targets(
     every raw pixel, where it lies in the ideal undistorted image (closed-form
     inverse where the truth has one, otherwise the converged iterative one);
     that ideal pixel's ray meets the target plane, where the printed target
-    (:meth:`calib.detect.Target.draw` at :data:`TEXELS_PER_SQUARE` texels per
+    (:meth:`calib.targets.base.Target.draw` at :data:`TEXELS_PER_SQUARE` texels per
     square: OpenCV's own board image for ChArUco, anti-aliased circles for
     circle grids) is sampled bilinearly. Pixels are averaged over
     ``supersample^2`` sub-pixels (anti-aliasing), then optionally blurred and

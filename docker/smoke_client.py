@@ -31,7 +31,7 @@ import numpy as np
 
 from calib.maps import build_maps
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.simulate import VirtualCamera, chessboard_camera, render_chessboards
 
 PATTERN = "9x6"

@@ -167,7 +167,7 @@ class CalibrationInputRow(Base):
 class DetectionRow(Base):
     """Points found in one image (by content) for one target: refits need no re-upload.
 
-    ``target`` is :attr:`calib.detect.Target.description`; ``result`` is the
+    ``target`` is :attr:`calib.targets.base.Target.description`; ``result`` is the
     detection without a name (the names belong to the uploads, which may differ).
     """
 

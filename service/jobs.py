@@ -39,15 +39,14 @@ from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from calib.calibrate import calibrate, views_from_detections
-from calib.detect import Detection, Target, decode_image, target_from_dict
+from calib.calibration import FAIL, PASS, QualityPolicy, Verdict, calibrate
+from calib.calibration.refine import MAX_NFEV
+from calib.checks.verify import verify, verify_detections
 from calib.errors import CalibError
 from calib.jsonsafe import json_safe
-from calib.pointsfile import parse_points
-from calib.profile import Profile
-from calib.quality import FAIL, PASS, QualityPolicy, Verdict
-from calib.refine import MAX_NFEV
-from calib.verify import verify, verify_detections
+from calib.profiles import Profile
+from calib.targets import Detection, Target, decode_image, target_from_dict, views_from_detections
+from calib.targets.pointsfile import parse_points
 from service.errors import NotFoundError
 from service.settings import Settings
 from service.store import (
@@ -187,7 +186,7 @@ def run_calibration(store: Store, claim: Claim) -> str:
 def run_verification(store: Store, claim: Claim) -> str:
     """Run one claimed verification to the end; returns its final status.
 
-    The same computation as ``POST /verify`` answers at once (:func:`calib.verify.verify`
+    The same computation as ``POST /verify`` answers at once (:func:`calib.checks.verify.verify`
     on the same detection), against the profile version named when it was queued.
     The check and the job's end are one transaction (:meth:`Store.succeed_verification`);
     a library error (no board found, a pose that cannot be fitted) is raised, and

@@ -21,7 +21,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
-from calib.pool import TABLE_POOL
+from calib.maps import TABLE_POOL
 from service.api import (
     calibrations,
     cameras,

@@ -17,7 +17,7 @@ import numpy as np
 
 from calib.camera import Intrinsics
 from calib.maps import RemapTables, build_maps, optimal_new_camera
-from calib.profile import Profile
+from calib.profiles import Profile
 from service.budget import ByteBudget
 from service.cache import ByteLRU
 from service.errors import UnprocessableError

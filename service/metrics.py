@@ -12,7 +12,7 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, gene
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
-from calib.pool import TABLE_POOL
+from calib.maps import TABLE_POOL
 
 
 class _CacheCollector(Collector):

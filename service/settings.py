@@ -13,7 +13,7 @@ from pathlib import Path
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from calib.quality import QualityPolicy
+from calib.calibration import QualityPolicy
 
 
 def _split_tokens(text: str) -> tuple[str, ...]:
@@ -143,14 +143,14 @@ class Settings(BaseSettings):
     table_pool_bytes: int = Field(
         default=64 * 2**20,
         ge=0,
-        description="Most bytes of table buffers kept for reuse by new map builds (calib.pool: "
+        description="Most bytes of table buffers kept for reuse by new map builds (calib.maps.pool: "
         "memory already touched, no page faults); at most this stays allocated beyond the "
         "cache. 0 turns the pool off.",
     )
 
     quality_thresholds: dict[str, float] = Field(
         default_factory=dict,
-        description="Overrides of the quality gate's thresholds (calib.quality.QualityPolicy), "
+        description="Overrides of the quality gate's thresholds (calib.calibration.gate.QualityPolicy), "
         'as JSON, e.g. {"fail_rms_px": 3.0}; a job whose fit fails them ends rejected.',
     )
     calibration_max_evaluations: int = Field(

@@ -45,8 +45,8 @@ from sqlalchemy import (
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from calib.detect import target_from_dict
 from calib.errors import InvalidInputError
+from calib.targets import target_from_dict
 from service.db import (
     BEGIN_IMMEDIATE,
     SINGLE_READ,
@@ -127,7 +127,7 @@ class ProfileVersion:
 
 @dataclass(frozen=True)
 class Verification:
-    """One stored drift check (``result`` is :meth:`calib.verify.Verification.to_dict`)."""
+    """One stored drift check (``result`` is :meth:`calib.checks.verify.Verification.to_dict`)."""
 
     id: str
     camera_id: str

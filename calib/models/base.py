@@ -21,10 +21,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
-from calib.cubic import CHUNK_POINTS, PARALLEL_MIN_POINTS, RadialInverse
 from calib.errors import InvalidParameterError
+from calib.models.iterative import invert_distortion
+from calib.models.radial_inverse import CHUNK_POINTS, PARALLEL_MIN_POINTS, RadialInverse
 from calib.parallel import run_chunked
-from calib.solvers import invert_distortion
 
 ParamsLike = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
 

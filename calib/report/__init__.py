@@ -42,13 +42,14 @@ from typing import Any
 
 from numpy.typing import NDArray
 
-from calib.profile import Profile
+from calib.calibration.results import CalibrationResult, ModelComparison
+from calib.profiles.profile import Profile
 from calib.report import text
 from calib.report.context import make_context
 from calib.report.document import Cell, Figure, Report, Row, Table
 from calib.report.figures import draw_figures, radial_function
-from calib.results import CalibrationResult, ModelComparison, View
 from calib.simulate import VirtualCamera
+from calib.targets.views import View
 
 __all__ = ["Cell", "Figure", "Report", "Row", "Table", "make_report", "radial_function"]
 

@@ -15,13 +15,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.camera import Intrinsics
 from calib.errors import InvalidInputError
+from calib.maps.region import corner_radius, image_corners
 from calib.models import LensModel
-from calib.profile import Profile
-from calib.region import corner_radius, image_corners
-from calib.results import CalibrationResult, ModelComparison, View
+from calib.profiles.profile import Profile
 from calib.simulate import VirtualCamera
+from calib.targets.views import View
 
 #: Colours of the fits, in fit order (colour-blind-safe, Okabe-Ito).
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")

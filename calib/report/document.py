@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from calib.quality import Verdict
+from calib.calibration.verdict import Verdict
 
 
 @dataclass(frozen=True)

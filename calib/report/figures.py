@@ -11,10 +11,7 @@ several threads are drawn one at a time.
 
 from __future__ import annotations
 
-import io
 import math
-import threading
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import cv2
@@ -22,61 +19,66 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
-from calib.diff import ProjectionDiff, projection_diff
-from calib.maps import undistort_image
+from calib.maps.remap import undistort_image
 from calib.models import LensModel, RadialModel
-from calib.projection import undistort_points
+from calib.points import undistort_points
+from calib.report.axes import (
+    DRAWING,
+    FIG_WIDTH,
+    image_axes,
+    magnification,
+    new_figure,
+    png_bytes,
+    px_label,
+    round_125,
+    short_name,
+    times_label,
+)
 from calib.report.context import PALETTE, Context, Fit, camera_of, number, number_dict
 from calib.report.document import Figure
-from calib.results import View
+from calib.report.trust_figures import diff_figure, uncertainty_figure
 from calib.simulate import straight_lines
-from calib.uncertainty import uncertainty_grid
+from calib.targets.views import View
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
-    from matplotlib.figure import Figure as MplFigure
+    pass
 
-#: Resolution of the PNG figures (dots per inch of matplotlib's inches).
-DPI = 110
-#: Width of every figure in inches (the page shows it at most 1100 px wide).
-FIG_WIDTH = 11.0
+
 #: Samples of f(r) between 0 and the corner radius.
 RADIAL_SAMPLES = 600
+
+
 #: The straight-lines grid: lines per direction and samples per line.
 GRID_LINES = 11
+
+
 GRID_SAMPLES = 101
-#: The magnified error of a picture spans about this share of the image diagonal.
-MAGNIFIED_SHARE = 0.04
+
+
 #: Cells of the coverage grid along the image width.
 COVERAGE_CELLS = 12
-#: Grid columns of the uncertainty and difference heatmaps (rows follow the aspect).
-HEATMAP_COLUMNS = 64
+
+
 #: Views shown as residual-vector panels (the worst ones when there are more).
 MAX_VIEW_PANELS = 16
-#: Matplotlib is not thread-safe (its font cache and text layout are shared), so
-#: reports made in several threads (the service's thread pool) draw one at a time.
-_DRAWING = threading.Lock()
 
 
 def draw_figures(ctx: Context) -> list[Figure]:
     """Every figure the context has the data for, in report order."""
-    with _DRAWING:
+    with DRAWING:
         figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
         for draw in (
             _residual_vectors_figure,
             _residual_stats_figure,
             _coverage_figure,
             _image_figure,
-            _uncertainty_figure,
-            _diff_figure,
+            uncertainty_figure,
+            diff_figure,
         ):
             fig = draw(ctx)
             if fig is not None:
                 figures.append(fig)
     return figures
-
-
-# -- figure 1: f(r) ------------------------------------------------------------------
 
 
 def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
@@ -91,7 +93,7 @@ def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
 
 
 def _radial_figure(ctx: Context) -> Figure:
-    fig, (ax, dax) = _figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
+    fig, (ax, dax) = new_figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
     r = np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES)
     ref_name, ref_K, ref_model = ctx.reference
     # with nothing to compare, the right panel is the lens's own displacement (f_ref = 1)
@@ -147,7 +149,7 @@ def _radial_figure(ctx: Context) -> Figure:
         caption += (
             f"Right: the distortion in pixels (α = {ref_K.alpha:.1f} px); negative is barrel."
         )
-    return Figure("radial", "1. Radial distortion f(r)", caption, _png(fig))
+    return Figure("radial", "1. Radial distortion f(r)", caption, png_bytes(fig))
 
 
 def _radial_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
@@ -167,9 +169,6 @@ def _radial_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
     if valid < ctx.r_corner:
         out.append((valid, "valid radius", "#B00020", "-"))
     return out
-
-
-# -- figure 2: straight lines -----------------------------------------------------
 
 
 def _grid_lines(size: tuple[int, int]) -> FloatArray:
@@ -197,11 +196,11 @@ def _lines_figure(ctx: Context) -> Figure:
         backs.append((fit, back, straight_lines(camera, fit.intrinsics, fit.model)))
     errors = [float(np.nanmax(np.linalg.norm(b - ideal, axis=-1))) for _, b, _ in backs]
     largest = max([e for e in errors if math.isfinite(e)], default=0.0)
-    mag = _magnification(largest, ctx.size)
+    mag = magnification(largest, ctx.size)
     ncols = max(2, min(4, 1 + len(backs)))
     nrows = math.ceil((1 + len(backs)) / ncols)
     w, h = ctx.size
-    fig, axes = _figure(FIG_WIDTH / ncols * h / w * nrows + 0.5, ncols, nrows)
+    fig, axes = new_figure(FIG_WIDTH / ncols * h / w * nrows + 0.5, ncols, nrows)
     axes_list = list(np.ravel(axes))
     first = axes_list[0]
     for line in ideal:
@@ -216,18 +215,18 @@ def _lines_figure(ctx: Context) -> Figure:
         for line in shown:
             ax.plot(line[:, 0], line[:, 1], color=fit.colour, lw=1.0)
         ax.set_title(
-            f"{fit.name}\ndeviation {_px(numbers['max_deviation_px'])}, "
-            f"bow {_px(numbers['max_bow_px'])}",
+            f"{fit.name}\ndeviation {px_label(numbers['max_deviation_px'])}, "
+            f"bow {px_label(numbers['max_bow_px'])}",
             fontsize=9,
         )
     for ax in axes_list:
-        _image_axes(ax, ctx.size)
+        image_axes(ax, ctx.size)
     for ax in axes_list[1 + len(backs) :]:
         ax.set_visible(False)
     if backs:
         caption = (
             f"A grid of straight lines is distorted by {ref_name} and undistorted by each fit "
-            f"(its own intrinsics and lens); the error is drawn magnified {_times(mag)}. "
+            f"(its own intrinsics and lens); the error is drawn magnified {times_label(mag)}. "
             "Deviation: largest distance from the true line; bow: from the best straight "
             "line through the result (px)."
         )
@@ -237,10 +236,7 @@ def _lines_figure(ctx: Context) -> Figure:
             "full result (every fitted model) or the truth, each model's undistortion of it is "
             "drawn too."
         )
-    return Figure("lines", "2. Straight lines", caption, _png(fig))
-
-
-# -- figure 3: residuals ------------------------------------------------------------
+    return Figure("lines", "2. Straight lines", caption, png_bytes(fig))
 
 
 def _per_view(ctx: Context) -> list[tuple[str, FloatArray, FloatArray, NDArray[np.bool_]]] | None:
@@ -280,12 +276,12 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
     w, h = ctx.size
     lengths = np.concatenate([np.linalg.norm(r[~o], axis=1) for _, _, r, o in per_view])
     largest = float(np.max(lengths))
-    mag = _magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.08)
+    mag = magnification(float(np.percentile(lengths, 90)), ctx.size, share=0.08)
     ncols = min(4, len(shown))
     nrows = math.ceil(len(shown) / ncols)
-    fig, axes = _figure((FIG_WIDTH / ncols) * (h / w) * nrows + 0.4 * nrows, ncols, nrows)
+    fig, axes = new_figure((FIG_WIDTH / ncols) * (h / w) * nrows + 0.4 * nrows, ncols, nrows)
     axes_list = list(np.ravel(axes))
-    key_px = _round_125(float(np.percentile(lengths, 90)))
+    key_px = round_125(float(np.percentile(lengths, 90)))
     for ax, (name, uv_all, r_all, out) in zip(axes_list, shown, strict=False):
         uv, r = uv_all[~out], r_all[~out]
         rms = math.sqrt(float(np.mean(np.sum(r**2, axis=1)))) if len(r) else math.nan
@@ -315,8 +311,8 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
             fontproperties={"size": 7},
         )
         rejected = f", {int(out.sum())} rejected" if out.any() else ""
-        ax.set_title(f"{_short(name)}: RMS {rms:.3g} px{rejected}", fontsize=9)
-        _image_axes(ax, ctx.size)
+        ax.set_title(f"{short_name(name)}: RMS {rms:.3g} px{rejected}", fontsize=9)
+        image_axes(ax, ctx.size)
     for ax in axes_list[len(shown) :]:
         ax.set_visible(False)
     note = (
@@ -326,12 +322,12 @@ def _residual_vectors_figure(ctx: Context) -> Figure | None:
     )
     caption = (
         f"Residuals (observed minus predicted) of {ctx.primary.name} at every corner, "
-        f"magnified {_times(mag)}; the largest is {largest:.3g} px. Systematic patterns (all "
+        f"magnified {times_label(mag)}; the largest is {largest:.3g} px. Systematic patterns (all "
         "vectors pointing outwards near the edge, swirls) mean the model or the detection is "
         f"wrong; a random cloud is noise. Red crosses: the {res.n_outliers} corners the robust "
         "refinement rejected as outliers (the RMS is over the others)." + note
     )
-    return Figure("residual_vectors", "3a. Residual vectors per view", caption, _png(fig))
+    return Figure("residual_vectors", "3a. Residual vectors per view", caption, png_bytes(fig))
 
 
 def _residual_stats_figure(ctx: Context) -> Figure | None:
@@ -346,7 +342,7 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
         return None
     per_view = _per_view(ctx)
     panels = 1 + (res is not None) + (per_view is not None)
-    fig, axes = _figure(3.6, ncols=panels)
+    fig, axes = new_figure(3.6, ncols=panels)
     axes_list = list(np.ravel(axes))
     bars = axes_list[0]
     names = list(per_view_rms)
@@ -359,7 +355,7 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
         bars.legend(fontsize=8)
     bars.set_xticks(range(len(names)))
     bars.set_xticklabels(
-        [_short(n) for n in names], rotation=60 if len(names) > 6 else 0, ha="right", fontsize=7
+        [short_name(n) for n in names], rotation=60 if len(names) > 6 else 0, ha="right", fontsize=7
     )
     bars.set_ylabel("RMS (px)")
     bars.set_title("RMS per view")
@@ -416,10 +412,7 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
             " Right: residual length against the distance from the principal point; a rising "
             "RMS curve means the model bends away from the lens towards the edge."
         )
-    return Figure("residual_stats", "3b. Residual statistics", caption, _png(fig))
-
-
-# -- figure 4: coverage ----------------------------------------------------------------
+    return Figure("residual_stats", "3b. Residual statistics", caption, png_bytes(fig))
 
 
 def _coverage_figure(ctx: Context) -> Figure | None:
@@ -434,7 +427,7 @@ def _coverage_figure(ctx: Context) -> Figure | None:
     ny = max(1, round(nx * h / w))
     counts, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=(ny, nx), range=((0, h), (0, w)))
     covered = float(np.count_nonzero(counts)) / counts.size
-    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
+    fig, (ax,) = new_figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
     shown = np.ma.masked_equal(counts, 0)
     im = ax.imshow(
         shown,
@@ -467,7 +460,7 @@ def _coverage_figure(ctx: Context) -> Figure | None:
         reach += " Red: the valid radius; beyond it the model is not usable."
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="lower right")
-    _image_axes(ax, ctx.size)
+    image_axes(ax, ctx.size)
     ax.set_title(
         f"{len(uv)} corners in {len(ctx.views)} views; {100 * covered:.0f}% of the "
         f"{nx}x{ny} cells have data"
@@ -476,7 +469,7 @@ def _coverage_figure(ctx: Context) -> Figure | None:
         "Where the calibration has data: every corner (one colour per view), corners per cell, "
         "and their convex hull (dashed)." + reach
     )
-    return Figure("coverage", "4. Corner coverage", caption, _png(fig))
+    return Figure("coverage", "4. Corner coverage", caption, png_bytes(fig))
 
 
 def _radius_curve(K: Intrinsics, model: LensModel, r: float, samples: int = 361) -> FloatArray:
@@ -484,9 +477,6 @@ def _radius_curve(K: Intrinsics, model: LensModel, r: float, samples: int = 361)
     t = np.linspace(0.0, 2.0 * math.pi, samples)
     xy = r * np.stack([np.cos(t), np.sin(t)], axis=1)
     return K.pixels_from_normalized(model.distort(xy))
-
-
-# -- figure 6: one image before and after -----------------------------------------------
 
 
 def _image_figure(ctx: Context) -> Figure | None:
@@ -498,14 +488,14 @@ def _image_figure(ctx: Context) -> Figure | None:
     if image.dtype != np.uint8:
         image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     after = undistort_image(image, K, model)
-    fig, (before_ax, after_ax) = _figure(FIG_WIDTH / 2 * image.shape[0] / image.shape[1] + 0.6)
+    fig, (before_ax, after_ax) = new_figure(FIG_WIDTH / 2 * image.shape[0] / image.shape[1] + 0.6)
     cmap = "gray" if image.ndim == 2 else None
     shown = image if image.ndim == 2 else image[..., ::-1]
     before_ax.imshow(shown, cmap=cmap, vmin=0, vmax=255)
     after_ax.imshow(after if after.ndim == 2 else after[..., ::-1], cmap=cmap, vmin=0, vmax=255)
     view = next((v for v in ctx.views or [] if v.name == ctx.image_name), None)
     caption = (
-        f"{_short(ctx.image_name) or 'A calibration image'} as taken (left) and undistorted by "
+        f"{short_name(ctx.image_name) or 'A calibration image'} as taken (left) and undistorted by "
         f"{ctx.primary.name} with the same camera matrix (right)."
     )
     if view is not None:
@@ -531,7 +521,7 @@ def _image_figure(ctx: Context) -> Figure | None:
     for ax in (before_ax, after_ax):
         ax.set_xticks([])
         ax.set_yticks([])
-    return Figure("image", "6. Before and after undistortion", caption, _png(fig))
+    return Figure("image", "6. Before and after undistortion", caption, png_bytes(fig))
 
 
 def _board_rows(view: View) -> list[NDArray[np.int64]]:
@@ -547,12 +537,6 @@ def _board_rows(view: View) -> list[NDArray[np.int64]]:
     return rows
 
 
-def _short(name: str, limit: int = 28) -> str:
-    """A view or image name for a plot label: its file name, cut to ``limit`` characters."""
-    base = name.replace("\\", "/").rsplit("/", 1)[-1]
-    return base if len(base) <= limit else base[: limit - 1] + "…"
-
-
 def _bow(points: FloatArray) -> float:
     """Largest distance of ``points`` (n, 2) from their best straight line."""
     finite = points[np.isfinite(points).all(axis=1)]
@@ -561,182 +545,3 @@ def _bow(points: FloatArray) -> float:
     centred = finite - finite.mean(axis=0)
     _, _, vt = np.linalg.svd(centred, full_matrices=False)
     return float(np.max(np.abs(centred @ vt[1])))
-
-
-# -- figures 7 and 8: uncertainty and difference heatmaps --------------------------------
-
-
-def heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
-    """``(columns, rows)`` of a heatmap grid over an image of ``size``."""
-    w, h = size
-    return HEATMAP_COLUMNS, max(2, round(HEATMAP_COLUMNS * h / w))
-
-
-def _heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> Any:
-    """``values`` ``(R, C)`` on a grid spanning the image (pixel centres (0, 0) to
-    (w - 1, h - 1)), drawn over the image's pixel axes; NaN left blank."""
-    w, h = size
-    rows, cols = values.shape
-    du, dv = (w - 1) / (cols - 1) / 2, (h - 1) / (rows - 1) / 2
-    im = ax.imshow(
-        np.ma.masked_invalid(values),
-        extent=(-du, w - 1 + du, h - 1 + dv, -dv),
-        cmap=cmap,
-        interpolation="bilinear",
-        vmin=0.0,
-    )
-    _image_axes(ax, size)
-    return im
-
-
-def _outline(ax: Axes, polygon: FloatArray, label: str) -> None:
-    closed = np.vstack([polygon, polygon[:1]])
-    ax.plot(closed[:, 0], closed[:, 1], color="white", lw=2.2)
-    ax.plot(closed[:, 0], closed[:, 1], color="black", lw=1.0, ls="--", label=label)
-
-
-def _uncertainty_figure(ctx: Context) -> Figure | None:
-    cov = ctx.profile.covariance
-    if cov is None:
-        ctx.missing.append(
-            (
-                "Projection uncertainty",
-                "needs a profile with the parameter covariance (calibrated by this version "
-                "of undistort, not imported)",
-            )
-        )
-        return None
-    grid = uncertainty_grid(ctx.profile, heatmap_grid(ctx.size))
-    s = grid.summary()
-    w, h = ctx.size
-    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
-    im = _heatmap(ax, grid.sigma, ctx.size, "magma_r")
-    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="1σ uncertainty, worst direction (px)")
-    if ctx.views is not None:
-        uv = np.concatenate([v.image_points for v in ctx.views])
-        ax.scatter(uv[:, 0], uv[:, 1], s=2, color="#1f77b4", label="corners")
-    _outline(ax, cov.coverage, "data region (corners' hull)")
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(
-        f"median {_px(s['median_covered'] or math.nan)}, max {_px(s['max_covered'] or math.nan)} "
-        f"in the data region; max {_px(s['max'] or math.nan)} over the image"
-    )
-    caption = (
-        "Projection uncertainty at infinity: the 1σ spread of each raw pixel's ray, after the "
-        "best-fitting rotation, in its worst direction (from the refinement's covariance, "
-        f"σ = {cov.sigma_px:.3g} px from the residuals; docs/conventions.md). Outside the "
-        "dashed data region the model extrapolates and the uncertainty grows."
-    )
-    return Figure("uncertainty", "7. Projection uncertainty", caption, _png(fig))
-
-
-def _diff_figure(ctx: Context) -> Figure | None:
-    if ctx.previous is None:  # a first calibration: nothing to compare with, nothing missing
-        return None
-    diff = projection_diff(ctx.previous, ctx.profile, ctx.size, heatmap_grid(ctx.size))
-    png = _diff_png(diff)
-    s, c = diff.stats(), diff.stats(diff.covered) if diff.covered.any() else None
-    caption = (
-        "The pixel difference between the previous calibration and this one over the image, "
-        f"after the best-fitting rotation (fitted over the {diff.fit_region}), as "
-        f"mrcal-show-projection-diff: median {_px(s['median'] or math.nan)}, p95 "
-        f"{_px(s['p95'] or math.nan)}, max {_px(s['max'] or math.nan)}"
-        + (
-            f"; where both data are: median {_px(c['median'] or math.nan)}, max "
-            f"{_px(c['max'] or math.nan)}."
-            if c
-            else "."
-        )
-    )
-    return Figure("diff", "8. Difference to the previous calibration", caption, png)
-
-
-def diff_png(diff: ProjectionDiff) -> bytes:
-    """The heatmap of a :class:`calib.diff.ProjectionDiff` as PNG (the report's figure 8)."""
-    with _DRAWING:
-        return _diff_png(diff)
-
-
-def _diff_png(diff: ProjectionDiff) -> bytes:
-    w, h = diff.size
-    fig, (ax,) = _figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
-    im = _heatmap(ax, diff.difference, diff.size, "viridis")
-    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="projection difference (px)")
-    if diff.covered.any():
-        ax.contour(
-            diff.pixels[..., 0],
-            diff.pixels[..., 1],
-            diff.covered.astype(float),
-            levels=[0.5],
-            colors="white",
-            linewidths=1.2,
-            linestyles="--",
-        )
-    s = diff.stats()
-    ax.set_title(
-        f"median {_px(s['median'] or math.nan)}, max {_px(s['max'] or math.nan)}"
-        + (" (dashed: where both data are)" if diff.covered.any() else "")
-    )
-    return _png(fig)
-
-
-# -- drawing helpers --------------------------------------------------------------------
-
-
-def _figure(
-    height: float,
-    ncols: int = 2,
-    nrows: int = 1,
-    width_ratios: Sequence[float] | None = None,
-    width: float = FIG_WIDTH,
-) -> tuple[MplFigure, Any]:
-    """A figure (Agg, no pyplot) of ``nrows x ncols`` axes: ``(figure, flat axes array)``."""
-    from matplotlib.figure import Figure as MplFigure
-
-    fig = MplFigure(figsize=(width, max(height, 2.0)), dpi=DPI, layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False, width_ratios=width_ratios)
-    return fig, axes.ravel()
-
-
-def _png(fig: MplFigure) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    return buf.getvalue()
-
-
-def _image_axes(ax: Axes, size: tuple[int, int]) -> None:
-    """Pixel axes of an image: y down, equal aspect, the image frame drawn."""
-    w, h = size
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.tick_params(labelsize=7)
-
-
-def _magnification(
-    largest_px: float, size: tuple[int, int], share: float = MAGNIFIED_SHARE
-) -> float:
-    """A 1-2-5 factor that makes an error of ``largest_px`` span ``share`` of the diagonal."""
-    if not (largest_px > 0 and math.isfinite(largest_px)):
-        return 1.0
-    return max(1.0, _round_125(share * math.hypot(*size) / largest_px))
-
-
-def _round_125(value: float) -> float:
-    """The largest of 1, 2, 5 times a power of ten that is <= ``value`` (1 for 0)."""
-    if not (value > 0 and math.isfinite(value)):
-        return 1.0
-    exponent = math.floor(math.log10(value))
-    mantissa = max(m for m in (1, 2, 5) if m * 10.0**exponent <= value * (1 + 1e-12))
-    return float(mantissa * 10.0**exponent)
-
-
-def _times(mag: float) -> str:
-    return f"×{mag:,.0f}" if mag >= 1 else f"×{mag:g}"
-
-
-def _px(value: float) -> str:
-    return "n/a" if not math.isfinite(value) else f"{value:.3g} px"

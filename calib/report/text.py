@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from calib.calibration.verdict import Verdict
 from calib.models import LensModel
-from calib.quality import Verdict
 from calib.report.context import Context, number, number_dict
 from calib.report.document import Cell, Row, Table
 

@@ -14,7 +14,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
 from numpy.typing import NDArray
 
-from calib.detect import (
+from calib.calibration.refine import parse_fix
+from calib.calibration.results import without_arrays
+from calib.models.keys import MAX_KEY_LENGTH, parse_model_key
+from calib.targets import (
     DEFAULT_TARGET,
     TARGETS,
     Target,
@@ -22,10 +25,7 @@ from calib.detect import (
     decode_image,
     make_target,
 )
-from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
-from calib.pointsfile import PointsFile, parse_points
-from calib.refine import parse_fix
-from calib.results import without_arrays
+from calib.targets.pointsfile import PointsFile, parse_points
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError, public_detail
@@ -114,7 +114,7 @@ def target_of_form(
 
 
 def check_model(model: str, segments: int) -> str:
-    """The model key, validated by the one grammar (:mod:`calib.modelkeys`): a bad
+    """The model key, validated by the one grammar (:mod:`calib.models.keys`): a bad
     key or K is a 422 naming it."""
     spec = parse_model_key(model, segments)
     return spec if isinstance(spec, str) else spec.key

@@ -23,11 +23,11 @@ from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
-from calib.calibrate import detect_images
-from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
-from calib.pointsfile import parse_points
-from calib.uncertainty import uncertainty_grid
-from calib.verify import Verification, verify, verify_detections
+from calib.checks.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
+from calib.checks.uncertainty import uncertainty_grid
+from calib.checks.verify import Verification, verify, verify_detections
+from calib.targets import detect_images
+from calib.targets.pointsfile import parse_points
 from service.api.calibrations import (
     QUEUE_ERRORS,
     DictionaryForm,
@@ -436,7 +436,8 @@ def get_diff_heatmap(
     to: VersionQuery = None,
 ) -> Response:
     """The difference of ``GET /diff`` as a heatmap (the report's figure), PNG."""
-    from calib.report.figures import diff_png, heatmap_grid
+    from calib.report.axes import heatmap_grid
+    from calib.report.trust_figures import diff_png
 
     record, profile = maps.profile(camera_id, to)
     grid = heatmap_grid(profile.image_size)

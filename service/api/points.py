@@ -18,7 +18,7 @@ from fastapi import APIRouter, Depends, Request
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from calib.projection import distort_points, undistort_points
+from calib.points import distort_points, undistort_points
 from service.api.cameras import ERRORS, CameraPath
 from service.api.maps import AlphaQuery, HeightQuery, WidthQuery
 from service.api.profiles import VersionQuery

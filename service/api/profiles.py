@@ -9,7 +9,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from calib.profile import Profile, detect_format, read_profile, write_profile
+from calib.profiles import Profile, detect_format, read_profile, write_profile
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
@@ -70,7 +70,7 @@ def get_profile(
     headers = _version_headers(record)
     if format == "json":
         return Response(record.document, media_type="application/json", headers=headers)
-    # JSON is the stored document itself; the YAML formats are written by calib.profile
+    # JSON is the stored document itself; the YAML formats are written by calib.profiles.profile
     text = write_profile(profile, format, camera_id)
     return Response(text, media_type="application/yaml", headers=headers)
 

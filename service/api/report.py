@@ -18,9 +18,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request, Response
 
-from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
-from calib.detect import Detection, decode_image, target_from_dict
-from calib.profile import Profile
+from calib.calibration import CalibrationResult, ModelComparison
+from calib.profiles import Profile
+from calib.targets import Detection, View, decode_image, target_from_dict, views_from_detections
 from service.api.cameras import ERRORS, CameraPath
 from service.api.profiles import VersionQuery
 from service.cache import ByteLRU
@@ -115,7 +115,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
 def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
     """The job's correspondences, and the name and pixels of its first image with the target."""
     if job.input_kind == "points":
-        from calib.pointsfile import parse_points
+        from calib.targets.pointsfile import parse_points
 
         points = store.load_inputs(job.id)[0]
         return list(parse_points(points.data or b"", points.name).views), "", None

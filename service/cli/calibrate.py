@@ -13,13 +13,19 @@ import json
 import sys
 from typing import Any, TextIO
 
-from calib.calibrate import calibrate_images
-from calib.detect import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
+from calib.calibration import (
+    FAIL,
+    PASS,
+    CalibrationResult,
+    ModelComparison,
+    QualityPolicy,
+    Verdict,
+    calibrate_images,
+)
+from calib.calibration.refine import FIX_NAMES, parse_fix
 from calib.errors import CalibError, InvalidInputError
-from calib.modelkeys import model_key_choices, parse_model_key
-from calib.quality import FAIL, PASS, QualityPolicy, Verdict
-from calib.refine import FIX_NAMES, parse_fix
-from calib.results import CalibrationResult, ModelComparison
+from calib.models.keys import model_key_choices, parse_model_key
+from calib.targets import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
 from service.cli.profiles import add_output_arguments, write_profile_file
 
 BAR_WIDTH = 30
@@ -120,7 +126,7 @@ def _threshold(text: str) -> tuple[str, float]:
 
 
 def _model_key(text: str) -> str:
-    """argparse type: the one model-key grammar (:mod:`calib.modelkeys`)."""
+    """argparse type: the one model-key grammar (:mod:`calib.models.keys`)."""
     try:
         parse_model_key(text)
     except CalibError as exc:
@@ -214,8 +220,8 @@ class ProgressBar:
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    from calib.calibrate import calibrate
-    from calib.pointsfile import load_points
+    from calib.calibration import calibrate
+    from calib.targets.pointsfile import load_points
 
     bar = ProgressBar()
     fit_options: dict[str, Any] = {

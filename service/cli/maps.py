@@ -32,8 +32,8 @@ from calib.maps import (
     optimal_new_camera,
     undistort_image,
 )
-from calib.profile import load_profile
-from calib.projection import distort_points, undistort_points
+from calib.points import distort_points, undistort_points
+from calib.profiles import load_profile
 from service.maps_service import npz_bytes
 
 #: The table types the command offers (float32x2 is a library-only layout).

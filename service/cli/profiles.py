@@ -1,13 +1,13 @@
 """``undistort export``, and the profile files every subcommand reads and writes.
 
 Wherever the command takes a profile it reads our JSON, OpenCV FileStorage YAML
-or ROS camera_info YAML (:func:`calib.profile.load_profile`, by content); where
+or ROS camera_info YAML (:func:`calib.profiles.formats.load_profile`, by content); where
 it writes one (``calibrate --out``, ``export``) the file name picks the format:
 ``.yaml``/``.yml`` OpenCV, ``.ros.yaml``/``.ros.yml`` ROS, anything else JSON
 (``--format`` overrides). A lens those YAML formats cannot express (piecewise,
 r1r2) is refused unless ``--approximate``: then the closest OpenCV model over the
 valid image area is written and its largest deviation in px stated, refused
-above ``--max-deviation`` (default :data:`calib.approximate.MAX_DEVIATION_PX`).
+above ``--max-deviation`` (default :data:`calib.profiles.approximate.MAX_DEVIATION_PX`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import argparse
 import sys
 from typing import Any
 
-from calib.approximate import MAX_DEVIATION_PX, approximate_opencv
-from calib.profile import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
+from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
+from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 
 
 def register(subparsers: Any) -> None:

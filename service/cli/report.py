@@ -64,11 +64,11 @@ def register(subparsers: Any) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from calib.calibrate import CalibrationResult, ModelComparison, views_from_detections
-    from calib.detect import load_image
-    from calib.pointsfile import load_points
-    from calib.profile import load_profile
+    from calib.calibration import CalibrationResult, ModelComparison
+    from calib.profiles import load_profile
     from calib.report import make_report
+    from calib.targets import load_image, views_from_detections
+    from calib.targets.pointsfile import load_points
 
     profile = load_profile(args.profile)
     result: CalibrationResult | ModelComparison | None = None

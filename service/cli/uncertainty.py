@@ -16,15 +16,14 @@ import math
 import sys
 from typing import Any
 
-from calib.calibrate import detect_images
-from calib.detect import load_image
-from calib.diff import DEFAULT_GRID, projection_diff
+from calib.checks.diff import DEFAULT_GRID, projection_diff
+from calib.checks.uncertainty import projection_uncertainty, uncertainty_grid
+from calib.checks.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
-from calib.pointsfile import load_points
-from calib.profile import load_profile
-from calib.uncertainty import projection_uncertainty, uncertainty_grid
-from calib.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
+from calib.profiles import load_profile
+from calib.targets import detect_images, load_image
+from calib.targets.pointsfile import load_points
 from service.cli.calibrate import add_target_arguments, target_from_args
 from service.cli.maps import parse_size, read_stdin_points
 

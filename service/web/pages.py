@@ -16,9 +16,9 @@ from urllib.parse import quote, urlencode
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
-from calib.detect import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from calib.errors import CalibError
-from calib.modelkeys import model_key_choices
+from calib.models.keys import model_key_choices
+from calib.targets import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from service.api.cameras import CameraPath
 from service.api.checks import version_diff
 from service.auth import Tokens

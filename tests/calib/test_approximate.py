@@ -1,4 +1,4 @@
-"""calib.approximate: the closest OpenCV lens to one OpenCV cannot express, and its deviation.
+"""calib.profiles.approximate: the closest OpenCV lens to one OpenCV cannot express, and its deviation.
 
 Reference: cv2.projectPoints with the fitted (k1, k2, p1, p2, k3) images the
 same undistorted rays; its distance from the original lens's raw pixels is the
@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.approximate import MAX_DEVIATION_PX, approximate_opencv
 from calib.errors import InvalidInputError
 from calib.models import make_model
-from calib.profile import Profile, from_opencv_yaml, to_opencv_yaml
+from calib.profiles import Profile, from_opencv_yaml, to_opencv_yaml
+from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 from tests.support.lenses import HD, HD_SIZE, sample_model
 
 #: A gentle piecewise lens (the kind a narrow-angle camera fits), close to polynomial.

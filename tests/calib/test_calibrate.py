@@ -16,17 +16,8 @@ import numpy as np
 import pytest
 
 from calib import MODELS
-from calib.calibrate import (
-    ALL_FITS,
-    CalibrationResult,
-    ModelComparison,
-    View,
-    _folding,
-    calibrate,
-    calibrate_images,
-    views_from_detections,
-)
-from calib.detect import ChessboardTarget, Detection, load_image
+from calib.calibration import CalibrationResult, ModelComparison, calibrate, calibrate_images
+from calib.calibration.plausible import folding_reason
 from calib.errors import (
     CalibrationError,
     InvalidInputError,
@@ -34,14 +25,16 @@ from calib.errors import (
     UnknownModelError,
 )
 from calib.models import make_model
-from calib.pointsfile import zhang_views
-from calib.profile import Profile
+from calib.models.keys import ALL_FITS
+from calib.profiles import Profile
 from calib.simulate import (
     chessboard_camera,
     radial_error,
     render_chessboards,
     virtual_camera,
 )
+from calib.targets import ChessboardTarget, Detection, View, load_image, views_from_detections
+from calib.targets.pointsfile import zhang_views
 from tests.support.lenses import SAMPLES
 
 
@@ -313,8 +306,8 @@ def test_rejects_malformed_views() -> None:
 
 def test_non_monotonic_fit_fails_with_that_reason() -> None:
     folding = make_model("r2r4", {"k1": -1.2, "k2": 0.0})  # r f(r) peaks at r = 0.527
-    assert _folding(folding, 0.5, "r2r4") is None
-    assert "not monotonic" in str(_folding(folding, 0.6, "r2r4"))
+    assert folding_reason(folding, 0.5, "r2r4") is None
+    assert "not monotonic" in str(folding_reason(folding, 0.6, "r2r4"))
 
 
 def test_calibrate_images_skips_rejected_and_checks_sizes() -> None:

@@ -1,4 +1,4 @@
-"""The closed-form inverses (calib.cubic) over random valid parameters and the hard cases."""
+"""The closed-form inverses (calib.models.cubic) over random valid parameters and the hard cases."""
 
 from __future__ import annotations
 
@@ -9,10 +9,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from calib import cubic, make_model
-from calib.cubic import RadialInverse, cubic_root_in
+from calib import make_model
+from calib.models import radial_inverse
 from calib.models.base import RadialModel
+from calib.models.cubic import cubic_root_in
 from calib.models.piecewise import Piecewise
+from calib.models.radial_inverse import RadialInverse
 
 # The inverse r(r_d) is conditioned by 1/g with g = d(r f)/dr: an error of one
 # rounding in r_d becomes eps/g in r. Where g < 1e-3 the lens is at its fold and
@@ -31,9 +33,9 @@ def check_roundtrip(model: RadialModel, r_max: float, n: int = 2001) -> None:
     xy = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=-1)
     # Both paths of the closed form: point by point, and (where the lens has
     # one) the vectorised seeded path that large arrays take.
-    for min_points in (cubic.SEEDED_MIN_POINTS, 1):
+    for min_points in (radial_inverse.SEEDED_MIN_POINTS, 1):
         with pytest.MonkeyPatch.context() as patch:
-            patch.setattr(cubic, "SEEDED_MIN_POINTS", min_points)
+            patch.setattr(radial_inverse, "SEEDED_MIN_POINTS", min_points)
             back, ok = model.undistort(model.distort(xy))
         assert ok.all()
         err = np.abs(back - xy).max()
@@ -189,7 +191,7 @@ def test_seeded_path_agrees_with_the_closed_form(
     pix = pts * 500.0 + [320.0, 240.0]
     pre = np.array([[1 / 500.0, 0.0, -320.0 / 500.0], [0.0, 1 / 500.0, -240.0 / 500.0]])
     post = np.array([[480.0, 0.0, 300.0], [0.0, 480.0, 250.0], [1e-4, 0.0, 1.0]])
-    monkeypatch.setattr(cubic, "SEEDED_MIN_POINTS", 1000)
+    monkeypatch.setattr(radial_inverse, "SEEDED_MIN_POINTS", 1000)
     got, ok = inverse(pix, pre=pre, post=post)
     want, want_ok = inverse._closed_form(pix, pre, True, post, True)
     np.testing.assert_array_equal(ok, want_ok)

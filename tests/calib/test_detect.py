@@ -6,7 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.detect import (
+from calib.errors import InvalidInputError
+from calib.models import make_model
+from calib.simulate import chessboard_camera, render_chessboards
+from calib.targets import (
     ChessboardTarget,
     Detection,
     board_points,
@@ -14,9 +17,6 @@ from calib.detect import (
     load_image,
     parse_pattern,
 )
-from calib.errors import InvalidInputError
-from calib.models import make_model
-from calib.simulate import chessboard_camera, render_chessboards
 
 PATTERN = (9, 6)
 SQUARE = 25.0

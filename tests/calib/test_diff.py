@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.calibrate import CalibrationResult, calibrate, detect_images, views_from_detections
+from calib.calibration import CalibrationResult, calibrate
 from calib.camera import Intrinsics, pixel_grid
-from calib.detect import ChessboardTarget, load_image
-from calib.diff import projection_diff
+from calib.checks.diff import projection_diff
 from calib.errors import InvalidInputError
 from calib.models import make_model
-from calib.profile import Profile
-from calib.projection import project_points
+from calib.points import project_points
+from calib.profiles import Profile
 from calib.simulate import chessboard_camera
+from calib.targets import ChessboardTarget, detect_images, load_image, views_from_detections
 
 SIZE = (1920, 1080)
 PINHOLE = make_model("r2r4", {"k1": 0.0, "k2": 0.0})

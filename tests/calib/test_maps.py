@@ -16,21 +16,21 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import calib.maps as maps_module
+import calib.maps.remap as maps_module
 from calib import Intrinsics, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
 from calib.maps import (
     INTERPOLATIONS,
     OUTSIDE,
-    REMAP_BAND_PIXELS,
     RemapTables,
-    _radial_table,
     build_maps,
     distort_image,
     optimal_new_camera,
     remap_image,
     undistort_image,
 )
+from calib.maps.remap import REMAP_BAND_PIXELS
+from calib.maps.tables import _radial_table
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
 from calib.models.piecewise import MAX_SEGMENTS
@@ -212,7 +212,7 @@ def test_tables_are_the_forward_model_to_float32_rounding(model_id: str, rotate:
     # by the model's own (numpy) distort and projected with A, then compared
     # with the float32 table: at most half a float32 step from it (correct
     # rounding), plus 1e-9 px for the float64 evaluations' own rounding. The
-    # three rotations are the kernels' three row cases (calib.map_kernels:
+    # three rotations are the kernels' three row cases (calib.maps.kernels:
     # upright, affine, projective); the extra lenses the kernels' two ways of
     # evaluating a piecewise f (truncated powers, selects).
     model = lens(model_id)

@@ -1,12 +1,12 @@
-"""Tests of calib.modelkeys: the one model-key grammar of the CLI, the API and the web form."""
+"""Tests of calib.models.keys: the one model-key grammar of the CLI, the API and the web form."""
 
 from __future__ import annotations
 
 import pytest
 
 from calib.errors import InvalidParameterError, UnknownModelError
-from calib.modelkeys import ALL_FITS, FitSpec, model_key_choices, parse_model_key
 from calib.models import MODELS
+from calib.models.keys import ALL_FITS, FitSpec, model_key_choices, parse_model_key
 from calib.models.piecewise import MAX_SEGMENTS
 
 

@@ -10,7 +10,7 @@ import pytest
 from calib import MODELS, make_model, model_from_dict
 from calib.errors import InvalidParameterError, ShapeError, UnknownModelError
 from calib.models.base import RadialModel
-from calib.solvers import invert_distortion
+from calib.models.iterative import invert_distortion
 from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
 MODEL_IDS = sorted(MODELS)
@@ -166,7 +166,7 @@ def test_some_models_have_a_closed_form_inverse() -> None:
 @pytest.mark.parametrize("model_id", CLOSED_FORM)
 @pytest.mark.parametrize("strength", [1.0, 3.0])
 def test_closed_form_inverse_matches_the_generic_solver(model_id: str, strength: float) -> None:
-    """Every closed-form inverse against calib.solvers.invert_distortion (damped Newton on
+    """Every closed-form inverse against calib.models.iterative.invert_distortion (damped Newton on
     the forward model, an independent computation): the same points, the same validity,
     over the whole distorted image and, with the lens exaggerated, past its fold."""
     params, options = SAMPLES[model_id]

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from calib.errors import InvalidInputError
-from calib.pointsfile import load_points, parse_points, points_file, zhang_views
 from calib.simulate import virtual_camera
+from calib.targets.pointsfile import load_points, parse_points, points_file, zhang_views
 
 
 def sample_doc() -> dict:

@@ -1,4 +1,4 @@
-"""Tests of calib.pool: buffers are reused only when nothing refers to them, within the limit."""
+"""Tests of calib.maps.pool: buffers are reused only when nothing refers to them, within the limit."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from calib import Intrinsics, make_model
-from calib.maps import build_maps
-from calib.pool import TABLE_POOL, BufferPool
+from calib.maps import TABLE_POOL, build_maps
+from calib.maps.pool import BufferPool
 
 MB = 1 << 20
 

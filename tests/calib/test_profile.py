@@ -11,7 +11,7 @@ import pytest
 
 from calib import Intrinsics, make_model
 from calib.errors import InvalidInputError, InvalidParameterError, UnknownModelError
-from calib.profile import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
+from calib.profiles import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
 from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
 

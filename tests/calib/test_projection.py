@@ -8,7 +8,7 @@ import pytest
 
 from calib import Intrinsics, distort_points, make_model, project_points, undistort_points
 from calib.errors import InvalidParameterError, ShapeError
-from calib.solvers import invert_distortion
+from calib.models.iterative import invert_distortion
 from tests.support.lenses import HD, HD_SIZE, SAMPLES
 
 OPENCV_MODELS = ["r2r4", "opencv5"]

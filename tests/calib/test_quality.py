@@ -1,4 +1,4 @@
-"""Tests of calib.quality: the policy's named thresholds and the verdict's reasons."""
+"""Tests of calib.calibration.gate: the policy's named thresholds and the verdict's reasons."""
 
 from __future__ import annotations
 
@@ -7,10 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from calib.calibrate import calibrate
+from calib.calibration import (
+    FAIL,
+    PASS,
+    WARN,
+    CalibrationResult,
+    QualityPolicy,
+    Verdict,
+    assess,
+    calibrate,
+)
 from calib.errors import InvalidParameterError
-from calib.quality import FAIL, PASS, WARN, QualityPolicy, Verdict, assess
-from calib.results import CalibrationResult
 from calib.simulate import virtual_camera
 
 
@@ -75,7 +82,7 @@ def test_duplicate_views_are_found_by_their_corners() -> None:
     # corners: a duplicate) and a copy of view 3 with its points in reverse order
     # (the same corners, but not the same target points in the same order: not
     # compared). Reference: the median corner distance computed here directly.
-    from calib.results import View
+    from calib.targets import View
 
     cam = virtual_camera(1)
     rng = np.random.default_rng(5)

@@ -1,15 +1,17 @@
-"""Tests of calib.refine: the Jacobian of eq. (5), its whitening, fix flags, weights."""
+"""Tests of calib.calibration.refine: the Jacobian of eq. (5), its whitening, fix flags, weights."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from calib.calibration.covariance import covariance
+from calib.calibration.refine import Problem, Refinement, parse_fix, solve
 from calib.errors import InvalidParameterError
 from calib.models import make_model
-from calib.refine import Problem, Refinement, covariance, parse_fix, polish, solve
-from calib.results import View
 from calib.simulate import virtual_camera
+from calib.targets import View
+from tests.support.refinement import gradient, polish, sparse_jacobian
 
 
 @pytest.mark.parametrize(
@@ -34,7 +36,7 @@ def test_jacobian_matches_finite_differences(model_id: str, options: dict) -> No
         "piecewise": [0.97, -0.08, 0.92, 0.9][: 1 + options.get("segments", 2)],
     }[model_id]
     x = problem.pack(cam.intrinsics, np.array(params), cam.rvecs + 0.01, cam.tvecs + 0.1)
-    analytic = problem.jacobian(x).toarray()
+    analytic = sparse_jacobian(problem, x).toarray()
     numeric = np.empty_like(analytic)
     for j in range(len(x)):
         h = 1e-6 * max(1.0, abs(x[j]))
@@ -65,12 +67,12 @@ def test_whitened_jacobian_is_jacobian_times_T(model_id: str, equal_views: bool)
     n = len(x)
     T = np.stack([white.x_from_z(e) for e in np.eye(n)], axis=1)  # x = T z is linear
     np.testing.assert_allclose(white.z_from_x(white.x_from_z(x)), x, atol=1e-9 * np.abs(x).max())
-    expected = problem.jacobian(x).toarray() @ T
+    expected = sparse_jacobian(problem, x).toarray() @ T
     np.testing.assert_allclose(
-        problem.jacobian(x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()
+        sparse_jacobian(problem, x, white).toarray(), expected, atol=1e-9 * np.abs(expected).max()
     )
     # At the whitening point J^T J in z is the identity (r2's columns included).
-    Jz = problem.jacobian(x, white).toarray()
+    Jz = sparse_jacobian(problem, x, white).toarray()
     np.testing.assert_allclose(Jz.T @ Jz, np.eye(n), atol=1e-8)
 
 
@@ -83,7 +85,7 @@ def test_jacobian_is_sparse_and_linear_in_views() -> None:
         x = problem.pack(
             cam.intrinsics, np.array([1.0, 0.0, 1.0]), cam.rvecs[:n_views], cam.tvecs[:n_views]
         )
-        jac = problem.jacobian(x)
+        jac = sparse_jacobian(problem, x)
         rows = jac.shape[0]
         # Per row: 5 intrinsics + 3 distortion + 6 own pose, plus (for the rows
         # outside the view holding r2) the 6 columns of that view's pose.
@@ -123,7 +125,7 @@ def test_fixed_parameters_stay_fixed_and_jacobian_matches(fix: tuple[str, ...]) 
     held = {"skew": 1, "aspect": 1, "principal-point": 2}
     assert problem.n_global == 5 + 3 - sum(held[f] for f in fix)
     x = problem.pack(cam.intrinsics, np.array([0.97, -0.08, 0.92]), cam.rvecs, cam.tvecs)
-    analytic = problem.jacobian(x).toarray()
+    analytic = sparse_jacobian(problem, x).toarray()
     numeric = np.empty_like(analytic)
     for j in range(len(x)):
         e = np.zeros_like(x)
@@ -182,12 +184,12 @@ def test_gradient_and_its_whitened_form_match_the_sparse_jacobian(model_id: str)
     problem.set_inliers(inliers)
     dist = np.array([0.97, -0.1, 0.9]) if model_id == "piecewise" else np.array([-0.3, 0.1])
     x = problem.pack(cam.intrinsics, dist, cam.rvecs, cam.tvecs)
-    r, g = problem.gradient(x)
+    r, g = gradient(problem, x)
     np.testing.assert_allclose(r, problem.residuals(x))
-    expected = problem.jacobian(x).T @ r
+    expected = sparse_jacobian(problem, x).T @ r
     np.testing.assert_allclose(g, expected, atol=1e-10 * np.abs(expected).max())
     white = problem.whitening(x)
-    expected_z = problem.jacobian(x, white).T @ r
+    expected_z = sparse_jacobian(problem, x, white).T @ r
     np.testing.assert_allclose(
         white.z_gradient(g), expected_z, atol=1e-9 * np.abs(expected_z).max()
     )

@@ -12,20 +12,14 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import (
-    CalibrationResult,
-    ModelComparison,
-    calibrate,
-    calibrate_images,
-    views_from_detections,
-)
+from calib.calibration import CalibrationResult, ModelComparison, calibrate, calibrate_images
 from calib.camera import Intrinsics
-from calib.detect import ChessboardTarget, load_image
 from calib.errors import InvalidInputError
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.report import Report, make_report, radial_function
 from calib.simulate import VirtualCamera, chessboard_camera, render_chessboard
+from calib.targets import ChessboardTarget, load_image, views_from_detections
 
 PATTERN = (9, 6)
 SQUARE = 1.0
@@ -178,7 +172,7 @@ def test_radial_function_matches_the_model() -> None:
 
 def test_calib_does_not_import_matplotlib() -> None:
     code = (
-        "import sys, calib, calib.report, calib.calibrate, calib.simulate, calib.maps; "
+        "import sys, calib, calib.report, calib.calibration.calibrate, calib.simulate, calib.maps; "
         "sys.exit('matplotlib' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
@@ -235,8 +229,8 @@ def test_html_escapes_every_value() -> None:
 
 def test_uncertainty_and_diff_figures() -> None:
     """Figure 7 needs the profile's covariance, figure 8 a previous calibration; their
-    captions carry the numbers of calib.uncertainty / calib.diff on the same profiles."""
-    from calib.diff import projection_diff
+    captions carry the numbers of calib.checks.uncertainty / calib.checks.diff on the same profiles."""
+    from calib.checks.diff import projection_diff
 
     result, _ = _comparison()
     figures = {f.key: f for f in _full_report().figures}

@@ -6,12 +6,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from calib.calibrate import calibrate
+from calib.calibration import CalibrationResult, QualityPolicy, assess, calibrate
 from calib.models import make_model
-from calib.quality import QualityPolicy, assess
 from calib.report import make_report
-from calib.results import CalibrationResult, View
 from calib.simulate import chessboard_camera
+from calib.targets import View
 
 
 def _fit_with_outliers() -> CalibrationResult:

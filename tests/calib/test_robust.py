@@ -1,16 +1,18 @@
-"""Tests of the robust refinement (calib.robust and its loop in calib.calibrate)."""
+"""Tests of the robust refinement (calib.calibration.outliers and its loop in calib.calibration.calibrate)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calib.calibrate import calibrate
+from calib.calibration import CalibrationResult, calibrate
+from calib.calibration.outliers import OutlierPolicy, flag_outliers, robust_sigma
+from calib.calibration.results import INTRINSIC_NAMES
 from calib.errors import InvalidParameterError
 from calib.models import make_model
-from calib.results import INTRINSIC_NAMES, CalibrationResult, View
-from calib.robust import OutlierPolicy, flag_outliers, robust_sigma
 from calib.simulate import chessboard_camera
+from calib.targets import View
+from tests.support.refinement import sparse_jacobian
 
 NOISE_PX = 0.2
 
@@ -105,8 +107,7 @@ def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> Non
 
 @pytest.fixture(scope="module")
 def opencv_views(shared_data) -> dict[str, list[View]]:
-    from calib.calibrate import views_from_detections
-    from calib.detect import ChessboardTarget, load_image
+    from calib.targets import ChessboardTarget, load_image, views_from_detections
 
     board = ChessboardTarget((9, 6), 1.0)
     out = {}
@@ -145,7 +146,7 @@ def test_refits_end_at_the_optimum_of_the_final_inliers(model_key: str) -> None:
     # inliers, from the robust fit's own solution.
     import scipy.optimize
 
-    from calib.refine import Problem, Refinement
+    from calib.calibration.refine import Problem, Refinement
 
     truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
     cam = chessboard_camera(truth, views=10)
@@ -169,7 +170,7 @@ def test_refits_end_at_the_optimum_of_the_final_inliers(model_key: str) -> None:
     reference = scipy.optimize.least_squares(
         problem.residuals,
         x,
-        jac=lambda v: problem.jacobian(v).toarray(),
+        jac=lambda v: sparse_jacobian(problem, v).toarray(),
         method="lm",
         ftol=1e-15,
         xtol=1e-15,

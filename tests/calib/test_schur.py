@@ -1,4 +1,4 @@
-"""Tests of calib.schur: the arrow-shaped normal equations, their Schur-complement
+"""Tests of calib.calibration.schur: the arrow-shaped normal equations, their Schur-complement
 solve, and Levenberg-Marquardt against scipy's least_squares on the same problems."""
 
 from __future__ import annotations
@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from calib.refine import Problem, Refinement, covariance, solve
-from calib.results import INTRINSIC_NAMES, View
-from calib.schur import DAMPING_WARM
+from calib.calibration.covariance import covariance
+from calib.calibration.refine import Problem, Refinement, solve
+from calib.calibration.results import INTRINSIC_NAMES
+from calib.calibration.schur import DAMPING_WARM
 from calib.simulate import virtual_camera
+from calib.targets import View
+from tests.support.refinement import sparse_jacobian
 
 MODELS = [("r2r4", {}), ("piecewise", {"segments": 2}), ("piecewise", {"segments": 3})]
 
@@ -46,7 +49,7 @@ def test_normal_equations_are_those_of_the_sparse_jacobian(
     problem.set_inliers(inliers)
     n = len(x)
     eq = problem.normal_equations(x)
-    J = problem.jacobian(x).toarray()
+    J = sparse_jacobian(problem, x).toarray()
     r = problem.residuals(x)
     H = J.T @ J
     np.testing.assert_allclose(eq.dense(n), H, atol=1e-10 * np.abs(H).max())
@@ -81,7 +84,7 @@ def test_reaches_the_optimum_of_scipy_least_squares(model_id: str, options: dict
     reference = scipy.optimize.least_squares(
         problem.residuals,
         x0,
-        jac=lambda x: problem.jacobian(x).toarray(),
+        jac=lambda x: sparse_jacobian(problem, x).toarray(),
         method="lm",
         ftol=1e-15,
         xtol=1e-15,

@@ -7,8 +7,8 @@ from types import SimpleNamespace
 
 import pytest
 
+from calib.calibration.selection import gaic, gmdl, noise_variance, select
 from calib.errors import InvalidParameterError
-from calib.selection import gaic, gmdl, noise_variance, select
 
 
 def fit(J: float, N: int, p: int) -> SimpleNamespace:

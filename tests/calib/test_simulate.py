@@ -9,8 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import CalibrationResult, View, calibrate
-from calib.detect import ChessboardTarget, board_points
+from calib.calibration import CalibrationResult, calibrate
 from calib.errors import InvalidParameterError
 from calib.models import make_model
 from calib.simulate import (
@@ -24,6 +23,7 @@ from calib.simulate import (
     target_grid,
     virtual_camera,
 )
+from calib.targets import ChessboardTarget, View, board_points
 
 
 def test_rotation_zyz_is_rz_ry_rz() -> None:

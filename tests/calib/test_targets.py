@@ -16,8 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import CalibrationResult, calibrate_images, views_from_detections
-from calib.detect import (
+from calib.calibration import CalibrationResult, calibrate_images
+from calib.errors import CalibrationError, InvalidInputError
+from calib.models import make_model
+from calib.simulate import VirtualCamera, radial_error, render_targets, target_camera
+from calib.targets import (
     MIN_PARTIAL_POINTS,
     TARGETS,
     CharucoTarget,
@@ -25,10 +28,8 @@ from calib.detect import (
     Target,
     make_target,
     target_from_dict,
+    views_from_detections,
 )
-from calib.errors import CalibrationError, InvalidInputError
-from calib.models import make_model
-from calib.simulate import VirtualCamera, radial_error, render_targets, target_camera
 
 TRUTH = make_model("r1r2", {"k1": -0.06, "k2": -0.12})
 FOCAL = 520.0

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.calibrate import CalibrationResult, calibrate
+from calib.calibration import CalibrationResult, calibrate
 from calib.camera import Intrinsics, resized_pixels
+from calib.checks.uncertainty import fit_points, projection_uncertainty, uncertainty_grid
 from calib.errors import InvalidInputError
 from calib.models import LensModel
-from calib.profile import Profile, from_opencv_yaml, to_opencv_yaml
-from calib.projection import project_points
+from calib.points import project_points
+from calib.profiles import Profile, from_opencv_yaml, to_opencv_yaml
 from calib.simulate import virtual_camera
-from calib.uncertainty import fit_points, projection_uncertainty, uncertainty_grid
 
 NAMES = ("alpha", "gamma", "beta", "u0", "v0", "f1", "d1", "f2")
 

@@ -14,14 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import View, detect_images
 from calib.camera import Intrinsics
-from calib.detect import ChessboardTarget
+from calib.checks.verify import verify, verify_detections
 from calib.errors import InvalidInputError
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.simulate import VirtualCamera, chessboard_camera, render_chessboards
-from calib.verify import verify, verify_detections
+from calib.targets import ChessboardTarget, View, detect_images
 
 LENS = make_model("r2r4", {"k1": -0.3, "k2": 0.1})
 CAMERA = chessboard_camera(LENS, views=5)

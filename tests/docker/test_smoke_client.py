@@ -15,7 +15,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from calib.detect import ChessboardTarget, decode_image, parse_pattern
+from calib.targets import ChessboardTarget, decode_image, parse_pattern
 
 SCRIPT = Path(__file__).resolve().parents[2] / "docker" / "smoke_client.py"
 

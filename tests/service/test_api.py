@@ -15,10 +15,9 @@ import pytest
 import yaml
 from fastapi.testclient import TestClient
 
-from calib.maps import build_maps
+from calib.maps import TABLE_POOL, build_maps
 from calib.models import make_model
-from calib.pool import TABLE_POOL
-from calib.profile import Profile
+from calib.profiles import Profile
 from service.deps import get_jobs, get_maps, get_metrics, get_settings, get_store
 from service.main import create_app
 from service.middleware import ROUTE_MEMO_PATH, Gate, route_path

@@ -1,7 +1,7 @@
 """The check routes in-process: uncertainty, verify (stored, counted) and version diffs.
 
-References are the library calls the routes wrap (calib.uncertainty,
-calib.verify, calib.diff) on the same profiles; the tests check validation,
+References are the library calls the routes wrap (calib.checks.uncertainty,
+calib.checks.verify, calib.checks.diff) on the same profiles; the tests check validation,
 storage, the JSON error shape and that failed requests store nothing.
 """
 
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from calib.calibrate import CalibrationResult, calibrate
-from calib.diff import projection_diff
-from calib.pointsfile import points_file
-from calib.profile import Profile
-from calib.uncertainty import uncertainty_grid
+from calib.calibration import CalibrationResult, calibrate
+from calib.checks.diff import projection_diff
+from calib.checks.uncertainty import uncertainty_grid
+from calib.profiles import Profile
+from calib.targets.pointsfile import points_file
 from service.store import Store
 from tests.support import boards
 from tests.support.service import assert_error, files

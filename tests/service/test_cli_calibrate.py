@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from calib.models import make_model
-from calib.pointsfile import points_file
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.simulate import chessboard_camera, render_chessboards, virtual_camera
+from calib.targets.pointsfile import points_file
 from service.cli import main
 
 
@@ -197,8 +197,8 @@ def test_progress_bar_redraws_in_place_on_a_terminal_only() -> None:
 @pytest.fixture(scope="module")
 def circle_images(tmp_path_factory) -> list[str]:
     """Four views of an asymmetric circle grid (OpenCV's 4x11, spacing 20) through r1r2."""
-    from calib.detect import make_target
     from calib.simulate import render_targets, target_camera
+    from calib.targets import make_target
 
     folder = tmp_path_factory.mktemp("circles")
     grid = make_target("acircles", "4x11", 20.0)

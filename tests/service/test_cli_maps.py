@@ -1,7 +1,7 @@
 """Tests of ``undistort maps``, ``undistort image`` and ``undistort points``.
 
 References are the library calls the commands wrap (calib.maps.build_maps,
-calib.projection.undistort_points) on the same profile, so the tests check
+calib.points.undistort_points) on the same profile, so the tests check
 the command layer: arguments, file formats, errors and exit codes.
 """
 
@@ -17,7 +17,7 @@ import pytest
 
 from calib import Intrinsics, make_model, undistort_points
 from calib.maps import build_maps, undistort_image
-from calib.profile import Profile
+from calib.profiles import Profile
 from service.cli import main
 
 K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)

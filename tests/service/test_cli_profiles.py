@@ -3,7 +3,7 @@ taken, ``undistort export``, and ``--approximate`` for lenses the YAML formats c
 
 References: cv2.FileStorage reads the OpenCV file; the YAML profile gives the same
 remap tables as the JSON one (calib.maps.build_maps); an approximation's stated
-deviation is compared with calib.approximate's own figure for the same profile.
+deviation is compared with calib.profiles.approximate's own figure for the same profile.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.approximate import approximate_opencv
 from calib.maps import build_maps
 from calib.models import make_model
-from calib.profile import Profile, load_profile
+from calib.profiles import Profile, load_profile
+from calib.profiles.approximate import approximate_opencv
 from service.cli import main
 from tests.support.lenses import HD, HD_SIZE, sample_model
 

@@ -1,7 +1,7 @@
 """Tests of ``undistort uncertainty``, ``undistort verify`` and ``undistort diff``.
 
-References are the library calls the commands wrap (calib.uncertainty,
-calib.verify, calib.diff) on the same inputs; the tests check the command layer:
+References are the library calls the commands wrap (calib.checks.uncertainty,
+calib.checks.verify, calib.checks.diff) on the same inputs; the tests check the command layer:
 arguments, stdin and JSON forms, exit codes and errors.
 """
 
@@ -15,13 +15,14 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import CalibrationResult, View, calibrate
-from calib.diff import projection_diff
+from calib.calibration import CalibrationResult, calibrate
+from calib.checks.diff import projection_diff
+from calib.checks.uncertainty import projection_uncertainty, uncertainty_grid
 from calib.models import make_model
-from calib.pointsfile import PointsFile, points_file
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.simulate import chessboard_camera, render_chessboards
-from calib.uncertainty import projection_uncertainty, uncertainty_grid
+from calib.targets import View
+from calib.targets.pointsfile import PointsFile, points_file
 from service.cli import main
 
 LENS = make_model("r2r4", {"k1": -0.3, "k2": 0.1})

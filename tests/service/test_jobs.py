@@ -17,8 +17,8 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
-from calib.calibrate import calibrate, views_from_detections
-from calib.detect import ChessboardTarget, decode_image
+from calib.calibration import calibrate
+from calib.targets import ChessboardTarget, decode_image, views_from_detections
 from service.db import ServerRow
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
@@ -160,7 +160,7 @@ def test_points_file_calibration(
     dets = [
         ChessboardTarget(boards.PATTERN, 1.0).detect(decode_image(b, n), n) for n, b in board_images
     ]
-    from calib.detect import board_points
+    from calib.targets import board_points
 
     obj = board_points(boards.PATTERN, 1.0)[:, :2].tolist()
     doc = {

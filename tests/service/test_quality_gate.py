@@ -18,10 +18,10 @@ import pytest
 from fastapi.testclient import TestClient
 
 from calib.camera import Intrinsics
-from calib.detect import board_points
 from calib.models import make_model
-from calib.pointsfile import points_file, zhang_views
-from calib.projection import project_points
+from calib.points import project_points
+from calib.targets import board_points
+from calib.targets.pointsfile import points_file, zhang_views
 from service.main import create_app
 from tests.support import boards
 from tests.support.service import assert_error, files, make_settings, wait_job

@@ -15,11 +15,10 @@ import httpx
 import numpy as np
 import pytest
 
-from calib.calibrate import detect_images
-from calib.detect import ChessboardTarget, decode_image
+from calib.checks.verify import verify_detections
 from calib.maps import build_maps
-from calib.profile import Profile
-from calib.verify import verify_detections
+from calib.profiles import Profile
+from calib.targets import ChessboardTarget, decode_image, detect_images
 from service.client import (
     CalibrationFailedError,
     UndistortClient,
@@ -167,7 +166,7 @@ def test_client_verify_answered_at_once_or_polled(
     server: Server, calibrated: dict[str, Any], board_images: list[tuple[str, bytes]]
 ) -> None:
     """Two boards are answered at once (201), six queued (202) and polled to the end; both
-    return the stored check, whose RMS is calib.verify's on the served profile."""
+    return the stored check, whose RMS is calib.checks.verify's on the served profile."""
     board = ChessboardTarget(boards.PATTERN, 1.0)
     seen: list[dict[str, Any]] = []
     with UndistortClient(server.url) as client, server.client() as http:

@@ -194,8 +194,8 @@ def test_python_client_calibrates_a_charuco_board(server: Server) -> None:
 def test_points_file_format_2_with_partial_views(server: Server) -> None:
     """The ChArUco detections as a format 2 points file (ids into the board's points):
     the service calibrates the partial views it expresses."""
-    from calib.detect import decode_image, target_from_dict
-    from calib.pointsfile import points_file
+    from calib.targets import decode_image, target_from_dict
+    from calib.targets.pointsfile import points_file
 
     board = target_from_dict(boards.CHARUCO)
     detections = [board.detect(decode_image(b, n), n) for n, b in boards.charuco_pngs()]

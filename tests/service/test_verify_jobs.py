@@ -3,8 +3,8 @@
 ``POST /cameras/{id}/verify`` with more than ``verify_sync_max_images`` images (or
 views), or more than ``verify_sync_max_pixels`` pixels, answers 202 and a Location;
 the job runs in a worker process of the app's JobRunner (the one queue of the
-calibrations). References are the library's own check (calib.calibrate.detect_images
-and calib.verify in this process) on the same images or points, and a principal point
+calibrations). References are the library's own check (calib.targets.views.detect_images
+and calib.checks.verify in this process) on the same images or points, and a principal point
 shifted by a known 20 px in rendered images (calib.simulate) for a drift.
 """
 
@@ -22,11 +22,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from calib.calibrate import detect_images
-from calib.detect import ChessboardTarget, decode_image
-from calib.pointsfile import points_file
+from calib.checks.verify import Verification, verify, verify_detections
 from calib.simulate import chessboard_camera, render_chessboards
-from calib.verify import Verification, verify, verify_detections
+from calib.targets import ChessboardTarget, decode_image, detect_images
+from calib.targets.pointsfile import points_file
 from service.main import create_app
 from service.migrations import upgrade
 from service.store import VERIFICATION, Store, Upload

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from calib.calibrate import ModelComparison, calibrate_images
-from calib.detect import ChessboardTarget, decode_image
+from calib.calibration import ModelComparison, calibrate_images
 from calib.report import make_report
+from calib.targets import ChessboardTarget, decode_image
 from service.cli import main
 from tests.support import boards
 from tests.support.service import assert_error, make_settings, wait_job

@@ -13,9 +13,8 @@ import cv2
 import numpy as np
 
 from calib.camera import Intrinsics
-from calib.detect import target_from_dict
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles import Profile
 from calib.simulate import (
     VirtualCamera,
     chessboard_camera,
@@ -23,6 +22,7 @@ from calib.simulate import (
     render_targets,
     target_camera,
 )
+from calib.targets import target_from_dict
 
 PATTERN = (9, 6)  # inner corners
 SQUARE = 1.0

@@ -3,7 +3,7 @@
 A fit that is plainly wrong must be refused, not served: the wrong board size
 gives RMS 5 px and a skew of half the focal length, three copies of one image
 give any focal length, boards that are all nearly parallel to the image do not
-determine it. :func:`assess` measures a :class:`~calib.results.CalibrationResult`
+determine it. :func:`assess` measures a :class:`~calib.calibration.results.CalibrationResult`
 against a :class:`QualityPolicy` of named thresholds and returns a
 :class:`Verdict`: ``fail`` when any check fails, else ``warn`` when any warns,
 else ``pass``; each :class:`Reason` carries the measured value and the
@@ -48,13 +48,11 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
+from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
 from calib.errors import InvalidParameterError
 
 if TYPE_CHECKING:
-    from calib.results import CalibrationResult
-
-PASS, WARN, FAIL = "pass", "warn", "fail"
-_RANK = {PASS: 0, WARN: 1, FAIL: 2}
+    from calib.calibration.results import CalibrationResult
 
 
 @dataclass(frozen=True)
@@ -150,46 +148,6 @@ class QualityPolicy:
         return replace(self, **converted)
 
 
-@dataclass(frozen=True)
-class Reason:
-    """One finding: the check's name, its level, the measured value and the threshold."""
-
-    check: str
-    level: str
-    value: float | None
-    threshold: float | None
-    message: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """``status`` is the worst level among the reasons (``pass`` when there are none)."""
-
-    status: str
-    reasons: tuple[Reason, ...] = ()
-
-    @property
-    def failures(self) -> tuple[Reason, ...]:
-        return tuple(r for r in self.reasons if r.level == FAIL)
-
-    def summary(self) -> str:
-        """One line: the status and the reasons' messages, failures first."""
-        ordered = sorted(self.reasons, key=lambda r: -_RANK[r.level])
-        if not ordered:
-            return self.status
-        return f"{self.status}: " + "; ".join(f"{r.level} {r.message}" for r in ordered)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"status": self.status, "reasons": [r.to_dict() for r in self.reasons]}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Verdict:
-        return cls(str(data["status"]), tuple(Reason(**r) for r in data.get("reasons", ())))
-
-
 class _Findings:
     def __init__(self) -> None:
         self.reasons: list[Reason] = []
@@ -217,7 +175,7 @@ def assess(result: CalibrationResult, policy: QualityPolicy | None = None) -> Ve
     """The verdict of the gate on one fit (see the module docstring for the checks).
 
     Example:
-        >>> from calib.calibrate import calibrate
+        >>> from calib.calibration.calibrate import calibrate
         >>> from calib.simulate import virtual_camera
         >>> cam = virtual_camera(1)
         >>> fit = calibrate(cam.views(0.2), cam.image_size, "r2r4")
@@ -229,8 +187,7 @@ def assess(result: CalibrationResult, policy: QualityPolicy | None = None) -> Ve
     _fit_checks(result, p, out)
     _camera_checks(result, p, out)
     _pose_checks(result, p, out)
-    worst = max((r.level for r in out.reasons), key=_RANK.__getitem__, default=PASS)
-    return Verdict(worst, tuple(out.reasons))
+    return Verdict.of(out.reasons)
 
 
 def _fit_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:

@@ -2,7 +2,7 @@
 
 The refinement's covariance of the intrinsics and lens parameters (poses
 marginalised, scaled by the residual variance; stored in the profile as
-:class:`~calib.profile.ParameterCovariance`) is propagated, to first order, to
+:class:`~calib.profiles.profile.ParameterCovariance`) is propagated, to first order, to
 the ray each raw pixel unprojects to. A perturbed camera that differs from the
 nominal one only by a rotation sees the world identically (for points at
 infinity), so, as in mrcal, the best-fitting rotation between the perturbed
@@ -34,7 +34,7 @@ from calib.camera import (
 from calib.errors import InvalidInputError
 from calib.jsonsafe import json_safe
 from calib.models import LensModel
-from calib.profile import ParameterCovariance, Profile
+from calib.profiles.profile import ParameterCovariance, Profile
 
 INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
 #: The rotation is fitted on a FIT_GRID x FIT_GRID grid over the coverage's
@@ -200,7 +200,7 @@ def projection_covariance(
     """The 2x2 covariance (px^2) of each raw pixel's projection at infinity.
 
     Args:
-        profile: a profile with a :class:`~calib.profile.ParameterCovariance`.
+        profile: a profile with a :class:`~calib.profiles.profile.ParameterCovariance`.
         pixels: raw pixels ``(..., 2)``.
         size: ``(width, height)`` the pixels belong to when the images are resized
             from the profile's size (as :meth:`Profile.intrinsics_for`).
@@ -237,7 +237,7 @@ def projection_uncertainty(
     The square root of the largest eigenvalue of :func:`projection_covariance`.
 
     Args:
-        profile: a profile with a :class:`~calib.profile.ParameterCovariance`.
+        profile: a profile with a :class:`~calib.profiles.profile.ParameterCovariance`.
         pixels: raw pixels ``(..., 2)``.
         size: as for :func:`projection_covariance`.
 
@@ -249,7 +249,7 @@ def projection_uncertainty(
 
     Example:
         >>> from calib.simulate import virtual_camera
-        >>> from calib.calibrate import calibrate
+        >>> from calib.calibration.calibrate import calibrate
         >>> import numpy as np
         >>> cam = virtual_camera(1)
         >>> fit = calibrate(cam.views(0.5, np.random.default_rng(0)), cam.image_size, "r2r4")

@@ -28,12 +28,12 @@ tables). :attr:`RemapTables.valid` says which entries sample inside the image
 (to :data:`INSIDE_TOLERANCE_PX`).
 
 How the tables are computed: purely radial models (``r2r4``, ``r1r2``,
-``piecewise``) by the fused kernels of :mod:`calib.map_kernels` (the forward
+``piecewise``) by the fused kernels of :mod:`calib.maps.kernels` (the forward
 model evaluated in place for undistort tables, the closed-form inverse of
-:mod:`calib.cubic` for distort tables); every other case (``opencv5``,
+:mod:`calib.models.cubic` for distort tables); every other case (``opencv5``,
 iterative inverses) through the model's own numpy ``distort`` /
 ``undistort``, then the same store. The valid region, ROIs and ``alpha``
-come from :class:`calib.region.ValidRegion`, traced once per camera and kept.
+come from :class:`calib.maps.region.ValidRegion`, traced once per camera and kept.
 """
 
 from __future__ import annotations
@@ -47,50 +47,33 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, Intrinsics
-from calib.cubic import RadialInverse
 from calib.errors import InvalidParameterError, ShapeError
-from calib.map_kernels import (
-    OUTSIDE,
+from calib.maps.kernels import (
     distort_radial_tables,
     float32_limits,
     row_geometry,
     store_tables,
     undistort_radial_kernel,
 )
+from calib.maps.pool import TABLE_POOL
+from calib.maps.region import ValidRegion
 from calib.models.base import LensModel, RadialModel
+from calib.models.radial_inverse import RadialInverse
 from calib.parallel import run_chunked
-from calib.pool import TABLE_POOL
-from calib.projection import rotation_matrix
-from calib.region import INSIDE_TOLERANCE_PX, ValidRegion, homogeneous, project
-
-__all__ = [
-    "DIRECTIONS",
-    "INSIDE_TOLERANCE_PX",
-    "MAP_TYPES",
-    "MAX_SIDE",
-    "OUTSIDE",
-    "RemapTables",
-    "build_maps",
-    "distort_image",
-    "optimal_new_camera",
-    "remap_image",
-    "undistort_image",
-]
+from calib.points import rotation_matrix
+from calib.projections.perspective import homogeneous, project
 
 Direction = Literal["undistort", "distort"]
+
+
 MapType = Literal["float32", "float32x2", "fixed16"]
 
+
 DIRECTIONS: tuple[str, ...] = ("undistort", "distort")
+
+
 MAP_TYPES: tuple[str, ...] = ("float32", "float32x2", "fixed16")
-#: ``cv2.remap`` interpolations by name, OpenCV's (``INTER_LANCZOS4`` is ``"lanczos4"``);
-#: ``"lanczos"`` is accepted for it too (the name the HTTP API first used).
-INTERPOLATIONS: dict[str, int] = {
-    "nearest": cv2.INTER_NEAREST,
-    "linear": cv2.INTER_LINEAR,
-    "cubic": cv2.INTER_CUBIC,
-    "lanczos4": cv2.INTER_LANCZOS4,
-    "lanczos": cv2.INTER_LANCZOS4,
-}
+
 
 #: Largest map side: fixed16 tables hold integer pixel positions in int16.
 MAX_SIDE = 32767
@@ -126,9 +109,6 @@ class RemapTables(Generic[Mask]):
     camera_matrix: FloatArray
     roi: tuple[int, int, int, int]
     valid: Mask
-
-
-# -- entry point ---------------------------------------------------------------
 
 
 def build_maps(
@@ -258,202 +238,6 @@ def optimal_new_camera(
     return P, region.undistort_roi(P @ R_m)
 
 
-# -- images --------------------------------------------------------------------
-
-_IMAGE_DEPTHS = (np.uint8, np.uint16, np.float32)
-
-
-def undistort_image(
-    image: NDArray[Any],
-    intrinsics: Intrinsics,
-    model: LensModel,
-    *,
-    alpha: float | None = None,
-    new_camera: ArrayLike | None = None,
-    R: ArrayLike | None = None,
-    interpolation: int = cv2.INTER_LINEAR,
-    border_mode: int = cv2.BORDER_CONSTANT,
-    border_value: float = 0.0,
-) -> NDArray[Any]:
-    """Correct a raw image through ``cv2.remap`` (``build_maps`` direction ``"undistort"``).
-
-    Args:
-        image: ``(H, W)`` or ``(H, W, C)``, any channel count, uint8, uint16 or float32.
-        intrinsics: the camera matrix of the raw image.
-        model: its lens model.
-        alpha: free scaling in [0, 1] (see :func:`optimal_new_camera`).
-        new_camera: the new camera matrix instead of ``alpha``; with neither it
-            is the raw camera matrix.
-        R: optional rectification rotation.
-        interpolation: a ``cv2.INTER_*`` flag.
-        border_mode: a ``cv2.BORDER_*`` flag.
-        border_value: the value of border pixels for ``BORDER_CONSTANT``.
-
-    Returns:
-        The corrected image, same shape and dtype. Pixels with no valid source
-        are border pixels.
-
-    Raises:
-        ShapeError: not an image array of a supported depth.
-    """
-    return _remap_image(
-        image,
-        intrinsics,
-        model,
-        "undistort",
-        alpha,
-        new_camera,
-        R,
-        interpolation,
-        border_mode,
-        border_value,
-    )
-
-
-def distort_image(
-    image: NDArray[Any],
-    intrinsics: Intrinsics,
-    model: LensModel,
-    *,
-    alpha: float | None = None,
-    new_camera: ArrayLike | None = None,
-    R: ArrayLike | None = None,
-    interpolation: int = cv2.INTER_LINEAR,
-    border_mode: int = cv2.BORDER_CONSTANT,
-    border_value: float = 0.0,
-) -> NDArray[Any]:
-    """Render the raw (distorted) view of an ideal image (``build_maps`` direction ``"distort"``).
-
-    Args:
-        image: the ideal undistorted image of camera ``new_camera`` (or the one
-            ``alpha`` gives, or the raw camera matrix), ``(H, W)`` or ``(H, W, C)``,
-            uint8, uint16 or float32. The raw image has the same size.
-        intrinsics, model, alpha, new_camera, R, interpolation, border_mode,
-            border_value: as for :func:`undistort_image`.
-
-    Returns:
-        The distorted image, same shape and dtype.
-
-    Raises:
-        ShapeError: not an image array of a supported depth.
-    """
-    return _remap_image(
-        image,
-        intrinsics,
-        model,
-        "distort",
-        alpha,
-        new_camera,
-        R,
-        interpolation,
-        border_mode,
-        border_value,
-    )
-
-
-def _remap_image(
-    image: NDArray[Any],
-    intrinsics: Intrinsics,
-    model: LensModel,
-    direction: Direction,
-    alpha: float | None,
-    new_camera: ArrayLike | None,
-    R: ArrayLike | None,
-    interpolation: int,
-    border_mode: int,
-    border_value: float,
-) -> NDArray[Any]:
-    _check_image(image)
-    size = (image.shape[1], image.shape[0])
-    tables = build_maps(
-        intrinsics,
-        model,
-        size,
-        new_camera=new_camera,
-        alpha=alpha,
-        R=R,
-        direction=direction,
-        valid=False,
-    )
-    return remap_image(image, tables, interpolation, border_mode, border_value)
-
-
-def _check_image(image: object) -> None:
-    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
-        shape = getattr(image, "shape", None)
-        raise ShapeError(f"image must be a non-empty (H, W) or (H, W, C) array, got shape {shape}")
-    if image.dtype not in _IMAGE_DEPTHS:
-        raise ShapeError(f"image dtype must be uint8, uint16 or float32, got {image.dtype}")
-
-
-#: Output pixels per band of :func:`remap_image`: under the size at which OpenCV splits
-#: one remap over its own threads (``dst.total() / 2**16`` stripes), so a band runs
-#: whole on the thread that takes it.
-REMAP_BAND_PIXELS = (1 << 16) - 1
-
-
-def _remap_rows(
-    start: int,
-    stop: int,
-    src: NDArray[Any],
-    map1: NDArray[Any],
-    map2: NDArray[Any] | None,
-    out: NDArray[Any],
-    interpolation: int,
-    border_mode: int,
-    border_value: float,
-) -> None:
-    """``cv2.remap`` of the output rows ``[start, stop)`` into those rows of ``out``."""
-    band = out[start:stop]
-    got = cv2.remap(
-        src,
-        map1[start:stop],
-        None if map2 is None else map2[start:stop],
-        interpolation,
-        dst=band,
-        borderMode=border_mode,
-        borderValue=border_value,
-    )
-    if got.ctypes.data != band.ctypes.data:  # OpenCV answered in an array of its own
-        band[...] = got.reshape(band.shape)
-
-
-def remap_image(
-    image: NDArray[Any],
-    tables: RemapTables[Any],
-    interpolation: int = cv2.INTER_LINEAR,
-    border_mode: int = cv2.BORDER_CONSTANT,
-    border_value: float = 0.0,
-) -> NDArray[Any]:
-    """``cv2.remap`` of an image through tables already built (e.g. cached ones).
-
-    The same pixels as one ``cv2.remap`` call, computed in bands of output rows
-    shared out by :mod:`calib.parallel` (its threads, ``NUMBA_NUM_THREADS``), as the
-    tables are. OpenCV's own thread pool wakes its helpers on the caller's CPU
-    when no CPU is idle; beside a CPU-bound process its 1080p colour remap then
-    takes about what one thread takes (docs/benchmarks.md).
-
-    Any channel count: OpenCV's remap takes at most 4 channels at once with
-    some interpolations, so wider images go through in chunks of 4.
-    """
-    _check_image(image)
-    src = np.ascontiguousarray(image)
-    if src.ndim == 2 or src.shape[2] <= 4:
-        rows, cols = tables.map1.shape[:2]
-        out = np.empty((rows, cols, *src.shape[2:]), src.dtype)
-        args = (src, tables.map1, tables.map2, out, interpolation, border_mode, border_value)
-        run_chunked(_remap_rows, rows, args, max(1, REMAP_BAND_PIXELS // cols), compiled=False)
-        return out
-    chunks = [
-        remap_image(src[:, :, c : c + 4], tables, interpolation, border_mode, border_value)
-        for c in range(0, src.shape[2], 4)
-    ]
-    return np.concatenate(chunks, axis=2)
-
-
-# -- filling the tables --------------------------------------------------------
-
-
 def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel]:
     """Whether a fused kernel builds this table.
 
@@ -511,7 +295,7 @@ def _output_tables(
     """The caller's arrays, checked against the layout of ``map_type``, or new ones.
 
     New arrays are separate buffers (not views of one block) from
-    :data:`calib.pool.TABLE_POOL`: the memory of dropped tables when some is
+    :data:`calib.maps.pool.TABLE_POOL`: the memory of dropped tables when some is
     free, as fresh memory's first touch (page faults) costs more than
     computing the tables (docs/benchmarks.md). Callers that keep their arrays
     rebuild into them through ``map1`` / ``map2`` / ``valid`` (OpenCV's
@@ -640,7 +424,7 @@ def _radial_table(model: RadialModel) -> _RadialTable:
     join with equal value and slope (the piecewise models are C^1 by
     construction) and are at least quadratic, ``jumps`` holds per knot the
     change of polynomial in powers of ``s = t - t_k`` from s^2 up
-    (:func:`calib.cubic.spline_polynomial`); otherwise it is None and the
+    (:func:`calib.models.radial_inverse.spline_polynomial`); otherwise it is None and the
     kernel selects each segment's coefficients.
     """
     coeffs = model.coefficients
@@ -677,8 +461,14 @@ def _truncated_powers(knots: FloatArray, coeffs: FloatArray) -> FloatArray | Non
 
 
 _NO_FLOAT = np.empty((1, 1), dtype=np.float32)
+
+
 _NO_INT32 = np.empty((1, 1), dtype=np.int32)
+
+
 _NO_UINT16 = np.empty((1, 1), dtype=np.uint16)
+
+
 _NO_MASK = np.empty((1, 1), dtype=np.bool_)
 
 
@@ -710,9 +500,6 @@ def _numpy_sources(
         ok &= np.hypot(xy[..., 0], xy[..., 1]) <= r_valid
     src = project(homogeneous(np.where(ok[..., None], xy, 0.0)), M)
     return src, ok
-
-
-# -- argument checks ---------------------------------------------------------------
 
 
 def _check_size(size: object, map_type: str) -> tuple[int, int]:

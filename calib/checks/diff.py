@@ -22,8 +22,8 @@ from calib.camera import FloatArray, Intrinsics, checked_size, pixel_grid, resiz
 from calib.errors import InvalidInputError
 from calib.jsonsafe import json_safe
 from calib.models import LensModel
-from calib.profile import Profile
-from calib.projection import project_points
+from calib.points import project_points
+from calib.profiles.profile import Profile
 
 #: Fewest rays a rotation is fitted on.
 MIN_FIT_POINTS = 3
@@ -125,7 +125,7 @@ def projection_diff(
 
     Example:
         >>> from calib.simulate import virtual_camera
-        >>> from calib.profile import Profile
+        >>> from calib.profiles.profile import Profile
         >>> cam = virtual_camera(1)
         >>> p = Profile(cam.intrinsics, cam.model, cam.image_size)
         >>> projection_diff(p, p).stats()["max"] < 1e-9

@@ -19,7 +19,7 @@ import numpy as np
 
 from calib.errors import InvalidInputError
 from calib.models import make_model
-from calib.profile import Profile
+from calib.profiles.profile import Profile
 
 #: The largest deviation (px) an exported approximation may have by default: a
 #: fraction of a typical calibration's RMS reprojection error (0.1-0.3 px).

@@ -4,19 +4,19 @@ The orchestration: steps (i)-(iii) of Zhang's method (homographies,
 closed-form intrinsics and extrinsics, a first distortion estimate) come from
 ``cv2.calibrateCamera`` with the ``r2r4`` model (no tangential terms, k3
 fixed); step (iv), the refinement of every parameter together, is
-:mod:`calib.refine`. Around it this module runs
+:mod:`calib.calibration.refine`. Around it this module runs
 
 * the robust refinement: fit, flag the corners whose residual exceeds k robust
-  sigmas (:mod:`calib.robust`), refit on the others, until the set settles;
+  sigmas (:mod:`calib.calibration.outliers`), refit on the others, until the set settles;
 * the K-segment starts: a ``piecewise-K`` fit also starts from the
   least-squares projection of each smaller fit's f(r) onto its own spline
   space and keeps the best, so more segments never end worse than a smaller
   K whose space they contain;
 * the comparison of ``model="all"`` (one outlier set for every model, so their
   J and GAIC compare the same points);
-* the result (:mod:`calib.results`) and its checks.
+* the result (:mod:`calib.calibration.results`) and its checks.
 
-The model keys are :mod:`calib.modelkeys`.
+The model keys are :mod:`calib.models.keys`.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -32,82 +32,56 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.camera import FloatArray, Intrinsics
-from calib.detect import Detection, Target, common_image_size
-from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
-from calib.modelkeys import ALL_FITS, FitSpec, parse_model_key
-from calib.models import MODELS, LensModel
-from calib.models.base import RadialModel
-from calib.quality import FAIL, PASS, QualityPolicy, assess
-from calib.refine import (
+from calib.calibration.covariance import covariance
+from calib.calibration.gate import QualityPolicy, assess
+from calib.calibration.outliers import OutlierPolicy, flag_outliers
+from calib.calibration.plausible import check_plausible, corner_validity, folding_reason
+from calib.calibration.refine import (
     MAX_NFEV,
     MIN_POINTS_PER_VIEW,
-    MIN_VIEWS,
     N_INTRINSICS,
     Problem,
     Refinement,
-    covariance,
     cv2_fix_flags,
     fixed_parameter_names,
     parse_fix,
     solve,
 )
-from calib.region import corner_radius
-from calib.results import (
-    INTRINSIC_NAMES,
-    MAX_IMAGE_SIDE,
-    CalibrationResult,
-    Convergence,
-    ModelComparison,
-    View,
-    ViewPose,
-)
-from calib.robust import OutlierPolicy, flag_outliers
-from calib.schur import DAMPING_WARM
-from calib.selection import REFERENCE_MODEL, Selection, select
-
-Progress = Callable[[str, float], None]
+from calib.calibration.results import CalibrationResult, Convergence, ModelComparison, ViewPose
+from calib.calibration.schur import DAMPING_WARM
+from calib.calibration.selection import REFERENCE_MODEL, Selection, select
+from calib.calibration.verdict import FAIL, PASS
+from calib.camera import FloatArray, Intrinsics
+from calib.errors import CalibrationError, InvalidParameterError
+from calib.models import MODELS
+from calib.models.base import RadialModel
+from calib.models.keys import ALL_FITS, FitSpec, parse_model_key
+from calib.progress import Progress
+from calib.targets.base import Detection, Target
+from calib.targets.views import View, detect_images, views_from_detections
 
 #: The model of steps (i)-(iii) (cv2.calibrateCamera with k1, k2 only).
 INIT_MODEL = REFERENCE_MODEL
+
+
 INIT_FLAGS = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
+
+
 #: Views whose board normal is within this angle of the optical axis carry no
 #: focal-length information; if every view is, the problem is degenerate.
 MIN_TILT_DEG = 2.0
-#: Plausible cameras: fy / fx within this factor of 1, focal length below this
-#: many image diagonals (a field of view of ~0.06 deg). The quality gate
-#: (calib.quality) judges plausibility finely; these refuse what is no camera.
-MAX_ASPECT = 5.0
-MAX_FOCAL_DIAGONALS = 1000.0
+
+
 #: Evaluations of a refit of the robust refinement while its outlier set still
 #: changes: the start and one Gauss-Newton step (on OpenCV's boards J is then
 #: within 2e-5 of the refit's optimum, enough to judge the corners again). The
 #: refit of a set that no longer changes runs to convergence and is judged once
 #: more, so this cut changes the work, not the result.
 ROUND_NFEV = 2
+
+
 #: Radii on which a smaller fit's f(r) is projected onto a K-segment space.
 PROJECTION_SAMPLES = 256
-
-__all__ = [
-    "ALL_FITS",
-    "INTRINSIC_NAMES",
-    "MAX_IMAGE_SIDE",
-    "MIN_POINTS_PER_VIEW",
-    "MIN_VIEWS",
-    "CalibrationResult",
-    "Convergence",
-    "ModelComparison",
-    "Progress",
-    "View",
-    "ViewPose",
-    "calibrate",
-    "calibrate_images",
-    "detect_images",
-    "views_from_detections",
-]
-
-
-# -- entry points ---------------------------------------------------------------
 
 
 def calibrate(
@@ -128,21 +102,21 @@ def calibrate(
     Args:
         views: at least 3 views, each with >= 4 points of a planar target (Z = 0).
         image_size: ``(width, height)`` of the images.
-        model: a model key (:func:`calib.modelkeys.parse_model_key`): a key of
+        model: a model key (:func:`calib.models.keys.parse_model_key`): a key of
             :data:`calib.models.MODELS`, ``"piecewise-K"``, ``"all"`` (every model of
             :data:`ALL_FITS`) or ``"auto"`` (the same comparison; its ``best`` is
             the GAIC winner among usable models with a closed-form inverse).
         segments: K for ``model="piecewise"`` (default 2).
         progress: called with ``(stage, fraction done)``.
         fix: parameters to hold, as ``"skew,aspect,principal-point"`` or a
-            collection of those names (:data:`calib.refine.FIX_NAMES`); default
+            collection of those names (:data:`calib.calibration.refine.FIX_NAMES`); default
             none (skew free, as in the seed).
         outlier_rejection: reject corners whose residual exceeds k robust sigmas
-            and refit (:mod:`calib.robust`); on by default.
-        outlier_policy: its thresholds (default :class:`calib.robust.OutlierPolicy`).
+            and refit (:mod:`calib.calibration.outliers`); on by default.
+        outlier_policy: its thresholds (default :class:`calib.calibration.outliers.OutlierPolicy`).
         max_nfev: cap on residual evaluations of each refinement.
         quality: the thresholds of the quality gate (default
-            :class:`calib.quality.QualityPolicy`); every fit gets its ``verdict``.
+            :class:`calib.calibration.gate.QualityPolicy`); every fit gets its ``verdict``.
 
     Returns:
         A :class:`CalibrationResult`, or a :class:`ModelComparison` for
@@ -186,72 +160,6 @@ def calibrate(
     return result
 
 
-def views_from_detections(
-    detections: Sequence[Detection], target: Target, min_views: int = MIN_VIEWS
-) -> tuple[list[View], tuple[int, int]]:
-    """The views to calibrate on: one per detection that found the target.
-
-    This is the one place that turns detections into views and decides whether
-    there are enough of them (the CLI, the service's jobs and its report use it).
-
-    Args:
-        detections: one per image, in order; rejected ones are skipped.
-        target: the target detected; a view's object points are those of the ids found.
-        min_views: fewest views wanted (a calibration needs :data:`MIN_VIEWS`, a check 1).
-
-    Returns:
-        ``(views, image_size)``: the views named as their detections, and the
-        images' common ``(width, height)``.
-
-    Raises:
-        InvalidInputError: no detections, or images of different sizes (listed).
-        CalibrationError: fewer than ``min_views`` images with the target
-            found, with the reason of every rejected image.
-    """
-    size = common_image_size([(d.name, d.image_size) for d in detections])
-    views = [
-        View(d.name, target.object_points_of(d), d.corners)
-        for d in detections
-        if d.corners is not None
-    ]
-    if len(views) < min_views:
-        rejected = "; ".join(f"{d.name}: {d.reason}" for d in detections if not d.ok)
-        raise CalibrationError(
-            f"need at least {min_views} images with the {target.kind} {target.pattern_text} "
-            f"found, got {len(views)} of {len(detections)}"
-            + (f" (rejected: {rejected})" if rejected else "")
-        )
-    return views, size
-
-
-def detect_images(
-    images: Sequence[tuple[str, NDArray[Any]]],
-    target: Target,
-    progress: Progress | None = None,
-) -> list[Detection]:
-    """Detect the target in every image (the detection of every calibration and check).
-
-    Args:
-        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
-        target: the target (:func:`calib.detect.make_target`).
-        progress: called with ``("detect NAME", fraction)`` per image.
-
-    Raises:
-        InvalidInputError: no images, images of different sizes (listed).
-    """
-    if not images:
-        raise InvalidInputError("no images given")
-    detections: list[Detection] = []
-    for i, (name, image) in enumerate(images):
-        if progress:
-            progress(f"detect {name}", i / len(images))
-        detections.append(target.detect(image, name))
-    if progress:
-        progress("detect", 1.0)
-    common_image_size([(d.name, d.image_size) for d in detections])
-    return detections
-
-
 def calibrate_images(
     images: Sequence[tuple[str, NDArray[Any]]],
     target: Target,
@@ -265,7 +173,7 @@ def calibrate_images(
 
     Args:
         images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
-        target: the target (:func:`calib.detect.make_target`).
+        target: the target (:func:`calib.targets.make_target`).
         model, segments: as for :func:`calibrate`.
         **options: the other keywords of :func:`calibrate` (fix, outlier_rejection, ...).
         progress: called with ``("detect NAME", fraction)`` per image, then by the fit.
@@ -289,9 +197,6 @@ def calibrate_images(
     return detections, calibrate(
         views, size, model, segments=segments, progress=progress, **options
     )
-
-
-# -- the problem ----------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -328,7 +233,7 @@ def _initialise(data: Problem, fix: frozenset[str]) -> _Init:
         raise CalibrationError(
             "Zhang initialisation gave no finite camera: the poses are degenerate"
         )
-    _check_plausible(K[0, 0], K[1, 1], data.image_size, "Zhang initialisation")
+    check_plausible(K[0, 0], K[1, 1], data.image_size, "Zhang initialisation")
     tilts = [math.degrees(math.acos(min(1.0, abs(float(cv2.Rodrigues(r)[0][2, 2]))))) for r in rv]
     if max(tilts) < MIN_TILT_DEG:
         raise CalibrationError(
@@ -347,9 +252,6 @@ def _initialise(data: Problem, fix: frozenset[str]) -> _Init:
         tv,
         float(rms),
     )
-
-
-# -- step (iv), robust --------------------------------------------------------------
 
 
 @dataclass
@@ -444,7 +346,7 @@ class _Run:
         """Fit, flag, refit until the outlier set settles (at most ``max_rounds`` refits).
 
         A refit starts at the last solution, near the new optimum: warm-started
-        Gauss-Newton steps (:func:`calib.refine.solve` with :data:`DAMPING_WARM`)
+        Gauss-Newton steps (:func:`calib.calibration.refine.solve` with :data:`DAMPING_WARM`)
         reach it in a few evaluations. While the set still changes, a refit stops
         after :data:`ROUND_NFEV` evaluations (enough to judge the corners again);
         once the set is the same twice, the last refit runs to convergence. Each
@@ -564,10 +466,10 @@ class _Run:
         # An implausible camera from a finished fit is the quality gate's to judge
         # (focal, aspect, skew...): the job keeps it for inspection, rejected.
         r_points = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
-        folding = _folding(model, r_points, name)
+        folding = folding_reason(model, r_points, name)
         if folding is not None and strict:
             raise CalibrationError(folding)
-        r_corners, valid_radius, monotonic = _corner_validity(intr, model, data.image_size)
+        r_corners, valid_radius, monotonic = corner_validity(intr, model, data.image_size)
         cov = covariance(problem, x, J)
         rvecs, tvecs = problem.unpack_poses(x)
         views = []
@@ -656,45 +558,3 @@ def _projected_start(problem: Refinement, other: _Solved) -> FloatArray | None:
     rvecs, tvecs = source.unpack_poses(x)
     intr = Intrinsics(*full[:N_INTRINSICS])
     return problem.pack(intr, np.asarray(params, dtype=np.float64), rvecs, tvecs)
-
-
-def _check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: str) -> None:
-    """Focal lengths of a real camera: similar in x and y, and not absurdly long.
-
-    Degenerate views (boards parallel to the image plane or to each other) let
-    Zhang's closed form return any camera; this is how that shows.
-
-    Raises:
-        CalibrationError: naming the focal lengths.
-    """
-    diagonal = math.hypot(*image_size)
-    ratio = fy / fx if fx > 0 else math.inf
-    if not (1.0 / MAX_ASPECT < ratio < MAX_ASPECT and max(fx, fy) < MAX_FOCAL_DIAGONALS * diagonal):
-        raise CalibrationError(
-            f"degenerate poses: {stage} gave an implausible camera (fx = {fx:.4g}, "
-            f"fy = {fy:.4g} px for a {image_size[0]}x{image_size[1]} image); tilt the board "
-            "differently between views"
-        )
-
-
-def _folding(model: LensModel, r_points: float, name: str) -> str | None:
-    """Why a fit folds inside its own points (r f(r) turns over before the farthest
-    one: a failed calibration), or None."""
-    r_valid = model.valid_radius(r_points)
-    if r_valid < r_points:
-        return (
-            f"fit {name} is not monotonic over its points: r f(r) stops increasing at "
-            f"r = {r_valid:.4g} < {r_points:.4g} (largest point radius)"
-        )
-    return None
-
-
-def _corner_validity(
-    intr: Intrinsics, model: LensModel, image_size: tuple[int, int]
-) -> tuple[float, float, bool]:
-    """``(r_corners, valid_radius, monotonic to the corners)`` (model.md section 4)."""
-    r_corners = corner_radius(intr, model, image_size)
-    if math.isnan(r_corners):
-        return math.nan, float(model.valid_radius()), False
-    valid = float(model.valid_radius(r_corners))
-    return r_corners, valid, valid >= r_corners

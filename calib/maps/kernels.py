@@ -5,7 +5,7 @@ or :data:`OUTSIDE` where it has none, and whether it lies inside the source
 image. Purely radial models get fused kernels: the forward model's
 coefficient table evaluated in place for undistort tables (compiled per table
 shape, writing fixed16 tables directly, bit-equal to ``cv2.convertMaps``) and
-the closed-form inverse of :mod:`calib.cubic` for distort tables; every other
+the closed-form inverse of :mod:`calib.models.cubic` for distort tables; every other
 model's sources are computed by :mod:`calib.maps` through the model's numpy
 ``distort`` / ``undistort`` and stored by :func:`store_tables`.
 """
@@ -21,8 +21,9 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.cubic import segment_polynomial, spline_polynomial, undistort_point
-from calib.region import INSIDE_TOLERANCE_PX
+from calib.maps.region import INSIDE_TOLERANCE_PX
+from calib.models.cubic import undistort_point
+from calib.models.radial_inverse import segment_polynomial, spline_polynomial
 
 #: Table value for entries with no trustworthy source. It is far enough left
 #: of the image that even the 8-tap Lanczos kernel sees only border pixels.
@@ -168,7 +169,7 @@ def undistort_radial_kernel(
     what the single-segment r1r2 does). A pixel within rounding of a knot may
     fall on either side: f is C^1, so both segments agree there to far below
     float32 rounding. With ``spline`` on tilted rows f is evaluated per pixel
-    in truncated powers (:func:`calib.cubic.spline_polynomial`, ``jumps`` the
+    in truncated powers (:func:`calib.models.radial_inverse.spline_polynomial`, ``jumps`` the
     change of polynomial at each knot); otherwise (a lens not C^1) each
     segment's coefficients are chosen per pixel by a chain of selects over
     the knots. One thread, in-process A/B against the selects

@@ -1,8 +1,8 @@
 """What a calibration takes and gives: views, refined poses, results and their JSON.
 
 These types are read by the points file, the report, the quality gate and the
-service; none of them needs the engine that produces them (:mod:`calib.refine`,
-:mod:`calib.calibrate`), so readers of results never import it.
+service; none of them needs the engine that produces them (:mod:`calib.calibration.refine`,
+:mod:`calib.calibration.calibrate`), so readers of results never import it.
 
 A :class:`CalibrationResult` keeps, besides the fitted camera, every view's
 corners, residuals and outlier flags (the "heavy" arrays, see
@@ -24,37 +24,19 @@ from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
 from calib.models import LensModel, model_from_dict
-from calib.profile import ParameterCovariance, Profile
+from calib.profiles.profile import ParameterCovariance, Profile
 
 if TYPE_CHECKING:
-    from calib.quality import Verdict
+    from calib.calibration.verdict import Verdict
 
-#: Largest image side (OpenCV takes sizes as int; no sensor comes near this).
-MAX_IMAGE_SIDE = 100_000
+
 #: The intrinsic parameters in the order of every parameter vector (model.md section 1).
 INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
+
+
 #: Keys of :meth:`CalibrationResult.to_dict` holding per-point arrays: left out
 #: with ``heavy=False`` (job listings, the job JSON), kept for the report and checks.
 HEAVY_KEYS = ("residuals", "image_points", "object_points", "outlier")
-
-
-@dataclass(frozen=True)
-class View:
-    """Correspondences of one view of a planar target.
-
-    Attributes:
-        name: the image's name.
-        object_points: ``(N, 3)`` target points of this view, Z = 0 (views may
-            see different parts of the target).
-        image_points: ``(N, 2)`` their pixels in this view.
-        sha256: hash of the image the corners come from, when known (the quality
-            gate names duplicated images by it).
-    """
-
-    name: str
-    object_points: FloatArray
-    image_points: FloatArray
-    sha256: str | None = None
 
 
 @dataclass(frozen=True)
@@ -103,7 +85,7 @@ class ViewPose:
 @dataclass(frozen=True)
 class Convergence:
     """How the refinement ended (status codes and messages as scipy's least_squares,
-    :mod:`calib.schur`; counts, time)."""
+    :mod:`calib.calibration.schur`; counts, time)."""
 
     success: bool
     status: int
@@ -150,7 +132,7 @@ class CalibrationResult:
             ``u0``, ``v0``).
         usable: False for a fit that folds inside its own points (kept in
             comparisons with its J); ``unusable_reason`` says why.
-        verdict: the quality gate's verdict (:mod:`calib.quality`), when assessed.
+        verdict: the quality gate's verdict (:mod:`calib.calibration.gate`), when assessed.
     """
 
     name: str
@@ -312,7 +294,7 @@ class CalibrationResult:
         Raises:
             InvalidInputError: a field missing or malformed.
         """
-        from calib.quality import Verdict
+        from calib.calibration.verdict import Verdict
 
         try:
             views = tuple(ViewPose.from_dict(v) for v in data["views"])

@@ -2,7 +2,7 @@
 
 All parameters together -- alpha, gamma (skew), beta, u0, v0, the model's
 distortion parameters and a Rodrigues rotation plus translation per view -- are
-refined by Levenberg-Marquardt (:mod:`calib.schur`) minimising
+refined by Levenberg-Marquardt (:mod:`calib.calibration.schur`) minimising
 
     J = sum_views sum_points w_ij || m_ij - m^(A, k, R_i, t_i, M_j) ||^2     (eq. 5)
 
@@ -10,8 +10,9 @@ with an analytic Jacobian: a point's residual depends on the shared parameters
 and its own view's pose only, so ``J^T J`` has the arrow shape of bundle
 adjustment and each step solves it by its Schur complement (6x6 blocks per
 view, one small shared block), at a cost linear in the number of views. The
-sparse Jacobian (:meth:`Refinement.jacobian`) and its whitened form remain for
-checks against scipy's least_squares.
+sparse Jacobian and its whitened form, which only the checks against scipy's
+least_squares need, are built from :meth:`Refinement.jacobian_blocks` in the tests
+(tests/support/refinement.py).
 
 Models with an ``r2`` option (``piecewise``) have r2 recomputed at every
 evaluation as the largest undistorted radius over all points; its dependence
@@ -19,46 +20,57 @@ on the pose of the view holding that point is part of the Jacobian (analytic:
 :meth:`calib.models.LensModel.distort_r2_jacobian`).
 
 The weights w_ij are 1 for inliers and 0 for the points the robust refinement
-(:mod:`calib.calibrate`) rejected; parameters can be held fixed (:data:`FIX_NAMES`).
+(:mod:`calib.calibration.calibrate`) rejected; parameters can be held fixed (:data:`FIX_NAMES`).
 The covariance of the intrinsics and lens parameters, poses marginalised, is
 ``sigma^2 (J^T J)^-1`` with sigma from the inlier residuals.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
-import scipy.sparse
 from numpy.typing import NDArray
 
-from calib.camera import FloatArray, Intrinsics
+from calib.calibration.results import INTRINSIC_NAMES
+from calib.calibration.schur import DAMPING_COLD, ArrowSystem, levenberg_marquardt
+from calib.calibration.whitening import Whitening, inverse_sqrt
+from calib.camera import MAX_IMAGE_SIDE, FloatArray, Intrinsics
 from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
 from calib.models import LensModel, model_class
-from calib.profile import ParameterCovariance
-from calib.results import INTRINSIC_NAMES, MAX_IMAGE_SIDE, View
-from calib.schur import DAMPING_COLD, DAMPING_WARM, ArrowSystem, levenberg_marquardt
+from calib.targets.views import MIN_VIEWS, View
 
-MIN_VIEWS = 3
 MIN_POINTS_PER_VIEW = 4
-#: Stopping tolerances, least_squares' tests (:func:`calib.schur.levenberg_marquardt`:
+
+
+#: Stopping tolerances, least_squares' tests (:func:`calib.calibration.schur.levenberg_marquardt`:
 #: relative change of J, scaled step, scaled gradient). Measured on Zhang's data and OpenCV's boards: 1e-10 gives
 #: the J of 1e-12 to 9 decimals and the focal length to ~1e-8 relative (its std is
 #: ~1e-3 relative) with one or two fewer iterations.
 FTOL = 1e-10
+
+
 XTOL = 1e-10
+
+
 GTOL = 1e-10
+
+
 #: Default cap on residual evaluations of one refinement.
 MAX_NFEV = 200
+
+
 #: Reciprocal of the largest variance inflation (1 / (1 - R^2)) of a shared
 #: parameter in J^T J beyond which the parameters count as not determined.
 MIN_RCOND = 1e-12
 
+
 N_INTRINSICS = len(INTRINSIC_NAMES)
+
+
 #: What can be held fixed, as OpenCV's CALIB_FIX_* flags: ``skew`` (gamma = 0),
 #: ``aspect`` (beta = alpha: square pixels), ``principal-point`` (u0, v0 at the
 #: image centre, ((w - 1) / 2, (h - 1) / 2)).
@@ -176,7 +188,7 @@ class Problem:
 
 
 class Refinement:
-    """Residuals and sparse Jacobian of eq. (5) over the packed parameter vector.
+    """Residuals and Jacobian blocks of eq. (5) over the packed parameter vector.
 
     Layout: ``[free intrinsics, distortion (P), (rvec, tvec) per view]``, the
     free intrinsics being ``alpha, gamma, beta, u0, v0`` less those held by
@@ -211,11 +223,6 @@ class Refinement:
         self.n_params = self.n_global + 6 * data.n_views
         n = len(data.image_points)
         width = self.n_global + 6
-        cols = np.empty((n, width), dtype=np.int64)
-        cols[:, : self.n_global] = np.arange(self.n_global)
-        cols[:, self.n_global :] = self.n_global + 6 * data.view_of_point[:, None] + np.arange(6)
-        self._indices = np.repeat(cols, 2, axis=0).ravel()
-        self._indptr = np.arange(2 * n + 1, dtype=np.int64) * width
         self._width = width
         self._X = data.object_points
         self._last_model: tuple[Any, LensModel] | None = None
@@ -308,42 +315,7 @@ class Refinement:
         uv, _, _, _ = self.predict(x)
         return ((uv - self.data.image_points) * self.weights[:, None]).ravel()
 
-    def jacobian(
-        self, x: FloatArray, whitening: _Whitening | None = None
-    ) -> scipy.sparse.csr_matrix:
-        """The sparse ``(2N, n_params)`` Jacobian of :meth:`residuals`, or, given a
-        whitening ``x = T z``, that of ``residuals(T z)`` with respect to z.
-
-        Either way a row of view v has entries in the shared columns and v's six
-        pose columns only, plus (models tracking r2) the six pose columns of the
-        view holding the farthest point.
-        """
-        blocks, r2_part = self._jacobian_blocks(x)
-        if whitening is not None:
-            return self._whitened_jacobian(blocks, r2_part, whitening)
-        n = len(blocks)
-        if r2_part is None:
-            return scipy.sparse.csr_matrix(
-                (blocks.ravel(), self._indices, self._indptr), shape=(2 * n, self.n_params)
-            )
-        dense, m = r2_part  # (n, 2, 6): d residual / d pose of view m through r2
-        # Every row gets six more entries, in view m's pose columns; in m's own rows
-        # they repeat columns already present, and a CSR matrix sums duplicates.
-        data = np.concatenate([blocks, dense], axis=2).ravel()
-        indices = np.concatenate(
-            [self._indices.reshape(2 * n, -1), self._pose_columns(m, 2 * n)], axis=1
-        ).ravel()
-        return self._csr(data, indices, self._width + 6)
-
-    def _pose_columns(self, view: int, rows: int) -> NDArray[np.int64]:
-        return np.broadcast_to(self.n_global + 6 * view + np.arange(6), (rows, 6))
-
-    def _csr(self, data: FloatArray, indices: NDArray[np.int64], width: int) -> Any:
-        rows = len(data) // width
-        indptr = np.arange(rows + 1, dtype=np.int64) * width
-        return scipy.sparse.csr_matrix((data, indices, indptr), shape=(rows, self.n_params))
-
-    def _extended_rows(
+    def extended_rows(
         self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, shared_view: int | None
     ) -> tuple[FloatArray, FloatArray | None, int | None]:
         """Jacobian rows in the layout of a whitening: ``(2N, S + 6)`` over
@@ -374,37 +346,7 @@ class Refinement:
         other[mine] = 0.0
         return ext, other, m
 
-    def _whitened_jacobian(
-        self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, white: _Whitening
-    ) -> Any:
-        ext, other, m = self._extended_rows(blocks, r2_part, white.shared_view)
-        n2 = len(ext)
-        s = len(white.T_global)
-        z = self._per_view_product(ext, white.row_maps)
-        shared_cols = np.broadcast_to(white.shared_columns, (n2, s))
-        own_cols = self._indices.reshape(n2, -1)[:, self.n_global :]
-        if other is None or m is None:
-            indices = np.concatenate([shared_cols, own_cols], axis=1).ravel()
-            return self._csr(z.ravel(), indices, s + 6)
-        z[:, :s] += other @ white.T_cross[m]
-        data = np.concatenate([z, other @ white.T_views[m]], axis=1).ravel()
-        indices = np.concatenate([shared_cols, own_cols, self._pose_columns(m, n2)], axis=1)
-        return self._csr(data, indices.ravel(), s + 12)
-
-    def _per_view_product(self, rows: FloatArray, maps: FloatArray) -> FloatArray:
-        """``rows`` ``(2N, W)`` with the rows of view v multiplied by ``maps[v]`` ``(W, W)``."""
-        counts = np.diff(self.data.starts)
-        width = rows.shape[1]
-        if np.all(counts == counts[0]):  # one batched product (e.g. chessboards)
-            out = np.matmul(rows.reshape(len(counts), -1, width), maps)
-            return out.reshape(rows.shape)
-        out = np.empty_like(rows)
-        starts = 2 * self.data.starts
-        for v in range(self.data.n_views):
-            out[starts[v] : starts[v + 1]] = rows[starts[v] : starts[v + 1]] @ maps[v]
-        return out
-
-    def _jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
+    def jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
         """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
         models tracking r2 the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose of the
         view holding the farthest point, with that view's index."""
@@ -450,24 +392,6 @@ class Refinement:
         dense = duv_dr2[:, :, None] * dr2_dpose * w
         return blocks, (dense, int(self.data.view_of_point[m]))
 
-    def gradient(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(r, J^T r)``: the residuals and the gradient of J / 2 in x, from the
-        per-point blocks (no sparse matrix is built)."""
-        r = self.residuals(x)
-        blocks, r2_part = self._jacobian_blocks(x)
-        ng = self.n_global
-        per_point = np.einsum("nkw,nk->nw", blocks, r.reshape(-1, 2))
-        g = np.zeros(self.n_params)
-        g[:ng] = per_point[:, :ng].sum(axis=0)
-        counts = np.diff(self.data.starts)
-        poses = np.add.reduceat(per_point[:, ng:], self.data.starts[:-1], axis=0)
-        poses[counts == 0] = 0.0
-        g[ng:] = poses.ravel()
-        if r2_part is not None:
-            dense, m = r2_part
-            g[ng + 6 * m : ng + 6 * m + 6] += np.einsum("nkw,nk->w", dense, r.reshape(-1, 2))
-        return r, g
-
     def r2_gradient(self, x: FloatArray) -> tuple[int, FloatArray]:
         """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point
         (analytic; r2 is a maximum, smooth while the farthest point stays)."""
@@ -478,7 +402,7 @@ class Refinement:
         return int(self.data.view_of_point[m]), grad
 
     def normal_equations(self, x: FloatArray, r: FloatArray | None = None) -> ArrowSystem:
-        """``J^T J`` and ``J^T r`` at x in the arrow form of :mod:`calib.schur`.
+        """``J^T J`` and ``J^T r`` at x in the arrow form of :mod:`calib.calibration.schur`.
 
         The shared block is the free intrinsics and distortion and, for a model
         tracking r2, the pose of the view holding the farthest point (every
@@ -488,9 +412,9 @@ class Refinement:
         the caller has it.
         """
         r = self.residuals(x) if r is None else r
-        blocks, r2_part = self._jacobian_blocks(x)
+        blocks, r2_part = self.jacobian_blocks(x)
         shared_view = None if r2_part is None else r2_part[1]
-        ext, _, _ = self._extended_rows(blocks, r2_part, shared_view)
+        ext, _, _ = self.extended_rows(blocks, r2_part, shared_view)
         s = ext.shape[1] - 6
         V = self.data.n_views
         counts = np.diff(self.data.starts)
@@ -530,7 +454,7 @@ class Refinement:
             0.5 * float(r @ r),
         )
 
-    def whitening(self, x: FloatArray) -> _Whitening:
+    def whitening(self, x: FloatArray) -> Whitening:
         """The change of variables ``x = T z`` that makes ``J^T J`` the identity at x.
 
         ``J^T J`` has the arrow shape of bundle adjustment
@@ -547,194 +471,27 @@ class Refinement:
         eq = self.normal_equations(x)
         A, B, C = eq.A, eq.B, eq.C
         shared_view = None if eq.own.all() else int(np.flatnonzero(~eq.own)[0])
-        T_views, inv_views = _inverse_sqrt(C)
+        T_views, inv_views = inverse_sqrt(C)
         C_inv = np.matmul(T_views, T_views.transpose(0, 2, 1))  # C^-1 = C^-1/2 C^-1/2
         C_inv_Bt = C_inv @ B.transpose(0, 2, 1)  # (V, 6, S)
         S = A - (B @ C_inv_Bt).sum(axis=0)
-        T_s, inv_s = _inverse_sqrt(0.5 * (S + S.T))
+        T_s, inv_s = inverse_sqrt(0.5 * (S + S.T))
         T_cross = -(C_inv_Bt @ T_s)
         shared = eq.shared_columns
-        return _Whitening(
+        return Whitening(
             T_s, inv_s, T_views, inv_views, T_cross, shared, np.diag(A).copy(), shared_view
         )
-
-
-@dataclass(frozen=True)
-class _Whitening:
-    """The change of variables ``x = T z`` of :meth:`Refinement.whitening` and its inverse.
-
-    z has the layout of x. The shared block s is the intrinsics and distortion
-    (columns ``shared_columns``), plus the pose of ``shared_view`` when r2 is
-    tracked; every other view v has ``x_v = T_vv z_v + T_vs z_s`` and
-    ``x_s = T_ss z_s``.
-    """
-
-    T_global: FloatArray  # (S, S)
-    inv_global: FloatArray
-    T_views: FloatArray  # (V, 6, 6); identity for shared_view
-    inv_views: FloatArray
-    T_cross: FloatArray  # (V, 6, S); zero for shared_view
-    shared_columns: NDArray[np.int64]  # (S,)
-    hessian_diagonal: FloatArray  # (S,): diagonal of J^T J over the shared block
-    shared_view: int | None = None
-
-    @property
-    def row_maps(self) -> FloatArray:
-        """``(V, S + 6, S + 6)``: a Jacobian row of view v, ``[d/dx_s, d/dx_v]``, times
-        ``[[T_ss, 0], [T_vs, T_vv]]`` is ``[d/dz_s, d/dz_v]``."""
-        cached = self.__dict__.get("_row_maps")
-        if cached is None:
-            s = len(self.T_global)
-            cached = np.zeros((len(self.T_views), s + 6, s + 6))
-            cached[:, :s, :s] = self.T_global
-            cached[:, s:, :s] = self.T_cross
-            cached[:, s:, s:] = self.T_views
-            object.__setattr__(self, "_row_maps", cached)
-        return cached
-
-    def x_from_z(self, z: FloatArray) -> FloatArray:
-        zs = z[self.shared_columns]
-        ng = len(z) - 6 * len(self.T_views)
-        poses = np.einsum("vij,vj->vi", self.T_views, z[ng:].reshape(-1, 6)) + self.T_cross @ zs
-        x = np.concatenate([z[:ng], poses.ravel()])
-        x[self.shared_columns] = self.T_global @ zs
-        return x
-
-    def z_gradient(self, g: FloatArray) -> FloatArray:
-        """A gradient in x as one in z: ``T^T g`` (the adjoint of :meth:`x_from_z`)."""
-        ng = len(g) - 6 * len(self.T_views)
-        g_poses = g[ng:].reshape(-1, 6)
-        out = np.zeros_like(g)
-        zv = np.einsum("vji,vj->vi", self.T_views, g_poses)
-        if self.shared_view is not None:
-            zv[self.shared_view] = 0.0  # its pose is in the shared block
-        out[ng:] = zv.ravel()
-        zs = self.T_global.T @ g[self.shared_columns] + np.einsum(
-            "vji,vj->i", self.T_cross, g_poses
-        )
-        out[self.shared_columns] = zs
-        return out
-
-    def z_from_x(self, x: FloatArray) -> FloatArray:
-        zs = self.inv_global @ x[self.shared_columns]
-        ng = len(x) - 6 * len(self.T_views)
-        rest = x[ng:].reshape(-1, 6) - self.T_cross @ zs
-        poses = np.einsum("vij,vj->vi", self.inv_views, rest)
-        z = np.concatenate([x[:ng], poses.ravel()])
-        z[self.shared_columns] = zs
-        return z
-
-
-def _inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix ``(..., k, k)`` (a stack is
-    done at once), eigenvalues floored at 1e-12 of the largest (so a parameter
-    with no effect stays put)."""
-    w, V = np.linalg.eigh(G)
-    w = np.maximum(w, 1e-12 * np.maximum(w[..., -1:], 1e-300))
-    s = np.sqrt(w)[..., None, :]
-    Vt = np.swapaxes(V, -1, -2)
-    return (V / s) @ Vt, (V * s) @ Vt
 
 
 def solve(
     problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV, damping: float = DAMPING_COLD
 ) -> Any:
-    """Levenberg-Marquardt from x0 (:func:`calib.schur.levenberg_marquardt`): each
+    """Levenberg-Marquardt from x0 (:func:`calib.calibration.schur.levenberg_marquardt`): each
     step solves the arrow-shaped normal equations of :meth:`Refinement.normal_equations`
     by their Schur complement, and the stopping tests are least_squares' with
     :data:`FTOL`, :data:`XTOL`, :data:`GTOL`. ``damping`` :data:`DAMPING_WARM`
     starts from a nearby optimum with Gauss-Newton steps."""
     return levenberg_marquardt(problem, x0, max_nfev, FTOL, XTOL, GTOL, damping)
-
-
-#: Gauss-Newton steps of :func:`polish` at most.
-POLISH_STEPS = 8
-
-
-def polish(
-    problem: Refinement, x: FloatArray, max_steps: int = POLISH_STEPS
-) -> tuple[FloatArray, int, bool]:
-    """Warm-started steps from a point near the optimum: ``(x, steps, converged)``.
-
-    :func:`solve` with :data:`DAMPING_WARM` (Gauss-Newton steps, damped only
-    if one fails) and at most ``max_steps`` steps; converged is least_squares'
-    test (e.g. a relative decrease of J below :data:`FTOL`). Used after the
-    inlier set changed a little (the robust refinement): 1-3 steps.
-    """
-    sol = solve(problem, x, max_steps + 1, DAMPING_WARM)
-    return sol.x, int(sol.nfev) - 1, bool(sol.success)
-
-
-@dataclass(frozen=True)
-class Covariance:
-    """The refinement's covariance and how well the data determines it.
-
-    Attributes:
-        parameters: ``sigma^2 (J^T J)^-1`` of alpha, gamma, beta, u0, v0, the
-            distortion parameters and (models tracking it) r2, poses
-            marginalised (fixed parameters have zero rows), with the noise
-            ``sigma_px`` from the inlier residuals and the convex hull of the corners.
-        inflation: the largest variance inflation ``1 / (1 - R^2)`` among the free
-            shared parameters (how nearly one is a combination of the others).
-    """
-
-    parameters: ParameterCovariance
-    inflation: float
-
-    @property
-    def std(self) -> dict[str, float]:
-        """Standard deviations of the intrinsics and distortion parameters (r2 left out)."""
-        cov = self.parameters
-        return {
-            n: float(math.sqrt(max(v, 0.0)))
-            for n, v in zip(cov.parameters, np.diag(cov.matrix), strict=True)
-            if n != "r2"
-        }
-
-
-def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
-    """The :class:`Covariance` at the solution x with inlier residual J.
-
-    ``J^T J`` has the arrow shape of :meth:`Refinement.whitening`, whose shared
-    block of the inverse is the inverse Schur complement ``S^-1 = T_ss T_ss^T``:
-    only small matrices are inverted, at a cost linear in the views.
-    sigma^2 = J / (2 N - n_params) is the residual variance per coordinate, N
-    the inliers. For models whose r2 follows the data, r2 is a function of the
-    pose of the view holding the farthest point, which is in the shared block:
-    its row of the covariance is that pose's, through the gradient of r2.
-
-    Raises:
-        CalibrationError: J^T J (nearly) singular: the parameters are not determined.
-    """
-    white = problem.whitening(x)
-    cov = white.T_global @ white.T_global.T
-    # cov_ii * H_ii is the variance inflation 1 / (1 - R^2) of parameter i: how
-    # nearly its column of J is a combination of the others.
-    inflation = float(np.max(np.diag(cov) * white.hessian_diagonal))
-    if not (np.isfinite(inflation) and inflation < 1.0 / MIN_RCOND):
-        raise CalibrationError(
-            "degenerate poses: the intrinsic and distortion parameters are not determined "
-            f"by these views (variance inflation {inflation:.3g})"
-        )
-    dof = 2 * problem.n_inliers - problem.n_params
-    sigma2 = J / dof if dof > 0 else math.nan
-    ng = problem.n_global
-    names: tuple[str, ...] = (*INTRINSIC_NAMES, *problem.cls.param_names_for(**problem.options))
-    G = np.zeros((problem.n_full, len(cov)))  # shared block -> full parameters
-    G[:, :ng] = problem.expand
-    if white.shared_view is not None:
-        view, grad = problem.r2_gradient(x)
-        if view != white.shared_view:  # pragma: no cover - same x, same farthest point
-            raise CalibrationError("internal: r2's view moved between two evaluations")
-        names = (*names, "r2")
-        G = np.vstack([G, np.concatenate([np.zeros(ng), grad])])
-    # the region the data cover: the inliers' hull (a rejected corner is not data)
-    kept = problem.data.image_points[problem.weights > 0]
-    hull = cv2.convexHull(kept.astype(np.float32)).reshape(-1, 2)
-    parameters = ParameterCovariance(
-        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
-    )
-    return Covariance(parameters, inflation)
 
 
 def _dxy_dpose(xy: FloatArray, z: FloatArray, d_rot: FloatArray) -> FloatArray:

@@ -25,16 +25,23 @@ from numpy.typing import NDArray
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidParameterError
 from calib.models.base import LensModel
+from calib.projections.perspective import homogeneous, project
 
 #: A source this close outside the image (pixels) still counts as inside: it is
 #: the accuracy the tables are specified to, and cv2.remap blends it with the
 #: border at a weight below that.
 INSIDE_TOLERANCE_PX = 1e-3
+
+
 #: Samples per image edge when tracing the valid region's boundary (OpenCV
 #: uses 9): about 2 px apart on a 1920 px edge, so a parabola through the
 #: extreme sample and its neighbours finds a side's extreme to ~1e-5 px.
 _SIDE_SAMPLES = 1025
+
+
 _ARC_SAMPLES = 720
+
+
 #: The image's farthest corner radius is widened by this factor before it caps
 #: the valid radius: the cap only has to keep far-off table entries finite.
 _RADIUS_MARGIN = 1.01
@@ -212,8 +219,13 @@ class ValidRegion:
 
 
 _REGION_CACHE_SIZE = 32
+
+
 _REGIONS: OrderedDict[tuple[Any, ...], ValidRegion] = OrderedDict()
+
+
 _REGION_LOCK = threading.Lock()
+
 
 #: Parameters in [0, 1] along each image edge at which the boundary is traced.
 EDGE_T = np.linspace(0.0, 1.0, _SIDE_SAMPLES)
@@ -316,20 +328,6 @@ def _arc_inside(
         lo, hi = t[rows, first - 1], t[rows, first]
     crossings, _ = inside(np.where(lo_ok, lo, hi))
     return np.concatenate([circle[:-1][ok[:-1]], crossings])
-
-
-def homogeneous(xy: FloatArray) -> FloatArray:
-    """Homogeneous rays ``(..., 3)`` of points ``(..., 2)``."""
-    return np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
-
-
-def project(rays: FloatArray, M: FloatArray) -> FloatArray:
-    """``M`` times rays ``(..., 3)``, dehomogenised to ``(..., 2)`` (NaN behind the camera)."""
-    q = rays @ M.T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = q[..., :2] / q[..., 2:]
-    out[~(q[..., 2] > 0)] = np.nan
-    return out
 
 
 def _shrink_towards(

@@ -24,19 +24,20 @@ import cv2
 import numpy as np
 import scipy.optimize
 
-from calib.calibrate import MIN_POINTS_PER_VIEW, View, views_from_detections
+from calib.calibration.refine import MIN_POINTS_PER_VIEW
 from calib.camera import FloatArray, Intrinsics
-from calib.detect import Detection, Target
 from calib.errors import CalibrationError, InvalidInputError
-from calib.profile import Profile
-from calib.projection import project_points
+from calib.points import project_points
+from calib.profiles.profile import Profile
+from calib.targets.base import Detection, Target
+from calib.targets.views import View, views_from_detections
 
 #: Default threshold on the RMS reprojection error of a verification, px.
 DEFAULT_MAX_RMS_PX = 1.0
 #: least_squares tolerances of the pose fit (relative; a pose has 6 numbers).
 POSE_TOL = 1e-12
 
-Verdict = Literal["pass", "fail"]
+CheckOutcome = Literal["pass", "fail"]
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,7 @@ class Verification:
     views: tuple[ViewCheck, ...]
     rms: float
     max_rms_px: float
-    verdict: Verdict
+    verdict: CheckOutcome
     image_size: tuple[int, int]
 
     @property
@@ -216,7 +217,7 @@ def verify(
             )
         )
     rms = math.sqrt(float(np.mean(np.concatenate(squares))))
-    verdict: Verdict = "pass" if rms <= threshold else "fail"
+    verdict: CheckOutcome = "pass" if rms <= threshold else "fail"
     return Verification(tuple(checks), rms, threshold, verdict, (int(size[0]), int(size[1])))
 
 
@@ -227,7 +228,7 @@ def verify_detections(
     max_rms_px: float = DEFAULT_MAX_RMS_PX,
 ) -> Verification:
     """:func:`verify` on the detections that found the target (from
-    :func:`calib.calibrate.detect_images`, the calibration's detection).
+    :func:`calib.targets.views.detect_images`, the calibration's detection).
 
     Raises:
         InvalidInputError: images of different sizes, or no image with the target found.

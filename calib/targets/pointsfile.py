@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from calib.camera import FloatArray
+from calib.camera import MAX_IMAGE_SIDE, FloatArray
 from calib.errors import InvalidInputError
-from calib.results import MAX_IMAGE_SIDE, View
+from calib.targets.views import View
 
 #: The layout :meth:`PointsFile.to_dict` writes; :func:`parse_points` reads 1 and 2.
 FORMAT = 2

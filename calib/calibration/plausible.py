@@ -1,0 +1,66 @@
+"""What no camera does: the checks that refuse a fit outright, before the quality gate.
+
+A focal length of more than :data:`MAX_FOCAL_DIAGONALS` image diagonals or an aspect
+ratio beyond :data:`MAX_ASPECT` is no camera; a lens whose ``r f(r)`` folds inside
+its own points or the image corners cannot be inverted there. The quality gate
+(:mod:`calib.calibration.gate`) judges plausibility finely; these refuse.
+"""
+
+from __future__ import annotations
+
+import math
+
+from calib.camera import Intrinsics
+from calib.errors import CalibrationError
+from calib.maps.region import corner_radius
+from calib.models import LensModel
+
+#: Plausible cameras: fy / fx within this factor of 1, focal length below this
+#: many image diagonals (a field of view of ~0.06 deg). The quality gate
+#: (calib.calibration.gate) judges plausibility finely; these refuse what is no camera.
+MAX_ASPECT = 5.0
+
+
+MAX_FOCAL_DIAGONALS = 1000.0
+
+
+def check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: str) -> None:
+    """Focal lengths of a real camera: similar in x and y, and not absurdly long.
+
+    Degenerate views (boards parallel to the image plane or to each other) let
+    Zhang's closed form return any camera; this is how that shows.
+
+    Raises:
+        CalibrationError: naming the focal lengths.
+    """
+    diagonal = math.hypot(*image_size)
+    ratio = fy / fx if fx > 0 else math.inf
+    if not (1.0 / MAX_ASPECT < ratio < MAX_ASPECT and max(fx, fy) < MAX_FOCAL_DIAGONALS * diagonal):
+        raise CalibrationError(
+            f"degenerate poses: {stage} gave an implausible camera (fx = {fx:.4g}, "
+            f"fy = {fy:.4g} px for a {image_size[0]}x{image_size[1]} image); tilt the board "
+            "differently between views"
+        )
+
+
+def folding_reason(model: LensModel, r_points: float, name: str) -> str | None:
+    """Why a fit folds inside its own points (r f(r) turns over before the farthest
+    one: a failed calibration), or None."""
+    r_valid = model.valid_radius(r_points)
+    if r_valid < r_points:
+        return (
+            f"fit {name} is not monotonic over its points: r f(r) stops increasing at "
+            f"r = {r_valid:.4g} < {r_points:.4g} (largest point radius)"
+        )
+    return None
+
+
+def corner_validity(
+    intr: Intrinsics, model: LensModel, image_size: tuple[int, int]
+) -> tuple[float, float, bool]:
+    """``(r_corners, valid_radius, monotonic to the corners)`` (model.md section 4)."""
+    r_corners = corner_radius(intr, model, image_size)
+    if math.isnan(r_corners):
+        return math.nan, float(model.valid_radius()), False
+    valid = float(model.valid_radius(r_corners))
+    return r_corners, valid, valid >= r_corners

@@ -1,0 +1,103 @@
+"""Circle grids: OpenCV's symmetric and asymmetric grids, found by ``cv2.findCirclesGrid``.
+
+- ``circles``: a symmetric grid, centre (i, j) at ``(i s, j s, 0)``.
+- ``acircles``: OpenCV's asymmetric grid, centre (j, i) at ``((2 j + i mod 2) s, i s, 0)``
+  (``s`` is OpenCV's spacing).
+
+The blob detector's area limits follow the image size; grids must be fully visible.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.camera import FloatArray
+from calib.targets.base import Detection, IntArray, Target
+from calib.targets.images import gray_input
+
+#: Circle blobs: the smallest area (px^2) a circle may have, and the largest as a
+#: fraction of the image area.
+MIN_CIRCLE_AREA = 12.0
+
+
+MAX_CIRCLE_AREA_FRACTION = 0.05
+
+
+def blob_detector(image_size: tuple[int, int]) -> Any:
+    """The ``cv2.SimpleBlobDetector`` of circle grids in images of ``(width, height)``:
+    blobs of :data:`MIN_CIRCLE_AREA` px^2 up to :data:`MAX_CIRCLE_AREA_FRACTION` of the
+    image (OpenCV's default limit, 5000 px^2, misses the circles of a near grid)."""
+    params = cv2.SimpleBlobDetector.Params()
+    params.minArea = MIN_CIRCLE_AREA
+    params.maxArea = MAX_CIRCLE_AREA_FRACTION * image_size[0] * image_size[1]
+    params.minDistBetweenBlobs = 2.0
+    return cv2.SimpleBlobDetector.create(params)
+
+
+class CircleGridTarget(Target):
+    """Circle grids found by ``cv2.findCirclesGrid``; dark circles on white."""
+
+    counts = "circles"
+    flags: ClassVar[int]
+    #: Circle radius as a fraction of the spacing (for drawing).
+    radius: ClassVar[float]
+
+    def detect(self, image: NDArray[Any], name: str = "") -> Detection:
+        gray = gray_input(image, name)
+        h, w = gray.shape
+        found, centres = cv2.findCirclesGrid(
+            gray, self.pattern, flags=self.flags, blobDetector=blob_detector((w, h))
+        )
+        return self._grid(name, (int(w), int(h)), bool(found), centres)
+
+    def _centres_ij(self) -> tuple[IntArray, IntArray]:
+        cols, rows = self.pattern
+        i, j = np.mgrid[0:rows, 0:cols]
+        return i.ravel(), j.ravel()
+
+    def draw(self, pixels_per_unit: float) -> tuple[NDArray[np.uint8], float]:
+        ppu = float(pixels_per_unit)
+        pts = self.object_points()[:, :2]
+        margin = self.square_size
+        w = math.ceil(ppu * (pts[:, 0].max() + 2 * margin))
+        h = math.ceil(ppu * (pts[:, 1].max() + 2 * margin))
+        image = np.full((h, w), 255, np.uint8)
+        shift = 8  # sub-pixel centres and radius: 1/256 px
+        r = round(self.radius * self.square_size * ppu * 2**shift)
+        for x, y in pts:
+            # Target point (x, y) is at pixel (x + margin) ppu - 0.5 (pixel-centre origin).
+            cx = round(((x + margin) * ppu - 0.5) * 2**shift)
+            cy = round(((y + margin) * ppu - 0.5) * 2**shift)
+            cv2.circle(image, (cx, cy), r, 0, -1, cv2.LINE_AA, shift)
+        return image, margin
+
+
+class CirclesTarget(CircleGridTarget):
+    """A symmetric circle grid: centre (i, j) at ``(j s, i s, 0)``, row i, column j."""
+
+    kind = "circles"
+    flags = cv2.CALIB_CB_SYMMETRIC_GRID
+    radius = 0.3
+
+    def object_points(self) -> FloatArray:
+        i, j = self._centres_ij()
+        s = self.square_size
+        return np.stack([j * s, i * s, np.zeros(len(i))], axis=1).astype(np.float64)
+
+
+class AsymmetricCirclesTarget(CircleGridTarget):
+    """OpenCV's asymmetric circle grid: centre (i, j) at ``((2 j + i mod 2) s, i s, 0)``."""
+
+    kind = "acircles"
+    flags = cv2.CALIB_CB_ASYMMETRIC_GRID
+    radius = 0.35
+
+    def object_points(self) -> FloatArray:
+        i, j = self._centres_ij()
+        s = self.square_size
+        return np.stack([(2 * j + i % 2) * s, i * s, np.zeros(len(i))], axis=1).astype(np.float64)

@@ -1,0 +1,88 @@
+"""Decoding target images: files and encoded bytes to grayscale ``(H, W)`` uint8.
+
+The one place that decodes an image for detection (the CLI, the service's jobs and
+its checks), with one set of flags and one message per failure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import InvalidInputError
+
+
+def _as_gray(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
+    if image.size == 0:
+        raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.dtype != np.uint8:
+        image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    return np.ascontiguousarray(image)
+
+
+def gray_input(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
+    arr = np.asarray(image)
+    if arr.ndim not in (2, 3):
+        raise InvalidInputError(
+            f"image {name!r} must be (H, W) or (H, W, 3), got shape {arr.shape}"
+        )
+    return _as_gray(arr, name)
+
+
+def load_image(path: str | Path) -> NDArray[np.uint8]:
+    """Read an image file as grayscale uint8 ``(H, W)``.
+
+    Raises:
+        InvalidInputError: naming the file when it is missing, unreadable or corrupt.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InvalidInputError(f"cannot read image {str(p)!r}: {exc.strerror}") from exc
+    return decode_image(data, str(p))
+
+
+def decode_image(data: bytes, name: str) -> NDArray[np.uint8]:
+    """Decode encoded image bytes (PNG, JPEG, ...) as grayscale uint8 ``(H, W)``.
+
+    Raises:
+        InvalidInputError: naming ``name`` when the bytes are not a decodable image.
+    """
+    if not data:
+        raise InvalidInputError(f"image {name!r} is empty")
+    buf = np.frombuffer(data, dtype=np.uint8)
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    except cv2.error as exc:
+        raise InvalidInputError(f"image {name!r} cannot be decoded: {exc}") from exc
+    if image is None:
+        raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
+    return _as_gray(image, name)
+
+
+def common_image_size(sizes: Sequence[tuple[str, tuple[int, int]]]) -> tuple[int, int]:
+    """The one ``(width, height)`` of ``(name, (width, height))`` pairs (names may repeat).
+
+    Raises:
+        InvalidInputError: no images, or images of different sizes (each listed).
+    """
+    items = list(sizes)
+    if not items:
+        raise InvalidInputError("no images given")
+    distinct = {tuple(s) for _, s in items}
+    if len(distinct) != 1:
+        listing = ", ".join(f"{n} {w}x{h}" for n, (w, h) in items)
+        raise InvalidInputError(
+            f"images have different sizes ({listing}); one calibration needs one size"
+        )
+    w, h = items[0][1]
+    return int(w), int(h)
