@@ -11,7 +11,7 @@ STAMP  := $(VENV)/.installed
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: install lock browser test lint typecheck pytest serve bench fuzz load smoke openapi clean
+.PHONY: install lock browser test lint typecheck pytest serve bench fuzz load smoke openapi docs clean
 
 install: $(STAMP)
 
@@ -71,6 +71,10 @@ smoke: $(STAMP)
 # Regenerate openapi.yaml after changing the HTTP API (a test compares it with the app).
 openapi: $(STAMP)
 	$(BIN)/python -m service.openapi > openapi.yaml
+
+# Rewrite the settings table of docs/deployment.md from service/settings.py (a test compares them).
+docs: $(STAMP)
+	$(BIN)/python -m service.settings_doc --write docs/deployment.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -26,11 +26,14 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="UNDISTORT_", extra="ignore")
 
     data_dir: Path = Field(
-        default=Path("data"), description="Where the embedded SQLite database lives."
+        default=Path("data"),
+        description="Where the embedded SQLite database lives (the container image sets /data, "
+        "its volume).",
     )
     database_url: str | None = Field(
         default=None,
-        description="SQLAlchemy URL, e.g. postgresql+psycopg://user@host/db; default SQLite.",
+        description="SQLAlchemy URL, e.g. postgresql+psycopg://user:password@host:5432/db to share "
+        "one database between replicas; unset: SQLite in data_dir.",
     )
     read_tokens: str = Field(
         default="",
@@ -57,16 +60,18 @@ class Settings(BaseSettings):
     )
 
     max_upload_bytes: int = Field(
-        default=256 * 2**20, gt=0, description="Largest upload (images, points files)."
+        default=256 * 2**20, gt=0, description="Largest upload (images, points files; then 413)."
     )
     max_json_bytes: int = Field(
-        default=64 * 2**10, gt=0, description="Largest JSON body of the other routes."
+        default=64 * 2**10, gt=0, description="Largest JSON body of the other routes (then 413)."
     )
     max_points_bytes: int = Field(
-        default=8 * 2**20, gt=0, description="Largest body of /undistort-points, /distort-points."
+        default=8 * 2**20,
+        gt=0,
+        description="Largest body of /undistort-points, /distort-points (413).",
     )
     max_document_bytes: int = Field(
-        default=2**20, gt=0, description="Largest profile document to PUT /profile."
+        default=2**20, gt=0, description="Largest profile document to PUT /profile (then 413)."
     )
     header_timeout_seconds: float = Field(
         default=10.0,
@@ -86,10 +91,12 @@ class Settings(BaseSettings):
         default=200, gt=0, description="Most open connections of one client address (then 503)."
     )
     body_idle_seconds: float = Field(
-        default=30.0, gt=0, description="Longest pause between two pieces of a request body."
+        default=30.0,
+        gt=0,
+        description="Longest pause between two pieces of a request body (then 408).",
     )
     body_total_seconds: float = Field(
-        default=600.0, gt=0, description="Longest time a request body may take in all."
+        default=600.0, gt=0, description="Longest time a request body may take in all (then 408)."
     )
     max_image_pixels: int = Field(
         default=50_000_000, gt=0, description="Largest decoded image (w*h)."
@@ -138,7 +145,9 @@ class Settings(BaseSettings):
         default=30.0, ge=0, description="Longest wait of a map build for the budget (then 503)."
     )
     map_cache_bytes: int = Field(
-        default=512 * 2**20, ge=0, description="Byte limit of the maps cache."
+        default=512 * 2**20,
+        ge=0,
+        description="Byte limit of the in-memory maps cache (per server process).",
     )
     table_pool_bytes: int = Field(
         default=64 * 2**20,
@@ -170,10 +179,10 @@ class Settings(BaseSettings):
     max_job_pixels: int = Field(
         default=2_000_000_000,
         gt=0,
-        description="Most decoded pixels (sum of w*h) over the images of one calibration.",
+        description="Most decoded pixels (sum of w*h) over the images of one job (then 413).",
     )
     max_points: int = Field(
-        default=2_000_000, gt=0, description="Most image points in one points-file calibration."
+        default=2_000_000, gt=0, description="Most image points in one points-file job (then 413)."
     )
 
     job_workers: int = Field(
@@ -204,18 +213,19 @@ class Settings(BaseSettings):
         default=3,
         gt=0,
         description="Most starts of one job (counted afresh from a manual retry); a job "
-        "whose server died this often fails.",
+        "whose server died this often fails (gave up after N attempts).",
     )
     job_timeout_seconds: float = Field(
         default=900.0,
         gt=0,
         description="Longest one attempt of a job may run; then its worker is stopped and the "
-        "job fails.",
+        "job fails (timed out).",
     )
     job_poll_seconds: float = Field(
         default=1.0,
         gt=0,
-        description="How often a server looks for queued jobs and for cancelled ones it runs.",
+        description="How often a server looks for queued jobs and for cancelled or deleted ones "
+        "it runs.",
     )
     max_queued_jobs: int = Field(
         default=32,
@@ -228,10 +238,13 @@ class Settings(BaseSettings):
         description="Most queued or running jobs of one camera; more answer 429 with Retry-After.",
     )
     job_retry_after_seconds: int = Field(
-        default=30, gt=0, description="The Retry-After of a submission refused for a full queue."
+        default=30,
+        gt=0,
+        description="The Retry-After of a submission refused for a full queue (503) or a busy "
+        "camera (429).",
     )
     cors_origins: str = Field(
-        default="", description="Comma-separated allowed CORS origins (none by default)."
+        default="", description="Comma-separated allowed browser origins (CORS); none by default."
     )
 
     @model_validator(mode="after")
