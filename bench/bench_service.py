@@ -41,7 +41,8 @@ MAPS_TARGET = 1.5
 IMAGE_TARGET = 1.2
 ROUNDS = 15
 #: The images' rounds: their ratio's margin is a few per cent, and over 15 rounds the
-#: median moved by about as much from run to run (1.08-1.19x on one host).
+#: median moved by about as much from run to run (docs/benchmarks.md, "Figures behind
+#: the code").
 IMAGE_ROUNDS = 31
 LOAD_SECONDS = 15.0
 LOAD_CLIENTS = 4

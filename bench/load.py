@@ -17,16 +17,15 @@ process against a bound of four terms:
   numba, scipy, FastAPI, SQLAlchemy): measured in the same run, as the resident
   size of a fresh interpreter that has imported ``service.main``
   (:func:`import_baseline`), because it depends on the installed library
-  versions (296 MB on the benchmark host in December 2026);
+  versions;
 - the maps cache limit :data:`CACHE_BYTES`;
 - the table pool's limit :data:`POOL_BYTES` (calib.pool: dropped tables kept
   for reuse);
 - :data:`MARGIN_BYTES`: the numerical code loaded on first use (numba's
-  compiled kernels, about 55 MB for the first fixed16 build and 16 MB more for
-  float32) and the transient arrays of the requests in flight (a 1920x1080 map
-  build and a decoded, remapped and encoded image are some tens of MB each, a
-  few at once). Measured: a worker's peak was 200-245 MB above the import
-  baseline, cache and pool contents included.
+  compiled kernels) and the transient arrays of the requests in flight (a
+  1920x1080 map build and a decoded, remapped and encoded image are some tens of
+  MB each, a few at once). What each term measured is in docs/benchmarks.md
+  ("Figures behind the code").
 
 tests/service/test_load.py runs a few seconds of it and asserts zero errors and
 that bound.

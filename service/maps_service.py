@@ -66,9 +66,8 @@ def npz_bytes(tables: RemapTables) -> bytes:
     return buf.getvalue()
 
 
-#: What a map build holds while it runs, per pixel (measured: about 21 bytes for float32
-#: tables at 4096x4096 with the valid mask, which is no longer built — tables and the
-#: .npz body; docs/benchmarks.md; kept with its margin).
+#: What a map build holds while it runs, per pixel: the tables and the .npz body, with
+#: a margin over what was measured (docs/benchmarks.md, "Figures behind the code").
 MAP_BUILD_BYTES_PER_PIXEL = 24
 
 

@@ -439,9 +439,9 @@ class Store:
 
         One prepared statement (the camera joined with the version), outside a
         transaction, its row read as it is: every request that serves a profile
-        (maps, images, points) starts here. An ORM session cost 4x the query
-        itself; BEGIN and ROLLBACK around it cost PostgreSQL 0.6 ms of 1.5
-        (docs/benchmarks.md).
+        (maps, images, points) starts here. An ORM session cost more than the
+        query itself, and BEGIN and ROLLBACK around it are two more round trips
+        on PostgreSQL (figures in docs/benchmarks.md, "Figures behind the code").
         """
         query = _ACTIVE_PROFILE if version is None else _PROFILE_VERSION
         with self.single_read_engine.connect() as conn:
