@@ -7,8 +7,8 @@
 #   docker/build-context.sh /tmp/undistort-context
 #   docker build -f docker/Dockerfile -t undistort /tmp/undistort-context
 #
-# Configuration is by environment variables only (UNDISTORT_*; see the README's
-# deployment section). The smoke test (docker/smoke-test.sh) builds it with podman
+# Configuration is by environment variables only (UNDISTORT_*; see docs/deployment.md,
+# section Settings). The smoke test (docker/smoke-test.sh) builds it with podman
 # from a local Debian bookworm base image (--build-arg BASE_IMAGE=...).
 
 ARG BASE_IMAGE=python:3.11-slim-bookworm

@@ -7,7 +7,7 @@
 #   docker compose -p undistort -f docker/compose.yaml up -d
 #
 # The replicas answer on ${UNDISTORT_BIND:-127.0.0.1}:8001 and :8002; put the line's
-# load balancer (or a reverse proxy) in front of both. See the README's deployment section.
+# load balancer (or a reverse proxy) in front of both. See docs/deployment.md.
 
 x-undistort: &undistort
   image: ${UNDISTORT_IMAGE:-undistort:latest}

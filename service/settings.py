@@ -99,9 +99,11 @@ class Settings(BaseSettings):
         default=600.0, gt=0, description="Longest time a request body may take in all (then 408)."
     )
     max_image_pixels: int = Field(
-        default=50_000_000, gt=0, description="Largest decoded image (w*h)."
+        default=50_000_000, gt=0, description="Largest decoded image (w*h; then 413)."
     )
-    max_images: int = Field(default=200, gt=0, description="Most images per calibration.")
+    max_images: int = Field(
+        default=200, gt=0, description="Most images per calibration (then 413)."
+    )
     verify_max_images: int = Field(
         default=50,
         gt=0,
@@ -130,7 +132,7 @@ class Settings(BaseSettings):
         default=32 * 2**20,
         gt=0,
         description="Largest map (width*height): 33.5 MP, room for the 20-30 MP cameras of a "
-        "line (8192x4096, 6576x4384); 8192x8192 needs a higher limit.",
+        "line (8192x4096, 6576x4384); 8192x8192 needs a higher limit (then 422).",
     )
     map_build_bytes: int = Field(
         default=2**30,

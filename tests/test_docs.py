@@ -1,39 +1,44 @@
-"""The README's library snippets (outside the service section), run as pasted.
+"""The library snippets of README.md and docs/*.md, run as pasted, and every page's links.
 
-The service walk-through has its own test against a real server
-(tests/service/test_readme.py); these are the ones that need only the library.
+The service sections (``<!-- BEGIN service -->``) need a real server and have
+their own test (tests/service/test_docs.py); the snippets here need only the
+library. Each page's snippets run in order in one directory of their own.
 """
 
 from __future__ import annotations
 
-import re
+import json
 import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+import pytest
+
+from calib.pointsfile import parse_points
+from tests.support.docs import ROOT, all_pages, anchors, blocks, library_blocks, links, pages
+
+RUN = [p for p in pages() if library_blocks(p)]
 
 
-def library_blocks() -> list[str]:
-    text = (ROOT / "README.md").read_text()
-    service = text[text.index("<!-- BEGIN service -->") : text.index("<!-- END service -->")]
-    text = text.replace(service, "")
-    return [str(b) for b in re.findall(r"```python\n(.*?)```", text, flags=re.S)]
+def test_readme_and_docs_have_library_snippets() -> None:
+    assert library_blocks(ROOT / "README.md")
+    names = {p.name for p in RUN}
+    assert {"calibration.md", "maps.md"} <= names, names
 
 
-def test_readme_has_library_snippets() -> None:
-    assert len(library_blocks()) >= 2
-
-
-def test_readme_library_snippets_run_and_calibrate_from_rendered_boards(tmp_path: Path) -> None:
-    """Every snippet runs in order in one directory; the rendered boards then calibrate."""
-    for i, block in enumerate(library_blocks()):
+@pytest.mark.parametrize("page", RUN, ids=[p.name for p in RUN])
+def test_page_library_snippets_run(page: Path, tmp_path: Path) -> None:
+    """Every snippet runs in order in one directory; rendered boards then calibrate."""
+    for i, block in enumerate(library_blocks(page)):
         run = subprocess.run(
             [sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300
         )
-        assert run.returncode == 0, f"README python block {i} failed:\n{block}\n{run.stderr}"
+        assert run.returncode == 0, f"{page.name} python block {i} failed:\n{block}\n{run.stderr}"
     boards = sorted(str(p.name) for p in tmp_path.glob("board*.png"))
-    assert len(boards) >= 3
+    if page.name == "README.md":
+        assert len(boards) >= 3, "the README's example renders the boards it calibrates"
+    if not boards:
+        return
     run = subprocess.run(
         [sys.executable, "-m", "service.cli", "calibrate", *boards, "--pattern", "9x6",
          "--square", "25", "--model", "all", "--out", "profile.json"],
@@ -41,3 +46,34 @@ def test_readme_library_snippets_run_and_calibrate_from_rendered_boards(tmp_path
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert "auto choice" in run.stdout and (tmp_path / "profile.json").is_file()
+
+
+def test_points_file_examples_parse() -> None:
+    """The ``json`` blocks (the points-file formats of docs/calibration.md) are files it reads."""
+    found = [(p, b) for p in pages() for b in blocks(p.read_text(), "json")]
+    assert [p.name for p, _ in found] == ["calibration.md", "calibration.md"]
+    for page, block in found:
+        points = parse_points(json.loads(block), f"{page.name} json block")
+        assert points.views, page.name
+
+
+@pytest.mark.parametrize("page", all_pages(), ids=[str(p.relative_to(ROOT)) for p in all_pages()])
+def test_page_links_resolve(page: Path) -> None:
+    """Every relative link names a file of the repository, and its #anchor a heading there.
+
+    Links that leave the repository (``../shared/...``, the shared data and the seed's
+    mathematics beside the clone) and absolute URLs are not checked.
+    """
+    broken = []
+    for target in links(page):
+        if "://" in target or target.startswith("mailto:"):
+            continue
+        path, _, anchor = target.partition("#")
+        file = (page.parent / path).resolve() if path else page
+        if not file.is_relative_to(ROOT):
+            continue
+        if not file.exists():
+            broken.append(f"{target}: no such file")
+        elif anchor and file.suffix == ".md" and anchor not in anchors(file):
+            broken.append(f"{target}: no heading #{anchor} in {file.relative_to(ROOT)}")
+    assert not broken, f"{page.relative_to(ROOT)}: " + "; ".join(broken)

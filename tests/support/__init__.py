@@ -6,6 +6,7 @@
 - :mod:`tests.support.lenses`: one sample lens per registered model.
 - :mod:`tests.support.service`: settings, waiting, store snapshots and HTTP error checks.
 - :mod:`tests.support.postgres`: a private, throwaway PostgreSQL cluster.
+- :mod:`tests.support.docs`: the Markdown pages, their code blocks and links.
 
 Test modules import helpers from here, never from each other; ``bench/`` imports
 the server harness and the boards from here too.
