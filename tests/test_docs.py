@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from calib.pointsfile import parse_points
-from tests.support.docs import ROOT, all_pages, anchors, blocks, library_blocks, links, pages
+from tests.support.docs import ROOT, all_pages, blocks, broken_links, library_blocks, pages
 
 RUN = [p for p in pages() if library_blocks(p)]
 
@@ -59,21 +59,18 @@ def test_points_file_examples_parse() -> None:
 
 @pytest.mark.parametrize("page", all_pages(), ids=[str(p.relative_to(ROOT)) for p in all_pages()])
 def test_page_links_resolve(page: Path) -> None:
-    """Every relative link names a file of the repository, and its #anchor a heading there.
+    """Every relative link names a file of the repository, and its #anchor a heading there."""
+    assert not broken_links(page), f"{page.relative_to(ROOT)}: " + "; ".join(broken_links(page))
 
-    Links that leave the repository (``../shared/...``, the shared data and the seed's
-    mathematics beside the clone) and absolute URLs are not checked.
-    """
-    broken = []
-    for target in links(page):
-        if "://" in target or target.startswith("mailto:"):
-            continue
-        path, _, anchor = target.partition("#")
-        file = (page.parent / path).resolve() if path else page
-        if not file.is_relative_to(ROOT):
-            continue
-        if not file.exists():
-            broken.append(f"{target}: no such file")
-        elif anchor and file.suffix == ".md" and anchor not in anchors(file):
-            broken.append(f"{target}: no heading #{anchor} in {file.relative_to(ROOT)}")
-    assert not broken, f"{page.relative_to(ROOT)}: " + "; ".join(broken)
+
+def test_link_check_finds_a_missing_file_and_a_missing_heading(tmp_path: Path) -> None:
+    (tmp_path / "other.md").write_text("# Other page\n\n## Roles, tokens and limits\n")
+    page = tmp_path / "page.md"
+    page.write_text(
+        "[ok](other.md#roles-tokens-and-limits) [gone](missing.md) [bad](other.md#nothing)\n"
+        "[out](../../outside.md) [web](https://example.org) `[code](missing2.md)`\n"
+    )
+    assert broken_links(page, tmp_path) == [
+        "missing.md: no such file",
+        "other.md#nothing: no heading #nothing in other.md",
+    ]

@@ -76,3 +76,24 @@ def links(page: Path) -> list[str]:
     text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
     text = re.sub(r"`[^`\n]*`", "", text)
     return re.findall(r"\]\(([^)\s]+)\)", text)
+
+
+def broken_links(page: Path, root: Path = ROOT) -> list[str]:
+    """The page's relative links whose file, or whose #anchor in a Markdown file, is missing.
+
+    Links that leave ``root`` (``../shared/...``: the shared data and the seed's
+    mathematics beside the clone) and absolute URLs are not checked.
+    """
+    broken = []
+    for target in links(page):
+        if "://" in target or target.startswith("mailto:"):
+            continue
+        path, _, anchor = target.partition("#")
+        file = (page.parent / path).resolve() if path else page
+        if not file.is_relative_to(root):
+            continue
+        if not file.exists():
+            broken.append(f"{target}: no such file")
+        elif anchor and file.suffix == ".md" and anchor not in anchors(file):
+            broken.append(f"{target}: no heading #{anchor} in {file.name}")
+    return broken
