@@ -2,20 +2,32 @@
 
 The service sections (``<!-- BEGIN service -->``) need a real server and have
 their own test (tests/service/test_docs.py); the snippets here need only the
-library. Each page's snippets run in order in one directory of their own.
+library. Each page's snippets run in order in one directory of their own, then,
+for the pages of COMMAND_PAGES, its ``undistort`` command lines.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from calib.pointsfile import parse_points
-from tests.support.docs import ROOT, all_pages, blocks, broken_links, library_blocks, pages
+from tests.support.docs import (
+    ROOT,
+    all_pages,
+    blocks,
+    broken_links,
+    command_lines,
+    library_blocks,
+    pages,
+)
 
 RUN = [p for p in pages() if library_blocks(p)]
 
@@ -26,26 +38,57 @@ def test_readme_and_docs_have_library_snippets() -> None:
     assert {"calibration.md", "maps.md"} <= names, names
 
 
+#: Pages whose ``undistort`` command lines run after their snippets, in the same directory
+#: (the README calibrates the boards its snippet renders; maps.md reads its camera.json).
+COMMAND_PAGES = ("README.md", "maps.md")
+#: A comment ending a command line with ": NUMBERS" is the output it documents.
+EXPECTED = re.compile(r"#[^:#]*:\s*(-?[\d.]+(?:\s+-?[\d.]+)*)\s*$")
+
+
+def run_command_lines(page: Path, cwd: Path) -> str:
+    """Run the page's command lines with this interpreter's ``undistort``; their stdout."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = ""
+    for line in command_lines(page):
+        run = subprocess.run(
+            ["bash", "-euo", "pipefail", "-c", line],
+            cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert run.returncode == 0, f"{page.name}: {line}\n{run.stderr}"
+        expected = EXPECTED.search(line)
+        if expected:
+            want = [float(v) for v in expected.group(1).split()]
+            got = [float(v) for v in run.stdout.split()]
+            assert got == pytest.approx(want, abs=1e-3), f"{page.name}: {line} printed {run.stdout}"
+        out += run.stdout
+    return out
+
+
 @pytest.mark.parametrize("page", RUN, ids=[p.name for p in RUN])
 def test_page_library_snippets_run(page: Path, tmp_path: Path) -> None:
-    """Every snippet runs in order in one directory; rendered boards then calibrate."""
+    """Every snippet runs in order in one directory, then the page's command lines."""
     for i, block in enumerate(library_blocks(page)):
         run = subprocess.run(
             [sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=300
         )
         assert run.returncode == 0, f"{page.name} python block {i} failed:\n{block}\n{run.stderr}"
-    boards = sorted(str(p.name) for p in tmp_path.glob("board*.png"))
-    if page.name == "README.md":
-        assert len(boards) >= 3, "the README's example renders the boards it calibrates"
-    if not boards:
+    if page.name not in COMMAND_PAGES:
         return
-    run = subprocess.run(
-        [sys.executable, "-m", "service.cli", "calibrate", *boards, "--pattern", "9x6",
-         "--square", "25", "--model", "all", "--out", "profile.json"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert run.returncode == 0, run.stderr
-    assert "auto choice" in run.stdout and (tmp_path / "profile.json").is_file()
+    if page.name == "README.md":
+        assert len(list(tmp_path.glob("board*.png"))) >= 3, "the README renders boards to calibrate"
+    out = run_command_lines(page, tmp_path)
+    if page.name == "README.md":
+        assert "auto choice" in out and (tmp_path / "profile.json").is_file()
+    if page.name == "maps.md":
+        with np.load(tmp_path / "maps.npz") as maps:
+            assert maps["map1"].shape == (1080, 1920, 2)
+        assert (tmp_path / "corrected.png").stat().st_size > 0
+
+
+def test_command_pages_have_command_lines() -> None:
+    for name in COMMAND_PAGES:
+        page = ROOT / name if name == "README.md" else ROOT / "docs" / name
+        assert command_lines(page), name
 
 
 def test_points_file_examples_parse() -> None:

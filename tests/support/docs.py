@@ -59,6 +59,12 @@ def service_blocks(language: str) -> list[tuple[Path, str]]:
     return found
 
 
+def command_lines(page: Path) -> list[str]:
+    """The page's indented shell lines that run the ``undistort`` command, in order."""
+    text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
+    return re.findall(r"^    ((?:undistort |echo [^|]*\| undistort ).*)$", text, flags=re.M)
+
+
 def slug(heading: str) -> str:
     """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to '-'."""
     text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
