@@ -3,8 +3,8 @@
 numba's ``prange`` splits a loop into one equal share per thread up front and
 ends in a barrier, so on a busy machine the call lasts as long as the most
 delayed thread: a thread that the operating system schedules a time slice
-late (4-8 ms) makes a 2 ms table take 8 ms, and two threads were often slower
-than one. Here the calling thread works through the chunks itself, helper
+late makes the whole table wait for it, and two threads were often slower
+than one (docs/benchmarks.md, "What the kernels' profile found"). Here the calling thread works through the chunks itself, helper
 threads (a fixed pool) take chunks too when they get a core, and the call
 waits only for chunks a helper has actually started; a helper that has not
 woken up by then finds nothing left and does nothing.
@@ -13,10 +13,8 @@ For each call the helpers run on CPUs other than the caller's
 (:func:`_elsewhere`). Linux wakes a thread on the CPU of the thread that woke
 it when no CPU is idle, so beside a CPU-bound process (one CPU spinning, the
 caller on the other) the helper queued behind the caller and did little: the
-piecewise lens's 1920x1080 fixed16 tables took 3.81 ms (median), about what
-one thread takes (3.63 ms). Kept off the caller's CPU the helper shares the
-spinner's, where a thread just woken runs first: 2.80 ms (docs/benchmarks.md,
-profile, fourth pass).
+tables took about what one thread takes. Kept off the caller's CPU the helper
+shares the spinner's, where a thread just woken runs first.
 
 Kernels take the chunk's ``(start, stop)`` as their first two arguments and
 release the GIL for their work: numba functions compiled with ``nogil=True``, or
@@ -25,8 +23,8 @@ a function that hands its chunk to OpenCV (``calib.maps.remap_image``'s bands,
 The numba kernels are written as ``prange(start, stop)`` loops compiled with
 ``parallel=True`` and run on one numba thread per calling thread (numba's thread
 count is per thread): numba compiles a parallel loop body about twice as fast as
-the same plain loop (measured on the table and point kernels, docs/benchmarks.md),
-and the work sharing is done here.
+the same plain loop (measured on the table and point kernels), and the work
+sharing is done here.
 
 Threading layers: numba's ``workqueue`` layer (the one it falls back to where
 neither TBB nor OpenMP loads, e.g. a slim container without libgomp) must not

@@ -172,16 +172,14 @@ def undistort_radial_kernel(
     in truncated powers (:func:`calib.models.radial_inverse.spline_polynomial`, ``jumps`` the
     change of polynomial at each knot); otherwise (a lens not C^1) each
     segment's coefficients are chosen per pixel by a chain of selects over
-    the knots. One thread, in-process A/B against the selects
-    (docs/benchmarks.md, third pass): piecewise float32 0.80-0.85x,
-    piecewise-4 0.51-0.61x. numba
+    the knots, which an in-process A/B found slower, the more so the more
+    segments (docs/benchmarks.md, "What the kernels' profile found"). numba
     caches one compiled kernel per shape (a handful: r2r4, r1r2, piecewise
     with K segments). The knots and the coefficients (row-major) come as
     tuples: passed by value, they cannot alias the tables being written, so
-    they stay in registers (as arrays they are reloaded for every pixel,
-    four times slower).
+    they stay in registers (as arrays they are reloaded for every pixel).
 
-    What the profile showed (docs/benchmarks.md): the kernel is bound by its
+    What the profile showed (docs/benchmarks.md, "What the kernels' profile found"): the kernel is bound by its
     arithmetic (a vectorised double multiply-add per term), so each pixel does
     as few as the output camera allows. Along a row the ray is linear in the
     column ``j``, so ``x``, ``y`` and the pixel-scaled ``fx x + skew y`` and

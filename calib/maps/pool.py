@@ -2,10 +2,9 @@
 
 Writing tables into new memory costs more than computing them: every 4 KB
 page is faulted in and zeroed by the kernel on first touch (docs/benchmarks.md,
-"First touch": 3.5 ms of CPU for a 1080p float32 set on the benchmark host,
-against 2.3 ms for the whole table computation), and whether ``malloc`` hands
-back memory already touched depends on the heap's history (0-1400 faults per
-call in one and the same loop). :data:`TABLE_POOL` keeps the buffers of the
+"What the kernels' profile found"), and whether ``malloc`` hands back memory
+already touched depends on the heap's history, from one call to the next of one
+and the same loop. :data:`TABLE_POOL` keeps the buffers of the
 most recent tables and hands one out again, as an array of the wanted shape
 and dtype, once nothing refers to it any more.
 
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import DTypeLike, NDArray
 
-#: Default limit: a few 1080p table sets (a float32 set is 16.6 MB).
+#: Default limit: a few 1080p table sets (a float32 set is 1920 x 1080 x 8 bytes).
 DEFAULT_LIMIT = 64 << 20
 #: Smaller buffers are left to malloc.
 DEFAULT_MIN_BYTES = 1 << 20

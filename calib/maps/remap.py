@@ -202,7 +202,8 @@ def remap_image(
     shared out by :mod:`calib.parallel` (its threads, ``NUMBA_NUM_THREADS``), as the
     tables are. OpenCV's own thread pool wakes its helpers on the caller's CPU
     when no CPU is idle; beside a CPU-bound process its 1080p colour remap then
-    takes about what one thread takes (docs/benchmarks.md).
+    takes about what one thread takes (docs/benchmarks.md, "What the kernels' profile
+    found").
 
     Any channel count: OpenCV's remap takes at most 4 channels at once with
     some interpolations, so wider images go through in chunks of 4.

@@ -151,9 +151,8 @@ def build_maps(
         valid: optional ``(H, W)`` bool array for the mask, likewise; or
             False: the mask is not computed (``RemapTables.valid`` is None),
             for callers that need only the tables and the ROI (the ROI comes
-            from the camera's valid region, not from the mask). Computing and
-            writing the mask costs about a quarter of an undistort table's
-            time (docs/benchmarks.md).
+            from the camera's valid region, not from the mask), which saves
+            computing and writing it.
 
     Returns:
         The tables, the new camera matrix, the valid-pixel ROI and mask.
@@ -297,7 +296,7 @@ def _output_tables(
     New arrays are separate buffers (not views of one block) from
     :data:`calib.maps.pool.TABLE_POOL`: the memory of dropped tables when some is
     free, as fresh memory's first touch (page faults) costs more than
-    computing the tables (docs/benchmarks.md). Callers that keep their arrays
+    computing the tables (docs/benchmarks.md, "What the kernels' profile found"). Callers that keep their arrays
     rebuild into them through ``map1`` / ``map2`` / ``valid`` (OpenCV's
     ``map1`` / ``map2``). ``valid=False``: no mask.
     """
@@ -340,8 +339,8 @@ def _output_tables(
     )
 
 
-#: Pixels per chunk of work shared between threads (calib.parallel): about
-#: 0.1 ms of work, so a late thread delays a call by at most that.
+#: Pixels per chunk of work shared between threads (calib.parallel):
+#: a small share of a table's work, so a late thread delays a call by at most that.
 _CHUNK_PIXELS = 1 << 16
 
 

@@ -273,12 +273,12 @@ def _fit_seeds(
 PARALLEL_MIN_POINTS = 50_000
 
 
-#: Points per chunk of work shared between threads (about 1 ms of work).
+#: Points per chunk of work shared between threads (a small share of a large call).
 CHUNK_POINTS = 1 << 15
 
 
 #: Below this many points the closed form is used directly: the seeded path
-#: gains per point but is planned once per inverse (about 1-30 ms), and a
+#: gains per point but is planned once per inverse (a fixed cost), and a
 #: calibration makes a new lens, with about a thousand points, at every step.
 SEEDED_MIN_POINTS = 20_000
 
