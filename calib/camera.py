@@ -12,6 +12,7 @@ with ``gamma`` the skew (model.md section 1).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -25,6 +26,30 @@ FloatArray = NDArray[np.float64]
 
 #: Largest image side (OpenCV takes sizes as int; no sensor comes near this).
 MAX_IMAGE_SIDE = 100_000
+
+
+#: What no camera does, refused outright wherever a camera comes from (a calibration's
+#: start, an imported profile): fy / fx beyond this factor of 1, or a focal length
+#: outside this many image diagonals (from a field of view near 180 deg to one of
+#: ~0.06 deg). The quality gate (calib.calibration.gate) judges plausible cameras
+#: finely, with thresholds of its own policy.
+MAX_ASPECT = 5.0
+FOCAL_DIAGONALS = (0.01, 1000.0)
+
+
+def implausible_camera(fx: float, fy: float, image_size: tuple[int, int]) -> str | None:
+    """Why focal lengths ``fx``, ``fy`` (px) are no camera's for this image size, or None."""
+    w, h = image_size
+    lo, hi = (f * math.hypot(w, h) for f in FOCAL_DIAGONALS)
+    for name, f in (("fx", fx), ("fy", fy)):
+        if not (math.isfinite(f) and lo <= f <= hi):
+            return (
+                f"{name} = {f:.4g} px for a {w}x{h} image, outside {lo:.4g} to {hi:.4g} "
+                f"({FOCAL_DIAGONALS[0]:g} to {FOCAL_DIAGONALS[1]:g} image diagonals)"
+            )
+    if not 1.0 / MAX_ASPECT < fy / fx < MAX_ASPECT:
+        return f"fy / fx = {fy / fx:.4g} (fx = {fx:.4g}, fy = {fy:.4g} px), beyond a factor of {MAX_ASPECT:g}"
+    return None
 
 
 def as_points(points: ArrayLike, name: str = "points", dim: int = 2) -> FloatArray:
@@ -42,23 +67,47 @@ def as_points(points: ArrayLike, name: str = "points", dim: int = 2) -> FloatArr
     return arr
 
 
-def checked_size(size: object, name: str = "size") -> tuple[int, int]:
-    """``size`` as ``(width, height)`` of positive integers.
+def checked_size(size: object, name: str = "size", most: int = MAX_IMAGE_SIDE) -> tuple[int, int]:
+    """``size`` as ``(width, height)`` of integers in ``[1, most]``: the one size rule.
+
+    Args:
+        size: a ``(width, height)`` pair.
+        name: what the size is, for the message.
+        most: the largest side allowed (:data:`MAX_IMAGE_SIDE`; maps take
+            :data:`calib.maps.tables.MAX_SIDE`, what ``cv2.remap`` takes).
 
     Raises:
         InvalidInputError: anything else, naming the value.
     """
-    if (
-        not isinstance(size, tuple | list)
-        or len(size) != 2
-        or not all(
-            isinstance(v, int | np.integer) and not isinstance(v, bool) and v > 0 for v in size
-        )
-    ):
-        raise InvalidInputError(
-            f"{name} must be two positive integers (width, height), got {size!r}"
-        )
+    if not isinstance(size, tuple | list) or len(size) != 2:
+        raise InvalidInputError(f"{name} must be (width, height), got {size!r}")
+    for side, v in zip(("width", "height"), size, strict=True):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= int(v) <= most:
+            raise InvalidInputError(f"{name} {side} must be an integer in [1, {most}], got {v!r}")
     return int(size[0]), int(size[1])
+
+
+#: The ``AxB`` grammar of sizes, grids and patterns (``1920x1080``, ``9x6``, ``9×6``).
+_PAIR = re.compile(r"\s*(\d{1,9})\s*[xX×]\s*(\d{1,9})\s*")
+
+
+def parse_pair(text: object, what: str = "size", example: str = "1920x1080") -> tuple[int, int]:
+    """``"AxB"`` as ``(A, B)``: the one grammar of sizes, grids and patterns as text.
+
+    Only the form is checked here; each caller bounds the numbers itself
+    (:func:`checked_size`, :func:`calib.targets.base.parse_pattern`).
+
+    Raises:
+        InvalidInputError: not two whole numbers joined by ``x``, naming the text.
+
+    Example:
+        >>> parse_pair("1920x1080")
+        (1920, 1080)
+    """
+    match = _PAIR.fullmatch(text) if isinstance(text, str) else None
+    if not match:
+        raise InvalidInputError(f"{what} must look like {example}, got {text!r}")
+    return int(match.group(1)), int(match.group(2))
 
 
 def pixel_grid(size: tuple[int, int], columns: int, rows: int) -> FloatArray:

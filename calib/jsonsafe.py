@@ -8,12 +8,23 @@ service's job records, the command's JSON output): a non-finite float is
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 
-def finite_or_none(value: float) -> float | None:
-    """``value`` itself if finite, else None (JSON's null)."""
-    return value if math.isfinite(value) else None
+def finite_or_none(value: object) -> float | None:
+    """``value`` as a float if it is a finite real number (not a bool), else None (JSON's null).
+
+    The one rule for "a finite number or nothing": numpy scalars count, an integer too
+    large for a float does not.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 def json_safe(value: Any) -> Any:

@@ -55,7 +55,7 @@ from calib.camera import FloatArray, Intrinsics
 from calib.errors import CalibrationError, InvalidParameterError
 from calib.models import MODELS
 from calib.models.base import RadialModel
-from calib.models.keys import ALL_FITS, FitSpec, parse_model_key
+from calib.models.keys import ALL_FITS, DEFAULT_MODEL, FitSpec, parse_model_key
 from calib.progress import Progress
 from calib.targets.base import Detection, Target
 from calib.targets.views import View, detect_images, views_from_detections
@@ -87,7 +87,7 @@ PROJECTION_SAMPLES = 256
 def calibrate(
     views: Sequence[View],
     image_size: tuple[int, int],
-    model: str = "piecewise",
+    model: str = DEFAULT_MODEL,
     *,
     segments: int | None = None,
     progress: Progress | None = None,
@@ -106,7 +106,7 @@ def calibrate(
             :data:`calib.models.MODELS`, ``"piecewise-K"``, ``"all"`` (every model of
             :data:`ALL_FITS`) or ``"auto"`` (the same comparison; its ``best`` is
             the GAIC winner among usable models with a closed-form inverse).
-        segments: K for ``model="piecewise"`` (default 2).
+        segments: K for a model with segments (default :data:`calib.models.keys.DEFAULT_SEGMENTS`).
         progress: called with ``(stage, fraction done)``.
         fix: parameters to hold, as ``"skew,aspect,principal-point"`` or a
             collection of those names (:data:`calib.calibration.refine.FIX_NAMES`); default
@@ -163,7 +163,7 @@ def calibrate(
 def calibrate_images(
     images: Sequence[tuple[str, NDArray[Any]]],
     target: Target,
-    model: str = "piecewise",
+    model: str = DEFAULT_MODEL,
     *,
     segments: int | None = None,
     progress: Progress | None = None,

@@ -50,6 +50,7 @@ import numpy as np
 
 from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
 from calib.errors import InvalidParameterError
+from calib.jsonsafe import finite_or_none
 
 if TYPE_CHECKING:
     from calib.calibration.results import CalibrationResult
@@ -154,7 +155,7 @@ class _Findings:
 
     def add(self, check: str, level: str, value: float, threshold: float, message: str) -> None:
         self.reasons.append(
-            Reason(check, level, _json_number(value), _json_number(threshold), message)
+            Reason(check, level, finite_or_none(value), finite_or_none(threshold), message)
         )
 
     def above(self, check: str, value: float, warn: float, fail: float, what: str) -> None:
@@ -420,8 +421,3 @@ def _coverage(points: Any, image_size: tuple[int, int], grid: int) -> float:
     cells = np.zeros((grid, grid), dtype=bool)
     cells[iy, ix] = True
     return float(cells.mean())
-
-
-def _json_number(value: float) -> float | None:
-    value = float(value)
-    return value if math.isfinite(value) else None

@@ -1,7 +1,6 @@
 """What no camera does: the checks that refuse a fit outright, before the quality gate.
 
-A focal length of more than :data:`MAX_FOCAL_DIAGONALS` image diagonals or an aspect
-ratio beyond :data:`MAX_ASPECT` is no camera; a lens whose ``r f(r)`` folds inside
+A camera :func:`calib.camera.implausible_camera` calls implausible is no camera; a lens whose ``r f(r)`` folds inside
 its own points or the image corners cannot be inverted there. The quality gate
 (:mod:`calib.calibration.gate`) judges plausibility finely; these refuse.
 """
@@ -10,22 +9,14 @@ from __future__ import annotations
 
 import math
 
-from calib.camera import Intrinsics
+from calib.camera import Intrinsics, implausible_camera
 from calib.errors import CalibrationError
 from calib.maps.region import corner_radius
 from calib.models import LensModel
 
-#: Plausible cameras: fy / fx within this factor of 1, focal length below this
-#: many image diagonals (a field of view of ~0.06 deg). The quality gate
-#: (calib.calibration.gate) judges plausibility finely; these refuse what is no camera.
-MAX_ASPECT = 5.0
-
-
-MAX_FOCAL_DIAGONALS = 1000.0
-
 
 def check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: str) -> None:
-    """Focal lengths of a real camera: similar in x and y, and not absurdly long.
+    """Focal lengths of a real camera (:func:`calib.camera.implausible_camera`).
 
     Degenerate views (boards parallel to the image plane or to each other) let
     Zhang's closed form return any camera; this is how that shows.
@@ -33,12 +24,10 @@ def check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: st
     Raises:
         CalibrationError: naming the focal lengths.
     """
-    diagonal = math.hypot(*image_size)
-    ratio = fy / fx if fx > 0 else math.inf
-    if not (1.0 / MAX_ASPECT < ratio < MAX_ASPECT and max(fx, fy) < MAX_FOCAL_DIAGONALS * diagonal):
+    why = implausible_camera(fx, fy, image_size)
+    if why is not None:
         raise CalibrationError(
-            f"degenerate poses: {stage} gave an implausible camera (fx = {fx:.4g}, "
-            f"fy = {fy:.4g} px for a {image_size[0]}x{image_size[1]} image); tilt the board "
+            f"degenerate poses: {stage} gave an implausible camera ({why}); tilt the board "
             "differently between views"
         )
 

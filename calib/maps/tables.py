@@ -46,7 +46,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.camera import FloatArray, Intrinsics
+from calib.camera import FloatArray, Intrinsics, checked_size
 from calib.errors import InvalidParameterError, ShapeError
 from calib.maps.kernels import (
     distort_radial_tables,
@@ -175,7 +175,7 @@ def build_maps(
         >>> bool(tables.valid.all())
         True
     """
-    width, height = _check_size(size, map_type)
+    width, height = checked_size(size, most=MAX_SIDE)
     if direction not in DIRECTIONS:
         raise InvalidParameterError(
             f"direction must be one of {list(DIRECTIONS)}, got {direction!r}"
@@ -229,7 +229,7 @@ def optimal_new_camera(
         ``(P, roi)``: the 3x3 matrix (no skew) and the ROI ``(x, y, w, h)`` of
         the undistorted image in which every pixel is valid.
     """
-    width, height = _check_size(size, "float32")
+    width, height = checked_size(size, most=MAX_SIDE)
     _check_camera_and_model(intrinsics, model)
     R_m = _check_rotation(R)
     region = ValidRegion.of(intrinsics, model, (width, height))
@@ -499,22 +499,6 @@ def _numpy_sources(
         ok &= np.hypot(xy[..., 0], xy[..., 1]) <= r_valid
     src = project(homogeneous(np.where(ok[..., None], xy, 0.0)), M)
     return src, ok
-
-
-def _check_size(size: object, map_type: str) -> tuple[int, int]:
-    if not isinstance(size, tuple | list) or len(size) != 2:
-        raise InvalidParameterError(f"size must be (width, height), got {size!r}")
-    w, h = size
-    for name, v in (("width", w), ("height", h)):
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, int | np.integer)
-            or not 1 <= int(v) <= MAX_SIDE
-        ):
-            raise InvalidParameterError(
-                f"size {name} must be an integer in [1, {MAX_SIDE}], got {v!r}"
-            )
-    return int(w), int(h)
 
 
 def _check_camera_and_model(intrinsics: object, model: object) -> None:

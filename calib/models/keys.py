@@ -22,6 +22,7 @@ from typing import Any
 
 from calib.errors import InvalidParameterError
 from calib.models import MODELS, model_class
+from calib.models.piecewise import MAX_SEGMENTS as PIECEWISE_MAX_SEGMENTS
 
 #: Keys that compare models instead of fitting one.
 COMPARISONS = ("all", "auto")
@@ -34,8 +35,12 @@ ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
     "piecewise-4": ("piecewise", {"segments": 4}),
     "opencv5": ("opencv5", {}),
 }
+#: The model key of a calibration that names none (the CLI, the HTTP API, the client).
+DEFAULT_MODEL = "piecewise"
 #: Segments of a model id given without ``-K``.
 DEFAULT_SEGMENTS = 2
+#: Most segments of any model key (the piecewise model's own bound).
+MAX_SEGMENTS = PIECEWISE_MAX_SEGMENTS
 #: Longest key accepted (longer text is refused before any parsing).
 MAX_KEY_LENGTH = 32
 _KEY = re.compile(r"([a-z][a-z0-9]*)(?:-(\d{1,6}))?")

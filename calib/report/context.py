@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.camera import Intrinsics
 from calib.errors import InvalidInputError
+from calib.jsonsafe import finite_or_none
 from calib.maps.region import corner_radius, image_corners
 from calib.models import LensModel
 from calib.profiles.profile import Profile
@@ -172,15 +173,8 @@ def camera_of(
     return VirtualCamera(K, model, none, none, none, size, name=name)
 
 
-def number(value: Any) -> float | None:
-    """``value`` as a float if it is a finite number (not a bool), else None."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    return float(value) if math.isfinite(value) else None
-
-
 def number_dict(value: Any) -> dict[str, float]:
     """The finite numbers of a dict (e.g. a profile's per-view RMS), keyed by str."""
     if not isinstance(value, dict):
         return {}
-    return {str(k): n for k, v in value.items() if (n := number(v)) is not None}
+    return {str(k): n for k, v in value.items() if (n := finite_or_none(v)) is not None}

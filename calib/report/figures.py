@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
+from calib.jsonsafe import finite_or_none
 from calib.maps.remap import undistort_image
 from calib.models import LensModel, RadialModel
 from calib.points import undistort_points
@@ -34,7 +35,7 @@ from calib.report.axes import (
     short_name,
     times_label,
 )
-from calib.report.context import PALETTE, Context, Fit, camera_of, number, number_dict
+from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict
 from calib.report.document import Figure
 from calib.report.trust_figures import diff_figure, uncertainty_figure
 from calib.simulate import straight_lines
@@ -347,7 +348,7 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
     bars = axes_list[0]
     names = list(per_view_rms)
     values = np.array([per_view_rms[n] for n in names])
-    total = res.rms if res is not None else number(ctx.profile.quality.get("rms"))
+    total = res.rms if res is not None else finite_or_none(ctx.profile.quality.get("rms"))
     colour = ctx.primary.colour if ctx.primary.colour != "#000000" else PALETTE[0]
     bars.bar(range(len(names)), values, color=colour)
     if total is not None:

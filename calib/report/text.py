@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 
 from calib.calibration.verdict import Verdict
+from calib.jsonsafe import finite_or_none
 from calib.models import LensModel
-from calib.report.context import Context, number, number_dict
+from calib.report.context import Context, number_dict
 from calib.report.document import Cell, Row, Table
 
 
@@ -26,12 +27,12 @@ def summary(ctx: Context) -> list[tuple[str, str]]:
         ("parameters", ", ".join(f"{n} {v:.6g}" for n, v in p.model.params.items())),
     ]
     res = ctx.primary.result
-    rms = res.rms if res is not None else number(q.get("rms"))
+    rms = res.rms if res is not None else finite_or_none(q.get("rms"))
     if rms is not None:
         n = res.N if res is not None else q.get("N")
         views = len(res.views) if res is not None else len(number_dict(q.get("per_view_rms")))
         rows.append(("RMS", f"{rms:.4f} px over {n} points (inliers) in {views} views"))
-    rms_all = res.rms_all if res is not None else number(q.get("rms_all"))
+    rms_all = res.rms_all if res is not None else finite_or_none(q.get("rms_all"))
     n_out = res.n_outliers if res is not None else q.get("n_outliers")
     if rms_all is not None and n_out is not None:
         rows.append(
@@ -222,5 +223,5 @@ def _with_std(value: float, std: float | None) -> str:
 
 
 def _cell(value: Any, fmt: str) -> str:
-    x = number(value)
+    x = finite_or_none(value)
     return "–" if x is None else format(x, fmt)

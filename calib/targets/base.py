@@ -9,7 +9,6 @@ live in their own modules and are registered in :data:`calib.targets.TARGETS`.
 from __future__ import annotations
 
 import math
-import re
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -18,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.camera import FloatArray
+from calib.camera import FloatArray, parse_pair
 from calib.errors import InvalidInputError
 
 IntArray = NDArray[np.int64]
@@ -111,12 +110,9 @@ def parse_pattern(text: str) -> tuple[int, int]:
     Raises:
         InvalidInputError: not two integers >= 2 separated by ``x``.
     """
-    match = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", str(text))
-    if not match:
-        raise InvalidInputError(f"pattern must look like 9x6 (columns x rows), got {text!r}")
-    cols, rows = int(match.group(1)), int(match.group(2))
-    _check_pattern((cols, rows))
-    return cols, rows
+    pattern = parse_pair(text, "pattern", "9x6 (columns x rows)")
+    _check_pattern(pattern)
+    return pattern
 
 
 def _check_pattern(

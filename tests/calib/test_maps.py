@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import calib.maps.remap as maps_module
 from calib import Intrinsics, make_model, project_points, undistort_points
-from calib.errors import InvalidParameterError, ShapeError
+from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
 from calib.maps import (
     INTERPOLATIONS,
     OUTSIDE,
@@ -653,9 +653,9 @@ def test_border_mode_and_value_are_used() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "error", "match"),
     [
-        ({"size": (0, 480)}, InvalidParameterError, "width"),
-        ({"size": (640.5, 480)}, InvalidParameterError, "width"),
-        ({"size": (640, 480, 3)}, InvalidParameterError, "size"),
+        ({"size": (0, 480)}, InvalidInputError, "width"),
+        ({"size": (640.5, 480)}, InvalidInputError, "width"),
+        ({"size": (640, 480, 3)}, InvalidInputError, "size"),
         ({"alpha": 1.5}, InvalidParameterError, "alpha"),
         ({"alpha": "x"}, InvalidParameterError, "alpha"),
         ({"alpha": 0.0, "size": (1, 480)}, InvalidParameterError, "2x2"),
