@@ -111,8 +111,10 @@ def parse_pair(text: object, what: str = "size", example: str = "1920x1080") -> 
 
 
 def pixel_grid(size: tuple[int, int], columns: int, rows: int) -> FloatArray:
-    """``(rows, columns, 2)`` pixels spanning an image from pixel centre ``(0, 0)`` to
-    ``(width - 1, height - 1)``, evenly spaced (``columns``, ``rows`` >= 2).
+    """``(rows, columns, 2)`` pixels spanning an image, evenly spaced.
+
+    From pixel centre ``(0, 0)`` to ``(width - 1, height - 1)`` (``columns``,
+    ``rows`` >= 2).
 
     Raises:
         InvalidInputError: a bad size.
@@ -129,8 +131,11 @@ def pixel_grid(size: tuple[int, int], columns: int, rows: int) -> FloatArray:
 
 
 def resized_pixels(pixels: ArrayLike, scale: tuple[float, float]) -> FloatArray:
-    """Pixels ``(..., 2)`` of an image resized by ``(sx, sy)``: with the pixel-centre
-    origin a resize maps ``u`` to ``(u + 0.5) sx - 0.5`` (likewise v)."""
+    """Pixels ``(..., 2)`` of an image resized by ``(sx, sy)``.
+
+    With the pixel-centre origin a resize maps ``u`` to ``(u + 0.5) sx - 0.5``
+    (likewise v).
+    """
     p = as_points(pixels)
     out = np.empty_like(p)
     out[..., 0] = (p[..., 0] + 0.5) * scale[0] - 0.5

@@ -90,7 +90,7 @@ def threads() -> int:
 
 
 def _current_cpu() -> Callable[[], int] | None:
-    """libc's ``sched_getcpu`` (the CPU the calling thread runs on), where there is one."""
+    """The ``sched_getcpu`` of libc (the CPU the calling thread runs on), where there is one."""
     if not hasattr(os, "sched_setaffinity"):
         return None
     try:

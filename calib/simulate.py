@@ -513,7 +513,9 @@ def render_targets(
         blur_sigma: Gaussian blur std in pixels (0: none).
         noise_sigma: Gaussian noise std in grey levels (0: none; needs ``rng``).
         rng: random generator for the noise.
-        dark, light: grey levels of the target's black and white (also the background).
+        dark: grey level of the target's black.
+        light: grey level of the target's white (also the background).
+        hidden_level: grey level of the objects of ``hide``.
 
     Returns:
         One ``(H, W)`` uint8 image per view.

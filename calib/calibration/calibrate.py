@@ -174,7 +174,8 @@ def calibrate_images(
     Args:
         images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
         target: the target (:func:`calib.targets.make_target`).
-        model, segments: as for :func:`calibrate`.
+        model: as for :func:`calibrate`.
+        segments: as for :func:`calibrate`.
         **options: the other keywords of :func:`calibrate` (fix, outlier_rejection, ...).
         progress: called with ``("detect NAME", fraction)`` per image, then by the fit.
 
@@ -322,8 +323,10 @@ class _Run:
         return self._best_start(best, spec, starts)
 
     def _best_start(self, best: _Solved, spec: FitSpec, starts: Sequence[_Solved]) -> _Solved:
-        """``best`` or a refit from a projected smaller fit, whichever ends lower
-        (the counts and time of every try are added up)."""
+        """``best`` or a refit from a projected smaller fit, whichever ends lower.
+
+        The counts and time of every try are added up.
+        """
         nfev, njev, seconds = best.nfev, best.njev, best.seconds
         inliers = best.problem.weights > 0
         for other in starts:
@@ -390,8 +393,11 @@ class _Run:
         )
 
     def single(self, spec: FitSpec) -> CalibrationResult:
-        """One model, robust; a piecewise-K fit also starts from the smaller fits
-        whose spline space its own contains (r1r2 is K = 1; K' dividing K)."""
+        """One model, robust.
+
+        A piecewise-K fit also starts from the smaller fits whose spline space its
+        own contains (r1r2 is K = 1; K' dividing K).
+        """
         first = self.fit(spec, None)
         k = spec.options.get("segments")
         if k is not None and k >= 2:
@@ -447,8 +453,11 @@ class _Run:
         return ModelComparison(scored, selection, failed)
 
     def _result(self, solved: _Solved, name: str, strict: bool = True) -> CalibrationResult:
-        """The result of a fit; a fit folding inside its points raises when ``strict``,
-        else it is kept with ``usable`` False."""
+        """The result of a fit.
+
+        A fit folding inside its points raises when ``strict``, else it is kept
+        with ``usable`` False.
+        """
         problem, sol, data = solved.problem, solved.sol, self.data
         x = sol.x
         uv, xy, cam, model = problem.predict(x)
@@ -534,9 +543,12 @@ def _segments_of(problem: Refinement) -> int:
 
 
 def _projected_start(problem: Refinement, other: _Solved) -> FloatArray | None:
-    """The start for ``problem`` from a smaller fit: its intrinsics and poses, and
-    the least-squares projection of its f(r) onto ``problem``'s spline space
-    (r2 from that fit's points). None when either model is not purely radial."""
+    """The start for ``problem`` from a smaller fit, or None.
+
+    The start is the smaller fit's intrinsics and poses, and the least-squares
+    projection of its f(r) onto ``problem``'s spline space (r2 from that fit's
+    points). None when either model is not purely radial.
+    """
     source = other.problem
     x = other.sol.x
     _, xy, _, model = source.predict(x)

@@ -335,8 +335,10 @@ def _pose_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> No
 
 
 def _pose_groups(res: CalibrationResult, duplicate_px: float, out: _Findings) -> list[int]:
-    """The index of the first view each view duplicates (itself when none), with one
-    warning per kind: same image hash, or the same corners within ``duplicate_px``."""
+    """The index of the first view each view duplicates (itself when none), and warnings.
+
+    One warning per kind: same image hash, or the same corners within ``duplicate_px``.
+    """
     distances = _corner_distances(res)
     groups = list(range(len(res.views)))
     same_image: list[str] = []
@@ -387,9 +389,12 @@ DISTANCE_CHUNK = 1 << 20
 
 
 def _corner_distances(res: CalibrationResult) -> Any:
-    """``(V, V)`` median distance between the corners of views i and j when they see
-    the same target points in the same order (else infinity; infinity on the
-    diagonal): one median over many pairs at a time."""
+    """``(V, V)`` median distance between the corners of views i and j.
+
+    A distance is taken when the two views see the same target points in the same
+    order (else infinity; infinity on the diagonal): one median over many pairs at
+    a time.
+    """
     n_views = len(res.views)
     out = np.full((n_views, n_views), math.inf)
     if res.image_points is None or res.object_points is None:

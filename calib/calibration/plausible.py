@@ -33,8 +33,10 @@ def check_plausible(fx: float, fy: float, image_size: tuple[int, int], stage: st
 
 
 def folding_reason(model: LensModel, r_points: float, name: str) -> str | None:
-    """Why a fit folds inside its own points (r f(r) turns over before the farthest
-    one: a failed calibration), or None."""
+    """Why a fit folds inside its own points, or None.
+
+    A fold is r f(r) turning over before the farthest point: a failed calibration.
+    """
     r_valid = model.valid_radius(r_points)
     if r_valid < r_points:
         return (

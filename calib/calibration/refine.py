@@ -318,10 +318,13 @@ class Refinement:
     def extended_rows(
         self, blocks: FloatArray, r2_part: tuple[FloatArray, int] | None, shared_view: int | None
     ) -> tuple[FloatArray, FloatArray | None, int | None]:
-        """Jacobian rows in the layout of a whitening: ``(2N, S + 6)`` over
-        ``[shared, own pose]`` (shared = intrinsics, distortion and, when r2 is
-        tracked, the pose of ``shared_view``), and the ``(2N, 6)`` derivative by
-        the pose of the current farthest-point view when that is another view."""
+        """Jacobian rows in the layout of a whitening.
+
+        ``(2N, S + 6)`` over ``[shared, own pose]`` (shared = intrinsics,
+        distortion and, when r2 is tracked, the pose of ``shared_view``), and the
+        ``(2N, 6)`` derivative by the pose of the current farthest-point view when
+        that is another view.
+        """
         ng = self.n_global
         rows = blocks.reshape(-1, self._width)
         if shared_view is None:
@@ -347,9 +350,11 @@ class Refinement:
         return ext, other, m
 
     def jacobian_blocks(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, int] | None]:
-        """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose), and for
-        models tracking r2 the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose of the
-        view holding the farthest point, with that view's index."""
+        """Per point ``(N, 2, n_global + 6)``: d residual / d (shared, own pose).
+
+        For models tracking r2 also the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose
+        of the view holding the farthest point, with that view's index.
+        """
         cam, d_rot = self._camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
@@ -393,8 +398,10 @@ class Refinement:
         return blocks, (dense, int(self.data.view_of_point[m]))
 
     def r2_gradient(self, x: FloatArray) -> tuple[int, FloatArray]:
-        """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point
-        (analytic; r2 is a maximum, smooth while the farthest point stays)."""
+        """``(view, (6,) d r2 / d pose)`` of the view holding the farthest point.
+
+        Analytic; r2 is a maximum, smooth while the farthest point stays.
+        """
         cam, d_rot = self._camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
@@ -486,17 +493,21 @@ class Refinement:
 def solve(
     problem: Refinement, x0: FloatArray, max_nfev: int = MAX_NFEV, damping: float = DAMPING_COLD
 ) -> Any:
-    """Levenberg-Marquardt from x0 (:func:`calib.calibration.schur.levenberg_marquardt`): each
-    step solves the arrow-shaped normal equations of :meth:`Refinement.normal_equations`
+    """Levenberg-Marquardt from x0 (:func:`calib.calibration.schur.levenberg_marquardt`).
+
+    Each step solves the arrow-shaped normal equations of :meth:`Refinement.normal_equations`
     by their Schur complement, and the stopping tests are least_squares' with
     :data:`FTOL`, :data:`XTOL`, :data:`GTOL`. ``damping`` :data:`DAMPING_WARM`
-    starts from a nearby optimum with Gauss-Newton steps."""
+    starts from a nearby optimum with Gauss-Newton steps.
+    """
     return levenberg_marquardt(problem, x0, max_nfev, FTOL, XTOL, GTOL, damping)
 
 
 def _dxy_dpose(xy: FloatArray, z: FloatArray, d_rot: FloatArray) -> FloatArray:
-    """``(N, 2, 6)`` d (x, y) / d (rvec, t) of ``x = X_c / Z_c, y = Y_c / Z_c``, with
-    ``d X_c / d (rvec, t) = [d_rot | I]`` (``d_rot`` ``(N, 3, 3)``)."""
+    """``(N, 2, 6)`` d (x, y) / d (rvec, t) of ``x = X_c / Z_c, y = Y_c / Z_c``.
+
+    With ``d X_c / d (rvec, t) = [d_rot | I]`` (``d_rot`` ``(N, 3, 3)``).
+    """
     inv_z = 1.0 / z
     out = np.zeros((len(xy), 2, 6))
     out[:, :, :3] = (d_rot[:, :2, :] - xy[:, :, None] * d_rot[:, 2:3, :]) * inv_z[:, None, None]
@@ -515,8 +526,10 @@ def _r2_pose_gradient(xy: FloatArray, dxy_dpose: FloatArray) -> tuple[int, Float
 def _shared_map(
     fix: frozenset[str], n_dist: int, image_size: tuple[int, int]
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
-    """``(M, c, free)``: the shared parameters are ``M @ x_free + c``, and
-    ``x_free = full[free]`` for a full vector that honours the fix flags."""
+    """``(M, c, free)``: the shared parameters are ``M @ x_free + c``.
+
+    ``x_free = full[free]`` for a full vector that honours the fix flags.
+    """
     n_full = N_INTRINSICS + n_dist
     held = fixed_parameter_names(fix)
     free = [i for i in range(n_full) if i >= N_INTRINSICS or INTRINSIC_NAMES[i] not in held]

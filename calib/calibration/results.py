@@ -84,8 +84,11 @@ class ViewPose:
 
 @dataclass(frozen=True)
 class Convergence:
-    """How the refinement ended (status codes and messages as scipy's least_squares,
-    :mod:`calib.calibration.schur`; counts, time)."""
+    """How the refinement ended.
+
+    Status codes and messages as scipy's least_squares
+    (:mod:`calib.calibration.schur`); counts, time.
+    """
 
     success: bool
     status: int

@@ -97,7 +97,7 @@ class ArrowSystem:
         return self.scatter(self.g_shared, self.g_views, n)
 
     def diagonal(self, n: int) -> FloatArray:
-        """diag H in x's layout (zero in no column)."""
+        """The diagonal of H in x's layout (zero in no column)."""
         return self.scatter(np.diag(self.A), np.diagonal(self.C, axis1=1, axis2=2), n)
 
     def dense(self, n: int) -> FloatArray:
@@ -159,9 +159,12 @@ def levenberg_marquardt(
         problem: residuals and arrow-shaped normal equations at a point.
         x0: ``(n,)`` the start.
         max_nfev: residual evaluations at most (the start counts as one).
-        ftol, xtol, gtol: least_squares' stopping tolerances: an accepted step
+        ftol: least_squares' stopping tolerance on the cost: an accepted step
             lowering the cost by less than ``ftol`` of it (with a gain ratio above
-            0.25), a scaled step below ``xtol (xtol + |x|)``, or a scaled gradient
+            0.25).
+        xtol: least_squares' stopping tolerance on the step: a scaled step below
+            ``xtol (xtol + |x|)``.
+        gtol: least_squares' stopping tolerance on the gradient: a scaled gradient
             below ``gtol`` (infinity norm).
         damping: initial damping relative to diag(H) (:data:`DAMPING_COLD`, or
             :data:`DAMPING_WARM` from a nearby optimum).

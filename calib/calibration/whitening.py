@@ -37,8 +37,11 @@ class Whitening:
 
     @property
     def row_maps(self) -> FloatArray:
-        """``(V, S + 6, S + 6)``: a Jacobian row of view v, ``[d/dx_s, d/dx_v]``, times
-        ``[[T_ss, 0], [T_vs, T_vv]]`` is ``[d/dz_s, d/dz_v]``."""
+        """``(V, S + 6, S + 6)``: per view, the map from x's to z's derivatives.
+
+        A Jacobian row of view v, ``[d/dx_s, d/dx_v]``, times
+        ``[[T_ss, 0], [T_vs, T_vv]]`` is ``[d/dz_s, d/dz_v]``.
+        """
         cached = self.__dict__.get("_row_maps")
         if cached is None:
             s = len(self.T_global)
@@ -83,9 +86,11 @@ class Whitening:
 
 
 def inverse_sqrt(G: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix ``(..., k, k)`` (a stack is
-    done at once), eigenvalues floored at 1e-12 of the largest (so a parameter
-    with no effect stays put)."""
+    """``(G^(-1/2), G^(1/2))`` of a symmetric PSD matrix ``(..., k, k)``.
+
+    A stack is done at once; eigenvalues are floored at 1e-12 of the largest (so a
+    parameter with no effect stays put).
+    """
     w, V = np.linalg.eigh(G)
     w = np.maximum(w, 1e-12 * np.maximum(w[..., -1:], 1e-300))
     s = np.sqrt(w)[..., None, :]

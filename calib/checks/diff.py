@@ -42,7 +42,8 @@ def fit_rotation(source: FloatArray, target: FloatArray) -> FloatArray:
     """The rotation R ``(3, 3)`` minimising ``sum ||R source_i - target_i||^2`` (Kabsch).
 
     Args:
-        source, target: ``(N, 3)`` unit rays, N >= 3 not all on one plane through 0.
+        source: ``(N, 3)`` unit rays, N >= 3 not all on one plane through 0.
+        target: ``(N, 3)`` unit rays, likewise (ray i matches ``source``'s ray i).
     """
     H = source.T @ target
     U, _, Vt = np.linalg.svd(H)
@@ -111,7 +112,8 @@ def projection_diff(
     """How differently two calibrations project, after the best-fitting rotation.
 
     Args:
-        a, b: the two profiles (e.g. two versions of one camera).
+        a: the first of the two profiles (e.g. two versions of one camera).
+        b: the second profile.
         size: ``(width, height)`` to compare at; default a's image size (each
             profile's intrinsics follow :meth:`Profile.intrinsics_for`).
         grid: ``(columns, rows)`` of the pixel grid, each >= 2.

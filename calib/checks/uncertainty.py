@@ -108,9 +108,12 @@ def pixel_parameter_jacobian(
 
 @dataclass(frozen=True)
 class _Rays:
-    """The pixels that have a ray (``valid`` of the input): unit rays ``v (N, 3)``, the
-    pixel Jacobian at fixed ray ``J (N, 2, M)``, ``dq/dv (N, 2, 3)`` and, when asked,
-    the rays' derivatives by the parameters at fixed pixel ``dv (N, 3, M)``."""
+    """The pixels that have a ray (``valid`` of the input), with their derivatives.
+
+    Unit rays ``v (N, 3)``, the pixel Jacobian at fixed ray ``J (N, 2, M)``,
+    ``dq/dv (N, 2, 3)`` and, when asked, the rays' derivatives by the parameters
+    at fixed pixel ``dv (N, 3, M)``.
+    """
 
     v: FloatArray
     J: FloatArray
@@ -156,8 +159,11 @@ def _cross_matrices(v: FloatArray) -> FloatArray:
 
 
 def fit_points(cov: ParameterCovariance, grid: int = FIT_GRID) -> FloatArray:
-    """The pixels ``(K, 2)`` the compensating rotation is fitted over: a ``grid x grid``
-    lattice over the coverage's bounding box, those inside the coverage."""
+    """The pixels ``(K, 2)`` the compensating rotation is fitted over.
+
+    Of a ``grid x grid`` lattice over the coverage's bounding box, those inside the
+    coverage.
+    """
     lo, hi = cov.coverage.min(axis=0), cov.coverage.max(axis=0)
     u, v = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
     pts = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
@@ -165,9 +171,10 @@ def fit_points(cov: ParameterCovariance, grid: int = FIT_GRID) -> FloatArray:
 
 
 def _rotation_gain(profile: Profile, cov: ParameterCovariance) -> FloatArray:
-    """``(3, M)``: the compensating rotation ``omega = gain @ delta`` for a parameter
-    perturbation delta, the least-squares fit of ``dv delta + omega x v ~ 0`` over
-    :func:`fit_points`.
+    """``(3, M)`` gain of the compensating rotation ``omega = gain @ delta``.
+
+    For a parameter perturbation delta, omega is the least-squares fit of
+    ``dv delta + omega x v ~ 0`` over :func:`fit_points`.
 
     Raises:
         InvalidInputError: too few of the fit points unproject (a coverage outside

@@ -227,8 +227,10 @@ def verify_detections(
     target: Target,
     max_rms_px: float = DEFAULT_MAX_RMS_PX,
 ) -> Verification:
-    """:func:`verify` on the detections that found the target (from
-    :func:`calib.targets.views.detect_images`, the calibration's detection).
+    """:func:`verify` on the detections that found the target.
+
+    The detections are :func:`calib.targets.views.detect_images`' (the
+    calibration's detection).
 
     Raises:
         InvalidInputError: images of different sizes, or no image with the target found.

@@ -118,7 +118,8 @@ def _first_column(x: float, width: int) -> int:
     """The first column ``j >= x``, within ``[0, width]`` (NaN: 0).
 
     Clamped before rounding, so a huge or infinite ``x`` never reaches the
-    integer conversion."""
+    integer conversion.
+    """
     if not x > -1.0:
         return 0
     if not x < width:
@@ -201,7 +202,6 @@ def undistort_radial_kernel(
     The kernel fills rows ``[row0, row1)`` and releases the GIL, for
     :func:`calib.parallel.run_chunked`.
     """
-
     # Rows split into runs of one segment each (see the docstring).
     split = spline and geometry != PROJECTIVE
     # fixed16 kernels compute positions in 1/32 px.

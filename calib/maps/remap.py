@@ -99,8 +99,14 @@ def distort_image(
         image: the ideal undistorted image of camera ``new_camera`` (or the one
             ``alpha`` gives, or the raw camera matrix), ``(H, W)`` or ``(H, W, C)``,
             uint8, uint16 or float32. The raw image has the same size.
-        intrinsics, model, alpha, new_camera, R, interpolation, border_mode,
-            border_value: as for :func:`undistort_image`.
+        intrinsics: as for :func:`undistort_image`.
+        model: as for :func:`undistort_image`.
+        alpha: as for :func:`undistort_image`.
+        new_camera: as for :func:`undistort_image`.
+        R: as for :func:`undistort_image`.
+        interpolation: as for :func:`undistort_image`.
+        border_mode: as for :func:`undistort_image`.
+        border_value: as for :func:`undistort_image`.
 
     Returns:
         The distorted image, same shape and dtype.

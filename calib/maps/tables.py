@@ -142,12 +142,13 @@ def build_maps(
             raw one) or ``"distort"`` (output is the raw image, the source an
             ideal undistorted image of camera ``P R`` and the same size).
         map_type: ``"float32"``, ``"float32x2"`` or ``"fixed16"``.
-        map1, map2: optional arrays to write the tables into (as the
-            ``map1`` / ``map2`` arguments of ``cv2.initUndistortRectifyMap``),
-            e.g. the previous tables of a camera whose maps are rebuilt: the
-            layout of :class:`RemapTables` for ``map_type``, C-contiguous and
-            writeable (``map2`` None for ``"float32x2"``). They are returned
-            in the result; without them new arrays are allocated.
+        map1: optional array to write the first table into (as the ``map1``
+            argument of ``cv2.initUndistortRectifyMap``), e.g. the previous
+            tables of a camera whose maps are rebuilt: the layout of
+            :class:`RemapTables` for ``map_type``, C-contiguous and writeable.
+            It is returned in the result; without it a new array is allocated.
+        map2: likewise for the second table (the ``map2`` argument; None for
+            ``"float32x2"``).
         valid: optional ``(H, W)`` bool array for the mask, likewise; or
             False: the mask is not computed (``RemapTables.valid`` is None),
             for callers that need only the tables and the ROI (the ROI comes
@@ -414,7 +415,7 @@ _JOIN_TOLERANCE = 1e-15 * 64
 
 
 def _radial_table(model: RadialModel) -> _RadialTable:
-    """f as the undistort kernel takes it: knots, coefficients, in r or r^2, selects or jumps.
+    """The radial f as the undistort kernel takes it: knots, coefficients, in r or r^2, selects or jumps.
 
     With ``even`` (every odd power's coefficient zero, as ``r2r4``'s) f is a
     polynomial in t = r^2: the coefficients of the even powers and the

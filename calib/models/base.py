@@ -118,8 +118,9 @@ class LensModel(ABC):
         """
 
     def distort_r2_jacobian(self, xy: ArrayLike) -> FloatArray:
-        """``d distort / d r2`` at ``xy`` ``(..., 2)`` with the parameters held, for
-        models with the option ``r2``; returns ``(..., 2)``.
+        """``d distort / d r2`` at ``xy`` ``(..., 2)`` with the parameters held.
+
+        For models with the option ``r2``; returns ``(..., 2)``.
 
         Raises:
             InvalidParameterError: the model has no option r2.
@@ -339,7 +340,7 @@ class RadialModel(LensModel):
         return self._evaluate(np.asarray(r, dtype=np.float64))[1]
 
     def radial_param_jacobian(self, r: ArrayLike) -> FloatArray:
-        """d f(r) / d params, shape ``r.shape + (P,)``."""
+        """The derivative d f(r) / d params, shape ``r.shape + (P,)``."""
         rr = np.asarray(r, dtype=np.float64)
         _, _, seg = self._evaluate(rr)
         n_c = self._coeffs.shape[1]

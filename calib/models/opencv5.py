@@ -20,6 +20,8 @@ from calib.models.base import RadialModel
 
 
 class OpenCV5(RadialModel):
+    """OpenCV's ``(k1, k2, p1, p2, k3)`` model (the module docstring has the formula)."""
+
     id = "opencv5"
     closed_form_inverse = False
     purely_radial = False

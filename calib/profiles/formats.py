@@ -312,8 +312,11 @@ def write_profile(profile: Profile, fmt: str, camera_name: str = "camera") -> st
 
 
 def detect_format(data: str | bytes) -> str:
-    """The format of a profile document by its content: JSON (``{``), ROS camera_info
-    (a ``distortion_model`` field) or else OpenCV FileStorage YAML."""
+    """The format of a profile document by its content.
+
+    JSON (``{``), ROS camera_info (a ``distortion_model`` field) or else OpenCV
+    FileStorage YAML.
+    """
     body = data.encode("utf-8", "replace") if isinstance(data, str) else data
     if body.lstrip()[:1] in (b"{", b"["):
         return "json"
@@ -365,8 +368,11 @@ def save_profile(profile: Profile, path: str | Path, fmt: str | None = None) -> 
 
 
 def output_format(path: str | Path, fmt: str | None = None) -> str:
-    """The format a profile written to ``path`` gets: ``fmt``, else by the file name
-    (``.yaml``/``.yml`` OpenCV, ``.ros.yaml``/``.ros.yml`` ROS, otherwise JSON)."""
+    """The format a profile written to ``path`` gets.
+
+    ``fmt``, else by the file name (``.yaml``/``.yml`` OpenCV,
+    ``.ros.yaml``/``.ros.yml`` ROS, otherwise JSON).
+    """
     if fmt is not None:
         return _checked_format(fmt)
     name = Path(path).name.lower()

@@ -45,8 +45,11 @@ def heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
 
 
 def heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> Any:
-    """``values`` ``(R, C)`` on a grid spanning the image (pixel centres (0, 0) to
-    (w - 1, h - 1)), drawn over the image's pixel axes; NaN left blank."""
+    """Draw ``values`` ``(R, C)`` over the image's pixel axes; NaN left blank.
+
+    The values lie on a grid spanning the image (pixel centres (0, 0) to
+    (w - 1, h - 1)).
+    """
     w, h = size
     rows, cols = values.shape
     du, dv = (w - 1) / (cols - 1) / 2, (h - 1) / (rows - 1) / 2
@@ -62,6 +65,7 @@ def heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> A
 
 
 def outline(ax: Axes, polygon: FloatArray, label: str) -> None:
+    """Draw the closed ``polygon`` ``(N, 2)`` dashed, black on white, under ``label``."""
     closed = np.vstack([polygon, polygon[:1]])
     ax.plot(closed[:, 0], closed[:, 1], color="white", lw=2.2)
     ax.plot(closed[:, 0], closed[:, 1], color="black", lw=1.0, ls="--", label=label)
@@ -83,6 +87,7 @@ def new_figure(
 
 
 def png_bytes(fig: MplFigure) -> bytes:
+    """The figure rendered as PNG (Agg, at :data:`DPI`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
@@ -119,8 +124,10 @@ def round_125(value: float) -> float:
 
 
 def times_label(mag: float) -> str:
+    """A magnification as text: ``×1,000``, or ``×0.5`` below 1."""
     return f"×{mag:,.0f}" if mag >= 1 else f"×{mag:g}"
 
 
 def px_label(value: float) -> str:
+    """A length in pixels to 3 significant digits, ``n/a`` when not finite."""
     return "n/a" if not math.isfinite(value) else f"{value:.3g} px"

@@ -78,6 +78,17 @@ def make_context(
     truth: VirtualCamera | Profile | None,
     previous: Profile | None = None,
 ) -> Context:
+    """The checked :class:`Context` of a report's inputs.
+
+    The arguments are those of :func:`calib.report.make_report`. The fits are
+    the result's (one, or every model of a comparison); the profile's own fit
+    comes first when the result holds none equal to it. Views default to those
+    the result keeps.
+
+    Raises:
+        InvalidInputError: an image of another size than the profile's, or views
+            that do not belong to the result (other point counts or names).
+    """
     comparison = result if isinstance(result, ModelComparison) else None
     results: dict[str, CalibrationResult] = (
         dict(result.fits) if isinstance(result, ModelComparison) else {}
@@ -123,8 +134,11 @@ def make_context(
 
 
 def kept_views(result: CalibrationResult) -> list[View] | None:
-    """The views a result keeps (its corners and target points), so a report needs no
-    images; None for a result written before results kept them."""
+    """The views a result keeps (its corners and target points), or None.
+
+    With them a report needs no images; None for a result written before results
+    kept them.
+    """
     if result.image_points is None or result.object_points is None:
         return None
     s = result.view_starts
@@ -154,8 +168,10 @@ def _check_views(views: list[View], result: CalibrationResult) -> None:
 
 
 def _corner_radius(intr: Intrinsics, model: LensModel, size: tuple[int, int]) -> float:
-    """Undistorted radius of the farthest image corner (the model's valid radius when a
-    corner has no pre-image)."""
+    """Undistorted radius of the farthest image corner.
+
+    The model's valid radius when a corner has no pre-image.
+    """
     r = corner_radius(intr, model, size)
     if math.isfinite(r):
         return r

@@ -14,7 +14,7 @@ from calib.calibration.verdict import Verdict
 
 @dataclass(frozen=True)
 class Cell:
-    """One table cell: its text (``\\n`` breaks a line) and an optional colour swatch before it."""
+    r"""One table cell: its text (``\n`` breaks a line) and an optional colour swatch before it."""
 
     text: str
     swatch: str | None = None

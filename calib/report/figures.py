@@ -83,8 +83,11 @@ def draw_figures(ctx: Context) -> list[Figure]:
 
 
 def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
-    """f(r) of a model at radii ``r`` (n,): its radial part for radial models, otherwise
-    ``|distort(r, 0)| / r`` on the x axis."""
+    """The f(r) of a model at radii ``r`` (n,).
+
+    Its radial part for radial models, otherwise ``|distort(r, 0)| / r`` on the
+    x axis.
+    """
     if isinstance(model, RadialModel):
         return np.asarray(model.radial_function(r), dtype=np.float64)
     xy = np.stack([r, np.zeros_like(r)], axis=-1)
@@ -173,8 +176,10 @@ def _radial_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
 
 
 def _grid_lines(size: tuple[int, int]) -> FloatArray:
-    """``(2 GRID_LINES, GRID_SAMPLES, 2)`` horizontal and vertical lines spanning the image
-    (the grid of :func:`calib.simulate.straight_lines`)."""
+    """``(2 GRID_LINES, GRID_SAMPLES, 2)`` horizontal and vertical lines spanning the image.
+
+    The grid of :func:`calib.simulate.straight_lines`.
+    """
     w, h = size
     t = np.linspace(0.0, 1.0, GRID_SAMPLES)
     lines = []
@@ -526,8 +531,10 @@ def _image_figure(ctx: Context) -> Figure | None:
 
 
 def _board_rows(view: View) -> list[NDArray[np.int64]]:
-    """Indices of the points of each target row and column (equal Y or X, >= 3 points),
-    ordered along it."""
+    """Indices of the points of each target row and column, ordered along it.
+
+    A row or column is points of equal Y or X, at least 3 of them.
+    """
     obj = view.object_points
     rows = []
     for axis in (1, 0):

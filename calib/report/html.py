@@ -36,8 +36,11 @@ def _environment() -> jinja2.Environment:
 
 
 def render(report: Report) -> str:
-    """The page of ``report`` (the tables after the figures 1-4, before the image and
-    the uncertainty and difference maps)."""
+    """The page of ``report``.
+
+    The tables come after the figures 1-4, before the image and the uncertainty
+    and difference maps.
+    """
     before = [f for f in report.figures if f.key not in AFTER_TABLES]
     after = [f for f in report.figures if f.key in AFTER_TABLES]
     template = _environment().get_template("report.html")

@@ -15,6 +15,7 @@ from calib.report.document import Cell, Row, Table
 
 
 def summary(ctx: Context) -> list[tuple[str, str]]:
+    """The report's summary as ``(label, text)`` rows: model, size, intrinsics, parameters, fit."""
     p, q = ctx.profile, ctx.profile.quality
     K = p.intrinsics
     rows = [
@@ -77,8 +78,10 @@ def _model_text(name: str, model: LensModel) -> str:
 
 
 def verdict(ctx: Context) -> Verdict | None:
-    """The quality gate's verdict on the profile's fit: the result's, else the one the
-    profile's quality records."""
+    """The quality gate's verdict on the profile's fit.
+
+    The result's, else the one the profile's quality records.
+    """
     res = ctx.primary.result
     if res is not None and res.verdict is not None:
         return res.verdict
@@ -92,6 +95,7 @@ def verdict(ctx: Context) -> Verdict | None:
 
 
 def warnings(ctx: Context) -> list[str]:
+    """The report's warnings, one sentence each (e.g. a valid radius inside the image)."""
     out = []
     model = ctx.primary.model
     valid = float(model.valid_radius(ctx.r_corner))

@@ -30,6 +30,10 @@ if TYPE_CHECKING:
 
 
 def uncertainty_figure(ctx: Context) -> Figure | None:
+    """The projection uncertainty heatmap, or None (and why, in ``ctx.missing``).
+
+    It needs a profile with the parameter covariance.
+    """
     cov = ctx.profile.covariance
     if cov is None:
         ctx.missing.append(
@@ -65,6 +69,7 @@ def uncertainty_figure(ctx: Context) -> Figure | None:
 
 
 def diff_figure(ctx: Context) -> Figure | None:
+    """The difference heatmap from the previous calibration, or None without one."""
     if ctx.previous is None:  # a first calibration: nothing to compare with, nothing missing
         return None
     diff = projection_diff(ctx.previous, ctx.profile, ctx.size, heatmap_grid(ctx.size))

@@ -72,7 +72,10 @@ def make_target(
         kind: a key of :data:`TARGETS`.
         pattern: ``(columns, rows)`` or ``"COLSxROWS"``.
         square_size: square side or grid spacing, > 0.
-        marker_size, dictionary: ChArUco only (and required there).
+        marker_size: ChArUco only (and required there): the marker side, smaller
+            than the square.
+        dictionary: ChArUco only (and required there): an OpenCV predefined
+            dictionary name.
         legacy: ChArUco only: OpenCV's layout before 4.6 (:class:`CharucoTarget`).
 
     Raises:
@@ -100,8 +103,10 @@ def make_target(
 
 
 def target_from_dict(data: dict[str, Any]) -> Target:
-    """Inverse of :meth:`Target.to_dict`; a record without ``target`` is a chessboard
-    (what calibrations stored before there were other targets).
+    """Inverse of :meth:`Target.to_dict`.
+
+    A record without ``target`` is a chessboard (what calibrations stored before
+    there were other targets).
 
     Raises:
         InvalidInputError: as :func:`make_target`, or fields missing.

@@ -66,8 +66,11 @@ class Detection:
         return self.corners is not None
 
     def to_dict(self, name: bool = True) -> dict[str, Any]:
-        """JSON-ready dict; ``name=False`` leaves the name out (a detection is a
-        property of the image's content, the name of one upload of it)."""
+        """JSON-ready dict.
+
+        ``name=False`` leaves the name out (a detection is a property of the
+        image's content, the name of one upload of it).
+        """
         out: dict[str, Any] = {
             "image_size": list(self.image_size),
             "corners": None if self.corners is None else self.corners.tolist(),

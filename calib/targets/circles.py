@@ -29,9 +29,11 @@ MAX_CIRCLE_AREA_FRACTION = 0.05
 
 
 def blob_detector(image_size: tuple[int, int]) -> Any:
-    """The ``cv2.SimpleBlobDetector`` of circle grids in images of ``(width, height)``:
-    blobs of :data:`MIN_CIRCLE_AREA` px^2 up to :data:`MAX_CIRCLE_AREA_FRACTION` of the
-    image (OpenCV's default limit, 5000 px^2, misses the circles of a near grid)."""
+    """The ``cv2.SimpleBlobDetector`` of circle grids in images of ``(width, height)``.
+
+    Blobs of :data:`MIN_CIRCLE_AREA` px^2 up to :data:`MAX_CIRCLE_AREA_FRACTION` of the
+    image (OpenCV's default limit, 5000 px^2, misses the circles of a near grid).
+    """
     params = cv2.SimpleBlobDetector.Params()
     params.minArea = MIN_CIRCLE_AREA
     params.maxArea = MAX_CIRCLE_AREA_FRACTION * image_size[0] * image_size[1]

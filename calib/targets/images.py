@@ -29,6 +29,11 @@ def _as_gray(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
 
 
 def gray_input(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
+    """An image array ``(H, W)`` or ``(H, W, C)`` as contiguous grayscale uint8 ``(H, W)``.
+
+    Raises:
+        InvalidInputError: another shape, or an empty image, naming ``name``.
+    """
     arr = np.asarray(image)
     if arr.ndim not in (2, 3):
         raise InvalidInputError(
