@@ -98,7 +98,7 @@ def _current_cpu() -> Callable[[], int] | None:
     except (OSError, AttributeError):
         return None
     getcpu.restype, getcpu.argtypes = ctypes.c_int, []
-    return getcpu  # type: ignore[no-any-return]
+    return getcpu
 
 
 _SCHED_GETCPU = _current_cpu()

@@ -46,7 +46,7 @@ def rotation_zyz(a: float, b: float, c: float) -> FloatArray:
         )
 
     cb, sb = math.cos(b), math.sin(b)
-    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    ry: FloatArray = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
     return rz(a) @ ry @ rz(c)
 
 

@@ -44,7 +44,7 @@ def float32_limits(width: int, height: int) -> tuple[np.float32, np.float32, np.
         b = np.float32(bound)
         if (b < bound) if towards > bound else (b > bound):
             b = np.nextafter(b, np.float32(towards))
-        return b  # type: ignore[no-any-return]
+        return b
 
     return inward(-tol, 0.0), inward(width - 1 + tol, 0.0), inward(height - 1 + tol, 0.0)
 
@@ -209,25 +209,25 @@ def undistort_radial_kernel(
     scale32 = np.float32(scale)
 
     @nb.njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-    def pixels(  # type: ignore[no-untyped-def]
-        i,
-        j0,
-        j1,
-        seg,
-        row,
-        cam,
-        knots,
-        coeffs,
-        jumps,
-        r2_valid,
-        lo,
-        x_hi,
-        y_hi,
-        map_x,
-        map_y,
-        fixed_xy,
-        fixed_frac,
-        valid,
+    def pixels(
+        i: int,
+        j0: int,
+        j1: int,
+        seg: int,
+        row: tuple[float, ...],
+        cam: tuple[float, float, float, float, float],
+        knots: tuple[float, ...],
+        coeffs: tuple[float, ...],
+        jumps: tuple[float, ...],
+        r2_valid: float,
+        lo: np.float32,
+        x_hi: np.float32,
+        y_hi: np.float32,
+        map_x: NDArray[np.float32],
+        map_y: NDArray[np.float32],
+        fixed_xy: NDArray[np.int32],
+        fixed_frac: NDArray[np.uint16],
+        valid: NDArray[np.bool_],
     ) -> None:
         """Entries ``j0 <= j < j1`` of row ``i``; with ``split`` all on segment ``seg``."""
         X0, Y0, Z0, inv_z0, xa, xb, ya, yb, pa, pb, qa, qb, a00, a10, a20 = row
@@ -359,7 +359,7 @@ def undistort_radial_kernel(
                     )  # fmt: skip
                 a_in, b_in = a_out, b_out
 
-    return kernel  # type: ignore[no-any-return]
+    return kernel
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")

@@ -236,13 +236,29 @@ def _eval_one(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _eval_piecewise_poly_serial(r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
+def _eval_piecewise_poly_serial(
+    r: NDArray[np.float64],
+    knots: NDArray[np.float64],
+    coeffs: NDArray[np.float64],
+    f: NDArray[np.float64],
+    df: NDArray[np.float64],
+    seg: NDArray[np.int64],
+) -> None:
     for i in range(r.shape[0]):
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _eval_piecewise_poly_chunk(start, stop, r, knots, coeffs, f, df, seg):  # type: ignore[no-untyped-def]
+def _eval_piecewise_poly_chunk(
+    start: int,
+    stop: int,
+    r: NDArray[np.float64],
+    knots: NDArray[np.float64],
+    coeffs: NDArray[np.float64],
+    f: NDArray[np.float64],
+    df: NDArray[np.float64],
+    seg: NDArray[np.int64],
+) -> None:
     """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
     for i in nb.prange(start, stop):
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
@@ -345,7 +361,8 @@ class RadialModel(LensModel):
         _, _, seg = self._evaluate(rr)
         n_c = self._coeffs.shape[1]
         powers = rr[..., None] ** np.arange(n_c)  # (..., D+1)
-        return np.einsum("...j,...jp->...p", powers, self._coeff_jac[seg])
+        jac: FloatArray = np.einsum("...j,...jp->...p", powers, self._coeff_jac[seg])
+        return jac
 
     def distort(self, xy: ArrayLike) -> FloatArray:
         pts = as_points(xy)

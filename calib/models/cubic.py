@@ -244,7 +244,7 @@ _WELL_SCALED = 1e4
 
 def _segment_depressed(c: NDArray[np.float64]) -> tuple[float, float, float]:
     """:func:`_depressed` for the cubic ``c2 r^3 + c1 r^2 + c0 r - r_d`` of segment c = (c0, c1, c2)."""
-    return _depressed(c[1] / c[2], c[0] / c[2])  # type: ignore[no-any-return]
+    return _depressed(c[1] / c[2], c[0] / c[2])
 
 
 def _rank_of_wanted(c: NDArray[np.float64], lo: float, hi: float) -> float:
@@ -387,8 +387,19 @@ def _undistort_one(
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _undistort_radial(
-    start, stop, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid
-):  # type: ignore[no-untyped-def]
+    start: int,
+    stop: int,
+    src: NDArray[np.float64],
+    pre: NDArray[np.float64],
+    use_pre: bool,
+    post: NDArray[np.float64],
+    use_post: bool,
+    plan: NDArray[np.float64],
+    knots_rd: NDArray[np.float64],
+    rd_valid: float,
+    out: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+) -> None:
     """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
     for i in nb.prange(start, stop):
         _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)

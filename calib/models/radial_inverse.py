@@ -13,6 +13,7 @@ import functools
 import itertools
 import math
 from collections.abc import Callable
+from typing import Literal
 
 import numba as nb
 import numpy as np
@@ -60,7 +61,14 @@ _SEED_REACH = 2.0
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def segment_polynomial(at: float, t: float, knots, coeffs, n_seg: int, n_terms: int) -> float:  # type: ignore[no-untyped-def]
+def segment_polynomial(
+    at: float,
+    t: float,
+    knots: tuple[float, ...],
+    coeffs: tuple[float, ...],
+    n_seg: int,
+    n_terms: int,
+) -> float:
     """Horner's rule in ``t`` with the coefficients of the segment of ``at``, branch-free.
 
     ``coeffs`` row-major ``(n_seg, n_terms)`` as a tuple, lowest power first;
@@ -79,7 +87,14 @@ def segment_polynomial(at: float, t: float, knots, coeffs, n_seg: int, n_terms: 
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def spline_polynomial(t: float, knots, base, jumps, n_seg: int, n_terms: int) -> float:  # type: ignore[no-untyped-def]
+def spline_polynomial(
+    t: float,
+    knots: tuple[float, ...],
+    base: tuple[float, ...],
+    jumps: tuple[float, ...],
+    n_seg: int,
+    n_terms: int,
+) -> float:
     """A piecewise polynomial that is C^1 at its knots, in truncated powers, branch-free.
 
     ``f(t) = p(t) + sum_k s_k^2 q_k(s_k)`` with ``s_k = max(t - knots[k], 0)``:
@@ -123,20 +138,20 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
 
     @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
     def kernel(
-        start,
-        stop,
-        src,
-        pre,
-        post,
-        knots,
-        mids,
-        inv_halves,
-        seeds,
-        cubics,
-        rd_hi,
-        out,
-        valid,
-    ):  # type: ignore[no-untyped-def]
+        start: int,
+        stop: int,
+        src: NDArray[np.float64],
+        pre: NDArray[np.float64],
+        post: NDArray[np.float64],
+        knots: tuple[float, ...],
+        mids: tuple[float, ...],
+        inv_halves: tuple[float, ...],
+        seeds: tuple[float, ...],
+        cubics: tuple[float, ...],
+        rd_hi: float,
+        out: NDArray[np.float64],
+        valid: NDArray[np.bool_],
+    ) -> None:
         # Blocks of points, each a plain inner loop over slices with an index
         # known to be >= 0 (no wrap-around select: the one LLVM vectorises).
         for block in nb.prange((stop - start + _SEED_BLOCK - 1) // _SEED_BLOCK):
@@ -184,7 +199,7 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
                 out_b[2 * i + 1] = y
                 valid_b[i] = rd <= rd_hi
 
-    return kernel  # type: ignore[no-any-return]
+    return kernel
 
 
 def _seed_step(
@@ -315,20 +330,21 @@ class RadialInverse:
             self.rd_valid = float(r_valid * (c[0] + r_valid * (c[1] + r_valid * c[2])))
         self.plan = plan_segments(knots_r, coeffs, r_valid)
         self._seed_args = (knots_r, coeffs, r_valid)
-        self._seeds: SeedPlan | bool | None = False  # planned on first use (False: not yet)
+        # Planned on first use (False: not yet; None: no seeded range).
+        self._seeds: SeedPlan | Literal[False] | None = False
 
     @property
     def seeds(self) -> SeedPlan | None:
         """The vectorised path's seeds (:func:`seed_plan`), planned on first use; None if none."""
         if self._seeds is False:
             self._seeds = seed_plan(self, *self._seed_args)
-        return self._seeds  # type: ignore[return-value]
+        return self._seeds
 
     def exact(self, rd: NDArray[np.float64]) -> NDArray[np.float64]:
         """The closed-form undistorted radius of distorted radii ``rd`` (1-D), NaN where none."""
         points = np.stack([rd, np.zeros_like(rd)], axis=-1)
         xy, _ = self._closed_form(points, _NO_PRE, False, _NO_POST, False)
-        return xy[:, 0]  # type: ignore[no-any-return]
+        return xy[:, 0]
 
     def _closed_form(
         self,

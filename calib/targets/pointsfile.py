@@ -253,7 +253,7 @@ def points_file(
     items = []
     for view in views:
         name, pixels = view[0], np.asarray(view[1])
-        ids = view[2] if len(view) > 2 else range(len(pixels))  # type: ignore[misc]
+        ids = view[2] if len(view) > 2 else range(len(pixels))
         items.append({"name": name, "image_points": pixels.tolist(), "ids": [int(i) for i in ids]})
     doc = {
         "format": 2,
