@@ -210,25 +210,13 @@ def undistort_radial_kernel(
 
     @nb.njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
     def pixels(
-        i: int,
-        j0: int,
-        j1: int,
-        seg: int,
-        row: tuple[float, ...],
-        cam: tuple[float, float, float, float, float],
-        knots: tuple[float, ...],
-        coeffs: tuple[float, ...],
-        jumps: tuple[float, ...],
-        r2_valid: float,
-        lo: np.float32,
-        x_hi: np.float32,
-        y_hi: np.float32,
-        map_x: NDArray[np.float32],
-        map_y: NDArray[np.float32],
-        fixed_xy: NDArray[np.int32],
-        fixed_frac: NDArray[np.uint16],
-        valid: NDArray[np.bool_],
-    ) -> None:
+        i: int, j0: int, j1: int, seg: int,
+        row: tuple[float, ...], cam: tuple[float, float, float, float, float],
+        knots: tuple[float, ...], coeffs: tuple[float, ...], jumps: tuple[float, ...],
+        r2_valid: float, lo: np.float32, x_hi: np.float32, y_hi: np.float32,
+        map_x: NDArray[np.float32], map_y: NDArray[np.float32],
+        fixed_xy: NDArray[np.int32], fixed_frac: NDArray[np.uint16], valid: NDArray[np.bool_],
+    ) -> None:  # fmt: skip
         """Entries ``j0 <= j < j1`` of row ``i``; with ``split`` all on segment ``seg``."""
         X0, Y0, Z0, inv_z0, xa, xb, ya, yb, pa, pb, qa, qb, a00, a10, a20 = row
         fx, skew, fy, u0, v0 = cam

@@ -237,28 +237,18 @@ def _eval_one(
 
 @nb.njit(cache=True, error_model="numpy")
 def _eval_piecewise_poly_serial(
-    r: NDArray[np.float64],
-    knots: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    f: NDArray[np.float64],
-    df: NDArray[np.float64],
-    seg: NDArray[np.int64],
-) -> None:
+    r: FloatArray, knots: FloatArray, coeffs: FloatArray,
+    f: FloatArray, df: FloatArray, seg: NDArray[np.int64],
+) -> None:  # fmt: skip
     for i in range(r.shape[0]):
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _eval_piecewise_poly_chunk(
-    start: int,
-    stop: int,
-    r: NDArray[np.float64],
-    knots: NDArray[np.float64],
-    coeffs: NDArray[np.float64],
-    f: NDArray[np.float64],
-    df: NDArray[np.float64],
-    seg: NDArray[np.int64],
-) -> None:
+    start: int, stop: int, r: FloatArray, knots: FloatArray, coeffs: FloatArray,
+    f: FloatArray, df: FloatArray, seg: NDArray[np.int64],
+) -> None:  # fmt: skip
     """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
     for i in nb.prange(start, stop):
         f[i], df[i], seg[i] = _eval_one(r[i], knots, coeffs)

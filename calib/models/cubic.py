@@ -387,19 +387,12 @@ def _undistort_one(
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _undistort_radial(
-    start: int,
-    stop: int,
-    src: NDArray[np.float64],
-    pre: NDArray[np.float64],
-    use_pre: bool,
-    post: NDArray[np.float64],
-    use_post: bool,
-    plan: NDArray[np.float64],
-    knots_rd: NDArray[np.float64],
-    rd_valid: float,
-    out: NDArray[np.float64],
+    start: int, stop: int,
+    src: NDArray[np.float64], pre: NDArray[np.float64], use_pre: bool,
+    post: NDArray[np.float64], use_post: bool, plan: NDArray[np.float64],
+    knots_rd: NDArray[np.float64], rd_valid: float, out: NDArray[np.float64],
     valid: NDArray[np.bool_],
-) -> None:
+) -> None:  # fmt: skip
     """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
     for i in nb.prange(start, stop):
         _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
