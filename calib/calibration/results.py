@@ -394,6 +394,19 @@ class ModelComparison:
             raise InvalidInputError(f"malformed model comparison: {exc!r}") from exc
 
 
+def result_from_dict(data: Any) -> CalibrationResult | ModelComparison:
+    """A fit's or a comparison's JSON read back by its shape: the one place that tells them apart.
+
+    Raises:
+        InvalidInputError: not the JSON of either.
+    """
+    if not isinstance(data, dict):
+        raise InvalidInputError(
+            f"a calibration result must be a JSON object, got {type(data).__name__}"
+        )
+    return (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
+
+
 def without_arrays(data: dict[str, Any]) -> dict[str, Any]:
     """A copy of a result's or comparison's JSON without the :data:`HEAVY_KEYS`."""
     out = {k: v for k, v in data.items() if k not in HEAVY_KEYS}

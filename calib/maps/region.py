@@ -12,9 +12,7 @@ distort tables. :mod:`calib.maps` builds the tables on top of it.
 from __future__ import annotations
 
 import math
-import threading
 import warnings
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.cache import BoundedLRU
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidParameterError
 from calib.models.base import LensModel
@@ -94,16 +93,7 @@ class ValidRegion:
             intrinsics,
             size,
         )
-        with _REGION_LOCK:
-            region = _REGIONS.get(key)
-            if region is not None:
-                _REGIONS.move_to_end(key)
-                return region
-        region = cls.trace(intrinsics, model, size)
-        with _REGION_LOCK:
-            _REGIONS[key] = region
-            while len(_REGIONS) > _REGION_CACHE_SIZE:
-                _REGIONS.popitem(last=False)
+        region, _ = _REGIONS.get_or_build(key, lambda: cls.trace(intrinsics, model, size))
         return region
 
     @classmethod
@@ -221,10 +211,7 @@ class ValidRegion:
 _REGION_CACHE_SIZE = 32
 
 
-_REGIONS: OrderedDict[tuple[Any, ...], ValidRegion] = OrderedDict()
-
-
-_REGION_LOCK = threading.Lock()
+_REGIONS: BoundedLRU[ValidRegion] = BoundedLRU(_REGION_CACHE_SIZE)
 
 
 #: Parameters in [0, 1] along each image edge at which the boundary is traced.
