@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+import pkgutil
 
 import numpy as np
 import pytest
 
+import calib.models
 from calib import MODELS, make_model, model_from_dict
 from calib.errors import InvalidParameterError, ShapeError, UnknownModelError
-from calib.models.base import RadialModel
+from calib.models.base import LensModel, RadialModel
 from calib.solvers import invert_distortion
 from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
 
@@ -20,9 +23,28 @@ def test_every_registered_model_has_a_sample() -> None:
     assert set(SAMPLES) == set(MODELS)
 
 
+#: The models docs/conventions.md's table lists, written out here independently of the
+#: classes: id -> (module, parameter names of make_model(id) with no options).
+CONVENTIONS = {
+    "r2r4": ("calib.models.polynomial", ("k1", "k2")),
+    "r1r2": ("calib.models.polynomial", ("k1", "k2")),
+    "piecewise": ("calib.models.piecewise", ("f1", "d1", "f2")),
+    "opencv5": ("calib.models.opencv5", ("k1", "k2", "p1", "p2", "k3")),
+}
+
+
 def test_registry_ids_match_classes() -> None:
-    for model_id, cls in MODELS.items():
-        assert cls.id == model_id
+    # The registry is built from the classes' own ids, so checking MODELS[i].id == i
+    # proves nothing: the registry is checked against the list above, and every model
+    # class defined in calib.models (two sharing an id would leave one out) against it.
+    assert {i: (c.__module__, c.param_names_for()) for i, c in MODELS.items()} == CONVENTIONS
+    defined = {
+        cls
+        for info in pkgutil.iter_modules(calib.models.__path__, "calib.models.")
+        for cls in vars(importlib.import_module(info.name)).values()
+        if isinstance(cls, type) and issubclass(cls, LensModel) and "id" in vars(cls)
+    }
+    assert {(cls.id, cls) for cls in defined} == set(MODELS.items())
 
 
 def corner_grid(model_id: str, n: int = 161) -> np.ndarray:
