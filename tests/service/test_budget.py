@@ -9,6 +9,7 @@ import pytest
 
 from service.budget import ByteBudget
 from service.errors import UnavailableError
+from tests.support.server import wait_for
 
 
 def _hold(
@@ -29,8 +30,8 @@ def test_builds_within_the_budget_run_together_the_rest_wait() -> None:
     c_release = threading.Event()
     c = threading.Thread(target=_hold, args=(budget, 30, c_in, c_release))
     c.start()
-    while budget.waiting == 0:  # c is queued behind the full budget
-        threading.Event().wait(0.01)
+    # c is queued behind the full budget (bounded: a c that never queues fails, not hangs)
+    wait_for(lambda: budget.waiting == 1, 10, "the third build to queue", 0.01)
     assert not c_in.is_set()
     release.set()
     a.join(5), b.join(5)
