@@ -24,6 +24,7 @@ from calib.pointsfile import points_file, zhang_views
 from calib.projection import project_points
 from service.main import create_app
 from tests.support import boards
+from tests.support.server import wait_for
 from tests.support.service import assert_error, files, make_settings, wait_job
 
 CAM = "gate-cam"
@@ -89,6 +90,13 @@ def test_wrong_pattern_size_on_real_images_is_rejected(client, shared_data) -> N
         f"/cameras/{CAM}/profile/activate", json={"version": job["profile_version"], "force": True}
     )
     assert r.status_code == 200 and _active(client) == 2
+    # The job's end is stored before the runner's callback counts it: wait (bounded) until
+    # it has, then both counters must say exactly one.
+    wait_for(
+        lambda: "undistort_calibration_verdicts_total{" in client.get("/metrics").text,
+        30,
+        "the runner to count the rejected job's verdict",
+    )
     metrics = client.get("/metrics").text
     assert 'undistort_calibration_verdicts_total{verdict="fail"} 1.0' in metrics
     assert 'undistort_calibration_jobs_total{event="rejected"} 1.0' in metrics
