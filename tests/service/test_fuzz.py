@@ -87,11 +87,17 @@ def seed(http: httpx.Client) -> None:
 
 @pytest.fixture(scope="module")
 def fuzz_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """The fuzzed server; once every test that used it has run (whichever ran, in
+    whatever order), its log must hold no traceback: nothing crashed inside it either."""
     server = start_server(tmp_path_factory.mktemp("fuzz"), ENV)
     try:
         with server.client(headers=AUTH) as http:
             seed(http)
         yield server
+        with server.client(headers=AUTH) as http:
+            assert http.get("/healthz").status_code == 200
+        text = Path(server.log).read_text(errors="replace")
+        assert "Traceback" not in text, text[-4000:]
     finally:
         server.stop()
 
@@ -115,10 +121,3 @@ def test_operation_conforms_to_openapi(
     case.call_and_validate(base_url=fuzz_server.url, checks=CHECKS)
     if case.method.upper() == "DELETE":
         seed(http)
-
-
-def test_server_log_has_no_traceback(fuzz_server: Server, http: httpx.Client) -> None:
-    """Runs after the fuzzing (same module): nothing crashed inside the server either."""
-    assert http.get("/healthz").status_code == 200
-    text = Path(fuzz_server.log).read_text(errors="replace")
-    assert "Traceback" not in text, text[-4000:]
