@@ -24,6 +24,32 @@ def _count(start: int, stop: int, counts: np.ndarray) -> None:
         counts[i] += 1
 
 
+class Rendezvous:
+    """Holds a kernel call until ``threads`` different threads have entered the kernel, so a
+    test sees a helper take a chunk by an event, not by sleeping and hoping it woke.
+
+    Bounded: after ``timeout`` s in all nobody waits any more, and ``met`` says False.
+    """
+
+    def __init__(self, threads: int, timeout: float = 30.0) -> None:
+        self.threads = threads
+        self.seen: set[int] = set()
+        self._all_in = threading.Event()
+        self._lock = threading.Lock()
+        self._deadline = time.monotonic() + timeout
+
+    def enter(self) -> None:
+        with self._lock:
+            self.seen.add(threading.get_ident())
+            if len(self.seen) >= self.threads:
+                self._all_in.set()
+        self._all_in.wait(max(0.0, self._deadline - time.monotonic()))
+
+    @property
+    def met(self) -> bool:
+        return self._all_in.is_set()
+
+
 @pytest.mark.parametrize("n_threads", [1, 2, 3])
 @pytest.mark.parametrize(("total", "chunk"), [(1, 1), (10, 3), (1000, 7), (1000, 1000), (5, 100)])
 def test_every_index_once(n_threads: int, total: int, chunk: int) -> None:
@@ -142,12 +168,11 @@ def test_a_kernel_without_numba_is_shared_out_without_the_workqueue_lock(
     # where there are two.
     monkeypatch.setattr(parallel, "THREADSAFE", False)
     done = np.zeros(1000, np.int64)
-    seen: set[int] = set()
+    both = Rendezvous(min(2, parallel.threads()))
 
     def kernel(start: int, stop: int, out: np.ndarray) -> None:
-        seen.add(threading.get_ident())
         out[start:stop] += 1
-        time.sleep(0.005)  # long enough for a helper to take a chunk
+        both.enter()  # the caller's chunk waits until a helper has one too
 
     finished = threading.Event()
 
@@ -158,10 +183,10 @@ def test_a_kernel_without_numba_is_shared_out_without_the_workqueue_lock(
     with parallel._LAUNCH:
         caller = threading.Thread(target=call)
         caller.start()
-        assert finished.wait(timeout=30), "the call waited for the workqueue lock"
+        assert finished.wait(timeout=60), "the call waited for the workqueue lock"
     caller.join()
     assert (done == 1).all()
-    assert len(seen) == min(2, parallel.threads())
+    assert both.met, f"the kernel ran on {len(both.seen)} thread(s) of {both.threads}"
 
 
 @pytest.mark.parametrize("caller_cpu", [0, 1])
@@ -177,10 +202,11 @@ def test_helpers_run_off_the_callers_cpu(monkeypatch: pytest.MonkeyPatch, caller
     expected = (allowed - {caller_cpu}) or allowed
     caller = threading.get_ident()
     seen: list[tuple[int, frozenset[int]]] = []
+    both = Rendezvous(2)
 
     def kernel(start: int, stop: int) -> None:
         seen.append((threading.get_ident(), frozenset(os.sched_getaffinity(0))))
-        time.sleep(0.002)  # lets the helper take chunks too
+        both.enter()  # the caller's chunk waits until a helper has one too
 
     before = threads()
     nb.set_num_threads(min(2, nb.config.NUMBA_NUM_THREADS))
@@ -190,6 +216,7 @@ def test_helpers_run_off_the_callers_cpu(monkeypatch: pytest.MonkeyPatch, caller
         run_chunked(kernel, 40, (), 1)
     finally:
         nb.set_num_threads(before)
+    assert both.met, "no helper took a chunk"
     helper_cpus = {cpus for ident, cpus in seen if ident != caller}
     assert helper_cpus == {frozenset(expected)}  # a helper ran, and only there
     assert os.sched_getaffinity(0) == allowed
