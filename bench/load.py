@@ -131,7 +131,7 @@ def _requests(jpeg: bytes) -> dict[str, Callable[[httpx.Client], httpx.Response]
     }
 
 
-def _clients(url: str, jpeg: bytes, seconds: float, result: LoadResult) -> None:
+def _clients(url: str, jpeg: bytes, seconds: float, result: LoadResult, at_least: int) -> None:
     calls = _requests(jpeg)
     lock = threading.Lock()
     deadline = time.monotonic() + seconds
@@ -139,7 +139,7 @@ def _clients(url: str, jpeg: bytes, seconds: float, result: LoadResult) -> None:
     def client(k: int) -> None:
         with httpx.Client(base_url=url, timeout=60.0) as http:
             for i in range(MAX_REQUESTS):
-                if time.monotonic() >= deadline:
+                if i >= at_least and time.monotonic() >= deadline:
                     return
                 kind = KINDS[(i + k) % len(KINDS)]
                 t0 = time.perf_counter()
@@ -205,8 +205,12 @@ def _setup(server: Server, jpeg: bytes) -> None:
                 call(http).raise_for_status()
 
 
-def run_load(seconds: float = SECONDS) -> LoadResult:
-    """Start the server, run the load for ``seconds``, stop the server; the figures."""
+def run_load(seconds: float = SECONDS, at_least: int = 0) -> LoadResult:
+    """Start the server, run the load for ``seconds``, stop the server; the figures.
+
+    Each client thread sends at least ``at_least`` requests whatever the time (a test's
+    short run still sends every kind on a machine too busy to start them in time).
+    """
     jpeg = cv2.imencode(".jpg", test_image(), [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
     with tempfile.TemporaryDirectory() as tmp:
         env = {
@@ -223,7 +227,7 @@ def run_load(seconds: float = SECONDS) -> LoadResult:
             background.start()
             t0 = time.perf_counter()
             try:
-                _clients(server.url, jpeg, seconds, result)
+                _clients(server.url, jpeg, seconds, result, at_least)
             finally:
                 result.seconds = time.perf_counter() - t0
                 stop.set()

@@ -10,13 +10,17 @@ requests in flight.
 
 from __future__ import annotations
 
-from bench.load import KINDS, run_load
+from bench.load import CLIENTS, KINDS, run_load
 
 
 def test_short_mixed_load_has_no_errors_and_bounded_memory() -> None:
-    result = run_load(seconds=3.0)
+    # Counts, not time: every client sends one round of the mix however busy the machine
+    # (a thread started after the 3 s would otherwise send nothing), and the background
+    # calibration is waited for until it ends (bench/load.py's 300 s deadline).
+    result = run_load(seconds=3.0, at_least=len(KINDS))
     assert result.errors == []
     assert set(result.latencies) == set(KINDS)  # every kind of request was sent
+    assert result.requests >= CLIENTS * len(KINDS)
     assert result.calibrations >= 1
     assert len(result.worker_peaks) == 2 and all(p > 0 for p in result.worker_peaks)
     assert result.baseline_bytes > 0
