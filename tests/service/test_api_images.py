@@ -1,0 +1,210 @@
+"""The HTTP API in-process (TestClient): corrected images and points, and their errors."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from calib.maps import build_maps
+from calib.models import make_model
+from calib.profile import Profile
+from tests.support import boards
+from tests.support.service import (
+    assert_error,
+    png,
+    png_header,
+    raw_view,
+)
+
+# -- images -------------------------------------------------------------------------------------
+
+
+def expected_correction(
+    image: np.ndarray, interpolation: int = cv2.INTER_LINEAR, alpha: float | None = None
+) -> np.ndarray:
+    t = build_maps(boards.K_TRUE, boards.LENS_TRUE, boards.SIZE, alpha=alpha)
+    return cv2.remap(image, t.map1, t.map2, interpolation, borderMode=cv2.BORDER_CONSTANT)
+
+
+@pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic", "lanczos4", "lanczos"])
+def test_undistort_png_equals_in_process_remap(
+    client: TestClient, camera: str, interpolation: str
+) -> None:
+    image = raw_view()
+    r = client.post(
+        f"/cameras/{camera}/undistort",
+        params={"interpolation": interpolation, "alpha": 0.25},
+        content=png(image),
+        headers={"content-type": "image/png"},
+    )
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    got = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    flag = {
+        "nearest": cv2.INTER_NEAREST,
+        "linear": cv2.INTER_LINEAR,
+        "cubic": cv2.INTER_CUBIC,
+        "lanczos4": cv2.INTER_LANCZOS4,
+        "lanczos": cv2.INTER_LANCZOS4,  # the API's first name for it, still accepted
+    }[interpolation]
+    np.testing.assert_array_equal(got, expected_correction(image, flag, 0.25))
+
+
+def test_interpolation_names_are_calib_maps_names() -> None:
+    # the API's query values are exactly the library's table (one list of names)
+    from typing import get_args
+
+    from calib.maps import INTERPOLATIONS
+    from service.api.images import Interpolation
+
+    assert set(get_args(Interpolation)) == set(INTERPOLATIONS)
+
+
+def test_undistort_multipart_and_jpeg(client: TestClient, camera: str) -> None:
+    image = raw_view()
+    _, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    r = client.post(
+        f"/cameras/{camera}/undistort", files={"image": ("raw.jpg", jpg.tobytes(), "image/jpeg")}
+    )
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+    got = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
+    want = expected_correction(cv2.imdecode(jpg, cv2.IMREAD_COLOR))
+    assert (
+        got.shape == want.shape and np.abs(got.astype(int) - want).mean() < 2.0
+    )  # JPEG re-encoding
+    r = client.post(
+        f"/cameras/{camera}/undistort",
+        params={"format": "png"},
+        content=jpg.tobytes(),
+        headers={"content-type": "image/jpeg"},
+    )
+    np.testing.assert_array_equal(
+        cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR), want
+    )
+
+
+@pytest.mark.parametrize(
+    ("body", "headers", "status", "code", "words"),
+    [
+        (b"", {"content-type": "image/png"}, 422, "invalid_input", ["empty"]),
+        (b"not an image at all", {"content-type": "image/png"}, 422, "invalid_input", ["decoded"]),
+        (b"hello", {"content-type": "text/plain"}, 415, "unsupported_media_type", ["image/jpeg"]),
+        (
+            png_header(100000, 100000),
+            {"content-type": "image/png"},
+            413,
+            "too_large",
+            ["100000x100000"],
+        ),
+        (
+            png(np.zeros((100, 100), np.uint8)),
+            {"content-type": "image/png"},
+            422,
+            "invalid_input",
+            ["100x100", "640x480"],
+        ),
+    ],
+)
+def test_undistort_bad_images(
+    client: TestClient,
+    camera: str,
+    unchanged: None,
+    body: bytes,
+    headers: dict[str, str],
+    status: int,
+    code: str,
+    words: list[str],
+) -> None:
+    assert_error(
+        client.post(f"/cameras/{camera}/undistort", content=body, headers=headers),
+        status,
+        code,
+        *words,
+    )
+
+
+def test_undistort_truncated_png_and_bad_multipart(
+    client: TestClient, camera: str, unchanged: None
+) -> None:
+    data = png(raw_view())
+    assert_error(
+        client.post(
+            f"/cameras/{camera}/undistort",
+            content=data[: len(data) // 3],
+            headers={"content-type": "image/png"},
+        ),
+        422,
+        "invalid_input",
+    )
+    assert_error(
+        client.post(f"/cameras/{camera}/undistort", files={"other": ("x.png", data, "image/png")}),
+        422,
+        "invalid_input",
+        "'image'",
+    )
+    assert_error(
+        client.post(f"/cameras/{camera}/undistort", params={"alpha": 3}, content=data),
+        422,
+        "invalid_input",
+        "alpha",
+    )
+    assert_error(client.post("/cameras/nope/undistort", content=data), 404, "not_found")
+
+
+# -- points ---------------------------------------------------------------------------------------
+
+
+def test_points_round_trip(client: TestClient, camera: str) -> None:
+    K = boards.K_TRUE
+    pixels = [[10.0, 20.0], [K.u0, K.v0], [600.0, 450.0]]
+    und = client.post(f"/cameras/{camera}/undistort-points", json={"points": pixels}).json()
+    assert und["valid"] == [True, True, True] and und["version"] == 1
+    back = client.post(f"/cameras/{camera}/distort-points", json={"points": und["points"]}).json()
+    np.testing.assert_allclose(back["points"], pixels, atol=1e-6)
+    norm = client.post(
+        f"/cameras/{camera}/undistort-points", json={"points": pixels, "output": "normalized"}
+    ).json()
+    back = client.post(
+        f"/cameras/{camera}/distort-points", json={"points": norm["points"], "input": "normalized"}
+    ).json()
+    np.testing.assert_allclose(back["points"], pixels, atol=1e-6)
+    np.testing.assert_allclose(norm["points"][1], [0.0, 0.0], atol=1e-12)
+
+
+def test_points_beyond_the_valid_radius_are_null(client: TestClient, camera: str) -> None:
+    # f(r) = 1 - 0.3 r^2: r f(r) increases only up to r = 1/sqrt(0.9), r_d = 0.70
+    folding = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.3, "k2": 0.0}), boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=folding.to_json())
+    K = boards.K_TRUE
+    far = [[K.u0 + K.alpha * 1.1, K.v0], [K.u0 + K.alpha * 1.0, K.v0]]
+    r = client.post(f"/cameras/{camera}/distort-points", json={"points": far}).json()
+    assert r["points"][0] == [None, None] and r["valid"] == [False, True] and r["version"] == 2
+    r = client.post(
+        f"/cameras/{camera}/undistort-points", json={"points": [[5000.0, 5000.0]]}
+    ).json()
+    assert r["valid"] == [False] and r["points"] == [[None, None]]
+    assert (
+        client.post(f"/cameras/{camera}/undistort-points", json={"points": []}).json()["points"]
+        == []
+    )
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        b'{"points": [[NaN, 1.0]]}',
+        b'{"points": [[Infinity, 1.0]]}',
+        b'{"points": [[1.0]]}',
+        b'{"points": [[1.0, 2.0, 3.0]]}',
+        b'{"points": "x"}',
+        b'{"points": [[1, 2]], "output": "meters"}',
+        b"{}",
+    ],
+)
+def test_points_bad_bodies(client: TestClient, camera: str, unchanged: None, body: bytes) -> None:
+    for route in ("undistort-points", "distort-points"):
+        r = client.post(
+            f"/cameras/{camera}/{route}", content=body, headers={"content-type": "application/json"}
+        )
+        assert_error(r, 422, "invalid_input")

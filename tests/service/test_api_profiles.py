@@ -1,0 +1,159 @@
+"""The HTTP API in-process (TestClient): profiles, their OpenCV and ROS formats, versions
+and activation, and an unchanged store after every refused request."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from fastapi.testclient import TestClient
+
+from calib.models import make_model
+from calib.profile import Profile
+from tests.support import boards
+from tests.support.service import (
+    assert_error,
+)
+
+# -- profiles ---------------------------------------------------------------------------
+
+
+def test_profile_json_is_the_stored_document(client: TestClient, camera: str) -> None:
+    r = client.get(f"/cameras/{camera}/profile")
+    assert r.status_code == 200 and r.headers["x-profile-version"] == "1"
+    assert r.text == boards.true_profile().to_json()  # byte for byte what the CLI writes
+    versions = client.get(f"/cameras/{camera}/profile/versions").json()
+    assert [(v["version"], v["active"], v["source"]) for v in versions] == [(1, True, "import")]
+
+
+def test_profile_exports_to_opencv_and_ros(client: TestClient, camera: str, tmp_path: Path) -> None:
+    r = client.get(f"/cameras/{camera}/profile", params={"format": "opencv-yaml"})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/yaml")
+    path = tmp_path / "cam.yaml"
+    path.write_bytes(r.content)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)  # OpenCV itself reads it
+    np.testing.assert_array_equal(fs.getNode("camera_matrix").mat(), boards.K_TRUE.K)
+    np.testing.assert_array_equal(
+        fs.getNode("distortion_coefficients").mat().ravel(), [-0.18, 0.05, 0.0, 0.0, 0.0]
+    )
+    assert fs.getNode("image_width").real() == 640
+    fs.release()
+    ros = client.get(f"/cameras/{camera}/profile", params={"format": "ros-yaml"}).text
+    doc = yaml.safe_load(ros)  # ROS's camera_info layout, parsed by a YAML library
+    assert doc["distortion_model"] == "plumb_bob" and doc["camera_name"] == "line3-cam1"
+    assert doc["distortion_coefficients"] == {"rows": 1, "cols": 5, "data": [-0.18, 0.05, 0, 0, 0]}
+    assert doc["projection_matrix"]["cols"] == 4 and doc["image_height"] == 480
+
+
+def test_profile_imports_opencv_and_ros_as_new_versions(client: TestClient, camera: str) -> None:
+    for fmt in ("opencv-yaml", "ros-yaml"):
+        text = client.get(
+            f"/cameras/{camera}/profile", params={"format": fmt, "version": 1}
+        ).content
+        r = client.put(f"/cameras/{camera}/profile", content=text)
+        assert r.status_code == 201, r.text
+        got = Profile.from_json(client.get(f"/cameras/{camera}/profile").content)
+        assert (got.intrinsics, got.model.to_dict(), got.image_size) == (
+            boards.K_TRUE,
+            boards.LENS_TRUE.to_dict(),
+            boards.SIZE,
+        )
+    assert client.get(f"/cameras/{camera}").json()["active_version"] == 3
+
+
+def test_piecewise_cannot_be_exported_to_yaml(client: TestClient, camera: str) -> None:
+    lens = make_model("piecewise", {"f1": 0.97, "d1": -0.08, "f2": 0.9}, r2=0.9)
+    piecewise = Profile(boards.K_TRUE, lens, boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=piecewise.to_json())
+    for fmt in ("opencv-yaml", "ros-yaml"):
+        assert_error(
+            client.get(f"/cameras/{camera}/profile", params={"format": fmt}),
+            422,
+            "invalid_input",
+            "piecewise",
+            "k1, k2, p1, p2, k3",
+        )
+    assert (
+        client.get(
+            f"/cameras/{camera}/profile", params={"format": "opencv-yaml", "version": 1}
+        ).status_code
+        == 200
+    )
+
+
+def test_activate_rolls_back_and_forward(client: TestClient, camera: str) -> None:
+    other = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.1, "k2": 0.0}), boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=other.to_json())
+    assert client.post(f"/cameras/{camera}/profile/activate", json={"version": 1}).json()["active"]
+    r = client.get(f"/cameras/{camera}/profile")
+    assert r.headers["x-profile-version"] == "1" and r.text == boards.true_profile().to_json()
+    client.post(f"/cameras/{camera}/profile/activate", json={"version": 2})
+    assert client.get(f"/cameras/{camera}/profile").headers["x-profile-version"] == "2"
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "kwargs", "status", "words"),
+    [
+        ("put", "/cameras/{c}/profile", {"content": b""}, 422, ["empty"]),
+        ("put", "/cameras/{c}/profile", {"content": b'{"model": "r2r4"}'}, 422, ["missing"]),
+        ("put", "/cameras/{c}/profile", {"content": b"{broken"}, 422, ["JSON"]),
+        ("put", "/cameras/{c}/profile", {"content": b"\xff\xfe\x00"}, 422, []),
+        (
+            "put",
+            "/cameras/{c}/profile",
+            {"content": b"camera_matrix: 3"},
+            422,
+            ["distortion_coefficients"],
+        ),
+        (
+            "put",
+            "/cameras/{c}/profile",
+            {
+                "content": b"distortion_model: equidistant\ncamera_matrix: {}\ndistortion_coefficients: {}"
+            },
+            422,
+            ["equidistant"],
+        ),
+        ("put", "/cameras/{c}/profile?format=ros-yaml", {"content": b"[1, 2]"}, 422, ["mapping"]),
+        (
+            "put",
+            "/cameras/nope/profile",
+            {"content": boards.true_profile().to_json()},
+            404,
+            ["nope"],
+        ),
+        ("get", "/cameras/{c}/profile?version=9", {}, 404, ["version 9"]),
+        ("get", "/cameras/{c}/profile?version=0", {}, 422, ["version"]),
+        ("get", "/cameras/{c}/profile?format=xml", {}, 422, ["format"]),
+        ("get", "/cameras/nope/profile", {}, 404, ["nope"]),
+        ("post", "/cameras/{c}/profile/activate", {"json": {"version": 5}}, 404, ["version 5"]),
+        ("post", "/cameras/{c}/profile/activate", {"json": {"version": "x"}}, 422, ["version"]),
+        ("post", "/cameras/{c}/profile/activate", {"json": {}}, 422, ["version"]),
+    ],
+)
+def test_profile_bad_requests(
+    client: TestClient,
+    camera: str,
+    unchanged: None,
+    method: str,
+    path: str,
+    kwargs: dict[str, Any],
+    status: int,
+    words: list[str],
+) -> None:
+    r = getattr(client, method)(path.format(c=camera), **kwargs)
+    assert_error(r, status, {404: "not_found", 422: "invalid_input"}[status], *words)
+
+
+def test_profile_with_nan_intrinsics_is_rejected(
+    client: TestClient, camera: str, unchanged: None
+) -> None:
+    doc = boards.true_profile().to_dict()
+    doc["intrinsics"]["alpha"] = float("nan")
+    text = json.dumps(doc)  # Python writes NaN, which is not JSON; both must be refused
+    assert_error(client.put(f"/cameras/{camera}/profile", content=text), 422, "invalid_input")
