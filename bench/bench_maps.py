@@ -3,7 +3,7 @@
 Camera fx = fy = 1000, principal point at the centre, new camera matrix = A.
 OpenCV builds its tables for the `r2r4` lens k = (-0.3, 0.1); ours are built
 for that lens and for every other purely radial model of the registry fitted
-to it (least squares on f(r) up to the image corner, bench_points.similar).
+to it (least squares on f(r) up to the image corner, tests.support.lenses.similar).
 Every comparison is interleaved (bench.timing) and run twice: alone, and
 beside a second process spinning on one CPU. The distort tables (raw pixel ->
 ideal pixel) of the piecewise lens are built with its closed-form inverse and
@@ -20,7 +20,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-from bench.bench_points import reference_lenses
 from bench.timing import (
     MODES,
     Timing,
@@ -36,9 +35,9 @@ from calib.models.base import LensModel
 from calib.models.piecewise import Piecewise
 from calib.parallel import threads
 from calib.pool import TABLE_POOL
+from tests.support.lenses import HD, HD_SIZE, reference_lenses
 
-K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
-SIZE = (1920, 1080)
+K, SIZE = HD, HD_SIZE
 ROUNDS = 21
 #: Targets of issue 16: ours / OpenCV (median) and our best time.
 RATIO_TARGET = 0.5

@@ -17,56 +17,18 @@ import numba
 import numpy as np
 
 from bench.timing import MODES, contention, interleaved, load_average, ms
-from calib import Intrinsics, make_model, undistort_points
-from calib.models import MODELS
+from calib import undistort_points
 from calib.models.base import RadialModel
 from calib.parallel import threads
 from calib.solvers import invert_distortion
+from tests.support.lenses import HD, HD_SIZE, SAMPLES, reference_lenses
 
 N_POINTS = 1_000_000
-K = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
-SIZE = (1920, 1080)
-K1, K2 = -0.3, 0.1
+K, SIZE = HD, HD_SIZE
+K1, K2 = (SAMPLES["r2r4"][0][name] for name in ("k1", "k2"))
 TARGET_PX = 1e-9
 RATIO_TARGET = 0.5
 ROUNDS = 11
-
-
-def similar(model_id: str, reference: RadialModel, r_max: float, **options: object) -> RadialModel:
-    """The lens of ``model_id`` whose f(r) best matches ``reference`` on [0, r_max] (least squares).
-
-    Models with a knot radius option ``r2`` get ``r2 = r_max``. f is affine in
-    the parameters of every radial model, so one linear solve is exact.
-    """
-    if "r2" in MODELS[model_id].option_names:
-        options = {"r2": r_max, **options}
-    template = make_model(model_id, None, **options)
-    assert isinstance(template, RadialModel)
-    r = np.linspace(0, r_max, 400)
-    f_ref = reference.radial_function(r)
-    base = template.radial_function(r)  # f at the initial parameters
-    J = template.radial_param_jacobian(r)
-    delta, *_ = np.linalg.lstsq(J, f_ref - base, rcond=None)
-    model = template.with_params(template.vector + delta)
-    assert isinstance(model, RadialModel)
-    return model
-
-
-def reference_lenses() -> tuple[RadialModel, dict[str, RadialModel]]:
-    """OpenCV's r2r4 lens and every purely radial model of the registry fitted to it.
-
-    Keys are model ids, plus ``piecewise-4`` (four segments) for the cost of more knots.
-    """
-    r2r4 = make_model("r2r4", {"k1": K1, "k2": K2})
-    assert isinstance(r2r4, RadialModel)
-    corner = K.normalized_from_pixels(np.array([[0.0, 0.0]]))
-    r_corner = float(np.hypot(*invert_distortion(r2r4, corner)[0][0]))
-    lenses: dict[str, RadialModel] = {}
-    for model_id, cls in MODELS.items():
-        if issubclass(cls, RadialModel) and cls.purely_radial:
-            lenses[model_id] = similar(model_id, r2r4, r_corner)
-    lenses["piecewise-4"] = similar("piecewise", r2r4, r_corner, segments=4)
-    return r2r4, lenses
 
 
 def exact_points(model: RadialModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

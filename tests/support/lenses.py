@@ -1,15 +1,21 @@
-"""Sample lenses for the tests: one moderate, valid parameter set per registered model.
+"""Sample lenses for the tests and the benchmarks: the one home of example lenses.
 
+:data:`SAMPLES` holds one moderate, valid parameter set per registered model.
 Every model in the registry must have an entry here (test_models checks it), so
 adding a model without adding it to the tests fails loudly.
+:func:`reference_lenses` gives the sample ``r2r4`` lens (OpenCV's ``(k1, k2, 0, 0, 0)``)
+and every purely radial model fitted to it, the lenses bench_points and bench_maps
+compare with OpenCV.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from calib import Intrinsics
-from calib.models import LensModel, make_model
+from calib.models import MODELS, LensModel, RadialModel, make_model
 
 # (params, options): each a realistic barrel lens on a 1920x1080, fx = 1000 camera.
 SAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
@@ -26,3 +32,43 @@ HD_SIZE = (1920, 1080)
 def sample_model(model_id: str) -> LensModel:
     params, options = SAMPLES[model_id]
     return make_model(model_id, params, **options)
+
+
+def similar(model_id: str, reference: RadialModel, r_max: float, **options: object) -> RadialModel:
+    """The lens of ``model_id`` whose f(r) best matches ``reference`` on [0, r_max] (least squares).
+
+    Models with a knot radius option ``r2`` get ``r2 = r_max``. f is affine in
+    the parameters of every radial model, so one linear solve is exact.
+    """
+    if "r2" in MODELS[model_id].option_names:
+        options = {"r2": r_max, **options}
+    template = make_model(model_id, None, **options)
+    assert isinstance(template, RadialModel)
+    r = np.linspace(0, r_max, 400)
+    f_ref = reference.radial_function(r)
+    base = template.radial_function(r)  # f at the initial parameters
+    J = template.radial_param_jacobian(r)
+    delta, *_ = np.linalg.lstsq(J, f_ref - base, rcond=None)
+    model = template.with_params(template.vector + delta)
+    assert isinstance(model, RadialModel)
+    return model
+
+
+def reference_lenses() -> tuple[RadialModel, dict[str, RadialModel]]:
+    """The sample r2r4 lens and every purely radial model of the registry fitted to it
+    up to the corner of the :data:`HD` camera.
+
+    Keys are model ids, plus ``piecewise-4`` (four segments) for the cost of more knots.
+    """
+    r2r4 = sample_model("r2r4")
+    assert isinstance(r2r4, RadialModel)
+    corner = HD.normalized_from_pixels(np.array([[0.0, 0.0]]))
+    und, ok = r2r4.undistort(corner)
+    assert ok.all()
+    r_corner = float(np.hypot(*und[0]))
+    lenses: dict[str, RadialModel] = {}
+    for model_id, cls in MODELS.items():
+        if issubclass(cls, RadialModel) and cls.purely_radial:
+            lenses[model_id] = similar(model_id, r2r4, r_corner)
+    lenses["piecewise-4"] = similar("piecewise", r2r4, r_corner, segments=4)
+    return r2r4, lenses
