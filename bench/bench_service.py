@@ -110,7 +110,7 @@ class LeanClient:
         for attempt in (1, 2):
             sock = self._connected()
             try:
-                _send_parts(sock, parts)
+                send_parts(sock, parts)
                 head = bytearray(sock.recv(1 << 16))
             except (BrokenPipeError, ConnectionResetError):
                 head = bytearray()
@@ -147,7 +147,7 @@ class LeanClient:
             self.sock = None
 
 
-def _send_parts(sock: socket.socket, parts: tuple[bytes, ...]) -> None:
+def send_parts(sock: socket.socket, parts: tuple[bytes, ...]) -> None:
     """Send the parts in order with ``sendmsg`` (gather, as wrk sends a body: no copy of
     the body into one message), resuming after a partial send."""
     views = [memoryview(p) for p in parts if p]

@@ -15,7 +15,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
-from bench.bench_service import LeanClient, _send_parts
+from bench.bench_service import LeanClient, send_parts
 
 
 def test_send_parts_delivers_every_byte_in_order_across_partial_sends() -> None:
@@ -32,7 +32,7 @@ def test_send_parts_delivers_every_byte_in_order_across_partial_sends() -> None:
     reader = threading.Thread(target=read)
     reader.start()
     try:
-        _send_parts(a, parts)
+        send_parts(a, parts)
         reader.join(timeout=30)
     finally:
         a.close()
