@@ -32,7 +32,6 @@ from tests.support.jobs import (
     kill_server,
     retry_to_success,
     wait_detected,
-    wait_status,
     wait_succeeded,
 )
 from tests.support.procs import alive
@@ -166,7 +165,7 @@ def test_sigterm_with_a_deleted_cameras_job_running_requeues_the_others(
             doomed = calibrate_every_model(http, "gone-cam", board_images)
             kept = calibrate_every_model(http, "kept-cam", board_images)
             for cid in (doomed, kept):
-                wait_status(http, cid, "running")
+                wait_job(http.get, cid, "running")
             workers = wait_for(
                 lambda: (w := job_workers(server.proc.pid)) and len(w) == 2 and w, 60, "2 workers"
             )
@@ -242,7 +241,7 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retri
             with server.client() as http:
                 if attempt == 1:
                     cid = calibrate_every_model(http, "doomed", board_images)
-                job = wait_status(http, cid, "running", timeout=60)
+                job = wait_job(http.get, cid, "running", timeout=60)
                 assert job["attempts"] == attempt
                 wait_detected(http, cid, 1)
             kill_server(server)
@@ -263,7 +262,7 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retri
             # Retried by hand, the job has two starts of its own again: its
             # server dying once more hands it over, it does not fail it.
             assert http.post(f"/calibrations/{cid}/retry").status_code == 202
-            job = wait_status(http, cid, "running", timeout=60)
+            job = wait_job(http.get, cid, "running", timeout=60)
             assert job["attempts"] == 3
             wait_detected(http, cid, 1)
         kill_server(last)

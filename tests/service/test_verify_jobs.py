@@ -34,7 +34,16 @@ from tests.support import boards
 from tests.support.jobs import calibrate_every_model, env_for, freeze_running_job, job_workers
 from tests.support.procs import alive
 from tests.support.server import start_server, wait_for
-from tests.support.service import CAM, FORM, assert_error, files, make_settings, snapshot, store_of
+from tests.support.service import (
+    CAM,
+    FORM,
+    assert_error,
+    files,
+    make_settings,
+    snapshot,
+    store_of,
+    wait_job,
+)
 
 BOARD = ChessboardTarget(boards.PATTERN, boards.SQUARE)
 #: The principal point shift of the drifted camera, px (3 % of the 640 px width).
@@ -84,17 +93,6 @@ def accepted(r: Any) -> dict[str, Any]:
     return body
 
 
-def wait_verification(client: TestClient, location: str, timeout: float = 120.0) -> dict[str, Any]:
-    """Poll a verification's Location until its job has ended; its body."""
-
-    def ended() -> dict[str, Any] | None:
-        body = client.get(location).json()
-        return body if body["status"] not in ("queued", "running") else None
-
-    result: dict[str, Any] = wait_for(ended, timeout, f"verification {location}", 0.1)
-    return result
-
-
 def assert_same_check(body: dict[str, Any], ref: Verification) -> None:
     """A stored check's body against calib's result (the same arithmetic: float round-off)."""
     assert body["verdict"] == ref.verdict and body["max_rms_px"] == ref.max_rms_px
@@ -115,7 +113,7 @@ def test_a_large_verification_runs_as_a_job_with_the_libraries_result(
         "images",
         6,
     )
-    done = wait_verification(client, f"/cameras/{CAM}/verifications/{job['id']}")
+    done = wait_job(client.get, f"/cameras/{CAM}/verifications/{job['id']}")
     assert (done["status"], done["attempts"], done["error"]) == ("succeeded", 1, None)
     assert done["progress"]["fraction"] == 1.0
     check = done["verification"]
@@ -148,7 +146,7 @@ def test_a_known_drift_fails_through_the_job(
         accepted(submit(client, imgs, max_rms_px=THRESHOLD)) for imgs in (board_images, drifted)
     ]
     same, moved = (
-        wait_verification(client, f"/cameras/{CAM}/verifications/{j['id']}")["verification"]
+        wait_job(client.get, f"/cameras/{CAM}/verifications/{j['id']}")["verification"]
         for j in jobs
     )
     assert_same_check(same, reference(board_images, float(THRESHOLD)))
@@ -164,7 +162,7 @@ def test_a_points_file_of_many_views_is_a_job(client: TestClient, camera: str) -
     r = post_points(client, doc.to_json().encode())
     job = accepted(r)
     assert job["input_kind"] == "points"
-    done = wait_verification(client, r.headers["location"])
+    done = wait_job(client.get, r.headers["location"])
     assert done["status"] == "succeeded", done["error"]
     assert_same_check(done["verification"], verify(boards.true_profile(), views, cam.image_size))
 
@@ -186,7 +184,7 @@ def test_the_pixel_budget_and_the_bounds(
         client.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
         assert submit(client, board_images[:2]).status_code == 201  # within the budget
         job = accepted(submit(client, board_images[:3]))  # 3 images: over it
-        done = wait_verification(client, f"/cameras/{CAM}/verifications/{job['id']}")
+        done = wait_job(client.get, f"/cameras/{CAM}/verifications/{job['id']}")
         assert_same_check(done["verification"], reference(board_images[:3], 1.0))
         before = snapshot(store_of(client))
         nine = (board_images * 2)[:9]
@@ -259,7 +257,7 @@ def test_queue_bounds_cancel_and_retry(
             )
             assert client.post(f"{location}/retry").json()["status"] == "queued"
             os.kill(worker, signal.SIGKILL)  # the calibration fails; the verification runs
-            done = wait_verification(client, location)
+            done = wait_job(client.get, location)
             assert (done["status"], done["verification"]["verdict"]) == ("succeeded", "pass")
         finally:
             if alive(worker):
@@ -285,7 +283,7 @@ def test_a_dead_servers_verification_is_taken_over_from_stored_inputs(
     dead.unregister_server(gone)
     dead.close()
     with TestClient(create_app(settings)) as client:
-        done = wait_verification(client, f"/cameras/{CAM}/verifications/{job.id}")
+        done = wait_job(client.get, f"/cameras/{CAM}/verifications/{job.id}")
         assert (done["status"], done["attempts"]) == ("succeeded", 2), done["error"]
         assert_same_check(done["verification"], reference(board_images, 1.0))
         assert len(client.get(f"/cameras/{CAM}/verifications").json()) == 1  # stored once
@@ -296,7 +294,7 @@ def test_a_verification_whose_boards_are_not_found_fails_and_stores_no_check(
 ) -> None:
     blank = cv2.imencode(".png", np.full((480, 640), 128, np.uint8))[1].tobytes()
     job = accepted(submit(client, [(f"blank{i}.png", blank) for i in range(6)]))
-    done = wait_verification(client, f"/cameras/{CAM}/verifications/{job['id']}")
+    done = wait_job(client.get, f"/cameras/{CAM}/verifications/{job['id']}")
     assert done["status"] == "failed" and "none of the images" in done["error"]
     assert done["verification"] is None
     assert client.get(f"/cameras/{CAM}/verifications").json() == []

@@ -4,7 +4,10 @@
 - :mod:`tests.support.boards`: synthetic checkerboard photographs through a known lens.
 - :mod:`tests.support.procs`: a server's process tree and memory, read from /proc.
 - :mod:`tests.support.lenses`: one sample lens per registered model.
-- :mod:`tests.support.service`: settings, waiting, store snapshots and HTTP error checks.
+- :mod:`tests.support.service`: settings, waiting for a job (the one ``wait_job``), store
+  snapshots and HTTP error checks.
+- :mod:`tests.support.jobs`: long calibrations on real servers, their workers, faults.
+- :mod:`tests.support.hardening`: raw-socket requests and the hardening tests' servers.
 - :mod:`tests.support.postgres`: a private, throwaway PostgreSQL cluster.
 
 Test modules import helpers from here, never from each other; ``bench/`` imports

@@ -72,16 +72,6 @@ def wait_detected(http: httpx.Client, cid: str, images: int) -> None:
     wait_for(detected, 120, f"the job to detect {images} images", 0.05)
 
 
-def wait_status(http: httpx.Client, cid: str, status: str, timeout: float = 120.0) -> Any:
-    """Until the job reads ``status``; its body."""
-
-    def reached() -> Any:
-        job = http.get(f"/calibrations/{cid}").json()
-        return job if job["status"] == status else None
-
-    return wait_for(reached, timeout, f"calibration {cid} to be {status}", 0.05)
-
-
 def retry_to_success(http: httpx.Client, cid: str) -> dict[str, Any]:
     assert http.post(f"/calibrations/{cid}/retry").status_code == 202
     done = wait_job(http.get, cid, timeout=600)
@@ -99,7 +89,7 @@ def freeze_running_job(http: httpx.Client, server_pid: int, cid: str) -> int:
 
     With one job worker per server there is one worker once the job runs.
     """
-    wait_status(http, cid, "running")
+    wait_job(http.get, cid, "running")
     (worker,) = wait_for(lambda: job_workers(server_pid), 60, "the job's worker")
     os.kill(worker, signal.SIGSTOP)
     return int(worker)

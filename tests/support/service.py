@@ -50,14 +50,27 @@ def store_of(client: TestClient) -> Store:
     return store
 
 
-def wait_job(get: Any, cid: str, timeout: float = 120.0) -> dict[str, Any]:
-    """Poll ``GET /calibrations/{cid}`` (``get`` is client.get) until the job has finished."""
+def wait_job(
+    get: Any, job: str, status: str | None = None, timeout: float = 120.0
+) -> dict[str, Any]:
+    """Poll a job until it has ended (or, given ``status``, until it reads ``status``); its body.
 
-    def finished() -> dict[str, Any] | None:
-        body = get(f"/calibrations/{cid}").json()
-        return body if body["status"] not in ("queued", "running") else None
+    The one way the tests wait for a job. ``get`` is ``client.get`` of a TestClient or an
+    httpx client; ``job`` is a calibration id (``/calibrations/{job}`` is polled) or a
+    job's path, such as a verification's ``Location``. Fails after ``timeout`` s naming
+    the job and the state waited for. A passing state (``running``) is looked for
+    every 0.05 s, an end every 0.2 s.
+    """
+    path = job if job.startswith("/") else f"/calibrations/{job}"
 
-    result: dict[str, Any] = wait_for(finished, timeout, f"calibration {cid}", 0.2)
+    def reached() -> dict[str, Any] | None:
+        body: dict[str, Any] = get(path).json()
+        if status is None:
+            return body if body["status"] not in ("queued", "running") else None
+        return body if body["status"] == status else None
+
+    what = f"{path} to be {status}" if status else f"{path} to end"
+    result: dict[str, Any] = wait_for(reached, timeout, what, 0.05 if status else 0.2)
     return result
 
 
