@@ -304,56 +304,6 @@ def test_a_job_survives_progress_writes_failing(
 
 
 @contextmanager
-def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRunner, Claim]]:
-    """A started runner and a claim of it on a calibration that no worker runs."""
-    config = make_settings(tmp_path, **settings)
-    store = Store(config.url)
-    upgrade(store.engine)
-    store.create_camera(CAM)
-    runner = JobRunner(store, config)
-    runner.start()
-    try:
-        store.create_calibration(CAM, {}, "images", [Upload("a.png", b"x")])
-        claim = store.claim_next(runner.server_id, lease_seconds=60)
-        assert claim is not None
-        yield store, runner, claim
-    finally:
-        runner.stop()
-        store.close()
-
-
-def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
-    tmp_path: Path,
-) -> None:
-    with claimed_job(tmp_path, heartbeat_seconds=0.1, job_lease_seconds=60) as (
-        store,
-        runner,
-        claim,
-    ):
-        real_fail = store.fail
-        calls = []
-        # the heartbeat thread's retry waits for this, so "not recorded yet" is read
-        # before the retry can record it (no race with the 0.1 s heartbeat)
-        checked = threading.Event()
-
-        def down(claim: Claim, reason: str, result: Any = None) -> bool:
-            calls.append(claim)
-            if len(calls) == 1:
-                raise OperationalError("UPDATE calibrations", {}, Exception("connection refused"))
-            assert checked.wait(30), "the test did not read the status"
-            return real_fail(claim, reason, result)
-
-        store.fail = down  # type: ignore[method-assign]
-        runner._record_failure(claim, "the worker process died (exit code -9)")
-        assert store.get_calibration(claim.cid).status == "running"  # not recorded yet
-        checked.set()
-        done = wait_for(
-            lambda: store.get_calibration(claim.cid).status == "failed", 10, "the retry"
-        )
-        assert done and "worker process died" in (store.get_calibration(claim.cid).error or "")
-
-
-@contextmanager
 def running_job(
     tmp_path: Path, board_images: list[tuple[str, bytes]], **settings: Any
 ) -> Iterator[tuple[Store, JobRunner, str, int]]:
@@ -380,6 +330,37 @@ def running_job(
             os.kill(worker, signal.SIGCONT)
         runner.stop()
         store.close()
+
+
+def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
+    tmp_path: Path, board_images: list[tuple[str, bytes]]
+) -> None:
+    """A job's worker dies while the database is down: the failure is recorded at a later
+    heartbeat, not lost (the worker is SIGKILLed; the store's first fail raises)."""
+    settings = {"heartbeat_seconds": 0.1, "job_lease_seconds": 60}
+    with running_job(tmp_path, board_images, **settings) as (store, _, cid, worker):
+        real_fail = store.fail
+        calls = []
+        refused = threading.Event()
+        # the heartbeat thread's retry waits for this, so "not recorded yet" is read
+        # before the retry can record it (no race with the 0.1 s heartbeat)
+        checked = threading.Event()
+
+        def down(claim: Claim, reason: str, result: Any = None) -> bool:
+            calls.append(claim)
+            if len(calls) == 1:
+                refused.set()
+                raise OperationalError("UPDATE calibrations", {}, Exception("connection refused"))
+            assert checked.wait(30), "the test did not read the status"
+            return real_fail(claim, reason, result)
+
+        store.fail = down  # type: ignore[method-assign]
+        os.kill(worker, signal.SIGKILL)
+        assert refused.wait(60), "the runner did not try to record the worker's death"
+        assert store.get_calibration(cid).status == "running"  # not recorded yet
+        checked.set()
+        done = wait_for(lambda: store.get_calibration(cid).status == "failed", 10, "the retry")
+        assert done and "worker process died" in (store.get_calibration(cid).error or "")
 
 
 def test_stop_puts_the_running_job_back_in_the_queue(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sqlite3
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -539,14 +540,19 @@ def test_sqlite_connections_wait_for_locks_in_wal_mode(tmp_path: Path) -> None:
                 busy = conn.execute(text("PRAGMA busy_timeout")).scalar()
                 assert busy == int(SQLITE_BUSY_SECONDS * 1000)
                 assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
-        # a writer holding the lock makes the other wait, not fail: it commits after it
-        with first._write() as held:
-            held.execute(text("SELECT 1"))
+        # a writer holding the lock (here a plain sqlite3 connection's BEGIN IMMEDIATE)
+        # makes the store wait, not fail: it commits after the lock is let go
+        held = sqlite3.connect(tmp_path / "store.sqlite3", isolation_level=None)
+        try:
+            held.execute("BEGIN IMMEDIATE")
             done: list[str] = []
             writer = threading.Thread(target=lambda: done.append(second.create_camera("w").id))
             writer.start()
             writer.join(0.5)
             assert writer.is_alive() and done == []  # waiting on the write lock
+            held.execute("COMMIT")
+        finally:
+            held.close()
         writer.join(30)
         assert done == ["w"]
     finally:
