@@ -72,7 +72,7 @@ def yaml_document_text(
 ) -> str:
     """The profile exports are declared ``application/yaml`` with ``type: string``: the
     document's text is the value to check. (Parsing it would fail on OpenCV's own
-    FileStorage header ``%YAML:1.0``, which no YAML 1.1 parser takes; test_api.py
+    FileStorage header ``%YAML:1.0``, which no YAML 1.1 parser takes; test_api_profiles.py
     checks that OpenCV reads the export.)"""
     return response.content.decode(response.encoding or "utf-8")
 
