@@ -11,5 +11,5 @@
 - :mod:`tests.support.postgres`: a private, throwaway PostgreSQL cluster.
 
 Test modules import helpers from here, never from each other; ``bench/`` imports
-the server harness and the boards from here too.
+the server harness, the boards and the sample lenses from here too.
 """
