@@ -21,7 +21,7 @@ from typing import Any
 
 from bench.timing import interleaved_medians
 from calib.calibration import CalibrationResult, ModelComparison, calibrate
-from calib.calibration.calibrate import INIT_FLAGS, _Run
+from calib.calibration.calibrate import INIT_FLAGS, Run
 from calib.calibration.outliers import OutlierPolicy
 from calib.calibration.refine import Problem
 from calib.models.keys import ALL_FITS, FitSpec
@@ -35,15 +35,15 @@ TARGET_RATIO = 2.0
 TARGET_RATIO_ROBUST = 3.0
 
 
-def refiner(views: list[View], size: tuple[int, int], robust: bool = False) -> _Run:
+def refiner(views: list[View], size: tuple[int, int], robust: bool = False) -> Run:
     """Steps (i)-(iii) done once; ``refine`` then times step (iv) alone."""
-    return _Run(Problem.build(views, size), frozenset(), OutlierPolicy(), robust, 200)
+    return Run(Problem.build(views, size), frozenset(), OutlierPolicy(), robust, 200)
 
 
-def refine(run: _Run, key: str) -> CalibrationResult:
+def refine(run: Run, key: str) -> CalibrationResult:
     """Step (iv) of one model (with the run's outlier rejection) and its result."""
     model_id, options = ALL_FITS.get(key, ("piecewise", {"segments": 2}))
-    return run._result(run.fit(FitSpec(model_id, dict(options)), None), key, strict=False)
+    return run.result(run.fit(FitSpec(model_id, dict(options)), None), key, strict=False)
 
 
 def zhang_published() -> dict[str, float]:

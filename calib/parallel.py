@@ -76,7 +76,7 @@ def _choose_threading_layer() -> bool:
 #: True where kernels may be launched from several threads at once (TBB or OpenMP).
 THREADSAFE = _choose_threading_layer()
 #: Held around every launch where it is not (the workqueue layer).
-_LAUNCH = threading.Lock()
+LAUNCH_LOCK = threading.Lock()
 
 
 _POOL: ThreadPoolExecutor | None = None
@@ -207,7 +207,7 @@ def run_chunked(
     workqueue layer's process-wide lock.
     """
     if compiled and not THREADSAFE:
-        with _LAUNCH:  # one launch at a time; numba's own threads share the loop
+        with LAUNCH_LOCK:  # one launch at a time; numba's own threads share the loop
             kernel(0, total, *args)
         return
     n_threads = threads()

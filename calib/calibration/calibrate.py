@@ -142,7 +142,7 @@ def calibrate(
     if isinstance(max_nfev, bool) or not isinstance(max_nfev, int) or max_nfev < 1:
         raise InvalidParameterError(f"max_nfev must be a positive integer, got {max_nfev!r}")
     data = Problem.build(views, image_size)
-    run = _Run(
+    run = Run(
         data,
         flags,
         outlier_policy or OutlierPolicy(),
@@ -267,7 +267,7 @@ class _Solved:
     seconds: float
 
 
-class _Run:
+class Run:
     """The fits of one call of :func:`calibrate` on the same correspondences."""
 
     def __init__(
@@ -409,7 +409,7 @@ class _Run:
                 if k % j == 0
             ]
             first = self._best_start(first, spec, smaller)
-        return self._result(first, spec.key)
+        return self.result(first, spec.key)
 
     def compare(self, progress: Progress | None) -> ModelComparison:
         """Every fit of :data:`ALL_FITS` on one outlier set: the reference model's."""
@@ -432,7 +432,7 @@ class _Run:
                         if 1 <= _segments_of(s.problem) < spec.options.get("segments", 0)
                     ]
                     solved[key] = self.fit(spec, inliers, starts)
-                fits[key] = self._result(solved[key], key, strict=False)
+                fits[key] = self.result(solved[key], key, strict=False)
             except CalibrationError as exc:
                 if key == REFERENCE_MODEL:
                     raise
@@ -452,7 +452,7 @@ class _Run:
         selection["auto"] = sel.winner_among(passing or closed or usable or list(fits))
         return ModelComparison(scored, selection, failed)
 
-    def _result(self, solved: _Solved, name: str, strict: bool = True) -> CalibrationResult:
+    def result(self, solved: _Solved, name: str, strict: bool = True) -> CalibrationResult:
         """The result of a fit.
 
         A fit folding inside its points raises when ``strict``, else it is kept

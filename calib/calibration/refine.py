@@ -254,7 +254,7 @@ class Refinement:
         poses = x[self.n_global :].reshape(-1, 6)
         return poses[:, :3], poses[:, 3:]
 
-    def _camera_points(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def camera_points(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Camera-frame points ``(N, 3)`` and ``d X_c / d rvec`` ``(N, 3, 3)``.
 
         One small matrix product per view (the views' points are contiguous). The
@@ -301,7 +301,7 @@ class Refinement:
         return model
 
     def predict(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, LensModel]:
-        cam, _ = self._camera_points(x)
+        cam, _ = self.camera_points(x)
         xy = cam[:, :2] / cam[:, 2:3]
         model = self.model_at(x, xy)
         xd = model.distort(xy)
@@ -355,7 +355,7 @@ class Refinement:
         For models tracking r2 also the ``(N, 2, 6)`` d residual / d r2 * d r2 / d pose
         of the view holding the farthest point, with that view's index.
         """
-        cam, d_rot = self._camera_points(x)
+        cam, d_rot = self.camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
         model = self.model_at(x, xy)
@@ -402,7 +402,7 @@ class Refinement:
 
         Analytic; r2 is a maximum, smooth while the farthest point stays.
         """
-        cam, d_rot = self._camera_points(x)
+        cam, d_rot = self.camera_points(x)
         z = cam[:, 2]
         xy = cam[:, :2] / z[:, None]
         m, grad = _r2_pose_gradient(xy, _dxy_dpose(xy, z, d_rot))

@@ -15,20 +15,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibration.verdict import FAIL, PASS, Verdict
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
 from calib.models import LensModel, model_from_dict
 from calib.profiles.profile import ParameterCovariance, Profile
-
-if TYPE_CHECKING:
-    from calib.calibration.verdict import Verdict
-
 
 #: The intrinsic parameters in the order of every parameter vector (model.md section 1).
 INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
@@ -297,8 +294,6 @@ class CalibrationResult:
         Raises:
             InvalidInputError: a field missing or malformed.
         """
-        from calib.calibration.verdict import Verdict
-
         try:
             views = tuple(ViewPose.from_dict(v) for v in data["views"])
             residuals = np.asarray(data["residuals"], dtype=np.float64).reshape(-1, 2)
@@ -392,6 +387,34 @@ class ModelComparison:
             return cls(fits, dict(data["selection"]), dict(data.get("failed", {})))
         except (KeyError, TypeError, AttributeError) as exc:
             raise InvalidInputError(f"malformed model comparison: {exc!r}") from exc
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a calibration gives whoever publishes it: the chosen fit and its verdict.
+
+    The one rule of the CLI and the service's jobs: the chosen fit is the result
+    itself or a comparison's ``auto`` choice; a fit the quality gate failed is
+    rejected (kept for inspection, never published unless forced).
+    """
+
+    fit: CalibrationResult
+    verdict: Verdict
+
+    @property
+    def rejected(self) -> bool:
+        """The quality gate failed the chosen fit."""
+        return self.verdict.status == FAIL
+
+    def verdict_record(self) -> dict[str, Any]:
+        """The verdict as it is stored and printed: ``{"fit": name, "status": .., "reasons": ..}``."""
+        return {"fit": self.fit.name, **self.verdict.to_dict()}
+
+
+def outcome(result: CalibrationResult | ModelComparison) -> Outcome:
+    """The :class:`Outcome` of a fit or a comparison (a fit never assessed counts as passed)."""
+    fit = result.best if isinstance(result, ModelComparison) else result
+    return Outcome(fit, fit.verdict or Verdict(PASS))
 
 
 def result_from_dict(data: Any) -> CalibrationResult | ModelComparison:

@@ -360,7 +360,7 @@ def _fill_tables(
     if direction == "undistort" and _fused(model, direction):
         K = intrinsics
         camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
-        f = _radial_table(model)
+        f = radial_table(model)
         fixed = out.map_type == "fixed16"
         M_inv = _inverse(M)
         kernel = undistort_radial_kernel(
@@ -400,7 +400,7 @@ def _fill_tables(
 
 @dataclass(frozen=True)
 class _RadialTable:
-    """f as the undistort kernel evaluates it (:func:`_radial_table`)."""
+    """f as the undistort kernel evaluates it (:func:`radial_table`)."""
 
     knots: tuple[float, ...]
     coeffs: FloatArray
@@ -414,7 +414,7 @@ class _RadialTable:
 _JOIN_TOLERANCE = 1e-15 * 64
 
 
-def _radial_table(model: RadialModel) -> _RadialTable:
+def radial_table(model: RadialModel) -> _RadialTable:
     """The radial f as the undistort kernel takes it: knots, coefficients, in r or r^2, selects or jumps.
 
     With ``even`` (every odd power's coefficient zero, as ``r2r4``'s) f is a

@@ -343,10 +343,10 @@ class RadialInverse:
     def exact(self, rd: NDArray[np.float64]) -> NDArray[np.float64]:
         """The closed-form undistorted radius of distorted radii ``rd`` (1-D), NaN where none."""
         points = np.stack([rd, np.zeros_like(rd)], axis=-1)
-        xy, _ = self._closed_form(points, _NO_PRE, False, _NO_POST, False)
+        xy, _ = self.closed_form(points, _NO_PRE, False, _NO_POST, False)
         return xy[:, 0]
 
-    def _closed_form(
+    def closed_form(
         self,
         src: NDArray[np.float64],
         pre: NDArray[np.float64],
@@ -397,7 +397,7 @@ class RadialInverse:
         transforms = (pre_m, pre is not None, post_m, post is not None)
         n = src.shape[0]
         if n < SEEDED_MIN_POINTS or self.seeds is None:
-            out, valid = self._closed_form(src, *transforms)
+            out, valid = self.closed_form(src, *transforms)
             return out.reshape(*shape, 2), valid.reshape(shape)
         *tables, n_terms = self.seeds
         out = np.empty_like(src)
@@ -412,7 +412,7 @@ class RadialInverse:
         if not valid.all():
             # beyond the seeded range, or NaN: the closed form decides
             redo = np.flatnonzero(~valid)
-            out[redo], valid[redo] = self._closed_form(src[redo], *transforms)
+            out[redo], valid[redo] = self.closed_form(src[redo], *transforms)
         return out.reshape(*shape, 2), valid.reshape(shape)
 
 

@@ -11,10 +11,10 @@ import base64
 from functools import cache
 from typing import TYPE_CHECKING
 
-from calib.report.document import Report
-
 if TYPE_CHECKING:
     import jinja2
+
+    from calib.report.document import Report  # the page renders one; Report.html() calls it
 
 
 #: The figures shown after the tables (item 5), in report order.

@@ -193,7 +193,7 @@ def test_seeded_path_agrees_with_the_closed_form(
     post = np.array([[480.0, 0.0, 300.0], [0.0, 480.0, 250.0], [1e-4, 0.0, 1.0]])
     monkeypatch.setattr(radial_inverse, "SEEDED_MIN_POINTS", 1000)
     got, ok = inverse(pix, pre=pre, post=post)
-    want, want_ok = inverse._closed_form(pix, pre, True, post, True)
+    want, want_ok = inverse.closed_form(pix, pre, True, post, True)
     np.testing.assert_array_equal(ok, want_ok)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     np.testing.assert_allclose(got[ok], want[ok], rtol=0, atol=1e-9)  # pixels

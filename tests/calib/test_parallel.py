@@ -180,7 +180,7 @@ def test_a_kernel_without_numba_is_shared_out_without_the_workqueue_lock(
         parallel.run_chunked(kernel, 1000, (done,), 50, compiled=False)
         finished.set()
 
-    with parallel._LAUNCH:
+    with parallel.LAUNCH_LOCK:
         caller = threading.Thread(target=call)
         caller.start()
         assert finished.wait(timeout=60), "the call waited for the workqueue lock"

@@ -225,7 +225,7 @@ def test_camera_points_are_rotation_times_target_plus_translation(equal_views: b
     data = Problem.build(views, cam.image_size)
     problem = Refinement(data, "r2r4", {})
     x = problem.pack(cam.intrinsics, np.array([-0.2, 0.1]), cam.rvecs, cam.tvecs)
-    points, d_rot = problem._camera_points(x)
+    points, d_rot = problem.camera_points(x)
     h = 1e-6
     for v, view in enumerate(views):
         rows = slice(data.starts[v], data.starts[v + 1])

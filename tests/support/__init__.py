@@ -3,7 +3,10 @@
 - :mod:`tests.support.server`: a real ``undistort serve`` on a free loopback port.
 - :mod:`tests.support.boards`: synthetic checkerboard photographs through a known lens.
 - :mod:`tests.support.procs`: a server's process tree and memory, read from /proc.
-- :mod:`tests.support.lenses`: one sample lens per registered model.
+- :mod:`tests.support.lenses`: the example lenses (a sample and a mild one per registered model).
+- :mod:`tests.support.maps`: the cameras and helpers of the remap-table tests.
+- :mod:`tests.support.refinement`: the sparse Jacobian, gradient and polish the refinement
+  tests check the product against.
 - :mod:`tests.support.service`: settings, waiting for a job (the one ``wait_job``), store
   snapshots and HTTP error checks.
 - :mod:`tests.support.jobs`: long calibrations on real servers, their workers, faults.

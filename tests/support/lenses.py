@@ -1,6 +1,7 @@
 """Sample lenses for the tests and the benchmarks: the one home of example lenses.
 
-:data:`SAMPLES` holds one moderate, valid parameter set per registered model.
+:data:`SAMPLES` holds one moderate, valid parameter set per registered model, :data:`MILD`
+one mild one (the map tests' reference against OpenCV).
 Every model in the registry must have an entry here (test_models checks it), so
 adding a model without adding it to the tests fails loudly.
 :func:`reference_lenses` gives the sample ``r2r4`` lens (OpenCV's ``(k1, k2, 0, 0, 0)``)
@@ -25,12 +26,27 @@ SAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "opencv5": ({"k1": -0.20, "k2": 0.05, "p1": 1e-3, "p2": -5e-4, "k3": -0.002}, {}),
 }
 
+#: One mild lens per registered model (about 10 % barrel at the corner of the
+#: 640x480, fx = 520 camera of the map tests), where OpenCV's own tables are the reference.
+MILD: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
+    "r2r4": ({"k1": -0.2, "k2": 0.05}, {}),
+    "r1r2": ({"k1": -0.05, "k2": -0.1}, {}),
+    "piecewise": ({"f1": 0.97, "d1": -0.09, "f2": 0.89}, {"r2": 0.8}),
+    "opencv5": ({"k1": -0.2, "k2": 0.05, "p1": 1e-3, "p2": -6e-4, "k3": 0.01}, {}),
+}
+
 HD = Intrinsics(alpha=1000.0, gamma=0.0, beta=1000.0, u0=959.5, v0=539.5)
 HD_SIZE = (1920, 1080)
 
 
 def sample_model(model_id: str) -> LensModel:
     params, options = SAMPLES[model_id]
+    return make_model(model_id, params, **options)
+
+
+def mild_model(model_id: str) -> LensModel:
+    """The :data:`MILD` lens of ``model_id``."""
+    params, options = MILD[model_id]
     return make_model(model_id, params, **options)
 
 
