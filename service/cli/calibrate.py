@@ -26,20 +26,21 @@ from calib.calibration.refine import FIX_NAMES, parse_fix
 from calib.errors import CalibError, InvalidInputError
 from calib.models.keys import model_key_choices, parse_model_key
 from calib.targets import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
+from service.cli.common import add_command
 from service.cli.profiles import add_output_arguments, write_profile_file
 
 BAR_WIDTH = 30
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "calibrate",
+        run_calibrate,
         help="calibrate a camera from target images or a points file",
-        description=(
-            "Calibrate a camera (Zhang's method, full refinement of every parameter) from "
-            "images of a chessboard, ChArUco board or circle grid, or a JSON points file, "
-            "and write its profile."
-        ),
+        description="Calibrate a camera (Zhang's method, full refinement of every parameter) from "
+        "images of a chessboard, ChArUco board or circle grid, or a JSON points file, "
+        "and write its profile.",
     )
     p.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
     add_target_arguments(p)
@@ -91,10 +92,11 @@ def register(subparsers: Any) -> None:
     )
     add_output_arguments(p)
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
-    p.set_defaults(func=run_calibrate)
 
-    s = subparsers.add_parser(
+    s = add_command(
+        subparsers,
         "simulate",
+        run_simulate,
         help="the seed's virtual-camera experiment",
         description="Fit every model on noisy views of virtual camera 1 or 2 (model.md section 7).",
     )
@@ -104,7 +106,6 @@ def register(subparsers: Any) -> None:
     s.add_argument("--trials", type=int, default=8, help="independent noise draws (default 8)")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
-    s.set_defaults(func=run_simulate)
 
 
 def _fix_flags(text: str) -> frozenset[str]:

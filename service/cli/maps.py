@@ -34,6 +34,7 @@ from calib.maps import (
 )
 from calib.points import distort_points, undistort_points
 from calib.profiles import load_profile
+from service.cli.common import add_command, parse_size
 from service.maps_service import npz_bytes
 
 #: The table types the command offers (float32x2 is a library-only layout).
@@ -41,13 +42,13 @@ CLI_MAP_TYPES = tuple(t for t in MAP_TYPES if t != "float32x2")
 
 
 def register(subparsers: Any) -> None:
-    m = subparsers.add_parser(
+    m = add_command(
+        subparsers,
         "maps",
+        run_maps,
         help="write cv2.remap look-up tables of a profile as .npz",
-        description=(
-            "Build the cv2.remap tables of a calibration profile and write them as an .npz "
-            "with map1, map2, camera_matrix (the new one) and roi (x, y, w, h)."
-        ),
+        description="Build the cv2.remap tables of a calibration profile and write them as an .npz "
+        "with map1, map2, camera_matrix (the new one) and roi (x, y, w, h).",
     )
     m.add_argument("profile", help="profile JSON")
     m.add_argument("--size", help="table size WIDTHxHEIGHT (default: the profile's image size)")
@@ -69,10 +70,11 @@ def register(subparsers: Any) -> None:
     m.add_argument(
         "--out", required=True, metavar="MAPS.npz", help="output file (a numpy .npz archive)"
     )
-    m.set_defaults(func=run_maps)
 
-    i = subparsers.add_parser(
+    i = add_command(
+        subparsers,
         "image",
+        run_image,
         help="correct an image file",
         description="Undistort (or, with --distort, distort) one image through cv2.remap.",
     )
@@ -91,18 +93,17 @@ def register(subparsers: Any) -> None:
     i.add_argument(
         "--distort", action="store_true", help="render the raw view of an ideal image instead"
     )
-    i.set_defaults(func=run_image)
 
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "points",
+        run_points,
         help="undistort (or distort) points read on stdin",
-        description=(
-            "Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write "
-            "them undistorted, in pixels of the camera matrix of `undistort maps` with the "
-            "same --size and --alpha (default: the profile's own), in the same form; the "
-            "matrix is written to stderr. Points with no valid pre-image are written as nan "
-            "(JSON: null)."
-        ),
+        description="Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write "
+        "them undistorted, in pixels of the camera matrix of `undistort maps` with the "
+        "same --size and --alpha (default: the profile's own), in the same form; the "
+        "matrix is written to stderr. Points with no valid pre-image are written as nan "
+        "(JSON: null).",
     )
     p.add_argument("profile", help="profile JSON")
     p.add_argument(
@@ -119,7 +120,6 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="the other direction: undistorted points in, distorted pixels out",
     )
-    p.set_defaults(func=run_points)
 
 
 def _alpha_argument(parser: argparse.ArgumentParser) -> None:
@@ -132,21 +132,6 @@ def _alpha_argument(parser: argparse.ArgumentParser) -> None:
             "matrix)"
         ),
     )
-
-
-def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
-    """``"1920x1080"`` -> ``(1920, 1080)`` (also a ``--grid COLUMNSxROWS``).
-
-    Raises:
-        InvalidInputError: naming the text when it is not WIDTHxHEIGHT with positive integers.
-    """
-    parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-        raise InvalidInputError(f"{option} must be WIDTHxHEIGHT, e.g. 1920x1080, got {text!r}")
-    w, h = (int(p) for p in parts)
-    if w <= 0 or h <= 0:
-        raise InvalidInputError(f"{option} must be positive, got {text!r}")
-    return w, h
 
 
 # -- maps ----------------------------------------------------------------------------

@@ -18,21 +18,21 @@ from typing import Any
 
 from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
 from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
+from service.cli.common import add_command
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "export",
+        run_export,
         help="convert a profile between JSON, OpenCV YAML and ROS camera_info YAML",
-        description=(
-            "Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new "
-            "name says (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives."
-        ),
+        description="Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new "
+        "name says (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives.",
     )
     p.add_argument("profile", metavar="PROFILE", help="profile file (JSON, OpenCV or ROS YAML)")
     p.add_argument("out", metavar="OUT", help="file to write")
     add_output_arguments(p)
-    p.set_defaults(func=run_export)
 
 
 def add_output_arguments(parser: argparse.ArgumentParser) -> None:

@@ -31,16 +31,17 @@ from typing import Any
 
 from calib.errors import InvalidInputError
 from service.cli.calibrate import add_target_arguments, target_from_args
+from service.cli.common import add_command
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "report",
+        run_report,
         help="write the calibration report of a profile as one HTML file",
-        description=(
-            "Write the calibration report (f(r), straight lines, residuals, coverage, model "
-            "selection, an image before and after) of a profile as one self-contained HTML file."
-        ),
+        description="Write the calibration report (f(r), straight lines, residuals, coverage, model "
+        "selection, an image before and after) of a profile as one self-contained HTML file.",
     )
     p.add_argument(
         "profile", metavar="PROFILE", help="the profile JSON (undistort calibrate --out)"
@@ -60,7 +61,6 @@ def register(subparsers: Any) -> None:
         "--previous", metavar="PROFILE", help="the calibration this one replaces (difference map)"
     )
     p.add_argument("--title", help="page title (default: the profile's file name)")
-    p.set_defaults(func=run_report)
 
 
 def run_report(args: argparse.Namespace) -> int:

@@ -9,10 +9,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from service.cli.common import add_command
+
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
+    p = add_command(
+        subparsers,
         "serve",
+        run,
         help="run the REST service",
         description="Run the REST service (configuration: UNDISTORT_* environment variables).",
     )
@@ -22,7 +26,6 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,35 +25,35 @@ from calib.profiles import load_profile
 from calib.targets import detect_images, load_image
 from calib.targets.pointsfile import load_points
 from service.cli.calibrate import add_target_arguments, target_from_args
-from service.cli.maps import parse_size, read_stdin_points
+from service.cli.common import add_command, parse_size
+from service.cli.maps import read_stdin_points
 
 #: Exit code of a verification that fails (errors exit 2, as every command).
 EXIT_FAIL = 1
 
 
 def register(subparsers: Any) -> None:
-    u = subparsers.add_parser(
+    u = add_command(
+        subparsers,
         "uncertainty",
+        run_uncertainty,
         help="projection uncertainty of raw pixels (1 sigma, worst direction, px)",
-        description=(
-            "Projection uncertainty at infinity of raw pixels from the profile's parameter "
-            "covariance: over a --grid spanning the image, or for pixels on stdin "
-            "('u v' lines or a JSON array of pairs)."
-        ),
+        description="Projection uncertainty at infinity of raw pixels from the profile's parameter "
+        "covariance: over a --grid spanning the image, or for pixels on stdin "
+        "('u v' lines or a JSON array of pairs).",
     )
     u.add_argument("profile", help="profile JSON (with a covariance: calibrated by undistort)")
     u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
     u.add_argument("--size", help="image size WIDTHxHEIGHT (default: the profile's)")
     u.add_argument("--json", action="store_true", help='print {"pixels": [...], "sigma": [...]}')
-    u.set_defaults(func=run_uncertainty)
 
-    v = subparsers.add_parser(
+    v = add_command(
+        subparsers,
         "verify",
+        run_verify,
         help="check a running camera against its profile (exit 0 pass, 1 fail)",
-        description=(
-            "Fit only the board poses of new images (or a points file) with the profile fixed "
-            "and compare the RMS reprojection error with --max-rms."
-        ),
+        description="Fit only the board poses of new images (or a points file) with the profile fixed "
+        "and compare the RMS reprojection error with --max-rms.",
     )
     v.add_argument("profile", help="profile JSON")
     v.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
@@ -67,22 +67,20 @@ def register(subparsers: Any) -> None:
         help=f"pass when the RMS is at most this (default {DEFAULT_MAX_RMS_PX} px)",
     )
     v.add_argument("--json", action="store_true", help="print the check as JSON")
-    v.set_defaults(func=run_verify)
 
-    d = subparsers.add_parser(
+    d = add_command(
+        subparsers,
         "diff",
+        run_diff,
         help="pixel difference of two profiles after the best-fitting rotation",
-        description=(
-            "How differently two calibrations project (as mrcal-show-projection-diff): "
-            "median, p95 and max over the image and over the region both data cover."
-        ),
+        description="How differently two calibrations project (as mrcal-show-projection-diff): "
+        "median, p95 and max over the image and over the region both data cover.",
     )
     d.add_argument("a", metavar="A.json", help="first profile")
     d.add_argument("b", metavar="B.json", help="second profile")
     d.add_argument("--size", help="image size WIDTHxHEIGHT (default: A's)")
     d.add_argument("--grid", help=f"COLUMNSxROWS (default {DEFAULT_GRID[0]}x{DEFAULT_GRID[1]})")
     d.add_argument("--json", action="store_true", help="print the statistics and the grid")
-    d.set_defaults(func=run_diff)
 
 
 def _grid(text: str | None, default: tuple[int, int] | None = None) -> tuple[int, int] | None:

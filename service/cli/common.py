@@ -1,0 +1,39 @@
+"""What the ``undistort`` subcommands share: how a command is declared and the ``AxB`` options."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import Any
+
+from calib.camera import parse_pair
+from calib.errors import InvalidInputError
+
+
+def add_command(
+    subparsers: Any,
+    name: str,
+    run: Callable[[argparse.Namespace], int],
+    *,
+    help: str,  # argparse's name for the one-line summary
+    description: str,
+) -> argparse.ArgumentParser:
+    """A subcommand ``name`` that :func:`service.cli.main` runs with ``run(args)``."""
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        name, help=help, description=description
+    )
+    parser.set_defaults(func=run)
+    return parser
+
+
+def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
+    """``"1920x1080"`` -> ``(1920, 1080)`` (also a ``--grid COLUMNSxROWS``).
+
+    Raises:
+        InvalidInputError: naming the option and the text when it is not two positive
+            whole numbers joined by ``x`` (:func:`calib.camera.parse_pair`).
+    """
+    w, h = parse_pair(text, option, "WIDTHxHEIGHT, e.g. 1920x1080")
+    if w <= 0 or h <= 0:
+        raise InvalidInputError(f"{option} must be positive, got {text!r}")
+    return w, h
