@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -14,13 +15,15 @@ def add_command(
     subparsers: Any,
     name: str,
     run: Callable[[argparse.Namespace], int],
-    *,
-    help: str,  # argparse's name for the one-line summary
-    description: str,
+    summary: str,
 ) -> argparse.ArgumentParser:
-    """A subcommand ``name`` that :func:`service.cli.main` runs with ``run(args)``."""
+    """A subcommand ``name`` that :func:`service.cli.main` runs with ``run(args)``.
+
+    ``summary`` is its line in ``undistort --help``; its own ``--help`` describes it
+    with ``run``'s docstring, so a command's description is written once, where it runs.
+    """
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        name, help=help, description=description
+        name, help=summary, description=inspect.getdoc(run)
     )
     parser.set_defaults(func=run)
     return parser

@@ -26,9 +26,7 @@ def register(subparsers: Any) -> None:
         subparsers,
         "export",
         run_export,
-        help="convert a profile between JSON, OpenCV YAML and ROS camera_info YAML",
-        description="Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new "
-        "name says (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives.",
+        "convert a profile between JSON, OpenCV YAML and ROS camera_info YAML",
     )
     p.add_argument("profile", metavar="PROFILE", help="profile file (JSON, OpenCV or ROS YAML)")
     p.add_argument("out", metavar="OUT", help="file to write")
@@ -76,6 +74,9 @@ def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) ->
 
 
 def run_export(args: argparse.Namespace) -> int:
+    """Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new name says
+    (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives.
+    """
     profile = load_profile(args.profile)
     write_profile_file(profile, args.out, args)
     print(f"{args.out}: {output_format(args.out, args.format)} profile written", file=sys.stderr)

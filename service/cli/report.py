@@ -39,9 +39,7 @@ def register(subparsers: Any) -> None:
         subparsers,
         "report",
         run_report,
-        help="write the calibration report of a profile as one HTML file",
-        description="Write the calibration report (f(r), straight lines, residuals, coverage, model "
-        "selection, an image before and after) of a profile as one self-contained HTML file.",
+        "write the calibration report of a profile as one HTML file",
     )
     p.add_argument(
         "profile", metavar="PROFILE", help="the profile JSON (undistort calibrate --out)"
@@ -64,6 +62,9 @@ def register(subparsers: Any) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
+    """Write the calibration report (f(r), straight lines, residuals, coverage, model
+    selection, an image before and after) of a profile as one self-contained HTML file.
+    """
     from calib.calibration import CalibrationResult, ModelComparison
     from calib.profiles import load_profile
     from calib.report import make_report

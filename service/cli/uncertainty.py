@@ -37,10 +37,7 @@ def register(subparsers: Any) -> None:
         subparsers,
         "uncertainty",
         run_uncertainty,
-        help="projection uncertainty of raw pixels (1 sigma, worst direction, px)",
-        description="Projection uncertainty at infinity of raw pixels from the profile's parameter "
-        "covariance: over a --grid spanning the image, or for pixels on stdin "
-        "('u v' lines or a JSON array of pairs).",
+        "projection uncertainty of raw pixels (1 sigma, worst direction, px)",
     )
     u.add_argument("profile", help="profile JSON (with a covariance: calibrated by undistort)")
     u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
@@ -51,9 +48,7 @@ def register(subparsers: Any) -> None:
         subparsers,
         "verify",
         run_verify,
-        help="check a running camera against its profile (exit 0 pass, 1 fail)",
-        description="Fit only the board poses of new images (or a points file) with the profile fixed "
-        "and compare the RMS reprojection error with --max-rms.",
+        "check a running camera against its profile (exit 0 pass, 1 fail)",
     )
     v.add_argument("profile", help="profile JSON")
     v.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
@@ -72,9 +67,7 @@ def register(subparsers: Any) -> None:
         subparsers,
         "diff",
         run_diff,
-        help="pixel difference of two profiles after the best-fitting rotation",
-        description="How differently two calibrations project (as mrcal-show-projection-diff): "
-        "median, p95 and max over the image and over the region both data cover.",
+        "pixel difference of two profiles after the best-fitting rotation",
     )
     d.add_argument("a", metavar="A.json", help="first profile")
     d.add_argument("b", metavar="B.json", help="second profile")
@@ -97,6 +90,10 @@ def _px(value: float | None) -> str:
 
 
 def run_uncertainty(args: argparse.Namespace) -> int:
+    """Projection uncertainty at infinity of raw pixels from the profile's parameter
+    covariance: over a --grid spanning the image, or for pixels on stdin ('u v' lines or a
+    JSON array of pairs).
+    """
     profile = load_profile(args.profile)
     size = parse_size(args.size) if args.size else None
     grid = _grid(args.grid)
@@ -124,6 +121,9 @@ def run_uncertainty(args: argparse.Namespace) -> int:
 
 
 def run_verify(args: argparse.Namespace) -> int:
+    """Fit only the board poses of new images (or a points file) with the profile fixed and
+    compare the RMS reprojection error with --max-rms.
+    """
     profile = load_profile(args.profile)
     result: Verification
     if args.points:
@@ -157,6 +157,9 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_diff(args: argparse.Namespace) -> int:
+    """How differently two calibrations project (as mrcal-show-projection-diff): median, p95
+    and max over the image and over the region both data cover.
+    """
     a, b = load_profile(args.a), load_profile(args.b)
     size = parse_size(args.size) if args.size else None
     result = projection_diff(a, b, size, _grid(args.grid) or DEFAULT_GRID)
