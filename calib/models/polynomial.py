@@ -10,7 +10,19 @@ from calib.camera import FloatArray
 from calib.models.base import RadialModel
 
 
-class R2R4(RadialModel):
+class _TwoCoefficients(RadialModel):
+    """A polynomial f(r) of two coefficients ``k1``, ``k2``, both zero at the start (no distortion)."""
+
+    @classmethod
+    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
+        return ("k1", "k2")
+
+    @classmethod
+    def initial_params(cls, **options: Any) -> dict[str, float]:
+        return {"k1": 0.0, "k2": 0.0}
+
+
+class R2R4(_TwoCoefficients):
     """``f(r) = 1 + k1 r^2 + k2 r^4`` (seed eq. 2); OpenCV's (k1, k2, 0, 0, 0).
 
     No closed-form inverse (a quintic in r): ``undistort`` uses the generic
@@ -25,14 +37,6 @@ class R2R4(RadialModel):
         k1, k2 = self._vector
         return np.array([k1, k2, 0.0, 0.0, 0.0])
 
-    @classmethod
-    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
-        return ("k1", "k2")
-
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return {"k1": 0.0, "k2": 0.0}
-
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         base = np.array([[1.0, 0.0, 0.0, 0.0, 0.0]])
         jac = np.zeros((1, 5, 2))
@@ -41,19 +45,11 @@ class R2R4(RadialModel):
         return np.empty(0), base, jac
 
 
-class R1R2(RadialModel):
+class R1R2(_TwoCoefficients):
     """``f(r) = 1 + k1 r + k2 r^2`` (seed eq. 4): a cubic in r, inverted in closed form."""
 
     id = "r1r2"
     closed_form_inverse = True
-
-    @classmethod
-    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
-        return ("k1", "k2")
-
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return {"k1": 0.0, "k2": 0.0}
 
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         base = np.array([[1.0, 0.0, 0.0]])

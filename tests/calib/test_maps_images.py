@@ -1,9 +1,6 @@
 """Corrected and distorted images through cv2.remap: channels, depths, bands, interpolation, borders.
 
-References come from OpenCV in the same run (cv2.initUndistortRectifyMap,
-cv2.getOptimalNewCameraMatrix, cv2.convertMaps). Tolerances: 1e-3 px is the
-specification; float32 storage itself rounds a coordinate near 2000 px by
-6e-5 px.
+References and tolerances as in test_maps_opencv.py.
 """
 
 from __future__ import annotations
