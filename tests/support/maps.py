@@ -1,4 +1,4 @@
-"""Cameras and helpers shared by the remap-table tests (tests/calib/test_maps_*.py)."""
+"""Cameras and helpers shared by the remap-table tests (tests/calib/maps/test_maps_*.py)."""
 
 from __future__ import annotations
 
