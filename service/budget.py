@@ -71,5 +71,5 @@ class ByteBudget:
         return UnavailableError(
             f"{what} must wait for memory ({why}; {self.used} of {self.limit} bytes of the "
             f"build budget in use); retry later",
-            {"Retry-After": str(retry)},
+            retry_after=retry,
         )

@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
+from service.handlers import error_body
 from service.settings import Settings
 
 
@@ -38,7 +39,7 @@ def _settings() -> Settings:
 
 def _answer(status: int, reason: str, code: str, detail: str, extra: str = "") -> bytes:
     """A whole HTTP/1.1 response with the project's JSON error body, then close."""
-    body = json.dumps({"error": code, "detail": detail}).encode()
+    body = json.dumps(error_body(code, detail)).encode()
     head = (
         f"HTTP/1.1 {status} {reason}\r\ncontent-type: application/json\r\n"
         f"content-length: {len(body)}\r\nconnection: close\r\n{extra}\r\n"

@@ -35,12 +35,13 @@ from service.api import (
 )
 from service.auth import Role, Tokens, required_role
 from service.budget import ByteBudget
-from service.errors import install_error_handlers
+from service.handlers import install_error_handlers
 from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
 from service.maps_service import MapsService
 from service.metrics import Metrics
-from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, flat_routes
+from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
 from service.migrations import upgrade
+from service.routing import flat_routes
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
 from service.store import REJECTED, SUCCEEDED, VERIFICATION, Store
@@ -141,6 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         tokens=tokens,
         guard_docs=settings.guard_docs,
         body=body_rules(app, settings),
+        web_pages=pages.WEB_PAGES,
     )
     app.add_middleware(HttpSemantics, router=app.router)
     if settings.cors_origin_list:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import asyncio
-import functools
 import time
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import quote
@@ -12,13 +12,15 @@ from urllib.parse import quote
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
 from starlette.responses import RedirectResponse
-from starlette.routing import BaseRoute, Match, Router
+from starlette.routing import Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.auth import Tokens, required_role
-from service.errors import error_response
+from service.credentials import credentials, csrf_ok, login_url
+from service.errors import ForbiddenError, TooLargeError, UnauthorizedError
+from service.handlers import api_error_response
 from service.metrics import Metrics
-from service.web.login import WEB_PAGES, credentials, csrf_ok, login_url
+from service.routing import RouteFinder
 
 
 @dataclass(frozen=True)
@@ -32,33 +34,6 @@ class BodyRules:
     idle_seconds: float
     #: Seconds the whole body may take.
     total_seconds: float
-
-
-def flat_routes(router: Router) -> list[BaseRoute]:
-    """The routes of ``router`` with the included routers' routes in their place."""
-    out: list[BaseRoute] = []
-    for route in router.routes:
-        included = getattr(route, "original_router", None)  # FastAPI's include_router
-        out.extend(flat_routes(included) if included is not None else [route])
-    return out
-
-
-#: (method, path) pairs whose route the Gate remembers, and the longest path it remembers
-#: (a path names a camera, so there are many; a longer one is looked up every time).
-ROUTE_MEMO_SIZE, ROUTE_MEMO_PATH = 4096, 256
-
-
-def route_path(routes: list[BaseRoute], scope: Scope) -> tuple[str | None, bool]:
-    """The template of the route that answers ``scope`` and whether it takes the method
-    (None: no route has the path; a 404 follows. False: a 405 follows)."""
-    partial = None
-    for route in routes:
-        match, _ = route.matches(scope)
-        if match is Match.FULL:
-            return str(getattr(route, "path", "")), True
-        if match is Match.PARTIAL and partial is None:
-            partial = str(getattr(route, "path", ""))
-    return partial, False
 
 
 class Gate:
@@ -80,25 +55,17 @@ class Gate:
         tokens: Tokens,
         guard_docs: bool,
         body: BodyRules,
+        web_pages: Collection[str] = (),
     ) -> None:
         self.app = app
-        self.routes = flat_routes(router)
+        finder = RouteFinder(router)
+        self.routes, self.route_of = finder.routes, finder.route_of
+        self.remembered_route = finder.remembered_route
         self.tokens = tokens
         self.guard_docs = guard_docs
         self.body = body
-        # the routes are fixed once the app is built, so the answer for a path is too
-        self.remembered_route = functools.lru_cache(maxsize=ROUTE_MEMO_SIZE)(self._route)
-
-    def _route(self, method: str, path: str, root_path: str) -> tuple[str | None, bool]:
-        scope = {"type": "http", "method": method, "path": path, "root_path": root_path}
-        return route_path(self.routes, scope)
-
-    def route_of(self, scope: Scope) -> tuple[str | None, bool]:
-        """:func:`route_path` for ``scope``, remembered per method and path."""
-        method, path, root_path = scope["method"], scope["path"], scope.get("root_path", "")
-        if len(path) > ROUTE_MEMO_PATH:
-            return self._route(method, path, root_path)
-        return self.remembered_route(method, path, root_path)
+        #: The route templates of the HTML pages: without credentials, a redirect to the login.
+        self.web_pages = frozenset(web_pages)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -131,27 +98,24 @@ class Gate:
         headers = Headers(scope=scope)
         given, from_cookie = credentials(headers)
         if given is None:
-            if method in ("GET", "HEAD") and path in WEB_PAGES:
+            if method in ("GET", "HEAD") and path in self.web_pages:
                 return RedirectResponse(login_url(scope), status_code=303)
-            return error_response(
-                401,
-                "unauthorized",
-                "this request needs 'Authorization: Bearer <token>' (or the web login)",
-                {"WWW-Authenticate": "Bearer", "Connection": "close"},
+            return _refused(
+                UnauthorizedError(
+                    "this request needs 'Authorization: Bearer <token>' (or the web login)"
+                )
             )
         if not self.tokens.allows(role, given):
-            return error_response(
-                403,
-                "forbidden",
-                f"the token does not hold the {role.name.lower()} role this request needs",
-                {"Connection": "close"},
+            return _refused(
+                ForbiddenError(
+                    f"the token does not hold the {role.name.lower()} role this request needs"
+                )
             )
         if from_cookie and method not in ("GET", "HEAD", "OPTIONS") and not csrf_ok(headers):
-            return error_response(
-                403,
-                "forbidden",
-                "a request authenticated by the login cookie needs the X-CSRF-Token header",
-                {"Connection": "close"},
+            return _refused(
+                ForbiddenError(
+                    "a request authenticated by the login cookie needs the X-CSRF-Token header"
+                )
             )
         return None
 
@@ -191,8 +155,14 @@ def _too_large_detail(limit: int) -> str:
     return f"request body larger than the limit of {limit} bytes for this route"
 
 
+def _refused(exc: UnauthorizedError | ForbiddenError | TooLargeError) -> ASGIApp:
+    """The answer to a request refused before its body is read (the connection closes,
+    so the unread body cannot be taken for the next request)."""
+    return api_error_response(exc, {"Connection": "close"})
+
+
 def _too_large(limit: int) -> ASGIApp:
-    return error_response(413, "too_large", _too_large_detail(limit), {"Connection": "close"})
+    return _refused(TooLargeError(_too_large_detail(limit)))
 
 
 class RecordMetrics:
@@ -235,16 +205,16 @@ class HttpSemantics:
 
     def __init__(self, app: ASGIApp, router: Router) -> None:
         self.app = app
-        self.routes = flat_routes(router)
+        self.finder = RouteFinder(router)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         path: str = scope["path"]
-        if path != "/" and path.endswith("/") and not self._matches(scope):
+        if path != "/" and path.endswith("/") and not self.finder.matches(scope):
             bare = "/" + path.strip("/")
-            if not bare.startswith("//") and self._matches({**scope, "path": bare}):
+            if not bare.startswith("//") and self.finder.matches({**scope, "path": bare}):
                 query = scope.get("query_string", b"").decode("latin-1")
                 location = quote(bare) + (f"?{query}" if query else "")
                 await RedirectResponse(location, status_code=307)(scope, receive, send)
@@ -259,6 +229,3 @@ class HttpSemantics:
             await send(message)
 
         await self.app({**scope, "method": "GET"}, receive, headers_only)
-
-    def _matches(self, scope: Scope) -> bool:
-        return route_path(self.routes, scope)[0] is not None

@@ -659,7 +659,7 @@ class Store:
                 "or running, the limit "
                 f"(UNDISTORT_MAX_JOBS_PER_CAMERA) is {limits.max_per_camera}; wait for one "
                 "to finish or cancel one",
-                {"Retry-After": str(limits.retry_after)},
+                retry_after=limits.retry_after,
             )
 
     def _check_queue(self, s: Session, limits: QueueLimits) -> None:
@@ -671,7 +671,7 @@ class Store:
             raise QueueFullError(
                 f"the job queue is full ({queued} jobs queued, the limit "
                 f"UNDISTORT_MAX_QUEUED_JOBS is {limits.max_queued}); retry later",
-                {"Retry-After": str(limits.retry_after)},
+                retry_after=limits.retry_after,
             )
 
     def get_calibration(

@@ -28,7 +28,8 @@ from calib.refine import parse_fix
 from calib.results import without_arrays
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
-from service.errors import NotFoundError, TooLargeError, UnprocessableError, public_detail
+from service.errors import NotFoundError, TooLargeError, UnprocessableError
+from service.handlers import public_detail
 from service.imageinfo import check_image_pixels
 from service.schemas import (
     CalibrationAccepted,

@@ -45,7 +45,8 @@ from service.api.calibrations import (
 )
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
-from service.errors import NotFoundError, UnprocessableError, public_detail
+from service.errors import NotFoundError, UnprocessableError
+from service.handlers import public_detail
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.schemas import (

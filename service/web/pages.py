@@ -117,6 +117,11 @@ def camera_page(
     )
 
 
+#: The route templates of the pages (a request for one without credentials is sent to
+#: the login form, see :class:`service.middleware.Gate`).
+WEB_PAGES = frozenset(str(getattr(route, "path", "")) for route in router.routes)
+
+
 def _verdict_of(document: str) -> dict[str, Any]:
     """The quality gate's verdict a stored profile records (status and reasons)."""
     try:

@@ -21,7 +21,8 @@ from calib.pool import TABLE_POOL
 from calib.profile import Profile
 from service.deps import get_jobs, get_maps, get_metrics, get_settings, get_store
 from service.main import create_app
-from service.middleware import ROUTE_MEMO_PATH, Gate, route_path
+from service.middleware import Gate
+from service.routing import ROUTE_MEMO_PATH, route_path
 from service.store import Store
 from tests.support import boards
 from tests.support.server import free_port

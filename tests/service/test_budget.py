@@ -48,7 +48,7 @@ def test_full_queue_and_long_wait_are_503_with_retry_after() -> None:
     assert entered.wait(5)
     with pytest.raises(UnavailableError) as full, budget.reserve(1, "map 9x9"):
         pass
-    assert "queue" in full.value.detail and full.value.headers == {"Retry-After": "1"}
+    assert "queue" in full.value.detail and full.value.retry_after == 1
     budget.max_waiting = 1
     with pytest.raises(UnavailableError) as slow, budget.reserve(1, "map 9x9"):
         pass

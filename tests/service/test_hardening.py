@@ -705,7 +705,7 @@ def test_unparseable_request_is_the_json_error_body(guarded: Server) -> None:
 def test_opencv_messages_are_put_in_words() -> None:
     """A real cv2.error text (OpenCV's own, from a failing call here) loses its source
     path and assertion in every detail the service sends."""
-    from service.errors import public_detail
+    from service.handlers import public_detail
 
     with pytest.raises(cv2.error) as caught:
         cv2.remap(np.zeros((0, 0), np.uint8), np.zeros((2, 2), np.float32), None, cv2.INTER_LINEAR)

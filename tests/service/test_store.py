@@ -446,11 +446,11 @@ def test_queue_bounds_per_camera_and_overall(store: Store) -> None:
     _job(store, limits=limits)
     with pytest.raises(TooManyJobsError, match=r"limit .* is 2") as many:
         _job(store, limits=limits)
-    assert many.value.headers == {"Retry-After": "7"}
+    assert many.value.retry_after == 7
     _job(store, "d", limits=limits)
     with pytest.raises(QueueFullError, match="3 jobs queued") as full:
         _job(store, "d", limits=limits)
-    assert full.value.headers == {"Retry-After": "7"} and full.value.status == 503
+    assert full.value.retry_after == 7 and full.value.status == 503
     store.fail(_claim(store, sid), "done")  # a finished job frees both bounds
     _job(store, "d", limits=limits)
     with pytest.raises(QueueFullError):
