@@ -49,17 +49,17 @@ from calib.quality import FAIL, PASS, QualityPolicy, Verdict
 from calib.refine import MAX_NFEV
 from calib.verify import verify, verify_detections
 from service.errors import NotFoundError
-from service.settings import Settings
-from service.store import (
+from service.records import (
     CALIBRATION,
     FAILED,
     REJECTED,
     SUCCEEDED,
     VERIFICATION,
     Claim,
-    Store,
     StoredInput,
 )
+from service.settings import Settings
+from service.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -164,7 +164,7 @@ def run_job(store: Store, claim: Claim) -> str:
 def run_calibration(store: Store, claim: Claim) -> str:
     """Run one claimed calibration to the end (errors raised: :func:`run_job` records
     them); returns its final status."""
-    job = store.get_calibration(claim.cid)
+    job = store.get_job(claim.cid)
     inputs = store.load_inputs(claim.cid)
     views, image_size, detections = _views(store, claim, job.options, job.input_kind, inputs)
     result = _fit(store, claim, views, image_size, job.options)
@@ -193,7 +193,7 @@ def run_verification(store: Store, claim: Claim) -> str:
     a library error (no board found, a pose that cannot be fitted) is raised, and
     :func:`run_job` fails the job with its message: no check is stored.
     """
-    job = store.get_calibration(claim.cid, kind=VERIFICATION)
+    job = store.get_job(claim.cid, kind=VERIFICATION)
     options = job.options
     record = store.get_profile(job.camera_id, int(options["profile_version"]))
     profile = Profile.from_json(record.document)

@@ -41,10 +41,11 @@ from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
 from service.migrations import upgrade
+from service.records import REJECTED, SUCCEEDED, VERIFICATION
 from service.routing import flat_routes
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
-from service.store import REJECTED, SUCCEEDED, VERIFICATION, Store
+from service.store import Store
 from service.web import login, pages
 
 log = logging.getLogger(__name__)
@@ -63,7 +64,7 @@ def _count_job(store: Store, metrics: Metrics, cid: str, status: str) -> None:
     if status not in (SUCCEEDED, REJECTED):
         return
     try:
-        job = store.get_calibration(cid, kind=None)
+        job = store.get_job(cid, kind=None)
     except Exception as exc:  # the count is best effort; the job is recorded anyway
         log.warning("job %s: verdict not counted: %s", cid, type(exc).__name__)
         return

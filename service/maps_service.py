@@ -21,7 +21,8 @@ from calib.profile import Profile
 from service.budget import ByteBudget
 from service.cache import ByteLRU
 from service.errors import UnprocessableError
-from service.store import ProfileVersion, Store
+from service.records import ProfileVersion
+from service.store import Store
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from service.records import CheckVerdict, InputKind, JobStatus, ProfileSource
+
 #: What a camera id may look like (it is never used as a path). It starts with a letter
 #: or digit, so "." and ".." (which clients resolve away in a URL path) are not ids.
 CAMERA_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
@@ -52,7 +54,7 @@ class CameraPublic(BaseModel):
 class ProfileVersionPublic(BaseModel):
     version: int
     active: bool
-    source: Literal["calibration", "import"]
+    source: ProfileSource
     calibration_id: str | None
     sha256: str
     created_at: dt.datetime
@@ -67,10 +69,6 @@ class ActivateRequest(BaseModel):
     force: bool = Field(
         False, description="activate a version whose calibration the quality gate rejected"
     )
-
-
-#: A job's states: queued and running are live; the others are final.
-JobStatus = Literal["queued", "running", "succeeded", "rejected", "failed", "cancelled"]
 
 
 class CalibrationAccepted(BaseModel):
@@ -109,7 +107,7 @@ class CalibrationSummary(BaseModel):
         "error), cancelled"
     )
     options: dict[str, Any]
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     inputs: int = Field(description="number of uploaded inputs (images or one points file)")
     progress: Progress
     verdict: dict[str, Any] | None = Field(
@@ -241,10 +239,10 @@ class VerificationPublic(BaseModel):
     id: str
     camera_id: str
     profile_version: int
-    verdict: Literal["pass", "fail"]
+    verdict: CheckVerdict
     rms: float
     max_rms_px: float
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     worst: dict[str, Any] = Field(description="{view, index, px} of the worst corner")
     per_view_rms: dict[str, float]
     views: list[dict[str, Any]]
@@ -266,7 +264,7 @@ class VerificationJobPublic(BaseModel):
     )
     profile_version: int = Field(description="the version checked against")
     max_rms_px: float
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     progress: Progress | None = Field(description="the job's; None for a check answered at once")
     error: str | None
     attempts: int = Field(description="starts so far (0: answered at once)")

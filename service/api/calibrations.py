@@ -31,6 +31,7 @@ from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, TooLargeError, UnprocessableError
 from service.handlers import public_detail
 from service.imageinfo import check_image_pixels
+from service.records import InputKind, Job, QueueLimits, Upload
 from service.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
@@ -40,7 +41,6 @@ from service.schemas import (
     Progress,
 )
 from service.settings import Settings
-from service.store import Calibration, QueueLimits, Upload
 
 router = APIRouter(tags=["calibrations"])
 
@@ -132,7 +132,7 @@ def upload_name(given: str | None, default: str) -> str:
     return name
 
 
-def progress_of(job: Calibration) -> Progress:
+def progress_of(job: Job) -> Progress:
     """A job's progress as the job bodies show it (calibrations and queued verifications)."""
     return Progress(
         stage=job.stage,
@@ -142,13 +142,13 @@ def progress_of(job: Calibration) -> Progress:
     )
 
 
-def summary(job: Calibration) -> CalibrationSummary:
+def summary(job: Job) -> CalibrationSummary:
     return CalibrationSummary(
         id=job.id,
         camera_id=job.camera_id,
-        status=job.status,  # type: ignore[arg-type]
+        status=job.status,
         options=job.options,
-        input_kind=job.input_kind,  # type: ignore[arg-type]
+        input_kind=job.input_kind,
         inputs=len(job.inputs),
         progress=progress_of(job),
         verdict=(job.result or {}).get("verdict"),
@@ -161,7 +161,7 @@ def summary(job: Calibration) -> CalibrationSummary:
     )
 
 
-def public(job: Calibration, arrays: bool = False) -> CalibrationPublic:
+def public(job: Job, arrays: bool = False) -> CalibrationPublic:
     """The job JSON; the per-point arrays of its result only with ``arrays``."""
     detections = []
     for item in job.inputs:
@@ -299,9 +299,9 @@ def create_calibration(
         "max_nfev": settings.calibration_max_evaluations,
     }
     uploads: list[Upload] = []
-    kind = "images"
+    kind: InputKind = "images"
     if inputs_from is not None:
-        source = store.get_calibration(inputs_from)
+        source = store.get_job(inputs_from)
         if source.camera_id != camera_id:
             raise NotFoundError(f"calibration {inputs_from!r} of camera {camera_id!r} not found")
         kind = source.input_kind
@@ -324,7 +324,7 @@ def create_calibration(
         options.update(board.to_dict())
         if images:
             uploads, _ = read_images(images, settings, settings.max_images)
-    job = store.create_calibration(
+    job = store.create_job(
         camera_id, options, kind, uploads, inputs_from=inputs_from, limits=queue_limits(settings)
     )
     jobs.wake()
@@ -354,7 +354,7 @@ def get_calibration(
         ),
     ] = False,
 ) -> CalibrationPublic:
-    return public(store.get_calibration(calibration_id), arrays)
+    return public(store.get_job(calibration_id), arrays)
 
 
 @router.post(

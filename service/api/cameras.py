@@ -7,8 +7,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Response
 
 from service.deps import JobsDep, PageQuery, StoreDep
+from service.records import Camera
 from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
-from service.store import Camera
 
 router = APIRouter(prefix="/cameras", tags=["cameras"])
 

@@ -17,7 +17,7 @@ same computation, run by :func:`service.jobs.run_verification`, stored alike.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
@@ -49,6 +49,7 @@ from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
 from service.maps_service import MapsService
 from service.metrics import Metrics
+from service.records import SUCCEEDED, VERIFICATION, InputKind, Job, StoredVerification, Upload
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
@@ -57,8 +58,7 @@ from service.schemas import (
     VerificationJobPublic,
     VerificationPublic,
 )
-from service.store import SUCCEEDED, VERIFICATION, Calibration, Store, Upload
-from service.store import Verification as StoredVerification
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["checks"])
 
@@ -131,10 +131,10 @@ def _public(v: StoredVerification) -> VerificationPublic:
         id=v.id,
         camera_id=v.camera_id,
         profile_version=v.profile_version,
-        verdict=v.verdict,  # type: ignore[arg-type]
+        verdict=v.verdict,
         rms=v.rms,
         max_rms_px=v.max_rms_px,
-        input_kind=v.input_kind,  # type: ignore[arg-type]
+        input_kind=v.input_kind,
         worst=v.result.get("worst", {}),
         per_view_rms=v.result.get("per_view_rms", {}),
         views=v.result.get("views", []),
@@ -150,7 +150,7 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
         status="succeeded",
         profile_version=check.profile_version,
         max_rms_px=check.max_rms_px,
-        input_kind=check.input_kind,  # type: ignore[arg-type]
+        input_kind=check.input_kind,
         progress=None,
         error=None,
         attempts=0,
@@ -160,15 +160,15 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
     )
 
 
-def _job_public(job: Calibration, check: StoredVerification | None) -> VerificationJobPublic:
+def _job_public(job: Job, check: StoredVerification | None) -> VerificationJobPublic:
     """A queued verification's state: its job's, and its check once stored."""
     return VerificationJobPublic(
         id=job.id,
         camera_id=job.camera_id,
-        status=job.status,  # type: ignore[arg-type]
+        status=job.status,
         profile_version=int(job.options["profile_version"]),
         max_rms_px=float(job.options["max_rms_px"]),
-        input_kind=job.input_kind,  # type: ignore[arg-type]
+        input_kind=job.input_kind,
         progress=progress_of(job),
         error=None if job.error is None else public_detail(job.error),
         attempts=job.attempts,
@@ -227,7 +227,7 @@ def post_verify(
     threshold = settings.verify_max_rms_px if max_rms_px is None else max_rms_px
     sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
     bound = "UNDISTORT_VERIFY_MAX_IMAGES"
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     options: dict[str, Any] = {"max_rms_px": threshold, "profile_version": record.version}
     if points is not None:
         if len(points) != 1:
@@ -257,7 +257,7 @@ def post_verify(
             result = verify_detections(profile, detections, board, threshold)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         options.update(board.to_dict())
-    job = store.create_calibration(
+    job = store.create_job(
         camera_id, options, input_kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
     )
     jobs.wake()
@@ -274,7 +274,7 @@ def _store_check(
     metrics: Metrics,
     camera_id: str,
     version: int,
-    input_kind: str,
+    input_kind: InputKind,
     result: Verification,
 ) -> VerificationPublic:
     stored = store.add_verification(camera_id, version, input_kind, result.to_dict())
@@ -292,10 +292,10 @@ def list_verifications(
     return [_public(v) for v in store.list_verifications(camera_id, limit)]
 
 
-def _job_of(store: Store, camera_id: str, vid: str) -> Calibration | None:
+def _job_of(store: Store, camera_id: str, vid: str) -> Job | None:
     """The job of verification ``vid`` of the camera (None: it was answered at once)."""
     try:
-        job = store.get_calibration(vid, kind=VERIFICATION)
+        job = store.get_job(vid, kind=VERIFICATION)
     except NotFoundError:
         return None
     return job if job.camera_id == camera_id else None
@@ -323,7 +323,7 @@ def get_verification(
     raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
 
 
-def _verification_job(store: Store, camera_id: str, vid: str) -> Calibration:
+def _verification_job(store: Store, camera_id: str, vid: str) -> Job:
     job = _job_of(store, camera_id, vid)
     if job is None:
         what = "was answered at once" if store.get_verification(camera_id, vid) else "not found"

@@ -13,8 +13,9 @@ from calib.profile import Profile, detect_format, read_profile, write_profile
 from service.api.cameras import ERRORS, CameraPath
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
+from service.records import ProfileVersion
 from service.schemas import MAX_VERSION, ActivateRequest, ErrorBody, ProfileVersionPublic
-from service.store import ProfileVersion, Store
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
 
@@ -37,7 +38,7 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
     return ProfileVersionPublic(
         version=v.version,
         active=v.active,
-        source=v.source,  # type: ignore[arg-type]
+        source=v.source,
         calibration_id=v.calibration_id,
         sha256=v.sha256,
         created_at=v.created_at,

@@ -25,7 +25,8 @@ from service.api.cameras import ERRORS, CameraPath
 from service.api.profiles import VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
-from service.store import Calibration, ProfileVersion, Store
+from service.records import Job, ProfileVersion
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["reports"])
 
@@ -91,7 +92,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     views: list[View] | None = None
     image: Any = None
     image_name = ""
-    job = store.get_calibration(record.calibration_id) if record.calibration_id else None
+    job = store.get_job(record.calibration_id) if record.calibration_id else None
     if job is not None and job.result is not None:
         data = job.result
         result = (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
@@ -112,7 +113,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     ).html()
 
 
-def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
+def _inputs(store: Store, job: Job) -> tuple[list[View], str, Any]:
     """The job's correspondences, and the name and pixels of its first image with the target."""
     if job.input_kind == "points":
         from calib.pointsfile import parse_points

@@ -25,8 +25,8 @@ from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError
 from service.maps_service import MapsService
+from service.records import Camera, ProfileVersion, StoredVerification
 from service.settings import Settings
-from service.store import Camera, ProfileVersion, Verification
 from service.web import render
 
 router = APIRouter(include_in_schema=False)
@@ -188,7 +188,7 @@ def _px_cell(value: float | None) -> str:
     return "–" if value is None else f"{value:.3g} px"
 
 
-def _check_row(c: Verification) -> dict[str, Any]:
+def _check_row(c: StoredVerification) -> dict[str, Any]:
     worst = c.result.get("worst") or {}
     return {
         "id": c.id,

@@ -57,7 +57,7 @@ def test_sigkill_during_a_calibration_then_a_restart_takes_it_over(
         assert len(killed["detections"]) >= 2  # the work done before the kill is kept
         stored = store.load_inputs(cid)  # raises if a blob does not match its sha256
         assert [(i.name, i.data) for i in stored] == board_images  # inputs intact, in order
-        assert store.get_calibration(cid).status == "running"  # until someone takes it over
+        assert store.get_job(cid).status == "running"  # until someone takes it over
     finally:
         store.close()
 
@@ -90,7 +90,7 @@ def test_sigkilled_multi_worker_server_leaves_nothing_running(
         first.stop()
     store = Store(env["UNDISTORT_DATABASE_URL"])
     try:  # nothing of the killed server recorded anything after the kill
-        job = store.get_calibration(cid)
+        job = store.get_job(cid)
         assert (job.status, job.attempts, job.profile_version) == ("running", 1, None)
     finally:
         store.close()

@@ -23,7 +23,8 @@ from service.db import ServerRow
 from service.jobs import JobRunner, run_calibration
 from service.main import create_app
 from service.migrations import upgrade
-from service.store import RELEASED_STAGE, Claim, Store, Upload
+from service.records import RELEASED_STAGE, Claim, Upload
+from service.store import Store
 from tests.support import boards
 from tests.support.jobs import job_workers
 from tests.support.procs import alive
@@ -132,7 +133,7 @@ def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     upgrade(dead.engine)
     dead.create_camera(CAM)
     gone = dead.register_server()
-    job = dead.create_calibration(
+    job = dead.create_job(
         CAM,
         {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0},
         "images",
@@ -295,11 +296,11 @@ def test_a_job_survives_progress_writes_failing(
     store.create_camera(CAM)
     sid = store.register_server()
     options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-    job = store.create_calibration(CAM, options, "images", [Upload(n, b) for n, b in board_images])
+    job = store.create_job(CAM, options, "images", [Upload(n, b) for n, b in board_images])
     claim = store.claim_next(sid, lease_seconds=60)
     assert claim is not None and claim.cid == job.id
     assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
-    assert store.get_calibration(job.id).profile_version == 1
+    assert store.get_job(job.id).profile_version == 1
     store.close()
 
 
@@ -313,7 +314,7 @@ def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRun
     runner = JobRunner(store, config)
     runner.start()
     try:
-        store.create_calibration(CAM, {}, "images", [Upload("a.png", b"x")])
+        store.create_job(CAM, {}, "images", [Upload("a.png", b"x")])
         claim = store.claim_next(runner.server_id, lease_seconds=60)
         assert claim is not None
         yield store, runner, claim
@@ -345,12 +346,10 @@ def test_a_failure_not_recorded_while_the_database_is_down_is_recorded_later(
 
         store.fail = down  # type: ignore[method-assign]
         runner._record_failure(claim, "the worker process died (exit code -9)")
-        assert store.get_calibration(claim.cid).status == "running"  # not recorded yet
+        assert store.get_job(claim.cid).status == "running"  # not recorded yet
         checked.set()
-        done = wait_for(
-            lambda: store.get_calibration(claim.cid).status == "failed", 10, "the retry"
-        )
-        assert done and "worker process died" in (store.get_calibration(claim.cid).error or "")
+        done = wait_for(lambda: store.get_job(claim.cid).status == "failed", 10, "the retry")
+        assert done and "worker process died" in (store.get_job(claim.cid).error or "")
 
 
 @contextmanager
@@ -369,9 +368,9 @@ def running_job(
     try:
         options = {"model": "all", "segments": 2, "pattern": "9x6", "square_size": 1.0}
         images = [Upload(n, b) for n, b in board_images]
-        cid = store.create_calibration(CAM, options, "images", images).id
+        cid = store.create_job(CAM, options, "images", images).id
         runner.wake()
-        wait_for(lambda: store.get_calibration(cid).status == "running", 60, "the job to run")
+        wait_for(lambda: store.get_job(cid).status == "running", 60, "the job to run")
         (worker,) = wait_for(lambda: job_workers(os.getpid()), 60, "its worker")
         os.kill(worker, signal.SIGSTOP)
         yield store, runner, cid, worker
@@ -390,7 +389,7 @@ def test_stop_puts_the_running_job_back_in_the_queue(
     with running_job(tmp_path, board_images) as (store, runner, cid, worker):
         runner.stop()
         assert not alive(worker)
-        job = store.get_calibration(cid)
+        job = store.get_job(cid)
         assert (job.status, job.stage, job.error, job.attempts) == (
             "queued",
             RELEASED_STAGE,
@@ -406,11 +405,11 @@ def test_a_worker_that_dies_fails_its_job_and_the_next_job_runs(
 ) -> None:
     with running_job(tmp_path, board_images) as (store, runner, cid, worker):
         os.kill(worker, signal.SIGKILL)
-        wait_for(lambda: store.get_calibration(cid).status == "failed", 30, "the job to fail")
-        assert store.get_calibration(cid).error == "the worker process died (exit code -9)"
+        wait_for(lambda: store.get_job(cid).status == "failed", 30, "the job to fail")
+        assert store.get_job(cid).error == "the worker process died (exit code -9)"
         options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
         images = [Upload(n, b) for n, b in board_images]
-        after = store.create_calibration(CAM, options, "images", images).id
+        after = store.create_job(CAM, options, "images", images).id
         runner.wake()
-        wait_for(lambda: store.get_calibration(after).status == "succeeded", 120, "the next job")
-        assert store.get_calibration(after).profile_version == 1
+        wait_for(lambda: store.get_job(after).status == "succeeded", 120, "the next job")
+        assert store.get_job(after).profile_version == 1

@@ -21,8 +21,9 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from service.db import ServerRow
+from service.records import RELEASED_STAGE, TAKEN_OVER_STAGE
 from service.settings import Settings
-from service.store import RELEASED_STAGE, TAKEN_OVER_STAGE, Store
+from service.store import Store
 from tests.support.jobs import (
     assert_one_version_by,
     calibrate_every_model,
@@ -179,7 +180,7 @@ def test_sigterm_with_a_deleted_cameras_job_running_requeues_the_others(
         server.stop()
     store = Store(db_url)
     try:
-        job = store.get_calibration(kept)
+        job = store.get_job(kept)
         assert (job.status, job.stage, job.server_id) == ("queued", RELEASED_STAGE, None)
         assert stored_servers(store) == []  # it unregistered, too
     finally:

@@ -16,7 +16,7 @@ from sqlalchemy import event, text
 from service.db import Base
 from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
 from service.migrations import upgrade
-from service.store import (
+from service.records import (
     CANCELLED,
     FAILED,
     QUEUED,
@@ -27,9 +27,9 @@ from service.store import (
     TAKEN_OVER_STAGE,
     Claim,
     QueueLimits,
-    Store,
     Upload,
 )
+from service.store import Store
 from tests.support.service import snapshot
 
 
@@ -176,7 +176,7 @@ def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store)
 
 def _job(store: Store, camera: str = "c", limits: QueueLimits | None = None) -> str:
     uploads = [Upload("a.png", b"first"), Upload("b.png", b"second"), Upload("c.png", b"first")]
-    job = store.create_calibration(
+    job = store.create_job(
         camera, {"pattern": "9x6", "square_size": 1.0}, "images", uploads, limits=limits
     )
     return job.id
@@ -191,7 +191,7 @@ def _claim(store: Store, server_id: str, lease: float = 60.0) -> Claim:
 def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert job.status == QUEUED and job.progress_total == 3
     assert [i.name for i in job.inputs] == ["a.png", "b.png", "c.png"]
     assert job.inputs[0].sha256 == job.inputs[2].sha256 != job.inputs[1].sha256
@@ -202,17 +202,17 @@ def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
 def test_refit_reuses_inputs_without_upload(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
-    refit = store.create_calibration("c", {"model": "r2r4"}, "images", inputs_from=cid)
-    assert [i.sha256 for i in refit.inputs] == [i.sha256 for i in store.get_calibration(cid).inputs]
+    refit = store.create_job("c", {"model": "r2r4"}, "images", inputs_from=cid)
+    assert [i.sha256 for i in refit.inputs] == [i.sha256 for i in store.get_job(cid).inputs]
     store.create_camera("d")
     with pytest.raises(NotFoundError):
-        store.create_calibration("d", {}, "images", inputs_from=cid)
+        store.create_job("d", {}, "images", inputs_from=cid)
 
 
 def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
-    sha = store.get_calibration(cid).inputs[0].sha256
+    sha = store.get_job(cid).inputs[0].sha256
     assert store.get_detection(sha, "chessboard 9x6") is None
     store.put_detection(sha, "chessboard 9x6", {"name": "a.png", "corners": [[1.0, 2.0]]})
     store.put_detection(
@@ -220,7 +220,7 @@ def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
     )  # first one wins: deterministic anyway
     assert store.get_detection(sha, "chessboard 9x6") == {"name": "a.png", "corners": [[1.0, 2.0]]}
     assert store.get_detection(sha, "chessboard 7x5") is None
-    assert len(store.get_calibration(cid).detections) == 1
+    assert len(store.get_job(cid).detections) == 1
 
 
 def test_success_writes_result_and_version_together(store: Store) -> None:
@@ -231,16 +231,16 @@ def test_success_writes_result_and_version_together(store: Store) -> None:
     assert claim == Claim(cid, sid, 1)
     assert store.claim_next(sid, 60) is None  # claimed once, and nothing else is queued
     store.set_progress(claim, "detecting", 2, 3, 0.2)
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert (job.status, job.stage, job.progress_done, job.attempts) == (RUNNING, "detecting", 2, 1)
     assert job.server_id == sid and job.started_at is not None
     # another attempt's claim (the job taken over meanwhile) writes nothing
     stale = Claim(cid, sid, 0)
     assert store.succeed(stale, {"rms": 0.1}, "{}") is None and not store.fail(stale, "x")
     store.set_progress(stale, "stale", 0, 3, 0.0)
-    assert store.get_calibration(cid).stage == "detecting"
+    assert store.get_job(cid).stage == "detecting"
     assert store.succeed(claim, {"rms": 0.1}, '{"p": 1}') == 1
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert (job.status, job.result, job.profile_version) == (SUCCEEDED, {"rms": 0.1}, 1)
     assert store.get_profile("c").calibration_id == cid
     assert store.held([claim]) == set()
@@ -254,7 +254,7 @@ def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> 
     bad = _job(store)
     claim = _claim(store, sid)
     assert store.succeed(claim, {"rms": 7.0}, '{"p": 2}', rejected="verdict fail: rms") == 2
-    job = store.get_calibration(bad)
+    job = store.get_job(bad)
     assert (job.status, job.profile_version, job.error) == (REJECTED, 2, "verdict fail: rms")
     assert store.get_profile("c").version == 1  # the active profile is unchanged
     assert store.get_profile("c", 2).document == '{"p": 2}'  # kept for inspection
@@ -274,7 +274,7 @@ def test_failed_job_is_requeued_from_stored_inputs(store: Store) -> None:
     with pytest.raises(ConflictError):
         store.requeue(cid)
     assert store.fail(_claim(store, sid), "no board")
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert (job.status, job.error) == (FAILED, "no board")
     again = store.requeue(cid)
     assert (again.status, again.error, again.attempts, again.server_id) == (QUEUED, None, 1, None)
@@ -309,7 +309,7 @@ def test_concurrent_claims_take_each_job_once(db_url: str, store: Store) -> None
     claimed = [c.cid for claims in got for c in claims]
     assert sorted(claimed) == sorted(cids)  # all of them, none twice
     assert all(c.attempt == 1 for claims in got for c in claims)
-    assert {store.get_calibration(c).status for c in cids} == {RUNNING}
+    assert {store.get_job(c).status for c in cids} == {RUNNING}
 
 
 def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt(
@@ -325,7 +325,7 @@ def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt
     store.unregister_server(gone)  # as the reaper does once its heartbeat is stale
     reaped = store.reap(lease_seconds=60, max_attempts=2)
     assert (reaped.requeued, reaped.failed) == ([cid], [])
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert (job.status, job.stage, job.server_id, job.attempts) == (
         QUEUED,
         TAKEN_OVER_STAGE,
@@ -339,9 +339,9 @@ def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt
     assert second == Claim(cid, alive, 2)
     reaped = store.reap(lease_seconds=60, max_attempts=2)
     assert (reaped.requeued, reaped.failed) == ([], [cid])
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert job.status == FAILED and "gave up after 2 attempts" in (job.error or "")
-    assert store.get_calibration(mine).status == RUNNING  # a live lease is left alone
+    assert store.get_job(mine).status == RUNNING  # a live lease is left alone
 
 
 def test_a_manual_retry_gives_the_job_its_automatic_restarts_again(store: Store) -> None:
@@ -364,7 +364,7 @@ def test_a_manual_retry_gives_the_job_its_automatic_restarts_again(store: Store)
     assert store.succeed(third, {}, "{}") is None  # taken back from its server
     _claim(store, sid, lease=-1.0)
     assert store.reap(lease_seconds=60, max_attempts=2).failed == [cid]
-    job = store.get_calibration(cid)
+    job = store.get_job(cid)
     assert job.attempts == 4
     assert "gave up after 2 attempts since its last retry" in (job.error or "")
 
@@ -388,7 +388,7 @@ def test_migration_gives_stored_jobs_no_retry_yet(db_url: str) -> None:
         )
     upgrade(store.engine)
     assert store.reap(lease_seconds=60, max_attempts=2).failed == ["j1"]
-    assert "gave up after 2 attempts (" in (store.get_calibration("j1").error or "")
+    assert "gave up after 2 attempts (" in (store.get_job("j1").error or "")
     store.close()
 
 
@@ -412,11 +412,11 @@ def test_a_stopping_server_puts_its_running_jobs_back(store: Store) -> None:
     _claim(store, sid), _claim(store, sid), _claim(store, other)
     store.delete_camera("d")  # a running job of a deleted camera is simply gone
     assert store.release(sid) == [kept]
-    job = store.get_calibration(kept)
+    job = store.get_job(kept)
     assert (job.status, job.stage, job.server_id) == (QUEUED, RELEASED_STAGE, None)
-    assert store.get_calibration(theirs).status == RUNNING
+    assert store.get_job(theirs).status == RUNNING
     with pytest.raises(NotFoundError):
-        store.get_calibration(deleted)
+        store.get_job(deleted)
 
 
 def test_cancel_queued_and_running_jobs(store: Store) -> None:
@@ -462,17 +462,17 @@ def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
     store.create_camera("c")
     store.create_camera("keep")
     cid = _job(store)
-    sha = store.get_calibration(cid).inputs[0].sha256
+    sha = store.get_job(cid).inputs[0].sha256
     store.put_detection(sha, "chessboard 9x6", {"corners": None})
     store.add_profile_version("c", "{}", "import")
-    store.create_calibration("keep", {}, "images", [Upload("x.png", b"second")])
+    store.create_job("keep", {}, "images", [Upload("x.png", b"second")])
     store.delete_camera("c")
     snap = snapshot(store)
     assert [r[0] for r in snap["cameras"]] == ["keep"]
     assert snap["profile_versions"] == [] and snap["detections"] == []
     assert len(snap["calibrations"]) == 1 and len(snap["blobs"]) == 1  # "second" still used
     with pytest.raises(NotFoundError):
-        store.get_calibration(cid)
+        store.get_job(cid)
 
 
 def test_a_server_given_up_for_gone_registers_again(store: Store) -> None:
@@ -493,7 +493,7 @@ def test_concurrent_uploads_of_one_image_store_it_once(db_url: str, store: Store
 
     def upload(k: int) -> None:
         for _ in range(3):
-            others[k].create_calibration(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
+            others[k].create_job(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
 
     run_together(upload, len(others))
     for s in others:
