@@ -2,17 +2,14 @@
 
 Two kinds share the one queue: calibrations (a new profile version) and
 verifications too large to answer at once (a stored drift check); the claim
-names the kind, and :data:`RUNNERS` the function its worker runs.
+names the kind, and :data:`service.worker.RUNNERS` the function its worker runs.
 
-The request stores the inputs and queues the job (:meth:`Store.create_calibration`).
-Each server's :class:`JobRunner` keeps up to ``job_workers`` worker processes
+A route submits, retries or cancels a job through the server's :class:`JobRunner`
+(the store's write, the wake-up of the dispatcher and the event the metrics
+count, in one place). The runner keeps up to ``job_workers`` worker processes
 busy: it claims the oldest queued job in the database under a lease
-(:meth:`Store.claim_next`), hands it to an idle worker, and watches the worker.
-The worker reads the inputs back from the database, detects the target (stored per
-image and target, so a refit or a retry does not detect again), calibrates, and
-writes progress and the result through its own :class:`~service.store.Store`,
-each write conditional on its :class:`~service.store.Claim`; the new profile
-version and the job's success are one transaction.
+(:meth:`Store.claim_next`), hands it to an idle worker (:mod:`service.worker`),
+and watches the worker.
 
 One worker process per running job, so one job can be stopped alone: when it
 runs over ``job_timeout_seconds`` (it fails), when it was cancelled or its
@@ -31,296 +28,34 @@ import multiprocessing
 import os
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
-from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from calib.calibrate import calibrate, views_from_detections
-from calib.detect import Detection, Target, decode_image, target_from_dict
-from calib.errors import CalibError
-from calib.jsonsafe import json_safe
-from calib.pointsfile import parse_points
-from calib.profile import Profile
-from calib.quality import FAIL, PASS, QualityPolicy, Verdict
-from calib.refine import MAX_NFEV
-from calib.verify import verify, verify_detections
-from service.errors import NotFoundError
+from service.options import JobOptions
 from service.records import (
     CALIBRATION,
     FAILED,
-    REJECTED,
-    SUCCEEDED,
-    VERIFICATION,
     Claim,
-    StoredInput,
+    InputKind,
+    Job,
+    JobKind,
+    QueueLimits,
+    Upload,
 )
 from service.settings import Settings
 from service.store import Store
+from service.worker import supervisor_gone, worker_main
 
 log = logging.getLogger(__name__)
 
-#: Share of the progress fraction spent detecting corners (the rest is fitting).
-DETECT_SHARE = 0.3
-#: The same for a verification, whose fit (the poses only) is quick.
-VERIFY_DETECT_SHARE = 0.9
-#: Seconds between progress writes of the fitting stage.
-PROGRESS_INTERVAL = 0.25
 #: Seconds a stopped worker gets to exit after SIGTERM before it is killed.
 STOP_GRACE = 5.0
 
 
-def set_decoder_limit(max_pixels: int) -> None:
-    """Tell OpenCV's image decoders the largest image they may allocate."""
-    os.environ["OPENCV_IO_MAX_IMAGE_PIXELS"] = str(int(max_pixels))
-
-
-# -- the worker process side -------------------------------------------------------
-#: The server process that started this worker (None outside a worker).
-_server_pid: int | None = None
-#: Set by an HTTP worker of `undistort serve --workers N` for its job workers: the
-#: supervisor's pid. A job worker also ends when the supervisor is gone, without
-#: waiting for its HTTP worker to notice (up to a poll interval later).
-SUPERVISOR_ENV = "UNDISTORT_SUPERVISOR_PID"
-
-
-def exit_with_parent(parent: int, interval: float = 1.0) -> None:
-    """Poll (in a daemon thread) and end this process once ``parent`` is gone."""
-    while True:
-        time.sleep(interval)
-        _exit_if_orphaned(parent)
-
-
-def _parent_of(pid: int) -> int | None:
-    """The parent pid of ``pid`` from /proc (None where it cannot be read)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            stat = fh.read()
-    except OSError:
-        return None
-    return int(stat.rsplit(")", 1)[1].split()[1])  # the name (field 2) may hold spaces
-
-
-def _supervisor_gone() -> bool:
-    """In an HTTP worker of `serve --workers N`: whether its supervisor was killed."""
-    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
-    return bool(supervisor) and os.getppid() != supervisor
-
-
-def _exit_if_orphaned(parent: int | None) -> None:
-    """End this worker now if its server is gone (killed): its job is taken over anyway.
-
-    "Gone" is seen as re-parenting (a killed process may linger as a zombie):
-    this process's parent changed, or, under a supervisor, the parent's parent did.
-    """
-    if parent is None:
-        return
-    if os.getppid() != parent:
-        os._exit(3)
-    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
-    if supervisor and parent != supervisor and _parent_of(parent) not in (None, supervisor):
-        os._exit(3)
-
-
-def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
-    """A job worker process: run the claims its server sends, one at a time, until None."""
-    global _server_pid
-    set_decoder_limit(max_pixels)
-    store = Store(url)
-    _server_pid = os.getppid()
-    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
-    while True:
-        try:
-            claim = conn.recv()
-        except (EOFError, OSError):
-            return
-        if claim is None:
-            return
-        conn.send(run_job(store, claim))
-
-
-def run_job(store: Store, claim: Claim) -> str:
-    """Run one claimed job of any kind to the end; returns its final status.
-
-    Library errors (bad images, no board found, a fit that failed) make the
-    job fail with their message; the store keeps the inputs for a retry.
-    """
-    try:
-        return RUNNERS[claim.kind](store, claim)
-    except NotFoundError:
-        return "dropped"  # deleted with its camera meanwhile
-    except CalibError as exc:
-        store.fail(claim, str(exc))
-        return FAILED
-    except Exception as exc:  # a bug: keep the worker alive and say what happened
-        log.exception("%s %s crashed", claim.kind, claim.cid)
-        store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
-        return FAILED
-
-
-def run_calibration(store: Store, claim: Claim) -> str:
-    """Run one claimed calibration to the end (errors raised: :func:`run_job` records
-    them); returns its final status."""
-    job = store.get_job(claim.cid)
-    inputs = store.load_inputs(claim.cid)
-    views, image_size, detections = _views(store, claim, job.options, job.input_kind, inputs)
-    result = _fit(store, claim, views, image_size, job.options)
-    best = getattr(result, "best", result)
-    document = best.to_profile().to_json()
-    summary = json_safe(result.to_dict())
-    if detections is not None:
-        summary["detections"] = detections
-    verdict = best.verdict or Verdict(PASS)
-    summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
-    # The quality gate: a failed fit is stored for inspection, never activated.
-    rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
-    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-    version = store.succeed(claim, summary, document, rejected=rejected)
-    if version is None:
-        return "dropped"
-    return REJECTED if rejected else SUCCEEDED
-
-
-def run_verification(store: Store, claim: Claim) -> str:
-    """Run one claimed verification to the end; returns its final status.
-
-    The same computation as ``POST /verify`` answers at once (:func:`calib.verify.verify`
-    on the same detection), against the profile version named when it was queued.
-    The check and the job's end are one transaction (:meth:`Store.succeed_verification`);
-    a library error (no board found, a pose that cannot be fitted) is raised, and
-    :func:`run_job` fails the job with its message: no check is stored.
-    """
-    job = store.get_job(claim.cid, kind=VERIFICATION)
-    options = job.options
-    record = store.get_profile(job.camera_id, int(options["profile_version"]))
-    profile = Profile.from_json(record.document)
-    inputs = store.load_inputs(claim.cid)
-    threshold = float(options["max_rms_px"])
-    if job.input_kind == "points":
-        _report(store, claim, "reading points", 0, 0, 0.0)
-        points = parse_points(inputs[0].data or b"", inputs[0].name)
-        _report(store, claim, "fitting poses", fraction=0.5)
-        result = verify(profile, list(points.views), points.image_size, threshold)
-    else:
-        target = target_from_dict(options)
-        detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
-        _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
-        result = verify_detections(profile, detections, target, threshold)
-    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
-    if not store.succeed_verification(claim, json_safe(result.to_dict())):
-        return "dropped"
-    return SUCCEEDED
-
-
-#: What a worker runs for a claim of each job kind.
-RUNNERS: dict[str, Callable[[Store, Claim], str]] = {
-    CALIBRATION: run_calibration,
-    VERIFICATION: run_verification,
-}
-
-
-def _report(
-    store: Store,
-    claim: Claim,
-    stage: str,
-    done: int | None = None,
-    total: int | None = None,
-    fraction: float | None = None,
-) -> None:
-    """Write progress, best effort: a database outage must not end a running job."""
-    try:
-        store.set_progress(claim, stage, done, total, fraction)
-    except SQLAlchemyError as exc:
-        log.warning("calibration %s: progress not recorded: %s", claim.cid, type(exc).__name__)
-
-
-def _views(
-    store: Store, claim: Claim, options: dict[str, Any], kind: str, inputs: list[StoredInput]
-) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
-    if kind == "points":
-        _report(store, claim, "reading points", 0, 0, 0.0)
-        points = parse_points(inputs[0].data or b"", inputs[0].name)
-        return list(points.views), points.image_size, None
-
-    target = target_from_dict(options)
-    detections = _detections(store, claim, target, inputs, DETECT_SHARE)
-    views, size = views_from_detections(detections, target)
-    summary = [
-        {
-            "name": d.name,
-            "ok": bool(d.ok),
-            "points": None if d.corners is None else len(d.corners),
-            "reason": d.reason,
-        }
-        for d in detections
-    ]
-    # Each view carries its image's hash: the quality gate names copies of one image.
-    found = [
-        item.sha256 for item, d in zip(inputs, detections, strict=True) if d.corners is not None
-    ]
-    views = [replace(v, sha256=sha) for v, sha in zip(views, found, strict=True)]
-    return views, size, summary
-
-
-def _detections(
-    store: Store, claim: Claim, target: Target, inputs: list[StoredInput], share: float
-) -> list[Detection]:
-    """The target found in each stored image, reusing stored detections; the progress
-    fraction goes from 0 to ``share`` over the images."""
-    key = target.description
-    total = len(inputs)
-    _report(store, claim, "detecting corners", 0, total, 0.0)
-    detections = []
-    for i, item in enumerate(inputs):
-        # A detection belongs to the image's content and the target; its name is
-        # this upload's (the same bytes may have been uploaded under another name,
-        # for another camera).
-        cached = store.get_detection(item.sha256, key)
-        if cached is not None:
-            det = Detection.from_dict(cached, name=item.name)
-        else:
-            det = target.detect(decode_image(item.data or b"", item.name), item.name)
-            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
-        detections.append(det)
-        _report(store, claim, "detecting corners", i + 1, total, share * (i + 1) / total)
-    return detections
-
-
-def _fit(
-    store: Store,
-    claim: Claim,
-    views: list[Any],
-    image_size: tuple[int, int],
-    options: dict[str, Any],
-) -> Any:
-    start = DETECT_SHARE if options.get("pattern") else 0.0
-    last = [0.0]
-
-    def progress(stage: str, fraction: float) -> None:
-        now = time.monotonic()
-        if now - last[0] >= PROGRESS_INTERVAL:
-            last[0] = now
-            f = start + (1.0 - start) * min(max(float(fraction), 0.0), 1.0)
-            _report(store, claim, stage[:32], fraction=f)
-
-    _report(store, claim, "fitting", fraction=start)
-    return calibrate(
-        views,
-        image_size,
-        str(options.get("model", "piecewise")),
-        segments=int(options.get("segments", 2)),
-        progress=progress,
-        fix=options.get("fix") or (),
-        outlier_rejection=bool(options.get("outlier_rejection", True)),
-        max_nfev=int(options.get("max_nfev", MAX_NFEV)),
-        quality=QualityPolicy().with_overrides(options.get("quality") or {}),
-    )
-
-
-# -- the server side -------------------------------------------------------------------
 @dataclass
 class _Worker:
     """One job worker process, the pipe it takes claims on, and the claim it runs."""
@@ -374,6 +109,44 @@ class JobRunner:
         self.on_event: Callable[[str, str], None] | None = None
 
     # -- the API side ------------------------------------------------------------
+    def limits(self) -> QueueLimits:
+        """The bounds a job is held to when it joins the queue."""
+        s = self.settings
+        return QueueLimits(s.max_queued_jobs, s.max_jobs_per_camera, s.job_retry_after_seconds)
+
+    def submit(
+        self,
+        camera_id: str,
+        options: JobOptions,
+        input_kind: InputKind,
+        uploads: Sequence[Upload] = (),
+        inputs_from: str | None = None,
+    ) -> Job:
+        """Queue a job (:meth:`Store.create_job`, held to :meth:`limits`) and look at
+        the queue now."""
+        job = self.store.create_job(
+            camera_id, options, input_kind, uploads, inputs_from, limits=self.limits()
+        )
+        self._queued(job.id, "queued")
+        return job
+
+    def retry(self, cid: str, kind: JobKind = CALIBRATION) -> Job:
+        """Queue a failed or cancelled job again, from its stored inputs."""
+        job = self.store.requeue(cid, self.limits(), kind=kind)
+        self._queued(cid, "retried")
+        return job
+
+    def cancel(self, cid: str, kind: JobKind = CALIBRATION) -> Job:
+        """Cancel a queued or running job; its worker (on whichever server) stops within
+        ``job_poll_seconds``."""
+        job = self.store.cancel(cid, kind=kind)
+        self._queued(cid, "cancelled")
+        return job
+
+    def _queued(self, cid: str, event: str) -> None:
+        self.wake()
+        self._emit(cid, event)
+
     def start(self) -> None:
         self.server_id = self.store.register_server()
         self._reap()
@@ -451,7 +224,7 @@ class JobRunner:
                     raise EOFError
                 status = str(worker.conn.recv())
             except (EOFError, OSError):
-                if _supervisor_gone():
+                if supervisor_gone():
                     # The server was killed and its job workers ended with it:
                     # record nothing (the job is taken over when its lease expires).
                     os._exit(3)

@@ -36,7 +36,7 @@ from service.api import (
 from service.auth import Role, Tokens, required_role
 from service.budget import ByteBudget
 from service.handlers import install_error_handlers
-from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
+from service.jobs import JobRunner
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
@@ -47,6 +47,7 @@ from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
 from service.store import Store
 from service.web import login, pages
+from service.worker import SUPERVISOR_ENV, exit_with_parent, set_decoder_limit
 
 log = logging.getLogger(__name__)
 

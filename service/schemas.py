@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from service.records import CheckVerdict, InputKind, JobStatus, ProfileSource
+from service.records import CheckVerdict, InputKind, Job, JobStatus, ProfileSource
 
 #: What a camera id may look like (it is never used as a path). It starts with a letter
 #: or digit, so "." and ".." (which clients resolve away in a URL path) are not ids.
@@ -81,6 +81,16 @@ class Progress(BaseModel):
     images_done: int = Field(description="images processed so far")
     images_total: int
     fraction: float = Field(description="0..1 of the whole job")
+
+
+def progress_of(job: Job) -> Progress:
+    """A job's progress as the job bodies show it (calibrations and queued verifications)."""
+    return Progress(
+        stage=job.stage,
+        images_done=job.progress_done,
+        images_total=job.progress_total,
+        fraction=job.fraction,
+    )
 
 
 class DetectionPublic(BaseModel):

@@ -7,139 +7,49 @@ camera's live jobs) or 503 (the whole queue), both with ``Retry-After``.
 
 from __future__ import annotations
 
-import re
-from collections import Counter
-from typing import Annotated, Any
+from dataclasses import replace
+from typing import Annotated
 
-from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
-from numpy.typing import NDArray
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
-from calib.detect import (
-    DEFAULT_TARGET,
-    TARGETS,
-    Target,
-    common_image_size,
-    decode_image,
-    make_target,
-)
-from calib.modelkeys import MAX_KEY_LENGTH, parse_model_key
-from calib.pointsfile import PointsFile, parse_points
+from calib.detect import DEFAULT_TARGET
+from calib.modelkeys import MAX_KEY_LENGTH
+from calib.pointsfile import parse_points
 from calib.refine import parse_fix
 from calib.results import without_arrays
-from service.api.cameras import ERRORS, CameraPath
-from service.deps import JobsDep, MetricsDep, PageQuery, SettingsDep, StoreDep
-from service.errors import NotFoundError, TooLargeError, UnprocessableError
+from service.api.params import (
+    ERRORS,
+    JOB_ID_PATTERN,
+    QUEUE_ERRORS,
+    CalibrationPath,
+    CameraPath,
+    DictionaryForm,
+    LegacyForm,
+    MarkerForm,
+    PatternForm,
+    SquareForm,
+    TargetForm,
+    check_model,
+    target_of_form,
+)
+from service.api.uploads import check_points, read_images, upload_name
+from service.deps import JobsDep, PageQuery, SettingsDep, StoreDep
+from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
-from service.imageinfo import check_image_pixels
-from service.records import InputKind, Job, QueueLimits, Upload
+from service.options import CalibrationOptions
+from service.records import IMAGES, POINTS, InputKind, Job, Upload
 from service.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
     CalibrationSummary,
     DetectionPublic,
     ErrorBody,
-    Progress,
+    progress_of,
 )
-from service.settings import Settings
 
 router = APIRouter(tags=["calibrations"])
 
-CalibrationPath = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="calibration id")]
-QUEUE_ERRORS: dict[int | str, dict[str, Any]] = {
-    429: {"model": ErrorBody, "description": "the camera has too many live jobs (Retry-After)"},
-    503: {"model": ErrorBody, "description": "the queue is full or the database is down"},
-}
 _UPLOAD_ERRORS = {**ERRORS, 413: {"model": ErrorBody}, **QUEUE_ERRORS}
-
-
-def queue_limits(settings: Settings) -> QueueLimits:
-    return QueueLimits(
-        settings.max_queued_jobs, settings.max_jobs_per_camera, settings.job_retry_after_seconds
-    )
-
-
-#: The target fields of a form with images (calibrations, verifications).
-TargetForm = Annotated[
-    str | None,
-    Form(
-        pattern=f"^({'|'.join(TARGETS)})$",
-        description=f"the calibration target: {', '.join(TARGETS)} (default {DEFAULT_TARGET})",
-    ),
-]
-PatternForm = Annotated[
-    str | None,
-    Form(
-        max_length=16,
-        description="COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), "
-        "squares of a ChArUco board (11x8), circles of a grid (4x11)",
-    ),
-]
-SquareForm = Annotated[
-    float | None,
-    Form(
-        gt=0,
-        allow_inf_nan=False,
-        description="square side (chessboard, ChArUco) or circle spacing (grids)",
-    ),
-]
-MarkerForm = Annotated[
-    float | None,
-    Form(gt=0, allow_inf_nan=False, description="ChArUco marker side (square's units)"),
-]
-DictionaryForm = Annotated[
-    str | None,
-    Form(max_length=32, description="ChArUco dictionary, OpenCV's name: DICT_5X5_100, ..."),
-]
-
-
-LegacyForm = Annotated[
-    bool,
-    Form(description="ChArUco board drawn by OpenCV before 4.6 (layout of even row counts)"),
-]
-
-
-def target_of_form(
-    target: str | None,
-    pattern: str | None,
-    square_size: float | None,
-    marker_size: float | None,
-    dictionary: str | None,
-    legacy: bool = False,
-) -> Target:
-    """The target a form with images describes (422 naming what is missing or wrong)."""
-    if pattern is None or square_size is None:
-        raise UnprocessableError("'pattern' (like 9x6) and 'square_size' are required with images")
-    return make_target(
-        target or DEFAULT_TARGET, pattern, square_size, marker_size, dictionary, legacy
-    )
-
-
-def check_model(model: str, segments: int) -> str:
-    """The model key, validated by the one grammar (:mod:`calib.modelkeys`): a bad
-    key or K is a 422 naming it."""
-    spec = parse_model_key(model, segments)
-    return spec if isinstance(spec, str) else spec.key
-
-
-_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
-
-
-def upload_name(given: str | None, default: str) -> str:
-    """An uploaded file's name as it is kept (at most 255 characters; no control characters)."""
-    name = (given or default)[:255]
-    if _CONTROL.search(name):
-        raise UnprocessableError(f"file name {name!r} has control characters")
-    return name
-
-
-def progress_of(job: Job) -> Progress:
-    """A job's progress as the job bodies show it (calibrations and queued verifications)."""
-    return Progress(
-        stage=job.stage,
-        images_done=job.progress_done,
-        images_total=job.progress_total,
-        fraction=job.fraction,
-    )
 
 
 def summary(job: Job) -> CalibrationSummary:
@@ -182,62 +92,6 @@ def public(job: Job, arrays: bool = False) -> CalibrationPublic:
     return CalibrationPublic(**summary(job).model_dump(), detections=detections, result=result)
 
 
-def read_images(
-    files: list[UploadFile],
-    settings: Settings,
-    max_images: int,
-    what: str = "calibration",
-    setting: str = "UNDISTORT_MAX_IMAGES",
-    keep_pixels: int = 0,
-) -> tuple[list[Upload], list[tuple[str, NDArray[Any]]] | None]:
-    """The uploaded images of a job, each decoded once and checked (count, pixels per
-    image and in all, one common size) before anything is stored.
-
-    Args:
-        max_images: the most images, and ``setting`` the variable that says so.
-        what: the job's name in the errors ("calibration", "verification").
-        keep_pixels: the decoded images are returned too while they hold at most this
-            many pixels in all (a check answered at once); past it they are dropped.
-
-    Returns:
-        ``(uploads, decoded)``; ``decoded`` is None past ``keep_pixels``.
-    """
-    if len(files) > max_images:
-        raise TooLargeError(
-            f"{len(files)} images is over the limit of {max_images} per {what} ({setting})"
-        )
-    names = [upload_name(f.filename, f"image{i}") for i, f in enumerate(files)]
-    repeated = {n: c for n, c in Counter(names).items() if c > 1}
-    if repeated:
-        given = ", ".join(f"{n!r} {c} times" for n, c in repeated.items())
-        raise UnprocessableError(
-            f"image file names must be distinct, as each names its view in the results: {given}"
-        )
-    uploads, sizes = [], []
-    decoded: list[tuple[str, NDArray[Any]]] | None = []
-    pixels = 0
-    for name, f in zip(names, files, strict=True):
-        data = f.file.read()
-        if not data:
-            raise UnprocessableError(f"image {name!r} is empty")
-        check_image_pixels(data, name, settings.max_image_pixels)
-        image = decode_image(data, name)
-        sizes.append((name, (image.shape[1], image.shape[0])))
-        pixels += image.shape[0] * image.shape[1]
-        if pixels > settings.max_job_pixels:
-            raise TooLargeError(
-                f"the images up to {name!r} hold {pixels} pixels, over the limit of "
-                f"{settings.max_job_pixels} per {what} (UNDISTORT_MAX_JOB_PIXELS)"
-            )
-        uploads.append(Upload(name, data))
-        if decoded is not None and pixels <= keep_pixels:
-            decoded.append((name, image))
-        else:
-            decoded = None
-    common_image_size(sizes)  # 422 naming every size, before anything is stored
-    return uploads, decoded
-
-
 @router.post(
     "/cameras/{camera_id}/calibrations",
     status_code=202,
@@ -248,7 +102,6 @@ def create_calibration(
     store: StoreDep,
     jobs: JobsDep,
     settings: SettingsDep,
-    metrics: MetricsDep,
     images: Annotated[list[UploadFile] | None, File(description="images of the target")] = None,
     points: Annotated[
         UploadFile | None, File(description="a points JSON file instead of images")
@@ -263,7 +116,7 @@ def create_calibration(
     segments: Annotated[int, Form(ge=1, le=16)] = 2,
     inputs_from: Annotated[
         str | None,
-        Form(pattern=r"^[0-9a-f]{32}$", description="refit the stored inputs of this calibration"),
+        Form(pattern=JOB_ID_PATTERN, description="refit the stored inputs of this calibration"),
     ] = None,
     fix: Annotated[
         str | None,
@@ -289,46 +142,43 @@ def create_calibration(
             "send exactly one of: 'images' files, one 'points' file, or 'inputs_from' "
             f"(got {given or 'none'})"
         )
-    options: dict[str, object] = {
-        "model": check_model(model, segments),
-        "segments": segments,
-        "fix": sorted(parse_fix(fix)),
-        "outlier_rejection": outlier_rejection,
+    options = CalibrationOptions(
+        model=check_model(model, segments),
+        segments=segments,
+        fix=tuple(sorted(parse_fix(fix))),
+        outlier_rejection=outlier_rejection,
         # the job records the gate it is judged by (a retry is judged alike)
-        "quality": dict(settings.quality_thresholds),
-        "max_nfev": settings.calibration_max_evaluations,
-    }
+        quality=dict(settings.quality_thresholds),
+        max_nfev=settings.calibration_max_evaluations,
+    )
     uploads: list[Upload] = []
-    kind: InputKind = "images"
+    kind: InputKind = IMAGES
     if inputs_from is not None:
         source = store.get_job(inputs_from)
         if source.camera_id != camera_id:
             raise NotFoundError(f"calibration {inputs_from!r} of camera {camera_id!r} not found")
         kind = source.input_kind
+        was = CalibrationOptions.from_dict(source.options).target
         if target is None and pattern is None:  # the same target unless another is given
-            target = source.options.get("target", DEFAULT_TARGET)
-            pattern = source.options.get("pattern")
-            marker_size = marker_size or source.options.get("marker_size")
-            dictionary = dictionary or source.options.get("dictionary")
-            legacy = legacy or bool(source.options.get("legacy", False))
-        square_size = square_size or source.options.get("square_size")
+            target = was.get("target", DEFAULT_TARGET)
+            pattern = was.get("pattern")
+            marker_size = marker_size or was.get("marker_size")
+            dictionary = dictionary or was.get("dictionary")
+            legacy = legacy or bool(was.get("legacy", False))
+        square_size = square_size or was.get("square_size")
     if points is not None:
-        kind = "points"
+        kind = POINTS
         data = points.file.read()
         name = upload_name(points.filename, "points.json")
         # 422/413 before anything is stored
         check_points(parse_points(data, name), settings, settings.max_images)
         uploads = [Upload(name, data)]
-    elif kind == "images":
+    elif kind == IMAGES:
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
-        options.update(board.to_dict())
+        options = replace(options, target=board.to_dict())
         if images:
             uploads, _ = read_images(images, settings, settings.max_images)
-    job = store.create_job(
-        camera_id, options, kind, uploads, inputs_from=inputs_from, limits=queue_limits(settings)
-    )
-    jobs.wake()
-    metrics.jobs.labels("queued").inc()
+    job = jobs.submit(camera_id, options, kind, uploads, inputs_from=inputs_from)
     return CalibrationAccepted(calibration_id=job.id, status="queued")
 
 
@@ -362,17 +212,9 @@ def get_calibration(
     status_code=202,
     responses={**ERRORS, 409: {"model": ErrorBody}, **QUEUE_ERRORS},
 )
-def retry_calibration(
-    calibration_id: CalibrationPath,
-    store: StoreDep,
-    jobs: JobsDep,
-    settings: SettingsDep,
-    metrics: MetricsDep,
-) -> CalibrationAccepted:
+def retry_calibration(calibration_id: CalibrationPath, jobs: JobsDep) -> CalibrationAccepted:
     """Queue a failed or cancelled calibration again, from its stored inputs."""
-    job = store.requeue(calibration_id, queue_limits(settings))
-    jobs.wake()
-    metrics.jobs.labels("retried").inc()
+    job = jobs.retry(calibration_id)
     return CalibrationAccepted(calibration_id=job.id, status="queued")
 
 
@@ -380,33 +222,7 @@ def retry_calibration(
     "/calibrations/{calibration_id}/cancel",
     responses={**ERRORS, 409: {"model": ErrorBody}},
 )
-def cancel_calibration(
-    calibration_id: CalibrationPath, store: StoreDep, jobs: JobsDep, metrics: MetricsDep
-) -> CalibrationPublic:
+def cancel_calibration(calibration_id: CalibrationPath, jobs: JobsDep) -> CalibrationPublic:
     """Cancel a queued or running calibration; its worker is stopped (on whichever server
     runs it) within ``UNDISTORT_JOB_POLL_SECONDS``, and nothing of it is stored."""
-    job = store.cancel(calibration_id)
-    jobs.wake()
-    metrics.jobs.labels("cancelled").inc()
-    return public(job)
-
-
-def check_points(
-    points: PointsFile,
-    settings: Settings,
-    max_views: int,
-    what: str = "calibration",
-    setting: str = "UNDISTORT_MAX_IMAGES",
-) -> None:
-    """The per-job bounds on a points file: views as images (``max_views``, the variable
-    ``setting``), and all their points."""
-    if len(points.views) > max_views:
-        raise TooLargeError(
-            f"{len(points.views)} views is over the limit of {max_views} per {what} ({setting})"
-        )
-    total = sum(len(v.image_points) for v in points.views)
-    if total > settings.max_points:
-        raise TooLargeError(
-            f"the points file holds {total} image points, over the limit of "
-            f"{settings.max_points} per {what} (UNDISTORT_MAX_POINTS)"
-        )
+    return public(jobs.cancel(calibration_id))

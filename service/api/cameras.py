@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from fastapi import APIRouter, Response
 
-from fastapi import APIRouter, Path, Response
-
+from service.api.params import ERRORS, CameraPath
 from service.deps import JobsDep, PageQuery, StoreDep
 from service.records import Camera
-from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
+from service.schemas import CameraCreate, CameraPublic, ErrorBody
 
 router = APIRouter(prefix="/cameras", tags=["cameras"])
-
-CameraPath = Annotated[str, Path(pattern=CAMERA_ID_PATTERN, description="camera id")]
-ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 
 def public(camera: Camera) -> CameraPublic:

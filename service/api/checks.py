@@ -12,14 +12,15 @@ A verification of at most ``verify_sync_max_images`` images (or views) holding a
 most ``verify_sync_max_pixels`` pixels is answered at once (201). A larger one,
 up to ``verify_max_images`` and the per-job bounds of a calibration, is stored and
 queued as a job of the calibrations' queue (202 with a ``Location`` to poll): the
-same computation, run by :func:`service.jobs.run_verification`, stored alike.
+same computation, run by :func:`service.worker.run_verification`, stored alike.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
@@ -28,27 +29,27 @@ from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
 from calib.pointsfile import parse_points
 from calib.uncertainty import uncertainty_grid
 from calib.verify import Verification, verify, verify_detections
-from service.api.calibrations import (
+from service.api.params import (
+    ERRORS,
     QUEUE_ERRORS,
+    CameraPath,
     DictionaryForm,
     LegacyForm,
     MarkerForm,
     PatternForm,
     SquareForm,
     TargetForm,
-    check_points,
-    progress_of,
-    queue_limits,
-    read_images,
+    VerificationPath,
+    VersionQuery,
     target_of_form,
-    upload_name,
 )
-from service.api.cameras import ERRORS, CameraPath
+from service.api.uploads import check_points, read_images, upload_name
 from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
 from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
 from service.maps_service import MapsService
 from service.metrics import Metrics
+from service.options import VerificationOptions
 from service.records import SUCCEEDED, VERIFICATION, InputKind, Job, StoredVerification, Upload
 from service.schemas import (
     MAX_VERSION,
@@ -57,6 +58,7 @@ from service.schemas import (
     UncertaintyPublic,
     VerificationJobPublic,
     VerificationPublic,
+    progress_of,
 )
 from service.store import Store
 
@@ -67,10 +69,6 @@ MAX_GRID_SIDE = 256
 #: Most checks listed by ``GET /verifications``.
 MAX_LISTED = 500
 GRID_PATTERN = r"^\d{1,4}x\d{1,4}$"
-VersionQuery = Annotated[
-    int | None,
-    Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
-]
 SideQuery = Annotated[int | None, Query(ge=1, le=100_000)]
 _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
     **ERRORS,
@@ -88,9 +86,6 @@ _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
     413: {"model": ErrorBody, "description": "over UNDISTORT_VERIFY_MAX_IMAGES or a job bound"},
     **QUEUE_ERRORS,
 }
-VerificationPath = Annotated[
-    str, Path(pattern=r"^[0-9a-f]{32}$", description="verification (or its job's) id")
-]
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -162,12 +157,13 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
 
 def _job_public(job: Job, check: StoredVerification | None) -> VerificationJobPublic:
     """A queued verification's state: its job's, and its check once stored."""
+    options = VerificationOptions.from_dict(job.options)
     return VerificationJobPublic(
         id=job.id,
         camera_id=job.camera_id,
         status=job.status,
-        profile_version=int(job.options["profile_version"]),
-        max_rms_px=float(job.options["max_rms_px"]),
+        profile_version=options.profile_version,
+        max_rms_px=options.max_rms_px,
         input_kind=job.input_kind,
         progress=progress_of(job),
         error=None if job.error is None else public_detail(job.error),
@@ -228,7 +224,7 @@ def post_verify(
     sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
     bound = "UNDISTORT_VERIFY_MAX_IMAGES"
     input_kind: InputKind
-    options: dict[str, Any] = {"max_rms_px": threshold, "profile_version": record.version}
+    options = VerificationOptions(max_rms_px=threshold, profile_version=record.version)
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
@@ -256,12 +252,8 @@ def post_verify(
             detections = detect_images(decoded, board)
             result = verify_detections(profile, detections, board, threshold)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
-        options.update(board.to_dict())
-    job = store.create_job(
-        camera_id, options, input_kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
-    )
-    jobs.wake()
-    metrics.jobs.labels("queued").inc()
+        options = replace(options, target=board.to_dict())
+    job = jobs.submit(camera_id, options, input_kind, uploads)
     return JSONResponse(
         jsonable_encoder(_job_public(job, None)),
         status_code=202,
@@ -340,14 +332,10 @@ def cancel_verification(
     verification_id: VerificationPath,
     store: StoreDep,
     jobs: JobsDep,
-    metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Cancel a queued or running verification job (its worker stops, nothing is stored)."""
     _verification_job(store, camera_id, verification_id)
-    job = store.cancel(verification_id, kind=VERIFICATION)
-    jobs.wake()
-    metrics.jobs.labels("cancelled").inc()
-    return _job_public(job, None)
+    return _job_public(jobs.cancel(verification_id, kind=VERIFICATION), None)
 
 
 @router.post(
@@ -360,15 +348,10 @@ def retry_verification(
     verification_id: VerificationPath,
     store: StoreDep,
     jobs: JobsDep,
-    settings: SettingsDep,
-    metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Queue a failed or cancelled verification job again, from its stored inputs."""
     _verification_job(store, camera_id, verification_id)
-    job = store.requeue(verification_id, queue_limits(settings), kind=VERIFICATION)
-    jobs.wake()
-    metrics.jobs.labels("retried").inc()
-    return _job_public(job, None)
+    return _job_public(jobs.retry(verification_id, kind=VERIFICATION), None)
 
 
 def version_diff(

@@ -11,9 +11,8 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.maps import INTERPOLATIONS, remap_image
-from service.api.cameras import ERRORS, CameraPath
 from service.api.maps import AlphaQuery
-from service.api.profiles import VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep, SettingsDep
 from service.errors import UnprocessableError, UnsupportedMediaTypeError
 from service.imageinfo import check_image_pixels

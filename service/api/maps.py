@@ -6,8 +6,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Header, Query, Response
 
-from service.api.cameras import ERRORS, CameraPath
-from service.api.profiles import VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
 from service.maps_service import MapsRequest
 

@@ -19,9 +19,8 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from calib.projection import distort_points, undistort_points
-from service.api.cameras import ERRORS, CameraPath
 from service.api.maps import AlphaQuery, HeightQuery, WidthQuery
-from service.api.profiles import VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
 from service.maps_service import MapsService
 from service.schemas import DistortPointsRequest, PointsRequest, PointsResponse

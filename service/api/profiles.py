@@ -10,20 +10,16 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.profile import Profile, detect_format, read_profile, write_profile
-from service.api.cameras import ERRORS, CameraPath
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
-from service.schemas import MAX_VERSION, ActivateRequest, ErrorBody, ProfileVersionPublic
+from service.schemas import ActivateRequest, ErrorBody, ProfileVersionPublic
 from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
 
 ProfileFormat = Literal["json", "opencv-yaml", "ros-yaml"]
-VersionQuery = Annotated[
-    int | None,
-    Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
-]
 
 
 _PROFILE_BODY = {

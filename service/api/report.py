@@ -21,8 +21,7 @@ from fastapi import APIRouter, Header, Request, Response
 from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
 from calib.detect import Detection, decode_image, target_from_dict
 from calib.profile import Profile
-from service.api.cameras import ERRORS, CameraPath
-from service.api.profiles import VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
 from service.records import Job, ProfileVersion

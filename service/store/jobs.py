@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import cast
 
 from sqlalchemy import func, null, select, text
 from sqlalchemy.orm import Session
 
-from calib.detect import target_from_dict
-from calib.errors import InvalidInputError
 from service.db import (
     BlobRow,
     CalibrationInputRow,
@@ -24,6 +22,7 @@ from service.db import (
     utcnow,
 )
 from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
+from service.options import JobOptions, options_of
 from service.records import (
     CALIBRATION,
     CANCELLED,
@@ -45,15 +44,6 @@ from service.store.queue import to_queue
 
 #: Key of the PostgreSQL advisory lock that makes the queue bound exact across replicas.
 _QUEUE_LOCK_KEY = 0x756E6471  # "undq"
-
-
-def detection_key(options: dict[str, Any]) -> str | None:
-    """The key of an image job's stored detections: its target's description
-    (None when the options describe no valid target)."""
-    try:
-        return target_from_dict(options).description
-    except InvalidInputError:
-        return None
 
 
 def _check_camera_jobs(s: Session, camera_id: str, limits: QueueLimits) -> None:
@@ -79,15 +69,14 @@ class Jobs(StoreBase):
     def create_job(
         self,
         camera_id: str,
-        options: dict[str, Any],
+        options: JobOptions,
         input_kind: InputKind,
         uploads: Sequence[Upload] = (),
         inputs_from: str | None = None,
         limits: QueueLimits | None = None,
-        kind: JobKind = CALIBRATION,
     ) -> Job:
-        """Queue a job (a calibration, or a verification with ``kind``) with its inputs
-        stored (by sha256) in the same transaction.
+        """Queue a job (its kind is its options': a calibration or a verification) with
+        its inputs stored (by sha256) in the same transaction.
 
         ``inputs_from`` reuses the inputs of an earlier calibration of the same
         camera instead of ``uploads`` (refitting another model needs no upload).
@@ -98,6 +87,7 @@ class Jobs(StoreBase):
         """
         now = utcnow()
         cid = uuid.uuid4().hex
+        kind = options.kind
 
         def work(s: Session) -> None:
             camera_row(s, camera_id, lock=True)
@@ -130,7 +120,7 @@ class Jobs(StoreBase):
                 kind=kind,
                 camera_id=camera_id,
                 status=QUEUED,
-                options=options,
+                options=options.to_dict(),
                 input_kind=stored_kind,
                 stage="queued",
                 progress_done=0,
@@ -185,7 +175,11 @@ class Jobs(StoreBase):
                 .order_by(CalibrationInputRow.position)
             ).all()
             inputs = [StoredInput(p, n, h, z, d) for p, n, h, z, d in found]
-            key = detection_key(row.options) if row.input_kind == IMAGES else None
+            key = (
+                options_of(row.kind, row.options).detection_key
+                if row.input_kind == IMAGES
+                else None
+            )
             det_rows = (
                 s.execute(
                     select(DetectionRow.sha256, DetectionRow.result).where(

@@ -20,11 +20,13 @@ from sqlalchemy.exc import OperationalError
 from calib.calibrate import calibrate, views_from_detections
 from calib.detect import ChessboardTarget, decode_image
 from service.db import ServerRow
-from service.jobs import JobRunner, run_calibration
+from service.jobs import JobRunner
 from service.main import create_app
 from service.migrations import upgrade
+from service.options import CalibrationOptions
 from service.records import RELEASED_STAGE, Claim, Upload
 from service.store import Store
+from service.worker import run_calibration
 from tests.support import boards
 from tests.support.jobs import job_workers
 from tests.support.procs import alive
@@ -135,7 +137,9 @@ def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     gone = dead.register_server()
     job = dead.create_job(
         CAM,
-        {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0},
+        CalibrationOptions.from_dict(
+            {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
+        ),
         "images",
         [Upload(n, b) for n, b in board_images],
     )
@@ -296,7 +300,12 @@ def test_a_job_survives_progress_writes_failing(
     store.create_camera(CAM)
     sid = store.register_server()
     options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-    job = store.create_job(CAM, options, "images", [Upload(n, b) for n, b in board_images])
+    job = store.create_job(
+        CAM,
+        CalibrationOptions.from_dict(options),
+        "images",
+        [Upload(n, b) for n, b in board_images],
+    )
     claim = store.claim_next(sid, lease_seconds=60)
     assert claim is not None and claim.cid == job.id
     assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
@@ -314,7 +323,7 @@ def claimed_job(tmp_path: Path, **settings: Any) -> Iterator[tuple[Store, JobRun
     runner = JobRunner(store, config)
     runner.start()
     try:
-        store.create_job(CAM, {}, "images", [Upload("a.png", b"x")])
+        store.create_job(CAM, CalibrationOptions(), "images", [Upload("a.png", b"x")])
         claim = store.claim_next(runner.server_id, lease_seconds=60)
         assert claim is not None
         yield store, runner, claim
@@ -368,7 +377,7 @@ def running_job(
     try:
         options = {"model": "all", "segments": 2, "pattern": "9x6", "square_size": 1.0}
         images = [Upload(n, b) for n, b in board_images]
-        cid = store.create_job(CAM, options, "images", images).id
+        cid = store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
         runner.wake()
         wait_for(lambda: store.get_job(cid).status == "running", 60, "the job to run")
         (worker,) = wait_for(lambda: job_workers(os.getpid()), 60, "its worker")
@@ -409,7 +418,7 @@ def test_a_worker_that_dies_fails_its_job_and_the_next_job_runs(
         assert store.get_job(cid).error == "the worker process died (exit code -9)"
         options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
         images = [Upload(n, b) for n, b in board_images]
-        after = store.create_job(CAM, options, "images", images).id
+        after = store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
         runner.wake()
         wait_for(lambda: store.get_job(after).status == "succeeded", 120, "the next job")
         assert store.get_job(after).profile_version == 1

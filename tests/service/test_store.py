@@ -16,6 +16,7 @@ from sqlalchemy import event, text
 from service.db import Base
 from service.errors import ConflictError, NotFoundError, QueueFullError, TooManyJobsError
 from service.migrations import upgrade
+from service.options import CalibrationOptions
 from service.records import (
     CANCELLED,
     FAILED,
@@ -177,7 +178,11 @@ def test_concurrent_versions_have_no_gap_or_duplicate(db_url: str, store: Store)
 def _job(store: Store, camera: str = "c", limits: QueueLimits | None = None) -> str:
     uploads = [Upload("a.png", b"first"), Upload("b.png", b"second"), Upload("c.png", b"first")]
     job = store.create_job(
-        camera, {"pattern": "9x6", "square_size": 1.0}, "images", uploads, limits=limits
+        camera,
+        CalibrationOptions.from_dict({"pattern": "9x6", "square_size": 1.0}),
+        "images",
+        uploads,
+        limits=limits,
     )
     return job.id
 
@@ -202,11 +207,11 @@ def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
 def test_refit_reuses_inputs_without_upload(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
-    refit = store.create_job("c", {"model": "r2r4"}, "images", inputs_from=cid)
+    refit = store.create_job("c", CalibrationOptions(model="r2r4"), "images", inputs_from=cid)
     assert [i.sha256 for i in refit.inputs] == [i.sha256 for i in store.get_job(cid).inputs]
     store.create_camera("d")
     with pytest.raises(NotFoundError):
-        store.create_job("d", {}, "images", inputs_from=cid)
+        store.create_job("d", CalibrationOptions(), "images", inputs_from=cid)
 
 
 def test_detections_are_kept_per_image_and_pattern(store: Store) -> None:
@@ -465,7 +470,7 @@ def test_delete_camera_removes_everything_it_owned(store: Store) -> None:
     sha = store.get_job(cid).inputs[0].sha256
     store.put_detection(sha, "chessboard 9x6", {"corners": None})
     store.add_profile_version("c", "{}", "import")
-    store.create_job("keep", {}, "images", [Upload("x.png", b"second")])
+    store.create_job("keep", CalibrationOptions(), "images", [Upload("x.png", b"second")])
     store.delete_camera("c")
     snap = snapshot(store)
     assert [r[0] for r in snap["cameras"]] == ["keep"]
@@ -493,7 +498,9 @@ def test_concurrent_uploads_of_one_image_store_it_once(db_url: str, store: Store
 
     def upload(k: int) -> None:
         for _ in range(3):
-            others[k].create_job(f"c{k}", {}, "images", [Upload("same.png", b"same bytes")])
+            others[k].create_job(
+                f"c{k}", CalibrationOptions(), "images", [Upload("same.png", b"same bytes")]
+            )
 
     run_together(upload, len(others))
     for s in others:

@@ -29,6 +29,7 @@ from calib.simulate import chessboard_camera, render_chessboards
 from calib.verify import Verification, verify, verify_detections
 from service.main import create_app
 from service.migrations import upgrade
+from service.options import VerificationOptions
 from service.records import VERIFICATION, Upload
 from service.store import Store
 from tests.support import boards
@@ -280,7 +281,7 @@ def test_a_dead_servers_verification_is_taken_over_from_stored_inputs(
     gone = dead.register_server()
     options = {**BOARD.to_dict(), "max_rms_px": 1.0, "profile_version": 1}
     uploads = [Upload(n, b) for n, b in board_images]
-    job = dead.create_job(CAM, options, "images", uploads, kind=VERIFICATION)
+    job = dead.create_job(CAM, VerificationOptions.from_dict(options), "images", uploads)
     claim = dead.claim_next(gone, lease_seconds=60)
     assert claim is not None and claim.kind == VERIFICATION
     dead.unregister_server(gone)

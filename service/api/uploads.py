@@ -1,0 +1,108 @@
+"""Reading a job's uploads: file names, images decoded once and checked, points files.
+
+Every per-job bound (count, pixels per image and in all, one common size, points)
+is checked here, before anything is stored.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from typing import Any
+
+from fastapi import UploadFile
+from numpy.typing import NDArray
+
+from calib.detect import common_image_size, decode_image
+from calib.pointsfile import PointsFile
+from service.errors import TooLargeError, UnprocessableError
+from service.imageinfo import check_image_pixels
+from service.records import Upload
+from service.settings import Settings
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def upload_name(given: str | None, default: str) -> str:
+    """An uploaded file's name as it is kept (at most 255 characters; no control characters)."""
+    name = (given or default)[:255]
+    if _CONTROL.search(name):
+        raise UnprocessableError(f"file name {name!r} has control characters")
+    return name
+
+
+def read_images(
+    files: list[UploadFile],
+    settings: Settings,
+    max_images: int,
+    what: str = "calibration",
+    setting: str = "UNDISTORT_MAX_IMAGES",
+    keep_pixels: int = 0,
+) -> tuple[list[Upload], list[tuple[str, NDArray[Any]]] | None]:
+    """The uploaded images of a job, each decoded once and checked (count, pixels per
+    image and in all, one common size) before anything is stored.
+
+    Args:
+        max_images: the most images, and ``setting`` the variable that says so.
+        what: the job's name in the errors ("calibration", "verification").
+        keep_pixels: the decoded images are returned too while they hold at most this
+            many pixels in all (a check answered at once); past it they are dropped.
+
+    Returns:
+        ``(uploads, decoded)``; ``decoded`` is None past ``keep_pixels``.
+    """
+    if len(files) > max_images:
+        raise TooLargeError(
+            f"{len(files)} images is over the limit of {max_images} per {what} ({setting})"
+        )
+    names = [upload_name(f.filename, f"image{i}") for i, f in enumerate(files)]
+    repeated = {n: c for n, c in Counter(names).items() if c > 1}
+    if repeated:
+        given = ", ".join(f"{n!r} {c} times" for n, c in repeated.items())
+        raise UnprocessableError(
+            f"image file names must be distinct, as each names its view in the results: {given}"
+        )
+    uploads, sizes = [], []
+    decoded: list[tuple[str, NDArray[Any]]] | None = []
+    pixels = 0
+    for name, f in zip(names, files, strict=True):
+        data = f.file.read()
+        if not data:
+            raise UnprocessableError(f"image {name!r} is empty")
+        check_image_pixels(data, name, settings.max_image_pixels)
+        image = decode_image(data, name)
+        sizes.append((name, (image.shape[1], image.shape[0])))
+        pixels += image.shape[0] * image.shape[1]
+        if pixels > settings.max_job_pixels:
+            raise TooLargeError(
+                f"the images up to {name!r} hold {pixels} pixels, over the limit of "
+                f"{settings.max_job_pixels} per {what} (UNDISTORT_MAX_JOB_PIXELS)"
+            )
+        uploads.append(Upload(name, data))
+        if decoded is not None and pixels <= keep_pixels:
+            decoded.append((name, image))
+        else:
+            decoded = None
+    common_image_size(sizes)  # 422 naming every size, before anything is stored
+    return uploads, decoded
+
+
+def check_points(
+    points: PointsFile,
+    settings: Settings,
+    max_views: int,
+    what: str = "calibration",
+    setting: str = "UNDISTORT_MAX_IMAGES",
+) -> None:
+    """The per-job bounds on a points file: views as images (``max_views``, the variable
+    ``setting``), and all their points."""
+    if len(points.views) > max_views:
+        raise TooLargeError(
+            f"{len(points.views)} views is over the limit of {max_views} per {what} ({setting})"
+        )
+    total = sum(len(v.image_points) for v in points.views)
+    if total > settings.max_points:
+        raise TooLargeError(
+            f"the points file holds {total} image points, over the limit of "
+            f"{settings.max_points} per {what} (UNDISTORT_MAX_POINTS)"
+        )

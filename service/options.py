@@ -1,0 +1,122 @@
+"""What a job is asked to do: one typed class per job kind.
+
+The routes build them, the store keeps them as their flat JSON (:meth:`to_dict`,
+as jobs have always been stored, so older rows read the same), and the worker
+reads them back with :meth:`from_dict`, where the defaults of an older row's
+missing fields are written once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from calib.detect import Target, target_from_dict
+from calib.errors import InvalidInputError
+from calib.refine import MAX_NFEV
+from service.records import CALIBRATION, VERIFICATION, JobKind
+
+#: The fields of a target's description (:meth:`calib.detect.Target.to_dict`).
+TARGET_FIELDS = ("target", "pattern", "square_size", "marker_size", "dictionary", "legacy")
+
+
+def _target_fields(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: data[k] for k in TARGET_FIELDS if k in data}
+
+
+@dataclass(frozen=True)
+class _WithTarget:
+    #: The target's description (empty for a points job).
+    target: dict[str, Any] = field(default_factory=dict)
+
+    def board(self) -> Target:
+        """The target the images show.
+
+        Raises:
+            InvalidInputError: the description is missing or malformed.
+        """
+        return target_from_dict(self.target)
+
+    @property
+    def detection_key(self) -> str | None:
+        """The key of the job's stored detections: its target's description (None when
+        it describes no valid target)."""
+        if not self.target:
+            return None
+        try:
+            return self.board().description
+        except InvalidInputError:
+            return None
+
+
+@dataclass(frozen=True)
+class CalibrationOptions(_WithTarget):
+    """A calibration: the model asked for, what is held, and the gate it is judged by."""
+
+    model: str = "piecewise"
+    segments: int = 2
+    fix: tuple[str, ...] = ()
+    outlier_rejection: bool = True
+    #: The quality gate's thresholds at submission (a retry is judged alike).
+    quality: dict[str, Any] = field(default_factory=dict)
+    max_nfev: int = MAX_NFEV
+
+    kind: JobKind = field(default=CALIBRATION, init=False, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model,
+            "segments": self.segments,
+            "fix": list(self.fix),
+            "outlier_rejection": self.outlier_rejection,
+            "quality": dict(self.quality),
+            "max_nfev": self.max_nfev,
+            **self.target,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CalibrationOptions:
+        return cls(
+            target=_target_fields(data),
+            model=str(data.get("model", "piecewise")),
+            segments=int(data.get("segments", 2)),
+            fix=tuple(data.get("fix") or ()),
+            outlier_rejection=bool(data.get("outlier_rejection", True)),
+            quality=dict(data.get("quality") or {}),
+            max_nfev=int(data.get("max_nfev", MAX_NFEV)),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class VerificationOptions(_WithTarget):
+    """A queued drift check: the profile version it checks against and its threshold."""
+
+    profile_version: int
+    max_rms_px: float
+
+    kind: JobKind = field(default=VERIFICATION, init=False, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "max_rms_px": self.max_rms_px,
+            "profile_version": self.profile_version,
+            **self.target,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> VerificationOptions:
+        return cls(
+            target=_target_fields(data),
+            profile_version=int(data["profile_version"]),
+            max_rms_px=float(data["max_rms_px"]),
+        )
+
+
+JobOptions = CalibrationOptions | VerificationOptions
+
+
+def options_of(kind: str, data: dict[str, Any]) -> JobOptions:
+    """The typed options of a stored job of ``kind``."""
+    if kind == VERIFICATION:
+        return VerificationOptions.from_dict(data)
+    return CalibrationOptions.from_dict(data)

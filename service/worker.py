@@ -1,0 +1,307 @@
+"""The worker process side of jobs: what runs one claimed job to its end.
+
+A job worker process (:func:`worker_main`, started by :class:`service.jobs.JobRunner`)
+takes claims from its server over a pipe, one at a time. It reads the inputs back
+from the database, detects the target (stored per image and target, so a refit
+or a retry does not detect again), calibrates or verifies, and writes progress
+and the result through its own :class:`~service.store.Store`, each write
+conditional on its :class:`~service.records.Claim`; the new profile version and
+the job's success are one transaction. A worker whose server is gone (killed)
+ends itself: its job is taken over when its lease runs out.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from typing import Any
+
+from sqlalchemy.exc import SQLAlchemyError
+
+from calib.calibrate import calibrate, views_from_detections
+from calib.detect import Detection, Target, decode_image
+from calib.errors import CalibError
+from calib.jsonsafe import json_safe
+from calib.pointsfile import parse_points
+from calib.profile import Profile
+from calib.quality import FAIL, PASS, QualityPolicy, Verdict
+from calib.verify import verify, verify_detections
+from service.errors import NotFoundError
+from service.options import CalibrationOptions, VerificationOptions
+from service.records import (
+    CALIBRATION,
+    FAILED,
+    POINTS,
+    REJECTED,
+    SUCCEEDED,
+    VERIFICATION,
+    Claim,
+    InputKind,
+    StoredInput,
+)
+from service.store import Store
+
+log = logging.getLogger(__name__)
+
+#: Share of the progress fraction spent detecting corners (the rest is fitting).
+DETECT_SHARE = 0.3
+#: The same for a verification, whose fit (the poses only) is quick.
+VERIFY_DETECT_SHARE = 0.9
+#: Seconds between progress writes of the fitting stage.
+PROGRESS_INTERVAL = 0.25
+
+
+def set_decoder_limit(max_pixels: int) -> None:
+    """Tell OpenCV's image decoders the largest image they may allocate."""
+    os.environ["OPENCV_IO_MAX_IMAGE_PIXELS"] = str(int(max_pixels))
+
+
+#: The server process that started this worker (None outside a worker).
+_server_pid: int | None = None
+#: Set by an HTTP worker of `undistort serve --workers N` for its job workers: the
+#: supervisor's pid. A job worker also ends when the supervisor is gone, without
+#: waiting for its HTTP worker to notice (up to a poll interval later).
+SUPERVISOR_ENV = "UNDISTORT_SUPERVISOR_PID"
+
+
+def exit_with_parent(parent: int, interval: float = 1.0) -> None:
+    """Poll (in a daemon thread) and end this process once ``parent`` is gone."""
+    while True:
+        time.sleep(interval)
+        _exit_if_orphaned(parent)
+
+
+def _parent_of(pid: int) -> int | None:
+    """The parent pid of ``pid`` from /proc (None where it cannot be read)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            stat = fh.read()
+    except OSError:
+        return None
+    return int(stat.rsplit(")", 1)[1].split()[1])  # the name (field 2) may hold spaces
+
+
+def supervisor_gone() -> bool:
+    """In an HTTP worker of `serve --workers N`: whether its supervisor was killed."""
+    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
+    return bool(supervisor) and os.getppid() != supervisor
+
+
+def _exit_if_orphaned(parent: int | None) -> None:
+    """End this worker now if its server is gone (killed): its job is taken over anyway.
+
+    "Gone" is seen as re-parenting (a killed process may linger as a zombie):
+    this process's parent changed, or, under a supervisor, the parent's parent did.
+    """
+    if parent is None:
+        return
+    if os.getppid() != parent:
+        os._exit(3)
+    supervisor = int(os.environ.get(SUPERVISOR_ENV) or 0)
+    if supervisor and parent != supervisor and _parent_of(parent) not in (None, supervisor):
+        os._exit(3)
+
+
+def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
+    """A job worker process: run the claims its server sends, one at a time, until None."""
+    global _server_pid
+    set_decoder_limit(max_pixels)
+    store = Store(url)
+    _server_pid = os.getppid()
+    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
+    while True:
+        try:
+            claim = conn.recv()
+        except (EOFError, OSError):
+            return
+        if claim is None:
+            return
+        conn.send(run_job(store, claim))
+
+
+def run_job(store: Store, claim: Claim) -> str:
+    """Run one claimed job of any kind to the end; returns its final status.
+
+    Library errors (bad images, no board found, a fit that failed) make the
+    job fail with their message; the store keeps the inputs for a retry.
+    """
+    try:
+        return RUNNERS[claim.kind](store, claim)
+    except NotFoundError:
+        return "dropped"  # deleted with its camera meanwhile
+    except CalibError as exc:
+        store.fail(claim, str(exc))
+        return FAILED
+    except Exception as exc:  # a bug: keep the worker alive and say what happened
+        log.exception("%s %s crashed", claim.kind, claim.cid)
+        store.fail(claim, f"internal error: {type(exc).__name__}: {exc}")
+        return FAILED
+
+
+def run_calibration(store: Store, claim: Claim) -> str:
+    """Run one claimed calibration to the end (errors raised: :func:`run_job` records
+    them); returns its final status."""
+    job = store.get_job(claim.cid)
+    options = CalibrationOptions.from_dict(job.options)
+    inputs = store.load_inputs(claim.cid)
+    views, image_size, detections = _views(store, claim, options, job.input_kind, inputs)
+    result = _fit(store, claim, views, image_size, options)
+    best = getattr(result, "best", result)
+    document = best.to_profile().to_json()
+    summary = json_safe(result.to_dict())
+    if detections is not None:
+        summary["detections"] = detections
+    verdict = best.verdict or Verdict(PASS)
+    summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
+    # The quality gate: a failed fit is stored for inspection, never activated.
+    rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
+    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
+    version = store.succeed(claim, summary, document, rejected=rejected)
+    if version is None:
+        return "dropped"
+    return REJECTED if rejected else SUCCEEDED
+
+
+def run_verification(store: Store, claim: Claim) -> str:
+    """Run one claimed verification to the end; returns its final status.
+
+    The same computation as ``POST /verify`` answers at once (:func:`calib.verify.verify`
+    on the same detection), against the profile version named when it was queued.
+    The check and the job's end are one transaction (:meth:`Store.succeed_verification`);
+    a library error (no board found, a pose that cannot be fitted) is raised, and
+    :func:`run_job` fails the job with its message: no check is stored.
+    """
+    job = store.get_job(claim.cid, kind=VERIFICATION)
+    options = VerificationOptions.from_dict(job.options)
+    record = store.get_profile(job.camera_id, options.profile_version)
+    profile = Profile.from_json(record.document)
+    inputs = store.load_inputs(claim.cid)
+    threshold = options.max_rms_px
+    if job.input_kind == POINTS:
+        _report(store, claim, "reading points", 0, 0, 0.0)
+        points = parse_points(inputs[0].data or b"", inputs[0].name)
+        _report(store, claim, "fitting poses", fraction=0.5)
+        result = verify(profile, list(points.views), points.image_size, threshold)
+    else:
+        target = options.board()
+        detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
+        _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
+        result = verify_detections(profile, detections, target, threshold)
+    _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
+    if not store.succeed_verification(claim, json_safe(result.to_dict())):
+        return "dropped"
+    return SUCCEEDED
+
+
+#: What a worker runs for a claim of each job kind.
+RUNNERS: dict[str, Callable[[Store, Claim], str]] = {
+    CALIBRATION: run_calibration,
+    VERIFICATION: run_verification,
+}
+
+
+def _report(
+    store: Store,
+    claim: Claim,
+    stage: str,
+    done: int | None = None,
+    total: int | None = None,
+    fraction: float | None = None,
+) -> None:
+    """Write progress, best effort: a database outage must not end a running job."""
+    try:
+        store.set_progress(claim, stage, done, total, fraction)
+    except SQLAlchemyError as exc:
+        log.warning("calibration %s: progress not recorded: %s", claim.cid, type(exc).__name__)
+
+
+def _views(
+    store: Store,
+    claim: Claim,
+    options: CalibrationOptions,
+    kind: InputKind,
+    inputs: list[StoredInput],
+) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
+    if kind == POINTS:
+        _report(store, claim, "reading points", 0, 0, 0.0)
+        points = parse_points(inputs[0].data or b"", inputs[0].name)
+        return list(points.views), points.image_size, None
+
+    target = options.board()
+    detections = _detections(store, claim, target, inputs, DETECT_SHARE)
+    views, size = views_from_detections(detections, target)
+    summary = [
+        {
+            "name": d.name,
+            "ok": bool(d.ok),
+            "points": None if d.corners is None else len(d.corners),
+            "reason": d.reason,
+        }
+        for d in detections
+    ]
+    # Each view carries its image's hash: the quality gate names copies of one image.
+    found = [
+        item.sha256 for item, d in zip(inputs, detections, strict=True) if d.corners is not None
+    ]
+    views = [replace(v, sha256=sha) for v, sha in zip(views, found, strict=True)]
+    return views, size, summary
+
+
+def _detections(
+    store: Store, claim: Claim, target: Target, inputs: list[StoredInput], share: float
+) -> list[Detection]:
+    """The target found in each stored image, reusing stored detections; the progress
+    fraction goes from 0 to ``share`` over the images."""
+    key = target.description
+    total = len(inputs)
+    _report(store, claim, "detecting corners", 0, total, 0.0)
+    detections = []
+    for i, item in enumerate(inputs):
+        # A detection belongs to the image's content and the target; its name is
+        # this upload's (the same bytes may have been uploaded under another name,
+        # for another camera).
+        cached = store.get_detection(item.sha256, key)
+        if cached is not None:
+            det = Detection.from_dict(cached, name=item.name)
+        else:
+            det = target.detect(decode_image(item.data or b"", item.name), item.name)
+            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
+        detections.append(det)
+        _report(store, claim, "detecting corners", i + 1, total, share * (i + 1) / total)
+    return detections
+
+
+def _fit(
+    store: Store,
+    claim: Claim,
+    views: list[Any],
+    image_size: tuple[int, int],
+    options: CalibrationOptions,
+) -> Any:
+    start = DETECT_SHARE if options.target else 0.0
+    last = [0.0]
+
+    def progress(stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= PROGRESS_INTERVAL:
+            last[0] = now
+            f = start + (1.0 - start) * min(max(float(fraction), 0.0), 1.0)
+            _report(store, claim, stage[:32], fraction=f)
+
+    _report(store, claim, "fitting", fraction=start)
+    return calibrate(
+        views,
+        image_size,
+        options.model,
+        segments=options.segments,
+        progress=progress,
+        fix=options.fix,
+        outlier_rejection=options.outlier_rejection,
+        max_nfev=options.max_nfev,
+        quality=QualityPolicy().with_overrides(options.quality),
+    )
