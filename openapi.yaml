@@ -264,6 +264,14 @@ paths:
           type: string
           default: json
           title: Format
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
       responses:
         '200':
           description: the profile document
@@ -282,6 +290,8 @@ paths:
         '422':
           content: *id001
           description: Unprocessable Entity
+        '304':
+          description: not modified (If-None-Match matched the ETag)
         '401':
           description: a bearer token is needed (the route's role has tokens set)
           content: *id001

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Query, Response
 
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
 from service.maps_service import MapsRequest
@@ -31,7 +32,7 @@ AlphaQuery = Annotated[
             "content": {NPZ: {"schema": {"type": "string", "format": "binary"}}},
             "description": "numpy .npz with map1, map2, camera_matrix, roi",
         },
-        304: {"description": "not modified (If-None-Match matched the ETag)"},
+        **NOT_MODIFIED,
     },
 )
 def get_maps(
@@ -43,7 +44,7 @@ def get_maps(
     direction: Literal["undistort", "distort"] = "undistort",
     map_type: Literal["float32", "fixed16"] = "float32",
     version: VersionQuery = None,
-    if_none_match: Annotated[str | None, Header()] = None,
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The maps of the active (or given) profile version for ``cv2.remap``.
 
@@ -56,12 +57,8 @@ def get_maps(
     )
     etag = maps.etag(record, request)
     headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
-    if if_none_match is not None and _matches(if_none_match, etag):
-        return Response(status_code=304, headers=headers)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     cached, _ = maps.maps(record, profile, request)
     return Response(cached.npz, media_type=NPZ, headers=headers)
-
-
-def _matches(if_none_match: str, etag: str) -> bool:
-    tags = [t.strip().removeprefix("W/") for t in if_none_match.split(",")]
-    return "*" in tags or etag in tags

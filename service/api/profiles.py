@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.profile import Profile, detect_format, read_profile, write_profile
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
@@ -42,8 +43,11 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
     )
 
 
-def _version_headers(v: ProfileVersion) -> dict[str, str]:
-    return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}"'}
+def _version_headers(v: ProfileVersion, format: ProfileFormat = "json") -> dict[str, str]:
+    """A version's headers; each format of it is its own representation with its own ETag
+    (the JSON keeps the tag it always had)."""
+    suffix = "" if format == "json" else f"-{format}"
+    return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}{suffix}"'}
 
 
 @router.get(
@@ -54,6 +58,7 @@ def _version_headers(v: ProfileVersion) -> dict[str, str]:
             "content": {"application/json": {}, "application/yaml": {"schema": {"type": "string"}}},
             "description": "the profile document",
         },
+        **NOT_MODIFIED,
     },
 )
 def get_profile(
@@ -61,10 +66,14 @@ def get_profile(
     maps: MapsDep,
     version: VersionQuery = None,
     format: ProfileFormat = "json",
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML."""
     record, profile = maps.profile(camera_id, version)
-    headers = _version_headers(record)
+    headers = _version_headers(record, format)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     if format == "json":
         return Response(record.document, media_type="application/json", headers=headers)
     # JSON is the stored document itself; the YAML formats are written by calib.profile

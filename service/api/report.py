@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Header, Request, Response
+from fastapi import APIRouter, Request, Response
 
 from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
 from calib.detect import Detection, decode_image, target_from_dict
 from calib.profile import Profile
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
@@ -54,7 +55,7 @@ def report_cache(request: Request) -> ByteLRU[bytes]:
     responses={
         **ERRORS,
         200: {"content": {"text/html": {"schema": {"type": "string"}}}, "description": "HTML"},
-        304: {"description": "not modified (If-None-Match matched the ETag)"},
+        **NOT_MODIFIED,
     },
 )
 def get_report(
@@ -62,14 +63,15 @@ def get_report(
     request: Request,
     store: StoreDep,
     version: VersionQuery = None,
-    if_none_match: Annotated[str | None, Header()] = None,
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The calibration report of the active (or given) version: one HTML page, images inline."""
     record = store.get_profile(camera_id, version)
     etag = report_etag(record)
     headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
-    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")]:
-        return Response(status_code=304, headers=headers)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     body, _ = report_cache(request).get_or_build(
         etag, lambda: render_report(store, record).encode("utf-8")
     )
