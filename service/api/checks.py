@@ -25,7 +25,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
 from calib.calibrate import detect_images
-from calib.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
+from calib.diff import DEFAULT_GRID
 from calib.pointsfile import parse_points
 from calib.uncertainty import uncertainty_grid
 from calib.verify import Verification, verify, verify_detections
@@ -45,9 +45,9 @@ from service.api.params import (
 )
 from service.api.uploads import check_points, read_images, upload_name
 from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
+from service.diffs import version_diff
 from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
-from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.options import VerificationOptions
 from service.records import SUCCEEDED, VERIFICATION, InputKind, Job, StoredVerification, Upload
@@ -352,33 +352,6 @@ def retry_verification(
     """Queue a failed or cancelled verification job again, from its stored inputs."""
     _verification_job(store, camera_id, verification_id)
     return _job_public(jobs.retry(verification_id, kind=VERIFICATION), None)
-
-
-def version_diff(
-    maps: MapsService,
-    camera_id: str,
-    to_version: int | None,
-    from_version: int | None,
-    size: tuple[int, int] | None = None,
-    grid: tuple[int, int] = DEFAULT_GRID,
-) -> tuple[int, int, ProjectionDiff]:
-    """``(from, to, diff)`` of ``from_version`` (default: the one ``to_version``
-    replaced) to ``to_version`` (default: the active one).
-
-    Raises:
-        NotFoundError: no such version, or no ``from`` and ``to`` replaced none.
-    """
-    to_record, to_profile = maps.profile(camera_id, to_version)
-    if from_version is None:
-        from_version = to_record.previous_version
-        if from_version is None:
-            raise NotFoundError(
-                f"version {to_record.version} of camera {camera_id!r} replaced no version; "
-                "give 'from'"
-            )
-    from_record, from_profile = maps.profile(camera_id, from_version)
-    diff = projection_diff(from_profile, to_profile, size, grid)
-    return from_record.version, to_record.version, diff
 
 
 FromQuery = Annotated[

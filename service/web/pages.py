@@ -19,10 +19,10 @@ from fastapi.responses import HTMLResponse
 from calib.detect import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from calib.errors import CalibError
 from calib.modelkeys import model_key_choices
-from service.api.checks import version_diff
 from service.api.params import CameraPath
 from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
+from service.diffs import version_diff
 from service.errors import NotFoundError
 from service.maps_service import MapsService
 from service.records import Camera, ProfileVersion, StoredVerification
