@@ -1,4 +1,4 @@
-"""A thread-safe LRU cache of serialised maps, bounded in bytes."""
+"""The service's one bounded cache: a thread-safe LRU, bounded in bytes or in entries."""
 
 from __future__ import annotations
 
@@ -19,6 +19,8 @@ class ByteLRU(Generic[V]):
     """
 
     def __init__(self, limit: int, size_of: Callable[[V], int]) -> None:
+        """``limit`` is the most bytes kept, ``size_of`` a value's size in bytes (or both
+        in entries: :meth:`counted`)."""
         self.limit = limit
         self._size_of = size_of
         self._items: OrderedDict[Hashable, tuple[V, int]] = OrderedDict()
@@ -27,6 +29,11 @@ class ByteLRU(Generic[V]):
         self._building: dict[Hashable, threading.Lock] = {}
         self.hits = 0
         self.misses = 0
+
+    @classmethod
+    def counted(cls, entries: int) -> ByteLRU[V]:
+        """A cache that keeps at most ``entries`` values, whatever their size."""
+        return cls(entries, lambda _: 1)
 
     @property
     def bytes(self) -> int:

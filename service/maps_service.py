@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +72,10 @@ def npz_bytes(tables: RemapTables) -> bytes:
 MAP_BUILD_BYTES_PER_PIXEL = 24
 
 
+#: Parsed profiles and new camera matrices kept (each is small).
+PROFILES_KEPT, FRAMES_KEPT = 1024, 4096
+
+
 class MapsService:
     def __init__(
         self,
@@ -85,21 +88,16 @@ class MapsService:
         self.max_map_pixels = max_map_pixels
         self.budget = budget or ByteBudget(2**62, 0, 0.0)
         self.cache: ByteLRU[CachedMaps] = ByteLRU(cache_bytes, lambda m: m.nbytes)
-        self._profiles: dict[str, Profile] = {}
-        self._frames: dict[tuple[str, tuple[int, int], float], np.ndarray] = {}
-        self._lock = threading.Lock()
+        #: Parsed profiles by content, and new camera matrices by (content, size, alpha).
+        self._profiles: ByteLRU[Profile] = ByteLRU.counted(PROFILES_KEPT)
+        self._frames: ByteLRU[np.ndarray] = ByteLRU.counted(FRAMES_KEPT)
 
     def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
         """The stored version record and its parsed profile."""
         record = self.store.get_profile(camera_id, version)
-        with self._lock:
-            parsed = self._profiles.get(record.sha256)
-        if parsed is None:
-            parsed = Profile.from_json(record.document)
-            with self._lock:
-                if len(self._profiles) > 1024:
-                    self._profiles.clear()
-                self._profiles[record.sha256] = parsed
+        parsed, _ = self._profiles.get_or_build(
+            record.sha256, lambda: Profile.from_json(record.document)
+        )
         return record, parsed
 
     def frame(
@@ -129,14 +127,9 @@ class MapsService:
         if alpha is None:
             return K, K.K
         key = (record.sha256, size, float(alpha))
-        with self._lock:
-            cached = self._frames.get(key)
-        if cached is None:
-            cached, _ = optimal_new_camera(K, profile.model, size, alpha)
-            with self._lock:
-                if len(self._frames) > 4096:
-                    self._frames.clear()
-                self._frames[key] = cached
+        cached, _ = self._frames.get_or_build(
+            key, lambda: optimal_new_camera(K, profile.model, size, alpha)[0]
+        )
         return K, cached
 
     def etag(self, record: ProfileVersion, request: MapsRequest) -> str:
