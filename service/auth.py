@@ -26,6 +26,7 @@ body is read.
 from __future__ import annotations
 
 import hmac
+from collections.abc import Collection
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -42,26 +43,22 @@ class Role(IntEnum):
 OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/login", "/logout"})
 #: The interactive API documentation; read-guarded when ``guard_docs`` is on.
 DOCS_PATHS = frozenset({"/docs", "/redoc", "/openapi.json", "/docs/oauth2-redirect"})
-#: POST routes that compute from a stored profile and change nothing: reads.
-READ_POSTS = frozenset(
-    {
-        "/cameras/{camera_id}/undistort",
-        "/cameras/{camera_id}/undistort-points",
-        "/cameras/{camera_id}/distort-points",
-    }
-)
 _READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
-def required_role(method: str, path: str, guard_docs: bool = True) -> Role | None:
-    """The role a route (``path`` is its template, like ``/cameras/{camera_id}``) needs.
+def required_role(
+    method: str, path: str, guard_docs: bool = True, read_posts: Collection[str] = ()
+) -> Role | None:
+    """The role a route (``path`` is its template, like ``/cameras/{camera_id}``) needs;
+    ``read_posts`` are the POST routes that change nothing
+    (:data:`service.api.rules.READS_ONLY`).
 
     Returns:
         None for routes that are always open, else the least role allowed.
     """
     if path in OPEN_PATHS or (path in DOCS_PATHS and not guard_docs):
         return None
-    if method in _READ_METHODS or path in READ_POSTS:
+    if method in _READ_METHODS or path in read_posts:
         return Role.READ
     if method == "DELETE":
         return Role.ADMIN

@@ -33,6 +33,7 @@ from service.api import (
     profiles,
     report,
 )
+from service.api.rules import BodyLimit, read_posts, rules_of
 from service.auth import Role, Tokens, required_role
 from service.budget import ByteBudget
 from service.handlers import install_error_handlers
@@ -162,18 +163,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 def body_rules(app: FastAPI, settings: Settings) -> BodyRules:
     """The body limit of each route: uploads get the upload limit, the rest far less."""
-    limits = {
-        ("POST", "/cameras/{camera_id}/undistort"): settings.max_upload_bytes,
-        ("PUT", "/cameras/{camera_id}/profile"): settings.max_document_bytes,
-        ("POST", "/cameras/{camera_id}/undistort-points"): settings.max_points_bytes,
-        ("POST", "/cameras/{camera_id}/distort-points"): settings.max_points_bytes,
-    }
+    limits: dict[tuple[str, str], int] = {}
     for route in flat_routes(app.router):
-        if isinstance(route, APIRoute) and any(
-            isinstance(f.field_info, params.File) for f in route.dependant.body_params
-        ):
+        if not isinstance(route, APIRoute):
+            continue
+        declared = [r.setting for r in rules_of(route) if isinstance(r, BodyLimit)]
+        if any(isinstance(f.field_info, params.File) for f in route.dependant.body_params):
+            declared.append("max_upload_bytes")
+        for setting in declared[:1]:
             for method in route.methods or ():
-                limits[(method, route.path)] = settings.max_upload_bytes
+                limits[(method, route.path)] = int(getattr(settings, setting))
     return BodyRules(
         limits=limits,
         default=settings.max_json_bytes,
@@ -207,11 +206,12 @@ def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
         doc = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes
         )
+        reads = read_posts(flat_routes(app.router))
         ref = {"$ref": "#/components/schemas/ErrorBody"}
         error = {"application/json": {"schema": ref}}
         for path, methods in doc.get("paths", {}).items():
             for method, op in methods.items():
-                role = required_role(method.upper(), path, guard_docs)
+                role = required_role(method.upper(), path, guard_docs, reads)
                 op["x-required-role"] = "none" if role is None else role.name.lower()
                 if role is not None:
                     op["security"] = [{"bearer": []}]

@@ -13,6 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from calib.maps import INTERPOLATIONS, remap_image
 from service.api.maps import AlphaQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep, SettingsDep
 from service.errors import UnprocessableError, UnsupportedMediaTypeError
 from service.imageinfo import check_image_pixels
@@ -63,6 +64,7 @@ async def _image_bytes(request: Request) -> tuple[bytes, str]:
 @router.post(
     "/undistort",
     response_class=Response,
+    dependencies=[READS_ONLY, body_limit("max_upload_bytes")],
     openapi_extra={"requestBody": _IMAGE_BODY},
     responses={
         **ERRORS,

@@ -21,6 +21,7 @@ from starlette.concurrency import run_in_threadpool
 from calib.projection import distort_points, undistort_points
 from service.api.maps import AlphaQuery, HeightQuery, WidthQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep
 from service.maps_service import MapsService
 from service.schemas import DistortPointsRequest, PointsRequest, PointsResponse
@@ -92,7 +93,12 @@ def _compute(
     return _response(out, record.version, P if in_pixels else None, size)
 
 
-@router.post("/undistort-points", responses=ERRORS, openapi_extra=_body_doc(PointsRequest))
+@router.post(
+    "/undistort-points",
+    responses=ERRORS,
+    openapi_extra=_body_doc(PointsRequest),
+    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+)
 async def undistort_points_route(
     camera_id: CameraPath,
     request: Request,
@@ -108,7 +114,12 @@ async def undistort_points_route(
     return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, PointsRequest)
 
 
-@router.post("/distort-points", responses=ERRORS, openapi_extra=_body_doc(DistortPointsRequest))
+@router.post(
+    "/distort-points",
+    responses=ERRORS,
+    openapi_extra=_body_doc(DistortPointsRequest),
+    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+)
 async def distort_points_route(
     camera_id: CameraPath,
     request: Request,

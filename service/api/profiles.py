@@ -12,6 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from calib.profile import Profile, detect_format, read_profile, write_profile
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.rules import body_limit
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
@@ -84,6 +85,7 @@ def get_profile(
 @router.put(
     "",
     status_code=201,
+    dependencies=[body_limit("max_document_bytes")],
     openapi_extra={"requestBody": {"required": True, **_PROFILE_BODY}},
     responses={**ERRORS, 413: {"model": ErrorBody}},
 )

@@ -19,6 +19,7 @@ from fastapi.responses import HTMLResponse
 from calib.detect import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from calib.errors import CalibError
 from calib.modelkeys import model_key_choices
+from service.api import report
 from service.api.params import CameraPath
 from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
@@ -57,7 +58,7 @@ def _quality(document: str) -> tuple[str, str]:
 
 
 def _camera_url(camera_id: str) -> str:
-    return f"/ui/cameras/{quote(camera_id)}"
+    return router.url_path_for("camera_page", camera_id=quote(camera_id))
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -97,7 +98,8 @@ def camera_page(
     report_url = (
         None
         if camera.active_version is None
-        else f"/cameras/{quote(camera.id)}/report?version={camera.active_version}"
+        else report.router.url_path_for("get_report", camera_id=quote(camera.id))
+        + f"?version={camera.active_version}"
     )
     return render.page(
         "camera.html",

@@ -317,7 +317,7 @@ SERVER_FILE_CALLS = {
     "service/db.py:make_engine: Path",
     # a job worker reads its server's parent pid from /proc/<pid>/stat (a fixed
     # path of a pid, never a name from a request)
-    "service/jobs.py:_parent_of: open",
+    "service/worker.py:_parent_of: open",
 }
 #: Methods that touch the filesystem (str.join or list.remove are not among them).
 _FS_METHODS = {
