@@ -70,6 +70,7 @@ MAX_GRID_SIDE = 256
 MAX_LISTED = 500
 GRID_PATTERN = r"^\d{1,4}x\d{1,4}$"
 SideQuery = Annotated[int | None, Query(ge=1, le=100_000)]
+GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
     **ERRORS,
     202: {
@@ -109,7 +110,7 @@ def get_uncertainty(
     maps: MapsDep,
     width: SideQuery = None,
     height: SideQuery = None,
-    grid: Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")] = "64x36",
+    grid: GridQuery = "64x36",
     version: VersionQuery = None,
 ) -> UncertaintyPublic:
     """Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
@@ -358,7 +359,6 @@ FromQuery = Annotated[
     int | None,
     Query(alias="from", ge=1, le=MAX_VERSION, description="default: the version `to` replaced"),
 ]
-GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 
 
 @router.get("/diff", responses=ERRORS)

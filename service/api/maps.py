@@ -15,8 +15,8 @@ router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
 
 NPZ = "application/octet-stream"
 #: The frame of a map (or of points): the image size and the free scaling.
-WidthQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
-HeightQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
+#: A width or height of the maps.
+MapSideQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
 AlphaQuery = Annotated[
     float | None,
     Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),
@@ -38,8 +38,8 @@ AlphaQuery = Annotated[
 def get_maps(
     camera_id: CameraPath,
     maps: MapsDep,
-    width: WidthQuery = None,
-    height: HeightQuery = None,
+    width: MapSideQuery = None,
+    height: MapSideQuery = None,
     alpha: AlphaQuery = None,
     direction: Literal["undistort", "distort"] = "undistort",
     map_type: Literal["float32", "fixed16"] = "float32",

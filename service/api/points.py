@@ -19,7 +19,7 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from calib.projection import distort_points, undistort_points
-from service.api.maps import AlphaQuery, HeightQuery, WidthQuery
+from service.api.maps import AlphaQuery, MapSideQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep
@@ -63,7 +63,7 @@ class Frame:
 
 
 def get_frame(
-    width: WidthQuery = None, height: HeightQuery = None, alpha: AlphaQuery = None
+    width: MapSideQuery = None, height: MapSideQuery = None, alpha: AlphaQuery = None
 ) -> Frame:
     return Frame(width, height, alpha)
 
