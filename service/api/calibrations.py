@@ -37,7 +37,7 @@ from service.deps import JobsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
 from service.options import CalibrationOptions
-from service.records import IMAGES, POINTS, InputKind, Job, Upload
+from service.records import IMAGES, POINTS, QUEUED, InputKind, Job, Upload
 from service.schemas import (
     CalibrationAccepted,
     CalibrationPublic,
@@ -75,7 +75,7 @@ def public(job: Job, arrays: bool = False) -> CalibrationPublic:
     """The job JSON; the per-point arrays of its result only with ``arrays``."""
     detections = []
     for item in job.inputs:
-        det = job.detections.get(item.sha256) if job.input_kind == "images" else None
+        det = job.detections.get(item.sha256) if job.input_kind == IMAGES else None
         corners = None if det is None else det.get("corners")
         detections.append(
             DetectionPublic(
@@ -179,7 +179,7 @@ def create_calibration(
         if images:
             uploads, _ = read_images(images, settings, settings.max_images)
     job = jobs.submit(camera_id, options, kind, uploads, inputs_from=inputs_from)
-    return CalibrationAccepted(calibration_id=job.id, status="queued")
+    return CalibrationAccepted(calibration_id=job.id, status=QUEUED)
 
 
 @router.get("/cameras/{camera_id}/calibrations", responses=ERRORS)
@@ -215,7 +215,7 @@ def get_calibration(
 def retry_calibration(calibration_id: CalibrationPath, jobs: JobsDep) -> CalibrationAccepted:
     """Queue a failed or cancelled calibration again, from its stored inputs."""
     job = jobs.retry(calibration_id)
-    return CalibrationAccepted(calibration_id=job.id, status="queued")
+    return CalibrationAccepted(calibration_id=job.id, status=QUEUED)
 
 
 @router.post(

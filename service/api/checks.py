@@ -50,7 +50,16 @@ from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
 from service.metrics import Metrics
 from service.options import VerificationOptions
-from service.records import SUCCEEDED, VERIFICATION, InputKind, Job, StoredVerification, Upload
+from service.records import (
+    IMAGES,
+    POINTS,
+    SUCCEEDED,
+    VERIFICATION,
+    InputKind,
+    Job,
+    StoredVerification,
+    Upload,
+)
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
@@ -143,7 +152,7 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
     return VerificationJobPublic(
         id=check.id,
         camera_id=check.camera_id,
-        status="succeeded",
+        status=SUCCEEDED,
         profile_version=check.profile_version,
         max_rms_px=check.max_rms_px,
         input_kind=check.input_kind,
@@ -229,7 +238,7 @@ def post_verify(
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
-        input_kind = "points"
+        input_kind = POINTS
         data = points[0].file.read()
         name = upload_name(points[0].filename, "points.json")
         parsed = parse_points(data, name)
@@ -239,7 +248,7 @@ def post_verify(
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         uploads = [Upload(name, data)]
     else:
-        input_kind = "images"
+        input_kind = IMAGES
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         uploads, decoded = read_images(
             images or [],

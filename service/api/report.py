@@ -25,7 +25,7 @@ from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
-from service.records import Job, ProfileVersion
+from service.records import POINTS, Job, ProfileVersion
 from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["reports"])
@@ -116,7 +116,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
 
 def _inputs(store: Store, job: Job) -> tuple[list[View], str, Any]:
     """The job's correspondences, and the name and pixels of its first image with the target."""
-    if job.input_kind == "points":
+    if job.input_kind == POINTS:
         from calib.pointsfile import parse_points
 
         points = store.load_inputs(job.id)[0]
