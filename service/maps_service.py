@@ -11,17 +11,21 @@ from __future__ import annotations
 import hashlib
 import io
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from calib.camera import Intrinsics
-from calib.maps import RemapTables, build_maps, optimal_new_camera
+from calib.maps import Direction, RemapTables, build_maps, optimal_new_camera
 from calib.profile import Profile
 from service.budget import ByteBudget
 from service.cache import ByteLRU
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
 from service.store import Store
+
+#: The map layouts the service serves.
+ServedMapType = Literal["float32", "fixed16"]
 
 
 @dataclass(frozen=True)
@@ -31,8 +35,8 @@ class MapsRequest:
     width: int
     height: int
     alpha: float | None
-    direction: str
-    map_type: str
+    direction: Direction
+    map_type: ServedMapType
 
     def token(self) -> str:
         alpha = "none" if self.alpha is None else repr(float(self.alpha))
@@ -158,8 +162,8 @@ class MapsService:
                 profile.model,
                 (request.width, request.height),
                 alpha=request.alpha,
-                direction=request.direction,  # type: ignore[arg-type]
-                map_type=request.map_type,  # type: ignore[arg-type]
+                direction=request.direction,
+                map_type=request.map_type,
                 valid=False,  # the mask is not served (the ROI comes from the valid region)
             )
             return CachedMaps(self.etag(record, request), record.version, tables, npz_bytes(tables))

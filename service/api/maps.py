@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
 
+from calib.maps import Direction
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
-from service.maps_service import MapsRequest
+from service.maps_service import MapsRequest, ServedMapType
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
 
@@ -41,8 +42,8 @@ def get_maps(
     width: MapSideQuery = None,
     height: MapSideQuery = None,
     alpha: AlphaQuery = None,
-    direction: Literal["undistort", "distort"] = "undistort",
-    map_type: Literal["float32", "fixed16"] = "float32",
+    direction: Direction = "undistort",
+    map_type: ServedMapType = "float32",
     version: VersionQuery = None,
     if_none_match: IfNoneMatch = None,
 ) -> Response:
