@@ -39,24 +39,26 @@ class Role(IntEnum):
     ADMIN = 3
 
 
-#: Probes, scrapers and the login form: never behind a token.
-OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/login", "/logout"})
-#: The interactive API documentation; read-guarded when ``guard_docs`` is on.
+#: FastAPI's interactive API documentation; read-guarded when ``guard_docs`` is on.
 DOCS_PATHS = frozenset({"/docs", "/redoc", "/openapi.json", "/docs/oauth2-redirect"})
 _READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
 def required_role(
-    method: str, path: str, guard_docs: bool = True, read_posts: Collection[str] = ()
+    method: str,
+    path: str,
+    guard_docs: bool = True,
+    read_posts: Collection[str] = (),
+    open_paths: Collection[str] = (),
 ) -> Role | None:
     """The role a route (``path`` is its template, like ``/cameras/{camera_id}``) needs;
-    ``read_posts`` are the POST routes that change nothing
-    (:data:`service.api.rules.READS_ONLY`).
+    ``read_posts`` are the POST routes that change nothing and ``open_paths`` those
+    never behind a token, as the routes declare them (:mod:`service.api.rules`).
 
     Returns:
         None for routes that are always open, else the least role allowed.
     """
-    if path in OPEN_PATHS or (path in DOCS_PATHS and not guard_docs):
+    if path in open_paths or (path in DOCS_PATHS and not guard_docs):
         return None
     if method in _READ_METHODS or path in read_posts:
         return Role.READ

@@ -33,7 +33,7 @@ from service.api import (
     profiles,
     report,
 )
-from service.api.rules import BodyLimit, read_posts, rules_of
+from service.api.rules import BodyLimit, Open, ReadOnly, paths_with, rules_of
 from service.auth import Role, Tokens, required_role
 from service.budget import ByteBudget
 from service.handlers import install_error_handlers
@@ -206,12 +206,13 @@ def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
         doc = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes
         )
-        reads = read_posts(flat_routes(app.router))
+        routes = flat_routes(app.router)
+        reads, open_paths = paths_with(routes, ReadOnly), paths_with(routes, Open)
         ref = {"$ref": "#/components/schemas/ErrorBody"}
         error = {"application/json": {"schema": ref}}
         for path, methods in doc.get("paths", {}).items():
             for method, op in methods.items():
-                role = required_role(method.upper(), path, guard_docs, reads)
+                role = required_role(method.upper(), path, guard_docs, reads, open_paths)
                 op["x-required-role"] = "none" if role is None else role.name.lower()
                 if role is not None:
                     op["security"] = [{"bearer": []}]

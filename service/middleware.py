@@ -15,7 +15,7 @@ from starlette.responses import RedirectResponse
 from starlette.routing import Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.rules import read_posts
+from service.api.rules import Open, ReadOnly, paths_with
 from service.auth import Tokens, required_role
 from service.credentials import credentials, csrf_ok, login_url
 from service.errors import ForbiddenError, TooLargeError, UnauthorizedError
@@ -62,7 +62,8 @@ class Gate:
         finder = RouteFinder(router)
         self.routes, self.route_of = finder.routes, finder.route_of
         self.remembered_route = finder.remembered_route
-        self.read_posts = read_posts(self.routes)
+        self.read_posts = paths_with(self.routes, ReadOnly)
+        self.open_paths = paths_with(self.routes, Open)
         self.tokens = tokens
         self.guard_docs = guard_docs
         self.body = body
@@ -94,7 +95,9 @@ class Gate:
 
     def _refusal(self, scope: Scope, method: str, path: str | None) -> ASGIApp | None:
         # a path no route answers is guarded by its method too: a 404 says nothing to strangers
-        role = required_role(method, path or scope["path"], self.guard_docs, self.read_posts)
+        role = required_role(
+            method, path or scope["path"], self.guard_docs, self.read_posts, self.open_paths
+        )
         if role is None or self.tokens.accepted(role) is None:
             return None
         headers = Headers(scope=scope)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
+from service.api.rules import OPEN
 from service.deps import MetricsDep, StoreDep
 from service.errors import UnavailableError
 from service.schemas import ErrorBody, Health, Ready
 
-router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"], dependencies=[OPEN])
 
 
 @router.get("/healthz")

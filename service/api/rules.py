@@ -20,6 +20,11 @@ class RouteRule:
 
 
 @dataclass(frozen=True)
+class Open(RouteRule):
+    """Never behind a token: probes, scrapers, the login form."""
+
+
+@dataclass(frozen=True)
 class ReadOnly(RouteRule):
     """A POST that computes from stored data and changes nothing: the read role suffices."""
 
@@ -31,6 +36,8 @@ class BodyLimit(RouteRule):
     setting: str
 
 
+#: The dependency that marks a route open to all.
+OPEN = Depends(Open())
 #: The dependency that marks a read-only POST.
 READS_ONLY = Depends(ReadOnly())
 
@@ -48,10 +55,8 @@ def rules_of(route: BaseRoute) -> list[RouteRule]:
     return [d.call for d in dependant.dependencies if isinstance(d.call, RouteRule)]
 
 
-def read_posts(routes: list[BaseRoute]) -> frozenset[str]:
-    """The templates of the read-only POST routes."""
+def paths_with(routes: list[BaseRoute], rule: type[RouteRule]) -> frozenset[str]:
+    """The templates of the routes that declare a ``rule``."""
     return frozenset(
-        str(getattr(r, "path", ""))
-        for r in routes
-        if any(isinstance(x, ReadOnly) for x in rules_of(r))
+        str(getattr(r, "path", "")) for r in routes if any(isinstance(x, rule) for x in rules_of(r))
     )

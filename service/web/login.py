@@ -12,12 +12,13 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 
+from service.api.rules import OPEN
 from service.auth import Tokens
 from service.credentials import clear_login_cookies, set_login_cookies
 from service.deps import SettingsDep
 from service.web import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, dependencies=[OPEN])
 
 
 def _safe_next(target: str) -> str:
