@@ -143,6 +143,12 @@ class JobRunner:
         self._queued(cid, "cancelled")
         return job
 
+    def delete_camera(self, camera_id: str) -> None:
+        """Delete a camera (:meth:`Store.delete_camera`); its running jobs' workers, on
+        whichever server, stop at their next look."""
+        self.store.delete_camera(camera_id)
+        self.wake()
+
     def _queued(self, cid: str, event: str) -> None:
         self.wake()
         self._emit(cid, event)

@@ -43,9 +43,8 @@ def get_camera(camera_id: CameraPath, store: StoreDep) -> CameraPublic:
 
 
 @router.delete("/{camera_id}", status_code=204, responses=ERRORS)
-def delete_camera(camera_id: CameraPath, store: StoreDep, jobs: JobsDep) -> Response:
+def delete_camera(camera_id: CameraPath, jobs: JobsDep) -> Response:
     """Delete the camera with its profiles and calibrations; its running jobs are stopped
     (their servers see them gone within ``UNDISTORT_JOB_POLL_SECONDS``)."""
-    store.delete_camera(camera_id)
-    jobs.wake()
+    jobs.delete_camera(camera_id)
     return Response(status_code=204)

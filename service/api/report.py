@@ -19,12 +19,13 @@ from typing import Any
 from fastapi import APIRouter, Request, Response
 
 from calib.calibrate import CalibrationResult, ModelComparison, View, views_from_detections
-from calib.detect import Detection, decode_image, target_from_dict
+from calib.detect import Detection, decode_image
 from calib.profile import Profile
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
+from service.options import CalibrationOptions
 from service.records import POINTS, Job, ProfileVersion
 from service.store import Store
 
@@ -128,7 +129,8 @@ def _inputs(store: Store, job: Job) -> tuple[list[View], str, Any]:
         for item in job.inputs
         if item.sha256 in job.detections
     ]
-    views, _ = views_from_detections([d for _, d in stored], target_from_dict(job.options))
+    board = CalibrationOptions.from_dict(job.options).board()
+    views, _ = views_from_detections([d for _, d in stored], board)
     first = next((item for item, d in stored if d.ok), None)
     if first is None:
         return views, "", None
