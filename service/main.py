@@ -145,7 +145,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         tokens=tokens,
         guard_docs=settings.guard_docs,
         body=body_rules(app, settings),
-        web_pages=pages.WEB_PAGES,
     )
     app.add_middleware(HttpSemantics, router=app.router)
     if settings.cors_origin_list:

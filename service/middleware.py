@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import quote
@@ -15,7 +14,7 @@ from starlette.responses import RedirectResponse
 from starlette.routing import Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.rules import Open, ReadOnly, paths_with
+from service.api.rules import Open, ReadOnly, WebPage, paths_with
 from service.auth import Tokens, required_role
 from service.credentials import credentials, csrf_ok, login_url
 from service.errors import ForbiddenError, TooLargeError, UnauthorizedError
@@ -56,7 +55,6 @@ class Gate:
         tokens: Tokens,
         guard_docs: bool,
         body: BodyRules,
-        web_pages: Collection[str] = (),
     ) -> None:
         self.app = app
         finder = RouteFinder(router)
@@ -68,7 +66,7 @@ class Gate:
         self.guard_docs = guard_docs
         self.body = body
         #: The route templates of the HTML pages: without credentials, a redirect to the login.
-        self.web_pages = frozenset(web_pages)
+        self.web_pages = paths_with(self.routes, WebPage)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":

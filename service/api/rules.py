@@ -25,6 +25,11 @@ class Open(RouteRule):
 
 
 @dataclass(frozen=True)
+class WebPage(RouteRule):
+    """An HTML page: a browser without credentials is sent to the login form."""
+
+
+@dataclass(frozen=True)
 class ReadOnly(RouteRule):
     """A POST that computes from stored data and changes nothing: the read role suffices."""
 
@@ -38,6 +43,8 @@ class BodyLimit(RouteRule):
 
 #: The dependency that marks a route open to all.
 OPEN = Depends(Open())
+#: The dependency that marks an HTML page.
+WEB_PAGE = Depends(WebPage())
 #: The dependency that marks a read-only POST.
 READS_ONLY = Depends(ReadOnly())
 

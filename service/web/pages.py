@@ -21,6 +21,7 @@ from calib.errors import CalibError
 from calib.modelkeys import model_key_choices
 from service.api import report
 from service.api.params import CameraPath
+from service.api.rules import WEB_PAGE
 from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
 from service.diffs import version_diff
@@ -30,7 +31,7 @@ from service.records import Camera, ProfileVersion, StoredVerification
 from service.settings import Settings
 from service.web import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, dependencies=[WEB_PAGE])
 
 #: The camera page lists this many drift checks and version differences at most.
 MAX_CHECKS_SHOWN = 20
@@ -117,11 +118,6 @@ def camera_page(
         default_dictionary=DEFAULT_DICTIONARY,
         report_url=report_url,
     )
-
-
-#: The route templates of the pages (a request for one without credentials is sent to
-#: the login form, see :class:`service.middleware.Gate`).
-WEB_PAGES = frozenset(str(getattr(route, "path", "")) for route in router.routes)
 
 
 def _verdict_of(document: str) -> dict[str, Any]:
