@@ -28,6 +28,8 @@ PLAIN_TEXT_PATTERN = r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f]*$"
 #: Request bodies: unknown fields refused, no coercion ("1" or true is not a number).
 STRICT = ConfigDict(extra="forbid", strict=True)
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
+#: Where points are: pixels of a camera matrix, or normalized coordinates.
+PointSpace = Literal["pixels", "normalized"]
 
 
 class ErrorBody(BaseModel):
@@ -164,14 +166,14 @@ MAX_POINTS = 500_000
 class PointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    output: Literal["pixels", "normalized"] = "pixels"
+    output: PointSpace = "pixels"
     camera_matrix: CameraMatrix | None = None
 
 
 class DistortPointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    input: Literal["pixels", "normalized"] = Field(
+    input: PointSpace = Field(
         "pixels", description="undistorted points in pixels of the new camera matrix, or normalized"
     )
     camera_matrix: CameraMatrix | None = None
