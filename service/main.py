@@ -119,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.metrics = metrics
     app.state.tokens = tokens
+    app.state.reports = report.new_report_cache()
     metrics.watch_cache(
         lambda: app.state.maps.stats() if hasattr(app.state, "maps") else (0, 0, 0, 0)
     )

@@ -13,7 +13,6 @@ bounded in bytes) and served with an ETag of the version's content.
 from __future__ import annotations
 
 import hashlib
-import threading
 from typing import Any
 
 from fastapi import APIRouter, Request, Response
@@ -36,17 +35,15 @@ HTML = "text/html; charset=utf-8"
 REPORT_CACHE_BYTES = 64 * 2**20
 #: Bumped when the report's drawing changes, so cached copies and ETags go stale.
 REPORT_REVISION = "2"
-_cache_lock = threading.Lock()
+
+
+def new_report_cache() -> ByteLRU[bytes]:
+    """The app's cache of rendered reports (made by :func:`service.main.create_app`)."""
+    return ByteLRU(REPORT_CACHE_BYTES, len)
 
 
 def report_cache(request: Request) -> ByteLRU[bytes]:
-    """The app's report cache, made on first use."""
-    state = request.app.state
-    with _cache_lock:
-        cache: ByteLRU[bytes] | None = getattr(state, "reports", None)
-        if cache is None:
-            cache = ByteLRU(REPORT_CACHE_BYTES, len)
-            state.reports = cache
+    cache: ByteLRU[bytes] = request.app.state.reports
     return cache
 
 
