@@ -33,18 +33,22 @@ from service.api import (
     profiles,
     report,
 )
+from service.api.rules import BodyLimit, Open, ReadOnly, paths_with, rules_of
 from service.auth import Role, Tokens, required_role
 from service.budget import ByteBudget
-from service.errors import install_error_handlers
-from service.jobs import SUPERVISOR_ENV, JobRunner, exit_with_parent, set_decoder_limit
+from service.handlers import install_error_handlers
+from service.jobs import JobRunner
 from service.maps_service import MapsService
 from service.metrics import Metrics
-from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics, flat_routes
+from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
 from service.migrations import upgrade
+from service.records import REJECTED, SUCCEEDED, VERIFICATION
+from service.routing import flat_routes
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
-from service.store import REJECTED, SUCCEEDED, VERIFICATION, Store
+from service.store import Store
 from service.web import login, pages
+from service.worker import SUPERVISOR_ENV, exit_with_parent, set_decoder_limit
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +66,7 @@ def _count_job(store: Store, metrics: Metrics, cid: str, status: str) -> None:
     if status not in (SUCCEEDED, REJECTED):
         return
     try:
-        job = store.get_calibration(cid, kind=None)
+        job = store.get_job(cid, kind=None)
     except Exception as exc:  # the count is best effort; the job is recorded anyway
         log.warning("job %s: verdict not counted: %s", cid, type(exc).__name__)
         return
@@ -115,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.metrics = metrics
     app.state.tokens = tokens
+    app.state.reports = report.new_report_cache()
     metrics.watch_cache(
         lambda: app.state.maps.stats() if hasattr(app.state, "maps") else (0, 0, 0, 0)
     )
@@ -158,18 +163,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 def body_rules(app: FastAPI, settings: Settings) -> BodyRules:
     """The body limit of each route: uploads get the upload limit, the rest far less."""
-    limits = {
-        ("POST", "/cameras/{camera_id}/undistort"): settings.max_upload_bytes,
-        ("PUT", "/cameras/{camera_id}/profile"): settings.max_document_bytes,
-        ("POST", "/cameras/{camera_id}/undistort-points"): settings.max_points_bytes,
-        ("POST", "/cameras/{camera_id}/distort-points"): settings.max_points_bytes,
-    }
+    limits: dict[tuple[str, str], int] = {}
     for route in flat_routes(app.router):
-        if isinstance(route, APIRoute) and any(
-            isinstance(f.field_info, params.File) for f in route.dependant.body_params
-        ):
+        if not isinstance(route, APIRoute):
+            continue
+        declared = [r.setting for r in rules_of(route) if isinstance(r, BodyLimit)]
+        if any(isinstance(f.field_info, params.File) for f in route.dependant.body_params):
+            declared.append("max_upload_bytes")
+        for setting in declared[:1]:
             for method in route.methods or ():
-                limits[(method, route.path)] = settings.max_upload_bytes
+                limits[(method, route.path)] = int(getattr(settings, setting))
     return BodyRules(
         limits=limits,
         default=settings.max_json_bytes,
@@ -203,11 +206,13 @@ def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
         doc = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes
         )
+        routes = flat_routes(app.router)
+        reads, open_paths = paths_with(routes, ReadOnly), paths_with(routes, Open)
         ref = {"$ref": "#/components/schemas/ErrorBody"}
         error = {"application/json": {"schema": ref}}
         for path, methods in doc.get("paths", {}).items():
             for method, op in methods.items():
-                role = required_role(method.upper(), path, guard_docs)
+                role = required_role(method.upper(), path, guard_docs, reads, open_paths)
                 op["x-required-role"] = "none" if role is None else role.name.lower()
                 if role is not None:
                     op["security"] = [{"bearer": []}]

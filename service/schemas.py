@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from service.records import CheckVerdict, InputKind, Job, JobStatus, ProfileSource
+
 #: What a camera id may look like (it is never used as a path). It starts with a letter
 #: or digit, so "." and ".." (which clients resolve away in a URL path) are not ids.
 CAMERA_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
@@ -26,6 +28,8 @@ PLAIN_TEXT_PATTERN = r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f]*$"
 #: Request bodies: unknown fields refused, no coercion ("1" or true is not a number).
 STRICT = ConfigDict(extra="forbid", strict=True)
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
+#: Where points are: pixels of a camera matrix, or normalized coordinates.
+PointSpace = Literal["pixels", "normalized"]
 
 
 class ErrorBody(BaseModel):
@@ -52,7 +56,7 @@ class CameraPublic(BaseModel):
 class ProfileVersionPublic(BaseModel):
     version: int
     active: bool
-    source: Literal["calibration", "import"]
+    source: ProfileSource
     calibration_id: str | None
     sha256: str
     created_at: dt.datetime
@@ -69,10 +73,6 @@ class ActivateRequest(BaseModel):
     )
 
 
-#: A job's states: queued and running are live; the others are final.
-JobStatus = Literal["queued", "running", "succeeded", "rejected", "failed", "cancelled"]
-
-
 class CalibrationAccepted(BaseModel):
     calibration_id: str
     status: JobStatus
@@ -83,6 +83,16 @@ class Progress(BaseModel):
     images_done: int = Field(description="images processed so far")
     images_total: int
     fraction: float = Field(description="0..1 of the whole job")
+
+
+def progress_of(job: Job) -> Progress:
+    """A job's progress as the job bodies show it (calibrations and queued verifications)."""
+    return Progress(
+        stage=job.stage,
+        images_done=job.progress_done,
+        images_total=job.progress_total,
+        fraction=job.fraction,
+    )
 
 
 class DetectionPublic(BaseModel):
@@ -109,7 +119,7 @@ class CalibrationSummary(BaseModel):
         "error), cancelled"
     )
     options: dict[str, Any]
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     inputs: int = Field(description="number of uploaded inputs (images or one points file)")
     progress: Progress
     verdict: dict[str, Any] | None = Field(
@@ -156,14 +166,14 @@ MAX_POINTS = 500_000
 class PointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    output: Literal["pixels", "normalized"] = "pixels"
+    output: PointSpace = "pixels"
     camera_matrix: CameraMatrix | None = None
 
 
 class DistortPointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    input: Literal["pixels", "normalized"] = Field(
+    input: PointSpace = Field(
         "pixels", description="undistorted points in pixels of the new camera matrix, or normalized"
     )
     camera_matrix: CameraMatrix | None = None
@@ -241,10 +251,10 @@ class VerificationPublic(BaseModel):
     id: str
     camera_id: str
     profile_version: int
-    verdict: Literal["pass", "fail"]
+    verdict: CheckVerdict
     rms: float
     max_rms_px: float
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     worst: dict[str, Any] = Field(description="{view, index, px} of the worst corner")
     per_view_rms: dict[str, float]
     views: list[dict[str, Any]]
@@ -266,7 +276,7 @@ class VerificationJobPublic(BaseModel):
     )
     profile_version: int = Field(description="the version checked against")
     max_rms_px: float
-    input_kind: Literal["images", "points"]
+    input_kind: InputKind
     progress: Progress | None = Field(description="the job's; None for a check answered at once")
     error: str | None
     attempts: int = Field(description="starts so far (0: answered at once)")

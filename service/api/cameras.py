@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from fastapi import APIRouter, Response
 
-from fastapi import APIRouter, Path, Response
-
+from service.api.params import ERRORS, CameraPath
 from service.deps import JobsDep, PageQuery, StoreDep
-from service.schemas import CAMERA_ID_PATTERN, CameraCreate, CameraPublic, ErrorBody
-from service.store import Camera
+from service.records import Camera
+from service.schemas import CameraCreate, CameraPublic, ErrorBody
 
 router = APIRouter(prefix="/cameras", tags=["cameras"])
-
-CameraPath = Annotated[str, Path(pattern=CAMERA_ID_PATTERN, description="camera id")]
-ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 
 def public(camera: Camera) -> CameraPublic:
@@ -47,9 +43,8 @@ def get_camera(camera_id: CameraPath, store: StoreDep) -> CameraPublic:
 
 
 @router.delete("/{camera_id}", status_code=204, responses=ERRORS)
-def delete_camera(camera_id: CameraPath, store: StoreDep, jobs: JobsDep) -> Response:
+def delete_camera(camera_id: CameraPath, jobs: JobsDep) -> Response:
     """Delete the camera with its profiles and calibrations; its running jobs are stopped
     (their servers see them gone within ``UNDISTORT_JOB_POLL_SECONDS``)."""
-    store.delete_camera(camera_id)
-    jobs.wake()
+    jobs.delete_camera(camera_id)
     return Response(status_code=204)

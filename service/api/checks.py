@@ -12,42 +12,54 @@ A verification of at most ``verify_sync_max_images`` images (or views) holding a
 most ``verify_sync_max_pixels`` pixels is answered at once (201). A larger one,
 up to ``verify_max_images`` and the per-job bounds of a calibration, is stored and
 queued as a job of the calibrations' queue (202 with a ``Location`` to poll): the
-same computation, run by :func:`service.jobs.run_verification`, stored alike.
+same computation, run by :func:`service.worker.run_verification`, stored alike.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from dataclasses import replace
+from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Path, Query, Response, UploadFile
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
-from calib.checks.diff import DEFAULT_GRID, ProjectionDiff, projection_diff
+from calib.checks.diff import DEFAULT_GRID
 from calib.checks.uncertainty import uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
 from calib.targets import detect_images
 from calib.targets.pointsfile import parse_points
-from service.api.calibrations import (
+from service.api.params import (
+    ERRORS,
     QUEUE_ERRORS,
+    CameraPath,
     DictionaryForm,
     LegacyForm,
     MarkerForm,
     PatternForm,
     SquareForm,
     TargetForm,
-    check_points,
-    progress_of,
-    queue_limits,
-    read_images,
+    VerificationPath,
+    VersionQuery,
     target_of_form,
-    upload_name,
 )
-from service.api.cameras import ERRORS, CameraPath
+from service.api.uploads import check_points, read_images, upload_name
 from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
-from service.errors import NotFoundError, UnprocessableError, public_detail
-from service.maps_service import MapsService
+from service.diffs import version_diff
+from service.errors import NotFoundError, UnprocessableError
+from service.handlers import public_detail
 from service.metrics import Metrics
+from service.options import VerificationOptions
+from service.records import (
+    IMAGES,
+    POINTS,
+    SUCCEEDED,
+    VERIFICATION,
+    InputKind,
+    Job,
+    StoredVerification,
+    Upload,
+)
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
@@ -55,9 +67,9 @@ from service.schemas import (
     UncertaintyPublic,
     VerificationJobPublic,
     VerificationPublic,
+    progress_of,
 )
-from service.store import SUCCEEDED, VERIFICATION, Calibration, Store, Upload
-from service.store import Verification as StoredVerification
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["checks"])
 
@@ -66,11 +78,8 @@ MAX_GRID_SIDE = 256
 #: Most checks listed by ``GET /verifications``.
 MAX_LISTED = 500
 GRID_PATTERN = r"^\d{1,4}x\d{1,4}$"
-VersionQuery = Annotated[
-    int | None,
-    Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
-]
 SideQuery = Annotated[int | None, Query(ge=1, le=100_000)]
+GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
     **ERRORS,
     202: {
@@ -87,9 +96,6 @@ _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
     413: {"model": ErrorBody, "description": "over UNDISTORT_VERIFY_MAX_IMAGES or a job bound"},
     **QUEUE_ERRORS,
 }
-VerificationPath = Annotated[
-    str, Path(pattern=r"^[0-9a-f]{32}$", description="verification (or its job's) id")
-]
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -113,7 +119,7 @@ def get_uncertainty(
     maps: MapsDep,
     width: SideQuery = None,
     height: SideQuery = None,
-    grid: Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")] = "64x36",
+    grid: GridQuery = "64x36",
     version: VersionQuery = None,
 ) -> UncertaintyPublic:
     """Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
@@ -130,10 +136,10 @@ def _public(v: StoredVerification) -> VerificationPublic:
         id=v.id,
         camera_id=v.camera_id,
         profile_version=v.profile_version,
-        verdict=v.verdict,  # type: ignore[arg-type]
+        verdict=v.verdict,
         rms=v.rms,
         max_rms_px=v.max_rms_px,
-        input_kind=v.input_kind,  # type: ignore[arg-type]
+        input_kind=v.input_kind,
         worst=v.result.get("worst", {}),
         per_view_rms=v.result.get("per_view_rms", {}),
         views=v.result.get("views", []),
@@ -146,10 +152,10 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
     return VerificationJobPublic(
         id=check.id,
         camera_id=check.camera_id,
-        status="succeeded",
+        status=SUCCEEDED,
         profile_version=check.profile_version,
         max_rms_px=check.max_rms_px,
-        input_kind=check.input_kind,  # type: ignore[arg-type]
+        input_kind=check.input_kind,
         progress=None,
         error=None,
         attempts=0,
@@ -159,15 +165,16 @@ def _answered_public(check: StoredVerification) -> VerificationJobPublic:
     )
 
 
-def _job_public(job: Calibration, check: StoredVerification | None) -> VerificationJobPublic:
+def _job_public(job: Job, check: StoredVerification | None) -> VerificationJobPublic:
     """A queued verification's state: its job's, and its check once stored."""
+    options = VerificationOptions.from_dict(job.options)
     return VerificationJobPublic(
         id=job.id,
         camera_id=job.camera_id,
-        status=job.status,  # type: ignore[arg-type]
-        profile_version=int(job.options["profile_version"]),
-        max_rms_px=float(job.options["max_rms_px"]),
-        input_kind=job.input_kind,  # type: ignore[arg-type]
+        status=job.status,
+        profile_version=options.profile_version,
+        max_rms_px=options.max_rms_px,
+        input_kind=job.input_kind,
         progress=progress_of(job),
         error=None if job.error is None else public_detail(job.error),
         attempts=job.attempts,
@@ -226,12 +233,12 @@ def post_verify(
     threshold = settings.verify_max_rms_px if max_rms_px is None else max_rms_px
     sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
     bound = "UNDISTORT_VERIFY_MAX_IMAGES"
-    input_kind: Literal["images", "points"]
-    options: dict[str, Any] = {"max_rms_px": threshold, "profile_version": record.version}
+    input_kind: InputKind
+    options = VerificationOptions(max_rms_px=threshold, profile_version=record.version)
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
-        input_kind = "points"
+        input_kind = POINTS
         data = points[0].file.read()
         name = upload_name(points[0].filename, "points.json")
         parsed = parse_points(data, name)
@@ -241,7 +248,7 @@ def post_verify(
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         uploads = [Upload(name, data)]
     else:
-        input_kind = "images"
+        input_kind = IMAGES
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         uploads, decoded = read_images(
             images or [],
@@ -255,12 +262,8 @@ def post_verify(
             detections = detect_images(decoded, board)
             result = verify_detections(profile, detections, board, threshold)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
-        options.update(board.to_dict())
-    job = store.create_calibration(
-        camera_id, options, input_kind, uploads, limits=queue_limits(settings), kind=VERIFICATION
-    )
-    jobs.wake()
-    metrics.jobs.labels("queued").inc()
+        options = replace(options, target=board.to_dict())
+    job = jobs.submit(camera_id, options, input_kind, uploads)
     return JSONResponse(
         jsonable_encoder(_job_public(job, None)),
         status_code=202,
@@ -273,7 +276,7 @@ def _store_check(
     metrics: Metrics,
     camera_id: str,
     version: int,
-    input_kind: str,
+    input_kind: InputKind,
     result: Verification,
 ) -> VerificationPublic:
     stored = store.add_verification(camera_id, version, input_kind, result.to_dict())
@@ -291,10 +294,10 @@ def list_verifications(
     return [_public(v) for v in store.list_verifications(camera_id, limit)]
 
 
-def _job_of(store: Store, camera_id: str, vid: str) -> Calibration | None:
+def _job_of(store: Store, camera_id: str, vid: str) -> Job | None:
     """The job of verification ``vid`` of the camera (None: it was answered at once)."""
     try:
-        job = store.get_calibration(vid, kind=VERIFICATION)
+        job = store.get_job(vid, kind=VERIFICATION)
     except NotFoundError:
         return None
     return job if job.camera_id == camera_id else None
@@ -322,7 +325,7 @@ def get_verification(
     raise NotFoundError(f"verification {verification_id!r} of camera {camera_id!r} not found")
 
 
-def _verification_job(store: Store, camera_id: str, vid: str) -> Calibration:
+def _verification_job(store: Store, camera_id: str, vid: str) -> Job:
     job = _job_of(store, camera_id, vid)
     if job is None:
         what = "was answered at once" if store.get_verification(camera_id, vid) else "not found"
@@ -339,14 +342,10 @@ def cancel_verification(
     verification_id: VerificationPath,
     store: StoreDep,
     jobs: JobsDep,
-    metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Cancel a queued or running verification job (its worker stops, nothing is stored)."""
     _verification_job(store, camera_id, verification_id)
-    job = store.cancel(verification_id, kind=VERIFICATION)
-    jobs.wake()
-    metrics.jobs.labels("cancelled").inc()
-    return _job_public(job, None)
+    return _job_public(jobs.cancel(verification_id, kind=VERIFICATION), None)
 
 
 @router.post(
@@ -359,49 +358,16 @@ def retry_verification(
     verification_id: VerificationPath,
     store: StoreDep,
     jobs: JobsDep,
-    settings: SettingsDep,
-    metrics: MetricsDep,
 ) -> VerificationJobPublic:
     """Queue a failed or cancelled verification job again, from its stored inputs."""
     _verification_job(store, camera_id, verification_id)
-    job = store.requeue(verification_id, queue_limits(settings), kind=VERIFICATION)
-    jobs.wake()
-    metrics.jobs.labels("retried").inc()
-    return _job_public(job, None)
-
-
-def version_diff(
-    maps: MapsService,
-    camera_id: str,
-    to_version: int | None,
-    from_version: int | None,
-    size: tuple[int, int] | None = None,
-    grid: tuple[int, int] = DEFAULT_GRID,
-) -> tuple[int, int, ProjectionDiff]:
-    """``(from, to, diff)`` of ``from_version`` (default: the one ``to_version``
-    replaced) to ``to_version`` (default: the active one).
-
-    Raises:
-        NotFoundError: no such version, or no ``from`` and ``to`` replaced none.
-    """
-    to_record, to_profile = maps.profile(camera_id, to_version)
-    if from_version is None:
-        from_version = to_record.previous_version
-        if from_version is None:
-            raise NotFoundError(
-                f"version {to_record.version} of camera {camera_id!r} replaced no version; "
-                "give 'from'"
-            )
-    from_record, from_profile = maps.profile(camera_id, from_version)
-    diff = projection_diff(from_profile, to_profile, size, grid)
-    return from_record.version, to_record.version, diff
+    return _job_public(jobs.retry(verification_id, kind=VERIFICATION), None)
 
 
 FromQuery = Annotated[
     int | None,
     Query(alias="from", ge=1, le=MAX_VERSION, description="default: the version `to` replaced"),
 ]
-GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 
 
 @router.get("/diff", responses=ERRORS)

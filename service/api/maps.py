@@ -2,21 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Query, Response
 
-from service.api.cameras import ERRORS, CameraPath
-from service.api.profiles import VersionQuery
+from calib.maps import Direction
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
-from service.maps_service import MapsRequest
+from service.maps_service import MapsRequest, ServedMapType
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
 
 NPZ = "application/octet-stream"
 #: The frame of a map (or of points): the image size and the free scaling.
-WidthQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
-HeightQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
+#: A width or height of the maps.
+MapSideQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
 AlphaQuery = Annotated[
     float | None,
     Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),
@@ -32,19 +33,19 @@ AlphaQuery = Annotated[
             "content": {NPZ: {"schema": {"type": "string", "format": "binary"}}},
             "description": "numpy .npz with map1, map2, camera_matrix, roi",
         },
-        304: {"description": "not modified (If-None-Match matched the ETag)"},
+        **NOT_MODIFIED,
     },
 )
 def get_maps(
     camera_id: CameraPath,
     maps: MapsDep,
-    width: WidthQuery = None,
-    height: HeightQuery = None,
+    width: MapSideQuery = None,
+    height: MapSideQuery = None,
     alpha: AlphaQuery = None,
-    direction: Literal["undistort", "distort"] = "undistort",
-    map_type: Literal["float32", "fixed16"] = "float32",
+    direction: Direction = "undistort",
+    map_type: ServedMapType = "float32",
     version: VersionQuery = None,
-    if_none_match: Annotated[str | None, Header()] = None,
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The maps of the active (or given) profile version for ``cv2.remap``.
 
@@ -57,12 +58,8 @@ def get_maps(
     )
     etag = maps.etag(record, request)
     headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
-    if if_none_match is not None and _matches(if_none_match, etag):
-        return Response(status_code=304, headers=headers)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     cached, _ = maps.maps(record, profile, request)
     return Response(cached.npz, media_type=NPZ, headers=headers)
-
-
-def _matches(if_none_match: str, etag: str) -> bool:
-    tags = [t.strip().removeprefix("W/") for t in if_none_match.split(",")]
-    return "*" in tags or etag in tags

@@ -19,9 +19,9 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from calib.points import distort_points, undistort_points
-from service.api.cameras import ERRORS, CameraPath
-from service.api.maps import AlphaQuery, HeightQuery, WidthQuery
-from service.api.profiles import VersionQuery
+from service.api.maps import AlphaQuery, MapSideQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep
 from service.maps_service import MapsService
 from service.schemas import DistortPointsRequest, PointsRequest, PointsResponse
@@ -63,7 +63,7 @@ class Frame:
 
 
 def get_frame(
-    width: WidthQuery = None, height: HeightQuery = None, alpha: AlphaQuery = None
+    width: MapSideQuery = None, height: MapSideQuery = None, alpha: AlphaQuery = None
 ) -> Frame:
     return Frame(width, height, alpha)
 
@@ -93,7 +93,12 @@ def _compute(
     return _response(out, record.version, P if in_pixels else None, size)
 
 
-@router.post("/undistort-points", responses=ERRORS, openapi_extra=_body_doc(PointsRequest))
+@router.post(
+    "/undistort-points",
+    responses=ERRORS,
+    openapi_extra=_body_doc(PointsRequest),
+    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+)
 async def undistort_points_route(
     camera_id: CameraPath,
     request: Request,
@@ -109,7 +114,12 @@ async def undistort_points_route(
     return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, PointsRequest)
 
 
-@router.post("/distort-points", responses=ERRORS, openapi_extra=_body_doc(DistortPointsRequest))
+@router.post(
+    "/distort-points",
+    responses=ERRORS,
+    openapi_extra=_body_doc(DistortPointsRequest),
+    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+)
 async def distort_points_route(
     camera_id: CameraPath,
     request: Request,

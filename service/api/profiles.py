@@ -10,19 +10,18 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.profiles import Profile, detect_format, read_profile, write_profile
-from service.api.cameras import ERRORS, CameraPath
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
+from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.rules import body_limit
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
-from service.schemas import MAX_VERSION, ActivateRequest, ErrorBody, ProfileVersionPublic
-from service.store import ProfileVersion, Store
+from service.records import ProfileVersion
+from service.schemas import ActivateRequest, ErrorBody, ProfileVersionPublic
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}/profile", tags=["profiles"])
 
 ProfileFormat = Literal["json", "opencv-yaml", "ros-yaml"]
-VersionQuery = Annotated[
-    int | None,
-    Query(ge=1, le=MAX_VERSION, description="profile version (default: the active one)"),
-]
 
 
 _PROFILE_BODY = {
@@ -37,7 +36,7 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
     return ProfileVersionPublic(
         version=v.version,
         active=v.active,
-        source=v.source,  # type: ignore[arg-type]
+        source=v.source,
         calibration_id=v.calibration_id,
         sha256=v.sha256,
         created_at=v.created_at,
@@ -45,8 +44,11 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
     )
 
 
-def _version_headers(v: ProfileVersion) -> dict[str, str]:
-    return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}"'}
+def _version_headers(v: ProfileVersion, format: ProfileFormat = "json") -> dict[str, str]:
+    """A version's headers; each format of it is its own representation with its own ETag
+    (the JSON keeps the tag it always had)."""
+    suffix = "" if format == "json" else f"-{format}"
+    return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}{suffix}"'}
 
 
 @router.get(
@@ -57,6 +59,7 @@ def _version_headers(v: ProfileVersion) -> dict[str, str]:
             "content": {"application/json": {}, "application/yaml": {"schema": {"type": "string"}}},
             "description": "the profile document",
         },
+        **NOT_MODIFIED,
     },
 )
 def get_profile(
@@ -64,10 +67,14 @@ def get_profile(
     maps: MapsDep,
     version: VersionQuery = None,
     format: ProfileFormat = "json",
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML."""
     record, profile = maps.profile(camera_id, version)
-    headers = _version_headers(record)
+    headers = _version_headers(record, format)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     if format == "json":
         return Response(record.document, media_type="application/json", headers=headers)
     # JSON is the stored document itself; the YAML formats are written by calib.profiles.profile
@@ -78,6 +85,7 @@ def get_profile(
 @router.put(
     "",
     status_code=201,
+    dependencies=[body_limit("max_document_bytes")],
     openapi_extra={"requestBody": {"required": True, **_PROFILE_BODY}},
     responses={**ERRORS, 413: {"model": ErrorBody}},
 )

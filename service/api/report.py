@@ -13,19 +13,20 @@ bounded in bytes) and served with an ETag of the version's content.
 from __future__ import annotations
 
 import hashlib
-import threading
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Header, Request, Response
+from fastapi import APIRouter, Request, Response
 
 from calib.calibration import CalibrationResult, ModelComparison
 from calib.profiles import Profile
-from calib.targets import Detection, View, decode_image, target_from_dict, views_from_detections
-from service.api.cameras import ERRORS, CameraPath
-from service.api.profiles import VersionQuery
+from calib.targets import Detection, View, decode_image, views_from_detections
+from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
+from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.cache import ByteLRU
 from service.deps import StoreDep
-from service.store import Calibration, ProfileVersion, Store
+from service.options import CalibrationOptions
+from service.records import POINTS, Job, ProfileVersion
+from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["reports"])
 
@@ -34,17 +35,15 @@ HTML = "text/html; charset=utf-8"
 REPORT_CACHE_BYTES = 64 * 2**20
 #: Bumped when the report's drawing changes, so cached copies and ETags go stale.
 REPORT_REVISION = "2"
-_cache_lock = threading.Lock()
+
+
+def new_report_cache() -> ByteLRU[bytes]:
+    """The app's cache of rendered reports (made by :func:`service.main.create_app`)."""
+    return ByteLRU(REPORT_CACHE_BYTES, len)
 
 
 def report_cache(request: Request) -> ByteLRU[bytes]:
-    """The app's report cache, made on first use."""
-    state = request.app.state
-    with _cache_lock:
-        cache: ByteLRU[bytes] | None = getattr(state, "reports", None)
-        if cache is None:
-            cache = ByteLRU(REPORT_CACHE_BYTES, len)
-            state.reports = cache
+    cache: ByteLRU[bytes] = request.app.state.reports
     return cache
 
 
@@ -54,7 +53,7 @@ def report_cache(request: Request) -> ByteLRU[bytes]:
     responses={
         **ERRORS,
         200: {"content": {"text/html": {"schema": {"type": "string"}}}, "description": "HTML"},
-        304: {"description": "not modified (If-None-Match matched the ETag)"},
+        **NOT_MODIFIED,
     },
 )
 def get_report(
@@ -62,14 +61,15 @@ def get_report(
     request: Request,
     store: StoreDep,
     version: VersionQuery = None,
-    if_none_match: Annotated[str | None, Header()] = None,
+    if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The calibration report of the active (or given) version: one HTML page, images inline."""
     record = store.get_profile(camera_id, version)
     etag = report_etag(record)
     headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
-    if if_none_match is not None and etag in [t.strip() for t in if_none_match.split(",")]:
-        return Response(status_code=304, headers=headers)
+    unchanged = not_modified(if_none_match, headers)
+    if unchanged is not None:
+        return unchanged
     body, _ = report_cache(request).get_or_build(
         etag, lambda: render_report(store, record).encode("utf-8")
     )
@@ -91,7 +91,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     views: list[View] | None = None
     image: Any = None
     image_name = ""
-    job = store.get_calibration(record.calibration_id) if record.calibration_id else None
+    job = store.get_job(record.calibration_id) if record.calibration_id else None
     if job is not None and job.result is not None:
         data = job.result
         result = (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
@@ -112,9 +112,9 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     ).html()
 
 
-def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
+def _inputs(store: Store, job: Job) -> tuple[list[View], str, Any]:
     """The job's correspondences, and the name and pixels of its first image with the target."""
-    if job.input_kind == "points":
+    if job.input_kind == POINTS:
         from calib.targets.pointsfile import parse_points
 
         points = store.load_inputs(job.id)[0]
@@ -126,7 +126,8 @@ def _inputs(store: Store, job: Calibration) -> tuple[list[View], str, Any]:
         for item in job.inputs
         if item.sha256 in job.detections
     ]
-    views, _ = views_from_detections([d for _, d in stored], target_from_dict(job.options))
+    board = CalibrationOptions.from_dict(job.options).board()
+    views, _ = views_from_detections([d for _, d in stored], board)
     first = next((item for item, d in stored if d.ok), None)
     if first is None:
         return views, "", None

@@ -19,17 +19,19 @@ from fastapi.responses import HTMLResponse
 from calib.errors import CalibError
 from calib.models.keys import model_key_choices
 from calib.targets import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
-from service.api.cameras import CameraPath
-from service.api.checks import version_diff
+from service.api import report
+from service.api.params import CameraPath
+from service.api.rules import WEB_PAGE
 from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
+from service.diffs import version_diff
 from service.errors import NotFoundError
 from service.maps_service import MapsService
+from service.records import Camera, ProfileVersion, StoredVerification
 from service.settings import Settings
-from service.store import Camera, ProfileVersion, Verification
 from service.web import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, dependencies=[WEB_PAGE])
 
 #: The camera page lists this many drift checks and version differences at most.
 MAX_CHECKS_SHOWN = 20
@@ -57,7 +59,7 @@ def _quality(document: str) -> tuple[str, str]:
 
 
 def _camera_url(camera_id: str) -> str:
-    return f"/ui/cameras/{quote(camera_id)}"
+    return router.url_path_for("camera_page", camera_id=quote(camera_id))
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -97,7 +99,8 @@ def camera_page(
     report_url = (
         None
         if camera.active_version is None
-        else f"/cameras/{quote(camera.id)}/report?version={camera.active_version}"
+        else report.router.url_path_for("get_report", camera_id=quote(camera.id))
+        + f"?version={camera.active_version}"
     )
     return render.page(
         "camera.html",
@@ -183,7 +186,7 @@ def _px_cell(value: float | None) -> str:
     return "–" if value is None else f"{value:.3g} px"
 
 
-def _check_row(c: Verification) -> dict[str, Any]:
+def _check_row(c: StoredVerification) -> dict[str, Any]:
     worst = c.result.get("worst") or {}
     return {
         "id": c.id,

@@ -28,7 +28,9 @@ from calib.targets import ChessboardTarget, decode_image, detect_images
 from calib.targets.pointsfile import points_file
 from service.main import create_app
 from service.migrations import upgrade
-from service.store import VERIFICATION, Store, Upload
+from service.options import VerificationOptions
+from service.records import VERIFICATION, Upload
+from service.store import Store
 from tests.support import boards
 from tests.support.jobs import calibrate_every_model, env_for, freeze_running_job, job_workers
 from tests.support.procs import alive
@@ -276,7 +278,7 @@ def test_a_dead_servers_verification_is_taken_over_from_stored_inputs(
     gone = dead.register_server()
     options = {**BOARD.to_dict(), "max_rms_px": 1.0, "profile_version": 1}
     uploads = [Upload(n, b) for n, b in board_images]
-    job = dead.create_calibration(CAM, options, "images", uploads, kind=VERIFICATION)
+    job = dead.create_job(CAM, VerificationOptions.from_dict(options), "images", uploads)
     claim = dead.claim_next(gone, lease_seconds=60)
     assert claim is not None and claim.kind == VERIFICATION
     dead.unregister_server(gone)

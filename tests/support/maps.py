@@ -6,9 +6,7 @@ import cv2
 import numpy as np
 
 from calib import Intrinsics
-from calib.maps import (
-    RemapTables,
-)
+from calib.maps import RemapTables
 from calib.models import LensModel
 
 SIZE = (640, 480)

@@ -15,12 +15,7 @@ import numpy as np
 import pytest
 
 from calib import make_model
-from calib.maps import (
-    OUTSIDE,
-    RemapTables,
-    build_maps,
-    optimal_new_camera,
-)
+from calib.maps import OUTSIDE, RemapTables, build_maps, optimal_new_camera
 from calib.maps.tables import radial_table
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel

@@ -15,12 +15,7 @@ from hypothesis import strategies as st
 
 from calib import Intrinsics, make_model, project_points, undistort_points
 from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
-from calib.maps import (
-    OUTSIDE,
-    RemapTables,
-    build_maps,
-    optimal_new_camera,
-)
+from calib.maps import OUTSIDE, RemapTables, build_maps, optimal_new_camera
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
 from tests.support.lenses import MILD, mild_model
