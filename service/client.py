@@ -276,8 +276,8 @@ class UndistortClient:
         images: Iterable[str | os.PathLike[str] | tuple[str, bytes]],
         pattern: str,
         square_size: float,
-        model: str = "piecewise",
-        segments: int = 2,
+        model: str | None = None,
+        segments: int | None = None,
         progress: Callable[[dict[str, Any]], None] | None = None,
         timeout: float = 1800.0,
         poll: float = 0.5,
@@ -291,6 +291,8 @@ class UndistortClient:
 
         Args:
             images: paths, or ``(name, bytes)`` pairs.
+            model, segments: the model key and its segments; None leaves them to the
+                service (its default model, ``piecewise`` with 2 segments).
             progress: called with the job's ``progress`` on every poll.
             target, marker_size, dictionary, legacy: the target (``chessboard``,
                 ``charuco``, ``circles``, ``acircles``); ChArUco's marker side, dictionary
@@ -301,11 +303,11 @@ class UndistortClient:
             CalibrationFailedError: the job failed (its error is the detail).
             TimeoutError: the job did not finish within ``timeout`` seconds.
         """
-        form = {
-            **_target_form(target, pattern, square_size, marker_size, dictionary, legacy),
-            "model": model,
-            "segments": str(segments),
-        }
+        form = _target_form(target, pattern, square_size, marker_size, dictionary, legacy)
+        if model is not None:
+            form["model"] = model
+        if segments is not None:
+            form["segments"] = str(segments)
         cid = self._json(
             "POST", f"/cameras/{camera_id}/calibrations", files=_files("images", images), data=form
         )["calibration_id"]

@@ -13,6 +13,7 @@ from typing import Any
 
 from calib.calibration.refine import MAX_NFEV
 from calib.errors import InvalidInputError
+from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS
 from calib.targets import Target, target_from_dict
 from service.records import CALIBRATION, VERIFICATION, JobKind
 
@@ -53,8 +54,8 @@ class _WithTarget:
 class CalibrationOptions(_WithTarget):
     """A calibration: the model asked for, what is held, and the gate it is judged by."""
 
-    model: str = "piecewise"
-    segments: int = 2
+    model: str = DEFAULT_MODEL
+    segments: int = DEFAULT_SEGMENTS
     fix: tuple[str, ...] = ()
     outlier_rejection: bool = True
     #: The quality gate's thresholds at submission (a retry is judged alike).
@@ -78,8 +79,8 @@ class CalibrationOptions(_WithTarget):
     def from_dict(cls, data: dict[str, Any]) -> CalibrationOptions:
         return cls(
             target=_target_fields(data),
-            model=str(data.get("model", "piecewise")),
-            segments=int(data.get("segments", 2)),
+            model=str(data.get("model", DEFAULT_MODEL)),
+            segments=int(data.get("segments", DEFAULT_SEGMENTS)),
             fix=tuple(data.get("fix") or ()),
             outlier_rejection=bool(data.get("outlier_rejection", True)),
             quality=dict(data.get("quality") or {}),

@@ -23,12 +23,14 @@ from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from calib.calibration import FAIL, PASS, QualityPolicy, Verdict, calibrate
+from calib.calibration import QualityPolicy, calibrate
+from calib.calibration.results import outcome
 from calib.checks.verify import verify, verify_detections
 from calib.errors import CalibError
 from calib.jsonsafe import json_safe
 from calib.profiles import Profile
 from calib.targets import Detection, Target, decode_image, views_from_detections
+from calib.targets.images import image_digest
 from calib.targets.pointsfile import parse_points
 from service.errors import NotFoundError
 from service.options import CalibrationOptions, VerificationOptions
@@ -150,15 +152,14 @@ def run_calibration(store: Store, claim: Claim) -> str:
     inputs = store.load_inputs(claim.cid)
     views, image_size, detections = _views(store, claim, options, job.input_kind, inputs)
     result = _fit(store, claim, views, image_size, options)
-    best = getattr(result, "best", result)
-    document = best.to_profile().to_json()
+    chosen = outcome(result)
+    document = chosen.fit.to_profile().to_json()
     summary = json_safe(result.to_dict())
     if detections is not None:
         summary["detections"] = detections
-    verdict = best.verdict or Verdict(PASS)
-    summary["verdict"] = {"fit": best.name, **verdict.to_dict()}
+    summary["verdict"] = chosen.verdict_record()
     # The quality gate: a failed fit is stored for inspection, never activated.
-    rejected = f"quality gate: {verdict.summary()}" if verdict.status == FAIL else None
+    rejected = f"quality gate: {chosen.verdict.summary()}" if chosen.rejected else None
     _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
     version = store.succeed(claim, summary, document, rejected=rejected)
     if version is None:
@@ -188,7 +189,7 @@ def run_verification(store: Store, claim: Claim) -> str:
         result = verify(profile, list(points.views), points.image_size, threshold)
     else:
         target = options.board()
-        detections = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
+        detections, _ = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
         _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
         result = verify_detections(profile, detections, target, threshold)
     _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
@@ -232,7 +233,7 @@ def _views(
         return list(points.views), points.image_size, None
 
     target = options.board()
-    detections = _detections(store, claim, target, inputs, DETECT_SHARE)
+    detections, digests = _detections(store, claim, target, inputs, DETECT_SHARE)
     views, size = views_from_detections(detections, target)
     summary = [
         {
@@ -243,36 +244,46 @@ def _views(
         }
         for d in detections
     ]
-    # Each view carries its image's hash: the quality gate names copies of one image.
-    found = [
-        item.sha256 for item, d in zip(inputs, detections, strict=True) if d.corners is not None
-    ]
-    views = [replace(v, sha256=sha) for v, sha in zip(views, found, strict=True)]
+    # Each view carries its image's digest: the quality gate names copies of one image.
+    found = [digest for digest, d in zip(digests, detections, strict=True) if d.corners is not None]
+    views = [replace(v, sha256=digest) for v, digest in zip(views, found, strict=True)]
     return views, size, summary
 
 
 def _detections(
     store: Store, claim: Claim, target: Target, inputs: list[StoredInput], share: float
-) -> list[Detection]:
-    """The target found in each stored image, reusing stored detections; the progress
-    fraction goes from 0 to ``share`` over the images."""
+) -> tuple[list[Detection], list[str]]:
+    """The target found in each stored image, reusing stored detections, and each
+    image's digest (:func:`calib.targets.images.image_digest`); the progress fraction
+    goes from 0 to ``share`` over the images."""
     key = target.description
     total = len(inputs)
     _report(store, claim, "detecting corners", 0, total, 0.0)
-    detections = []
+    detections, digests = [], []
     for i, item in enumerate(inputs):
         # A detection belongs to the image's content and the target; its name is
         # this upload's (the same bytes may have been uploaded under another name,
-        # for another camera).
+        # for another camera). The stored record keeps the pixels' digest beside it.
         cached = store.get_detection(item.sha256, key)
+        digest = None if cached is None else cached.get(DIGEST_KEY)
+        if cached is None or not isinstance(digest, str):
+            image = decode_image(item.data or b"", item.name)
+            digest = image_digest(image)
         if cached is not None:
             det = Detection.from_dict(cached, name=item.name)
         else:
-            det = target.detect(decode_image(item.data or b"", item.name), item.name)
-            store.put_detection(item.sha256, key, json_safe(det.to_dict(name=False)))
+            det = target.detect(image, item.name)
+            record = {**det.to_dict(name=False), DIGEST_KEY: digest}
+            store.put_detection(item.sha256, key, json_safe(record))
         detections.append(det)
+        digests.append(digest)
         _report(store, claim, "detecting corners", i + 1, total, share * (i + 1) / total)
-    return detections
+    return detections, digests
+
+
+#: The key of an image's digest in its stored detection record (for a record stored
+#: before it existed the image is decoded again for its digest alone).
+DIGEST_KEY = "image_digest"
 
 
 def _fit(

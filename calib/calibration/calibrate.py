@@ -21,7 +21,6 @@ The model keys are :mod:`calib.models.keys`.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections.abc import Collection, Sequence
@@ -58,6 +57,7 @@ from calib.models.base import RadialModel
 from calib.models.keys import ALL_FITS, DEFAULT_MODEL, FitSpec, parse_model_key
 from calib.progress import Progress
 from calib.targets.base import Detection, Target
+from calib.targets.images import image_digest
 from calib.targets.views import View, detect_images, views_from_detections
 
 #: The model of steps (i)-(iii) (cv2.calibrateCamera with k1, k2 only).
@@ -190,7 +190,7 @@ def calibrate_images(
     views, size = views_from_detections(detections, target)
     # each view carries its image's hash: the quality gate names copies of one image
     hashes = [
-        hashlib.sha256(np.ascontiguousarray(im).tobytes()).hexdigest()
+        image_digest(im)
         for (_, im), d in zip(images, detections, strict=True)
         if d.corners is not None
     ]

@@ -6,6 +6,7 @@ its checks), with one set of flags and one message per failure.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,22 @@ def decode_image(data: bytes, name: str) -> NDArray[np.uint8]:
     if image is None:
         raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
     return _as_gray(image, name)
+
+
+def image_digest(image: NDArray[Any]) -> str:
+    """The identity of an image for the quality gate's duplicate-image check.
+
+    The one rule, wherever an image comes from (a file, an upload, an array): the
+    sha256 of its size and its grayscale pixels as detection sees them, so two
+    copies of one picture are the same image however they were encoded or named.
+
+    Raises:
+        InvalidInputError: an array that is not an image.
+    """
+    gray = gray_input(image, "image")
+    digest = hashlib.sha256(f"{gray.shape[1]}x{gray.shape[0]}:".encode())
+    digest.update(gray.tobytes())
+    return digest.hexdigest()
 
 
 def common_image_size(sizes: Sequence[tuple[str, tuple[int, int]]]) -> tuple[int, int]:

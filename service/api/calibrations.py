@@ -14,7 +14,7 @@ from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from calib.calibration.refine import parse_fix
 from calib.calibration.results import without_arrays
-from calib.models.keys import MAX_KEY_LENGTH
+from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, MAX_KEY_LENGTH, MAX_SEGMENTS
 from calib.targets import DEFAULT_TARGET
 from calib.targets.pointsfile import parse_points
 from service.api.params import (
@@ -112,8 +112,8 @@ def create_calibration(
     marker_size: MarkerForm = None,
     dictionary: DictionaryForm = None,
     legacy: LegacyForm = False,
-    model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = "piecewise",
-    segments: Annotated[int, Form(ge=1, le=16)] = 2,
+    model: Annotated[str, Form(max_length=MAX_KEY_LENGTH)] = DEFAULT_MODEL,
+    segments: Annotated[int, Form(ge=1, le=MAX_SEGMENTS)] = DEFAULT_SEGMENTS,
     inputs_from: Annotated[
         str | None,
         Form(pattern=JOB_ID_PATTERN, description="refit the stored inputs of this calibration"),

@@ -18,6 +18,7 @@ from typing import Any
 from fastapi import APIRouter, Request, Response
 
 from calib.calibration import CalibrationResult, ModelComparison
+from calib.calibration.results import result_from_dict
 from calib.profiles import Profile
 from calib.targets import Detection, View, decode_image, views_from_detections
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
@@ -93,8 +94,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     image_name = ""
     job = store.get_job(record.calibration_id) if record.calibration_id else None
     if job is not None and job.result is not None:
-        data = job.result
-        result = (ModelComparison if "fits" in data else CalibrationResult).from_dict(data)
+        result = result_from_dict(job.result)
         views, image_name, image = _inputs(store, job)
     source = f"calibration {record.calibration_id}" if record.calibration_id else "imported"
     previous = None

@@ -15,7 +15,6 @@ from typing import Any, TextIO
 
 from calib.calibration import (
     FAIL,
-    PASS,
     CalibrationResult,
     ModelComparison,
     QualityPolicy,
@@ -23,8 +22,9 @@ from calib.calibration import (
     calibrate_images,
 )
 from calib.calibration.refine import FIX_NAMES, parse_fix
+from calib.calibration.results import outcome
 from calib.errors import CalibError, InvalidInputError
-from calib.models.keys import model_key_choices, parse_model_key
+from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, model_key_choices, parse_model_key
 from calib.targets import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
 from service.cli.common import add_command
 from service.cli.profiles import add_output_arguments, write_profile_file
@@ -43,16 +43,19 @@ def register(subparsers: Any) -> None:
     add_target_arguments(p)
     p.add_argument(
         "--model",
-        default="piecewise",
+        default=DEFAULT_MODEL,
         type=_model_key,
         help=(
             f"lens model: one of {', '.join(model_key_choices())} or ID-K such as "
             "piecewise-6; 'all' fits and compares every model, 'auto' picks one "
-            "(default piecewise)"
+            f"(default {DEFAULT_MODEL})"
         ),
     )
     p.add_argument(
-        "--segments", type=int, default=2, help="segments of the piecewise model (default 2)"
+        "--segments",
+        type=int,
+        default=DEFAULT_SEGMENTS,
+        help=f"segments of the piecewise model (default {DEFAULT_SEGMENTS})",
     )
     p.add_argument(
         "--fix",
@@ -259,14 +262,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
                     print(f"{d.name}: skipped ({d.reason})", file=sys.stderr)
     finally:
         bar.close()
-    best = result.best if isinstance(result, ModelComparison) else result
-    verdict = best.verdict or Verdict(PASS)
-    failed = verdict.status == FAIL
+    chosen = outcome(result)
+    best, verdict, failed = chosen.fit, chosen.verdict, chosen.rejected
     if args.out and (not failed or args.force):
         write_profile_file(best.to_profile(), args.out, args)
     if args.json:
         out = result.to_dict()
-        out["verdict"] = {"fit": best.name, **verdict.to_dict()}
+        out["verdict"] = chosen.verdict_record()
         print(json.dumps(out, indent=2, allow_nan=False))
         print(summary(result), file=sys.stderr)
     else:

@@ -66,6 +66,7 @@ def run_report(args: argparse.Namespace) -> int:
     selection, an image before and after) of a profile as one self-contained HTML file.
     """
     from calib.calibration import CalibrationResult, ModelComparison
+    from calib.calibration.results import result_from_dict
     from calib.profiles import load_profile
     from calib.report import make_report
     from calib.targets import load_image, views_from_detections
@@ -74,9 +75,7 @@ def run_report(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     result: CalibrationResult | ModelComparison | None = None
     if args.result:
-        data = _read_json(args.result)
-        reader = ModelComparison if isinstance(data, dict) and "fits" in data else CalibrationResult
-        result = reader.from_dict(data)
+        result = result_from_dict(_read_json(args.result))
     views = None
     image = None
     image_name = ""

@@ -115,6 +115,23 @@ def test_duplicated_images_are_rejected(client, shared_data) -> None:
 
 
 @pytest.mark.realdata
+def test_one_picture_in_three_encodings_is_one_image(client, shared_data) -> None:
+    # Different bytes (PNG at two compression levels, BMP), the same pixels: the gate's
+    # duplicate check compares pictures (calib.targets.images.image_digest), not files,
+    # as the CLI does.
+    image = cv2.imdecode(np.frombuffer(_left(shared_data)[0][1], np.uint8), cv2.IMREAD_GRAYSCALE)
+    encoded = [
+        ("a.png", cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])[1].tobytes()),
+        ("b.png", cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 9])[1].tobytes()),
+        ("c.bmp", cv2.imencode(".bmp", image)[1].tobytes()),
+    ]
+    assert len({data for _, data in encoded}) == 3
+    job = _calibrate(client, {"pattern": "9x6", "square_size": "1"}, files=files(encoded))
+    _assert_rejected(client, job, "distinct_poses")
+    assert "duplicate_images" in {r["check"] for r in job["verdict"]["reasons"]}
+
+
+@pytest.mark.realdata
 def test_a_single_pose_is_rejected(client, shared_data) -> None:
     # Four different files (pixel noise) of one pose: different hashes, same corners.
     image = cv2.imdecode(np.frombuffer(_left(shared_data)[0][1], np.uint8), cv2.IMREAD_GRAYSCALE)
