@@ -88,7 +88,7 @@ def checked_size(size: object, name: str = "size", most: int = MAX_IMAGE_SIDE) -
 
 
 #: The ``AxB`` grammar of sizes, grids and patterns (``1920x1080``, ``9x6``, ``9×6``).
-_PAIR = re.compile(r"\s*(\d{1,9})\s*[xX×]\s*(\d{1,9})\s*")
+_PAIR = re.compile(r"\s*(\d{1,18})\s*[xX×]\s*(\d{1,18})\s*")
 
 
 def parse_pair(text: object, what: str = "size", example: str = "1920x1080") -> tuple[int, int]:

@@ -236,6 +236,12 @@ def corner_radius(intrinsics: Intrinsics, model: LensModel, size: tuple[int, int
     return float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
 
 
+def distorted_corner_radius(intrinsics: Intrinsics, size: tuple[int, int]) -> float:
+    """The distorted normalized radius of the image's farthest corner (no lens model needed)."""
+    xy = intrinsics.normalized_from_pixels(image_corners(size))
+    return float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
+
+
 def _edge_pixels(size: tuple[int, int]) -> FloatArray:
     """Pixels ``(4, n, 2)`` along the left, right, top and bottom edges, pixel centre to centre."""
     w1, h1 = size[0] - 1.0, size[1] - 1.0

@@ -24,6 +24,7 @@ from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
+from calib.camera import parse_pair
 from calib.checks.diff import DEFAULT_GRID
 from calib.checks.uncertainty import uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
@@ -99,7 +100,7 @@ _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {
 
 
 def _grid(text: str) -> tuple[int, int]:
-    columns, rows = (int(v) for v in text.split("x"))
+    columns, rows = parse_pair(text, "grid", "COLUMNSxROWS")
     if not (2 <= columns <= MAX_GRID_SIDE and 2 <= rows <= MAX_GRID_SIDE):
         raise UnprocessableError(
             f"grid {text!r}: columns and rows must be between 2 and {MAX_GRID_SIDE}"

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
 
-from calib.maps import Direction
+from calib.maps import MAX_SIDE, Direction
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import MapsDep
@@ -17,7 +17,7 @@ router = APIRouter(prefix="/cameras/{camera_id}", tags=["maps"])
 NPZ = "application/octet-stream"
 #: The frame of a map (or of points): the image size and the free scaling.
 #: A width or height of the maps.
-MapSideQuery = Annotated[int | None, Query(ge=1, le=32767, description="default: the profile's")]
+MapSideQuery = Annotated[int | None, Query(ge=1, le=MAX_SIDE, description="default: the profile's")]
 AlphaQuery = Annotated[
     float | None,
     Query(ge=0.0, le=1.0, allow_inf_nan=False, description="free scaling; default: keep A"),

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
-import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from calib.profiles import Profile, detect_format, read_profile, write_profile
+from calib.maps import MAX_SIDE
+from calib.profiles import detect_format, read_profile, write_profile
+from calib.profiles.plausible import check_profile
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.api.rules import body_limit
@@ -108,59 +108,8 @@ def _import(
     store: Store, camera_id: str, fmt: str, body: bytes, max_pixels: int
 ) -> ProfileVersionPublic:
     profile = read_profile(body, fmt)
-    check_importable(profile, max_pixels)
+    check_profile(profile, max_pixels, max_side=MAX_SIDE)
     return version_public(store.add_profile_version(camera_id, profile.to_json(), "import"))
-
-
-#: An imported camera's focal length, as a multiple of its larger image side.
-FOCAL_RANGE = (0.01, 1000.0)
-#: The largest image side a map can have (the maps route's width/height bound).
-MAX_SIDE = 32767
-
-
-def check_importable(profile: Profile, max_pixels: int) -> None:
-    """Refuse a profile no camera of a line can have, before it becomes a version (422).
-
-    The image size is at most ``MAX_SIDE`` a side and ``max_pixels`` in all; the
-    focal lengths are within ``FOCAL_RANGE`` times the larger side; the principal
-    point is within one image size of the image; and the lens model is finite and
-    increasing (its valid radius) out to at least half the image diagonal.
-    """
-    w, h = profile.image_size
-    if w > MAX_SIDE or h > MAX_SIDE or w * h > max_pixels:
-        raise UnprocessableError(
-            f"image_size {w}x{h} is over the limit ({MAX_SIDE} a side, {max_pixels} pixels)"
-        )
-    K = profile.intrinsics
-    side = max(w, h)
-    lo, hi = FOCAL_RANGE[0] * side, FOCAL_RANGE[1] * side
-    for name, f in (("alpha", K.alpha), ("beta", K.beta)):
-        if not lo <= f <= hi:
-            raise UnprocessableError(
-                f"intrinsic {name} = {f:g} px is implausible for a {w}x{h} image "
-                f"(expected {lo:g} to {hi:g})"
-            )
-    if not (-w <= K.u0 <= 2 * w and -h <= K.v0 <= 2 * h):
-        raise UnprocessableError(
-            f"principal point ({K.u0:g}, {K.v0:g}) is far outside the {w}x{h} image"
-        )
-    # the normalized radius of the farthest image corner, and the model out to 3 times it
-    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], dtype=np.float64) - [K.u0, K.v0]
-    r_corner = float(np.max(np.hypot(corners[:, 0] / K.alpha, corners[:, 1] / K.beta)))
-    try:
-        with np.errstate(all="ignore"):
-            r_valid = float(profile.model.valid_radius(3 * r_corner))
-            radii = np.linspace(0.0, r_valid, 64)
-            distorted = profile.model.distort(np.stack([radii, np.zeros_like(radii)], axis=-1))
-        reach = float(np.max(np.abs(distorted[:, 0]))) if np.isfinite(distorted).all() else 0.0
-    except (ArithmeticError, IndexError, ValueError):  # coefficients beyond what it evaluates
-        r_valid, reach = math.nan, 0.0
-    if not np.isfinite(r_valid) or reach < 0.5 * r_corner:
-        raise UnprocessableError(
-            f"the {profile.model.id} lens model is not finite and increasing over the image "
-            f"(valid to a distorted radius {reach:.3g}, the image corners are at "
-            f"{r_corner:.3g} in normalized coordinates); its coefficients are implausible"
-        )
 
 
 @router.get("/versions", responses=ERRORS)
