@@ -15,11 +15,11 @@ from typing import Literal
 
 import numpy as np
 
+from calib.cache import BoundedLRU
 from calib.camera import Intrinsics
 from calib.maps import Direction, RemapTables, build_maps, optimal_new_camera
 from calib.profiles import Profile
 from service.budget import ByteBudget
-from service.cache import ByteLRU
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
 from service.store import Store
@@ -90,10 +90,10 @@ class MapsService:
         self.store = store
         self.max_map_pixels = max_map_pixels
         self.budget = budget or ByteBudget(2**62, 0, 0.0)
-        self.cache: ByteLRU[CachedMaps] = ByteLRU(cache_bytes, lambda m: m.nbytes)
+        self.cache: BoundedLRU[CachedMaps] = BoundedLRU(cache_bytes, lambda m: m.nbytes)
         #: Parsed profiles by content, and new camera matrices by (content, size, alpha).
-        self._profiles: ByteLRU[Profile] = ByteLRU.counted(PROFILES_KEPT)
-        self._frames: ByteLRU[np.ndarray] = ByteLRU.counted(FRAMES_KEPT)
+        self._profiles: BoundedLRU[Profile] = BoundedLRU(PROFILES_KEPT)
+        self._frames: BoundedLRU[np.ndarray] = BoundedLRU(FRAMES_KEPT)
 
     def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
         """The stored version record and its parsed profile."""
@@ -171,4 +171,4 @@ class MapsService:
 
     def stats(self) -> tuple[int, int, int, int]:
         c = self.cache
-        return c.hits, c.misses, c.bytes, len(c)
+        return c.hits, c.misses, c.size, len(c)

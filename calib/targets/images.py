@@ -43,36 +43,61 @@ def gray_input(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
     return _as_gray(arr, name)
 
 
-def load_image(path: str | Path) -> NDArray[np.uint8]:
-    """Read an image file as grayscale uint8 ``(H, W)``.
-
-    Raises:
-        InvalidInputError: naming the file when it is missing, unreadable or corrupt.
-    """
-    p = Path(path)
+def _read(path: str | Path) -> bytes:
     try:
-        data = p.read_bytes()
+        return Path(path).read_bytes()
     except OSError as exc:
-        raise InvalidInputError(f"cannot read image {str(p)!r}: {exc.strerror}") from exc
-    return decode_image(data, str(p))
+        raise InvalidInputError(f"cannot read image {str(path)!r}: {exc.strerror}") from exc
 
 
-def decode_image(data: bytes, name: str) -> NDArray[np.uint8]:
-    """Decode encoded image bytes (PNG, JPEG, ...) as grayscale uint8 ``(H, W)``.
-
-    Raises:
-        InvalidInputError: naming ``name`` when the bytes are not a decodable image.
-    """
+def _decode(data: bytes, name: str, flags: int) -> NDArray[Any]:
+    """The one decoder: ``cv2.imdecode`` with one message per failure."""
     if not data:
         raise InvalidInputError(f"image {name!r} is empty")
     buf = np.frombuffer(data, dtype=np.uint8)
     try:
-        image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+        image = cv2.imdecode(buf, flags)
     except cv2.error as exc:
         raise InvalidInputError(f"image {name!r} cannot be decoded: {exc}") from exc
-    if image is None:
+    if image is None or image.size == 0:
         raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
-    return _as_gray(image, name)
+    return np.asarray(image)
+
+
+def load_image(path: str | Path) -> NDArray[np.uint8]:
+    """Read an image file as grayscale uint8 ``(H, W)`` (for detection).
+
+    Raises:
+        InvalidInputError: naming the file when it is missing, unreadable or corrupt.
+    """
+    return decode_image(_read(path), str(path))
+
+
+def decode_image(data: bytes, name: str) -> NDArray[np.uint8]:
+    """Decode encoded image bytes (PNG, JPEG, ...) as grayscale uint8 ``(H, W)`` (for detection).
+
+    Raises:
+        InvalidInputError: naming ``name`` when the bytes are not a decodable image.
+    """
+    return _as_gray(_decode(data, name, cv2.IMREAD_GRAYSCALE), name)
+
+
+def load_raw_image(path: str | Path) -> NDArray[Any]:
+    """Read an image file as it is stored (channels and depth kept: for correcting it).
+
+    Raises:
+        InvalidInputError: naming the file when it is missing, unreadable or corrupt.
+    """
+    return decode_raw_image(_read(path), str(path))
+
+
+def decode_raw_image(data: bytes, name: str) -> NDArray[Any]:
+    """Decode encoded image bytes as they are stored: ``(H, W)`` or ``(H, W, C)``, any depth.
+
+    Raises:
+        InvalidInputError: naming ``name`` when the bytes are not a decodable image.
+    """
+    return _decode(data, name, cv2.IMREAD_UNCHANGED)
 
 
 def image_digest(image: NDArray[Any]) -> str:

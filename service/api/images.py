@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.maps import INTERPOLATIONS, remap_image
+from calib.targets.images import decode_raw_image
 from service.api.maps import AlphaQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.api.rules import READS_ONLY, body_limit
@@ -137,9 +138,7 @@ def _correct(
     if not data:
         raise UnprocessableError("the image is empty")
     check_image_pixels(data, name, max_pixels)
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if image is None or image.size == 0:
-        raise UnprocessableError(f"image {name!r} cannot be decoded (corrupt or not an image)")
+    image = decode_raw_image(data, name)
     h, w = image.shape[:2]
     if (w, h) != profile.image_size:
         raise UnprocessableError(

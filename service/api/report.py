@@ -17,13 +17,13 @@ from typing import Any
 
 from fastapi import APIRouter, Request, Response
 
+from calib.cache import BoundedLRU
 from calib.calibration import CalibrationResult, ModelComparison
 from calib.calibration.results import result_from_dict
 from calib.profiles import Profile
 from calib.targets import Detection, View, decode_image, views_from_detections
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
-from service.cache import ByteLRU
 from service.deps import StoreDep
 from service.options import CalibrationOptions
 from service.records import POINTS, Job, ProfileVersion
@@ -38,13 +38,13 @@ REPORT_CACHE_BYTES = 64 * 2**20
 REPORT_REVISION = "2"
 
 
-def new_report_cache() -> ByteLRU[bytes]:
+def new_report_cache() -> BoundedLRU[bytes]:
     """The app's cache of rendered reports (made by :func:`service.main.create_app`)."""
-    return ByteLRU(REPORT_CACHE_BYTES, len)
+    return BoundedLRU(REPORT_CACHE_BYTES, len)
 
 
-def report_cache(request: Request) -> ByteLRU[bytes]:
-    cache: ByteLRU[bytes] = request.app.state.reports
+def report_cache(request: Request) -> BoundedLRU[bytes]:
+    cache: BoundedLRU[bytes] = request.app.state.reports
     return cache
 
 

@@ -34,6 +34,7 @@ from calib.maps import (
 )
 from calib.points import distort_points, undistort_points
 from calib.profiles import load_profile
+from calib.targets.images import load_raw_image
 from service.cli.common import add_command, parse_size
 from service.maps_service import npz_bytes
 
@@ -157,7 +158,7 @@ def _write(path: str, data: bytes) -> None:
 def run_image(args: argparse.Namespace) -> int:
     """Undistort (or, with --distort, distort) one image through cv2.remap."""
     profile = load_profile(args.profile)
-    image = _read_image(args.input)
+    image = load_raw_image(args.input)
     h, w = image.shape[:2]
     if (w, h) != profile.image_size:
         raise InvalidInputError(
@@ -181,17 +182,6 @@ def run_image(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"cannot encode {args.output!r} as {ext}")
     _write(args.output, encoded.tobytes())
     return 0
-
-
-def _read_image(path: str) -> np.ndarray:
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise InvalidInputError(f"cannot read image {path!r}: {exc.strerror}") from exc
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    if image is None or image.size == 0:
-        raise InvalidInputError(f"image {path!r} cannot be decoded (corrupt or not an image)")
-    return image
 
 
 # -- points --------------------------------------------------------------------------

@@ -96,7 +96,7 @@ def test_maps_cache_stays_under_its_byte_limit(tmp_path: Path) -> None:
         for alpha in (0.0, 0.5, 1.0):
             assert client.get(f"/cameras/{CAM}/maps", params={"alpha": alpha}).status_code == 200
         cache = client.app.state.maps.cache  # type: ignore[attr-defined]
-        assert 0 < cache.bytes <= limit and len(cache) == 1
+        assert 0 < cache.size <= limit and len(cache) == 1
 
 
 def test_table_pool_takes_its_limit_from_the_settings(tmp_path: Path) -> None:
