@@ -31,7 +31,3 @@ class InvalidInputError(CalibError, ValueError):
 
 class CalibrationError(CalibError, RuntimeError):
     """A calibration that could not produce a trustworthy result."""
-
-
-class NotConvergedError(CalibError, RuntimeError):
-    """An iterative computation that did not reach its tolerance."""

@@ -7,7 +7,7 @@ projects the target exactly (optionally with Gaussian noise) into
 truth; :func:`run_trials` repeats that over noise draws and tabulates every
 model's fitted parameters, RMS and f(r) error; :func:`straight_lines`
 measures how straight a grid of lines stays after distortion by the truth and
-undistortion by a fit; :func:`render_chessboard` draws the raw image a
+undistortion by a fit; :func:`render_chessboards` draws the raw images a
 virtual camera sees of a chessboard, so the whole image pipeline runs without
 real data.
 """
@@ -448,19 +448,6 @@ def largest_radius(camera: VirtualCamera) -> float:
 
 #: Texture resolution of :func:`render_targets`: texels per square (or grid spacing).
 TEXELS_PER_SQUARE = 96
-
-
-def render_chessboard(
-    camera: VirtualCamera,
-    view: int,
-    pattern: tuple[int, int],
-    square_size: float,
-    **options: Any,
-) -> NDArray[np.uint8]:
-    """One view of a chessboard; see :func:`render_targets` for the options."""
-    return render_targets(camera, ChessboardTarget(pattern, square_size), views=[view], **options)[
-        0
-    ]
 
 
 def render_chessboards(

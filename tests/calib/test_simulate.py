@@ -16,7 +16,6 @@ from calib.simulate import (
     chessboard_camera,
     largest_radius,
     radial_error,
-    render_chessboard,
     rotation_zyz,
     run_trials,
     straight_lines,
@@ -24,6 +23,7 @@ from calib.simulate import (
     virtual_camera,
 )
 from calib.targets import ChessboardTarget, View, board_points
+from tests.support.boards import render_chessboard
 
 
 def test_rotation_zyz_is_rz_ry_rz() -> None:

@@ -8,6 +8,7 @@ images are :func:`calib.simulate.render_chessboards` encoded as PNG.
 from __future__ import annotations
 
 from functools import cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -22,7 +23,7 @@ from calib.simulate import (
     render_targets,
     target_camera,
 )
-from calib.targets import target_from_dict
+from calib.targets import ChessboardTarget, target_from_dict
 
 PATTERN = (9, 6)  # inner corners
 SQUARE = 1.0
@@ -83,3 +84,16 @@ def charuco_pngs() -> tuple[tuple[str, bytes], ...]:
         (f"charuco{k}.png", cv2.imencode(".png", image)[1].tobytes())
         for k, image in enumerate(images)
     )
+
+
+def render_chessboard(
+    camera: VirtualCamera,
+    view: int,
+    pattern: tuple[int, int],
+    square_size: float,
+    **options: Any,
+) -> np.ndarray:
+    """One view of a chessboard (:func:`calib.simulate.render_targets`, its options)."""
+    return render_targets(camera, ChessboardTarget(pattern, square_size), views=[view], **options)[
+        0
+    ]

@@ -18,8 +18,9 @@ from calib.errors import InvalidInputError
 from calib.models import make_model
 from calib.profiles import Profile
 from calib.report import Report, make_report, radial_function
-from calib.simulate import VirtualCamera, chessboard_camera, render_chessboard
+from calib.simulate import VirtualCamera, chessboard_camera
 from calib.targets import ChessboardTarget, load_image, views_from_detections
+from tests.support.boards import render_chessboard
 
 PATTERN = (9, 6)
 SQUARE = 1.0
