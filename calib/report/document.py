@@ -8,6 +8,7 @@ only; :mod:`calib.report.figures` and :mod:`calib.report.text` make them and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 from calib.calibration.verdict import Verdict
 
@@ -83,10 +84,7 @@ class Report:
         Raises:
             KeyError: no such figure in this report.
         """
-        for fig in self.figures:
-            if fig.key == key:
-                return fig
-        raise KeyError(key)
+        return _named(self.figures, "key", key)
 
     def table(self, title: str) -> Table:
         """The table called ``title``.
@@ -94,13 +92,21 @@ class Report:
         Raises:
             KeyError: no such table in this report.
         """
-        for table in self.tables:
-            if table.title == title:
-                return table
-        raise KeyError(title)
+        return _named(self.tables, "title", title)
 
     def html(self) -> str:
         """The report as one self-contained HTML page (no external assets)."""
         from calib.report.html import render
 
         return render(self)
+
+
+_Item = TypeVar("_Item", "Figure", "Table")
+
+
+def _named(items: tuple[_Item, ...], attr: str, name: str) -> _Item:
+    """The item of ``items`` whose ``attr`` is ``name``; KeyError naming it when there is none."""
+    for item in items:
+        if getattr(item, attr) == name:
+            return item
+    raise KeyError(name)

@@ -10,6 +10,7 @@ The blob detector's area limits follow the image size; grids must be fully visib
 from __future__ import annotations
 
 import math
+from abc import abstractmethod
 from typing import Any, ClassVar
 
 import cv2
@@ -57,10 +58,18 @@ class CircleGridTarget(Target):
         )
         return self._grid(name, (int(w), int(h)), bool(found), centres)
 
-    def _centres_ij(self) -> tuple[IntArray, IntArray]:
+    @staticmethod
+    @abstractmethod
+    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
+        """X of centre (row i, column j) in spacings (its y is ``i`` spacings)."""
+
+    def object_points(self) -> FloatArray:
         cols, rows = self.pattern
-        i, j = np.mgrid[0:rows, 0:cols]
-        return i.ravel(), j.ravel()
+        i, j = (a.ravel() for a in np.mgrid[0:rows, 0:cols])
+        s = self.square_size
+        return np.stack([self.column_spacings(i, j) * s, i * s, np.zeros(len(i))], axis=1).astype(
+            np.float64
+        )
 
     def draw(self, pixels_per_unit: float) -> tuple[NDArray[np.uint8], float]:
         ppu = float(pixels_per_unit)
@@ -86,10 +95,9 @@ class CirclesTarget(CircleGridTarget):
     flags = cv2.CALIB_CB_SYMMETRIC_GRID
     radius = 0.3
 
-    def object_points(self) -> FloatArray:
-        i, j = self._centres_ij()
-        s = self.square_size
-        return np.stack([j * s, i * s, np.zeros(len(i))], axis=1).astype(np.float64)
+    @staticmethod
+    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
+        return j
 
 
 class AsymmetricCirclesTarget(CircleGridTarget):
@@ -99,7 +107,6 @@ class AsymmetricCirclesTarget(CircleGridTarget):
     flags = cv2.CALIB_CB_ASYMMETRIC_GRID
     radius = 0.35
 
-    def object_points(self) -> FloatArray:
-        i, j = self._centres_ij()
-        s = self.square_size
-        return np.stack([(2 * j + i % 2) * s, i * s, np.zeros(len(i))], axis=1).astype(np.float64)
+    @staticmethod
+    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
+        return 2 * j + i % 2
