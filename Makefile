@@ -39,8 +39,8 @@ browser:
 	@bash tools/ensure-browser.sh
 
 lint: $(STAMP)
-	$(BIN)/ruff check calib service tests bench docker
-	$(BIN)/ruff format --check calib service tests bench docker
+	$(BIN)/ruff check calib service tests bench docker tools
+	$(BIN)/ruff format --check calib service tests bench docker tools
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
@@ -74,7 +74,7 @@ openapi: $(STAMP)
 
 # Rewrite the settings table of docs/deployment.md from service/settings.py (a test compares them).
 docs: $(STAMP)
-	$(BIN)/python -m service.settings_doc --write docs/deployment.md
+	$(BIN)/python -m tools.settings_doc --write docs/deployment.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,4 +1,4 @@
-"""The settings table of docs/deployment.md is the one service.settings_doc generates."""
+"""The settings table of docs/deployment.md is the one tools.settings_doc generates."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from service.settings import Settings
-from service.settings_doc import BEGIN, END, documented_table, rewrite, settings_table
 from tests.support.service import ROOT
+from tools.settings_doc import BEGIN, END, documented_table, rewrite, settings_table
 
 PAGE = ROOT / "docs" / "deployment.md"
 
@@ -48,7 +48,7 @@ def test_rewrite_refuses_a_page_without_markers(tmp_path: Path) -> None:
 
 def test_module_prints_the_table() -> None:
     run = subprocess.run(
-        [sys.executable, "-m", "service.settings_doc"],
+        [sys.executable, "-m", "tools.settings_doc"],
         capture_output=True,
         text=True,
         timeout=120,

@@ -1,6 +1,6 @@
 """The settings table of docs/deployment.md, generated from :class:`service.settings.Settings`.
 
-``python -m service.settings_doc`` prints the Markdown table (one row per field:
+``python -m tools.settings_doc`` prints the Markdown table (one row per field:
 environment variable, type, default, description); ``--write FILE`` replaces the
 table between ``<!-- BEGIN settings-table -->`` and ``<!-- END settings-table -->``
 in FILE (``make docs``). A test keeps the page equal to this output, so the
@@ -94,7 +94,7 @@ def documented_table(path: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m service.settings_doc", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m tools.settings_doc", description=__doc__)
     parser.add_argument("--write", type=Path, metavar="FILE", help="rewrite the table in FILE")
     args = parser.parse_args(argv)
     if args.write is None:
