@@ -19,7 +19,7 @@ from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.camera import Intrinsics
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
-from calib.maps.region import corner_radius, image_corners
+from calib.maps.region import corner_radius, distorted_corner_radius
 from calib.models import LensModel
 from calib.profiles.profile import Profile
 from calib.simulate import VirtualCamera
@@ -178,7 +178,7 @@ def _corner_radius(intr: Intrinsics, model: LensModel, size: tuple[int, int]) ->
     valid = float(model.valid_radius())
     if math.isfinite(valid):
         return valid
-    return float(np.max(np.hypot(*intr.normalized_from_pixels(image_corners(size)).T)))
+    return distorted_corner_radius(intr, size)
 
 
 def camera_of(
