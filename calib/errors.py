@@ -29,5 +29,9 @@ class InvalidInputError(CalibError, ValueError):
     """Input data that cannot be used (unreadable image, bad points file, ...)."""
 
 
+class ImageTooLargeError(InvalidInputError):
+    """An image larger than the decoder allows (OpenCV's ``CV_IO_MAX_IMAGE_PIXELS``)."""
+
+
 class CalibrationError(CalibError, RuntimeError):
     """A calibration that could not produce a trustworthy result."""

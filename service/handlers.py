@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from calib.errors import CalibError
+from calib.errors import CalibError, ImageTooLargeError
 from service.errors import (
     ApiError,
     TooLargeError,
@@ -116,6 +116,10 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(CalibError)
     async def _calib_error(request: Request, exc: CalibError) -> JSONResponse:
         return _invalid(str(exc))
+
+    @app.exception_handler(ImageTooLargeError)
+    async def _image_too_large(request: Request, exc: ImageTooLargeError) -> JSONResponse:
+        return api_error_response(TooLargeError(str(exc)))
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import InvalidInputError
+from calib.errors import ImageTooLargeError, InvalidInputError
 
 
 def _as_gray(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
@@ -58,6 +58,8 @@ def _decode(data: bytes, name: str, flags: int) -> NDArray[Any]:
     try:
         image = cv2.imdecode(buf, flags)
     except cv2.error as exc:
+        if getattr(exc, "func", "") == "validateInputImageSize":  # the decoder's pixel bound
+            raise ImageTooLargeError(f"image {name!r} is too large to decode: {exc}") from exc
         raise InvalidInputError(f"image {name!r} cannot be decoded: {exc}") from exc
     if image is None or image.size == 0:
         raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
