@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -45,62 +47,76 @@ def _points(views: list[View]) -> PointsFile:
     )
 
 
-def run(argv: list[str], monkeypatch: pytest.MonkeyPatch, stdin: str = "") -> int:
-    monkeypatch.setattr("sys.stdin", io.StringIO(stdin))
-    return main(argv)
+@dataclass
+class Ran:
+    """What one ``undistort`` command did: its exit code and what it wrote."""
+
+    code: int
+    out: str
+    err: str
 
 
-def test_uncertainty_grid_json_matches_the_library(
-    fitted: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    assert run(["uncertainty", str(fitted), "--grid", "7x5", "--json"], monkeypatch) == 0
-    out = json.loads(capsys.readouterr().out)
+Cli = Callable[..., Ran]
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> Cli:
+    """``undistort`` run in this process on ``argv``, with ``stdin`` as its standard input."""
+
+    def run(argv: list[str], stdin: str = "") -> Ran:
+        monkeypatch.setattr("sys.stdin", io.StringIO(stdin))
+        code = main(argv)
+        written = capsys.readouterr()
+        return Ran(code, written.out, written.err)
+
+    return run
+
+
+def test_uncertainty_grid_json_matches_the_library(fitted: Path, cli: Cli) -> None:
+    ran = cli(["uncertainty", str(fitted), "--grid", "7x5", "--json"])
+    assert ran.code == 0
+    out = json.loads(ran.out)
     expected = uncertainty_grid(Profile.load(fitted), (7, 5))
     assert out["pixels"] == expected.pixels.reshape(-1, 2).tolist()
     np.testing.assert_allclose(out["sigma"], expected.sigma.ravel(), rtol=1e-12)
 
 
-def test_uncertainty_of_stdin_pixels_lines_and_json(
-    fitted: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_uncertainty_of_stdin_pixels_lines_and_json(fitted: Path, cli: Cli) -> None:
     expected = projection_uncertainty(Profile.load(fitted), [[10.0, 20.0], [320.0, 240.0]])
-    assert run(["uncertainty", str(fitted)], monkeypatch, "10 20\n320 240\n") == 0
-    rows = [line.split() for line in capsys.readouterr().out.splitlines()]
+    ran = cli(["uncertainty", str(fitted)], "10 20\n320 240\n")
+    assert ran.code == 0
+    rows = [line.split() for line in ran.out.splitlines()]
     np.testing.assert_allclose([float(r[2]) for r in rows], expected, rtol=1e-5)
-    assert run(["uncertainty", str(fitted)], monkeypatch, "[[10, 20], [320, 240]]") == 0
-    out = json.loads(capsys.readouterr().out)
+    ran = cli(["uncertainty", str(fitted)], "[[10, 20], [320, 240]]")
+    assert ran.code == 0
+    out = json.loads(ran.out)
     np.testing.assert_allclose(out["sigma"], expected, rtol=1e-12)
     # at twice the size the same pixel positions are other rays; the command passes --size on
-    assert run(["uncertainty", str(fitted), "--size", "1280x960"], monkeypatch, "640 480") == 0
+    ran = cli(["uncertainty", str(fitted), "--size", "1280x960"], "640 480")
+    assert ran.code == 0
 
 
-def test_uncertainty_errors(
-    fitted: Path,
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_uncertainty_errors(fitted: Path, tmp_path: Path, cli: Cli) -> None:
     bare = tmp_path / "bare.json"
     Profile(CAMERA.intrinsics, LENS, CAMERA.image_size).save(bare)
-    assert run(["uncertainty", str(bare), "--grid", "4x4"], monkeypatch) == 2
-    assert "no parameter covariance" in capsys.readouterr().err
-    assert run(["uncertainty", str(fitted), "--grid", "1x4"], monkeypatch) == 2
-    assert "--grid" in capsys.readouterr().err
-    assert run(["uncertainty", str(fitted)], monkeypatch, "1 2 3\n") == 2
-    assert "line 1" in capsys.readouterr().err
+    ran = cli(["uncertainty", str(bare), "--grid", "4x4"])
+    assert ran.code == 2
+    assert "no parameter covariance" in ran.err
+    ran = cli(["uncertainty", str(fitted), "--grid", "1x4"])
+    assert ran.code == 2
+    assert "--grid" in ran.err
+    ran = cli(["uncertainty", str(fitted)], "1 2 3\n")
+    assert ran.code == 2
+    assert "line 1" in ran.err
 
 
-def test_verify_points_file_exit_codes(
-    fitted: Path,
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_verify_points_file_exit_codes(fitted: Path, tmp_path: Path, cli: Cli) -> None:
     views = CAMERA.views(0.2, np.random.default_rng(9))[:2]
     good = tmp_path / "good.json"
     _points(views).save(good)
-    assert run(["verify", str(fitted), "--points", str(good), "--json"], monkeypatch) == 0
-    out = json.loads(capsys.readouterr().out)
+    ran = cli(["verify", str(fitted), "--points", str(good), "--json"])
+    assert ran.code == 0
+    out = json.loads(ran.out)
     assert out["verdict"] == "pass" and out["rms"] < 0.5
     # The camera refocused by 10 %: the same poses seen with longer focal lengths.
     K = CAMERA.intrinsics
@@ -114,62 +130,41 @@ def test_verify_points_file_exit_codes(
     )
     bad = tmp_path / "bad.json"
     _points(moved.views()[:2]).save(bad)
-    code = run(["verify", str(fitted), "--points", str(bad), "--max-rms", "0.3"], monkeypatch)
-    text = capsys.readouterr().out
-    assert code == 1 and text.startswith("verify: fail")
+    ran = cli(["verify", str(fitted), "--points", str(bad), "--max-rms", "0.3"])
+    assert ran.code == 1 and ran.out.startswith("verify: fail")
 
 
-def test_verify_images_and_argument_errors(
-    fitted: Path,
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_verify_images_and_argument_errors(fitted: Path, tmp_path: Path, cli: Cli) -> None:
     image = render_chessboards(CAMERA, (9, 6), 25.0, views=[2], supersample=1, blur_sigma=0.5)[0]
     path = tmp_path / "board.png"
     cv2.imwrite(str(path), image)
     argv = ["verify", str(fitted), str(path), "--pattern", "9x6", "--square", "25", "--json"]
-    assert run(argv, monkeypatch) == 0
-    assert json.loads(capsys.readouterr().out)["verdict"] == "pass"
-    assert run(["verify", str(fitted), str(path)], monkeypatch) == 2
-    assert "--pattern" in capsys.readouterr().err
-    assert (
-        run(
-            [
-                "verify",
-                str(fitted),
-                str(path),
-                "--pattern",
-                "9x6",
-                "--square",
-                "25",
-                "--max-rms",
-                "-1",
-            ],
-            monkeypatch,
-        )
-        == 2
-    )
-    assert "max_rms_px" in capsys.readouterr().err
+    ran = cli(argv)
+    assert ran.code == 0
+    assert json.loads(ran.out)["verdict"] == "pass"
+    ran = cli(["verify", str(fitted), str(path)])
+    assert ran.code == 2
+    assert "--pattern" in ran.err
+    ran = cli([*argv[:-1], "--max-rms", "-1"])  # argv without --json
+    assert ran.code == 2
+    assert "max_rms_px" in ran.err
 
 
-def test_diff_json_matches_the_library(
-    fitted: Path,
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_diff_json_matches_the_library(fitted: Path, tmp_path: Path, cli: Cli) -> None:
     other = tmp_path / "other.json"
     a = Profile.load(fitted)
     Profile(
         a.intrinsics, make_model("r2r4", {"k1": -0.25, "k2": 0.1}), a.image_size, {}, a.covariance
     ).save(other)
-    assert run(["diff", str(fitted), str(other), "--grid", "9x7", "--json"], monkeypatch) == 0
-    out = json.loads(capsys.readouterr().out)
+    ran = cli(["diff", str(fitted), str(other), "--grid", "9x7", "--json"])
+    assert ran.code == 0
+    out = json.loads(ran.out)
     expected = projection_diff(a, Profile.load(other), grid=(9, 7))
     assert out["median"] == pytest.approx(expected.stats()["median"], rel=1e-12)
     assert {"median", "p95", "max", "difference", "pixels"} <= set(out)
     assert out["covered"]["max"] <= out["max"]
-    assert run(["diff", str(fitted), str(tmp_path / "missing.json")], monkeypatch) == 2
-    assert "cannot read profile" in capsys.readouterr().err
-    assert run(["diff", str(fitted), str(other), "--size", "0x3"], monkeypatch) == 2
+    ran = cli(["diff", str(fitted), str(tmp_path / "missing.json")])
+    assert ran.code == 2
+    assert "cannot read profile" in ran.err
+    ran = cli(["diff", str(fitted), str(other), "--size", "0x3"])
+    assert ran.code == 2
