@@ -125,36 +125,43 @@ def test_boards_not_found_fails_the_job_with_reasons(client: TestClient, cam: st
     assert client.get(f"/cameras/{cam}").json()["versions"] == 0
 
 
+def with_camera(store: Store) -> Store:
+    """``store`` migrated, with the camera CAM."""
+    upgrade(store.engine)
+    store.create_camera(CAM)
+    return store
+
+
+def queue_board_job(
+    store: Store, board_images: list[tuple[str, bytes]], model: str = "r2r4"
+) -> str:
+    """A calibration of the rendered boards for CAM queued in ``store``; its id."""
+    options = {"model": model, "segments": 2, "pattern": "9x6", "square_size": 1.0}
+    images = [Upload(n, b) for n, b in board_images]
+    return store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
+
+
 def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     settings = make_settings(tmp_path)
     # A server that claimed a job and died running it (its heartbeat stopped, its row
     # was removed as gone).
-    dead = Store(settings.url)
-    upgrade(dead.engine)
-    dead.create_camera(CAM)
+    dead = with_camera(Store(settings.url))
     gone = dead.register_server()
-    job = dead.create_job(
-        CAM,
-        CalibrationOptions.from_dict(
-            {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-        ),
-        "images",
-        [Upload(n, b) for n, b in board_images],
-    )
+    cid = queue_board_job(dead, board_images)
     assert dead.claim_next(gone, lease_seconds=60) is not None
     dead.unregister_server(gone)
     dead.close()
     with TestClient(create_app(settings)) as client:  # start-up finds it and runs it again
-        done = wait_job(client.get, job.id)
+        done = wait_job(client.get, cid)
         assert (done["status"], done["attempts"], done["profile_version"]) == (
             "succeeded",
             2,
             1,
         ), done["error"]
-        assert_error(client.post(f"/calibrations/{job.id}/retry"), 409, "conflict", "succeeded")
-        assert_error(client.post(f"/calibrations/{job.id}/cancel"), 409, "conflict", "succeeded")
+        assert_error(client.post(f"/calibrations/{cid}/retry"), 409, "conflict", "succeeded")
+        assert_error(client.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "succeeded")
 
 
 def test_points_file_calibration(
@@ -295,21 +302,13 @@ def test_a_job_survives_progress_writes_failing(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     settings = make_settings(tmp_path)
-    store = FlakyStore(settings.url)
-    upgrade(store.engine)
-    store.create_camera(CAM)
+    store = with_camera(FlakyStore(settings.url))
     sid = store.register_server()
-    options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-    job = store.create_job(
-        CAM,
-        CalibrationOptions.from_dict(options),
-        "images",
-        [Upload(n, b) for n, b in board_images],
-    )
+    cid = queue_board_job(store, board_images)
     claim = store.claim_next(sid, lease_seconds=60)
-    assert claim is not None and claim.cid == job.id
+    assert claim is not None and claim.cid == cid
     assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
-    assert store.get_job(job.id).profile_version == 1
+    assert store.get_job(cid).profile_version == 1
     store.close()
 
 
@@ -320,16 +319,12 @@ def running_job(
     """A runner of this process running a calibration of every model in its worker; the
     worker is frozen (SIGSTOP) so that the job surely runs until the test acts."""
     config = make_settings(tmp_path, **settings)
-    store = Store(config.url)
-    upgrade(store.engine)
-    store.create_camera(CAM)
+    store = with_camera(Store(config.url))
     runner = JobRunner(store, config)
     runner.start()
     worker = 0
     try:
-        options = {"model": "all", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-        images = [Upload(n, b) for n, b in board_images]
-        cid = store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
+        cid = queue_board_job(store, board_images, model="all")
         runner.wake()
         wait_for(lambda: store.get_job(cid).status == "running", 60, "the job to run")
         (worker,) = wait_for(lambda: job_workers(os.getpid()), 60, "its worker")
@@ -399,9 +394,7 @@ def test_a_worker_that_dies_fails_its_job_and_the_next_job_runs(
         os.kill(worker, signal.SIGKILL)
         wait_for(lambda: store.get_job(cid).status == "failed", 30, "the job to fail")
         assert store.get_job(cid).error == "the worker process died (exit code -9)"
-        options = {"model": "r2r4", "segments": 2, "pattern": "9x6", "square_size": 1.0}
-        images = [Upload(n, b) for n, b in board_images]
-        after = store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
+        after = queue_board_job(store, board_images)
         runner.wake()
         wait_for(lambda: store.get_job(after).status == "succeeded", 120, "the next job")
         assert store.get_job(after).profile_version == 1
