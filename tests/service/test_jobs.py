@@ -141,6 +141,15 @@ def queue_board_job(
     return store.create_job(CAM, CalibrationOptions.from_dict(options), "images", images).id
 
 
+def claim_board_job(store: Store, board_images: list[tuple[str, bytes]]) -> Claim:
+    """A board calibration queued in ``store`` and claimed by a server registered for it."""
+    sid = store.register_server()
+    cid = queue_board_job(store, board_images)
+    claim = store.claim_next(sid, lease_seconds=60)
+    assert claim is not None and claim.cid == cid
+    return claim
+
+
 def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
@@ -148,20 +157,18 @@ def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
     # A server that claimed a job and died running it (its heartbeat stopped, its row
     # was removed as gone).
     dead = with_camera(Store(settings.url))
-    gone = dead.register_server()
-    cid = queue_board_job(dead, board_images)
-    assert dead.claim_next(gone, lease_seconds=60) is not None
-    dead.unregister_server(gone)
+    claim = claim_board_job(dead, board_images)
+    dead.unregister_server(claim.server_id)
     dead.close()
     with TestClient(create_app(settings)) as client:  # start-up finds it and runs it again
-        done = wait_job(client.get, cid)
+        done = wait_job(client.get, claim.cid)
         assert (done["status"], done["attempts"], done["profile_version"]) == (
             "succeeded",
             2,
             1,
         ), done["error"]
-        assert_error(client.post(f"/calibrations/{cid}/retry"), 409, "conflict", "succeeded")
-        assert_error(client.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "succeeded")
+        assert_error(client.post(f"/calibrations/{claim.cid}/retry"), 409, "conflict", "succeeded")
+        assert_error(client.post(f"/calibrations/{claim.cid}/cancel"), 409, "conflict", "succeeded")
 
 
 def test_points_file_calibration(
@@ -303,12 +310,9 @@ def test_a_job_survives_progress_writes_failing(
 ) -> None:
     settings = make_settings(tmp_path)
     store = with_camera(FlakyStore(settings.url))
-    sid = store.register_server()
-    cid = queue_board_job(store, board_images)
-    claim = store.claim_next(sid, lease_seconds=60)
-    assert claim is not None and claim.cid == cid
+    claim = claim_board_job(store, board_images)
     assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
-    assert store.get_job(cid).profile_version == 1
+    assert store.get_job(claim.cid).profile_version == 1
     store.close()
 
 
