@@ -24,7 +24,7 @@ from tests.support import boards
 from tests.support.hardening import ADMIN, BOUNDS_ENV, HEADER_TIMEOUT, ROLES_ENV, bearer
 from tests.support.hardening import CAM as HARD_CAM
 from tests.support.postgres import answers, private_cluster, server_bindir
-from tests.support.server import Server, start_server
+from tests.support.server import Server, serving
 from tests.support.service import CAM, PG_ADMIN_URL, make_settings, snapshot, store_of
 
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
@@ -134,23 +134,17 @@ def unchanged(client: TestClient) -> Iterator[None]:
 def roles(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """A real server with a token list per role and a camera with a profile (the
     test_hardening_* modules share it)."""
-    server = start_server(tmp_path_factory.mktemp("roles"), ROLES_ENV)
-    try:
+    with serving(tmp_path_factory.mktemp("roles"), ROLES_ENV) as server:
         with server.client(headers=bearer(ADMIN)) as http:
             assert http.post("/cameras", json={"id": HARD_CAM}).status_code == 201
             doc = boards.true_profile().to_json()
             assert http.put(f"/cameras/{HARD_CAM}/profile", content=doc).status_code == 201
         yield server
-    finally:
-        server.stop()
 
 
 @pytest.fixture(scope="package")
 def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """A real server with short head deadlines and small connection bounds."""
     env = {**BOUNDS_ENV, "UNDISTORT_HEADER_TIMEOUT_SECONDS": str(HEADER_TIMEOUT)}
-    server = start_server(tmp_path_factory.mktemp("guarded"), env)
-    try:
+    with serving(tmp_path_factory.mktemp("guarded"), env) as server:
         yield server
-    finally:
-        server.stop()

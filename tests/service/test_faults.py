@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,44 +33,34 @@ from tests.support.jobs import (
     wait_succeeded,
 )
 from tests.support.postgres import PrivateCluster, private_cluster
-from tests.support.server import start_server, wait_for
+from tests.support.server import serving, start_server, wait_for
 from tests.support.service import CAM, FORM, files, snapshot, wait_job
 
 
 def test_sigkill_during_a_calibration_then_a_restart_takes_it_over(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
-    first = start_server(tmp_path / "first", env_for(db_url))
-    try:
+    with serving(tmp_path / "first", env_for(db_url)) as first:
         with first.client() as http:
             cid = calibrate_every_model(http, CAM, board_images)
             # killed with detections stored for some images, and at least 4 images and
             # the whole fit still to go (some seconds of work)
             wait_detected(http, cid, 2)
         kill_server(first)
-    finally:
-        first.stop()
 
-    store = Store(db_url)
-    try:
+    with closing(Store(db_url)) as store:
         killed = snapshot(store)
         assert killed["profile_versions"] == []  # nothing half-written
         assert len(killed["detections"]) >= 2  # the work done before the kill is kept
         stored = store.load_inputs(cid)  # raises if a blob does not match its sha256
         assert [(i.name, i.data) for i in stored] == board_images  # inputs intact, in order
         assert store.get_job(cid).status == "running"  # until someone takes it over
-    finally:
-        store.close()
 
     # The restarted server sees the dead server's process gone and takes the job over
     # at once, from the stored inputs and detections: no manual retry.
-    second = start_server(tmp_path / "second", env_for(db_url))
-    try:
-        with second.client() as http:
-            wait_succeeded(http, cid, attempts=2, version=1)
-            assert_one_version_by(http, CAM, cid)
-    finally:
-        second.stop()
+    with serving(tmp_path / "second", env_for(db_url)) as second, second.client() as http:
+        wait_succeeded(http, cid, attempts=2, version=1)
+        assert_one_version_by(http, CAM, cid)
 
 
 def test_sigkilled_multi_worker_server_leaves_nothing_running(
@@ -78,58 +69,46 @@ def test_sigkilled_multi_worker_server_leaves_nothing_running(
     """``serve --workers 2``: a SIGKILL reaches only the supervisor; its HTTP workers (and
     their job workers) must not live on holding the port and the job."""
     env = env_for(f"sqlite:///{tmp_path / 'store.sqlite3'}")
-    first = start_server(tmp_path / "first", env, workers=2)
-    try:
+    with serving(tmp_path / "first", env, workers=2) as first:
         with first.client() as http:
             cid = calibrate_every_model(http, CAM, board_images)
             wait_detected(http, cid, 1)
         kill_server(first)
         with pytest.raises(httpx.ConnectError):
             httpx.get(f"{first.url}/healthz", timeout=5)
-    finally:
-        first.stop()
-    store = Store(env["UNDISTORT_DATABASE_URL"])
-    try:  # nothing of the killed server recorded anything after the kill
+    with closing(
+        Store(env["UNDISTORT_DATABASE_URL"])
+    ) as store:  # nothing of the killed server recorded anything after the kill
         job = store.get_job(cid)
         assert (job.status, job.attempts, job.profile_version) == ("running", 1, None)
-    finally:
-        store.close()
-    second = start_server(tmp_path / "second", env, workers=2)
-    try:
-        with second.client() as http:
-            wait_succeeded(http, cid, attempts=2, version=1)
-    finally:
-        second.stop()
+    with serving(tmp_path / "second", env, workers=2) as second, second.client() as http:
+        wait_succeeded(http, cid, attempts=2, version=1)
 
 
 def test_simultaneous_calibrations_of_one_camera(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
     """Two job workers finish the same work at about the same moment, twice over."""
-    server = start_server(tmp_path, env_for(db_url, job_workers=2))
-    try:
-        with server.client() as http:
-            assert http.post("/cameras", json={"id": CAM}).status_code == 201
-            cids = []
-            for model in ("r2r4", "r2r4", "r1r2", "r1r2"):
-                r = http.post(
-                    f"/cameras/{CAM}/calibrations",
-                    files=files(board_images[:4]),
-                    data={**FORM, "model": model},
-                )
-                assert r.status_code == 202, r.text
-                cids.append(r.json()["calibration_id"])
-            jobs = [wait_job(http.get, cid, timeout=300) for cid in cids]
-            assert [j["status"] for j in jobs] == ["succeeded"] * 4, [j["error"] for j in jobs]
-            assert sorted(j["profile_version"] for j in jobs) == [1, 2, 3, 4]
-            versions = http.get(f"/cameras/{CAM}/profile/versions").json()
-            assert [v["version"] for v in versions] == [1, 2, 3, 4]
-            by_job = {j["id"]: j["profile_version"] for j in jobs}
-            assert {v["calibration_id"]: v["version"] for v in versions} == by_job
-            camera = http.get(f"/cameras/{CAM}").json()
-            assert (camera["versions"], camera["active_version"]) == (4, 4)
-    finally:
-        server.stop()
+    with serving(tmp_path, env_for(db_url, job_workers=2)) as server, server.client() as http:
+        assert http.post("/cameras", json={"id": CAM}).status_code == 201
+        cids = []
+        for model in ("r2r4", "r2r4", "r1r2", "r1r2"):
+            r = http.post(
+                f"/cameras/{CAM}/calibrations",
+                files=files(board_images[:4]),
+                data={**FORM, "model": model},
+            )
+            assert r.status_code == 202, r.text
+            cids.append(r.json()["calibration_id"])
+        jobs = [wait_job(http.get, cid, timeout=300) for cid in cids]
+        assert [j["status"] for j in jobs] == ["succeeded"] * 4, [j["error"] for j in jobs]
+        assert sorted(j["profile_version"] for j in jobs) == [1, 2, 3, 4]
+        versions = http.get(f"/cameras/{CAM}/profile/versions").json()
+        assert [v["version"] for v in versions] == [1, 2, 3, 4]
+        by_job = {j["id"]: j["profile_version"] for j in jobs}
+        assert {v["calibration_id"]: v["version"] for v in versions} == by_job
+        camera = http.get(f"/cameras/{CAM}").json()
+        assert (camera["versions"], camera["active_version"]) == (4, 4)
 
 
 # -- PostgreSQL restarted under load ------------------------------------------------------

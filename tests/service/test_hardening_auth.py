@@ -19,7 +19,7 @@ from tests.support.hardening import (
     raw,
     request_head,
 )
-from tests.support.server import Server, start_server
+from tests.support.server import Server, serving
 
 # -- roles ----------------------------------------------------------------------------------
 
@@ -73,31 +73,21 @@ def test_role_matrix(roles: Server, token: str | None) -> None:
 def test_api_tokens_are_write_tokens_and_admins_without_admin_tokens(tmp_path: Path) -> None:
     """UNDISTORT_API_TOKENS (the former name) still guards every change, DELETE included,
     and reads stay open while no read tokens are set."""
-    server = start_server(tmp_path, {"UNDISTORT_API_TOKENS": "legacy"})
-    try:
-        with server.client() as http:
-            assert http.post("/cameras", json={"id": "c1"}).status_code == 401
-            assert (
-                http.post("/cameras", json={"id": "c1"}, headers=bearer("legacy")).status_code
-                == 201
-            )
-            assert http.get("/cameras").status_code == 200
-            assert http.delete("/cameras/c1").status_code == 401
-            assert http.delete("/cameras/c1", headers=bearer("legacy")).status_code == 204
-            assert http.get("/readyz").json()["warnings"] == []
-    finally:
-        server.stop()
+    with serving(tmp_path, {"UNDISTORT_API_TOKENS": "legacy"}) as server, server.client() as http:
+        assert http.post("/cameras", json={"id": "c1"}).status_code == 401
+        assert http.post("/cameras", json={"id": "c1"}, headers=bearer("legacy")).status_code == 201
+        assert http.get("/cameras").status_code == 200
+        assert http.delete("/cameras/c1").status_code == 401
+        assert http.delete("/cameras/c1", headers=bearer("legacy")).status_code == 204
+        assert http.get("/readyz").json()["warnings"] == []
 
 
 def test_only_read_tokens_warns_at_start_and_in_readyz(tmp_path: Path) -> None:
-    server = start_server(tmp_path, {"UNDISTORT_READ_TOKENS": "reader"})
-    try:
+    with serving(tmp_path, {"UNDISTORT_READ_TOKENS": "reader"}) as server:
         with server.client() as http:
             warnings = http.get("/readyz").json()["warnings"]
         assert warnings and "anyone may create" in warnings[0]
         assert "INSECURE CONFIGURATION" in server.log.read_text()
-    finally:
-        server.stop()
 
 
 # -- authentication before the body -----------------------------------------------------------
@@ -192,15 +182,11 @@ def test_docs_follow_reads_unless_configured_open(tmp_path: Path) -> None:
         "UNDISTORT_WRITE_TOKENS": "w",
         "UNDISTORT_GUARD_DOCS": "false",
     }
-    server = start_server(tmp_path, env)
-    try:
-        with server.client() as http:
-            for path in ("/docs", "/redoc", "/openapi.json"):
-                assert http.get(path).status_code == 200, path
-            assert http.get("/cameras").status_code == 401
-            assert (
-                http.get("/openapi.json").json()["paths"]["/cameras"]["get"]["x-required-role"]
-                == "read"
-            )
-    finally:
-        server.stop()
+    with serving(tmp_path, env) as server, server.client() as http:
+        for path in ("/docs", "/redoc", "/openapi.json"):
+            assert http.get(path).status_code == 200, path
+        assert http.get("/cameras").status_code == 401
+        assert (
+            http.get("/openapi.json").json()["paths"]["/cameras"]["get"]["x-required-role"]
+            == "read"
+        )

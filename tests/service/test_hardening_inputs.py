@@ -26,7 +26,7 @@ from tests.support.hardening import (
     bearer,
     json_error,
 )
-from tests.support.server import Server, start_server
+from tests.support.server import Server, serving
 
 # -- wrong answers and 500s: the JSON error body everywhere ------------------------------------
 
@@ -135,23 +135,19 @@ def test_control_characters_are_refused_at_the_door(roles: Server) -> None:
 
 @pytest.mark.postgres
 def test_postgres_nul_and_big_versions_are_4xx(tmp_path: Path, pg_url: str) -> None:
-    server = start_server(tmp_path, {"UNDISTORT_DATABASE_URL": pg_url})
-    try:
-        with server.client() as http:
-            assert http.post("/cameras", json={"id": "pg-cam"}).status_code == 201
-            json_error(
-                http.post("/cameras", json={"id": "x", "description": "\x00"}), 422, "invalid_input"
-            )
-            for version in (str(2**31), str(10**20)):
-                r = http.get("/cameras/pg-cam/report", params={"version": version})
-                json_error(r, 422, "invalid_input")
-            r = http.post(
-                "/cameras/pg-cam/calibrations",
-                files={"points": ("\x00.json", b"{}", "application/json")},
-            )
+    with serving(tmp_path, {"UNDISTORT_DATABASE_URL": pg_url}) as server, server.client() as http:
+        assert http.post("/cameras", json={"id": "pg-cam"}).status_code == 201
+        json_error(
+            http.post("/cameras", json={"id": "x", "description": "\x00"}), 422, "invalid_input"
+        )
+        for version in (str(2**31), str(10**20)):
+            r = http.get("/cameras/pg-cam/report", params={"version": version})
             json_error(r, 422, "invalid_input")
-    finally:
-        server.stop()
+        r = http.post(
+            "/cameras/pg-cam/calibrations",
+            files={"points": ("\x00.json", b"{}", "application/json")},
+        )
+        json_error(r, 422, "invalid_input")
 
 
 def _profile_doc(**changes: Any) -> bytes:
@@ -199,32 +195,28 @@ def test_unknown_piecewise_sizes_are_refused_before_a_job(roles: Server) -> None
 
 
 def test_lists_are_paginated_without_heavy_arrays(tmp_path: Path) -> None:
-    server = start_server(tmp_path, {})
-    try:
-        with server.client() as http:
-            for i in range(5):
-                assert http.post("/cameras", json={"id": f"cam-{i}"}).status_code == 201
-            first = http.get("/cameras", params={"limit": 2})
-            assert [c["id"] for c in first.json()] == ["cam-0", "cam-1"]
-            assert first.headers["link"] == '</cameras?limit=2&offset=2>; rel="next"'
-            rest = http.get("/cameras", params={"limit": 10, "offset": 4})
-            assert [c["id"] for c in rest.json()] == ["cam-4"] and "link" not in rest.headers
-            json_error(http.get("/cameras", params={"limit": 10**6}), 422, "invalid_input")
-            doc = boards.true_profile().to_json()
-            for _ in range(3):
-                assert http.put("/cameras/cam-0/profile", content=doc).status_code == 201
-            page = http.get("/cameras/cam-0/profile/versions", params={"limit": 2, "offset": 1})
-            assert [v["version"] for v in page.json()] == [2, 3]
-            points = json.dumps({"format": 1, "image_size": [640, 480], "views": []}).encode()
-            r = http.post(
-                "/cameras/cam-0/calibrations",
-                files={"points": ("p.json", points, "application/json")},
-            )
-            listed = http.get("/cameras/cam-0/calibrations").json()
-            if r.status_code == 202:  # the listing holds the state, never the result
-                assert listed and all("result" not in j and "detections" not in j for j in listed)
-    finally:
-        server.stop()
+    with serving(tmp_path, {}) as server, server.client() as http:
+        for i in range(5):
+            assert http.post("/cameras", json={"id": f"cam-{i}"}).status_code == 201
+        first = http.get("/cameras", params={"limit": 2})
+        assert [c["id"] for c in first.json()] == ["cam-0", "cam-1"]
+        assert first.headers["link"] == '</cameras?limit=2&offset=2>; rel="next"'
+        rest = http.get("/cameras", params={"limit": 10, "offset": 4})
+        assert [c["id"] for c in rest.json()] == ["cam-4"] and "link" not in rest.headers
+        json_error(http.get("/cameras", params={"limit": 10**6}), 422, "invalid_input")
+        doc = boards.true_profile().to_json()
+        for _ in range(3):
+            assert http.put("/cameras/cam-0/profile", content=doc).status_code == 201
+        page = http.get("/cameras/cam-0/profile/versions", params={"limit": 2, "offset": 1})
+        assert [v["version"] for v in page.json()] == [2, 3]
+        points = json.dumps({"format": 1, "image_size": [640, 480], "views": []}).encode()
+        r = http.post(
+            "/cameras/cam-0/calibrations",
+            files={"points": ("p.json", points, "application/json")},
+        )
+        listed = http.get("/cameras/cam-0/calibrations").json()
+        if r.status_code == 202:  # the listing holds the state, never the result
+            assert listed and all("result" not in j and "detections" not in j for j in listed)
 
 
 # -- points and images in the maps' frame ------------------------------------------------------
@@ -299,8 +291,7 @@ def test_map_builds_share_a_memory_budget(tmp_path: Path) -> None:
         "UNDISTORT_MAP_BUILD_QUEUE": "0",
         "UNDISTORT_MAP_BUILD_WAIT_SECONDS": "0",
     }
-    server = start_server(tmp_path, env)
-    try:
+    with serving(tmp_path, env) as server:
         with server.client() as http:
             assert http.post("/cameras", json={"id": CAM}).status_code == 201
             doc = boards.true_profile().to_json()
@@ -325,5 +316,3 @@ def test_map_builds_share_a_memory_budget(tmp_path: Path) -> None:
         for r in answers:
             if r.status_code == 503:
                 assert r.headers["retry-after"] == "1" and "budget" in r.json()["detail"]
-    finally:
-        server.stop()

@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import time
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -36,60 +37,52 @@ from tests.support.jobs import (
     wait_succeeded,
 )
 from tests.support.procs import alive
-from tests.support.server import start_server, wait_for
+from tests.support.server import serving, start_server, wait_for
 from tests.support.service import FORM, assert_error, files, wait_job
 
 
 def test_cancel_and_camera_delete_stop_running_jobs(
     tmp_path: Path, db_url: str, board_images: list[tuple[str, bytes]]
 ) -> None:
-    server = start_server(tmp_path, env_for(db_url))
-    try:
-        with server.client() as http:
-            cid = calibrate_every_model(http, "cancel-cam", board_images)
-            worker = freeze_running_job(http, server.proc.pid, cid)
-            r = http.post(f"/calibrations/{cid}/cancel")
-            assert r.status_code == 200, r.text
-            assert (r.json()["status"], r.json()["error"]) == ("cancelled", "cancelled by request")
-            wait_for(lambda: not alive(worker), 30, "the cancelled job's worker to end")
-            assert http.get(f"/calibrations/{cid}").json()["status"] == "cancelled"
-            assert_error(http.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "cancelled")
-            assert_error(http.post(f"/calibrations/{'0' * 32}/cancel"), 404, "not_found")
-            metrics = http.get("/metrics").text
-            assert 'undistort_calibration_jobs_total{event="cancelled"} 1.0' in metrics
-            assert 'undistort_calibration_jobs_total{event="stopped"} 1.0' in metrics
+    with serving(tmp_path, env_for(db_url)) as server, server.client() as http:
+        cid = calibrate_every_model(http, "cancel-cam", board_images)
+        worker = freeze_running_job(http, server.proc.pid, cid)
+        r = http.post(f"/calibrations/{cid}/cancel")
+        assert r.status_code == 200, r.text
+        assert (r.json()["status"], r.json()["error"]) == ("cancelled", "cancelled by request")
+        wait_for(lambda: not alive(worker), 30, "the cancelled job's worker to end")
+        assert http.get(f"/calibrations/{cid}").json()["status"] == "cancelled"
+        assert_error(http.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "cancelled")
+        assert_error(http.post(f"/calibrations/{'0' * 32}/cancel"), 404, "not_found")
+        metrics = http.get("/metrics").text
+        assert 'undistort_calibration_jobs_total{event="cancelled"} 1.0' in metrics
+        assert 'undistort_calibration_jobs_total{event="stopped"} 1.0' in metrics
 
-            doomed = calibrate_every_model(http, "delete-cam", board_images)
-            worker = freeze_running_job(http, server.proc.pid, doomed)
-            assert http.delete("/cameras/delete-cam").status_code == 204
-            wait_for(lambda: not alive(worker), 30, "the deleted camera's job's worker to end")
-            assert_error(http.get(f"/calibrations/{doomed}"), 404, "not_found")
+        doomed = calibrate_every_model(http, "delete-cam", board_images)
+        worker = freeze_running_job(http, server.proc.pid, doomed)
+        assert http.delete("/cameras/delete-cam").status_code == 204
+        wait_for(lambda: not alive(worker), 30, "the deleted camera's job's worker to end")
+        assert_error(http.get(f"/calibrations/{doomed}"), 404, "not_found")
 
-            # the worker is free again: the cancelled job, retried, runs to the end
-            done = retry_to_success(http, cid)
-            assert (done["attempts"], done["profile_version"]) == (2, 1)
-            assert_one_version_by(http, "cancel-cam", cid)
-    finally:
-        server.stop()
+        # the worker is free again: the cancelled job, retried, runs to the end
+        done = retry_to_success(http, cid)
+        assert (done["attempts"], done["profile_version"]) == (2, 1)
+        assert_one_version_by(http, "cancel-cam", cid)
 
 
 def test_a_job_over_its_time_limit_is_stopped_and_fails(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     url = f"sqlite:///{tmp_path / 'store.sqlite3'}"
-    server = start_server(tmp_path, env_for(url, job_timeout_seconds=3))
-    try:
-        with server.client() as http:
-            cid = calibrate_every_model(http, "slow-cam", board_images)
-            worker = freeze_running_job(http, server.proc.pid, cid)  # surely over 3 s now
-            done = wait_job(http.get, cid, timeout=60)
-            assert done["status"] == "failed"
-            assert "timed out" in done["error"] and "limit of 3 s" in done["error"]
-            assert "UNDISTORT_JOB_TIMEOUT_SECONDS" in done["error"]
-            assert not alive(worker)
-            assert http.get("/cameras/slow-cam").json()["versions"] == 0
-    finally:
-        server.stop()
+    with serving(tmp_path, env_for(url, job_timeout_seconds=3)) as server, server.client() as http:
+        cid = calibrate_every_model(http, "slow-cam", board_images)
+        worker = freeze_running_job(http, server.proc.pid, cid)  # surely over 3 s now
+        done = wait_job(http.get, cid, timeout=60)
+        assert done["status"] == "failed"
+        assert "timed out" in done["error"] and "limit of 3 s" in done["error"]
+        assert "UNDISTORT_JOB_TIMEOUT_SECONDS" in done["error"]
+        assert not alive(worker)
+        assert http.get("/cameras/slow-cam").json()["versions"] == 0
 
 
 def points_file(views: int, points: int) -> bytes:
@@ -160,8 +153,7 @@ def test_sigterm_with_a_deleted_cameras_job_running_requeues_the_others(
 ) -> None:
     """Found by the adversarial test: shutdown stopped marking jobs at the first one
     whose camera had been deleted. Now one statement puts back whatever still runs."""
-    server = start_server(tmp_path / "first", env_for(db_url, job_workers=2))
-    try:
+    with serving(tmp_path / "first", env_for(db_url, job_workers=2)) as server:
         with server.client() as http:
             doomed = calibrate_every_model(http, "gone-cam", board_images)
             kept = calibrate_every_model(http, "kept-cam", board_images)
@@ -175,21 +167,12 @@ def test_sigterm_with_a_deleted_cameras_job_running_requeues_the_others(
             assert http.delete("/cameras/gone-cam").status_code == 204
         server.proc.send_signal(signal.SIGTERM)
         assert server.proc.wait(60) in (0, -signal.SIGTERM, 143)
-    finally:
-        server.stop()
-    store = Store(db_url)
-    try:
+    with closing(Store(db_url)) as store:
         job = store.get_job(kept)
         assert (job.status, job.stage, job.server_id) == ("queued", RELEASED_STAGE, None)
         assert stored_servers(store) == []  # it unregistered, too
-    finally:
-        store.close()
-    second = start_server(tmp_path / "second", env_for(db_url))
-    try:
-        with second.client() as http:
-            wait_succeeded(http, kept, attempts=2, version=1)
-    finally:
-        second.stop()
+    with serving(tmp_path / "second", env_for(db_url)) as second, second.client() as http:
+        wait_succeeded(http, kept, attempts=2, version=1)
 
 
 @pytest.mark.postgres
@@ -237,8 +220,7 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retri
     env = env_for(db_url, job_max_attempts=2)
     cid = ""
     for attempt in (1, 2):
-        server = start_server(tmp_path / str(attempt), env)
-        try:
+        with serving(tmp_path / str(attempt), env) as server:
             with server.client() as http:
                 if attempt == 1:
                     cid = calibrate_every_model(http, "doomed", board_images)
@@ -246,10 +228,7 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retri
                 assert job["attempts"] == attempt
                 wait_detected(http, cid, 1)
             kill_server(server)
-        finally:
-            server.stop()
-    last = start_server(tmp_path / "last", env)
-    try:
+    with serving(tmp_path / "last", env) as last:
         with last.client() as http:
             done = wait_job(http.get, cid, timeout=60)
             assert (done["status"], done["attempts"], done["profile_version"]) == (
@@ -267,14 +246,8 @@ def test_a_job_whose_servers_keep_dying_fails_after_the_last_attempt_until_retri
             assert job["attempts"] == 3
             wait_detected(http, cid, 1)
         kill_server(last)
-    finally:
-        last.stop()
-    after = start_server(tmp_path / "after", env)
-    try:
-        with after.client() as http:
-            wait_succeeded(http, cid, attempts=4, version=1)
-    finally:
-        after.stop()
+    with serving(tmp_path / "after", env) as after, after.client() as http:
+        wait_succeeded(http, cid, attempts=4, version=1)
 
 
 def test_a_lease_shorter_than_two_heartbeats_is_refused() -> None:

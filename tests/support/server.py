@@ -11,6 +11,8 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -100,3 +102,13 @@ def start_server(tmp: Path, env: dict[str, str], workers: int = 1, timeout: floa
         server.stop()
         raise
     return server
+
+
+@contextmanager
+def serving(tmp: Path, env: dict[str, str], workers: int = 1) -> Iterator[Server]:
+    """``start_server`` for the length of a ``with`` block: stopped however the block ends."""
+    server = start_server(tmp, env, workers)
+    try:
+        yield server
+    finally:
+        server.stop()
