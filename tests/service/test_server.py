@@ -26,7 +26,7 @@ from service.client import (
     VerificationFailedError,
 )
 from tests.support import boards
-from tests.support.server import Server, start_server, wait_for
+from tests.support.server import Server, serving, start_server, wait_for
 from tests.support.service import wait_job
 
 FORM = {"pattern": "9x6", "square_size": "1.0", "model": "r2r4"}
@@ -34,9 +34,8 @@ FORM = {"pattern": "9x6", "square_size": "1.0", "model": "r2r4"}
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = start_server(tmp_path_factory.mktemp("server"), {"UNDISTORT_JOB_WORKERS": "1"})
-    yield s
-    s.stop()
+    with serving(tmp_path_factory.mktemp("server"), {"UNDISTORT_JOB_WORKERS": "1"}) as s:
+        yield s
 
 
 @pytest.fixture(scope="module")
@@ -197,8 +196,7 @@ def test_killed_servers_job_is_taken_over_by_the_restarted_server(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     env = {"UNDISTORT_JOB_WORKERS": "1"}
-    first = start_server(tmp_path, env)
-    try:
+    with serving(tmp_path, env) as first:
         with first.client() as http:
             http.post("/cameras", json={"id": "cam"})
             files = [("images", (n, b, "image/png")) for n, b in board_images]
@@ -212,22 +210,16 @@ def test_killed_servers_job_is_taken_over_by_the_restarted_server(
             )
         os.kill(first.proc.pid, signal.SIGKILL)
         first.proc.wait(10)
-    finally:
-        first.stop()
-    second = start_server(tmp_path, env)
-    try:
-        with second.client() as http:
-            # the dead server's process is gone: the new one takes its job over at once
-            done = wait_job(http.get, cid, timeout=300)
-            assert done["status"] == "succeeded", done["error"]
-            assert done["profile_version"] == 1 and done["attempts"] == 2
-            # from its inputs as uploaded: the bytes, by sha256
-            assert [d["sha256"] for d in done["detections"]] == [
-                hashlib.sha256(b).hexdigest() for _, b in board_images
-            ]
-            assert http.get("/cameras/cam").json()["versions"] == 1  # one, not two
-    finally:
-        second.stop()
+    with serving(tmp_path, env) as second, second.client() as http:
+        # the dead server's process is gone: the new one takes its job over at once
+        done = wait_job(http.get, cid, timeout=300)
+        assert done["status"] == "succeeded", done["error"]
+        assert done["profile_version"] == 1 and done["attempts"] == 2
+        # from its inputs as uploaded: the bytes, by sha256
+        assert [d["sha256"] for d in done["detections"]] == [
+            hashlib.sha256(b).hexdigest() for _, b in board_images
+        ]
+        assert http.get("/cameras/cam").json()["versions"] == 1  # one, not two
 
 
 @pytest.mark.postgres

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 from tests.support import boards
-from tests.support.server import Server, start_server
+from tests.support.server import Server, serving
 from tests.support.service import assert_error, wait_job
 
 CHESSBOARD = {"pattern": "9x6", "square_size": "1.0", "model": "r2r4"}
@@ -20,9 +20,8 @@ CHESSBOARD = {"pattern": "9x6", "square_size": "1.0", "model": "r2r4"}
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    s = start_server(tmp_path_factory.mktemp("targets"), {"UNDISTORT_JOB_WORKERS": "1"})
-    yield s
-    s.stop()
+    with serving(tmp_path_factory.mktemp("targets"), {"UNDISTORT_JOB_WORKERS": "1"}) as s:
+        yield s
 
 
 def _files(named: list[tuple[str, bytes]]) -> list[tuple[str, tuple[str, bytes, str]]]:
