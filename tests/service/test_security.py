@@ -27,7 +27,8 @@ import service
 from service import auth as auth_module
 from service.main import create_app
 from tests.support import boards
-from tests.support.server import Server, start_server
+from tests.support.hardening import answer_of, request_head, status_of
+from tests.support.server import Server, serving
 from tests.support.service import ROOT, make_settings, wait_job
 
 TOKEN = f"write-{uuid.uuid4().hex}"
@@ -51,15 +52,12 @@ def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         "UNDISTORT_MAX_DOCUMENT_BYTES": str(LIMIT),
         "UNDISTORT_JOB_WORKERS": "1",
     }
-    server = start_server(tmp_path_factory.mktemp("secured"), env)
-    try:
+    with serving(tmp_path_factory.mktemp("secured"), env) as server:
         with server.client(headers=auth()) as http:
             assert http.post("/cameras", json={"id": CAM}).status_code == 201
             profile = boards.true_profile().to_json()
             assert http.put(f"/cameras/{CAM}/profile", content=profile).status_code == 201
         yield server
-    finally:
-        server.stop()
 
 
 def exercise(http: Any) -> list[str]:
@@ -161,30 +159,15 @@ def _connect(server: Server) -> socket.socket:
 
 
 def _read_response(sock: socket.socket) -> tuple[int, bytes]:
-    """The status and the first bytes of the answer (whatever arrived before the close)."""
-    data = b""
+    """The status and the first bytes of the answer (whatever arrived before the close,
+    or within 30 s)."""
     deadline = time.monotonic() + 30
-    while b"\r\n\r\n" not in data or len(data.split(b"\r\n\r\n", 1)[1]) < 20:
-        if time.monotonic() > deadline:
-            break
-        try:
-            chunk = sock.recv(65536)
-        except (ConnectionResetError, TimeoutError):
-            break
-        if not chunk:
-            break
-        data += chunk
-    status = int(data.split(b" ", 2)[1]) if data.startswith(b"HTTP/1.1 ") else 0
-    return status, data
 
+    def enough(data: bytes) -> bool:
+        return len(data.partition(b"\r\n\r\n")[2]) >= 20 or time.monotonic() > deadline
 
-def _head(method: str, path: str, headers: dict[str, str]) -> bytes:
-    lines = [
-        f"{method} {path} HTTP/1.1",
-        "Host: 127.0.0.1",
-        *(f"{k}: {v}" for k, v in headers.items()),
-    ]
-    return ("\r\n".join(lines) + "\r\n\r\n").encode()
+    data = answer_of(sock, whole=enough)
+    return status_of(data), data
 
 
 UPLOADS = [
@@ -200,7 +183,7 @@ def test_declared_huge_body_is_refused_before_it_is_sent(
 ) -> None:
     with _connect(secured) as sock:
         headers = {**auth(), "Content-Type": content_type, "Content-Length": str(10**9)}
-        sock.sendall(_head(method, path, headers))  # and not one byte of the body
+        sock.sendall(request_head(method, path, headers))  # and not one byte of the body
         status, data = _read_response(sock)
     assert status == 413, data[:300]
     assert b'"too_large"' in data and str(LIMIT).encode() in data
@@ -216,7 +199,7 @@ def test_slow_chunked_body_is_refused_once_over_the_limit(
     sent = 0
     with _connect(secured) as sock:
         headers = {**auth(), "Content-Type": content_type, "Transfer-Encoding": "chunked"}
-        sock.sendall(_head(method, path, headers))
+        sock.sendall(request_head(method, path, headers))
         prefix = (
             b'--BOUNDARY\r\nContent-Disposition: form-data; name="images"; filename="a.png"\r\n\r\n'
         )

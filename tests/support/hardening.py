@@ -49,8 +49,12 @@ def raw(server: Server, head: bytes, wait: float = 10.0) -> tuple[int, bytes, fl
     with socket.create_connection((parts.hostname, parts.port), timeout=wait) as sock:
         sock.sendall(head)
         data = answer_of(sock, whole=lambda d: len(d.partition(b"\r\n\r\n")[2]) >= 10)
-    status = int(data.split(b" ", 2)[1]) if data.startswith(b"HTTP/1.1 ") else 0
-    return status, data, time.monotonic() - start
+    return status_of(data), data, time.monotonic() - start
+
+
+def status_of(data: bytes) -> int:
+    """The status code of an HTTP/1.1 answer's bytes; 0 when nothing like one arrived."""
+    return int(data.split(b" ", 2)[1]) if data.startswith(b"HTTP/1.1 ") else 0
 
 
 def answer_of(sock: socket.socket, whole: Any = lambda data: False) -> bytes:
