@@ -8,8 +8,9 @@ before the body is read.
 
 from __future__ import annotations
 
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, TypeVar
 from urllib.parse import urlencode
 
 from fastapi import Depends, Query, Request, Response
@@ -20,30 +21,28 @@ from service.metrics import Metrics
 from service.settings import Settings
 from service.store import Store
 
-
-async def get_settings(request: Request) -> Settings:
-    settings: Settings = request.app.state.settings
-    return settings
+T = TypeVar("T")
 
 
-async def get_store(request: Request) -> Store:
-    store: Store = request.app.state.store
-    return store
+def _app_state(name: str, kind: type[T]) -> Callable[[Request], Awaitable[T]]:
+    """The dependency that reads ``request.app.state.<name>``, a ``kind``.
+
+    A coroutine, so FastAPI runs it on the event loop instead of its thread pool.
+    """
+
+    async def get(request: Request) -> T:
+        value: T = getattr(request.app.state, name)
+        return value
+
+    get.__name__ = get.__qualname__ = f"get_{name}"
+    return get
 
 
-async def get_jobs(request: Request) -> JobRunner:
-    jobs: JobRunner = request.app.state.jobs
-    return jobs
-
-
-async def get_maps(request: Request) -> MapsService:
-    maps: MapsService = request.app.state.maps
-    return maps
-
-
-async def get_metrics(request: Request) -> Metrics:
-    metrics: Metrics = request.app.state.metrics
-    return metrics
+get_settings = _app_state("settings", Settings)
+get_store = _app_state("store", Store)
+get_jobs = _app_state("jobs", JobRunner)
+get_maps = _app_state("maps", MapsService)
+get_metrics = _app_state("metrics", Metrics)
 
 
 #: The largest page of a list, and its default.
