@@ -13,13 +13,7 @@ router = APIRouter(prefix="/cameras", tags=["cameras"])
 
 
 def public(camera: Camera) -> CameraPublic:
-    return CameraPublic(
-        id=camera.id,
-        description=camera.description,
-        created_at=camera.created_at,
-        active_version=camera.active_version,
-        versions=camera.versions,
-    )
+    return CameraPublic.model_validate(camera, from_attributes=True)
 
 
 @router.post("", status_code=201, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})

@@ -33,15 +33,7 @@ _PROFILE_BODY = {
 
 
 def version_public(v: ProfileVersion) -> ProfileVersionPublic:
-    return ProfileVersionPublic(
-        version=v.version,
-        active=v.active,
-        source=v.source,
-        calibration_id=v.calibration_id,
-        sha256=v.sha256,
-        created_at=v.created_at,
-        previous_version=v.previous_version,
-    )
+    return ProfileVersionPublic.model_validate(v, from_attributes=True)
 
 
 def _version_headers(v: ProfileVersion, format: ProfileFormat = "json") -> dict[str, str]:
