@@ -9,11 +9,17 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from calib.calibration import QualityPolicy
+
+
+def _positive(default: float, description: str) -> Any:
+    """A setting that must be greater than 0 (pydantic's ``Field(gt=0)``)."""
+    return Field(default=default, gt=0, description=description)
 
 
 def _split_tokens(text: str) -> tuple[str, ...]:
@@ -59,67 +65,46 @@ class Settings(BaseSettings):
         description="/docs, /redoc and /openapi.json need a read token when reads do.",
     )
 
-    max_upload_bytes: int = Field(
-        default=256 * 2**20, gt=0, description="Largest upload (images, points files; then 413)."
+    max_upload_bytes: int = _positive(
+        256 * 2**20, "Largest upload (images, points files; then 413)."
     )
-    max_json_bytes: int = Field(
-        default=64 * 2**10, gt=0, description="Largest JSON body of the other routes (then 413)."
+    max_json_bytes: int = _positive(64 * 2**10, "Largest JSON body of the other routes (then 413).")
+    max_points_bytes: int = _positive(
+        8 * 2**20, "Largest body of /undistort-points, /distort-points (413)."
     )
-    max_points_bytes: int = Field(
-        default=8 * 2**20,
-        gt=0,
-        description="Largest body of /undistort-points, /distort-points (413).",
+    max_document_bytes: int = _positive(
+        2**20, "Largest profile document to PUT /profile (then 413)."
     )
-    max_document_bytes: int = Field(
-        default=2**20, gt=0, description="Largest profile document to PUT /profile (then 413)."
+    header_timeout_seconds: float = _positive(
+        10.0, "Longest time a request line and headers may take (then 408 and close)."
     )
-    header_timeout_seconds: float = Field(
-        default=10.0,
-        gt=0,
-        description="Longest time a request line and headers may take (then 408 and close).",
+    max_header_bytes: int = _positive(64 * 2**10, "Largest request line and headers (then 431).")
+    keep_alive_seconds: int = _positive(5, "How long an idle keep-alive connection stays open.")
+    max_connections: int = _positive(1000, "Most open connections per server process (then 503).")
+    max_connections_per_client: int = _positive(
+        200, "Most open connections of one client address (then 503)."
     )
-    max_header_bytes: int = Field(
-        default=64 * 2**10, gt=0, description="Largest request line and headers (then 431)."
+    body_idle_seconds: float = _positive(
+        30.0, "Longest pause between two pieces of a request body (then 408)."
     )
-    keep_alive_seconds: int = Field(
-        default=5, gt=0, description="How long an idle keep-alive connection stays open."
+    body_total_seconds: float = _positive(
+        600.0, "Longest time a request body may take in all (then 408)."
     )
-    max_connections: int = Field(
-        default=1000, gt=0, description="Most open connections per server process (then 503)."
-    )
-    max_connections_per_client: int = Field(
-        default=200, gt=0, description="Most open connections of one client address (then 503)."
-    )
-    body_idle_seconds: float = Field(
-        default=30.0,
-        gt=0,
-        description="Longest pause between two pieces of a request body (then 408).",
-    )
-    body_total_seconds: float = Field(
-        default=600.0, gt=0, description="Longest time a request body may take in all (then 408)."
-    )
-    max_image_pixels: int = Field(
-        default=50_000_000, gt=0, description="Largest decoded image (w*h; then 413)."
-    )
-    max_images: int = Field(
-        default=200, gt=0, description="Most images per calibration (then 413)."
-    )
-    verify_max_images: int = Field(
-        default=50,
-        gt=0,
-        description="Most images (or points-file views) of one verification (then 413); "
+    max_image_pixels: int = _positive(50_000_000, "Largest decoded image (w*h; then 413).")
+    max_images: int = _positive(200, "Most images per calibration (then 413).")
+    verify_max_images: int = _positive(
+        50,
+        "Most images (or points-file views) of one verification (then 413); "
         "past verify_sync_max_images it is queued as a job.",
     )
-    verify_sync_max_images: int = Field(
-        default=5,
-        gt=0,
-        description="Most images (or views) of a verification answered at once (201); a "
+    verify_sync_max_images: int = _positive(
+        5,
+        "Most images (or views) of a verification answered at once (201); a "
         "larger one is queued as a job (202, poll its Location).",
     )
-    verify_sync_max_pixels: int = Field(
-        default=40_000_000,
-        gt=0,
-        description="Most decoded pixels (sum of w*h) of a verification answered at once; "
+    verify_sync_max_pixels: int = _positive(
+        40_000_000,
+        "Most decoded pixels (sum of w*h) of a verification answered at once; "
         "more are queued as a job (bounded by max_job_pixels).",
     )
     verify_max_rms_px: float = Field(
@@ -128,16 +113,14 @@ class Settings(BaseSettings):
         allow_inf_nan=False,
         description="Default threshold of a verification: pass when its RMS is at most this (px).",
     )
-    max_map_pixels: int = Field(
-        default=32 * 2**20,
-        gt=0,
-        description="Largest map (width*height): 33.5 MP, room for the 20-30 MP cameras of a "
+    max_map_pixels: int = _positive(
+        32 * 2**20,
+        "Largest map (width*height): 33.5 MP, room for the 20-30 MP cameras of a "
         "line (8192x4096, 6576x4384); 8192x8192 needs a higher limit (then 422).",
     )
-    map_build_bytes: int = Field(
-        default=2**30,
-        gt=0,
-        description="Memory budget of the map builds running at once (about 24 bytes a "
+    map_build_bytes: int = _positive(
+        2**30,
+        "Memory budget of the map builds running at once (about 24 bytes a "
         "pixel each); builds past it wait.",
     )
     map_build_queue: int = Field(
@@ -178,25 +161,18 @@ class Settings(BaseSettings):
         QualityPolicy().with_overrides(value)  # names and values checked once, at start-up
         return value
 
-    max_job_pixels: int = Field(
-        default=2_000_000_000,
-        gt=0,
-        description="Most decoded pixels (sum of w*h) over the images of one job (then 413).",
+    max_job_pixels: int = _positive(
+        2_000_000_000, "Most decoded pixels (sum of w*h) over the images of one job (then 413)."
     )
-    max_points: int = Field(
-        default=2_000_000, gt=0, description="Most image points in one points-file job (then 413)."
-    )
+    max_points: int = _positive(2_000_000, "Most image points in one points-file job (then 413).")
 
-    job_workers: int = Field(
-        default=max(1, min(2, os.cpu_count() or 1)),
-        gt=0,
-        description="Job worker processes (calibrations, queued verifications) of each server "
+    job_workers: int = _positive(
+        max(1, min(2, os.cpu_count() or 1)),
+        "Job worker processes (calibrations, queued verifications) of each server "
         "process (jobs run at once).",
     )
-    heartbeat_seconds: float = Field(
-        default=5.0,
-        gt=0,
-        description="How often a server says it is alive and renews the leases of its jobs.",
+    heartbeat_seconds: float = _positive(
+        5.0, "How often a server says it is alive and renews the leases of its jobs."
     )
     instance_name: str = Field(
         default="",
@@ -205,45 +181,32 @@ class Settings(BaseSettings):
         "server takes over the jobs of a dead server of its own name at once (its pid is "
         "gone), those of others when their lease expires.",
     )
-    job_lease_seconds: float = Field(
-        default=30.0,
-        gt=0,
-        description="A running job's lease: a job whose server did not renew it for this long "
+    job_lease_seconds: float = _positive(
+        30.0,
+        "A running job's lease: a job whose server did not renew it for this long "
         "(the server died) is taken over by another server. At least 2 heartbeats.",
     )
-    job_max_attempts: int = Field(
-        default=3,
-        gt=0,
-        description="Most starts of one job (counted afresh from a manual retry); a job "
+    job_max_attempts: int = _positive(
+        3,
+        "Most starts of one job (counted afresh from a manual retry); a job "
         "whose server died this often fails (gave up after N attempts).",
     )
-    job_timeout_seconds: float = Field(
-        default=900.0,
-        gt=0,
-        description="Longest one attempt of a job may run; then its worker is stopped and the "
+    job_timeout_seconds: float = _positive(
+        900.0,
+        "Longest one attempt of a job may run; then its worker is stopped and the "
         "job fails (timed out).",
     )
-    job_poll_seconds: float = Field(
-        default=1.0,
-        gt=0,
-        description="How often a server looks for queued jobs and for cancelled or deleted ones "
-        "it runs.",
+    job_poll_seconds: float = _positive(
+        1.0, "How often a server looks for queued jobs and for cancelled or deleted ones it runs."
     )
-    max_queued_jobs: int = Field(
-        default=32,
-        gt=0,
-        description="Most queued jobs (all servers); more submissions answer 503 with Retry-After.",
+    max_queued_jobs: int = _positive(
+        32, "Most queued jobs (all servers); more submissions answer 503 with Retry-After."
     )
-    max_jobs_per_camera: int = Field(
-        default=4,
-        gt=0,
-        description="Most queued or running jobs of one camera; more answer 429 with Retry-After.",
+    max_jobs_per_camera: int = _positive(
+        4, "Most queued or running jobs of one camera; more answer 429 with Retry-After."
     )
-    job_retry_after_seconds: int = Field(
-        default=30,
-        gt=0,
-        description="The Retry-After of a submission refused for a full queue (503) or a busy "
-        "camera (429).",
+    job_retry_after_seconds: int = _positive(
+        30, "The Retry-After of a submission refused for a full queue (503) or a busy camera (429)."
     )
     cors_origins: str = Field(
         default="", description="Comma-separated allowed browser origins (CORS); none by default."
