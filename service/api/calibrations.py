@@ -16,7 +16,6 @@ from calib.calibration.refine import parse_fix
 from calib.calibration.results import without_arrays
 from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, MAX_KEY_LENGTH, MAX_SEGMENTS
 from calib.targets import DEFAULT_TARGET
-from calib.targets.pointsfile import parse_points
 from service.api.params import (
     ERRORS,
     JOB_ID_PATTERN,
@@ -32,7 +31,7 @@ from service.api.params import (
     check_model,
     target_of_form,
 )
-from service.api.uploads import check_points, read_images, upload_name
+from service.api.uploads import read_images, read_points
 from service.deps import JobsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import NotFoundError, UnprocessableError
 from service.handlers import public_detail
@@ -168,11 +167,8 @@ def create_calibration(
         square_size = square_size or was.get("square_size")
     if points is not None:
         kind = POINTS
-        data = points.file.read()
-        name = upload_name(points.filename, "points.json")
-        # 422/413 before anything is stored
-        check_points(parse_points(data, name), settings, settings.max_images)
-        uploads = [Upload(name, data)]
+        upload, _ = read_points(points, settings, settings.max_images)
+        uploads = [upload]
     elif kind == IMAGES:
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
         options = replace(options, target=board.to_dict())

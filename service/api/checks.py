@@ -29,7 +29,6 @@ from calib.checks.diff import DEFAULT_GRID
 from calib.checks.uncertainty import uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
 from calib.targets import detect_images
-from calib.targets.pointsfile import parse_points
 from service.api.params import (
     ERRORS,
     QUEUE_ERRORS,
@@ -44,7 +43,7 @@ from service.api.params import (
     VersionQuery,
     target_of_form,
 )
-from service.api.uploads import check_points, read_images, upload_name
+from service.api.uploads import read_images, read_points
 from service.deps import JobsDep, MapsDep, MetricsDep, SettingsDep, StoreDep
 from service.diffs import version_diff
 from service.errors import NotFoundError, UnprocessableError
@@ -59,7 +58,6 @@ from service.records import (
     InputKind,
     Job,
     StoredVerification,
-    Upload,
 )
 from service.schemas import (
     MAX_VERSION,
@@ -240,14 +238,13 @@ def post_verify(
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
         input_kind = POINTS
-        data = points[0].file.read()
-        name = upload_name(points[0].filename, "points.json")
-        parsed = parse_points(data, name)
-        check_points(parsed, settings, settings.verify_max_images, "verification", bound)
+        upload, parsed = read_points(
+            points[0], settings, settings.verify_max_images, "verification", bound
+        )
         if len(parsed.views) <= sync_max:
             result = verify(profile, list(parsed.views), parsed.image_size, threshold)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
-        uploads = [Upload(name, data)]
+        uploads = [upload]
     else:
         input_kind = IMAGES
         board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)

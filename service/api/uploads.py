@@ -14,7 +14,7 @@ from fastapi import UploadFile
 from numpy.typing import NDArray
 
 from calib.targets import common_image_size, decode_image
-from calib.targets.pointsfile import PointsFile
+from calib.targets.pointsfile import PointsFile, parse_points
 from service.errors import TooLargeError, UnprocessableError
 from service.imageinfo import check_image_pixels
 from service.records import Upload
@@ -87,15 +87,23 @@ def read_images(
     return uploads, decoded
 
 
-def check_points(
-    points: PointsFile,
+def read_points(
+    file: UploadFile,
     settings: Settings,
     max_views: int,
     what: str = "calibration",
     setting: str = "UNDISTORT_MAX_IMAGES",
-) -> None:
-    """The per-job bounds on a points file: views as images (``max_views``, the variable
-    ``setting``), and all their points."""
+) -> tuple[Upload, PointsFile]:
+    """The uploaded points file of a job, parsed (422) and held to the per-job bounds
+    before anything is stored: views as images (``max_views``, the variable
+    ``setting``), and all their points (413).
+
+    Returns:
+        ``(upload, parsed)``.
+    """
+    data = file.file.read()
+    name = upload_name(file.filename, "points.json")
+    points = parse_points(data, name)
     if len(points.views) > max_views:
         raise TooLargeError(
             f"{len(points.views)} views is over the limit of {max_views} per {what} ({setting})"
@@ -106,3 +114,4 @@ def check_points(
             f"the points file holds {total} image points, over the limit of "
             f"{settings.max_points} per {what} (UNDISTORT_MAX_POINTS)"
         )
+    return Upload(name, data), points
