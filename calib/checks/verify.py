@@ -62,15 +62,8 @@ class ViewCheck:
     tvec: FloatArray
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "points": self.points,
-            "rms": self.rms,
-            "worst_px": self.worst_px,
-            "worst_index": self.worst_index,
-            "rvec": self.rvec.tolist(),
-            "tvec": self.tvec.tolist(),
-        }
+        """Every field by name, the pose's arrays as lists."""
+        return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in vars(self).items()}
 
 
 @dataclass(frozen=True)

@@ -33,12 +33,7 @@ BAR_WIDTH = 30
 
 
 def register(subparsers: Any) -> None:
-    p = add_command(
-        subparsers,
-        "calibrate",
-        run_calibrate,
-        "calibrate a camera from target images or a points file",
-    )
+    p = add_command(subparsers, "calibrate", run_calibrate)
     p.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
     add_target_arguments(p)
     p.add_argument(
@@ -93,7 +88,7 @@ def register(subparsers: Any) -> None:
     add_output_arguments(p)
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
 
-    s = add_command(subparsers, "simulate", run_simulate, "the seed's virtual-camera experiment")
+    s = add_command(subparsers, "simulate", run_simulate)
     s.add_argument(
         "--camera", type=int, choices=(1, 2), default=1, help="virtual camera (default 1)"
     )
@@ -215,7 +210,9 @@ class ProgressBar:
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    """Calibrate a camera (Zhang's method, full refinement of every parameter) from images of a
+    """Calibrate a camera from target images or a points file.
+
+    Calibrate a camera (Zhang's method, full refinement of every parameter) from images of a
     chessboard, ChArUco board or circle grid, or a JSON points file, and write its profile.
     """
     from calib.calibration import calibrate
@@ -348,7 +345,9 @@ def _num(value: float | None) -> str:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    """Fit every model on noisy views of virtual camera 1 or 2 (model.md section 7)."""
+    """The seed's virtual-camera experiment.
+
+    Fit every model on noisy views of virtual camera 1 or 2 (model.md section 7)."""
     from calib.simulate import run_trials, virtual_camera
 
     if args.trials < 1:

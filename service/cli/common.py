@@ -15,15 +15,15 @@ def add_command(
     subparsers: Any,
     name: str,
     run: Callable[[argparse.Namespace], int],
-    summary: str,
 ) -> argparse.ArgumentParser:
     """A subcommand ``name`` that :func:`service.cli.main` runs with ``run(args)``.
 
-    ``summary`` is its line in ``undistort --help``; its own ``--help`` describes it
-    with ``run``'s docstring, so a command's description is written once, where it runs.
+    ``run``'s docstring says what the command does, once, where it runs: its first line
+    is the command's line in ``undistort --help``, and the whole text its own ``--help``.
     """
+    doc = inspect.getdoc(run) or ""
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        name, help=summary, description=inspect.getdoc(run)
+        name, help=doc.split("\n", 1)[0], description=doc
     )
     parser.set_defaults(func=run)
     return parser

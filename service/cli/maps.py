@@ -43,9 +43,7 @@ CLI_MAP_TYPES = tuple(t for t in MAP_TYPES if t != "float32x2")
 
 
 def register(subparsers: Any) -> None:
-    m = add_command(
-        subparsers, "maps", run_maps, "write cv2.remap look-up tables of a profile as .npz"
-    )
+    m = add_command(subparsers, "maps", run_maps)
     m.add_argument("profile", help="profile JSON")
     m.add_argument("--size", help="table size WIDTHxHEIGHT (default: the profile's image size)")
     _alpha_argument(m)
@@ -67,7 +65,7 @@ def register(subparsers: Any) -> None:
         "--out", required=True, metavar="MAPS.npz", help="output file (a numpy .npz archive)"
     )
 
-    i = add_command(subparsers, "image", run_image, "correct an image file")
+    i = add_command(subparsers, "image", run_image)
     i.add_argument("profile", help="profile JSON")
     i.add_argument("input", metavar="IN", help="image file (8- or 16-bit, any channels)")
     i.add_argument(
@@ -84,7 +82,7 @@ def register(subparsers: Any) -> None:
         "--distort", action="store_true", help="render the raw view of an ideal image instead"
     )
 
-    p = add_command(subparsers, "points", run_points, "undistort (or distort) points read on stdin")
+    p = add_command(subparsers, "points", run_points)
     p.add_argument("profile", help="profile JSON")
     p.add_argument(
         "--size", help="WIDTHxHEIGHT of the image the points are in (default: the profile's)"
@@ -118,7 +116,9 @@ def _alpha_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def run_maps(args: argparse.Namespace) -> int:
-    """Build the cv2.remap tables of a calibration profile and write them as an .npz with map1,
+    """Write cv2.remap look-up tables of a profile as .npz.
+
+    Build the cv2.remap tables of a calibration profile and write them as an .npz with map1,
     map2, camera_matrix (the new one) and roi (x, y, w, h).
     """
     if Path(args.out).suffix.lower() != ".npz":
@@ -156,7 +156,9 @@ def _write(path: str, data: bytes) -> None:
 
 
 def run_image(args: argparse.Namespace) -> int:
-    """Undistort (or, with --distort, distort) one image through cv2.remap."""
+    """Correct an image file.
+
+    Undistort (or, with --distort, distort) one image through cv2.remap."""
     profile = load_profile(args.profile)
     image = load_raw_image(args.input)
     h, w = image.shape[:2]
@@ -188,7 +190,9 @@ def run_image(args: argparse.Namespace) -> int:
 
 
 def run_points(args: argparse.Namespace) -> int:
-    """Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
+    """Undistort (or distort) points read on stdin.
+
+    Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
     undistorted, in pixels of the camera matrix of `undistort maps` with the same --size and
     --alpha (default: the profile's own), in the same form; the matrix is written to stderr.
     Points with no valid pre-image are written as nan (JSON: null).

@@ -22,12 +22,7 @@ from service.cli.common import add_command
 
 
 def register(subparsers: Any) -> None:
-    p = add_command(
-        subparsers,
-        "export",
-        run_export,
-        "convert a profile between JSON, OpenCV YAML and ROS camera_info YAML",
-    )
+    p = add_command(subparsers, "export", run_export)
     p.add_argument("profile", metavar="PROFILE", help="profile file (JSON, OpenCV or ROS YAML)")
     p.add_argument("out", metavar="OUT", help="file to write")
     add_output_arguments(p)
@@ -74,7 +69,9 @@ def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) ->
 
 
 def run_export(args: argparse.Namespace) -> int:
-    """Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new name says
+    """Convert a profile between JSON, OpenCV YAML and ROS camera_info YAML.
+
+    Read a profile (JSON, OpenCV or ROS YAML) and write it in the format its new name says
     (.json, .yaml/.yml OpenCV, .ros.yaml ROS) or --format gives.
     """
     profile = load_profile(args.profile)

@@ -35,12 +35,7 @@ from service.cli.common import add_command
 
 
 def register(subparsers: Any) -> None:
-    p = add_command(
-        subparsers,
-        "report",
-        run_report,
-        "write the calibration report of a profile as one HTML file",
-    )
+    p = add_command(subparsers, "report", run_report)
     p.add_argument(
         "profile", metavar="PROFILE", help="the profile JSON (undistort calibrate --out)"
     )
@@ -62,7 +57,9 @@ def register(subparsers: Any) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    """Write the calibration report (f(r), straight lines, residuals, coverage, model
+    """Write the calibration report of a profile as one HTML file.
+
+    Write the calibration report (f(r), straight lines, residuals, coverage, model
     selection, an image before and after) of a profile as one self-contained HTML file.
     """
     from calib.calibration import CalibrationResult, ModelComparison

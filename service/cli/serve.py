@@ -13,7 +13,7 @@ from service.cli.common import add_command
 
 
 def register(subparsers: Any) -> None:
-    p = add_command(subparsers, "serve", run, "run the REST service")
+    p = add_command(subparsers, "serve", run)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     p.add_argument("--workers", type=int, default=1, help="HTTP worker processes (default 1)")
@@ -23,7 +23,9 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the REST service (configuration: UNDISTORT_* environment variables)."""
+    """Run the REST service.
+
+    Run the REST service (configuration: UNDISTORT_* environment variables)."""
     import uvicorn
 
     from service.settings import Settings

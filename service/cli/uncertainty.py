@@ -33,23 +33,13 @@ EXIT_FAIL = 1
 
 
 def register(subparsers: Any) -> None:
-    u = add_command(
-        subparsers,
-        "uncertainty",
-        run_uncertainty,
-        "projection uncertainty of raw pixels (1 sigma, worst direction, px)",
-    )
+    u = add_command(subparsers, "uncertainty", run_uncertainty)
     u.add_argument("profile", help="profile JSON (with a covariance: calibrated by undistort)")
     u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
     u.add_argument("--size", help="image size WIDTHxHEIGHT (default: the profile's)")
     u.add_argument("--json", action="store_true", help='print {"pixels": [...], "sigma": [...]}')
 
-    v = add_command(
-        subparsers,
-        "verify",
-        run_verify,
-        "check a running camera against its profile (exit 0 pass, 1 fail)",
-    )
+    v = add_command(subparsers, "verify", run_verify)
     v.add_argument("profile", help="profile JSON")
     v.add_argument("images", nargs="*", metavar="IMAGES", help="images of the target")
     add_target_arguments(v)
@@ -63,12 +53,7 @@ def register(subparsers: Any) -> None:
     )
     v.add_argument("--json", action="store_true", help="print the check as JSON")
 
-    d = add_command(
-        subparsers,
-        "diff",
-        run_diff,
-        "pixel difference of two profiles after the best-fitting rotation",
-    )
+    d = add_command(subparsers, "diff", run_diff)
     d.add_argument("a", metavar="A.json", help="first profile")
     d.add_argument("b", metavar="B.json", help="second profile")
     d.add_argument("--size", help="image size WIDTHxHEIGHT (default: A's)")
@@ -90,7 +75,9 @@ def _px(value: float | None) -> str:
 
 
 def run_uncertainty(args: argparse.Namespace) -> int:
-    """Projection uncertainty at infinity of raw pixels from the profile's parameter
+    """Projection uncertainty of raw pixels (1 sigma, worst direction, px).
+
+    Projection uncertainty at infinity of raw pixels from the profile's parameter
     covariance: over a --grid spanning the image, or for pixels on stdin ('u v' lines or a
     JSON array of pairs).
     """
@@ -121,7 +108,9 @@ def run_uncertainty(args: argparse.Namespace) -> int:
 
 
 def run_verify(args: argparse.Namespace) -> int:
-    """Fit only the board poses of new images (or a points file) with the profile fixed and
+    """Check a running camera against its profile (exit 0 pass, 1 fail).
+
+    Fit only the board poses of new images (or a points file) with the profile fixed and
     compare the RMS reprojection error with --max-rms.
     """
     profile = load_profile(args.profile)
@@ -157,7 +146,9 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_diff(args: argparse.Namespace) -> int:
-    """How differently two calibrations project (as mrcal-show-projection-diff): median, p95
+    """Pixel difference of two profiles after the best-fitting rotation.
+
+    How differently two calibrations project (as mrcal-show-projection-diff): median, p95
     and max over the image and over the region both data cover.
     """
     a, b = load_profile(args.a), load_profile(args.b)
