@@ -9,23 +9,12 @@ from calib import Intrinsics
 from calib.maps import RemapTables
 from calib.models import LensModel
 
+#: The camera of most map tests (the 1920x1080 one is tests.support.lenses.HD).
 SIZE = (640, 480)
-
-
 K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
-
-
-#: A 1920x1080 camera with fx = 1000, as in model.md section 3.
-K_HD = Intrinsics(1000.0, 0.0, 1000.0, 959.5, 539.5)
-
-
-SIZE_HD = (1920, 1080)
-
 
 #: A small camera for the tests that walk many lenses.
 K_SMALL = Intrinsics(130.0, 0.0, 128.0, 80.3, 59.6)
-
-
 SIZE_SMALL = (160, 120)
 
 
@@ -60,5 +49,6 @@ ROTATION = cv2.Rodrigues(np.array([0.02, -0.03, 0.01]))[0]
 ROLL = cv2.Rodrigues(np.array([0.0, 0.0, 0.05]))[0]
 
 
-def pixel_grid(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def every_pixel(size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``(u, v)``, each ``(H, W)``: the pixel centres of an image of ``size``."""
     return np.meshgrid(np.arange(size[0], dtype=float), np.arange(size[1], dtype=float))

@@ -21,7 +21,7 @@ from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
 from calib.models.piecewise import MAX_SEGMENTS
 from tests.support.lenses import MILD, mild_model
-from tests.support.maps import ROLL, ROTATION, SIZE, K, opencv_coefficients, pixel_grid, xy
+from tests.support.maps import ROLL, ROTATION, SIZE, K, every_pixel, opencv_coefficients, xy
 
 
 def test_every_registered_model_has_an_mild_model() -> None:
@@ -162,7 +162,7 @@ def assert_forward_model(
     t: RemapTables, model: LensModel, R: np.ndarray | None, where: np.ndarray
 ) -> None:
     """The float32 tables within half a float32 step (+1e-9 px) of the forward model at ``where``."""
-    qx, qy = pixel_grid(t.map1.shape[1::-1])
+    qx, qy = every_pixel(t.map1.shape[1::-1])
     q = np.stack([qx, qy, np.ones_like(qx)], axis=-1).reshape(-1, 3).astype(np.float64)
     R_m = np.eye(3) if R is None else R
     rays = q @ np.linalg.inv(t.camera_matrix @ R_m).T

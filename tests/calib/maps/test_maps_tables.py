@@ -18,19 +18,17 @@ from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
 from calib.maps import OUTSIDE, RemapTables, build_maps, optimal_new_camera
 from calib.models import MODELS, LensModel
 from calib.models.base import RadialModel
-from tests.support.lenses import MILD, mild_model
+from tests.support.lenses import HD, HD_SIZE, MILD, mild_model
 from tests.support.maps import (
-    K_HD,
     K_SMALL,
     ROLL,
     ROTATION,
     SIZE,
-    SIZE_HD,
     SIZE_SMALL,
     K,
     bilinear,
+    every_pixel,
     opencv_coefficients,
-    pixel_grid,
     xy,
 )
 
@@ -49,7 +47,7 @@ def test_tables_agree_with_the_point_transforms(
     model = mild_model(model_id)
     und = build_maps(camera, model, SIZE, alpha=alpha, R=ROTATION)
     P = und.camera_matrix
-    qx, qy = pixel_grid(SIZE)
+    qx, qy = every_pixel(SIZE)
     raw = np.stack([und.map1, xy(und)[1]], axis=-1)[und.valid].astype(float)
     back = undistort_points(raw, camera, model, R=ROTATION, P=P)
     np.testing.assert_allclose(back, np.stack([qx, qy], axis=-1)[und.valid], atol=1e-3, rtol=0)
@@ -72,7 +70,7 @@ def test_undistort_and_distort_maps_are_inverse(model_id: str, alpha: float) -> 
     model = mild_model(model_id)
     und = build_maps(K, model, SIZE, alpha=alpha)
     dis = build_maps(K, model, SIZE, new_camera=und.camera_matrix, direction="distort")
-    qx, qy = pixel_grid(SIZE)
+    qx, qy = every_pixel(SIZE)
     for there, back in ((und, dis), (dis, und)):
         x, y = there.map1.astype(float), xy(there)[1].astype(float)
         inside = there.valid & (x <= SIZE[0] - 1) & (y <= SIZE[1] - 1)
@@ -136,7 +134,7 @@ def test_fixed16_remaps_like_float32() -> None:
     assert np.abs(a - b)[f.valid].mean() < bound / 4
 
 
-#: r2r4 k = (-0.45, 0.25) on K_HD: r f(r) keeps increasing, but OpenCV's five
+#: r2r4 k = (-0.45, 0.25) on HD: r f(r) keeps increasing, but OpenCV's five
 #: fixed-point iterations are off by about 100 px in the corners (model.md 3).
 STRONG_R2R4: tuple[dict[str, float], dict[str, Any]] = ({"k1": -0.45, "k2": 0.25}, {})
 
@@ -158,7 +156,7 @@ def strong_lenses() -> list[LensModel]:
 
 def ray_radii(P: np.ndarray) -> np.ndarray:
     """Undistorted radius of every output pixel's ray (R = identity)."""
-    qx, qy = pixel_grid(SIZE_HD)
+    qx, qy = every_pixel(HD_SIZE)
     xy = np.linalg.solve(P[:2, :2], np.stack([qx - P[0, 2], qy - P[1, 2]]).reshape(2, -1)).T
     return np.hypot(xy[:, 0], xy[:, 1]).reshape(qx.shape)
 
@@ -166,7 +164,7 @@ def ray_radii(P: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("model", strong_lenses(), ids=lambda m: m.id)
 @pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
 def test_strong_distortion_never_folds_corners(model: LensModel, alpha: float) -> None:
-    t = build_maps(K_HD, model, SIZE_HD, alpha=alpha)
+    t = build_maps(HD, model, HD_SIZE, alpha=alpha)
     # Along every row and column the valid sources move monotonically: no fold.
     for table, axis in zip(xy(t), (1, 0), strict=True):
         steps = np.diff(table.astype(float), axis=axis)
@@ -182,8 +180,8 @@ def test_strong_distortion_never_folds_corners(model: LensModel, alpha: float) -
         assert t.valid.all()
     if alpha == 1.0:
         # Every raw pixel with a pre-image is kept.
-        d = build_maps(K_HD, model, SIZE_HD, new_camera=t.camera_matrix, direction="distort")
-        _, ok = model.undistort(K_HD.normalized_from_pixels(np.stack(pixel_grid(SIZE_HD), axis=-1)))
+        d = build_maps(HD, model, HD_SIZE, new_camera=t.camera_matrix, direction="distort")
+        _, ok = model.undistort(HD.normalized_from_pixels(np.stack(every_pixel(HD_SIZE), axis=-1)))
         np.testing.assert_array_equal(d.valid, ok)
 
 
@@ -215,7 +213,7 @@ def test_a_lens_turning_over_in_its_first_segment() -> None:
     assert isinstance(model, RadialModel)
     assert model.valid_radius() < model.knots[0]
     d = build_maps(K_SMALL, model, SIZE_SMALL, new_camera=K_SMALL.K, direction="distort")
-    grid = np.stack(pixel_grid(SIZE_SMALL), axis=-1)
+    grid = np.stack(every_pixel(SIZE_SMALL), axis=-1)
     inside, band = has_pre_image(model, K_SMALL, grid)
     assert inside.mean() > 0.5
     has_source = d.map1 != OUTSIDE
@@ -229,17 +227,17 @@ def test_a_lens_turning_over_in_its_first_segment() -> None:
 def test_turning_lens_points_beyond_the_valid_radius_to_the_border() -> None:
     model = strong_lenses()[1]
     r_valid = model.valid_radius()
-    corner_rd = float(np.hypot(*K_HD.normalized_from_pixels([0.0, 0.0])))
+    corner_rd = float(np.hypot(*HD.normalized_from_pixels([0.0, 0.0])))
     assert r_valid < 1.0 and r_valid * float(model.radial_function(r_valid)) < corner_rd  # type: ignore[attr-defined]
-    t = build_maps(K_HD, model, SIZE_HD, alpha=1.0)
+    t = build_maps(HD, model, HD_SIZE, alpha=1.0)
     r = ray_radii(t.camera_matrix)
     beyond = r > r_valid * (1 + 1e-9)
     assert beyond.any()
     assert (t.map1[beyond] == OUTSIDE).all() and (xy(t)[1][beyond] == OUTSIDE).all()
     assert not t.valid[beyond].any()
-    d = build_maps(K_HD, model, SIZE_HD, new_camera=t.camera_matrix, direction="distort")
+    d = build_maps(HD, model, HD_SIZE, new_camera=t.camera_matrix, direction="distort")
     assert not d.valid[0, 0] and d.map1[0, 0] == OUTSIDE  # the raw corner has no pre-image
-    image = np.full((SIZE_HD[1], SIZE_HD[0]), 200, np.uint8)
+    image = np.full((HD_SIZE[1], HD_SIZE[0]), 200, np.uint8)
     out = cv2.remap(image, t.map1, t.map2, cv2.INTER_LANCZOS4, borderValue=0)
     assert (out[beyond] == 0).all()
 
@@ -249,10 +247,10 @@ def test_opencv_alpha_zero_is_not_all_valid_where_ours_is() -> None:
     # rectangle, traced with an unconverged inverse, reaches pixels that have
     # no source in the image.
     model = strong_lenses()[0]
-    P_ref, _ = cv2.getOptimalNewCameraMatrix(K_HD.K, opencv_coefficients(model), SIZE_HD, 0.0)
-    P, _ = optimal_new_camera(K_HD, model, SIZE_HD, 0.0)
-    assert not build_maps(K_HD, model, SIZE_HD, new_camera=P_ref).valid.all()
-    assert build_maps(K_HD, model, SIZE_HD, new_camera=P).valid.all()
+    P_ref, _ = cv2.getOptimalNewCameraMatrix(HD.K, opencv_coefficients(model), HD_SIZE, 0.0)
+    P, _ = optimal_new_camera(HD, model, HD_SIZE, 0.0)
+    assert not build_maps(HD, model, HD_SIZE, new_camera=P_ref).valid.all()
+    assert build_maps(HD, model, HD_SIZE, new_camera=P).valid.all()
 
 
 @pytest.mark.parametrize(
@@ -378,7 +376,7 @@ def check_random_lens(model: LensModel, alpha: float) -> None:
     t = build_maps(K_SMALL, model, SIZE_SMALL, alpha=alpha)
     x, y, w, h = t.roi
     assert t.valid[y : y + h, x : x + w].all()
-    grid = np.stack(pixel_grid(SIZE_SMALL), axis=-1)
+    grid = np.stack(every_pixel(SIZE_SMALL), axis=-1)
     rays = np.concatenate([grid, np.ones((*grid.shape[:-1], 1))], axis=-1)
     rays = rays @ np.linalg.inv(t.camera_matrix).T
     forward = K_SMALL.pixels_from_normalized(model.distort(rays[..., :2] / rays[..., 2:]))
