@@ -54,9 +54,17 @@ def test_cancel_and_camera_delete_stop_running_jobs(
         assert http.get(f"/calibrations/{cid}").json()["status"] == "cancelled"
         assert_error(http.post(f"/calibrations/{cid}/cancel"), 409, "conflict", "cancelled")
         assert_error(http.post(f"/calibrations/{'0' * 32}/cancel"), 404, "not_found")
-        metrics = http.get("/metrics").text
-        assert 'undistort_calibration_jobs_total{event="cancelled"} 1.0' in metrics
-        assert 'undistort_calibration_jobs_total{event="stopped"} 1.0' in metrics
+        # "stopped" is counted by the dispatcher just after it has killed the worker
+        wait_for(
+            lambda: (
+                'undistort_calibration_jobs_total{event="stopped"} 1.0' in http.get("/metrics").text
+            ),
+            30,
+            "the stopped worker counted",
+        )
+        assert (
+            'undistort_calibration_jobs_total{event="cancelled"} 1.0' in http.get("/metrics").text
+        )
 
         doomed = calibrate_every_model(http, "delete-cam", board_images)
         worker = freeze_running_job(http, server.proc.pid, doomed)

@@ -126,8 +126,13 @@ def test_a_large_verification_runs_as_a_job_with_the_libraries_result(
     listed = client.get(f"/cameras/{CAM}/verifications").json()
     assert [v["id"] for v in listed] == [sync.json()["id"], job["id"]]
     assert listed[1] == check
-    metrics = client.get("/metrics").text
-    assert 'undistort_verifications_total{verdict="pass"} 2.0' in metrics
+    # the job's verdict is counted when the dispatcher collects the worker's outcome,
+    # which may come a poll after its row reads succeeded
+    wait_for(
+        lambda: 'undistort_verifications_total{verdict="pass"} 2.0' in client.get("/metrics").text,
+        30,
+        "both checks counted in the metrics",
+    )
     assert f'id="check-{job["id"]}"' in client.get(f"/ui/cameras/{CAM}").text
     # a synchronous one reads the same way, without a job
     one = client.get(f"/cameras/{CAM}/verifications/{sync.json()['id']}").json()
