@@ -8,7 +8,7 @@ and :func:`distort_image` build the tables and apply them in one call.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import cv2
 import numpy as np
@@ -34,17 +34,26 @@ INTERPOLATIONS: dict[str, int] = {
 _IMAGE_DEPTHS = (np.uint8, np.uint16, np.float32)
 
 
+class ImageRemap(TypedDict, total=False):
+    """The keywords of :func:`undistort_image` and :func:`distort_image`, each optional.
+
+    ``alpha``: free scaling in [0, 1] (see :func:`calib.maps.tables.optimal_new_camera`);
+    ``new_camera``: the new camera matrix instead of ``alpha`` (with neither it is the raw
+    camera matrix); ``R``: a rectification rotation; ``interpolation``: a ``cv2.INTER_*``
+    flag (default linear); ``border_mode``: a ``cv2.BORDER_*`` flag (default constant);
+    ``border_value``: the value of border pixels for ``BORDER_CONSTANT`` (default 0).
+    """
+
+    alpha: float | None
+    new_camera: ArrayLike | None
+    R: ArrayLike | None
+    interpolation: int
+    border_mode: int
+    border_value: float
+
+
 def undistort_image(
-    image: NDArray[Any],
-    intrinsics: Intrinsics,
-    model: LensModel,
-    *,
-    alpha: float | None = None,
-    new_camera: ArrayLike | None = None,
-    R: ArrayLike | None = None,
-    interpolation: int = cv2.INTER_LINEAR,
-    border_mode: int = cv2.BORDER_CONSTANT,
-    border_value: float = 0.0,
+    image: NDArray[Any], intrinsics: Intrinsics, model: LensModel, **options: Unpack[ImageRemap]
 ) -> NDArray[Any]:
     """Correct a raw image through ``cv2.remap`` (``build_maps`` direction ``"undistort"``).
 
@@ -52,13 +61,8 @@ def undistort_image(
         image: ``(H, W)`` or ``(H, W, C)``, any channel count, uint8, uint16 or float32.
         intrinsics: the camera matrix of the raw image.
         model: its lens model.
-        alpha: free scaling in [0, 1] (see :func:`optimal_new_camera`).
-        new_camera: the new camera matrix instead of ``alpha``; with neither it
-            is the raw camera matrix.
-        R: optional rectification rotation.
-        interpolation: a ``cv2.INTER_*`` flag.
-        border_mode: a ``cv2.BORDER_*`` flag.
-        border_value: the value of border pixels for ``BORDER_CONSTANT``.
+        **options: :class:`ImageRemap`'s keywords (``alpha``, ``new_camera``, ``R``,
+            ``interpolation``, ``border_mode``, ``border_value``).
 
     Returns:
         The corrected image, same shape and dtype. Pixels with no valid source
@@ -67,31 +71,11 @@ def undistort_image(
     Raises:
         ShapeError: not an image array of a supported depth.
     """
-    return _remap_image(
-        image,
-        intrinsics,
-        model,
-        "undistort",
-        alpha,
-        new_camera,
-        R,
-        interpolation,
-        border_mode,
-        border_value,
-    )
+    return _remap_image(image, intrinsics, model, "undistort", **options)
 
 
 def distort_image(
-    image: NDArray[Any],
-    intrinsics: Intrinsics,
-    model: LensModel,
-    *,
-    alpha: float | None = None,
-    new_camera: ArrayLike | None = None,
-    R: ArrayLike | None = None,
-    interpolation: int = cv2.INTER_LINEAR,
-    border_mode: int = cv2.BORDER_CONSTANT,
-    border_value: float = 0.0,
+    image: NDArray[Any], intrinsics: Intrinsics, model: LensModel, **options: Unpack[ImageRemap]
 ) -> NDArray[Any]:
     """Render the raw (distorted) view of an ideal image (``build_maps`` direction ``"distort"``).
 
@@ -99,14 +83,9 @@ def distort_image(
         image: the ideal undistorted image of camera ``new_camera`` (or the one
             ``alpha`` gives, or the raw camera matrix), ``(H, W)`` or ``(H, W, C)``,
             uint8, uint16 or float32. The raw image has the same size.
-        intrinsics: as for :func:`undistort_image`.
-        model: as for :func:`undistort_image`.
-        alpha: as for :func:`undistort_image`.
-        new_camera: as for :func:`undistort_image`.
-        R: as for :func:`undistort_image`.
-        interpolation: as for :func:`undistort_image`.
-        border_mode: as for :func:`undistort_image`.
-        border_value: as for :func:`undistort_image`.
+        intrinsics: the camera matrix of the raw image.
+        model: its lens model.
+        **options: as for :func:`undistort_image`.
 
     Returns:
         The distorted image, same shape and dtype.
@@ -114,18 +93,7 @@ def distort_image(
     Raises:
         ShapeError: not an image array of a supported depth.
     """
-    return _remap_image(
-        image,
-        intrinsics,
-        model,
-        "distort",
-        alpha,
-        new_camera,
-        R,
-        interpolation,
-        border_mode,
-        border_value,
-    )
+    return _remap_image(image, intrinsics, model, "distort", **options)
 
 
 def _remap_image(
@@ -133,12 +101,13 @@ def _remap_image(
     intrinsics: Intrinsics,
     model: LensModel,
     direction: Direction,
-    alpha: float | None,
-    new_camera: ArrayLike | None,
-    R: ArrayLike | None,
-    interpolation: int,
-    border_mode: int,
-    border_value: float,
+    *,
+    alpha: float | None = None,
+    new_camera: ArrayLike | None = None,
+    R: ArrayLike | None = None,
+    interpolation: int = cv2.INTER_LINEAR,
+    border_mode: int = cv2.BORDER_CONSTANT,
+    border_value: float = 0.0,
 ) -> NDArray[Any]:
     _check_image(image)
     size = (image.shape[1], image.shape[0])

@@ -10,7 +10,6 @@ The blob detector's area limits follow the image size; grids must be fully visib
 from __future__ import annotations
 
 import math
-from abc import abstractmethod
 from typing import Any, ClassVar
 
 import cv2
@@ -58,10 +57,13 @@ class CircleGridTarget(Target):
         )
         return self._grid(name, (int(w), int(h)), bool(found), centres)
 
-    @staticmethod
-    @abstractmethod
-    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
+    #: 0 for a symmetric grid; 1 where every other row is shifted by one spacing and the
+    #: columns are two spacings apart (OpenCV's asymmetric grid).
+    stagger: ClassVar[int]
+
+    def column_spacings(self, i: IntArray, j: IntArray) -> IntArray:
         """X of centre (row i, column j) in spacings (its y is ``i`` spacings)."""
+        return (1 + self.stagger) * j + self.stagger * (i % 2)
 
     def object_points(self) -> FloatArray:
         cols, rows = self.pattern
@@ -94,10 +96,7 @@ class CirclesTarget(CircleGridTarget):
     kind = "circles"
     flags = cv2.CALIB_CB_SYMMETRIC_GRID
     radius = 0.3
-
-    @staticmethod
-    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
-        return j
+    stagger = 0
 
 
 class AsymmetricCirclesTarget(CircleGridTarget):
@@ -106,7 +105,4 @@ class AsymmetricCirclesTarget(CircleGridTarget):
     kind = "acircles"
     flags = cv2.CALIB_CB_ASYMMETRIC_GRID
     radius = 0.35
-
-    @staticmethod
-    def column_spacings(i: IntArray, j: IntArray) -> IntArray:
-        return 2 * j + i % 2
+    stagger = 1

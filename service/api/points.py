@@ -93,44 +93,43 @@ def _compute(
     return _response(out, record.version, P if in_pixels else None, size)
 
 
-@router.post(
+def _points_route(path: str, model: type[Body], name: str, doc: str) -> None:
+    """Register ``POST path``: a body of ``model``, answered by :func:`_compute`."""
+
+    async def route(
+        camera_id: CameraPath,
+        request: Request,
+        maps: MapsDep,
+        frame: FrameDep,
+        version: VersionQuery = None,
+    ) -> PointsResponse:
+        raw = await request.body()
+        return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, model)
+
+    route.__name__ = route.__qualname__ = name
+    route.__doc__ = doc
+    router.post(
+        path,
+        responses=ERRORS,
+        openapi_extra=_body_doc(model),
+        dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+    )(route)
+
+
+_points_route(
     "/undistort-points",
-    responses=ERRORS,
-    openapi_extra=_body_doc(PointsRequest),
-    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
-)
-async def undistort_points_route(
-    camera_id: CameraPath,
-    request: Request,
-    maps: MapsDep,
-    frame: FrameDep,
-    version: VersionQuery = None,
-) -> PointsResponse:
+    PointsRequest,
+    "undistort_points_route",
     """Distorted pixels to undistorted pixels (of the maps' camera matrix) or normalized.
 
     A point with no pre-image inside the model's valid radius is null, valid false.
-    """
-    raw = await request.body()
-    return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, PointsRequest)
-
-
-@router.post(
-    "/distort-points",
-    responses=ERRORS,
-    openapi_extra=_body_doc(DistortPointsRequest),
-    dependencies=[READS_ONLY, body_limit("max_points_bytes")],
+    """,
 )
-async def distort_points_route(
-    camera_id: CameraPath,
-    request: Request,
-    maps: MapsDep,
-    frame: FrameDep,
-    version: VersionQuery = None,
-) -> PointsResponse:
+_points_route(
+    "/distort-points",
+    DistortPointsRequest,
+    "distort_points_route",
     """Undistorted points (pixels of the maps' camera matrix, or normalized) to distorted
     pixels. Points beyond the model's valid radius are null, valid false.
-    """
-    raw = await request.body()
-    return await run_in_threadpool(
-        _compute, maps, camera_id, version, frame, raw, DistortPointsRequest
-    )
+    """,
+)

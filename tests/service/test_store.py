@@ -1,4 +1,8 @@
-"""The store on SQLite and PostgreSQL: transactions, version numbering, inputs, jobs."""
+"""The store on SQLite and PostgreSQL: transactions, version numbering, inputs, jobs.
+
+Job statuses are compared with their wire values ("queued", "running", ...), the
+vocabulary the HTTP API documents, not with the constants the store itself uses.
+"""
 
 from __future__ import annotations
 
@@ -19,13 +23,7 @@ from service.errors import ConflictError, NotFoundError, QueueFullError, TooMany
 from service.migrations import upgrade
 from service.options import CalibrationOptions
 from service.records import (
-    CANCELLED,
-    FAILED,
-    QUEUED,
-    REJECTED,
     RELEASED_STAGE,
-    RUNNING,
-    SUCCEEDED,
     TAKEN_OVER_STAGE,
     Claim,
     QueueLimits,
@@ -198,7 +196,7 @@ def test_inputs_are_stored_by_sha256_once(store: Store) -> None:
     store.create_camera("c")
     cid = _job(store)
     job = store.get_job(cid)
-    assert job.status == QUEUED and job.progress_total == 3
+    assert job.status == "queued" and job.progress_total == 3
     assert [i.name for i in job.inputs] == ["a.png", "b.png", "c.png"]
     assert job.inputs[0].sha256 == job.inputs[2].sha256 != job.inputs[1].sha256
     assert [i.data for i in store.load_inputs(cid)] == [b"first", b"second", b"first"]
@@ -238,7 +236,12 @@ def test_success_writes_result_and_version_together(store: Store) -> None:
     assert store.claim_next(sid, 60) is None  # claimed once, and nothing else is queued
     store.set_progress(claim, "detecting", 2, 3, 0.2)
     job = store.get_job(cid)
-    assert (job.status, job.stage, job.progress_done, job.attempts) == (RUNNING, "detecting", 2, 1)
+    assert (job.status, job.stage, job.progress_done, job.attempts) == (
+        "running",
+        "detecting",
+        2,
+        1,
+    )
     assert job.server_id == sid and job.started_at is not None
     # another attempt's claim (the job taken over meanwhile) writes nothing
     stale = Claim(cid, sid, 0)
@@ -247,7 +250,7 @@ def test_success_writes_result_and_version_together(store: Store) -> None:
     assert store.get_job(cid).stage == "detecting"
     assert store.succeed(claim, {"rms": 0.1}, '{"p": 1}') == 1
     job = store.get_job(cid)
-    assert (job.status, job.result, job.profile_version) == (SUCCEEDED, {"rms": 0.1}, 1)
+    assert (job.status, job.result, job.profile_version) == ("succeeded", {"rms": 0.1}, 1)
     assert store.get_profile("c").calibration_id == cid
     assert store.held([claim]) == set()
 
@@ -261,7 +264,7 @@ def test_rejected_job_stores_its_version_without_activating_it(store: Store) -> 
     claim = _claim(store, sid)
     assert store.succeed(claim, {"rms": 7.0}, '{"p": 2}', rejected="verdict fail: rms") == 2
     job = store.get_job(bad)
-    assert (job.status, job.profile_version, job.error) == (REJECTED, 2, "verdict fail: rms")
+    assert (job.status, job.profile_version, job.error) == ("rejected", 2, "verdict fail: rms")
     assert store.get_profile("c").version == 1  # the active profile is unchanged
     assert store.get_profile("c", 2).document == '{"p": 2}'  # kept for inspection
     with pytest.raises(ConflictError, match=f"{bad}.*force"):
@@ -281,9 +284,9 @@ def test_failed_job_is_requeued_from_stored_inputs(store: Store) -> None:
         store.requeue(cid)
     assert store.fail(_claim(store, sid), "no board")
     job = store.get_job(cid)
-    assert (job.status, job.error) == (FAILED, "no board")
+    assert (job.status, job.error) == ("failed", "no board")
     again = store.requeue(cid)
-    assert (again.status, again.error, again.attempts, again.server_id) == (QUEUED, None, 1, None)
+    assert (again.status, again.error, again.attempts, again.server_id) == ("queued", None, 1, None)
     assert [i.data for i in store.load_inputs(cid)] == [b"first", b"second", b"first"]
     assert _claim(store, sid).attempt == 2
 
@@ -315,7 +318,7 @@ def test_concurrent_claims_take_each_job_once(db_url: str, store: Store) -> None
     claimed = [c.cid for claims in got for c in claims]
     assert sorted(claimed) == sorted(cids)  # all of them, none twice
     assert all(c.attempt == 1 for claims in got for c in claims)
-    assert {store.get_job(c).status for c in cids} == {RUNNING}
+    assert {store.get_job(c).status for c in cids} == {"running"}
 
 
 def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt(
@@ -333,7 +336,7 @@ def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt
     assert (reaped.requeued, reaped.failed) == ([cid], [])
     job = store.get_job(cid)
     assert (job.status, job.stage, job.server_id, job.attempts) == (
-        QUEUED,
+        "queued",
         TAKEN_OVER_STAGE,
         None,
         1,
@@ -346,8 +349,8 @@ def test_jobs_of_a_lost_server_are_taken_over_then_failed_after_the_last_attempt
     reaped = store.reap(lease_seconds=60, max_attempts=2)
     assert (reaped.requeued, reaped.failed) == ([], [cid])
     job = store.get_job(cid)
-    assert job.status == FAILED and "gave up after 2 attempts" in (job.error or "")
-    assert store.get_job(mine).status == RUNNING  # a live lease is left alone
+    assert job.status == "failed" and "gave up after 2 attempts" in (job.error or "")
+    assert store.get_job(mine).status == "running"  # a live lease is left alone
 
 
 def test_a_manual_retry_gives_the_job_its_automatic_restarts_again(store: Store) -> None:
@@ -419,8 +422,8 @@ def test_a_stopping_server_puts_its_running_jobs_back(store: Store) -> None:
     store.delete_camera("d")  # a running job of a deleted camera is simply gone
     assert store.release(sid) == [kept]
     job = store.get_job(kept)
-    assert (job.status, job.stage, job.server_id) == (QUEUED, RELEASED_STAGE, None)
-    assert store.get_job(theirs).status == RUNNING
+    assert (job.status, job.stage, job.server_id) == ("queued", RELEASED_STAGE, None)
+    assert store.get_job(theirs).status == "running"
     with pytest.raises(NotFoundError):
         store.get_job(deleted)
 
@@ -432,13 +435,13 @@ def test_cancel_queued_and_running_jobs(store: Store) -> None:
     claim = _claim(store, sid)
     for cid in (queued, running):
         job = store.cancel(cid)
-        assert (job.status, job.error) == (CANCELLED, "cancelled by request")
+        assert (job.status, job.error) == ("cancelled", "cancelled by request")
         with pytest.raises(ConflictError, match="only a queued or running one"):
             store.cancel(cid)
     assert store.held([claim]) == set()  # its server stops the worker
     assert store.succeed(claim, {}, "{}") is None and store.get_camera("c").versions == 0
     assert store.claim_next(sid, 60) is None
-    assert store.requeue(queued).status == QUEUED  # a cancelled job can be retried
+    assert store.requeue(queued).status == "queued"  # a cancelled job can be retried
     with pytest.raises(NotFoundError):
         store.cancel("0" * 32)
 
