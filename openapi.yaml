@@ -1528,7 +1528,9 @@ paths:
 
         A size other than the profile''s is the camera''s image resized to it (the
 
-        intrinsics are scaled; the lens model is unchanged).'
+        intrinsics are scaled; the lens model is unchanged). Each representation
+
+        (``format``, or ``Accept``) has its own ETag.'
       operationId: get_maps_cameras__camera_id__maps_get
       parameters:
       - name: camera_id
@@ -1608,6 +1610,21 @@ paths:
           description: 'profile version (default: the active one)'
           title: Version
         description: 'profile version (default: the active one)'
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - npz
+            - bin
+            type: string
+          - type: 'null'
+          description: 'npz (numpy) or bin (the binary maps format, application/vnd.undistort.maps); default:
+            the Accept header''s choice, else npz'
+          title: Format
+        description: 'npz (numpy) or bin (the binary maps format, application/vnd.undistort.maps); default:
+          the Accept header''s choice, else npz'
       - name: if-none-match
         in: header
         required: false
@@ -1618,9 +1635,16 @@ paths:
           title: If-None-Match
       responses:
         '200':
-          description: numpy .npz with map1, map2, camera_matrix, roi
+          description: 'numpy .npz with map1, map2, camera_matrix, roi (application/octet-stream), or
+            the binary maps format (application/vnd.undistort.maps; byte table in docs/maps.md, ''The
+            binary maps format'': a 256-byte header with size, table types, camera matrix, ROI, map type,
+            direction, alpha, profile version, ETag and CRC-32, then map1 and map2)'
           content:
             application/octet-stream:
+              schema:
+                type: string
+                format: binary
+            application/vnd.undistort.maps:
               schema:
                 type: string
                 format: binary

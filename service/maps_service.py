@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import io
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -19,6 +20,7 @@ from calib.cache import BoundedLRU
 from calib.camera import Intrinsics
 from calib.maps import Direction, RemapTables, build_maps, optimal_new_camera
 from calib.profiles import Profile
+from service import maps_format
 from service.budget import ByteBudget
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
@@ -26,6 +28,8 @@ from service.store import Store
 
 #: The map layouts the service serves.
 ServedMapType = Literal["float32", "fixed16"]
+#: The representations of ``GET maps``: numpy's ``.npz`` or the binary maps format.
+MapsFormat = Literal["npz", "bin"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,19 @@ class CachedMaps:
     version: int
     tables: RemapTables
     npz: bytes
+    request: MapsRequest
+    #: The ETag of the binary representation (each representation has its own).
+    bin_etag: str
+
+    @cached_property
+    def bin_header(self) -> bytes:
+        """The header of the binary body (computed on first use: its CRC reads the tables)."""
+        t, r = self.tables, self.request
+        assert t.map2 is not None  # the served map types have two tables
+        return maps_format.header(
+            t.map1, t.map2, t.camera_matrix, t.roi, r.map_type, r.direction, r.alpha,
+            self.version, self.bin_etag,
+        )  # fmt: skip
 
     @property
     def nbytes(self) -> int:
@@ -135,9 +152,11 @@ class MapsService:
         )
         return K, cached
 
-    def etag(self, record: ProfileVersion, request: MapsRequest) -> str:
-        digest = hashlib.sha256(f"{record.sha256};{request.token()}".encode()).hexdigest()[:24]
-        return f'"v{record.version}-{digest}"'
+    def etag(self, record: ProfileVersion, request: MapsRequest, fmt: MapsFormat = "npz") -> str:
+        """The ETag of one representation of these maps (the .npz one's is as before formats)."""
+        suffix = "" if fmt == "npz" else f";{fmt}"
+        text = f"{record.sha256};{request.token()}{suffix}"
+        return f'"v{record.version}-{hashlib.sha256(text.encode()).hexdigest()[:24]}"'
 
     def maps(
         self, record: ProfileVersion, profile: Profile, request: MapsRequest
@@ -165,7 +184,10 @@ class MapsService:
                 map_type=request.map_type,
                 valid=False,  # the mask is not served (the ROI comes from the valid region)
             )
-            return CachedMaps(self.etag(record, request), record.version, tables, npz_bytes(tables))
+            return CachedMaps(
+                self.etag(record, request), record.version, tables, npz_bytes(tables), request,
+                self.etag(record, request, "bin"),
+            )  # fmt: skip
 
         return self.cache.get_or_build(key, build)
 
