@@ -1,7 +1,7 @@
 # One entry point for every developer task. `make test` is the README's test
 # command and what .ci/run calls; it sets up what the tests need itself: the
-# virtual environment, the system's Chromium for the browser tests (installed
-# with apt-get when run as root), and PostgreSQL (the machine's server on
+# virtual environment, the system's Chromium for the browser tests and the C++
+# client's toolchain (both installed with apt-get when run as root), and PostgreSQL (the machine's server on
 # 127.0.0.1:5432, or a private cluster the tests make from the installed server
 # binaries; the fault tests always use their own).
 PYTHON ?= python3
@@ -11,7 +11,7 @@ STAMP  := $(VENV)/.installed
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: install lock browser test lint typecheck pytest serve bench fuzz load smoke openapi docs clean
+.PHONY: install lock browser cpp test lint typecheck pytest serve bench fuzz load smoke openapi docs clean
 
 install: $(STAMP)
 
@@ -32,11 +32,16 @@ lock:
 	{ sed -n '/^#/p' requirements.lock; $(VENV)-lock/bin/pip freeze --exclude undistort; } > requirements.lock.new
 	mv requirements.lock.new requirements.lock && rm -rf $(VENV)-lock
 
-test: $(STAMP) browser lint typecheck pytest
+test: $(STAMP) browser cpp lint typecheck pytest
 
 # Chromium for tests/e2e (see tools/ensure-browser.sh: installs it as root, else says what to do).
 browser:
 	@bash tools/ensure-browser.sh
+
+# CMake, g++, OpenCV and libcurl for clients/cpp and its tests (tools/ensure-cpp.sh: installs
+# them as root, else fails saying what to install).
+cpp:
+	@bash tools/ensure-cpp.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check calib service tests bench docker tools

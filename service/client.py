@@ -10,23 +10,31 @@ Example::
     corrected = cv2.remap(raw, map1, map2, cv2.INTER_LINEAR)
 
 ``maps`` revalidates with ``If-None-Match``: a 304 costs no download, and with a
-``cache_dir`` the last maps survive a restart of the line process.
+``cache_dir`` the last maps survive a restart of the line process. Each cache entry is
+one file, the binary maps body as served (tables, ETag and a CRC-32; written to a
+temporary file and renamed), so a torn or corrupted entry is noticed and downloaded
+again, never used. While the service cannot be reached (connection refused, timeout,
+a cut transfer, a 5xx) ``maps`` returns the cached maps of the request with a
+:class:`StaleMapsWarning` naming their profile version (``offline_fallback=False``
+turns that off); a 401, 403 or 404 is always raised.
 """
 
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+import warnings
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from service import maps_format
 
 Maps = tuple[NDArray[Any], NDArray[Any], NDArray[np.float64], tuple[int, int, int, int]]
 
@@ -37,6 +45,18 @@ class UndistortError(RuntimeError):
     def __init__(self, status: int, code: str, detail: str) -> None:
         super().__init__(f"{status} {code}: {detail}")
         self.status, self.code, self.detail = status, code, detail
+
+
+class ServiceUnreachableError(UndistortError):
+    """The service could not be reached and no verified cached maps of the request were there
+    (status 0, code ``unreachable``)."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(0, "unreachable", detail)
+
+
+class StaleMapsWarning(UserWarning):
+    """Cached maps returned because the service could not be reached."""
 
 
 class JobFailedError(UndistortError):
@@ -72,6 +92,8 @@ class UndistortClient:
         token: bearer token (``UNDISTORT_API_TOKENS`` / ``UNDISTORT_READ_TOKENS``).
         cache_dir: where the last maps of each request are kept with their ETag.
         timeout: seconds per request.
+        offline_fallback: while the service cannot be reached, return the cached maps of a
+            request (with a :class:`StaleMapsWarning`) instead of raising.
     """
 
     def __init__(
@@ -81,15 +103,19 @@ class UndistortClient:
         cache_dir: str | os.PathLike[str] | None = None,
         timeout: float = 60.0,
         transport: httpx.BaseTransport | None = None,
+        offline_fallback: bool = True,
     ) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(
             base_url=base_url.rstrip("/"), headers=headers, timeout=timeout, transport=transport
         )
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir is not None else None
-        self._maps: dict[str, tuple[str, Maps]] = {}
-        #: How many ``maps`` calls downloaded a body (the rest were 304s).
+        self.offline_fallback = offline_fallback
+        self._maps: dict[str, maps_format.MapsFile] = {}
+        #: How many ``maps`` calls downloaded a body (the rest were 304s or the cache).
         self.downloads = 0
+        #: Where the last ``maps`` came from: ``server``, ``revalidated`` (304) or ``offline``.
+        self.maps_source = ""
 
     def close(self) -> None:
         self._http.close()
@@ -149,7 +175,9 @@ class UndistortClient:
     ) -> Maps:
         """``(map1, map2, camera_matrix, roi)`` for ``cv2.remap``, revalidated by ETag.
 
-        Returns the kept maps when the service answers 304 Not Modified.
+        Returns the kept maps when the service answers 304 Not Modified, or (with a
+        :class:`StaleMapsWarning`) when it cannot be reached; raises
+        :class:`ServiceUnreachableError` when it cannot and no verified copy is kept.
         """
         params: dict[str, Any] = {
             "width": width,
@@ -162,40 +190,74 @@ class UndistortClient:
         if version is not None:
             params["version"] = version
         key = hashlib.sha256(
-            json.dumps([self._http.base_url.host, camera_id, params], sort_keys=True).encode()
+            json.dumps([str(self._http.base_url), camera_id, params], sort_keys=True).encode()
         ).hexdigest()[:32]
         kept = self._maps.get(key) or self._load_cached(key)
-        headers = {"If-None-Match": kept[0]} if kept else {}
-        r = self._request("GET", f"/cameras/{camera_id}/maps", params=params, headers=headers)
-        if r.status_code == 304 and kept:
-            return kept[1]
+        headers = {"Accept": maps_format.MEDIA_TYPE}
+        if kept:
+            headers["If-None-Match"] = kept.etag
+        url = f"/cameras/{camera_id}/maps"
+        try:
+            r = self._request("GET", url, params={**params, "format": "bin"}, headers=headers)
+            if r.status_code == 304 and kept:
+                self.maps_source = "revalidated"
+                return _tuple(kept)
+            got = maps_format.decode(r.content)
+        except httpx.TransportError as exc:
+            return self._offline(kept, f"{type(exc).__name__}: {exc}")
+        except maps_format.MapsFormatError as exc:
+            return self._offline(kept, f"the service sent damaged maps: {exc}")
+        except UndistortError as exc:
+            if exc.status < 500:
+                raise  # 401, 403, 404, 422: never answered from the cache
+            return self._offline(kept, str(exc))
         self.downloads += 1
-        maps = _parse_npz(r.content)
-        etag = r.headers.get("etag", "")
-        self._maps[key] = (etag, maps)
-        self._store_cached(key, etag, r.content)
-        return maps
+        self.maps_source = "server"
+        self._maps[key] = got
+        self._store_cached(key, r.content)
+        return _tuple(got)
 
-    def _load_cached(self, key: str) -> tuple[str, Maps] | None:
+    def _offline(self, kept: maps_format.MapsFile | None, reason: str) -> Maps:
+        """The kept maps, with a warning, while the service cannot be reached."""
+        if kept is None or not self.offline_fallback:
+            why = "the offline fallback is off" if kept else "no cached maps of this request"
+            raise ServiceUnreachableError(f"{self._http.base_url}: {reason}; {why}")
+        warnings.warn(
+            f"the service at {self._http.base_url} is unreachable ({reason}); using the cached "
+            f"maps of profile version {kept.version} (ETag {kept.etag})",
+            StaleMapsWarning,
+            stacklevel=3,
+        )
+        self.maps_source = "offline"
+        return _tuple(kept)
+
+    def _load_cached(self, key: str) -> maps_format.MapsFile | None:
+        """The verified cache entry of ``key``; a torn or corrupted one is ignored (and removed)."""
         if self.cache_dir is None:
             return None
-        body, tag = self.cache_dir / f"{key}.npz", self.cache_dir / f"{key}.etag"
+        path = self.cache_dir / f"{key}.umaps"
         try:
-            etag = tag.read_text().strip()
-            maps = _parse_npz(body.read_bytes())
-        except (OSError, ValueError, KeyError):
+            entry = maps_format.decode(path.read_bytes())
+        except FileNotFoundError:
             return None
-        self._maps[key] = (etag, maps)
-        return etag, maps
+        except (OSError, maps_format.MapsFormatError) as exc:
+            warnings.warn(f"ignoring the damaged cache entry {path}: {exc}", stacklevel=3)
+            return None
+        self._maps[key] = entry
+        return entry
 
-    def _store_cached(self, key: str, etag: str, body: bytes) -> None:
-        if self.cache_dir is None or not etag:
+    def _store_cached(self, key: str, body: bytes) -> None:
+        """The body as one file, written whole to a temporary file and renamed over the entry."""
+        if self.cache_dir is None:
             return
         self.cache_dir.mkdir(parents=True, exist_ok=True)
-        for name, data in ((f"{key}.npz", body), (f"{key}.etag", etag.encode())):
-            tmp = self.cache_dir / (name + ".tmp")
-            tmp.write_bytes(data)
-            tmp.replace(self.cache_dir / name)
+        path = self.cache_dir / f"{key}.umaps"
+        tmp = path.with_name(f"{path.name}.tmp.{os.getpid()}")
+        with tmp.open("wb") as fh:
+            fh.write(body)
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(path)
 
     # -- points and images ----------------------------------------------------------------
     def undistort_points(
@@ -431,9 +493,5 @@ def _target_form(
     return form
 
 
-def _parse_npz(body: bytes) -> Maps:
-    with np.load(io.BytesIO(body), allow_pickle=False) as z:
-        map1, map2 = z["map1"], z["map2"]
-        camera_matrix = z["camera_matrix"].astype(np.float64)
-        roi: Sequence[int] = [int(v) for v in z["roi"]]
-    return map1, map2, camera_matrix, (roi[0], roi[1], roi[2], roi[3])
+def _tuple(entry: maps_format.MapsFile) -> Maps:
+    return entry.map1, entry.map2, entry.camera_matrix, entry.roi
