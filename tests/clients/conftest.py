@@ -1,4 +1,5 @@
-"""A real server with read and write tokens, holding one camera of tests.support.boards."""
+"""A real server with read and write tokens, holding one camera of tests.support.boards
+(one for the package: the Python and the C++ client tests share it)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def add_camera(url: str) -> None:
         assert r.status_code in (200, 201), r.text
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="package")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     with serving(tmp_path_factory.mktemp("clients"), TOKENS) as s:
         add_camera(s.url)

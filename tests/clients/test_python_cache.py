@@ -45,7 +45,7 @@ def test_one_file_per_entry_revalidated_and_equal_to_the_npz(
     server: Server, tmp_path: Path
 ) -> None:
     with client(server.url, tmp_path) as c:
-        map1, map2, P, roi = c.maps(CAMERA, *SIZE)
+        map1, map2, P, _ = c.maps(CAMERA, *SIZE)
         assert c.maps_source == "server" and c.downloads == 1
     ref = want(server.url)
     np.testing.assert_array_equal(map1, ref["map1"])
@@ -135,22 +135,24 @@ def test_a_damaged_entry_is_ignored_never_used(
     with (
         client(proxy.url, tmp_path) as c,
         pytest.raises(ServiceUnreachableError, match="no cached"),
+        warnings.catch_warnings(),
     ):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            c.maps(CAMERA, *SIZE)
+        warnings.simplefilter("ignore", UserWarning)
+        c.maps(CAMERA, *SIZE)
 
 
-@pytest.mark.parametrize(("token", "status"), [("wrong-token", 401), (None, 401)])
+@pytest.mark.parametrize(("token", "status"), [("wrong-token", 403), (None, 401)])
 def test_refused_requests_are_never_answered_from_the_cache(
     server: Server, tmp_path: Path, token: str | None, status: int
 ) -> None:
     with client(server.url, tmp_path) as c:
         c.maps(CAMERA, *SIZE)
-    with UndistortClient(server.url, token=token, cache_dir=tmp_path) as c:
-        with pytest.raises(UndistortError) as err:
-            c.maps(CAMERA, *SIZE)
-    assert err.value.status in (status, 403) and err.value.code in ("unauthorized", "forbidden")
+    with (
+        UndistortClient(server.url, token=token, cache_dir=tmp_path) as c,
+        pytest.raises(UndistortError) as err,
+    ):
+        c.maps(CAMERA, *SIZE)
+    assert err.value.status == status
     with client(server.url, tmp_path) as c, pytest.raises(UndistortError) as err:
         c.maps("no-such-camera", *SIZE)
     assert err.value.status == 404

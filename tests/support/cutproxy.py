@@ -86,7 +86,10 @@ class CutProxy:
                     if self.mode == "cut" and sent + len(data) >= self.cut_after:
                         with suppress(OSError):
                             conn.sendall(data[: max(self.cut_after - sent, 0)])
-                        return  # both sockets close: the answer stops mid-body
+                        for s in (conn, up):  # FIN now, also to the thread reading conn
+                            with suppress(OSError):
+                                s.shutdown(socket.SHUT_RDWR)
+                        return  # the answer stops mid-body
                     try:
                         conn.sendall(data)
                     except OSError:
