@@ -22,6 +22,7 @@ import pytest
 from tests.clients.conftest import CAMERA, READ, TOKENS, add_camera, cache_files, fetch
 from tests.support import boards
 from tests.support.cutproxy import CutProxy, cut_proxy
+from tests.support.docs import service_blocks
 from tests.support.server import ROOT, Server, serving
 
 SOURCE = ROOT / "clients" / "cpp"
@@ -216,10 +217,14 @@ def test_damaged_entries_and_cut_downloads(
         )
         assert cache_files(cache) == []  # nothing half-written kept
         entry.write_bytes(good)
-        proxy.set_mode("error")  # a 503: the cache, as for a refused connection
-        warm = remap(built, proxy.url, tmp_path / "warm.png", cache)
-        assert warm.returncode == 0 and "the server is unreachable" in warm.stderr, warm.stderr
-        assert (tmp_path / "warm.png").read_bytes() == out.read_bytes()
+        # warm: an answer cut in its status line (libcurl takes a 304 whose status line
+        # arrived as an answer), then a 503, are both served from the cache
+        for mode, reason in (("cut", "Server returned nothing"), ("error", "503 unavailable")):
+            proxy.set_mode(mode, cut_after=10)
+            warm = remap(built, proxy.url, tmp_path / "warm.png", cache)
+            assert warm.returncode == 0 and "the server is unreachable" in warm.stderr, warm.stderr
+            assert reason in warm.stderr, warm.stderr
+            assert (tmp_path / "warm.png").read_bytes() == out.read_bytes()
         return
     data = bytearray(good)
     if damage == "truncate":
@@ -262,3 +267,31 @@ def test_points_over_http_match_the_service(built: Built, server: Server) -> Non
     )
     missing = run([str(built.points), server.url, "no-such-camera", "--token", READ], input=pts)
     assert missing.returncode == 1 and "error: 404 not_found:" in missing.stderr
+
+
+def test_the_readme_example_builds_against_the_install_and_runs(
+    built: Built, server: Server, tmp_path: Path
+) -> None:
+    """The README's C++ block, compiled as pasted against the installed package, with this
+    server, its read token and a cache of this test in place of the line's."""
+    ((page, block),) = service_blocks("cpp")
+    assert page.name == "README.md"
+    image(tmp_path / "left02.jpg", boards.SIZE)
+    source = (
+        block.replace("http://127.0.0.1:8000", server.url)
+        .replace('"", "/var/cache/undistort"', f'"{READ}", "{tmp_path / "cache"}"')
+        .replace('"demo-left"', f'"{CAMERA}"')
+        .replace("../shared/data/opencv-left/left02.jpg", str(tmp_path / "left02.jpg"))
+    )
+    (tmp_path / "example.cpp").write_text(source)
+    flags = run(["pkg-config", "--cflags", "--libs", "opencv4", "libcurl"]).stdout.split()
+    lib = built.prefix / "lib"
+    cc = run(
+        ["g++", "-std=c++17", "-O0", str(tmp_path / "example.cpp"), f"-I{built.prefix / 'include'}",
+         f"-L{lib}", "-lundistort_client", *flags, "-o", str(tmp_path / "example")]
+    )  # fmt: skip
+    assert cc.returncode == 0, cc.stderr
+    for source_word in ("server", "revalidated"):
+        done = run([str(tmp_path / "example")])
+        assert done.returncode == 0, done.stderr
+        assert done.stdout == f"maps from the {source_word}, profile version 1\n"
