@@ -47,6 +47,42 @@ LAYOUTS: dict[str, tuple[tuple[int, str, int], tuple[int, str, int]]] = {
 }
 
 
+#: The byte table of the format (offset, size, type, field): docs/maps.md and openapi.yaml
+#: show it as it stands here (tests/service/test_maps_format.py compares).
+LAYOUT_TABLE: tuple[tuple[str, str, str, str], ...] = (
+    ("0", "8", "bytes", "magic `UNDMAPS\\0`"),
+    ("8", "4", "uint32", "format version, 1"),
+    ("12", "4", "uint32", "header size, 256: the offset of `map1`"),
+    ("16", "4", "uint32", "CRC-32 (zlib's, IEEE) of the whole file with these 4 bytes zero"),
+    ("20", "4", "uint32", "profile version"),
+    ("24", "4", "uint32", "width W"),
+    ("28", "4", "uint32", "height H"),
+    ("32", "4", "int32", "OpenCV type of `map1`: 5 `CV_32FC1` (float32), 11 `CV_16SC2` (fixed16)"),
+    ("36", "4", "int32", "OpenCV type of `map2`: 5 `CV_32FC1` (float32), 2 `CV_16UC1` (fixed16)"),
+    ("40", "8", "uint64", "bytes of `map1` (W·H·4)"),
+    ("48", "8", "uint64", "bytes of `map2` (W·H·4 float32, W·H·2 fixed16)"),
+    ("56", "16", "4 × int32", "ROI `x, y, w, h`"),
+    ("72", "72", "9 × float64", "camera matrix of the corrected image, row-major"),
+    ("144", "16", "ASCII, NUL-padded", "map type: `float32` or `fixed16`"),
+    ("160", "16", "ASCII, NUL-padded", "direction: `undistort` or `distort`"),
+    ("176", "8", "float64", "`alpha`; NaN when none was asked (the profile's camera matrix kept)"),
+    ("184", "8", "—", "reserved, zero"),
+    ("192", "64", "ASCII, NUL-padded", "the answer's ETag, quotes included"),
+    ("256", "`map1` bytes", "| `map1`: float32 x (H×W) or int16 (x, y) pairs (H×W×2)"),
+    (
+        "256 + `map1` bytes",
+        "`map2` bytes",
+        "| `map2`: float32 y (H×W) or uint16 interpolation indices (H×W)",
+    ),
+)
+
+
+def byte_table() -> str:
+    """:data:`LAYOUT_TABLE` as a Markdown table."""
+    rows = ["| offset | size | type | field |", "| --- | --- | --- | --- |"]
+    return "\n".join(rows + [f"| {' | '.join(row)} |" for row in LAYOUT_TABLE])
+
+
 class MapsFormatError(ValueError):
     """A body or cache file that is not a complete, intact maps file."""
 

@@ -89,9 +89,8 @@ class PartsResponse(Response):
                 BIN: {"schema": {"type": "string", "format": "binary"}},
             },
             "description": f"numpy .npz with map1, map2, camera_matrix, roi ({NPZ}), or the "
-            f"binary maps format ({BIN}; byte table in docs/maps.md, 'The binary maps "
-            "format': a 256-byte header with size, table types, camera matrix, ROI, map "
-            "type, direction, alpha, profile version, ETag and CRC-32, then map1 and map2)",
+            f"binary maps format ({BIN}, little-endian; docs/maps.md, 'The binary maps "
+            f"format'):\n\n{maps_format.byte_table()}\n",
         },
         **NOT_MODIFIED,
     },

@@ -17,6 +17,7 @@ from fastapi.testclient import TestClient
 
 from service import maps_format
 from service.maps_format import MapsFormatError, decode
+from tests.support.service import ROOT
 
 BIN = "application/vnd.undistort.maps"
 
@@ -158,6 +159,15 @@ def test_decode_refuses_torn_and_flipped_files(client: TestClient, camera: str) 
         flipped[at] ^= 0x01
         with pytest.raises(MapsFormatError):
             decode(bytes(flipped))
+
+
+def test_docs_and_openapi_show_the_byte_table_of_the_module(client: TestClient) -> None:
+    """docs/maps.md and the route's description hold the module's table (test_openapi.py
+    keeps openapi.yaml equal to the app's schema)."""
+    table = maps_format.byte_table()
+    assert table in (ROOT / "docs" / "maps.md").read_text()
+    described = client.get("/openapi.json").json()["paths"]["/cameras/{camera_id}/maps"]["get"]
+    assert table in described["responses"]["200"]["description"]
 
 
 def test_header_refuses_an_etag_that_does_not_fit() -> None:
