@@ -19,11 +19,11 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.clients.conftest import CAMERA, READ, TOKENS, add_camera, cache_files, fetch
+from tests.clients.conftest import CAMERA, READ, cache_files, fetch
 from tests.support import boards
 from tests.support.cutproxy import CutProxy, cut_proxy
 from tests.support.docs import service_blocks
-from tests.support.server import ROOT, Server, serving
+from tests.support.server import ROOT, Server
 
 SOURCE = ROOT / "clients" / "cpp"
 BUILD = ROOT / "build" / "cpp-client"
@@ -161,40 +161,36 @@ def test_output_is_cv2_remap_of_the_npz_maps_and_a_second_run_revalidates(
     assert (tmp_path / "again.png").read_bytes() == out.read_bytes()
 
 
-def test_server_stopped_warm_cache_serves_and_says_so_cold_cache_fails(
-    built: Built, tmp_path: Path
+def test_server_down_warm_cache_serves_and_says_so_cold_cache_fails(
+    built: Built, proxy: CutProxy, tmp_path: Path
 ) -> None:
+    """The service's port closed (what a stopped server looks like: connection refused)."""
     image(tmp_path / "in.png", (160, 120))
     out, cache = tmp_path / "out.png", tmp_path / "cache"
-    with serving(tmp_path / "own", TOKENS) as own:
-        add_camera(own.url)
-        assert remap(built, own.url, out, cache).returncode == 0
-    warm = remap(built, own.url, tmp_path / "offline.png", cache)
+    assert remap(built, proxy.url, out, cache).returncode == 0
+    proxy.set_mode("refuse")
+    warm = remap(built, proxy.url, tmp_path / "offline.png", cache)
     assert warm.returncode == 0, warm.stderr
     assert "from the cache, the server is unreachable" in warm.stderr
-    assert (
-        "using the cached maps of profile version 1" in warm.stderr
-        and "Couldn't connect" in warm.stderr
-    )
+    assert "using the cached maps of profile version 1" in warm.stderr
+    assert "Couldn't connect" in warm.stderr
     assert (tmp_path / "offline.png").read_bytes() == out.read_bytes()
-    cold = remap(built, own.url, out, tmp_path / "cold")
+    cold = remap(built, proxy.url, out, tmp_path / "cold")
     assert cold.returncode == 1 and "unreachable" in cold.stderr and "no cached maps" in cold.stderr
-    off = remap(built, own.url, out, cache, "--no-offline")
+    off = remap(built, proxy.url, out, cache, "--no-offline")
     assert off.returncode == 1 and "the offline fallback is off" in off.stderr
 
 
-@pytest.mark.parametrize(
-    ("token", "status"), [("wrong-token", "403 forbidden"), ("", "401 unauthorized")]
-)
 def test_a_wrong_token_is_a_clear_error_never_the_cache(
-    built: Built, server: Server, tmp_path: Path, token: str, status: str
+    built: Built, server: Server, tmp_path: Path
 ) -> None:
     image(tmp_path / "in.png", (160, 120))
     cache = tmp_path / "cache"
     assert remap(built, server.url, tmp_path / "out.png", cache).returncode == 0
-    bad = remap(built, server.url, tmp_path / "bad.png", cache, token=token)
-    assert bad.returncode == 1 and f"error: {status}:" in bad.stderr, bad.stderr
-    assert not (tmp_path / "bad.png").exists()
+    for token, status in (("wrong-token", "403 forbidden"), ("", "401 unauthorized")):
+        bad = remap(built, server.url, tmp_path / "bad.png", cache, token=token)
+        assert bad.returncode == 1 and f"error: {status}:" in bad.stderr, bad.stderr
+        assert not (tmp_path / "bad.png").exists()
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "cut"])
