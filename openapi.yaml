@@ -1682,10 +1682,10 @@ paths:
 
             | 192 | 64 | ASCII, NUL-padded | the answer''s ETag, quotes included |
 
-            | 256 | `map1` bytes | | `map1`: float32 x (H×W) or int16 (x, y) pairs (H×W×2) |
+            | 256 | `map1` bytes | table | `map1`: float32 x (H×W) or int16 (x, y) pairs (H×W×2) |
 
-            | 256 + `map1` bytes | `map2` bytes | | `map2`: float32 y (H×W) or uint16 interpolation indices
-            (H×W) |
+            | 256 + `map1` bytes | `map2` bytes | table | `map2`: float32 y (H×W) or uint16 indices (H×W)
+            |
 
             '
           content:

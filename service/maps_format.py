@@ -68,11 +68,12 @@ LAYOUT_TABLE: tuple[tuple[str, str, str, str], ...] = (
     ("176", "8", "float64", "`alpha`; NaN when none was asked (the profile's camera matrix kept)"),
     ("184", "8", "—", "reserved, zero"),
     ("192", "64", "ASCII, NUL-padded", "the answer's ETag, quotes included"),
-    ("256", "`map1` bytes", "| `map1`: float32 x (H×W) or int16 (x, y) pairs (H×W×2)"),
+    ("256", "`map1` bytes", "table", "`map1`: float32 x (H×W) or int16 (x, y) pairs (H×W×2)"),
     (
         "256 + `map1` bytes",
         "`map2` bytes",
-        "| `map2`: float32 y (H×W) or uint16 interpolation indices (H×W)",
+        "table",
+        "`map2`: float32 y (H×W) or uint16 indices (H×W)",
     ),
 )
 
