@@ -51,7 +51,9 @@ def negotiate(fmt: MapsFormat | None, accept: str | None) -> MapsFormat:
             name, _, value = p.partition("=")
             if name.strip().lower() == "q":
                 try:
-                    weight = float(value)
+                    weight = min(
+                        max(float(value), 0.0), 1.0
+                    )  # NaN, inf: 0 or 1, as RFC 9110's range
                 except ValueError:
                     weight = 0.0
         kind = {BIN: "bin", NPZ: "npz", "*/*": "*", "application/*": "*"}.get(media.lower())
