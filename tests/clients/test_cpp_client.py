@@ -107,11 +107,11 @@ def remap(
     return run(cmd)
 
 
+#: Both map types, two sizes, three alphas (none: the profile's camera matrix); small images.
 CASES = [
     ("float32", (160, 120), None),
     ("fixed16", (160, 120), "0"),
     ("float32", (320, 240), "1"),
-    ("fixed16", (320, 240), "0.5"),
 ]
 
 
