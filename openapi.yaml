@@ -314,7 +314,16 @@ paths:
       tags:
       - profiles
       summary: Put Profile
-      description: Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+      description: 'Import a profile (our JSON, OpenCV or ROS YAML) as the camera''s new active version.
+
+
+        It is checked as every profile read from outside (422 naming what is implausible:
+
+        size, camera, skew, lens, covariance, an out-of-range number, YAML anchors); its
+
+        quality figures are left out, as an imported profile has no quality-gate verdict of
+
+        this service (``warnings`` says so).'
       operationId: put_profile_cameras__camera_id__profile_put
       parameters:
       - name: camera_id
@@ -2915,6 +2924,12 @@ components:
           - type: 'null'
           title: Previous Version
           description: the version that was active when this one was added
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: what of an imported document was left out, and why (PUT only)
       type: object
       required:
       - version

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
+from calib.jsonread import shown
 
 FloatArray = NDArray[np.float64]
 
@@ -80,15 +81,17 @@ def checked_size(size: object, name: str = "size", most: int = MAX_IMAGE_SIDE) -
         InvalidInputError: anything else, naming the value.
     """
     if not isinstance(size, tuple | list) or len(size) != 2:
-        raise InvalidInputError(f"{name} must be (width, height), got {size!r}")
+        raise InvalidInputError(f"{name} must be (width, height), got {shown(size)}")
     for side, v in zip(("width", "height"), size, strict=True):
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= int(v) <= most:
-            raise InvalidInputError(f"{name} {side} must be an integer in [1, {most}], got {v!r}")
+            raise InvalidInputError(
+                f"{name} {side} must be an integer in [1, {most}], got {shown(v)}"
+            )
     return int(size[0]), int(size[1])
 
 
 #: The ``AxB`` grammar of sizes, grids and patterns (``1920x1080``, ``9x6``, ``9×6``).
-_PAIR = re.compile(r"\s*(\d{1,18})\s*[xX×]\s*(\d{1,18})\s*")
+_PAIR = re.compile(r"\s*(\d{1,18})\s*[xX×]\s*(\d{1,18})\s*", re.ASCII)
 
 
 def parse_pair(text: object, what: str = "size", example: str = "1920x1080") -> tuple[int, int]:
@@ -106,7 +109,7 @@ def parse_pair(text: object, what: str = "size", example: str = "1920x1080") -> 
     """
     match = _PAIR.fullmatch(text) if isinstance(text, str) else None
     if not match:
-        raise InvalidInputError(f"{what} must look like {example}, got {text!r}")
+        raise InvalidInputError(f"{what} must look like {example}, got {shown(text)}")
     return int(match.group(1)), int(match.group(2))
 
 
@@ -162,11 +165,13 @@ class Intrinsics:
     def __post_init__(self) -> None:
         for name in ("alpha", "gamma", "beta", "u0", "v0"):
             value = getattr(self, name)
-            if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(
-                float(value)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float | np.floating | np.integer)
+                or not math.isfinite(value)  # an int too large for a float: OverflowError
             ):
                 raise InvalidParameterError(
-                    f"intrinsic {name} must be a finite number, got {value!r}"
+                    f"intrinsic {name} must be a finite number, got {shown(value)}"
                 )
             object.__setattr__(self, name, float(value))
         if self.alpha <= 0 or self.beta <= 0:

@@ -29,7 +29,11 @@ class InvalidInputError(CalibError, ValueError):
     """Input data that cannot be used (unreadable image, bad points file, ...)."""
 
 
-class ImageTooLargeError(InvalidInputError):
+class InputTooLargeError(InvalidInputError):
+    """Input over a size bound (bytes, numbers, points): the service answers 413."""
+
+
+class ImageTooLargeError(InputTooLargeError):
     """An image larger than the decoder allows (OpenCV's ``CV_IO_MAX_IMAGE_PIXELS``)."""
 
 

@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from calib.errors import CalibError, ImageTooLargeError
+from calib.errors import CalibError, InputTooLargeError
 from service.errors import (
     ApiError,
     TooLargeError,
@@ -117,8 +117,8 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _calib_error(request: Request, exc: CalibError) -> JSONResponse:
         return _invalid(str(exc))
 
-    @app.exception_handler(ImageTooLargeError)
-    async def _image_too_large(request: Request, exc: ImageTooLargeError) -> JSONResponse:
+    @app.exception_handler(InputTooLargeError)
+    async def _too_large(request: Request, exc: InputTooLargeError) -> JSONResponse:
         return api_error_response(TooLargeError(str(exc)))
 
     @app.exception_handler(RequestValidationError)

@@ -19,6 +19,7 @@ from calib.cache import BoundedLRU
 from calib.camera import Intrinsics
 from calib.maps import Direction, RemapTables, build_maps, optimal_new_camera
 from calib.profiles import Profile
+from calib.profiles.plausible import stored_profile
 from service.budget import ByteBudget
 from service.errors import UnprocessableError
 from service.records import ProfileVersion
@@ -92,16 +93,23 @@ class MapsService:
         self.budget = budget or ByteBudget(2**62, 0, 0.0)
         self.cache: BoundedLRU[CachedMaps] = BoundedLRU(cache_bytes, lambda m: m.nbytes)
         #: Parsed profiles by content, and new camera matrices by (content, size, alpha).
-        self._profiles: BoundedLRU[Profile] = BoundedLRU(PROFILES_KEPT)
+        #: Each parsed profile with the warnings of what in it fails the import's checks.
+        self._profiles: BoundedLRU[tuple[Profile, tuple[str, ...]]] = BoundedLRU(PROFILES_KEPT)
         self._frames: BoundedLRU[np.ndarray] = BoundedLRU(FRAMES_KEPT)
 
     def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
-        """The stored version record and its parsed profile."""
+        """The stored version record and its parsed profile (as it can be served:
+        :func:`calib.profiles.plausible.stored_profile`, see :meth:`warnings`)."""
         record = self.store.get_profile(camera_id, version)
+        return record, self.parsed(record)[0]
+
+    def parsed(self, record: ProfileVersion) -> tuple[Profile, tuple[str, ...]]:
+        """A stored version's profile as it is served, and the warnings of what in it fails
+        the checks of an import (stored before them): that part is left out."""
         parsed, _ = self._profiles.get_or_build(
-            record.sha256, lambda: Profile.from_json(record.document)
+            record.sha256, lambda: stored_profile(record.document)
         )
-        return record, parsed
+        return parsed
 
     def frame(
         self,

@@ -63,6 +63,10 @@ class ProfileVersionPublic(BaseModel):
     previous_version: int | None = Field(
         None, description="the version that was active when this one was added"
     )
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="what of an imported document was left out, and why (PUT only)",
+    )
 
 
 class ActivateRequest(BaseModel):

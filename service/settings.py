@@ -72,6 +72,11 @@ class Settings(BaseSettings):
     max_points_bytes: int = _positive(
         8 * 2**20, "Largest body of /undistort-points, /distort-points (413)."
     )
+    max_points_file_bytes: int = _positive(
+        64 * 2**20,
+        "Largest points file of a calibration or verification, checked before it is parsed "
+        "(then 413).",
+    )
     max_document_bytes: int = _positive(
         2**20, "Largest profile document to PUT /profile (then 413)."
     )

@@ -28,7 +28,7 @@ from calib.calibration.results import outcome
 from calib.checks.verify import verify, verify_detections
 from calib.errors import CalibError
 from calib.jsonsafe import json_safe
-from calib.profiles import Profile
+from calib.profiles.plausible import stored_profile
 from calib.targets import Detection, Target, decode_image, views_from_detections
 from calib.targets.images import image_digest
 from calib.targets.pointsfile import parse_points
@@ -179,7 +179,7 @@ def run_verification(store: Store, claim: Claim) -> str:
     job = store.get_job(claim.cid, kind=VERIFICATION)
     options = VerificationOptions.from_dict(job.options)
     record = store.get_profile(job.camera_id, options.profile_version)
-    profile = Profile.from_json(record.document)
+    profile, _ = stored_profile(record.document)
     inputs = store.load_inputs(claim.cid)
     threshold = options.max_rms_px
     if job.input_kind == POINTS:

@@ -11,14 +11,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from calib.calibration.refine import MIN_RCOND, Refinement
-from calib.calibration.results import INTRINSIC_NAMES
 from calib.camera import FloatArray
 from calib.errors import CalibrationError
-from calib.profiles.profile import ParameterCovariance
+from calib.profiles.profile import INTRINSIC_NAMES, ParameterCovariance, coverage_hull
 
 
 @dataclass(frozen=True)
@@ -86,8 +84,7 @@ def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
         G = np.vstack([G, np.concatenate([np.zeros(ng), grad])])
     # the region the data cover: the inliers' hull (a rejected corner is not data)
     kept = problem.data.image_points[problem.weights > 0]
-    hull = cv2.convexHull(kept.astype(np.float32)).reshape(-1, 2)
     parameters = ParameterCovariance(
-        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
+        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), coverage_hull(kept)
     )
     return Covariance(parameters, inflation)

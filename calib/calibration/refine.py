@@ -35,12 +35,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibration.results import INTRINSIC_NAMES
 from calib.calibration.schur import DAMPING_COLD, ArrowSystem, levenberg_marquardt
 from calib.calibration.whitening import Whitening, inverse_sqrt
 from calib.camera import MAX_IMAGE_SIDE, FloatArray, Intrinsics
 from calib.errors import CalibrationError, InvalidInputError, InvalidParameterError
 from calib.models import LensModel, model_class
+from calib.profiles.profile import INTRINSIC_NAMES
 from calib.targets.views import MIN_VIEWS, View
 
 MIN_POINTS_PER_VIEW = 4

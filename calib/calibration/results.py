@@ -27,10 +27,6 @@ from calib.jsonsafe import finite_or_none
 from calib.models import LensModel, model_from_dict
 from calib.profiles.profile import ParameterCovariance, Profile
 
-#: The intrinsic parameters in the order of every parameter vector (model.md section 1).
-INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
-
-
 #: Keys of :meth:`CalibrationResult.to_dict` holding per-point arrays: left out
 #: with ``heavy=False`` (job listings, the job JSON), kept for the report and checks.
 HEAVY_KEYS = ("residuals", "image_points", "object_points", "outlier")

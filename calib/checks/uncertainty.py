@@ -36,7 +36,6 @@ from calib.jsonsafe import json_safe
 from calib.models import LensModel
 from calib.profiles.profile import ParameterCovariance, Profile
 
-INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
 #: The rotation is fitted on a FIT_GRID x FIT_GRID grid over the coverage's
 #: bounding box, the points inside the coverage kept (a few hundred rays: the fit
 #: is a 3x3 solve, and denser grids change the result by < 1e-3 relative).
@@ -61,15 +60,9 @@ def covariance_of(profile: Profile) -> ParameterCovariance:
             "unknown: it was written before covariances were stored or imported from "
             "YAML; recalibrate to get one"
         )
-    expected = (*INTRINSIC_NAMES, *profile.model.param_names)
-    names = cov.parameters
-    if names not in (expected, (*expected, "r2")) or (
-        names[-1] == "r2" and "r2" not in profile.model.options
-    ):
-        raise InvalidInputError(
-            f"profile covariance is over {list(names)}, which does not match the model's "
-            f"parameters {list(expected)}"
-        )
+    mismatch = cov.matches(profile.model)
+    if mismatch is not None:
+        raise InvalidInputError(mismatch)
     return cov
 
 

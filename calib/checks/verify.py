@@ -132,6 +132,13 @@ def fit_pose(
         raise InvalidInputError(
             f"view {view.name!r} needs >= {MIN_POINTS_PER_VIEW} finite points, got {len(obj)}"
         )
+    centred = obj - obj.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False)
+    if not spread[1] > 1e-9 * spread[0]:
+        raise InvalidInputError(
+            f"view {view.name!r}: its object points are all one point or on one line; "
+            "a pose needs target points spread over the plane"
+        )
     model = profile.model
     xy, ok = model.undistort(intrinsics.normalized_from_pixels(img))
     if not ok.all():

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from calib.errors import UnknownModelError
+from calib.jsonread import shown
 from calib.models.base import LensModel, ParamsLike, RadialModel
 from calib.models.opencv5 import OpenCV5
 from calib.models.piecewise import Piecewise
@@ -27,7 +28,7 @@ def model_class(model_id: str) -> type[LensModel]:
         return MODELS[model_id]
     except (KeyError, TypeError):
         raise UnknownModelError(
-            f"unknown lens model {model_id!r}; known models: {sorted(MODELS)}"
+            f"unknown lens model {shown(model_id)}; known models: {sorted(MODELS)}"
         ) from None
 
 

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
 from calib.errors import InvalidParameterError
+from calib.jsonread import shown
 from calib.models.iterative import invert_distortion
 from calib.models.radial_inverse import CHUNK_POINTS, PARALLEL_MIN_POINTS, RadialInverse
 from calib.parallel import run_chunked
@@ -45,7 +46,8 @@ class LensModel(ABC):
         unknown = sorted(set(options) - set(self.option_names))
         if unknown:
             raise InvalidParameterError(
-                f"model {self.id!r} takes no option(s) {unknown}; options are {list(self.option_names)}"
+                f"model {self.id!r} takes no option(s) {shown(unknown)}; options are "
+                f"{list(self.option_names)}"
             )
         self._options = self._check_options(options)
         names = self.param_names_for(**self._options)
@@ -195,7 +197,7 @@ def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) ->
                 f"model {model_id!r} takes parameters {list(names)}; "
                 + (f"missing {missing}" if missing else "")
                 + ("; " if missing and extra else "")
-                + (f"unexpected {extra}" if extra else "")
+                + (f"unexpected {shown(extra)}" if extra else "")
             )
         values = [params[n] for n in names]
     else:
@@ -208,9 +210,9 @@ def _params_vector(model_id: str, names: tuple[str, ...], params: ParamsLike) ->
     for i, (name, value) in enumerate(zip(names, values, strict=True)):
         try:
             v = float(value)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise InvalidParameterError(
-                f"parameter {name} must be a number, got {value!r}"
+                f"parameter {name} must be a finite number, got {shown(value)}"
             ) from exc
         if not math.isfinite(v):
             raise InvalidParameterError(f"parameter {name} must be finite, got {v}")

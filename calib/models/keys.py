@@ -43,7 +43,7 @@ DEFAULT_SEGMENTS = 2
 MAX_SEGMENTS = PIECEWISE_MAX_SEGMENTS
 #: Longest key accepted (longer text is refused before any parsing).
 MAX_KEY_LENGTH = 32
-_KEY = re.compile(r"([a-z][a-z0-9]*)(?:-(\d{1,6}))?")
+_KEY = re.compile(r"([a-z][a-z0-9]*)(?:-(\d{1,6}))?", re.ASCII)
 
 
 @dataclass(frozen=True)

@@ -4,12 +4,17 @@ OpenCV's (k1, k2, p1, p2, k3) (``plumb_bob`` in ROS) holds only the ``opencv5`` 
 ``r2r4`` models; the others are refused there (see :mod:`calib.profiles.approximate`).
 :func:`read_profile` / :func:`write_profile` take a format name of
 :data:`PROFILE_FORMATS`, :func:`load_profile` / :func:`save_profile` a path whose
-ending names it (``.json``, ``.yaml``/``.yml``, ``.ros.yaml``).
+ending names it (``.json``, ``.yaml``/``.yml``, ``.ros.yaml``); both check what they
+read (:func:`calib.profiles.plausible.check_profile`). YAML from outside has no anchors
+or aliases (an alias bomb is refused, never expanded) and no integer of more than
+:data:`calib.jsonread.MAX_INT_DIGITS` digits.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +22,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.camera import Intrinsics
+from calib.camera import MAX_IMAGE_SIDE, Intrinsics
 from calib.errors import InvalidInputError, InvalidParameterError
+from calib.jsonread import MAX_INT_DIGITS, shown
 from calib.models import MODELS, LensModel, make_model
+from calib.profiles.plausible import check_profile
 from calib.profiles.profile import Profile
 
 _PLUMB_BOB = ("k1", "k2", "p1", "p2", "k3")
@@ -58,11 +65,11 @@ def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:
 
 def _finite_numbers(values: Any, source: str, count: int) -> list[float]:
     if not isinstance(values, list) or len(values) != count:
-        raise InvalidInputError(f"{source} must be a list of {count} numbers, got {values!r}"[:300])
+        raise InvalidInputError(f"{source} must be a list of {count} numbers, got {shown(values)}")
     out = []
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-            raise InvalidInputError(f"{source} must hold finite numbers, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise InvalidInputError(f"{source} must hold finite numbers, got {shown(v)}")
         out.append(float(v))
     return out
 
@@ -71,7 +78,7 @@ def _image_size(width: Any, height: Any, source: str) -> tuple[int, int]:
     if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (width, height)):
         raise InvalidInputError(
             f"{source}: image_width and image_height must be positive integers, "
-            f"got {width!r}, {height!r}"
+            f"got {shown(width)}, {shown(height)}"
         )
     return int(width), int(height)
 
@@ -125,16 +132,33 @@ def to_opencv_yaml(profile: Profile) -> str:
     return str(fs.releaseAndGetString())
 
 
+#: A YAML anchor (``&name``) or alias (``*name``) where a value starts.
+_ANCHOR = re.compile(r"(?:^|[\s\[{,:])([&*][^\s\[\]{},]+)", re.MULTILINE)
+
+#: What a YAML scalar holds that is no anchor: quoted text and comments.
+_NOT_VALUE = re.compile(r"\"(?:[^\"\\\n]|\\.)*\"|'[^'\n]*'|#[^\n]*")
+
+
+def _no_anchors(body: str, source: str) -> None:
+    """Refuse YAML anchors and aliases (``cv2.FileStorage`` reads them as text)."""
+    found = _ANCHOR.search(_NOT_VALUE.sub("", body))
+    if found:
+        raise InvalidInputError(
+            f"{source}: YAML anchors and aliases are not accepted, got {shown(found.group(1))}"
+        )
+
+
 def _file_storage(text: str | bytes, source: str) -> Any:
     flags = cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
     body = _text(text, source)
     if not body.strip():
         raise InvalidInputError(f"{source} is empty")
+    _no_anchors(body, source)
     try:
         fs = cv2.FileStorage(body, flags)
     except (cv2.error, SystemError) as exc:
         detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise InvalidInputError(f"{source} is not valid YAML: {detail}"[:300]) from exc
+        raise InvalidInputError(f"{source} is not valid YAML: {shown(detail, 200)}") from exc
     if not fs.isOpened() or not fs.root().isMap():
         raise InvalidInputError(f"{source} must be a YAML mapping")
     return fs
@@ -147,7 +171,9 @@ def _storage_matrix(fs: Any, key: str, source: str) -> tuple[int, int, list[floa
     try:
         mat = node.mat()
     except (cv2.error, SystemError) as exc:
-        raise InvalidInputError(f"{source}: {key} is not an OpenCV matrix: {exc}"[:300]) from exc
+        raise InvalidInputError(
+            f"{source}: {key} is not an OpenCV matrix: {shown(str(exc), 200)}"
+        ) from exc
     if mat is None or mat.ndim != 2 or mat.size > 256:
         raise InvalidInputError(f"{source}: {key} must be an !!opencv-matrix with rows, cols, data")
     data = mat.astype(np.float64).ravel()
@@ -158,7 +184,9 @@ def _storage_matrix(fs: Any, key: str, source: str) -> tuple[int, int, list[floa
 
 def _storage_int(fs: Any, key: str) -> Any:
     node = fs.getNode(key)
-    return int(node.real()) if node.isInt() else (None if node.empty() else node.string() or "?")
+    return (
+        int(node.real()) if node.isInt() else (None if node.empty() else node.string()[:40] or "?")
+    )
 
 
 def from_opencv_yaml(text: str | bytes) -> Profile:
@@ -199,6 +227,31 @@ def _yaml() -> Any:
             "ROS camera_info YAML needs PyYAML: pip install 'undistort[ros]'"
         ) from exc
     return yaml
+
+
+def _ros_loader(yaml: Any, source: str) -> Any:
+    """PyYAML's safe loader without anchors and aliases, its integers bounded in digits."""
+
+    class Loader(yaml.SafeLoader):  # type: ignore[misc]
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            event = self.peek_event()
+            if getattr(event, "anchor", None) is not None:
+                raise InvalidInputError(
+                    f"{source}: YAML anchors and aliases are not accepted, got "
+                    f"{shown(event.anchor)} at line {event.start_mark.line + 1}"
+                )
+            return super().compose_node(parent, index)
+
+        def bounded_int(self, node: Any) -> Any:
+            if len(str(node.value).lstrip("+-").replace("_", "")) > MAX_INT_DIGITS:
+                raise InvalidInputError(
+                    f"{source}: the integer at line {node.start_mark.line + 1} has more than "
+                    f"{MAX_INT_DIGITS} digits"
+                )
+            return self.construct_yaml_int(node)
+
+    Loader.add_constructor("tag:yaml.org,2002:int", Loader.bounded_int)
+    return Loader
 
 
 def _ros_matrix(doc: dict[str, Any], key: str, source: str) -> tuple[int, int, list[float]]:
@@ -255,9 +308,11 @@ def from_ros_yaml(text: str | bytes) -> Profile:
     source = "ROS camera_info YAML"
     yaml = _yaml()
     try:
-        doc = yaml.safe_load(_text(text, source))
+        doc = yaml.load(_text(text, source), Loader=_ros_loader(yaml, source))
     except yaml.YAMLError as exc:
-        raise InvalidInputError(f"{source} is not valid YAML: {exc}"[:300]) from exc
+        raise InvalidInputError(f"{source} is not valid YAML: {shown(str(exc), 300)}") from exc
+    except RecursionError as exc:
+        raise InvalidInputError(f"{source} is nested too deeply") from exc
     if not isinstance(doc, dict):
         raise InvalidInputError(f"{source} must be a YAML mapping, got {type(doc).__name__}")
     for key in ("camera_matrix", "distortion_coefficients", "distortion_model"):
@@ -265,7 +320,7 @@ def from_ros_yaml(text: str | bytes) -> Profile:
             raise InvalidInputError(f"{source} is missing {key!r}")
     if doc["distortion_model"] != "plumb_bob":
         raise InvalidInputError(
-            f"{source}: distortion_model {doc['distortion_model']!r} is not supported; "
+            f"{source}: distortion_model {shown(doc['distortion_model'])} is not supported; "
             "only plumb_bob is"
         )
     K = _intrinsics_from(*_ros_matrix(doc, "camera_matrix", source), source)
@@ -278,12 +333,51 @@ def from_ros_yaml(text: str | bytes) -> Profile:
 PROFILE_FORMATS: tuple[str, ...] = ("json", "opencv-yaml", "ros-yaml")
 
 
-def read_profile(data: str | bytes, fmt: str) -> Profile:
-    """A profile from a document in ``fmt`` (one of :data:`PROFILE_FORMATS`).
+#: Why an imported profile keeps no quality figures (:func:`import_profile`).
+IMPORTED_QUALITY = (
+    "the document's quality figures (RMS, the quality gate's verdict) are left out: an "
+    "imported profile was not fitted or judged here, so it has no verdict of ours"
+)
+
+
+def import_profile(
+    data: str | bytes, fmt: str, max_pixels: int | None = None, max_side: int = MAX_IMAGE_SIDE
+) -> tuple[Profile, list[str]]:
+    """A profile imported into a store of profiles, and what of it was left out.
+
+    As :func:`read_profile`, but the document's quality figures are left out before the
+    check (with :data:`IMPORTED_QUALITY` among the warnings): they were not computed by
+    the importer, and a verdict of its quality gate is not for a document to claim.
 
     Raises:
         InvalidInputError: an unknown format, or a document that is not a valid profile.
     """
+    profile = _parsed(data, fmt)
+    warnings = [IMPORTED_QUALITY] if profile.quality else []
+    profile = dataclasses.replace(profile, quality={})
+    check_profile(profile, max_pixels, max_side)
+    return profile, warnings
+
+
+def read_profile(
+    data: str | bytes, fmt: str, max_pixels: int | None = None, max_side: int = MAX_IMAGE_SIDE
+) -> Profile:
+    """A profile from a document in ``fmt`` (one of :data:`PROFILE_FORMATS`), checked.
+
+    Every reader of a document from outside comes here or to :func:`import_profile`:
+    the service's import, the commands' files. The profile is held to
+    :func:`calib.profiles.plausible.check_profile` (``max_pixels`` and ``max_side``
+    bound its image).
+
+    Raises:
+        InvalidInputError: an unknown format, or a document that is not a valid profile.
+    """
+    profile = _parsed(data, fmt)
+    check_profile(profile, max_pixels, max_side)
+    return profile
+
+
+def _parsed(data: str | bytes, fmt: str) -> Profile:
     readers = {
         "json": Profile.from_json,
         "opencv-yaml": from_opencv_yaml,

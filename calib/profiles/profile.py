@@ -25,16 +25,17 @@ OpenCV/ROS YAML, have none) is what projection uncertainty needs
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError, InvalidParameterError
+from calib.jsonread import load_json, shown
 from calib.jsonsafe import json_safe
 from calib.models import LensModel, make_model
 
@@ -42,6 +43,33 @@ PROFILE_FORMAT = "undistort-profile"
 
 
 PROFILE_FORMAT_VERSION = 1
+
+#: The intrinsics' names, in the order a covariance lists them first.
+INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
+
+#: The most vertices of a covariance's coverage polygon (a calibration's hull is
+#: simplified to it; every point of a trust check is tested against each edge).
+MAX_COVERAGE_VERTICES = 64
+
+#: The largest plausible observation noise, px (no corner detector is this far off).
+MAX_SIGMA_PX = 100.0
+
+#: Relative tolerance of the covariance's symmetry and of its smallest eigenvalue.
+_COV_TOLERANCE = 1e-9
+
+
+def coverage_hull(points: FloatArray) -> FloatArray:
+    """The convex hull ``(K, 2)`` of pixels ``(N, 2)``, at most :data:`MAX_COVERAGE_VERTICES`.
+
+    A hull of more vertices is simplified to a subset of them, so a little inside it:
+    the coverage never claims pixels the data do not cover.
+    """
+    hull = cv2.convexHull(np.asarray(points, dtype=np.float32)).reshape(-1, 2)
+    tolerance = 0.25
+    while len(hull) > MAX_COVERAGE_VERTICES:
+        hull = cv2.approxPolyDP(hull.reshape(-1, 1, 2), tolerance, True).reshape(-1, 2)
+        tolerance *= 2
+    return hull.astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -67,37 +95,92 @@ class ParameterCovariance:
     coverage: FloatArray
 
     def __post_init__(self) -> None:
+        """Check the structure: names, matrix, polygon and noise.
+
+        The matrix finite, symmetric and positive semi-definite, the polygon small and
+        finite, the noise plausible (:meth:`matches` checks the names against a model).
+        """
+        n = len(self.parameters)
+        if n > 64 or not all(isinstance(p, str) and len(p) <= 32 for p in self.parameters):
+            raise InvalidInputError(
+                f"covariance parameters must be at most 64 names, got {shown(self.parameters)}"
+            )
         m = np.asarray(self.matrix, dtype=np.float64)
         hull = np.asarray(self.coverage, dtype=np.float64)
-        n = len(self.parameters)
         if m.shape != (n, n) or not np.isfinite(m).all():
             raise InvalidInputError(
                 f"covariance matrix must be a finite {n}x{n} array for {n} parameters, "
                 f"got shape {m.shape}"
             )
-        if hull.ndim != 2 or hull.shape[1] != 2 or len(hull) < 3 or not np.isfinite(hull).all():
+        scale = float(np.max(np.abs(m))) if m.size else 0.0
+        if np.max(np.abs(m - m.T), initial=0.0) > _COV_TOLERANCE * scale:
+            raise InvalidInputError("covariance matrix must be symmetric")
+        m = 0.5 * (m + m.T)
+        if m.size and np.linalg.eigvalsh(m)[0] < -_COV_TOLERANCE * scale:
             raise InvalidInputError(
-                f"covariance coverage must be a polygon of >= 3 finite (u, v), got {hull.shape}"
+                "covariance matrix must be positive semi-definite (a variance is never "
+                f"negative); its smallest eigenvalue is {np.linalg.eigvalsh(m)[0]:.3g}"
             )
-        if not (isinstance(self.sigma_px, int | float) and math.isfinite(self.sigma_px)):
-            raise InvalidInputError(f"covariance sigma_px must be finite, got {self.sigma_px!r}")
-        object.__setattr__(self, "parameters", tuple(str(p) for p in self.parameters))
-        object.__setattr__(self, "matrix", 0.5 * (m + m.T))
+        if (
+            hull.ndim != 2
+            or hull.shape[1] != 2
+            or not 3 <= len(hull) <= MAX_COVERAGE_VERTICES
+            or not np.isfinite(hull).all()
+        ):
+            raise InvalidInputError(
+                f"covariance coverage must be a polygon of 3 to {MAX_COVERAGE_VERTICES} finite "
+                f"(u, v), got shape {hull.shape}"
+            )
+        sigma = self.sigma_px
+        if (
+            isinstance(sigma, bool)
+            or not isinstance(sigma, int | float | np.floating)
+            or not 0.0 <= sigma <= MAX_SIGMA_PX
+        ):
+            raise InvalidInputError(
+                f"covariance sigma_px must be a number of 0 to {MAX_SIGMA_PX:g} px, "
+                f"got {shown(sigma)}"
+            )
+        object.__setattr__(self, "parameters", tuple(self.parameters))
+        object.__setattr__(self, "matrix", m)
         object.__setattr__(self, "coverage", hull)
-        object.__setattr__(self, "sigma_px", float(self.sigma_px))
+        object.__setattr__(self, "sigma_px", float(sigma))
+
+    def matches(self, model: LensModel) -> str | None:
+        """Why these parameters are not ``model``'s, or None when they are.
+
+        They are the intrinsics, the model's parameters, and ``r2`` for a model with that
+        option.
+        """
+        expected = (*INTRINSIC_NAMES, *model.param_names)
+        names = self.parameters
+        if names in (expected, (*expected, "r2")) and not (
+            names[-1] == "r2" and "r2" not in model.options
+        ):
+            return None
+        return (
+            f"profile covariance is over {shown(list(names), 200)}, which does not match the "
+            f"model's parameters {list(expected)}"
+        )
 
     def covers(self, pixels: FloatArray) -> NDArray[np.bool_]:
-        """``(...)`` mask of the pixels ``(..., 2)`` inside :attr:`coverage` (edges included)."""
+        """``(...)`` mask of the pixels ``(..., 2)`` inside :attr:`coverage` (edges included).
+
+        One edge at a time, so the memory is that of the pixels whatever the polygon.
+        """
         p = np.asarray(pixels, dtype=np.float64)
         a = self.coverage
         b = np.roll(a, -1, axis=0)
-        # z of (b - a) x (p - a) per edge: one sign all round inside a convex polygon.
-        cross = (b[:, 0] - a[:, 0]) * (p[..., None, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (
-            p[..., None, 0] - a[:, 0]
-        )
+        left = np.ones(p.shape[:-1], dtype=bool)
+        right = np.ones(p.shape[:-1], dtype=bool)
         with np.errstate(invalid="ignore"):
-            out: NDArray[np.bool_] = np.all(cross >= 0, axis=-1) | np.all(cross <= 0, axis=-1)
-        return out & np.isfinite(p).all(axis=-1)
+            for (ax, ay), (bx, by) in zip(a, b, strict=True):
+                # z of (b - a) x (p - a): one sign all round inside a convex polygon
+                cross = (bx - ax) * (p[..., 1] - ay) - (by - ay) * (p[..., 0] - ax)
+                left &= cross >= 0
+                right &= cross <= 0
+        out: NDArray[np.bool_] = (left | right) & np.isfinite(p).all(axis=-1)
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -121,10 +204,12 @@ class ParameterCovariance:
             )
         except KeyError as exc:
             raise InvalidInputError(f"profile covariance is missing {exc.args[0]!r}") from exc
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             if isinstance(exc, InvalidInputError):
                 raise
-            raise InvalidInputError(f"malformed profile covariance: {exc}") from exc
+            raise InvalidInputError(
+                f"malformed profile covariance: {shown(str(exc), 200)}"
+            ) from exc
 
 
 @dataclass(frozen=True)
@@ -198,10 +283,12 @@ class Profile:
         if not isinstance(data, dict):
             raise InvalidInputError(f"a profile must be a JSON object, got {type(data).__name__}")
         if data.get("format", PROFILE_FORMAT) != PROFILE_FORMAT:
-            raise InvalidInputError(f"not an undistort profile (format {data.get('format')!r})")
+            raise InvalidInputError(
+                f"not an undistort profile (format {shown(data.get('format'))})"
+            )
         version = data.get("format_version", PROFILE_FORMAT_VERSION)
         if version != PROFILE_FORMAT_VERSION:
-            raise InvalidInputError(f"unsupported profile format_version {version!r}")
+            raise InvalidInputError(f"unsupported profile format_version {shown(version)}")
         for key in ("model", "params", "intrinsics", "image_size"):
             if key not in data:
                 raise InvalidInputError(f"profile is missing {key!r}")
@@ -212,7 +299,7 @@ class Profile:
             or not all(isinstance(v, int) and not isinstance(v, bool) for v in size)
         ):
             raise InvalidInputError(
-                f"profile image_size must be [width, height] integers, got {size!r}"
+                f"profile image_size must be [width, height] integers, got {shown(size)}"
             )
         if not isinstance(data["intrinsics"], dict):
             raise InvalidInputError("profile intrinsics must be an object")
@@ -235,11 +322,8 @@ class Profile:
 
     @classmethod
     def from_json(cls, text: str | bytes) -> Profile:
-        try:
-            data = json.loads(text)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InvalidInputError(f"profile is not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        """Parse the JSON document, every number bounded first (:func:`calib.jsonread.load_json`)."""
+        return cls.from_dict(load_json(text, "profile"))
 
     def save(self, path: str | Path) -> None:
         """Write the JSON document atomically (a temporary file, then rename)."""

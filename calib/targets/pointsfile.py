@@ -29,7 +29,6 @@ Zhang's published data set (``Model.txt`` and ``data1..5.txt``).
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,12 +37,20 @@ from typing import Any
 import numpy as np
 
 from calib.camera import MAX_IMAGE_SIDE, FloatArray
-from calib.errors import InvalidInputError
+from calib.errors import InputTooLargeError, InvalidInputError
+from calib.jsonread import load_json, shown
+from calib.jsonsafe import finite_or_none
 from calib.targets.views import View
 
 #: The layout :meth:`PointsFile.to_dict` writes; :func:`parse_points` reads 1 and 2.
 FORMAT = 2
 FORMATS = (1, 2)
+
+#: The largest coordinate of a point, pixels or target units (far past any image or board).
+MAX_COORDINATE = 1e9
+
+#: The longest view name.
+MAX_NAME_CHARS = 255
 
 
 @dataclass(frozen=True)
@@ -86,6 +93,12 @@ class PointsFile:
         Path(path).write_text(self.to_json() + "\n")
 
 
+def _coordinate(value: Any) -> bool:
+    """A point's coordinate: a finite number (not a bool) within ±:data:`MAX_COORDINATE`."""
+    number = None if isinstance(value, bool) else finite_or_none(value)
+    return number is not None and abs(number) <= MAX_COORDINATE
+
+
 def _point_array(value: Any, where: str, count: int | None = None) -> FloatArray:
     if not isinstance(value, list) or not value:
         raise InvalidInputError(f"{where} must be a non-empty list of [x, y] pairs")
@@ -94,9 +107,12 @@ def _point_array(value: Any, where: str, count: int | None = None) -> FloatArray
             not isinstance(item, list | tuple)
             or len(item) != 2
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in item)
-            or not all(math.isfinite(c) for c in item)
+            or not all(_coordinate(c) for c in item)
         ):
-            raise InvalidInputError(f"{where}[{k}] must be two finite numbers, got {item!r}")
+            raise InvalidInputError(
+                f"{where}[{k}] must be two finite numbers within ±{MAX_COORDINATE:g}, "
+                f"got {shown(item)}"
+            )
     arr = np.asarray(value, dtype=np.float64)
     if count is not None and len(arr) != count:
         raise InvalidInputError(
@@ -119,7 +135,7 @@ def _id_array(value: Any, where: str, count: int, n_targets: int | None) -> np.n
         or not all(isinstance(i, int) and not isinstance(i, bool) for i in value)
     ):
         raise InvalidInputError(
-            f"{where}: ids must be {count} integers, one per image point, got {value!r:.80}"
+            f"{where}: ids must be {count} integers, one per image point, got {shown(value)}"
         )
     ids = np.asarray(value, dtype=np.int64)
     if count and (ids.min() < 0 or ids.max() >= n_targets):
@@ -129,24 +145,35 @@ def _id_array(value: Any, where: str, count: int, n_targets: int | None) -> np.n
     return ids
 
 
-def parse_points(data: Any, source: str = "points file") -> PointsFile:
+def parse_points(
+    data: Any,
+    source: str = "points file",
+    max_points: int | None = None,
+    max_views: int | None = None,
+) -> PointsFile:
     """Validate a points document (format 1 or 2, see the module docstring).
+
+    Text is read by :func:`calib.jsonread.load_json`: every number bounded before it
+    is converted, and counted while parsing when ``max_points`` is given.
 
     Args:
         data: the decoded JSON value, or its text / UTF-8 bytes.
         source: name used in error messages (e.g. the file name).
+        max_points: the most image points in all (None: no bound).
+        max_views: the most views (None: no bound).
 
     Returns:
         A :class:`PointsFile` whose views carry ``(n, 3)`` object points (Z = 0).
 
     Raises:
         InvalidInputError: naming ``source`` and the offending field.
+        InputTooLargeError: over ``max_points`` or ``max_views``.
     """
     if isinstance(data, bytes | bytearray | str):
-        try:
-            data = json.loads(data)
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
-            raise InvalidInputError(f"{source}: not valid JSON: {exc}") from exc
+        # a point is 2 numbers, its object point 2 more, its id 1: 4 a point bounds any file
+        # whose views hold max_points points (top-level object points at most as many)
+        numbers = None if max_points is None else 6 * max_points + 16
+        data = load_json(bytes(data) if isinstance(data, bytearray) else data, source, numbers)
     if not isinstance(data, dict):
         raise InvalidInputError(f"{source}: must be a JSON object, got {type(data).__name__}")
     fmt = data.get("format", 1)
@@ -176,13 +203,32 @@ def parse_points(data: Any, source: str = "points file") -> PointsFile:
     views_data = data["views"]
     if not isinstance(views_data, list) or not views_data:
         raise InvalidInputError(f"{source}: views must be a non-empty list")
+    if max_views is not None and len(views_data) > max_views:
+        raise InputTooLargeError(
+            f"{source}: {len(views_data)} views is over the limit of {max_views}"
+        )
+    if max_points is not None:
+        total = sum(
+            len(v["image_points"])
+            for v in views_data
+            if isinstance(v, dict) and isinstance(v.get("image_points"), list)
+        )
+        if total > max_points:
+            raise InputTooLargeError(
+                f"{source} holds {total} image points, over the limit of {max_points}"
+            )
     views: list[View] = []
     all_ids: list[np.ndarray | None] = []
     names: set[str] = set()
     for i, v in enumerate(views_data):
         if not isinstance(v, dict) or "image_points" not in v:
             raise InvalidInputError(f"{source}: views[{i}] must be an object with image_points")
-        name = str(v.get("name", f"view{i + 1}"))
+        name = v.get("name", f"view{i + 1}")
+        if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME_CHARS:
+            raise InvalidInputError(
+                f"{source}: views[{i}] name must be a text of 1 to {MAX_NAME_CHARS} "
+                f"characters, got {shown(name)}"
+            )
         if name in names:
             raise InvalidInputError(f"{source}: duplicate view name {name!r}")
         names.add(name)

@@ -8,8 +8,7 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib.maps import MAX_SIDE
-from calib.profiles import detect_format, read_profile, write_profile
-from calib.profiles.plausible import check_profile
+from calib.profiles import detect_format, import_profile, write_profile
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.api.rules import body_limit
@@ -88,7 +87,13 @@ async def put_profile(
     settings: SettingsDep,
     format: Annotated[ProfileFormat | None, Query(description="default: detected")] = None,
 ) -> ProfileVersionPublic:
-    """Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version."""
+    """Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+
+    It is checked as every profile read from outside (422 naming what is implausible:
+    size, camera, skew, lens, covariance, an out-of-range number, YAML anchors); its
+    quality figures are left out, as an imported profile has no quality-gate verdict of
+    this service (``warnings`` says so).
+    """
     body = await request.body()
     if not body.strip():
         raise UnprocessableError("the request body is empty; send a profile document")
@@ -99,9 +104,10 @@ async def put_profile(
 def _import(
     store: Store, camera_id: str, fmt: str, body: bytes, max_pixels: int
 ) -> ProfileVersionPublic:
-    profile = read_profile(body, fmt)
-    check_profile(profile, max_pixels, max_side=MAX_SIDE)
-    return version_public(store.add_profile_version(camera_id, profile.to_json(), "import"))
+    # the same checks as every reader of a profile (calib.profiles.plausible.check_profile)
+    profile, warnings = import_profile(body, fmt, max_pixels, max_side=MAX_SIDE)
+    stored = store.add_profile_version(camera_id, profile.to_json(), "import")
+    return version_public(stored).model_copy(update={"warnings": warnings})
 
 
 @router.get("/versions", responses=ERRORS)

@@ -20,7 +20,7 @@ from fastapi import APIRouter, Request, Response
 from calib.cache import BoundedLRU
 from calib.calibration import CalibrationResult, ModelComparison
 from calib.calibration.results import result_from_dict
-from calib.profiles import Profile
+from calib.profiles.plausible import stored_profile
 from calib.targets import Detection, View, decode_image, views_from_detections
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
@@ -87,7 +87,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     """The report page of one stored profile version."""
     from calib.report import make_report
 
-    profile = Profile.from_json(record.document)
+    profile, _ = stored_profile(record.document)
     result: CalibrationResult | ModelComparison | None = None
     views: list[View] | None = None
     image: Any = None
@@ -100,7 +100,7 @@ def render_report(store: Store, record: ProfileVersion) -> str:
     previous = None
     if record.previous_version is not None:
         replaced = store.get_profile(record.camera_id, record.previous_version)
-        previous = Profile.from_json(replaced.document)
+        previous, _ = stored_profile(replaced.document)
     return make_report(
         profile,
         result=result,

@@ -13,6 +13,7 @@ from typing import Any
 from fastapi import UploadFile
 from numpy.typing import NDArray
 
+from calib.errors import InputTooLargeError
 from calib.targets import common_image_size, decode_image
 from calib.targets.pointsfile import PointsFile, parse_points
 from service.errors import TooLargeError, UnprocessableError
@@ -94,24 +95,24 @@ def read_points(
     what: str = "calibration",
     setting: str = "UNDISTORT_MAX_IMAGES",
 ) -> tuple[Upload, PointsFile]:
-    """The uploaded points file of a job, parsed (422) and held to the per-job bounds
-    before anything is stored: views as images (``max_views``, the variable
-    ``setting``), and all their points (413).
+    """The uploaded points file of a job, bounded by its bytes before it is parsed
+    (``max_points_file_bytes``, 413), parsed (422) and held to the per-job bounds while
+    it is: views as images (``max_views``, the variable ``setting``), and all their
+    points (413).
 
     Returns:
         ``(upload, parsed)``.
     """
-    data = file.file.read()
     name = upload_name(file.filename, "points.json")
-    points = parse_points(data, name)
-    if len(points.views) > max_views:
+    limit = settings.max_points_file_bytes
+    data = file.file.read(limit + 1)
+    if len(data) > limit:
         raise TooLargeError(
-            f"{len(points.views)} views is over the limit of {max_views} per {what} ({setting})"
+            f"points file {name!r} is over the limit of {limit} bytes "
+            "(UNDISTORT_MAX_POINTS_FILE_BYTES)"
         )
-    total = sum(len(v.image_points) for v in points.views)
-    if total > settings.max_points:
-        raise TooLargeError(
-            f"the points file holds {total} image points, over the limit of "
-            f"{settings.max_points} per {what} (UNDISTORT_MAX_POINTS)"
-        )
+    try:
+        points = parse_points(data, name, settings.max_points, max_views)
+    except InputTooLargeError as exc:
+        raise TooLargeError(f"{exc} per {what} ({setting}, UNDISTORT_MAX_POINTS)") from exc
     return Upload(name, data), points

@@ -9,7 +9,6 @@ of the API schema.
 
 from __future__ import annotations
 
-import json
 from typing import Any
 from urllib.parse import quote, urlencode
 
@@ -17,7 +16,9 @@ from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
 from calib.errors import CalibError
+from calib.jsonsafe import finite_or_none
 from calib.models.keys import model_key_choices
+from calib.profiles import Profile
 from calib.targets import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from service.api import report
 from service.api.params import CameraPath
@@ -46,16 +47,20 @@ def _logout(settings: Settings) -> bool:
     return Tokens.from_settings(settings).any
 
 
-def _quality(document: str) -> tuple[str, str]:
-    """``(model, RMS)`` of a stored profile document, for the tables."""
+def _served(record: ProfileVersion, maps: MapsService) -> tuple[Profile | None, tuple[str, ...]]:
+    """A stored version's profile as it is served and its warnings (None: no profile at all)."""
     try:
-        data: dict[str, Any] = json.loads(document)
-    except json.JSONDecodeError:
+        return maps.parsed(record)
+    except CalibError as exc:
+        return None, (f"not a profile: {exc}",)
+
+
+def _quality(profile: Profile | None) -> tuple[str, str]:
+    """``(model, RMS)`` of a stored profile, for the tables (its quality checked)."""
+    if profile is None:
         return "?", "–"
-    quality = data.get("quality") or {}
-    model = str(quality.get("fit") or data.get("model", "?"))
-    rms = quality.get("rms")
-    return model, f"{rms:.4f}" if isinstance(rms, int | float) else "–"
+    fit, rms = profile.quality.get("fit"), finite_or_none(profile.quality.get("rms"))
+    return str(fit or profile.model.id), "–" if rms is None else f"{rms:.4f}"
 
 
 def _camera_url(camera_id: str) -> str:
@@ -63,13 +68,13 @@ def _camera_url(camera_id: str) -> str:
 
 
 @router.get("/", response_class=HTMLResponse)
-def cameras_page(store: StoreDep, settings: SettingsDep) -> HTMLResponse:
+def cameras_page(store: StoreDep, maps: MapsDep, settings: SettingsDep) -> HTMLResponse:
     """Every camera with its active version, model and RMS."""
     cameras = []
     for camera in store.list_cameras():
         model, rms = "–", "–"
         if camera.active_version is not None:
-            model, rms = _quality(store.get_profile(camera.id).document)
+            model, rms = _quality(_served(store.get_profile(camera.id), maps)[0])
         cameras.append(
             {
                 "id": camera.id,
@@ -108,7 +113,7 @@ def camera_page(
         logout=_logout(settings),
         camera=camera,
         base=f"/cameras/{quote(camera.id)}",
-        versions=[_version_row(v) for v in reversed(versions)],
+        versions=[_version_row(v, maps) for v in reversed(versions)],
         changes=changes,
         heatmap_query=heatmap_query,
         checks=[_check_row(c) for c in store.list_verifications(camera_id, MAX_CHECKS_SHOWN)],
@@ -120,21 +125,20 @@ def camera_page(
     )
 
 
-def _verdict_of(document: str) -> dict[str, Any]:
-    """The quality gate's verdict a stored profile records (status and reasons)."""
-    try:
-        verdict = (json.loads(document).get("quality") or {}).get("verdict") or {}
-    except (json.JSONDecodeError, AttributeError):
-        verdict = {}
-    reasons = [r for r in verdict.get("reasons", []) if isinstance(r, dict)]
-    reasons.sort(key=lambda r: r.get("level") != "fail")
+def _verdict_of(profile: Profile | None) -> dict[str, Any]:
+    """The quality gate's verdict a stored profile records (status and reasons; its shape
+    checked by :func:`calib.profiles.plausible.quality_problem` when it was read)."""
+    verdict = {} if profile is None else profile.quality.get("verdict") or {}
+    reasons = sorted(verdict.get("reasons", []), key=lambda r: r["level"] != "fail")
     return {"status": str(verdict.get("status", "–")), "reasons": reasons}
 
 
-def _version_row(v: ProfileVersion) -> dict[str, Any]:
-    model, rms = _quality(v.document)
+def _version_row(v: ProfileVersion, maps: MapsService) -> dict[str, Any]:
+    profile, warnings = _served(v, maps)
+    model, rms = _quality(profile)
     return {
-        "verdict": _verdict_of(v.document),
+        "verdict": _verdict_of(profile),
+        "warnings": list(warnings),
         "version": v.version,
         "active": v.active,
         "created": f"{v.created_at:%Y-%m-%d %H:%M:%S}",

@@ -8,29 +8,19 @@ storage, the JSON error shape and that failed requests store nothing.
 from __future__ import annotations
 
 import json
-from functools import cache
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from calib.calibration import CalibrationResult, calibrate
 from calib.checks.diff import projection_diff
 from calib.checks.uncertainty import uncertainty_grid
-from calib.profiles import Profile
 from calib.targets.pointsfile import points_file
 from service.store import Store
 from tests.support import boards
 from tests.support.service import assert_error, files
 
-
-@cache
-def _fitted() -> Profile:
-    """A profile calibrated from noisy exact points of the boards' camera (has a covariance)."""
-    cam = boards.camera()
-    result = calibrate(cam.views(0.2, np.random.default_rng(11)), cam.image_size, "r2r4")
-    assert isinstance(result, CalibrationResult)
-    return result.to_profile()
+_fitted = boards.fitted_profile
 
 
 def _points_json(noise: float = 0.2, views: int = 2, seed: int = 1, intrinsics=None) -> bytes:

@@ -8,6 +8,7 @@ deviation is compared with calib.profiles.approximate's own figure for the same 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -19,6 +20,7 @@ from calib.models import make_model
 from calib.profiles import Profile, load_profile
 from calib.profiles.approximate import approximate_opencv
 from service.cli import main
+from tests.support import boards
 from tests.support.lenses import HD, HD_SIZE, sample_model
 
 R2R4 = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
@@ -108,3 +110,16 @@ def test_a_yaml_profile_that_is_not_one_is_a_clear_error(
     bad.write_text("%YAML:1.0\ncamera_matrix: 3\n")
     assert main(["maps", str(bad), "--out", str(tmp_path / "m.npz")]) == 2
     assert "distortion_coefficients" in capsys.readouterr().err
+
+
+def test_the_commands_read_profiles_through_the_same_check(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``undistort export`` (every command's profile file) refuses what PUT refuses."""
+    doc = boards.fitted_profile().to_dict()
+    doc["intrinsics"]["gamma"] = 1e308
+    bad = tmp_path / "skewed.json"
+    bad.write_text(json.dumps(doc))
+    assert main(["export", str(bad), str(tmp_path / "out.yaml")]) == 2
+    assert "skew" in capsys.readouterr().err
+    assert not (tmp_path / "out.yaml").exists()

@@ -13,6 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from calib.calibration import CalibrationResult, calibrate
 from calib.camera import Intrinsics
 from calib.models import make_model
 from calib.profiles import Profile
@@ -42,6 +43,15 @@ SIZE: tuple[int, int] = camera().image_size
 
 def true_profile() -> Profile:
     return Profile(K_TRUE, LENS_TRUE, SIZE)
+
+
+@cache
+def fitted_profile() -> Profile:
+    """A profile calibrated from noisy exact points of the boards' camera (has a covariance)."""
+    cam = camera()
+    result = calibrate(cam.views(0.2, np.random.default_rng(11)), cam.image_size, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    return result.to_profile()
 
 
 def board_image(view: int) -> np.ndarray:

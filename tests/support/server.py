@@ -7,11 +7,12 @@ installed command as a subprocess (127.0.0.1 only) and wait for ``/readyz``.
 from __future__ import annotations
 
 import os
+import resource
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,8 +62,25 @@ class Server:
                 self.proc.wait(timeout=10)
 
 
-def start_server(tmp: Path, env: dict[str, str], workers: int = 1, timeout: float = 60.0) -> Server:
-    """``undistort serve`` on a free loopback port, waited for until /readyz answers."""
+def _address_space(limit: int | None) -> Callable[[], None] | None:
+    """A ``preexec_fn`` capping the server's address space (its children inherit it)."""
+    if limit is None:
+        return None
+    return lambda: resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+
+def start_server(
+    tmp: Path,
+    env: dict[str, str],
+    workers: int = 1,
+    timeout: float = 60.0,
+    address_space: int | None = None,
+) -> Server:
+    """``undistort serve`` on a free loopback port, waited for until /readyz answers.
+
+    ``address_space`` (bytes) caps each of its processes' memory (``RLIMIT_AS``), so a
+    request that would take too much fails there instead of taking the machine down.
+    """
     port = free_port()
     tmp.mkdir(parents=True, exist_ok=True)
     log = tmp / f"server-{port}.log"
@@ -85,6 +103,7 @@ def start_server(tmp: Path, env: dict[str, str], workers: int = 1, timeout: floa
             env=full_env,
             stdout=fh,
             stderr=subprocess.STDOUT,
+            preexec_fn=_address_space(address_space),
         )
     server = Server(f"http://127.0.0.1:{port}", proc, log)
 
@@ -105,9 +124,11 @@ def start_server(tmp: Path, env: dict[str, str], workers: int = 1, timeout: floa
 
 
 @contextmanager
-def serving(tmp: Path, env: dict[str, str], workers: int = 1) -> Iterator[Server]:
+def serving(
+    tmp: Path, env: dict[str, str], workers: int = 1, address_space: int | None = None
+) -> Iterator[Server]:
     """``start_server`` for the length of a ``with`` block: stopped however the block ends."""
-    server = start_server(tmp, env, workers)
+    server = start_server(tmp, env, workers, address_space=address_space)
     try:
         yield server
     finally:

@@ -7,9 +7,9 @@ import pytest
 
 from calib.calibration import CalibrationResult, calibrate
 from calib.calibration.outliers import OutlierPolicy, flag_outliers, robust_sigma
-from calib.calibration.results import INTRINSIC_NAMES
 from calib.errors import InvalidParameterError
 from calib.models import make_model
+from calib.profiles.profile import INTRINSIC_NAMES
 from calib.simulate import chessboard_camera
 from calib.targets import View
 from tests.support.refinement import sparse_jacobian
