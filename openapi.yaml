@@ -924,7 +924,7 @@ paths:
         required: false
         schema:
           type: string
-          pattern: ^\d{1,4}x\d{1,4}$
+          pattern: ^[0-9]{1,4}x[0-9]{1,4}$
           description: COLUMNSxROWS
           default: 64x36
           title: Grid
@@ -1415,7 +1415,7 @@ paths:
         required: false
         schema:
           type: string
-          pattern: ^\d{1,4}x\d{1,4}$
+          pattern: ^[0-9]{1,4}x[0-9]{1,4}$
           description: COLUMNSxROWS
           default: 60x40
           title: Grid

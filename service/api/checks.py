@@ -76,7 +76,7 @@ router = APIRouter(prefix="/cameras/{camera_id}", tags=["checks"])
 MAX_GRID_SIDE = 256
 #: Most checks listed by ``GET /verifications``.
 MAX_LISTED = 500
-GRID_PATTERN = r"^\d{1,4}x\d{1,4}$"
+GRID_PATTERN = r"^[0-9]{1,4}x[0-9]{1,4}$"  # ASCII digits: \d is any Unicode digit
 SideQuery = Annotated[int | None, Query(ge=1, le=100_000)]
 GridQuery = Annotated[str, Query(pattern=GRID_PATTERN, description="COLUMNSxROWS")]
 _UPLOAD_ERRORS: dict[int | str, dict[str, Any]] = {

@@ -15,8 +15,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from calib.errors import CalibError, CalibrationError
+from calib.camera import parse_pair
+from calib.errors import CalibError, CalibrationError, InvalidInputError
 from calib.jsonread import load_json, shown
+from calib.models.keys import parse_model_key
 from calib.profiles import Profile, read_profile, to_opencv_yaml, to_ros_yaml
 from calib.targets.pointsfile import parse_points
 from tests.support import boards
@@ -167,3 +169,12 @@ def test_shown_is_bounded_whatever_the_value() -> None:
     for _ in range(1000):
         big = [big, "x" * 10**5]
     assert len(shown(big)) <= 80 and len(shown("y" * 10**7, 200)) <= 200
+
+
+def test_grammar_fields_take_ascii_digits_only() -> None:
+    assert parse_pair("9x6") == (9, 6) and parse_model_key("piecewise-3").options == {"segments": 3}
+    for text in ("\u0669x\u0666", "\uff19x6", "9x\u0666"):
+        with pytest.raises(InvalidInputError, match="must look like"):
+            parse_pair(text)
+    with pytest.raises(CalibError):
+        parse_model_key("piecewise-\u0663")
