@@ -887,7 +887,9 @@ paths:
       description: 'Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
 
 
-        422 when the profile carries no covariance (imported, or older than covariances).'
+        422 when the profile carries no covariance (imported from YAML, older than
+
+        covariances, or one stored before the import''s checks that fails them).'
       operationId: get_uncertainty_cameras__camera_id__uncertainty_get
       parameters:
       - name: camera_id

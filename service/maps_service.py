@@ -99,7 +99,7 @@ class MapsService:
 
     def profile(self, camera_id: str, version: int | None = None) -> tuple[ProfileVersion, Profile]:
         """The stored version record and its parsed profile (as it can be served:
-        :func:`calib.profiles.plausible.stored_profile`, see :meth:`warnings`)."""
+        :func:`calib.profiles.plausible.stored_profile`, see :meth:`parsed`)."""
         record = self.store.get_profile(camera_id, version)
         return record, self.parsed(record)[0]
 

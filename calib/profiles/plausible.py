@@ -42,6 +42,9 @@ MAX_LENS_STD = 1e6
 #: The largest plausible standard deviation of an intrinsic, in image diagonals.
 MAX_INTRINSIC_STD = 10.0
 
+#: How :func:`stored_profile`'s warning of a covariance it left out begins.
+COVARIANCE_LEFT_OUT = "its covariance is left out: "
+
 #: The verdict levels the quality gate writes (calib.calibration.verdict).
 _LEVELS = ("pass", "warn", "fail")
 
@@ -221,7 +224,7 @@ def stored_profile(document: str | bytes) -> tuple[Profile, tuple[str, ...]]:
         if problem is None:
             profile = dataclasses.replace(profile, covariance=cov)
         else:
-            warnings.append(f"its covariance is left out: {problem}")
+            warnings.append(COVARIANCE_LEFT_OUT + problem)
     problem = quality_problem(quality)
     if problem is None:
         profile = dataclasses.replace(profile, quality=dict(quality))

@@ -28,6 +28,7 @@ from calib.camera import parse_pair
 from calib.checks.diff import DEFAULT_GRID
 from calib.checks.uncertainty import uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
+from calib.profiles.plausible import COVARIANCE_LEFT_OUT
 from calib.targets import detect_images
 from service.api.params import (
     ERRORS,
@@ -123,9 +124,16 @@ def get_uncertainty(
 ) -> UncertaintyPublic:
     """Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
 
-    422 when the profile carries no covariance (imported, or older than covariances).
+    422 when the profile carries no covariance (imported from YAML, older than
+    covariances, or one stored before the import's checks that fails them).
     """
     record, profile = maps.profile(camera_id, version)
+    for warning in maps.parsed(record)[1]:
+        if warning.startswith(COVARIANCE_LEFT_OUT):
+            raise UnprocessableError(
+                f"version {record.version} has no usable parameter covariance, so its "
+                f"projection uncertainty is unknown: {warning.removeprefix(COVARIANCE_LEFT_OUT)}"
+            )
     result = uncertainty_grid(profile, _grid(grid), _size(width, height)).to_dict()
     return UncertaintyPublic(camera_id=camera_id, version=record.version, **result)
 

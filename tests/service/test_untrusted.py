@@ -198,7 +198,7 @@ def test_a_stored_profile_failing_the_checks_is_served_with_warnings(
     base = f"/cameras/{stored_bad}"
     r = http.get(f"{base}/uncertainty", params={"version": 2, "grid": "256x256"})
     detail = json_error(r, 422, "invalid_input")
-    assert "no parameter covariance" in detail
+    assert "no usable parameter covariance" in detail and "coverage must be a polygon" in detail
     assert http.get(f"{base}/uncertainty", params={"version": 3}).status_code == 200
     diff = http.get(f"{base}/diff", params={"from": 1, "to": 2})
     assert diff.status_code == 200, diff.text
