@@ -94,40 +94,41 @@ def load_json(text: str | bytes, source: str, max_numbers: int | None = None) ->
         InputTooLargeError: more than ``max_numbers`` numbers.
     """
     count = 0
+    refused = False
+    most = math.inf if max_numbers is None else max_numbers
 
-    def counted() -> None:
-        nonlocal count
-        count += 1
-        if max_numbers is not None and count > max_numbers:
-            raise InputTooLargeError(f"{source} holds more than {max_numbers} numbers")
-
-    def integer(s: str) -> int | _Refused:
-        counted()
-        if len(s.lstrip("-")) > MAX_INT_DIGITS:
-            return _Refused(s)
-        value = int(s)
-        return value if abs(value) <= MAX_JSON_INT else _Refused(s)
-
-    def real(s: str) -> float | _Refused:
-        counted()
-        if len(s) > MAX_FLOAT_CHARS:
-            return _Refused(s)
-        value = float(s)
-        return value if math.isfinite(value) else _Refused(s)
-
-    def constant(s: str) -> _Refused:
-        counted()
+    def refuse(s: str) -> _Refused:
+        nonlocal refused
+        refused = True
         return _Refused(s)
 
+    def integer(s: str) -> int | _Refused:
+        nonlocal count
+        count += 1
+        if count > most:
+            raise InputTooLargeError(f"{source} holds more than {max_numbers} numbers")
+        if len(s) > MAX_INT_DIGITS + 1:
+            return refuse(s)
+        value = int(s)
+        return value if -MAX_JSON_INT <= value <= MAX_JSON_INT else refuse(s)
+
+    def real(s: str) -> float | _Refused:
+        nonlocal count
+        count += 1
+        if count > most:
+            raise InputTooLargeError(f"{source} holds more than {max_numbers} numbers")
+        value = float(s) if len(s) <= MAX_FLOAT_CHARS else math.inf
+        return value if value - value == 0.0 else refuse(s)  # inf - inf and nan are nan
+
     try:
-        data = json.loads(text, parse_int=integer, parse_float=real, parse_constant=constant)
+        data = json.loads(text, parse_int=integer, parse_float=real, parse_constant=refuse)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InvalidInputError(f"{source} is not valid JSON: {shown(str(exc), 200)}") from exc
     except RecursionError as exc:
         raise InvalidInputError(f"{source} is nested too deeply") from exc
-    refused = _first_refused(data)
-    if refused is not None:
-        where, number = refused
+    found = _first_refused(data) if refused else None  # the walk only to name the field
+    if found is not None:
+        where, number = found
         raise InvalidInputError(
             f"{source}: {where} is {shown(number.text, 40)}: numbers must be finite, integers "
             f"within ±2**53 (at most {MAX_INT_DIGITS} digits)"

@@ -93,6 +93,10 @@ class PointsFile:
         Path(path).write_text(self.to_json() + "\n")
 
 
+_PAIRS = (list, tuple)
+_REALS = (int, float)
+
+
 def _coordinate(value: Any) -> bool:
     """A point's coordinate: a finite number (not a bool) within ±:data:`MAX_COORDINATE`."""
     number = None if isinstance(value, bool) else finite_or_none(value)
@@ -102,18 +106,30 @@ def _coordinate(value: Any) -> bool:
 def _point_array(value: Any, where: str, count: int | None = None) -> FloatArray:
     if not isinstance(value, list) or not value:
         raise InvalidInputError(f"{where} must be a non-empty list of [x, y] pairs")
-    for k, item in enumerate(value):
-        if (
-            not isinstance(item, list | tuple)
-            or len(item) != 2
-            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in item)
-            or not all(_coordinate(c) for c in item)
-        ):
-            raise InvalidInputError(
-                f"{where}[{k}] must be two finite numbers within ±{MAX_COORDINATE:g}, "
-                f"got {shown(item)}"
-            )
-    arr = np.asarray(value, dtype=np.float64)
+    # the common case at C speed: pairs of plain numbers, then their range as an array
+    plain = all(
+        type(item) in _PAIRS
+        and len(item) == 2
+        and type(item[0]) in _REALS
+        and type(item[1]) in _REALS
+        for item in value
+    )
+    try:
+        arr = np.asarray(value, dtype=np.float64) if plain else None
+    except OverflowError:  # an integer no float holds
+        arr = None
+    if arr is None or not (np.abs(arr) <= MAX_COORDINATE).all():
+        for k, item in enumerate(value):  # the first point that is wrong, and why
+            if (
+                not isinstance(item, list | tuple)
+                or len(item) != 2
+                or not all(_coordinate(c) for c in item)
+            ):
+                raise InvalidInputError(
+                    f"{where}[{k}] must be two finite numbers within ±{MAX_COORDINATE:g}, "
+                    f"got {shown(item)}"
+                )
+        arr = np.asarray(value, dtype=np.float64)  # numpy scalars and the like
     if count is not None and len(arr) != count:
         raise InvalidInputError(
             f"{where} has {len(arr)} points but object_points has {count}: "
