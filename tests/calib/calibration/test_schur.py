@@ -9,8 +9,8 @@ import scipy.optimize
 
 from calib.calibration.covariance import covariance
 from calib.calibration.refine import Problem, Refinement, solve
-from calib.calibration.results import INTRINSIC_NAMES
 from calib.calibration.schur import DAMPING_WARM
+from calib.profiles.profile import INTRINSIC_NAMES
 from calib.simulate import virtual_camera
 from calib.targets import View
 from tests.support.refinement import sparse_jacobian
