@@ -314,7 +314,16 @@ paths:
       tags:
       - profiles
       summary: Put Profile
-      description: Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+      description: 'Import a profile (our JSON, OpenCV or ROS YAML) as the camera''s new active version.
+
+
+        It is checked as every profile read from outside (422 naming what is implausible:
+
+        size, camera, skew, lens, covariance, an out-of-range number, YAML anchors); its
+
+        quality figures are left out, as an imported profile has no quality-gate verdict of
+
+        this service (``warnings`` says so).'
       operationId: put_profile_cameras__camera_id__profile_put
       parameters:
       - name: camera_id
@@ -878,7 +887,9 @@ paths:
       description: 'Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
 
 
-        422 when the profile carries no covariance (imported, or older than covariances).'
+        422 when the profile carries no covariance (imported from YAML, older than
+
+        covariances, or one stored before the import''s checks that fails them).'
       operationId: get_uncertainty_cameras__camera_id__uncertainty_get
       parameters:
       - name: camera_id
@@ -915,7 +926,7 @@ paths:
         required: false
         schema:
           type: string
-          pattern: ^\d{1,4}x\d{1,4}$
+          pattern: ^[0-9]{1,4}x[0-9]{1,4}$
           description: COLUMNSxROWS
           default: 64x36
           title: Grid
@@ -1406,7 +1417,7 @@ paths:
         required: false
         schema:
           type: string
-          pattern: ^\d{1,4}x\d{1,4}$
+          pattern: ^[0-9]{1,4}x[0-9]{1,4}$
           description: COLUMNSxROWS
           default: 60x40
           title: Grid
@@ -2988,6 +2999,12 @@ components:
           - type: 'null'
           title: Previous Version
           description: the version that was active when this one was added
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: what of an imported document was left out, and why (PUT only)
       type: object
       required:
       - version
