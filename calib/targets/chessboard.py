@@ -1,7 +1,12 @@
-"""Chessboards: inner corners found by OpenCV's sector detector.
+"""Chessboards: inner corners found by OpenCV's detectors.
 
-``cv2.findChessboardCornersSB`` with EXHAUSTIVE | ACCURACY, falling back to
-``cv2.findChessboardCorners`` refined by ``cv2.cornerSubPix``. Corner (i, j) is at
+Up to :data:`calib.targets.coarse.FULL_SIDE` px: ``cv2.findChessboardCornersSB``
+with EXHAUSTIVE | ACCURACY, falling back to ``cv2.findChessboardCorners`` refined by
+``cv2.cornerSubPix``. Larger images coarse to fine (:mod:`calib.targets.coarse`): the
+board is found on a reduced copy (``cv2.findChessboardCorners``, then the sector
+detector), each corner refined at full resolution in a window of a third of its
+local square (:func:`calib.targets.coarse.refine_corners`); a board not found on
+the reduced copy is searched at full size as on a small image. Corner (i, j) is at
 ``(i s, j s, 0)``, row by row, columns varying fastest. Must be fully visible.
 """
 
@@ -15,10 +20,15 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray
 from calib.targets.base import SUBPIX_CRITERIA, Detection, Target, _subpix_window, board_points
+from calib.targets.coarse import reduced, reduction, refine_corners, to_full
 from calib.targets.images import gray_input
 
 #: Flags of the primary chessboard detector (sector based, sub-pixel accurate by itself).
 SB_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+
+
+#: Flags of the sector detector on a reduced image (the corners are refined at full size).
+COARSE_SB_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
 
 
 #: Flags of the fallback chessboard detector.
@@ -38,6 +48,13 @@ class ChessboardTarget(Target):
         gray = gray_input(image, name)
         size = (int(gray.shape[1]), int(gray.shape[0]))
         cols, rows = self.pattern
+        scale = reduction(size)
+        if scale is not None:
+            small = reduced(gray, scale)
+            coarse = self._find_reduced(small)
+            if coarse is not None:
+                approx = to_full(coarse, small.shape, gray.shape)
+                return self._grid(name, size, True, refine_corners(gray, approx, self.pattern))
         found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=SB_FLAGS)
         if not found:
             found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=CLASSIC_FLAGS)
@@ -46,6 +63,16 @@ class ChessboardTarget(Target):
                     gray, corners, _subpix_window(corners, cols), (-1, -1), SUBPIX_CRITERIA
                 )
         return self._grid(name, size, bool(found), corners)
+
+    def _find_reduced(self, small: NDArray[np.uint8]) -> Any:
+        """The board's corners on a reduced image (its pixels), or None.
+
+        The classic detector first (fast on a small image), then the sector detector.
+        """
+        found, corners = cv2.findChessboardCorners(small, self.pattern, flags=CLASSIC_FLAGS)
+        if not found:
+            found, corners = cv2.findChessboardCornersSB(small, self.pattern, flags=COARSE_SB_FLAGS)
+        return corners if found else None
 
     def draw(self, pixels_per_unit: float) -> tuple[NDArray[np.uint8], float]:
         cols, rows = self.pattern
