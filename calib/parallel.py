@@ -1,4 +1,8 @@
-"""Work sharing for the compiled kernels: chunks of rows (or points) taken by whichever thread is free.
+"""Work sharing: chunks of rows (or points) taken by whichever thread is free, and a bounded map.
+
+:func:`map_bounded` runs independent calls (one image's detection each) on a few
+threads with a bounded number under way; the rest of this module is the kernels'
+chunked sharing.
 
 numba's ``prange`` splits a loop into one equal share per thread up front and
 ends in a barrier, so on a busy machine the call lasts as long as the most
@@ -45,8 +49,8 @@ import importlib
 import itertools
 import os
 import threading
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
 import numba as nb
@@ -257,3 +261,51 @@ def _on_this_thread(
         kernel(start, stop, *args)
     finally:
         nb.set_num_threads(n_threads)
+
+
+def cores() -> int:
+    """The CPUs this process may run on (its affinity), at least 1."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def map_bounded(
+    fn: Callable[[Any], Any], items: Sequence[Any], workers: int | None = None
+) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(item))`` for every item, in the order they finish, on ``workers`` threads.
+
+    At most ``workers`` calls are under way at once and a new one starts only when
+    one has finished, so what a call holds (a decoded image) is held by at most
+    ``workers`` calls at a time. For work that releases the GIL (OpenCV). With one
+    worker (or one item) the calls run on the calling thread, in order. The first
+    exception of a call is raised here; the calls not yet started are not started.
+
+    Args:
+        fn: the call, one item at a time.
+        items: its inputs.
+        workers: threads (default :func:`cores`).
+    """
+    n = len(items)
+    count = min(n, workers or cores())
+    if count <= 1:
+        for i, item in enumerate(items):
+            yield i, fn(item)
+        return
+    with ThreadPoolExecutor(max_workers=count, thread_name_prefix="calib-map") as pool:
+        pending: dict[Future[Any], int] = {}
+        queue = iter(enumerate(items))
+        try:
+            for i, item in itertools.islice(queue, count):
+                pending[pool.submit(fn, item)] = i
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    index = pending.pop(future)
+                    result = future.result()
+                    for i, item in itertools.islice(queue, 1):
+                        pending[pool.submit(fn, item)] = i
+                    yield index, result
+        finally:
+            for future in pending:
+                future.cancel()

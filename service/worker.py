@@ -18,6 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -30,8 +31,8 @@ from calib.errors import CalibError
 from calib.jsonsafe import json_safe
 from calib.profiles import Profile
 from calib.targets import Detection, Target, decode_image, views_from_detections
-from calib.targets.images import image_digest
 from calib.targets.pointsfile import parse_points
+from calib.targets.views import detect_each
 from service.errors import NotFoundError
 from service.options import CalibrationOptions, VerificationOptions
 from service.records import (
@@ -259,26 +260,35 @@ def _detections(
     key = target.description
     total = len(inputs)
     _report(store, claim, "detecting corners", 0, total, 0.0)
-    detections, digests = [], []
+    detections: list[Detection | None] = [None] * total
+    digests: list[str | None] = [None] * total
+    todo: list[tuple[int, StoredInput]] = []
     for i, item in enumerate(inputs):
         # A detection belongs to the image's content and the target; its name is
         # this upload's (the same bytes may have been uploaded under another name,
         # for another camera). The stored record keeps the pixels' digest beside it.
         cached = store.get_detection(item.sha256, key)
         digest = None if cached is None else cached.get(DIGEST_KEY)
-        if cached is None or not isinstance(digest, str):
-            image = decode_image(item.data or b"", item.name)
-            digest = image_digest(image)
-        if cached is not None:
+        if cached is not None and isinstance(digest, str):
+            detections[i] = Detection.from_dict(cached, name=item.name)
+            digests[i] = digest
+        else:
+            todo.append((i, item))
+    done = total - len(todo)
+    # The others on every core, a few decoded at a time; the store is written from here.
+    sources = [(item.name, partial(decode_image, item.data or b"", item.name)) for _, item in todo]
+    for j, det, digest in detect_each(sources, target):
+        i, item = todo[j]
+        cached = store.get_detection(item.sha256, key)
+        if cached is not None:  # stored before its digest was: keep what was found then
             det = Detection.from_dict(cached, name=item.name)
         else:
-            det = target.detect(image, item.name)
             record = {**det.to_dict(name=False), DIGEST_KEY: digest}
             store.put_detection(item.sha256, key, json_safe(record))
-        detections.append(det)
-        digests.append(digest)
-        _report(store, claim, "detecting corners", i + 1, total, share * (i + 1) / total)
-    return detections, digests
+        detections[i], digests[i] = det, digest
+        done += 1
+        _report(store, claim, "detecting corners", done, total, share * done / total)
+    return [d for d in detections if d is not None], [d for d in digests if d is not None]
 
 
 #: The key of an image's digest in its stored detection record (for a record stored

@@ -57,8 +57,7 @@ from calib.models.base import RadialModel
 from calib.models.keys import ALL_FITS, DEFAULT_MODEL, FitSpec, parse_model_key
 from calib.progress import Progress
 from calib.targets.base import Detection, Target
-from calib.targets.images import image_digest
-from calib.targets.views import View, detect_images, views_from_detections
+from calib.targets.views import ImageSource, View, detect_with_digests, views_from_detections
 
 #: The model of steps (i)-(iii) (cv2.calibrateCamera with k1, k2 only).
 INIT_MODEL = REFERENCE_MODEL
@@ -161,7 +160,7 @@ def calibrate(
 
 
 def calibrate_images(
-    images: Sequence[tuple[str, NDArray[Any]]],
+    images: Sequence[tuple[str, ImageSource]],
     target: Target,
     model: str = DEFAULT_MODEL,
     *,
@@ -172,7 +171,10 @@ def calibrate_images(
     """Detect the target in every image and calibrate on those where it was found.
 
     Args:
-        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
+        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR, or ``(name,
+            decode)`` with a call that decodes it when its turn comes
+            (:func:`calib.targets.views.detect_images`: on every core, a few
+            images decoded at a time).
         target: the target (:func:`calib.targets.make_target`).
         model: as for :func:`calibrate`.
         segments: as for :func:`calibrate`.
@@ -186,14 +188,11 @@ def calibrate_images(
         InvalidInputError: images of different sizes, no images.
         CalibrationError: fewer than 3 images with the target found (their reasons listed).
     """
-    detections = detect_images(images, target, progress)
+    found = detect_with_digests(images, target, progress)
+    detections = [d for d, _ in found]
     views, size = views_from_detections(detections, target)
     # each view carries its image's hash: the quality gate names copies of one image
-    hashes = [
-        image_digest(im)
-        for (_, im), d in zip(images, detections, strict=True)
-        if d.corners is not None
-    ]
+    hashes = [digest for d, digest in found if d.corners is not None]
     views = [replace(v, sha256=h) for v, h in zip(views, hashes, strict=True)]
     return detections, calibrate(
         views, size, model, segments=segments, progress=progress, **options

@@ -7,20 +7,23 @@ that decides whether there are enough of them).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from numpy.typing import NDArray
 
 from calib.camera import FloatArray
 from calib.errors import CalibrationError, InvalidInputError
+from calib.parallel import map_bounded
 from calib.progress import Progress
 from calib.targets.base import Detection, Target
-from calib.targets.images import common_image_size
+from calib.targets.images import common_image_size, image_digest
 
-if TYPE_CHECKING:
-    pass
+#: An image to detect in: the array, or a call that decodes it when its turn comes
+#: (``functools.partial(load_image, path)``), so only the images being detected are
+#: held decoded.
+ImageSource = NDArray[Any] | Callable[[], NDArray[Any]]
 
 
 #: Fewest views of a calibration (Zhang's method needs three planes in general position).
@@ -84,29 +87,81 @@ def views_from_detections(
     return views, size
 
 
+def detect_one(target: Target, name: str, source: ImageSource) -> tuple[Detection, str]:
+    """The target found in one image, and the image's digest.
+
+    The digest is :func:`calib.targets.images.image_digest`'s; a lazy ``source``
+    is decoded here.
+
+    Raises:
+        InvalidInputError: an image that cannot be read or decoded, naming it.
+    """
+    image = source() if callable(source) else source
+    return target.detect(image, name), image_digest(image)
+
+
+def detect_each(
+    images: Sequence[tuple[str, ImageSource]],
+    target: Target,
+    workers: int | None = None,
+) -> Iterator[tuple[int, Detection, str]]:
+    """``(index, detection, digest)`` of every image, in the order they finish.
+
+    Images are detected on ``workers`` threads (default: every core this process
+    may use; OpenCV's detectors release the GIL), at most ``workers`` of them
+    decoded at a time.
+
+    Raises:
+        InvalidInputError: the first image that cannot be read or decoded.
+    """
+
+    def one(item: tuple[str, ImageSource]) -> tuple[Detection, str]:
+        return detect_one(target, item[0], item[1])
+
+    for index, (detection, digest) in map_bounded(one, images, workers):
+        yield index, detection, digest
+
+
 def detect_images(
-    images: Sequence[tuple[str, NDArray[Any]]],
+    images: Sequence[tuple[str, ImageSource]],
     target: Target,
     progress: Progress | None = None,
+    *,
+    workers: int | None = None,
 ) -> list[Detection]:
     """Detect the target in every image (the detection of every calibration and check).
 
     Args:
-        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR.
+        images: ``(name, image)`` pairs, grayscale ``(H, W)`` or BGR, or ``(name,
+            decode)`` with a call that returns the image (decoded when detected).
         target: the target (:func:`calib.targets.make_target`).
-        progress: called with ``("detect NAME", fraction)`` per image.
+        progress: called with ``("detect NAME", fraction)`` as each image is done.
+        workers: images detected at once (default: every core, :func:`detect_each`).
 
     Raises:
-        InvalidInputError: no images, images of different sizes (listed).
+        InvalidInputError: no images, images of different sizes (listed), an
+            image that cannot be decoded.
     """
+    return [d for d, _ in detect_with_digests(images, target, progress, workers=workers)]
+
+
+def detect_with_digests(
+    images: Sequence[tuple[str, ImageSource]],
+    target: Target,
+    progress: Progress | None = None,
+    *,
+    workers: int | None = None,
+) -> list[tuple[Detection, str]]:
+    """:func:`detect_images` with each image's digest beside its detection, in order."""
     if not images:
         raise InvalidInputError("no images given")
-    detections: list[Detection] = []
-    for i, (name, image) in enumerate(images):
-        if progress:
-            progress(f"detect {name}", i / len(images))
-        detections.append(target.detect(image, name))
+    found: list[tuple[Detection, str] | None] = [None] * len(images)
     if progress:
-        progress("detect", 1.0)
-    common_image_size([(d.name, d.image_size) for d in detections])
-    return detections
+        progress("detect", 0.0)
+    for done, (index, detection, digest) in enumerate(detect_each(images, target, workers), 1):
+        found[index] = (detection, digest)
+        if progress:
+            progress(f"detect {detection.name}", done / len(images))
+    out = [f for f in found if f is not None]
+    common_image_size([(d.name, d.image_size) for d, _ in out])
+    return out

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from typing import Any, TextIO
 
 from calib.calibration import (
@@ -241,10 +242,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
             if not args.images:
                 raise InvalidInputError("no images given (or use --points FILE)")
             target = target_from_args(args)
-            images = []
-            for i, path in enumerate(args.images):
-                bar(f"reading {path}", i / len(args.images))
-                images.append((path, load_image(path)))
+            # read and decoded when detected: on every core, a few images at a time
+            images = [(path, partial(load_image, path)) for path in args.images]
             detections, result = calibrate_images(
                 images,
                 target,

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +67,7 @@ def run_report(args: argparse.Namespace) -> int:
     from calib.calibration.results import result_from_dict
     from calib.profiles import load_profile
     from calib.report import make_report
-    from calib.targets import load_image, views_from_detections
+    from calib.targets import detect_images, load_image, views_from_detections
     from calib.targets.pointsfile import load_points
 
     profile = load_profile(args.profile)
@@ -82,12 +83,10 @@ def run_report(args: argparse.Namespace) -> int:
         views = list(load_points(args.points).views)
     elif args.images:
         target = target_from_args(args)
-        loaded = [(path, load_image(path)) for path in args.images]
-        detections = [target.detect(img, name) for name, img in loaded]
+        detections = detect_images([(p, partial(load_image, p)) for p in args.images], target)
         views, _ = views_from_detections(detections, target)
-        image_name, image = next(
-            ((n, im) for (n, im), d in zip(loaded, detections, strict=True) if d.ok), loaded[0]
-        )
+        image_name = next((d.name for d in detections if d.ok), args.images[0])
+        image = load_image(image_name)
     if args.image:
         image_name, image = args.image, load_image(args.image)
     truth = load_profile(args.truth) if args.truth else None

@@ -14,6 +14,7 @@ import argparse
 import json
 import math
 import sys
+from functools import partial
 from typing import Any
 
 from calib.checks.diff import DEFAULT_GRID, projection_diff
@@ -124,7 +125,7 @@ def run_verify(args: argparse.Namespace) -> int:
         if not args.images:
             raise InvalidInputError("no images given (or use --points FILE)")
         target = target_from_args(args)
-        images = [(path, load_image(path)) for path in args.images]
+        images = [(path, partial(load_image, path)) for path in args.images]
         detections = detect_images(images, target)
         for det in detections:
             if not det.ok:
