@@ -166,6 +166,7 @@ def calibrate_images(
     *,
     segments: int | None = None,
     progress: Progress | None = None,
+    workers: int | None = None,
     **options: Any,
 ) -> tuple[list[Detection], CalibrationResult | ModelComparison]:
     """Detect the target in every image and calibrate on those where it was found.
@@ -180,6 +181,7 @@ def calibrate_images(
         segments: as for :func:`calibrate`.
         **options: the other keywords of :func:`calibrate` (fix, outlier_rejection, ...).
         progress: called with ``("detect NAME", fraction)`` per image, then by the fit.
+        workers: images detected at once (default: one per core).
 
     Returns:
         ``(detections, result)``; rejected images keep their reason in ``detections``.
@@ -188,7 +190,7 @@ def calibrate_images(
         InvalidInputError: images of different sizes, no images.
         CalibrationError: fewer than 3 images with the target found (their reasons listed).
     """
-    found = detect_with_digests(images, target, progress)
+    found = detect_with_digests(images, target, progress, workers=workers)
     detections = [d for d, _ in found]
     views, size = views_from_detections(detections, target)
     # each view carries its image's hash: the quality gate names copies of one image

@@ -11,8 +11,10 @@ Kinds (``pattern`` is always ``(columns, rows)`` as OpenCV takes it):
 
 - ``chessboard``: inner corners; OpenCV's sector detector
   (``cv2.findChessboardCornersSB`` with EXHAUSTIVE | ACCURACY), falling back to
-  ``cv2.findChessboardCorners`` refined by ``cv2.cornerSubPix``. Corner (i, j)
-  is at ``(i s, j s, 0)``, row by row, columns varying fastest.
+  ``cv2.findChessboardCorners`` refined by ``cv2.cornerSubPix``; on large images
+  found on a reduced copy and refined at full size corner by corner
+  (:mod:`calib.targets.coarse`). Corner (i, j) is at ``(i s, j s, 0)``, row by
+  row, columns varying fastest.
 - ``charuco``: squares of a ``cv2.aruco.CharucoBoard`` with square side ``s``,
   marker side ``m`` and a predefined dictionary (``DICT_5X5_100``, ...);
   ``cv2.aruco.CharucoDetector`` finds the corners of a partly visible board
@@ -27,7 +29,11 @@ Kinds (``pattern`` is always ``(columns, rows)`` as OpenCV takes it):
   ``((2 j + i mod 2) s, i s, 0)`` (``s`` is OpenCV's spacing).
 
 Circle grids are found with ``cv2.findCirclesGrid`` (a blob detector whose area
-limits follow the image size) and must be fully visible, as chessboards.
+limits follow the image size; on large images first on a reduced copy, then at full
+size around the grid) and must be fully visible, as chessboards.
+
+:func:`detect_images` detects many images on every core, decoding lazy sources
+(:data:`calib.targets.views.ImageSource`) only when their turn comes.
 """
 
 from __future__ import annotations

@@ -5,6 +5,10 @@
   (``s`` is OpenCV's spacing).
 
 The blob detector's area limits follow the image size; grids must be fully visible.
+On images of :data:`calib.targets.coarse.FULL_SIDE` px and more the grid is found on
+a reduced copy first, then by the same OpenCV search on the full-size pixels of its
+bounding box (grown by a spacing): the same centres, without the blob detector's
+passes over the rest of the image.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray
 from calib.targets.base import Detection, IntArray, Target
+from calib.targets.coarse import board_crop, reduced, reduction, to_full
 from calib.targets.images import gray_input
 
 #: Circle blobs: the smallest area (px^2) a circle may have, and the largest as a
@@ -53,10 +58,44 @@ class CircleGridTarget(Target):
     def detect(self, image: NDArray[Any], name: str = "") -> Detection:
         gray = gray_input(image, name)
         h, w = gray.shape
+        scale = reduction((w, h))
+        if scale is not None:
+            found_crop = self._detect_in_crop(gray, scale)
+            if found_crop is not None:
+                return self._grid(name, (int(w), int(h)), True, found_crop)
         found, centres = cv2.findCirclesGrid(
             gray, self.pattern, flags=self.flags, blobDetector=blob_detector((w, h))
         )
         return self._grid(name, (int(w), int(h)), bool(found), centres)
+
+    def _detect_in_crop(self, gray: NDArray[np.uint8], scale: float) -> FloatArray | None:
+        """The grid found on a reduced copy, then at full size in its bounding box only.
+
+        The full-size search is OpenCV's own on the pixels around the grid (the same
+        centres as on the whole image), its blob area limits those of the whole image.
+        """
+        h, w = gray.shape
+        small = reduced(gray, scale)
+        found, centres = cv2.findCirclesGrid(
+            small,
+            self.pattern,
+            flags=self.flags,
+            blobDetector=blob_detector((small.shape[1], small.shape[0])),
+        )
+        if not found:
+            return None
+        approx = to_full(centres, small.shape, gray.shape)
+        spacing = float(np.median(np.linalg.norm(np.diff(approx, axis=0), axis=1)))
+        x0, y0, x1, y1 = board_crop(approx, spacing, gray.shape)
+        found, centres = cv2.findCirclesGrid(
+            np.ascontiguousarray(gray[y0:y1, x0:x1]),
+            self.pattern,
+            flags=self.flags,
+            blobDetector=blob_detector((w, h)),
+        )
+        if not found:
+            return None
+        return np.asarray(centres, np.float64).reshape(-1, 2) + np.array([x0, y0], np.float64)
 
     @staticmethod
     @abstractmethod

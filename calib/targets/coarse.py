@@ -106,3 +106,13 @@ def refine_corners(
         found = cv2.cornerSubPix(crop, start, (int(half), int(half)), (-1, -1), SUBPIX_CRITERIA)
         out[k] = found.reshape(2) + np.array([x0, y0])
     return out
+
+
+def board_crop(
+    points: FloatArray, margin: float, shape: tuple[int, ...]
+) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)``: the points' bounding box grown by ``margin`` px, inside the image."""
+    h, w = shape[:2]
+    x0, y0 = np.floor(points.min(axis=0) - margin).astype(int)
+    x1, y1 = np.ceil(points.max(axis=0) + margin).astype(int) + 1
+    return max(0, int(x0)), max(0, int(y0)), min(w, int(x1)), min(h, int(y1))

@@ -23,8 +23,9 @@ import pytest
 from calib.calibration import CalibrationResult, calibrate_images
 from calib.models import make_model
 from calib.simulate import render_targets, target_camera
-from calib.targets import ChessboardTarget
+from calib.targets import ChessboardTarget, make_target
 from calib.targets.chessboard import SB_FLAGS
+from calib.targets.circles import CircleGridTarget, blob_detector
 from calib.targets.coarse import FULL_SIDE, grid_spacing, reduction
 
 PATTERN = (9, 6)
@@ -109,3 +110,23 @@ def test_real_left_set_upscaled_calibrates_as_well_as_full_size_sb() -> None:
     assert all(d.ok for d in detections)
     share = result.n_outliers / len(result.residuals)
     assert result.rms <= 0.957 and share <= 0.021, (result.rms, share)
+
+
+@pytest.mark.parametrize(("kind", "pattern"), [("circles", "9x7"), ("acircles", "4x11")])
+def test_circle_grids_on_large_images_match_the_full_size_search(kind, pattern) -> None:
+    """Reference: cv2.findCirclesGrid on the whole full-size image, same blob detector."""
+    target = make_target(kind, pattern, 20.0)
+    assert isinstance(target, CircleGridTarget)
+    lens = make_model("r1r2", {"k1": -0.08, "k2": -0.04})
+    camera = target_camera(lens, target, (1600, 1200), 1250.0, views=4, fill=0.55)
+    (image,) = render_targets(
+        camera, target, views=[0], blur_sigma=1.0, noise_sigma=2.0, rng=np.random.default_rng(1)
+    )
+    det = target.detect(image, "rendered")
+    assert det.corners is not None, det.reason
+    found, centres = cv2.findCirclesGrid(
+        image, target.pattern, flags=target.flags, blobDetector=blob_detector((1600, 1200))
+    )
+    assert found
+    np.testing.assert_allclose(det.corners, centres.reshape(-1, 2), atol=1e-3)
+    assert np.linalg.norm(det.corners - camera.project()[0], axis=1).max() < 0.5
