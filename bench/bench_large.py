@@ -15,7 +15,8 @@ once in the same benchmark.
 Corner accuracy on rendered boards (calib.simulate: exact corners known) at 2 and
 5 Mpx, blur 1.5 px, noise 3 grey levels, an r1r2 lens with ~9 % distortion at the
 corners: ours, SB with and without ACCURACY, classic + cornerSubPix, all at full size;
-RMS error of border and interior corners apart.
+RMS error of border and interior corners apart. ChArUco's detector, which searches
+the full-size image, is timed on one rendered 5 Mpx board.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from bench.timing import interleaved, load_average
 from calib.calibration import CalibrationResult, calibrate, calibrate_images
 from calib.models import make_model
 from calib.simulate import render_targets, target_camera
-from calib.targets import ChessboardTarget, Detection, load_image
+from calib.targets import ChessboardTarget, Detection, load_image, make_target
 from calib.targets.chessboard import CLASSIC_FLAGS, SB_FLAGS
 from calib.targets.views import views_from_detections
 
@@ -124,10 +125,21 @@ def end_to_end(paths: list[Path]) -> list[str]:
         f"| {t_before:.1f} s | {t_before / t_cv:.1f} | {len(old.per_view_rms)} | {quality(old)} |",
         "",
         f"Target: ours at most {TARGET_RATIO:.0f}x the classic pipeline: {ratio:.2f}, {verdict}. "
-        f"Speed-up of the second core: {t_one / t_ours:.2f}x (same call, detection on one "
-        "thread). The previous full-size detection took "
-        f"{t_before / len(paths):.1f} s per image.",
+        f"Speed-up of the second core: {t_one / t_ours:.2f}x (the same call with detection "
+        "on one thread; it is the second core's only where one is free: see the load "
+        "average below). The previous full-size detection took "
+        f"{t_before / len(paths):.1f} s per image; ChArUco's detector (not reduced) takes "
+        f"{charuco_seconds():.2f} s on a rendered 2592x1944 board.",
     ]
+
+
+def charuco_seconds() -> float:
+    """Median time of ``CharucoTarget.detect`` on one rendered 5 Mpx board (12x9 squares)."""
+    board = make_target("charuco", "12x9", 20.0, 15.0, "DICT_5X5_100")
+    lens = make_model("r1r2", {"k1": -0.08, "k2": -0.04})
+    camera = target_camera(lens, board, (2592, 1944), 2000.0, views=4, fill=0.55)
+    (image,) = render_targets(camera, board, views=[0], blur_sigma=1.5)
+    return interleaved({"charuco": partial(board.detect, image)}, 5, warmup=1)["charuco"].median
 
 
 def rendered_boards(size: tuple[int, int]) -> tuple[list[np.ndarray], list[np.ndarray]]:

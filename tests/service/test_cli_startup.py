@@ -7,6 +7,7 @@ a mistyped command) none of OpenCV, scipy, numba, FastAPI or SQLAlchemy is in
 
 from __future__ import annotations
 
+import importlib
 import json
 import subprocess
 import sys
@@ -56,3 +57,18 @@ def test_top_level_help_imports_nothing_heavy(argv) -> None:
 def test_a_commands_help_lists_its_options() -> None:
     result = _probe("calibrate", "--help")
     assert "--pattern" in str(result["help"]) and "cv2" in result["modules"]  # type: ignore[operator]
+
+
+def test_summaries_read_from_source_are_the_run_functions_docstrings() -> None:
+    """Reference: the commands as their modules register them when imported."""
+    import argparse
+
+    from service.cli import COMMAND_MODULES, commands
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    # add_command gives each parser the run function's whole docstring as its description
+    registered = {n: (p.description or "").split("\n", 1)[0] for n, p in sub.choices.items()}
+    assert {n: s for n, (_, s) in commands().items()} == registered
