@@ -38,7 +38,9 @@ def make_settings(tmp_path: Path, url: str | None = None, **overrides: Any) -> S
         "database_url": url,
         "job_workers": 1,
         "heartbeat_seconds": 0.5,
-        "job_lease_seconds": 2.0,
+        # long enough that a loaded machine's stall of the heartbeat never expires a
+        # running job's lease (a test of expiry sets its own)
+        "job_lease_seconds": 10.0,
         "job_poll_seconds": 0.2,
         **overrides,
     }
