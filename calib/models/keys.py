@@ -20,7 +20,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from calib.errors import InvalidParameterError
+from calib.errors import InvalidParameterError, UnknownModelError
 from calib.models import MODELS, model_class
 from calib.models.piecewise import MAX_SEGMENTS as PIECEWISE_MAX_SEGMENTS
 
@@ -91,11 +91,17 @@ def parse_model_key(key: Any, segments: int | None = None) -> str | FitSpec:
     match = _KEY.fullmatch(key)
     if match is None:
         raise InvalidParameterError(
-            f"malformed model key {key!r}: expected one of {model_key_choices()} "
-            "or ID-K (e.g. piecewise-3)"
+            f"malformed model key {key!r}: expected one of {', '.join(model_key_choices())} "
+            f"or ID-K with 1 <= K <= {MAX_SEGMENTS} (e.g. piecewise-3)"
         )
     model_id, k_text = match.group(1), match.group(2)
-    cls = model_class(model_id)  # UnknownModelError names the known ones
+    try:
+        cls = model_class(model_id)
+    except UnknownModelError:  # the registry knows its ids; a key may also be these
+        raise UnknownModelError(
+            f"unknown model {key!r}: expected one of {', '.join(model_key_choices())} "
+            f"or ID-K with 1 <= K <= {MAX_SEGMENTS} (e.g. piecewise-3)"
+        ) from None
     if "segments" not in cls.option_names:
         if k_text is not None or segments not in (None, DEFAULT_SEGMENTS):
             raise InvalidParameterError(f"model {model_id!r} has no segments, got {key!r}")

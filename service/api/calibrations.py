@@ -16,6 +16,7 @@ from calib.calibration.refine import parse_fix
 from calib.calibration.results import without_arrays
 from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, MAX_KEY_LENGTH, MAX_SEGMENTS
 from calib.targets import DEFAULT_TARGET
+from calib.targets.views import MIN_VIEWS
 from service.api.params import (
     ERRORS,
     JOB_ID_PATTERN,
@@ -174,6 +175,11 @@ def create_calibration(
         options = replace(options, target=board.to_dict())
         if images:
             uploads, _ = read_images(images, settings, settings.max_images)
+            if len(uploads) < MIN_VIEWS:  # refused at the door, not by a job that fails later
+                raise UnprocessableError(
+                    f"a calibration needs at least {MIN_VIEWS} images of the target, "
+                    f"got {len(uploads)}"
+                )
     job = jobs.submit(camera_id, options, kind, uploads, inputs_from=inputs_from)
     return CalibrationAccepted(calibration_id=job.id, status=QUEUED)
 

@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
 from calib.errors import CalibError
+
+#: Exit code when stdout's reader closed the pipe (128 + SIGPIPE, as a shell reports it).
+EXIT_BROKEN_PIPE = 141
 
 # Subcommand modules, in the order `undistort --help` lists them.
 COMMAND_MODULES = (
@@ -48,6 +52,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code = args.func(args)
+        sys.stdout.flush()  # a reader that went away (`| head`) shows here, not at exit
+    except BrokenPipeError:
+        # as a command killed by SIGPIPE: no traceback; stdout to devnull so the
+        # interpreter's last flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except CalibError as exc:
         print(f"undistort {args.command}: error: {exc}", file=sys.stderr)
         return 2

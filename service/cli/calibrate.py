@@ -26,7 +26,7 @@ from calib.calibration.results import outcome
 from calib.errors import CalibError, InvalidInputError
 from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, model_key_choices, parse_model_key
 from calib.targets import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
-from service.cli.common import add_command
+from service.cli.common import add_command, distinct_paths
 from service.cli.profiles import add_output_arguments, write_profile_file
 
 BAR_WIDTH = 30
@@ -242,7 +242,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
                 raise InvalidInputError("no images given (or use --points FILE)")
             target = target_from_args(args)
             images = []
-            for i, path in enumerate(args.images):
+            for i, path in enumerate(distinct_paths(args.images)):
                 bar(f"reading {path}", i / len(args.images))
                 images.append((path, load_image(path)))
             detections, result = calibrate_images(

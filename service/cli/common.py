@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from calib.camera import parse_pair
@@ -40,3 +41,21 @@ def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
     if w <= 0 or h <= 0:
         raise InvalidInputError(f"{option} must be positive, got {text!r}")
     return w, h
+
+
+def distinct_paths(paths: Sequence[str]) -> list[str]:
+    """The image paths of a command, each file once (as the service wants distinct names).
+
+    Raises:
+        InvalidInputError: naming every file given more than once (``a.jpg`` and
+            ``./a.jpg`` are one file): a copy would weigh its view twice.
+    """
+    given: dict[Path, list[str]] = {}
+    for p in paths:
+        given.setdefault(Path(p).resolve(), []).append(p)
+    repeated = [f"{names[0]!r} {len(names)} times" for names in given.values() if len(names) > 1]
+    if repeated:
+        raise InvalidInputError(
+            "each image must be given once (a copy weighs its view twice): " + ", ".join(repeated)
+        )
+    return list(paths)

@@ -25,7 +25,7 @@ from calib.profiles import load_profile
 from calib.targets import detect_images, load_image
 from calib.targets.pointsfile import load_points
 from service.cli.calibrate import add_target_arguments, target_from_args
-from service.cli.common import add_command, parse_size
+from service.cli.common import add_command, distinct_paths, parse_size
 from service.cli.maps import read_stdin_points
 
 #: Exit code of a verification that fails (errors exit 2, as every command).
@@ -37,7 +37,12 @@ def register(subparsers: Any) -> None:
     u.add_argument("profile", help="profile JSON (with a covariance: calibrated by undistort)")
     u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
     u.add_argument("--size", help="image size WIDTHxHEIGHT (default: the profile's)")
-    u.add_argument("--json", action="store_true", help='print {"pixels": [...], "sigma": [...]}')
+    u.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"pixels": [...], "sigma": [...]} (with --grid also "covered", the grid '
+        "and its summary, as GET /cameras/{id}/uncertainty)",
+    )
 
     v = add_command(subparsers, "verify", run_verify)
     v.add_argument("profile", help="profile JSON")
@@ -85,10 +90,12 @@ def run_uncertainty(args: argparse.Namespace) -> int:
     size = parse_size(args.size) if args.size else None
     grid = _grid(args.grid)
     as_json = bool(args.json)
+    document: dict[str, Any] = {}
     if grid is not None:
         g = uncertainty_grid(profile, grid, size)
         pixels, sigma = g.pixels.reshape(-1, 2), g.sigma.ravel()
         s = g.summary()
+        document = g.to_dict()  # what GET /cameras/{id}/uncertainty answers, summary included
         print(
             f"uncertainty: median {_px(s['median_covered'])}, max {_px(s['max_covered'])} "
             f"where the data are; max {_px(s['max'])} over the image",
@@ -100,7 +107,7 @@ def run_uncertainty(args: argparse.Namespace) -> int:
         sigma = projection_uncertainty(profile, pixels, size)
     if as_json:
         values = [finite_or_none(float(x)) for x in sigma]
-        print(json.dumps({"pixels": pixels.tolist(), "sigma": values}))
+        print(json.dumps(document or {"pixels": pixels.tolist(), "sigma": values}))
     else:
         for (u, v), s_px in zip(pixels.tolist(), sigma.tolist(), strict=True):
             print(f"{u:.6g} {v:.6g} {s_px:.6g}")
@@ -124,7 +131,7 @@ def run_verify(args: argparse.Namespace) -> int:
         if not args.images:
             raise InvalidInputError("no images given (or use --points FILE)")
         target = target_from_args(args)
-        images = [(path, load_image(path)) for path in args.images]
+        images = [(path, load_image(path)) for path in distinct_paths(args.images)]
         detections = detect_images(images, target)
         for det in detections:
             if not det.ok:

@@ -290,3 +290,15 @@ def test_activate_rejects_out_of_range_version(
 ) -> None:
     r = client.post(f"/cameras/{camera}/profile/activate", json={"version": version})
     assert_error(r, 422, "invalid_input", "version")
+
+
+@pytest.mark.parametrize("count", [1, 2])
+def test_calibration_with_fewer_images_than_views_needed_is_refused_at_the_door(
+    client: TestClient, camera: str, unchanged: None, count: int
+) -> None:
+    """Zhang's method needs three planes (calib.targets.views.MIN_VIEWS): a one-image upload
+    is a 422 naming the minimum, not a 202 whose job fails later; nothing is stored."""
+    r = client.post(
+        f"/cameras/{camera}/calibrations", files=files(board_jpegs()[:count]), data=FORM
+    )
+    assert_error(r, 422, "invalid_input", "at least 3 images", f"got {count}")

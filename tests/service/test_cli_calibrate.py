@@ -240,3 +240,16 @@ def test_calibrate_refuses_bad_targets(circle_images, tmp_path, capsys, extra, m
     assert main([*args, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_same_image_given_twice_is_refused_naming_it(board_images, capsys, monkeypatch) -> None:
+    """One file under two spellings is one file: refused before any detection, as the
+    service refuses repeated names (independent: the set of resolved paths)."""
+    first = board_images[0]
+    folder, name = first.rsplit("/", 1)
+    monkeypatch.chdir(folder)
+    argv = ["calibrate", first, f"./{name}", name, board_images[1], "--pattern", "9x6"]
+    assert main([*argv, "--square", "25"]) == 2
+    err = capsys.readouterr().err
+    assert "given once" in err and "3 times" in err and "board0.png" in err
+    assert "board1.png" not in err

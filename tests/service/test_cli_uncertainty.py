@@ -168,3 +168,45 @@ def test_diff_json_matches_the_library(fitted: Path, tmp_path: Path, cli: Cli) -
     assert "cannot read profile" in ran.err
     ran = cli(["diff", str(fitted), str(other), "--size", "0x3"])
     assert ran.code == 2
+
+
+def test_uncertainty_grid_json_has_the_summary_http_gives(fitted: Path, cli: Cli) -> None:
+    """The grid's JSON carries the coverage and the summary of GET /uncertainty; the
+    reference summary is recomputed here from the library's grid with numpy."""
+    out = json.loads(cli(["uncertainty", str(fitted), "--grid", "9x7", "--json"]).out)
+    g = uncertainty_grid(Profile.load(fitted), (9, 7))
+    covered = g.covered.ravel()
+    assert out["covered"] == covered.tolist() and out["grid"] == [9, 7]
+    sigma = g.sigma.ravel()
+    assert out["median_covered"] == pytest.approx(float(np.median(sigma[covered])), rel=1e-12)
+    assert out["max"] == pytest.approx(float(np.max(sigma)), rel=1e-12)
+
+
+def test_diff_json_into_a_closed_pipe_ends_quietly(fitted: Path, tmp_path: Path) -> None:
+    """``undistort diff --json | head -c 10``: the reader leaves early; the command ends as
+    one killed by SIGPIPE would (141), without a traceback."""
+    import subprocess
+    import sys
+
+    other = tmp_path / "other.json"
+    from dataclasses import replace
+
+    replace(Profile.load(fitted), model=make_model("r2r4", {"k1": -0.29, "k2": 0.1})).save(other)
+    cmd = [
+        sys.executable,
+        "-m",
+        "service.cli",
+        "diff",
+        str(fitted),
+        str(other),
+        "--json",
+        "--grid",
+        "200x150",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    assert len(proc.stdout.read(10)) == 10
+    proc.stdout.close()  # as head does once it has its bytes
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err

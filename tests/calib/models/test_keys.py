@@ -35,7 +35,7 @@ def test_segments_from_the_key_or_the_argument() -> None:
         ("piecewise-0", InvalidParameterError, "segments"),
         ("piecewise-9999999999", InvalidParameterError, "malformed"),
         ("r2r4-3", InvalidParameterError, "no segments"),
-        ("fisheye", UnknownModelError, "known models"),
+        ("fisheye", UnknownModelError, "unknown model"),
         ("Piecewise", InvalidParameterError, "malformed"),
         ("piecewise-", InvalidParameterError, "malformed"),
         ("", InvalidParameterError, "at most"),
@@ -45,6 +45,17 @@ def test_segments_from_the_key_or_the_argument() -> None:
 def test_bad_keys_are_refused_with_their_reason(key: str, error: type, match: str) -> None:
     with pytest.raises(error, match=match):
         parse_model_key(key)
+
+
+def test_an_unknown_model_lists_every_key_the_grammar_accepts() -> None:
+    """The message names every key a user can type: the comparisons, each registry id and
+    the ID-K form with its bound (not only the registry's ids)."""
+    with pytest.raises(UnknownModelError) as info:
+        parse_model_key("fisheye")
+    text = str(info.value)
+    for key in ["all", "auto", *MODELS, *ALL_FITS]:
+        assert key in text
+    assert "ID-K" in text and str(MAX_SEGMENTS) in text
 
 
 def test_segments_on_a_model_without_them_is_refused() -> None:
