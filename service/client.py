@@ -31,6 +31,10 @@ from numpy.typing import ArrayLike, NDArray
 Maps = tuple[NDArray[Any], NDArray[Any], NDArray[np.float64], tuple[int, int, int, int]]
 
 
+#: Seconds before the first poll of a job (then doubling up to the ``poll`` argument).
+FIRST_POLL = 0.05
+
+
 class UndistortError(RuntimeError):
     """An error answer of the service: its status, error code and detail."""
 
@@ -48,12 +52,20 @@ class JobFailedError(UndistortError):
     def __init__(self, job: dict[str, Any]) -> None:
         super().__init__(200, self.code, str(job.get("error")))
         self.job = job
+        # the answer was a 200 (the job's state): the message is the job's, not an HTTP error's
+        RuntimeError.__init__(
+            self, f"{self.what} {job.get('id', '?')} {job.get('status', 'ended')}: {self.detail}"
+        )
+
+    #: What the message calls the job.
+    what = "job"
 
 
 class CalibrationFailedError(JobFailedError):
     """A calibration job that ended failed; ``job`` is its final state."""
 
     code = "calibration_failed"
+    what = "calibration"
 
 
 class VerificationFailedError(JobFailedError):
@@ -62,6 +74,7 @@ class VerificationFailedError(JobFailedError):
     A check whose verdict is ``fail`` is not an error: it is the answer."""
 
     code = "verification_failed"
+    what = "verification"
 
 
 class UndistortClient:
@@ -333,19 +346,27 @@ class UndistortClient:
         timeout: float,
         poll: float,
     ) -> dict[str, Any]:
-        """GET a job's ``url`` until it has succeeded (returned) or ended otherwise (raised)."""
+        """GET a job's ``url`` until it has succeeded (returned) or ended otherwise (raised).
+
+        The first polls come quickly (from :data:`FIRST_POLL` s, doubling up to ``poll``),
+        so that a job of a second shows its stages; ``progress`` is called whenever the
+        job's progress changed (and always with the last one).
+        """
         deadline = time.monotonic() + timeout
+        wait, seen = min(FIRST_POLL, poll), None
         while True:
             job = dict(self._json("GET", url))
-            if progress is not None and job.get("progress") is not None:
-                progress(job["progress"])
+            if progress is not None and job.get("progress") not in (None, seen):
+                seen = job["progress"]
+                progress(seen)
             if job["status"] == "succeeded":
                 return job
             if job["status"] not in ("queued", "running"):
                 raise failed(job)
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{url} not finished after {timeout}s")
-            time.sleep(poll)
+            time.sleep(wait)
+            wait = min(2 * wait, poll)
 
     # -- verification -----------------------------------------------------------------------
     def verify(

@@ -42,11 +42,19 @@ class Verdict:
         return tuple(r for r in self.reasons if r.level == FAIL)
 
     def summary(self) -> str:
-        """One line: the status and the reasons' messages, failures first."""
-        ordered = sorted(self.reasons, key=lambda r: -_RANK[r.level])
-        if not ordered:
-            return self.status
-        return f"{self.status}: " + "; ".join(f"{r.level} {r.message}" for r in ordered)
+        """One line: the status, then each level's findings once, failures first.
+
+        Example:
+            >>> Verdict.of([Reason("skew", WARN, 0.02, 0.01, "|gamma| / alpha 0.02 > 0.01"),
+            ...             Reason("rms", FAIL, 3.0, 2.0, "RMS 3 > 2")]).summary()
+            'fail: RMS 3 > 2 [rms]; warn: |gamma| / alpha 0.02 > 0.01 [skew]'
+        """
+        parts = []
+        for level in (FAIL, WARN):
+            found = [f"{r.message} [{r.check}]" for r in self.reasons if r.level == level]
+            if found:
+                parts.append(f"{level}: " + "; ".join(found))
+        return "; ".join(parts) or self.status
 
     def to_dict(self) -> dict[str, Any]:
         return {"status": self.status, "reasons": [r.to_dict() for r in self.reasons]}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import itertools
 import os
 import signal
 from collections.abc import Iterator
@@ -141,16 +142,22 @@ def test_client_points_images_and_errors(server: Server, calibrated: dict[str, A
 def test_client_calibrate_reports_progress(
     server: Server, board_images: list[tuple[str, bytes]]
 ) -> None:
+    """A job of well under a second (its detections are stored) still shows its stages with
+    the default poll interval: the first polls come quickly, each change is reported once."""
     seen: list[dict[str, Any]] = []
     with UndistortClient(server.url) as client:
         client.create_camera("client-cam")
         job = client.calibrate(
-            "client-cam", board_images, "9x6", 1.0, model="r2r4", progress=seen.append, poll=0.1
+            "client-cam", board_images, "9x6", 1.0, model="r2r4", progress=seen.append
         )
         assert job["status"] == "succeeded" and job["profile_version"] == 1
-        assert seen[-1]["fraction"] == 1.0
+        fractions = [p["fraction"] for p in seen]
+        assert fractions[-1] == 1.0
+        assert any(0.0 < f < 1.0 for f in fractions), seen  # not only 0 % and 100 %
+        assert fractions == sorted(fractions)
+        assert all(a != b for a, b in itertools.pairwise(seen))
         blank = cv2.imencode(".png", np.full((480, 640), 255, np.uint8))[1].tobytes()
-        with pytest.raises(CalibrationFailedError, match="need at least 3"):
+        with pytest.raises(CalibrationFailedError, match="need at least 3") as failed:
             client.calibrate(
                 "client-cam",
                 [(f"a{i}.png", blank) for i in range(3)],
@@ -159,6 +166,9 @@ def test_client_calibrate_reports_progress(
                 model="r2r4",
                 poll=0.1,
             )
+        # the job's own words, not an HTTP status: the poll that saw it was a 200
+        assert str(failed.value).startswith(f"calibration {failed.value.job['id']} failed: ")
+        assert "200" not in str(failed.value).split(":")[0]
 
 
 def test_client_verify_answered_at_once_or_polled(

@@ -96,3 +96,24 @@ def test_duplicate_views_are_found_by_their_corners() -> None:
     expected = float(np.median(np.hypot(*(near - views[2].image_points).T)))
     assert reason.value == pytest.approx(expected, rel=1e-12)
     assert "'copy' ~ 'view3'" in reason.message and "reversed" not in reason.message
+
+
+def test_a_verdict_summary_names_each_level_once_and_each_check() -> None:
+    """The job's error line (issue 22: it read "fail: fail std(alpha)"): each level once,
+    failures first, each finding with its check's name."""
+    from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
+
+    verdict = Verdict.of(
+        [
+            Reason("skew", WARN, 0.02, 0.01, "|gamma| / alpha 0.02 > 0.01"),
+            Reason("focal_std", FAIL, 0.07, 0.05, "std(alpha) / alpha 0.07 > 0.05"),
+            Reason("tilt", WARN, 12.0, 15.0, "largest board tilt 12 < 15"),
+        ]
+    )
+    line = verdict.summary()
+    assert line == (
+        "fail: std(alpha) / alpha 0.07 > 0.05 [focal_std]; "
+        "warn: |gamma| / alpha 0.02 > 0.01 [skew]; largest board tilt 12 < 15 [tilt]"
+    )
+    assert line.count("fail") == 1 and line.count("warn") == 1
+    assert Verdict.of([]).summary() == "pass"
