@@ -134,7 +134,7 @@ class CharucoTarget(Target):
         corners, ids, _, marker_ids = self.detector().detectBoard(gray)
         n = 0 if corners is None or ids is None else len(ids)
         if n < MIN_PARTIAL_POINTS:
-            return self._rejected(name, size, self._why_not(n, marker_ids))
+            return self._rejected(name, size, self._why_not(n, marker_ids, gray))
         pts = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
         id_arr = np.asarray(ids, dtype=np.int64).ravel()
         order = np.argsort(id_arr, kind="stable")
@@ -149,7 +149,7 @@ class CharucoTarget(Target):
             )
         return Detection(name, size, pts, None, id_arr)
 
-    def _why_not(self, n: int, marker_ids: Any) -> str:
+    def _why_not(self, n: int, marker_ids: Any, gray: NDArray[Any]) -> str:
         seen = [] if marker_ids is None else np.asarray(marker_ids).ravel().tolist()
         limit = len(self.board.getIds())
         if not seen:
@@ -161,14 +161,31 @@ class CharucoTarget(Target):
                 f"ids 0..{limit - 1}: does the pattern match the board?"
             )
         hint = ""
-        if n == 0 and len(seen) >= 4 and self.pattern[1] % 2 == 0:
-            hint = (
-                "; markers but no corners: a board drawn by OpenCV before 4.6 needs the "
-                "legacy pattern" + (" (or does not need it)" if self.legacy else "")
-            )
+        if n == 0 and len(seen) >= 4:
+            hint = self._corners_hint(seen, limit, gray)
         return (
             f"{n} ChArUco corners found ({len(seen)} markers), fewer than the "
             f"{MIN_PARTIAL_POINTS} a view needs{hint}"
+        )
+
+    def _corners_hint(self, seen: list[int], limit: int, gray: NDArray[Any]) -> str:
+        """Why markers gave no corners: the other layout (before / since OpenCV 4.6) when
+        it finds them in this image, else a board of another size than the pattern."""
+        if self.pattern[1] % 2 == 0:  # the layouts differ for even row counts only
+            other = cv2.aruco.CharucoBoard(
+                self.pattern, self.square_size, self.marker_size, self._dict
+            )
+            other.setLegacyPattern(not self.legacy)
+            corners, _, _, _ = cv2.aruco.CharucoDetector(other).detectBoard(gray)
+            if corners is not None and len(corners) >= MIN_PARTIAL_POINTS:
+                return (
+                    "; the board was drawn by OpenCV since 4.6: leave out the legacy pattern"
+                    if self.legacy
+                    else "; a board drawn by OpenCV before 4.6 needs the legacy pattern"
+                )
+        return (
+            f"; markers with ids 0..{max(seen)} seen where a {self.pattern_text} board has "
+            f"ids 0..{limit - 1}: does the pattern (squares, COLSxROWS) match the board?"
         )
 
     def draw(self, pixels_per_unit: float) -> tuple[NDArray[np.uint8], float]:

@@ -7,6 +7,7 @@ its checks), with one set of flags and one message per failure.
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -122,16 +123,19 @@ def common_image_size(sizes: Sequence[tuple[str, tuple[int, int]]]) -> tuple[int
     """The one ``(width, height)`` of ``(name, (width, height))`` pairs (names may repeat).
 
     Raises:
-        InvalidInputError: no images, or images of different sizes (each listed).
+        InvalidInputError: no images, or images of different sizes: the size most of them
+            have (the first image's on a tie) and each image of another size, by name.
     """
     items = list(sizes)
     if not items:
         raise InvalidInputError("no images given")
-    distinct = {tuple(s) for _, s in items}
-    if len(distinct) != 1:
-        listing = ", ".join(f"{n} {w}x{h}" for n, (w, h) in items)
+    counts = Counter(tuple(s) for _, s in items)
+    if len(counts) != 1:
+        (cw, ch), n = counts.most_common(1)[0]  # most_common keeps first-seen order on ties
+        odd = ", ".join(f"{name} is {w}x{h}" for name, (w, h) in items if (w, h) != (cw, ch))
         raise InvalidInputError(
-            f"images have different sizes ({listing}); one calibration needs one size"
+            f"images have different sizes: {n} of {len(items)} are {cw}x{ch}, but {odd}; "
+            "one calibration needs one size"
         )
     w, h = items[0][1]
     return int(w), int(h)

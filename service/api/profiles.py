@@ -7,8 +7,10 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from calib.errors import InvalidInputError
 from calib.maps import MAX_SIDE
 from calib.profiles import detect_format, read_profile, write_profile
+from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 from calib.profiles.plausible import check_profile
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
@@ -36,10 +38,14 @@ def version_public(v: ProfileVersion) -> ProfileVersionPublic:
     return ProfileVersionPublic.model_validate(v, from_attributes=True)
 
 
-def _version_headers(v: ProfileVersion, format: ProfileFormat = "json") -> dict[str, str]:
-    """A version's headers; each format of it is its own representation with its own ETag
-    (the JSON keeps the tag it always had)."""
+def _version_headers(
+    v: ProfileVersion, format: ProfileFormat = "json", approximated: float | None = None
+) -> dict[str, str]:
+    """A version's headers; each format of it (and each approximation limit) is its own
+    representation with its own ETag (the JSON keeps the tag it always had)."""
     suffix = "" if format == "json" else f"-{format}"
+    if approximated is not None:
+        suffix += f"-approx{approximated:g}"
     return {"X-Profile-Version": str(v.version), "ETag": f'"profile-{v.sha256[:32]}{suffix}"'}
 
 
@@ -59,18 +65,43 @@ def get_profile(
     maps: MapsDep,
     version: VersionQuery = None,
     format: ProfileFormat = "json",
+    approximate: Annotated[
+        bool,
+        Query(
+            description="YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest "
+            "OpenCV model fitted over the valid image area (as `undistort export "
+            "--approximate`); its deviation is in X-Approximation-Max-Px / -RMS-Px"
+        ),
+    ] = False,
+    max_deviation_px: Annotated[
+        float, Query(gt=0, le=1000, description="refuse an approximation deviating more (px)")
+    ] = MAX_DEVIATION_PX,
     if_none_match: IfNoneMatch = None,
 ) -> Response:
     """The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML."""
     record, profile = maps.profile(camera_id, version)
-    headers = _version_headers(record, format)
+    approximated = format != "json" and approximate and profile.model.opencv_coefficients() is None
+    headers = _version_headers(record, format, max_deviation_px if approximated else None)
     unchanged = not_modified(if_none_match, headers)
     if unchanged is not None:
         return unchanged
     if format == "json":
         return Response(record.document, media_type="application/json", headers=headers)
+    if approximated:
+        approx = approximate_opencv(profile, max_deviation_px)
+        profile = approx.profile
+        headers["X-Approximation-Max-Px"] = f"{approx.max_deviation_px:.6g}"
+        headers["X-Approximation-RMS-Px"] = f"{approx.rms_deviation_px:.6g}"
     # JSON is the stored document itself; the YAML formats are written by calib.profiles.profile
-    text = write_profile(profile, format, camera_id)
+    try:
+        text = write_profile(profile, format, camera_id)
+    except InvalidInputError as exc:
+        if profile.model.opencv_coefficients() is not None:
+            raise
+        raise UnprocessableError(
+            f"{exc}, or ask for approximate=true: the closest OpenCV model (refused when it "
+            f"deviates more than max_deviation_px, default {MAX_DEVIATION_PX:g} px)"
+        ) from exc
     return Response(text, media_type="application/yaml", headers=headers)
 
 

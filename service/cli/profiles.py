@@ -17,6 +17,7 @@ import sys
 from typing import Any
 
 from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
+from calib.errors import InvalidInputError
 from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 from service.cli.common import add_command
 
@@ -65,7 +66,15 @@ def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) ->
             file=sys.stderr,
         )
         profile = approx.profile
-    save_profile(profile, path, fmt)
+    try:
+        save_profile(profile, path, fmt)
+    except InvalidInputError as exc:
+        if fmt == "json" or profile.model.opencv_coefficients() is not None:
+            raise
+        raise InvalidInputError(
+            f"{exc}, or --approximate to write the closest OpenCV model (refused when it "
+            f"deviates more than --max-deviation, {args.max_deviation:g} px)"
+        ) from exc
 
 
 def run_export(args: argparse.Namespace) -> int:

@@ -77,12 +77,50 @@ def test_piecewise_cannot_be_exported_to_yaml(client: TestClient, camera: str) -
             "invalid_input",
             "piecewise",
             "k1, k2, p1, p2, k3",
+            "approximate=true",
         )
     assert (
         client.get(
             f"/cameras/{camera}/profile", params={"format": "opencv-yaml", "version": 1}
         ).status_code
         == 200
+    )
+
+
+def test_piecewise_yaml_by_approximation_is_as_close_as_opencv_says(
+    client: TestClient, camera: str, tmp_path: Path
+) -> None:
+    """``?approximate=true``: OpenCV reads the YAML (cv2.FileStorage) and its own
+    cv2.projectPoints of rays through the piecewise lens lands within the stated deviation
+    of where the piecewise lens puts them (an independent check of the header)."""
+    lens = make_model("piecewise", {"f1": 0.995, "d1": -0.01, "f2": 0.99}, r2=0.9)
+    piecewise = Profile(boards.K_TRUE, lens, boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=piecewise.to_json())
+    params: dict[str, Any] = {"format": "opencv-yaml", "approximate": "true"}
+    r = client.get(f"/cameras/{camera}/profile", params={**params, "max_deviation_px": 1.0})
+    assert r.status_code == 200, r.text
+    stated = float(r.headers["x-approximation-max-px"])
+    assert 0 < stated <= 1.0 and r.headers["etag"].endswith('-approx1"')
+    path = tmp_path / "approx.yaml"
+    path.write_text(r.text)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    K, dist = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+    fs.release()
+    u, v = np.meshgrid(
+        np.linspace(0, boards.SIZE[0] - 1, 17), np.linspace(0, boards.SIZE[1] - 1, 13)
+    )
+    raw = np.stack([u.ravel(), v.ravel()], -1)
+    xy, ok = lens.undistort(boards.K_TRUE.normalized_from_pixels(raw))
+    rays = np.concatenate([xy[ok], np.ones((int(ok.sum()), 1))], -1)
+    projected, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), K, dist)
+    deviation = np.linalg.norm(projected.reshape(-1, 2) - raw[ok], axis=-1)
+    assert deviation.max() <= stated + 1e-6
+    # a limit the lens cannot meet: refused, naming it
+    assert_error(
+        client.get(f"/cameras/{camera}/profile", params={**params, "max_deviation_px": 1e-6}),
+        422,
+        "invalid_input",
+        "limit of 1e-06 px",
     )
 
 

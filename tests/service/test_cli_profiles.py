@@ -73,7 +73,9 @@ def test_piecewise_to_yaml_is_refused_without_approximate(
     Profile(HD, sample_model("piecewise"), HD_SIZE).save(src)
     out = tmp_path / "pw.yaml"
     assert main(["export", str(src), str(out)]) == 2
-    assert "cannot be written as OpenCV YAML" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "cannot be written as OpenCV YAML" in err
+    assert "--approximate" in err and "--max-deviation, 0.05 px" in err  # the way out, named
     assert not out.exists()
     # with --approximate at the default limit (0.05 px) this strong lens is still refused
     assert main(["export", str(src), str(out), "--approximate"]) == 2

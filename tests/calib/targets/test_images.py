@@ -40,3 +40,17 @@ def test_other_pixels_or_another_shape_give_another_digest() -> None:
 def test_rejects_what_is_not_an_image() -> None:
     with pytest.raises(InvalidInputError, match="must be"):
         image_digest(np.zeros((2, 2, 2, 2), np.uint8))
+
+
+def test_a_size_mismatch_names_the_odd_image_not_every_image() -> None:
+    """Nine images of one size and one of another: the message gives the common size and
+    the one image that differs (issue 22 saw every image listed)."""
+    from calib.targets.images import common_image_size
+
+    sizes = [(f"left{i:02d}.jpg", (640, 480)) for i in range(1, 10)]
+    with pytest.raises(InvalidInputError) as info:
+        common_image_size([*sizes[:4], ("odd.jpg", (1280, 960)), *sizes[4:]])
+    text = str(info.value)
+    assert "9 of 10 are 640x480" in text and "odd.jpg is 1280x960" in text
+    assert "left01.jpg" not in text
+    assert common_image_size(sizes) == (640, 480)

@@ -313,3 +313,19 @@ def test_legacy_charuco_boards() -> None:
     assert not missed.ok and missed.reason is not None and "legacy pattern" in missed.reason
     with pytest.raises(InvalidInputError, match="legacy only apply to a charuco"):
         make_target("circles", "4x4", 1.0, legacy=True)
+
+
+def test_charuco_pattern_of_the_wrong_size_is_named_not_the_legacy_layout() -> None:
+    """A 6x4 board read as 10x8 (ids 0..11 all inside the 10x8 range, so no id is out of
+    place): the legacy layout finds no corners either, so the message is about the
+    pattern; the same board read in the wrong layout is still told to change the layout."""
+    small = make_target("charuco", "6x4", 20.0, 15.0, "DICT_5X5_100")
+    camera = target_camera(TRUTH, small, SIZE, FOCAL, 3, fill=0.6)
+    image = render_targets(camera, small, views=[0], blur_sigma=0.5)[0]
+    wrong = make_target("charuco", "10x8", 20.0, 15.0, "DICT_5X5_100").detect(image, "a.png")
+    assert not wrong.ok and wrong.reason is not None
+    assert "does the pattern" in wrong.reason and "10x8" in wrong.reason
+    assert "legacy" not in wrong.reason
+    layout = make_target("charuco", "6x4", 20.0, 15.0, "DICT_5X5_100", legacy=True)
+    missed = layout.detect(image, "a.png")
+    assert not missed.ok and missed.reason is not None and "leave out the legacy" in missed.reason
