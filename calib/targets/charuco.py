@@ -169,8 +169,11 @@ class CharucoTarget(Target):
         )
 
     def _corners_hint(self, seen: list[int], limit: int, gray: NDArray[Any]) -> str:
-        """Why markers gave no corners: the other layout (before / since OpenCV 4.6) when
-        it finds them in this image, else a board of another size than the pattern."""
+        """Why markers gave no corners, as a hint to append to the reason.
+
+        The other layout (before / since OpenCV 4.6) when it finds corners in this image,
+        else a board of another size than the pattern.
+        """
         if self.pattern[1] % 2 == 0:  # the layouts differ for even row counts only
             other = cv2.aruco.CharucoBoard(
                 self.pattern, self.square_size, self.marker_size, self._dict

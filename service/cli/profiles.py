@@ -16,8 +16,8 @@ import argparse
 import sys
 from typing import Any
 
-from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
 from calib.errors import InvalidInputError
+from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
 from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 from service.cli.common import add_command
 
