@@ -161,10 +161,28 @@ class Profile:
 
         With the pixel-centre origin (docs/conventions.md) a resize by ``s`` maps
         ``u`` to ``(u + 0.5) s - 0.5``. The lens model, in normalized units, is unchanged.
+
+        Raises:
+            InvalidInputError: a size of another aspect ratio (beyond the rounding of a
+                whole pixel): that is a crop or another sensor mode far more often than an
+                anisotropic resize, and scaling would give a wrong camera silently.
         """
         K = self.intrinsics
         if (width, height) == self.image_size:
             return K
+        if (
+            min(
+                abs(width - self.width * height / self.height),
+                abs(height - self.height * width / self.width),
+            )
+            > 1
+        ):
+            raise InvalidInputError(
+                f"{width}x{height} is not a uniform resize of the profile's "
+                f"{self.width}x{self.height} (x scaled by {width / self.width:.4g}, y by "
+                f"{height / self.height:.4g}): a crop or another sensor mode needs its own "
+                "calibration"
+            )
         sx, sy = width / self.width, height / self.height
         return Intrinsics(
             K.alpha * sx,

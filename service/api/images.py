@@ -73,7 +73,9 @@ async def _image_bytes(request: Request) -> tuple[bytes, str]:
             "content": {
                 m: {"schema": {"type": "string", "format": "binary"}} for m in _MEDIA.values()
             },
-            "description": "the corrected image, the profile's image size; X-Camera-Matrix "
+            "description": "the corrected image, of the raw image's size (another size than the "
+            "profile's scales its intrinsics, as the maps' width and height; another aspect "
+            "ratio is 422); X-Camera-Matrix "
             "(JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region",
         },
         413: {"model": ErrorBody},
@@ -140,11 +142,7 @@ def _correct(
     check_image_pixels(data, name, max_pixels)
     image = decode_raw_image(data, name)
     h, w = image.shape[:2]
-    if (w, h) != profile.image_size:
-        raise UnprocessableError(
-            f"image is {w}x{h}, but profile version {record.version} is for "
-            f"{profile.width}x{profile.height} images"
-        )
+    profile.intrinsics_for(w, h)  # another size is scaled as the maps are; another aspect: 422
     # float32 tables: cv2.remap then interpolates at full precision (with
     # fixed16 tables it rounds source positions to 1/32 pixel).
     cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", "float32"))

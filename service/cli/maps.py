@@ -71,6 +71,11 @@ def register(subparsers: Any) -> None:
     i.add_argument(
         "output", metavar="OUT", help="output image file; the extension picks the format"
     )
+    i.add_argument(
+        "--size",
+        help="WIDTHxHEIGHT the image must have (default: its own; another size than the "
+        "profile's scales the intrinsics, as maps --size)",
+    )
     _alpha_argument(i)
     i.add_argument(
         "--interpolation",
@@ -162,15 +167,20 @@ def run_image(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     image = load_raw_image(args.input)
     h, w = image.shape[:2]
+    if args.size is not None and parse_size(args.size) != (w, h):
+        raise InvalidInputError(f"--size {args.size} but image {args.input!r} is {w}x{h}")
+    # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
+    # POST /undistort do (another aspect ratio is refused by intrinsics_for)
+    K = profile.intrinsics_for(w, h)
     if (w, h) != profile.image_size:
-        raise InvalidInputError(
-            f"image {args.input!r} is {w}x{h}, but the profile is for "
-            f"{profile.width}x{profile.height} images"
+        print(
+            f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
+            file=sys.stderr,
         )
     remap = distort_image if args.distort else undistort_image
     out = remap(
         image,
-        profile.intrinsics,
+        K,
         profile.model,
         alpha=args.alpha,
         interpolation=INTERPOLATIONS[args.interpolation],

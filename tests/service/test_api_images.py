@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -208,3 +210,47 @@ def test_points_bad_bodies(client: TestClient, camera: str, unchanged: None, bod
             f"/cameras/{camera}/{route}", content=body, headers={"content-type": "application/json"}
         )
         assert_error(r, 422, "invalid_input")
+
+
+def test_undistort_of_a_resized_image_scales_the_profile_as_opencv_would(
+    client: TestClient, camera: str
+) -> None:
+    """A 320x240 image of the 640x480 camera: corrected with the intrinsics scaled to it (the
+    maps' rule). Reference: OpenCV's own cv2.initUndistortRectifyMap with the camera matrix
+    scaled independently here ((u0 + 0.5) s - 0.5) and the r2r4 lens as (k1, k2, 0, 0, 0)."""
+    half = cv2.resize(raw_view(), (320, 240), interpolation=cv2.INTER_AREA)
+    r = client.post(
+        f"/cameras/{camera}/undistort", content=png(half), headers={"content-type": "image/png"}
+    )
+    assert r.status_code == 200, r.text
+    got = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_UNCHANGED)
+    K = boards.K_TRUE
+    s = 0.5
+    scaled = np.array(
+        [
+            [K.alpha * s, K.gamma * s, (K.u0 + 0.5) * s - 0.5],
+            [0, K.beta * s, (K.v0 + 0.5) * s - 0.5],
+            [0, 0, 1],
+        ]
+    )
+    np.testing.assert_allclose(
+        np.array(json.loads(r.headers["x-camera-matrix"])), scaled, atol=1e-9
+    )
+    dist = np.array([boards.LENS_TRUE.params["k1"], boards.LENS_TRUE.params["k2"], 0, 0, 0])
+    m1, m2 = cv2.initUndistortRectifyMap(scaled, dist, None, scaled, (320, 240), cv2.CV_32FC1)
+    want = cv2.remap(half, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    inner = (slice(8, -8), slice(8, -8))  # the border pixels depend on the last 1e-4 px
+    assert got.shape == want.shape
+    assert np.abs(got[inner].astype(int) - want[inner].astype(int)).max() <= 1
+
+
+def test_undistort_of_another_aspect_ratio_is_refused(
+    client: TestClient, camera: str, unchanged: None
+) -> None:
+    """640x360 from a 640x480 camera is a crop, not a resize: scaling would be wrong."""
+    r = client.post(
+        f"/cameras/{camera}/undistort",
+        content=png(np.zeros((360, 640), np.uint8)),
+        headers={"content-type": "image/png"},
+    )
+    assert_error(r, 422, "invalid_input", "640x360", "not a uniform resize", "640x480")

@@ -273,3 +273,26 @@ def test_points_rejects_bad_input(
 ) -> None:
     assert run(["points", str(profile)], stdin, monkeypatch) == 2
     assert message in capsys.readouterr().err
+
+
+def test_image_of_another_size_is_corrected_with_the_scaled_profile(
+    profile: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A 1280x960 image of the 640x480 camera: corrected with the intrinsics scaled to it, the
+    reference built here from the hand-scaled matrix ((u0 + 0.5) s - 0.5); another aspect
+    ratio and a --size other than the image's are refused."""
+    image = (np.random.default_rng(3).random((960, 1280)) * 250).astype(np.uint8)
+    src, dst = tmp_path / "big.png", tmp_path / "out.png"
+    cv2.imwrite(str(src), image)
+    assert run(["image", str(profile), str(src), str(dst), "--size", "1280x960"]) == 0
+    assert "scaled" in capsys.readouterr().err
+    scaled = Intrinsics(2 * K.alpha, 0.0, 2 * K.beta, 2 * K.u0 + 0.5, 2 * K.v0 + 0.5)
+    t = build_maps(scaled, LENS, (1280, 960))
+    want = cv2.remap(image, t.map1, t.map2, cv2.INTER_LINEAR)
+    np.testing.assert_array_equal(cv2.imread(str(dst), cv2.IMREAD_UNCHANGED), want)
+    assert run(["image", str(profile), str(src), str(dst), "--size", "640x480"]) == 2
+    assert "1280x960" in capsys.readouterr().err
+    wide = tmp_path / "wide.png"
+    cv2.imwrite(str(wide), np.zeros((360, 640), np.uint8))
+    assert run(["image", str(profile), str(wide), str(dst)]) == 2
+    assert "not a uniform resize" in capsys.readouterr().err
