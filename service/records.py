@@ -67,6 +67,8 @@ class ProfileVersion:
     active: bool
     #: the version that was active when this one was added
     previous_version: int | None = None
+    #: made by a calibration the quality gate rejected (activated only with force)
+    rejected: bool = False
 
 
 @dataclass(frozen=True)

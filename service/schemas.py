@@ -63,6 +63,11 @@ class ProfileVersionPublic(BaseModel):
     previous_version: int | None = Field(
         None, description="the version that was active when this one was added"
     )
+    rejected: bool = Field(
+        False,
+        description="made by a calibration the quality gate rejected: stored for inspection, "
+        "activated only with force",
+    )
 
 
 class ActivateRequest(BaseModel):

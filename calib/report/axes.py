@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.camera import FloatArray
 
@@ -44,11 +45,36 @@ def heatmap_grid(size: tuple[int, int]) -> tuple[int, int]:
     return HEATMAP_COLUMNS, max(2, round(HEATMAP_COLUMNS * h / w))
 
 
-def heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> Any:
+#: The lowest top of a heatmap's colour scale (px): below a hundredth of a pixel everything is
+#: one colour, so two identical calibrations do not draw rings of 1e-13 px rounding noise.
+SCALE_FLOOR_PX = 0.01
+
+
+def colour_top(values: FloatArray, focus: NDArray[np.bool_] | None = None) -> float:
+    """The top of a heatmap's linear colour scale (px), from 0.
+
+    The largest finite value where ``focus`` is set (the region the data cover: the image
+    corners, extrapolated, would otherwise take the whole scale and leave the data region one
+    colour), or over every value without a focus; at least :data:`SCALE_FLOOR_PX`.
+    """
+    finite = np.isfinite(values)
+    inside = finite & focus if focus is not None and (finite & focus).any() else finite
+    top = float(np.max(values[inside])) if inside.any() else 0.0
+    return max(top, SCALE_FLOOR_PX)
+
+
+def heatmap(
+    ax: Axes,
+    values: FloatArray,
+    size: tuple[int, int],
+    cmap: str,
+    focus: NDArray[np.bool_] | None = None,
+) -> Any:
     """Draw ``values`` ``(R, C)`` over the image's pixel axes; NaN left blank.
 
     The values lie on a grid spanning the image (pixel centres (0, 0) to
-    (w - 1, h - 1)).
+    (w - 1, h - 1)). The colour scale runs from 0 to :func:`colour_top` of ``focus``;
+    values above it saturate (:func:`colour_bar` draws the arrow that says so).
     """
     w, h = size
     rows, cols = values.shape
@@ -59,9 +85,24 @@ def heatmap(ax: Axes, values: FloatArray, size: tuple[int, int], cmap: str) -> A
         cmap=cmap,
         interpolation="bilinear",
         vmin=0.0,
+        vmax=colour_top(values, focus),
     )
     image_axes(ax, size)
     return im
+
+
+def colour_bar(fig: Any, ax: Axes, im: Any, values: FloatArray, label: str) -> None:
+    """The heatmap's colour bar, with an arrow when values beyond its top saturate."""
+    beyond = bool(np.nanmax(values, initial=0.0) > im.norm.vmax)
+    extra = " (beyond the arrow: brighter values saturate)" if beyond else ""
+    fig.colorbar(
+        im,
+        ax=ax,
+        fraction=0.035,
+        pad=0.02,
+        label=label + extra,
+        extend="max" if beyond else "neither",
+    )
 
 
 def outline(ax: Axes, polygon: FloatArray, label: str) -> None:

@@ -220,8 +220,9 @@ def _lines_figure(ctx: Context) -> Figure:
             ax.plot(line[:, 0], line[:, 1], color="#BBBBBB", lw=0.8)
         for line in shown:
             ax.plot(line[:, 0], line[:, 1], color=fit.colour, lw=1.0)
+        against = "deviation" if ctx.truth is not None else f"vs {ref_name}"
         ax.set_title(
-            f"{fit.name}\ndeviation {px_label(numbers['max_deviation_px'])}, "
+            f"{fit.name}\n{against} {px_label(numbers['max_deviation_px'])}, "
             f"bow {px_label(numbers['max_bow_px'])}",
             fontsize=9,
         )
@@ -229,12 +230,21 @@ def _lines_figure(ctx: Context) -> Figure:
         image_axes(ax, ctx.size)
     for ax in axes_list[1 + len(backs) :]:
         ax.set_visible(False)
-    if backs:
+    if backs and ctx.truth is not None:
         caption = (
             f"A grid of straight lines is distorted by {ref_name} and undistorted by each fit "
             f"(its own intrinsics and lens); the error is drawn magnified {times_label(mag)}. "
             "Deviation: largest distance from the true line; bow: from the best straight "
             "line through the result (px)."
+        )
+    elif backs:
+        caption = (
+            "No true lens is known here: a grid of straight lines is imaged through the "
+            f"chosen fit, {ref_name}, and undistorted by each other fit (its own intrinsics "
+            f"and lens), drawn magnified {times_label(mag)}. The figures are how far each "
+            f"model disagrees with {ref_name} (largest distance, and bow from the best straight "
+            "line, px), not errors: which one is right is not shown here. Near the corners, "
+            "beyond the data, the models extrapolate and disagree most."
         )
     else:
         caption = (

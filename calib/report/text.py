@@ -61,11 +61,28 @@ def summary(ctx: Context) -> list[tuple[str, str]]:
         rows.append(
             (
                 "optimiser",
-                f"{'converged' if c.success else 'NOT converged'}: {c.message} "
+                f"{'converged' if c.success else 'NOT converged'}: {stop_reason(c.status)} "
                 f"({c.nfev} evaluations, {c.seconds:.2f} s)",
             )
         )
     return rows
+
+
+#: Why the refinement stopped, in words, by scipy.optimize.least_squares' status code (the
+#: solver's own message names tolerances and conditions, not what they mean for the fit).
+STOP_REASONS = {
+    -1: "the solver was given improper input",
+    0: "stopped at the cap on evaluations before settling",
+    1: "the gradient vanished (gtol): at an optimum",
+    2: "the cost stopped decreasing (ftol): at an optimum",
+    3: "the parameters stopped moving (xtol): at an optimum",
+    4: "the cost and the parameters both settled (ftol, xtol): at an optimum",
+}
+
+
+def stop_reason(status: int) -> str:
+    """Why the refinement stopped, in words (:data:`STOP_REASONS`)."""
+    return STOP_REASONS.get(status, f"solver status {status}")
 
 
 def _model_text(name: str, model: LensModel) -> str:
@@ -111,7 +128,7 @@ def warnings(ctx: Context) -> list[str]:
             "it is drawn beside the profile, but the residuals shown cannot be the profile's."
         )
     if res is not None and not res.convergence.success:
-        out.append(f"The optimiser did not converge: {res.convergence.message}")
+        out.append(f"The optimiser did not converge: {stop_reason(res.convergence.status)}.")
     if ctx.r_points is not None and ctx.r_points < 0.7 * ctx.r_corner:
         out.append(
             f"The calibration points reach only {100 * ctx.r_points / ctx.r_corner:.0f}% of the "

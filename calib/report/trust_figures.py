@@ -15,6 +15,7 @@ from calib.checks.diff import ProjectionDiff, projection_diff
 from calib.checks.uncertainty import uncertainty_grid
 from calib.report.axes import (
     DRAWING,
+    colour_bar,
     heatmap,
     heatmap_grid,
     new_figure,
@@ -48,8 +49,8 @@ def uncertainty_figure(ctx: Context) -> Figure | None:
     s = grid.summary()
     w, h = ctx.size
     fig, (ax,) = new_figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
-    im = heatmap(ax, grid.sigma, ctx.size, "magma_r")
-    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="1σ uncertainty, worst direction (px)")
+    im = heatmap(ax, grid.sigma, ctx.size, "magma_r", grid.covered)
+    colour_bar(fig, ax, im, grid.sigma, "1σ uncertainty, worst direction (px)")
     if ctx.views is not None:
         uv = np.concatenate([v.image_points for v in ctx.views])
         ax.scatter(uv[:, 0], uv[:, 1], s=2, color="#1f77b4", label="corners")
@@ -99,8 +100,8 @@ def diff_png(diff: ProjectionDiff) -> bytes:
 def _diff_png(diff: ProjectionDiff) -> bytes:
     w, h = diff.size
     fig, (ax,) = new_figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
-    im = heatmap(ax, diff.difference, diff.size, "viridis")
-    fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="projection difference (px)")
+    im = heatmap(ax, diff.difference, diff.size, "viridis", diff.covered)
+    colour_bar(fig, ax, im, diff.difference, "projection difference (px)")
     if diff.covered.any():
         ax.contour(
             diff.pixels[..., 0],

@@ -110,29 +110,48 @@ def get_profile(
     status_code=201,
     dependencies=[body_limit("max_document_bytes")],
     openapi_extra={"requestBody": {"required": True, **_PROFILE_BODY}},
-    responses={**ERRORS, 413: {"model": ErrorBody}},
+    responses={
+        **ERRORS,
+        200: {
+            "model": ProfileVersionPublic,
+            "description": "the camera already has a version with this very profile: that "
+            "version, made active (no new version)",
+        },
+        409: {"model": ErrorBody},
+        413: {"model": ErrorBody},
+    },
 )
 async def put_profile(
     camera_id: CameraPath,
     request: Request,
+    response: Response,
     store: StoreDep,
     settings: SettingsDep,
     format: Annotated[ProfileFormat | None, Query(description="default: detected")] = None,
 ) -> ProfileVersionPublic:
-    """Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version."""
+    """Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+
+    The same profile imported again is not a new version: the answer is 200 with the
+    version that holds it, made active (201 for a new version)."""
     body = await request.body()
     if not body.strip():
         raise UnprocessableError("the request body is empty; send a profile document")
     fmt = format or detect_format(body)
-    return await run_in_threadpool(_import, store, camera_id, fmt, body, settings.max_image_pixels)
+    version, created = await run_in_threadpool(
+        _import, store, camera_id, fmt, body, settings.max_image_pixels
+    )
+    if not created:
+        response.status_code = 200
+    return version
 
 
 def _import(
     store: Store, camera_id: str, fmt: str, body: bytes, max_pixels: int
-) -> ProfileVersionPublic:
+) -> tuple[ProfileVersionPublic, bool]:
     profile = read_profile(body, fmt)
     check_profile(profile, max_pixels, max_side=MAX_SIDE)
-    return version_public(store.add_profile_version(camera_id, profile.to_json(), "import"))
+    version, created = store.import_profile_version(camera_id, profile.to_json())
+    return version_public(version), created
 
 
 @router.get("/versions", responses=ERRORS)

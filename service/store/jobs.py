@@ -215,15 +215,17 @@ class Jobs(StoreBase):
             )
 
     def list_calibrations(
-        self, camera_id: str, limit: int | None = None, offset: int = 0
+        self, camera_id: str, limit: int | None = None, offset: int = 0, newest_first: bool = False
     ) -> list[Job]:
-        """The camera's calibrations, oldest first (``limit`` of them from ``offset``)."""
+        """The camera's calibrations, oldest (or newest) first (``limit`` of them from
+        ``offset``)."""
+        order = (CalibrationRow.created_at, CalibrationRow.id)
         with self._read() as s:
             camera_row(s, camera_id)
             ids = s.scalars(
                 select(CalibrationRow.id)
                 .where(CalibrationRow.camera_id == camera_id, CalibrationRow.kind == CALIBRATION)
-                .order_by(CalibrationRow.created_at, CalibrationRow.id)
+                .order_by(*(c.desc() for c in order) if newest_first else order)
                 .limit(limit)
                 .offset(offset)
             ).all()

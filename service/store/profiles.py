@@ -55,7 +55,9 @@ _ACTIVE_PROFILE = _profile_query(CameraRow.active_version)
 _PROFILE_VERSION = _profile_query(bindparam("version"))
 
 
-def version_record(row: ProfileVersionRow | Row[Any], active: int | None) -> ProfileVersion:
+def version_record(
+    row: ProfileVersionRow | Row[Any], active: int | None, rejected: bool = False
+) -> ProfileVersion:
     """The public record of a version from its ORM row or a row of its columns."""
     return ProfileVersion(
         row.camera_id,
@@ -67,7 +69,26 @@ def version_record(row: ProfileVersionRow | Row[Any], active: int | None) -> Pro
         aware(row.created_at),
         row.version == active,
         row.previous_version,
+        rejected,
     )
+
+
+def _rejected_by(s: Session, row: ProfileVersionRow) -> CalibrationRow | None:
+    """The calibration the quality gate rejected that made this version, if one did."""
+    if row.calibration_id is None:
+        return None
+    job = s.get(CalibrationRow, row.calibration_id)
+    return job if job is not None and job.status == REJECTED else None
+
+
+def _refuse_rejected(s: Session, row: ProfileVersionRow) -> None:
+    job = _rejected_by(s, row)
+    if job is not None:
+        raise ConflictError(
+            f"profile version {row.version} comes from calibration {job.id}, which "
+            f"the quality gate rejected ({job.error}); activate it with force "
+            "to serve it anyway"
+        )
 
 
 def insert_version(
@@ -199,7 +220,16 @@ class Profiles(StoreBase):
                 .limit(limit)
                 .offset(offset)
             ).all()
-            return [version_record(r, camera.active_version) for r in rows]
+            rejected = set(
+                s.scalars(
+                    select(CalibrationRow.id)
+                    .where(CalibrationRow.camera_id == camera_id)
+                    .where(CalibrationRow.status == REJECTED)
+                ).all()
+            )
+            return [
+                version_record(r, camera.active_version, r.calibration_id in rejected) for r in rows
+            ]
 
     def activate(self, camera_id: str, version: int, force: bool = False) -> ProfileVersion:
         """Make ``version`` the active one; a version of a rejected calibration only
@@ -209,13 +239,30 @@ class Profiles(StoreBase):
             row = s.get(ProfileVersionRow, (camera_id, version))
             if row is None:
                 raise NotFoundError(f"camera {camera_id!r} has no profile version {version}")
-            if not force and row.calibration_id is not None:
-                job = s.get(CalibrationRow, row.calibration_id)
-                if job is not None and job.status == REJECTED:
-                    raise ConflictError(
-                        f"profile version {version} comes from calibration {job.id}, which "
-                        f"the quality gate rejected ({job.error}); activate it with force "
-                        "to serve it anyway"
-                    )
+            if not force:
+                _refuse_rejected(s, row)
             camera.active_version = version
-            return version_record(row, version)
+            return version_record(row, version, _rejected_by(s, row) is not None)
+
+    def import_profile_version(self, camera_id: str, document: str) -> tuple[ProfileVersion, bool]:
+        """Store an imported ``document`` as the active version, unless the camera has a
+        version with this very document: that one is made active instead (a version of a
+        rejected calibration is not: ConflictError). Returns ``(version, created)``."""
+
+        def run(s: Session) -> tuple[ProfileVersionRow, bool]:
+            camera = camera_row(s, camera_id, lock=True)
+            same = s.scalars(
+                select(ProfileVersionRow)
+                .where(ProfileVersionRow.camera_id == camera_id)
+                .where(ProfileVersionRow.sha256 == sha256_hex(document.encode()))
+                .order_by(ProfileVersionRow.version.desc())
+                .limit(1)
+            ).first()
+            if same is None:
+                return insert_version(s, camera_id, document, "import", None), True
+            _refuse_rejected(s, same)
+            camera.active_version = same.version
+            return same, False
+
+        row, created = self._transact(run)
+        return version_record(row, row.version), created

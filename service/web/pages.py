@@ -26,16 +26,18 @@ from service.auth import Tokens
 from service.deps import MapsDep, SettingsDep, StoreDep
 from service.diffs import version_diff
 from service.errors import NotFoundError
+from service.handlers import public_detail
 from service.maps_service import MapsService
-from service.records import Camera, ProfileVersion, StoredVerification
+from service.records import Camera, Job, ProfileVersion, StoredVerification
 from service.settings import Settings
 from service.web import render
 
 router = APIRouter(include_in_schema=False, dependencies=[WEB_PAGE])
 
-#: The camera page lists this many drift checks and version differences at most.
+#: The camera page lists this many drift checks, version differences and calibrations at most.
 MAX_CHECKS_SHOWN = 20
 MAX_DIFFS_SHOWN = 20
+MAX_JOBS_SHOWN = 10
 
 #: The model choices of the upload form, the default first.
 MODEL_CHOICES = tuple(model_key_choices())
@@ -64,12 +66,17 @@ def _camera_url(camera_id: str) -> str:
 
 @router.get("/", response_class=HTMLResponse)
 def cameras_page(store: StoreDep, settings: SettingsDep) -> HTMLResponse:
-    """Every camera with its active version, model and RMS."""
+    """Every camera with its active version (model, RMS, the quality gate's verdict, when it
+    was made) and its last drift check."""
     cameras = []
     for camera in store.list_cameras():
-        model, rms = "–", "–"
+        model, rms, created = "–", "–", "–"
+        verdict: dict[str, Any] = {"status": "–", "reasons": []}
         if camera.active_version is not None:
-            model, rms = _quality(store.get_profile(camera.id).document)
+            active = store.get_profile(camera.id)
+            model, rms = _quality(active.document)
+            verdict, created = _verdict_of(active.document), f"{active.created_at:%Y-%m-%d %H:%M}"
+        checks = store.list_verifications(camera.id, 1)
         cameras.append(
             {
                 "id": camera.id,
@@ -78,6 +85,9 @@ def cameras_page(store: StoreDep, settings: SettingsDep) -> HTMLResponse:
                 "active_version": camera.active_version or "–",
                 "model": model,
                 "rms": rms,
+                "verdict": verdict["status"],
+                "created": created,
+                "check": _check_row(checks[0]) if checks else None,
                 "versions": camera.versions,
             }
         )
@@ -112,6 +122,10 @@ def camera_page(
         changes=changes,
         heatmap_query=heatmap_query,
         checks=[_check_row(c) for c in store.list_verifications(camera_id, MAX_CHECKS_SHOWN)],
+        jobs=[
+            _job_row(j)
+            for j in store.list_calibrations(camera_id, MAX_JOBS_SHOWN, newest_first=True)
+        ],
         models=MODEL_CHOICES,
         targets=TARGETS,
         dictionaries=DICTIONARIES,
@@ -137,6 +151,7 @@ def _version_row(v: ProfileVersion) -> dict[str, Any]:
         "verdict": _verdict_of(v.document),
         "version": v.version,
         "active": v.active,
+        "rejected": v.rejected,
         "created": f"{v.created_at:%Y-%m-%d %H:%M:%S}",
         "source": v.source,
         "model": model,
@@ -150,15 +165,18 @@ def _changes(
     camera: Camera, versions: list[ProfileVersion], maps: MapsService
 ) -> tuple[list[dict[str, Any]], str]:
     """Each version's projection difference to the version it replaced (newest first), and
-    the query of the newest one's heatmap."""
+    the query of the heatmap of the newest one the quality gate did not reject (a rejected
+    version never replaced anything on the line)."""
     rows: list[dict[str, Any]] = []
     newest: ProfileVersion | None = None
     for v in reversed(versions[-MAX_DIFFS_SHOWN:]):
         if v.previous_version is None:
             continue
-        newest = newest or v
+        if not v.rejected:
+            newest = newest or v
         row: dict[str, Any] = {
             "version": v.version,
+            "rejected": v.rejected,
             "previous": v.previous_version,
             "query": urlencode({"from": v.previous_version, "to": v.version}),
             "error": None,
@@ -184,6 +202,19 @@ def _changes(
 
 def _px_cell(value: float | None) -> str:
     return "–" if value is None else f"{value:.3g} px"
+
+
+def _job_row(job: Job) -> dict[str, Any]:
+    """A calibration job of the camera page (a failed one stays listed with its error)."""
+    return {
+        "id": job.id,
+        "created": f"{job.created_at:%Y-%m-%d %H:%M:%S}",
+        "status": job.status,
+        "model": job.options.get("model", "?"),
+        "inputs": len(job.inputs),
+        "version": job.profile_version or "–",
+        "error": None if job.error is None else public_detail(job.error),
+    }
 
 
 def _check_row(c: StoredVerification) -> dict[str, Any]:

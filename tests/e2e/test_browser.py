@@ -145,7 +145,13 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     page.goto(server.url + "/")
     cells = page.locator("#cameras tbody tr", has_text=CAM).locator("td").all_inner_texts()
     quality = httpx.get(f"{server.url}/cameras/{CAM}/profile", timeout=60).json()["quality"]
-    assert cells == [CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}", "1"]
+    version = httpx.get(f"{server.url}/cameras/{CAM}/profile/versions", timeout=60).json()[0]
+    made = version["created_at"][:16].replace("T", " ")
+    verdict = quality["verdict"]["status"]
+    assert cells == [
+        *[CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}"],
+        *[verdict, made, "none", "1"],  # the gate's verdict, when it was made, no drift check
+    ]
     page.screenshot(path=str(ARTIFACTS / "cameras.png"))
 
     # the report: every plot rendered; keep a screenshot
@@ -188,10 +194,26 @@ def test_a_rejected_job_shows_its_reasons(server: Server, browser: Browser) -> N
     assert failures, job["verdict"]
     shown = page.locator("#job-reasons li.verdict-fail").all_inner_texts()
     assert shown == [f"fail: {r['message']}" for r in failures]
+    # the status line does not repeat the reasons the list shows
+    status = page.locator("#job-status").inner_text()
+    assert status.startswith("rejected by the quality gate: profile version 1")
+    assert all(r["message"] not in status for r in failures)
+    # the versions table was redrawn without a reload: the rejected version, activated only
+    # when the operator confirms it
+    row = page.locator("#version-1")
+    row.wait_for(timeout=60_000)
+    assert "rejected" in row.inner_text()
+    assert row.locator("button[data-force=true]").inner_text() == "activate anyway"
     # stored for inspection, never served
     camera = httpx.get(f"{server.url}/cameras/dup-cam", timeout=60).json()
     assert camera["active_version"] is None, camera
     assert httpx.get(f"{server.url}/cameras/dup-cam/maps", timeout=60).status_code == 404
+    # after a reload the job is still listed, with its state and error
+    page.reload()
+    assert "rejected" in page.locator(f"#job-{listed['id']}").inner_text()
+    page.once("dialog", lambda dialog: dialog.dismiss())  # the operator declines
+    page.click("#version-1 button[data-force=true]")
+    assert httpx.get(f"{server.url}/cameras/dup-cam", timeout=60).json()["active_version"] is None
     assert console.errors == []
 
 

@@ -51,19 +51,40 @@ def test_profile_exports_to_opencv_and_ros(client: TestClient, camera: str, tmp_
 
 
 def test_profile_imports_opencv_and_ros_as_new_versions(client: TestClient, camera: str) -> None:
+    other = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.1, "k2": 0.01}), boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=other.to_json())  # version 2, active
     for fmt in ("opencv-yaml", "ros-yaml"):
         text = client.get(
             f"/cameras/{camera}/profile", params={"format": fmt, "version": 1}
         ).content
         r = client.put(f"/cameras/{camera}/profile", content=text)
-        assert r.status_code == 201, r.text
         got = Profile.from_json(client.get(f"/cameras/{camera}/profile").content)
         assert (got.intrinsics, got.model.to_dict(), got.image_size) == (
             boards.K_TRUE,
             boards.LENS_TRUE.to_dict(),
             boards.SIZE,
         )
-    assert client.get(f"/cameras/{camera}").json()["active_version"] == 3
+        # the YAML of version 1 holds version 1's very profile: that version, made active
+        assert (r.status_code, r.json()["version"], r.json()["active"]) == (200, 1, True), r.text
+        client.post(f"/cameras/{camera}/profile/activate", json={"version": 2})
+    assert len(client.get(f"/cameras/{camera}/profile/versions").json()) == 2
+
+
+def test_the_same_profile_imported_twice_is_one_version(client: TestClient, camera: str) -> None:
+    """201 for a new document, 200 with the existing version for the same one (compared
+    here by the versions list and the stored sha256 of what was sent)."""
+    other = Profile(boards.K_TRUE, make_model("r1r2", {"k1": -0.05, "k2": -0.1}), boards.SIZE)
+    yaml_text = yaml.safe_dump(
+        {"image_width": 640, "image_height": 480, "camera_name": "x"}
+    )  # not a calibration: refused, and no version either
+    assert client.put(f"/cameras/{camera}/profile", content=yaml_text).status_code == 422
+    first = client.put(f"/cameras/{camera}/profile", content=other.to_json())
+    again = client.put(f"/cameras/{camera}/profile", content=other.to_json())
+    assert (first.status_code, again.status_code) == (201, 200)
+    assert again.json() == first.json()
+    versions = client.get(f"/cameras/{camera}/profile/versions").json()
+    assert [v["version"] for v in versions] == [1, 2]
+    assert [v["rejected"] for v in versions] == [False, False]
 
 
 def test_piecewise_cannot_be_exported_to_yaml(client: TestClient, camera: str) -> None:

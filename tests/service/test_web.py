@@ -13,9 +13,12 @@ import pytest
 from fastapi.testclient import TestClient
 
 from calib.calibration import ModelComparison, calibrate_images
+from calib.models import make_model
+from calib.profiles import Profile
 from calib.report import make_report
 from calib.targets import ChessboardTarget, decode_image
 from service.cli import main
+from tests.service.test_checks import _points_json
 from tests.support import boards
 from tests.support.service import assert_error, make_settings, wait_job
 
@@ -52,14 +55,18 @@ def test_cameras_page_lists_active_version_model_and_rms(imported: TestClient) -
     page = r.text
     row = re.search(rf'<tr><td><a href="/ui/cameras/{CAM}">{CAM}</a></td>(.*?)</tr>', page)
     assert row is not None
-    cells = re.findall(r"<td>(.*?)</td>", row.group(1))
-    assert cells == ["line 3 &lt;left&gt;", "1", "r2r4", "–", "1"]  # imported: no RMS
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row.group(1))
+    made = imported.get(f"/cameras/{CAM}/profile/versions").json()[0]["created_at"]
+    # imported: no RMS, no verdict of the gate; when it was made; no drift check yet
+    when = made[:16].replace("T", " ")
+    assert cells == ["line 3 &lt;left&gt;", "1", "r2r4", "–", "–", when, "none", "1"]
     assert '<a href="/ui/cameras/spare">spare</a></td><td></td><td>–</td>' in page
     assert 'id="new-camera"' in page
 
 
 def test_camera_page_has_versions_report_maps_and_upload_form(imported: TestClient) -> None:
-    imported.put(f"/cameras/{CAM}/profile", content=boards.true_profile().to_json())
+    other = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.1, "k2": 0.0}), boards.SIZE)
+    imported.put(f"/cameras/{CAM}/profile", content=other.to_json())
     page = imported.get(f"/ui/cameras/{CAM}").text
     assert '<tr class="active" id="version-2">' in page
     assert 'data-activate="1"' in page and 'data-activate="2"' not in page
@@ -165,3 +172,49 @@ def test_cli_report_needs_pattern_with_images(
     assert main(["report", str(profile), "--images", "a.png", "-o", str(tmp_path / "r.html")]) == 2
     assert "--pattern" in capsys.readouterr().err
     assert not (tmp_path / "r.html").exists()
+
+
+def test_rejected_and_failed_calibrations_stay_on_the_page(imported: TestClient) -> None:
+    """Three copies of one board (the gate rejects the fit) and three blank images (the job
+    fails): after a reload both jobs are listed with their state and error, the rejected
+    version is marked and offers only a forced activation, the headline heatmap is not the
+    rejected one, and the cameras page shows the last drift check."""
+    other = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.1, "k2": 0.0}), boards.SIZE)
+    imported.put(f"/cameras/{CAM}/profile", content=other.to_json())  # version 2, active
+    (_, data), blank = (
+        boards.board_pngs()[0],
+        cv2.imencode(".png", np.full((480, 640), 200, np.uint8))[1],
+    )
+    form = {"pattern": "9x6", "square_size": "1", "model": "r2r4"}
+    ids = {}
+    for kind, images in (
+        ("rejected", [(f"copy{i}.png", data) for i in range(3)]),
+        ("failed", [(f"blank{i}.png", blank.tobytes()) for i in range(3)]),
+    ):
+        uploads = [("images", (n, b, "image/png")) for n, b in images]
+        r = imported.post(f"/cameras/{CAM}/calibrations", files=uploads, data=form)
+        ids[kind] = wait_job(imported.get, r.json()["calibration_id"])
+        assert ids[kind]["status"] == kind, ids[kind]
+    page = imported.get(f"/ui/cameras/{CAM}").text
+    for kind, job in ids.items():
+        row = re.search(rf'<tr class="{kind}" id="job-{job["id"]}">(.*?)</tr>', page)
+        assert row is not None, kind
+    assert "need at least 3 images" in page  # the failed job's error
+    versions = imported.get(f"/cameras/{CAM}/profile/versions").json()
+    assert [v["rejected"] for v in versions] == [False, False, True]
+    row3 = re.search(r'<tr id="version-3">(.*?)</tr>', page, re.S)
+    assert row3 is not None and 'data-force="true"' in row3.group(1)
+    assert ">activate anyway</button>" in row3.group(1)
+    assert (
+        'data-activate="1"' in page
+        and 'data-force="true"' not in page.split('id="version-1"')[1].split("</tr>")[0]
+    )
+    # the headline heatmap: 1 -> 2, the newest change that went live, not 2 -> 3
+    assert f'src="/cameras/{CAM}/diff/heatmap?from=1&amp;to=2"' in page
+    assert re.search(r'id="change-3"><td>2 → 3 <span class="verdict-fail">\(rejected\)', page)
+    # the cameras page: the last drift check
+    points = {"points": ("p.json", _points_json(), "application/json")}
+    check = imported.post(f"/cameras/{CAM}/verify", files=points).json()
+    front = imported.get("/").text
+    assert f'<span class="{check["verdict"]}">{check["verdict"]}</span>' in front
+    assert "(v2, RMS" in front

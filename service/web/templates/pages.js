@@ -23,16 +23,30 @@ if (newCamera) {
     else { status.className = "error"; status.textContent = await errorText(response); }
   });
 }
-for (const button of document.querySelectorAll("button[data-activate]")) {
-  button.addEventListener("click", async () => {
-    const response = await fetch(button.dataset.url, {
-      method: "POST",
-      headers: {"Content-Type": "application/json", ...authHeaders()},
-      body: JSON.stringify({version: Number(button.dataset.activate)}),
-    });
-    if (response.ok) { location.reload(); }
-    else { button.insertAdjacentText("afterend", " " + await errorText(response)); }
+// Activate a version (delegated: the versions table is redrawn after a job). A version the
+// quality gate rejected is activated only after the operator confirms it (force).
+document.addEventListener("click", async (event) => {
+  const button = event.target.closest("button[data-activate]");
+  if (!button) { return; }
+  const force = button.dataset.force === "true";
+  if (force && !confirm("The quality gate rejected version " + button.dataset.activate +
+                        ". Serve it to the line anyway?")) { return; }
+  const response = await fetch(button.dataset.url, {
+    method: "POST",
+    headers: {"Content-Type": "application/json", ...authHeaders()},
+    body: JSON.stringify({version: Number(button.dataset.activate), force: force}),
   });
+  if (response.ok) { location.reload(); }
+  else { button.insertAdjacentText("afterend", " " + await errorText(response)); }
+});
+// Redraw the versions, changes and calibrations of this page from the server (after a job).
+async function refreshVersions() {
+  const response = await fetch(location.pathname, {headers: authHeaders()});
+  if (!response.ok) { return; }
+  const page = new DOMParser().parseFromString(await response.text(), "text/html");
+  const fresh = page.getElementById("versions-part");
+  const part = document.getElementById("versions-part");
+  if (fresh && part) { part.replaceWith(fresh); }
 }
 const upload = document.getElementById("upload");
 if (upload) {
@@ -98,12 +112,22 @@ async function poll(cid) {
   showVerdict(job.verdict);
   status.className = job.status;
   if (job.status === "succeeded") {
-    status.textContent = "succeeded: profile version " + job.profile_version;
+    status.textContent = "succeeded: profile version " + job.profile_version + " is active";
     const link = document.createElement("a");
     link.href = location.pathname; link.textContent = " show it"; link.id = "job-done";
     status.append(link);
+    status.dataset.done = "true";
+    refreshVersions();
+  } else if (job.status === "rejected") {
+    // the reasons are listed once, below, by showVerdict
+    status.textContent = "rejected by the quality gate: profile version " + job.profile_version +
+      " is stored for inspection, not activated";
+    status.dataset.done = "true";
+    refreshVersions();
   } else if (job.status !== "queued" && job.status !== "running") {
-    status.textContent = job.status + ": " + job.error;  // failed, rejected, cancelled
+    status.textContent = job.status + ": " + job.error;  // failed, cancelled
+    status.dataset.done = "true";
+    refreshVersions();  // the calibrations table keeps it after a reload
   } else {
     status.textContent = job.status;
     setTimeout(() => poll(cid), 500);

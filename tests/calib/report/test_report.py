@@ -245,3 +245,74 @@ def test_uncertainty_and_diff_figures() -> None:
     missing = dict(bare.missing)
     assert "covariance" in missing["Projection uncertainty"]
     assert "diff" not in [f.key for f in bare.figures]  # nothing to compare with
+
+
+def test_a_pass_beside_warnings_says_there_is_something_to_check() -> None:
+    """A profile whose data reach little of the image (the report's own rule: under 70 % of
+    the corner radius) passes the gate but has a warning: the banner must not say that every
+    check passed."""
+    cam = chessboard_camera(LENS, PATTERN, SQUARE, views=5)
+    result = calibrate(cam.views(0.1, np.random.default_rng(3)), cam.image_size, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    report = make_report(result.to_profile(), result=result)
+    page = report.html()
+    if report.warnings:
+        assert "every check passed" not in page
+        assert f"{len(report.warnings)} point" in page and "to check before use" in page
+    else:
+        assert "every check passed" in page
+
+
+def test_the_optimiser_row_says_why_it_stopped_in_words() -> None:
+    """Not scipy's termination text: the status code in words (calib.report.text.STOP_REASONS)."""
+    from calib.report.text import STOP_REASONS
+
+    result, _ = _comparison()
+    row = dict(_full_report().summary)["optimiser"]
+    status = result.best.convergence.status
+    assert STOP_REASONS[status] in row
+    assert result.best.convergence.message not in row
+
+
+def test_lines_without_a_truth_are_disagreement_not_error() -> None:
+    """Without the true lens the other fits are compared with the chosen one: the caption and
+    titles say so; with the truth the deviation is from the true lines."""
+    result, _ = _comparison()
+    alone = make_report(result.best.to_profile(), result=result).figure("lines").caption
+    assert "No true lens is known" in alone and "not errors" in alone
+    assert "true line" not in alone
+    truth = Profile(_camera().intrinsics, LENS, _camera().image_size)
+    judged = make_report(result.best.to_profile(), result=result, truth=truth)
+    assert "true line" in judged.figure("lines").caption
+
+
+def test_heatmap_scale_has_a_floor_and_follows_the_data_region() -> None:
+    """Identical calibrations (1e-13 px noise) draw one colour; a scale over the data region
+    is not set by the extrapolated corners (values computed here with numpy)."""
+    from calib.report.axes import SCALE_FLOOR_PX, colour_top
+
+    rng = np.random.default_rng(0)
+    noise = rng.random((12, 16)) * 1e-13
+    assert colour_top(noise) == SCALE_FLOOR_PX
+    values = rng.random((12, 16)) * 0.5
+    values[0, 0], values[-1, -1] = 60.0, np.nan  # a corner far outside the data
+    focus = np.zeros_like(values, dtype=bool)
+    focus[3:9, 4:12] = True
+    assert colour_top(values, focus) == float(values[3:9, 4:12].max())
+    assert colour_top(values) == 60.0
+
+
+def test_diff_heatmap_of_identical_profiles_is_one_colour() -> None:
+    """The PNG of a profile against itself: no rings (a 60x40 px patch in the middle of the
+    plotted image holds a single colour)."""
+    from calib.checks.diff import projection_diff
+    from calib.report.trust_figures import diff_png
+
+    result, _ = _comparison()
+    bare = result.best.to_profile()
+    bare = Profile(bare.intrinsics, bare.model, bare.image_size)  # no coverage: no contour
+    png = diff_png(projection_diff(bare, bare))
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    h, w = image.shape[:2]
+    patch = image[h // 2 - 20 : h // 2 + 20, w // 2 - 60 : w // 2]  # left of the colour bar
+    assert len(np.unique(patch.reshape(-1, 3), axis=0)) == 1
