@@ -8,6 +8,8 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# The service alone (what `make serve` needs): no test, lint or browser tools.
+SERVE_STAMP := $(VENV)/.installed-service
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
@@ -22,7 +24,15 @@ $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev]'
-	touch $(STAMP)
+	touch $(STAMP) $(SERVE_STAMP)
+
+# The service's venv: the project editable with the service (and PostgreSQL driver) only,
+# pinned by requirements.lock; the dev venv above holds it too.
+$(SERVE_STAMP): pyproject.toml requirements.lock
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[service,postgres]'
+	touch $(SERVE_STAMP)
 
 # Re-pin requirements.lock from a clean venv of the service's dependency set.
 lock:
@@ -49,7 +59,7 @@ pytest: $(STAMP)
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 # The service on http://$(HOST):$(PORT) (make serve PORT=8080 HOST=127.0.0.1), SQLite in ./data.
-serve: $(STAMP)
+serve: $(SERVE_STAMP)
 	$(BIN)/undistort serve --host $(HOST) --port $(PORT)
 
 # Benchmarks: ratios against OpenCV / in-process baselines, written to docs/benchmarks.md.

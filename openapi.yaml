@@ -264,6 +264,30 @@ paths:
           type: string
           default: json
           title: Format
+      - name: approximate
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
+            fitted over the valid image area (as `undistort export --approximate`); its deviation is in
+            X-Approximation-Max-Px / -RMS-Px'
+          default: false
+          title: Approximate
+        description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
+          fitted over the valid image area (as `undistort export --approximate`); its deviation is in
+          X-Approximation-Max-Px / -RMS-Px'
+      - name: max_deviation_px
+        in: query
+        required: false
+        schema:
+          type: number
+          maximum: 1000
+          exclusiveMinimum: 0
+          description: refuse an approximation deviating more (px)
+          default: 0.05
+          title: Max Deviation Px
+        description: refuse an approximation deviating more (px)
       - name: if-none-match
         in: header
         required: false
@@ -314,7 +338,12 @@ paths:
       tags:
       - profiles
       summary: Put Profile
-      description: Import a profile (our JSON, OpenCV or ROS YAML) as the camera's new active version.
+      description: 'Import a profile (our JSON, OpenCV or ROS YAML) as the camera''s new active version.
+
+
+        The same profile imported again is not a new version: the answer is 200 with the
+
+        version that holds it, made active (201 for a new version).'
       operationId: put_profile_cameras__camera_id__profile_put
       parameters:
       - name: camera_id
@@ -356,6 +385,19 @@ paths:
         '422':
           content: *id001
           description: Unprocessable Entity
+        '200':
+          description: 'the camera already has a version with this very profile: that version, made active
+            (no new version)'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProfileVersionPublic'
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
         '413':
           content: *id001
           description: Request Entity Too Large
@@ -1733,8 +1775,9 @@ paths:
         description: 'profile version (default: the active one)'
       responses:
         '200':
-          description: the corrected image, the profile's image size; X-Camera-Matrix (JSON rows) and
-            X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region
+          description: the corrected image, of the raw image's size (another size than the profile's scales
+            its intrinsics, as the maps' width and height; another aspect ratio is 422); X-Camera-Matrix
+            (JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region
           content:
             image/png:
               schema:
@@ -2915,6 +2958,12 @@ components:
           - type: 'null'
           title: Previous Version
           description: the version that was active when this one was added
+        rejected:
+          type: boolean
+          title: Rejected
+          description: 'made by a calibration the quality gate rejected: stored for inspection, activated
+            only with force'
+          default: false
       type: object
       required:
       - version

@@ -8,6 +8,7 @@ first, in page order, then every ``python`` block, on one server.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -55,6 +56,11 @@ def test_service_walkthrough_and_client_example(tmp_path: Path, workdir: Path) -
             assert run.returncode == 0, f"{page.name}:\n{run.stdout}{run.stderr}"
             out += run.stdout
         assert "succeeded 13 / 13" in out and "\n304\n" in out
+        # each step's output on lines of its own: the camera of step 1 is one JSON line
+        assert any(
+            line.startswith("{") and json.loads(line).get("id") == "line3-cam1"
+            for line in out.splitlines()
+        ), out[:500]
         assert "corrected (480, 640, 3)" in out
         with np.load(files / "maps.npz") as maps:
             assert maps["map1"].shape == (480, 640, 2)
