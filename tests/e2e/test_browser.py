@@ -220,8 +220,10 @@ def test_a_rejected_job_shows_its_reasons(server: Server, browser: Browser) -> N
 def test_activate_an_older_version(server: Server, browser: Browser) -> None:
     with httpx.Client(base_url=server.url, timeout=60) as client:
         client.post("/cameras", json={"id": "roll-back"})
-        for _ in range(2):
-            r = client.put("/cameras/roll-back/profile", content=boards.true_profile().to_json())
+        for n in range(2):
+            r = client.put(
+                "/cameras/roll-back/profile", content=boards.profile_variant(n).to_json()
+            )
             assert r.status_code == 201, r.text
     page = browser.new_page()
     console = Console(page)
@@ -247,13 +249,9 @@ def test_login_cookie_and_csrf_in_the_browser(tmp_path: Path, browser: Browser) 
             base_url=srv.url, timeout=60, headers={"Authorization": "Bearer w-token"}
         ) as c:
             c.post("/cameras", json={"id": "guarded"})
-            for _ in range(2):
-                assert (
-                    c.put(
-                        "/cameras/guarded/profile", content=boards.true_profile().to_json()
-                    ).status_code
-                    == 201
-                )
+            for n in range(2):
+                doc = boards.profile_variant(n).to_json()
+                assert c.put("/cameras/guarded/profile", content=doc).status_code == 201
         page = browser.new_page()
         page.goto(f"{srv.url}/ui/cameras/guarded")
         assert "/login" in page.url

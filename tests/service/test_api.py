@@ -234,9 +234,12 @@ def test_the_same_api_on_postgres(tmp_path: Path, pg_url: str) -> None:
             client.post("/cameras", json={"id": CAM, "description": "x" * 1000}).status_code == 201
         )
         assert_error(client.post("/cameras", json={"id": CAM}), 409, "conflict")
-        doc = boards.true_profile().to_json()
+        doc, other = (boards.profile_variant(n).to_json() for n in (0, 1))
         assert client.put(f"/cameras/{CAM}/profile", content=doc).json()["version"] == 1
-        assert client.put(f"/cameras/{CAM}/profile", content=doc).json()["version"] == 2
+        assert client.put(f"/cameras/{CAM}/profile", content=other).json()["version"] == 2
+        again = client.put(f"/cameras/{CAM}/profile", content=doc)  # one version per document
+        assert (again.status_code, again.json()["version"]) == (200, 1)
+        assert client.put(f"/cameras/{CAM}/profile", content=other).json()["version"] == 2
         assert (
             client.post(f"/cameras/{CAM}/profile/activate", json={"version": 1}).status_code == 200
         )

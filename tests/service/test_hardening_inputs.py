@@ -204,8 +204,8 @@ def test_lists_are_paginated_without_heavy_arrays(tmp_path: Path) -> None:
         rest = http.get("/cameras", params={"limit": 10, "offset": 4})
         assert [c["id"] for c in rest.json()] == ["cam-4"] and "link" not in rest.headers
         json_error(http.get("/cameras", params={"limit": 10**6}), 422, "invalid_input")
-        doc = boards.true_profile().to_json()
-        for _ in range(3):
+        for n in range(3):
+            doc = boards.profile_variant(n).to_json()
             assert http.put("/cameras/cam-0/profile", content=doc).status_code == 201
         page = http.get("/cameras/cam-0/profile/versions", params={"limit": 2, "offset": 1})
         assert [v["version"] for v in page.json()] == [2, 3]

@@ -44,6 +44,13 @@ def true_profile() -> Profile:
     return Profile(K_TRUE, LENS_TRUE, SIZE)
 
 
+def profile_variant(n: int) -> Profile:
+    """The true profile with k2 moved by ``n`` / 1000 (0: the true one): distinct documents,
+    so that each import is a version of its own (the same document twice is one version)."""
+    k1, k2 = LENS_TRUE.params["k1"], LENS_TRUE.params["k2"]
+    return Profile(K_TRUE, make_model("r2r4", {"k1": k1, "k2": k2 + n / 1000}), SIZE)
+
+
 def board_image(view: int) -> np.ndarray:
     """The grayscale photograph of pose ``view``."""
     return render_chessboards(camera(), PATTERN, SQUARE, views=[view])[0]
