@@ -56,10 +56,9 @@ def run_command_lines(page: Path, cwd: Path) -> str:
         )  # fmt: skip
         assert run.returncode == 0, f"{page.name}: {line}\n{run.stderr}"
         expected = EXPECTED.search(line)
-        if expected:
-            want = [float(v) for v in expected.group(1).split()]
-            got = [float(v) for v in run.stdout.split()]
-            assert got == pytest.approx(want, abs=1e-3), f"{page.name}: {line} printed {run.stdout}"
+        if expected:  # the page quotes what the command prints, digit for digit
+            want = expected.group(1).split()
+            assert run.stdout.split() == want, f"{page.name}: {line} printed {run.stdout}"
         out += run.stdout
     return out
 

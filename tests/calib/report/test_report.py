@@ -248,19 +248,19 @@ def test_uncertainty_and_diff_figures() -> None:
 
 
 def test_a_pass_beside_warnings_says_there_is_something_to_check() -> None:
-    """A profile whose data reach little of the image (the report's own rule: under 70 % of
-    the corner radius) passes the gate but has a warning: the banner must not say that every
-    check passed."""
-    cam = chessboard_camera(LENS, PATTERN, SQUARE, views=5)
-    result = calibrate(cam.views(0.1, np.random.default_rng(3)), cam.image_size, "r2r4")
-    assert isinstance(result, CalibrationResult)
-    report = make_report(result.to_profile(), result=result)
+    """A profile the gate passed (its quality records the verdict) whose lens folds inside
+    the image (a warning of the report): the banner must not say that every check passed."""
+    lens = make_model("r2r4", {"k1": -0.5, "k2": 0.0})  # turns over at r = 0.816 < the corners
+    passed = {"verdict": {"status": "pass", "reasons": []}}
+    wide = Intrinsics(300.0, 0.0, 300.0, 319.5, 239.5)
+    report = make_report(Profile(wide, lens, (640, 480), passed))
+    assert report.warnings, "the lens was meant to fold inside the image"
     page = report.html()
-    if report.warnings:
-        assert "every check passed" not in page
-        assert f"{len(report.warnings)} point" in page and "to check before use" in page
-    else:
-        assert "every check passed" in page
+    assert "Quality gate: PASS" in page and "every check passed" not in page
+    n = len(report.warnings)
+    assert f"{n} point{'s' if n > 1 else ''} below to check before use" in page
+    clean = make_report(Profile(_camera().intrinsics, LENS, _camera().image_size, passed))
+    assert not clean.warnings and "every check passed" in clean.html()
 
 
 def test_the_optimiser_row_says_why_it_stopped_in_words() -> None:
