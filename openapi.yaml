@@ -1570,7 +1570,9 @@ paths:
 
         A size other than the profile''s is the camera''s image resized to it (the
 
-        intrinsics are scaled; the lens model is unchanged).'
+        intrinsics are scaled; the lens model is unchanged); one of another aspect ratio
+
+        is answered with a ``Warning`` header.'
       operationId: get_maps_cameras__camera_id__maps_get
       parameters:
       - name: camera_id
@@ -1776,8 +1778,9 @@ paths:
       responses:
         '200':
           description: the corrected image, of the raw image's size (another size than the profile's scales
-            its intrinsics, as the maps' width and height; another aspect ratio is 422); X-Camera-Matrix
-            (JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region
+            its intrinsics, as the maps' width and height; another aspect ratio adds a Warning header);
+            X-Camera-Matrix (JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid
+            region
           content:
             image/png:
               schema:

@@ -162,27 +162,12 @@ class Profile:
         With the pixel-centre origin (docs/conventions.md) a resize by ``s`` maps
         ``u`` to ``(u + 0.5) s - 0.5``. The lens model, in normalized units, is unchanged.
 
-        Raises:
-            InvalidInputError: a size of another aspect ratio (beyond the rounding of a
-                whole pixel): that is a crop or another sensor mode far more often than an
-                anisotropic resize, and scaling would give a wrong camera silently.
+        A size of another aspect ratio is scaled too (an anisotropic resize); it is far more
+        often a crop or another sensor mode, which :meth:`resize_warning` says.
         """
         K = self.intrinsics
         if (width, height) == self.image_size:
             return K
-        if (
-            min(
-                abs(width - self.width * height / self.height),
-                abs(height - self.height * width / self.width),
-            )
-            > 1
-        ):
-            raise InvalidInputError(
-                f"{width}x{height} is not a uniform resize of the profile's "
-                f"{self.width}x{self.height} (x scaled by {width / self.width:.4g}, y by "
-                f"{height / self.height:.4g}): a crop or another sensor mode needs its own "
-                "calibration"
-            )
         sx, sy = width / self.width, height / self.height
         return Intrinsics(
             K.alpha * sx,
@@ -190,6 +175,21 @@ class Profile:
             K.beta * sy,
             (K.u0 + 0.5) * sx - 0.5,
             (K.v0 + 0.5) * sy - 0.5,
+        )
+
+    def resize_warning(self, width: int, height: int) -> str | None:
+        """What to tell a user asking for ``width x height`` of this camera, or None.
+
+        None for the profile's size or a uniform resize (to a pixel of rounding); else a
+        sentence saying that x and y are scaled differently.
+        """
+        w, h = self.image_size
+        if min(abs(width - w * height / h), abs(height - h * width / w)) <= 1:
+            return None
+        return (
+            f"{width}x{height} is not a uniform resize of the profile's {w}x{h} (x scaled by "
+            f"{width / w:.4g}, y by {height / h:.4g}): correct only for an image resized so; "
+            "a crop or another sensor mode needs its own calibration"
         )
 
     def to_dict(self) -> dict[str, Any]:

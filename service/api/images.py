@@ -13,7 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from calib.maps import INTERPOLATIONS, remap_image
 from calib.targets.images import decode_raw_image
 from service.api.maps import AlphaQuery
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep, SettingsDep
 from service.errors import UnprocessableError, UnsupportedMediaTypeError
@@ -75,7 +75,7 @@ async def _image_bytes(request: Request) -> tuple[bytes, str]:
             },
             "description": "the corrected image, of the raw image's size (another size than the "
             "profile's scales its intrinsics, as the maps' width and height; another aspect "
-            "ratio is 422); X-Camera-Matrix "
+            "ratio adds a Warning header); X-Camera-Matrix "
             "(JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region",
         },
         413: {"model": ErrorBody},
@@ -141,8 +141,7 @@ def _correct(
         raise UnprocessableError("the image is empty")
     check_image_pixels(data, name, max_pixels)
     image = decode_raw_image(data, name)
-    h, w = image.shape[:2]
-    profile.intrinsics_for(w, h)  # another size is scaled as the maps are; another aspect: 422
+    h, w = image.shape[:2]  # another size is scaled as the maps are (a Warning: another aspect)
     # float32 tables: cv2.remap then interpolates at full precision (with
     # fixed16 tables it rounds source positions to 1/32 pixel).
     cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", "float32"))
@@ -159,5 +158,5 @@ def _correct(
     ok, encoded = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), corrected, params)
     if not ok:
         raise UnprocessableError(f"the corrected image cannot be encoded as {fmt}")
-    frame = frame_headers(tables.camera_matrix, tables.roi)
+    frame = {**frame_headers(tables.camera_matrix, tables.roi), **resize_headers(profile, w, h)}
     return encoded.tobytes(), _MEDIA[fmt], record.version, frame

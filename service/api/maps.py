@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Response
 
 from calib.maps import MAX_SIDE, Direction
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.deps import MapsDep
 from service.maps_service import MapsRequest, ServedMapType
 
@@ -50,7 +50,8 @@ def get_maps(
     """The maps of the active (or given) profile version for ``cv2.remap``.
 
     A size other than the profile's is the camera's image resized to it (the
-    intrinsics are scaled; the lens model is unchanged).
+    intrinsics are scaled; the lens model is unchanged); one of another aspect ratio
+    is answered with a ``Warning`` header.
     """
     record, profile = maps.profile(camera_id, version)
     request = MapsRequest(
@@ -62,4 +63,5 @@ def get_maps(
     if unchanged is not None:
         return unchanged
     cached, _ = maps.maps(record, profile, request)
+    headers.update(resize_headers(profile, request.width, request.height))
     return Response(cached.npz, media_type=NPZ, headers=headers)

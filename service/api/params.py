@@ -10,6 +10,7 @@ from typing import Annotated, Any
 from fastapi import Form, Path, Query
 
 from calib.models.keys import parse_model_key
+from calib.profiles import Profile
 from calib.targets import DEFAULT_TARGET, TARGETS, Target, make_target
 from service.errors import UnprocessableError
 from service.schemas import CAMERA_ID_PATTERN, MAX_VERSION, ErrorBody
@@ -97,3 +98,10 @@ def check_model(model: str, segments: int) -> str:
     key or K is a 422 naming it."""
     spec = parse_model_key(model, segments)
     return spec if isinstance(spec, str) else spec.key
+
+
+def resize_headers(profile: Profile, width: int, height: int) -> dict[str, str]:
+    """A ``Warning`` header (RFC 7234 code 299) when the size asked for is not a uniform
+    resize of the profile's (:meth:`calib.profiles.Profile.resize_warning`), else none."""
+    warning = profile.resize_warning(width, height)
+    return {} if warning is None else {"Warning": f'299 undistort "{warning}"'}

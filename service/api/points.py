@@ -14,13 +14,13 @@ from dataclasses import dataclass
 from typing import Annotated, TypeVar
 
 import numpy as np
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from calib.points import distort_points, undistort_points
 from service.api.maps import AlphaQuery, MapSideQuery
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep
 from service.maps_service import MapsService
@@ -78,10 +78,12 @@ def _compute(
     frame: Frame,
     raw: bytes,
     model: type[Body],
+    response: Response,
 ) -> PointsResponse:
     body = model.model_validate_json(raw)  # a ValidationError is a 422 (service.errors)
     record, profile = maps.profile(camera_id, version)
     size = (frame.width or profile.width, frame.height or profile.height)
+    response.headers.update(resize_headers(profile, *size))
     K, P = maps.frame(record, profile, size, frame.alpha, body.camera_matrix)
     pts = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
     if isinstance(body, PointsRequest):
@@ -104,6 +106,7 @@ async def undistort_points_route(
     request: Request,
     maps: MapsDep,
     frame: FrameDep,
+    response: Response,
     version: VersionQuery = None,
 ) -> PointsResponse:
     """Distorted pixels to undistorted pixels (of the maps' camera matrix) or normalized.
@@ -111,7 +114,9 @@ async def undistort_points_route(
     A point with no pre-image inside the model's valid radius is null, valid false.
     """
     raw = await request.body()
-    return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, PointsRequest)
+    return await run_in_threadpool(
+        _compute, maps, camera_id, version, frame, raw, PointsRequest, response
+    )
 
 
 @router.post(
@@ -125,6 +130,7 @@ async def distort_points_route(
     request: Request,
     maps: MapsDep,
     frame: FrameDep,
+    response: Response,
     version: VersionQuery = None,
 ) -> PointsResponse:
     """Undistorted points (pixels of the maps' camera matrix, or normalized) to distorted
@@ -132,5 +138,5 @@ async def distort_points_route(
     """
     raw = await request.body()
     return await run_in_threadpool(
-        _compute, maps, camera_id, version, frame, raw, DistortPointsRequest
+        _compute, maps, camera_id, version, frame, raw, DistortPointsRequest, response
     )

@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from calib.camera import FloatArray
+from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
 from calib.maps import (
     INTERPOLATIONS,
@@ -33,7 +33,7 @@ from calib.maps import (
     undistort_image,
 )
 from calib.points import distort_points, undistort_points
-from calib.profiles import load_profile
+from calib.profiles import Profile, load_profile
 from calib.targets.images import load_raw_image
 from service.cli.common import add_command, parse_size
 from service.maps_service import npz_bytes
@@ -134,7 +134,7 @@ def run_maps(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
-        profile.intrinsics_for(width, height),
+        scaled_intrinsics(profile, (width, height)),
         profile.model,
         (width, height),
         alpha=args.alpha,
@@ -160,6 +160,15 @@ def _write(path: str, data: bytes) -> None:
 # -- image ---------------------------------------------------------------------------
 
 
+def scaled_intrinsics(profile: Profile, size: tuple[int, int]) -> Intrinsics:
+    """The profile's intrinsics at ``size``; a warning on stderr when it is not a uniform
+    resize of the profile's (:meth:`calib.profiles.Profile.resize_warning`)."""
+    warning = profile.resize_warning(*size)
+    if warning is not None:
+        print(f"undistort: warning: {warning}", file=sys.stderr)
+    return profile.intrinsics_for(*size)
+
+
 def run_image(args: argparse.Namespace) -> int:
     """Correct an image file.
 
@@ -170,8 +179,8 @@ def run_image(args: argparse.Namespace) -> int:
     if args.size is not None and parse_size(args.size) != (w, h):
         raise InvalidInputError(f"--size {args.size} but image {args.input!r} is {w}x{h}")
     # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
-    # POST /undistort do (another aspect ratio is refused by intrinsics_for)
-    K = profile.intrinsics_for(w, h)
+    # POST /undistort do (another aspect ratio with a warning)
+    K = scaled_intrinsics(profile, (w, h))
     if (w, h) != profile.image_size:
         print(
             f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
@@ -210,7 +219,7 @@ def run_points(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     points, as_json = read_stdin_points()
     size = parse_size(args.size) if args.size else profile.image_size
-    K, model = profile.intrinsics_for(*size), profile.model
+    K, model = scaled_intrinsics(profile, size), profile.model
     new_camera = K.K if args.alpha is None else optimal_new_camera(K, model, size, args.alpha)[0]
     P = None if args.normalized else new_camera
     if args.distort:

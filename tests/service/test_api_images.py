@@ -99,13 +99,6 @@ def test_undistort_multipart_and_jpeg(client: TestClient, camera: str) -> None:
             "too_large",
             ["100000x100000"],
         ),
-        (
-            png(np.zeros((100, 100), np.uint8)),
-            {"content-type": "image/png"},
-            422,
-            "invalid_input",
-            ["100x100", "640x480"],
-        ),
     ],
 )
 def test_undistort_bad_images(
@@ -244,13 +237,32 @@ def test_undistort_of_a_resized_image_scales_the_profile_as_opencv_would(
     assert np.abs(got[inner].astype(int) - want[inner].astype(int)).max() <= 1
 
 
-def test_undistort_of_another_aspect_ratio_is_refused(
-    client: TestClient, camera: str, unchanged: None
+def test_undistort_of_another_aspect_ratio_is_corrected_with_a_warning(
+    client: TestClient, camera: str
 ) -> None:
-    """640x360 from a 640x480 camera is a crop, not a resize: scaling would be wrong."""
+    """640x360 from a 640x480 camera is more often a crop than a resize: it is corrected as a
+    resize (x and y scaled apart) and the answer says so in a Warning header (RFC 7234, 299);
+    a uniform resize and the profile's own size carry none. The points say the same."""
     r = client.post(
         f"/cameras/{camera}/undistort",
         content=png(np.zeros((360, 640), np.uint8)),
         headers={"content-type": "image/png"},
     )
-    assert_error(r, 422, "invalid_input", "640x360", "not a uniform resize", "640x480")
+    assert r.status_code == 200, r.text
+    warning = r.headers["warning"]
+    assert warning.startswith('299 undistort "') and "640x360" in warning
+    assert "not a uniform resize" in warning and "y by 0.75" in warning
+    same = client.post(
+        f"/cameras/{camera}/undistort",
+        content=png(np.zeros((240, 320), np.uint8)),
+        headers={"content-type": "image/png"},
+    )
+    assert same.status_code == 200 and "warning" not in same.headers
+    points = client.post(
+        f"/cameras/{camera}/undistort-points",
+        params={"width": 640, "height": 360},
+        json={"points": [[100.0, 80.0]]},
+    )
+    assert points.status_code == 200 and "not a uniform resize" in points.headers["warning"]
+    maps = client.get(f"/cameras/{camera}/maps", params={"width": 640, "height": 360})
+    assert maps.status_code == 200 and "not a uniform resize" in maps.headers["warning"]

@@ -171,8 +171,10 @@ def test_image_rejects_bad_files(
     assert "cannot be decoded" in capsys.readouterr().err
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), np.zeros((10, 10), np.uint8))
-    assert run(["image", str(profile), str(small), str(tmp_path / "o.png")]) == 2
-    assert "640x480" in capsys.readouterr().err
+    # another size is scaled; another aspect ratio too, with a warning naming both sizes
+    assert run(["image", str(profile), str(small), str(tmp_path / "o.png")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 10x10 is not a uniform resize" in err and "640x480" in err
     good = tmp_path / "good.png"
     cv2.imwrite(str(good), np.zeros((SIZE[1], SIZE[0]), np.uint8))
     assert run(["image", str(profile), str(good), str(tmp_path / "o.nosuchformat")]) == 2
@@ -279,8 +281,8 @@ def test_image_of_another_size_is_corrected_with_the_scaled_profile(
     profile: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A 1280x960 image of the 640x480 camera: corrected with the intrinsics scaled to it, the
-    reference built here from the hand-scaled matrix ((u0 + 0.5) s - 0.5); another aspect
-    ratio and a --size other than the image's are refused."""
+    reference built here from the hand-scaled matrix ((u0 + 0.5) s - 0.5); a --size other
+    than the image's is refused, another aspect ratio warned about."""
     image = (np.random.default_rng(3).random((960, 1280)) * 250).astype(np.uint8)
     src, dst = tmp_path / "big.png", tmp_path / "out.png"
     cv2.imwrite(str(src), image)
@@ -294,5 +296,5 @@ def test_image_of_another_size_is_corrected_with_the_scaled_profile(
     assert "1280x960" in capsys.readouterr().err
     wide = tmp_path / "wide.png"
     cv2.imwrite(str(wide), np.zeros((360, 640), np.uint8))
-    assert run(["image", str(profile), str(wide), str(dst)]) == 2
-    assert "not a uniform resize" in capsys.readouterr().err
+    assert run(["image", str(profile), str(wide), str(dst)]) == 0  # corrected, with a warning
+    assert "warning: 640x360 is not a uniform resize" in capsys.readouterr().err
