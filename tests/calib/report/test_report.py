@@ -275,15 +275,13 @@ def test_the_optimiser_row_says_why_it_stopped_in_words() -> None:
 
 
 def test_lines_without_a_truth_are_disagreement_not_error() -> None:
-    """Without the true lens the other fits are compared with the chosen one: the caption and
-    titles say so; with the truth the deviation is from the true lines."""
+    """Without the true lens the other fits are compared with the chosen one: the caption says
+    so; with the truth (the full report's) the deviation is from the true lines."""
     result, _ = _comparison()
     alone = make_report(result.best.to_profile(), result=result).figure("lines").caption
     assert "No true lens is known" in alone and "not errors" in alone
     assert "true line" not in alone
-    truth = Profile(_camera().intrinsics, LENS, _camera().image_size)
-    judged = make_report(result.best.to_profile(), result=result, truth=truth)
-    assert "true line" in judged.figure("lines").caption
+    assert "true line" in _full_report().figure("lines").caption
 
 
 def test_heatmap_scale_has_a_floor_and_follows_the_data_region() -> None:
