@@ -264,6 +264,30 @@ paths:
           type: string
           default: json
           title: Format
+      - name: approximate
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
+            fitted over the valid image area (as `undistort export --approximate`); its deviation is in
+            X-Approximation-Max-Px / -RMS-Px'
+          default: false
+          title: Approximate
+        description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
+          fitted over the valid image area (as `undistort export --approximate`); its deviation is in
+          X-Approximation-Max-Px / -RMS-Px'
+      - name: max_deviation_px
+        in: query
+        required: false
+        schema:
+          type: number
+          maximum: 1000
+          exclusiveMinimum: 0
+          description: refuse an approximation deviating more (px)
+          default: 0.05
+          title: Max Deviation Px
+        description: refuse an approximation deviating more (px)
       - name: if-none-match
         in: header
         required: false
@@ -323,7 +347,11 @@ paths:
 
         quality figures are left out, as an imported profile has no quality-gate verdict of
 
-        this service (``warnings`` says so).'
+        this service (``warnings`` says so). The same profile imported again is not a new
+
+        version: the answer is 200 with the version that holds it, made active (201 for a
+
+        new version).'
       operationId: put_profile_cameras__camera_id__profile_put
       parameters:
       - name: camera_id
@@ -365,6 +393,19 @@ paths:
         '422':
           content: *id001
           description: Unprocessable Entity
+        '200':
+          description: 'the camera already has a version with this very profile: that version, made active
+            (no new version)'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ProfileVersionPublic'
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
         '413':
           content: *id001
           description: Request Entity Too Large
@@ -1539,9 +1580,11 @@ paths:
 
         A size other than the profile''s is the camera''s image resized to it (the
 
-        intrinsics are scaled; the lens model is unchanged). Each representation
+        intrinsics are scaled; the lens model is unchanged); one of another aspect ratio
 
-        (``format``, or ``Accept``) has its own ETag.'
+        is answered with a ``Warning`` header. Each representation (``format``, or
+
+        ``Accept``) has its own ETag.'
       operationId: get_maps_cameras__camera_id__maps_get
       parameters:
       - name: camera_id
@@ -1817,8 +1860,10 @@ paths:
         description: 'profile version (default: the active one)'
       responses:
         '200':
-          description: the corrected image, the profile's image size; X-Camera-Matrix (JSON rows) and
-            X-ROI (JSON [x, y, w, h]) give its camera matrix and valid region
+          description: the corrected image, of the raw image's size (another size than the profile's scales
+            its intrinsics, as the maps' width and height; another aspect ratio adds a Warning header);
+            X-Camera-Matrix (JSON rows) and X-ROI (JSON [x, y, w, h]) give its camera matrix and valid
+            region
           content:
             image/png:
               schema:
@@ -2999,6 +3044,12 @@ components:
           - type: 'null'
           title: Previous Version
           description: the version that was active when this one was added
+        rejected:
+          type: boolean
+          title: Rejected
+          description: 'made by a calibration the quality gate rejected: stored for inspection, activated
+            only with force'
+          default: false
         warnings:
           items:
             type: string

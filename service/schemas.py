@@ -63,6 +63,11 @@ class ProfileVersionPublic(BaseModel):
     previous_version: int | None = Field(
         None, description="the version that was active when this one was added"
     )
+    rejected: bool = Field(
+        False,
+        description="made by a calibration the quality gate rejected: stored for inspection, "
+        "activated only with force",
+    )
     warnings: list[str] = Field(
         default_factory=list,
         description="what of an imported document was left out, and why (PUT only)",

@@ -246,6 +246,9 @@ class Profile:
 
         With the pixel-centre origin (docs/conventions.md) a resize by ``s`` maps
         ``u`` to ``(u + 0.5) s - 0.5``. The lens model, in normalized units, is unchanged.
+
+        A size of another aspect ratio is scaled too (an anisotropic resize); it is far more
+        often a crop or another sensor mode, which :meth:`resize_warning` says.
         """
         K = self.intrinsics
         if (width, height) == self.image_size:
@@ -257,6 +260,21 @@ class Profile:
             K.beta * sy,
             (K.u0 + 0.5) * sx - 0.5,
             (K.v0 + 0.5) * sy - 0.5,
+        )
+
+    def resize_warning(self, width: int, height: int) -> str | None:
+        """What to tell a user asking for ``width x height`` of this camera, or None.
+
+        None for the profile's size or a uniform resize (to a pixel of rounding); else a
+        sentence saying that x and y are scaled differently.
+        """
+        w, h = self.image_size
+        if min(abs(width - w * height / h), abs(height - h * width / w)) <= 1:
+            return None
+        return (
+            f"{width}x{height} is not a uniform resize of the profile's {w}x{h} (x scaled by "
+            f"{width / w:.4g}, y by {height / h:.4g}): correct only for an image resized so; "
+            "a crop or another sensor mode needs its own calibration"
         )
 
     def to_dict(self) -> dict[str, Any]:

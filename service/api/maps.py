@@ -11,7 +11,7 @@ from starlette.types import Receive, Scope, Send
 from calib.maps import MAX_SIDE, Direction
 from service import maps_format
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.deps import MapsDep
 from service.maps_service import MapsFormat, MapsRequest, ServedMapType
 
@@ -113,8 +113,9 @@ def get_maps(
     """The maps of the active (or given) profile version for ``cv2.remap``.
 
     A size other than the profile's is the camera's image resized to it (the
-    intrinsics are scaled; the lens model is unchanged). Each representation
-    (``format``, or ``Accept``) has its own ETag.
+    intrinsics are scaled; the lens model is unchanged); one of another aspect ratio
+    is answered with a ``Warning`` header. Each representation (``format``, or
+    ``Accept``) has its own ETag.
     """
     record, profile = maps.profile(camera_id, version)
     request = MapsRequest(
@@ -132,6 +133,7 @@ def get_maps(
     if unchanged is not None:
         return unchanged
     cached, _ = maps.maps(record, profile, request)
+    headers.update(resize_headers(profile, request.width, request.height))
     if fmt == "npz":
         return Response(cached.npz, media_type=NPZ, headers=headers)
     t = cached.tables

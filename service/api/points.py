@@ -14,13 +14,13 @@ from dataclasses import dataclass
 from typing import Annotated, TypeVar
 
 import numpy as np
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from calib.points import distort_points, undistort_points
 from service.api.maps import AlphaQuery, MapSideQuery
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.api.rules import READS_ONLY, body_limit
 from service.deps import MapsDep
 from service.maps_service import MapsService
@@ -78,10 +78,12 @@ def _compute(
     frame: Frame,
     raw: bytes,
     model: type[Body],
+    response: Response,
 ) -> PointsResponse:
     body = model.model_validate_json(raw)  # a ValidationError is a 422 (service.errors)
     record, profile = maps.profile(camera_id, version)
     size = (frame.width or profile.width, frame.height or profile.height)
+    response.headers.update(resize_headers(profile, *size))
     K, P = maps.frame(record, profile, size, frame.alpha, body.camera_matrix)
     pts = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
     if isinstance(body, PointsRequest):
@@ -101,10 +103,13 @@ def _points_route(path: str, model: type[Body], name: str, doc: str) -> None:
         request: Request,
         maps: MapsDep,
         frame: FrameDep,
+        response: Response,
         version: VersionQuery = None,
     ) -> PointsResponse:
         raw = await request.body()
-        return await run_in_threadpool(_compute, maps, camera_id, version, frame, raw, model)
+        return await run_in_threadpool(
+            _compute, maps, camera_id, version, frame, raw, model, response
+        )
 
     route.__name__ = route.__qualname__ = name
     route.__doc__ = doc

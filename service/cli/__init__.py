@@ -17,9 +17,13 @@ import argparse
 import ast
 import importlib
 import importlib.util
+import os
 import sys
 from collections.abc import Sequence
 from functools import cache
+
+#: Exit code when stdout's reader closed the pipe (128 + SIGPIPE, as a shell reports it).
+EXIT_BROKEN_PIPE = 141
 
 # Subcommand modules, in the order `undistort --help` lists them.
 COMMAND_MODULES = (
@@ -104,6 +108,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         code = args.func(args)
+        sys.stdout.flush()  # a reader that went away (`| head`) shows here, not at exit
+    except BrokenPipeError:
+        # as a command killed by SIGPIPE: no traceback; stdout to devnull so the
+        # interpreter's last flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except CalibError as exc:
         print(f"undistort {args.command}: error: {exc}", file=sys.stderr)
         return 2

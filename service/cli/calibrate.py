@@ -27,7 +27,7 @@ from calib.calibration.results import outcome
 from calib.errors import CalibError, InvalidInputError
 from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS, model_key_choices, parse_model_key
 from calib.targets import DEFAULT_TARGET, DICTIONARIES, TARGETS, Target, load_image, make_target
-from service.cli.common import add_command
+from service.cli.common import add_command, distinct_paths
 from service.cli.profiles import add_output_arguments, write_profile_file
 
 BAR_WIDTH = 30
@@ -243,7 +243,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
                 raise InvalidInputError("no images given (or use --points FILE)")
             target = target_from_args(args)
             # read and decoded when detected: on every core, a few images at a time
-            images = [(path, partial(load_image, path)) for path in args.images]
+            paths = distinct_paths(args.images)
+            images = [(path, partial(load_image, path)) for path in paths]
             detections, result = calibrate_images(
                 images,
                 target,

@@ -145,7 +145,13 @@ def test_upload_calibrate_and_read_the_report(server: Server, browser: Browser) 
     page.goto(server.url + "/")
     cells = page.locator("#cameras tbody tr", has_text=CAM).locator("td").all_inner_texts()
     quality = httpx.get(f"{server.url}/cameras/{CAM}/profile", timeout=60).json()["quality"]
-    assert cells == [CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}", "1"]
+    version = httpx.get(f"{server.url}/cameras/{CAM}/profile/versions", timeout=60).json()[0]
+    made = version["created_at"][:16].replace("T", " ")
+    verdict = quality["verdict"]["status"]
+    assert cells == [
+        *[CAM, "browser test camera", "1", quality["fit"], f"{quality['rms']:.4f}"],
+        *[verdict, made, "none", "1"],  # the gate's verdict, when it was made, no drift check
+    ]
     page.screenshot(path=str(ARTIFACTS / "cameras.png"))
 
     # the report: every plot rendered; keep a screenshot
@@ -188,18 +194,36 @@ def test_a_rejected_job_shows_its_reasons(server: Server, browser: Browser) -> N
     assert failures, job["verdict"]
     shown = page.locator("#job-reasons li.verdict-fail").all_inner_texts()
     assert shown == [f"fail: {r['message']}" for r in failures]
+    # the status line does not repeat the reasons the list shows
+    status = page.locator("#job-status").inner_text()
+    assert status.startswith("rejected by the quality gate: profile version 1")
+    assert all(r["message"] not in status for r in failures)
+    # the versions table was redrawn without a reload: the rejected version, activated only
+    # when the operator confirms it
+    row = page.locator("#version-1")
+    row.wait_for(timeout=60_000)
+    assert "rejected" in row.inner_text()
+    assert row.locator("button[data-force=true]").inner_text() == "activate anyway"
     # stored for inspection, never served
     camera = httpx.get(f"{server.url}/cameras/dup-cam", timeout=60).json()
     assert camera["active_version"] is None, camera
     assert httpx.get(f"{server.url}/cameras/dup-cam/maps", timeout=60).status_code == 404
+    # after a reload the job is still listed, with its state and error
+    page.reload()
+    assert "rejected" in page.locator(f"#job-{listed['id']}").inner_text()
+    page.once("dialog", lambda dialog: dialog.dismiss())  # the operator declines
+    page.click("#version-1 button[data-force=true]")
+    assert httpx.get(f"{server.url}/cameras/dup-cam", timeout=60).json()["active_version"] is None
     assert console.errors == []
 
 
 def test_activate_an_older_version(server: Server, browser: Browser) -> None:
     with httpx.Client(base_url=server.url, timeout=60) as client:
         client.post("/cameras", json={"id": "roll-back"})
-        for _ in range(2):
-            r = client.put("/cameras/roll-back/profile", content=boards.true_profile().to_json())
+        for n in range(2):
+            r = client.put(
+                "/cameras/roll-back/profile", content=boards.profile_variant(n).to_json()
+            )
             assert r.status_code == 201, r.text
     page = browser.new_page()
     console = Console(page)
@@ -225,13 +249,9 @@ def test_login_cookie_and_csrf_in_the_browser(tmp_path: Path, browser: Browser) 
             base_url=srv.url, timeout=60, headers={"Authorization": "Bearer w-token"}
         ) as c:
             c.post("/cameras", json={"id": "guarded"})
-            for _ in range(2):
-                assert (
-                    c.put(
-                        "/cameras/guarded/profile", content=boards.true_profile().to_json()
-                    ).status_code
-                    == 201
-                )
+            for n in range(2):
+                doc = boards.profile_variant(n).to_json()
+                assert c.put("/cameras/guarded/profile", content=doc).status_code == 201
         page = browser.new_page()
         page.goto(f"{srv.url}/ui/cameras/guarded")
         assert "/login" in page.url

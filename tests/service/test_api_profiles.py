@@ -51,19 +51,40 @@ def test_profile_exports_to_opencv_and_ros(client: TestClient, camera: str, tmp_
 
 
 def test_profile_imports_opencv_and_ros_as_new_versions(client: TestClient, camera: str) -> None:
+    other = Profile(boards.K_TRUE, make_model("r2r4", {"k1": -0.1, "k2": 0.01}), boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=other.to_json())  # version 2, active
     for fmt in ("opencv-yaml", "ros-yaml"):
         text = client.get(
             f"/cameras/{camera}/profile", params={"format": fmt, "version": 1}
         ).content
         r = client.put(f"/cameras/{camera}/profile", content=text)
-        assert r.status_code == 201, r.text
         got = Profile.from_json(client.get(f"/cameras/{camera}/profile").content)
         assert (got.intrinsics, got.model.to_dict(), got.image_size) == (
             boards.K_TRUE,
             boards.LENS_TRUE.to_dict(),
             boards.SIZE,
         )
-    assert client.get(f"/cameras/{camera}").json()["active_version"] == 3
+        # the YAML of version 1 holds version 1's very profile: that version, made active
+        assert (r.status_code, r.json()["version"], r.json()["active"]) == (200, 1, True), r.text
+        client.post(f"/cameras/{camera}/profile/activate", json={"version": 2})
+    assert len(client.get(f"/cameras/{camera}/profile/versions").json()) == 2
+
+
+def test_the_same_profile_imported_twice_is_one_version(client: TestClient, camera: str) -> None:
+    """201 for a new document, 200 with the existing version for the same one (compared
+    here by the versions list and the stored sha256 of what was sent)."""
+    other = Profile(boards.K_TRUE, make_model("r1r2", {"k1": -0.05, "k2": -0.1}), boards.SIZE)
+    yaml_text = yaml.safe_dump(
+        {"image_width": 640, "image_height": 480, "camera_name": "x"}
+    )  # not a calibration: refused, and no version either
+    assert client.put(f"/cameras/{camera}/profile", content=yaml_text).status_code == 422
+    first = client.put(f"/cameras/{camera}/profile", content=other.to_json())
+    again = client.put(f"/cameras/{camera}/profile", content=other.to_json())
+    assert (first.status_code, again.status_code) == (201, 200)
+    assert again.json() == first.json()
+    versions = client.get(f"/cameras/{camera}/profile/versions").json()
+    assert [v["version"] for v in versions] == [1, 2]
+    assert [v["rejected"] for v in versions] == [False, False]
 
 
 def test_piecewise_cannot_be_exported_to_yaml(client: TestClient, camera: str) -> None:
@@ -77,12 +98,50 @@ def test_piecewise_cannot_be_exported_to_yaml(client: TestClient, camera: str) -
             "invalid_input",
             "piecewise",
             "k1, k2, p1, p2, k3",
+            "approximate=true",
         )
     assert (
         client.get(
             f"/cameras/{camera}/profile", params={"format": "opencv-yaml", "version": 1}
         ).status_code
         == 200
+    )
+
+
+def test_piecewise_yaml_by_approximation_is_as_close_as_opencv_says(
+    client: TestClient, camera: str, tmp_path: Path
+) -> None:
+    """``?approximate=true``: OpenCV reads the YAML (cv2.FileStorage) and its own
+    cv2.projectPoints of rays through the piecewise lens lands within the stated deviation
+    of where the piecewise lens puts them (an independent check of the header)."""
+    lens = make_model("piecewise", {"f1": 0.995, "d1": -0.01, "f2": 0.99}, r2=0.9)
+    piecewise = Profile(boards.K_TRUE, lens, boards.SIZE)
+    client.put(f"/cameras/{camera}/profile", content=piecewise.to_json())
+    params: dict[str, Any] = {"format": "opencv-yaml", "approximate": "true"}
+    r = client.get(f"/cameras/{camera}/profile", params={**params, "max_deviation_px": 1.0})
+    assert r.status_code == 200, r.text
+    stated = float(r.headers["x-approximation-max-px"])
+    assert 0 < stated <= 1.0 and r.headers["etag"].endswith('-approx1"')
+    path = tmp_path / "approx.yaml"
+    path.write_text(r.text)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    K, dist = fs.getNode("camera_matrix").mat(), fs.getNode("distortion_coefficients").mat()
+    fs.release()
+    u, v = np.meshgrid(
+        np.linspace(0, boards.SIZE[0] - 1, 17), np.linspace(0, boards.SIZE[1] - 1, 13)
+    )
+    raw = np.stack([u.ravel(), v.ravel()], -1)
+    xy, ok = lens.undistort(boards.K_TRUE.normalized_from_pixels(raw))
+    rays = np.concatenate([xy[ok], np.ones((int(ok.sum()), 1))], -1)
+    projected, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), K, dist)
+    deviation = np.linalg.norm(projected.reshape(-1, 2) - raw[ok], axis=-1)
+    assert deviation.max() <= stated + 1e-6
+    # a limit the lens cannot meet: refused, naming it
+    assert_error(
+        client.get(f"/cameras/{camera}/profile", params={**params, "max_deviation_px": 1e-6}),
+        422,
+        "invalid_input",
+        "limit of 1e-06 px",
     )
 
 
