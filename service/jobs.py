@@ -298,7 +298,7 @@ class JobRunner:
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(
             target=worker_main,
-            args=(child, self.store.url, self.settings.max_image_pixels),
+            args=(child, self.store.url, self.settings.max_image_pixels, os.getpid()),
             name="undistort-job-worker",
             daemon=True,
         )

@@ -11,7 +11,6 @@ import functools
 import logging
 import multiprocessing
 import os
-import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -48,7 +47,7 @@ from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
 from service.store import Store
 from service.web import login, pages
-from service.worker import SUPERVISOR_ENV, exit_with_parent, set_decoder_limit
+from service.worker import SUPERVISOR_ENV, die_with_parent, set_decoder_limit
 
 log = logging.getLogger(__name__)
 
@@ -249,7 +248,9 @@ def app_from_env() -> FastAPI:
     """The uvicorn factory (``uvicorn --factory service.main:app_from_env``)."""
     if multiprocessing.parent_process() is not None:
         # a worker of `undistort serve --workers N`: a SIGKILLed supervisor cannot stop
-        # it, so it ends itself rather than live on holding the port and its jobs
-        threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
-        os.environ[SUPERVISOR_ENV] = str(os.getppid())  # inherited by its job workers
+        # it, so it ends with it rather than live on holding the port and its jobs
+        # (uvicorn starts its workers from the supervisor's main thread)
+        supervisor = multiprocessing.parent_process().pid  # type: ignore[union-attr]
+        os.environ[SUPERVISOR_ENV] = str(supervisor)  # inherited by its job workers
+        die_with_parent(int(supervisor or 0))
     return create_app(Settings())

@@ -12,8 +12,11 @@ ends itself: its job is taken over when its lease runs out.
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
+import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -68,6 +71,37 @@ _server_pid: int | None = None
 #: supervisor's pid. A job worker also ends when the supervisor is gone, without
 #: waiting for its HTTP worker to notice (up to a poll interval later).
 SUPERVISOR_ENV = "UNDISTORT_SUPERVISOR_PID"
+#: prctl(2)'s option that names the signal a process gets when its parent ends (Linux).
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent: int) -> None:
+    """End this process as soon as ``parent`` (the process that started it) ends.
+
+    On Linux the kernel SIGKILLs it when the parent dies (``PR_SET_PDEATHSIG``):
+    at once, whatever this process is doing. Watching the parent from a thread
+    (:func:`exit_with_parent`, the fallback elsewhere) is not enough on its own:
+    that thread needs the GIL and runs nothing while the main thread is inside a
+    long C call that holds it, or while the process is stopped, so a killed
+    server's worker went on computing for tens of seconds. The parent death
+    signal is sent when the parent's *thread* that started this process ends, so
+    a server starts its workers from a thread that lives as long as it does.
+    A parent that died before the signal was armed is seen at once too.
+    """
+    if not _arm_parent_death_signal():
+        threading.Thread(target=exit_with_parent, args=(parent,), daemon=True).start()
+    _exit_if_orphaned(parent)
+
+
+def _arm_parent_death_signal() -> bool:
+    """Ask the kernel for SIGKILL when the parent ends; False where it cannot (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return bool(libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
 
 
 def exit_with_parent(parent: int, interval: float = 1.0) -> None:
@@ -108,13 +142,14 @@ def _exit_if_orphaned(parent: int | None) -> None:
         os._exit(3)
 
 
-def worker_main(conn: Connection, url: str, max_pixels: int) -> None:
-    """A job worker process: run the claims its server sends, one at a time, until None."""
+def worker_main(conn: Connection, url: str, max_pixels: int, server: int) -> None:
+    """A job worker process of server process ``server``: run the claims it sends, one
+    at a time, until None; it dies with the server (:func:`die_with_parent`)."""
     global _server_pid
+    _server_pid = server
+    die_with_parent(server)
     set_decoder_limit(max_pixels)
     store = Store(url)
-    _server_pid = os.getppid()
-    threading.Thread(target=exit_with_parent, args=(_server_pid,), daemon=True).start()
     while True:
         try:
             claim = conn.recv()
