@@ -40,11 +40,11 @@ from service.jobs import JobRunner
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
-from service.migrations import upgrade
 from service.records import REJECTED, SUCCEEDED, VERIFICATION
 from service.routing import flat_routes
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
+from service.startup import open_store
 from service.store import Store
 from service.web import login, pages
 from service.worker import SUPERVISOR_ENV, die_with_parent, set_decoder_limit
@@ -86,8 +86,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         set_decoder_limit(settings.max_image_pixels)
         TABLE_POOL.limit = settings.table_pool_bytes
-        store = Store(settings.url, host=settings.instance_name)
-        upgrade(store.engine)
+        store = open_store(settings)
         jobs = JobRunner(store, settings)
         jobs.on_event = functools.partial(_count_job, store, metrics)
         budget = ByteBudget(

@@ -29,10 +29,15 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from service.settings import Settings
+    from service.startup import StartupError, preflight
 
     if args.workers < 1:
         raise SystemExit("undistort serve: --workers must be >= 1")
     settings = Settings()
+    try:  # here, before uvicorn: its start-up failures are a traceback per worker
+        preflight(settings)
+    except StartupError as exc:
+        raise SystemExit(f"undistort serve: {exc}") from None
     _raise_file_limit(settings.max_connections + 256)
     uvicorn.run(
         "service.main:app_from_env",

@@ -301,6 +301,10 @@ SERVER_FILE_CALLS = {
     # a job worker reads its server's parent pid from /proc/<pid>/stat (a fixed
     # path of a pid, never a name from a request)
     "service/worker.py:_parent_of: open",
+    # a start-up failure names the SQLite file's directory and what is wrong with it
+    "service/startup.py:_where: Path",
+    "service/startup.py:_dir_problem: Path",
+    "service/startup.py:_dir_problem: os.access",
 }
 #: Methods that touch the filesystem (str.join or list.remove are not among them).
 _FS_METHODS = {
@@ -309,7 +313,7 @@ _FS_METHODS = {
 }  # fmt: skip
 #: Module functions that are not about files.
 _NOT_FS = {
-    "os.getpid", "os.getppid", "os.kill", "os._exit", "os.cpu_count", "os.getenv", "os.environ.get",
+    "os.getpid", "os.getppid", "os.getuid", "os.kill", "os._exit", "os.cpu_count", "os.getenv", "os.environ.get",
 }  # fmt: skip
 
 
