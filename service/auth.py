@@ -40,7 +40,11 @@ class Role(IntEnum):
 
 
 #: FastAPI's interactive API documentation; read-guarded when ``guard_docs`` is on.
-DOCS_PATHS = frozenset({"/docs", "/redoc", "/openapi.json", "/docs/oauth2-redirect"})
+DOCS_PATHS = frozenset({"/docs", "/redoc", "/openapi.json"})
+#: The HTML ones: a browser without (valid) credentials is sent to the login form.
+DOCS_PAGES = frozenset({"/docs", "/redoc"})
+#: The static files (service.web.assets): open, the login page loads its style there.
+STATIC_PREFIX = "/static/"
 _READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
@@ -59,6 +63,8 @@ def required_role(
         None for routes that are always open, else the least role allowed.
     """
     if path in open_paths or (path in DOCS_PATHS and not guard_docs):
+        return None
+    if path.startswith(STATIC_PREFIX) and method in _READ_METHODS:
         return None
     if method in _READ_METHODS or path in read_posts:
         return Role.READ

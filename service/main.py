@@ -47,6 +47,7 @@ from service.settings import Settings
 from service.startup import open_store
 from service.store import Store
 from service.web import login, pages
+from service.web.assets import SecurityHeaders, install_docs
 from service.worker import SUPERVISOR_ENV, die_with_parent, set_decoder_limit
 
 log = logging.getLogger(__name__)
@@ -113,6 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=API_VERSION,
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # FastAPI's pages load their scripts from a CDN: ours are served here
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.metrics = metrics
@@ -137,6 +140,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     ):
         app.include_router(module.router)
     app.include_router(health.router)
+    install_docs(app)
     app.router.redirect_slashes = False  # HttpSemantics redirects, without the Host header
     app.add_middleware(
         Gate,
@@ -155,6 +159,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=["ETag", "X-Profile-Version", "X-Camera-Matrix", "X-ROI"],
         )
     app.add_middleware(RecordMetrics, metrics=metrics)
+    app.add_middleware(SecurityHeaders)
     install_openapi(app, settings.guard_docs)
     return app
 

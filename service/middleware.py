@@ -15,8 +15,8 @@ from starlette.routing import Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.api.rules import Open, ReadOnly, WebPage, paths_with
-from service.auth import Tokens, required_role
-from service.credentials import credentials, csrf_ok, login_url
+from service.auth import DOCS_PAGES, Tokens, required_role
+from service.credentials import clear_login_cookies, credentials, csrf_ok, login_url
 from service.errors import ForbiddenError, TooLargeError, UnauthorizedError
 from service.handlers import api_error_response
 from service.metrics import Metrics
@@ -66,7 +66,7 @@ class Gate:
         self.guard_docs = guard_docs
         self.body = body
         #: The route templates of the HTML pages: without credentials, a redirect to the login.
-        self.web_pages = paths_with(self.routes, WebPage)
+        self.web_pages = paths_with(self.routes, WebPage) | DOCS_PAGES
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -109,6 +109,11 @@ class Gate:
                 )
             )
         if not self.tokens.allows(role, given):
+            if from_cookie and method in ("GET", "HEAD") and path in self.web_pages:
+                # a stale login cookie (its token was revoked): log in again, not a 403
+                stale = RedirectResponse(login_url(scope), status_code=303)
+                clear_login_cookies(stale)
+                return stale
             return _refused(
                 ForbiddenError(
                     f"the token does not hold the {role.name.lower()} role this request needs"

@@ -1,8 +1,9 @@
 """The web pages' templates (``service/web/templates/``) rendered through Jinja2, autoescaped.
 
 Every value a page shows reaches it as template data and is escaped by Jinja2;
-no route builds HTML strings. The style and script are files beside the
-templates, included inline (the pages load no external asset).
+no route builds HTML strings. The style and script are files of
+``service/web/static/`` the pages load from this server (:mod:`service.web.assets`:
+no inline script or style, no other origin).
 """
 
 from __future__ import annotations

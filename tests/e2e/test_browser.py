@@ -270,5 +270,27 @@ def test_login_cookie_and_csrf_in_the_browser(tmp_path: Path, browser: Browser) 
         srv.stop()
 
 
+@pytest.mark.parametrize("page, shown", [("/docs", ".swagger-ui .info .title"), ("/redoc", "h1")])
+def test_the_api_docs_render_from_this_server_under_its_policy(
+    server: Server, browser: Browser, page: str, shown: str
+) -> None:
+    """Swagger UI and ReDoc draw the API from the server's own files: no request leaves
+    the server's origin, and no Content-Security-Policy violation (a console error)."""
+    tab = browser.new_page()
+    console = Console(tab)
+    loaded: list[str] = []  # what the page got; a request the policy blocks fails instead
+    tab.on("requestfinished", lambda r: loaded.append(r.url))
+    tab.goto(server.url + page)
+    tab.locator(shown).first.wait_for(timeout=60_000)
+    assert "undistort" in tab.locator(shown).first.inner_text()
+    tab.close()
+    # ReDoc's side menu asks its vendor's CDN for a badge image: the policy refuses that
+    # (the one thing the policy is for), which the console reports; nothing else may fail
+    blocked_badge = "https://cdn.redoc.ly/redoc/logo-mini.svg' violates"
+    assert [e for e in console.errors if blocked_badge not in e] == []
+    ours = (server.url + "/", f"blob:{server.url}/")  # ReDoc's worker is a blob: of this origin
+    assert loaded and all(u.startswith(ours) for u in loaded), loaded
+
+
 def test_artifacts_folder_is_ignored() -> None:
     assert "test-artifacts/" in (ROOT / ".gitignore").read_text().split()
