@@ -28,7 +28,7 @@ import multiprocessing
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
@@ -107,6 +107,8 @@ class JobRunner:
         #: Jobs that ended failed while the database was down: claim -> reason.
         self._unrecorded: dict[Claim, str] = {}
         self.on_event: Callable[[str, str], None] | None = None
+        #: Requests doing a job's kind of work themselves now (:meth:`inline_slot`).
+        self._inline = 0
 
     # -- the API side ------------------------------------------------------------
     def limits(self) -> QueueLimits:
@@ -168,6 +170,25 @@ class JobRunner:
         self._woken.set()
         with contextlib.suppress(OSError):  # stopped
             self._wake_w.send_bytes(b"!")
+
+    @contextlib.contextmanager
+    def inline_slot(self) -> Iterator[bool]:
+        """One of this server's ``job_workers`` slots for work a request does itself
+        (a small verification answered at once): yields whether one was free. The slots
+        are shared with the running jobs, so a request that finds none queues its work
+        as a job (under the queue's 429/503 bounds) instead of adding to the CPU load."""
+        with self._lock:
+            busy = sum(w.claim is not None for w in self._workers) + self._inline
+            free = busy < self.settings.job_workers
+            if free:
+                self._inline += 1
+        try:
+            yield free
+        finally:
+            if free:
+                with self._lock:
+                    self._inline -= 1
+                self.wake()  # a queued job may take the slot now
 
     def pending(self) -> int:
         """Jobs running on this server now."""
@@ -276,7 +297,7 @@ class JobRunner:
 
     def _fill(self) -> None:
         """Claim queued jobs while a worker is free."""
-        while not self._stop.is_set() and self.pending() < self.settings.job_workers:
+        while not self._stop.is_set() and self.pending() + self._inline < self.settings.job_workers:
             claim = self.store.claim_next(self.server_id, self.settings.job_lease_seconds)
             if claim is None:
                 return

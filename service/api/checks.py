@@ -220,7 +220,8 @@ def post_verify(
 
     Up to ``UNDISTORT_VERIFY_SYNC_MAX_IMAGES`` images or views (and
     ``UNDISTORT_VERIFY_SYNC_MAX_PIXELS`` pixels) the check is answered at once
-    (201). A larger one, up to ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
+    (201), while one of the server's ``UNDISTORT_JOB_WORKERS`` slots is free (they are
+    shared with the running jobs; with none free the check is queued as below). A larger one, up to ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
     queued as a job (202, its state in the body and a ``Location`` to poll,
     ``GET /cameras/{id}/verifications/{vid}``), under the queue's bounds of the
     calibrations (429, 503 with ``Retry-After``). Everything is checked before
@@ -234,33 +235,36 @@ def post_verify(
     bound = "UNDISTORT_VERIFY_MAX_IMAGES"
     input_kind: InputKind
     options = VerificationOptions(max_rms_px=threshold, profile_version=record.version)
-    if points is not None:
-        if len(points) != 1:
-            raise UnprocessableError(f"send one 'points' file, got {len(points)}")
-        input_kind = POINTS
-        upload, parsed = read_points(
-            points[0], settings, settings.verify_max_images, "verification", bound
-        )
-        if len(parsed.views) <= sync_max:
-            result = verify(profile, list(parsed.views), parsed.image_size, threshold)
-            return _store_check(store, metrics, camera_id, record.version, input_kind, result)
-        uploads = [upload]
-    else:
-        input_kind = IMAGES
-        board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
-        uploads, decoded = read_images(
-            images or [],
-            settings,
-            settings.verify_max_images,
-            "verification",
-            bound,
-            keep_pixels=settings.verify_sync_max_pixels if len(images or []) <= sync_max else 0,
-        )
-        if decoded is not None:
-            detections = detect_images(decoded, board)
-            result = verify_detections(profile, detections, board, threshold)
-            return _store_check(store, metrics, camera_id, record.version, input_kind, result)
-        options = replace(options, target=board.to_dict())
+    with jobs.inline_slot() as inline:
+        if not inline:  # every worker slot of this server is busy: the check becomes a job
+            sync_max = 0
+        if points is not None:
+            if len(points) != 1:
+                raise UnprocessableError(f"send one 'points' file, got {len(points)}")
+            input_kind = POINTS
+            upload, parsed = read_points(
+                points[0], settings, settings.verify_max_images, "verification", bound
+            )
+            if len(parsed.views) <= sync_max:
+                result = verify(profile, list(parsed.views), parsed.image_size, threshold)
+                return _store_check(store, metrics, camera_id, record.version, input_kind, result)
+            uploads = [upload]
+        else:
+            input_kind = IMAGES
+            board = target_of_form(target, pattern, square_size, marker_size, dictionary, legacy)
+            uploads, decoded = read_images(
+                images or [],
+                settings,
+                settings.verify_max_images,
+                "verification",
+                bound,
+                keep_pixels=settings.verify_sync_max_pixels if len(images or []) <= sync_max else 0,
+            )
+            if decoded is not None:
+                detections = detect_images(decoded, board)
+                result = verify_detections(profile, detections, board, threshold)
+                return _store_check(store, metrics, camera_id, record.version, input_kind, result)
+            options = replace(options, target=board.to_dict())
     job = jobs.submit(camera_id, options, input_kind, uploads)
     return JSONResponse(
         jsonable_encoder(_job_public(job, None)),

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from calib.targets import common_image_size, decode_image
 from calib.targets.pointsfile import PointsFile, parse_points
 from service.errors import TooLargeError, UnprocessableError
-from service.imageinfo import check_image_pixels
+from service.imageinfo import check_size, image_header
 from service.records import Upload
 from service.settings import Settings
 
@@ -39,8 +39,10 @@ def read_images(
     setting: str = "UNDISTORT_MAX_IMAGES",
     keep_pixels: int = 0,
 ) -> tuple[list[Upload], list[tuple[str, NDArray[Any]]] | None]:
-    """The uploaded images of a job, each decoded once and checked (count, pixels per
-    image and in all, one common size) before anything is stored.
+    """The uploaded images of a job, checked (count, pixels per image and in all, one
+    common size) before anything is stored, from their headers where the format is
+    known (:func:`service.imageinfo.image_header`): the request decodes no pixels but
+    those it answers from (``keep_pixels``) and those of formats known only by decoding.
 
     Args:
         max_images: the most images, and ``setting`` the variable that says so.
@@ -69,17 +71,29 @@ def read_images(
         data = f.file.read()
         if not data:
             raise UnprocessableError(f"image {name!r} is empty")
-        check_image_pixels(data, name, settings.max_image_pixels)
-        image = decode_image(data, name)
-        sizes.append((name, (image.shape[1], image.shape[0])))
-        pixels += image.shape[0] * image.shape[1]
+        header = image_header(data)
+        size = None if header is None else (header.width, header.height)
+        check_size(size, name, settings.max_image_pixels)
+        keep = (
+            decoded is not None and size is not None and pixels + size[0] * size[1] <= keep_pixels
+        )
+        image = None
+        if header is None or not header.decodable or keep:
+            # a format known by its header alone is decoded by the job (its pixels are
+            # the job's work, not the request's); the others are decoded here, and bounded
+            image = decode_image(data, name)
+            size = (image.shape[1], image.shape[0])
+            check_size(size, name, settings.max_image_pixels)
+        assert size is not None
+        sizes.append((name, size))
+        pixels += size[0] * size[1]
         if pixels > settings.max_job_pixels:
             raise TooLargeError(
                 f"the images up to {name!r} hold {pixels} pixels, over the limit of "
                 f"{settings.max_job_pixels} per {what} (UNDISTORT_MAX_JOB_PIXELS)"
             )
         uploads.append(Upload(name, data))
-        if decoded is not None and pixels <= keep_pixels:
+        if decoded is not None and image is not None and pixels <= keep_pixels:
             decoded.append((name, image))
         else:
             decoded = None

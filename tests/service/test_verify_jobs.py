@@ -375,3 +375,28 @@ def test_a_queued_verification_outlives_its_sigkilled_server(
             assert_same_check(done["verification"], reference(board_images, 1.0))
     finally:
         second.stop()
+
+
+def test_a_small_verification_with_every_worker_slot_busy_is_queued_not_computed_inline(
+    client: TestClient, camera: str, board_images: list[tuple[str, bytes]]
+) -> None:
+    """The synchronous checks share the server's job_workers slots with the jobs: with
+    every slot taken (here by requests holding one, as concurrent checks would), a check
+    of two images is queued (202) and runs as a job once a slot is free."""
+    runner = client.app.state.jobs  # type: ignore[attr-defined]
+    slots = runner.settings.job_workers
+    held = [runner.inline_slot() for _ in range(slots)]
+    assert all(slot.__enter__() for slot in held)  # every slot is now taken
+    try:
+        with runner.inline_slot() as free:
+            assert not free
+        job = accepted(submit(client, board_images[:2]))
+        assert client.get(f"/cameras/{CAM}/verifications/{job['id']}").json()["status"] == (
+            "queued"  # no slot for its worker either
+        )
+    finally:
+        for slot in held:
+            slot.__exit__(None, None, None)
+    done = wait_job(client.get, f"/cameras/{CAM}/verifications/{job['id']}")
+    assert_same_check(done["verification"], reference(board_images[:2], 1.0))
+    assert submit(client, board_images[:2]).status_code == 201  # a free slot: at once
