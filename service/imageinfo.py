@@ -53,6 +53,21 @@ class ImageHeader:
         return self.format in OPENCV_FORMATS
 
 
+#: The marker a whole file of the format ends with (after it at most :data:`_TAIL` bytes).
+_END_MARKERS = {"JPEG": b"\xff\xd9", "MPO": b"\xff\xd9", "PNG": b"IEND"}
+_TAIL = 4096
+
+
+def looks_whole(data: bytes, header: ImageHeader) -> bool:
+    """Whether a JPEG or PNG has its end marker near its end (a cut upload has not: it
+    is decoded in the request, so its error is a 422 there rather than in the job)."""
+    marker = _END_MARKERS.get(header.format)
+    if marker is None:
+        return True
+    end = data.rfind(marker)
+    return end >= 0 and end >= len(data) - _TAIL
+
+
 def image_header(data: bytes) -> ImageHeader | None:
     """The header of ``data``, None if no reader here knows the format."""
     return _pam_header(data) or _hdr_header(data) or _pillow_header(data)

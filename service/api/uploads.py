@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from calib.targets import common_image_size, decode_image
 from calib.targets.pointsfile import PointsFile, parse_points
 from service.errors import TooLargeError, UnprocessableError
-from service.imageinfo import check_size, image_header
+from service.imageinfo import check_size, image_header, looks_whole
 from service.records import Upload
 from service.settings import Settings
 
@@ -78,7 +78,7 @@ def read_images(
             decoded is not None and size is not None and pixels + size[0] * size[1] <= keep_pixels
         )
         image = None
-        if header is None or not header.decodable or keep:
+        if header is None or not header.decodable or keep or not looks_whole(data, header):
             # a format known by its header alone is decoded by the job (its pixels are
             # the job's work, not the request's); the others are decoded here, and bounded
             image = decode_image(data, name)
