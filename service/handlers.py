@@ -20,6 +20,7 @@ from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib.errors import CalibError, ImageTooLargeError
+from calib.opencv_errors import describe, meaning
 from service.errors import (
     ApiError,
     TooLargeError,
@@ -50,10 +51,6 @@ _OPENCV_MESSAGE = re.compile(
     r"OpenCV\([^)]*\)\s+\S*:\d+:\s*error:\s*\((-?\d+):([^)]*)\).*?in function '([^']*)'\s*",
     re.DOTALL,
 )
-#: What an OpenCV function's refusal means for a client, where it is known.
-_OPENCV_MEANING = {
-    "validateInputImageSize": "the image declares more pixels than the decoder's limit",
-}
 #: The internal error's answer (the log has the rest).
 _INTERNAL = (500, "internal", "internal error; the server log has the details")
 
@@ -62,10 +59,7 @@ def public_detail(text: str) -> str:
     """``text`` with OpenCV's internal messages put in words (no paths, no assertions)."""
 
     def say(m: re.Match[str]) -> str:
-        meaning = _OPENCV_MEANING.get(m.group(3))
-        if meaning is not None:
-            return meaning
-        return f"OpenCV's {m.group(3)} refused the input ({m.group(2).strip().lower()})"
+        return meaning(m.group(3), m.group(0))
 
     return _OPENCV_MESSAGE.sub(say, text).strip()
 
@@ -148,8 +142,8 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _opencv(request: Request, exc: cv2.error) -> JSONResponse:
         log.warning("OpenCV refused a request's input: %s", exc)
         if getattr(exc, "func", "") == "validateInputImageSize":
-            return api_error_response(TooLargeError(str(exc)))
-        return _invalid(str(exc))
+            return api_error_response(TooLargeError(describe(exc)))
+        return _invalid(describe(exc))
 
     @app.exception_handler(DataError)
     async def _db_data(request: Request, exc: DataError) -> JSONResponse:

@@ -55,6 +55,7 @@ from calib.errors import CalibrationError, InvalidParameterError
 from calib.models import MODELS
 from calib.models.base import RadialModel
 from calib.models.keys import ALL_FITS, DEFAULT_MODEL, FitSpec, parse_model_key
+from calib.opencv_errors import describe
 from calib.progress import Progress
 from calib.targets.base import Detection, Target
 from calib.targets.images import image_digest
@@ -222,7 +223,7 @@ def _initialise(data: Problem, fix: frozenset[str]) -> _Init:
         )
     except cv2.error as exc:
         raise CalibrationError(
-            f"Zhang initialisation (cv2.calibrateCamera) failed: {exc.err}"
+            f"Zhang initialisation (cv2.calibrateCamera) failed: {describe(exc)}"
         ) from exc
     rv = np.asarray(rvecs, dtype=np.float64).reshape(-1, 3)
     tv = np.asarray(tvecs, dtype=np.float64).reshape(-1, 3)

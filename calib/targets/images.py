@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import ImageTooLargeError, InvalidInputError
+from calib.opencv_errors import describe
 
 
 def _as_gray(image: NDArray[Any], name: str) -> NDArray[np.uint8]:
@@ -59,8 +60,10 @@ def _decode(data: bytes, name: str, flags: int) -> NDArray[Any]:
         image = cv2.imdecode(buf, flags)
     except cv2.error as exc:
         if getattr(exc, "func", "") == "validateInputImageSize":  # the decoder's pixel bound
-            raise ImageTooLargeError(f"image {name!r} is too large to decode: {exc}") from exc
-        raise InvalidInputError(f"image {name!r} cannot be decoded: {exc}") from exc
+            raise ImageTooLargeError(
+                f"image {name!r} is too large to decode: {describe(exc)}"
+            ) from exc
+        raise InvalidInputError(f"image {name!r} cannot be decoded: {describe(exc)}") from exc
     if image is None or image.size == 0:
         raise InvalidInputError(f"image {name!r} cannot be decoded (corrupt or not an image)")
     return np.asarray(image)

@@ -32,6 +32,7 @@ from calib.maps import (
     optimal_new_camera,
     undistort_image,
 )
+from calib.opencv_errors import describe
 from calib.points import distort_points, undistort_points
 from calib.profiles import load_profile
 from calib.targets.images import load_raw_image
@@ -179,7 +180,7 @@ def run_image(args: argparse.Namespace) -> int:
     try:
         ok, encoded = cv2.imencode(ext, out)
     except cv2.error as exc:
-        raise InvalidInputError(f"cannot encode {args.output!r} as {ext}: {exc}") from exc
+        raise InvalidInputError(f"cannot encode {args.output!r} as {ext}: {describe(exc)}") from exc
     if not ok:
         raise InvalidInputError(f"cannot encode {args.output!r} as {ext}")
     _write(args.output, encoded.tobytes())
