@@ -983,7 +983,10 @@ paths:
 
         ``UNDISTORT_VERIFY_SYNC_MAX_PIXELS`` pixels) the check is answered at once
 
-        (201). A larger one, up to ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
+        (201), while one of the server''s ``UNDISTORT_JOB_WORKERS`` slots is free (they are
+
+        shared with the running jobs; with none free the check is queued as below). A larger one, up to
+        ``UNDISTORT_VERIFY_MAX_IMAGES``, is stored and
 
         queued as a job (202, its state in the body and a ``Location`` to poll,
 
