@@ -61,7 +61,7 @@ def test_role_matrix(roles: Server, token: str | None) -> None:
             where = (who, need, method, path, r.status_code, r.text[:200])
             if allowed:
                 assert r.status_code not in (401, 403) and r.status_code < 500, where
-            elif token is None and path.startswith("/ui/"):
+            elif token is None and (path.startswith("/ui/") or path == "/docs"):  # HTML pages
                 assert r.status_code == 303 and r.headers["location"].startswith("/login?"), where
             else:
                 assert r.status_code == (401 if token is None else 403), where
