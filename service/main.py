@@ -11,7 +11,6 @@ import functools
 import logging
 import multiprocessing
 import os
-import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -41,14 +40,15 @@ from service.jobs import JobRunner
 from service.maps_service import MapsService
 from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
-from service.migrations import upgrade
 from service.records import REJECTED, SUCCEEDED, VERIFICATION
 from service.routing import flat_routes
 from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
 from service.settings import Settings
+from service.startup import open_store
 from service.store import Store
 from service.web import login, pages
-from service.worker import SUPERVISOR_ENV, exit_with_parent, set_decoder_limit
+from service.web.assets import SecurityHeaders, install_docs
+from service.worker import SUPERVISOR_ENV, die_with_parent, set_decoder_limit
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +87,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         set_decoder_limit(settings.max_image_pixels)
         TABLE_POOL.limit = settings.table_pool_bytes
-        store = Store(settings.url, host=settings.instance_name)
-        upgrade(store.engine)
+        store = open_store(settings)
         jobs = JobRunner(store, settings)
         jobs.on_event = functools.partial(_count_job, store, metrics)
         budget = ByteBudget(
@@ -115,6 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=API_VERSION,
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # FastAPI's pages load their scripts from a CDN: ours are served here
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.metrics = metrics
@@ -139,6 +140,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     ):
         app.include_router(module.router)
     app.include_router(health.router)
+    install_docs(app)
     app.router.redirect_slashes = False  # HttpSemantics redirects, without the Host header
     app.add_middleware(
         Gate,
@@ -157,6 +159,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=["ETag", "X-Profile-Version", "X-Camera-Matrix", "X-ROI"],
         )
     app.add_middleware(RecordMetrics, metrics=metrics)
+    app.add_middleware(SecurityHeaders)
     install_openapi(app, settings.guard_docs)
     return app
 
@@ -249,7 +252,9 @@ def app_from_env() -> FastAPI:
     """The uvicorn factory (``uvicorn --factory service.main:app_from_env``)."""
     if multiprocessing.parent_process() is not None:
         # a worker of `undistort serve --workers N`: a SIGKILLed supervisor cannot stop
-        # it, so it ends itself rather than live on holding the port and its jobs
-        threading.Thread(target=exit_with_parent, args=(os.getppid(),), daemon=True).start()
-        os.environ[SUPERVISOR_ENV] = str(os.getppid())  # inherited by its job workers
+        # it, so it ends with it rather than live on holding the port and its jobs
+        # (uvicorn starts its workers from the supervisor's main thread)
+        supervisor = multiprocessing.parent_process().pid  # type: ignore[union-attr]
+        os.environ[SUPERVISOR_ENV] = str(supervisor)  # inherited by its job workers
+        die_with_parent(int(supervisor or 0))
     return create_app(Settings())
