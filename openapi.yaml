@@ -974,7 +974,19 @@ paths:
       description: 'Check a running camera: fit only the board poses with the profile fixed.
 
 
-        The verdict is ``pass`` when the RMS over all points is at most ``max_rms_px``.
+        The verdict (``rule: model``, the default) compares the residuals with what the
+
+        profile''s calibration predicts, its noise level and parameter uncertainty: ``fail``
+
+        when they differ at confidence ``1 - alpha``, ``inconclusive`` when the views are too
+
+        few or too weak to tell, else ``pass``; with the estimated change of the projection
+
+        over the calibration''s data region and the image regions that disagree
+
+        (``drift``). With ``max_rms_px`` (``rule: max_rms``) it is ``pass`` when the RMS
+
+        over all points is at most that.
 
         The check is stored with its time (``GET /cameras/{id}/verifications``).
 
@@ -2397,7 +2409,15 @@ components:
             exclusiveMinimum: 0.0
           - type: 'null'
           title: Max Rms Px
-          description: 'threshold (default: the server''s setting)'
+          description: 'decide by this fixed RMS threshold (px) instead of the model rule (default: the
+            server''s UNDISTORT_VERIFY_MAX_RMS_PX, unset: the model rule)'
+        alpha:
+          type: number
+          exclusiveMaximum: 0.5
+          exclusiveMinimum: 0.0
+          title: Alpha
+          description: false-alarm probability of the model rule
+          default: 0.001
         version:
           anyOf:
           - type: integer
@@ -3065,8 +3085,11 @@ components:
           title: Profile Version
           description: the version checked against
         max_rms_px:
-          type: number
+          anyOf:
+          - type: number
+          - type: 'null'
           title: Max Rms Px
+          description: 'a fixed threshold; None: the model rule'
         input_kind:
           type: string
           enum:
@@ -3142,13 +3165,55 @@ components:
           enum:
           - pass
           - fail
+          - inconclusive
           title: Verdict
+          description: 'pass, fail, or inconclusive (model rule: too few or too weak views to tell)'
+        rule:
+          type: string
+          enum:
+          - model
+          - max_rms
+          title: Rule
+          description: 'the decision rule: ''model'' compares with what the profile''s calibration predicts
+            (noise level and parameter uncertainty, see drift); ''max_rms'' a fixed RMS threshold (every
+            check stored before the model rule)'
+        reason:
+          type: string
+          title: Reason
+          description: the verdict in words
         rms:
           type: number
           title: Rms
+          description: RMS over all corners, px
+        rms_inliers:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Rms Inliers
+          description: RMS over the corners the calibration's outlier rule kept, px
+        set_aside:
+          type: integer
+          title: Set Aside
+          description: corners set aside by that rule
+          default: 0
         max_rms_px:
-          type: number
+          anyOf:
+          - type: number
+          - type: 'null'
           title: Max Rms Px
+          description: 'the max_rms rule''s threshold; None: model'
+        drift:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Drift
+          description: 'the model rule''s statistics: statistic (T/dof, 1 on average for an unchanged
+            camera), dof, calibration_dof, p_value, alpha, coverage (share of the calibration''s data
+            region the corners cover), verdict, reason, change_px {median, max, sigma_at_max, at} (the
+            estimated change of the projection over the data region after the best-fitting rotation, px)
+            and regions [{region, points, rms, ratio, disagrees}] (the residuals by third of the image);
+            None for checks stored before it or profiles without covariance'
         input_kind:
           type: string
           enum:
@@ -3181,6 +3246,8 @@ components:
       - camera_id
       - profile_version
       - verdict
+      - rule
+      - reason
       - rms
       - max_rms_px
       - input_kind

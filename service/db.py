@@ -95,9 +95,9 @@ class VerificationRow(Base):
         String(64), ForeignKey("cameras.id", ondelete="CASCADE"), index=True
     )
     profile_version: Mapped[int] = mapped_column(Integer)
-    verdict: Mapped[str] = mapped_column(String(8))
+    verdict: Mapped[str] = mapped_column(String(16))
     rms: Mapped[float] = mapped_column(Float)
-    max_rms_px: Mapped[float] = mapped_column(Float)
+    max_rms_px: Mapped[float | None] = mapped_column(Float, nullable=True)
     input_kind: Mapped[str] = mapped_column(String(16))
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))

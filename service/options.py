@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from calib.calibration.refine import MAX_NFEV
+from calib.checks.drift import DEFAULT_ALPHA
 from calib.errors import InvalidInputError
 from calib.models.keys import DEFAULT_MODEL, DEFAULT_SEGMENTS
 from calib.targets import Target, target_from_dict
@@ -93,13 +94,16 @@ class VerificationOptions(_WithTarget):
     """A queued drift check: the profile version it checks against and its threshold."""
 
     profile_version: int
-    max_rms_px: float
+    #: a fixed RMS threshold; None: the model rule (calib.checks.drift)
+    max_rms_px: float | None = None
+    alpha: float = DEFAULT_ALPHA
 
     kind: JobKind = field(default=VERIFICATION, init=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "max_rms_px": self.max_rms_px,
+            "alpha": self.alpha,
             "profile_version": self.profile_version,
             **self.target,
         }
@@ -109,7 +113,9 @@ class VerificationOptions(_WithTarget):
         return cls(
             target=_target_fields(data),
             profile_version=int(data["profile_version"]),
-            max_rms_px=float(data["max_rms_px"]),
+            # jobs queued before the model rule hold a threshold; new ones may not
+            max_rms_px=None if data.get("max_rms_px") is None else float(data["max_rms_px"]),
+            alpha=float(data.get("alpha", DEFAULT_ALPHA)),
         )
 
 

@@ -43,7 +43,7 @@ POINTS: Final = "points"
 #: Where a profile version came from.
 ProfileSource = Literal["calibration", "import"]
 #: A drift check's verdict.
-CheckVerdict = Literal["pass", "fail"]
+CheckVerdict = Literal["pass", "fail", "inconclusive"]
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,8 @@ class StoredVerification:
     profile_version: int
     verdict: CheckVerdict
     rms: float
-    max_rms_px: float
+    #: the fixed threshold of the ``max_rms`` rule; None under the ``model`` rule
+    max_rms_px: float | None
     input_kind: InputKind
     result: dict[str, Any]
     created_at: dt.datetime

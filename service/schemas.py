@@ -251,9 +251,31 @@ class VerificationPublic(BaseModel):
     id: str
     camera_id: str
     profile_version: int
-    verdict: CheckVerdict
-    rms: float
-    max_rms_px: float
+    verdict: CheckVerdict = Field(
+        description="pass, fail, or inconclusive (model rule: too few or too weak views to tell)"
+    )
+    rule: Literal["model", "max_rms"] = Field(
+        description="the decision rule: 'model' compares with what the profile's calibration "
+        "predicts (noise level and parameter uncertainty, see drift); 'max_rms' a fixed RMS "
+        "threshold (every check stored before the model rule)"
+    )
+    reason: str = Field(description="the verdict in words")
+    rms: float = Field(description="RMS over all corners, px")
+    rms_inliers: float | None = Field(
+        None, description="RMS over the corners the calibration's outlier rule kept, px"
+    )
+    set_aside: int = Field(0, description="corners set aside by that rule")
+    max_rms_px: float | None = Field(description="the max_rms rule's threshold; None: model")
+    drift: dict[str, Any] | None = Field(
+        None,
+        description="the model rule's statistics: statistic (T/dof, 1 on average for an "
+        "unchanged camera), dof, calibration_dof, p_value, alpha, coverage (share of the "
+        "calibration's data region the corners cover), verdict, reason, change_px {median, "
+        "max, sigma_at_max, at} (the estimated change of the projection over the data region "
+        "after the best-fitting rotation, px) and regions [{region, points, rms, ratio, "
+        "disagrees}] (the residuals by third of the image); None for checks stored before it "
+        "or profiles without covariance",
+    )
     input_kind: InputKind
     worst: dict[str, Any] = Field(description="{view, index, px} of the worst corner")
     per_view_rms: dict[str, float]
@@ -275,7 +297,7 @@ class VerificationJobPublic(BaseModel):
         "'verification', its verdict pass or fail), failed (see error), cancelled"
     )
     profile_version: int = Field(description="the version checked against")
-    max_rms_px: float
+    max_rms_px: float | None = Field(description="a fixed threshold; None: the model rule")
     input_kind: InputKind
     progress: Progress | None = Field(description="the job's; None for a check answered at once")
     error: str | None

@@ -107,11 +107,12 @@ class Settings(BaseSettings):
         "Most decoded pixels (sum of w*h) of a verification answered at once; "
         "more are queued as a job (bounded by max_job_pixels).",
     )
-    verify_max_rms_px: float = Field(
-        default=1.0,
+    verify_max_rms_px: float | None = Field(
+        default=None,
         gt=0,
         allow_inf_nan=False,
-        description="Default threshold of a verification: pass when its RMS is at most this (px).",
+        description="A fixed default threshold of a verification (pass when its RMS is at most "
+        "this, px); unset: the model rule (compare with what the profile's calibration predicts).",
     )
     max_map_pixels: int = _positive(
         32 * 2**20,

@@ -181,17 +181,17 @@ def run_verification(store: Store, claim: Claim) -> str:
     record = store.get_profile(job.camera_id, options.profile_version)
     profile = Profile.from_json(record.document)
     inputs = store.load_inputs(claim.cid)
-    threshold = options.max_rms_px
+    threshold, alpha = options.max_rms_px, options.alpha
     if job.input_kind == POINTS:
         _report(store, claim, "reading points", 0, 0, 0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         _report(store, claim, "fitting poses", fraction=0.5)
-        result = verify(profile, list(points.views), points.image_size, threshold)
+        result = verify(profile, list(points.views), points.image_size, threshold, alpha)
     else:
         target = options.board()
         detections, _ = _detections(store, claim, target, inputs, VERIFY_DETECT_SHARE)
         _report(store, claim, "fitting poses", fraction=VERIFY_DETECT_SHARE)
-        result = verify_detections(profile, detections, target, threshold)
+        result = verify_detections(profile, detections, target, threshold, alpha)
     _exit_if_orphaned(_server_pid)  # a killed server's job must not succeed after it
     if not store.succeed_verification(claim, json_safe(result.to_dict())):
         return "dropped"

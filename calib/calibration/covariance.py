@@ -88,6 +88,6 @@ def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
     kept = problem.data.image_points[problem.weights > 0]
     hull = cv2.convexHull(kept.astype(np.float32)).reshape(-1, 2)
     parameters = ParameterCovariance(
-        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64)
+        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), hull.astype(np.float64), dof
     )
     return Covariance(parameters, inflation)

@@ -227,13 +227,40 @@ def projection_covariance(
     out = np.full((len(flat), 2, 2), np.nan)
     S = np.diag([sx, sy])
     for start in range(0, len(flat), CHUNK):
-        rays = _rays(profile, cov, native[start : start + CHUNK])
-        # pixel change for delta: -J delta + dq/dv (omega x v) = -(J + dq/dv [v]x gain) delta
-        G = rays.J + (rays.dq_dv @ _cross_matrices(rays.v)) @ gain
+        G, valid = _change_gain(profile, cov, native[start : start + CHUNK], gain)
         G = S @ G  # (N, 2, M): pixels of the requested size
         chunk = out[start : start + CHUNK]
-        chunk[rays.valid] = (G @ cov.matrix) @ G.transpose(0, 2, 1)
+        chunk[valid] = (G @ cov.matrix) @ G.transpose(0, 2, 1)
     return out.reshape(*pts.shape[:-1], 2, 2)
+
+
+def _change_gain(
+    profile: Profile, cov: ParameterCovariance, pixels: FloatArray, gain: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``(G (K, 2, M), valid (N,))``: G of the pixels that have a ray (step 3 of the docs)."""
+    rays = _rays(profile, cov, pixels)
+    # pixel change for delta: -J delta + dq/dv (omega x v) = -(J + dq/dv [v]x gain) delta
+    G: FloatArray = rays.J + (rays.dq_dv @ _cross_matrices(rays.v)) @ gain
+    return G, rays.valid
+
+
+def pixel_change_gain(profile: Profile, pixels: ArrayLike) -> FloatArray:
+    """``(N, 2, M)`` pixel change at infinity per parameter change, rotation removed.
+
+    The matrix G of docs/conventions.md ("Projection uncertainty", step 3) for raw
+    pixels ``(N, 2)`` of the profile's size, over the parameters of its covariance;
+    NaN rows where a pixel has no ray. ``G @ delta`` is how far a parameter change
+    delta moves the pixel's projection after the best-fitting rotation.
+
+    Raises:
+        InvalidInputError: the profile has no covariance.
+    """
+    cov = covariance_of(profile)
+    flat = as_points(pixels, "pixels").reshape(-1, 2)
+    G, valid = _change_gain(profile, cov, flat, _rotation_gain(profile, cov))
+    out = np.full((len(flat), 2, len(cov.parameters)), np.nan)
+    out[valid] = G
+    return out
 
 
 def projection_uncertainty(

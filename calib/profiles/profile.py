@@ -59,12 +59,15 @@ class ParameterCovariance:
             px per coordinate; ``matrix`` already includes it.
         coverage: ``(K, 2)`` convex hull (pixels, counter-clockwise) of every
             observed corner: the region the data covers.
+        dof: the degrees of freedom of ``sigma_px`` (2 inliers - parameters);
+            None in profiles written before it was stored.
     """
 
     parameters: tuple[str, ...]
     matrix: FloatArray
     sigma_px: float
     coverage: FloatArray
+    dof: int | None = None
 
     def __post_init__(self) -> None:
         m = np.asarray(self.matrix, dtype=np.float64)
@@ -105,6 +108,7 @@ class ParameterCovariance:
             "matrix": self.matrix.tolist(),
             "sigma_px": self.sigma_px,
             "coverage": self.coverage.tolist(),
+            **({} if self.dof is None else {"dof": self.dof}),
         }
 
     @classmethod
@@ -118,6 +122,7 @@ class ParameterCovariance:
                 np.asarray(data["matrix"], dtype=np.float64),
                 data["sigma_px"],
                 np.asarray(data["coverage"], dtype=np.float64),
+                None if data.get("dof") is None else int(data["dof"]),
             )
         except KeyError as exc:
             raise InvalidInputError(f"profile covariance is missing {exc.args[0]!r}") from exc

@@ -26,8 +26,10 @@ from fastapi.responses import JSONResponse
 
 from calib.camera import parse_pair
 from calib.checks.diff import DEFAULT_GRID
+from calib.checks.drift import DEFAULT_ALPHA
 from calib.checks.uncertainty import uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
+from calib.jsonsafe import json_safe
 from calib.targets import detect_images
 from service.api.params import (
     ERRORS,
@@ -136,8 +138,14 @@ def _public(v: StoredVerification) -> VerificationPublic:
         camera_id=v.camera_id,
         profile_version=v.profile_version,
         verdict=v.verdict,
+        # checks stored before the model rule were all decided by a fixed threshold
+        rule=v.result.get("rule", "max_rms"),
+        reason=v.result.get("reason") or "",
         rms=v.rms,
+        rms_inliers=v.result.get("rms_inliers"),
+        set_aside=int(v.result.get("set_aside") or 0),
         max_rms_px=v.max_rms_px,
+        drift=v.result.get("drift"),
         input_kind=v.input_kind,
         worst=v.result.get("worst", {}),
         per_view_rms=v.result.get("per_view_rms", {}),
@@ -209,13 +217,28 @@ def post_verify(
     legacy: LegacyForm = False,
     max_rms_px: Annotated[
         float | None,
-        Form(gt=0, allow_inf_nan=False, description="threshold (default: the server's setting)"),
+        Form(
+            gt=0,
+            allow_inf_nan=False,
+            description="decide by this fixed RMS threshold (px) instead of the model rule "
+            "(default: the server's UNDISTORT_VERIFY_MAX_RMS_PX, unset: the model rule)",
+        ),
     ] = None,
+    alpha: Annotated[
+        float,
+        Form(gt=0, lt=0.5, description="false-alarm probability of the model rule"),
+    ] = DEFAULT_ALPHA,
     version: Annotated[int | None, Form(ge=1, le=MAX_VERSION)] = None,
 ) -> Any:
     """Check a running camera: fit only the board poses with the profile fixed.
 
-    The verdict is ``pass`` when the RMS over all points is at most ``max_rms_px``.
+    The verdict (``rule: model``, the default) compares the residuals with what the
+    profile's calibration predicts, its noise level and parameter uncertainty: ``fail``
+    when they differ at confidence ``1 - alpha``, ``inconclusive`` when the views are too
+    few or too weak to tell, else ``pass``; with the estimated change of the projection
+    over the calibration's data region and the image regions that disagree
+    (``drift``). With ``max_rms_px`` (``rule: max_rms``) it is ``pass`` when the RMS
+    over all points is at most that.
     The check is stored with its time (``GET /cameras/{id}/verifications``).
 
     Up to ``UNDISTORT_VERIFY_SYNC_MAX_IMAGES`` images or views (and
@@ -233,7 +256,7 @@ def post_verify(
     sync_max = min(settings.verify_sync_max_images, settings.verify_max_images)
     bound = "UNDISTORT_VERIFY_MAX_IMAGES"
     input_kind: InputKind
-    options = VerificationOptions(max_rms_px=threshold, profile_version=record.version)
+    options = VerificationOptions(max_rms_px=threshold, alpha=alpha, profile_version=record.version)
     if points is not None:
         if len(points) != 1:
             raise UnprocessableError(f"send one 'points' file, got {len(points)}")
@@ -242,7 +265,7 @@ def post_verify(
             points[0], settings, settings.verify_max_images, "verification", bound
         )
         if len(parsed.views) <= sync_max:
-            result = verify(profile, list(parsed.views), parsed.image_size, threshold)
+            result = verify(profile, list(parsed.views), parsed.image_size, threshold, alpha)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         uploads = [upload]
     else:
@@ -258,7 +281,7 @@ def post_verify(
         )
         if decoded is not None:
             detections = detect_images(decoded, board)
-            result = verify_detections(profile, detections, board, threshold)
+            result = verify_detections(profile, detections, board, threshold, alpha)
             return _store_check(store, metrics, camera_id, record.version, input_kind, result)
         options = replace(options, target=board.to_dict())
     job = jobs.submit(camera_id, options, input_kind, uploads)
@@ -277,7 +300,7 @@ def _store_check(
     input_kind: InputKind,
     result: Verification,
 ) -> VerificationPublic:
-    stored = store.add_verification(camera_id, version, input_kind, result.to_dict())
+    stored = store.add_verification(camera_id, version, input_kind, json_safe(result.to_dict()))
     metrics.verifications.labels(result.verdict).inc()
     return _public(stored)
 

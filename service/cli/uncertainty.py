@@ -3,7 +3,8 @@
 ``uncertainty`` prints the projection uncertainty at infinity of raw pixels
 (a ``--grid`` over the image, or pixels on stdin as "u v" lines or a JSON
 array); ``verify`` checks new board images (or a points file) against a
-profile with only the poses solved, exiting 0 on pass and 1 on fail; ``diff``
+profile with only the poses solved, exiting 0 on pass, 1 on fail and 4 when
+the views cannot tell; ``diff``
 compares two profiles' projections after the best-fitting rotation. The
 mathematics is in docs/conventions.md.
 """
@@ -17,10 +18,11 @@ import sys
 from typing import Any
 
 from calib.checks.diff import DEFAULT_GRID, projection_diff
+from calib.checks.drift import DEFAULT_ALPHA
 from calib.checks.uncertainty import projection_uncertainty, uncertainty_grid
-from calib.checks.verify import DEFAULT_MAX_RMS_PX, Verification, verify, verify_detections
+from calib.checks.verify import Verification, verify, verify_detections
 from calib.errors import InvalidInputError
-from calib.jsonsafe import finite_or_none
+from calib.jsonsafe import finite_or_none, json_safe
 from calib.profiles import load_profile
 from calib.targets import detect_images, load_image
 from calib.targets.pointsfile import load_points
@@ -30,6 +32,8 @@ from service.cli.maps import read_stdin_points
 
 #: Exit code of a verification that fails (errors exit 2, as every command).
 EXIT_FAIL = 1
+#: Exit code of a verification whose views are too few or too weak to tell.
+EXIT_INCONCLUSIVE = 4
 
 
 def register(subparsers: Any) -> None:
@@ -47,9 +51,16 @@ def register(subparsers: Any) -> None:
     v.add_argument(
         "--max-rms",
         type=float,
-        default=DEFAULT_MAX_RMS_PX,
+        default=None,
         metavar="PX",
-        help=f"pass when the RMS is at most this (default {DEFAULT_MAX_RMS_PX} px)",
+        help="decide by this fixed RMS threshold instead (default: compare with what the "
+        "profile's calibration predicts, its noise level and parameter uncertainty)",
+    )
+    v.add_argument(
+        "--alpha",
+        type=float,
+        default=DEFAULT_ALPHA,
+        help=f"false-alarm probability of the default rule (default {DEFAULT_ALPHA:g})",
     )
     v.add_argument("--json", action="store_true", help="print the check as JSON")
 
@@ -108,10 +119,11 @@ def run_uncertainty(args: argparse.Namespace) -> int:
 
 
 def run_verify(args: argparse.Namespace) -> int:
-    """Check a running camera against its profile (exit 0 pass, 1 fail).
+    """Check a running camera against its profile (exit 0 pass, 1 fail, 4 inconclusive).
 
     Fit only the board poses of new images (or a points file) with the profile fixed and
-    compare the RMS reprojection error with --max-rms.
+    compare the residuals with what the profile's calibration predicts (its noise level and
+    parameter uncertainty), or with a fixed --max-rms.
     """
     profile = load_profile(args.profile)
     result: Verification
@@ -119,7 +131,7 @@ def run_verify(args: argparse.Namespace) -> int:
         if args.images:
             raise InvalidInputError("give either images or --points, not both")
         points = load_points(args.points)
-        result = verify(profile, list(points.views), points.image_size, args.max_rms)
+        result = verify(profile, list(points.views), points.image_size, args.max_rms, args.alpha)
     else:
         if not args.images:
             raise InvalidInputError("no images given (or use --points FILE)")
@@ -129,20 +141,41 @@ def run_verify(args: argparse.Namespace) -> int:
         for det in detections:
             if not det.ok:
                 print(f"{det.name}: skipped ({det.reason})", file=sys.stderr)
-        result = verify_detections(profile, detections, target, args.max_rms)
-    worst = result.worst
-    text = (
-        f"verify: {result.verdict} (RMS {result.rms:.4g} px, threshold {result.max_rms_px:g} px; "
-        f"worst corner {worst.worst_px:.4g} px in {worst.name} #{worst.worst_index})"
-    )
+        result = verify_detections(profile, detections, target, args.max_rms, args.alpha)
+    text = "\n".join(_verify_lines(result))
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+        print(json.dumps(json_safe(result.to_dict()), indent=2, allow_nan=False))
         print(text, file=sys.stderr)
     else:
         print(text)
         for view in result.views:
             print(f"  {view.name}: RMS {view.rms:.4g} px, worst {view.worst_px:.4g} px")
-    return 0 if result.verdict == "pass" else EXIT_FAIL
+    codes = {"pass": 0, "fail": EXIT_FAIL, "inconclusive": EXIT_INCONCLUSIVE}
+    return codes[result.verdict]
+
+
+def _verify_lines(result: Verification) -> list[str]:
+    """The check in words: verdict and rule, RMS, estimated change, disagreeing regions."""
+    worst = result.worst
+    aside = sum(v.set_aside for v in result.views)
+    lines = [
+        f"verify: {result.verdict} by rule {result.rule}: {result.reason}",
+        f"  RMS {result.rms:.4g} px over all corners, {_px(result.rms_inliers)} over the "
+        f"{sum(v.points for v in result.views) - aside} kept ({aside} set aside); worst "
+        f"corner {worst.worst_px:.4g} px in {worst.name} #{worst.worst_index}",
+    ]
+    drift = result.drift
+    if drift is not None and drift.change_px is not None:
+        c = drift.change_px
+        lines.append(
+            f"  estimated change of the projection over the calibration's data region: "
+            f"median {c['median']:.3g} px, max {c['max']:.3g} +- {c['sigma_at_max']:.2g} px (1 sigma)"
+        )
+    if drift is not None:
+        off = [r["region"] for r in drift.regions if r["disagrees"]]
+        if off:
+            lines.append(f"  residuals disagree in: {', '.join(off)}")
+    return lines
 
 
 def run_diff(args: argparse.Namespace) -> int:

@@ -23,7 +23,7 @@ def _verification_row(
         profile_version=profile_version,
         verdict=str(result["verdict"]),
         rms=float(result["rms"]),
-        max_rms_px=float(result["max_rms_px"]),
+        max_rms_px=None if result.get("max_rms_px") is None else float(result["max_rms_px"]),
         input_kind=input_kind,
         result=result,
         created_at=utcnow(),
@@ -54,7 +54,8 @@ class Verifications(StoreBase):
         input_kind: InputKind,
         result: dict[str, Any],
     ) -> StoredVerification:
-        """Store a drift check (``result`` has ``verdict``, ``rms`` and ``max_rms_px``)."""
+        """Store a drift check (``result`` has ``verdict``, ``rms`` and ``max_rms_px``,
+        None under the model rule)."""
 
         def work(s: Session) -> VerificationRow:
             camera_row(s, camera_id, lock=True)  # 404 if deleted meanwhile
@@ -92,7 +93,7 @@ class Verifications(StoreBase):
             row.status = SUCCEEDED
             row.stage = "done"
             row.fraction = 1.0
-            row.result = {k: result[k] for k in ("verdict", "rms", "max_rms_px")}
+            row.result = {k: result.get(k) for k in ("verdict", "rms", "max_rms_px")}
             row.error = None
             row.profile_version = version
             row.lease_expires_at = None

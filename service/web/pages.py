@@ -194,7 +194,7 @@ def _check_row(c: StoredVerification) -> dict[str, Any]:
         "version": c.profile_version,
         "verdict": c.verdict,
         "rms": f"{c.rms:.4f}",
-        "threshold": f"{c.max_rms_px:g}",
+        "threshold": "model" if c.max_rms_px is None else f"{c.max_rms_px:g}",
         "worst": _px_cell(worst.get("px")),
         "where": f"{worst.get('view', '?')} #{worst.get('index', '?')}",
         "input_kind": c.input_kind,

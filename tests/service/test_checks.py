@@ -21,7 +21,7 @@ from calib.profiles import Profile
 from calib.targets.pointsfile import points_file
 from service.store import Store
 from tests.support import boards
-from tests.support.service import assert_error, files
+from tests.support.service import assert_error, files, store_of
 
 
 @cache
@@ -87,12 +87,15 @@ def test_uncertainty_errors(client: TestClient, fitted: str, unchanged: None) ->
 def test_verify_points_stores_lists_and_counts(client: TestClient, fitted: str) -> None:
     r = client.post(
         f"/cameras/{fitted}/verify",
-        files={"points": ("p.json", _points_json(), "application/json")},
+        files={"points": ("p.json", _points_json(views=4), "application/json")},
     )
     assert r.status_code == 201, r.text
     good = r.json()
-    assert good["verdict"] == "pass" and good["profile_version"] == 2 and good["max_rms_px"] == 1.0
-    assert good["input_kind"] == "points" and set(good["per_view_rms"]) == {"view1", "view2"}
+    # a calibrated profile: the model rule, which needs no threshold
+    assert good["verdict"] == "pass" and good["profile_version"] == 2, good["reason"]
+    assert good["rule"] == "model" and good["max_rms_px"] is None
+    assert good["drift"]["dof"] == 2 * 4 * 54 - 6 * 4 - 2 * good["set_aside"]
+    assert good["input_kind"] == "points" and len(good["per_view_rms"]) == 4
     K = boards.K_TRUE
     zoomed = type(K)(K.alpha * 1.1, 0.0, K.beta * 1.1, K.u0, K.v0)  # refocused by 10 %
     r = client.post(
@@ -102,7 +105,7 @@ def test_verify_points_stores_lists_and_counts(client: TestClient, fitted: str) 
     )
     bad = r.json()
     assert r.status_code == 201 and bad["verdict"] == "fail" and bad["profile_version"] == 1
-    assert bad["rms"] > 0.3 and bad["max_rms_px"] == 0.3
+    assert bad["rms"] > 0.3 and bad["max_rms_px"] == 0.3 and bad["rule"] == "max_rms"
     listed = client.get(f"/cameras/{fitted}/verifications").json()
     assert [v["id"] for v in listed] == [bad["id"], good["id"]]  # newest first
     metrics = client.get("/metrics").text
@@ -119,7 +122,11 @@ def test_verify_images_through_detection(
         data={"pattern": "9x6", "square_size": "1"},
     )
     assert r.status_code == 201, r.text
-    assert r.json()["verdict"] == "pass" and r.json()["input_kind"] == "images"
+    # two boards are too few for the model rule to tell
+    assert r.json()["verdict"] == "inconclusive" and r.json()["input_kind"] == "images"
+    assert (
+        'undistort_verifications_total{verdict="inconclusive"} 1.0' in client.get("/metrics").text
+    )
 
 
 def test_verify_bad_input_stores_nothing(
@@ -209,3 +216,24 @@ def test_camera_page_lists_checks_and_version_changes(client: TestClient, fitted
     assert heatmap.headers["x-diff-versions"] == "1->2"
     # the page's heatmap is that one (an attribute's "&" is written "&amp;" in HTML)
     assert f'src="/cameras/{fitted}/diff/heatmap?from=1&amp;to=2"' in page
+
+
+def test_a_check_stored_before_the_model_rule_reads_as_max_rms(
+    client: TestClient, fitted: str
+) -> None:
+    # a record as the service stored them before rule, reason and drift existed
+    old = {
+        "verdict": "fail",
+        "rms": 0.37,
+        "max_rms_px": 0.3,
+        "worst": {"view": "a", "index": 3, "px": 1.2},
+        "per_view_rms": {"a": 0.37},
+        "image_size": [640, 480],
+        "views": [],
+    }
+    stored = store_of(client).add_verification(fitted, 2, "points", old)
+    body = client.get(f"/cameras/{fitted}/verifications/{stored.id}").json()["verification"]
+    assert (body["rule"], body["max_rms_px"], body["verdict"]) == ("max_rms", 0.3, "fail")
+    assert body["drift"] is None and body["set_aside"] == 0
+    page = client.get(f"/ui/cameras/{fitted}")
+    assert page.status_code == 200 and f'id="check-{stored.id}"' in page.text

@@ -111,13 +111,22 @@ def test_uncertainty_errors(fitted: Path, tmp_path: Path, cli: Cli) -> None:
 
 
 def test_verify_points_file_exit_codes(fitted: Path, tmp_path: Path, cli: Cli) -> None:
-    views = CAMERA.views(0.2, np.random.default_rng(9))[:2]
+    views = CAMERA.views(0.2, np.random.default_rng(9))
     good = tmp_path / "good.json"
-    _points(views).save(good)
+    _points(views[:4]).save(good)
     ran = cli(["verify", str(fitted), "--points", str(good), "--json"])
-    assert ran.code == 0
+    assert ran.code == 0, ran.err
     out = json.loads(ran.out)
-    assert out["verdict"] == "pass" and out["rms"] < 0.5
+    assert out["verdict"] == "pass" and out["rule"] == "model" and out["rms"] < 0.5
+    assert out["drift"]["dof"] == 2 * 4 * 54 - 6 * 4 - 2 * out["set_aside"]
+    # two boards cannot tell a refocus from a moved board: the model rule says so (exit 4);
+    # a fixed threshold decides anyway
+    few = tmp_path / "few.json"
+    _points(views[:2]).save(few)
+    ran = cli(["verify", str(fitted), "--points", str(few)])
+    assert ran.code == 4 and ran.out.startswith("verify: inconclusive by rule model")
+    ran = cli(["verify", str(fitted), "--points", str(few), "--max-rms", "0.5"])
+    assert ran.code == 0 and ran.out.startswith("verify: pass by rule max_rms")
     # The camera refocused by 10 %: the same poses seen with longer focal lengths.
     K = CAMERA.intrinsics
     moved = type(CAMERA)(
@@ -140,6 +149,9 @@ def test_verify_images_and_argument_errors(fitted: Path, tmp_path: Path, cli: Cl
     cv2.imwrite(str(path), image)
     argv = ["verify", str(fitted), str(path), "--pattern", "9x6", "--square", "25", "--json"]
     ran = cli(argv)
+    assert ran.code == 4  # one board: too weak to tell under the model rule
+    assert json.loads(ran.out)["verdict"] == "inconclusive"
+    ran = cli([*argv, "--max-rms", "0.5"])
     assert ran.code == 0
     assert json.loads(ran.out)["verdict"] == "pass"
     ran = cli(["verify", str(fitted), str(path)])

@@ -565,3 +565,17 @@ def test_sqlite_connections_wait_for_locks_in_wal_mode(tmp_path: Path) -> None:
     finally:
         first.close()
         second.close()
+
+
+def test_verifications_of_either_rule_are_stored_and_read(store: Store) -> None:
+    # migration 0007: a model-rule check has no threshold and may be inconclusive (12
+    # characters); a check stored before it (max_rms rule, a threshold) still reads
+    store.create_camera("cam")
+    old = {"verdict": "pass", "rms": 0.2, "max_rms_px": 1.0, "worst": {}, "views": []}
+    new = {"verdict": "inconclusive", "rule": "model", "rms": 0.2, "max_rms_px": None}
+    first = store.add_verification("cam", 1, "points", old)
+    second = store.add_verification("cam", 1, "points", new)
+    listed = {v.id: v for v in store.list_verifications("cam")}
+    assert (listed[first.id].verdict, listed[first.id].max_rms_px) == ("pass", 1.0)
+    assert (listed[second.id].verdict, listed[second.id].max_rms_px) == ("inconclusive", None)
+    assert "rule" not in listed[first.id].result  # the API reads it as max_rms
