@@ -3024,6 +3024,17 @@ components:
           type: array
           title: Covered
           description: inside the region the calibration data cover
+        extrapolated:
+          items:
+            type: boolean
+          type: array
+          title: Extrapolated
+          description: 'a value outside that region: extrapolated, not measured'
+        covers:
+          type: string
+          title: Covers
+          description: what the figure covers and what not (noise only; not the model's own error, a non-flat
+            board or a changed camera)
         median_covered:
           anyOf:
           - type: number
@@ -3053,6 +3064,8 @@ components:
       - pixels
       - sigma
       - covered
+      - extrapolated
+      - covers
       - median_covered
       - max_covered
       - median

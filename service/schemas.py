@@ -213,6 +213,13 @@ class UncertaintyPublic(BaseModel):
         description="1 sigma worst-direction uncertainty per pixel (px); null: no ray"
     )
     covered: list[bool] = Field(description="inside the region the calibration data cover")
+    extrapolated: list[bool] = Field(
+        description="a value outside that region: extrapolated, not measured"
+    )
+    covers: str = Field(
+        description="what the figure covers and what not (noise only; not the model's own "
+        "error, a non-flat board or a changed camera)"
+    )
     median_covered: float | None
     max_covered: float | None
     median: float | None

@@ -12,8 +12,9 @@ fixed); step (iv), the refinement of every parameter together, is
   least-squares projection of each smaller fit's f(r) onto its own spline
   space and keeps the best, so more segments never end worse than a smaller
   K whose space they contain;
-* the comparison of ``model="all"`` (one outlier set for every model, so their
-  J and GAIC compare the same points);
+* the comparison of ``model="all"`` (each model's robust fit sets aside its own
+  outliers; GAIC and GMDL compare their J over the corners every fit kept, so
+  they compare the same points);
 * the result (:mod:`calib.calibration.results`) and its checks.
 
 The model keys are :mod:`calib.models.keys`.
@@ -367,7 +368,11 @@ class Run:
         while True:  # at most max_rounds refits and as many finishing ones
             uv, _, _, _ = problem.predict(sol.x)
             flagged = flag_outliers(
-                self.data.image_points - uv, self.data.starts, self.policy, MIN_POINTS_PER_VIEW
+                self.data.image_points - uv,
+                self.data.starts,
+                self.policy,
+                MIN_POINTS_PER_VIEW,
+                self.data.object_points,
             )
             if np.array_equal(flagged, current) or rounds == self.policy.max_rounds:
                 if converged:
@@ -412,12 +417,14 @@ class Run:
         return self.result(first, spec.key)
 
     def compare(self, progress: Progress | None) -> ModelComparison:
-        """Every fit of :data:`ALL_FITS` on one outlier set: the reference model's."""
+        """Every fit of :data:`ALL_FITS`, each robust on its own (its own outliers).
+
+        The selection compares J over the corners that every fit kept (the same N).
+        """
         specs = {key: FitSpec(mid, dict(opts)) for key, (mid, opts) in ALL_FITS.items()}
         if progress:
             progress(f"fit {REFERENCE_MODEL}", 0.0)
         reference = self.fit(specs[REFERENCE_MODEL], None)
-        inliers = reference.problem.weights > 0
         solved: dict[str, _Solved] = {REFERENCE_MODEL: reference}
         fits: dict[str, CalibrationResult] = {}
         failed: dict[str, str] = {}
@@ -431,7 +438,7 @@ class Run:
                         for k, s in solved.items()
                         if 1 <= _segments_of(s.problem) < spec.options.get("segments", 0)
                     ]
-                    solved[key] = self.fit(spec, inliers, starts)
+                    solved[key] = self.fit(spec, None, starts)
                 fits[key] = self.result(solved[key], key, strict=False)
             except CalibrationError as exc:
                 if key == REFERENCE_MODEL:
@@ -439,7 +446,7 @@ class Run:
                 failed[key] = str(exc)
         if progress:
             progress("fit", 1.0)
-        sel: Selection = select(fits, L=float(self.data.image_size[0]))
+        sel: Selection = select(_on_common_inliers(fits), L=float(self.data.image_size[0]))
         closed = [
             k
             for k, (mid, _) in ALL_FITS.items()
@@ -529,6 +536,29 @@ class Run:
             unusable_reason=folding,
         )
         return replace(result, verdict=assess(result, self.quality))
+
+
+@dataclass(frozen=True)
+class _Common:
+    """A fit's J over the corners every compared fit kept (what selection compares)."""
+
+    J: float
+    N: int
+    p: int
+
+
+def _on_common_inliers(fits: dict[str, CalibrationResult]) -> dict[str, _Common]:
+    """Each fit's residual over the corners no fit rejected (model.md section 6: one N)."""
+    kept = np.logical_and.reduce(
+        [
+            np.ones(len(f.residuals), bool) if f.outlier is None else ~f.outlier
+            for f in fits.values()
+        ]
+    )
+    return {
+        k: _Common(float(np.sum(np.asarray(f.residuals)[kept] ** 2)), int(kept.sum()), f.p)
+        for k, f in fits.items()
+    }
 
 
 def _status(fit: CalibrationResult) -> str:

@@ -30,6 +30,11 @@ The checks (``Reason.check``):
   boards are Zhang's degenerate case;
 * ``coverage`` -- share of the cells of a grid over the image holding corners;
 * ``outliers`` -- share of corners the robust refinement rejected;
+* ``border_structure`` / ``radial_structure`` -- RMS of the boards' border corners
+  over the inner ones, of the outer third of the image radius over the rest (all
+  corners, :mod:`calib.calibration.structure`);
+* ``systematic_rejection`` -- most rejected corners on the boards' border: the rule
+  removed what the model or the detector cannot follow, not detection errors;
 * ``conditioning`` -- the largest variance inflation of a parameter in J^T J;
 * ``focal_std`` -- the standard deviation of alpha relative to alpha.
 
@@ -48,6 +53,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
+from calib.calibration import structure
 from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
 from calib.errors import InvalidParameterError
 from calib.jsonsafe import finite_or_none
@@ -76,6 +82,14 @@ class QualityPolicy:
         coverage_grid: cells per side of the coverage grid.
         warn_min_coverage, fail_min_coverage: share of cells holding corners.
         warn_outlier_share: share of corners rejected as outliers.
+        warn_border_rms_ratio: RMS of border corners / inner corners.
+        warn_radial_rms_ratio: RMS of the outer third of the radius / the rest.
+        systematic_border_share: rejection is systematic when at least this share
+            of the rejected corners (and at least ``systematic_min_rejected``) lie on
+            the boards' border, while the border holds at most
+            ``systematic_max_border_share`` of all corners.
+        fail_systematic_share: systematic rejection of more than this share of all
+            corners fails.
         warn_inflation, fail_inflation: largest variance inflation 1 / (1 - R^2).
         warn_focal_std_ratio, fail_focal_std_ratio: std(alpha) / alpha.
     """
@@ -103,6 +117,12 @@ class QualityPolicy:
     warn_min_coverage: float = 0.35
     fail_min_coverage: float = 0.1
     warn_outlier_share: float = 0.04
+    warn_border_rms_ratio: float = 2.0
+    warn_radial_rms_ratio: float = 2.0
+    systematic_border_share: float = 0.8
+    systematic_min_rejected: int = 5
+    systematic_max_border_share: float = 0.7
+    fail_systematic_share: float = 0.04
     warn_inflation: float = 1e6
     fail_inflation: float = 1e9
     warn_focal_std_ratio: float = 0.01
@@ -237,6 +257,7 @@ def _fit_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> Non
             f"{res.n_outliers} corners ({100 * share:.1f} %) rejected as outliers "
             f"> {100 * p.warn_outlier_share:.1f} %",
         )
+    _structure_checks(res, p, out)
     out.above(
         "conditioning",
         res.variance_inflation,
@@ -426,3 +447,55 @@ def _coverage(points: Any, image_size: tuple[int, int], grid: int) -> float:
     cells = np.zeros((grid, grid), dtype=bool)
     cells[iy, ix] = True
     return float(cells.mean())
+
+
+def _structure_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:
+    """Residual structure (:mod:`calib.calibration.structure`) and systematic rejection."""
+    obj, img, flags = res.object_points, res.image_points, res.outlier
+    if obj is None or img is None or flags is None or not len(res.residuals):
+        return  # a result read without its per-point arrays
+    if len(obj) != len(res.residuals):
+        return
+    s = structure.measure(
+        res.residuals,
+        img,
+        obj,
+        res.view_starts,
+        flags,
+        (res.intrinsics.u0, res.intrinsics.v0),
+    )
+    if s.border_ratio > p.warn_border_rms_ratio:
+        out.add(
+            "border_structure",
+            WARN,
+            s.border_ratio,
+            p.warn_border_rms_ratio,
+            f"corners on the boards' border have {s.border_ratio:.2f}x the RMS of the inner "
+            "ones (over all corners): the detector at the board's edge or a bent board",
+        )
+    if s.radial_ratio > p.warn_radial_rms_ratio:
+        out.add(
+            "radial_structure",
+            WARN,
+            s.radial_ratio,
+            p.warn_radial_rms_ratio,
+            f"corners in the outer third of the image radius have {s.radial_ratio:.2f}x the "
+            "RMS of the rest: the lens model does not follow the periphery",
+        )
+    if (
+        s.rejected >= p.systematic_min_rejected
+        and s.rejected_on_border >= p.systematic_border_share
+        and s.border_share <= p.systematic_max_border_share
+    ):
+        share = s.rejected / len(res.residuals)
+        level = FAIL if share > p.fail_systematic_share else WARN
+        out.add(
+            "systematic_rejection",
+            level,
+            s.rejected_on_border,
+            p.systematic_border_share,
+            f"{100 * s.rejected_on_border:.0f} % of the {s.rejected} rejected corners lie on "
+            f"the boards' border, which holds {100 * s.border_share:.0f} % of the corners: "
+            f"rejection is systematic ({100 * share:.1f} % of all corners; RMS over all "
+            f"corners {res.rms_all:.3g} px)",
+        )

@@ -1,8 +1,16 @@
 """The outlier rule of the robust refinement: which corners a fit may set aside.
 
-After a fit, a corner is an outlier when its residual length exceeds ``k sigma``,
+A corner is set aside when its *detection* is wrong, not when the model cannot
+reach it. A model error (a lens the model cannot follow, the board's periphery)
+moves neighbouring corners alike; a wrong detection moves one corner against its
+neighbours. So each corner is judged by its **local residual**
+(:func:`local_residuals`): its residual minus the median of its board neighbours'
+residuals (the corners within :data:`NEIGHBOUR_RADIUS` board spacings, itself
+left out; the median, so that one wrong corner does not move its neighbours'
+reference). Then, after a fit, a
+corner is an outlier when its local residual's length exceeds ``k sigma``,
 sigma being a robust (MAD-based) estimate of the noise per image coordinate
-taken over *all* residuals, so a few gross errors do not inflate it:
+taken over *all* local residuals, so a few gross errors do not inflate it:
 
     sigma = 1.4826 * median(| r - median(r) |)     (both coordinates pooled)
 
@@ -18,6 +26,7 @@ docs/conventions.md explains the choice against a robust loss.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +48,10 @@ MAX_VIEW_SHARE = 0.5
 MAX_ROUNDS = 5
 #: MAD of a Gaussian is 0.6745 sigma.
 MAD_TO_SIGMA = 1.4826
+#: Board neighbours of a corner: those within this many board spacings (a 5 x 5 block).
+NEIGHBOUR_RADIUS = 2.9
+#: Fewer neighbours than this: the corner is judged by its plain residual.
+MIN_NEIGHBOURS = 4
 
 
 @dataclass(frozen=True)
@@ -69,24 +82,58 @@ def robust_sigma(residuals: FloatArray) -> float:
     return float(MAD_TO_SIGMA * np.median(np.abs(r - np.median(r))))
 
 
+def local_residuals(
+    residuals: FloatArray, object_points: FloatArray, starts: NDArray[np.int64]
+) -> FloatArray:
+    """``(N, 2)`` each corner's residual minus the median of its board neighbours'.
+
+    Per view, the neighbours of a corner are the other corners within
+    :data:`NEIGHBOUR_RADIUS` times the board spacing (the median distance between
+    nearest corners on the board); the median is per coordinate. A corner with
+    fewer than :data:`MIN_NEIGHBOURS` neighbours keeps its plain residual.
+    """
+    res = np.asarray(residuals, dtype=np.float64)
+    obj = np.asarray(object_points, dtype=np.float64)[:, :2]
+    out = res.copy()
+    for a, b in itertools.pairwise(starts):
+        X = obj[a:b]
+        if len(X) < MIN_NEIGHBOURS + 1:
+            continue
+        d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        spacing = float(np.median(d.min(axis=1)))
+        if not spacing > 0:
+            continue
+        near = d <= NEIGHBOUR_RADIUS * spacing
+        for i in np.flatnonzero(near.sum(axis=1) >= MIN_NEIGHBOURS):
+            out[a + i] = res[a + i] - np.median(res[a + np.flatnonzero(near[i])], axis=0)
+    return out
+
+
 def flag_outliers(
     residuals: FloatArray,
     starts: NDArray[np.int64],
     policy: OutlierPolicy | None = None,
     min_points_per_view: int = 4,
+    object_points: FloatArray | None = None,
 ) -> NDArray[np.bool_]:
-    """``(N,)`` True for points whose residual exceeds ``k`` robust sigmas.
+    """``(N,)`` True for points whose (local) residual exceeds ``k`` robust sigmas.
 
     Args:
         residuals: ``(N, 2)`` observed minus predicted pixels of every point.
         starts: ``(V + 1,)`` offsets of each view's points.
         policy: the thresholds (default :class:`OutlierPolicy`).
         min_points_per_view: points a view keeps whatever its residuals.
+        object_points: ``(N, 3)`` the corners on the board; given, each corner is
+            judged by its :func:`local_residuals` (the documented rule), else by its
+            plain residual.
 
     Returns:
-        The outlier flags; within the bounds the largest residuals go first.
+        The outlier flags; within the bounds the largest go first.
     """
     policy = policy or OutlierPolicy()
+    if object_points is not None:
+        residuals = local_residuals(residuals, object_points, starts)
     norms = np.hypot(residuals[:, 0], residuals[:, 1])
     sigma = robust_sigma(residuals)
     flagged = np.zeros(len(norms), dtype=bool)

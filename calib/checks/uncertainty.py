@@ -37,6 +37,14 @@ from calib.models import LensModel
 from calib.profiles.profile import ParameterCovariance, Profile
 
 INTRINSIC_NAMES = ("alpha", "gamma", "beta", "u0", "v0")
+#: What the projection uncertainty covers and what it does not (shown wherever it is).
+COVERS = (
+    "noise only: the spread of the fitted parameters that the corners' noise (sigma from the "
+    "residuals) gives, to first order. It does not cover the model's own error (a lens model "
+    "that differs from the real lens: compare the candidate models, or calibrate halves), a "
+    "board that is not flat or not as specified, or a camera that changed since. Outside the "
+    "region the calibration data covered it is extrapolated."
+)
 #: The rotation is fitted on a FIT_GRID x FIT_GRID grid over the coverage's
 #: bounding box, the points inside the coverage kept (a few hundred rays: the fit
 #: is a 3x3 solve, and denser grids change the result by < 1e-3 relative).
@@ -333,14 +341,21 @@ class UncertaintyGrid:
         }
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``pixels`` and ``sigma`` flat, row by row (None for no ray)."""
+        """JSON-ready: ``pixels`` and ``sigma`` flat, row by row (None for no ray).
+
+        ``extrapolated`` marks the pixels with a value outside the data region;
+        ``covers`` says what the figure covers (:data:`COVERS`).
+        """
         sigma = json_safe(self.sigma.ravel().astype(np.float64))
+        extrapolated = np.isfinite(self.sigma) & ~self.covered
         return {
             "size": list(self.size),
             "grid": [int(self.sigma.shape[1]), int(self.sigma.shape[0])],
             "pixels": self.pixels.reshape(-1, 2).tolist(),
             "sigma": sigma,
             "covered": self.covered.ravel().tolist(),
+            "extrapolated": extrapolated.ravel().tolist(),
+            "covers": COVERS,
             **self.summary(),
         }
 

@@ -344,7 +344,10 @@ def _native(
     """The fits in the profile's pixels, with the calibration's outlier rule applied."""
     residuals = [f.residuals / scale for f in fits]
     starts = np.cumsum([0, *(len(r) for r in residuals)])
-    inlier = ~flag_outliers(np.concatenate(residuals), starts, min_points_per_view=6)
+    objects = np.concatenate([np.asarray(v.object_points, dtype=np.float64) for v in views])
+    inlier = ~flag_outliers(
+        np.concatenate(residuals), starts, min_points_per_view=6, object_points=objects
+    )
     return [
         FittedView(
             resized_pixels(np.asarray(v.image_points, dtype=np.float64), tuple(1.0 / scale)),

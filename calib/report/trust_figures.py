@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.checks.diff import ProjectionDiff, projection_diff
-from calib.checks.uncertainty import uncertainty_grid
+from calib.checks.uncertainty import COVERS, uncertainty_grid
 from calib.report.axes import (
     DRAWING,
     heatmap,
@@ -27,6 +27,25 @@ from calib.report.document import Figure
 
 if TYPE_CHECKING:
     pass
+
+
+def model_disagreement(ctx: Context) -> tuple[str, float] | None:
+    """The fit that disagrees most with the chosen one over the data region, and by how much.
+
+    Over the other usable fits of the report (a comparison's candidates), the
+    largest projection difference (:func:`calib.checks.diff.projection_diff`, after
+    the best-fitting rotation) inside the region both data cover; None without one.
+    """
+    worst: tuple[str, float] | None = None
+    for fit in ctx.fits:
+        if fit is ctx.primary or fit.result is None or not fit.result.usable:
+            continue
+        other = fit.result.to_profile()
+        diff = projection_diff(ctx.profile, other)
+        value = diff.stats(diff.covered if diff.covered.any() else None)["max"]
+        if value is not None and (worst is None or value > worst[1]):
+            worst = (fit.name, float(value))
+    return worst
 
 
 def uncertainty_figure(ctx: Context) -> Figure | None:
@@ -48,7 +67,8 @@ def uncertainty_figure(ctx: Context) -> Figure | None:
     s = grid.summary()
     w, h = ctx.size
     fig, (ax,) = new_figure(7.5 * h / w + 0.6, ncols=1, width=8.5)
-    im = heatmap(ax, grid.sigma, ctx.size, "magma_r")
+    # outside the data region the value is extrapolated: not drawn (blank), only its max named
+    im = heatmap(ax, np.where(grid.covered, grid.sigma, np.nan), ctx.size, "magma_r")
     fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02, label="1σ uncertainty, worst direction (px)")
     if ctx.views is not None:
         uv = np.concatenate([v.image_points for v in ctx.views])
@@ -56,14 +76,23 @@ def uncertainty_figure(ctx: Context) -> Figure | None:
     outline(ax, cov.coverage, "data region (corners' hull)")
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title(
-        f"median {px_label(s['median_covered'] or math.nan)}, max {px_label(s['max_covered'] or math.nan)} "
-        f"in the data region; max {px_label(s['max'] or math.nan)} over the image"
+        f"noise only: median {px_label(s['median_covered'] or math.nan)}, max "
+        f"{px_label(s['max_covered'] or math.nan)} in the data region (blank outside: "
+        f"extrapolated, up to {px_label(s['max'] or math.nan)})"
+    )
+    disagreement = model_disagreement(ctx)
+    model_error = (
+        ""
+        if disagreement is None
+        else f" The model's own error, which it does not include: the candidate models that "
+        f"fit these data disagree by up to {px_label(disagreement[1])} in the data region "
+        f"({disagreement[0]} against the chosen fit, after the best-fitting rotation)."
     )
     caption = (
         "Projection uncertainty at infinity: the 1σ spread of each raw pixel's ray, after the "
         "best-fitting rotation, in its worst direction (from the refinement's covariance, "
-        f"σ = {cov.sigma_px:.3g} px from the residuals; docs/conventions.md). Outside the "
-        "dashed data region the model extrapolates and the uncertainty grows."
+        f"σ = {cov.sigma_px:.3g} px from the residuals; docs/conventions.md). It covers "
+        f"{COVERS}{model_error}"
     )
     return Figure("uncertainty", "7. Projection uncertainty", caption, png_bytes(fig))
 

@@ -335,7 +335,7 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
     best = result.best if isinstance(result, ModelComparison) else result
     lines.append(
         f"{best.name}: RMS {best.rms:.5f} px over {best.N} inliers, {best.rms_all:.5f} px over "
-        f"all {len(best.residuals)} corners; {best.n_outliers} rejected as outliers"
+        f"all {len(best.residuals)} corners; {best.n_outliers} ({100 * best.n_outliers / max(len(best.residuals), 1):.1f} %) rejected as outliers"
     )
     return "\n".join(lines)
 

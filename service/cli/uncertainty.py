@@ -19,7 +19,7 @@ from typing import Any
 
 from calib.checks.diff import DEFAULT_GRID, projection_diff
 from calib.checks.drift import DEFAULT_ALPHA
-from calib.checks.uncertainty import projection_uncertainty, uncertainty_grid
+from calib.checks.uncertainty import COVERS, projection_uncertainty, uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none, json_safe
@@ -99,19 +99,22 @@ def run_uncertainty(args: argparse.Namespace) -> int:
     if grid is not None:
         g = uncertainty_grid(profile, grid, size)
         pixels, sigma = g.pixels.reshape(-1, 2), g.sigma.ravel()
+        extra: dict[str, Any] = {"extrapolated": g.to_dict()["extrapolated"]}
         s = g.summary()
         print(
             f"uncertainty: median {_px(s['median_covered'])}, max {_px(s['max_covered'])} "
-            f"where the data are; max {_px(s['max'])} over the image",
+            f"where the data are; max {_px(s['max'])} over the image (extrapolated outside "
+            f"the data)\ncovers {COVERS}",
             file=sys.stderr,
         )
     else:
         pixels, from_json = read_stdin_points()
         as_json = as_json or from_json
         sigma = projection_uncertainty(profile, pixels, size)
+        extra = {}
     if as_json:
         values = [finite_or_none(float(x)) for x in sigma]
-        print(json.dumps({"pixels": pixels.tolist(), "sigma": values}))
+        print(json.dumps({"pixels": pixels.tolist(), "sigma": values, **extra, "covers": COVERS}))
     else:
         for (u, v), s_px in zip(pixels.tolist(), sigma.tolist(), strict=True):
             print(f"{u:.6g} {v:.6g} {s_px:.6g}")

@@ -187,7 +187,13 @@ def test_opencv_left_images_pass_and_go_live(client, shared_data) -> None:
         client, {"pattern": "9x6", "square_size": "1"}, files=files(_left(shared_data))
     )
     assert job["status"] == "succeeded", job.get("error")
-    assert job["verdict"]["status"] == "pass", job["verdict"]
+    # every rejected corner lies on a board's border: the gate says so (a warn goes live)
+    assert job["verdict"]["status"] == "warn", job["verdict"]
+    checks = {r["check"] for r in job["verdict"]["reasons"]}
+    assert "systematic_rejection" in checks and checks <= {
+        "systematic_rejection",
+        "border_structure",
+    }
     assert _active(client) == 2
     result = job["result"]
     assert 0 < result["n_outliers"] == len(result["outliers"])
@@ -197,7 +203,7 @@ def test_opencv_left_images_pass_and_go_live(client, shared_data) -> None:
     assert len(full["image_points"]) == len(full["residuals"]) == len(full["outlier"]) == 702
     assert sum(full["outlier"]) == result["n_outliers"]
     profile = client.get(f"/cameras/{CAM}/profile").json()
-    assert profile["quality"]["verdict"]["status"] == "pass"
+    assert profile["quality"]["verdict"]["status"] == "warn"
     assert profile["quality"]["n_outliers"] == result["n_outliers"]
 
 

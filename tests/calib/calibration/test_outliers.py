@@ -96,13 +96,23 @@ def test_share_bounds_hold() -> None:
 
 @pytest.mark.realdata
 def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> None:
+    # Measured on OpenCV's boards: every corner the neighbour rule sets aside lies on a
+    # board's outer rows or columns (those deviate from their neighbours), so the gate
+    # names the rejection systematic; the border corners' RMS over all corners is
+    # about 2x the inner ones'. Reference: the border measured here independently.
     for views in opencv_views.values():
         fit = calibrate(views, (640, 480), "piecewise")
         assert isinstance(fit, CalibrationResult)
         share = fit.n_outliers / len(fit.residuals)
         assert 0 < share <= 0.05
         assert fit.rms < fit.rms_all
-        assert fit.verdict is not None and fit.verdict.status == "pass"
+        ids = np.concatenate([np.arange(len(v.object_points)) for v in views])
+        border = (ids % 9 == 0) | (ids % 9 == 8) | (ids // 9 == 0) | (ids // 9 == 5)
+        assert np.mean(border[fit.outlier_mask]) >= 0.8
+        assert fit.verdict is not None and fit.verdict.status == "warn"
+        reasons = {r.check: r for r in fit.verdict.reasons}
+        assert reasons["systematic_rejection"].level == "warn"
+        assert set(reasons) <= {"systematic_rejection", "border_structure"}
 
 
 @pytest.fixture(scope="module")
@@ -132,10 +142,17 @@ def test_more_segments_never_end_worse_than_a_contained_space(opencv_views) -> N
     assert J["piecewise-4"] <= J["piecewise"] + tol
     for key in ("piecewise", "piecewise-3", "piecewise-4"):
         assert J[key] <= J["r1r2"] + tol, key
+    # A comparison's fits set aside their own outliers (not the r2r4 reference's):
+    # r1r2's are those of its own robust fit; on the corners every fit kept (what
+    # GAIC compares) a contained space still never ends worse.
     comparison = calibrate(views, (640, 480), "all")
-    Jall = {k: f.J for k, f in comparison.fits.items()}  # type: ignore[union-attr]
-    assert Jall["piecewise-4"] <= Jall["piecewise"] + tol
-    assert Jall["piecewise-3"] <= Jall["r1r2"] + tol
+    fits_all = comparison.fits  # type: ignore[union-attr]
+    own = calibrate(views, (640, 480), "r1r2")
+    assert np.array_equal(fits_all["r1r2"].outlier_mask, own.outlier_mask)  # type: ignore[union-attr]
+    kept = np.logical_and.reduce([~f.outlier_mask for f in fits_all.values()])
+    Jc = {k: float(np.sum(f.residuals[kept] ** 2)) for k, f in fits_all.items()}
+    assert Jc["piecewise-4"] <= Jc["piecewise"] * (1 + 1e-3)
+    assert Jc["piecewise-3"] <= Jc["r1r2"] * (1 + 1e-3)
 
 
 @pytest.mark.parametrize("model_key", ["r2r4", "piecewise"])
