@@ -53,7 +53,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from calib.calibration import structure
+from calib.calibration.structure import measure as measure_structure
 from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
 from calib.errors import InvalidParameterError
 from calib.jsonsafe import finite_or_none
@@ -456,7 +456,7 @@ def _structure_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) 
         return  # a result read without its per-point arrays
     if len(obj) != len(res.residuals):
         return
-    s = structure.measure(
+    s = measure_structure(
         res.residuals,
         img,
         obj,
