@@ -310,11 +310,18 @@ def drift_test(profile: Profile, views: Sequence[FittedView], alpha: float) -> D
         )
     elif len(views) < MIN_VIEWS or dof < MIN_DOF or coverage < MIN_COVERAGE:
         verdict = "inconclusive"
+        short = [
+            f"{len(views)} view(s), need {MIN_VIEWS}" if len(views) < MIN_VIEWS else "",
+            f"{dof} degrees of freedom, need {MIN_DOF}" if dof < MIN_DOF else "",
+            f"corners over {100 * coverage:.0f} % of the calibration's data region, need "
+            f"{100 * MIN_COVERAGE:.0f} %"
+            if coverage < MIN_COVERAGE
+            else "",
+        ]
         reason = (
-            f"no change found, but the views are too few or too weak to tell: {len(views)} "
-            f"views (need {MIN_VIEWS}), {dof} degrees of freedom (need {MIN_DOF}), corners "
-            f"over {100 * coverage:.0f} % of the calibration's data region "
-            f"(need {100 * MIN_COVERAGE:.0f} %)"
+            "no change found (p = "
+            f"{p:.2g}), but the views are too few or too weak to tell: "
+            + "; ".join(x for x in short if x)
         )
     else:
         verdict = "pass"

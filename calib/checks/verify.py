@@ -254,9 +254,12 @@ def verify(
     size = (int((image_size or profile.image_size)[0]), int((image_size or profile.image_size)[1]))
     K = profile.intrinsics_for(*size)
     scale = np.array([size[0] / profile.width, size[1] / profile.height])
-    fits, fitted = _robust_fits(K, profile, views, scale)
+    # RMS, worst corners and poses as OpenCV's own pose fit gives them (every corner);
+    # the model rule's statistics from the fits on the corners the outlier rule keeps
+    plain = [fit_pose(K, profile, view) for view in views]
+    fitted = _robust_fits(K, profile, views, scale, plain)
     checks = []
-    for view, fit, native in zip(views, fits, fitted, strict=True):
+    for view, fit, native in zip(views, plain, fitted, strict=True):
         err = np.hypot(fit.residuals[:, 0], fit.residuals[:, 1])
         worst = int(np.argmax(err))
         rms_view = math.sqrt(float(np.mean(err**2)))
@@ -266,10 +269,10 @@ def verify(
                 view.name, len(err), rms_view, float(err[worst]), worst, fit.rvec, fit.tvec, aside
             )
         )
-    all_res = np.concatenate([f.residuals for f in fits])
-    kept = np.concatenate([f.inlier for f in fitted])
+    all_res = np.concatenate([f.residuals for f in plain])
+    kept_res = np.concatenate([f.residuals[f.inlier] for f in fitted]) * scale
     rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
-    rms_in = math.sqrt(float(np.mean(np.sum(all_res[kept] ** 2, axis=1))))
+    rms_in = math.sqrt(float(np.mean(np.sum(kept_res**2, axis=1))))
     drift = drift_test(profile, fitted, alpha) if profile.covariance is not None else None
     if threshold is None and drift is not None:
         verdict: CheckOutcome = drift.verdict
@@ -284,14 +287,18 @@ def verify(
 
 
 def _robust_fits(
-    K: Intrinsics, profile: Profile, views: Sequence[View], scale: FloatArray
-) -> tuple[list[PoseFit], list[FittedView]]:
+    K: Intrinsics,
+    profile: Profile,
+    views: Sequence[View],
+    scale: FloatArray,
+    first: Sequence[PoseFit],
+) -> list[FittedView]:
     """Fit, set aside, refit: the calibration's outlier rule, with the poses its inliers'.
 
     As the calibration (:mod:`calib.calibration.outliers`): the rule is applied
     to every corner after each refit until the set no longer changes.
     """
-    fits = [fit_pose(K, profile, view) for view in views]
+    fits = list(first)
     fitted = _native(profile, views, fits, scale)
     for _ in range(MAX_ROUNDS):
         refit = [
@@ -307,7 +314,7 @@ def _robust_fits(
         fitted = again
         if same:
             break
-    return fits, fitted
+    return fitted
 
 
 def _subset(view: View, keep: NDArray[np.bool_]) -> View:
