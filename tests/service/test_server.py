@@ -164,13 +164,14 @@ def test_client_calibrate_reports_progress(
 def test_client_verify_answered_at_once_or_polled(
     server: Server, calibrated: dict[str, Any], board_images: list[tuple[str, bytes]]
 ) -> None:
-    """Two boards are answered at once (201), six queued (202) and polled to the end; both
-    return the stored check, whose RMS is calib.checks.verify's on the served profile."""
+    """Three boards are answered at once (201), six queued (202) and polled to the end; both
+    return the stored check, whose verdict (the model rule: three boards are enough to
+    tell) and RMS are calib.checks.verify's on the served profile."""
     board = ChessboardTarget(boards.PATTERN, 1.0)
     seen: list[dict[str, Any]] = []
     with UndistortClient(server.url) as client, server.client() as http:
         profile = Profile.from_json(http.get("/cameras/line3-cam1/profile").content)
-        for n in (2, 6):
+        for n in (3, 6):
             check = client.verify(
                 "line3-cam1", board_images[:n], "9x6", 1.0, progress=seen.append, poll=0.1
             )
