@@ -357,6 +357,7 @@ class UndistortClient:
         *,
         points: str | os.PathLike[str] | tuple[str, bytes] | None = None,
         max_rms_px: float | None = None,
+        alpha: float | None = None,
         version: int | None = None,
         target: str = "chessboard",
         marker_size: float | None = None,
@@ -370,8 +371,10 @@ class UndistortClient:
 
         A small check is answered at once; a larger one is queued by the service
         (202) and polled here until it ends. Either way the stored check is
-        returned: ``verdict`` (``pass``/``fail``), ``rms``, ``worst``,
-        ``per_view_rms``, ``max_rms_px``.
+        returned: ``verdict`` (``pass``/``fail``/``inconclusive``) by ``rule``
+        (``model``: against what the profile's calibration predicts, at false-alarm
+        probability ``alpha``; ``max_rms``: the fixed ``max_rms_px``), ``reason``,
+        ``drift``, ``rms``, ``worst``, ``per_view_rms``.
 
         Raises:
             UndistortError: the request was refused (413 over the service's bound, ...).
@@ -388,6 +391,8 @@ class UndistortClient:
             form = _target_form(target, pattern, square_size, marker_size, dictionary, legacy)
         if max_rms_px is not None:
             form["max_rms_px"] = str(max_rms_px)
+        if alpha is not None:
+            form["alpha"] = str(alpha)
         if version is not None:
             form["version"] = str(version)
         r = self._request("POST", f"/cameras/{camera_id}/verify", files=files, data=form)
