@@ -85,6 +85,6 @@ def covariance(problem: Refinement, x: FloatArray, J: float) -> Covariance:
     # the region the data cover: the inliers' hull (a rejected corner is not data)
     kept = problem.data.image_points[problem.weights > 0]
     parameters = ParameterCovariance(
-        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), coverage_hull(kept)
+        names, sigma2 * (G @ cov @ G.T), math.sqrt(sigma2), coverage_hull(kept), dof
     )
     return Covariance(parameters, inflation)
