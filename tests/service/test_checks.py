@@ -198,7 +198,9 @@ def test_camera_page_lists_checks_and_version_changes(client: TestClient, fitted
     points = {"points": ("p.json", _points_json(), "application/json")}
     check = client.post(f"/cameras/{fitted}/verify", files=points).json()
     page = client.get(f"/ui/cameras/{fitted}").text
-    assert f'id="check-{check["id"]}"' in page and "<strong>pass</strong>" in page
+    # two views are too few for the model rule to decide: the page says what the check said
+    assert check["verdict"] == "inconclusive", check
+    assert f'id="check-{check["id"]}"' in page and "<strong>inconclusive</strong>" in page
     expected = projection_diff(boards.true_profile(), _fitted()).stats()
     assert 'id="change-2"' in page and f"{expected['median']:.3g} px" in page
     heatmap = client.get(f"/cameras/{fitted}/diff/heatmap", params={"from": 1, "to": 2})

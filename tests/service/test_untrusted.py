@@ -120,12 +120,17 @@ def test_implausible_imports_are_422(
 
 
 def test_an_import_keeps_no_verdict_and_says_so(http: httpx.Client) -> None:
+    camera = "claims-a-verdict"
+    assert http.post("/cameras", json={"id": camera}).status_code == 201
     claimed = {"rms": 0.01, "verdict": {"status": "pass", "reasons": []}}
-    r = _put(http, _doc(quality=claimed))
+    r = _put(http, _doc(quality=claimed), camera)
     assert r.status_code == 201, r.text
     assert any("no verdict of ours" in w for w in r.json()["warnings"])
-    stored = http.get(f"/cameras/{CAM}/profile").json()
+    stored = http.get(f"/cameras/{camera}/profile").json()
     assert stored["quality"] == {} and stored["covariance"] == _fitted()["covariance"]
+    # without its claims it is the profile the plain document holds: the same version
+    again = _put(http, _doc(), camera)
+    assert (again.status_code, again.json()["version"]) == (200, r.json()["version"]), again.text
 
 
 # -- numbers bounded before any conversion --------------------------------------------------

@@ -75,9 +75,10 @@ def test_an_upload_of_known_formats_decodes_no_pixels(
     monkeypatch.setattr(uploads, "decode_image", no_decoding)
     deep = _encoded(".png", np.full((480, 640), 40000, np.uint16))
     jpeg = _encoded(".jpg", np.zeros((480, 640), np.uint8))
+    plain = _encoded(".png", np.zeros((480, 640), np.uint8))
     r = http.post(
         "/cameras/cam/calibrations",
-        files=files([("a.png", deep), ("b.jpg", jpeg)]),
+        files=files([("a.png", deep), ("b.jpg", jpeg), ("c.png", plain)]),
         data=FORM,
     )
     assert r.status_code == 202, r.text

@@ -229,7 +229,8 @@ def test_queue_bounds_cancel_and_retry(
     tmp_path: Path, board_images: list[tuple[str, bytes]]
 ) -> None:
     """A queued verification counts against the camera's live jobs (429) and the queue (503)
-    as a calibration does; a synchronous one does not. It can be cancelled and retried."""
+    as a calibration does; so does a small one while every worker slot is busy (it becomes a
+    job). It can be cancelled and retried."""
     settings = make_settings(
         tmp_path, max_jobs_per_camera=2, max_queued_jobs=1, job_retry_after_seconds=7
     )
@@ -252,7 +253,10 @@ def test_queue_bounds_cancel_and_retry(
             r = client.post("/cameras/other/verify", files=files(board_images), data=FORM)
             assert_error(r, 503, "queue_full", "UNDISTORT_MAX_QUEUED_JOBS")
             assert r.headers["retry-after"] == "7"
-            assert submit(client, board_images[:2]).status_code == 201  # no job, no bound
+            # every worker slot is busy (the frozen calibration holds the only one), so a
+            # small check is queued as a job too, and bounded as one
+            r = submit(client, board_images[:2])
+            assert_error(r, 429, "too_many_jobs", "UNDISTORT_MAX_JOBS_PER_CAMERA")
             location = f"/cameras/{CAM}/verifications/{queued['id']}"
             cancelled = client.post(f"{location}/cancel")
             assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
