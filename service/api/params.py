@@ -5,6 +5,7 @@ Each is written once: the id patterns, the version query, the target form fields
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any
 
 from fastapi import Form, Path, Query
@@ -100,8 +101,18 @@ def check_model(model: str, segments: int) -> str:
     return spec if isinstance(spec, str) else spec.key
 
 
+def warning_headers(*texts: str | None) -> dict[str, str]:
+    """One ``Warning`` header (RFC 7234, code 299, comma-separated) of the texts given, or
+    none: each a quoted string, its quotes and backslashes escaped, control characters as
+    spaces, outside Latin-1 as ``?``."""
+    values = []
+    for text in filter(None, texts):
+        quoted = re.sub(r"[\x00-\x1f\x7f]", " ", text.replace("\\", "\\\\").replace('"', '\\"'))
+        values.append(f'299 undistort "{quoted.encode("latin-1", "replace").decode("latin-1")}"')
+    return {"Warning": ", ".join(values)} if values else {}
+
+
 def resize_headers(profile: Profile, width: int, height: int) -> dict[str, str]:
-    """A ``Warning`` header (RFC 7234 code 299) when the size asked for is not a uniform
-    resize of the profile's (:meth:`calib.profiles.Profile.resize_warning`), else none."""
-    warning = profile.resize_warning(width, height)
-    return {} if warning is None else {"Warning": f'299 undistort "{warning}"'}
+    """A ``Warning`` header when the size asked for is not a uniform resize of the
+    profile's (:meth:`calib.profiles.Profile.resize_warning`), else none."""
+    return warning_headers(profile.resize_warning(width, height))

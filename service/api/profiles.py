@@ -12,7 +12,7 @@ from calib.maps import MAX_SIDE
 from calib.profiles import detect_format, import_profile, write_profile
 from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
-from service.api.params import ERRORS, CameraPath, VersionQuery
+from service.api.params import ERRORS, CameraPath, VersionQuery, warning_headers
 from service.api.rules import body_limit
 from service.deps import MapsDep, PageQuery, SettingsDep, StoreDep
 from service.errors import UnprocessableError
@@ -81,6 +81,8 @@ def get_profile(
     record, profile = maps.profile(camera_id, version)
     approximated = format != "json" and approximate and profile.model.opencv_coefficients() is None
     headers = _version_headers(record, format, max_deviation_px if approximated else None)
+    # a version stored before today's import checks that fails them says so
+    headers.update(warning_headers(*maps.parsed(record)[1]))
     unchanged = not_modified(if_none_match, headers)
     if unchanged is not None:
         return unchanged

@@ -21,6 +21,7 @@ import httpx
 import numpy as np
 import pytest
 
+from service.api.params import warning_headers
 from service.store import Store
 from tests.support import boards
 from tests.support.hardening import json_error
@@ -214,6 +215,13 @@ def test_a_stored_profile_failing_the_checks_is_served_with_warnings(
     camera_page = http.get(f"/ui/cameras/{stored_bad}").text
     assert "its covariance is left out" in camera_page
     assert "its quality figures are left out" in camera_page
+    # the profile itself is served as stored, with the same warnings in its header
+    bad = http.get(f"{base}/profile", params={"version": 2})
+    assert bad.status_code == 200 and bad.json()["covariance"]["coverage"], bad.text
+    assert bad.headers["warning"].startswith('299 undistort "') and (
+        "its covariance is left out" in bad.headers["warning"]
+    )
+    assert "warning" not in http.get(f"{base}/profile", params={"version": 1}).headers
 
 
 # -- points files ---------------------------------------------------------------------------
@@ -284,3 +292,13 @@ def test_grammar_fields_take_ascii_digits_only(http: httpx.Client) -> None:
 def test_the_server_lived_within_its_address_space(server: Server) -> None:
     assert server.proc.poll() is None
     assert "MemoryError" not in server.log.read_text()
+
+
+def test_a_warning_header_quotes_what_a_document_put_in_its_text() -> None:
+    """A stored document's text reaches the header escaped (RFC 7230 quoted-string), one
+    line, Latin-1: never a header a client or proxy splits or refuses."""
+    header = warning_headers('a "quoted" \\ value\r\nSet-Cookie: x=1', None, "π σ")["Warning"]
+    assert header == (
+        '299 undistort "a \\"quoted\\" \\\\ value  Set-Cookie: x=1", 299 undistort "? ?"'
+    )
+    assert warning_headers(None) == {}
