@@ -33,6 +33,9 @@ The checks (``Reason.check``):
 * ``border_structure`` / ``radial_structure`` -- RMS of the boards' border corners
   over the inner ones, of the outer third of the image radius over the rest (all
   corners, :mod:`calib.calibration.structure`);
+* ``row_column_structure`` -- the largest mean residual of one board row or column
+  of one view over the RMS of the other corners: a line of corners displaced
+  together (a bent or misprinted board, a detector slipping along an edge);
 * ``systematic_rejection`` -- most rejected corners on the boards' border: the rule
   removed what the model or the detector cannot follow, not detection errors;
 * ``conditioning`` -- the largest variance inflation of a parameter in J^T J;
@@ -84,6 +87,8 @@ class QualityPolicy:
         warn_outlier_share: share of corners rejected as outliers.
         warn_border_rms_ratio: RMS of border corners / inner corners.
         warn_radial_rms_ratio: RMS of the outer third of the radius / the rest.
+        warn_line_offset_ratio: the largest mean residual of a board row or column
+            (per view, at least 5 corners) / the RMS of the other corners.
         systematic_border_share: rejection is systematic when at least this share
             of the rejected corners (and at least ``systematic_min_rejected``) lie on
             the boards' border, while the border holds at most
@@ -119,6 +124,7 @@ class QualityPolicy:
     warn_outlier_share: float = 0.04
     warn_border_rms_ratio: float = 2.0
     warn_radial_rms_ratio: float = 2.0
+    warn_line_offset_ratio: float = 3.0
     systematic_border_share: float = 0.8
     systematic_min_rejected: int = 5
     systematic_max_border_share: float = 0.7
@@ -481,6 +487,16 @@ def _structure_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) 
             p.warn_radial_rms_ratio,
             f"corners in the outer third of the image radius have {s.radial_ratio:.2f}x the "
             "RMS of the rest: the lens model does not follow the periphery",
+        )
+    if s.line_ratio > p.warn_line_offset_ratio:
+        out.add(
+            "row_column_structure",
+            WARN,
+            s.line_ratio,
+            p.warn_line_offset_ratio,
+            f"the corners of {s.line} are displaced together by {s.line_ratio:.2f}x the RMS "
+            "of the other corners (their mean residual, over all corners): a bent or "
+            "misprinted board or a detector slipping along one line",
         )
     if (
         s.rejected >= p.systematic_min_rejected

@@ -190,10 +190,16 @@ def test_opencv_left_images_pass_and_go_live(client, shared_data) -> None:
     # every rejected corner lies on a board's border: the gate says so (a warn goes live)
     assert job["verdict"]["status"] == "warn", job["verdict"]
     checks = {r["check"] for r in job["verdict"]["reasons"]}
-    assert "systematic_rejection" in checks and checks <= {
-        "systematic_rejection",
-        "border_structure",
-    }
+    # and one view's first column is displaced as a whole (row_column_structure, 4.6x)
+    assert (
+        {"systematic_rejection", "row_column_structure"}
+        <= checks
+        <= {
+            "systematic_rejection",
+            "border_structure",
+            "row_column_structure",
+        }
+    )
     assert _active(client) == 2
     result = job["result"]
     assert 0 < result["n_outliers"] == len(result["outliers"])

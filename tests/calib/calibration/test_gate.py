@@ -117,3 +117,38 @@ def test_a_verdict_summary_names_each_level_once_and_each_check() -> None:
     )
     assert line.count("fail") == 1 and line.count("warn") == 1
     assert Verdict.of([]).summary() == "pass"
+
+
+def _row_displaced(shift_px: float, seed: int) -> tuple[CalibrationResult, np.ndarray]:
+    """Camera 1 with one board row (the 6th of 16, view 3) moved down by ``shift_px``."""
+    cam = virtual_camera(1)
+    views = cam.views(0.3, np.random.default_rng(seed))
+    v = views[2]
+    row = np.isclose(v.object_points[:, 1], np.unique(v.object_points[:, 1])[5])
+    uv = v.image_points.copy()
+    uv[row, 1] += shift_px
+    views[2] = type(v)(v.name, v.object_points, uv)
+    result = calibrate(views, cam.image_size, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    return result, row
+
+
+def test_a_displaced_board_row_is_named_and_clean_views_are_not(fit: CalibrationResult) -> None:
+    # Independent construction: the simulator's exact corners with 0.3 px noise, one row
+    # of one board moved by a known 2 px. Its mean residual is what the fit cannot absorb
+    # of that shift (at least half of it: 16 of 1280 corners), plus the mean of the row's
+    # noise (0.3 px / sqrt(16) per coordinate: within 0.25 px at 3 sigma).
+    assert "row_column_structure" not in {r.check for r in assess(fit).reasons}
+    shifted, row = _row_displaced(2.0, 2)
+    verdict = assess(shifted)
+    (reason,) = [r for r in verdict.reasons if r.check == "row_column_structure"]
+    assert reason.level == WARN and reason.threshold == QualityPolicy().warn_line_offset_ratio
+    assert "view 3, row 6 of 16" in reason.message
+    start = shifted.view_starts[2]
+    others = np.ones(len(shifted.residuals), dtype=bool)
+    others[start : start + len(row)][row] = False
+    rest = np.sqrt(np.mean(np.sum(shifted.residuals[others] ** 2, axis=1)))
+    assert 0.5 * 2.0 / rest < reason.value < (2.0 + 0.25) / rest
+    # a shift below the noise's RMS is not named (0.3 px per coordinate: RMS 0.42 px)
+    small, _ = _row_displaced(0.3, 2)
+    assert "row_column_structure" not in {r.check for r in assess(small).reasons}

@@ -112,7 +112,10 @@ def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> Non
         assert fit.verdict is not None and fit.verdict.status == "warn"
         reasons = {r.check: r for r in fit.verdict.reasons}
         assert reasons["systematic_rejection"].level == "warn"
-        assert set(reasons) <= {"systematic_rejection", "border_structure"}
+        # one view's first board column is displaced as a whole (by about 1.1 px, measured:
+        # 4.6x the other corners' RMS on both sides): the gate names it
+        assert reasons["row_column_structure"].level == "warn"
+        assert set(reasons) <= {"systematic_rejection", "border_structure", "row_column_structure"}
 
 
 @pytest.fixture(scope="module")
