@@ -151,6 +151,13 @@ def _worst_line(
     return worst, label
 
 
+def outer_mask(image_points: FloatArray, principal_point: tuple[float, float]) -> NDArray[np.bool_]:
+    """``(N,)`` True for corners in the outer third of the radius (of the farthest corner)."""
+    radius = np.hypot(*(np.asarray(image_points, dtype=np.float64) - principal_point).T)
+    limit = (2.0 / 3.0) * float(radius.max()) if len(radius) else 0.0
+    return np.asarray(radius > limit, dtype=bool)
+
+
 def _ratio(sq: FloatArray, group: NDArray[np.bool_]) -> float:
     if not group.any() or group.all():
         return math.nan
@@ -169,8 +176,7 @@ def measure(
     res = np.asarray(residuals, dtype=np.float64)
     sq = np.sum(res**2, axis=1)
     border = border_mask(object_points, starts)
-    radius = np.hypot(*(np.asarray(image_points, dtype=np.float64) - principal_point).T)
-    outer = radius > (2.0 / 3.0) * float(radius.max()) if len(radius) else radius > 0
+    outer = outer_mask(image_points, principal_point)
     flagged = np.asarray(outlier, dtype=bool)
     n_out = int(flagged.sum())
     return Structure(

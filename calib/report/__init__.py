@@ -12,7 +12,9 @@ calibration image, the true camera of a simulation):
    undistorted by each fit, the error magnified (the seed's Fig. 3);
 3. ``residual_vectors``: the residual vectors of every view over the image,
    magnified; ``residual_stats``: per-view RMS, the residual cloud and the
-   residuals against the radius;
+   residuals against the radius; ``residual_structure``: border against inner
+   corners, outer against inner radius, the mean residual per board row and
+   column (what the gate's structure reasons measure);
 4. ``coverage``: where in the image the calibration has corners and where the
    model extrapolates;
 5. the model-selection table and the parameter standard deviations (HTML

@@ -2,7 +2,8 @@
 
 :func:`draw_figures` draws, from a :class:`calib.report.context.Context`: f(r)
 against the reference (``radial``), straight lines (``lines``), residual vectors
-and per-view statistics (``residual_vectors``, ``residual_stats``), corner
+and per-view statistics (``residual_vectors``, ``residual_stats``), their structure
+(``residual_structure``, :mod:`calib.report.structure_figure`), corner
 coverage (``coverage``) and one image before and after (``image``). A figure
 that needs data the context lacks is left out and noted in ``ctx.missing``.
 Matplotlib is imported only here, when a report is drawn; reports drawn in
@@ -37,6 +38,7 @@ from calib.report.axes import (
 )
 from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict
 from calib.report.document import Figure
+from calib.report.structure_figure import structure_figure
 from calib.report.trust_figures import diff_figure, uncertainty_figure
 from calib.simulate import straight_lines
 from calib.targets.views import View
@@ -71,6 +73,7 @@ def draw_figures(ctx: Context) -> list[Figure]:
         for draw in (
             _residual_vectors_figure,
             _residual_stats_figure,
+            structure_figure,
             _coverage_figure,
             _image_figure,
             uncertainty_figure,

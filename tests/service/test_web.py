@@ -28,6 +28,7 @@ SECTIONS = [
     "lines",
     "residual_vectors",
     "residual_stats",
+    "residual_structure",
     "coverage",
     "tables",
     "image",

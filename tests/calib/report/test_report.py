@@ -19,7 +19,7 @@ from calib.models import make_model
 from calib.profiles import Profile
 from calib.report import Report, make_report, radial_function
 from calib.simulate import VirtualCamera, chessboard_camera
-from calib.targets import ChessboardTarget, load_image, views_from_detections
+from calib.targets import ChessboardTarget, View, load_image, views_from_detections
 from tests.support.boards import render_chessboard
 
 PATTERN = (9, 6)
@@ -30,6 +30,7 @@ ALL_FIGURES = [
     "lines",
     "residual_vectors",
     "residual_stats",
+    "residual_structure",
     "coverage",
     "image",
     "uncertainty",
@@ -125,6 +126,7 @@ def test_profile_alone_draws_what_it_can_and_says_what_is_missing() -> None:
     assert set(missing) == {
         "Residual vectors over the image",
         "Per-view RMS",
+        "Residual structure",
         "Corner coverage",
         "Before/after image",
         "Projection uncertainty",
@@ -314,3 +316,29 @@ def test_diff_heatmap_of_identical_profiles_is_one_colour() -> None:
     h, w = image.shape[:2]
     patch = image[h // 2 - 20 : h // 2 + 20, w // 2 - 60 : w // 2]  # left of the colour bar
     assert len(np.unique(patch.reshape(-1, 3), axis=0)) == 1
+
+
+def test_structure_figure_shows_border_rows_and_what_the_gate_names() -> None:
+    result, views = _comparison()
+    clean = _full_report().figure("residual_structure")
+    # reference: the border of a 9x6 board by corner index, computed here independently
+    ids = np.concatenate([np.arange(len(v.object_points)) for v in views])
+    border = (ids % 9 == 0) | (ids % 9 == 8) | (ids // 9 == 0) | (ids // 9 == 5)
+    res = result.best.residuals
+    border_rms = float(np.sqrt(np.mean(np.sum(res[border] ** 2, axis=1))))
+    assert f"boards' border corners ({border_rms:.3g} px)" in clean.caption
+    assert "The gate names no structure." in clean.caption
+    # one board row of view 2 moved by a known 1.5 px (10x the 0.1 px noise): named
+    shifted = list(views)
+    v = shifted[1]
+    row = np.isclose(v.object_points[:, 1], np.unique(v.object_points[:, 1])[3])
+    uv = v.image_points.copy()
+    uv[row, 0] += 1.5
+    shifted[1] = View(v.name, v.object_points, uv)
+    fit = calibrate(shifted, _camera().image_size, "r2r4")
+    assert isinstance(fit, CalibrationResult)
+    figure = make_report(fit.to_profile(), result=fit, views=shifted).figure("residual_structure")
+    assert "row_column_structure (" in figure.caption
+    assert "Largest: view 2, row 4 of 6" in figure.caption
+    image = _decode(figure.png)
+    assert image.shape[1] > 500 and float(np.std(image[..., :3])) > 5.0
