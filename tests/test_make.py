@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -15,8 +16,16 @@ def _dry_run(target: str, venv: Path) -> str:
     make = shutil.which("make")
     if make is None:
         pytest.fail("make is not installed (apt-get install make)")
+    # run as a make of its own: under `make test` the inherited MAKELEVEL/MAKEFLAGS would add
+    # "make[1]: Entering directory" lines and the parent's options
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKELEVEL", "MAKEFLAGS", "MFLAGS")}
     run = subprocess.run(
-        [make, "-n", target, f"VENV={venv}"], cwd=ROOT, capture_output=True, text=True, timeout=60
+        [make, "--no-print-directory", "-n", target, f"VENV={venv}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
     )
     assert run.returncode == 0, run.stderr
     return run.stdout
