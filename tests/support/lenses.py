@@ -16,7 +16,10 @@ from typing import Any
 import numpy as np
 
 from calib import Intrinsics
+from calib.calibration.calibrate import calibrate
+from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.models import MODELS, LensModel, RadialModel, make_model
+from calib.simulate import virtual_camera
 
 # (params, options): each a realistic barrel lens on a 1920x1080, fx = 1000 camera.
 SAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
@@ -88,3 +91,12 @@ def reference_lenses() -> tuple[RadialModel, dict[str, RadialModel]]:
             lenses[model_id] = similar(model_id, r2r4, r_corner)
     lenses["piecewise-4"] = similar("piecewise", r2r4, r_corner, segments=4)
     return r2r4, lenses
+
+
+def simulated_calibration(
+    camera: int, noise_px: float, seed: int, model: str
+) -> CalibrationResult | ModelComparison:
+    """``calibrate`` of the simulator's ``virtual_camera(camera)`` with corner noise
+    ``noise_px`` (seeded): the fit a test checks against the known truth."""
+    cam = virtual_camera(camera)
+    return calibrate(cam.views(noise_px, np.random.default_rng(seed)), cam.image_size, model)

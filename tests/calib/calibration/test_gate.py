@@ -19,12 +19,12 @@ from calib.calibration import (
 )
 from calib.errors import InvalidParameterError
 from calib.simulate import virtual_camera
+from tests.support.lenses import simulated_calibration
 
 
 @pytest.fixture(scope="module")
 def fit() -> CalibrationResult:
-    cam = virtual_camera(1)
-    result = calibrate(cam.views(0.3, np.random.default_rng(2)), cam.image_size, "r2r4")
+    result = simulated_calibration(1, 0.3, 2, "r2r4")
     assert isinstance(result, CalibrationResult)
     return result
 

@@ -14,7 +14,6 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibration.calibrate import calibrate
 from calib.calibration.results import ModelComparison
 from calib.checks.diff import projection_diff
 from calib.checks.uncertainty import COVERS, uncertainty_grid
@@ -22,12 +21,12 @@ from calib.profiles import Profile
 from calib.report.context import make_context
 from calib.report.trust_figures import model_disagreement, uncertainty_figure
 from calib.simulate import virtual_camera
+from tests.support.lenses import simulated_calibration
 
 
 @pytest.fixture(scope="module")
 def comparison() -> ModelComparison:
-    cam = virtual_camera(1)
-    result = calibrate(cam.views(0.5, np.random.default_rng(4)), cam.image_size, "all")
+    result = simulated_calibration(1, 0.5, 4, "all")
     assert isinstance(result, ModelComparison)
     return result
 
