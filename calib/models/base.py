@@ -26,6 +26,8 @@ from calib.jsonread import shown
 from calib.models.iterative import invert_distortion
 from calib.models.radial_inverse import CHUNK_POINTS, PARALLEL_MIN_POINTS, RadialInverse
 from calib.parallel import run_chunked
+from calib.projections import PERSPECTIVE, Projection
+from calib.projections.perspective import normalized_of_rays, unit_rays
 
 ParamsLike = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
 
@@ -41,6 +43,9 @@ class LensModel(ABC):
     #: True when every model of this class is OpenCV's ``distCoeffs``
     #: ``(k1, k2, p1, p2, k3)`` (see :meth:`opencv_coefficients`).
     opencv_expressible: ClassVar[bool] = False
+    #: What the model distorts (calib.projections): ``r = tan(theta)`` for
+    #: perspective models, the angle ``theta`` for angular (wide-angle) ones.
+    projection: ClassVar[Projection] = PERSPECTIVE
 
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         unknown = sorted(set(options) - set(self.option_names))
@@ -176,6 +181,41 @@ class LensModel(ABC):
             rays = xy @ post[:, :2].T + post[:, 2]
             xy = rays[..., :2] / rays[..., 2:3]
         return xy, ok
+
+    def valid_angle(self) -> float:
+        """Largest angle from the axis (radians) up to which the lens is valid (model.md 4).
+
+        For a perspective model ``atan(valid_radius())``, always below 90 degrees;
+        an angular model may reach beyond.
+        """
+        return math.atan(self.valid_radius())
+
+    def distort_rays(self, rays: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Distorted normalized points of camera-frame rays ``(..., 3)`` (any length).
+
+        Returns:
+            ``(xy_d, valid)``: ``(..., 2)`` points, NaN where the ray is beyond the
+            valid field (for a perspective model: not in front of the camera, or
+            beyond the valid radius), and the mask ``(...)``.
+        """
+        xy, front = normalized_of_rays(as_points(rays, "rays", dim=3))
+        with np.errstate(invalid="ignore"):
+            ok = front & (np.hypot(xy[..., 0], xy[..., 1]) <= self.valid_radius())
+        out = self.distort(np.where(ok[..., None], xy, 0.0))
+        return np.where(ok[..., None], out, np.nan), ok
+
+    def undistort_rays(self, xy_d: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Unit camera-frame rays ``(..., 3)`` of distorted normalized points ``(..., 2)``.
+
+        The one inverse that covers every field: for an angular model rays at or
+        beyond 90 degrees from the axis (which :meth:`undistort` masks, having no
+        perspective pre-image) are returned too, up to :meth:`valid_angle`.
+
+        Returns:
+            ``(rays, valid)``: NaN and False where there is no valid pre-image.
+        """
+        xy, ok = self.undistort(xy_d)
+        return unit_rays(xy), ok
 
     def _mask_beyond_valid(
         self, xy: FloatArray, ok: NDArray[np.bool_]
