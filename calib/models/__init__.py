@@ -10,12 +10,16 @@ from typing import Any
 
 from calib.errors import UnknownModelError
 from calib.jsonread import shown
+from calib.models.angular import AngularModel, KannalaBrandt
 from calib.models.base import LensModel, ParamsLike, RadialModel
 from calib.models.opencv5 import OpenCV5
 from calib.models.piecewise import Piecewise
+from calib.models.piecewise_theta import PiecewiseTheta
 from calib.models.polynomial import R1R2, R2R4
 
-MODELS: dict[str, type[LensModel]] = {cls.id: cls for cls in (R2R4, R1R2, Piecewise, OpenCV5)}
+MODELS: dict[str, type[LensModel]] = {
+    cls.id: cls for cls in (R2R4, R1R2, Piecewise, OpenCV5, PiecewiseTheta, KannalaBrandt)
+}
 
 
 def model_class(model_id: str) -> type[LensModel]:
@@ -36,7 +40,8 @@ def make_model(model_id: str, params: ParamsLike | None = None, **options: Any) 
     """Construct a lens model: the one way to build one.
 
     Args:
-        model_id: a key of :data:`MODELS` (``r2r4``, ``r1r2``, ``piecewise``, ``opencv5``).
+        model_id: a key of :data:`MODELS` (``r2r4``, ``r1r2``, ``piecewise``, ``opencv5``,
+            and the angular ``piecewise-theta`` and ``kannala-brandt``).
         params: parameters by name (or a sequence in ``param_names`` order);
             None gives the model's initial (undistorted) parameters.
         **options: model options, e.g. ``r2`` and ``segments`` for ``piecewise``.
@@ -58,4 +63,12 @@ def model_from_dict(data: dict[str, Any]) -> LensModel:
     return make_model(data["model"], data["params"], **data.get("options", {}))
 
 
-__all__ = ["MODELS", "LensModel", "RadialModel", "make_model", "model_class", "model_from_dict"]
+__all__ = [
+    "MODELS",
+    "AngularModel",
+    "LensModel",
+    "RadialModel",
+    "make_model",
+    "model_class",
+    "model_from_dict",
+]

@@ -46,6 +46,10 @@ class LensModel(ABC):
     #: What the model distorts (calib.projections): ``r = tan(theta)`` for
     #: perspective models, the angle ``theta`` for angular (wide-angle) ones.
     projection: ClassVar[Projection] = PERSPECTIVE
+    #: For models with segments: the option naming the knots' span (``r2``,
+    #: ``theta2``) and K when a key names none (calib.models.keys).
+    span_option: ClassVar[str | None] = None
+    default_segments: ClassVar[int | None] = None
 
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         unknown = sorted(set(options) - set(self.option_names))
@@ -329,6 +333,52 @@ def _first_nonpositive(coeffs: FloatArray, lo: float, hi: float) -> float | None
     return min(candidates) if candidates else None
 
 
+def evaluate_table(
+    r: FloatArray, knots: FloatArray, coeffs: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """f, f' and the segment index of a piecewise polynomial table at ``r`` (any shape).
+
+    ``coeffs`` ``(S, D+1)`` in ascending powers, ``knots`` ``(S-1,)``; beyond the
+    last knot the last segment continues. Large arrays run on the library's threads.
+    """
+    flat = np.ascontiguousarray(r, dtype=np.float64).reshape(-1)
+    f = np.empty_like(flat)
+    df = np.empty_like(flat)
+    seg = np.empty(flat.shape, dtype=np.int64)
+    args = (flat, knots, coeffs, f, df, seg)
+    if flat.size >= PARALLEL_MIN_POINTS:
+        run_chunked(_eval_piecewise_poly_chunk, flat.size, args, CHUNK_POINTS)
+    else:
+        _eval_piecewise_poly_serial(*args)
+    shape = np.shape(r)
+    return f.reshape(shape), df.reshape(shape), seg.reshape(shape)
+
+
+def table_param_jacobian(
+    r: FloatArray, knots: FloatArray, coeffs: FloatArray, coeff_jac: FloatArray
+) -> FloatArray:
+    """D f(r) / d params of a table whose coefficients are affine in them: ``r.shape + (P,)``."""
+    _, _, seg = evaluate_table(r, knots, coeffs)
+    powers = r[..., None] ** np.arange(coeffs.shape[1])  # (..., D+1)
+    jac: FloatArray = np.einsum("...j,...jp->...p", powers, coeff_jac[seg])
+    return jac
+
+
+def first_fold(knots: FloatArray, coeffs: FloatArray, cap: float) -> float:
+    """The first ``r <= cap`` where ``d(r f)/dr`` of a table reaches zero, or ``cap`` (model.md 4)."""
+    result = cap
+    n_seg = coeffs.shape[0]
+    for s in range(n_seg):
+        lo = 0.0 if s == 0 else float(knots[s - 1])
+        hi = min(float(knots[s]) if s < n_seg - 1 else math.inf, result)
+        if lo >= result:
+            break
+        first = _first_nonpositive(coeffs[s], lo, hi)
+        if first is not None:
+            return first
+    return result
+
+
 class RadialModel(LensModel):
     """A radial model ``x_d = x f(r)`` with f a piecewise polynomial in r.
 
@@ -368,16 +418,7 @@ class RadialModel(LensModel):
         return self._coeffs.copy()
 
     def _evaluate(self, r: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
-        flat = np.ascontiguousarray(r, dtype=np.float64).reshape(-1)
-        f = np.empty_like(flat)
-        df = np.empty_like(flat)
-        seg = np.empty(flat.shape, dtype=np.int64)
-        args = (flat, self._knots, self._coeffs, f, df, seg)
-        if flat.size >= PARALLEL_MIN_POINTS:
-            run_chunked(_eval_piecewise_poly_chunk, flat.size, args, CHUNK_POINTS)
-        else:
-            _eval_piecewise_poly_serial(*args)
-        return f.reshape(r.shape), df.reshape(r.shape), seg.reshape(r.shape)
+        return evaluate_table(r, self._knots, self._coeffs)
 
     def radial_function(self, r: ArrayLike) -> FloatArray:
         """f(r) for undistorted radii ``r`` (any shape)."""
@@ -389,12 +430,9 @@ class RadialModel(LensModel):
 
     def radial_param_jacobian(self, r: ArrayLike) -> FloatArray:
         """The derivative d f(r) / d params, shape ``r.shape + (P,)``."""
-        rr = np.asarray(r, dtype=np.float64)
-        _, _, seg = self._evaluate(rr)
-        n_c = self._coeffs.shape[1]
-        powers = rr[..., None] ** np.arange(n_c)  # (..., D+1)
-        jac: FloatArray = np.einsum("...j,...jp->...p", powers, self._coeff_jac[seg])
-        return jac
+        return table_param_jacobian(
+            np.asarray(r, dtype=np.float64), self._knots, self._coeffs, self._coeff_jac
+        )
 
     def distort(self, xy: ArrayLike) -> FloatArray:
         pts = as_points(xy)
@@ -422,17 +460,7 @@ class RadialModel(LensModel):
     def valid_radius(self, r_max: float = math.inf) -> float:
         if math.isinf(r_max) and self._r_valid_inf is not None:
             return self._r_valid_inf
-        result = min(r_max, RADIUS_CAP)
-        n_seg = self._coeffs.shape[0]
-        for s in range(n_seg):
-            lo = 0.0 if s == 0 else float(self._knots[s - 1])
-            hi = min(float(self._knots[s]) if s < n_seg - 1 else math.inf, result)
-            if lo >= result:
-                break
-            first = _first_nonpositive(self._coeffs[s], lo, hi)
-            if first is not None:
-                result = first
-                break
+        result = first_fold(self._knots, self._coeffs, min(r_max, RADIUS_CAP))
         if math.isinf(r_max):
             self._r_valid_inf = result
         return result

@@ -6,8 +6,10 @@ A model key is one of
 * ``auto``: the same comparison, its choice being the GAIC winner among usable
   models with a closed-form inverse;
 * a model id of the registry :data:`calib.models.MODELS` (``r2r4``, ``piecewise``...);
-* ``ID-K`` for a model with segments (``piecewise-3``: K = 3 segments),
-  ``1 <= K <=`` the model's own bound (:data:`calib.models.piecewise.MAX_SEGMENTS`).
+* ``ID-K`` for a model with segments (``piecewise-3``: K = 3 segments,
+  ``piecewise-theta-4``), ``1 <= K <=`` the model's own bound
+  (:data:`calib.models.piecewise.MAX_SEGMENTS`); without ``-K`` the model's own
+  default (2 for ``piecewise``, 3 for ``piecewise-theta``).
 
 The CLI, the HTTP API and the web form all call :func:`parse_model_key`; a bad
 key is refused with an :class:`~calib.errors.UnknownModelError` or
@@ -23,6 +25,7 @@ from typing import Any
 from calib.errors import InvalidParameterError, UnknownModelError
 from calib.models import MODELS, model_class
 from calib.models.piecewise import MAX_SEGMENTS as PIECEWISE_MAX_SEGMENTS
+from calib.models.piecewise import Piecewise
 
 #: Keys that compare models instead of fitting one.
 COMPARISONS = ("all", "auto")
@@ -37,13 +40,14 @@ ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
 }
 #: The model key of a calibration that names none (the CLI, the HTTP API, the client).
 DEFAULT_MODEL = "piecewise"
-#: Segments of a model id given without ``-K``.
-DEFAULT_SEGMENTS = 2
+#: Segments of ``piecewise`` given without ``-K`` (the CLI's and the API's ``segments``
+#: default; with it, a model of its own default, such as ``piecewise-theta``, takes that).
+DEFAULT_SEGMENTS = Piecewise.default_segments or 2
 #: Most segments of any model key (the piecewise model's own bound).
 MAX_SEGMENTS = PIECEWISE_MAX_SEGMENTS
 #: Longest key accepted (longer text is refused before any parsing).
 MAX_KEY_LENGTH = 32
-_KEY = re.compile(r"([a-z][a-z0-9]*)(?:-(\d{1,6}))?", re.ASCII)
+_KEY = re.compile(r"([a-z][a-z0-9]*(?:-[a-z][a-z0-9]*)*)(?:-(\d{1,6}))?", re.ASCII)
 
 
 @dataclass(frozen=True)
@@ -57,7 +61,8 @@ class FitSpec:
     def key(self) -> str:
         """The canonical key (``piecewise`` for 2 segments, ``piecewise-3`` for 3)."""
         k = self.options.get("segments")
-        return self.model_id if k is None or k == DEFAULT_SEGMENTS else f"{self.model_id}-{k}"
+        default = MODELS[self.model_id].default_segments
+        return self.model_id if k is None or k == default else f"{self.model_id}-{k}"
 
 
 def parse_model_key(key: Any, segments: int | None = None) -> str | FitSpec:
@@ -111,11 +116,13 @@ def parse_model_key(key: Any, segments: int | None = None) -> str | FitSpec:
             f"model key {key!r} and segments={segments!r} disagree; give K once"
         )
     k: Any = (
-        int(k_text) if k_text is not None else (DEFAULT_SEGMENTS if segments is None else segments)
+        int(k_text)
+        if k_text is not None
+        else (cls.default_segments if segments in (None, DEFAULT_SEGMENTS) else segments)
     )
     if isinstance(k, bool) or not isinstance(k, int):
         raise InvalidParameterError(f"segments must be an integer, got {k!r}")
-    cls(None, segments=k, r2=1.0)  # the model validates its own bound on K
+    cls(None, segments=k, **{str(cls.span_option): 1.0})  # the model validates its bound on K
     return FitSpec(model_id, {"segments": k})
 
 

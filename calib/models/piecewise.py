@@ -46,45 +46,74 @@ def piecewise_coefficients(params: FloatArray, r2: float, segments: int) -> Floa
     return out
 
 
+def piecewise_table(span: float, segments: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(knots, base, jac)`` of K segments on ``[0, span]`` (the table a model provides).
+
+    The coefficients are affine in the parameters ``(f1, d1, f2, ..., fK)``;
+    the same table serves the piecewise model in r and the one in theta.
+    """
+    n_p = segments + 1
+    base = piecewise_coefficients(np.zeros(n_p), span, segments)
+    jac = np.empty((segments, 3, n_p))
+    for p in range(n_p):
+        unit = np.zeros(n_p)
+        unit[p] = 1.0
+        jac[:, :, p] = piecewise_coefficients(unit, span, segments) - base
+    knots = np.arange(1, segments, dtype=np.float64) * (span / segments)
+    return knots, base, jac
+
+
+def piecewise_param_names(segments: int) -> tuple[str, ...]:
+    """``(f1, d1, f2, ..., fK)``: the values at the knots and the slope at the first."""
+    return ("f1", "d1", *(f"f{i}" for i in range(2, segments + 1)))
+
+
+def check_span_options(
+    model_id: str, span_name: str, meaning: str, options: dict[str, Any], most: float = math.inf
+) -> dict[str, Any]:
+    """Validate a piecewise model's options: the knots' span (required) and ``segments``."""
+    if span_name not in options:
+        raise InvalidParameterError(f"model {model_id!r} needs the option {span_name} ({meaning})")
+    try:
+        span = float(options[span_name])
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            f"option {span_name} must be a number, got {options[span_name]!r}"
+        ) from exc
+    if not (math.isfinite(span) and 0 < span <= most):
+        bound = "" if math.isinf(most) else f" and <= {most:.6g}"
+        raise InvalidParameterError(f"option {span_name} must be finite, > 0{bound}, got {span}")
+    segments = options.get("segments", 2)
+    if (
+        isinstance(segments, bool)
+        or not isinstance(segments, int | np.integer)
+        or not (1 <= int(segments) <= MAX_SEGMENTS)
+    ):
+        raise InvalidParameterError(
+            f"option segments must be an integer in [1, {MAX_SEGMENTS}], got {segments!r}"
+        )
+    return {span_name: span, "segments": int(segments)}
+
+
 class Piecewise(RadialModel):
     """Piecewise quadratic f(r) with a closed-form (cubic) inverse per segment."""
 
     id = "piecewise"
     closed_form_inverse = True
     option_names = ("r2", "segments")
+    span_option = "r2"
+    default_segments = 2
 
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:
-        k = int(options.get("segments", 2))
-        return ("f1", "d1", *(f"f{i}" for i in range(2, k + 1)))
+        return piecewise_param_names(int(options.get("segments", 2)))
 
     @classmethod
     def initial_params(cls, **options: Any) -> dict[str, float]:
         return {name: (0.0 if name == "d1" else 1.0) for name in cls.param_names_for(**options)}
 
     def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
-        if "r2" not in options:
-            raise InvalidParameterError(
-                "model 'piecewise' needs the option r2 (largest undistorted radius)"
-            )
-        try:
-            r2 = float(options["r2"])
-        except (TypeError, ValueError) as exc:
-            raise InvalidParameterError(
-                f"option r2 must be a number, got {options['r2']!r}"
-            ) from exc
-        if not (math.isfinite(r2) and r2 > 0):
-            raise InvalidParameterError(f"option r2 must be finite and > 0, got {r2}")
-        segments = options.get("segments", 2)
-        if (
-            isinstance(segments, bool)
-            or not isinstance(segments, int | np.integer)
-            or not (1 <= int(segments) <= MAX_SEGMENTS)
-        ):
-            raise InvalidParameterError(
-                f"option segments must be an integer in [1, {MAX_SEGMENTS}], got {segments!r}"
-            )
-        return {"r2": r2, "segments": int(segments)}
+        return check_span_options(self.id, "r2", "largest undistorted radius", options)
 
     @property
     def r2(self) -> float:
@@ -95,16 +124,7 @@ class Piecewise(RadialModel):
         return int(self._options["segments"])
 
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        k, r2 = self.segments, self.r2
-        n_p = k + 1
-        base = piecewise_coefficients(np.zeros(n_p), r2, k)
-        jac = np.empty((k, 3, n_p))
-        for p in range(n_p):
-            unit = np.zeros(n_p)
-            unit[p] = 1.0
-            jac[:, :, p] = piecewise_coefficients(unit, r2, k) - base
-        knots = np.arange(1, k, dtype=np.float64) * (r2 / k)
-        return knots, base, jac
+        return piecewise_table(self.r2, self.segments)
 
     def coefficient_table_exact(self) -> FloatArray:
         """The coefficients computed directly from the parameters (no affine split)."""

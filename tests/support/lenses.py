@@ -27,6 +27,8 @@ SAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "r1r2": ({"k1": -0.05, "k2": -0.04}, {}),
     "piecewise": ({"f1": 0.95, "d1": -0.10, "f2": 0.82}, {"r2": 1.4}),
     "opencv5": ({"k1": -0.20, "k2": 0.05, "p1": 1e-3, "p2": -5e-4, "k3": -0.002}, {}),
+    "piecewise-theta": ({"f1": 0.985, "d1": -0.03, "f2": 0.95, "f3": 0.90}, {"theta2": 1.0}),
+    "kannala-brandt": ({"k1": -0.03, "k2": 0.004, "k3": -0.001, "k4": 0.0001}, {}),
 }
 
 #: One mild lens per registered model (about 10 % barrel at the corner of the
@@ -36,6 +38,8 @@ MILD: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "r1r2": ({"k1": -0.05, "k2": -0.1}, {}),
     "piecewise": ({"f1": 0.97, "d1": -0.09, "f2": 0.89}, {"r2": 0.8}),
     "opencv5": ({"k1": -0.2, "k2": 0.05, "p1": 1e-3, "p2": -6e-4, "k3": 0.01}, {}),
+    "piecewise-theta": ({"f1": 0.99, "d1": -0.02, "f2": 0.97, "f3": 0.95}, {"theta2": 0.7}),
+    "kannala-brandt": ({"k1": -0.02, "k2": 0.003, "k3": 0.0, "k4": 0.0}, {}),
 }
 
 HD = Intrinsics(alpha=1000.0, gamma=0.0, beta=1000.0, u0=959.5, v0=539.5)

@@ -30,6 +30,8 @@ CONVENTIONS = {
     "r1r2": ("calib.models.polynomial", ("k1", "k2")),
     "piecewise": ("calib.models.piecewise", ("f1", "d1", "f2")),
     "opencv5": ("calib.models.opencv5", ("k1", "k2", "p1", "p2", "k3")),
+    "piecewise-theta": ("calib.models.piecewise_theta", ("f1", "d1", "f2", "f3")),
+    "kannala-brandt": ("calib.models.angular", ("k1", "k2", "k3", "k4")),
 }
 
 
@@ -117,7 +119,11 @@ def test_initial_params_are_the_identity(model_id: str) -> None:
     options = SAMPLES[model_id][1]
     model = make_model(model_id, None, **options)
     xy = np.random.default_rng(1).uniform(-1, 1, (20, 2))
-    np.testing.assert_allclose(model.distort(xy), xy, atol=1e-15)
+    if model.projection == "perspective":
+        np.testing.assert_allclose(model.distort(xy), xy, atol=1e-15)
+    else:  # an angular model starts as the equidistant projection: r_d = theta
+        r = np.hypot(xy[:, 0], xy[:, 1])
+        np.testing.assert_allclose(model.distort(xy), xy * (np.arctan(r) / r)[:, None], atol=1e-15)
 
 
 @pytest.mark.parametrize("model_id", MODEL_IDS)
@@ -204,8 +210,10 @@ def test_closed_form_inverse_matches_the_generic_solver(model_id: str, strength:
     assert inside.sum() > 500  # hundreds of points are compared
     # where the solver finds a root inside the valid radius, the closed form finds it too
     assert ok[inside].all()
-    # 1e-12 normalized is ~1e-9 px at fx = 1000
-    assert np.abs(closed[inside] - generic[inside]).max() <= 1e-12
+    # 1e-12 normalized is ~1e-9 px at fx = 1000 (relative beyond r = 1: an angular
+    # lens's perspective radius grows without bound towards 90 degrees)
+    error = np.abs(closed[inside] - generic[inside]).max(axis=1) / np.maximum(1.0, r[inside])
+    assert error.max() <= 1e-12
     # and a point the closed form calls valid is a root of the forward model
     back = model.distort(closed[ok])
     assert np.abs(back - xy_d[ok]).max() <= 1e-12
