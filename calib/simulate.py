@@ -26,11 +26,12 @@ from numpy.typing import NDArray
 from calib.calibration.calibrate import calibrate
 from calib.calibration.results import ModelComparison
 from calib.camera import FloatArray, Intrinsics
+from calib.checks.diff import fit_rotation
 from calib.errors import InvalidParameterError
 from calib.maps.tables import build_maps
 from calib.models import LensModel, make_model
 from calib.models.keys import ALL_FITS
-from calib.points import project_points, rotation_matrix
+from calib.points import rotation_matrix
 from calib.progress import Progress
 from calib.targets.base import Target
 from calib.targets.chessboard import ChessboardTarget
@@ -84,11 +85,18 @@ class VirtualCamera:
     name: str = "virtual"
 
     def project(self) -> list[FloatArray]:
-        """Exact pixels ``(N, 2)`` of the target in every view."""
-        return [
-            project_points(self.object_points, r, t, self.intrinsics, self.model)
-            for r, t in zip(self.rvecs, self.tvecs, strict=True)
-        ]
+        """Exact pixels ``(N, 2)`` of the target in every view.
+
+        Through the lens's rays (:meth:`calib.models.LensModel.distort_rays`), so
+        a wide-angle truth projects every point of its field, 90 degrees off the
+        axis and beyond too; a point outside the valid field is NaN.
+        """
+        out = []
+        for r, t in zip(self.rvecs, self.tvecs, strict=True):
+            cam = self.object_points @ rotation_matrix(r).T + np.asarray(t, dtype=np.float64)
+            xy_d, _ = self.model.distort_rays(cam)
+            out.append(self.intrinsics.pixels_from_normalized(xy_d))
+        return out
 
     def views(self, noise: float = 0.0, rng: np.random.Generator | None = None) -> list[View]:
         """The views, with zero-mean Gaussian noise of std ``noise`` px per coordinate.
@@ -248,6 +256,122 @@ def target_camera(
     return VirtualCamera(K, truth, np.array(rvecs), np.array(tvecs), obj, (w, h), 0.0, target.kind)
 
 
+#: The OpenCV fisheye (``kannala-brandt``) lens of :func:`wide_angle_camera`: nearly
+#: equidistant, a little compressed towards the rim, as 2-3 mm machine-vision lenses are.
+WIDE_ANGLE_TRUTH = {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002}
+
+#: Where :func:`wide_angle_camera` aims its boards: ``(u, v, tilt, size)``, the aimed
+#: pixel as fractions of the half width and half height from the image centre (so
+#: ``(±1, ±1)`` are the image's corners), the tilt in degrees and a scale of the
+#: angle the board spans. One board near the centre, a ring half way out, smaller
+#: (farther) boards into the four image corners and towards the four edges, each
+#: tilted about an axis across its line of sight.
+_WIDE_AIMS: tuple[tuple[float, float, float, float], ...] = (
+    (0.0, 0.0, 40.0, 1.0),
+    *((0.45 * su, 0.45 * sv, 40.0, 1.0) for su, sv in ((1, 1), (-1, 1), (-1, -1), (1, -1))),
+    *((0.95 * su, 0.95 * sv, 40.0, 0.7) for su, sv in ((1, 1), (-1, 1), (-1, -1), (1, -1))),
+    *((0.9 * su, 0.9 * sv, 40.0, 0.8) for su, sv in ((1, 0), (0, 1), (-1, 0), (0, -1))),
+)
+
+
+def wide_angle_camera(
+    field_deg: float = 160.0,
+    truth: LensModel | None = None,
+    pattern: tuple[int, int] = (11, 8),
+    square_size: float = 25.0,
+    image_size: tuple[int, int] = (1024, 768),
+    board_half_angle_deg: float = 18.0,
+    margin_px: float = 6.0,
+) -> VirtualCamera:
+    """A wide-angle virtual camera: an OpenCV fisheye lens over ``field_deg`` of image diagonal.
+
+    The focal length is the one that puts the image's corner pixel at
+    ``field_deg / 2`` off the axis through the truth (no skew, principal point at
+    the centre). A chessboard (``pattern`` inner corners) is seen from the
+    13 poses of :data:`_WIDE_AIMS`: its centre on the ray of a pixel part way to an
+    image corner or edge, facing the camera across that ray and tilted by 40
+    degrees, at the distance where it spans about ``2 board_half_angle_deg`` of the
+    field. A board whose corners would leave the image (``margin_px`` inside the
+    border) is moved back towards the centre until they all lie inside it, so every
+    view is a whole board a detector finds, and the outer boards reach the outer field.
+
+    Args:
+        field_deg: the diagonal field of view (degrees, below 360 and within the
+            truth's valid angle).
+        truth: the true lens (default the ``kannala-brandt`` lens :data:`WIDE_ANGLE_TRUTH`).
+        pattern: inner corners ``(columns, rows)``.
+        square_size: the board's square (mm).
+        image_size: ``(width, height)``.
+        board_half_angle_deg: half the angle a board spans seen from the camera.
+        margin_px: how far inside the image border every corner stays.
+
+    Raises:
+        InvalidParameterError: a field the truth does not reach.
+    """
+    lens = truth or make_model("kannala-brandt", WIDE_ANGLE_TRUTH)
+    half = math.radians(field_deg) / 2.0
+    if not (0.0 < half < lens.valid_angle()):
+        raise InvalidParameterError(
+            f"field_deg must be positive and within the lens's valid field "
+            f"({2 * math.degrees(lens.valid_angle()):.1f} deg), got {field_deg!r}"
+        )
+    w, h = image_size
+    c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    r_corner = float(np.hypot(*c))  # the corner pixel's distance from the centre
+    xy_d, _ = lens.distort_rays(np.array([math.sin(half), 0.0, math.cos(half)]))
+    focal = r_corner / float(xy_d[0])
+    K = Intrinsics(focal, 0.0, focal, float(c[0]), float(c[1]))
+    target = ChessboardTarget(pattern, square_size)
+    obj = target.object_points()
+    centre = (obj.min(axis=0) + obj.max(axis=0)) / 2.0
+    board_half = 0.5 * float(np.hypot(*np.ptp(obj[:, :2], axis=0)))
+    rvecs, tvecs = [], []
+    for i, (fu, fv, tilt, size) in enumerate(_WIDE_AIMS):
+        depth = board_half / math.tan(math.radians(size * board_half_angle_deg))
+        aim = np.array([fu, fv]) * c
+        for shrink in np.linspace(1.0, 0.0, 41):
+            R, t = _facing_pose(lens, K, c + shrink * aim, depth, tilt, 0.7 * i + 0.5, centre)
+            cam = VirtualCamera(K, lens, R[None], t[None], obj, image_size)
+            uv = cam.project()[0]
+            inside = np.isfinite(uv).all() and np.all(uv >= margin_px)
+            if inside and np.all(uv <= np.array([w - 1, h - 1]) - margin_px):
+                break
+        else:  # pragma: no cover - the central pose always fits
+            raise InvalidParameterError(f"board {i} does not fit in a {w}x{h} image")
+        rvecs.append(R)
+        tvecs.append(t)
+    return VirtualCamera(
+        K, lens, np.array(rvecs), np.array(tvecs), obj, image_size, 0.0,
+        f"wide-angle {field_deg:g} deg",
+    )  # fmt: skip
+
+
+def _facing_pose(
+    lens: LensModel,
+    K: Intrinsics,
+    pixel: FloatArray,
+    depth: float,
+    tilt_deg: float,
+    tilt_azimuth: float,
+    centre: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Rodrigues rotation and translation of a board whose centre is on ``pixel``'s ray.
+
+    The board faces the camera across that ray (its z axis along the ray), then
+    tilts by ``tilt_deg`` about an axis across the ray at ``tilt_azimuth``.
+    """
+    ray, _ = lens.undistort_rays(K.normalized_from_pixels(pixel))
+    d = ray / np.linalg.norm(ray)
+    # the rotation taking the optical axis to d (about z x d)
+    axis = np.cross([0.0, 0.0, 1.0], d)
+    s = float(np.linalg.norm(axis))
+    align = np.eye(3) if s < 1e-12 else cv2.Rodrigues(axis / s * math.atan2(s, d[2]))[0]
+    across = align @ np.array([math.cos(tilt_azimuth), math.sin(tilt_azimuth), 0.0])
+    R = cv2.Rodrigues(across * math.radians(tilt_deg))[0] @ align
+    t = depth * d - R @ centre
+    return cv2.Rodrigues(R)[0].ravel(), t
+
+
 # -- errors against the truth -----------------------------------------------------
 
 
@@ -264,6 +388,29 @@ def radial_error(fitted: LensModel, truth: LensModel, r_max: float, samples: int
     )  # (samples, 8, 2)
     diff = np.linalg.norm(fitted.distort(pts) - truth.distort(pts), axis=-1) / r[:, None]
     return float(np.max(diff))
+
+
+def ray_error(
+    camera: VirtualCamera, intrinsics: Intrinsics, model: LensModel, pixels: FloatArray
+) -> FloatArray:
+    """How far a fit's rays are from the truth's, in pixels, after the best rotation.
+
+    Every raw pixel ``(N, 2)`` is unprojected by the fit (:meth:`LensModel.undistort_rays`,
+    any field), rotated by the rotation that best maps the fit's rays onto the truth's
+    (a camera turned as a whole sees the same; :func:`calib.checks.diff.fit_rotation`)
+    and projected by the true camera; the result is its distance from the pixel.
+
+    Returns:
+        ``(N,)`` px, NaN where either camera has no ray.
+    """
+    v_fit, ok_fit = model.undistort_rays(intrinsics.normalized_from_pixels(pixels))
+    v_true, ok_true = camera.model.undistort_rays(camera.intrinsics.normalized_from_pixels(pixels))
+    both = ok_fit & ok_true
+    R = fit_rotation(v_fit[both], v_true[both])
+    xy_d, ok = camera.model.distort_rays(v_fit @ R.T)
+    back = camera.intrinsics.pixels_from_normalized(xy_d)
+    err = np.linalg.norm(back - pixels, axis=-1)
+    return np.where(both & ok, err, np.nan)
 
 
 def straight_lines(

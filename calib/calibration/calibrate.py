@@ -35,7 +35,13 @@ from numpy.typing import NDArray
 from calib.calibration.covariance import covariance
 from calib.calibration.gate import QualityPolicy, assess
 from calib.calibration.outliers import OutlierPolicy, flag_outliers
-from calib.calibration.plausible import check_plausible, corner_validity, folding_reason
+from calib.calibration.plausible import (
+    beyond_right_angle,
+    check_plausible,
+    corner_angle,
+    corner_validity,
+    folding_reason,
+)
 from calib.calibration.refine import (
     MAX_NFEV,
     MIN_POINTS_PER_VIEW,
@@ -50,6 +56,13 @@ from calib.calibration.refine import (
 from calib.calibration.results import CalibrationResult, Convergence, ModelComparison, ViewPose
 from calib.calibration.schur import DAMPING_WARM
 from calib.calibration.selection import REFERENCE_MODEL, Selection, select
+from calib.calibration.starts import (
+    AngularStart,
+    angular_start,
+    projected_start,
+    span_options,
+    start_parameters,
+)
 from calib.calibration.verdict import FAIL, PASS
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import CalibrationError, InvalidParameterError
@@ -58,6 +71,7 @@ from calib.models.base import RadialModel
 from calib.models.keys import ALL_FITS, DEFAULT_MODEL, FitSpec, parse_model_key
 from calib.opencv_errors import describe
 from calib.progress import Progress
+from calib.projections import ANGULAR
 from calib.targets.base import Detection, Target
 from calib.targets.views import ImageSource, View, detect_with_digests, views_from_detections
 
@@ -79,10 +93,6 @@ MIN_TILT_DEG = 2.0
 #: refit of a set that no longer changes runs to convergence and is judged once
 #: more, so this cut changes the work, not the result.
 ROUND_NFEV = 2
-
-
-#: Radii on which a smaller fit's f(r) is projected onto a K-segment space.
-PROJECTION_SAMPLES = 256
 
 
 def calibrate(
@@ -289,9 +299,30 @@ class Run:
         self.robust = robust
         self.max_nfev = max_nfev
         self.init = _initialise(data, fix)
+        self._angular: AngularStart | None = None
+
+    @property
+    def angular(self) -> AngularStart:
+        """The start of the angular fits (:mod:`calib.calibration.angular_start`), made once."""
+        if self._angular is None:
+            init = self.init
+            zhang = (init.intrinsics, init.rvecs, init.tvecs)
+            self._angular = angular_start(self.data, zhang, self.fix)
+        return self._angular
+
+    def _options(self, spec: FitSpec) -> dict[str, Any]:
+        """The fit's model options: ``theta2`` of an angular model from its start."""
+        cls = MODELS[spec.model_id]
+        if cls.projection == ANGULAR:
+            return span_options(cls, spec.options, self.angular)
+        return dict(spec.options)
 
     def _x0(self, problem: Refinement) -> FloatArray:
         init = self.init
+        if problem.cls.projection == ANGULAR:
+            start = self.angular
+            dist = start_parameters(problem.cls, problem.options, start)
+            return problem.pack(start.intrinsics, dist, start.rvecs, start.tvecs)
         if problem.model_id == INIT_MODEL:
             dist0 = init.distortion  # step (iii) estimated exactly this model
         else:
@@ -319,7 +350,7 @@ class Run:
         ``starts`` are smaller fits whose f(r), projected onto this model's
         space, are further starting points (on the same inliers); the lowest J wins.
         """
-        problem = Refinement(self.data, spec.model_id, spec.options, self.fix, inliers)
+        problem = Refinement(self.data, spec.model_id, self._options(spec), self.fix, inliers)
         best = self._solve(problem, self._x0(problem), spec.key)
         if inliers is None and self.robust:
             best = self._reject(best, spec.key)
@@ -333,8 +364,8 @@ class Run:
         nfev, njev, seconds = best.nfev, best.njev, best.seconds
         inliers = best.problem.weights > 0
         for other in starts:
-            trial = Refinement(self.data, spec.model_id, spec.options, self.fix, inliers)
-            x0 = _projected_start(trial, other)
+            trial = Refinement(self.data, spec.model_id, self._options(spec), self.fix, inliers)
+            x0 = projected_start(trial, other.problem, other.sol.x)
             if x0 is None:
                 continue
             candidate = self._solve(trial, x0, spec.key)
@@ -403,11 +434,12 @@ class Run:
         """One model, robust.
 
         A piecewise-K fit also starts from the smaller fits whose spline space its
-        own contains (r1r2 is K = 1; K' dividing K).
+        own contains (r1r2 is K = 1; K' dividing K); an angular fit (piecewise-theta)
+        starts from the angular start alone.
         """
         first = self.fit(spec, None)
         k = spec.options.get("segments")
-        if k is not None and k >= 2:
+        if k is not None and k >= 2 and issubclass(MODELS[spec.model_id], RadialModel):
             inliers = first.problem.weights > 0
             smaller = [self.fit(FitSpec("r1r2", {}), inliers)]
             smaller += [
@@ -435,10 +467,11 @@ class Run:
                 progress(f"fit {key}", i / len(specs))
             try:
                 if key not in solved:
-                    starts = [
+                    starts = [  # smaller spline spaces of the same projection
                         s
                         for k, s in solved.items()
                         if 1 <= _segments_of(s.problem) < spec.options.get("segments", 0)
+                        and s.problem.cls.projection == MODELS[spec.model_id].projection
                     ]
                     solved[key] = self.fit(spec, None, starts)
                 fits[key] = self.result(solved[key], key, strict=False)
@@ -458,7 +491,8 @@ class Run:
         passing = [k for k in closed if _status(fits[k]) != FAIL]
         scored = {k: replace(f, gaic=sel.gaic[k], gmdl=sel.gmdl[k]) for k, f in fits.items()}
         selection = sel.to_dict()
-        selection["auto"] = sel.winner_among(passing or closed or usable or list(fits))
+        keys, why = _auto_field(fits, passing or closed or usable or list(fits), self.quality)
+        selection["auto"], selection["auto_field"] = sel.winner_among(keys), why
         return ModelComparison(scored, selection, failed)
 
     def result(self, solved: _Solved, name: str, strict: bool = True) -> CalibrationResult:
@@ -471,7 +505,10 @@ class Run:
         x = sol.x
         uv, xy, cam, model = problem.predict(x)
         if np.any(cam[:, 2] <= 0):
-            raise CalibrationError(f"fit {name}: some target points end up behind the camera")
+            raise CalibrationError(
+                f"fit {name}: some target points end up at or beyond 90 degrees from the optical "
+                "axis (behind the camera): the refinement works on their perspective coordinates"
+            )
         residuals = data.image_points - uv
         inliers = problem.weights > 0
         sq = np.sum(residuals**2, axis=1)
@@ -483,6 +520,9 @@ class Run:
             raise CalibrationError(f"fit {name} gave no valid camera matrix: {exc}") from exc
         # An implausible camera from a finished fit is the quality gate's to judge
         # (focal, aspect, skew...): the job keeps it for inspection, rejected.
+        far = beyond_right_angle(intr, model, data.image_points, name)
+        if far is not None:
+            raise CalibrationError(far)
         r_points = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
         folding = folding_reason(model, r_points, name)
         if folding is not None and strict:
@@ -563,6 +603,31 @@ def _on_common_inliers(fits: dict[str, CalibrationResult]) -> dict[str, _Common]
     }
 
 
+def _auto_field(
+    fits: dict[str, CalibrationResult], keys: list[str], quality: QualityPolicy
+) -> tuple[list[str], str]:
+    """The candidates of ``auto`` and why: angular models compete on a wide lens only.
+
+    Where the image corners lie less than ``quality.wide_field_deg`` off the axis
+    (through the first angular candidate), a perspective model holds the whole
+    field and the two families fit alike (within GAIC's noise on OpenCV's boards),
+    so ``auto`` keeps to the radial models, which OpenCV and ROS read as they are.
+    """
+    angular = [k for k in keys if fits[k].model.projection == ANGULAR]
+    if not angular or len(angular) == len(keys):
+        return keys, "every candidate is of one projection"
+    first = fits[angular[0]]
+    theta = math.degrees(corner_angle(first.intrinsics, first.model, first.image_size))
+    wide = quality.wide_field_deg
+    if not theta < wide:  # NaN (a corner with no ray) counts as wide
+        return keys, f"wide lens: image corners {theta:.1f} deg off the axis (>= {wide:g})"
+    radial = [k for k in keys if k not in angular]
+    return radial, (
+        f"image corners {theta:.1f} deg off the axis (< {wide:g}): a perspective model holds "
+        "the field; the angular fits are scored, not chosen"
+    )
+
+
 def _status(fit: CalibrationResult) -> str:
     return PASS if fit.verdict is None else fit.verdict.status
 
@@ -572,33 +637,3 @@ def _segments_of(problem: Refinement) -> int:
     if problem.model_id == "r1r2":
         return 1
     return int(problem.options.get("segments", 0))
-
-
-def _projected_start(problem: Refinement, other: _Solved) -> FloatArray | None:
-    """The start for ``problem`` from a smaller fit, or None.
-
-    The start is the smaller fit's intrinsics and poses, and the least-squares
-    projection of its f(r) onto ``problem``'s spline space (r2 from that fit's
-    points). None when either model is not purely radial.
-    """
-    source = other.problem
-    x = other.sol.x
-    _, xy, _, model = source.predict(x)
-    if not (
-        isinstance(model, RadialModel)
-        and model.purely_radial
-        and issubclass(problem.cls, RadialModel)
-        and problem.cls.purely_radial
-    ):
-        return None
-    r2 = float(np.max(np.hypot(xy[:, 0], xy[:, 1])))
-    options: dict[str, Any] = {**problem.options, "r2": r2} if problem.tracks_r2 else {}
-    zero = problem.cls(np.zeros(problem.n_dist), **options)
-    assert isinstance(zero, RadialModel)
-    r = np.linspace(0.0, r2, PROJECTION_SAMPLES)
-    D = zero.radial_param_jacobian(r)  # the map params -> f is affine
-    params, *_ = np.linalg.lstsq(D, model.radial_function(r) - zero.radial_function(r))
-    full = source.full_globals(x)
-    rvecs, tvecs = source.unpack_poses(x)
-    intr = Intrinsics(*full[:N_INTRINSICS])
-    return problem.pack(intr, np.asarray(params, dtype=np.float64), rvecs, tvecs)

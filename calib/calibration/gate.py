@@ -29,6 +29,10 @@ The checks (``Reason.check``):
 * ``orientation_spread`` -- the largest angle between two boards: parallel
   boards are Zhang's degenerate case;
 * ``coverage`` -- share of the cells of a grid over the image holding corners;
+* ``field_coverage`` -- for a wide lens (image corners at least ``wide_field_deg``
+  off the axis), the largest angle from the axis the kept corners reach over the
+  image corners' angle: beyond the corners the lens is extrapolated, and the field
+  a profile is trusted over is the field its corners covered;
 * ``outliers`` -- share of corners the robust refinement rejected;
 * ``border_structure`` / ``radial_structure`` -- RMS of the boards' border corners
   over the inner ones, of the outer third of the image radius over the rest (all
@@ -56,10 +60,13 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
+from calib.calibration.plausible import corner_angle
 from calib.calibration.structure import measure as measure_structure
 from calib.calibration.verdict import FAIL, WARN, Reason, Verdict
 from calib.errors import InvalidParameterError
 from calib.jsonsafe import finite_or_none
+from calib.projections import ANGULAR
+from calib.projections.angular import angles_of_rays
 
 if TYPE_CHECKING:
     from calib.calibration.results import CalibrationResult
@@ -84,6 +91,10 @@ class QualityPolicy:
         warn_min_spread_deg, fail_min_spread_deg: the largest angle between two boards.
         coverage_grid: cells per side of the coverage grid.
         warn_min_coverage, fail_min_coverage: share of cells holding corners.
+        wide_field_deg: a lens whose image corners are at least this far off the axis
+            (degrees, half the diagonal field) is wide: ``field_coverage`` judges it.
+        warn_min_field_reach: the kept corners' largest angle from the axis over the
+            image corners' angle, below which the outer field counts as not covered.
         warn_outlier_share: share of corners rejected as outliers.
         warn_border_rms_ratio: RMS of border corners / inner corners.
         warn_radial_rms_ratio: RMS of the outer third of the radius / the rest.
@@ -121,6 +132,8 @@ class QualityPolicy:
     coverage_grid: int = 8
     warn_min_coverage: float = 0.35
     fail_min_coverage: float = 0.1
+    wide_field_deg: float = 50.0
+    warn_min_field_reach: float = 0.85
     warn_outlier_share: float = 0.04
     warn_border_rms_ratio: float = 2.0
     warn_radial_rms_ratio: float = 2.0
@@ -242,7 +255,19 @@ def _fit_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> Non
         )
     if not res.usable:
         out.add("usable", FAIL, res.r_points, math.nan, res.unusable_reason or "folds")
-    if not res.monotonic:
+    if not res.monotonic and res.model.projection == ANGULAR:
+        theta = corner_angle(res.intrinsics, res.model, res.image_size)
+        out.add(
+            "monotonic_corners",
+            WARN,
+            math.degrees(res.model.valid_angle()),
+            math.degrees(theta),
+            f"theta h(theta) stops increasing at {math.degrees(res.model.valid_angle()):.2f} "
+            "deg from the axis, before the image corners"
+            + (f" ({math.degrees(theta):.2f} deg)" if math.isfinite(theta) else "")
+            + ": maps are masked beyond it",
+        )
+    elif not res.monotonic:
         out.add(
             "monotonic_corners",
             WARN,
@@ -358,6 +383,31 @@ def _pose_checks(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> No
             p.fail_min_coverage,
             f"share of the {int(p.coverage_grid)}x{int(p.coverage_grid)} image cells "
             "holding corners",
+        )
+        _field_check(res, p, out)
+
+
+def _field_check(res: CalibrationResult, p: QualityPolicy, out: _Findings) -> None:
+    """``field_coverage``: how far toward the image corners a wide lens's corners reach."""
+    if res.image_points is None:
+        return
+    image = corner_angle(res.intrinsics, res.model, res.image_size)
+    if not (math.isfinite(image) and image >= math.radians(p.wide_field_deg)):
+        return  # not a wide lens (or no ray at the corners: monotonic_corners says so)
+    kept = res.image_points if res.outlier is None else res.image_points[~res.outlier]
+    rays, ok = res.model.undistort_rays(res.intrinsics.normalized_from_pixels(kept))
+    theta, _ = angles_of_rays(rays[ok])
+    reach = float(theta.max()) if len(theta) else 0.0
+    ratio = reach / image
+    if ratio < p.warn_min_field_reach:
+        out.add(
+            "field_coverage",
+            WARN,
+            ratio,
+            p.warn_min_field_reach,
+            f"the corners reach {math.degrees(reach):.1f} deg from the axis, "
+            f"{ratio:.2f} of the image corners' {math.degrees(image):.1f} deg "
+            f"< {p.warn_min_field_reach:g}: the outer field is extrapolated, not covered",
         )
 
 

@@ -205,7 +205,7 @@ class Refinement:
         self,
         data: Problem,
         model_id: str,
-        options: dict[str, int],
+        options: dict[str, Any],
         fix: Collection[str] = (),
         inliers: NDArray[np.bool_] | None = None,
     ) -> None:

@@ -22,7 +22,6 @@ from calib.camera import FloatArray, Intrinsics, checked_size, pixel_grid, resiz
 from calib.errors import InvalidInputError
 from calib.jsonsafe import json_safe
 from calib.models import LensModel
-from calib.points import project_points
 from calib.profiles.profile import Profile
 
 #: Fewest rays a rotation is fitted on.
@@ -33,9 +32,8 @@ DEFAULT_GRID = (60, 40)
 def _unit_rays(
     K: Intrinsics, model: LensModel, pixels: FloatArray
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    xy, ok = model.undistort(K.normalized_from_pixels(pixels))
-    w = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
-    return w / np.linalg.norm(w, axis=-1, keepdims=True), ok
+    """The lens's rays of raw pixels over its whole field (90 degrees and beyond too)."""
+    return model.undistort_rays(K.normalized_from_pixels(pixels))
 
 
 def fit_rotation(source: FloatArray, target: FloatArray) -> FloatArray:
@@ -157,10 +155,8 @@ def projection_diff(
         )
     R = fit_rotation(va[fit], vb[fit])
     diff = np.full(len(flat), np.nan)
-    rotated = va[both] @ R.T
-    xy = rotated[:, :2] / rotated[:, 2:3]
-    inside = (rotated[:, 2] > 0) & (np.hypot(xy[:, 0], xy[:, 1]) <= b.model.valid_radius())
-    q = project_points(rotated, np.eye(3), np.zeros(3), Kb, b.model)
+    xy_d, inside = b.model.distort_rays(va[both] @ R.T)  # NaN beyond b's valid field
+    q = Kb.pixels_from_normalized(xy_d)
     d = np.linalg.norm(q - flat[both], axis=1)
     diff[both] = np.where(inside, d, np.nan)
     shape = pixels.shape[:2]

@@ -29,7 +29,8 @@ from calib.models.piecewise import Piecewise
 
 #: Keys that compare models instead of fitting one.
 COMPARISONS = ("all", "auto")
-#: The fits of ``model="all"``: key -> (model id, options other than r2).
+#: The fits of ``model="all"``: key -> (model id, options other than r2 and theta2,
+#: which the fit takes from its data).
 ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
     "r2r4": ("r2r4", {}),
     "r1r2": ("r1r2", {}),
@@ -37,6 +38,8 @@ ALL_FITS: dict[str, tuple[str, dict[str, int]]] = {
     "piecewise-3": ("piecewise", {"segments": 3}),
     "piecewise-4": ("piecewise", {"segments": 4}),
     "opencv5": ("opencv5", {}),
+    "piecewise-theta": ("piecewise-theta", {"segments": 3}),
+    "kannala-brandt": ("kannala-brandt", {}),
 }
 #: The model key of a calibration that names none (the CLI, the HTTP API, the client).
 DEFAULT_MODEL = "piecewise"

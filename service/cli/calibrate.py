@@ -299,7 +299,7 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
     """A readable table: one row per fitted model, then the selection."""
     fits = result.fits if isinstance(result, ModelComparison) else {result.name: result}
     header = (
-        f"{'model':<12} {'N':>5} {'p':>2} {'J (px^2)':>11} {'RMS (px)':>9} {'GAIC':>11} "
+        f"{'model':<15} {'N':>5} {'p':>2} {'J (px^2)':>11} {'RMS (px)':>9} {'GAIC':>11} "
         f"{'GMDL':>11} {'alpha':>9} {'gamma':>8} {'beta':>9} {'u0':>8} {'v0':>8}  distortion"
     )
     lines = [header, "-" * len(header)]
@@ -309,13 +309,15 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
         params = " ".join(f"{n}={v:.6g}" for n, v in f.model.params.items())
         if f.r2 is not None:
             params += f" r2={f.r2:.6g}"
+        if "theta2" in f.model.options:
+            params += f" theta2={f.model.options['theta2']:.6g}"
         if not f.monotonic:
             params += "  (not monotonic to the image corners)"
         if not f.usable:
             params += f"  NOT USABLE: {f.unusable_reason}"
         params += status
         lines.append(
-            f"{key:<12} {f.N:>5} {f.p:>2} {f.J:>11.4f} {f.rms:>9.5f} {_num(f.gaic):>11} "
+            f"{key:<15} {f.N:>5} {f.p:>2} {f.J:>11.4f} {f.rms:>9.5f} {_num(f.gaic):>11} "
             f"{_num(f.gmdl):>11} {k.alpha:>9.3f} {k.gamma:>8.4f} {k.beta:>9.3f} {k.u0:>8.3f} "
             f"{k.v0:>8.3f}  {params}"
         )
@@ -326,6 +328,7 @@ def summary(result: CalibrationResult | ModelComparison) -> str:
             f"GAIC prefers {sel['gaic']}, GMDL prefers {sel['gmdl']} "
             f"(noise eps^2 = {sel['eps2']:.5g} px^2 from {sel['reference']}); "
             f"auto choice (closed-form inverse): {sel['auto']}"
+            + (f" ({sel['auto_field']})" if sel.get("auto_field") else "")
         )
         for key, reason in result.failed.items():
             lines.append(f"{key}: failed ({reason})")

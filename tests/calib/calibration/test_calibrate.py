@@ -24,7 +24,7 @@ from calib.errors import (
     InvalidParameterError,
     UnknownModelError,
 )
-from calib.models import make_model
+from calib.models import AngularModel, make_model
 from calib.models.keys import ALL_FITS
 from calib.profiles import Profile
 from calib.simulate import (
@@ -145,8 +145,20 @@ def test_opencv_left_r2r4_matches_calibrate_camera(shared_data) -> None:
 
 
 def _truth_for(model_id: str, camera_number: int = 1):
-    """The registry's sample lens, with r2 set to the camera's true largest radius."""
+    """The registry's sample lens, with r2 set to the camera's true largest radius.
+
+    ``piecewise-theta`` takes its knots' span theta2 from the fit's start, not from the
+    truth, so its truth is one quadratic h(theta) = 1 - 0.03 theta - 0.02 theta^2, which
+    every knot placement's C1 piecewise-quadratic space holds exactly.
+    """
     params, options = SAMPLES[model_id]
+    if "theta2" in options:
+        knots = np.arange(1, options.get("segments", 3) + 1) * options["theta2"] / 3
+
+        def h(t):
+            return 1.0 - 0.03 * t - 0.02 * t * t
+
+        params = {"d1": -0.03 - 0.04 * knots[0], **{f"f{i + 1}": h(k) for i, k in enumerate(knots)}}
     if "r2" in options:
         cam = virtual_camera(camera_number)
         radii = []
@@ -166,8 +178,14 @@ def test_recovers_every_model_from_noise_free_views(model_id: str) -> None:
     assert fit.rms < 1e-6
     for name, value in cam.intrinsics.to_dict().items():
         assert getattr(fit.intrinsics, name) == pytest.approx(value, abs=1e-5)
-    for name, value in truth.params.items():
-        assert fit.model.params[name] == pytest.approx(value, abs=1e-7), name
+    if isinstance(truth, AngularModel) and "theta2" in truth.options:  # knots of its own
+        theta = np.linspace(0.0, fit.model.options["theta2"], 50)
+        np.testing.assert_allclose(
+            fit.model.angle_function(theta), truth.angle_function(theta), atol=1e-7
+        )
+    else:
+        for name, value in truth.params.items():
+            assert fit.model.params[name] == pytest.approx(value, abs=1e-7), name
     if fit.r2 is not None:
         assert fit.r2 == pytest.approx(truth.options["r2"], rel=1e-9)
     for i, v in enumerate(fit.views):

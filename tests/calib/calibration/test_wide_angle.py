@@ -1,0 +1,181 @@
+"""Wide-angle calibration (issue 24): the simulator's OpenCV fisheye cameras, 140 and 160 degrees.
+
+References: the simulator's truth (an OpenCV fisheye lens, ``kannala-brandt``, with
+known intrinsics and poses; the corners are its exact projections plus Gaussian
+noise of 0.1 px per coordinate) and ``cv2.fisheye.calibrate`` run on the same
+corners in the same test (OpenCV's own Kannala-Brandt calibration, skew fixed,
+its default start). Ray errors are measured with :func:`calib.simulate.ray_error`
+(a fit's rays against the truth's after the best rotation, in pixels) over the
+grid pixels inside the fit's coverage hull: the field its corners covered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cache
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.calibration import CalibrationResult, ModelComparison, calibrate
+from calib.camera import Intrinsics, pixel_grid
+from calib.checks.diff import projection_diff
+from calib.checks.uncertainty import projection_uncertainty
+from calib.checks.verify import verify
+from calib.errors import CalibrationError
+from calib.models import MODELS, make_model
+from calib.profiles import Profile
+from calib.projections import ANGULAR
+from calib.simulate import VirtualCamera, ray_error, render_chessboards, wide_angle_camera
+from calib.targets import ChessboardTarget
+from calib.targets.views import View
+
+NOISE_PX = 0.1
+FIELDS = (140.0, 160.0)
+
+
+@dataclass(frozen=True)
+class _Wide:
+    camera: VirtualCamera
+    views: list[View]
+    comparison: ModelComparison
+    noise_rms: float  # RMS of the noise actually drawn, per corner (both coordinates)
+    opencv_rms: float
+    opencv_intrinsics: Intrinsics
+    opencv_coefficients: np.ndarray
+    covered: np.ndarray  # grid pixels inside the auto fit's coverage hull
+
+    @property
+    def auto(self) -> CalibrationResult:
+        return self.comparison.fits[self.comparison.selection["auto"]]
+
+
+@cache
+def _wide(field: float) -> _Wide:
+    cam = wide_angle_camera(field)
+    views = cam.views(NOISE_PX, np.random.default_rng(24))
+    exact = np.concatenate(cam.project())
+    noisy = np.concatenate([v.image_points for v in views])
+    noise_rms = math.sqrt(float(np.mean(np.sum((noisy - exact) ** 2, axis=1))))
+    comparison = calibrate(views, cam.image_size, "auto")
+    assert isinstance(comparison, ModelComparison)
+    obj = [v.object_points.reshape(-1, 1, 3) for v in views]
+    img = [v.image_points.reshape(-1, 1, 2) for v in views]
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    rms, K, D, _, _ = cv2.fisheye.calibrate(
+        obj, img, cam.image_size, np.eye(3), np.zeros(4), flags=flags, criteria=criteria
+    )
+    auto = comparison.fits[comparison.selection["auto"]]
+    grid = pixel_grid(cam.image_size, 64, 48).reshape(-1, 2)
+    assert auto.covariance is not None
+    covered = grid[auto.covariance.covers(grid)]
+    return _Wide(
+        cam, views, comparison, noise_rms, float(rms), Intrinsics.from_matrix(K), D.ravel(), covered
+    )
+
+
+@pytest.mark.parametrize("field", FIELDS)
+def test_auto_fit_is_closed_form_angular_and_reaches_the_noise(field: float) -> None:
+    w = _wide(field)
+    auto = w.auto
+    assert MODELS[auto.model.id].projection == ANGULAR
+    assert MODELS[auto.model.id].closed_form_inverse  # piecewise-theta, not kannala-brandt
+    assert auto.verdict is not None and auto.verdict.status == "pass", auto.verdict
+    assert auto.n_outliers == 0 and auto.convergence.success
+    # OpenCV's RMS is sqrt(sum |r|^2 / N), ours too. The fit cannot beat the noise
+    # by more than its degrees of freedom allow (~ 1 - p / 2N) and must not be worse
+    # than OpenCV's own fisheye calibration on the same corners.
+    assert auto.rms == pytest.approx(w.noise_rms, rel=0.05)
+    assert auto.rms <= w.opencv_rms * 1.002
+    kb = w.comparison.fits["kannala-brandt"]
+    assert kb.rms == pytest.approx(w.opencv_rms, rel=1e-3)  # the same model, the same optimum
+
+
+@pytest.mark.parametrize("field", FIELDS)
+def test_rays_match_the_truth_over_the_covered_field(field: float) -> None:
+    w = _wide(field)
+    assert len(w.covered) > 0.8 * 64 * 48  # the corners cover most of the image
+    ours = ray_error(w.camera, w.auto.intrinsics, w.auto.model, w.covered)
+    lens = make_model("kannala-brandt", w.opencv_coefficients)
+    theirs = ray_error(w.camera, w.opencv_intrinsics, lens, w.covered)
+    assert np.isfinite(ours).all() and np.isfinite(theirs).all()
+    # Within the noise: half the pixels within one sigma, 95 % within three.
+    assert np.median(ours) < NOISE_PX
+    assert np.percentile(ours, 95) < 3 * NOISE_PX
+    # As close to the truth as OpenCV's fisheye calibration, which fits the true model.
+    assert np.median(ours) <= 1.1 * np.median(theirs)
+    assert np.percentile(ours, 95) <= 1.1 * np.percentile(theirs, 95)
+
+
+@pytest.mark.parametrize("field", FIELDS)
+def test_selection_prefers_the_angular_models_and_says_why(field: float) -> None:
+    w = _wide(field)
+    fits, sel = w.comparison.fits, w.comparison.selection
+    assert set(fits) >= {"piecewise-theta", "kannala-brandt", "r2r4", "piecewise-4"}
+    assert sel["gaic"] in ("piecewise-theta", "kannala-brandt")
+    angular = min(fits["piecewise-theta"].gaic, fits["kannala-brandt"].gaic)
+    for key in ("r2r4", "r1r2", "piecewise", "piecewise-3", "piecewise-4", "opencv5"):
+        # the radial models cannot follow the 160 degree field: every one is worse
+        assert fits[key].gaic > angular, key
+        assert fits[key].rms_all > 1.2 * fits["piecewise-theta"].rms_all, key
+
+
+def test_field_coverage_warns_when_the_corners_stay_in_the_centre() -> None:
+    w = _wide(160.0)
+    assert "field_coverage" not in {r.check for r in w.auto.verdict.reasons}
+    inner = w.views[:5]  # the central board and the ring half way out
+    fit = calibrate(inner, w.camera.image_size, "piecewise-theta")
+    assert isinstance(fit, CalibrationResult)
+    reasons = {r.check: r for r in fit.verdict.reasons}
+    assert "field_coverage" in reasons and reasons["field_coverage"].level == "warn"
+    assert "outer field" in reasons["field_coverage"].message
+    assert reasons["field_coverage"].value < 0.85
+
+
+def test_corners_beyond_90_degrees_are_refused() -> None:
+    # 200 degrees of diagonal: the boards aimed into the image corners reach behind
+    # the camera, which perspective coordinates X/Z (the refinement's) cannot hold.
+    cam = wide_angle_camera(200.0)
+    with pytest.raises(CalibrationError, match="90 degrees"):
+        calibrate(cam.views(NOISE_PX, np.random.default_rng(0)), cam.image_size, "kannala-brandt")
+
+
+def test_checks_work_on_the_angular_profile() -> None:
+    w = _wide(160.0)
+    profile = w.auto.to_profile()
+    # uncertainty: finite over the covered field, of the size of the actual ray error
+    sigma = projection_uncertainty(profile, w.covered)
+    error = ray_error(w.camera, w.auto.intrinsics, w.auto.model, w.covered)
+    assert np.isfinite(sigma).all() and (sigma > 0).all()
+    ratio = float(np.sqrt(np.mean(error**2)) / np.sqrt(np.mean(sigma**2)))
+    assert 0.3 < ratio < 3.0, ratio  # one draw against a 1-sigma prediction
+    # verify: fresh views of the same camera pass, at the noise level
+    fresh = w.camera.views(NOISE_PX, np.random.default_rng(99))[::3]
+    check = verify(profile, fresh)
+    assert check.verdict == "pass"
+    assert check.rms == pytest.approx(w.noise_rms, rel=0.2)
+    # diff: against OpenCV's calibration of the same corners, within the noise
+    cv_profile = Profile(
+        w.opencv_intrinsics,
+        make_model("kannala-brandt", w.opencv_coefficients),
+        w.camera.image_size,
+    )
+    diff = projection_diff(profile, cv_profile)  # cv_profile has no coverage: the whole image
+    assert diff.fit_region == "image"
+    inside = diff.stats(
+        profile.covariance.covers(diff.pixels.reshape(-1, 2)).reshape(diff.difference.shape)
+    )
+    assert inside["median"] is not None and inside["median"] < NOISE_PX
+
+
+def test_rendered_wide_board_is_found_where_the_truth_puts_it() -> None:
+    cam = wide_angle_camera(160.0)
+    view = 5  # a board aimed into an image corner, 75 degrees off the axis
+    (image,) = render_chessboards(cam, (11, 8), 25.0, views=[view], blur_sigma=0.6)
+    found = ChessboardTarget((11, 8), 25.0).detect(image, "corner")
+    assert found.corners is not None, found.reason
+    error = np.linalg.norm(found.corners.reshape(-1, 2) - cam.project()[view], axis=1)
+    assert np.median(error) < 0.1 and error.max() < 0.3
