@@ -25,10 +25,9 @@ from numpy.typing import NDArray
 
 from calib.calibration.calibrate import calibrate
 from calib.calibration.results import ModelComparison
-from calib.camera import FloatArray, Intrinsics
+from calib.camera import FloatArray, Intrinsics, pixel_grid
 from calib.checks.diff import fit_rotation
 from calib.errors import InvalidParameterError
-from calib.maps.tables import build_maps
 from calib.models import LensModel, make_model
 from calib.models.keys import ALL_FITS
 from calib.points import rotation_matrix
@@ -624,11 +623,11 @@ def render_targets(
 ) -> list[NDArray[np.uint8]]:
     """Render the raw images a virtual camera sees of a target in its poses.
 
-    The exact distortion is applied by remapping the ideal target through the
-    model: :func:`calib.maps.build_maps` (direction ``"distort"``) gives, for
-    every raw pixel, where it lies in the ideal undistorted image (closed-form
-    inverse where the truth has one, otherwise the converged iterative one);
-    that ideal pixel's ray meets the target plane, where the printed target
+    The exact distortion is applied by tracing every raw pixel's ray through the
+    model: :meth:`calib.models.LensModel.undistort_rays` (closed-form inverse where
+    the truth has one, otherwise the converged iterative one; over the whole field,
+    90 degrees off the axis and beyond for a wide-angle lens) gives its ray in the
+    camera frame, which meets the target plane, where the printed target
     (:meth:`calib.targets.base.Target.draw` at :data:`TEXELS_PER_SQUARE` texels per
     square: OpenCV's own board image for ChArUco, anti-aliased circles for
     circle grids) is sampled bilinearly. Pixels are averaged over
@@ -666,16 +665,9 @@ def render_targets(
     # Sub-pixel (U, V) of the s-times finer grid is raw pixel ((U + 0.5)/s - 0.5, ...).
     S = np.array([[s, 0.0, (s - 1) / 2.0], [0.0, s, (s - 1) / 2.0], [0.0, 0.0, 1.0]])
     K_fine = Intrinsics.from_matrix(S @ camera.intrinsics.K)
-    tables = build_maps(K_fine, camera.model, (w * s, h * s), direction="distort")
-    ideal = np.stack(
-        [
-            np.asarray(tables.map1, dtype=np.float64).ravel(),
-            np.asarray(tables.map2, dtype=np.float64).ravel(),
-            np.ones(w * h * s * s),
-        ]
-    )
-    rays = np.linalg.inv(tables.camera_matrix) @ ideal  # (3, n) undistorted rays
-    valid = tables.valid.ravel()
+    fine_pixels = pixel_grid((w * s, h * s), w * s, h * s).reshape(-1, 2)
+    unit, valid = camera.model.undistort_rays(K_fine.normalized_from_pixels(fine_pixels))
+    rays = np.where(valid[:, None], unit, 0.0).T  # (3, n) camera-frame rays, any field
     ppu = TEXELS_PER_SQUARE / target.square_size
     texture, margin = target.draw(ppu)
     # Texel value 0 (black) -> dark, 255 (white) -> light.

@@ -21,6 +21,7 @@ from calib.simulate import (
     straight_lines,
     target_grid,
     virtual_camera,
+    wide_angle_camera,
 )
 from calib.targets import ChessboardTarget, View, board_points
 from tests.support.boards import render_chessboard
@@ -149,3 +150,31 @@ def test_render_rejects_bad_options() -> None:
         render_chessboard(cam, 0, (9, 6), 25.0, supersample=0)
     with pytest.raises(InvalidParameterError, match="rng"):
         render_chessboard(cam, 0, (9, 6), 25.0, noise_sigma=1.0)
+
+
+@pytest.mark.parametrize("field", [140.0, 160.0])
+def test_wide_angle_camera_is_opencv_fisheye_over_its_field(field: float) -> None:
+    cam = wide_angle_camera(field)
+    w, h = cam.image_size
+    K, D = cam.intrinsics.K, cam.model.vector.reshape(4, 1)
+    # the image corner pixel is field / 2 off the axis through the truth
+    corner = cam.intrinsics.normalized_from_pixels(np.array([w - 1.0, h - 1.0]))
+    ray, ok = cam.model.undistort_rays(corner)
+    assert ok and math.degrees(math.acos(ray[2])) == pytest.approx(field / 2, abs=1e-6)
+    reach = 0.0
+    for r, t, uv in zip(cam.rvecs, cam.tvecs, cam.project(), strict=True):
+        # the projection is OpenCV's own fisheye projection
+        ref, _ = cv2.fisheye.projectPoints(cam.object_points.reshape(-1, 1, 3), r, t, K, D)
+        np.testing.assert_allclose(uv, ref.reshape(-1, 2), atol=1e-9)
+        assert uv.min() > 0 and np.all(uv.max(axis=0) < [w - 1, h - 1])  # whole boards
+        Xc = cam.object_points @ cv2.Rodrigues(r)[0].T + t
+        reach = max(
+            reach, float(np.degrees(np.arctan2(np.hypot(Xc[:, 0], Xc[:, 1]), Xc[:, 2]).max()))
+        )
+    # the boards aimed into the image corners reach the outer field
+    assert reach > 0.9 * field / 2
+
+
+def test_wide_angle_camera_refuses_a_field_beyond_its_lens() -> None:
+    with pytest.raises(InvalidParameterError, match="field_deg"):
+        wide_angle_camera(400.0)

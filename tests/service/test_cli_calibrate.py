@@ -14,6 +14,7 @@ from calib.profiles import Profile
 from calib.simulate import chessboard_camera, render_chessboards, virtual_camera
 from calib.targets.pointsfile import points_file
 from service.cli import main
+from tests.support.lenses import wide_views
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +128,23 @@ def test_calibrate_single_model_json(points_path, capsys) -> None:
     doc = json.loads(capsys.readouterr().out)
     assert doc["model"] == "piecewise" and doc["options"]["segments"] == 3
     assert len(doc["params"]) == 4 and doc["N"] == 1280
+
+
+def test_calibrate_wide_angle_points_picks_an_angular_model(tmp_path, capsys) -> None:
+    # The simulator's 160 degree OpenCV fisheye camera (calib.simulate.wide_angle_camera).
+    cam, views = wide_views(160.0, seed=3)
+    path = tmp_path / "wide.json"
+    points_file(cam.image_size, cam.object_points, [(v.name, v.image_points) for v in views]).save(
+        path
+    )
+    out = tmp_path / "wide-profile.json"
+    assert main(["calibrate", "--points", str(path), "--model", "auto", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "auto choice (closed-form inverse): piecewise-theta (wide lens" in text
+    assert "kannala-brandt" in text and "theta2=" in text
+    profile = Profile.load(out)
+    assert profile.model.id == "piecewise-theta"
+    assert profile.intrinsics.alpha == pytest.approx(cam.intrinsics.alpha, rel=0.01)
 
 
 def test_missing_image_fails_naming_it(board_images, capsys) -> None:

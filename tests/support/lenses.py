@@ -19,7 +19,8 @@ from calib import Intrinsics
 from calib.calibration.calibrate import calibrate
 from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.models import MODELS, LensModel, RadialModel, make_model
-from calib.simulate import virtual_camera
+from calib.simulate import VirtualCamera, virtual_camera, wide_angle_camera
+from calib.targets.views import View
 
 # (params, options): each a realistic barrel lens on a 1920x1080, fx = 1000 camera.
 SAMPLES: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
@@ -41,6 +42,11 @@ MILD: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "piecewise-theta": ({"f1": 0.99, "d1": -0.02, "f2": 0.97, "f3": 0.95}, {"theta2": 0.7}),
     "kannala-brandt": ({"k1": -0.02, "k2": 0.003, "k3": 0.0, "k4": 0.0}, {}),
 }
+
+#: The diagonal fields (degrees) of the simulator's wide-angle cameras the tests use.
+WIDE_FIELDS = (140.0, 160.0)
+#: Their corner noise (px per coordinate): issue 24's virtual fisheye.
+WIDE_NOISE_PX = 0.1
 
 HD = Intrinsics(alpha=1000.0, gamma=0.0, beta=1000.0, u0=959.5, v0=539.5)
 HD_SIZE = (1920, 1080)
@@ -104,3 +110,12 @@ def simulated_calibration(
     ``noise_px`` (seeded): the fit a test checks against the known truth."""
     cam = virtual_camera(camera)
     return calibrate(cam.views(noise_px, np.random.default_rng(seed)), cam.image_size, model)
+
+
+def wide_views(
+    field_deg: float, seed: int, noise_px: float = WIDE_NOISE_PX
+) -> tuple[VirtualCamera, list[View]]:
+    """The simulator's wide-angle camera (``wide_angle_camera(field_deg)``, an OpenCV fisheye
+    truth) and its corners with Gaussian noise ``noise_px`` (seeded)."""
+    cam = wide_angle_camera(field_deg)
+    return cam, cam.views(noise_px, np.random.default_rng(seed))

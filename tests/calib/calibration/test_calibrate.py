@@ -27,6 +27,7 @@ from calib.errors import (
 from calib.models import AngularModel, make_model
 from calib.models.keys import ALL_FITS
 from calib.profiles import Profile
+from calib.projections import PERSPECTIVE
 from calib.simulate import (
     chessboard_camera,
     radial_error,
@@ -100,7 +101,14 @@ def test_zhang_model_family_is_consistent(zhang: ModelComparison, shared_data) -
     assert sel["eps2"] == pytest.approx(fits["r2r4"].J / (1280 - 2))
     assert sel["gaic"] == min(fits, key=lambda k: fits[k].gaic)
     assert sel["gmdl"] == min(fits, key=lambda k: fits[k].gmdl)
-    closed = [k for k, (mid, _) in ALL_FITS.items() if MODELS[mid].closed_form_inverse]
+    # Zhang's image corners are ~21 deg off the axis: not a wide lens, so auto keeps to
+    # the closed-form radial models (the angular ones are scored, not chosen).
+    assert "a perspective model holds the field" in sel["auto_field"]
+    closed = [
+        k
+        for k, (mid, _) in ALL_FITS.items()
+        if MODELS[mid].closed_form_inverse and MODELS[mid].projection == PERSPECTIVE
+    ]
     assert sel["auto"] == min(closed, key=lambda k: fits[k].gaic)
     assert zhang.best is fits[sel["auto"]]
 
