@@ -202,6 +202,30 @@ def test_points_file_calibration(
     assert job["input_kind"] == "points" and job["detections"][0]["name"] == "points.json"
 
 
+def test_wide_angle_points_calibrate_to_an_angular_profile(client: TestClient, cam: str) -> None:
+    # The simulator's 160 degree OpenCV fisheye camera, as a points file (format 2).
+    import json
+
+    from calib.targets.pointsfile import points_file
+    from tests.support.lenses import wide_views
+
+    wide, views = wide_views(160.0, seed=5)
+    pf = points_file(wide.image_size, wide.object_points, [(v.name, v.image_points) for v in views])
+    r = client.post(
+        f"/cameras/{cam}/calibrations",
+        files={"points": ("wide.json", json.dumps(pf.to_dict()).encode(), "application/json")},
+        data={"model": "piecewise-theta"},
+    )
+    assert r.status_code == 202, r.text
+    job = wait_job(client.get, r.json()["calibration_id"])
+    assert job["status"] == "succeeded", job["error"]
+    ref = calibrate(views, wide.image_size, "piecewise-theta")  # the library on the same corners
+    profile = client.get(f"/cameras/{cam}/profile").json()
+    assert profile["model"] == "piecewise-theta"
+    assert profile["options"]["theta2"] == pytest.approx(ref.model.options["theta2"], rel=1e-12)
+    assert job["result"]["rms"] == pytest.approx(ref.rms, rel=1e-9)  # type: ignore[union-attr]
+
+
 @pytest.mark.parametrize(
     ("form", "upload", "status", "code", "words"),
     [

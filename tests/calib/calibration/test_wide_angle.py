@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from calib.calibration import CalibrationResult, ModelComparison, calibrate
+from calib.calibration.plausible import corner_angle, corner_validity, folding_reason
 from calib.camera import Intrinsics, pixel_grid
 from calib.checks.diff import projection_diff
 from calib.checks.uncertainty import projection_uncertainty
@@ -206,3 +207,24 @@ def test_real_boards_keep_the_radial_models(shared_data) -> None:
     assert fits["piecewise-theta"].usable and fits["kannala-brandt"].usable
     # neither family fits these boards better than the other by more than noise
     assert fits["piecewise-theta"].rms == pytest.approx(fits["piecewise-3"].rms, rel=0.02)
+
+
+def test_validity_is_judged_in_theta_to_corners_beyond_90_degrees() -> None:
+    # An equidistant-like lens whose image corners are 100 degrees off the axis: they
+    # have no perspective radius, yet the lens is valid there (theta h(theta) increases
+    # to 180 degrees), so the corners count as reached.
+    lens = make_model("kannala-brandt", {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002})
+    w, h = 1024, 768
+    theta_corner = math.radians(100.0)
+    f = math.hypot(w / 2, h / 2) / float(lens.distorted_radius(theta_corner))
+    K = Intrinsics(f, 0.0, f, (w - 1) / 2, (h - 1) / 2)
+    assert corner_angle(K, lens, (w, h)) == pytest.approx(theta_corner, abs=1e-9)
+    r_corners, _, monotonic = corner_validity(K, lens, (w, h))
+    assert math.isinf(r_corners) and monotonic
+    # a lens that folds at 60 degrees does not reach them, and a fit whose points
+    # go beyond its fold is not usable, both said in degrees
+    folding = make_model("kannala-brandt", {"k1": -0.3, "k2": 0.0, "k3": 0.0, "k4": 0.0})
+    assert math.degrees(folding.valid_angle()) == pytest.approx(60.0, abs=0.5)  # 1 - 0.9 t^2 = 0
+    assert not corner_validity(K, folding, (w, h))[2]
+    reason = folding_reason(folding, math.tan(math.radians(70.0)), "kb")
+    assert reason is not None and "70.00 deg" in reason
