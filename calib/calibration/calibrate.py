@@ -116,7 +116,10 @@ def calibrate(
         model: a model key (:func:`calib.models.keys.parse_model_key`): a key of
             :data:`calib.models.MODELS`, ``"piecewise-K"``, ``"all"`` (every model of
             :data:`ALL_FITS`) or ``"auto"`` (the same comparison; its ``best`` is
-            the GAIC winner among usable models with a closed-form inverse).
+            the GAIC winner among usable models with a closed-form inverse; the
+            angular ones compete only when the image corners are at least
+            ``quality.wide_field_deg`` off the axis, the selection's ``auto_field``
+            says which).
         segments: K for a model with segments (default :data:`calib.models.keys.DEFAULT_SEGMENTS`).
         progress: called with ``(stage, fraction done)``.
         fix: parameters to hold, as ``"skew,aspect,principal-point"`` or a

@@ -4,7 +4,8 @@ A model key is one of
 
 * ``all``: fit every model of :data:`ALL_FITS` and compare them (model.md section 6);
 * ``auto``: the same comparison, its choice being the GAIC winner among usable
-  models with a closed-form inverse;
+  models with a closed-form inverse (the angular ones only on a wide lens,
+  :func:`calib.calibration.calibrate.calibrate`);
 * a model id of the registry :data:`calib.models.MODELS` (``r2r4``, ``piecewise``...);
 * ``ID-K`` for a model with segments (``piecewise-3``: K = 3 segments,
   ``piecewise-theta-4``), ``1 <= K <=`` the model's own bound
