@@ -25,9 +25,10 @@ from calib.calibration.calibrate import INIT_FLAGS, Run
 from calib.calibration.outliers import OutlierPolicy
 from calib.calibration.refine import Problem
 from calib.models.keys import ALL_FITS, FitSpec
-from calib.simulate import run_trials, virtual_camera
+from calib.simulate import virtual_camera
 from calib.targets import ChessboardTarget, View, load_image, views_from_detections
 from calib.targets.pointsfile import zhang_views
+from calib.trials import run_trials
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 TARGET_RATIO = 2.0

@@ -351,7 +351,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     """The seed's virtual-camera experiment.
 
     Fit every model on noisy views of virtual camera 1 or 2 (model.md section 7)."""
-    from calib.simulate import run_trials, virtual_camera
+    from calib.simulate import virtual_camera
+    from calib.trials import run_trials
 
     if args.trials < 1:
         raise InvalidInputError(f"--trials must be >= 1, got {args.trials}")

@@ -17,13 +17,13 @@ from calib.simulate import (
     largest_radius,
     radial_error,
     rotation_zyz,
-    run_trials,
     straight_lines,
     target_grid,
     virtual_camera,
     wide_angle_camera,
 )
 from calib.targets import ChessboardTarget, View, board_points
+from calib.trials import run_trials
 from tests.support.boards import render_chessboard
 
 

@@ -87,6 +87,8 @@ def test_calibrate_all_json(points_path, tmp_path, capsys) -> None:
         "piecewise-3",
         "piecewise-4",
         "opencv5",
+        "piecewise-theta",
+        "kannala-brandt",
     }
     for key, fit in doc["fits"].items():
         for field in (
