@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibration.plausible import corner_angle
 from calib.calibration.verdict import FAIL, PASS, Verdict
 from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
@@ -264,6 +265,12 @@ class CalibrationResult:
             "gmdl": self.gmdl,
             "std": {k: finite_or_none(v) for k, v in self.std.items()},
             "r_points": self.r_points,
+            # the field the corners covered, as angles from the axis (degrees): the
+            # farthest point's and the image corners' (through the lens's rays)
+            "points_angle_deg": math.degrees(math.atan(self.r_points)),
+            "corners_angle_deg": finite_or_none(
+                math.degrees(corner_angle(self.intrinsics, self.model, self.image_size))
+            ),
             "r_corners": finite_or_none(self.r_corners),
             "valid_radius": finite_or_none(self.valid_radius),
             "monotonic": self.monotonic,
@@ -338,6 +345,12 @@ class CalibrationResult:
             "per_view_rms": self.per_view_rms,
             "std": {k: finite_or_none(v) for k, v in self.std.items()},
             "r_points": self.r_points,
+            # the field the corners covered, as angles from the axis (degrees): the
+            # farthest point's and the image corners' (through the lens's rays)
+            "points_angle_deg": math.degrees(math.atan(self.r_points)),
+            "corners_angle_deg": finite_or_none(
+                math.degrees(corner_angle(self.intrinsics, self.model, self.image_size))
+            ),
             "r_corners": finite_or_none(self.r_corners),
             "valid_radius": finite_or_none(self.valid_radius),
             "monotonic": self.monotonic,

@@ -155,6 +155,10 @@ def test_corners_beyond_90_degrees_are_refused() -> None:
 def test_checks_work_on_the_angular_profile() -> None:
     w = _wide(160.0)
     profile = w.auto.to_profile()
+    # the field the corners covered, in the profile: the image corners are 80 deg off
+    # the axis through the truth (the camera is built so), the corners reach 77 deg
+    assert profile.quality["corners_angle_deg"] == pytest.approx(80.0, abs=0.5)
+    assert 0.9 * 80.0 < profile.quality["points_angle_deg"] < 80.0
     # uncertainty: positive over the covered field (its size: the test above)
     assert (projection_uncertainty(profile, w.covered) > 0).all()
     # verify: fresh views of the same camera pass, at the noise level
