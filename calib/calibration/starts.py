@@ -7,7 +7,8 @@ The angular start is OpenCV's fisheye calibration or the equidistant lens.
 
 Zhang's start (``cv2.calibrateCamera`` with ``r2r4``, :mod:`calib.calibration.calibrate`)
 describes the lens in ``r = tan(theta)``, which a 160 degree field stretches without
-bound: its focal length is 20-40 % long there and its poses follow. An angular model
+bound: its focal length was 8-30 % long on the simulator's 140-160 degree cameras, and its
+poses follow. An angular model
 (``piecewise-theta``, ``kannala-brandt``) starts from the better of
 
 * ``cv2.fisheye.calibrate`` (OpenCV's Kannala-Brandt calibration, skew fixed, its own
@@ -17,7 +18,8 @@ bound: its focal length is 20-40 % long there and its poses follow. An angular m
 judged by their RMS over every corner through the Kannala-Brandt lens they give
 (a start that puts a corner behind the camera, or that OpenCV refuses, is dropped).
 On the simulator's 140 and 160 degree cameras OpenCV's start wins (its RMS is the
-noise level); on ordinary lenses both are close.
+noise level); the equidistant start alone converges there too (to the same RMS in
+6-8 evaluations), so a data set OpenCV refuses still has a start.
 
 The angular models then start from the least-squares projection of that start's
 ``h(theta)`` onto their own parameters over the corners' angles, and ``piecewise-theta``
