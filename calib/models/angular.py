@@ -29,14 +29,12 @@ from numpy.typing import ArrayLike, NDArray
 from calib.camera import FloatArray, as_points
 from calib.models.base import (
     RADIUS_CAP,
-    LensModel,
     ParamsLike,
-    evaluate_table,
+    TabulatedModel,
     first_fold,
-    table_param_jacobian,
+    radial_point_jacobian,
 )
 from calib.models.iterative import DEFAULT_MAX_ITERATIONS, DEFAULT_TOLERANCE, RESIDUAL_FLOOR
-from calib.models.radial_inverse import RadialInverse
 from calib.projections import ANGULAR, Projection
 from calib.projections.angular import (
     RIGHT_ANGLE,
@@ -51,51 +49,31 @@ from calib.projections.angular import (
 ANGLE_CAP = math.pi
 
 
-class AngularModel(LensModel):
-    """A lens ``r_d = theta h(theta)`` with h a piecewise polynomial in theta.
+class AngularModel(TabulatedModel):
+    """A lens ``r_d = theta h(theta)`` with h a piecewise polynomial in theta (a table in theta).
 
-    Subclasses provide :meth:`coefficient_table` (knots and coefficients of h
-    in ascending powers of theta, affine in the parameters).
+    ``knots`` are angles (radians); ``coefficients`` those of h in ascending
+    powers of theta.
     """
 
     projection: ClassVar[Projection] = ANGULAR
 
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         super().__init__(params, **options)
-        knots, base, jac = self.coefficient_table()
-        self._knots = np.ascontiguousarray(knots, dtype=np.float64)
-        self._coeff_jac = jac
-        self._coeffs = np.ascontiguousarray(base + jac @ self._vector)
         self._theta_valid: float | None = None
-        self._inverse: RadialInverse | None = None
-
-    @abstractmethod
-    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(knots (S-1,), base (S, D+1), jac (S, D+1, P))`` of h in theta (as a radial model's f)."""
-
-    @property
-    def knots(self) -> FloatArray:
-        """The angles (radians) between the segments of h."""
-        return self._knots.copy()
-
-    @property
-    def coefficients(self) -> FloatArray:
-        """``(S, D+1)`` coefficients of h per segment, ascending powers of theta."""
-        return self._coeffs.copy()
 
     # -- h(theta) -------------------------------------------------------------
     def angle_function(self, theta: ArrayLike) -> FloatArray:
         """h(theta): the distorted radius over the angle, ``r_d / theta`` (1 on the axis)."""
-        return evaluate_table(np.asarray(theta, dtype=np.float64), self._knots, self._coeffs)[0]
+        return self._table_at(theta)[0]
 
     def angle_derivative(self, theta: ArrayLike) -> FloatArray:
         """h'(theta)."""
-        return evaluate_table(np.asarray(theta, dtype=np.float64), self._knots, self._coeffs)[1]
+        return self._table_at(theta)[1]
 
     def angle_param_jacobian(self, theta: ArrayLike) -> FloatArray:
         """D h(theta) / d params, shape ``theta.shape + (P,)``."""
-        t = np.asarray(theta, dtype=np.float64)
-        return table_param_jacobian(t, self._knots, self._coeffs, self._coeff_jac)
+        return self._table_param_jacobian(theta)
 
     def distorted_radius(self, theta: ArrayLike) -> FloatArray:
         """``r_d = theta h(theta)``."""
@@ -132,18 +110,14 @@ class AngularModel(LensModel):
         x, y = pts[..., 0], pts[..., 1]
         r = np.hypot(x, y)
         theta = np.arctan(r)
-        h, dh, _ = evaluate_table(theta, self._knots, self._coeffs)
+        h, dh, _ = self._table_at(theta)
         t_over_r = theta_over_radius(r)
         F = t_over_r * h
         g = h + theta * dh  # d(theta h) / d theta
         with np.errstate(invalid="ignore", divide="ignore"):
             # F'(r) / r = (g / (1 + r^2) - F) / r^2; its r -> 0 limit multiplies x x^T -> 0
             dFr = np.where(r > 1e-6, (g / (1.0 + r * r) - F) / (r * r), 0.0)
-        J = np.empty((*pts.shape[:-1], 2, 2))
-        J[..., 0, 0] = F + dFr * x * x
-        J[..., 0, 1] = dFr * x * y
-        J[..., 1, 0] = J[..., 0, 1]
-        J[..., 1, 1] = F + dFr * y * y
+        J = radial_point_jacobian(pts, F, dFr)
         if not params:
             return J, None
         dp = t_over_r[..., None] * self.angle_param_jacobian(theta)
@@ -213,7 +187,7 @@ class AngularModel(LensModel):
         for _ in range(DEFAULT_MAX_ITERATIONS):
             if active.size == 0:
                 break
-            h, dh, _ = evaluate_table(x, self._knots, self._coeffs)
+            h, dh, _ = self._table_at(x)
             res = x * h - goal
             g = h + x * dh
             lo = np.where(res < 0, x, lo)
@@ -247,10 +221,6 @@ class KannalaBrandt(AngularModel):
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:
         return ("k1", "k2", "k3", "k4")
-
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return dict.fromkeys(cls.param_names_for(), 0.0)
 
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         base = np.zeros((1, 9))

@@ -72,9 +72,9 @@ class LensModel(ABC):
         """Parameter names, in order, for the given options."""
 
     @classmethod
-    @abstractmethod
     def initial_params(cls, **options: Any) -> dict[str, float]:
-        """Parameters of the undistorted lens: the optimiser's starting point."""
+        """Parameters of the undistorted lens, the optimiser's starting point (zeros by default)."""
+        return dict.fromkeys(cls.param_names_for(**options), 0.0)
 
     def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
         return options
@@ -379,17 +379,15 @@ def first_fold(knots: FloatArray, coeffs: FloatArray, cap: float) -> float:
     return result
 
 
-class RadialModel(LensModel):
-    """A radial model ``x_d = x f(r)`` with f a piecewise polynomial in r.
+class TabulatedModel(LensModel):
+    """A lens whose function is a piecewise polynomial table in one radial variable.
 
-    Subclasses provide :meth:`coefficient_table`: the knots and the
-    coefficients of each segment as an affine function of the parameters.
-    Beyond the last knot the last segment is continued.
+    The variable is the perspective radius r for a radial model, the angle
+    theta for an angular one (:mod:`calib.models.angular`). Subclasses provide
+    :meth:`coefficient_table`: the knots and the coefficients of each segment as
+    an affine function of the parameters. Beyond the last knot the last segment
+    is continued.
     """
-
-    #: True when ``distort`` is exactly ``x f(r)`` (no other terms), so fused
-    #: kernels may evaluate the coefficient table directly.
-    purely_radial: ClassVar[bool] = True
 
     def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
         super().__init__(params, **options)
@@ -397,15 +395,15 @@ class RadialModel(LensModel):
         self._knots = np.ascontiguousarray(knots, dtype=np.float64)
         self._coeff_jac = jac  # (S, D+1, P)
         self._coeffs = np.ascontiguousarray(base + jac @ self._vector)  # (S, D+1)
-        self._r_valid_inf: float | None = None
         self._inverse: RadialInverse | None = None
 
     @abstractmethod
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(knots (S-1,), base (S, D+1), jac (S, D+1, P))``.
 
-        The coefficients of f on segment s, in ascending powers of r, are
-        ``base[s] + jac[s] @ params``; ``knots`` are the radii between segments.
+        The coefficients of the function on segment s, in ascending powers of
+        its variable, are ``base[s] + jac[s] @ params``; ``knots`` are the values
+        of the variable between segments.
         """
 
     @property
@@ -414,11 +412,41 @@ class RadialModel(LensModel):
 
     @property
     def coefficients(self) -> FloatArray:
-        """``(S, D+1)`` coefficients of f per segment, ascending powers of r."""
+        """``(S, D+1)`` coefficients per segment, ascending powers of the variable."""
         return self._coeffs.copy()
 
+    def _table_at(self, v: ArrayLike) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        return evaluate_table(np.asarray(v, dtype=np.float64), self._knots, self._coeffs)
+
+    def _table_param_jacobian(self, v: ArrayLike) -> FloatArray:
+        vv = np.asarray(v, dtype=np.float64)
+        return table_param_jacobian(vv, self._knots, self._coeffs, self._coeff_jac)
+
+
+def radial_point_jacobian(pts: FloatArray, F: FloatArray, dFr: FloatArray) -> FloatArray:
+    """``(..., 2, 2)`` Jacobian of ``x F(|x|)``: ``F I + (F'(r)/r) x x^T`` (``dFr`` = F'(r)/r)."""
+    x, y = pts[..., 0], pts[..., 1]
+    J = np.empty((*pts.shape[:-1], 2, 2))
+    J[..., 0, 0] = F + dFr * x * x
+    J[..., 0, 1] = dFr * x * y
+    J[..., 1, 0] = J[..., 0, 1]
+    J[..., 1, 1] = F + dFr * y * y
+    return J
+
+
+class RadialModel(TabulatedModel):
+    """A radial model ``x_d = x f(r)`` with f a piecewise polynomial in r (a table in r)."""
+
+    #: True when ``distort`` is exactly ``x f(r)`` (no other terms), so fused
+    #: kernels may evaluate the coefficient table directly.
+    purely_radial: ClassVar[bool] = True
+
+    def __init__(self, params: ParamsLike | None = None, **options: Any) -> None:
+        super().__init__(params, **options)
+        self._r_valid_inf: float | None = None
+
     def _evaluate(self, r: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
-        return evaluate_table(r, self._knots, self._coeffs)
+        return self._table_at(r)
 
     def radial_function(self, r: ArrayLike) -> FloatArray:
         """f(r) for undistorted radii ``r`` (any shape)."""
@@ -430,9 +458,7 @@ class RadialModel(LensModel):
 
     def radial_param_jacobian(self, r: ArrayLike) -> FloatArray:
         """The derivative d f(r) / d params, shape ``r.shape + (P,)``."""
-        return table_param_jacobian(
-            np.asarray(r, dtype=np.float64), self._knots, self._coeffs, self._coeff_jac
-        )
+        return self._table_param_jacobian(r)
 
     def distort(self, xy: ArrayLike) -> FloatArray:
         pts = as_points(xy)
@@ -442,16 +468,11 @@ class RadialModel(LensModel):
 
     def jacobian(self, xy: ArrayLike, params: bool = True) -> tuple[FloatArray, FloatArray | None]:
         pts = as_points(xy)
-        x, y = pts[..., 0], pts[..., 1]
-        r = np.hypot(x, y)
+        r = np.hypot(pts[..., 0], pts[..., 1])
         f, df, _ = self._evaluate(r)
         with np.errstate(invalid="ignore", divide="ignore"):
             dfr = np.where(r > 0, df / r, 0.0)  # f'(r)/r; the r -> 0 limit multiplies 0
-        J = np.empty((*pts.shape[:-1], 2, 2))
-        J[..., 0, 0] = f + dfr * x * x
-        J[..., 0, 1] = dfr * x * y
-        J[..., 1, 0] = J[..., 0, 1]
-        J[..., 1, 1] = f + dfr * y * y
+        J = radial_point_jacobian(pts, f, dfr)
         if not params:
             return J, None
         dp = self.radial_param_jacobian(r)

@@ -34,10 +34,6 @@ class OpenCV5(RadialModel):
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:
         return ("k1", "k2", "p1", "p2", "k3")
 
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return dict.fromkeys(cls.param_names_for(), 0.0)
-
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         base = np.zeros((1, 7))
         base[0, 0] = 1.0

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 
 from calib.camera import FloatArray, as_points
 from calib.errors import InvalidParameterError
-from calib.models.base import RadialModel
+from calib.models.base import RadialModel, TabulatedModel
 
 MAX_SEGMENTS = 16
 
@@ -95,7 +95,46 @@ def check_span_options(
     return {span_name: span, "segments": int(segments)}
 
 
-class Piecewise(RadialModel):
+class PiecewiseTable(TabulatedModel):
+    """K quadratic segments on knots ``i span / K``, joined with equal value and slope.
+
+    Shared by the piecewise model in r (``span`` = r2) and the one in theta
+    (:mod:`calib.models.piecewise_theta`, ``span`` = theta2): the parameters
+    ``f1, d1, f2, ..., fK``, the table, the options and the identity start.
+    Subclasses name :attr:`span_option` and :attr:`default_segments`.
+    """
+
+    def __init__(self, params: Any = None, **options: Any) -> None:
+        super().__init__(params, **options)
+        # Direct evaluation is a little more accurate than base + jac @ params.
+        self._coeffs = np.ascontiguousarray(self.coefficient_table_exact())
+
+    @classmethod
+    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
+        return piecewise_param_names(int(options.get("segments", cls.default_segments or 2)))
+
+    @classmethod
+    def initial_params(cls, **options: Any) -> dict[str, float]:
+        return {name: (0.0 if name == "d1" else 1.0) for name in cls.param_names_for(**options)}
+
+    @property
+    def span(self) -> float:
+        """The last knot (r2 or theta2)."""
+        return float(self._options[str(self.span_option)])
+
+    @property
+    def segments(self) -> int:
+        return int(self._options["segments"])
+
+    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return piecewise_table(self.span, self.segments)
+
+    def coefficient_table_exact(self) -> FloatArray:
+        """The coefficients computed directly from the parameters (no affine split)."""
+        return piecewise_coefficients(self._vector, self.span, self.segments)
+
+
+class Piecewise(PiecewiseTable, RadialModel):
     """Piecewise quadratic f(r) with a closed-form (cubic) inverse per segment."""
 
     id = "piecewise"
@@ -104,31 +143,12 @@ class Piecewise(RadialModel):
     span_option = "r2"
     default_segments = 2
 
-    @classmethod
-    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
-        return piecewise_param_names(int(options.get("segments", 2)))
-
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return {name: (0.0 if name == "d1" else 1.0) for name in cls.param_names_for(**options)}
-
     def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
         return check_span_options(self.id, "r2", "largest undistorted radius", options)
 
     @property
     def r2(self) -> float:
-        return float(self._options["r2"])
-
-    @property
-    def segments(self) -> int:
-        return int(self._options["segments"])
-
-    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return piecewise_table(self.r2, self.segments)
-
-    def coefficient_table_exact(self) -> FloatArray:
-        """The coefficients computed directly from the parameters (no affine split)."""
-        return piecewise_coefficients(self._vector, self.r2, self.segments)
+        return self.span
 
     def distort_r2_jacobian(self, xy: ArrayLike) -> FloatArray:
         """``d distort / d r2`` with the parameters held (analytic).
@@ -144,8 +164,3 @@ class Piecewise(RadialModel):
         df_dd1 = self.radial_param_jacobian(r)[..., 1]
         r2, d1 = self.r2, float(self._vector[1])
         return pts * ((-r / r2) * df + (d1 / r2) * df_dd1)[..., None]
-
-    def __init__(self, params: Any = None, **options: Any) -> None:
-        super().__init__(params, **options)
-        # Direct evaluation is a little more accurate than base + jac @ params.
-        self._coeffs = np.ascontiguousarray(self.coefficient_table_exact())

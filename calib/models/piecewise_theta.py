@@ -21,19 +21,14 @@ from numpy.typing import NDArray
 
 from calib.camera import FloatArray
 from calib.models.angular import ANGLE_CAP, AngularModel
-from calib.models.piecewise import (
-    check_span_options,
-    piecewise_coefficients,
-    piecewise_param_names,
-    piecewise_table,
-)
+from calib.models.piecewise import PiecewiseTable, check_span_options
 from calib.models.radial_inverse import RadialInverse
 
 #: Segments of ``piecewise-theta`` named without ``-K``.
 DEFAULT_THETA_SEGMENTS = 3
 
 
-class PiecewiseTheta(AngularModel):
+class PiecewiseTheta(PiecewiseTable, AngularModel):
     """Piecewise quadratic h(theta) with a closed-form (cubic) inverse per segment."""
 
     id = "piecewise-theta"
@@ -41,21 +36,6 @@ class PiecewiseTheta(AngularModel):
     option_names = ("theta2", "segments")
     span_option = "theta2"
     default_segments = DEFAULT_THETA_SEGMENTS
-
-    def __init__(self, params: Any = None, **options: Any) -> None:
-        super().__init__(params, **options)
-        # Direct evaluation is a little more accurate than base + jac @ params.
-        self._coeffs = np.ascontiguousarray(
-            piecewise_coefficients(self._vector, self.theta2, self.segments)
-        )
-
-    @classmethod
-    def param_names_for(cls, **options: Any) -> tuple[str, ...]:
-        return piecewise_param_names(int(options.get("segments", DEFAULT_THETA_SEGMENTS)))
-
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return {name: (0.0 if name == "d1" else 1.0) for name in cls.param_names_for(**options)}
 
     def _check_options(self, options: dict[str, Any]) -> dict[str, Any]:
         options = {"segments": DEFAULT_THETA_SEGMENTS, **options}
@@ -65,14 +45,7 @@ class PiecewiseTheta(AngularModel):
 
     @property
     def theta2(self) -> float:
-        return float(self._options["theta2"])
-
-    @property
-    def segments(self) -> int:
-        return int(self._options["segments"])
-
-    def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return piecewise_table(self.theta2, self.segments)
+        return self.span
 
     def solve_angle(self, rd: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         if self._inverse is None:

@@ -17,10 +17,6 @@ class _TwoCoefficients(RadialModel):
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:
         return ("k1", "k2")
 
-    @classmethod
-    def initial_params(cls, **options: Any) -> dict[str, float]:
-        return {"k1": 0.0, "k2": 0.0}
-
 
 class R2R4(_TwoCoefficients):
     """``f(r) = 1 + k1 r^2 + k2 r^4`` (seed eq. 2); OpenCV's (k1, k2, 0, 0, 0).
