@@ -1,4 +1,6 @@
-"""Angular lens models: wide-angle lenses that distort the angle from the axis (model.md 8).
+"""Angular lens models: wide-angle lenses that distort the angle from the axis.
+
+The mathematics is in docs/calibration.md, "Wide-angle lenses".
 
 An angular model writes the distorted normalized radius as ``r_d = theta h(theta)``,
 ``theta`` the ray's angle from the optical axis (:mod:`calib.projections.angular`),

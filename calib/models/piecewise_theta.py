@@ -3,7 +3,8 @@
 ``r_d = theta h(theta)`` with h made of K quadratic segments on knots
 ``theta_i = i theta2 / K``, joined with equal value and slope, ``h(0) = 1``:
 the seed's piecewise model (:mod:`calib.models.piecewise`) with the angle
-``theta`` in place of the perspective radius ``r = tan(theta)`` (model.md 8).
+``theta`` in place of the perspective radius ``r = tan(theta)``
+(docs/calibration.md, "Wide-angle lenses").
 Parameters ``f1, d1, f2, ..., fK`` (h at the knots, its slope at ``theta_1``);
 options ``theta2`` (radians: the largest angle of the calibration's feature
 points, set when the fit starts and held during it) and ``segments`` (K, default 3).
