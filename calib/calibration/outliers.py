@@ -9,17 +9,28 @@ residuals (the corners within :data:`NEIGHBOUR_RADIUS` board spacings, itself
 left out; the median, so that one wrong corner does not move its neighbours'
 reference). Then, after a fit, a
 corner is an outlier when its local residual's length exceeds ``k sigma``,
-sigma being a robust (MAD-based) estimate of the noise per image coordinate
-taken over *all* local residuals, so a few gross errors do not inflate it:
+sigma being a robust (MAD-based) estimate of the noise per image coordinate,
+so a few gross errors do not inflate it:
 
     sigma = 1.4826 * median(| r - median(r) |)     (both coordinates pooled)
+
+**Each kind of corner against its own kind** (:func:`outlier_scales`): the
+detector is worse at a board's outer rows and columns (the sub-pixel window
+reaches the board's margin; docs/trust.md measures it), so sigma is taken over
+the local residuals of the border corners (pooled over the views) for a border
+corner, and over the inner ones for an inner corner; the border's never below
+the inner's (a border corner is never judged more strictly than an inner one).
+With fewer than :data:`MIN_GROUP_CORNERS` corners in either group, one sigma
+over all local residuals serves both. Measured (MAD sigma of the local
+residuals, border / inner): 1.34 on OpenCV's left boards, 1.23 on the right,
+0.86 on Zhang's data, 0.95-1.02 on the simulator.
 
 For Gaussian noise of that sigma the residual length is Rayleigh distributed and
 ``P(|r| > k sigma) = exp(-k^2 / 2)``: :data:`OUTLIER_K` = 5 flags 4e-6 of good
 corners with Gaussian noise; real corner residuals have heavier tails (on
 OpenCV's left and right boards k = 5 rejects 3 %, k = 4 4-5 %, k = 6 2 %).
 A residual below :data:`MIN_OUTLIER_PX` is never an outlier. At most
-:data:`MAX_OUTLIER_SHARE` of all points (the largest residuals first) and never more than half of one view's points are flagged: a
+:data:`MAX_OUTLIER_SHARE` of all points (the farthest out in their own scale first) and never more than half of one view's points are flagged: a
 fit that needs more is not rescued by rejection, and the quality gate says so.
 docs/conventions.md explains the choice against a robust loss.
 """
@@ -32,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibration.structure import border_mask
 from calib.camera import FloatArray
 from calib.errors import InvalidParameterError
 
@@ -52,6 +64,8 @@ MAD_TO_SIGMA = 1.4826
 NEIGHBOUR_RADIUS = 2.9
 #: Fewer neighbours than this: the corner is judged by its plain residual.
 MIN_NEIGHBOURS = 4
+#: Fewer border (or inner) corners than this: one noise scale for all corners.
+MIN_GROUP_CORNERS = 30
 
 
 @dataclass(frozen=True)
@@ -110,6 +124,23 @@ def local_residuals(
     return out
 
 
+def outlier_scales(local: FloatArray, border: NDArray[np.bool_]) -> tuple[float, float]:
+    """The noise scales ``(inner, border)`` the corners are judged by, px per coordinate.
+
+    Each is :func:`robust_sigma` of its group's ``(N, 2)`` local residuals, the
+    border's at least the inner's; with fewer than :data:`MIN_GROUP_CORNERS`
+    corners in a group both are that of all corners.
+    """
+    local = np.asarray(local, dtype=np.float64)
+    border = np.asarray(border, dtype=bool)
+    n_border = int(border.sum())
+    if min(n_border, len(border) - n_border) < MIN_GROUP_CORNERS:
+        sigma = robust_sigma(local)
+        return sigma, sigma
+    inner = robust_sigma(local[~border])
+    return inner, max(robust_sigma(local[border]), inner)
+
+
 def flag_outliers(
     residuals: FloatArray,
     starts: NDArray[np.int64],
@@ -125,26 +156,33 @@ def flag_outliers(
         policy: the thresholds (default :class:`OutlierPolicy`).
         min_points_per_view: points a view keeps whatever its residuals.
         object_points: ``(N, 3)`` the corners on the board; given, each corner is
-            judged by its :func:`local_residuals` (the documented rule), else by its
-            plain residual.
+            judged by its :func:`local_residuals` against the scale of its kind
+            (border or inner, :func:`outlier_scales`: the documented rule), else by
+            its plain residual against one scale.
 
     Returns:
-        The outlier flags; within the bounds the largest go first.
+        The outlier flags; within the bounds the farthest out (in its own
+        scale) go first.
     """
     policy = policy or OutlierPolicy()
-    if object_points is not None:
+    if object_points is None:
+        sigma = np.full(len(residuals), robust_sigma(residuals))
+    else:
         residuals = local_residuals(residuals, object_points, starts)
+        border = border_mask(object_points, starts)
+        inner_sigma, border_sigma = outlier_scales(residuals, border)
+        sigma = np.where(border, border_sigma, inner_sigma)
     norms = np.hypot(residuals[:, 0], residuals[:, 1])
-    sigma = robust_sigma(residuals)
     flagged = np.zeros(len(norms), dtype=bool)
-    candidates = np.flatnonzero(norms > max(policy.k * sigma, policy.min_residual_px))
+    excess = norms / np.maximum(sigma, 1e-300)
+    candidates = np.flatnonzero(norms > np.maximum(policy.k * sigma, policy.min_residual_px))
     budget = int(policy.max_share * len(norms))
     view_of = np.searchsorted(starts, np.arange(len(norms)), side="right") - 1
     counts = np.diff(starts)
     left = np.minimum(
         np.floor(policy.max_view_share * counts), np.maximum(counts - min_points_per_view, 0)
     ).astype(np.int64)
-    for i in candidates[np.argsort(-norms[candidates])]:
+    for i in candidates[np.argsort(-excess[candidates])]:
         if budget <= 0:
             break
         v = view_of[i]

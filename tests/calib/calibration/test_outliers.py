@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from calib.calibration import CalibrationResult, calibrate
-from calib.calibration.outliers import OutlierPolicy, flag_outliers, robust_sigma
+from calib.calibration.outliers import (
+    OutlierPolicy,
+    flag_outliers,
+    local_residuals,
+    outlier_scales,
+    robust_sigma,
+)
+from calib.calibration.structure import border_mask
 from calib.errors import InvalidParameterError
 from calib.models import make_model
 from calib.profiles.profile import INTRINSIC_NAMES
@@ -94,21 +101,81 @@ def test_share_bounds_hold() -> None:
         OutlierPolicy(max_share=0.6)
 
 
+def _grid_board(views: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``views`` 9 x 6 boards of unit squares: object points, view starts, border flags."""
+    one = np.array([[x, y, 0.0] for y in range(6) for x in range(9)])
+    obj = np.concatenate([one] * views)
+    starts = np.arange(views + 1) * len(one)
+    return obj, starts, border_mask(obj, starts)
+
+
+def test_border_corners_are_judged_against_the_border() -> None:
+    # Residuals as the detector leaves them on real boards: noisier on the border (3x here).
+    # The border's own scale, not the pooled one, decides; a 3 px error there is still
+    # caught. Reference: the drawn noise (5 sigma of a Rayleigh law flags 4e-6 of the
+    # corners: none of these 1040 border corners) and the pooled-scale count computed here.
+    obj, starts, border = _grid_board(20)
+    rng = np.random.default_rng(7)
+    residuals = rng.normal(0.0, 1.0, (len(obj), 2)) * np.where(border, 0.3, 0.1)[:, None]
+    local = local_residuals(residuals, obj, starts)
+    inner_sigma, border_sigma = outlier_scales(local, border)
+    assert border_sigma > 2.5 * inner_sigma
+    pooled = np.hypot(*local.T) > 5 * robust_sigma(local)
+    assert pooled[border].sum() >= 10  # one scale for all: the border would lose corners
+    flagged = flag_outliers(residuals, starts, object_points=obj)
+    assert not flagged.any()
+    moved = residuals.copy()
+    i = int(np.flatnonzero(border)[100])
+    moved[i] += 3.0 / np.sqrt(2.0)
+    assert np.flatnonzero(flag_outliers(moved, starts, object_points=obj)).tolist() == [i]
+    # a border that is no worse is judged by the inner scale (never more strictly)
+    calm = rng.normal(0.0, 1.0, (len(obj), 2)) * np.where(border, 0.05, 0.1)[:, None]
+    inner_sigma, border_sigma = outlier_scales(local_residuals(calm, obj, starts), border)
+    assert border_sigma == inner_sigma
+    # too few corners of one kind (a 3 x 3 board has one inner corner): one scale
+    few = np.concatenate([np.array([[x, y, 0.0] for y in range(3) for x in range(3)])] * 5)
+    few_starts = np.arange(6) * 9
+    few_border = border_mask(few, few_starts)
+    noise = rng.normal(0.0, 0.2, (len(few), 2))
+    assert outlier_scales(noise, few_border) == (robust_sigma(noise),) * 2
+
+
+def test_a_gross_error_on_the_border_is_caught_on_the_simulator() -> None:
+    # A border corner moved by 3 px (15 sigma of the 0.2 px noise) is the only one set aside.
+    truth = make_model("r2r4", {"k1": -0.25, "k2": 0.08})
+    cam = chessboard_camera(truth, views=10)
+    views = cam.views(NOISE_PX, np.random.default_rng(3))
+    pts = views[2].image_points.copy()
+    pts[4] += (3.0 / np.sqrt(2.0), -3.0 / np.sqrt(2.0))  # the middle of the first row
+    views[2] = View(views[2].name, views[2].object_points, pts)
+    fit = calibrate(views, cam.image_size, "r2r4")
+    assert isinstance(fit, CalibrationResult)
+    assert fit.outliers == [
+        {"view": views[2].name, "index": 4, "residual": pytest.approx(3.0, abs=0.5)}
+    ]
+
+
 @pytest.mark.realdata
 def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> None:
-    # Measured on OpenCV's boards: every corner the neighbour rule sets aside lies on a
-    # board's outer rows or columns (those deviate from their neighbours), so the gate
-    # names the rejection systematic; the border corners' RMS over all corners is
-    # about 2x the inner ones'. Reference: the border measured here independently.
+    # Measured on OpenCV's boards (docs/trust.md): border corners are judged against the
+    # border's own noise scale (1.2-1.3x the inner's here), so fewer are set aside than
+    # with one scale for all (24 and 25 corners); those still set aside lie on the board's
+    # border (whole displaced lines among them), so the gate names the rejection
+    # systematic. Reference: the border measured here independently.
     for views in opencv_views.values():
         fit = calibrate(views, (640, 480), "piecewise")
         assert isinstance(fit, CalibrationResult)
         share = fit.n_outliers / len(fit.residuals)
-        assert 0 < share <= 0.05
+        assert 0 < share <= 0.05 and fit.n_outliers < 24
         assert fit.rms < fit.rms_all
         ids = np.concatenate([np.arange(len(v.object_points)) for v in views])
         border = (ids % 9 == 0) | (ids % 9 == 8) | (ids // 9 == 0) | (ids // 9 == 5)
         assert np.mean(border[fit.outlier_mask]) >= 0.8
+        assert fit.object_points is not None
+        local = local_residuals(fit.residuals, fit.object_points, fit.view_starts)
+        inner_sigma, border_sigma = outlier_scales(local, border)
+        assert 1.1 * inner_sigma < border_sigma < 1.5 * inner_sigma
+        assert robust_sigma(local[border]) == border_sigma
         assert fit.verdict is not None and fit.verdict.status == "warn"
         reasons = {r.check: r for r in fit.verdict.reasons}
         assert reasons["systematic_rejection"].level == "warn"
@@ -116,6 +183,24 @@ def test_real_boards_reject_a_small_share_and_lower_the_rms(opencv_views) -> Non
         # 4.6x the other corners' RMS on both sides): the gate names it
         assert reasons["row_column_structure"].level == "warn"
         assert set(reasons) <= {"systematic_rejection", "border_structure", "row_column_structure"}
+
+
+@pytest.mark.realdata
+def test_a_gross_error_on_a_real_board_border_is_caught(opencv_views) -> None:
+    # A border corner of OpenCV's left boards that the rule keeps, moved by 3 px (some 20x
+    # the border's noise scale): it is set aside, and the rest of its row stays.
+    views = list(opencv_views["left"])
+    clean = calibrate(views, (640, 480), "piecewise")
+    assert isinstance(clean, CalibrationResult)
+    first = clean.outlier_mask[clean.view_starts[0] : clean.view_starts[1]]
+    assert not first[:9].any()  # view 1's first board row: none set aside
+    pts = views[0].image_points.copy()
+    pts[4] += (3.0 / np.sqrt(2.0), 3.0 / np.sqrt(2.0))
+    views[0] = View(views[0].name, views[0].object_points, pts)
+    fit = calibrate(views, (640, 480), "piecewise")
+    assert isinstance(fit, CalibrationResult)
+    row = fit.outlier_mask[fit.view_starts[0] : fit.view_starts[0] + 9]
+    assert np.flatnonzero(row).tolist() == [4]
 
 
 @pytest.fixture(scope="module")
