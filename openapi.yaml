@@ -928,6 +928,13 @@ paths:
       description: 'Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
 
 
+        Beside it, ``model_error``: the model''s own error, which the noise-only sigma does
+
+        not include, measured by the other candidate models of the version''s calibration
+
+        (a ``model=all`` comparison); "not measured (no candidate fits)" without them.
+
+
         422 when the profile carries no covariance (imported from YAML, older than
 
         covariances, or one stored before the import''s checks that fails them).'
@@ -2990,6 +2997,81 @@ components:
       required:
       - status
       title: Health
+    ModelErrorPublic:
+      properties:
+        measured:
+          type: boolean
+          title: Measured
+        method:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Method
+          description: '"candidates"; null when not measured'
+        median:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Median
+          description: px
+        p95:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: P95
+          description: px
+        max:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max
+          description: px
+        worst:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Worst
+          description: the candidate of the max
+        region:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Region
+          description: '"data region" (or "image" when none is known)'
+        candidates:
+          additionalProperties:
+            type: number
+          type: object
+          title: Candidates
+          description: each candidate's largest difference, px
+        text:
+          type: string
+          title: Text
+          description: the figures in words, or "not measured (no candidate fits)"
+      type: object
+      required:
+      - measured
+      - method
+      - median
+      - p95
+      - max
+      - worst
+      - region
+      - candidates
+      - text
+      title: ModelErrorPublic
+      description: 'The model''s own error beside the noise-only uncertainty (docs/trust.md).
+
+
+        How far the other candidate models that fit the same data (a ``model=all``
+
+        calibration''s usable fits) project from the chosen one over the data region,
+
+        after the best-fitting rotation: per pixel the largest difference to any
+
+        candidate, its median, p95 and max. Not measured without candidates (a
+
+        single-model calibration, an imported profile).'
     PointsResponse:
       properties:
         points:
@@ -3199,6 +3281,9 @@ components:
           - type: number
           - type: 'null'
           title: Max
+        model_error:
+          $ref: '#/components/schemas/ModelErrorPublic'
+          description: the model's own error, which the noise-only sigma does not include
       type: object
       required:
       - camera_id
@@ -3214,6 +3299,7 @@ components:
       - max_covered
       - median
       - max
+      - model_error
       title: UncertaintyPublic
       description: Projection uncertainty at infinity over a grid (docs/conventions.md).
     VerificationJobPublic:

@@ -210,6 +210,27 @@ class Ready(Health):
     )
 
 
+class ModelErrorPublic(BaseModel):
+    """The model's own error beside the noise-only uncertainty (docs/trust.md).
+
+    How far the other candidate models that fit the same data (a ``model=all``
+    calibration's usable fits) project from the chosen one over the data region,
+    after the best-fitting rotation: per pixel the largest difference to any
+    candidate, its median, p95 and max. Not measured without candidates (a
+    single-model calibration, an imported profile).
+    """
+
+    measured: bool
+    method: str | None = Field(description='"candidates"; null when not measured')
+    median: float | None = Field(description="px")
+    p95: float | None = Field(description="px")
+    max: float | None = Field(description="px")
+    worst: str | None = Field(description="the candidate of the max")
+    region: str | None = Field(description='"data region" (or "image" when none is known)')
+    candidates: dict[str, float] = Field(description="each candidate's largest difference, px")
+    text: str = Field(description='the figures in words, or "not measured (no candidate fits)"')
+
+
 class UncertaintyPublic(BaseModel):
     """Projection uncertainty at infinity over a grid (docs/conventions.md)."""
 
@@ -233,6 +254,9 @@ class UncertaintyPublic(BaseModel):
     max_covered: float | None
     median: float | None
     max: float | None
+    model_error: ModelErrorPublic = Field(
+        description="the model's own error, which the noise-only sigma does not include"
+    )
 
 
 class DiffStats(BaseModel):

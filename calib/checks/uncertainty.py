@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.camera import (
     FloatArray,
     Intrinsics,
@@ -31,6 +32,7 @@ from calib.camera import (
     pixel_grid,
     resized_pixels,
 )
+from calib.checks.diff import projection_diff
 from calib.errors import InvalidInputError
 from calib.jsonsafe import json_safe
 from calib.models import LensModel
@@ -374,3 +376,149 @@ def uncertainty_grid(
     sigma = projection_uncertainty(profile, pixels, size)
     native = resized_pixels(pixels, (1.0 / sx, 1.0 / sy))
     return UncertaintyGrid((int(full[0]), int(full[1])), pixels, sigma, cov.covers(native))
+
+
+#: What the model error says when no candidate model was fitted beside the chosen one.
+MODEL_ERROR_UNMEASURED = "not measured (no candidate fits)"
+#: A candidate model fits the data when its GAIC is within this many noise variances
+#: (``eps2`` of the selection) of the best one's; measured in docs/trust.md.
+MODEL_SUPPORT = 10.0
+
+
+@dataclass(frozen=True)
+class ModelError:
+    """The model's own error as far as the data can tell, beside the noise-only uncertainty.
+
+    The candidate models that fit the same data (:func:`candidate_profiles`: the
+    other usable fits of a ``model="all"`` comparison the data support) are each compared with the chosen fit by
+    :func:`calib.checks.diff.projection_diff` (after the best-fitting rotation,
+    over the region both data cover); per grid pixel of that region the largest
+    difference to any candidate is taken, and its median, p95 and max are the
+    figures. They do not bound the error (the candidates may share a bias) but
+    measure it where the data can: on the simulator the chosen fit's true error
+    is of their order (docs/trust.md).
+
+    Attributes:
+        candidates: each candidate's largest difference from the chosen fit, px.
+        median: of the per-pixel largest difference, px (None: not measured).
+        p95: likewise.
+        max: likewise; the figure 7 of the report names.
+        worst: the candidate of ``max`` ("" when not measured).
+        region: ``"data region"``, or ``"image"`` when the profiles say none.
+    """
+
+    candidates: dict[str, float]
+    median: float | None = None
+    p95: float | None = None
+    max: float | None = None
+    worst: str = ""
+    region: str = "data region"
+
+    @property
+    def measured(self) -> bool:
+        return self.max is not None
+
+    def text(self) -> str:
+        """The figures in words (:data:`MODEL_ERROR_UNMEASURED` without candidates)."""
+        if self.median is None or self.p95 is None or self.max is None:
+            return MODEL_ERROR_UNMEASURED
+        return (
+            f"the {len(self.candidates)} other candidate models that fit these data disagree "
+            f"with the chosen fit by median {self.median:.3g} px, p95 {self.p95:.3g} px, "
+            f"max {self.max:.3g} px ({self.worst}) over the {self.region}, after the "
+            "best-fitting rotation"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "measured": self.measured,
+            "method": "candidates" if self.measured else None,
+            "median": self.median,
+            "p95": self.p95,
+            "max": self.max,
+            "worst": self.worst or None,
+            "region": self.region if self.measured else None,
+            "candidates": dict(self.candidates),
+            "text": self.text(),
+        }
+
+
+def model_error(
+    profile: Profile,
+    candidates: dict[str, Profile],
+    size: tuple[int, int] | None = None,
+) -> ModelError:
+    """The :class:`ModelError` of ``profile`` against the candidate fits of the same data.
+
+    Args:
+        profile: the chosen fit's profile.
+        candidates: the other usable fits (name to profile); empty: not measured.
+        size: ``(width, height)`` to compare at; default the profile's.
+    """
+    per_candidate: dict[str, float] = {}
+    envelope: FloatArray | None = None
+    owner: NDArray[np.int64] | None = None
+    region = "data region"
+    diffs = [(name, projection_diff(profile, other, size)) for name, other in candidates.items()]
+    if diffs and not all(d.covered.any() for _, d in diffs):
+        region = "image"  # a profile without its data region: compared over the image
+    for i, (name, d) in enumerate(diffs):
+        mask = d.covered if region == "data region" else np.ones_like(d.covered)
+        values = np.where(mask & np.isfinite(d.difference), d.difference, np.nan)
+        if not np.isfinite(values).any():
+            continue
+        per_candidate[name] = float(np.nanmax(values))
+        if envelope is None or owner is None:
+            envelope, owner = values, np.full(values.shape, i)
+            continue
+        larger = np.nan_to_num(values, nan=-1.0) > np.nan_to_num(envelope, nan=-1.0)
+        envelope, owner = np.where(larger, values, envelope), np.where(larger, i, owner)
+    if envelope is None or owner is None:
+        return ModelError({})
+    finite = np.isfinite(envelope)
+    at = np.unravel_index(int(np.nanargmax(envelope)), envelope.shape)
+    return ModelError(
+        per_candidate,
+        float(np.median(envelope[finite])),
+        float(np.percentile(envelope[finite], 95)),
+        float(envelope[at]),
+        diffs[int(owner[at])][0],
+        region,
+    )
+
+
+def candidate_profiles(
+    profile: Profile, result: CalibrationResult | ModelComparison | None
+) -> dict[str, Profile]:
+    """The candidate models that fit the same data as ``profile``, by name.
+
+    ``result`` is what the calibration returned: a
+    :class:`~calib.calibration.results.ModelComparison` has candidates, a single
+    fit or None has none. A candidate is a usable fit of the comparison whose GAIC
+    (over the corners every fit kept) is within :data:`MODEL_SUPPORT` noise
+    variances of the best usable one's (a model the data reject is no measure of
+    the error of one they accept), other than the fit ``profile`` was made from
+    (the one with its model, parameters and intrinsics).
+    """
+    if not isinstance(result, ModelComparison):
+        return {}
+    scores = result.selection.get("scores", {})
+    eps2 = float(result.selection.get("eps2") or 0.0)
+    gaic = {
+        name: float(scores[name]["gaic"])
+        for name, fit in result.fits.items()
+        if fit.usable and name in scores
+    }
+    if not gaic or not eps2 > 0:
+        return {}
+    best = min(gaic.values())
+    model = profile.model.to_dict()
+    return {
+        name: result.fits[name].to_profile()
+        for name, value in gaic.items()
+        if value - best <= MODEL_SUPPORT * eps2
+        and not (
+            result.fits[name].model.to_dict() == model
+            and result.fits[name].intrinsics == profile.intrinsics
+        )
+    }

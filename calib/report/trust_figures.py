@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.checks.diff import ProjectionDiff, projection_diff
-from calib.checks.uncertainty import COVERS, uncertainty_grid
+from calib.checks.uncertainty import COVERS, candidate_profiles, model_error, uncertainty_grid
 from calib.report.axes import (
     DRAWING,
     colour_bar,
@@ -31,22 +31,14 @@ if TYPE_CHECKING:
 
 
 def model_disagreement(ctx: Context) -> tuple[str, float] | None:
-    """The fit that disagrees most with the chosen one over the data region, and by how much.
+    """The candidate that disagrees most with the chosen fit over the data region, and by how much.
 
-    Over the other usable fits of the report (a comparison's candidates), the
-    largest projection difference (:func:`calib.checks.diff.projection_diff`, after
-    the best-fitting rotation) inside the region both data cover; None without one.
+    The max of :func:`calib.checks.uncertainty.model_error` over the candidates of
+    the report's comparison (:func:`calib.checks.uncertainty.candidate_profiles`);
+    None without one.
     """
-    worst: tuple[str, float] | None = None
-    for fit in ctx.fits:
-        if fit is ctx.primary or fit.result is None or not fit.result.usable:
-            continue
-        other = fit.result.to_profile()
-        diff = projection_diff(ctx.profile, other)
-        value = diff.stats(diff.covered if diff.covered.any() else None)["max"]
-        if value is not None and (worst is None or value > worst[1]):
-            worst = (fit.name, float(value))
-    return worst
+    error = model_error(ctx.profile, candidate_profiles(ctx.profile, ctx.comparison))
+    return None if error.max is None else (error.worst, error.max)
 
 
 def uncertainty_figure(ctx: Context) -> Figure | None:

@@ -24,10 +24,11 @@ from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 
+from calib.calibration.results import CalibrationResult, ModelComparison, result_from_dict
 from calib.camera import parse_pair
 from calib.checks.diff import DEFAULT_GRID
 from calib.checks.drift import DEFAULT_ALPHA
-from calib.checks.uncertainty import uncertainty_grid
+from calib.checks.uncertainty import candidate_profiles, model_error, uncertainty_grid
 from calib.checks.verify import Verification, verify, verify_detections
 from calib.jsonsafe import json_safe
 from calib.profiles.plausible import COVARIANCE_LEFT_OUT
@@ -60,12 +61,14 @@ from service.records import (
     VERIFICATION,
     InputKind,
     Job,
+    ProfileVersion,
     StoredVerification,
 )
 from service.schemas import (
     MAX_VERSION,
     DiffPublic,
     ErrorBody,
+    ModelErrorPublic,
     UncertaintyPublic,
     VerificationJobPublic,
     VerificationPublic,
@@ -119,12 +122,17 @@ def _size(width: int | None, height: int | None) -> tuple[int, int] | None:
 def get_uncertainty(
     camera_id: CameraPath,
     maps: MapsDep,
+    store: StoreDep,
     width: SideQuery = None,
     height: SideQuery = None,
     grid: GridQuery = "64x36",
     version: VersionQuery = None,
 ) -> UncertaintyPublic:
     """Projection uncertainty at infinity (1 sigma, worst direction, px) over a grid.
+
+    Beside it, ``model_error``: the model's own error, which the noise-only sigma does
+    not include, measured by the other candidate models of the version's calibration
+    (a ``model=all`` comparison); "not measured (no candidate fits)" without them.
 
     422 when the profile carries no covariance (imported from YAML, older than
     covariances, or one stored before the import's checks that fails them).
@@ -136,8 +144,28 @@ def get_uncertainty(
                 f"version {record.version} has no usable parameter covariance, so its "
                 f"projection uncertainty is unknown: {warning.removeprefix(COVARIANCE_LEFT_OUT)}"
             )
-    result = uncertainty_grid(profile, _grid(grid), _size(width, height)).to_dict()
-    return UncertaintyPublic(camera_id=camera_id, version=record.version, **result)
+    size = _size(width, height)
+    result = uncertainty_grid(profile, _grid(grid), size).to_dict()
+    error = model_error(profile, candidate_profiles(profile, _calibration(store, record)), size)
+    return UncertaintyPublic(
+        camera_id=camera_id,
+        version=record.version,
+        model_error=ModelErrorPublic(**error.to_dict()),
+        **result,
+    )
+
+
+def _calibration(
+    store: Store, record: ProfileVersion
+) -> CalibrationResult | ModelComparison | None:
+    """The full result of the calibration a version came from (None: imported, or gone)."""
+    if not record.calibration_id:
+        return None
+    try:
+        job = store.get_job(record.calibration_id)
+    except NotFoundError:
+        return None
+    return None if job.result is None else result_from_dict(job.result)
 
 
 def _public(v: StoredVerification) -> VerificationPublic:

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from calib.camera import parse_pair
 from calib.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from calib.calibration import CalibrationResult, ModelComparison
 
 
 def add_command(
@@ -59,3 +63,14 @@ def distinct_paths(paths: Sequence[str]) -> list[str]:
             "each image must be given once (a copy weighs its view twice): " + ", ".join(repeated)
         )
     return list(paths)
+
+
+def read_result(path: str) -> CalibrationResult | ModelComparison:
+    """The full result a ``--result FILE`` names (``undistort calibrate --json > FILE``)."""
+    from calib.calibration.results import result_from_dict
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidInputError(f"cannot read the result {path!r}: {exc}") from exc
+    return result_from_dict(data)

@@ -24,7 +24,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from functools import partial
 from pathlib import Path
@@ -32,7 +31,7 @@ from typing import Any
 
 from calib.errors import InvalidInputError
 from service.cli.calibrate import add_target_arguments, target_from_args
-from service.cli.common import add_command
+from service.cli.common import add_command, read_result
 
 
 def register(subparsers: Any) -> None:
@@ -64,7 +63,6 @@ def run_report(args: argparse.Namespace) -> int:
     selection, an image before and after) of a profile as one self-contained HTML file.
     """
     from calib.calibration import CalibrationResult, ModelComparison
-    from calib.calibration.results import result_from_dict
     from calib.profiles import load_profile
     from calib.report import make_report
     from calib.targets import detect_images, load_image, views_from_detections
@@ -73,7 +71,7 @@ def run_report(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     result: CalibrationResult | ModelComparison | None = None
     if args.result:
-        result = result_from_dict(_read_json(args.result))
+        result = read_result(args.result)
     views = None
     image = None
     image_name = ""
@@ -108,10 +106,3 @@ def run_report(args: argparse.Namespace) -> int:
         print(f"not drawn: {what} ({why})", file=sys.stderr)
     print(f"report ({len(report.figures)} figures) written to {out}", file=sys.stderr)
     return 0
-
-
-def _read_json(path: str) -> Any:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"cannot read the result {path!r}: {exc}") from exc

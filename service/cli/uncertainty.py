@@ -20,7 +20,13 @@ from typing import Any
 
 from calib.checks.diff import DEFAULT_GRID, projection_diff
 from calib.checks.drift import DEFAULT_ALPHA
-from calib.checks.uncertainty import COVERS, projection_uncertainty, uncertainty_grid
+from calib.checks.uncertainty import (
+    COVERS,
+    candidate_profiles,
+    model_error,
+    projection_uncertainty,
+    uncertainty_grid,
+)
 from calib.checks.verify import Verification, verify, verify_detections
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none, json_safe
@@ -28,7 +34,7 @@ from calib.profiles import load_profile
 from calib.targets import detect_images, load_image
 from calib.targets.pointsfile import load_points
 from service.cli.calibrate import add_target_arguments, target_from_args
-from service.cli.common import add_command, distinct_paths, parse_size
+from service.cli.common import add_command, distinct_paths, parse_size, read_result
 from service.cli.maps import read_stdin_points
 
 #: Exit code of a verification that fails (errors exit 2, as every command).
@@ -43,10 +49,16 @@ def register(subparsers: Any) -> None:
     u.add_argument("--grid", help="COLUMNSxROWS grid spanning the image instead of stdin pixels")
     u.add_argument("--size", help="image size WIDTHxHEIGHT (default: the profile's)")
     u.add_argument(
+        "--result",
+        metavar="FILE",
+        help="the calibration's full result (undistort calibrate --json): a --model all "
+        "comparison's candidate fits measure the model's own error beside the noise",
+    )
+    u.add_argument(
         "--json",
         action="store_true",
-        help='print {"pixels": [...], "sigma": [...]} (with --grid also "covered", the grid '
-        "and its summary, as GET /cameras/{id}/uncertainty)",
+        help='print {"pixels": [...], "sigma": [...], "model_error": {...}} (with --grid also '
+        '"covered", the grid and its summary, as GET /cameras/{id}/uncertainty)',
     )
 
     v = add_command(subparsers, "verify", run_verify)
@@ -102,6 +114,7 @@ def run_uncertainty(args: argparse.Namespace) -> int:
     size = parse_size(args.size) if args.size else None
     grid = _grid(args.grid)
     as_json = bool(args.json)
+    result = read_result(args.result) if args.result else None
     document: dict[str, Any] = {}
     if grid is not None:
         g = uncertainty_grid(profile, grid, size)
@@ -118,10 +131,14 @@ def run_uncertainty(args: argparse.Namespace) -> int:
         pixels, from_json = read_stdin_points()
         as_json = as_json or from_json
         sigma = projection_uncertainty(profile, pixels, size)
+    error = model_error(profile, candidate_profiles(profile, result), size)
+    hint = "" if error.measured or args.result else " (--result FILE gives a comparison's)"
+    print(f"model error: {error.text()}{hint}", file=sys.stderr)
     if as_json:
         values = [finite_or_none(float(x)) for x in sigma]
         plain = {"pixels": pixels.tolist(), "sigma": values, "covers": COVERS}
-        print(json.dumps(document or plain))  # a grid's document: what HTTP answers
+        # a grid's document: what HTTP answers
+        print(json.dumps({**(document or plain), "model_error": error.to_dict()}))
     else:
         for (u, v), s_px in zip(pixels.tolist(), sigma.tolist(), strict=True):
             print(f"{u:.6g} {v:.6g} {s_px:.6g}")

@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from calib.calibration.results import result_from_dict
 from calib.checks.diff import projection_diff
-from calib.checks.uncertainty import uncertainty_grid
+from calib.checks.uncertainty import candidate_profiles, model_error, uncertainty_grid
+from calib.profiles import Profile
 from calib.targets.pointsfile import points_file
 from service.store import Store
 from tests.support import boards
-from tests.support.service import assert_error, files, store_of
+from tests.support.service import assert_error, files, store_of, wait_job
 
 _fitted = boards.fitted_profile
 
@@ -53,6 +55,36 @@ def test_uncertainty_grid_matches_the_library(client: TestClient, fitted: str) -
         f"/cameras/{fitted}/uncertainty", params={"grid": "9x7", "width": 1280, "height": 960}
     )
     assert big.json()["size"] == [1280, 960]
+
+
+def test_uncertainty_shows_the_model_error_beside_the_noise(
+    client: TestClient, fitted: str
+) -> None:
+    # An imported version (version 2 here) has no candidate fits: not measured, and says so.
+    imported = client.get(f"/cameras/{fitted}/uncertainty", params={"grid": "4x4"}).json()
+    assert imported["model_error"]["measured"] is False
+    assert imported["model_error"]["text"] == "not measured (no candidate fits)"
+    # A model=all calibration: the candidates its job kept. Reference: the library's model
+    # error of the job's full result.
+    r = client.post(
+        f"/cameras/{fitted}/calibrations",
+        data={"model": "all"},
+        files={"points": ("p.json", _points_json(0.2, views=6, seed=3), "application/json")},
+    )
+    assert r.status_code == 202, r.text
+    job = wait_job(client.get, r.json()["calibration_id"], timeout=300)
+    assert job["status"] == "succeeded", job
+    version = client.get(f"/cameras/{fitted}").json()["active_version"]
+    full = client.get(f"/calibrations/{job['id']}", params={"arrays": "true"}).json()["result"]
+    record = store_of(client).get_profile(fitted, version)
+    profile = Profile.from_json(record.document)
+    expected = model_error(profile, candidate_profiles(profile, result_from_dict(full)))
+    assert expected.measured
+    body = client.get(
+        f"/cameras/{fitted}/uncertainty", params={"grid": "9x7", "version": version}
+    ).json()
+    assert body["model_error"] == json.loads(json.dumps(expected.to_dict()))
+    assert body["max_covered"] is not None  # beside the noise-only figures
 
 
 def test_uncertainty_errors(client: TestClient, fitted: str, unchanged: None) -> None:

@@ -17,9 +17,16 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibration import CalibrationResult, calibrate
+from calib.calibration import CalibrationResult, ModelComparison, calibrate
+from calib.calibration.results import result_from_dict
 from calib.checks.diff import projection_diff
-from calib.checks.uncertainty import projection_uncertainty, uncertainty_grid
+from calib.checks.uncertainty import (
+    candidate_profiles,
+    model_error,
+    projection_uncertainty,
+    uncertainty_grid,
+)
+from calib.jsonsafe import json_safe
 from calib.models import make_model
 from calib.profiles import Profile
 from calib.simulate import chessboard_camera, render_chessboards
@@ -79,6 +86,51 @@ def test_uncertainty_grid_json_matches_the_library(fitted: Path, cli: Cli) -> No
     expected = uncertainty_grid(Profile.load(fitted), (7, 5))
     assert out["pixels"] == expected.pixels.reshape(-1, 2).tolist()
     np.testing.assert_allclose(out["sigma"], expected.sigma.ravel(), rtol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A ``--model all`` calibration of CAMERA: the chosen fit's profile and the full result."""
+    result = calibrate(CAMERA.views(0.2, np.random.default_rng(4)), CAMERA.image_size, "all")
+    assert isinstance(result, ModelComparison)
+    folder = tmp_path_factory.mktemp("compared")
+    result.best.to_profile().save(folder / "profile.json")
+    (folder / "result.json").write_text(json.dumps(json_safe(result.to_dict())))
+    return folder / "profile.json", folder / "result.json"
+
+
+def test_uncertainty_shows_the_model_error_beside_the_noise(
+    compared: tuple[Path, Path], fitted: Path, cli: Cli
+) -> None:
+    # Reference: the library's model error of the same comparison's candidates.
+    profile_path, result_path = compared
+    profile = Profile.load(profile_path)
+    comparison = result_from_dict(json.loads(result_path.read_text()))
+    expected = model_error(profile, candidate_profiles(profile, comparison))
+    assert expected.measured
+    ran = cli(
+        ["uncertainty", str(profile_path), "--grid", "7x5", "--json", "--result", str(result_path)]
+    )
+    assert ran.code == 0
+    out = json.loads(ran.out)
+    assert out["model_error"] == json.loads(json.dumps(expected.to_dict()))
+    assert f"model error: {expected.text()}" in ran.err and "noise only" in ran.err
+    # stdin pixels carry it too; the human form prints it beside the rows
+    ran = cli(["uncertainty", str(profile_path), "--result", str(result_path)], "[[320, 240]]")
+    assert json.loads(ran.out)["model_error"]["max"] == pytest.approx(expected.max, rel=1e-12)
+    ran = cli(["uncertainty", str(profile_path), "--result", str(result_path)], "320 240\n")
+    assert ran.code == 0 and len(ran.out.splitlines()) == 1 and "model error: the " in ran.err
+    # without the calibration's candidates: not measured, and it says how to measure it
+    ran = cli(["uncertainty", str(fitted), "--grid", "4x4", "--json"])
+    assert json.loads(ran.out)["model_error"]["text"] == "not measured (no candidate fits)"
+    assert "model error: not measured (no candidate fits) (--result FILE" in ran.err
+    # a single-model result has no candidates either
+    single = result_path.with_name("single.json")
+    single.write_text(json.dumps(json_safe(comparison.fits["r2r4"].to_dict())))  # type: ignore[union-attr]
+    ran = cli(["uncertainty", str(fitted), "--grid", "4x4", "--result", str(single)])
+    assert ran.code == 0 and "model error: not measured (no candidate fits)\n" in ran.err
+    ran = cli(["uncertainty", str(fitted), "--grid", "4x4", "--result", str(fitted) + ".missing"])
+    assert ran.code == 2 and "cannot read the result" in ran.err
 
 
 def test_uncertainty_of_stdin_pixels_lines_and_json(fitted: Path, cli: Cli) -> None:

@@ -14,13 +14,21 @@ import cv2
 import numpy as np
 import pytest
 
+from calib.calibration import calibrate
 from calib.calibration.results import ModelComparison
 from calib.checks.diff import projection_diff
-from calib.checks.uncertainty import COVERS, uncertainty_grid
+from calib.checks.uncertainty import (
+    COVERS,
+    MODEL_ERROR_UNMEASURED,
+    candidate_profiles,
+    model_error,
+    uncertainty_grid,
+)
+from calib.models import make_model
 from calib.profiles import Profile
 from calib.report.context import make_context
 from calib.report.trust_figures import model_disagreement, uncertainty_figure
-from calib.simulate import virtual_camera
+from calib.simulate import chessboard_camera, virtual_camera
 from tests.support.lenses import simulated_calibration
 
 
@@ -64,3 +72,49 @@ def test_model_error_is_shown_beside_the_noise_uncertainty(comparison) -> None: 
     figure = uncertainty_figure(ctx)
     assert figure is not None and "noise only" in figure.caption
     assert "disagree by up to" in figure.caption and name in figure.caption
+
+
+def test_model_error_is_the_largest_candidate_difference_per_pixel(comparison) -> None:  # type: ignore[no-untyped-def]
+    # Reference: each candidate's projection_diff computed here, the largest per pixel of
+    # the data region taken independently.
+    chosen = comparison.best.to_profile()
+    candidates = candidate_profiles(chosen, comparison)
+    assert candidates and comparison.best.name not in candidates
+    diffs = [projection_diff(chosen, p) for p in candidates.values()]
+    stack = np.stack([np.where(d.covered, d.difference, np.nan) for d in diffs])
+    envelope = np.fmax.reduce(stack, axis=0)
+    values = envelope[np.isfinite(envelope)]
+    error = model_error(chosen, candidates)
+    assert error.median == pytest.approx(np.median(values), rel=1e-12)
+    assert error.p95 == pytest.approx(np.percentile(values, 95), rel=1e-12)
+    assert error.max == pytest.approx(values.max(), rel=1e-12)
+    assert error.candidates[error.worst] == error.max
+    d = error.to_dict()
+    assert d["measured"] and d["method"] == "candidates" and "disagree" in d["text"]
+    # a single fit has no candidates: not measured, and says so
+    single = comparison.fits["r2r4"]
+    none = model_error(single.to_profile(), candidate_profiles(single.to_profile(), single))
+    assert not none.measured and none.text() == MODEL_ERROR_UNMEASURED
+    assert none.to_dict()["text"] == "not measured (no candidate fits)"
+
+
+def test_a_wrong_models_stated_error_is_of_the_order_of_its_true_error() -> None:
+    # The simulator's strong r2r4 lens (k1 = -0.3, k2 = 0.1) at 0.1 px noise: r1r2 cannot
+    # follow it. Reference: the true lens, through the same projection difference over the
+    # chosen fit's data region (measured: r1r2 0.195 px stated against 0.186 px true; r2r4
+    # 0.037 against 0.033 px, r1r2 being left out of its candidates since the data reject it).
+    lens = make_model("r2r4", {"k1": -0.3, "k2": 0.1})
+    cam = chessboard_camera(lens, views=12)
+    comp = calibrate(cam.views(0.1, np.random.default_rng(2)), cam.image_size, "all")
+    assert isinstance(comp, ModelComparison)
+    truth = Profile(cam.intrinsics, cam.model, cam.image_size)
+    for name in ("r1r2", "r2r4"):
+        chosen = comp.fits[name].to_profile()
+        candidates = candidate_profiles(chosen, comp)
+        error = model_error(chosen, candidates)
+        true_error = projection_diff(chosen, truth)
+        true_max = true_error.stats(chosen.covariance.covers(true_error.pixels))["max"]  # type: ignore[union-attr]
+        assert error.max is not None and true_max is not None
+        assert true_max / 2 < error.max < 2 * true_max, (name, error.max, true_max)
+        # r1r2 is no candidate of r2r4: the data reject it (GAIC 32 eps2 above the best)
+        assert "r1r2" not in candidates and len(candidates) >= 4
