@@ -22,7 +22,7 @@ corner, and over the inner ones for an inner corner; the border's never below
 the inner's (a border corner is never judged more strictly than an inner one).
 With fewer than :data:`MIN_GROUP_CORNERS` corners in either group, one sigma
 over all local residuals serves both. Measured (MAD sigma of the local
-residuals, border / inner): 1.34 on OpenCV's left boards, 1.23 on the right,
+residuals, border / inner): 1.38 on OpenCV's left boards, 1.20 on the right,
 0.86 on Zhang's data, 0.95-1.02 on the simulator.
 
 For Gaussian noise of that sigma the residual length is Rayleigh distributed and

@@ -422,8 +422,14 @@ class ModelError:
         """The figures in words (:data:`MODEL_ERROR_UNMEASURED` without candidates)."""
         if self.median is None or self.p95 is None or self.max is None:
             return MODEL_ERROR_UNMEASURED
+        n = len(self.candidates)
+        which = (
+            "the other candidate model that fits"
+            if n == 1
+            else f"the {n} other candidate models that fit"
+        )
         return (
-            f"the {len(self.candidates)} other candidate models that fit these data disagree "
+            f"{which} these data {'disagrees' if n == 1 else 'disagree'} "
             f"with the chosen fit by median {self.median:.3g} px, p95 {self.p95:.3g} px, "
             f"max {self.max:.3g} px ({self.worst}) over the {self.region}, after the "
             "best-fitting rotation"

@@ -113,7 +113,7 @@ def test_border_corners_are_judged_against_the_border() -> None:
     # Residuals as the detector leaves them on real boards: noisier on the border (3x here).
     # The border's own scale, not the pooled one, decides; a 3 px error there is still
     # caught. Reference: the drawn noise (5 sigma of a Rayleigh law flags 4e-6 of the
-    # corners: none of these 1040 border corners) and the pooled-scale count computed here.
+    # corners: none of these 520 border corners) and the pooled-scale count computed here.
     obj, starts, border = _grid_board(20)
     rng = np.random.default_rng(7)
     residuals = rng.normal(0.0, 1.0, (len(obj), 2)) * np.where(border, 0.3, 0.1)[:, None]
