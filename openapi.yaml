@@ -269,14 +269,16 @@ paths:
         required: false
         schema:
           type: boolean
-          description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
-            fitted over the valid image area (as `undistort export --approximate`); its deviation is in
-            X-Approximation-Max-Px / -RMS-Px'
+          description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2, piecewise-theta): the closest
+            OpenCV model fitted over the valid image area (fisheye for a wide-angle lens); JSON of a kannala-brandt
+            lens: the closest piecewise-theta one (closed-form inverse); as `undistort export --approximate`;
+            its deviation is in X-Approximation-Max-Px / -RMS-Px'
           default: false
           title: Approximate
-        description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest OpenCV model
-          fitted over the valid image area (as `undistort export --approximate`); its deviation is in
-          X-Approximation-Max-Px / -RMS-Px'
+        description: 'YAML of a lens OpenCV cannot express (piecewise, r1r2, piecewise-theta): the closest
+          OpenCV model fitted over the valid image area (fisheye for a wide-angle lens); JSON of a kannala-brandt
+          lens: the closest piecewise-theta one (closed-form inverse); as `undistort export --approximate`;
+          its deviation is in X-Approximation-Max-Px / -RMS-Px'
       - name: max_deviation_px
         in: query
         required: false

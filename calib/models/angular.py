@@ -219,6 +219,7 @@ class KannalaBrandt(AngularModel):
 
     id = "kannala-brandt"
     closed_form_inverse = False
+    fisheye_expressible = True
 
     @classmethod
     def param_names_for(cls, **options: Any) -> tuple[str, ...]:

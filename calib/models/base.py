@@ -43,6 +43,9 @@ class LensModel(ABC):
     #: True when every model of this class is OpenCV's ``distCoeffs``
     #: ``(k1, k2, p1, p2, k3)`` (see :meth:`opencv_coefficients`).
     opencv_expressible: ClassVar[bool] = False
+    #: True when every model of this class is OpenCV's fisheye ``D`` ``(k1, k2, k3, k4)``
+    #: (see :meth:`fisheye_coefficients`).
+    fisheye_expressible: ClassVar[bool] = False
     #: What the model distorts (calib.projections): ``r = tan(theta)`` for
     #: perspective models, the angle ``theta`` for angular (wide-angle) ones.
     projection: ClassVar[Projection] = PERSPECTIVE
@@ -107,6 +110,10 @@ class LensModel(ABC):
 
     def opencv_coefficients(self) -> FloatArray | None:
         """OpenCV's ``distCoeffs`` ``(k1, k2, p1, p2, k3)`` of this lens, or None if it has none."""
+        return None
+
+    def fisheye_coefficients(self) -> FloatArray | None:
+        """OpenCV's fisheye ``D`` ``(k1, k2, k3, k4)`` (``cv2.fisheye``), or None if it has none."""
         return None
 
     def __repr__(self) -> str:

@@ -1,7 +1,11 @@
 """A profile's file formats: our JSON, OpenCV's ``cv2.FileStorage`` YAML and ROS ``camera_info``.
 
-OpenCV's (k1, k2, p1, p2, k3) (``plumb_bob`` in ROS) holds only the ``opencv5`` and
-``r2r4`` models; the others are refused there (see :mod:`calib.profiles.approximate`).
+Two distortion vectors are written: OpenCV's (k1, k2, p1, p2, k3) (``plumb_bob`` in ROS),
+which holds the ``opencv5`` and ``r2r4`` models, and OpenCV's fisheye (k1, k2, k3, k4)
+(``cv2.fisheye``; ``equidistant`` in ROS), which is the ``kannala-brandt`` model. A
+fisheye OpenCV YAML names its model twice, as readers look for it: ``fisheye_model: 1``
+(what OpenCV's camera_calibration sample writes) and ``distortion_model: fisheye``.
+Other models are refused there (see :mod:`calib.profiles.approximate`).
 :func:`read_profile` / :func:`write_profile` take a format name of
 :data:`PROFILE_FORMATS`, :func:`load_profile` / :func:`save_profile` a path whose
 ending names it (``.json``, ``.yaml``/``.yml``, ``.ros.yaml``); both check what they
@@ -31,17 +35,46 @@ from calib.profiles.profile import Profile
 
 _PLUMB_BOB = ("k1", "k2", "p1", "p2", "k3")
 
+#: The interchange's two distortion vectors: ``(kind, coefficients)``.
+PLUMB_BOB = "plumb_bob"
+FISHEYE = "fisheye"
 
-def _plumb_bob(profile: Profile, target: str) -> list[float]:
-    coeffs = profile.model.opencv_coefficients()
-    if coeffs is None:
+#: The names a document may give OpenCV's fisheye model (``distortion_model``): ours and
+#: ROS's (image_pipeline's ``equidistant``, the same (k1, k2, k3, k4)).
+_FISHEYE_NAMES = ("fisheye", "equidistant")
+#: The names of the (k1, k2, p1, p2, k3) vector.
+_PLUMB_BOB_NAMES = ("plumb_bob",)
+
+#: OpenCV's fisheye vector has exactly this many coefficients.
+FISHEYE_COEFFICIENTS = 4
+
+
+def interchange_vector(model: LensModel) -> tuple[str, list[float]] | None:
+    """``(kind, coefficients)`` of the OpenCV vector that holds ``model``, or None.
+
+    ``kind`` is :data:`PLUMB_BOB` (``(k1, k2, p1, p2, k3)``) or :data:`FISHEYE`
+    (``(k1, k2, k3, k4)``).
+    """
+    for kind, coeffs in (
+        (PLUMB_BOB, model.opencv_coefficients()),
+        (FISHEYE, model.fisheye_coefficients()),
+    ):
+        if coeffs is not None:
+            return kind, [float(c) for c in coeffs]
+    return None
+
+
+def _vector_of(profile: Profile, target: str) -> tuple[str, list[float]]:
+    vector = interchange_vector(profile.model)
+    if vector is None:
         expressible = sorted(m for m, cls in MODELS.items() if cls.opencv_expressible)
+        fisheye = sorted(m for m, cls in MODELS.items() if cls.fisheye_expressible)
         raise InvalidInputError(
             f"a {profile.model.id!r} profile cannot be written as {target}: it holds only OpenCV's "
-            f"(k1, k2, p1, p2, k3) coefficients, which express the models {expressible}; "
-            "use the JSON profile"
+            f"(k1, k2, p1, p2, k3) coefficients, which express the models {expressible}, or "
+            f"OpenCV's fisheye (k1, k2, k3, k4), which express {fisheye}; use the JSON profile"
         )
-    return [float(c) for c in coeffs]
+    return vector
 
 
 def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:
@@ -61,6 +94,30 @@ def _from_plumb_bob(coeffs: list[float], source: str) -> LensModel:
     if values["p1"] == values["p2"] == values["k3"] == 0.0:
         return make_model("r2r4", {"k1": values["k1"], "k2": values["k2"]})
     return make_model("opencv5", values)
+
+
+def _from_vector(kind: str, coeffs: list[float], source: str) -> LensModel:
+    """The lens of an OpenCV distortion vector of ``kind`` (:data:`PLUMB_BOB`, :data:`FISHEYE`)."""
+    if kind == PLUMB_BOB:
+        return _from_plumb_bob(coeffs, source)
+    if len(coeffs) != FISHEYE_COEFFICIENTS:
+        raise InvalidInputError(
+            f"{source}: a fisheye (kannala-brandt) lens has {FISHEYE_COEFFICIENTS} distortion "
+            f"coefficients (k1, k2, k3, k4), got {len(coeffs)}"
+        )
+    return make_model("kannala-brandt", coeffs)
+
+
+def _vector_kind(name: Any, source: str) -> str:
+    """:data:`PLUMB_BOB` or :data:`FISHEYE` of a document's ``distortion_model`` text."""
+    if isinstance(name, str) and name.lower() in _FISHEYE_NAMES:
+        return FISHEYE
+    if isinstance(name, str) and name.lower() in _PLUMB_BOB_NAMES:
+        return PLUMB_BOB
+    raise InvalidInputError(
+        f"{source}: distortion_model {shown(name)} is not supported; only "
+        f"{list(_PLUMB_BOB_NAMES[:1] + _FISHEYE_NAMES)} are"
+    )
 
 
 def _finite_numbers(values: Any, source: str, count: int) -> list[float]:
@@ -113,19 +170,27 @@ def to_opencv_yaml(profile: Profile) -> str:
     """The profile as OpenCV FileStorage YAML (``camera_matrix``, ``distortion_coefficients``).
 
     Written by ``cv2.FileStorage`` itself, so OpenCV reads it back; the camera's
-    skew is kept in the matrix, the RMS as ``avg_reprojection_error``.
+    skew is kept in the matrix, the RMS as ``avg_reprojection_error``. A
+    ``kannala-brandt`` lens is OpenCV's fisheye model: its four coefficients
+    (``D`` of ``cv2.fisheye``, a 4x1 matrix as ``cv2.fisheye.calibrate`` returns
+    it), with ``fisheye_model: 1`` and ``distortion_model: fisheye``.
 
     Raises:
-        InvalidInputError: the model is not expressible as (k1, k2, p1, p2, k3).
+        InvalidInputError: the model is not expressible as (k1, k2, p1, p2, k3)
+            or as fisheye (k1, k2, k3, k4).
     """
-    coeffs = _plumb_bob(profile, "OpenCV YAML")
+    kind, coeffs = _vector_of(profile, "OpenCV YAML")
     fs = cv2.FileStorage(
         ".yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
     )
     fs.write("image_width", int(profile.width))
     fs.write("image_height", int(profile.height))
+    if kind == FISHEYE:
+        fs.write("fisheye_model", 1)
+        fs.write("distortion_model", FISHEYE)
     fs.write("camera_matrix", profile.intrinsics.K.astype(np.float64))
-    fs.write("distortion_coefficients", np.asarray([coeffs], dtype=np.float64))
+    vector = np.asarray([coeffs], dtype=np.float64)
+    fs.write("distortion_coefficients", vector.T if kind == FISHEYE else vector)
     rms = profile.quality.get("rms")
     if isinstance(rms, int | float) and not isinstance(rms, bool) and math.isfinite(rms):
         fs.write("avg_reprojection_error", float(rms))
@@ -189,15 +254,40 @@ def _storage_int(fs: Any, key: str) -> Any:
     )
 
 
+def _storage_kind(fs: Any, source: str) -> str:
+    """The distortion vector a FileStorage document names (plumb_bob when it names none).
+
+    ``fisheye_model`` (an integer, non-zero for fisheye, as OpenCV's camera_calibration
+    sample writes it) and ``distortion_model`` (a name) must agree when both are there.
+    """
+    kinds = []
+    flag = fs.getNode("fisheye_model")
+    if not flag.empty():
+        if not (flag.isInt() or flag.isReal()) or not math.isfinite(flag.real()):
+            raise InvalidInputError(f"{source}: fisheye_model must be 0 or 1")
+        kinds.append(FISHEYE if flag.real() != 0 else PLUMB_BOB)
+    name = fs.getNode("distortion_model")
+    if not name.empty():
+        kinds.append(_vector_kind(name.string() if name.isString() else name.real(), source))
+    if len(set(kinds)) > 1:
+        raise InvalidInputError(
+            f"{source}: fisheye_model and distortion_model disagree about the lens model"
+        )
+    return kinds[0] if kinds else PLUMB_BOB
+
+
 def from_opencv_yaml(text: str | bytes) -> Profile:
     """Parse OpenCV FileStorage YAML (as ``cv2.FileStorage`` or our writer makes it).
 
-    Read with ``cv2.FileStorage``. The coefficients become an ``r2r4`` model when
-    p1, p2 and k3 are zero, otherwise ``opencv5``; ``image_width``/``image_height``
+    Read with ``cv2.FileStorage``. A fisheye document (``fisheye_model`` non-zero or
+    ``distortion_model: fisheye``/``equidistant``) holds exactly four coefficients and
+    becomes ``kannala-brandt``; otherwise the coefficients become an ``r2r4`` model
+    when p1, p2 and k3 are zero, else ``opencv5``. ``image_width``/``image_height``
     are required.
 
     Raises:
-        InvalidInputError: naming the missing or malformed field.
+        InvalidInputError: naming the missing or malformed field (a fisheye vector of
+            another length names its count).
     """
     source = "OpenCV YAML"
     fs = _file_storage(text, source)
@@ -205,6 +295,7 @@ def from_opencv_yaml(text: str | bytes) -> Profile:
         for key in ("camera_matrix", "distortion_coefficients"):
             if fs.getNode(key).empty():
                 raise InvalidInputError(f"{source} is missing {key!r}")
+        kind = _storage_kind(fs, source)
         K = _intrinsics_from(*_storage_matrix(fs, "camera_matrix", source), source)
         coeffs = _distortion_vector(*_storage_matrix(fs, "distortion_coefficients", source), source)
         size = _image_size(
@@ -216,7 +307,7 @@ def from_opencv_yaml(text: str | bytes) -> Profile:
             quality["rms"] = float(rms.real())
     finally:
         fs.release()
-    return Profile(K, _from_plumb_bob(coeffs, source), size, quality)
+    return Profile(K, _from_vector(kind, coeffs, source), size, quality)
 
 
 def _yaml() -> Any:
@@ -267,12 +358,15 @@ def _ros_matrix(doc: dict[str, Any], key: str, source: str) -> tuple[int, int, l
 
 
 def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
-    """The profile as a ROS ``camera_info`` YAML (``plumb_bob``; identity rectification).
+    """The profile as a ROS ``camera_info`` YAML (identity rectification).
+
+    ``distortion_model: plumb_bob`` with (k1, k2, p1, p2, k3), or ``equidistant`` with
+    the four fisheye coefficients of a ``kannala-brandt`` lens (as image_pipeline reads it).
 
     Raises:
-        InvalidInputError: the model is not expressible as plumb_bob.
+        InvalidInputError: the model is not expressible as plumb_bob or equidistant.
     """
-    coeffs = _plumb_bob(profile, "ROS camera_info (plumb_bob)")
+    kind, coeffs = _vector_of(profile, "ROS camera_info (plumb_bob, equidistant)")
     K = profile.intrinsics.K
     P = np.hstack([K, np.zeros((3, 1))])
 
@@ -284,7 +378,7 @@ def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
         "image_height": int(profile.height),
         "camera_name": str(camera_name),
         "camera_matrix": matrix(K),
-        "distortion_model": "plumb_bob",
+        "distortion_model": "equidistant" if kind == FISHEYE else PLUMB_BOB,
         "distortion_coefficients": matrix(np.asarray([coeffs], dtype=np.float64)),
         "rectification_matrix": matrix(np.eye(3)),
         "projection_matrix": matrix(P),
@@ -300,10 +394,14 @@ def to_ros_yaml(profile: Profile, camera_name: str = "camera") -> str:
 
 
 def from_ros_yaml(text: str | bytes) -> Profile:
-    """Parse a ROS ``camera_info`` YAML with ``distortion_model: plumb_bob``.
+    """Parse a ROS ``camera_info`` YAML with ``distortion_model: plumb_bob`` or ``equidistant``.
+
+    ``equidistant`` (OpenCV's fisheye model) holds exactly four coefficients and becomes
+    ``kannala-brandt``.
 
     Raises:
-        InvalidInputError: another distortion model, or a missing/malformed field.
+        InvalidInputError: another distortion model, or a missing/malformed field (an
+            equidistant vector of another length names its count).
     """
     source = "ROS camera_info YAML"
     yaml = _yaml()
@@ -318,15 +416,11 @@ def from_ros_yaml(text: str | bytes) -> Profile:
     for key in ("camera_matrix", "distortion_coefficients", "distortion_model"):
         if key not in doc:
             raise InvalidInputError(f"{source} is missing {key!r}")
-    if doc["distortion_model"] != "plumb_bob":
-        raise InvalidInputError(
-            f"{source}: distortion_model {shown(doc['distortion_model'])} is not supported; "
-            "only plumb_bob is"
-        )
+    kind = _vector_kind(doc["distortion_model"], source)
     K = _intrinsics_from(*_ros_matrix(doc, "camera_matrix", source), source)
     coeffs = _distortion_vector(*_ros_matrix(doc, "distortion_coefficients", source), source)
     size = _image_size(doc.get("image_width"), doc.get("image_height"), source)
-    return Profile(K, _from_plumb_bob(coeffs, source), size)
+    return Profile(K, _from_vector(kind, coeffs, source), size)
 
 
 #: The formats a profile is read from and written to.
@@ -408,12 +502,14 @@ def write_profile(profile: Profile, fmt: str, camera_name: str = "camera") -> st
 def detect_format(data: str | bytes) -> str:
     """The format of a profile document by its content.
 
-    JSON (``{``), ROS camera_info (a ``distortion_model`` field) or else OpenCV
-    FileStorage YAML.
+    JSON (``{``), OpenCV FileStorage YAML (its matrices are ``!!opencv-matrix``),
+    ROS camera_info (a ``distortion_model`` field) or else OpenCV YAML.
     """
     body = data.encode("utf-8", "replace") if isinstance(data, str) else data
     if body.lstrip()[:1] in (b"{", b"["):
         return "json"
+    if b"!!opencv-matrix" in body:
+        return "opencv-yaml"
     return "ros-yaml" if b"distortion_model" in body else "opencv-yaml"
 
 

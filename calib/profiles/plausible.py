@@ -4,7 +4,8 @@ A profile read from outside (an import, a file) is checked before it is stored o
 used (:func:`check_profile`): its image size within bounds, a plausible camera
 (:func:`calib.camera.implausible_camera`, the rule a calibration's start obeys too)
 with a skew well below its focal length, a principal point near the image, a lens
-model that is finite and increasing over the image (model.md section 4), a covariance
+model that is finite and increasing over the image (model.md section 4; an angular lens
+judged in the angle from the axis, which may reach 90 degrees and beyond), a covariance
 over the model's own parameters with plausible standard deviations and a coverage
 near the image, and quality figures of the shape this library writes
 (:func:`quality_problem`).
@@ -23,12 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from calib.camera import MAX_IMAGE_SIDE, implausible_camera
+from calib.camera import MAX_IMAGE_SIDE, FloatArray, implausible_camera
 from calib.errors import CalibError, InvalidInputError
 from calib.jsonread import shown
 from calib.jsonsafe import finite_or_none
 from calib.maps.region import distorted_corner_radius
+from calib.models import LensModel
 from calib.profiles.profile import INTRINSIC_NAMES, ParameterCovariance, Profile
+from calib.projections import ANGULAR
 
 #: The largest skew |gamma| / alpha (a pixel sheared by 45 degrees: no sensor is).
 MAX_SKEW = 1.0
@@ -97,23 +100,43 @@ def lens_problem(
         )
     if not (-w <= K.u0 <= 2 * w and -h <= K.v0 <= 2 * h):
         return f"principal point ({K.u0:g}, {K.v0:g}) is far outside the {w}x{h} image"
-    # the distorted radius of the farthest image corner, and the model out to 3 times it
+    # the distorted radius of the farthest image corner, and how far the lens reaches
     r_corner = distorted_corner_radius(K, (w, h))
     try:
         with np.errstate(all="ignore"):
-            r_valid = float(profile.model.valid_radius(3 * r_corner))
-            radii = np.linspace(0.0, r_valid, 64)
-            distorted = profile.model.distort(np.stack([radii, np.zeros_like(radii)], axis=-1))
+            extent, distorted = _valid_field(profile.model, r_corner)
         reach = float(np.max(np.abs(distorted[:, 0]))) if np.isfinite(distorted).all() else 0.0
     except (ArithmeticError, IndexError, ValueError):  # coefficients beyond what it evaluates
-        r_valid, reach = math.nan, 0.0
-    if not np.isfinite(r_valid) or reach < 0.5 * r_corner:
+        extent, reach = math.nan, 0.0
+    if not np.isfinite(extent) or reach < 0.5 * r_corner:
+        field = (
+            f" up to {math.degrees(extent):.4g} degrees from the axis"
+            if profile.model.projection == ANGULAR and np.isfinite(extent)
+            else ""
+        )
         return (
             f"the {profile.model.id} lens model is not finite and increasing over the image "
-            f"(valid to a distorted radius {reach:.3g}, the image corners are at "
+            f"(valid{field} to a distorted radius {reach:.3g}, the image corners are at "
             f"{r_corner:.3g} in normalized coordinates); its coefficients are implausible"
         )
     return None
+
+
+def _valid_field(model: LensModel, r_corner: float) -> tuple[float, FloatArray]:
+    """The limit of the model's valid field and distorted points ``(64, 2)`` across it.
+
+    A perspective lens is sampled in r out to its valid radius (at most 3 times the
+    corner's distorted radius); an angular one in theta out to its valid angle, which
+    may be 90 degrees or more (a ray that far has no perspective point, but an image).
+    """
+    if model.projection == ANGULAR:
+        theta_valid = float(model.valid_angle())
+        theta = np.linspace(0.0, theta_valid * (1.0 - 1e-12), 64)
+        rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
+        return theta_valid, model.distort_rays(rays)[0]
+    r_valid = float(model.valid_radius(3 * r_corner))
+    radii = np.linspace(0.0, r_valid, 64)
+    return r_valid, model.distort(np.stack([radii, np.zeros_like(radii)], axis=-1))
 
 
 def covariance_problem(profile: Profile, cov: ParameterCovariance) -> str | None:

@@ -10,7 +10,12 @@ from starlette.concurrency import run_in_threadpool
 from calib.errors import InvalidInputError
 from calib.maps import MAX_SIDE
 from calib.profiles import detect_format, import_profile, write_profile
-from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
+from calib.profiles.approximate import (
+    MAX_DEVIATION_PX,
+    approximation_for,
+    approximation_target,
+)
+from calib.profiles.formats import interchange_vector
 from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery, warning_headers
 from service.api.rules import body_limit
@@ -67,9 +72,11 @@ def get_profile(
     approximate: Annotated[
         bool,
         Query(
-            description="YAML of a lens OpenCV cannot express (piecewise, r1r2): the closest "
-            "OpenCV model fitted over the valid image area (as `undistort export "
-            "--approximate`); its deviation is in X-Approximation-Max-Px / -RMS-Px"
+            description="YAML of a lens OpenCV cannot express (piecewise, r1r2, "
+            "piecewise-theta): the closest OpenCV model fitted over the valid image area "
+            "(fisheye for a wide-angle lens); JSON of a kannala-brandt lens: the closest "
+            "piecewise-theta one (closed-form inverse); as `undistort export --approximate`; "
+            "its deviation is in X-Approximation-Max-Px / -RMS-Px"
         ),
     ] = False,
     max_deviation_px: Annotated[
@@ -79,25 +86,28 @@ def get_profile(
 ) -> Response:
     """The profile: JSON as ``undistort calibrate --out`` writes it, or OpenCV / ROS YAML."""
     record, profile = maps.profile(camera_id, version)
-    approximated = format != "json" and approximate and profile.model.opencv_coefficients() is None
+    approximated = approximate and approximation_target(profile.model, format) is not None
     headers = _version_headers(record, format, max_deviation_px if approximated else None)
     # a version stored before today's import checks that fails them says so
     headers.update(warning_headers(*maps.parsed(record)[1]))
     unchanged = not_modified(if_none_match, headers)
     if unchanged is not None:
         return unchanged
-    if format == "json":
-        return Response(record.document, media_type="application/json", headers=headers)
-    if approximated:
-        approx = approximate_opencv(profile, max_deviation_px)
+    approx = approximation_for(profile, format, max_deviation_px) if approximated else None
+    if approx is not None:
         profile = approx.profile
         headers["X-Approximation-Max-Px"] = f"{approx.max_deviation_px:.6g}"
         headers["X-Approximation-RMS-Px"] = f"{approx.rms_deviation_px:.6g}"
+        headers["X-Approximation-Model"] = profile.model.id
+    elif format == "json":
+        return Response(record.document, media_type="application/json", headers=headers)
+    if format == "json":
+        return Response(profile.to_json(), media_type="application/json", headers=headers)
     # JSON is the stored document itself; the YAML formats are written by calib.profiles.profile
     try:
         text = write_profile(profile, format, camera_id)
     except InvalidInputError as exc:
-        if profile.model.opencv_coefficients() is not None:
+        if interchange_vector(profile.model) is not None:
             raise
         raise UnprocessableError(
             f"{exc}, or ask for approximate=true: the closest OpenCV model (refused when it "

@@ -5,9 +5,13 @@ or ROS camera_info YAML (:func:`calib.profiles.formats.load_profile`, by content
 it writes one (``calibrate --out``, ``export``) the file name picks the format:
 ``.yaml``/``.yml`` OpenCV, ``.ros.yaml``/``.ros.yml`` ROS, anything else JSON
 (``--format`` overrides). A lens those YAML formats cannot express (piecewise,
-r1r2) is refused unless ``--approximate``: then the closest OpenCV model over the
-valid image area is written and its largest deviation in px stated, refused
-above ``--max-deviation`` (default :data:`calib.profiles.approximate.MAX_DEVIATION_PX`).
+r1r2, piecewise-theta) is refused unless ``--approximate``: then the closest OpenCV
+model over the valid image area (the fisheye one for an angular lens) is written and
+its largest deviation in px stated, refused above ``--max-deviation`` (default
+:data:`calib.profiles.approximate.MAX_DEVIATION_PX`). ``--approximate`` with a JSON
+output turns a ``kannala-brandt`` lens (iterative inverse) into the closest
+``piecewise-theta`` one (closed-form inverse), its deviation stated the same way
+(:func:`calib.profiles.approximate.approximation_for` is the rule).
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ from typing import Any
 
 from calib.errors import InvalidInputError
 from calib.profiles import PROFILE_FORMATS, Profile, load_profile, output_format, save_profile
-from calib.profiles.approximate import MAX_DEVIATION_PX, approximate_opencv
+from calib.profiles.approximate import MAX_DEVIATION_PX, approximation_for
+from calib.profiles.formats import interchange_vector
 from service.cli.common import add_command
 
 
@@ -41,7 +46,9 @@ def add_output_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help=(
             "for a lens OpenCV/ROS YAML cannot express, write the closest OpenCV model "
-            "fitted over the valid image area (its largest deviation is printed)"
+            "fitted over the valid image area (fisheye for a wide-angle lens); for JSON, "
+            "a kannala-brandt lens as the closest piecewise-theta one (closed-form "
+            "inverse); the largest deviation is printed"
         ),
     )
     parser.add_argument(
@@ -56,10 +63,10 @@ def add_output_arguments(parser: argparse.ArgumentParser) -> None:
 def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) -> None:
     """Write ``profile`` to ``path`` as the output arguments say; report on stderr."""
     fmt = output_format(path, args.format)
-    if fmt != "json" and args.approximate and profile.model.opencv_coefficients() is None:
-        approx = approximate_opencv(profile, args.max_deviation)
+    approx = approximation_for(profile, fmt, args.max_deviation) if args.approximate else None
+    if approx is not None:
         print(
-            f"{path}: the {profile.model.id} lens approximated by OpenCV's (k1, k2, p1, p2, k3): "
+            f"{path}: the {profile.model.id} lens approximated by {approx.by}: "
             f"largest deviation {approx.max_deviation_px:.3g} px, RMS "
             f"{approx.rms_deviation_px:.3g} px over {approx.points} pixels of the valid image "
             f"area (limit {args.max_deviation:g} px)",
@@ -69,7 +76,7 @@ def write_profile_file(profile: Profile, path: str, args: argparse.Namespace) ->
     try:
         save_profile(profile, path, fmt)
     except InvalidInputError as exc:
-        if fmt == "json" or profile.model.opencv_coefficients() is not None:
+        if fmt == "json" or interchange_vector(profile.model) is not None:
             raise
         raise InvalidInputError(
             f"{exc}, or --approximate to write the closest OpenCV model (refused when it "

@@ -13,8 +13,10 @@ import pytest
 import yaml
 from fastapi.testclient import TestClient
 
+from calib import Intrinsics
 from calib.models import make_model
-from calib.profiles import Profile
+from calib.profiles import Profile, from_opencv_yaml, to_opencv_yaml, to_ros_yaml
+from calib.profiles.approximate import approximate_closed_form
 from tests.support import boards
 from tests.support.service import (
     assert_error,
@@ -172,11 +174,9 @@ def test_activate_rolls_back_and_forward(client: TestClient, camera: str) -> Non
         (
             "put",
             "/cameras/{c}/profile",
-            {
-                "content": b"distortion_model: equidistant\ncamera_matrix: {}\ndistortion_coefficients: {}"
-            },
+            {"content": b"distortion_model: fov\ncamera_matrix: {}\ndistortion_coefficients: {}"},
             422,
-            ["equidistant"],
+            ["fov", "plumb_bob", "equidistant"],
         ),
         ("put", "/cameras/{c}/profile?format=ros-yaml", {"content": b"[1, 2]"}, 422, ["mapping"]),
         (
@@ -216,3 +216,80 @@ def test_profile_with_nan_intrinsics_is_rejected(
     doc["intrinsics"]["alpha"] = float("nan")
     text = json.dumps(doc)  # Python writes NaN, which is not JSON; both must be refused
     assert_error(client.put(f"/cameras/{camera}/profile", content=text), 422, "invalid_input")
+
+
+# -- wide-angle lenses ------------------------------------------------------------------------
+
+#: A wide lens (OpenCV's fisheye model, the corners about 110 degrees off axis).
+WIDE = Profile(
+    Intrinsics(250.0, 0.0, 250.0, 319.5, 319.5),
+    make_model("kannala-brandt", [-0.0131, 0.0018, -0.0009, 0.0001]),
+    (640, 640),
+)
+
+
+def test_fisheye_yaml_imports_exports_and_approximates(client: TestClient, camera: str) -> None:
+    """Fisheye YAML in and out exactly (cv2.FileStorage reads what is served, PyYAML the ROS
+    layout); JSON with ``approximate=true`` is the closest piecewise-theta lens, its stated
+    deviation calib.profiles.approximate's own figure."""
+    assert client.put(f"/cameras/{camera}/profile", content=to_opencv_yaml(WIDE)).status_code == 201
+    stored = Profile.from_json(client.get(f"/cameras/{camera}/profile").content)
+    assert stored.model.to_dict() == WIDE.model.to_dict() and stored.intrinsics == WIDE.intrinsics
+    text = client.get(f"/cameras/{camera}/profile", params={"format": "opencv-yaml"}).text
+    fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    assert fs.getNode("distortion_model").string() == "fisheye"
+    assert (
+        fs.getNode("distortion_coefficients").mat().ravel().tolist() == WIDE.model.vector.tolist()
+    )
+    fs.release()
+    ros = yaml.safe_load(
+        client.get(f"/cameras/{camera}/profile", params={"format": "ros-yaml"}).text
+    )
+    assert ros["distortion_model"] == "equidistant"
+    assert ros["distortion_coefficients"]["data"] == WIDE.model.vector.tolist()
+    r = client.get(f"/cameras/{camera}/profile", params={"approximate": "true"})
+    assert r.status_code == 200, r.text
+    expected = approximate_closed_form(WIDE)
+    closed = Profile.from_json(r.content)
+    assert closed.model.id == r.headers["x-approximation-model"] == "piecewise-theta"
+    np.testing.assert_allclose(closed.model.vector, expected.profile.model.vector)
+    assert float(r.headers["x-approximation-max-px"]) == pytest.approx(
+        expected.max_deviation_px, rel=1e-5
+    )
+    assert r.headers["etag"].endswith('-approx0.05"')
+    # the piecewise-theta lens itself: refused as YAML unless approximated (by kannala-brandt)
+    client.put(f"/cameras/{camera}/profile", content=closed.to_json())
+    assert_error(
+        client.get(f"/cameras/{camera}/profile", params={"format": "opencv-yaml"}),
+        422,
+        "invalid_input",
+        "piecewise-theta",
+        "approximate=true",
+    )
+    r = client.get(
+        f"/cameras/{camera}/profile", params={"format": "opencv-yaml", "approximate": "true"}
+    )
+    assert r.status_code == 200 and from_opencv_yaml(r.text).model.id == "kannala-brandt"
+
+
+def test_a_fisheye_yaml_with_the_wrong_count_is_422_naming_it(
+    client: TestClient, camera: str
+) -> None:
+    before = client.get(f"/cameras/{camera}/profile/versions").json()
+    doc = yaml.safe_load(to_ros_yaml(WIDE))
+    doc["distortion_coefficients"] = {"rows": 1, "cols": 5, "data": [0.01, 0.0, 0.0, 0.0, 0.0]}
+    assert_error(
+        client.put(f"/cameras/{camera}/profile", content=yaml.safe_dump(doc)),
+        422,
+        "invalid_input",
+        "4 distortion coefficients (k1, k2, k3, k4), got 5",
+    )
+    fs = cv2.FileStorage(".yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    fs.write("image_width", 640)
+    fs.write("image_height", 640)
+    fs.write("distortion_model", "fisheye")
+    fs.write("camera_matrix", WIDE.intrinsics.K)
+    fs.write("distortion_coefficients", np.array([[-0.01], [0.001], [0.0]]))
+    r = client.put(f"/cameras/{camera}/profile", content=fs.releaseAndGetString())
+    assert_error(r, 422, "invalid_input", "got 3")
+    assert client.get(f"/cameras/{camera}/profile/versions").json() == before

@@ -1,5 +1,6 @@
 """Profiles on the command line: JSON, OpenCV YAML and ROS YAML read wherever a profile is
-taken, ``undistort export``, and ``--approximate`` for lenses the YAML formats cannot express.
+taken, ``undistort export``, and ``--approximate`` for lenses the YAML formats cannot express
+(and for a kannala-brandt lens written as JSON: piecewise-theta, with a closed-form inverse).
 
 References: cv2.FileStorage reads the OpenCV file; the YAML profile gives the same
 remap tables as the JSON one (calib.maps.build_maps); an approximation's stated
@@ -15,10 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
+from calib import Intrinsics
 from calib.maps import build_maps
 from calib.models import make_model
 from calib.profiles import Profile, load_profile
-from calib.profiles.approximate import approximate_opencv
+from calib.profiles.approximate import approximate_closed_form, approximate_opencv
 from service.cli import main
 from tests.support import boards
 from tests.support.lenses import HD, HD_SIZE, sample_model
@@ -125,3 +127,66 @@ def test_the_commands_read_profiles_through_the_same_check(
     assert main(["export", str(bad), str(tmp_path / "out.yaml")]) == 2
     assert "skew" in capsys.readouterr().err
     assert not (tmp_path / "out.yaml").exists()
+
+
+# -- wide-angle lenses: OpenCV fisheye YAML, ROS equidistant, piecewise-theta <-> kannala-brandt --
+
+#: A wide lens (OpenCV's fisheye model, the corners about 110 degrees off axis).
+WIDE = Profile(
+    Intrinsics(250.0, 0.0, 250.0, 319.5, 319.5),
+    make_model("kannala-brandt", [-0.0131, 0.0018, -0.0009, 0.0001]),
+    (640, 640),
+)
+
+
+def test_fisheye_export_is_opencv_fisheye_and_comes_back_exactly(tmp_path: Path) -> None:
+    src, out, ros = tmp_path / "kb.json", tmp_path / "kb.yaml", tmp_path / "kb.ros.yaml"
+    WIDE.save(src)
+    assert main(["export", str(src), str(out)]) == 0
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)  # OpenCV reads the file
+    assert fs.getNode("fisheye_model").real() == 1
+    D = fs.getNode("distortion_coefficients").mat().ravel()
+    fs.release()
+    assert D.tolist() == WIDE.model.vector.tolist()
+    assert main(["export", str(out), str(ros)]) == 0
+    again = load_profile(ros)
+    assert again.model.to_dict() == WIDE.model.to_dict() and again.intrinsics == WIDE.intrinsics
+
+
+def test_a_fisheye_yaml_with_five_coefficients_is_exit_2_naming_the_count(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    fs = cv2.FileStorage(str(bad), cv2.FILE_STORAGE_WRITE)
+    for key in ("image_width", "image_height"):
+        fs.write(key, 640)
+    fs.write("fisheye_model", 1)
+    fs.write("camera_matrix", WIDE.intrinsics.K)
+    fs.write("distortion_coefficients", np.array([[-0.01, 0.001, 0.0, 0.0, 0.0]]))
+    fs.release()
+    assert main(["export", str(bad), str(tmp_path / "out.json")]) == 2
+    err = capsys.readouterr().err
+    assert "4 distortion coefficients (k1, k2, k3, k4), got 5" in err
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_approximate_gives_kannala_brandt_a_closed_form_inverse_and_back(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src, closed, yml = tmp_path / "kb.json", tmp_path / "pt.json", tmp_path / "pt.yaml"
+    WIDE.save(src)
+    assert main(["export", str(src), str(closed), "--approximate"]) == 0
+    err = capsys.readouterr().err
+    expected = approximate_closed_form(WIDE)
+    assert f"approximated by {expected.by}: largest deviation" in err
+    assert f"{expected.max_deviation_px:.3g} px" in err
+    written = load_profile(closed)
+    assert written.model.id == "piecewise-theta" and written.model.closed_form_inverse
+    np.testing.assert_allclose(written.model.vector, expected.profile.model.vector)
+    # piecewise-theta to fisheye YAML: refused naming --approximate, else kannala-brandt
+    assert main(["export", str(closed), str(yml)]) == 2
+    assert "--approximate" in capsys.readouterr().err and not yml.exists()
+    assert main(["export", str(closed), str(yml), "--approximate"]) == 0
+    err = capsys.readouterr().err
+    assert "approximated by OpenCV's fisheye (k1, k2, k3, k4): largest deviation" in err
+    assert load_profile(yml).model.id == "kannala-brandt"
