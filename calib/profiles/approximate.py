@@ -263,6 +263,9 @@ def _approximation(
             f"{max_deviation_px:g} px: refused; use the JSON profile or raise the limit"
         )
     quality = {**profile.quality, "approximated_from": model.id, "approximation_max_px": worst}
+    if "fit" in quality:  # the fit it names is the one approximated, not this lens
+        segments = fitted.options.get("segments")
+        quality["fit"] = fitted.id if segments is None else f"{fitted.id}-{segments}"
     approx = Profile(K, fitted, profile.image_size, quality)
     return Approximation(approx, worst, rms, len(raw), by)
 

@@ -16,12 +16,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.calibration.results import CalibrationResult, ModelComparison
-from calib.camera import Intrinsics
+from calib.camera import FloatArray, Intrinsics
 from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
-from calib.maps.region import corner_radius, distorted_corner_radius
+from calib.maps.region import corner_radius, distorted_corner_radius, image_corners
 from calib.models import LensModel
 from calib.profiles.profile import Profile
+from calib.projections import ANGULAR
+from calib.projections.angular import angles_of_rays
 from calib.simulate import VirtualCamera
 from calib.targets.views import View
 
@@ -56,6 +58,19 @@ class Context:
     r_points: float | None
     previous: Profile | None = None
     missing: list[tuple[str, str]] = field(default_factory=list)
+    #: For an angular (wide-angle) profile: the largest angle from the axis (radians) of
+    #: the image corners' rays, and of the calibration points' rays (None when unknown);
+    #: both None for a perspective profile, whose field the radii say.
+    theta_corner: float | None = None
+    theta_points: float | None = None
+    #: False when an image corner has no valid ray (the field ends inside the image;
+    #: ``theta_corner`` is then the valid angle).
+    corners_in_field: bool = True
+
+    @property
+    def angular(self) -> bool:
+        """True when the profile's lens distorts the angle from the axis (its field in theta)."""
+        return self.theta_corner is not None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -118,6 +133,8 @@ def make_context(
     r_points = primary.result.r_points if primary.result is not None else None
     if r_points is None and isinstance(profile.quality.get("r_points"), int | float):
         r_points = float(profile.quality["r_points"])
+    angular = profile.model.projection == ANGULAR
+    corner_angle, corners_in_field = _corner_angle(profile) if angular else (math.nan, True)
     return Context(
         profile=profile,
         fits=fits,
@@ -130,6 +147,9 @@ def make_context(
         r_corner=_corner_radius(profile.intrinsics, profile.model, profile.image_size),
         r_points=r_points,
         previous=previous,
+        theta_corner=corner_angle if angular else None,
+        corners_in_field=corners_in_field,
+        theta_points=_points_angle(profile, view_list, r_points) if angular else None,
     )
 
 
@@ -179,6 +199,43 @@ def _corner_radius(intr: Intrinsics, model: LensModel, size: tuple[int, int]) ->
     if math.isfinite(valid):
         return valid
     return distorted_corner_radius(intr, size)
+
+
+def ray_angles(K: Intrinsics, model: LensModel, pixels: FloatArray) -> FloatArray:
+    """The angle from the axis (radians) of the rays of raw pixels ``(..., 2)``; NaN if none."""
+    rays, ok = model.undistort_rays(K.normalized_from_pixels(pixels))
+    theta, _ = angles_of_rays(rays)
+    return np.where(ok, theta, np.nan)
+
+
+def _corner_angle(profile: Profile) -> tuple[float, bool]:
+    """The largest angle from the axis of the image corners' rays, and whether all have one.
+
+    The valid angle (and False) when a corner has no valid ray.
+    """
+    theta = ray_angles(profile.intrinsics, profile.model, image_corners(profile.image_size))
+    if np.isfinite(theta).all():
+        return float(theta.max()), True
+    return float(profile.model.valid_angle()), False
+
+
+def _points_angle(
+    profile: Profile, views: list[View] | None, r_points: float | None
+) -> float | None:
+    """The largest angle from the axis of the calibration points' rays, as the profile sees them.
+
+    From the views' corners when there are views, else the model's own ``theta2`` (the
+    points' largest angle, for a piecewise-theta fit), else the perspective ``r_points``.
+    """
+    if views:
+        uv = np.concatenate([v.image_points for v in views])
+        theta = ray_angles(profile.intrinsics, profile.model, uv)
+        if np.isfinite(theta).any():
+            return float(np.nanmax(theta))
+    theta2 = profile.model.options.get("theta2")
+    if isinstance(theta2, int | float):
+        return float(theta2)
+    return None if r_points is None else math.atan(r_points)
 
 
 def camera_of(

@@ -1,7 +1,8 @@
 """The report's pictures, drawn with matplotlib (Agg, object-oriented API, no pyplot state).
 
 :func:`draw_figures` draws, from a :class:`calib.report.context.Context`: f(r)
-against the reference (``radial``), straight lines (``lines``), residual vectors
+against the reference (``radial``; for a wide-angle profile h(theta), ``angular``),
+straight lines (``lines``), residual vectors
 and per-view statistics (``residual_vectors``, ``residual_stats``), their structure
 (``residual_structure``, :mod:`calib.report.structure_figure`), corner
 coverage (``coverage``) and one image before and after (``image``). A figure
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 from calib.camera import FloatArray, Intrinsics
 from calib.jsonsafe import finite_or_none
 from calib.maps.remap import undistort_image
-from calib.models import LensModel, RadialModel
+from calib.models import AngularModel, LensModel, RadialModel
 from calib.points import undistort_points
 from calib.report.axes import (
     DRAWING,
@@ -36,7 +37,7 @@ from calib.report.axes import (
     short_name,
     times_label,
 )
-from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict
+from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict, ray_angles
 from calib.report.document import Figure
 from calib.report.structure_figure import structure_figure
 from calib.report.trust_figures import diff_figure, uncertainty_figure
@@ -69,7 +70,8 @@ MAX_VIEW_PANELS = 16
 def draw_figures(ctx: Context) -> list[Figure]:
     """Every figure the context has the data for, in report order."""
     with DRAWING:
-        figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
+        first = _angular_figure(ctx) if ctx.angular else _radial_figure(ctx)
+        figures: list[Figure] = [first, _lines_figure(ctx)]
         for draw in (
             _residual_vectors_figure,
             _residual_stats_figure,
@@ -99,35 +101,124 @@ def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
     return np.where(r > 0, f, 1.0)
 
 
-def _radial_figure(ctx: Context) -> Figure:
+def angle_function(model: LensModel, theta: FloatArray) -> FloatArray:
+    """The h(theta) = r_d / theta of a model at angles ``theta`` (n,) from the axis (radians).
+
+    Its own for angular models; for any other the distorted radius of the ray at
+    ``theta`` (on the x axis) over ``theta``, NaN beyond the model's valid field
+    (a perspective lens has none at 90 degrees).
+    """
+    if isinstance(model, AngularModel):
+        return np.asarray(model.angle_function(theta), dtype=np.float64)
+    rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
+    xy_d, ok = model.distort_rays(rays)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = np.linalg.norm(xy_d, axis=-1) / theta
+    return np.where(theta > 0, np.where(ok, h, np.nan), 1.0)
+
+
+def _angular_figure(ctx: Context) -> Figure:
+    """Figure 1 of a wide-angle profile: h(theta) per model and the displacement in pixels."""
+    assert ctx.theta_corner is not None
+    fig, ax, dax, compare = _lens_panels(
+        ctx,
+        np.linspace(0.0, ctx.theta_corner, RADIAL_SAMPLES),
+        angle_function,
+        angular_markers(ctx),
+        ctx.theta_points,
+        "angle from the optical axis θ (degrees)",
+        shown=np.degrees,
+    )
+    deg = math.degrees(ctx.theta_corner)
+    ref_name, ref_K, _ = ctx.reference
+    ax.set_ylabel("h(θ) = r_d / θ")
+    ax.set_title("h(θ) per model")
+    ax.legend(fontsize=8, loc="lower left")
+    caption = (
+        f"h(θ) over [0, {deg:.1f}°], the angle from the optical axis of the farthest image "
+        "corner's ray: an angular lens images a ray θ off axis at the distorted radius "
+        "r_d = θ·h(θ) (h = 1: the equidistant projection). Grey: beyond the calibration's "
+        "largest angle, where the model extrapolates. "
+    )
+    if compare:
+        dax.set_ylabel(f"radial displacement minus {ref_name}'s (px)")
+        dax.set_title(f"difference from {ref_name}, in pixels (α·θ·Δh)")
+        caption += (
+            f"Right: each model's distorted radius minus that of {ref_name}, in pixels "
+            f"(α = {ref_K.alpha:.1f} px); a perspective model ends before 90°."
+        )
+    else:
+        dax.set_ylabel("departure from equidistant (px)")
+        dax.set_title("how far the lens departs from r_d = θ, in pixels (α·θ·(h − 1))")
+        caption += f"Right: that departure in pixels (α = {ref_K.alpha:.1f} px)."
+    return Figure("angular", "1. Angular distortion h(θ)", caption, png_bytes(fig))
+
+
+def angular_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
+    """``(theta, label, colour, line style)`` of the knots, theta2, data reach and valid angle."""
+    model = ctx.primary.model
+    out: list[tuple[float, str, str, str]] = []
+    knots = model.knots if isinstance(model, AngularModel) else np.empty(0)
+    for i, k in enumerate(knots, start=1):
+        out.append((float(k), f"θ{i}", "#555555", ":"))
+    theta2 = model.options.get("theta2")
+    if theta2 is not None:
+        n = len(knots) + 1
+        out.append((float(theta2), f"θ{n} = θ2" if n > 2 else "θ2", "#555555", "--"))
+    if ctx.theta_points is not None and (
+        theta2 is None or abs(ctx.theta_points - float(theta2)) > 1e-9
+    ):
+        out.append((ctx.theta_points, "largest data angle", "#555555", "--"))
+    valid = float(model.valid_angle())
+    if ctx.theta_corner is not None and (valid < ctx.theta_corner or not ctx.corners_in_field):
+        out.append((valid, "valid angle", "#B00020", "-"))
+    return out
+
+
+def _lens_panels(
+    ctx: Context,
+    x: FloatArray,
+    function: Any,
+    markers: list[tuple[float, str, str, str]],
+    reach: float | None,
+    xlabel: str,
+    shown: Any = None,
+) -> tuple[Any, Any, Any, bool]:
+    """The two panels of figure 1: each fit's ``function(model, x)`` and its displacement.
+
+    The displacement is ``alpha x`` times the difference from the reference's
+    function (from 1 with nothing to compare), in pixels. ``markers`` are vertical lines at values of ``x``, ``reach`` the data's extent
+    (shaded beyond); ``shown`` maps ``x`` to the axis unit (e.g. degrees).
+    """
     fig, (ax, dax) = new_figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
-    r = np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES)
-    ref_name, ref_K, ref_model = ctx.reference
-    # with nothing to compare, the right panel is the lens's own displacement (f_ref = 1)
+    _, ref_K, ref_model = ctx.reference
+    if shown is None:
+        shown = _same
+    axis = shown(x)
+    # with nothing to compare, the right panel is the lens's own displacement (ref = 1)
     compare = ctx.truth is not None or len(ctx.fits) > 1
-    f_ref = radial_function(ref_model, r) if compare else np.ones_like(r)
+    c_ref = function(ref_model, x) if compare else np.ones_like(x)
     if ctx.truth is not None:
-        ax.plot(r, f_ref, color="black", lw=2.4, alpha=0.35, label="truth")
+        ax.plot(axis, c_ref, color="black", lw=2.4, alpha=0.35, label="truth")
     for fit in ctx.fits:
-        f = radial_function(fit.model, r)
+        c = function(fit.model, x)
         primary = fit is ctx.primary
         style: dict[str, Any] = {"color": fit.colour, "lw": 1.8 if primary else 1.1}
         label = fit.name + (" (profile)" if primary and len(ctx.fits) > 1 else "")
-        ax.plot(r, f, label=label, **style)
-        dax.plot(r, ref_K.alpha * r * (f - f_ref), label=fit.name, **style)
-    markers = _radial_markers(ctx)
+        ax.plot(axis, c, label=label, **style)
+        dax.plot(axis, ref_K.alpha * x * (c - c_ref), label=fit.name, **style)
     for a in (ax, dax):
         for value, _, colour, ls in markers:
-            a.axvline(value, color=colour, ls=ls, lw=0.9)
-        if ctx.r_points is not None and ctx.r_points < ctx.r_corner:
-            a.axvspan(ctx.r_points, ctx.r_corner, color="#999999", alpha=0.12, lw=0)
-        a.set_xlim(0.0, ctx.r_corner)
-        a.set_xlabel("undistorted radius r (normalized)")
+            a.axvline(shown(value), color=colour, ls=ls, lw=0.9)
+        if reach is not None and reach < x[-1]:
+            a.axvspan(shown(reach), axis[-1], color="#999999", alpha=0.12, lw=0)
+        a.set_xlim(0.0, axis[-1])
+        a.set_xlabel(xlabel)
         a.grid(alpha=0.3)
     for value, text, colour, _ in markers:
         ax.annotate(
             text,
-            (value, 1.0),
+            (shown(value), 1.0),
             xycoords=("data", "axes fraction"),
             xytext=(2, -2),
             textcoords="offset points",
@@ -136,6 +227,23 @@ def _radial_figure(ctx: Context) -> Figure:
             color=colour,
             rotation=90,
         )
+    return fig, ax, dax, compare
+
+
+def _same(value: Any) -> Any:
+    return value
+
+
+def _radial_figure(ctx: Context) -> Figure:
+    fig, ax, dax, compare = _lens_panels(
+        ctx,
+        np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES),
+        radial_function,
+        _radial_markers(ctx),
+        ctx.r_points,
+        "undistorted radius r (normalized)",
+    )
+    ref_name, ref_K, _ = ctx.reference
     ax.set_ylabel("f(r) = r_d / r")
     ax.set_title("f(r) per model")
     ax.legend(fontsize=8, loc="lower left")
@@ -400,7 +508,10 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
         uv = np.concatenate([p for _, p, _, _ in per_view])
         r = np.concatenate([q for _, _, q, _ in per_view])
         rejected = np.concatenate([o for _, _, _, o in per_view])
-        dist_all = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
+        if ctx.angular:  # a wide-angle lens: against the ray's angle from the axis
+            dist_all = np.degrees(ray_angles(K, ctx.primary.model, uv))
+        else:
+            dist_all = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
         mag_all = np.linalg.norm(r, axis=1)
         if rejected.any():
             radial.scatter(
@@ -411,7 +522,8 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
                 color="#C00000",
                 label="rejected",
             )
-        dist, mag = dist_all[~rejected], mag_all[~rejected]
+        keep = ~rejected & np.isfinite(dist_all)
+        dist, mag = dist_all[keep], mag_all[keep]
         radial.scatter(dist, mag, s=3, alpha=0.5, color=colour)
         edges = np.linspace(0.0, float(dist.max()) * 1.0001, 11)
         idx = np.digitize(dist, edges) - 1
@@ -423,12 +535,18 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
                 rms_bins.append(math.sqrt(float(np.mean(mag[sel] ** 2))))
         radial.plot(centres, rms_bins, color="black", lw=1.5, marker="o", ms=3, label="RMS per bin")
         radial.legend(fontsize=8)
-        radial.set_xlabel("distance from the principal point (px)")
         radial.set_ylabel("|residual| (px)")
-        radial.set_title("residuals against radius")
         radial.grid(alpha=0.3)
+        if ctx.angular:
+            radial.set_xlabel("angle from the optical axis θ (degrees)")
+            radial.set_title("residuals against θ")
+            where = "the angle of the corner's ray from the optical axis"
+        else:
+            radial.set_xlabel("distance from the principal point (px)")
+            radial.set_title("residuals against radius")
+            where = "the distance from the principal point"
         caption += (
-            " Right: residual length against the distance from the principal point; a rising "
+            f" Right: residual length against {where}; a rising "
             "RMS curve means the model bends away from the lens towards the edge."
         )
     return Figure("residual_stats", "3b. Residual statistics", caption, png_bytes(fig))
@@ -464,7 +582,9 @@ def _coverage_figure(ctx: Context) -> Figure | None:
     ax.fill(hull[:, 0], hull[:, 1], fill=False, ec="black", lw=1.0, ls="--")
     K, model = ctx.primary.intrinsics, ctx.primary.model
     reach = ""
-    if ctx.r_points is not None:
+    if ctx.angular:
+        reach = _angular_coverage(ax, ctx)
+    elif ctx.r_points is not None:
         curve = _radius_curve(K, model, ctx.r_points)
         ax.plot(curve[:, 0], curve[:, 1], color="#555555", lw=1.4, label="farthest point's radius")
         reach = (
@@ -473,7 +593,7 @@ def _coverage_figure(ctx: Context) -> Figure | None:
             "extrapolates."
         )
     valid = float(model.valid_radius(ctx.r_corner))
-    if valid < ctx.r_corner:
+    if not ctx.angular and valid < ctx.r_corner:
         curve = _radius_curve(K, model, valid)
         ax.plot(curve[:, 0], curve[:, 1], color="#B00020", lw=1.4, label="valid radius")
         reach += " Red: the valid radius; beyond it the model is not usable."
@@ -489,6 +609,38 @@ def _coverage_figure(ctx: Context) -> Figure | None:
         "and their convex hull (dashed)." + reach
     )
     return Figure("coverage", "4. Corner coverage", caption, png_bytes(fig))
+
+
+def _angular_coverage(ax: Any, ctx: Context) -> str:
+    """The data's largest angle and the valid angle drawn on the coverage axes; their caption."""
+    K, model = ctx.primary.intrinsics, ctx.primary.model
+    reach = ""
+    if ctx.theta_points is not None and ctx.theta_corner:
+        curve = _angle_curve(K, model, ctx.theta_points)
+        ax.plot(curve[:, 0], curve[:, 1], color="#555555", lw=1.4, label="largest data angle")
+        reach = (
+            " Outside the solid grey curve (the rays of the calibration's largest angle from "
+            f"the axis, {math.degrees(ctx.theta_points):.1f}°, the corners being at "
+            f"{math.degrees(ctx.theta_corner):.1f}°) the model extrapolates."
+        )
+    valid = float(model.valid_angle())
+    if ctx.theta_corner is not None and (valid < ctx.theta_corner or not ctx.corners_in_field):
+        curve = _angle_curve(K, model, valid)
+        ax.plot(curve[:, 0], curve[:, 1], color="#B00020", lw=1.4, label="valid angle")
+        reach += (
+            f" Red: the valid angle, {math.degrees(valid):.1f}°; beyond it the model is not usable."
+        )
+    return reach
+
+
+def _angle_curve(K: Intrinsics, model: LensModel, theta: float, samples: int = 361) -> FloatArray:
+    """The pixels ``(samples, 2)`` of the rays at angle ``theta`` from the axis (a cone)."""
+    t = np.linspace(0.0, 2.0 * math.pi, samples)
+    inside = theta * (1.0 - 1e-12)  # a hair inside, so the valid angle itself is drawn
+    s = math.sin(inside)
+    rays = np.stack([s * np.cos(t), s * np.sin(t), np.full_like(t, math.cos(inside))], axis=1)
+    xy_d, _ = model.distort_rays(rays)
+    return K.pixels_from_normalized(xy_d)
 
 
 def _radius_curve(K: Intrinsics, model: LensModel, r: float, samples: int = 361) -> FloatArray:

@@ -43,19 +43,22 @@ def summary(ctx: Context) -> list[tuple[str, str]]:
                 f"{rms_all:.4f} px",
             )
         )
-    valid = float(p.model.valid_radius(ctx.r_corner))
-    rows.append(
-        (
-            "valid radius",
-            "to the image corners"
-            if valid >= ctx.r_corner
-            else f"{valid:.4g} (corners at {ctx.r_corner:.4g})",
-        )
-    )
-    if ctx.r_points is not None:
+    if ctx.angular:
+        rows.extend(_field_rows(ctx))
+    else:
+        valid = float(p.model.valid_radius(ctx.r_corner))
         rows.append(
-            ("data reach", f"{100 * ctx.r_points / ctx.r_corner:.0f}% of the corner radius")
+            (
+                "valid radius",
+                "to the image corners"
+                if valid >= ctx.r_corner
+                else f"{valid:.4g} (corners at {ctx.r_corner:.4g})",
+            )
         )
+        if ctx.r_points is not None:
+            rows.append(
+                ("data reach", f"{100 * ctx.r_points / ctx.r_corner:.0f}% of the corner radius")
+            )
     if res is not None:
         c = res.convergence
         rows.append(
@@ -63,6 +66,41 @@ def summary(ctx: Context) -> list[tuple[str, str]]:
                 "optimiser",
                 f"{'converged' if c.success else 'NOT converged'}: {stop_reason(c.status)} "
                 f"({c.nfev} evaluations, {c.seconds:.2f} s)",
+            )
+        )
+    return rows
+
+
+def _field_rows(ctx: Context) -> list[tuple[str, str]]:
+    """The projection and the field in degrees of an angular (wide-angle) profile."""
+    assert ctx.theta_corner is not None
+    corner = math.degrees(ctx.theta_corner)
+    valid = math.degrees(ctx.profile.model.valid_angle())
+    rows = [
+        (
+            "projection",
+            "angular: a ray θ from the optical axis is imaged at the distorted radius "
+            "r_d = θ·h(θ) (rays at 90° and beyond included)",
+        ),
+        (
+            "field",
+            f"the farthest image corner's ray is {corner:.1f}° from the axis"
+            if ctx.corners_in_field
+            else f"the image corners have no valid ray: the field ends at {valid:.1f}°",
+        ),
+        (
+            "valid angle",
+            f"{valid:.1f}°, beyond the image corners"
+            if ctx.corners_in_field and valid >= ctx.theta_corner
+            else f"{valid:.1f}°, inside the image",
+        ),
+    ]
+    if ctx.theta_points is not None:
+        rows.append(
+            (
+                "data reach",
+                f"{math.degrees(ctx.theta_points):.1f}° from the axis "
+                f"({100 * ctx.theta_points / ctx.theta_corner:.0f}% of the corners' angle)",
             )
         )
     return rows
@@ -116,7 +154,9 @@ def warnings(ctx: Context) -> list[str]:
     out = []
     model = ctx.primary.model
     valid = float(model.valid_radius(ctx.r_corner))
-    if valid < ctx.r_corner:
+    if ctx.angular:
+        out.extend(_field_warnings(ctx))
+    elif valid < ctx.r_corner:
         out.append(
             f"r·f(r) stops increasing at r = {valid:.4g}, inside the image (corner radius "
             f"{ctx.r_corner:.4g}): pixels beyond it have no valid undistortion."
@@ -129,7 +169,7 @@ def warnings(ctx: Context) -> list[str]:
         )
     if res is not None and not res.convergence.success:
         out.append(f"The optimiser did not converge: {stop_reason(res.convergence.status)}.")
-    if ctx.r_points is not None and ctx.r_points < 0.7 * ctx.r_corner:
+    if not ctx.angular and ctx.r_points is not None and ctx.r_points < 0.7 * ctx.r_corner:
         out.append(
             f"The calibration points reach only {100 * ctx.r_points / ctx.r_corner:.0f}% of the "
             "corner radius: the outer image is extrapolated. Add views with the board near the "
@@ -143,6 +183,27 @@ def warnings(ctx: Context) -> list[str]:
                 f"View {res.views[worst].name} has an RMS of {rms[worst]:.3g} px, over three "
                 "times the median: check its detection."
             )
+    return out
+
+
+def _field_warnings(ctx: Context) -> list[str]:
+    """The warnings of an angular profile's field: a valid angle inside it, little reach."""
+    assert ctx.theta_corner is not None
+    out = []
+    valid = float(ctx.primary.model.valid_angle())
+    corner = math.degrees(ctx.theta_corner)
+    if valid < ctx.theta_corner or not ctx.corners_in_field:
+        corners = f"corners at {corner:.1f}°" if ctx.corners_in_field else "before the corners"
+        out.append(
+            f"θ·h(θ) stops increasing at θ = {math.degrees(valid):.1f}°, inside the image "
+            f"({corners}): pixels beyond it have no valid ray."
+        )
+    if ctx.theta_points is not None and ctx.theta_points < 0.7 * ctx.theta_corner:
+        out.append(
+            f"The calibration points reach only {math.degrees(ctx.theta_points):.1f}° from the "
+            f"axis, the image corners {corner:.1f}°: the outer field is extrapolated. Add "
+            "views with the board near the corners."
+        )
     return out
 
 
@@ -219,6 +280,9 @@ def _std_table(ctx: Context) -> Table | None:
         r2 = fit.model.options.get("r2")
         if r2 is not None:
             dist.append(f"r2 {float(r2):.6g} (from the points)")
+        theta2 = fit.model.options.get("theta2")
+        if theta2 is not None:
+            dist.append(f"theta2 {math.degrees(float(theta2)):.2f}° (from the points)")
         cells = (
             Cell(fit.name, fit.colour),
             *(Cell(_with_std(intr[n], std.get(n))) for n in intrinsic_names),
