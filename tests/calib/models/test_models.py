@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import math
 import pkgutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,6 +48,22 @@ def test_registry_ids_match_classes() -> None:
         if isinstance(cls, type) and issubclass(cls, LensModel) and "id" in vars(cls)
     }
     assert {(cls.id, cls) for cls in defined} == set(MODELS.items())
+
+
+def test_the_conventions_table_lists_the_same_models() -> None:
+    """docs/conventions.md's model table: the ids of CONVENTIONS, and each default parameter list."""
+    page = (Path(__file__).parents[3] / "docs" / "conventions.md").read_text()
+    table = page.split("## Lens models", 1)[1].split("\n\n", 2)[2].split("\n\n", 1)[0]
+    rows = [line.split("|")[1:4] for line in table.splitlines()[2:]]
+    ids = [cells[0].strip().strip("`") for cells in rows]
+    assert ids == list(CONVENTIONS)
+    for model_id, (_, _, params) in zip(ids, rows, strict=True):
+        listed = [p.strip() for p in params.strip().strip("`").split(",")]
+        defaults = CONVENTIONS[model_id][1]
+        # "f1, d1, f2, …, fK": the K-segment models list their first names and the pattern
+        named = listed[: listed.index("…")] if "…" in listed else listed
+        assert named == list(defaults)[: len(named)], model_id
+        assert "…" in listed or named == list(defaults), model_id
 
 
 def corner_grid(model_id: str, n: int = 161) -> np.ndarray:
