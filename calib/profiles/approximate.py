@@ -176,8 +176,9 @@ def approximate_closed_form(
     for k in counts:
         template = make_model("piecewise-theta", None, theta2=theta2, segments=k)
         by = f"piecewise-theta-{k} (closed-form inverse)"
+        instead = f"keep the {model.id} profile (its iterative inverse)"
         try:
-            return _approximation(profile, template, rays, raw, max_deviation_px, by)
+            return _approximation(profile, template, rays, raw, max_deviation_px, by, instead)
         except InvalidInputError:
             if k == counts[-1]:
                 raise
@@ -237,8 +238,12 @@ def _approximation(
     raw: FloatArray,
     max_deviation_px: float,
     by: str,
+    instead: str = "use the JSON profile",
 ) -> Approximation:
-    """The least-squares fit of ``template``'s parameters in pixels, checked and stated."""
+    """The least-squares fit of ``template``'s parameters in pixels, checked and stated.
+
+    ``instead``: what the refusal advises doing instead.
+    """
     K, model = profile.intrinsics, profile.model
     x_d, dp = _design(template, rays)
     A2 = K.K[:2, :2]
@@ -252,7 +257,7 @@ def _approximation(
             f"the closest {by} lens to the {model.id!r} lens folds over inside the image "
             f"(it stops increasing {math.degrees(fitted.valid_angle()):.4g} degrees from the "
             f"axis, the image reaches {math.degrees(reach):.4g}): it cannot stand in for it; "
-            "use the JSON profile"
+            f"{instead}"
         )
     distance = _distance(K, fitted, rays, raw)
     worst, rms = float(distance.max()), float(np.sqrt(np.mean(distance**2)))
@@ -260,7 +265,7 @@ def _approximation(
         raise InvalidInputError(
             f"the closest {by} lens to the {model.id!r} lens deviates up to {worst:.3g} px "
             f"(RMS {rms:.3g} px) over the valid image area, more than the limit of "
-            f"{max_deviation_px:g} px: refused; use the JSON profile or raise the limit"
+            f"{max_deviation_px:g} px: refused; {instead} or raise the limit"
         )
     quality = {**profile.quality, "approximated_from": model.id, "approximation_max_px": worst}
     if "fit" in quality:  # the fit it names is the one approximated, not this lens

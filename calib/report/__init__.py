@@ -7,7 +7,10 @@ calibration image, the true camera of a simulation):
 1. ``radial``: f(r) of every fitted model over [0, the image corner's
    radius], the knots r1.. and r2, the data reach and the valid radius marked
    (the seed's Fig. 2), and how far each model's radial displacement is from
-   the reference (the truth, or the profile's model), in pixels;
+   the reference (the truth, or the profile's model), in pixels; for a wide-angle
+   (angular) profile ``angular`` instead: h(theta) = r_d / theta over [0, the
+   farthest corner's angle], its knots, theta2, the data's largest angle and the
+   valid angle marked (the residuals of 3b are then drawn against theta too);
 2. ``lines``: a grid of straight lines distorted by the reference lens and
    undistorted by each fit, the error magnified (the seed's Fig. 3);
 3. ``residual_vectors``: the residual vectors of every view over the image,
