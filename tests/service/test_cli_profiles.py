@@ -190,3 +190,14 @@ def test_approximate_gives_kannala_brandt_a_closed_form_inverse_and_back(
     err = capsys.readouterr().err
     assert "approximated by OpenCV's fisheye (k1, k2, k3, k4): largest deviation" in err
     assert load_profile(yml).model.id == "kannala-brandt"
+
+
+def test_the_report_of_a_fisheye_yaml_draws_h_of_theta(tmp_path: Path) -> None:
+    """``undistort report`` on OpenCV fisheye YAML: figure 1 is h(theta), the field in degrees."""
+    src, yml, page = tmp_path / "kb.json", tmp_path / "kb.yaml", tmp_path / "report.html"
+    WIDE.save(src)
+    assert main(["export", str(src), str(yml)]) == 0
+    assert main(["report", str(yml), "-o", str(page)]) == 0
+    html = page.read_text()
+    assert "1. Angular distortion h(θ)" in html and "Radial distortion f(r)" not in html
+    assert "from the axis" in html and "°" in html
