@@ -116,7 +116,7 @@ def _vector_kind(name: Any, source: str) -> str:
         return PLUMB_BOB
     raise InvalidInputError(
         f"{source}: distortion_model {shown(name)} is not supported; only "
-        f"{list(_PLUMB_BOB_NAMES[:1] + _FISHEYE_NAMES)} are"
+        f"{list(_PLUMB_BOB_NAMES + _FISHEYE_NAMES)} are"
     )
 
 

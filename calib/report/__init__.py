@@ -35,7 +35,7 @@ says what it would need. :meth:`Report.html` is one self-contained HTML page
 
 The package: :mod:`~calib.report.document` the report as data,
 :mod:`~calib.report.context` its checked inputs, :mod:`~calib.report.figures`
-the pictures (matplotlib, imported only when drawing), :mod:`~calib.report.text`
+the pictures (figure 1 in :mod:`~calib.report.lens_figure`) (matplotlib, imported only when drawing), :mod:`~calib.report.text`
 summary, warnings and tables, :mod:`~calib.report.html` the page (a Jinja2
 template with autoescaping, ``templates/report.html``).
 """
@@ -52,7 +52,8 @@ from calib.profiles.profile import Profile
 from calib.report import text
 from calib.report.context import make_context
 from calib.report.document import Cell, Figure, Report, Row, Table
-from calib.report.figures import draw_figures, radial_function
+from calib.report.figures import draw_figures
+from calib.report.lens_figure import radial_function
 from calib.simulate import VirtualCamera
 from calib.targets.views import View
 

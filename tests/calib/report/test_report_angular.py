@@ -24,7 +24,7 @@ from calib.models import AngularModel, make_model
 from calib.profiles import Profile
 from calib.report import Report, make_report
 from calib.report.context import make_context
-from calib.report.figures import angle_function, angular_markers
+from calib.report.lens_figure import angle_function, angular_markers
 from calib.simulate import VirtualCamera, chessboard_camera
 from calib.targets import View
 
