@@ -1,7 +1,8 @@
 """The report's pictures, drawn with matplotlib (Agg, object-oriented API, no pyplot state).
 
-:func:`draw_figures` draws, from a :class:`calib.report.context.Context`: f(r)
-against the reference (``radial``), straight lines (``lines``), residual vectors
+:func:`draw_figures` draws, from a :class:`calib.report.context.Context`: the lens
+(f(r), ``radial``, or h(theta) of a wide-angle profile, ``angular``:
+:mod:`calib.report.lens_figure`), straight lines (``lines``), residual vectors
 and per-view statistics (``residual_vectors``, ``residual_stats``), their structure
 (``residual_structure``, :mod:`calib.report.structure_figure`), corner
 coverage (``coverage``) and one image before and after (``image``). A figure
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 from calib.camera import FloatArray, Intrinsics
 from calib.jsonsafe import finite_or_none
 from calib.maps.remap import undistort_image
-from calib.models import LensModel, RadialModel
+from calib.models import LensModel
 from calib.points import undistort_points
 from calib.report.axes import (
     DRAWING,
@@ -36,8 +37,9 @@ from calib.report.axes import (
     short_name,
     times_label,
 )
-from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict
+from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict, ray_angles
 from calib.report.document import Figure
+from calib.report.lens_figure import lens_figure
 from calib.report.structure_figure import structure_figure
 from calib.report.trust_figures import diff_figure, uncertainty_figure
 from calib.simulate import straight_lines
@@ -45,10 +47,6 @@ from calib.targets.views import View
 
 if TYPE_CHECKING:
     pass
-
-
-#: Samples of f(r) between 0 and the corner radius.
-RADIAL_SAMPLES = 600
 
 
 #: The straight-lines grid: lines per direction and samples per line.
@@ -69,7 +67,7 @@ MAX_VIEW_PANELS = 16
 def draw_figures(ctx: Context) -> list[Figure]:
     """Every figure the context has the data for, in report order."""
     with DRAWING:
-        figures: list[Figure] = [_radial_figure(ctx), _lines_figure(ctx)]
+        figures: list[Figure] = [lens_figure(ctx), _lines_figure(ctx)]
         for draw in (
             _residual_vectors_figure,
             _residual_stats_figure,
@@ -83,99 +81,6 @@ def draw_figures(ctx: Context) -> list[Figure]:
             if fig is not None:
                 figures.append(fig)
     return figures
-
-
-def radial_function(model: LensModel, r: FloatArray) -> FloatArray:
-    """The f(r) of a model at radii ``r`` (n,).
-
-    Its radial part for radial models, otherwise ``|distort(r, 0)| / r`` on the
-    x axis.
-    """
-    if isinstance(model, RadialModel):
-        return np.asarray(model.radial_function(r), dtype=np.float64)
-    xy = np.stack([r, np.zeros_like(r)], axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        f = np.linalg.norm(model.distort(xy), axis=-1) / r
-    return np.where(r > 0, f, 1.0)
-
-
-def _radial_figure(ctx: Context) -> Figure:
-    fig, (ax, dax) = new_figure(4.6, ncols=2, width_ratios=(1.25, 1.0))
-    r = np.linspace(0.0, ctx.r_corner, RADIAL_SAMPLES)
-    ref_name, ref_K, ref_model = ctx.reference
-    # with nothing to compare, the right panel is the lens's own displacement (f_ref = 1)
-    compare = ctx.truth is not None or len(ctx.fits) > 1
-    f_ref = radial_function(ref_model, r) if compare else np.ones_like(r)
-    if ctx.truth is not None:
-        ax.plot(r, f_ref, color="black", lw=2.4, alpha=0.35, label="truth")
-    for fit in ctx.fits:
-        f = radial_function(fit.model, r)
-        primary = fit is ctx.primary
-        style: dict[str, Any] = {"color": fit.colour, "lw": 1.8 if primary else 1.1}
-        label = fit.name + (" (profile)" if primary and len(ctx.fits) > 1 else "")
-        ax.plot(r, f, label=label, **style)
-        dax.plot(r, ref_K.alpha * r * (f - f_ref), label=fit.name, **style)
-    markers = _radial_markers(ctx)
-    for a in (ax, dax):
-        for value, _, colour, ls in markers:
-            a.axvline(value, color=colour, ls=ls, lw=0.9)
-        if ctx.r_points is not None and ctx.r_points < ctx.r_corner:
-            a.axvspan(ctx.r_points, ctx.r_corner, color="#999999", alpha=0.12, lw=0)
-        a.set_xlim(0.0, ctx.r_corner)
-        a.set_xlabel("undistorted radius r (normalized)")
-        a.grid(alpha=0.3)
-    for value, text, colour, _ in markers:
-        ax.annotate(
-            text,
-            (value, 1.0),
-            xycoords=("data", "axes fraction"),
-            xytext=(2, -2),
-            textcoords="offset points",
-            va="top",
-            fontsize=8,
-            color=colour,
-            rotation=90,
-        )
-    ax.set_ylabel("f(r) = r_d / r")
-    ax.set_title("f(r) per model")
-    ax.legend(fontsize=8, loc="lower left")
-    caption = (
-        f"f(r) over [0, {ctx.r_corner:.4g}], the undistorted radius of the farthest image corner. "
-        "Grey: beyond the farthest calibration point, where the model extrapolates. "
-    )
-    if compare:
-        dax.set_ylabel(f"radial displacement minus {ref_name}'s (px)")
-        dax.set_title(f"difference from {ref_name}, in pixels (α·r·Δf)")
-        caption += (
-            f"Right: each model's radial displacement minus that of {ref_name}, in pixels "
-            f"(α = {ref_K.alpha:.1f} px)."
-        )
-    else:
-        dax.set_ylabel("radial displacement (px)")
-        dax.set_title("how far the lens moves a point, in pixels (α·r·(f − 1))")
-        caption += (
-            f"Right: the distortion in pixels (α = {ref_K.alpha:.1f} px); negative is barrel."
-        )
-    return Figure("radial", "1. Radial distortion f(r)", caption, png_bytes(fig))
-
-
-def _radial_markers(ctx: Context) -> list[tuple[float, str, str, str]]:
-    """``(r, label, colour, line style)`` of the profile's knots, r2, data reach, valid radius."""
-    model = ctx.primary.model
-    out: list[tuple[float, str, str, str]] = []
-    if isinstance(model, RadialModel):
-        for i, k in enumerate(model.knots, start=1):
-            out.append((float(k), f"r{i}", "#555555", ":"))
-    r2 = model.options.get("r2")
-    if r2 is not None:
-        n = len(model.knots) + 1 if isinstance(model, RadialModel) else 2
-        out.append((float(r2), "r2" if n == 2 else f"r{n} = r2", "#555555", "--"))
-    if ctx.r_points is not None and (r2 is None or abs(ctx.r_points - float(r2)) > 1e-9):
-        out.append((ctx.r_points, "farthest point", "#555555", "--"))
-    valid = float(model.valid_radius(ctx.r_corner))
-    if valid < ctx.r_corner:
-        out.append((valid, "valid radius", "#B00020", "-"))
-    return out
 
 
 def _grid_lines(size: tuple[int, int]) -> FloatArray:
@@ -400,7 +305,10 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
         uv = np.concatenate([p for _, p, _, _ in per_view])
         r = np.concatenate([q for _, _, q, _ in per_view])
         rejected = np.concatenate([o for _, _, _, o in per_view])
-        dist_all = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
+        if ctx.angular:  # a wide-angle lens: against the ray's angle from the axis
+            dist_all = np.degrees(ray_angles(K, ctx.primary.model, uv))
+        else:
+            dist_all = np.hypot(uv[:, 0] - K.u0, uv[:, 1] - K.v0)
         mag_all = np.linalg.norm(r, axis=1)
         if rejected.any():
             radial.scatter(
@@ -411,7 +319,8 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
                 color="#C00000",
                 label="rejected",
             )
-        dist, mag = dist_all[~rejected], mag_all[~rejected]
+        keep = ~rejected & np.isfinite(dist_all)
+        dist, mag = dist_all[keep], mag_all[keep]
         radial.scatter(dist, mag, s=3, alpha=0.5, color=colour)
         edges = np.linspace(0.0, float(dist.max()) * 1.0001, 11)
         idx = np.digitize(dist, edges) - 1
@@ -423,12 +332,18 @@ def _residual_stats_figure(ctx: Context) -> Figure | None:
                 rms_bins.append(math.sqrt(float(np.mean(mag[sel] ** 2))))
         radial.plot(centres, rms_bins, color="black", lw=1.5, marker="o", ms=3, label="RMS per bin")
         radial.legend(fontsize=8)
-        radial.set_xlabel("distance from the principal point (px)")
         radial.set_ylabel("|residual| (px)")
-        radial.set_title("residuals against radius")
         radial.grid(alpha=0.3)
+        if ctx.angular:
+            radial.set_xlabel("angle from the optical axis θ (degrees)")
+            radial.set_title("residuals against θ")
+            where = "the angle of the corner's ray from the optical axis"
+        else:
+            radial.set_xlabel("distance from the principal point (px)")
+            radial.set_title("residuals against radius")
+            where = "the distance from the principal point"
         caption += (
-            " Right: residual length against the distance from the principal point; a rising "
+            f" Right: residual length against {where}; a rising "
             "RMS curve means the model bends away from the lens towards the edge."
         )
     return Figure("residual_stats", "3b. Residual statistics", caption, png_bytes(fig))
@@ -464,7 +379,9 @@ def _coverage_figure(ctx: Context) -> Figure | None:
     ax.fill(hull[:, 0], hull[:, 1], fill=False, ec="black", lw=1.0, ls="--")
     K, model = ctx.primary.intrinsics, ctx.primary.model
     reach = ""
-    if ctx.r_points is not None:
+    if ctx.angular:
+        reach = _angular_coverage(ax, ctx)
+    elif ctx.r_points is not None:
         curve = _radius_curve(K, model, ctx.r_points)
         ax.plot(curve[:, 0], curve[:, 1], color="#555555", lw=1.4, label="farthest point's radius")
         reach = (
@@ -473,7 +390,7 @@ def _coverage_figure(ctx: Context) -> Figure | None:
             "extrapolates."
         )
     valid = float(model.valid_radius(ctx.r_corner))
-    if valid < ctx.r_corner:
+    if not ctx.angular and valid < ctx.r_corner:
         curve = _radius_curve(K, model, valid)
         ax.plot(curve[:, 0], curve[:, 1], color="#B00020", lw=1.4, label="valid radius")
         reach += " Red: the valid radius; beyond it the model is not usable."
@@ -489,6 +406,38 @@ def _coverage_figure(ctx: Context) -> Figure | None:
         "and their convex hull (dashed)." + reach
     )
     return Figure("coverage", "4. Corner coverage", caption, png_bytes(fig))
+
+
+def _angular_coverage(ax: Any, ctx: Context) -> str:
+    """The data's largest angle and the valid angle drawn on the coverage axes; their caption."""
+    K, model = ctx.primary.intrinsics, ctx.primary.model
+    reach = ""
+    if ctx.theta_points is not None and ctx.theta_corner:
+        curve = _angle_curve(K, model, ctx.theta_points)
+        ax.plot(curve[:, 0], curve[:, 1], color="#555555", lw=1.4, label="largest data angle")
+        reach = (
+            " Outside the solid grey curve (the rays of the calibration's largest angle from "
+            f"the axis, {math.degrees(ctx.theta_points):.1f}°, the corners being at "
+            f"{math.degrees(ctx.theta_corner):.1f}°) the model extrapolates."
+        )
+    valid = float(model.valid_angle())
+    if ctx.theta_corner is not None and (valid < ctx.theta_corner or not ctx.corners_in_field):
+        curve = _angle_curve(K, model, valid)
+        ax.plot(curve[:, 0], curve[:, 1], color="#B00020", lw=1.4, label="valid angle")
+        reach += (
+            f" Red: the valid angle, {math.degrees(valid):.1f}°; beyond it the model is not usable."
+        )
+    return reach
+
+
+def _angle_curve(K: Intrinsics, model: LensModel, theta: float, samples: int = 361) -> FloatArray:
+    """The pixels ``(samples, 2)`` of the rays at angle ``theta`` from the axis (a cone)."""
+    t = np.linspace(0.0, 2.0 * math.pi, samples)
+    inside = theta * (1.0 - 1e-12)  # a hair inside, so the valid angle itself is drawn
+    s = math.sin(inside)
+    rays = np.stack([s * np.cos(t), s * np.sin(t), np.full_like(t, math.cos(inside))], axis=1)
+    xy_d, _ = model.distort_rays(rays)
+    return K.pixels_from_normalized(xy_d)
 
 
 def _radius_curve(K: Intrinsics, model: LensModel, r: float, samples: int = 361) -> FloatArray:
