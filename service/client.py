@@ -22,6 +22,7 @@ turns that off); a 401, 403 or 404 is always raised.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -349,6 +350,119 @@ class UndistortClient:
         )
         return r.content
 
+    # -- measurement planes -------------------------------------------------------------------
+    def create_plane(
+        self,
+        camera_id: str,
+        name: str,
+        image: str | os.PathLike[str] | tuple[str, bytes] | None = None,
+        pattern: str | None = None,
+        square_size: float | None = None,
+        *,
+        points: str | os.PathLike[str] | tuple[str, bytes] | None = None,
+        thickness: float = 0.0,
+        max_rms_px: float | None = None,
+        target: str = "chessboard",
+        marker_size: float | None = None,
+        dictionary: str | None = None,
+        legacy: bool = False,
+    ) -> dict[str, Any]:
+        """Estimate the plane ``name`` from one view of a target lying on it (an ``image``
+        with its target, or a one-view ``points`` file), with ``thickness`` (mm) from the
+        target's face to the plane; creates it or replaces the plane of that name.
+
+        Raises:
+            UndistortError: 422 when the view gives no pose (the detail names the reason).
+        """
+        form: dict[str, str] = {"name": name, "thickness": str(thickness)}
+        if points is not None:
+            files = _files("points", [points])
+        else:
+            if image is None or pattern is None or square_size is None:
+                raise ValueError("give an image with pattern and square_size, or points")
+            files = _files("image", [image])
+            form.update(_target_form(target, pattern, square_size, marker_size, dictionary, legacy))
+        if max_rms_px is not None:
+            form["max_rms_px"] = str(max_rms_px)
+        return dict(self._json("POST", f"/cameras/{camera_id}/planes", files=files, data=form))
+
+    def planes(self, camera_id: str) -> list[dict[str, Any]]:
+        return list(self._json("GET", f"/cameras/{camera_id}/planes"))
+
+    def plane(self, camera_id: str, name: str) -> dict[str, Any]:
+        """One plane: pose, RMS, uncertainty, profile version and history."""
+        return dict(self._json("GET", f"/cameras/{camera_id}/planes/{name}"))
+
+    def delete_plane(self, camera_id: str, name: str) -> None:
+        self._request("DELETE", f"/cameras/{camera_id}/planes/{name}")
+
+    def plane_maps(
+        self,
+        camera_id: str,
+        name: str,
+        mm_per_pixel: float,
+        region: tuple[float, float, float, float],
+        map_type: str = "float32",
+    ) -> tuple[NDArray[Any], NDArray[Any]]:
+        """``(map1, map2)`` for ``cv2.remap``: output pixel ``(c, r)`` shows plane point
+        ``(X0 + c s, Y0 + r s)`` mm of ``region`` ``(X0, Y0, X1, Y1)`` at ``mm_per_pixel`` s."""
+        r = self._request(
+            "GET",
+            f"/cameras/{camera_id}/planes/{name}/maps",
+            params=_plane_params(mm_per_pixel, region, map_type=map_type),
+        )
+        with np.load(io.BytesIO(r.content)) as npz:
+            return npz["map1"], npz["map2"]
+
+    def plane_points(
+        self,
+        camera_id: str,
+        name: str,
+        points: ArrayLike,
+        direction: str = "undistort",
+        sigma: bool = True,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.bool_]]:
+        """Raw pixels to plane points in mm (``direction`` distort: mm to raw pixels):
+        ``(points, sigma, valid)``, NaN where not valid; ``sigma`` (1 sigma per
+        coordinate) is None when not asked for."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        body = self._json(
+            "POST",
+            f"/cameras/{camera_id}/planes/{name}/points",
+            json={"points": pts.tolist(), "direction": direction, "sigma": sigma},
+        )
+
+        def array(rows: list[list[float | None]]) -> NDArray[np.float64]:
+            out = [[np.nan, np.nan] if p[0] is None else p for p in rows]
+            return np.array(out, dtype=np.float64).reshape(-1, 2)
+
+        s = None if body["sigma"] is None else array(body["sigma"])
+        return array(body["points"]), s, np.asarray(body["valid"], dtype=bool)
+
+    def plane_image(
+        self,
+        camera_id: str,
+        name: str,
+        image: bytes,
+        mm_per_pixel: float,
+        region: tuple[float, float, float, float],
+        content_type: str = "image/png",
+        interpolation: str = "linear",
+        format: str | None = None,
+    ) -> bytes:
+        """A raw image corrected onto ``region`` of the plane at ``mm_per_pixel``, encoded."""
+        params = _plane_params(mm_per_pixel, region, interpolation=interpolation)
+        if format is not None:
+            params["format"] = format
+        r = self._request(
+            "POST",
+            f"/cameras/{camera_id}/planes/{name}/image",
+            content=image,
+            params=params,
+            headers={"Content-Type": content_type},
+        )
+        return r.content
+
     # -- calibration ------------------------------------------------------------------------
     def calibrate(
         self,
@@ -522,6 +636,17 @@ def _target_form(
     if legacy:
         form["legacy"] = "true"
     return form
+
+
+def _plane_params(
+    mm_per_pixel: float, region: tuple[float, float, float, float], **extra: str
+) -> dict[str, Any]:
+    """The query of a plane's maps and image: the scale and ``X0,Y0,X1,Y1``."""
+    return {
+        "mm_per_pixel": mm_per_pixel,
+        "region": ",".join(repr(float(v)) for v in region),
+        **extra,
+    }
 
 
 def _tuple(entry: maps_format.MapsFile) -> Maps:

@@ -178,6 +178,31 @@ class DetectionRow(Base):
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
 
 
+class PlaneRow(Base):
+    """A measurement plane of a camera, named, with the profile version it was estimated with.
+
+    ``document`` is :meth:`calib.planes.Plane.to_dict` (the pose and the view it was
+    estimated from, so it can be estimated again); ``options`` how it was estimated
+    (thickness, RMS threshold, target); ``history`` its re-estimations, oldest first;
+    ``failure`` why the last one gave no pose (the pose is then of ``profile_version``,
+    no longer the active one), else None.
+    """
+
+    __tablename__ = "planes"
+    camera_id: Mapped[str] = mapped_column(
+        String(64), ForeignKey("cameras.id", ondelete="CASCADE"), primary_key=True
+    )
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    document: Mapped[dict[str, Any]] = mapped_column(JSON)
+    sha256: Mapped[str] = mapped_column(String(64))
+    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    profile_version: Mapped[int] = mapped_column(Integer)
+    history: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    failure: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+
+
 def _journal_in_wal(cur: Any) -> None:
     """Switch a SQLite file to WAL unless it is already.
 

@@ -28,6 +28,7 @@ from service.api import (
     health,
     images,
     maps,
+    planes,
     points,
     profiles,
     report,
@@ -42,7 +43,7 @@ from service.metrics import Metrics
 from service.middleware import BodyRules, Gate, HttpSemantics, RecordMetrics
 from service.records import REJECTED, SUCCEEDED, VERIFICATION
 from service.routing import flat_routes
-from service.schemas import DistortPointsRequest, ErrorBody, PointsRequest
+from service.schemas import DistortPointsRequest, ErrorBody, PlanePointsRequest, PointsRequest
 from service.settings import Settings
 from service.startup import open_store
 from service.store import Store
@@ -134,6 +135,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         maps,
         images,
         points,
+        planes,
         report,
         pages,
         login,
@@ -240,7 +242,11 @@ def install_openapi(app: FastAPI, guard_docs: bool = True) -> None:
         schemas.pop("HTTPValidationError", None)
         schemas.pop("ValidationError", None)
         schemas["ErrorBody"] = ErrorBody.model_json_schema()
-        for body in (PointsRequest, DistortPointsRequest):  # parsed in a thread, not by FastAPI
+        for body in (
+            PointsRequest,
+            DistortPointsRequest,
+            PlanePointsRequest,
+        ):  # parsed in a thread, not by FastAPI
             schemas[body.__name__] = body.model_json_schema()
         app.openapi_schema = doc
         return doc

@@ -3,7 +3,9 @@
 Maps are cached in memory (LRU, bounded in bytes) as the arrays and their
 serialised ``.npz`` body, under a key of the profile's content hash and the
 map parameters; the ETag is made of the same things, so every server process
-on one database gives the same maps the same ETag.
+on one database gives the same maps the same ETag. A measurement plane's metric
+maps (:meth:`MapsService.plane_maps`) share the cache, keyed by the plane's
+content hash too.
 """
 
 from __future__ import annotations
@@ -12,19 +14,21 @@ import hashlib
 import io
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from calib.cache import BoundedLRU
 from calib.camera import Intrinsics
+from calib.errors import InputTooLargeError
 from calib.maps import Direction, RemapTables, build_maps, optimal_new_camera
+from calib.planes import Plane, metric_maps, metric_size
 from calib.profiles import Profile
 from calib.profiles.plausible import stored_profile
 from service import maps_format
 from service.budget import ByteBudget
-from service.errors import UnprocessableError
-from service.records import ProfileVersion
+from service.errors import TooLargeError, UnprocessableError
+from service.records import ProfileVersion, StoredPlane
 from service.store import Store
 
 #: The map layouts the service serves.
@@ -74,8 +78,9 @@ class CachedMaps:
         return len(self.npz) + sum(a.nbytes for a in arrays if a is not None)
 
 
-def npz_bytes(tables: RemapTables) -> bytes:
-    """The body of ``GET maps``: ``map1``, ``map2``, ``camera_matrix``, ``roi`` (uncompressed)."""
+def npz_bytes(tables: RemapTables, **extra: Any) -> bytes:
+    """The body of ``GET maps``: ``map1``, ``map2``, ``camera_matrix``, ``roi`` (uncompressed),
+    and the ``extra`` arrays."""
     buf = io.BytesIO()
     map2 = tables.map2 if tables.map2 is not None else np.zeros((0,), np.float32)
     np.savez(
@@ -84,8 +89,60 @@ def npz_bytes(tables: RemapTables) -> bytes:
         map2=map2,
         camera_matrix=np.asarray(tables.camera_matrix, dtype=np.float64),
         roi=np.asarray(tables.roi, dtype=np.int64),
+        **extra,
     )
     return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class PlaneMapsRequest:
+    """The parameters of a plane's metric maps: output pixel ``(c, r)`` shows plane point
+    ``(X0 + c s, Y0 + r s)`` (mm) for ``mm_per_pixel`` s and ``region`` (X0, Y0, X1, Y1)."""
+
+    mm_per_pixel: float
+    region: tuple[float, float, float, float]
+    map_type: ServedMapType
+
+    def checked_size(self, max_pixels: int) -> tuple[int, int]:
+        """``(width, height)``: round((X1 - X0) / s) by round((Y1 - Y0) / s)
+        (:func:`calib.planes.metric_size`).
+
+        Raises:
+            TooLargeError: over ``max_pixels`` (``UNDISTORT_MAX_MAP_PIXELS``) or
+                :data:`calib.maps.MAX_SIDE` a side, naming the setting.
+            InvalidParameterError: a region under one pixel.
+        """
+        try:
+            return metric_size(self.mm_per_pixel, self.region, max_pixels)
+        except InputTooLargeError as exc:
+            raise TooLargeError(f"{exc} (UNDISTORT_MAX_MAP_PIXELS)") from exc
+
+    def token(self) -> str:
+        region = ",".join(repr(float(v)) for v in self.region)
+        return f"plane;s={float(self.mm_per_pixel)!r};r={region};{self.map_type}"
+
+
+@dataclass(frozen=True)
+class CachedPlaneMaps:
+    etag: str
+    version: int
+    tables: RemapTables
+    npz: bytes
+
+    @property
+    def nbytes(self) -> int:
+        arrays = [self.tables.map1, self.tables.map2]
+        return len(self.npz) + sum(a.nbytes for a in arrays if a is not None)
+
+
+def plane_npz_bytes(tables: RemapTables, request: PlaneMapsRequest) -> bytes:
+    """The body of ``GET planes/{name}/maps``: those of ``GET maps`` (``camera_matrix`` the
+    output's pixel-to-plane matrix, mm), with ``mm_per_pixel`` and ``region``."""
+    return npz_bytes(
+        tables,
+        mm_per_pixel=np.float64(request.mm_per_pixel),
+        region=np.asarray(request.region, dtype=np.float64),
+    )
 
 
 #: What a map build holds while it runs, per pixel: the tables and the .npz body, with
@@ -108,7 +165,9 @@ class MapsService:
         self.store = store
         self.max_map_pixels = max_map_pixels
         self.budget = budget or ByteBudget(2**62, 0, 0.0)
-        self.cache: BoundedLRU[CachedMaps] = BoundedLRU(cache_bytes, lambda m: m.nbytes)
+        self.cache: BoundedLRU[CachedMaps | CachedPlaneMaps] = BoundedLRU(
+            cache_bytes, lambda m: m.nbytes
+        )
         #: Parsed profiles by content, and new camera matrices by (content, size, alpha).
         #: Each parsed profile with the warnings of what in it fails the import's checks.
         self._profiles: BoundedLRU[tuple[Profile, tuple[str, ...]]] = BoundedLRU(PROFILES_KEPT)
@@ -197,7 +256,50 @@ class MapsService:
                 self.etag(record, request, "bin"),
             )  # fmt: skip
 
-        return self.cache.get_or_build(key, build)
+        found, hit = self.cache.get_or_build(key, build)
+        assert isinstance(found, CachedMaps)  # the keys of plane maps are of another shape
+        return found, hit
+
+    def plane_etag(
+        self, record: ProfileVersion, plane: StoredPlane, request: PlaneMapsRequest
+    ) -> str:
+        """The ETag of a plane's metric maps: the profile's, the plane's and the request's."""
+        text = f"{record.sha256};{plane.sha256};{request.token()}"
+        return f'"v{record.version}-p-{hashlib.sha256(text.encode()).hexdigest()[:24]}"'
+
+    def plane_maps(
+        self,
+        record: ProfileVersion,
+        profile: Profile,
+        plane: StoredPlane,
+        request: PlaneMapsRequest,
+    ) -> tuple[CachedPlaneMaps, bool]:
+        """The metric maps of ``plane`` for ``request`` and whether they came from the cache.
+
+        Raises:
+            TooLargeError: a map over ``max_map_pixels`` (or a side over what
+                ``cv2.remap`` takes), naming the setting, before anything is built.
+        """
+        width, height = request.checked_size(self.max_map_pixels)
+        pixels = width * height
+        key = (record.sha256, plane.sha256, request.token())
+
+        def build() -> CachedPlaneMaps:
+            with self.budget.reserve(
+                pixels * MAP_BUILD_BYTES_PER_PIXEL, f"plane map {width}x{height}"
+            ):
+                tables = metric_maps(
+                    profile, Plane.from_dict(plane.document), request.mm_per_pixel,
+                    request.region, request.map_type, valid=False, max_pixels=pixels,
+                )  # fmt: skip
+                return CachedPlaneMaps(
+                    self.plane_etag(record, plane, request), record.version, tables,
+                    plane_npz_bytes(tables, request),
+                )  # fmt: skip
+
+        found, hit = self.cache.get_or_build(key, build)
+        assert isinstance(found, CachedPlaneMaps)
+        return found, hit
 
     def stats(self) -> tuple[int, int, int, int]:
         c = self.cache

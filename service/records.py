@@ -158,3 +158,27 @@ class Job:
     inputs: list[StoredInput] = field(default_factory=list)
     detections: dict[str, dict[str, Any]] = field(default_factory=dict)
     kind: JobKind = CALIBRATION
+
+
+@dataclass(frozen=True)
+class StoredPlane:
+    """A measurement plane of a camera as stored.
+
+    ``document`` is :meth:`calib.planes.Plane.to_dict`; ``options`` how it was
+    estimated (:class:`service.planes.PlaneOptions`); ``history`` its
+    re-estimations under other profile versions, oldest first (each has
+    ``version``, ``from_version``, ``at`` and either ``change`` or ``error``);
+    ``failure`` why the last re-estimation gave no pose (the pose kept is of
+    ``profile_version``), else None.
+    """
+
+    camera_id: str
+    name: str
+    document: dict[str, Any]
+    sha256: str
+    options: dict[str, Any]
+    profile_version: int
+    history: list[dict[str, Any]]
+    failure: str | None
+    created_at: dt.datetime
+    updated_at: dt.datetime

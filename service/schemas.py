@@ -324,3 +324,101 @@ class VerificationJobPublic(BaseModel):
     verification: VerificationPublic | None = Field(
         None, description="the check once stored: the body of a synchronous POST /verify"
     )
+
+
+#: Where plane points go: raw pixels to plane millimetres, or back.
+PlaneDirection = Literal["undistort", "distort"]
+
+
+class PlaneChange(BaseModel):
+    """One re-estimation of a plane under another profile version."""
+
+    version: int = Field(description="the profile version it was estimated under")
+    from_version: int = Field(description="the version the plane was of before")
+    at: dt.datetime
+    change: dict[str, Any] | None = Field(
+        None,
+        description="how far the plane moved, mm at its corners (calib.planes.plane_change); "
+        "null when the view gave no pose",
+    )
+    rms_px: float | None = Field(None, description="the view's RMS under the new version, px")
+    error: str | None = Field(
+        None, description="why the view gave no pose under that version (the pose was kept)"
+    )
+    reason: str | None = Field(None, description="that error's reason name (too_few_points, ...)")
+
+
+class PlaneSummary(BaseModel):
+    """A measurement plane in a list."""
+
+    camera_id: str
+    name: str
+    profile_version: int = Field(description="the profile version the pose was estimated with")
+    current: bool = Field(
+        description="the pose is of the camera's active version (false: its last "
+        "re-estimation gave no pose, see failure)"
+    )
+    failure: str | None = Field(
+        description="why the view gave no pose under the active version; the pose kept is "
+        "of profile_version"
+    )
+    thickness: float = Field(description="mm the plane lies below the target's face")
+    rms_px: float = Field(description="RMS of the view's points under the pose, px")
+    n_points: int
+    ambiguity: str | None = Field(
+        description="why the target's orientation may be ambiguous (a symmetric board), or null"
+    )
+    region: list[float] = Field(
+        description="[X0, Y0, X1, Y1], mm: the rectangle of the plane its target covered"
+    )
+    created_at: dt.datetime
+    updated_at: dt.datetime
+
+
+class PlanePublic(PlaneSummary):
+    """A measurement plane: its pose (camera-from-plane, mm), uncertainty and history."""
+
+    rvec: list[float] = Field(description="Rodrigues rotation, camera-from-plane")
+    tvec: list[float] = Field(description="translation, camera-from-plane, mm")
+    covariance: list[list[float]] = Field(
+        description="6x6 covariance of (rvec, tvec) (rad, mm), from the view's residuals"
+    )
+    image_size: list[int] = Field(description="[width, height] of the view")
+    mm_per_pixel: float | None = Field(
+        description="mm of the plane per raw pixel at the image centre (null: its ray misses)"
+    )
+    input_kind: InputKind
+    target: dict[str, Any] | None = Field(description="the target found in the image, if any")
+    max_rms_px: float | None = Field(description="the RMS threshold asked for (null: default)")
+    history: list[PlaneChange] = Field(description="re-estimations, oldest first")
+
+
+class PlanePointsRequest(BaseModel):
+    model_config = STRICT
+    points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
+    direction: PlaneDirection = Field(
+        "undistort",
+        description="undistort: raw pixels (u, v) to plane points (X, Y) in mm; distort: "
+        "plane points in mm to raw pixels",
+    )
+    sigma: bool = Field(
+        True,
+        description="give each point's 1 sigma uncertainty (needs a profile with a covariance)",
+    )
+
+
+class PlanePointsResponse(BaseModel):
+    points: list[list[float | None]] = Field(
+        description="mm (undistort) or raw pixels (distort); null where not valid"
+    )
+    sigma: list[list[float | None]] | None = Field(
+        description="1 sigma per coordinate, in the output's units, from the profile's and "
+        "the pose's covariances; null when not asked for"
+    )
+    valid: list[bool] = Field(
+        description="the ray meets the plane in front of the camera (undistort), or the point "
+        "projects inside the lens model's valid region (distort)"
+    )
+    direction: PlaneDirection
+    version: int = Field(description="the profile version of the plane")
+    plane: str

@@ -27,8 +27,10 @@ router = APIRouter(prefix="/cameras/{camera_id}", tags=["images"])
 Interpolation = Literal["nearest", "linear", "cubic", "lanczos4", "lanczos"]
 ImageFormat = Literal["png", "jpeg"]
 _MEDIA = {"png": "image/png", "jpeg": "image/jpeg"}
+#: The content of a corrected image's answer (the schema of a 200).
+IMAGE_CONTENT = {m: {"schema": {"type": "string", "format": "binary"}} for m in _MEDIA.values()}
 
-_IMAGE_BODY = {
+IMAGE_BODY = {
     "required": True,
     "content": {
         "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
@@ -45,7 +47,7 @@ _IMAGE_BODY = {
 }
 
 
-async def _image_bytes(request: Request) -> tuple[bytes, str]:
+async def image_bytes(request: Request) -> tuple[bytes, str]:
     """The uploaded image (raw body or multipart field ``image``) and its name."""
     content_type = request.headers.get("content-type", "")
     if content_type.startswith("multipart/form-data"):
@@ -66,13 +68,11 @@ async def _image_bytes(request: Request) -> tuple[bytes, str]:
     "/undistort",
     response_class=Response,
     dependencies=[READS_ONLY, body_limit("max_upload_bytes")],
-    openapi_extra={"requestBody": _IMAGE_BODY},
+    openapi_extra={"requestBody": IMAGE_BODY},
     responses={
         **ERRORS,
         200: {
-            "content": {
-                m: {"schema": {"type": "string", "format": "binary"}} for m in _MEDIA.values()
-            },
+            "content": IMAGE_CONTENT,
             "description": "the corrected image, of the raw image's size (another size than the "
             "profile's scales its intrinsics, as the maps' width and height; another aspect "
             "ratio adds a Warning header); X-Camera-Matrix "
@@ -96,7 +96,7 @@ async def undistort(
     version: VersionQuery = None,
 ) -> Response:
     """Correct one image with the active (or given) profile version."""
-    data, name = await _image_bytes(request)
+    data, name = await image_bytes(request)
     out, media_type, version_used, frame = await run_in_threadpool(
         _correct,
         maps,
@@ -147,6 +147,16 @@ def _correct(
     cached, _ = maps.maps(record, profile, MapsRequest(w, h, alpha, "undistort", "float32"))
     tables = cached.tables
     corrected = remap_image(image, tables, INTERPOLATIONS[interpolation], cv2.BORDER_CONSTANT)
+    encoded, media_type = encode_image(corrected, fmt, data, quality)
+    frame = {**frame_headers(tables.camera_matrix, tables.roi), **resize_headers(profile, w, h)}
+    return encoded, media_type, record.version, frame
+
+
+def encode_image(
+    corrected: np.ndarray, fmt: str | None, data: bytes, quality: int
+) -> tuple[bytes, str]:
+    """A corrected image encoded as ``fmt`` (default: JPEG for a JPEG upload ``data``, else
+    PNG), and its media type."""
     fmt = fmt or ("jpeg" if data[:2] == b"\xff\xd8" else "png")
     if fmt == "jpeg" and corrected.dtype != np.uint8:
         raise UnprocessableError(
@@ -158,5 +168,4 @@ def _correct(
     ok, encoded = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), corrected, params)
     if not ok:
         raise UnprocessableError(f"the corrected image cannot be encoded as {fmt}")
-    frame = {**frame_headers(tables.camera_matrix, tables.roi), **resize_headers(profile, w, h)}
-    return encoded.tobytes(), _MEDIA[fmt], record.version, frame
+    return encoded.tobytes(), _MEDIA[fmt]

@@ -19,6 +19,7 @@ from service.db import (
     CalibrationRow,
     CameraRow,
     DetectionRow,
+    PlaneRow,
     ProfileVersionRow,
     VerificationRow,
     utcnow,
@@ -26,6 +27,7 @@ from service.db import (
 from service.errors import ConflictError, NotFoundError
 from service.records import REJECTED, Camera, ProfileSource, ProfileVersion
 from service.store.base import StoreBase, aware, camera_row, sha256_hex
+from service.store.planes import replan
 
 
 def camera_record(row: CameraRow, versions: int = 0) -> Camera:
@@ -118,6 +120,8 @@ def insert_version(
     if activate:
         camera.active_version = row.version
     s.flush()
+    if activate:
+        replan(s, camera_id, row)
     return row
 
 
@@ -166,6 +170,7 @@ class Profiles(StoreBase):
             s.execute(delete(CalibrationRow).where(CalibrationRow.camera_id == camera_id))
             s.execute(delete(ProfileVersionRow).where(ProfileVersionRow.camera_id == camera_id))
             s.execute(delete(VerificationRow).where(VerificationRow.camera_id == camera_id))
+            s.execute(delete(PlaneRow).where(PlaneRow.camera_id == camera_id))
             s.delete(row)
             s.flush()
             used = select(CalibrationInputRow.sha256)
@@ -241,7 +246,9 @@ class Profiles(StoreBase):
                 raise NotFoundError(f"camera {camera_id!r} has no profile version {version}")
             if not force:
                 _refuse_rejected(s, row)
-            camera.active_version = version
+            if camera.active_version != version:
+                camera.active_version = version
+                replan(s, camera_id, row)
             return version_record(row, version, _rejected_by(s, row) is not None)
 
     def import_profile_version(self, camera_id: str, document: str) -> tuple[ProfileVersion, bool]:
@@ -261,7 +268,9 @@ class Profiles(StoreBase):
             if same is None:
                 return insert_version(s, camera_id, document, "import", None), True
             _refuse_rejected(s, same)
-            camera.active_version = same.version
+            if camera.active_version != same.version:
+                camera.active_version = same.version
+                replan(s, camera_id, same)
             return same, False
 
         row, created = self._transact(run)

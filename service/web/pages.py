@@ -18,6 +18,7 @@ from fastapi.responses import HTMLResponse
 from calib.errors import CalibError
 from calib.jsonsafe import finite_or_none
 from calib.models.keys import model_key_choices
+from calib.planes import Plane
 from calib.profiles import Profile
 from calib.targets import DEFAULT_DICTIONARY, DICTIONARIES, TARGETS
 from service.api import report
@@ -29,7 +30,7 @@ from service.diffs import version_diff
 from service.errors import NotFoundError
 from service.handlers import public_detail
 from service.maps_service import MapsService
-from service.records import Camera, Job, ProfileVersion, StoredVerification
+from service.records import Camera, Job, ProfileVersion, StoredPlane, StoredVerification
 from service.settings import Settings
 from service.web import render
 
@@ -107,7 +108,7 @@ def camera_page(
     camera_id: CameraPath, store: StoreDep, maps: MapsDep, settings: SettingsDep
 ) -> HTMLResponse:
     """One camera: its versions (activate one) with what each changed against the version
-    it replaced, its drift checks, its report, maps to download, and an upload form that
+    it replaced, its drift checks, its measurement planes, its report, maps to download, and an upload form that
     starts a calibration and shows its progress."""
     camera = store.get_camera(camera_id)
     versions = store.list_versions(camera_id)
@@ -128,6 +129,7 @@ def camera_page(
         changes=changes,
         heatmap_query=heatmap_query,
         checks=[_check_row(c) for c in store.list_verifications(camera_id, MAX_CHECKS_SHOWN)],
+        planes=[_plane_row(p, camera.active_version) for p in store.list_planes(camera_id)],
         jobs=[
             _job_row(j)
             for j in store.list_calibrations(camera_id, MAX_JOBS_SHOWN, newest_first=True)
@@ -234,4 +236,40 @@ def _check_row(c: StoredVerification) -> dict[str, Any]:
         "worst": _px_cell(worst.get("px")),
         "where": f"{worst.get('view', '?')} #{worst.get('index', '?')}",
         "input_kind": c.input_kind,
+    }
+
+
+#: The width in pixels of the metric maps a plane's row of the camera page links to.
+PLANE_MAP_WIDTH = 1000
+
+
+def _plane_row(p: StoredPlane, active: int | None) -> dict[str, Any]:
+    """A measurement plane of the camera page: its pose's quality, the last change, and
+    metric maps of the rectangle its target covered (:data:`PLANE_MAP_WIDTH` pixels wide)."""
+    plane = Plane.from_dict(p.document)
+    x0, y0, x1, y1 = plane.extent
+    last = p.history[-1] if p.history else None
+    change = None if last is None else last.get("change")
+    moved = None if not isinstance(change, dict) else change.get("max_mm")
+    query = {
+        "mm_per_pixel": f"{(x1 - x0) / PLANE_MAP_WIDTH:.6g}",
+        "region": f"{x0:g},{y0:g},{x1:g},{y1:g}",
+    }
+    return {
+        "name": p.name,
+        "url": quote(p.name),
+        "version": p.profile_version,
+        "current": p.profile_version == active,
+        "failure": p.failure,
+        "thickness": f"{plane.thickness:g}",
+        "rms": f"{plane.rms_px:.3f}",
+        "points": plane.n_points,
+        "region": f"{x0:g}, {y0:g} – {x1:g}, {y1:g}",
+        "ambiguity": plane.ambiguity,
+        "changed": "–"
+        if last is None
+        else f"v{last['from_version']} → v{last['version']}"
+        + ("" if moved is None else f": {moved:.3g} mm"),
+        "updated": f"{p.updated_at:%Y-%m-%d %H:%M:%S}",
+        "maps_query": urlencode(query),
     }
