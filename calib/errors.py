@@ -39,3 +39,29 @@ class ImageTooLargeError(InputTooLargeError):
 
 class CalibrationError(CalibError, RuntimeError):
     """A calibration that could not produce a trustworthy result."""
+
+
+class PlaneError(InvalidInputError):
+    """A view that cannot give the pose of a measurement plane (:mod:`calib.planes`).
+
+    Attributes:
+        reason: why, one of :data:`PLANE_ERROR_REASONS`.
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+#: The reasons of :class:`PlaneError`: fewer points than a pose needs, points on a line
+#: (or spread over too little of the target or the image), a view whose reprojection RMS
+#: is over the threshold, target points behind the camera or beyond the lens's valid
+#: field, and a refinement that did not converge.
+PLANE_ERROR_REASONS = (
+    "too_few_points",
+    "degenerate",
+    "rms_too_high",
+    "behind_camera",
+    "outside_lens",
+    "not_converged",
+)

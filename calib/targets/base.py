@@ -238,6 +238,27 @@ class Target(ABC):
         ``((u + 0.5) / pixels_per_unit - margin, (v + 0.5) / pixels_per_unit - margin)``.
         """
 
+    def turns(self) -> tuple[int, ...]:
+        """In-plane turns (degrees: 90, 180, 270) that map the target onto itself.
+
+        A detector cannot tell the target from its turned copy, so the order of the
+        points it finds (and the frame they give) is ambiguous by these turns. Here: the
+        turns that map the object points onto themselves (identical circles); targets
+        that look different (square colours, markers) say less.
+        """
+        pts = self.object_points()[:, :2]
+        centre = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+        unit = self.square_size * 1e-6
+
+        def key(p: FloatArray) -> set[tuple[int, int]]:
+            return {(round(x), round(y)) for x, y in ((p - centre) / unit).tolist()}
+
+        same = key(pts)
+        d = pts - centre
+        turned = {90: np.stack([-d[:, 1], d[:, 0]], axis=1), 180: -d}
+        turned[270] = -turned[90]
+        return tuple(t for t, p in turned.items() if key(p + centre) == same)
+
     def object_points_of(self, detection: Detection) -> FloatArray:
         """``(n, 3)`` object points of the points a detection found (by their ids)."""
         if detection.ids is None:

@@ -118,6 +118,10 @@ class CharucoTarget(Target):
     def object_points(self) -> FloatArray:
         return np.asarray(self.board.getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
 
+    def turns(self) -> tuple[int, ...]:
+        """None: the markers say which way the board lies."""
+        return ()
+
     def detector(self) -> Any:
         """The ``cv2.aruco.CharucoDetector`` (made once; sub-pixel corners)."""
         if self._detector is None:

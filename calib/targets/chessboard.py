@@ -44,6 +44,17 @@ class ChessboardTarget(Target):
     def object_points(self) -> FloatArray:
         return board_points(self.pattern, self.square_size)
 
+    def turns(self) -> tuple[int, ...]:
+        """The grid's turns that keep the squares' colours too.
+
+        Square (a, b) goes to (C - a, R - b) under a half turn (C x R inner corners),
+        the same colour when C + R is even; to (b, C - a) under a quarter turn of a
+        square board, the same colour when C is even.
+        """
+        cols, rows = self.pattern
+        keep = {180: (cols + rows) % 2 == 0, 90: cols % 2 == 0, 270: cols % 2 == 0}
+        return tuple(t for t in super().turns() if keep[t])
+
     def detect(self, image: NDArray[Any], name: str = "") -> Detection:
         gray = gray_input(image, name)
         size = (int(gray.shape[1]), int(gray.shape[0]))
