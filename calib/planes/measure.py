@@ -152,16 +152,16 @@ def mm_per_pixel(profile: Profile, plane: Plane, pixel: ArrayLike | None = None)
     """The plane's scale at a raw pixel (default the image centre): mm per pixel.
 
     The square root of the area on the plane of one pixel there (the geometric mean
-    of the scales along u and v); None where the pixel's ray misses the plane.
+    of the scales along u and v, the Jacobian's determinant by central differences); None where the pixel's ray misses the plane.
     """
     check_plane(profile, plane)
     w, h = profile.image_size
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0]) if pixel is None else as_points(pixel).reshape(2)
-    around = np.stack([c, c + np.array([1.0, 0.0]), c + np.array([0.0, 1.0])])
-    xy, ok = intersect_plane(profile.intrinsics, profile.model, _pose(plane), around)
+    steps = np.array([[-0.5, 0.0], [0.5, 0.0], [0.0, -0.5], [0.0, 0.5]])
+    xy, ok = intersect_plane(profile.intrinsics, profile.model, _pose(plane), c + steps)
     if not ok.all():
         return None
-    du, dv = xy[1] - xy[0], xy[2] - xy[0]
+    du, dv = xy[1] - xy[0], xy[3] - xy[2]  # central differences, one pixel across
     return float(np.sqrt(abs(du[0] * dv[1] - du[1] * dv[0])))
 
 
