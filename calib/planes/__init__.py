@@ -36,6 +36,7 @@ from calib.planes.metric import (
     metric_image,
     metric_maps,
     metric_size,
+    parse_region,
     plane_change,
 )
 from calib.planes.plane import PLANE_FORMAT, Plane, PlanePoints
@@ -59,6 +60,7 @@ __all__ = [
     "metric_size",
     "mm_per_pixel",
     "orientation_ambiguity",
+    "parse_region",
     "pixels_to_plane",
     "plane_change",
     "plane_to_pixels",

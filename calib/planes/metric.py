@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray
 from calib.errors import InputTooLargeError, InvalidInputError, InvalidParameterError
+from calib.jsonread import shown
 from calib.maps.kernels import float32_limits, store_tables
 from calib.maps.remap import remap_image
 from calib.maps.tables import MAP_TYPES, MAX_SIDE, MapType, RemapTables
@@ -308,3 +309,26 @@ def _layout(
         m1, m2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
         return m1, m2
     return map_x, map_y
+
+
+def parse_region(text: object) -> Region:
+    """``"X0,Y0,X1,Y1"`` (mm) as a region: the one grammar of a region as text (CLI, HTTP).
+
+    Raises:
+        InvalidParameterError: not four comma-separated finite numbers with X1 > X0 and
+            Y1 > Y0, naming the text.
+
+    Example:
+        >>> parse_region("-10,0,250.5,160")
+        (-10.0, 0.0, 250.5, 160.0)
+    """
+    parts = text.split(",") if isinstance(text, str) and len(text) <= 200 else []
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise InvalidParameterError(
+            f"region must be four numbers X0,Y0,X1,Y1 (mm), got {shown(text)}"
+        )
+    return checked_region(values)
