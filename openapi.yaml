@@ -2187,6 +2187,639 @@ paths:
       x-required-role: read
       security:
       - bearer: []
+  /cameras/{camera_id}/planes:
+    post:
+      tags:
+      - planes
+      summary: Create Plane
+      description: 'Estimate the plane ``name`` from one view with the active profile fixed, and store
+        it.
+
+
+        The plane''s frame is the target''s own: origin at its object point (0, 0), x and y
+
+        along its axes, in the units of ``square_size`` (mm). Creates the plane (201) or
+
+        replaces the one of that name whole (200, its history restarts). A view that gives
+
+        no pose (too few points, a degenerate view, an RMS above the threshold) is a 422
+
+        naming the reason; nothing is stored then.'
+      operationId: create_plane_cameras__camera_id__planes_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/Body_create_plane_cameras__camera_id__planes_post'
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PlanePublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          description: the camera has as many planes as it may
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          content: *id001
+          description: Request Entity Too Large
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PlanePublic'
+          description: OK
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
+          content: *id001
+      x-required-role: write
+      security:
+      - bearer: []
+    get:
+      tags:
+      - planes
+      summary: List Planes
+      description: The camera's planes, by name.
+      operationId: list_planes_cameras__camera_id__planes_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/PlaneSummary'
+                title: Response List Planes Cameras  Camera Id  Planes Get
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/planes/{name}:
+    get:
+      tags:
+      - planes
+      summary: Get Plane
+      description: 'One plane: its pose, RMS, uncertainty, the profile version it is of and its history.'
+      operationId: get_plane_cameras__camera_id__planes__name__get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+          title: Name
+        description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PlanePublic'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+    delete:
+      tags:
+      - planes
+      summary: Delete Plane
+      operationId: delete_plane_cameras__camera_id__planes__name__delete
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+          title: Name
+        description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+      responses:
+        '204':
+          description: Successful Response
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: admin
+      security:
+      - bearer: []
+  /cameras/{camera_id}/planes/{name}/maps:
+    get:
+      tags:
+      - planes
+      summary: Get Plane Maps
+      description: 'Metric maps: tables that turn a raw image into a top view of a rectangle of the plane.
+
+
+        A map over ``UNDISTORT_MAX_MAP_PIXELS`` is refused (413, naming the limit) before
+
+        anything is built.'
+      operationId: get_plane_maps_cameras__camera_id__planes__name__maps_get
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+          title: Name
+        description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+      - name: mm_per_pixel
+        in: query
+        required: true
+        schema:
+          type: number
+          maximum: 1000000.0
+          exclusiveMinimum: 0
+          description: mm of the plane per pixel
+          title: Mm Per Pixel
+        description: mm of the plane per pixel
+      - name: region
+        in: query
+        required: true
+        schema:
+          type: string
+          maxLength: 128
+          description: 'X0,Y0,X1,Y1: the rectangle of the plane shown, mm (X1 > X0, Y1 > Y0); the output
+            is round((X1-X0)/s) by round((Y1-Y0)/s) pixels'
+          title: Region
+        description: 'X0,Y0,X1,Y1: the rectangle of the plane shown, mm (X1 > X0, Y1 > Y0); the output
+          is round((X1-X0)/s) by round((Y1-Y0)/s) pixels'
+      - name: map_type
+        in: query
+        required: false
+        schema:
+          enum:
+          - float32
+          - fixed16
+          type: string
+          default: float32
+          title: Map Type
+      - name: if-none-match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      responses:
+        '200':
+          description: 'numpy .npz with map1, map2 (for cv2.remap of a raw image), mm_per_pixel and region
+            [X0, Y0, X1, Y1]: output pixel (c, r) shows plane point (X0 + c s, Y0 + r s); pixels whose
+            ray misses the plane read outside the image'
+          content:
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          description: the camera has as many planes as it may
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+        '304':
+          description: not modified (If-None-Match matched the ETag)
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/planes/{name}/points:
+    post:
+      tags:
+      - planes
+      summary: Plane Points
+      description: 'Raw pixels to plane points in mm, each with its 1 sigma (and back, ``direction``
+
+        distort).
+
+
+        A pixel whose ray does not meet the plane in front of the camera is null, valid
+
+        false. The sigma propagates the profile''s parameter covariance and the pose''s
+
+        (``sigma`` false leaves it out; a profile without covariance has none: 422).'
+      operationId: plane_points_cameras__camera_id__planes__name__points_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+          title: Name
+        description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PlanePointsResponse'
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
+          content: *id001
+        '413':
+          description: the body is over the route's limit
+          content: *id001
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PlanePointsRequest'
+      x-required-role: read
+      security:
+      - bearer: []
+  /cameras/{camera_id}/planes/{name}/image:
+    post:
+      tags:
+      - planes
+      summary: Plane Image
+      description: 'A raw image of the camera corrected onto a rectangle of the plane (a top view in mm),
+
+        from the plane''s cached metric maps (float32).'
+      operationId: plane_image_cameras__camera_id__planes__name__image_post
+      parameters:
+      - name: camera_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: camera id
+          title: Camera Id
+        description: camera id
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+          title: Name
+        description: 'plane name: 1-64 of A-Z a-z 0-9 . _ -'
+      - name: mm_per_pixel
+        in: query
+        required: true
+        schema:
+          type: number
+          maximum: 1000000.0
+          exclusiveMinimum: 0
+          description: mm of the plane per pixel
+          title: Mm Per Pixel
+        description: mm of the plane per pixel
+      - name: region
+        in: query
+        required: true
+        schema:
+          type: string
+          maxLength: 128
+          description: 'X0,Y0,X1,Y1: the rectangle of the plane shown, mm (X1 > X0, Y1 > Y0); the output
+            is round((X1-X0)/s) by round((Y1-Y0)/s) pixels'
+          title: Region
+        description: 'X0,Y0,X1,Y1: the rectangle of the plane shown, mm (X1 > X0, Y1 > Y0); the output
+          is round((X1-X0)/s) by round((Y1-Y0)/s) pixels'
+      - name: interpolation
+        in: query
+        required: false
+        schema:
+          enum:
+          - nearest
+          - linear
+          - cubic
+          - lanczos4
+          - lanczos
+          type: string
+          default: linear
+          title: Interpolation
+      - name: format
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - png
+            - jpeg
+            type: string
+          - type: 'null'
+          description: 'default: jpeg for a JPEG, else png'
+          title: Format
+        description: 'default: jpeg for a JPEG, else png'
+      - name: quality
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 100
+          minimum: 1
+          description: JPEG quality
+          default: 95
+          title: Quality
+        description: JPEG quality
+      responses:
+        '200':
+          description: 'the raw image corrected onto the plane: pixel (c, r) shows plane point (X0 + c
+            s, Y0 + r s)'
+          content:
+            image/png:
+              schema:
+                type: string
+                format: binary
+            image/jpeg:
+              schema:
+                type: string
+                format: binary
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content: *id001
+          description: Unprocessable Entity
+        '409':
+          description: the camera has as many planes as it may
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          content: *id001
+          description: Request Entity Too Large
+        '415':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unsupported Media Type
+        '401':
+          description: a bearer token is needed (the route's role has tokens set)
+          content: *id001
+        '403':
+          description: the bearer token does not hold the route's role
+          content: *id001
+        '405':
+          description: the method is not allowed here (the Allow header lists those that are)
+          content: *id001
+        '500':
+          description: an unexpected error (the server log has the details)
+          content: *id001
+        '503':
+          description: the database is unavailable
+          content: *id001
+        '400':
+          description: the body cannot be parsed
+          content: *id001
+        '408':
+          description: the body did not arrive in time
+          content: *id001
+      requestBody:
+        required: true
+        content:
+          image/jpeg:
+            schema:
+              type: string
+              format: binary
+          image/png:
+            schema:
+              type: string
+              format: binary
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+          multipart/form-data:
+            schema:
+              type: object
+              properties:
+                image:
+                  type: string
+                  format: binary
+              required:
+              - image
+      x-required-role: read
+      security:
+      - bearer: []
   /cameras/{camera_id}/report:
     get:
       tags:
@@ -2472,6 +3105,89 @@ components:
           default: true
       type: object
       title: Body_create_calibration_cameras__camera_id__calibrations_post
+    Body_create_plane_cameras__camera_id__planes_post:
+      properties:
+        name:
+          type: string
+          pattern: ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$
+          title: Name
+          description: 1-64 of A-Z a-z 0-9 . _ -
+        image:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Image
+          description: one image of the target lying on the plane
+        points:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Points
+          description: a points JSON file of one view instead
+        target:
+          anyOf:
+          - type: string
+            pattern: ^(chessboard|charuco|circles|acircles)$
+          - type: 'null'
+          title: Target
+          description: 'the calibration target: chessboard, charuco, circles, acircles (default chessboard)'
+        pattern:
+          anyOf:
+          - type: string
+            maxLength: 16
+          - type: 'null'
+          title: Pattern
+          description: 'COLSxROWS as OpenCV takes it: inner corners of a chessboard (9x6), squares of
+            a ChArUco board (11x8), circles of a grid (4x11)'
+        square_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Square Size
+          description: square side (chessboard, ChArUco) or circle spacing (grids)
+        marker_size:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Marker Size
+          description: ChArUco marker side (square's units)
+        dictionary:
+          anyOf:
+          - type: string
+            maxLength: 32
+          - type: 'null'
+          title: Dictionary
+          description: 'ChArUco dictionary, OpenCV''s name: DICT_5X5_100, ...'
+        legacy:
+          type: boolean
+          title: Legacy
+          description: ChArUco board drawn by OpenCV before 4.6 (layout of even row counts)
+          default: false
+        thickness:
+          type: number
+          maximum: 1000.0
+          minimum: 0.0
+          title: Thickness
+          description: 'the target''s thickness, mm: the plane is its face moved this far along its normal,
+            away from the camera (a board lying on the conveyor)'
+          default: 0.0
+        max_rms_px:
+          anyOf:
+          - type: number
+            exclusiveMinimum: 0.0
+          - type: 'null'
+          title: Max Rms Px
+          description: 'refuse a view whose RMS under the pose is above this, px (default: the library''s)'
+      type: object
+      required:
+      - name
+      title: Body_create_plane_cameras__camera_id__planes_post
     Body_post_verify_cameras__camera_id__verify_post:
       properties:
         images:
@@ -2990,6 +3706,313 @@ components:
       required:
       - status
       title: Health
+    PlaneChange:
+      properties:
+        version:
+          type: integer
+          title: Version
+          description: the profile version it was estimated under
+        from_version:
+          type: integer
+          title: From Version
+          description: the version the plane was of before
+        at:
+          type: string
+          format: date-time
+          title: At
+        change:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Change
+          description: how far the plane moved, mm at its corners (calib.planes.plane_change); null when
+            the view gave no pose
+        rms_px:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Rms Px
+          description: the view's RMS under the new version, px
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+          description: why the view gave no pose under that version (the pose was kept)
+        reason:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Reason
+          description: that error's reason name (too_few_points, ...)
+      type: object
+      required:
+      - version
+      - from_version
+      - at
+      title: PlaneChange
+      description: One re-estimation of a plane under another profile version.
+    PlanePointsResponse:
+      properties:
+        points:
+          items:
+            items:
+              anyOf:
+              - type: number
+              - type: 'null'
+            type: array
+          type: array
+          title: Points
+          description: mm (undistort) or raw pixels (distort); null where not valid
+        sigma:
+          anyOf:
+          - items:
+              items:
+                anyOf:
+                - type: number
+                - type: 'null'
+              type: array
+            type: array
+          - type: 'null'
+          title: Sigma
+          description: 1 sigma per coordinate, in the output's units, from the profile's and the pose's
+            covariances; null when not asked for
+        valid:
+          items:
+            type: boolean
+          type: array
+          title: Valid
+          description: the ray meets the plane in front of the camera (undistort), or the point projects
+            inside the lens model's valid region (distort)
+        direction:
+          type: string
+          enum:
+          - undistort
+          - distort
+          title: Direction
+        version:
+          type: integer
+          title: Version
+          description: the profile version of the plane
+        plane:
+          type: string
+          title: Plane
+      type: object
+      required:
+      - points
+      - sigma
+      - valid
+      - direction
+      - version
+      - plane
+      title: PlanePointsResponse
+    PlanePublic:
+      properties:
+        camera_id:
+          type: string
+          title: Camera Id
+        name:
+          type: string
+          title: Name
+        profile_version:
+          type: integer
+          title: Profile Version
+          description: the profile version the pose was estimated with
+        current:
+          type: boolean
+          title: Current
+          description: 'the pose is of the camera''s active version (false: its last re-estimation gave
+            no pose, see failure)'
+        failure:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Failure
+          description: why the view gave no pose under the active version; the pose kept is of profile_version
+        thickness:
+          type: number
+          title: Thickness
+          description: mm the plane lies below the target's face
+        rms_px:
+          type: number
+          title: Rms Px
+          description: RMS of the view's points under the pose, px
+        n_points:
+          type: integer
+          title: N Points
+        ambiguity:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Ambiguity
+          description: why the target's orientation may be ambiguous (a symmetric board), or null
+        region:
+          items:
+            type: number
+          type: array
+          title: Region
+          description: '[X0, Y0, X1, Y1], mm: the rectangle of the plane its target covered'
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        updated_at:
+          type: string
+          format: date-time
+          title: Updated At
+        rvec:
+          items:
+            type: number
+          type: array
+          title: Rvec
+          description: Rodrigues rotation, camera-from-plane
+        tvec:
+          items:
+            type: number
+          type: array
+          title: Tvec
+          description: translation, camera-from-plane, mm
+        covariance:
+          items:
+            items:
+              type: number
+            type: array
+          type: array
+          title: Covariance
+          description: 6x6 covariance of (rvec, tvec) (rad, mm), from the view's residuals
+        image_size:
+          items:
+            type: integer
+          type: array
+          title: Image Size
+          description: '[width, height] of the view'
+        mm_per_pixel:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Mm Per Pixel
+          description: 'mm of the plane per raw pixel at the image centre (null: its ray misses)'
+        input_kind:
+          type: string
+          enum:
+          - images
+          - points
+          title: Input Kind
+        target:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Target
+          description: the target found in the image, if any
+        max_rms_px:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max Rms Px
+          description: 'the RMS threshold asked for (null: default)'
+        history:
+          items:
+            $ref: '#/components/schemas/PlaneChange'
+          type: array
+          title: History
+          description: re-estimations, oldest first
+      type: object
+      required:
+      - camera_id
+      - name
+      - profile_version
+      - current
+      - failure
+      - thickness
+      - rms_px
+      - n_points
+      - ambiguity
+      - region
+      - created_at
+      - updated_at
+      - rvec
+      - tvec
+      - covariance
+      - image_size
+      - mm_per_pixel
+      - input_kind
+      - target
+      - max_rms_px
+      - history
+      title: PlanePublic
+      description: 'A measurement plane: its pose (camera-from-plane, mm), uncertainty and history.'
+    PlaneSummary:
+      properties:
+        camera_id:
+          type: string
+          title: Camera Id
+        name:
+          type: string
+          title: Name
+        profile_version:
+          type: integer
+          title: Profile Version
+          description: the profile version the pose was estimated with
+        current:
+          type: boolean
+          title: Current
+          description: 'the pose is of the camera''s active version (false: its last re-estimation gave
+            no pose, see failure)'
+        failure:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Failure
+          description: why the view gave no pose under the active version; the pose kept is of profile_version
+        thickness:
+          type: number
+          title: Thickness
+          description: mm the plane lies below the target's face
+        rms_px:
+          type: number
+          title: Rms Px
+          description: RMS of the view's points under the pose, px
+        n_points:
+          type: integer
+          title: N Points
+        ambiguity:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Ambiguity
+          description: why the target's orientation may be ambiguous (a symmetric board), or null
+        region:
+          items:
+            type: number
+          type: array
+          title: Region
+          description: '[X0, Y0, X1, Y1], mm: the rectangle of the plane its target covered'
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        updated_at:
+          type: string
+          format: date-time
+          title: Updated At
+      type: object
+      required:
+      - camera_id
+      - name
+      - profile_version
+      - current
+      - failure
+      - thickness
+      - rms_px
+      - n_points
+      - ambiguity
+      - region
+      - created_at
+      - updated_at
+      title: PlaneSummary
+      description: A measurement plane in a list.
     PointsResponse:
       properties:
         points:
@@ -3494,6 +4517,37 @@ components:
       required:
       - points
       title: DistortPointsRequest
+      type: object
+    PlanePointsRequest:
+      additionalProperties: false
+      properties:
+        points:
+          items:
+            items:
+              type: number
+            maxItems: 2
+            minItems: 2
+            type: array
+          maxItems: 500000
+          title: Points
+          type: array
+        direction:
+          default: undistort
+          description: 'undistort: raw pixels (u, v) to plane points (X, Y) in mm; distort: plane points
+            in mm to raw pixels'
+          enum:
+          - undistort
+          - distort
+          title: Direction
+          type: string
+        sigma:
+          default: true
+          description: give each point's 1 sigma uncertainty (needs a profile with a covariance)
+          title: Sigma
+          type: boolean
+      required:
+      - points
+      title: PlanePointsRequest
       type: object
   securitySchemes:
     bearer:

@@ -29,7 +29,7 @@ from calib.planes import (
     DEFAULT_SOURCES,
     Plane,
     PlaneError,
-    checked_region,
+    parse_region,
     pixels_to_plane,
     plane_to_pixels,
 )
@@ -101,18 +101,6 @@ _PLANE_ERRORS: dict[int | str, dict[str, Any]] = {
     409: {"model": ErrorBody, "description": "the camera has as many planes as it may"},
     413: {"model": ErrorBody},
 }
-
-
-def parse_region(text: str) -> tuple[float, float, float, float]:
-    """``X0,Y0,X1,Y1`` in mm (:func:`calib.planes.checked_region`: four finite numbers,
-    X1 > X0 and Y1 > Y0; 422 otherwise)."""
-    try:
-        values = [float(p) for p in text.split(",")]
-    except ValueError:
-        raise UnprocessableError(
-            f"region must be X0,Y0,X1,Y1: four numbers (mm), got {text[:64]!r}"
-        ) from None
-    return checked_region(values)
 
 
 def _request(
