@@ -1,7 +1,8 @@
-"""Measurement planes asked for the wrong way round, on a real ``undistort serve`` whose
-every process has a 2.5 GiB address space (as tests/service/test_untrusted.py): a region
-that would be gigabytes of maps, the same plane created at once by two clients, nested
-and oversized fields. Each is a 4xx in the one error shape, and the server lives.
+"""Measurement planes on a real ``undistort serve`` whose every process has a 2.5 GiB
+address space (as tests/service/test_untrusted.py): the Python client's plane calls, and
+requests the wrong way round (a region that would be gigabytes of maps, the same plane
+created at once by several clients, nested and oversized fields). Each of those is a 4xx
+in the one error shape, and the server lives.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from calib.targets.pointsfile import points_file
+from service.client import UndistortClient, UndistortError
 from tests.support import boards
 from tests.support.hardening import json_error
 from tests.support.server import Server, serving
@@ -116,6 +118,36 @@ def test_nested_and_oversized_fields_are_422(http: httpx.Client) -> None:
     json_error(http.post(points, content=f'{{"points": {deep_json}}}'), 422, "invalid_input")
     names = {p["name"] for p in http.get(f"/cameras/{CAM}/planes").json()}
     assert "belt" in names and not names & {"t", "deep", "a/b", "<script>"}
+
+
+def test_the_client_does_what_the_routes_do(server: Server, tmp_path: Any) -> None:
+    png = boards.board_pngs(1)[0][1]
+    with UndistortClient(server.url) as client, server.client() as http:
+        made = client.create_plane(
+            CAM, "client", ("b.png", png), "9x6", 1.0, thickness=0.5, max_rms_px=1.0
+        )
+        assert made["name"] == "client" and made["thickness"] == 0.5
+        assert made["input_kind"] == "images" and made["max_rms_px"] == 1.0
+        assert client.plane(CAM, "client") == http.get(f"/cameras/{CAM}/planes/client").json()
+        assert "client" in [p["name"] for p in client.planes(CAM)]
+        pixels = boards.camera().project()[0][:5]
+        mm, sigma, valid = client.plane_points(CAM, "client", pixels)
+        body = http.post(
+            f"/cameras/{CAM}/planes/client/points", json={"points": pixels.tolist()}
+        ).json()
+        np.testing.assert_array_equal(mm, body["points"])
+        assert sigma is not None and valid.all()
+        np.testing.assert_array_equal(sigma, body["sigma"])
+        back, none, _ = client.plane_points(CAM, "client", mm, "distort", sigma=False)
+        assert none is None and np.abs(back - pixels).max() < 1e-6
+        map1, map2 = client.plane_maps(CAM, "client", 0.05, (-1, -1, 9, 6))
+        assert map1.shape == map2.shape == (140, 200) and map1.dtype == np.float32
+        top = client.plane_image(CAM, "client", png, 0.05, (-1, -1, 9, 6))
+        assert top[:4] == b"\x89PNG"
+        client.delete_plane(CAM, "client")
+        with pytest.raises(UndistortError) as missing:
+            client.plane(CAM, "client")
+        assert missing.value.status == 404 and "client" in missing.value.detail
 
 
 def test_the_server_lived_within_its_address_space(server: Server) -> None:
