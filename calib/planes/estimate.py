@@ -119,7 +119,7 @@ def estimate_plane(
         raise PlaneError(
             "rms_too_high",
             f"the view's reprojection RMS is {rms:.3g} px, over the limit of {limit:g} px: "
-            "a wrong target size, a bad detection, or another camera's profile",
+            "a bad detection, a bent target, or another camera's profile",
         )
     J = D.by_pose.reshape(2 * n, 6)
     JtJ = J.T @ J

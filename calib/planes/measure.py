@@ -37,6 +37,15 @@ from calib.planes.geometry import derivatives, intersect_plane, parameter_names,
 from calib.planes.plane import Plane, PlanePoints
 from calib.profiles.profile import Profile
 
+#: What a plane point's sigma covers and what it does not (shown wherever it is).
+COVERS = (
+    "first order, the spread that the calibration's corner noise (the profile's parameter "
+    "covariance) and the plane view's corner noise (the plane's pose covariance) give, and "
+    "the measured pixels' own noise when given. It does not cover the lens model's own "
+    "error, a target not flat or not as specified, a thickness not as given, or a camera "
+    "or plane that moved since."
+)
+
 #: What an uncertainty may cover (see the module's docstring).
 SOURCES = ("profile", "pose", "pixel")
 

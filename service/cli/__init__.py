@@ -29,6 +29,7 @@ EXIT_BROKEN_PIPE = 141
 COMMAND_MODULES = (
     "service.cli.calibrate",
     "service.cli.maps",
+    "service.cli.planes",
     "service.cli.profiles",
     "service.cli.report",
     "service.cli.uncertainty",

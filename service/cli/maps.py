@@ -37,6 +37,13 @@ from calib.points import distort_points, undistort_points
 from calib.profiles import Profile, load_profile
 from calib.targets.images import load_raw_image
 from service.cli.common import add_command, parse_size
+from service.cli.planes import (
+    add_plane_arguments,
+    no_metric_options,
+    run_plane_image,
+    run_plane_maps,
+    run_plane_points,
+)
 from service.maps_service import npz_bytes
 
 #: The table types the command offers (float32x2 is a library-only layout).
@@ -65,6 +72,7 @@ def register(subparsers: Any) -> None:
     m.add_argument(
         "--out", required=True, metavar="MAPS.npz", help="output file (a numpy .npz archive)"
     )
+    add_plane_arguments(m, metric=True)
 
     i = add_command(subparsers, "image", run_image)
     i.add_argument("profile", help="profile JSON")
@@ -87,6 +95,7 @@ def register(subparsers: Any) -> None:
     i.add_argument(
         "--distort", action="store_true", help="render the raw view of an ideal image instead"
     )
+    add_plane_arguments(i, metric=True)
 
     p = add_command(subparsers, "points", run_points)
     p.add_argument("profile", help="profile JSON")
@@ -103,6 +112,18 @@ def register(subparsers: Any) -> None:
         "--distort",
         action="store_true",
         help="the other direction: undistorted points in, distorted pixels out",
+    )
+    add_plane_arguments(p, metric=False)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='with --plane: print {"points", "sigma"} (each point\'s 1 sigma in mm, or px)',
+    )
+    p.add_argument(
+        "--pixel-sigma",
+        type=float,
+        metavar="PX",
+        help="with --plane --json: the noise of your pixels, added to the sigma",
     )
 
 
@@ -125,13 +146,19 @@ def run_maps(args: argparse.Namespace) -> int:
     """Write cv2.remap look-up tables of a profile as .npz.
 
     Build the cv2.remap tables of a calibration profile and write them as an .npz with map1,
-    map2, camera_matrix (the new one) and roi (x, y, w, h).
+    map2, camera_matrix (the new one) and roi (x, y, w, h). With --plane, --mm-per-pixel and
+    --region: metric tables, a top view of that rectangle of the plane (camera_matrix is then
+    the output pixel -> plane mm matrix).
     """
     if Path(args.out).suffix.lower() != ".npz":
         raise InvalidInputError(
             f"--out {args.out!r}: the tables are written as a numpy .npz archive "
             "(map1, map2, camera_matrix, roi); give a file name ending in .npz"
         )
+    if args.plane:
+        _write(args.out, run_plane_maps(args))
+        return 0
+    no_metric_options(args)
     profile = load_profile(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
@@ -173,28 +200,18 @@ def scaled_intrinsics(profile: Profile, size: tuple[int, int]) -> Intrinsics:
 def run_image(args: argparse.Namespace) -> int:
     """Correct an image file.
 
-    Undistort (or, with --distort, distort) one image through cv2.remap."""
+    Undistort (or, with --distort, distort) one image through cv2.remap; with --plane,
+    --mm-per-pixel and --region write the top view of that rectangle of the plane."""
     profile = load_profile(args.profile)
     image = load_raw_image(args.input)
     h, w = image.shape[:2]
     if args.size is not None and parse_size(args.size) != (w, h):
         raise InvalidInputError(f"--size {args.size} but image {args.input!r} is {w}x{h}")
-    # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
-    # POST /undistort do (another aspect ratio with a warning)
-    K = scaled_intrinsics(profile, (w, h))
-    if (w, h) != profile.image_size:
-        print(
-            f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
-            file=sys.stderr,
-        )
-    remap = distort_image if args.distort else undistort_image
-    out = remap(
-        image,
-        K,
-        profile.model,
-        alpha=args.alpha,
-        interpolation=INTERPOLATIONS[args.interpolation],
-    )
+    if args.plane:
+        out = run_plane_image(args, profile, image, INTERPOLATIONS[args.interpolation])
+    else:
+        no_metric_options(args)
+        out = _corrected(args, profile, image)
     ext = Path(args.output).suffix or ".png"
     try:
         ok, encoded = cv2.imencode(ext, out)
@@ -206,6 +223,28 @@ def run_image(args: argparse.Namespace) -> int:
     return 0
 
 
+def _corrected(args: argparse.Namespace, profile: Profile, image: np.ndarray) -> np.ndarray:
+    """The image undistorted (or distorted) through the profile."""
+    h, w = image.shape[:2]
+    # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
+    # POST /undistort do (another aspect ratio with a warning)
+    K = scaled_intrinsics(profile, (w, h))
+    if (w, h) != profile.image_size:
+        print(
+            f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
+            file=sys.stderr,
+        )
+    remap = distort_image if args.distort else undistort_image
+    out: np.ndarray = remap(
+        image,
+        K,
+        profile.model,
+        alpha=args.alpha,
+        interpolation=INTERPOLATIONS[args.interpolation],
+    )
+    return out
+
+
 # -- points --------------------------------------------------------------------------
 
 
@@ -215,10 +254,17 @@ def run_points(args: argparse.Namespace) -> int:
     Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
     undistorted, in pixels of the camera matrix of `undistort maps` with the same --size and
     --alpha (default: the profile's own), in the same form; the matrix is written to stderr.
-    Points with no valid pre-image are written as nan (JSON: null).
+    Points with no valid pre-image are written as nan (JSON: null). With --plane: raw pixels
+    in, plane coordinates in mm out (--distort: mm in, raw pixels out); --json prints each
+    point's 1 sigma too.
     """
-    profile = load_profile(args.profile)
     points, as_json = read_stdin_points()
+    if args.plane:
+        run_plane_points(args, points, as_json)
+        return 0
+    if args.json or args.pixel_sigma is not None:
+        raise InvalidInputError("--json and --pixel-sigma need --plane PLANE.json")
+    profile = load_profile(args.profile)
     size = parse_size(args.size) if args.size else profile.image_size
     K, model = scaled_intrinsics(profile, size), profile.model
     new_camera = K.K if args.alpha is None else optimal_new_camera(K, model, size, args.alpha)[0]

@@ -15,13 +15,14 @@ from functools import cache
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.calibration import CalibrationResult, calibrate
 from calib.camera import FloatArray
 from calib.models import make_model
 from calib.points import project_points, rotation_matrix
 from calib.profiles import Profile
-from calib.simulate import VirtualCamera, chessboard_camera
+from calib.simulate import VirtualCamera, chessboard_camera, render_targets
 from calib.targets import ChessboardTarget
 
 PATTERN = (9, 6)  # inner corners: 9 + 6 odd, so a half turn changes the colours
@@ -94,3 +95,17 @@ def calibrated(noise: float, rng: np.random.Generator) -> CalibrationResult:
     fit = calibrate(cam.views(noise, rng), cam.image_size, "r2r4")
     assert isinstance(fit, CalibrationResult)
     return fit
+
+
+def plane_image(rng: np.random.Generator, noise_sigma: float = 2.0) -> NDArray[np.uint8]:
+    """The raw image of the board on the conveyor (calib.simulate.render_targets), noised."""
+    cam, s = camera(), scene()
+    view = VirtualCamera(
+        cam.intrinsics,
+        cam.model,
+        s.rvec[None],
+        s.face_tvec[None],
+        TARGET.object_points(),
+        cam.image_size,
+    )
+    return render_targets(view, TARGET, noise_sigma=noise_sigma, rng=rng)[0]

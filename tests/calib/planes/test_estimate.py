@@ -144,7 +144,7 @@ def test_refuses_a_board_seen_in_a_few_pixels() -> None:
 
 
 def test_refuses_a_high_rms() -> None:
-    # The wrong square size: the points do not fit one pose.
+    # Corners 4 px off (a bad detection): the points do not fit one pose.
     rng = np.random.default_rng(2)
     pixels = sim.board_pixels() + rng.normal(0.0, 4.0, (len(_board()), 2))
     with pytest.raises(PlaneError, match=r"RMS is .* over the limit of 2 px") as err:

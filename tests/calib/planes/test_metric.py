@@ -28,7 +28,6 @@ from calib.planes import (
 )
 from calib.planes.metric import valid_rectangle
 from calib.profiles import Profile
-from calib.simulate import VirtualCamera, render_targets
 from tests.support import planes as sim
 
 SCALE = 0.25  # mm per pixel: 100 px a square
@@ -37,18 +36,9 @@ REGION = (-37.5, -37.5, 237.5, 162.5)  # the board's corners (0..200 x 0..125 mm
 
 @cache
 def _rendered() -> tuple[Profile, Plane, np.ndarray]:
-    cam, scene = sim.camera(), sim.scene()
     rng = np.random.default_rng(5)
     profile = sim.calibrated(0.2, rng).to_profile()
-    view = VirtualCamera(
-        cam.intrinsics,
-        cam.model,
-        scene.rvec[None],
-        scene.face_tvec[None],
-        sim.TARGET.object_points(),
-        cam.image_size,
-    )
-    image = render_targets(view, sim.TARGET, noise_sigma=2.0, rng=rng)[0]
+    image = sim.plane_image(rng)
     detection = sim.TARGET.detect(image)
     assert detection.ok
     plane = estimate_plane(
