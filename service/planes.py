@@ -24,8 +24,10 @@ from calib.profiles.plausible import stored_profile
 from calib.targets import target_from_dict
 from service.records import IMAGES, InputKind
 
-#: Planes a camera may have (each is estimated again whenever its active version changes).
-MAX_PLANES = 64
+#: Planes a camera may have. Each is estimated again whenever the camera's active version
+#: changes, in the transaction that changes it: about 60-90 ms a plane of 54 points on the
+#: 2-core test machine, so at most about 1.5 s more for the activation or the calibration's end.
+MAX_PLANES = 16
 #: Re-estimations a plane keeps in its history (the oldest are dropped).
 MAX_HISTORY = 100
 #: What a plane's name may look like: as a camera id, 1-64 of A-Z a-z 0-9 . _ -.
@@ -85,15 +87,24 @@ class Reestimated:
     entry: dict[str, Any]
 
 
+def served_profile(document: str) -> Profile | CalibError:
+    """A stored version's profile as it is served, or why it cannot be read (once for all
+    the planes a new version moves)."""
+    try:
+        return stored_profile(document)[0]
+    except CalibError as exc:
+        return exc
+
+
 def reestimate(
-    profile_document: str,
+    profile: Profile | CalibError,
     version: int,
     from_version: int,
     document: dict[str, Any],
     options: dict[str, Any],
 ) -> Reestimated:
-    """Estimate a stored plane again from its view under the profile ``profile_document``
-    (version ``version``; the plane was of ``from_version``).
+    """Estimate a stored plane again from its view under ``profile`` (:func:`served_profile`
+    of version ``version``; the plane was of ``from_version``).
 
     Never raises for what the new profile makes of the view: a view that gives no
     pose (or a profile that cannot be read) is the entry's ``error``, and the plane
@@ -106,7 +117,8 @@ def reestimate(
     }
     old = Plane.from_dict(document)
     try:
-        profile, _ = stored_profile(profile_document)
+        if isinstance(profile, CalibError):
+            raise profile
         if tuple(profile.image_size) != tuple(old.image_size):
             raise InvalidInputError(
                 f"the profile is of {profile.width}x{profile.height} pixels, the plane's view "

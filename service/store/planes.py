@@ -18,10 +18,12 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from calib.errors import CalibError
 from calib.jsonsafe import json_safe
+from calib.profiles import Profile
 from service.db import PlaneRow, ProfileVersionRow, utcnow
 from service.errors import ConflictError, NotFoundError
-from service.planes import MAX_HISTORY, MAX_PLANES, reestimate
+from service.planes import MAX_HISTORY, MAX_PLANES, reestimate, served_profile
 from service.records import StoredPlane
 from service.store.base import StoreBase, aware, camera_row, sha256_hex
 
@@ -46,14 +48,15 @@ def _record(row: PlaneRow) -> StoredPlane:
     )
 
 
-def _follow(s: Session, row: PlaneRow, version: ProfileVersionRow) -> None:
-    """Estimate one plane again under ``version`` (now active), in the transaction ``s``."""
+def _follow(
+    s: Session, row: PlaneRow, version: ProfileVersionRow, profile: Profile | CalibError
+) -> None:
+    """Estimate one plane again under ``version`` (now active; ``profile`` its parsed
+    document), in the transaction ``s``."""
     if row.profile_version == version.version:  # back to the version it is of
         row.failure = None
         return
-    again = reestimate(
-        version.document, version.version, row.profile_version, row.document, row.options
-    )
+    again = reestimate(profile, version.version, row.profile_version, row.document, row.options)
     row.history = [*row.history, again.entry][-MAX_HISTORY:]
     row.updated_at = utcnow()
     if again.plane is None:
@@ -72,8 +75,10 @@ def replan(s: Session, camera_id: str, version: ProfileVersionRow) -> None:
     locked: the planes change with the active version or not at all.
     """
     rows = s.scalars(select(PlaneRow).where(PlaneRow.camera_id == camera_id)).all()
-    for row in rows:
-        _follow(s, row, version)
+    if rows:
+        profile = served_profile(version.document)
+        for row in rows:
+            _follow(s, row, version, profile)
 
 
 class Planes(StoreBase):
@@ -119,7 +124,7 @@ class Planes(StoreBase):
             if active is not None and active != profile_version:
                 version = s.get(ProfileVersionRow, (camera_id, active))
                 if version is not None:
-                    _follow(s, row, version)
+                    _follow(s, row, version, served_profile(version.document))
             s.flush()
             return row, created
 
