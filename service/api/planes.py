@@ -74,6 +74,7 @@ from service.schemas import (
     PlanePublic,
     PlaneSummary,
 )
+from service.settings import Settings
 from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["planes"])
@@ -149,7 +150,7 @@ def plane_public(stored: StoredPlane, maps: MapsService, active: int | None) -> 
 
 def _view(
     profile: Profile,
-    settings: Any,
+    settings: Settings,
     image: UploadFile | None,
     points: UploadFile | None,
     target: dict[str, Any],
@@ -158,9 +159,11 @@ def _view(
     if (image is None) == (points is None):
         raise UnprocessableError("send either one 'image' file or one 'points' file")
     if points is not None:
-        _, parsed = read_points(points, settings, 1, "plane", "a plane is estimated from one view")
+        _, parsed = read_points(points, settings, settings.max_images, "plane")
         if len(parsed.views) != 1:
-            raise UnprocessableError("the points file has no view; a plane takes one")
+            raise UnprocessableError(
+                f"the points file has {len(parsed.views)} views; a plane is estimated from one view"
+            )
         view, size = parsed.views[0], parsed.image_size
         found: tuple[np.ndarray, np.ndarray, InputKind, dict[str, Any] | None] = (
             view.object_points, view.image_points, POINTS, None
@@ -169,7 +172,7 @@ def _view(
         assert image is not None
         board = target_of_form(**target)
         uploads, decoded = read_images(
-            [image], settings, 1, "plane", "one image per plane", keep_pixels=2**62
+            [image], settings, 1, "plane", "one image a plane", keep_pixels=2**62
         )
         assert decoded is not None  # one image within the bounds is kept decoded
         detection = detect_images(decoded, board)[0]

@@ -358,7 +358,7 @@ def test_bad_inputs_are_named(client: TestClient, fitted: str, unchanged: None) 
         url, files={"points": ("p.json", two_views.to_json().encode(), "application/json")},
         data={"name": "x"},
     )  # fmt: skip
-    assert r.status_code in (413, 422) and "one view" in r.json()["detail"], r.text
+    assert_error(r, 422, "invalid_input", "2 views", "one view")
     doc2 = points_file(  # the view of a 1280x960 image: not the camera's
         (1280, 960), cam.object_points, [("v", 2 * cam.project()[0])]
     )
