@@ -39,8 +39,9 @@ def test_readme_and_docs_have_library_snippets() -> None:
 
 
 #: Pages whose ``undistort`` command lines run after their snippets, in the same directory
-#: (the README calibrates the boards its snippet renders; maps.md reads its camera.json).
-COMMAND_PAGES = ("README.md", "maps.md")
+#: (the README calibrates the boards its snippet renders; maps.md and planes.md read their
+#: camera.json).
+COMMAND_PAGES = ("README.md", "maps.md", "planes.md")
 #: A comment ending a command line with ": NUMBERS" is the output it documents.
 EXPECTED = re.compile(r"#[^:#]*:\s*(-?[\d.]+(?:\s+-?[\d.]+)*)\s*$")
 
@@ -82,6 +83,17 @@ def test_page_library_snippets_run(page: Path, tmp_path: Path) -> None:
         with np.load(tmp_path / "maps.npz") as maps:
             assert maps["map1"].shape == (1080, 1920, 2)
         assert (tmp_path / "corrected.png").stat().st_size > 0
+    if page.name == "planes.md":
+        with np.load(tmp_path / "metric.npz") as maps:
+            assert maps["map1"].shape == (350, 500)
+        assert "mm per pixel at the image centre" in out
+        assert cv2_shape(tmp_path / "top.png") == (700, 1000)
+
+
+def cv2_shape(path: Path) -> tuple[int, ...]:
+    import cv2
+
+    return tuple(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE).shape)
 
 
 def test_command_pages_have_command_lines() -> None:
