@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -98,7 +99,7 @@ def estimate_plane(
     """
     obj, pix = _checked_view(object_points, pixels)
     d = _finite(thickness, "thickness", 0.0, MAX_THICKNESS_MM)
-    limit = _finite(max_rms_px, "max_rms_px", 0.0, math.inf)
+    limit = _finite(max_rms_px, "max_rms_px", 0.0, MAX_COORDINATE)
     if limit <= 0:
         raise InvalidParameterError(f"max_rms_px must be > 0, got {max_rms_px!r}")
     _check_spread(obj, pix)
@@ -171,7 +172,7 @@ def refit_plane(profile: Profile, plane: Plane, max_rms_px: float = DEFAULT_PLAN
         thickness=plane.thickness,
         max_rms_px=max_rms_px,
     )
-    return Plane(**{**out.__dict__, "ambiguity": plane.ambiguity})
+    return replace(out, ambiguity=plane.ambiguity)
 
 
 def _finite(value: object, name: str, lo: float, hi: float) -> float:
@@ -179,7 +180,7 @@ def _finite(value: object, name: str, lo: float, hi: float) -> float:
         x = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as exc:
         raise InvalidParameterError(f"{name} must be a number, got {value!r}") from exc
-    if not (math.isfinite(x) or (hi == math.inf and x == math.inf)) or not lo <= x <= hi:
+    if not (math.isfinite(x) and lo <= x <= hi):
         raise InvalidParameterError(
             f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}"
         )
@@ -187,11 +188,10 @@ def _finite(value: object, name: str, lo: float, hi: float) -> float:
 
 
 def _checked_view(object_points: ArrayLike, pixels: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    obj = (
-        np.asarray(object_points, dtype=np.float64)
-        if not isinstance(object_points, np.ndarray)
-        else object_points.astype(np.float64)
-    )
+    try:
+        obj = np.array(object_points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError("object_points must be an (N, 3) or (N, 2) array of numbers") from exc
     if obj.ndim != 2 or obj.shape[1] not in (2, 3):
         raise ShapeError(f"object_points must have shape (N, 3) or (N, 2), got {obj.shape}")
     if obj.shape[1] == 2:
