@@ -42,8 +42,14 @@ def project_plane(
     point is behind the camera or beyond the lens's valid field.
     """
     R = rotation_matrix(pose[:3])
-    cam = points @ R.T + pose[3:]
-    xy_d, ok = model.distort_rays(cam)
+    return pixels_of_rays(intrinsics, model, points @ R.T + pose[3:])
+
+
+def pixels_of_rays(
+    intrinsics: Intrinsics, model: LensModel, rays: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Raw pixels ``(..., 2)`` of camera-frame rays ``(..., 3)`` and their mask (NaN: none)."""
+    xy_d, ok = model.distort_rays(rays)
     return intrinsics.pixels_from_normalized(xy_d), ok
 
 

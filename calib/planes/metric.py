@@ -26,7 +26,7 @@ from calib.jsonread import shown
 from calib.maps.kernels import float32_limits, store_tables
 from calib.maps.remap import remap_image
 from calib.maps.tables import MAP_TYPES, MAX_SIDE, MapType, RemapTables
-from calib.planes.geometry import project_plane
+from calib.planes.geometry import pixels_of_rays
 from calib.planes.measure import check_plane
 from calib.planes.plane import Plane
 from calib.profiles.profile import Profile
@@ -151,19 +151,17 @@ def metric_maps(
     map_y = np.empty((height, width), np.float32)
     mask = np.empty((height, width), np.bool_)
     limits = float32_limits(*profile.image_size)
-    pose = np.concatenate([plane.rvec, plane.tvec])
-    cols = x0 + s * np.arange(width, dtype=np.float64)
+    R, t = plane.rotation, plane.tvec
+    # the camera-frame ray of plane point (X, Y) is X R[:, 0] + Y R[:, 1] + t
+    along_x = (x0 + s * np.arange(width, dtype=np.float64))[:, None] * R[:, 0]
     rows = max(1, _BAND_PIXELS // width)
     for r0 in range(0, height, rows):
         r1 = min(height, r0 + rows)
-        Y = y0 + s * np.arange(r0, r1, dtype=np.float64)
-        pts = np.zeros((r1 - r0, width, 3))
-        pts[..., 0] = cols[None, :]
-        pts[..., 1] = Y[:, None]
-        q, ok = project_plane(profile.intrinsics, profile.model, pose, pts.reshape(-1, 3))
-        src = np.ascontiguousarray(q.reshape(r1 - r0, width, 2))
+        along_y = (y0 + s * np.arange(r0, r1, dtype=np.float64))[:, None] * R[:, 1] + t
+        rays = along_x[None, :, :] + along_y[:, None, :]
+        src, ok = pixels_of_rays(profile.intrinsics, profile.model, rays)
         band = (map_x[r0:r1], map_y[r0:r1], mask[r0:r1])
-        store_tables(0, r1 - r0, src, ok.reshape(r1 - r0, width), *limits, *band)
+        store_tables(0, r1 - r0, src, ok, *limits, *band)
     matrix = np.array([[s, 0.0, x0], [0.0, s, y0], [0.0, 0.0, 1.0]])
     map1, map2 = _layout(map_x, map_y, map_type)
     return RemapTables(map1, map2, matrix, valid_rectangle(mask), mask if valid else None)
