@@ -4,17 +4,13 @@ Revision ID: 0001
 Revises:
 """
 
-from __future__ import annotations
-
 import sqlalchemy as sa
 from alembic import op
 
+from service.migrations.ops import TZ, owned_by
+
 revision = "0001"
 down_revision = None
-branch_labels = None
-depends_on = None
-
-TZ = sa.DateTime(timezone=True)
 
 
 def upgrade() -> None:
@@ -35,12 +31,7 @@ def upgrade() -> None:
     )
     op.create_table(
         "profile_versions",
-        sa.Column(
-            "camera_id",
-            sa.String(64),
-            sa.ForeignKey("cameras.id", ondelete="CASCADE"),
-            primary_key=True,
-        ),
+        owned_by("camera_id", sa.String(64), "cameras.id", primary_key=True),
         sa.Column("version", sa.Integer, primary_key=True),
         sa.Column("document", sa.Text, nullable=False),
         sa.Column("sha256", sa.String(64), nullable=False),
@@ -51,12 +42,7 @@ def upgrade() -> None:
     op.create_table(
         "calibrations",
         sa.Column("id", sa.String(32), primary_key=True),
-        sa.Column(
-            "camera_id",
-            sa.String(64),
-            sa.ForeignKey("cameras.id", ondelete="CASCADE"),
-            nullable=False,
-        ),
+        owned_by("camera_id", sa.String(64), "cameras.id", nullable=False),
         sa.Column("status", sa.String(16), nullable=False),
         sa.Column("options", sa.JSON, nullable=False),
         sa.Column("input_kind", sa.String(16), nullable=False),
@@ -82,12 +68,7 @@ def upgrade() -> None:
     )
     op.create_table(
         "calibration_inputs",
-        sa.Column(
-            "calibration_id",
-            sa.String(32),
-            sa.ForeignKey("calibrations.id", ondelete="CASCADE"),
-            primary_key=True,
-        ),
+        owned_by("calibration_id", sa.String(32), "calibrations.id", primary_key=True),
         sa.Column("position", sa.Integer, primary_key=True),
         sa.Column("name", sa.String(255), nullable=False),
         sa.Column("sha256", sa.String(64), sa.ForeignKey("blobs.sha256"), nullable=False),
@@ -95,12 +76,7 @@ def upgrade() -> None:
     op.create_index("ix_calibration_inputs_sha256", "calibration_inputs", ["sha256"])
     op.create_table(
         "detections",
-        sa.Column(
-            "sha256",
-            sa.String(64),
-            sa.ForeignKey("blobs.sha256", ondelete="CASCADE"),
-            primary_key=True,
-        ),
+        owned_by("sha256", sa.String(64), "blobs.sha256", primary_key=True),
         sa.Column("pattern", sa.String(16), primary_key=True),
         sa.Column("result", sa.JSON, nullable=False),
     )

@@ -4,31 +4,21 @@ Revision ID: 0003
 Revises: 0002
 """
 
-from __future__ import annotations
-
 import sqlalchemy as sa
 from alembic import op
 
+from service.migrations.ops import TZ, add_filled_column, drop_columns
+
 revision = "0003"
 down_revision = "0002"
-branch_labels = None
-depends_on = None
-
-TZ = sa.DateTime(timezone=True)
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("calibrations") as batch:
-        batch.add_column(sa.Column("queued_at", TZ, nullable=True))
-        batch.add_column(sa.Column("started_at", TZ, nullable=True))
-        batch.add_column(sa.Column("lease_expires_at", TZ, nullable=True))
-    op.execute("UPDATE calibrations SET queued_at = updated_at")
-    with op.batch_alter_table("calibrations") as batch:
-        batch.alter_column("queued_at", existing_type=TZ, nullable=False)
+    # jobs stored so far were queued when they were last updated
+    add_filled_column("calibrations", "queued_at", TZ, "updated_at")
+    op.add_column("calibrations", sa.Column("started_at", TZ, nullable=True))
+    op.add_column("calibrations", sa.Column("lease_expires_at", TZ, nullable=True))
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("calibrations") as batch:
-        batch.drop_column("lease_expires_at")
-        batch.drop_column("started_at")
-        batch.drop_column("queued_at")
+    drop_columns("calibrations", "lease_expires_at", "started_at", "queued_at")

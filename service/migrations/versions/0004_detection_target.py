@@ -10,37 +10,31 @@ Revision ID: 0004
 Revises: 0003
 """
 
-from __future__ import annotations
-
 import sqlalchemy as sa
 from alembic import op
 
 revision = "0004"
 down_revision = "0003"
-branch_labels = None
-depends_on = None
+
+
+def _rename(old: str, new: str, length: int, new_length: int) -> None:
+    """Rename the key column ``old`` of ``detections`` to ``new``, resizing its string."""
+    with op.batch_alter_table("detections") as batch:
+        batch.alter_column(
+            old,
+            new_column_name=new,
+            existing_type=sa.String(length),
+            type_=sa.String(new_length),
+            existing_nullable=False,
+        )
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("detections") as batch:
-        batch.alter_column(
-            "pattern",
-            new_column_name="target",
-            existing_type=sa.String(16),
-            type_=sa.String(128),
-            existing_nullable=False,
-        )
+    _rename("pattern", "target", 16, 128)
     op.execute("UPDATE detections SET target = 'chessboard ' || target")
 
 
 def downgrade() -> None:
     op.execute("DELETE FROM detections WHERE target NOT LIKE 'chessboard %'")
     op.execute("UPDATE detections SET target = substr(target, 12)")
-    with op.batch_alter_table("detections") as batch:
-        batch.alter_column(
-            "target",
-            new_column_name="pattern",
-            existing_type=sa.String(128),
-            type_=sa.String(16),
-            existing_nullable=False,
-        )
+    _rename("target", "pattern", 128, 16)

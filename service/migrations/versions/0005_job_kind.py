@@ -10,23 +10,17 @@ Revision ID: 0005
 Revises: 0004
 """
 
-from __future__ import annotations
-
 import sqlalchemy as sa
 from alembic import op
 
+from service.migrations.ops import add_filled_column, drop_columns
+
 revision = "0005"
 down_revision = "0004"
-branch_labels = None
-depends_on = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("calibrations") as batch:
-        batch.add_column(sa.Column("kind", sa.String(16), nullable=True))
-    op.execute("UPDATE calibrations SET kind = 'calibration'")
-    with op.batch_alter_table("calibrations") as batch:
-        batch.alter_column("kind", existing_type=sa.String(16), nullable=False)
+    add_filled_column("calibrations", "kind", sa.String(16), "'calibration'")
 
 
 def downgrade() -> None:
@@ -36,5 +30,4 @@ def downgrade() -> None:
         "(SELECT id FROM calibrations WHERE kind <> 'calibration')"
     )
     op.execute("DELETE FROM calibrations WHERE kind <> 'calibration'")
-    with op.batch_alter_table("calibrations") as batch:
-        batch.drop_column("kind")
+    drop_columns("calibrations", "kind")

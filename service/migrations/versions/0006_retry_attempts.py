@@ -12,25 +12,17 @@ Revision ID: 0006
 Revises: 0005
 """
 
-from __future__ import annotations
-
 import sqlalchemy as sa
-from alembic import op
+
+from service.migrations.ops import add_filled_column, drop_columns
 
 revision = "0006"
 down_revision = "0005"
-branch_labels = None
-depends_on = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("calibrations") as batch:
-        batch.add_column(sa.Column("attempts_at_retry", sa.Integer, nullable=True))
-    op.execute("UPDATE calibrations SET attempts_at_retry = 0")
-    with op.batch_alter_table("calibrations") as batch:
-        batch.alter_column("attempts_at_retry", existing_type=sa.Integer, nullable=False)
+    add_filled_column("calibrations", "attempts_at_retry", sa.Integer, "0")
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("calibrations") as batch:
-        batch.drop_column("attempts_at_retry")
+    drop_columns("calibrations", "attempts_at_retry")
