@@ -2,7 +2,11 @@
 
 :func:`upgrade` runs them on an engine under a lock (a PostgreSQL advisory
 lock; SQLite's write lock via ``BEGIN IMMEDIATE``), so several server
-processes starting at once migrate the database exactly once.
+processes starting at once migrate the database exactly once. On SQLite the
+foreign keys are off while migrating and checked before the commit: SQLite
+changes a column by copying its table (alembic's batch mode), and dropping the
+old copy would delete every row that references it (``ON DELETE CASCADE``: the
+inputs of all stored jobs when ``calibrations`` is copied).
 
 A revision is a module ``versions/NNNN_what.py`` (``alembic revision -m ...``
 writes one from ``script.py.mako``): a docstring saying what changes and why,
@@ -18,11 +22,13 @@ where its upgrade and downgrade are the same step both ways (0004's ``_rename``)
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, text
+from sqlalchemy import Connection, Engine, text
 
 from service.db import BEGIN_IMMEDIATE
 
@@ -37,11 +43,37 @@ def alembic_config() -> Config:
     return cfg
 
 
+@contextmanager
+def migrating(engine: Engine) -> Iterator[Connection]:
+    """A connection in the one write transaction a migration runs in: under the lock,
+    on SQLite with the foreign keys off (a pragma that only applies outside a
+    transaction) and checked before the commit."""
+    with engine.execution_options(**{BEGIN_IMMEDIATE: True}).connect() as conn:
+        sqlite = conn.dialect.name == "sqlite"
+        if sqlite:
+            _sqlite_foreign_keys(conn, "OFF")
+        try:
+            with conn.begin():
+                if conn.dialect.name == "postgresql":
+                    conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+                yield conn
+                if sqlite and (broken := conn.exec_driver_sql("PRAGMA foreign_key_check").all()):
+                    raise RuntimeError(f"the migration broke foreign keys: {broken[:5]}")
+        finally:
+            if sqlite:
+                _sqlite_foreign_keys(conn, "ON")
+
+
+def _sqlite_foreign_keys(conn: Connection, state: str) -> None:
+    # on the driver's connection: SQLAlchemy's own execute would begin a transaction first
+    driver = conn.connection.driver_connection
+    assert driver is not None
+    driver.execute(f"PRAGMA foreign_keys={state}")
+
+
 def upgrade(engine: Engine, revision: str = "head") -> None:
     """Bring the database to ``revision`` (idempotent)."""
-    cfg = alembic_config()
-    with engine.execution_options(**{BEGIN_IMMEDIATE: True}).begin() as conn:
-        if conn.dialect.name == "postgresql":
-            conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+    with migrating(engine) as conn:
+        cfg = alembic_config()
         cfg.attributes["connection"] = conn
         command.upgrade(cfg, revision)
