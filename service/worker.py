@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from functools import partial
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -219,7 +219,7 @@ def run_verification(store: Store, claim: Claim) -> str:
     inputs = store.load_inputs(claim.cid)
     threshold, alpha = options.max_rms_px, options.alpha
     if job.input_kind == POINTS:
-        _report(store, claim, "reading points", 0, 0, 0.0)
+        _report(store, claim, "reading points", done=0, total=0, fraction=0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         _report(store, claim, "fitting poses", fraction=0.5)
         result = verify(profile, list(points.views), points.image_size, threshold, alpha)
@@ -241,17 +241,18 @@ RUNNERS: dict[str, Callable[[Store, Claim], str]] = {
 }
 
 
-def _report(
-    store: Store,
-    claim: Claim,
-    stage: str,
-    done: int | None = None,
-    total: int | None = None,
-    fraction: float | None = None,
-) -> None:
+class _Progress(TypedDict, total=False):
+    """How far a job is (:meth:`Store.set_progress`; what is left out stays as it was)."""
+
+    done: int
+    total: int
+    fraction: float
+
+
+def _report(store: Store, claim: Claim, stage: str, **progress: Unpack[_Progress]) -> None:
     """Write progress, best effort: a database outage must not end a running job."""
     try:
-        store.set_progress(claim, stage, done, total, fraction)
+        store.set_progress(claim, stage, **progress)
     except SQLAlchemyError as exc:
         log.warning("calibration %s: progress not recorded: %s", claim.cid, type(exc).__name__)
 
@@ -264,7 +265,7 @@ def _views(
     inputs: list[StoredInput],
 ) -> tuple[list[Any], tuple[int, int], list[dict[str, Any]] | None]:
     if kind == POINTS:
-        _report(store, claim, "reading points", 0, 0, 0.0)
+        _report(store, claim, "reading points", done=0, total=0, fraction=0.0)
         points = parse_points(inputs[0].data or b"", inputs[0].name)
         return list(points.views), points.image_size, None
 
@@ -294,7 +295,7 @@ def _detections(
     goes from 0 to ``share`` over the images."""
     key = target.description
     total = len(inputs)
-    _report(store, claim, "detecting corners", 0, total, 0.0)
+    _report(store, claim, "detecting corners", done=0, total=total, fraction=0.0)
     detections: list[Detection | None] = [None] * total
     digests: list[str | None] = [None] * total
     todo: list[tuple[int, StoredInput]] = []
@@ -322,7 +323,9 @@ def _detections(
             store.put_detection(item.sha256, key, json_safe(record))
         detections[i], digests[i] = det, digest
         done += 1
-        _report(store, claim, "detecting corners", done, total, share * done / total)
+        _report(
+            store, claim, "detecting corners", done=done, total=total, fraction=share * done / total
+        )
     return [d for d in detections if d is not None], [d for d in digests if d is not None]
 
 

@@ -25,6 +25,7 @@ from service.main import create_app
 from service.migrations import upgrade
 from service.options import CalibrationOptions
 from service.records import RELEASED_STAGE, Claim, Upload
+from service.settings import Settings
 from service.store import Store
 from service.worker import run_calibration
 from tests.support import boards
@@ -151,9 +152,8 @@ def claim_board_job(store: Store, board_images: list[tuple[str, bytes]]) -> Clai
 
 
 def test_a_dead_servers_job_is_taken_over_from_stored_inputs(
-    tmp_path: Path, board_images: list[tuple[str, bytes]]
+    settings: Settings, board_images: list[tuple[str, bytes]]
 ) -> None:
-    settings = make_settings(tmp_path)
     # A server that claimed a job and died running it (its heartbeat stopped, its row
     # was removed as gone).
     dead = with_camera(Store(settings.url))
@@ -306,9 +306,8 @@ class FlakyStore(Store):
 
 
 def test_a_job_survives_progress_writes_failing(
-    tmp_path: Path, board_images: list[tuple[str, bytes]]
+    settings: Settings, board_images: list[tuple[str, bytes]]
 ) -> None:
-    settings = make_settings(tmp_path)
     store = with_camera(FlakyStore(settings.url))
     claim = claim_board_job(store, board_images)
     assert run_calibration(store, claim) == "succeeded"  # in this process, no worker
