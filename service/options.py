@@ -8,7 +8,7 @@ missing fields are written once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from calib.calibration.refine import MAX_NFEV
@@ -26,10 +26,24 @@ def _target_fields(data: dict[str, Any]) -> dict[str, Any]:
     return {k: data[k] for k in TARGET_FIELDS if k in data}
 
 
+def _plain(value: Any) -> Any:
+    """A field's value as its JSON holds it: a tuple as a list, a dict copied."""
+    if isinstance(value, tuple):
+        return list(value)
+    return dict(value) if isinstance(value, dict) else value
+
+
 @dataclass(frozen=True)
 class _WithTarget:
     #: The target's description (empty for a points job).
     target: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The flat JSON the store keeps: each field given at construction, then the
+        fields of the target's description."""
+        own = {f.name: _plain(getattr(self, f.name)) for f in fields(self) if f.init}
+        del own["target"]
+        return own | self.target
 
     def board(self) -> Target:
         """The target the images show.
@@ -65,17 +79,6 @@ class CalibrationOptions(_WithTarget):
 
     kind: JobKind = field(default=CALIBRATION, init=False, repr=False)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model,
-            "segments": self.segments,
-            "fix": list(self.fix),
-            "outlier_rejection": self.outlier_rejection,
-            "quality": dict(self.quality),
-            "max_nfev": self.max_nfev,
-            **self.target,
-        }
-
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CalibrationOptions:
         return cls(
@@ -93,20 +96,12 @@ class CalibrationOptions(_WithTarget):
 class VerificationOptions(_WithTarget):
     """A queued drift check: the profile version it checks against and its threshold."""
 
-    profile_version: int
     #: a fixed RMS threshold; None: the model rule (calib.checks.drift)
     max_rms_px: float | None = None
     alpha: float = DEFAULT_ALPHA
+    profile_version: int
 
     kind: JobKind = field(default=VERIFICATION, init=False, repr=False)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "max_rms_px": self.max_rms_px,
-            "alpha": self.alpha,
-            "profile_version": self.profile_version,
-            **self.target,
-        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VerificationOptions:
