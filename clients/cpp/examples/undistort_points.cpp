@@ -5,6 +5,8 @@
 // Exit 0 done, 1 the service refused or could not be reached, 2 bad usage.
 #include <undistort/client.hpp>
 
+#include "arguments.hpp"
+
 #include <cstdio>
 #include <iostream>
 #include <string>
@@ -16,21 +18,16 @@ int main(int argc, char** argv) {
     std::string token;
     bool distort = false;
     try {
-        for (int i = 1; i < argc; ++i) {
-            std::string a = argv[i];
-            auto value = [&]() -> std::string {
-                if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
-                return argv[++i];
-            };
+        pos = examples::parse_arguments(argc, argv, [&](const std::string& a, auto value) {
             if (a == "--distort") distort = true;
             else if (a == "--normalized") request.units = "normalized";
             else if (a == "--alpha") request.alpha = std::stod(value());
             else if (a == "--width") request.width = std::stoi(value());
             else if (a == "--height") request.height = std::stoi(value());
             else if (a == "--token") token = value();
-            else if (a.rfind("--", 0) == 0) throw std::invalid_argument("unknown option " + a);
-            else pos.push_back(a);
-        }
+            else return false;
+            return true;
+        });
         if (pos.size() != 2) throw std::invalid_argument("expected URL CAMERA");
     } catch (const std::exception& e) {
         std::cerr << "undistort_points: " << e.what() << "\n"

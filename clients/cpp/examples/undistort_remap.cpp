@@ -6,6 +6,8 @@
 // was unreachable. Exit 0 done, 1 the service refused or could not be reached, 2 bad usage.
 #include <undistort/client.hpp>
 
+#include "arguments.hpp"
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -31,12 +33,7 @@ int main(int argc, char** argv) {
     std::string token, cache_dir;
     undistort::Options options;
     try {
-        for (int i = 1; i < argc; ++i) {
-            std::string a = argv[i];
-            auto value = [&]() -> std::string {
-                if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
-                return argv[++i];
-            };
+        pos = examples::parse_arguments(argc, argv, [&](const std::string& a, auto value) {
             if (a == "--alpha") request.alpha = std::stod(value());
             else if (a == "--map-type") {
                 std::string t = value();
@@ -48,9 +45,9 @@ int main(int argc, char** argv) {
             else if (a == "--token") token = value();
             else if (a == "--cache-dir") cache_dir = value();
             else if (a == "--no-offline") options.offline_fallback = false;
-            else if (a.rfind("--", 0) == 0) throw std::invalid_argument("unknown option " + a);
-            else pos.push_back(a);
-        }
+            else return false;
+            return true;
+        });
     } catch (const std::exception& e) {
         return usage(e.what());
     }
