@@ -16,6 +16,8 @@ import pytest
 
 from calib.errors import InvalidInputError, InvalidParameterError, PlaneError, ShapeError
 from calib.planes import Plane, estimate_plane, orientation_ambiguity, plane_change, refit_plane
+from calib.points import project_points
+from calib.simulate import VirtualCamera, render_targets
 from calib.targets import ChessboardTarget, make_target
 from tests.support import planes as sim
 
@@ -202,3 +204,33 @@ def test_refit_with_another_profile_reports_the_change() -> None:
     np.testing.assert_allclose(change["distance_mm"], moved, rtol=1e-12)
     assert 0.0 < change["max_mm"] < 5.0
     assert plane_change(plane, plane)["max_mm"] == 0.0
+
+
+def _detected_order(target: ChessboardTarget, turn_deg: float) -> str:
+    """How the detector numbers the target's corners in a rendered view turned in its plane."""
+    cam = sim.camera()
+    obj = target.object_points()
+    R = (
+        cv2.Rodrigues(np.array([0.3, -0.2, 0.0]))[0]
+        @ cv2.Rodrigues(np.array([0.0, 0.0, np.radians(turn_deg)]))[0]
+    )
+    t = np.array([0.0, 0.0, 420.0]) - R @ ((obj.min(axis=0) + obj.max(axis=0)) / 2.0)
+    rvec = cv2.Rodrigues(R)[0].ravel()
+    view = VirtualCamera(cam.intrinsics, cam.model, rvec[None], t[None], obj, cam.image_size)
+    detection = target.detect(render_targets(view, target, supersample=1)[0])
+    assert detection.ok and detection.corners is not None
+    exact = project_points(obj, rvec, t, cam.intrinsics, cam.model)
+    if np.abs(detection.corners - exact).max() < 2.0:
+        return "as drawn"
+    assert np.abs(detection.corners[::-1] - exact).max() < 2.0
+    return "turned"
+
+
+def test_the_detector_order_is_ambiguous_where_turns_say() -> None:
+    # The evidence for ChessboardTarget.turns: OpenCV's detector on rendered boards turned
+    # by quarter turns in their plane. 9x6 is numbered one way whatever the view (the
+    # colours tell); 8x6 (a half turn keeps the colours) either way, depending on the view.
+    asymmetric = {_detected_order(ChessboardTarget((9, 6), 25.0), a) for a in (0, 90, 180, 270)}
+    symmetric = {_detected_order(ChessboardTarget((8, 6), 25.0), a) for a in (0, 90, 180, 270)}
+    assert len(asymmetric) == 1
+    assert symmetric == {"as drawn", "turned"}
