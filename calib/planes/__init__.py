@@ -5,7 +5,7 @@
 - :mod:`calib.planes.estimate`: :func:`estimate_plane`, the plane's pose from one view of
   a target lying on it, the profile held (and :func:`refit_plane` with another profile);
 - :mod:`calib.planes.measure`: :func:`pixels_to_plane` and :func:`plane_to_pixels`, with
-  the 1 sigma of every point in mm (or px);
+  the 1 sigma of every point in mm (or px), and :func:`lengths_on_plane` (distances with theirs);
 - :mod:`calib.planes.metric`: :func:`metric_maps` and :func:`metric_image` (a top view of
   the plane at a chosen scale) and :func:`plane_change`;
 - :mod:`calib.planes.geometry`: the projection through the lens's ray interface and its
@@ -26,6 +26,7 @@ from calib.planes.measure import (
     DEFAULT_SOURCES,
     SOURCES,
     check_plane,
+    lengths_on_plane,
     mm_per_pixel,
     pixels_to_plane,
     plane_to_pixels,
@@ -39,7 +40,7 @@ from calib.planes.metric import (
     parse_region,
     plane_change,
 )
-from calib.planes.plane import PLANE_FORMAT, Plane, PlanePoints
+from calib.planes.plane import PLANE_FORMAT, Plane, PlaneLengths, PlanePoints
 
 __all__ = [
     "DEFAULT_PLANE_MAX_RMS",
@@ -51,10 +52,12 @@ __all__ = [
     "SOURCES",
     "Plane",
     "PlaneError",
+    "PlaneLengths",
     "PlanePoints",
     "check_plane",
     "checked_region",
     "estimate_plane",
+    "lengths_on_plane",
     "metric_image",
     "metric_maps",
     "metric_size",

@@ -26,15 +26,16 @@ function theorem on ``q(x, p, theta) = q_measured`` gives
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
 from calib.checks.uncertainty import covariance_of
-from calib.errors import InvalidInputError, InvalidParameterError
+from calib.errors import InvalidInputError, InvalidParameterError, ShapeError
 from calib.planes.geometry import derivatives, intersect_plane, parameter_names, project_plane
-from calib.planes.plane import Plane, PlanePoints
+from calib.planes.plane import Plane, PlaneLengths, PlanePoints
 from calib.profiles.profile import Profile
 
 #: What a plane point's sigma covers and what it does not (shown wherever it is).
@@ -227,6 +228,42 @@ def _covariances(
     return cov
 
 
+@dataclass(frozen=True)
+class _Gains:
+    """How plane points (or their pixels) change per source, ``(N, 2, K)`` each, None if not asked.
+
+    ``pixel`` is ``dx/dq`` (``(N, 2, 2)``), the change per change of the measured pixel.
+    """
+
+    pose: FloatArray | None
+    profile: FloatArray | None
+    pixel: FloatArray | None
+
+
+def _gains(
+    profile: Profile,
+    plane: Plane,
+    pts: FloatArray,
+    wanted: tuple[str, ...],
+    gain: FloatArray | None,
+    to_plane: bool,
+) -> _Gains:
+    names = parameter_names(profile) if gain is not None else None
+    D = derivatives(profile, _pose(plane), pts, names)
+    # implicit function theorem on q(x, p, theta) = q_measured (module docstring)
+    A: FloatArray = np.asarray(
+        -np.linalg.inv(D.by_point) if to_plane else np.broadcast_to(np.eye(2), D.by_point.shape),
+        dtype=np.float64,
+    )
+    return _Gains(
+        A @ D.by_pose if "pose" in wanted else None,
+        A @ (D.by_params + D.by_pose @ gain)
+        if gain is not None and D.by_params is not None
+        else None,
+        -A if "pixel" in wanted and to_plane else None,
+    )
+
+
 def _point_covariance(
     profile: Profile,
     plane: Plane,
@@ -237,20 +274,93 @@ def _point_covariance(
     to_plane: bool,
 ) -> FloatArray:
     """``(N, 2, 2)`` covariance of plane points (``to_plane``) or of their pixels."""
-    names = parameter_names(profile) if gain is not None else None
-    D = derivatives(profile, _pose(plane), pts, names)
-    # the pixel's change per change of each source, at fixed plane point
+    g = _gains(profile, plane, pts, wanted, gain, to_plane)
     out = np.zeros((len(pts), 2, 2))
-    A = -np.linalg.inv(D.by_point) if to_plane else np.broadcast_to(np.eye(2), D.by_point.shape)
-    if "pose" in wanted:
-        G = A @ D.by_pose
-        out += G @ plane.covariance @ G.transpose(0, 2, 1)
-    if gain is not None and D.by_params is not None:
-        G = A @ (D.by_params + D.by_pose @ gain)
-        out += G @ covariance_of(profile).matrix @ G.transpose(0, 2, 1)
-    if "pixel" in wanted and pixel_sigma > 0:
-        out += pixel_sigma**2 * (A @ A.transpose(0, 2, 1))
+    if g.pose is not None:
+        out += g.pose @ plane.covariance @ g.pose.transpose(0, 2, 1)
+    if g.profile is not None:
+        out += g.profile @ covariance_of(profile).matrix @ g.profile.transpose(0, 2, 1)
+    if g.pixel is not None:
+        out += pixel_sigma**2 * (g.pixel @ g.pixel.transpose(0, 2, 1))
     return out
+
+
+def lengths_on_plane(
+    profile: Profile,
+    plane: Plane,
+    pixels_a: ArrayLike,
+    pixels_b: ArrayLike,
+    *,
+    sources: Sequence[str] = DEFAULT_SOURCES,
+    pixel_sigma_px: float = 0.0,
+) -> PlaneLengths:
+    """Distances on the plane (mm) between pairs of raw pixels, with their 1 sigma.
+
+    The sigma of a length is not that of its two ends: a pose or parameter error moves
+    both ends alike, and much of it cancels in their difference, so the covariance is
+    carried jointly: ``d length = u^T (dx_b - dx_a)`` with ``u`` the unit direction from
+    a to b. The pixel noise (``"pixel"``) of the two ends is independent.
+
+    Args:
+        profile: the camera's profile.
+        plane: the measurement plane.
+        pixels_a: raw pixels ``(..., 2)`` of one end of each length.
+        pixels_b: raw pixels ``(..., 2)`` of the other end (the same shape).
+        sources: what the sigma covers, as for :func:`pixels_to_plane`.
+        pixel_sigma_px: the measured pixels' own noise, with "pixel".
+
+    Returns:
+        :class:`PlaneLengths` ``(...)``; NaN where an end's ray misses the plane.
+
+    Raises:
+        As :func:`pixels_to_plane`; ShapeError for ends of different shapes.
+    """
+    check_plane(profile, plane)
+    wanted = _sources(sources, pixel_sigma_px, allow_pixel=True)
+    a, b = as_points(pixels_a, "pixels_a"), as_points(pixels_b, "pixels_b")
+    if a.shape != b.shape:
+        raise ShapeError(f"pixels_a {a.shape} and pixels_b {b.shape} must have one shape")
+    n = a[..., 0].size
+    xy, ok = intersect_plane(
+        profile.intrinsics,
+        profile.model,
+        _pose(plane),
+        np.concatenate([a.reshape(-1, 2), b.reshape(-1, 2)]),
+    )
+    delta = xy[n:] - xy[:n]
+    both = ok[:n] & ok[n:]
+    length = np.where(both, np.hypot(delta[:, 0], delta[:, 1]), np.nan)
+    sigma = None
+    if wanted:
+        var = np.full(n, np.nan)
+        gain = _gain_by_params(profile, plane) if "profile" in wanted else None
+        u = delta / np.where(length > 0, length, 1.0)[:, None]
+        for start in range(0, n, CHUNK // 2):
+            sel = np.flatnonzero(both[start : start + CHUNK // 2]) + start
+            ends = np.concatenate([xy[sel], xy[sel + n]])
+            g = _gains(
+                profile,
+                plane,
+                np.concatenate([ends, np.zeros((len(ends), 1))], axis=1),
+                wanted,
+                gain,
+                True,
+            )
+            k, uk = len(sel), u[sel][:, None, :]
+            total = np.zeros(k)
+            for G, cov in ((g.pose, plane.covariance), (g.profile, None)):
+                if G is not None:
+                    row = (uk @ (G[k:] - G[:k]))[:, 0]  # (k, K): d length / d source
+                    C = covariance_of(profile).matrix if cov is None else cov
+                    total += np.einsum("ni,ij,nj->n", row, C, row)
+            if g.pixel is not None:
+                ends_gain = np.concatenate(
+                    [(uk @ g.pixel[:k])[:, 0], (uk @ g.pixel[k:])[:, 0]], axis=1
+                )
+                total += pixel_sigma_px**2 * np.sum(ends_gain**2, axis=1)
+            var[sel] = total
+        sigma = np.sqrt(np.maximum(var, 0.0)).reshape(a.shape[:-1])
+    return PlaneLengths(length.reshape(a.shape[:-1]), both.reshape(a.shape[:-1]), sigma, wanted)
 
 
 def _result(

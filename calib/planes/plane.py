@@ -211,6 +211,23 @@ class PlanePoints:
     sources: tuple[str, ...] = ()
 
 
+@dataclass(frozen=True)
+class PlaneLengths:
+    """Distances on a plane between pairs of raw pixels (:func:`calib.planes.measure.lengths_on_plane`).
+
+    Attributes:
+        length: ``(...)`` mm; NaN where not ``valid``.
+        valid: ``(...)`` True where both ends' rays meet the plane.
+        sigma: ``(...)`` 1 sigma of each length (mm), or None when not asked for.
+        sources: what the sigma covers (``"profile"``, ``"pose"``, ``"pixel"``).
+    """
+
+    length: FloatArray
+    valid: NDArray[np.bool_]
+    sigma: FloatArray | None = None
+    sources: tuple[str, ...] = ()
+
+
 _FIELDS = (
     "rvec",
     "tvec",

@@ -17,7 +17,13 @@ import numpy as np
 import pytest
 
 from calib.errors import InvalidInputError, InvalidParameterError
-from calib.planes import estimate_plane, mm_per_pixel, pixels_to_plane, plane_to_pixels
+from calib.planes import (
+    estimate_plane,
+    lengths_on_plane,
+    mm_per_pixel,
+    pixels_to_plane,
+    plane_to_pixels,
+)
 from calib.planes.plane import Plane
 from calib.points import project_points
 from calib.profiles import Profile
@@ -204,3 +210,27 @@ def test_refuses_bad_sources() -> None:
         plane_to_pixels(profile, plane, [[1.0, 2.0]], sources=("pixel",))
     with pytest.raises(InvalidParameterError, match="pixel_sigma_px"):
         pixels_to_plane(profile, plane, [[1.0, 2.0]], sources=("pixel",), pixel_sigma_px=-1.0)
+
+
+def test_length_sigma_matches_monte_carlo(trials: list) -> None:
+    # Lengths between conveyor points: their ends' errors are correlated (the pose and
+    # the profile move both), so the sigma of a length is not that of its ends.
+    query = sim.conveyor_pixels()
+    a, b = query[:-7], query[7:]  # each point and the one a grid row further
+    got = [lengths_on_plane(p, q, a, b) for p, q, _ in trials]
+    measured = np.array([g.length for g in got])
+    predicted = np.array([g.sigma for g in got])
+    ratio = np.median(predicted, axis=0) / np.std(measured, axis=0, ddof=1)
+    # measured 1.17 over these 40 trials, 1.01 over 150 others (sampling noise of 40)
+    assert 0.8 < np.median(ratio) < 1.25, np.median(ratio)
+    truth = np.linalg.norm(sim.conveyor_points()[7:] - sim.conveyor_points()[:-7], axis=1)
+    assert np.abs(np.mean(measured, axis=0) - truth).max() < 0.1
+    # independent of the mm of the ends: the same lengths by hand
+    profile, plane, _ = trials[0]
+    ends = pixels_to_plane(profile, plane, query, sources=()).points
+    hand = np.linalg.norm(ends[7:] - ends[:-7], axis=1)
+    np.testing.assert_allclose(got[0].length, hand, rtol=1e-12)
+    # less than the ends' own sigma combined as if independent
+    sig = pixels_to_plane(profile, plane, query).sigma
+    assert got[0].sigma is not None and sig is not None
+    assert np.median(got[0].sigma / np.hypot(sig[7:, 1], sig[:-7, 1])) < 1.0
