@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from calib.errors import InvalidInputError, InvalidParameterError
+from calib.models import MODELS
 from calib.planes import (
     estimate_plane,
     lengths_on_plane,
@@ -28,6 +29,7 @@ from calib.planes.plane import Plane
 from calib.points import project_points
 from calib.profiles import Profile
 from tests.support import planes as sim
+from tests.support.lenses import HD, HD_SIZE, sample_model
 
 NOISE = 0.3  # px, every corner of every view
 TRIALS = 40  # relative standard error of a standard deviation: 1 / sqrt(2 * 40) = 11 %
@@ -234,3 +236,32 @@ def test_length_sigma_matches_monte_carlo(trials: list) -> None:
     sig = pixels_to_plane(profile, plane, query).sigma
     assert got[0].sigma is not None and sig is not None
     assert np.median(got[0].sigma / np.hypot(sig[7:, 1], sig[:-7, 1])) < 1.0
+
+
+@pytest.mark.parametrize("model_id", sorted(MODELS))
+def test_every_model_measures_on_a_plane(model_id: str) -> None:
+    # Through the lens's ray interface only: every registered model, wide-angle ones too,
+    # estimates the plane from exact pixels and maps plane points to pixels and back.
+    model = sample_model(model_id)
+    profile = Profile(HD, model, HD_SIZE)
+    obj = sim.TARGET.object_points()
+    rvec, tvec = np.array([0.9, 0.2, 0.1]), np.array([-100.0, -60.0, 300.0])
+    pixels = project_points(obj, rvec, tvec, HD, model)
+    plane = estimate_plane(profile, obj, pixels)
+    np.testing.assert_allclose(plane.rvec, rvec, atol=1e-8)
+    np.testing.assert_allclose(plane.tvec, tvec, atol=1e-5)
+    X, Y = np.meshgrid(np.linspace(-300, 500, 9), np.linspace(-2000, 400, 13))
+    points = np.stack([X.ravel(), Y.ravel()], axis=1)
+    q = plane_to_pixels(profile, plane, points, sources=())
+    rays = np.concatenate([points, np.zeros((len(points), 1))], axis=1) @ plane.rotation.T
+    angle = np.arccos((rays + plane.tvec)[:, 2] / np.linalg.norm(rays + plane.tvec, axis=1))
+    # a plane point is seen exactly where the lens is valid at its angle from the axis
+    np.testing.assert_array_equal(q.valid, angle <= model.valid_angle())
+    # back from the pixels in the image, and (wide-angle lenses) from beyond 90 degrees
+    # (far outside the image an iterative inverse, opencv5's, need not converge)
+    inside = q.valid & np.all((q.points >= 0) & (q.points <= np.array(HD_SIZE) - 1), axis=1)
+    wide = q.valid & (angle > np.pi / 2)
+    assert inside.sum() > 20
+    back = pixels_to_plane(profile, plane, q.points[inside | wide], sources=())
+    assert back.valid.all()
+    np.testing.assert_allclose(back.points, points[inside | wide], atol=1e-6)
