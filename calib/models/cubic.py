@@ -37,6 +37,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.projections.angular import tangent_scale
+
 # A quadratic term smaller than this fraction of the linear one at the root is
 # dropped (the line); the Newton steps then bring the root to rounding level.
 _NEGLIGIBLE = 1e-7
@@ -328,28 +330,54 @@ def segment_root(plan: NDArray[np.float64], s: int, rd: float) -> float:
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
-def undistort_point(
-    plan: NDArray[np.float64], knots_rd: NDArray[np.float64], rd_valid: float, xd: float, yd: float
-) -> tuple[float, float, bool]:
-    """The closed-form inverse of one distorted normalized point: ``(x, y, ok)``.
+def undistort_radius(
+    plan: NDArray[np.float64], knots_rd: NDArray[np.float64], rd_valid: float, rd: float
+) -> float:
+    """The closed-form inverse of one distorted radius ``rd >= 0`` (NaN beyond ``rd_valid``, or NaN).
 
     The segment is found by comparing r_d with the knots' r_d (increasing on
-    the valid range), the radius by :func:`segment_root`, and the point is
-    scaled along its ray. ``(0, 0, True)`` at the centre; ``(NaN, NaN, False)``
-    beyond ``rd_valid`` (also for NaN input).
+    the valid range), the radius by :func:`segment_root`; 0 at 0.
     """
-    rd = math.sqrt(xd * xd + yd * yd)
     if rd == 0.0:
-        return 0.0, 0.0, True
+        return 0.0
     if not rd <= rd_valid:
-        return math.nan, math.nan, False
+        return math.nan
     n_seg = plan.shape[0]
     s = 0
     while s < n_seg - 1 and rd > knots_rd[s]:
         s += 1
-    r = segment_root(plan, s, rd)
-    scale = r / rd
-    return xd * scale, yd * scale, not math.isnan(r)
+    return segment_root(plan, s, rd)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def undistort_point(
+    plan: NDArray[np.float64],
+    knots_rd: NDArray[np.float64],
+    rd_valid: float,
+    xd: float,
+    yd: float,
+    angular: bool = False,
+) -> tuple[float, float, bool]:
+    """The closed-form inverse of one distorted normalized point: ``(x, y, ok)``.
+
+    The radius by :func:`undistort_radius`, then the point is scaled along its
+    ray: by ``r / r_d`` for a radial model, for an angular one (``angular``: the
+    plan's radius is the angle theta) to its perspective point by
+    :func:`calib.projections.angular.tangent_scale` (not ok at or beyond 90
+    degrees). ``(0, 0, True)`` at the centre; ``(NaN, NaN, False)`` beyond
+    ``rd_valid`` (also for NaN input).
+    """
+    rd = math.sqrt(xd * xd + yd * yd)
+    r = undistort_radius(plan, knots_rd, rd_valid, rd)
+    if rd == 0.0:
+        return 0.0, 0.0, True
+    if angular:
+        scale, ok = tangent_scale(r, rd)
+    else:
+        scale, ok = r / rd, not math.isnan(r)
+    if not ok:
+        return math.nan, math.nan, False
+    return xd * scale, yd * scale, True
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
@@ -363,6 +391,7 @@ def _undistort_one(
     plan: NDArray[np.float64],
     knots_rd: NDArray[np.float64],
     rd_valid: float,
+    angular: bool,
     out: NDArray[np.float64],
     valid: NDArray[np.bool_],
 ) -> None:
@@ -373,7 +402,7 @@ def _undistort_one(
             pre[0, 0] * xd + pre[0, 1] * yd + pre[0, 2],
             pre[1, 0] * xd + pre[1, 1] * yd + pre[1, 2],
         )
-    x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd)
+    x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd, angular)
     if use_post:
         w = post[2, 0] * x + post[2, 1] * y + post[2, 2]
         x, y = (
@@ -390,9 +419,11 @@ def _undistort_radial(
     start: int, stop: int,
     src: NDArray[np.float64], pre: NDArray[np.float64], use_pre: bool,
     post: NDArray[np.float64], use_post: bool, plan: NDArray[np.float64],
-    knots_rd: NDArray[np.float64], rd_valid: float, out: NDArray[np.float64],
-    valid: NDArray[np.bool_],
+    knots_rd: NDArray[np.float64], rd_valid: float, angular: bool,
+    out: NDArray[np.float64], valid: NDArray[np.bool_],
 ) -> None:  # fmt: skip
     """Points ``[start, stop)`` (a chunk for calib.parallel.run_chunked)."""
     for i in nb.prange(start, stop):
-        _undistort_one(i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, out, valid)
+        _undistort_one(
+            i, src, pre, use_pre, post, use_post, plan, knots_rd, rd_valid, angular, out, valid
+        )

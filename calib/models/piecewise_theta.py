@@ -17,9 +17,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from calib.camera import FloatArray
+from calib.camera import FloatArray, as_points
 from calib.models.angular import ANGLE_CAP, AngularModel
 from calib.models.piecewise import (
     check_span_options,
@@ -74,10 +74,31 @@ class PiecewiseTheta(AngularModel):
     def coefficient_table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         return piecewise_table(self.theta2, self.segments)
 
-    def solve_angle(self, rd: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    def planned_inverse(self) -> RadialInverse:
+        """The closed-form inverse of ``theta h(theta)``, planned once (its radius is theta)."""
         if self._inverse is None:
             self._inverse = RadialInverse(self._knots, self._coeffs, self.valid_angle())
+        return self._inverse
+
+    def solve_angle(self, rd: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         r = np.asarray(rd, dtype=np.float64)
         points = np.stack([r, np.zeros_like(r)], axis=-1)
-        out, ok = self._inverse(points)
+        out, ok = self.planned_inverse()(points)
         return out[..., 0], ok
+
+    def undistort(self, xy_d: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+        return self.undistort_mapped(xy_d)
+
+    def undistort_mapped(
+        self,
+        points: ArrayLike,
+        pre: FloatArray | None = None,
+        post: FloatArray | None = None,
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """One compiled pass: ``pre``, the cubic root in theta, ``tan(theta) / r_d``, ``post``.
+
+        Rays at or beyond 90 degrees (no perspective point) and beyond the valid
+        angle are NaN and False in the mask (see :meth:`LensModel.undistort_mapped`).
+        """
+        pts = as_points(points, "distorted points")
+        return self.planned_inverse()(pts, pre=pre, post=post, angular=True)

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from calib.models.cubic import _undistort_radial, plan_segments
 from calib.parallel import run_chunked
+from calib.projections.angular import tangent_scale
 
 #: The vectorised path (:func:`seeded_kernel`): r / r_d on each segment as a
 #: polynomial in r_d, good to this relative error at least (well inside the
@@ -122,7 +123,9 @@ def spline_polynomial(
 
 
 @functools.cache
-def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Callable[..., None]:
+def seeded_kernel(
+    n_seg: int, n_terms: int, use_pre: bool, use_post: bool, angular: bool = False
+) -> Callable[..., None]:
     """The vectorised closed-form inverse for ``n_seg`` segments and seeds of ``n_terms`` terms.
 
     Per point, branch-free (so the loop vectorises, unlike the closed form's
@@ -130,10 +133,12 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
     the segment by selects over the knots' r_d; a seed ``r = r_d * s(z)``
     with ``s`` the segment's polynomial in ``z = (r_d - mid) / half``
     (:func:`seed_plan`); :data:`_SEED_NEWTON` Newton steps on the segment's
-    cubic; the scaling along the ray and the transforms. ``src`` and ``out``
-    are ``(x, y)`` pairs flattened to 1-D. Points beyond the
-    seeded range (or NaN) get ``valid = False`` here and are redone by the
-    closed form (:class:`RadialInverse`).
+    cubic; the scaling along the ray (``r / r_d``, or with ``angular``, the
+    root being the angle theta, ``tan(theta) / r_d`` to the perspective point:
+    :func:`calib.projections.angular.tangent_scale`) and the transforms.
+    ``src`` and ``out`` are ``(x, y)`` pairs flattened to 1-D. Points beyond
+    the seeded range (or NaN, or with ``angular`` at or beyond 90 degrees) get
+    ``valid = False`` here and are redone by the closed form (:class:`RadialInverse`).
     """
 
     @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
@@ -186,7 +191,11 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
                     value = ((c2 * r + c1) * r + c0) * r - rd
                     slope = (3.0 * c2 * r + 2.0 * c1) * r + c0
                     r -= value / slope
-                scale = r / rd if rd > 0.0 else 0.0
+                if angular:
+                    scale, front = tangent_scale(r, rd)
+                    scale = scale if rd > 0.0 else 0.0
+                else:
+                    scale, front = (r / rd if rd > 0.0 else 0.0), True
                 x = xd * scale
                 y = yd * scale
                 if use_post:
@@ -197,7 +206,7 @@ def seeded_kernel(n_seg: int, n_terms: int, use_pre: bool, use_post: bool) -> Ca
                     )
                 out_b[2 * i] = x
                 out_b[2 * i + 1] = y
-                valid_b[i] = rd <= rd_hi
+                valid_b[i] = (rd <= rd_hi) & front
 
     return kernel
 
@@ -343,7 +352,7 @@ class RadialInverse:
     def exact(self, rd: NDArray[np.float64]) -> NDArray[np.float64]:
         """The closed-form undistorted radius of distorted radii ``rd`` (1-D), NaN where none."""
         points = np.stack([rd, np.zeros_like(rd)], axis=-1)
-        xy, _ = self.closed_form(points, _NO_PRE, False, _NO_POST, False)
+        xy, _ = self.closed_form(points, _NO_PRE, False, _NO_POST, False, False)
         return xy[:, 0]
 
     def closed_form(
@@ -353,6 +362,7 @@ class RadialInverse:
         use_pre: bool,
         post: NDArray[np.float64],
         use_post: bool,
+        angular: bool = False,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         out = np.empty_like(src)
         valid = np.empty(src.shape[0], dtype=np.bool_)
@@ -365,6 +375,7 @@ class RadialInverse:
             self.plan,
             self.knots_rd,
             self.rd_valid,
+            angular,
             out,
             valid,
         )
@@ -378,6 +389,7 @@ class RadialInverse:
         *,
         pre: NDArray[np.float64] | None = None,
         post: NDArray[np.float64] | None = None,
+        angular: bool = False,
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Undistort ``points`` ``(..., 2)``, fused with optional transforms.
 
@@ -386,6 +398,10 @@ class RadialInverse:
             pre: optional ``(2, 3)`` affine map applied first (pixels -> normalized).
             post: optional ``(3, 3)`` homography applied to the undistorted point
                 ``(x, y, 1)`` (rectification and new camera matrix).
+            angular: the planned radius is the angle theta of an angular model
+                (:mod:`calib.models.angular`): points are scaled to their
+                perspective points (``tan(theta) / r_d``) and those at or beyond
+                90 degrees are invalid.
 
         Returns:
             ``(out, valid)``: ``(..., 2)`` points (NaN where invalid) and the mask ``(...)``.
@@ -394,7 +410,7 @@ class RadialInverse:
         src = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         pre_m = np.ascontiguousarray(pre, dtype=np.float64) if pre is not None else _NO_PRE
         post_m = np.ascontiguousarray(post, dtype=np.float64) if post is not None else _NO_POST
-        transforms = (pre_m, pre is not None, post_m, post is not None)
+        transforms = (pre_m, pre is not None, post_m, post is not None, angular)
         n = src.shape[0]
         if n < SEEDED_MIN_POINTS or self.seeds is None:
             out, valid = self.closed_form(src, *transforms)
@@ -402,7 +418,9 @@ class RadialInverse:
         *tables, n_terms = self.seeds
         out = np.empty_like(src)
         valid = np.empty(n, dtype=np.bool_)
-        kernel = seeded_kernel(self.plan.shape[0], n_terms, pre is not None, post is not None)
+        kernel = seeded_kernel(
+            self.plan.shape[0], n_terms, pre is not None, post is not None, angular
+        )
         # (x, y) pairs as one flat array: consecutive in the index, which
         # vectorises (a row stride known only at run time does not)
         knots = (*self.knots_rd.tolist(), math.inf)  # never empty (one segment: no knots)
