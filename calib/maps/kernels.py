@@ -5,9 +5,12 @@ or :data:`OUTSIDE` where it has none, and whether it lies inside the source
 image. Purely radial models get fused kernels: the forward model's
 coefficient table evaluated in place for undistort tables (compiled per table
 shape, writing fixed16 tables directly, bit-equal to ``cv2.convertMaps``) and
-the closed-form inverse of :mod:`calib.models.cubic` for distort tables; every other
-model's sources are computed by :mod:`calib.maps` through the model's numpy
-``distort`` / ``undistort`` and stored by :func:`store_tables`.
+the closed-form inverse of :mod:`calib.models.cubic` for distort tables. Angular
+models (wide-angle lenses, h in theta) have their own undistort kernel
+(:func:`undistort_angular_kernel`) and, with a closed-form inverse, the same
+distort kernel planned in theta; every other model's sources are computed by
+:mod:`calib.maps` through the model's numpy ``distort`` / ``undistort`` and
+stored by :func:`store_tables`.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from numpy.typing import NDArray
 from calib.maps.region import INSIDE_TOLERANCE_PX
 from calib.models.cubic import undistort_point
 from calib.models.radial_inverse import segment_polynomial, spline_polynomial
+from calib.projections.angular import angle_from_axis
 
 #: Table value for entries with no trustworthy source. It is far enough left
 #: of the image that even the 8-tap Lanczos kernel sees only border pixels.
@@ -350,6 +354,66 @@ def undistort_radial_kernel(
     return kernel
 
 
+@functools.cache
+def undistort_angular_kernel(
+    n_seg: int, n_coeffs: int, even: bool, spline: bool
+) -> Callable[..., None]:
+    """The fused undistort-table kernel of an angular model (``r_d = theta h(theta)``).
+
+    Per entry, branch-free so the pixel loop vectorises: the ray
+    ``M_inv (j, i, 1)``, its angle from the raw camera's axis
+    (:func:`calib.projections.angular.angle_from_axis`, no library call), h in
+    theta (in theta^2 with ``even``, as Kannala-Brandt's; in truncated powers with
+    ``spline``, as piecewise-theta's, see :func:`calib.maps.tables.radial_table`),
+    the distorted point ``theta h (X, Y) / |(X, Y)|`` and its pixel. Entries
+    whose ray is beyond ``theta_valid`` get :data:`OUTSIDE`. The perspective
+    radial kernel (:func:`undistort_radial_kernel`) evaluates f in r and must
+    not be given these tables. ``n_seg``, ``n_coeffs``, ``even`` and ``spline``
+    are compile-time constants. Writes float32 tables (fixed16 ones are
+    converted from them); rows ``[row0, row1)``, for :func:`calib.parallel.run_chunked`.
+    """
+
+    @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy", fastmath={"contract"})
+    def kernel(
+        row0: int, row1: int, M_inv: NDArray[np.float64], camera: NDArray[np.float64],
+        knots: tuple[float, ...], coeffs: tuple[float, ...], jumps: tuple[float, ...],
+        theta_valid: float, lo: np.float32, x_hi: np.float32, y_hi: np.float32,
+        map_x: NDArray[np.float32], map_y: NDArray[np.float32], valid: NDArray[np.bool_],
+    ) -> None:  # fmt: skip
+        width = map_x.shape[1]
+        fx, skew, fy, u0, v0 = camera[0], camera[1], camera[2], camera[3], camera[4]
+        a00, a10, a20 = M_inv[0, 0], M_inv[1, 0], M_inv[2, 0]
+        outside = np.float32(OUTSIDE)
+        for i in nb.prange(row0, row1):
+            X0 = M_inv[0, 1] * i + M_inv[0, 2]
+            Y0 = M_inv[1, 1] * i + M_inv[1, 2]
+            Z0 = M_inv[2, 1] * i + M_inv[2, 2]
+            for jj in range(width):
+                j = np.uint64(jj)
+                jf = float(np.int32(jj))
+                X = X0 + a00 * jf
+                Y = Y0 + a10 * jf
+                Z = Z0 + a20 * jf
+                lateral = math.sqrt(X * X + Y * Y)
+                theta = angle_from_axis(lateral, Z)
+                t = theta * theta if even else theta
+                if spline:
+                    h = spline_polynomial(t, knots, coeffs, jumps, n_seg, n_coeffs)
+                else:
+                    h = segment_polynomial(t, t, knots, coeffs, n_seg, n_coeffs)
+                scale = theta * h / lateral if lateral > 0.0 else 0.0
+                px = (fx * X + skew * Y) * scale
+                py = fy * Y * scale
+                ok = theta <= theta_valid
+                u = np.float32(px + u0) if ok else outside
+                v = np.float32(py + v0) if ok else outside
+                valid[i, j] = _inside(u, v, lo, x_hi, y_hi)
+                map_x[i, j] = u
+                map_y[i, j] = v
+
+    return kernel
+
+
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def distort_radial_tables(
     row0: int,
@@ -359,6 +423,7 @@ def distort_radial_tables(
     plan: NDArray[np.float64],
     knots_rd: NDArray[np.float64],
     rd_valid: float,
+    angular: bool,
     lo: np.float32,
     x_hi: np.float32,
     y_hi: np.float32,
@@ -368,14 +433,16 @@ def distort_radial_tables(
 ) -> None:
     """Distort tables of a piecewise-quadratic model: the planned closed-form inverse, then ``M``.
 
-    Rows ``[row0, row1)``, for :func:`calib.parallel.run_chunked`.
+    With ``angular`` the plan is in theta (``piecewise-theta``) and the point
+    its perspective point (:func:`calib.models.cubic.undistort_point`). Rows
+    ``[row0, row1)``, for :func:`calib.parallel.run_chunked`.
     """
     width = valid.shape[1]
     for i in nb.prange(row0, row1):
         for j in range(width):
             xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
             yd = A_inv[1, 0] * j + A_inv[1, 1] * i + A_inv[1, 2]
-            x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd)
+            x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd, angular)
             u = 0.0
             v = 0.0
             if ok:

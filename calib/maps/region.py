@@ -41,6 +41,19 @@ _SIDE_SAMPLES = 1025
 _ARC_SAMPLES = 720
 
 
+#: The largest field of any table (degrees from the raw camera's axis): a
+#: perspective image of a wider field is unbounded (90 degrees is at infinity),
+#: so the valid region, ``alpha`` and every table stop here, also for
+#: wide-angle lenses whose raw image reaches 90 degrees or beyond (docs/maps.md,
+#: "Wide-angle lenses"). There a perspective image already stretches an
+#: equidistant lens's raw image 1 / cos^2(80 deg) = 33 times radially.
+LARGEST_FIELD_DEG = 80.0
+
+
+#: :data:`LARGEST_FIELD_DEG` as a perspective radius (normalized units).
+R_LARGEST = math.tan(math.radians(LARGEST_FIELD_DEG))
+
+
 #: The image's farthest corner radius is widened by this factor before it caps
 #: the valid radius: the cap only has to keep far-off table entries finite.
 _RADIUS_MARGIN = 1.01
@@ -52,7 +65,8 @@ class ValidRegion:
 
     Attributes:
         r_valid: the valid radius (normalized units): ``model.valid_radius`` up
-            to the undistorted radius of the image's farthest boundary point.
+            to the undistorted radius of the image's farthest boundary point,
+            and at most :data:`R_LARGEST` (the largest field of a table).
         sides: undistorted rays ``(4, n, 3)`` of the left, right, top and bottom
             image edges at the parameters :data:`EDGE_T` (NaN where beyond the
             valid radius).
@@ -102,7 +116,7 @@ class ValidRegion:
         xy, ok = model.undistort(intrinsics.normalized_from_pixels(_edge_pixels(size)))
         r = np.hypot(xy[..., 0], xy[..., 1])
         r_far = float(r.max()) * _RADIUS_MARGIN if ok.all() else math.inf
-        r_valid = float(model.valid_radius(r_far))
+        r_valid = min(float(model.valid_radius(r_far)), R_LARGEST)
         with np.errstate(invalid="ignore"):
             ok &= r <= r_valid
         sides = homogeneous(np.where(ok[..., None], xy, np.nan))

@@ -53,10 +53,12 @@ from calib.maps.kernels import (
     float32_limits,
     row_geometry,
     store_tables,
+    undistort_angular_kernel,
     undistort_radial_kernel,
 )
 from calib.maps.pool import TABLE_POOL
 from calib.maps.region import ValidRegion
+from calib.models.angular import AngularModel
 from calib.models.base import LensModel, RadialModel
 from calib.models.radial_inverse import RadialInverse
 from calib.parallel import run_chunked
@@ -238,13 +240,17 @@ def optimal_new_camera(
     return P, region.undistort_roi(P @ R_m)
 
 
-def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel]:
+def _fused(model: LensModel, direction: str) -> TypeGuard[RadialModel | AngularModel]:
     """Whether a fused kernel builds this table.
 
-    Undistort tables need f(r) alone (a purely radial model); distort tables
-    also its closed-form inverse, which the kernel has for quadratic segments.
+    Undistort tables need f(r) alone (a purely radial model) or h(theta) (an
+    angular model, :func:`calib.maps.kernels.undistort_angular_kernel`); distort
+    tables also its closed-form inverse, which the kernel has for quadratic
+    segments (in r, or in theta for ``piecewise-theta``).
     """
-    if not (isinstance(model, RadialModel) and model.purely_radial):
+    if not (
+        isinstance(model, AngularModel) or (isinstance(model, RadialModel) and model.purely_radial)
+    ):
         return False
     if direction == "undistort":
         return True
@@ -357,9 +363,25 @@ def _fill_tables(
     height, width = out.shape
     limits = float32_limits(width, height)
     rows = max(1, _CHUNK_PIXELS // width)
+    K = intrinsics
+    camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
+    angular = isinstance(model, AngularModel)
+    # An angular model's valid field as the largest angle from the axis.
+    theta_valid = math.atan(r_valid)
+    if direction == "undistort" and isinstance(model, AngularModel):
+        f = radial_table(model)
+        kernel = undistort_angular_kernel(
+            f.coeffs.shape[0], f.coeffs.shape[1], f.even, f.jumps is not None
+        )
+        jumps = () if f.jumps is None else tuple(f.jumps.ravel().tolist())
+        map_x, map_y = out.float_tables()
+        coeffs = tuple(f.coeffs.ravel().tolist())
+        args = (_inverse(M), camera, f.knots, coeffs, jumps, theta_valid, *limits)
+        run_chunked(kernel, height, (*args, map_x, map_y, out.mask()), rows)
+        if out.map_type == "fixed16":
+            cv2.convertMaps(map_x, map_y, cv2.CV_16SC2, dstmap1=out.map1, dstmap2=out.map2)
+        return
     if direction == "undistort" and _fused(model, direction):
-        K = intrinsics
-        camera = np.array([K.alpha, K.gamma, K.beta, K.u0, K.v0])
         f = radial_table(model)
         fixed = out.map_type == "fixed16"
         M_inv = _inverse(M)
@@ -386,9 +408,11 @@ def _fill_tables(
     store = (*limits, map_x, map_y, out.mask())
     if _fused(model, direction):
         # The model's closed-form inverse, planned for this table's valid
-        # radius (the image's corner radius may end it before the fold).
-        inverse = RadialInverse(model.knots, model.coefficients, r_valid)
-        plan = (inverse.plan, inverse.knots_rd, inverse.rd_valid)
+        # radius (the image's corner radius may end it before the fold), or
+        # for an angular model in theta.
+        span = theta_valid if angular else r_valid
+        inverse = RadialInverse(model.knots, model.coefficients, span)
+        plan = (inverse.plan, inverse.knots_rd, inverse.rd_valid, angular)
         run_chunked(distort_radial_tables, height, (_inverse(intrinsics.K), M, *plan, *store), rows)
     else:
         src, ok = _numpy_sources(intrinsics, model, M, (width, height), r_valid, direction)
@@ -414,8 +438,10 @@ class _RadialTable:
 _JOIN_TOLERANCE = 1e-15 * 64
 
 
-def radial_table(model: RadialModel) -> _RadialTable:
+def radial_table(model: RadialModel | AngularModel) -> _RadialTable:
     """The radial f as the undistort kernel takes it: knots, coefficients, in r or r^2, selects or jumps.
+
+    For an angular model the same of h in theta (``r`` below reads ``theta``).
 
     With ``even`` (every odd power's coefficient zero, as ``r2r4``'s) f is a
     polynomial in t = r^2: the coefficients of the even powers and the
