@@ -1959,10 +1959,15 @@ paths:
       tags:
       - points
       summary: Undistort Points Route
-      description: 'Distorted pixels to undistorted pixels (of the maps'' camera matrix) or normalized.
+      description: 'Distorted pixels to undistorted pixels (of the maps'' camera matrix), normalized,
+        or rays.
 
 
-        A point with no pre-image inside the model''s valid radius is null, valid false.'
+        A point with no pre-image inside the model''s valid field is null, valid false, counted
+
+        in ``invalid`` and explained in ``message``; ``output: rays`` gives unit rays, also
+
+        those at or beyond 90 degrees a wide-angle lens sees (which no pixel can hold).'
       operationId: undistort_points_route_cameras__camera_id__undistort_points_post
       parameters:
       - name: camera_id
@@ -3001,12 +3006,24 @@ components:
             type: array
           type: array
           title: Points
-          description: null where not valid
+          description: '[u, v] (or [X, Y, Z] rays), nulls where not valid'
         valid:
           items:
             type: boolean
           type: array
           title: Valid
+        invalid:
+          type: integer
+          title: Invalid
+          description: how many points are not valid
+          default: 0
+        message:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Message
+          description: why points are not valid (beyond the lens's valid field, or rays at or beyond 90
+            degrees that only output=rays can give); null when all are
         version:
           type: integer
           title: Version
@@ -3429,9 +3446,13 @@ components:
           type: array
         output:
           default: pixels
+          description: undistorted pixels of the new camera matrix, normalized coordinates, or unit camera-frame
+            rays [X, Y, Z] (every ray the lens sees, also at or beyond 90 degrees from the axis, which
+            wide-angle lenses reach and no pixel can hold)
           enum:
           - pixels
           - normalized
+          - rays
           title: Output
           type: string
         camera_matrix:

@@ -8,7 +8,12 @@ numba and OpenCV, never the service.
 from calib import errors
 from calib.camera import Intrinsics
 from calib.models import MODELS, LensModel, make_model, model_from_dict
-from calib.points import distort_points, project_points, undistort_points
+from calib.points import (
+    distort_points,
+    project_points,
+    undistort_points,
+    undistort_points_to_rays,
+)
 
 __all__ = [
     "MODELS",
@@ -20,4 +25,5 @@ __all__ = [
     "model_from_dict",
     "project_points",
     "undistort_points",
+    "undistort_points_to_rays",
 ]

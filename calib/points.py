@@ -1,4 +1,4 @@
-"""OpenCV-shaped point functions: ``project_points`` and ``undistort_points``.
+"""OpenCV-shaped point functions: ``project_points``, ``undistort_points`` and its rays.
 
 They take an :class:`~calib.camera.Intrinsics` and a lens model where OpenCV
 takes ``cameraMatrix`` and ``distCoeffs``; shapes follow OpenCV's (``(N, 3)``
@@ -6,6 +6,8 @@ or ``(N, 1, 3)`` in, the same leading shape out).
 """
 
 from __future__ import annotations
+
+import math
 
 import cv2
 import numpy as np
@@ -100,6 +102,78 @@ def undistort_points(
     pre: FloatArray = np.linalg.inv(intrinsics.K)[:2].astype(np.float64)  # pixels -> normalized
     xy, _ = model.undistort_mapped(pix, pre=pre, post=post)
     return xy
+
+
+def undistort_points_to_rays(
+    pixels: ArrayLike,
+    intrinsics: Intrinsics,
+    model: LensModel,
+    R: ArrayLike | None = None,
+) -> FloatArray:
+    """Unit camera-frame rays of distorted pixels: ``undistort_points`` for every field.
+
+    A wide-angle (angular) lens sees rays at and beyond 90 degrees from its
+    axis, which have no perspective point (:func:`undistort_points` gives NaN
+    there); their rays are well defined. As ``cv2.fisheye.undistortPoints``
+    followed by the normalisation of ``(x, y, 1)``, but covering the lens's
+    whole valid field (``model.valid_angle()``).
+
+    Args:
+        pixels: distorted pixels ``(..., 2)``.
+        intrinsics: the camera matrix A of the distorted image.
+        model: the lens model.
+        R: optional rectification rotation (3x3 or Rodrigues vector) applied to the rays.
+
+    Returns:
+        ``(..., 3)`` unit rays; NaN where the pixel has no valid pre-image
+        (beyond the model's valid field, or where an iterative inverse did not
+        converge), never folded back.
+
+    Example:
+        >>> from calib.models import make_model
+        >>> K = Intrinsics(300.0, 0.0, 300.0, 320.0, 240.0)
+        >>> lens = make_model("kannala-brandt", {"k1": 0.0, "k2": 0.0, "k3": 0.0, "k4": 0.0})
+        >>> ray = undistort_points_to_rays([[320.0 + 300.0 * 1.8, 240.0]], K, lens)
+        >>> round(math.degrees(math.acos(ray[0, 2])), 6)  # 1.8 rad from the axis: no perspective point
+        103.132403
+    """
+    pix = as_points(pixels, "pixels")
+    rays, _ = model.undistort_rays(intrinsics.normalized_from_pixels(pix))
+    if R is not None:
+        rays = rays @ rotation_matrix(R).T
+    return rays
+
+
+def invalid_points_message(
+    pixels: ArrayLike, intrinsics: Intrinsics, model: LensModel, valid: ArrayLike, *, rays: bool
+) -> str | None:
+    """Why some undistorted points are invalid, in one sentence; None when every one is valid.
+
+    Names the count, the lens's valid field (degrees from the axis) and, for
+    points undistorted to perspective points (``rays`` False), how many of the
+    invalid ones have a ray at or beyond 90 degrees (a wide-angle lens sees
+    them; ask for rays).
+    """
+    ok = np.asarray(valid, dtype=bool)
+    bad = int((~ok).sum())
+    if bad == 0:
+        return None
+    field = math.degrees(model.valid_angle())
+    text = (
+        f"{bad} of {ok.size} point(s) have no valid pre-image: beyond the lens's valid field "
+        f"({field:.4g} degrees from the axis) or, for an iterative inverse, not converged"
+    )
+    if not rays:
+        pix = as_points(pixels, "pixels")[~ok]
+        ray = undistort_points_to_rays(pix, intrinsics, model)
+        with np.errstate(invalid="ignore"):
+            wide = int((ray[..., 2] <= 0.0).sum())
+        if wide:
+            text += (
+                f"; {wide} of them are rays at or beyond 90 degrees from the axis, which have "
+                "no perspective point: ask for rays"
+            )
+    return text
 
 
 def distort_points(

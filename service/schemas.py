@@ -175,7 +175,12 @@ MAX_POINTS = 500_000
 class PointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    output: PointSpace = "pixels"
+    output: Literal["pixels", "normalized", "rays"] = Field(
+        "pixels",
+        description="undistorted pixels of the new camera matrix, normalized coordinates, or "
+        "unit camera-frame rays [X, Y, Z] (every ray the lens sees, also at or beyond 90 "
+        "degrees from the axis, which wide-angle lenses reach and no pixel can hold)",
+    )
     camera_matrix: CameraMatrix | None = None
 
 
@@ -189,8 +194,16 @@ class DistortPointsRequest(BaseModel):
 
 
 class PointsResponse(BaseModel):
-    points: list[list[float | None]] = Field(description="null where not valid")
+    points: list[list[float | None]] = Field(
+        description="[u, v] (or [X, Y, Z] rays), nulls where not valid"
+    )
     valid: list[bool]
+    invalid: int = Field(0, description="how many points are not valid")
+    message: str | None = Field(
+        None,
+        description="why points are not valid (beyond the lens's valid field, or rays at or "
+        "beyond 90 degrees that only output=rays can give); null when all are",
+    )
     version: int
     camera_matrix: list[list[float]] | None = Field(
         description="the camera matrix of the undistorted pixels (as GET maps with the same "

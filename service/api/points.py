@@ -18,7 +18,12 @@ from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from calib.points import distort_points, undistort_points
+from calib.points import (
+    distort_points,
+    invalid_points_message,
+    undistort_points,
+    undistort_points_to_rays,
+)
 from service.api.maps import AlphaQuery, MapSideQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.api.rules import READS_ONLY, body_limit
@@ -37,16 +42,23 @@ def _body_doc(model: type[BaseModel]) -> dict[str, object]:
 
 
 def _response(
-    points: np.ndarray, version: int, P: np.ndarray | None, size: tuple[int, int]
+    points: np.ndarray,
+    version: int,
+    P: np.ndarray | None,
+    size: tuple[int, int],
+    message: str | None,
 ) -> PointsResponse:
     valid = np.isfinite(points).all(axis=-1)
+    nulls = [None] * points.shape[-1]
     out = [
-        [float(u), float(v)] if ok else [None, None]
-        for (u, v), ok in zip(points.tolist(), valid, strict=True)
+        [float(c) for c in row] if ok else nulls
+        for row, ok in zip(points.tolist(), valid, strict=True)
     ]
     return PointsResponse(
         points=out,  # type: ignore[arg-type]
         valid=valid.tolist(),
+        invalid=int((~valid).sum()),
+        message=message,
         version=version,
         camera_matrix=None if P is None else np.asarray(P, dtype=np.float64).tolist(),
         image_size=list(size),
@@ -86,13 +98,25 @@ def _compute(
     response.headers.update(resize_headers(profile, *size))
     K, P = maps.frame(record, profile, size, frame.alpha, body.camera_matrix)
     pts = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
+    lens = profile.model
     if isinstance(body, PointsRequest):
         in_pixels = body.output == "pixels"
-        out = undistort_points(pts, K, profile.model, P=P if in_pixels else None)
+        if body.output == "rays":
+            out = undistort_points_to_rays(pts, K, lens)
+        else:
+            out = undistort_points(pts, K, lens, P=P if in_pixels else None)
+        valid = np.isfinite(out).all(axis=-1)
+        message = invalid_points_message(pts, K, lens, valid, rays=body.output == "rays")
     else:
         in_pixels = body.input == "pixels"
-        out = distort_points(pts, K, profile.model, P=P if in_pixels else None)
-    return _response(out, record.version, P if in_pixels else None, size)
+        out = distort_points(pts, K, lens, P=P if in_pixels else None)
+        bad = int((~np.isfinite(out).all(axis=-1)).sum())
+        message = (
+            f"{bad} of {len(out)} point(s) are beyond the lens's valid field: no image"
+            if bad
+            else None
+        )
+    return _response(out, record.version, P if in_pixels else None, size, message)
 
 
 def _points_route(path: str, model: type[Body], name: str, doc: str) -> None:
@@ -125,9 +149,11 @@ _points_route(
     "/undistort-points",
     PointsRequest,
     "undistort_points_route",
-    """Distorted pixels to undistorted pixels (of the maps' camera matrix) or normalized.
+    """Distorted pixels to undistorted pixels (of the maps' camera matrix), normalized, or rays.
 
-    A point with no pre-image inside the model's valid radius is null, valid false.
+    A point with no pre-image inside the model's valid field is null, valid false, counted
+    in ``invalid`` and explained in ``message``; ``output: rays`` gives unit rays, also
+    those at or beyond 90 degrees a wide-angle lens sees (which no pixel can hold).
     """,
 )
 _points_route(

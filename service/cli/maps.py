@@ -33,7 +33,12 @@ from calib.maps import (
     undistort_image,
 )
 from calib.opencv_errors import describe
-from calib.points import distort_points, undistort_points
+from calib.points import (
+    distort_points,
+    invalid_points_message,
+    undistort_points,
+    undistort_points_to_rays,
+)
 from calib.profiles import Profile, load_profile
 from calib.targets.images import load_raw_image
 from service.cli.common import add_command, parse_size
@@ -103,6 +108,15 @@ def register(subparsers: Any) -> None:
         "--distort",
         action="store_true",
         help="the other direction: undistorted points in, distorted pixels out",
+    )
+    p.add_argument(
+        "--rays",
+        action="store_true",
+        help=(
+            "unit camera-frame rays out, 'X Y Z' lines (JSON: triples): every ray the lens "
+            "sees, also at or beyond 90 degrees from the axis (wide-angle lenses), which "
+            "have no undistorted pixel"
+        ),
     )
 
 
@@ -215,36 +229,50 @@ def run_points(args: argparse.Namespace) -> int:
     Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
     undistorted, in pixels of the camera matrix of `undistort maps` with the same --size and
     --alpha (default: the profile's own), in the same form; the matrix is written to stderr.
-    Points with no valid pre-image are written as nan (JSON: null).
+    Points with no valid pre-image are written as nan (JSON: null) and counted on stderr.
+    With --rays, unit rays 'X Y Z' instead (every field the lens sees, beyond 90 degrees too).
     """
+    if args.rays and (args.distort or args.normalized or args.alpha is not None):
+        raise InvalidInputError(
+            "--rays writes unit rays of distorted pixels: it takes no --distort, "
+            "--normalized or --alpha"
+        )
     profile = load_profile(args.profile)
     points, as_json = read_stdin_points()
     size = parse_size(args.size) if args.size else profile.image_size
     K, model = scaled_intrinsics(profile, size), profile.model
     new_camera = K.K if args.alpha is None else optimal_new_camera(K, model, size, args.alpha)[0]
     P = None if args.normalized else new_camera
-    if args.distort:
+    if args.rays:
+        out, P = undistort_points_to_rays(points, K, model), None
+    elif args.distort:
         out = distort_points(points, K, model, P=P)
     else:
         out = undistort_points(points, K, model, P=P)
-    bad = int((~np.isfinite(out).all(axis=1)).sum())
-    if as_json:
-        rows = [[u, v] if math.isfinite(u + v) else None for u, v in out.tolist()]
-        print(json.dumps(rows))
-    else:
-        for u, v in out.tolist():
-            print(f"{u:.12g} {v:.12g}")
+    valid = np.isfinite(out).all(axis=1)
+    _write_points(out, as_json)
     if P is not None:
         rows = np.asarray(P, dtype=np.float64).tolist()
         print(f"undistort points: pixels of camera matrix {json.dumps(rows)}", file=sys.stderr)
-    if bad:
-        print(
-            f"undistort points: {bad} of {len(out)} point(s) have no valid "
-            f"{'image' if args.distort else 'pre-image'} (written as "
-            f"{'null' if as_json else 'nan'})",
-            file=sys.stderr,
-        )
+    if args.distort:
+        bad = int((~valid).sum())
+        message = f"{bad} of {len(out)} point(s) have no valid image" if bad else None
+    else:
+        message = invalid_points_message(points, K, model, valid, rays=args.rays)
+    if message:
+        written = "null" if as_json else "nan"
+        print(f"undistort points: {message} (written as {written})", file=sys.stderr)
     return 0
+
+
+def _write_points(out: FloatArray, as_json: bool) -> None:
+    """Points ``(N, 2)`` or rays ``(N, 3)`` on stdout, as lines or one JSON array (null: invalid)."""
+    if as_json:
+        rows = [row if all(math.isfinite(c) for c in row) else None for row in out.tolist()]
+        print(json.dumps(rows))
+    else:
+        for row in out.tolist():
+            print(" ".join(f"{c:.12g}" for c in row))
 
 
 def read_stdin_points() -> tuple[FloatArray, bool]:

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
 
-from calib import Intrinsics, distort_points, make_model, project_points, undistort_points
+from calib import (
+    Intrinsics,
+    distort_points,
+    make_model,
+    project_points,
+    undistort_points,
+    undistort_points_to_rays,
+)
 from calib.errors import InvalidParameterError, ShapeError
 from calib.models.iterative import invert_distortion
+from calib.points import invalid_points_message
 from tests.support.lenses import HD, HD_SIZE, SAMPLES
 
 OPENCV_MODELS = ["r2r4", "opencv5"]
@@ -183,3 +193,110 @@ def test_iterative_inverse_converges_near_the_fold() -> None:
     assert ok.all()
     np.testing.assert_allclose(model.distort(xy), xy_d, atol=1e-15)
     assert (np.hypot(xy[:, 0], xy[:, 1]) <= r_valid).all()
+
+
+# -- wide-angle (angular) lenses -------------------------------------------------------
+
+#: A fisheye camera whose image reaches about 115 degrees off axis at its corners.
+K_FISHEYE = Intrinsics(200.0, 0.0, 200.0, 319.5, 239.5)
+KB_WIDE = {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002}
+PT_WIDE = ({"f1": 0.98, "d1": -0.03, "f2": 0.95, "f3": 0.92}, {"theta2": 2.2})
+
+
+def _angular(model_id: str):  # type: ignore[no-untyped-def]
+    if model_id == "kannala-brandt":
+        return make_model(model_id, KB_WIDE)
+    return make_model(model_id, PT_WIDE[0], **PT_WIDE[1])
+
+
+def _fisheye_grid() -> np.ndarray:
+    u, v = np.meshgrid(np.linspace(0, 639, 81), np.linspace(0, 479, 61))
+    return np.stack([u, v], axis=-1).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("model_id", ["kannala-brandt", "piecewise-theta"])
+def test_angular_points_mask_rays_at_or_beyond_90_degrees(model_id: str) -> None:
+    # The reference angle of each pixel: theta solving theta h(theta) = r_d by
+    # bisection on the forward model (independent of either inverse).
+    model = _angular(model_id)
+    pix = _fisheye_grid()
+    rd = np.hypot(*K_FISHEYE.normalized_from_pixels(pix).T)
+    lo, hi = np.zeros_like(rd), np.full_like(rd, 2.5)
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        below = model.distorted_radius(mid) < rd
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    theta = 0.5 * (lo + hi)
+    assert (theta > np.pi / 2).sum() > 100 and (theta < 1.4).sum() > 1000
+    out = undistort_points(pix, K_FISHEYE, model, P=K_FISHEYE.K)
+    finite = np.isfinite(out).all(axis=1)
+    clear = np.abs(theta - np.pi / 2) > 1e-9
+    np.testing.assert_array_equal(finite[clear], (theta < np.pi / 2)[clear])
+    # the valid ones go back to their pixels through the forward model
+    back = distort_points(out[finite], K_FISHEYE, model, P=K_FISHEYE.K)
+    np.testing.assert_allclose(back, pix[finite], atol=1e-6)
+    # and the rays cover the whole field, at the reference angle
+    rays = undistort_points_to_rays(pix, K_FISHEYE, model)
+    assert np.isfinite(rays).all()
+    np.testing.assert_allclose(np.linalg.norm(rays, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.arccos(np.clip(rays[:, 2], -1, 1)), theta, atol=1e-7)
+    message = invalid_points_message(pix, K_FISHEYE, model, finite, rays=False)
+    assert message is not None and f"{(~finite).sum()} of {len(pix)}" in message
+    assert "beyond 90 degrees" in message
+
+
+def test_angular_points_beyond_the_valid_angle_are_masked_not_folded() -> None:
+    # theta h(theta) of this piecewise-theta lens turns over at valid_angle();
+    # pixels beyond its largest distorted radius have no pre-image at all.
+    model = make_model(
+        "piecewise-theta", {"f1": 0.9, "d1": -0.3, "f2": 0.6, "f3": 0.35}, theta2=1.8
+    )
+    theta_max = model.valid_angle()
+    assert theta_max < 1.8
+    rd_max = float(model.distorted_radius(theta_max))
+    r = np.linspace(0.0, 1.5 * rd_max, 301)
+    pix = K_FISHEYE.pixels_from_normalized(np.stack([r, np.zeros_like(r)], axis=-1))
+    rays = undistort_points_to_rays(pix, K_FISHEYE, model)
+    ok = np.isfinite(rays).all(axis=1)
+    clear = np.abs(r - rd_max) > 1e-9 * rd_max  # the fold itself may fall either way
+    np.testing.assert_array_equal(ok[clear], (r <= rd_max)[clear])
+    angle = np.arccos(rays[ok, 2])
+    assert angle.max() <= theta_max + 1e-12
+    assert np.all(np.diff(angle) > 0)  # never folded back
+    message = invalid_points_message(pix, K_FISHEYE, model, ok, rays=True)
+    assert message is not None and f"{math.degrees(theta_max):.4g} degrees" in message
+
+
+def test_kannala_brandt_rays_match_opencv_fisheye_undistort_points() -> None:
+    # Reference: cv2.fisheye.undistortPoints with tight criteria, normalised
+    # (x, y, 1), where the field is below 90 degrees (OpenCV's output is perspective).
+    model = _angular("kannala-brandt")
+    pix = _fisheye_grid()
+    rays = undistort_points_to_rays(pix, K_FISHEYE, model)
+    front = rays[:, 2] > 0.2
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+    ref = cv2.fisheye.undistortPoints(
+        pix[front].reshape(-1, 1, 2), K_FISHEYE.K, np.array(list(KB_WIDE.values())), criteria=crit
+    ).reshape(-1, 2)
+    ref_rays = np.concatenate([ref, np.ones((len(ref), 1))], axis=1)
+    ref_rays /= np.linalg.norm(ref_rays, axis=1, keepdims=True)
+    np.testing.assert_allclose(rays[front], ref_rays, atol=1e-9)
+    R = cv2.Rodrigues(np.array([0.1, -0.2, 0.05]))[0]
+    np.testing.assert_allclose(
+        undistort_points_to_rays(pix, K_FISHEYE, model, R=R), rays @ R.T, atol=1e-15
+    )
+
+
+def test_piecewise_theta_point_round_trip_is_exact_over_the_valid_field() -> None:
+    # Many points take the vectorised seeded path; the reference pixels are
+    # the forward model's images of exactly known rays up to 89 degrees.
+    model = _angular("piecewise-theta")
+    rng = np.random.default_rng(11)
+    theta = rng.uniform(0.0, math.radians(89.0), 60_000)
+    phi = rng.uniform(-math.pi, math.pi, theta.size)
+    xy = np.tan(theta)[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    pix = K_FISHEYE.pixels_from_normalized(model.distort(xy))
+    out = undistort_points(pix, K_FISHEYE, model)
+    assert np.isfinite(out).all()
+    back = distort_points(out, K_FISHEYE, model)
+    assert np.abs(back - pix).max() < 1e-9
