@@ -158,22 +158,24 @@ def invalid_points_message(
     bad = int((~ok).sum())
     if bad == 0:
         return None
-    field = math.degrees(model.valid_angle())
-    text = (
-        f"{bad} of {ok.size} point(s) have no valid pre-image: beyond the lens's valid field "
-        f"({field:.4g} degrees from the axis) or, for an iterative inverse, not converged"
-    )
+    wide = 0
     if not rays:
-        pix = as_points(pixels, "pixels")[~ok]
-        ray = undistort_points_to_rays(pix, intrinsics, model)
+        ray = undistort_points_to_rays(as_points(pixels, "pixels")[~ok], intrinsics, model)
         with np.errstate(invalid="ignore"):
             wide = int((ray[..., 2] <= 0.0).sum())
-        if wide:
-            text += (
-                f"; {wide} of them are rays at or beyond 90 degrees from the axis, which have "
-                "no perspective point: ask for rays"
-            )
-    return text
+    parts = []
+    if wide:
+        parts.append(
+            f"{wide} are rays at or beyond 90 degrees from the axis, which have no "
+            "perspective point (ask for rays)"
+        )
+    if bad > wide:
+        parts.append(
+            f"{bad - wide} are beyond the lens's valid field "
+            f"({math.degrees(model.valid_angle()):.4g} degrees from the axis) or, for an "
+            "iterative inverse, did not converge"
+        )
+    return f"{bad} of {ok.size} point(s) have no valid pre-image: " + "; ".join(parts)
 
 
 def distort_points(

@@ -197,7 +197,7 @@ def test_iterative_inverse_converges_near_the_fold() -> None:
 
 # -- wide-angle (angular) lenses -------------------------------------------------------
 
-#: A fisheye camera whose image reaches about 115 degrees off axis at its corners.
+#: A fisheye camera whose image reaches about 120 degrees off axis at its corners.
 K_FISHEYE = Intrinsics(200.0, 0.0, 200.0, 319.5, 239.5)
 KB_WIDE = {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002}
 PT_WIDE = ({"f1": 0.98, "d1": -0.03, "f2": 0.95, "f3": 0.92}, {"theta2": 2.2})

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from calib import Intrinsics, undistort_points_to_rays
 from calib.maps import build_maps
 from calib.models import make_model
 from calib.profiles import Profile
@@ -183,6 +184,27 @@ def test_points_beyond_the_valid_radius_are_null(client: TestClient, camera: str
         client.post(f"/cameras/{camera}/undistort-points", json={"points": []}).json()["points"]
         == []
     )
+
+
+def test_points_as_rays_for_a_wide_angle_lens(client: TestClient, camera: str) -> None:
+    # A fisheye profile (OpenCV fisheye coefficients) whose image corners are about
+    # 115 degrees off axis; the reference is the library's undistort_points_to_rays.
+    K = Intrinsics(200.0, 0.0, 200.0, 319.5, 239.5)
+    lens = make_model("kannala-brandt", {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 2e-5})
+    put = client.put(f"/cameras/{camera}/profile", content=Profile(K, lens, (640, 480)).to_json())
+    assert put.status_code == 201, put.text
+    pixels = [[319.5, 239.5], [500.0, 239.5], [0.0, 0.0]]
+    r = client.post(f"/cameras/{camera}/undistort-points", json={"points": pixels}).json()
+    assert r["valid"] == [True, True, False] and r["invalid"] == 1
+    assert "1 of 3" in r["message"] and "beyond 90 degrees" in r["message"]
+    rays = client.post(
+        f"/cameras/{camera}/undistort-points", json={"points": pixels, "output": "rays"}
+    ).json()
+    assert rays["valid"] == [True, True, True] and rays["invalid"] == 0
+    assert rays["message"] is None and rays["camera_matrix"] is None
+    want = undistort_points_to_rays(np.array(pixels), K, lens)
+    np.testing.assert_allclose(rays["points"], want, atol=1e-12)
+    assert rays["points"][2][2] < 0  # behind the image plane, still seen by the lens
 
 
 @pytest.mark.parametrize(

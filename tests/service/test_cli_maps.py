@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calib import Intrinsics, make_model, undistort_points
+from calib import Intrinsics, make_model, undistort_points, undistort_points_to_rays
 from calib.maps import build_maps, undistort_image
 from calib.profiles import Profile
 from service.cli import main
@@ -275,6 +275,52 @@ def test_points_rejects_bad_input(
 ) -> None:
     assert run(["points", str(profile)], stdin, monkeypatch) == 2
     assert message in capsys.readouterr().err
+
+
+#: A fisheye profile whose image reaches about 120 degrees off axis at the corners.
+K_FISHEYE = Intrinsics(200.0, 0.0, 200.0, 319.5, 239.5)
+FISHEYE = make_model("kannala-brandt", {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002})
+#: The centre, a pixel 60 degrees off axis and a corner beyond 90 degrees.
+WIDE_PIXELS = [[319.5, 239.5], [500.0, 239.5], [0.0, 0.0]]
+
+
+@pytest.fixture
+def fisheye_profile(tmp_path: Path) -> Path:
+    path = tmp_path / "fisheye.json"
+    Profile(K_FISHEYE, FISHEYE, SIZE).save(path)
+    return path
+
+
+def test_points_rays_cover_the_field_beyond_90_degrees(
+    fisheye_profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The reference is the library call the command wraps (undistort_points_to_rays).
+    text = "\n".join(f"{u} {v}" for u, v in WIDE_PIXELS)
+    assert run(["points", str(fisheye_profile), "--rays"], text, monkeypatch) == 0
+    captured = capsys.readouterr()
+    got = np.loadtxt(io.StringIO(captured.out))
+    want = undistort_points_to_rays(np.array(WIDE_PIXELS), K_FISHEYE, FISHEYE)
+    np.testing.assert_allclose(got, want, atol=1e-11)
+    assert got[2, 2] < 0  # the corner's ray points behind the image plane
+    assert captured.err == ""
+    # as pixels the corner has no undistorted point, and the command says why
+    assert run(["points", str(fisheye_profile)], json.dumps(WIDE_PIXELS), monkeypatch) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out[0] is not None and out[1] is not None and out[2] is None
+    assert "1 of 3" in captured.err and "beyond 90 degrees" in captured.err
+    assert "rays" in captured.err
+
+
+@pytest.mark.parametrize("extra", [["--distort"], ["--normalized"], ["--alpha", "0"]])
+def test_points_rays_refuse_other_output_options(
+    fisheye_profile: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    extra: list[str],
+) -> None:
+    assert run(["points", str(fisheye_profile), "--rays", *extra], "1 2\n", monkeypatch) == 2
+    assert "--rays" in capsys.readouterr().err
 
 
 def test_image_of_another_size_is_corrected_with_the_scaled_profile(
