@@ -104,3 +104,27 @@ def simulated_calibration(
     ``noise_px`` (seeded): the fit a test checks against the known truth."""
     cam = virtual_camera(camera)
     return calibrate(cam.views(noise_px, np.random.default_rng(seed)), cam.image_size, model)
+
+
+def fitted_piecewise_theta(
+    reference: LensModel, theta_max: float, segments: int = 3
+) -> tuple[LensModel, float]:
+    """piecewise-theta fitted to an angular lens's h on [0, theta_max], and its largest deviation.
+
+    h is affine in the parameters, so the fit is one linear least-squares solve
+    on 2001 angles; the deviation is the largest |r_d| difference (normalized
+    units) on a 20001-angle grid of the same range. The lenses the angular map
+    and point tests and bench_wide compare with OpenCV's fisheye model.
+    """
+    start = make_model("piecewise-theta", theta2=theta_max, segments=segments)
+    theta = np.linspace(0.0, theta_max, 2001)
+    J = start.angle_param_jacobian(theta)  # type: ignore[attr-defined]
+    offset = start.angle_function(theta) - J @ start.vector  # type: ignore[attr-defined]
+    h_ref = reference.angle_function(theta)  # type: ignore[attr-defined]
+    params, *_ = np.linalg.lstsq(J, h_ref - offset, rcond=None)
+    fitted = start.with_params(np.asarray(params, dtype=np.float64))
+    dense = np.linspace(0.0, theta_max, 20001)
+    deviation = np.abs(
+        fitted.distorted_radius(dense) - reference.distorted_radius(dense)  # type: ignore[attr-defined]
+    )
+    return fitted, float(deviation.max())

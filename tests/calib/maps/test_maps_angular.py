@@ -21,11 +21,12 @@ from calib import Intrinsics
 from calib.maps import build_maps, undistort_image
 from calib.maps.region import LARGEST_FIELD_DEG, R_LARGEST, ValidRegion
 from calib.models import AngularModel, make_model
+from tests.support.lenses import fitted_piecewise_theta
 from tests.support.maps import ROTATION, SIZE, K
 
 #: A 2.8 mm-like lens on the 640x480 camera: OpenCV fisheye coefficients.
 KB = {"k1": -0.02, "k2": 0.003, "k3": -0.0005, "k4": 0.00002}
-#: A camera whose raw image reaches beyond 90 degrees (about 115 degrees at the corners).
+#: A camera whose raw image reaches beyond 90 degrees (about 120 degrees at the corners).
 K_WIDE = Intrinsics(200.0, 0.0, 200.0, 319.5, 239.5)
 P_NEW = np.array([[560.0, 0.0, 330.0], [0.0, 550.0, 230.0], [0.0, 0.0, 1.0]])
 
@@ -37,20 +38,8 @@ def _kb() -> AngularModel:
 
 
 def _fitted_piecewise_theta(kb: AngularModel, theta_max: float) -> tuple[AngularModel, float]:
-    """piecewise-theta fitted to ``kb``'s h on [0, theta_max], and the largest |r_d| deviation there.
-
-    h is affine in the parameters, so the fit is one linear least-squares solve.
-    """
-    start = make_model("piecewise-theta", theta2=theta_max, segments=3)
-    assert isinstance(start, AngularModel)
-    theta = np.linspace(0.0, theta_max, 2001)
-    J = start.angle_param_jacobian(theta)  # (n, P), independent of the parameters
-    offset = start.angle_function(theta) - J @ start.vector
-    params, *_ = np.linalg.lstsq(J, kb.angle_function(theta) - offset, rcond=None)
-    fitted = start.with_params(params)
+    fitted, deviation = fitted_piecewise_theta(kb, theta_max)
     assert isinstance(fitted, AngularModel)
-    dense = np.linspace(0.0, theta_max, 20001)
-    deviation = float(np.max(np.abs(fitted.distorted_radius(dense) - kb.distorted_radius(dense))))
     return fitted, deviation
 
 
@@ -145,7 +134,7 @@ def test_distort_tables_invert_undistort_tables(model_id: str) -> None:
 
 @pytest.mark.parametrize("model_id", ["kannala-brandt", "piecewise-theta"])
 def test_alpha_one_beyond_90_degrees_stops_at_the_largest_field(model_id: str) -> None:
-    # The raw image of K_WIDE reaches about 115 degrees at its corners: no
+    # The raw image of K_WIDE reaches about 120 degrees at its corners: no
     # perspective image holds it. alpha = 1 keeps every raw pixel up to the
     # largest field (80 degrees), and the tables never sample beyond it.
     params = {
