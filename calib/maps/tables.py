@@ -30,9 +30,13 @@ tables). :attr:`RemapTables.valid` says which entries sample inside the image
 How the tables are computed: purely radial models (``r2r4``, ``r1r2``,
 ``piecewise``) by the fused kernels of :mod:`calib.maps.kernels` (the forward
 model evaluated in place for undistort tables, the closed-form inverse of
-:mod:`calib.models.cubic` for distort tables); every other case (``opencv5``,
-iterative inverses) through the model's own numpy ``distort`` /
-``undistort``, then the same store. The valid region, ROIs and ``alpha``
+:mod:`calib.models.cubic` for distort tables); angular models
+(``piecewise-theta``, ``kannala-brandt``) by their own undistort kernel (h in
+theta) and, with a closed-form inverse, the same distort kernel planned in
+theta; every other case (``opencv5``, iterative inverses) through the model's
+own numpy ``distort`` / ``undistort``, then the same store. No table samples a
+ray beyond :data:`calib.maps.region.LARGEST_FIELD_DEG` from the raw camera's
+axis (a perspective image of 90 degrees is unbounded). The valid region, ROIs and ``alpha``
 come from :class:`calib.maps.region.ValidRegion`, traced once per camera and kept.
 """
 
