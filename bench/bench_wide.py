@@ -138,7 +138,7 @@ def run() -> str:
             (tm, "pt", "cv", "ours: build_maps, piecewise-theta, float32 + mask"),
             (tm, "pt_nomask", "cv", "ours: build_maps, piecewise-theta, valid=False"),
             (tm, "kb", "cv", "ours: build_maps, kannala-brandt, float32 + mask"),
-            (tm, "pt_distort", "cv", "ours: distort tables, piecewise-theta (closed form)"),
+            (tm, "pt_distort", "cv", "ours: distort tables, piecewise-theta (seeded closed form)"),
         ]
         for t, key, base, label in rows:
             b = t[base]

@@ -443,14 +443,39 @@ def distort_radial_tables(
             xd = A_inv[0, 0] * j + A_inv[0, 1] * i + A_inv[0, 2]
             yd = A_inv[1, 0] * j + A_inv[1, 1] * i + A_inv[1, 2]
             x, y, ok = undistort_point(plan, knots_rd, rd_valid, xd, yd, angular)
-            u = 0.0
-            v = 0.0
-            if ok:
-                w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
-                ok = w > 0.0
-                u = (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w
-                v = (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
-            _store(i, j, u, v, ok, lo, x_hi, y_hi, map_x, map_y, valid)
+            _store_projected(i, j, x, y, ok, M, lo, x_hi, y_hi, map_x, map_y, valid)
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _store_projected(
+    i: int, j: int, x: float, y: float, ok: bool, M: NDArray[np.float64],
+    lo: np.float32, x_hi: np.float32, y_hi: np.float32,
+    map_x: NDArray[np.float32], map_y: NDArray[np.float32], valid: NDArray[np.bool_],
+) -> None:  # fmt: skip
+    """Store the undistorted point ``(x, y)`` seen through the camera ``M`` (in front of it: w > 0)."""
+    u = 0.0
+    v = 0.0
+    if ok:
+        w = M[2, 0] * x + M[2, 1] * y + M[2, 2]
+        ok = w > 0.0
+        u = (M[0, 0] * x + M[0, 1] * y + M[0, 2]) / w
+        v = (M[1, 0] * x + M[1, 1] * y + M[1, 2]) / w
+    _store(i, j, u, v, ok, lo, x_hi, y_hi, map_x, map_y, valid)
+
+
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def store_projected(
+    row0: int, row1: int, xy: NDArray[np.float64], ok: NDArray[np.bool_], M: NDArray[np.float64],
+    lo: np.float32, x_hi: np.float32, y_hi: np.float32,
+    map_x: NDArray[np.float32], map_y: NDArray[np.float32], valid: NDArray[np.bool_],
+) -> None:  # fmt: skip
+    """Tables from undistorted points ``(H, W, 2)`` and their mask, seen through ``M``; rows ``[row0, row1)``."""
+    width = valid.shape[1]
+    for i in nb.prange(row0, row1):
+        for j in range(width):
+            x = xy[i, j, 0]
+            y = xy[i, j, 1]
+            _store_projected(i, j, x, y, ok[i, j], M, lo, x_hi, y_hi, map_x, map_y, valid)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")

@@ -56,6 +56,7 @@ from calib.maps.kernels import (
     distort_radial_tables,
     float32_limits,
     row_geometry,
+    store_projected,
     store_tables,
     undistort_angular_kernel,
     undistort_radial_kernel,
@@ -410,13 +411,22 @@ def _fill_tables(
         return
     map_x, map_y = out.float_tables()
     store = (*limits, map_x, map_y, out.mask())
-    if _fused(model, direction):
+    if _fused(model, direction) and angular:
+        # Every raw pixel through the planned inverse's vectorised path, the one
+        # points take (RadialInverse: seeded cubic root in theta, tan(theta) /
+        # r_d): the per-pixel closed form costs about five times as much in
+        # theta (bench_wide). Planned for the table's largest angle.
+        inverse = RadialInverse(model.knots, model.coefficients, theta_valid)
+        grid = np.empty((height, width, 2))
+        grid[..., 0] = np.arange(width, dtype=np.float64)
+        grid[..., 1] = np.arange(height, dtype=np.float64)[:, None]
+        xy, ok = inverse(grid, pre=_inverse(intrinsics.K)[:2], angular=True)
+        run_chunked(store_projected, height, (xy, ok, M, *store), rows)
+    elif _fused(model, direction):
         # The model's closed-form inverse, planned for this table's valid
-        # radius (the image's corner radius may end it before the fold), or
-        # for an angular model in theta.
-        span = theta_valid if angular else r_valid
-        inverse = RadialInverse(model.knots, model.coefficients, span)
-        plan = (inverse.plan, inverse.knots_rd, inverse.rd_valid, angular)
+        # radius (the image's corner radius may end it before the fold).
+        inverse = RadialInverse(model.knots, model.coefficients, r_valid)
+        plan = (inverse.plan, inverse.knots_rd, inverse.rd_valid, False)
         run_chunked(distort_radial_tables, height, (_inverse(intrinsics.K), M, *plan, *store), rows)
     else:
         src, ok = _numpy_sources(intrinsics, model, M, (width, height), r_valid, direction)
