@@ -38,7 +38,9 @@ MILD: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "r1r2": ({"k1": -0.05, "k2": -0.1}, {}),
     "piecewise": ({"f1": 0.97, "d1": -0.09, "f2": 0.89}, {"r2": 0.8}),
     "opencv5": ({"k1": -0.2, "k2": 0.05, "p1": 1e-3, "p2": -6e-4, "k3": 0.01}, {}),
-    "piecewise-theta": ({"f1": 0.99, "d1": -0.02, "f2": 0.97, "f3": 0.95}, {"theta2": 0.7}),
+    # h(theta) = tan(theta)/theta (1 - 0.1 (theta/0.7)^2) at the knots: perspective with
+    # 10 % barrel at the corner (an angular lens with h = 1 is already 34 % barrel there)
+    "piecewise-theta": ({"f1": 1.0072, "d1": 0.0638, "f2": 1.0315, "f3": 1.0829}, {"theta2": 0.7}),
     "kannala-brandt": ({"k1": -0.02, "k2": 0.003, "k3": 0.0, "k4": 0.0}, {}),
 }
 
