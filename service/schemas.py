@@ -175,7 +175,12 @@ MAX_POINTS = 500_000
 class PointsRequest(BaseModel):
     model_config = STRICT
     points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
-    output: PointSpace = "pixels"
+    output: Literal["pixels", "normalized", "rays"] = Field(
+        "pixels",
+        description="undistorted pixels of the new camera matrix, normalized coordinates, or "
+        "unit camera-frame rays [X, Y, Z] (every ray the lens sees, also at or beyond 90 "
+        "degrees from the axis, which wide-angle lenses reach and no pixel can hold)",
+    )
     camera_matrix: CameraMatrix | None = None
 
 
@@ -189,8 +194,16 @@ class DistortPointsRequest(BaseModel):
 
 
 class PointsResponse(BaseModel):
-    points: list[list[float | None]] = Field(description="null where not valid")
+    points: list[list[float | None]] = Field(
+        description="[u, v] (or [X, Y, Z] rays), nulls where not valid"
+    )
     valid: list[bool]
+    invalid: int = Field(0, description="how many points are not valid")
+    message: str | None = Field(
+        None,
+        description="why points are not valid (beyond the lens's valid field, or rays at or "
+        "beyond 90 degrees that only output=rays can give); null when all are",
+    )
     version: int
     camera_matrix: list[list[float]] | None = Field(
         description="the camera matrix of the undistorted pixels (as GET maps with the same "
@@ -208,6 +221,27 @@ class Ready(Health):
         default_factory=list,
         description="configuration problems (say writes open while reads need a token)",
     )
+
+
+class ModelErrorPublic(BaseModel):
+    """The model's own error beside the noise-only uncertainty (docs/trust.md).
+
+    How far the other candidate models that fit the same data (a ``model=all``
+    calibration's usable fits) project from the chosen one over the data region,
+    after the best-fitting rotation: per pixel the largest difference to any
+    candidate, its median, p95 and max. Not measured without candidates (a
+    single-model calibration, an imported profile).
+    """
+
+    measured: bool
+    method: str | None = Field(description='"candidates"; null when not measured')
+    median: float | None = Field(description="px")
+    p95: float | None = Field(description="px")
+    max: float | None = Field(description="px")
+    worst: str | None = Field(description="the candidate of the max")
+    region: str | None = Field(description='"data region" (or "image" when none is known)')
+    candidates: dict[str, float] = Field(description="each candidate's largest difference, px")
+    text: str = Field(description='the figures in words, or "not measured (no candidate fits)"')
 
 
 class UncertaintyPublic(BaseModel):
@@ -233,6 +267,9 @@ class UncertaintyPublic(BaseModel):
     max_covered: float | None
     median: float | None
     max: float | None
+    model_error: ModelErrorPublic = Field(
+        description="the model's own error, which the noise-only sigma does not include"
+    )
 
 
 class DiffStats(BaseModel):
@@ -324,3 +361,101 @@ class VerificationJobPublic(BaseModel):
     verification: VerificationPublic | None = Field(
         None, description="the check once stored: the body of a synchronous POST /verify"
     )
+
+
+#: Where plane points go: raw pixels to plane millimetres, or back.
+PlaneDirection = Literal["undistort", "distort"]
+
+
+class PlaneChange(BaseModel):
+    """One re-estimation of a plane under another profile version."""
+
+    version: int = Field(description="the profile version it was estimated under")
+    from_version: int = Field(description="the version the plane was of before")
+    at: dt.datetime
+    change: dict[str, Any] | None = Field(
+        None,
+        description="how far the plane moved, mm at its corners (calib.planes.plane_change); "
+        "null when the view gave no pose",
+    )
+    rms_px: float | None = Field(None, description="the view's RMS under the new version, px")
+    error: str | None = Field(
+        None, description="why the view gave no pose under that version (the pose was kept)"
+    )
+    reason: str | None = Field(None, description="that error's reason name (too_few_points, ...)")
+
+
+class PlaneSummary(BaseModel):
+    """A measurement plane in a list."""
+
+    camera_id: str
+    name: str
+    profile_version: int = Field(description="the profile version the pose was estimated with")
+    current: bool = Field(
+        description="the pose is of the camera's active version (false: its last "
+        "re-estimation gave no pose, see failure)"
+    )
+    failure: str | None = Field(
+        description="why the view gave no pose under the active version; the pose kept is "
+        "of profile_version"
+    )
+    thickness: float = Field(description="mm the plane lies below the target's face")
+    rms_px: float = Field(description="RMS of the view's points under the pose, px")
+    n_points: int
+    ambiguity: str | None = Field(
+        description="why the target's orientation may be ambiguous (a symmetric board), or null"
+    )
+    region: list[float] = Field(
+        description="[X0, Y0, X1, Y1], mm: the rectangle of the plane its target covered"
+    )
+    created_at: dt.datetime
+    updated_at: dt.datetime
+
+
+class PlanePublic(PlaneSummary):
+    """A measurement plane: its pose (camera-from-plane, mm), uncertainty and history."""
+
+    rvec: list[float] = Field(description="Rodrigues rotation, camera-from-plane")
+    tvec: list[float] = Field(description="translation, camera-from-plane, mm")
+    covariance: list[list[float]] = Field(
+        description="6x6 covariance of (rvec, tvec) (rad, mm), from the view's residuals"
+    )
+    image_size: list[int] = Field(description="[width, height] of the view")
+    mm_per_pixel: float | None = Field(
+        description="mm of the plane per raw pixel at the image centre (null: its ray misses)"
+    )
+    input_kind: InputKind
+    target: dict[str, Any] | None = Field(description="the target found in the image, if any")
+    max_rms_px: float | None = Field(description="the RMS threshold asked for (null: default)")
+    history: list[PlaneChange] = Field(description="re-estimations, oldest first")
+
+
+class PlanePointsRequest(BaseModel):
+    model_config = STRICT
+    points: Annotated[list[Point], Field(max_length=MAX_POINTS)]
+    direction: PlaneDirection = Field(
+        "undistort",
+        description="undistort: raw pixels (u, v) to plane points (X, Y) in mm; distort: "
+        "plane points in mm to raw pixels",
+    )
+    sigma: bool = Field(
+        True,
+        description="give each point's 1 sigma uncertainty (needs a profile with a covariance)",
+    )
+
+
+class PlanePointsResponse(BaseModel):
+    points: list[list[float | None]] = Field(
+        description="mm (undistort) or raw pixels (distort); null where not valid"
+    )
+    sigma: list[list[float | None]] | None = Field(
+        description="1 sigma per coordinate, in the output's units, from the profile's and "
+        "the pose's covariances; null when not asked for"
+    )
+    valid: list[bool] = Field(
+        description="the ray meets the plane in front of the camera (undistort), or the point "
+        "projects inside the lens model's valid region (distort)"
+    )
+    direction: PlaneDirection
+    version: int = Field(description="the profile version of the plane")
+    plane: str

@@ -7,7 +7,10 @@ calibration image, the true camera of a simulation):
 1. ``radial``: f(r) of every fitted model over [0, the image corner's
    radius], the knots r1.. and r2, the data reach and the valid radius marked
    (the seed's Fig. 2), and how far each model's radial displacement is from
-   the reference (the truth, or the profile's model), in pixels;
+   the reference (the truth, or the profile's model), in pixels; for a wide-angle
+   (angular) profile ``angular`` instead: h(theta) = r_d / theta over [0, the
+   farthest corner's angle], its knots, theta2, the data's largest angle and the
+   valid angle marked (the residuals of 3b are then drawn against theta too);
 2. ``lines``: a grid of straight lines distorted by the reference lens and
    undistorted by each fit, the error magnified (the seed's Fig. 3);
 3. ``residual_vectors``: the residual vectors of every view over the image,
@@ -32,7 +35,7 @@ says what it would need. :meth:`Report.html` is one self-contained HTML page
 
 The package: :mod:`~calib.report.document` the report as data,
 :mod:`~calib.report.context` its checked inputs, :mod:`~calib.report.figures`
-the pictures (matplotlib, imported only when drawing), :mod:`~calib.report.text`
+the pictures (figure 1 in :mod:`~calib.report.lens_figure`) (matplotlib, imported only when drawing), :mod:`~calib.report.text`
 summary, warnings and tables, :mod:`~calib.report.html` the page (a Jinja2
 template with autoescaping, ``templates/report.html``).
 """
@@ -49,7 +52,8 @@ from calib.profiles.profile import Profile
 from calib.report import text
 from calib.report.context import make_context
 from calib.report.document import Cell, Figure, Report, Row, Table
-from calib.report.figures import draw_figures, radial_function
+from calib.report.figures import draw_figures
+from calib.report.lens_figure import radial_function
 from calib.simulate import VirtualCamera
 from calib.targets.views import View
 

@@ -33,10 +33,22 @@ from calib.maps import (
     undistort_image,
 )
 from calib.opencv_errors import describe
-from calib.points import distort_points, undistort_points
+from calib.points import (
+    distort_points,
+    invalid_points_message,
+    undistort_points,
+    undistort_points_to_rays,
+)
 from calib.profiles import Profile, load_profile
 from calib.targets.images import load_raw_image
 from service.cli.common import add_command, parse_size
+from service.cli.planes import (
+    add_plane_arguments,
+    no_metric_options,
+    run_plane_image,
+    run_plane_maps,
+    run_plane_points,
+)
 from service.maps_service import npz_bytes
 
 #: The table types the command offers (float32x2 is a library-only layout).
@@ -65,6 +77,7 @@ def register(subparsers: Any) -> None:
     m.add_argument(
         "--out", required=True, metavar="MAPS.npz", help="output file (a numpy .npz archive)"
     )
+    add_plane_arguments(m, metric=True)
 
     i = add_command(subparsers, "image", run_image)
     i.add_argument("profile", help="profile JSON")
@@ -87,6 +100,7 @@ def register(subparsers: Any) -> None:
     i.add_argument(
         "--distort", action="store_true", help="render the raw view of an ideal image instead"
     )
+    add_plane_arguments(i, metric=True)
 
     p = add_command(subparsers, "points", run_points)
     p.add_argument("profile", help="profile JSON")
@@ -103,6 +117,27 @@ def register(subparsers: Any) -> None:
         "--distort",
         action="store_true",
         help="the other direction: undistorted points in, distorted pixels out",
+    )
+    add_plane_arguments(p, metric=False)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='with --plane: print {"points", "sigma"} (each point\'s 1 sigma in mm, or px)',
+    )
+    p.add_argument(
+        "--pixel-sigma",
+        type=float,
+        metavar="PX",
+        help="with --plane --json: the noise of your pixels, added to the sigma",
+    )
+    p.add_argument(
+        "--rays",
+        action="store_true",
+        help=(
+            "unit camera-frame rays out, 'X Y Z' lines (JSON: triples): every ray the lens "
+            "sees, also at or beyond 90 degrees from the axis (wide-angle lenses), which "
+            "have no undistorted pixel"
+        ),
     )
 
 
@@ -125,13 +160,19 @@ def run_maps(args: argparse.Namespace) -> int:
     """Write cv2.remap look-up tables of a profile as .npz.
 
     Build the cv2.remap tables of a calibration profile and write them as an .npz with map1,
-    map2, camera_matrix (the new one) and roi (x, y, w, h).
+    map2, camera_matrix (the new one) and roi (x, y, w, h). With --plane, --mm-per-pixel and
+    --region: metric tables, a top view of that rectangle of the plane (camera_matrix is then
+    the output pixel -> plane mm matrix).
     """
     if Path(args.out).suffix.lower() != ".npz":
         raise InvalidInputError(
             f"--out {args.out!r}: the tables are written as a numpy .npz archive "
             "(map1, map2, camera_matrix, roi); give a file name ending in .npz"
         )
+    if args.plane:
+        _write(args.out, run_plane_maps(args))
+        return 0
+    no_metric_options(args)
     profile = load_profile(args.profile)
     width, height = parse_size(args.size) if args.size else profile.image_size
     tables = build_maps(
@@ -173,28 +214,18 @@ def scaled_intrinsics(profile: Profile, size: tuple[int, int]) -> Intrinsics:
 def run_image(args: argparse.Namespace) -> int:
     """Correct an image file.
 
-    Undistort (or, with --distort, distort) one image through cv2.remap."""
+    Undistort (or, with --distort, distort) one image through cv2.remap; with --plane,
+    --mm-per-pixel and --region write the top view of that rectangle of the plane."""
     profile = load_profile(args.profile)
     image = load_raw_image(args.input)
     h, w = image.shape[:2]
     if args.size is not None and parse_size(args.size) != (w, h):
         raise InvalidInputError(f"--size {args.size} but image {args.input!r} is {w}x{h}")
-    # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
-    # POST /undistort do (another aspect ratio with a warning)
-    K = scaled_intrinsics(profile, (w, h))
-    if (w, h) != profile.image_size:
-        print(
-            f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
-            file=sys.stderr,
-        )
-    remap = distort_image if args.distort else undistort_image
-    out = remap(
-        image,
-        K,
-        profile.model,
-        alpha=args.alpha,
-        interpolation=INTERPOLATIONS[args.interpolation],
-    )
+    if args.plane:
+        out = run_plane_image(args, profile, image, INTERPOLATIONS[args.interpolation])
+    else:
+        no_metric_options(args)
+        out = _corrected(args, profile, image)
     ext = Path(args.output).suffix or ".png"
     try:
         ok, encoded = cv2.imencode(ext, out)
@@ -206,6 +237,28 @@ def run_image(args: argparse.Namespace) -> int:
     return 0
 
 
+def _corrected(args: argparse.Namespace, profile: Profile, image: np.ndarray) -> np.ndarray:
+    """The image undistorted (or distorted) through the profile."""
+    h, w = image.shape[:2]
+    # another size than the profile's: the intrinsics scaled to it, as `maps --size` and
+    # POST /undistort do (another aspect ratio with a warning)
+    K = scaled_intrinsics(profile, (w, h))
+    if (w, h) != profile.image_size:
+        print(
+            f"{args.input}: {w}x{h}, the profile ({profile.width}x{profile.height}) scaled to it",
+            file=sys.stderr,
+        )
+    remap = distort_image if args.distort else undistort_image
+    out: np.ndarray = remap(
+        image,
+        K,
+        profile.model,
+        alpha=args.alpha,
+        interpolation=INTERPOLATIONS[args.interpolation],
+    )
+    return out
+
+
 # -- points --------------------------------------------------------------------------
 
 
@@ -215,36 +268,57 @@ def run_points(args: argparse.Namespace) -> int:
     Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
     undistorted, in pixels of the camera matrix of `undistort maps` with the same --size and
     --alpha (default: the profile's own), in the same form; the matrix is written to stderr.
-    Points with no valid pre-image are written as nan (JSON: null).
+    Points with no valid pre-image are written as nan (JSON: null) and counted on stderr.
+    With --rays, unit rays 'X Y Z' instead (every field the lens sees, beyond 90 degrees too).
+    With --plane: raw pixels in, plane coordinates in mm out (--distort: mm in, raw pixels
+    out); --json prints each point's 1 sigma too.
     """
-    profile = load_profile(args.profile)
+    if args.rays and (args.distort or args.normalized or args.alpha is not None or args.plane):
+        raise InvalidInputError(
+            "--rays writes unit rays of distorted pixels: it takes no --distort, "
+            "--normalized, --alpha or --plane"
+        )
     points, as_json = read_stdin_points()
+    if args.plane:
+        run_plane_points(args, points, as_json)
+        return 0
+    if args.json or args.pixel_sigma is not None:
+        raise InvalidInputError("--json and --pixel-sigma need --plane PLANE.json")
+    profile = load_profile(args.profile)
     size = parse_size(args.size) if args.size else profile.image_size
     K, model = scaled_intrinsics(profile, size), profile.model
     new_camera = K.K if args.alpha is None else optimal_new_camera(K, model, size, args.alpha)[0]
     P = None if args.normalized else new_camera
-    if args.distort:
+    if args.rays:
+        out, P = undistort_points_to_rays(points, K, model), None
+    elif args.distort:
         out = distort_points(points, K, model, P=P)
     else:
         out = undistort_points(points, K, model, P=P)
-    bad = int((~np.isfinite(out).all(axis=1)).sum())
-    if as_json:
-        rows = [[u, v] if math.isfinite(u + v) else None for u, v in out.tolist()]
-        print(json.dumps(rows))
-    else:
-        for u, v in out.tolist():
-            print(f"{u:.12g} {v:.12g}")
+    valid = np.isfinite(out).all(axis=1)
+    _write_points(out, as_json)
     if P is not None:
         rows = np.asarray(P, dtype=np.float64).tolist()
         print(f"undistort points: pixels of camera matrix {json.dumps(rows)}", file=sys.stderr)
-    if bad:
-        print(
-            f"undistort points: {bad} of {len(out)} point(s) have no valid "
-            f"{'image' if args.distort else 'pre-image'} (written as "
-            f"{'null' if as_json else 'nan'})",
-            file=sys.stderr,
-        )
+    if args.distort:
+        bad = int((~valid).sum())
+        message = f"{bad} of {len(out)} point(s) have no valid image" if bad else None
+    else:
+        message = invalid_points_message(points, K, model, valid, rays=args.rays)
+    if message:
+        written = "null" if as_json else "nan"
+        print(f"undistort points: {message} (written as {written})", file=sys.stderr)
     return 0
+
+
+def _write_points(out: FloatArray, as_json: bool) -> None:
+    """Points ``(N, 2)`` or rays ``(N, 3)`` on stdout, as lines or one JSON array (null: invalid)."""
+    if as_json:
+        rows = [row if all(math.isfinite(c) for c in row) else None for row in out.tolist()]
+        print(json.dumps(rows))
+    else:
+        for row in out.tolist():
+            print(" ".join(f"{c:.12g}" for c in row))
 
 
 def read_stdin_points() -> tuple[FloatArray, bool]:

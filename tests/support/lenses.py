@@ -39,7 +39,9 @@ MILD: dict[str, tuple[dict[str, float], dict[str, Any]]] = {
     "r1r2": ({"k1": -0.05, "k2": -0.1}, {}),
     "piecewise": ({"f1": 0.97, "d1": -0.09, "f2": 0.89}, {"r2": 0.8}),
     "opencv5": ({"k1": -0.2, "k2": 0.05, "p1": 1e-3, "p2": -6e-4, "k3": 0.01}, {}),
-    "piecewise-theta": ({"f1": 0.99, "d1": -0.02, "f2": 0.97, "f3": 0.95}, {"theta2": 0.7}),
+    # h(theta) = tan(theta)/theta (1 - 0.1 (theta/0.7)^2) at the knots: perspective with
+    # 10 % barrel at the corner (an angular lens with h = 1 is already 34 % barrel there)
+    "piecewise-theta": ({"f1": 1.0072, "d1": 0.0638, "f2": 1.0315, "f3": 1.0829}, {"theta2": 0.7}),
     "kannala-brandt": ({"k1": -0.02, "k2": 0.003, "k3": 0.0, "k4": 0.0}, {}),
 }
 
@@ -119,3 +121,27 @@ def wide_views(
     truth) and its corners with Gaussian noise ``noise_px`` (seeded)."""
     cam = wide_angle_camera(field_deg)
     return cam, cam.views(noise_px, np.random.default_rng(seed))
+
+
+def fitted_piecewise_theta(
+    reference: LensModel, theta_max: float, segments: int = 3
+) -> tuple[LensModel, float]:
+    """piecewise-theta fitted to an angular lens's h on [0, theta_max], and its largest deviation.
+
+    h is affine in the parameters, so the fit is one linear least-squares solve
+    on 2001 angles; the deviation is the largest |r_d| difference (normalized
+    units) on a 20001-angle grid of the same range. The lenses the angular map
+    and point tests and bench_wide compare with OpenCV's fisheye model.
+    """
+    start = make_model("piecewise-theta", theta2=theta_max, segments=segments)
+    theta = np.linspace(0.0, theta_max, 2001)
+    J = start.angle_param_jacobian(theta)  # type: ignore[attr-defined]
+    offset = start.angle_function(theta) - J @ start.vector  # type: ignore[attr-defined]
+    h_ref = reference.angle_function(theta)  # type: ignore[attr-defined]
+    params, *_ = np.linalg.lstsq(J, h_ref - offset, rcond=None)
+    fitted = start.with_params(np.asarray(params, dtype=np.float64))
+    dense = np.linspace(0.0, theta_max, 20001)
+    deviation = np.abs(
+        fitted.distorted_radius(dense) - reference.distorted_radius(dense)  # type: ignore[attr-defined]
+    )
+    return fitted, float(deviation.max())
