@@ -451,9 +451,8 @@ class UndistortClient:
         format: str | None = None,
     ) -> bytes:
         """A raw image corrected onto ``region`` of the plane at ``mm_per_pixel``, encoded."""
-        params = _plane_params(mm_per_pixel, region, interpolation=interpolation)
-        if format is not None:
-            params["format"] = format
+        extra = {"interpolation": interpolation} | ({} if format is None else {"format": format})
+        params = _plane_params(mm_per_pixel, region, **extra)
         r = self._request(
             "POST",
             f"/cameras/{camera_id}/planes/{name}/image",
@@ -642,11 +641,8 @@ def _plane_params(
     mm_per_pixel: float, region: tuple[float, float, float, float], **extra: str
 ) -> dict[str, Any]:
     """The query of a plane's maps and image: the scale and ``X0,Y0,X1,Y1``."""
-    return {
-        "mm_per_pixel": mm_per_pixel,
-        "region": ",".join(repr(float(v)) for v in region),
-        **extra,
-    }
+    region_text = ",".join(repr(float(v)) for v in region)
+    return {"mm_per_pixel": mm_per_pixel, "region": region_text, **extra}
 
 
 def _tuple(entry: maps_format.MapsFile) -> Maps:

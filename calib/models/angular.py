@@ -123,7 +123,8 @@ class AngularModel(TabulatedModel):
         if not params:
             return J, None
         dp = t_over_r[..., None] * self.angle_param_jacobian(theta)
-        return J, pts[..., :, None] * dp[..., None, :]
+        with np.errstate(invalid="ignore"):  # a non-finite point's row stays NaN
+            return J, pts[..., :, None] * dp[..., None, :]
 
     def distort_rays(self, rays: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Distorted normalized points of rays ``(..., 3)``, valid up to :meth:`valid_angle`."""
