@@ -321,10 +321,7 @@ class UndistortClient:
             json={"points": pts.tolist(), **extra},
             params=params,
         )
-        out = np.array(
-            [[np.nan, np.nan] if p[0] is None else p for p in body["points"]], dtype=np.float64
-        ).reshape(-1, 2)
-        return out, np.asarray(body["valid"], dtype=bool)
+        return _point_rows(body["points"]), np.asarray(body["valid"], dtype=bool)
 
     def undistort_image(
         self,
@@ -341,14 +338,13 @@ class UndistortClient:
         for name, value in (("alpha", alpha), ("format", format), ("version", version)):
             if value is not None:
                 params[name] = value
-        r = self._request(
-            "POST",
-            f"/cameras/{camera_id}/undistort",
-            content=image,
-            params=params,
-            headers={"Content-Type": content_type},
-        )
-        return r.content
+        return self._post_image(f"/cameras/{camera_id}/undistort", image, content_type, params)
+
+    def _post_image(
+        self, url: str, image: bytes, content_type: str, params: dict[str, Any]
+    ) -> bytes:
+        headers = {"Content-Type": content_type}
+        return self._request("POST", url, content=image, params=params, headers=headers).content
 
     # -- measurement planes -------------------------------------------------------------------
     def create_plane(
@@ -431,13 +427,8 @@ class UndistortClient:
             f"/cameras/{camera_id}/planes/{name}/points",
             json={"points": pts.tolist(), "direction": direction, "sigma": sigma},
         )
-
-        def array(rows: list[list[float | None]]) -> NDArray[np.float64]:
-            out = [[np.nan, np.nan] if p[0] is None else p for p in rows]
-            return np.array(out, dtype=np.float64).reshape(-1, 2)
-
-        s = None if body["sigma"] is None else array(body["sigma"])
-        return array(body["points"]), s, np.asarray(body["valid"], dtype=bool)
+        s = None if body["sigma"] is None else _point_rows(body["sigma"])
+        return _point_rows(body["points"]), s, np.asarray(body["valid"], dtype=bool)
 
     def plane_image(
         self,
@@ -453,14 +444,9 @@ class UndistortClient:
         """A raw image corrected onto ``region`` of the plane at ``mm_per_pixel``, encoded."""
         extra = {"interpolation": interpolation} | ({} if format is None else {"format": format})
         params = _plane_params(mm_per_pixel, region, **extra)
-        r = self._request(
-            "POST",
-            f"/cameras/{camera_id}/planes/{name}/image",
-            content=image,
-            params=params,
-            headers={"Content-Type": content_type},
+        return self._post_image(
+            f"/cameras/{camera_id}/planes/{name}/image", image, content_type, params
         )
-        return r.content
 
     # -- calibration ------------------------------------------------------------------------
     def calibrate(
@@ -643,6 +629,12 @@ def _plane_params(
     """The query of a plane's maps and image: the scale and ``X0,Y0,X1,Y1``."""
     region_text = ",".join(repr(float(v)) for v in region)
     return {"mm_per_pixel": mm_per_pixel, "region": region_text, **extra}
+
+
+def _point_rows(rows: list[list[float | None]]) -> NDArray[np.float64]:
+    """``(N, 2)`` points of an answer's rows, NaN for a null (not valid) one."""
+    out = [[np.nan, np.nan] if p is None or p[0] is None else p for p in rows]
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
 def _tuple(entry: maps_format.MapsFile) -> Maps:

@@ -263,17 +263,7 @@ class CalibrationResult:
             **self.quality_figures(),
             "gaic": self.gaic,
             "gmdl": self.gmdl,
-            "std": {k: finite_or_none(v) for k, v in self.std.items()},
-            "r_points": self.r_points,
-            # the field the corners covered, as angles from the axis (degrees): the
-            # farthest point's and the image corners' (through the lens's rays)
-            "points_angle_deg": math.degrees(math.atan(self.r_points)),
-            "corners_angle_deg": finite_or_none(
-                math.degrees(corner_angle(self.intrinsics, self.model, self.image_size))
-            ),
-            "r_corners": finite_or_none(self.r_corners),
-            "valid_radius": finite_or_none(self.valid_radius),
-            "monotonic": self.monotonic,
+            **self.field_figures(),
             "views": [v.to_dict() for v in self.views],
             "convergence": self.convergence.to_dict(),
         }
@@ -334,15 +324,9 @@ class CalibrationResult:
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise InvalidInputError(f"malformed calibration result: {exc!r}") from exc
 
-    def to_profile(self) -> Profile:
-        """The profile the maps and the service use, with the quality figures."""
-        quality = {
-            "fit": self.name,
-            **self.quality_figures(),
-            "J": self.J,
-            "N": self.N,
-            "p": self.p,
-            "per_view_rms": self.per_view_rms,
+    def field_figures(self) -> dict[str, Any]:
+        """The parameters' std and the field the fit is valid over and the corners covered."""
+        return {
             "std": {k: finite_or_none(v) for k, v in self.std.items()},
             "r_points": self.r_points,
             # the field the corners covered, as angles from the axis (degrees): the
@@ -354,6 +338,18 @@ class CalibrationResult:
             "r_corners": finite_or_none(self.r_corners),
             "valid_radius": finite_or_none(self.valid_radius),
             "monotonic": self.monotonic,
+        }
+
+    def to_profile(self) -> Profile:
+        """The profile the maps and the service use, with the quality figures."""
+        quality = {
+            "fit": self.name,
+            **self.quality_figures(),
+            "J": self.J,
+            "N": self.N,
+            "p": self.p,
+            "per_view_rms": self.per_view_rms,
+            **self.field_figures(),
             "converged": self.convergence.success,
         }
         if self.gaic is not None:

@@ -30,6 +30,10 @@ from calib.projections import PERSPECTIVE, Projection
 from calib.projections.perspective import normalized_of_rays, unit_rays
 
 ParamsLike = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
+#: Points (or rays) and the mask of the valid ones: what every inverse returns.
+Masked = tuple[FloatArray, NDArray[np.bool_]]
+#: An optional affine or homography applied around an inverse (``undistort_mapped``).
+Transform = FloatArray | None
 
 
 class LensModel(ABC):
@@ -166,11 +170,8 @@ class LensModel(ABC):
         return self._mask_beyond_valid(xy, ok)
 
     def undistort_mapped(
-        self,
-        points: ArrayLike,
-        pre: FloatArray | None = None,
-        post: FloatArray | None = None,
-    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        self, points: ArrayLike, pre: Transform = None, post: Transform = None
+    ) -> Masked:
         """``undistort`` between two transforms, as used for pixels and maps.
 
         Args:
@@ -499,11 +500,8 @@ class RadialModel(TabulatedModel):
         return self.undistort_mapped(xy_d)
 
     def undistort_mapped(
-        self,
-        points: ArrayLike,
-        pre: FloatArray | None = None,
-        post: FloatArray | None = None,
-    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        self, points: ArrayLike, pre: Transform = None, post: Transform = None
+    ) -> Masked:
         if not self.closed_form_inverse:
             return super().undistort_mapped(points, pre, post)
         pts = as_points(points, "distorted points")

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.camera import FloatArray, as_points
 from calib.models.angular import ANGLE_CAP, AngularModel
+from calib.models.base import Masked, Transform
 from calib.models.piecewise import PiecewiseTable, check_span_options
 from calib.models.radial_inverse import RadialInverse
 
@@ -64,11 +65,8 @@ class PiecewiseTheta(PiecewiseTable, AngularModel):
         return self.undistort_mapped(xy_d)
 
     def undistort_mapped(
-        self,
-        points: ArrayLike,
-        pre: FloatArray | None = None,
-        post: FloatArray | None = None,
-    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        self, points: ArrayLike, pre: Transform = None, post: Transform = None
+    ) -> Masked:
         """One compiled pass: ``pre``, the cubic root in theta, ``tan(theta) / r_d``, ``post``.
 
         Rays at or beyond 90 degrees (no perspective point) and beyond the valid
