@@ -151,3 +151,12 @@ def test_no_module_too_long() -> None:
         if (n := len(path.read_text().splitlines())) > MAX_LINES
     }
     assert not long, f"modules over {MAX_LINES} lines: {long}"
+
+
+def test_calib_reads_from_its_folder_names() -> None:
+    # Issue 28's bound: calib/ is grouped by concern, few modules left at its top
+    # (__init__.py not counted).
+    top = sorted(p.name for p in (ROOT / "calib").glob("*.py") if p.name != "__init__.py")
+    packages = sorted(p.name for p in (ROOT / "calib").iterdir() if (p / "__init__.py").is_file())
+    assert len(top) <= 12, top
+    assert len(packages) >= 5, packages
