@@ -27,7 +27,10 @@ calibration image, the true camera of a simulation):
 7. ``uncertainty``: the projection uncertainty over the image (from the
    profile's covariance) with the corners' coverage;
 8. ``diff``: the pixel difference to a previous calibration (after the best
-   rotation) over the image.
+   rotation) over the image;
+9. ``plane-NAME``: per measuring plane given, its metric view: the extent its target
+   covered in mm on a top view, the 1 sigma (mm) of a measured point over it, the pose
+   and the mm per pixel at the image centre (:mod:`~calib.report.plane_figure`).
 
 A figure that needs data the caller did not give is left out, and the report
 says what it would need. :meth:`Report.html` is one self-contained HTML page
@@ -42,12 +45,13 @@ template with autoescaping, ``templates/report.html``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from numpy.typing import NDArray
 
 from calib.calibration.results import CalibrationResult, ModelComparison
+from calib.planes import Plane
 from calib.profiles.profile import Profile
 from calib.report import text
 from calib.report.context import make_context
@@ -69,6 +73,8 @@ def make_report(
     image_name: str = "",
     truth: VirtualCamera | Profile | None = None,
     previous: Profile | None = None,
+    planes: Mapping[str, Plane] | None = None,
+    planes_note: str = "",
     title: str = "Calibration report",
 ) -> Report:
     """Draw the report of a calibration.
@@ -90,6 +96,10 @@ def make_report(
             profile of it); f(r) and the straight lines are then compared with it.
         previous: the calibration this one replaces (e.g. the camera's previously
             active version), for the difference heatmap.
+        planes: measuring planes of the camera by name (:class:`calib.planes.Plane`,
+            estimated with this profile), one metric-view figure each.
+        planes_note: what the planes are (e.g. which version their poses are of),
+            added to each plane's caption.
         title: the page title.
 
     Returns:
@@ -97,7 +107,8 @@ def make_report(
 
     Raises:
         InvalidInputError: an image of another size than the profile's, or views
-            that do not belong to the result (other point counts or names).
+            that do not belong to the result (other point counts or names), or a
+            plane of another image size.
 
     Example:
         >>> from calib.camera import Intrinsics
@@ -107,7 +118,9 @@ def make_report(
         >>> [f.key for f in report.figures]
         ['radial', 'lines']
     """
-    ctx = make_context(profile, result, views, image, image_name, truth, previous)
+    ctx = make_context(
+        profile, result, views, image, image_name, truth, previous, planes, planes_note
+    )
     figures = draw_figures(ctx)
     return Report(
         title=title,

@@ -8,7 +8,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +21,7 @@ from calib.errors import InvalidInputError
 from calib.jsonsafe import finite_or_none
 from calib.maps.region import corner_radius, distorted_corner_radius, image_corners
 from calib.models import LensModel
+from calib.planes import Plane, check_plane
 from calib.profiles.profile import Profile
 from calib.projections import ANGULAR
 from calib.projections.angular import angles_of_rays
@@ -66,6 +67,10 @@ class Context:
     #: False when an image corner has no valid ray (the field ends inside the image;
     #: ``theta_corner`` is then the valid angle).
     corners_in_field: bool = True
+    #: The camera's measuring planes to draw, ``(name, plane)``, and what they are (the
+    #: planes' caption says it, e.g. which profile version their poses are of).
+    planes: list[tuple[str, Plane]] = field(default_factory=list)
+    planes_note: str = ""
 
     @property
     def angular(self) -> bool:
@@ -92,6 +97,8 @@ def make_context(
     image_name: str,
     truth: VirtualCamera | Profile | None,
     previous: Profile | None = None,
+    planes: Mapping[str, Plane] | None = None,
+    planes_note: str = "",
 ) -> Context:
     """The checked :class:`Context` of a report's inputs.
 
@@ -101,9 +108,16 @@ def make_context(
     the result keeps.
 
     Raises:
-        InvalidInputError: an image of another size than the profile's, or views
-            that do not belong to the result (other point counts or names).
+        InvalidInputError: an image of another size than the profile's, views
+            that do not belong to the result (other point counts or names), or a plane
+            of another image size.
     """
+    plane_list = list((planes or {}).items())
+    for name, plane in plane_list:
+        try:
+            check_plane(profile, plane)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"plane {name!r}: {exc}") from exc
     comparison = result if isinstance(result, ModelComparison) else None
     results: dict[str, CalibrationResult] = (
         dict(result.fits) if isinstance(result, ModelComparison) else {}
@@ -150,6 +164,8 @@ def make_context(
         theta_corner=corner_angle if angular else None,
         corners_in_field=corners_in_field,
         theta_points=_points_angle(profile, view_list, r_points) if angular else None,
+        planes=plane_list,
+        planes_note=planes_note,
     )
 
 

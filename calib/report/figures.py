@@ -5,7 +5,8 @@
 :mod:`calib.report.lens_figure`), straight lines (``lines``), residual vectors
 and per-view statistics (``residual_vectors``, ``residual_stats``), their structure
 (``residual_structure``, :mod:`calib.report.structure_figure`), corner
-coverage (``coverage``) and one image before and after (``image``). A figure
+coverage (``coverage``), one image before and after (``image``) and the
+measuring planes' metric views (``plane-NAME``, :mod:`calib.report.plane_figure`). A figure
 that needs data the context lacks is left out and noted in ``ctx.missing``.
 Matplotlib is imported only here, when a report is drawn; reports drawn in
 several threads are drawn one at a time.
@@ -40,6 +41,7 @@ from calib.report.axes import (
 from calib.report.context import PALETTE, Context, Fit, camera_of, number_dict, ray_angles
 from calib.report.document import Figure
 from calib.report.lens_figure import lens_figure
+from calib.report.plane_figure import plane_figures
 from calib.report.structure_figure import structure_figure
 from calib.report.trust_figures import diff_figure, uncertainty_figure
 from calib.simulate import straight_lines
@@ -80,6 +82,7 @@ def draw_figures(ctx: Context) -> list[Figure]:
             fig = draw(ctx)
             if fig is not None:
                 figures.append(fig)
+        figures.extend(plane_figures(ctx))
     return figures
 
 

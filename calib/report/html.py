@@ -11,14 +11,20 @@ import base64
 from functools import cache
 from typing import TYPE_CHECKING
 
+from calib.report.document import PLANE_KEY
+
 if TYPE_CHECKING:
     import jinja2
 
-    from calib.report.document import Report  # the page renders one; Report.html() calls it
+    from calib.report.document import Report
 
 
-#: The figures shown after the tables (item 5), in report order.
+#: The figures shown after the tables (item 5), in report order, and the planes' after them.
 AFTER_TABLES = ("image", "uncertainty", "diff")
+
+
+def _after_tables(key: str) -> bool:
+    return key in AFTER_TABLES or key.startswith(PLANE_KEY)
 
 
 @cache
@@ -38,10 +44,10 @@ def _environment() -> jinja2.Environment:
 def render(report: Report) -> str:
     """The page of ``report``.
 
-    The tables come after the figures 1-4, before the image and the uncertainty
-    and difference maps.
+    The tables come after the figures 1-4, before the image, the uncertainty
+    and difference maps and the planes.
     """
-    before = [f for f in report.figures if f.key not in AFTER_TABLES]
-    after = [f for f in report.figures if f.key in AFTER_TABLES]
+    after = [f for f in report.figures if _after_tables(f.key)]
+    before = [f for f in report.figures if not _after_tables(f.key)]
     template = _environment().get_template("report.html")
     return template.render(report=report, before=before, after=after)
