@@ -5,9 +5,13 @@ keeps: the version's profile document, and when the version came from a
 calibration job, the job's full result, its correspondences (the stored
 detections of its images, or its points file) and its first image with the
 target found. An imported profile gets the pictures a profile alone gives.
+The camera's measuring planes whose pose is of that version (the planes follow
+the active version, so for the active version, every plane that did not fail to
+follow it) get one metric-view figure each.
 
-A version is immutable, so its report is too: it is cached in memory (LRU,
-bounded in bytes) and served with an ETag of the version's content.
+A version is immutable; its report changes only with its planes: it is cached in
+memory (LRU, bounded in bytes) and served with an ETag of the version's content
+and its planes' documents.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from service.api.etags import NOT_MODIFIED, IfNoneMatch, not_modified
 from service.api.params import ERRORS, CameraPath, VersionQuery
 from service.deps import StoreDep
 from service.options import CalibrationOptions
-from service.records import POINTS, Job, ProfileVersion
+from service.records import POINTS, Job, ProfileVersion, StoredPlane
 from service.store import Store
 
 router = APIRouter(prefix="/cameras/{camera_id}", tags=["reports"])
@@ -35,7 +39,7 @@ HTML = "text/html; charset=utf-8"
 #: Byte limit of the in-memory cache of rendered reports (a report is ~0.5-2 MB).
 REPORT_CACHE_BYTES = 64 * 2**20
 #: Bumped when the report's drawing changes, so cached copies and ETags go stale.
-REPORT_REVISION = "2"
+REPORT_REVISION = "3"
 
 
 def new_report_cache() -> BoundedLRU[bytes]:
@@ -66,25 +70,36 @@ def get_report(
 ) -> Response:
     """The calibration report of the active (or given) version: one HTML page, images inline."""
     record = store.get_profile(camera_id, version)
-    etag = report_etag(record)
+    planes = version_planes(store, record)
+    etag = report_etag(record, planes)
     headers = {"ETag": etag, "X-Profile-Version": str(record.version), "Cache-Control": "no-cache"}
     unchanged = not_modified(if_none_match, headers)
     if unchanged is not None:
         return unchanged
     body, _ = report_cache(request).get_or_build(
-        etag, lambda: render_report(store, record).encode("utf-8")
+        etag, lambda: render_report(store, record, planes).encode("utf-8")
     )
     return Response(body, media_type=HTML, headers=headers)
 
 
-def report_etag(record: ProfileVersion) -> str:
-    # versions are immutable: the one a version replaced is part of it
-    key = f"{record.sha256};{record.calibration_id};{record.previous_version};{REPORT_REVISION}"
+def version_planes(store: Store, record: ProfileVersion) -> list[StoredPlane]:
+    """The camera's planes whose pose is of the version ``record``, by name."""
+    return [p for p in store.list_planes(record.camera_id) if p.profile_version == record.version]
+
+
+def report_etag(record: ProfileVersion, planes: list[StoredPlane]) -> str:
+    # versions are immutable: the one a version replaced is part of it; planes are not
+    shown = ",".join(f"{p.name}={p.sha256}" for p in planes)
+    key = (
+        f"{record.sha256};{record.calibration_id};{record.previous_version};{shown};"
+        f"{REPORT_REVISION}"
+    )
     return f'"report-v{record.version}-{hashlib.sha256(key.encode()).hexdigest()[:24]}"'
 
 
-def render_report(store: Store, record: ProfileVersion) -> str:
-    """The report page of one stored profile version."""
+def render_report(store: Store, record: ProfileVersion, planes: list[StoredPlane]) -> str:
+    """The report page of one stored profile version, with ``planes`` (:func:`version_planes`)."""
+    from calib.planes import Plane
     from calib.report import make_report
 
     profile, _ = stored_profile(record.document)
@@ -108,6 +123,10 @@ def render_report(store: Store, record: ProfileVersion) -> str:
         image=image,
         image_name=image_name,
         previous=previous,
+        planes={p.name: Plane.from_dict(p.document) for p in planes},
+        planes_note=f"Shown: the camera's stored planes whose pose is of profile version "
+        f"{record.version} (planes follow the active version; one that could not follow "
+        "it keeps the version it is of, and is shown in that version's report).",
         title=f"{record.camera_id}, profile version {record.version} ({source})",
     ).html()
 

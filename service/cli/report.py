@@ -11,7 +11,9 @@ command takes what ``undistort calibrate`` was given and printed:
   and give the corner coverage (detection is deterministic, so the images
   give back the corners the result was fitted on);
 * ``--image``: the picture shown before and after undistortion (default: the
-  first calibration image).
+  first calibration image);
+* ``--plane PLANE.json`` (repeatable): a measuring plane (``undistort plane --out``)
+  estimated with this profile, drawn as its metric view (named by its file name).
 
 Example::
 
@@ -53,6 +55,13 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--previous", metavar="PROFILE", help="the calibration this one replaces (difference map)"
     )
+    p.add_argument(
+        "--plane",
+        action="append",
+        default=[],
+        metavar="PLANE.json",
+        help="a measuring plane of this profile (undistort plane --out), drawn in mm; repeatable",
+    )
     p.add_argument("--title", help="page title (default: the profile's file name)")
 
 
@@ -60,13 +69,15 @@ def run_report(args: argparse.Namespace) -> int:
     """Write the calibration report of a profile as one HTML file.
 
     Write the calibration report (f(r), straight lines, residuals, coverage, model
-    selection, an image before and after) of a profile as one self-contained HTML file.
+    selection, an image before and after, measuring planes in mm) of a profile as one
+    self-contained HTML file.
     """
     from calib.calibration import CalibrationResult, ModelComparison
     from calib.profiles import load_profile
     from calib.report import make_report
     from calib.targets import detect_images, load_image, views_from_detections
     from calib.targets.pointsfile import load_points
+    from service.cli.planes import load_plane
 
     profile = load_profile(args.profile)
     result: CalibrationResult | ModelComparison | None = None
@@ -88,6 +99,9 @@ def run_report(args: argparse.Namespace) -> int:
     if args.image:
         image_name, image = args.image, load_image(args.image)
     truth = load_profile(args.truth) if args.truth else None
+    planes = {Path(path).stem: load_plane(path, profile) for path in args.plane}
+    if len(planes) < len(args.plane):
+        raise InvalidInputError("two --plane files have the same name: name them apart")
     report = make_report(
         profile,
         result=result,
@@ -96,6 +110,8 @@ def run_report(args: argparse.Namespace) -> int:
         image_name=image_name,
         truth=truth,
         previous=load_profile(args.previous) if args.previous else None,
+        planes=planes,
+        planes_note="Given with --plane (its file name) for this profile." if planes else "",
         title=args.title or f"Calibration report: {Path(args.profile).name}",
     )
     out = Path(args.out)

@@ -466,3 +466,28 @@ def test_roles_as_the_routes_they_resemble(
             assert r.status_code not in (401, 403), (need, path, r.text)
         else:
             assert r.status_code == (401 if token is None else 403), (need, path, r.text)
+
+
+def test_the_report_shows_the_planes_of_its_version(
+    client: TestClient, fitted: str, belt: dict[str, Any]
+) -> None:
+    # The extent's reference: the 9x6 chessboard of 1 mm squares the plane was made from.
+    from calib.targets import ChessboardTarget
+
+    obj = ChessboardTarget((9, 6), 1.0).object_points()
+    lo, hi = obj[:, :2].min(axis=0), obj[:, :2].max(axis=0)
+    r = client.get(f"/cameras/{fitted}/report")
+    assert r.status_code == 200 and r.headers["x-profile-version"] == "2"
+    page = r.text
+    assert 'id="plane-belt"' in page
+    assert f"X {lo[0]:.4g} to {hi[0]:.4g} mm, Y {lo[1]:.4g} to {hi[1]:.4g} mm" in page
+    assert f"{belt['mm_per_pixel']:.4g} mm per pixel at the image centre" in page
+    assert "whose pose is of profile version 2" in page
+    assert "max" in page.split('id="plane-belt"')[1]  # version 2 has a covariance: mm sigma
+    # version 1 (the true profile): the plane is not of it
+    v1 = client.get(f"/cameras/{fitted}/report", params={"version": 1})
+    assert v1.status_code == 200 and 'id="plane-belt"' not in v1.text
+    # the page changes with the planes: a new ETag, and no figure once deleted
+    assert client.delete(f"/cameras/{fitted}/planes/belt").status_code == 204
+    gone = client.get(f"/cameras/{fitted}/report")
+    assert gone.headers["etag"] != r.headers["etag"] and 'id="plane-belt"' not in gone.text

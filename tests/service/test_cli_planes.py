@@ -279,3 +279,31 @@ def test_a_plane_of_another_camera_is_refused(
     argv = ["maps", files["profile"], "--plane", bad, "--mm-per-pixel", "1", REGION, "--out", out]
     assert run(argv) == 2
     assert "plane is missing" in capsys.readouterr().err
+
+
+def test_report_draws_each_plane_given(
+    files: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plane = _plane(files)
+    second = tmp_path / "belt2.json"
+    second.write_text(files["plane"].read_text())
+    page = tmp_path / "report.html"
+    base = ["report", str(files["profile"]), "-o", str(page)]
+    assert run([*base, "--plane", str(files["plane"]), "--plane", str(second)]) == 0
+    html = page.read_text()
+    assert 'id="plane-plane"' in html and 'id="plane-belt2"' in html
+    # the extent: the board's object points (here, computed from the target)
+    obj = sim.TARGET.object_points()
+    lo, hi = obj[:, :2].min(axis=0), obj[:, :2].max(axis=0)
+    assert f"X {lo[0]:.4g} to {hi[0]:.4g} mm, Y {lo[1]:.4g} to {hi[1]:.4g} mm" in html
+    assert f"the view&#39;s RMS {plane.rms_px:.3g} px" in html
+    # a plane of another camera size: exit 2 naming it, no page written
+    doc = json.loads(files["plane"].read_text())
+    other = tmp_path / "wide.json"
+    other.write_text(json.dumps({**doc, "image_size": [800, 600]}))
+    capsys.readouterr()
+    page.unlink()
+    assert run([*base, "--plane", str(other)]) == 2
+    assert "800x600" in capsys.readouterr().err and not page.exists()
+    assert run([*base, "--plane", str(files["plane"]), "--plane", str(files["plane"])]) == 2
+    assert "same name" in capsys.readouterr().err
