@@ -1775,6 +1775,12 @@ paths:
               schema:
                 type: string
                 format: binary
+          headers:
+            X-Covered-Field:
+              description: 'the field the profile is trusted over: how far from the axis the calibration''s
+                corners reached beside the image corners'' angle (ASCII, one line), or ''not known'''
+              schema:
+                type: string
         '404':
           content:
             application/json:
@@ -1976,7 +1982,11 @@ paths:
 
         in ``invalid`` and explained in ``message``; ``output: rays`` gives unit rays, also
 
-        those at or beyond 90 degrees a wide-angle lens sees (which no pixel can hold).'
+        those at or beyond 90 degrees a wide-angle lens sees (which no pixel can hold).
+
+        ``covered`` says which input pixels lie in the region the calibration''s corners covered
+
+        and ``field`` how far from the axis they reached.'
       operationId: undistort_points_route_cameras__camera_id__undistort_points_post
       parameters:
       - name: camera_id
@@ -2092,7 +2102,9 @@ paths:
       summary: Distort Points Route
       description: 'Undistorted points (pixels of the maps'' camera matrix, or normalized) to distorted
 
-        pixels. Points beyond the model''s valid radius are null, valid false.'
+        pixels. Points beyond the model''s valid radius are null, valid false; ``covered`` says
+
+        which output pixels lie in the region the calibration''s corners covered.'
       operationId: distort_points_route_cameras__camera_id__distort_points_post
       parameters:
       - name: camera_id
@@ -4151,6 +4163,23 @@ components:
           type: array
           title: Image Size
           description: '[width, height] of the distorted image'
+        covered:
+          anyOf:
+          - items:
+              type: boolean
+            type: array
+          - type: 'null'
+          title: Covered
+          description: 'per point: its raw pixel (the input of undistort-points, the output of distort-points)
+            is inside the region the calibration''s corners covered, the field the profile is trusted
+            over; null when the profile has no coverage (OpenCV/ROS imports)'
+        field:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Field
+          description: how far from the axis the calibration's corners reached beside the image corners'
+            angle, one line; null when the profile does not say
       type: object
       required:
       - points

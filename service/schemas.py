@@ -210,6 +210,17 @@ class PointsResponse(BaseModel):
         "width, height and alpha serves it); null for normalized coordinates"
     )
     image_size: list[int] = Field(description="[width, height] of the distorted image")
+    covered: list[bool] | None = Field(
+        None,
+        description="per point: its raw pixel (the input of undistort-points, the output of "
+        "distort-points) is inside the region the calibration's corners covered, the field the "
+        "profile is trusted over; null when the profile has no coverage (OpenCV/ROS imports)",
+    )
+    field: str | None = Field(
+        None,
+        description="how far from the axis the calibration's corners reached beside the image "
+        "corners' angle, one line; null when the profile does not say",
+    )
 
 
 class Health(BaseModel):

@@ -19,11 +19,12 @@ from calib.profiles.formats import (
     to_ros_yaml,
     write_profile,
 )
-from calib.profiles.profile import PROFILE_FORMAT, ParameterCovariance, Profile
+from calib.profiles.profile import PROFILE_FORMAT, CoveredField, ParameterCovariance, Profile
 
 __all__ = [
     "PROFILE_FORMAT",
     "PROFILE_FORMATS",
+    "CoveredField",
     "ParameterCovariance",
     "Profile",
     "detect_format",

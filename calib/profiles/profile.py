@@ -25,15 +25,16 @@ OpenCV/ROS YAML, have none) is what projection uncertainty needs
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from calib.camera import FloatArray, Intrinsics
+from calib.camera import FloatArray, Intrinsics, resized_pixels
 from calib.errors import InvalidInputError, InvalidParameterError
 from calib.jsonread import load_json, shown
 from calib.jsonsafe import json_safe
@@ -217,6 +218,29 @@ class ParameterCovariance:
             ) from exc
 
 
+def _degrees(value: Any) -> float | None:
+    """A finite angle of a profile's quality, or None (absent, null or not a number)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return None
+    return float(value)
+
+
+@dataclass(frozen=True)
+class CoveredField:
+    """The field a profile is trusted over: the region its calibration's corners covered.
+
+    Attributes:
+        covered: ``(N,)`` mask of the raw pixels asked about inside the corners' coverage
+            hull (:meth:`ParameterCovariance.covers`); None without pixels, or for a profile
+            with no coverage (OpenCV/ROS imports, profiles written before it).
+        sentence: one ASCII line saying how far from the axis the corners reached beside the
+            image corners' angle; None when the profile's quality does not say.
+    """
+
+    covered: NDArray[np.bool_] | None
+    sentence: str | None
+
+
 @dataclass(frozen=True)
 class Profile:
     """A calibrated camera: intrinsics, lens model and image size (width, height).
@@ -281,6 +305,45 @@ class Profile:
             f"{width / w:.4g}, y by {height / h:.4g}): correct only for an image resized so; "
             "a crop or another sensor mode needs its own calibration"
         )
+
+    def covered_field(
+        self, pixels: ArrayLike | None = None, size: tuple[int, int] | None = None
+    ) -> CoveredField:
+        """The field the profile is trusted over: which raw pixels its corners covered.
+
+        ``pixels`` ``(N, 2)`` are of an image of ``size`` (default the profile's; another is
+        the camera's image resized to it). The angles are the quality's ``points_angle_deg`` (the farthest corner's ray) and
+        ``corners_angle_deg`` (the image corners'), as :meth:`field_figures
+        <calib.calibration.results.CalibrationResult.field_figures>` stores them.
+
+        Example:
+            >>> from calib.camera import Intrinsics
+            >>> from calib.models import make_model
+            >>> p = Profile(Intrinsics(500, 0, 500, 319.5, 239.5), make_model("r2r4"),
+            ...             (640, 480), {"points_angle_deg": 30.0, "corners_angle_deg": 38.7})
+            >>> p.covered_field([[0, 0]]).sentence
+            'calibration corners reached 30.0 deg from the axis; the image corners are at 38.7 deg'
+            >>> p.covered_field([[0, 0]]).covered is None  # no coverage hull: not known
+            True
+        """
+        covered = None
+        if pixels is not None and self.covariance is not None:
+            w, h = size or self.image_size
+            native = resized_pixels(
+                np.asarray(pixels, dtype=np.float64).reshape(-1, 2),
+                (self.width / w, self.height / h),
+            )
+            covered = self.covariance.covers(native)
+        reached = _degrees(self.quality.get("points_angle_deg"))
+        corners = _degrees(self.quality.get("corners_angle_deg"))
+        sentence = None
+        if reached is not None:
+            at = "not known" if corners is None else f"at {corners:.1f} deg"
+            sentence = (
+                f"calibration corners reached {reached:.1f} deg from the axis; "
+                f"the image corners are {at}"
+            )
+        return CoveredField(covered, sentence)
 
     def to_dict(self) -> dict[str, Any]:
         out = {

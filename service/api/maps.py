@@ -93,6 +93,14 @@ class PartsResponse(Response):
             "description": f"numpy .npz with map1, map2, camera_matrix, roi ({NPZ}), or the "
             f"binary maps format ({BIN}, little-endian; docs/maps.md, 'The binary maps "
             f"format'):\n\n{maps_format.byte_table()}\n",
+            "headers": {
+                "X-Covered-Field": {
+                    "description": "the field the profile is trusted over: how far from the "
+                    "axis the calibration's corners reached beside the image corners' angle "
+                    "(ASCII, one line), or 'not known'",
+                    "schema": {"type": "string"},
+                }
+            },
         },
         **NOT_MODIFIED,
     },
@@ -128,6 +136,7 @@ def get_maps(
         "X-Profile-Version": str(record.version),
         "Cache-Control": "no-cache",
         "Vary": "Accept",
+        "X-Covered-Field": profile.covered_field().sentence or "not known",
     }
     unchanged = not_modified(if_none_match, headers)
     if unchanged is not None:

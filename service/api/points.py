@@ -24,6 +24,7 @@ from calib.points import (
     undistort_points,
     undistort_points_to_rays,
 )
+from calib.profiles import CoveredField
 from service.api.maps import AlphaQuery, MapSideQuery
 from service.api.params import ERRORS, CameraPath, VersionQuery, resize_headers
 from service.api.rules import READS_ONLY, body_limit
@@ -47,6 +48,7 @@ def _response(
     P: np.ndarray | None,
     size: tuple[int, int],
     message: str | None,
+    field: CoveredField,
 ) -> PointsResponse:
     valid = np.isfinite(points).all(axis=-1)
     nulls = [None] * points.shape[-1]
@@ -62,6 +64,8 @@ def _response(
         version=version,
         camera_matrix=None if P is None else np.asarray(P, dtype=np.float64).tolist(),
         image_size=list(size),
+        covered=None if field.covered is None else field.covered.tolist(),
+        field=field.sentence,
     )
 
 
@@ -107,6 +111,7 @@ def _compute(
             out = undistort_points(pts, K, lens, P=P if in_pixels else None)
         valid = np.isfinite(out).all(axis=-1)
         message = invalid_points_message(pts, K, lens, valid, rays=body.output == "rays")
+        raw_pixels = pts
     else:
         in_pixels = body.input == "pixels"
         out = distort_points(pts, K, lens, P=P if in_pixels else None)
@@ -116,7 +121,9 @@ def _compute(
             if bad
             else None
         )
-    return _response(out, record.version, P if in_pixels else None, size, message)
+        raw_pixels = out
+    field = profile.covered_field(raw_pixels, size)
+    return _response(out, record.version, P if in_pixels else None, size, message, field)
 
 
 def _points_route(path: str, model: type[Body], name: str, doc: str) -> None:
@@ -154,6 +161,8 @@ _points_route(
     A point with no pre-image inside the model's valid field is null, valid false, counted
     in ``invalid`` and explained in ``message``; ``output: rays`` gives unit rays, also
     those at or beyond 90 degrees a wide-angle lens sees (which no pixel can hold).
+    ``covered`` says which input pixels lie in the region the calibration's corners covered
+    and ``field`` how far from the axis they reached.
     """,
 )
 _points_route(
@@ -161,6 +170,7 @@ _points_route(
     DistortPointsRequest,
     "distort_points_route",
     """Undistorted points (pixels of the maps' camera matrix, or normalized) to distorted
-    pixels. Points beyond the model's valid radius are null, valid false.
+    pixels. Points beyond the model's valid radius are null, valid false; ``covered`` says
+    which output pixels lie in the region the calibration's corners covered.
     """,
 )

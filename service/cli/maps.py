@@ -189,7 +189,13 @@ def run_maps(args: argparse.Namespace) -> int:
         f"{args.out}: {width}x{height} {args.direction} tables ({args.map_type}), "
         f"roi x={x} y={y} w={w} h={h}, {100 * tables.valid.mean():.2f}% valid"
     )
+    _print_field("undistort maps", profile.covered_field().sentence)
     return 0
+
+
+def _print_field(command: str, sentence: str | None, outside: str = "") -> None:
+    """The field the profile is trusted over (:meth:`Profile.covered_field`) on stderr."""
+    print(f"{command}: covered field: {sentence or 'not known'}{outside}", file=sys.stderr)
 
 
 def _write(path: str, data: bytes) -> None:
@@ -268,7 +274,9 @@ def run_points(args: argparse.Namespace) -> int:
     Read points on stdin, as 'u v' lines or a JSON array of [u, v] pairs, and write them
     undistorted, in pixels of the camera matrix of `undistort maps` with the same --size and
     --alpha (default: the profile's own), in the same form; the matrix is written to stderr.
-    Points with no valid pre-image are written as nan (JSON: null) and counted on stderr.
+    Points with no valid pre-image are written as nan (JSON: null) and counted on stderr,
+    as are the raw pixels outside the region the calibration's corners covered, beside the
+    field they reached.
     With --rays, unit rays 'X Y Z' instead (every field the lens sees, beyond 90 degrees too).
     With --plane: raw pixels in, plane coordinates in mm out (--distort: mm in, raw pixels
     out); --json prints each point's 1 sigma too.
@@ -297,6 +305,14 @@ def run_points(args: argparse.Namespace) -> int:
         out = undistort_points(points, K, model, P=P)
     valid = np.isfinite(out).all(axis=1)
     _write_points(out, as_json)
+    field = profile.covered_field(out if args.distort else points, size)
+    outside = (
+        ""
+        if field.covered is None
+        else f"; {int((~field.covered).sum())} of {len(points)} point(s) outside the region "
+        "the calibration's corners covered"
+    )
+    _print_field("undistort points", field.sentence, outside)
     if P is not None:
         rows = np.asarray(P, dtype=np.float64).tolist()
         print(f"undistort points: pixels of camera matrix {json.dumps(rows)}", file=sys.stderr)

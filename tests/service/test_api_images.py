@@ -14,11 +14,13 @@ from calib.maps import build_maps
 from calib.models import make_model
 from calib.profiles import Profile
 from tests.support import boards
+from tests.support.lenses import covered_profile, field_angles, inside_hull, sentence_angles
 from tests.support.service import (
     assert_error,
     png,
     png_header,
     raw_view,
+    store_of,
 )
 
 # -- images -------------------------------------------------------------------------------------
@@ -205,6 +207,44 @@ def test_points_as_rays_for_a_wide_angle_lens(client: TestClient, camera: str) -
     want = undistort_points_to_rays(np.array(pixels), K, lens)
     np.testing.assert_allclose(rays["points"], want, atol=1e-12)
     assert rays["points"][2][2] < 0  # behind the image plane, still seen by the lens
+
+
+def test_points_say_which_the_calibration_corners_covered(client: TestClient, camera: str) -> None:
+    # A simulated calibration's profile: `covered` against cv2.pointPolygonTest of its stored
+    # coverage polygon, for the raw pixels undistort-points takes and distort-points gives.
+    # stored as a calibration stores it (an import through PUT drops the quality figures)
+    p = covered_profile()
+    store_of(client).add_profile_version(camera, p.to_json(), "calibration")
+    w, h = p.image_size
+    u, v = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 11))
+    pixels = np.column_stack([u.ravel(), v.ravel()])
+    inside, clear = inside_hull(p, pixels)
+    assert inside[clear].any() and not inside[clear].all()
+    und = client.post(f"/cameras/{camera}/undistort-points", json={"points": pixels.tolist()})
+    got = und.json()
+    np.testing.assert_array_equal(np.array(got["covered"])[clear], inside[clear])
+    assert got["covered"][0] is False  # the image corner (0, 0): beyond the corners' reach
+    reached, at = sentence_angles(got["field"])
+    want_reached, want_at = field_angles(p)
+    assert abs(reached - want_reached) <= 0.15 and abs(at - want_at) <= 0.051
+    back = client.post(f"/cameras/{camera}/distort-points", json={"points": got["points"]}).json()
+    raw = np.array(back["points"], dtype=np.float64)
+    inside, clear = inside_hull(p, raw)
+    np.testing.assert_array_equal(np.array(back["covered"])[clear], inside[clear])
+    assert back["field"] == got["field"]
+    # imported through PUT: the hull is kept, the quality figures (the angles) are not
+    assert client.put(f"/cameras/{camera}/profile", content=p.to_json()).status_code == 201
+    imported = client.post(f"/cameras/{camera}/undistort-points", json={"points": [[0, 0]]})
+    assert imported.json()["covered"] == [False] and imported.json()["field"] is None
+
+
+def test_points_of_a_profile_without_coverage_say_not_known(
+    client: TestClient, camera: str
+) -> None:
+    # the fixture's camera holds an imported profile: no coverage hull, no field angles
+    for route in ("undistort-points", "distort-points"):
+        r = client.post(f"/cameras/{camera}/{route}", json={"points": [[10.0, 20.0]]}).json()
+        assert r["covered"] is None and r["field"] is None
 
 
 @pytest.mark.parametrize(

@@ -15,10 +15,12 @@ from calib.models import make_model
 from calib.profiles import Profile
 from service.main import create_app
 from tests.support import boards
+from tests.support.lenses import covered_profile, field_angles, sentence_angles
 from tests.support.service import (
     CAM,
     assert_error,
     make_settings,
+    store_of,
 )
 
 # -- maps -----------------------------------------------------------------------------------
@@ -52,6 +54,22 @@ def test_maps_equal_build_maps(
     np.testing.assert_array_equal(got["map2"], want.map2)
     np.testing.assert_array_equal(got["camera_matrix"], want.camera_matrix)
     assert tuple(got["roi"]) == want.roi
+
+
+def test_maps_say_the_field_the_calibration_corners_covered(
+    client: TestClient, camera: str
+) -> None:
+    # the fixture's imported profile has no field angles; a simulated calibration's has
+    r = client.get(f"/cameras/{camera}/maps")
+    assert r.status_code == 200 and r.headers["x-covered-field"] == "not known"
+    p = covered_profile()  # stored as a calibration stores it, with its quality figures
+    store_of(client).add_profile_version(camera, p.to_json(), "calibration")
+    for fmt in ("npz", "bin"):
+        r = client.get(f"/cameras/{camera}/maps", params={"format": fmt})
+        assert r.status_code == 200
+        reached, at = sentence_angles(r.headers["x-covered-field"])
+        want_reached, want_at = field_angles(p)  # from the lens's rays, independently
+        assert abs(reached - want_reached) <= 0.15 and abs(at - want_at) <= 0.051
 
 
 def test_maps_etag_and_304(client: TestClient, camera: str) -> None:

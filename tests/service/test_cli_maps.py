@@ -19,6 +19,7 @@ from calib import Intrinsics, make_model, undistort_points, undistort_points_to_
 from calib.maps import build_maps, undistort_image
 from calib.profiles import Profile
 from service.cli import main
+from tests.support.lenses import covered_profile, field_angles, inside_hull, sentence_angles
 
 K = Intrinsics(520.0, 0.0, 515.0, 322.3, 236.8)
 LENS = make_model("piecewise", {"f1": 0.97, "d1": -0.09, "f2": 0.89}, r2=0.8)
@@ -302,7 +303,8 @@ def test_points_rays_cover_the_field_beyond_90_degrees(
     want = undistort_points_to_rays(np.array(WIDE_PIXELS), K_FISHEYE, FISHEYE)
     np.testing.assert_allclose(got, want, atol=1e-11)
     assert got[2, 2] < 0  # the corner's ray points behind the image plane
-    assert captured.err == ""
+    # an imported profile: nothing on stderr but that its covered field is not known
+    assert captured.err == "undistort points: covered field: not known\n"
     # as pixels the corner has no undistorted point, and the command says why
     assert run(["points", str(fisheye_profile)], json.dumps(WIDE_PIXELS), monkeypatch) == 0
     captured = capsys.readouterr()
@@ -321,6 +323,41 @@ def test_points_rays_refuse_other_output_options(
 ) -> None:
     assert run(["points", str(fisheye_profile), "--rays", *extra], "1 2\n", monkeypatch) == 2
     assert "--rays" in capsys.readouterr().err
+
+
+def test_points_and_maps_say_the_covered_field_on_stderr(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a simulated calibration's profile: the count outside its coverage hull against
+    # cv2.pointPolygonTest of the stored polygon; stdout stays the points alone
+    p = covered_profile()
+    path = tmp_path / "covered.json"
+    p.save(path)
+    w, h = p.image_size
+    u, v = np.meshgrid(np.linspace(0, w - 1, 7), np.linspace(0, h - 1, 9))
+    pixels = np.column_stack([u.ravel(), v.ravel()])
+    inside, clear = inside_hull(p, pixels)
+    assert clear.all() and 0 < inside.sum() < len(pixels)
+    text = "\n".join(f"{a} {b}" for a, b in pixels)
+    assert run(["points", str(path)], text, monkeypatch) == 0
+    out, err = capsys.readouterr()
+    assert np.loadtxt(io.StringIO(out)).shape == pixels.shape
+    assert f"{(~inside).sum()} of {len(pixels)} point(s) outside" in err
+    line = next(x for x in err.splitlines() if "covered field:" in x)
+    reached, at = sentence_angles(line)
+    want_reached, want_at = field_angles(p)
+    assert abs(reached - want_reached) <= 0.15 and abs(at - want_at) <= 0.051
+    assert run(["maps", str(path), "--out", str(tmp_path / "m.npz")]) == 0
+    out, err = capsys.readouterr()
+    assert "covered field: calibration corners reached" in err and "covered" not in out
+
+
+def test_points_of_a_profile_without_coverage_say_not_known(
+    profile: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert run(["points", str(profile)], "100 80\n", monkeypatch) == 0
+    err = capsys.readouterr().err
+    assert "undistort points: covered field: not known\n" in err and "outside" not in err
 
 
 def test_image_of_another_size_is_corrected_with_the_scaled_profile(

@@ -11,14 +11,18 @@ compare with OpenCV.
 
 from __future__ import annotations
 
+import functools
+import re
 from typing import Any
 
+import cv2
 import numpy as np
 
-from calib import Intrinsics
+from calib import Intrinsics, undistort_points_to_rays
 from calib.calibration.calibrate import calibrate
 from calib.calibration.results import CalibrationResult, ModelComparison
 from calib.models import MODELS, LensModel, RadialModel, make_model
+from calib.profiles import Profile
 from calib.simulate import VirtualCamera, virtual_camera, wide_angle_camera
 from calib.targets.views import View
 
@@ -112,6 +116,44 @@ def simulated_calibration(
     ``noise_px`` (seeded): the fit a test checks against the known truth."""
     cam = virtual_camera(camera)
     return calibrate(cam.views(noise_px, np.random.default_rng(seed)), cam.image_size, model)
+
+
+@functools.lru_cache(maxsize=1)
+def covered_profile() -> Profile:
+    """The r2r4 profile of ``simulated_calibration(1, 0.3, 2)`` (224x256): it carries the
+    coverage hull of its corners and the field angles, and its image corners lie outside."""
+    result = simulated_calibration(1, 0.3, 2, "r2r4")
+    assert isinstance(result, CalibrationResult)
+    return result.to_profile()
+
+
+def inside_hull(profile: Profile, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(inside, clear)``: cv2.pointPolygonTest of pixels ``(N, 2)`` of the profile's size
+    against its stored coverage polygon (an independent point-in-polygon test), and which
+    pixels are more than 1e-6 px from its edges (where the two tests must agree)."""
+    assert profile.covariance is not None
+    hull = profile.covariance.coverage.astype(np.float32).reshape(-1, 1, 2)
+    d = np.array([cv2.pointPolygonTest(hull, (float(u), float(v)), True) for u, v in pixels])
+    return d >= 0, np.abs(d) > 1e-6
+
+
+def field_angles(profile: Profile) -> tuple[float, float]:
+    """The farthest coverage-hull vertex's and the farthest image corner's angle from the axis
+    (degrees), from the lens's rays: an independent measure of the field sentence's two."""
+    assert profile.covariance is not None
+    w, h = profile.image_size
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+    out = []
+    for pixels in (profile.covariance.coverage, corners):
+        rays = undistort_points_to_rays(pixels, profile.intrinsics, profile.model)
+        out.append(float(np.degrees(np.arccos(rays[:, 2])).max()))
+    return out[0], out[1]
+
+
+def sentence_angles(sentence: str) -> tuple[float, float]:
+    """The two angles (degrees) a field sentence states."""
+    reached, corners = (float(x) for x in re.findall(r"([0-9.]+) deg", sentence))
+    return reached, corners
 
 
 def wide_views(

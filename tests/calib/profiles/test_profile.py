@@ -11,8 +11,24 @@ import pytest
 
 from calib import Intrinsics, make_model
 from calib.errors import InvalidInputError, InvalidParameterError, UnknownModelError
-from calib.profiles import Profile, from_opencv_yaml, from_ros_yaml, to_opencv_yaml, to_ros_yaml
-from tests.support.lenses import HD, HD_SIZE, SAMPLES, sample_model
+from calib.profiles import (
+    CoveredField,
+    Profile,
+    from_opencv_yaml,
+    from_ros_yaml,
+    to_opencv_yaml,
+    to_ros_yaml,
+)
+from tests.support.lenses import (
+    HD,
+    HD_SIZE,
+    SAMPLES,
+    covered_profile,
+    field_angles,
+    inside_hull,
+    sample_model,
+    sentence_angles,
+)
 
 
 @pytest.mark.parametrize("model_id", sorted(SAMPLES))
@@ -93,3 +109,43 @@ def test_intrinsics_for_a_resized_image_match_resized_projection() -> None:
         half.pixels_from_normalized(xy), (full + 0.5) * 0.5 - 0.5, atol=1e-12
     )
     assert profile.intrinsics_for(*HD_SIZE) == HD
+
+
+# -- the covered field ----------------------------------------------------------------------
+
+
+def test_covered_field_is_the_hull_of_the_calibration_corners() -> None:
+    # A simulated calibration: its covariance's coverage hull against cv2.pointPolygonTest
+    # of the same stored polygon, on a grid over the image and its four corners.
+    p = covered_profile()
+    w, h = p.image_size
+    u, v = np.meshgrid(np.linspace(0, w - 1, 23), np.linspace(0, h - 1, 29))
+    pixels = np.column_stack([u.ravel(), v.ravel()])
+    field = p.covered_field(pixels)
+    inside, clear = inside_hull(p, pixels)
+    assert field.covered is not None and field.covered.shape == (len(pixels),)
+    np.testing.assert_array_equal(field.covered[clear], inside[clear])
+    assert inside.any() and not inside.all()
+    corners = [[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]]
+    at_corners = p.covered_field(corners).covered
+    assert at_corners is not None and not at_corners.any()
+    assert p.covered_field([[w / 2, h / 2]]).covered == np.array([True])
+    # the same pixels of an image resized to twice the size are the same verdicts
+    twice = p.covered_field((pixels + 0.5) * 2 - 0.5, (2 * w, 2 * h)).covered
+    assert twice is not None
+    np.testing.assert_array_equal(twice[clear], inside[clear])
+    # the sentence states the corners' field and the image corners', as the rays measure them
+    assert field.sentence is not None and field.sentence.isascii()
+    reached, at = sentence_angles(field.sentence)
+    want_reached, want_at = field_angles(p)
+    assert abs(reached - want_reached) <= 0.15 and abs(at - want_at) <= 0.051
+    assert reached < at  # the image corners lie beyond what the corners covered
+
+
+def test_covered_field_of_an_imported_profile_is_not_known() -> None:
+    imported = from_opencv_yaml(to_opencv_yaml(covered_profile()))
+    field = imported.covered_field([[10.0, 10.0]])
+    assert field.covered is None and field.sentence is None
+    assert Profile(Intrinsics(500, 0, 500, 320, 240), make_model("r2r4"), (640, 480)).covered_field(
+        [[0, 0]]
+    ) == CoveredField(None, None)
