@@ -45,10 +45,6 @@ class Table:
         return [r.cells[k].text if k < len(r.cells) else "" for r in self.rows]
 
 
-#: The keys of the measuring planes' figures start so (``plane-NAME``).
-PLANE_KEY = "plane-"
-
-
 @dataclass(frozen=True)
 class Figure:
     """One picture of the report: a key, a title, a caption and the PNG bytes."""

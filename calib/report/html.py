@@ -11,8 +11,6 @@ import base64
 from functools import cache
 from typing import TYPE_CHECKING
 
-from calib.report.document import PLANE_KEY
-
 if TYPE_CHECKING:
     import jinja2
 
@@ -21,6 +19,8 @@ if TYPE_CHECKING:
 
 #: The figures shown after the tables (item 5), in report order, and the planes' after them.
 AFTER_TABLES = ("image", "uncertainty", "diff")
+#: The keys of the measuring planes' figures start so (``plane-NAME``).
+PLANE_KEY = "plane-"
 
 
 def _after_tables(key: str) -> bool:

@@ -24,7 +24,8 @@ from calib.planes.measure import COVERS
 from calib.profiles.profile import Profile
 from calib.report.axes import colour_bar, image_axes, new_figure, png_bytes
 from calib.report.context import Context
-from calib.report.document import PLANE_KEY, Figure
+from calib.report.document import Figure
+from calib.report.html import PLANE_KEY
 
 #: Grid columns of the sigma map over a plane's extent (rows follow its aspect).
 SIGMA_COLUMNS = 48

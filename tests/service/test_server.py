@@ -168,7 +168,10 @@ def test_client_calibrate_reports_progress(
             )
         # the job's own words, not an HTTP status: the poll that saw it was a 200
         assert str(failed.value).startswith(f"calibration {failed.value.job['id']} failed: ")
-        assert "200" not in str(failed.value).split(":")[0]
+        head = (
+            str(failed.value).split(":")[0].replace(failed.value.job["id"], "")
+        )  # a uuid may hold 200
+        assert "200" not in head
 
 
 def test_client_verify_answered_at_once_or_polled(
